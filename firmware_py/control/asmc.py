@@ -1,0 +1,403 @@
+"""The project's adaptive sliding-mode controller (ASMC) — pure discrete-time laws.
+
+Every channel (x, y, z translation; roll, pitch, yaw) is the same second-order law for a plant
+
+    J * q'' = u + d - J * c(t),                    J > 0 unknown, d unknown and slowly varying,
+
+where for translation J is the mass m [kg], u the thrust force [N] and c = -g on the vertical
+(gravity), and for attitude J is the axis inertia [kg m^2] and u the torque [N m].
+
+Sliding surface (the thesis's PID surface, normalised so the error dynamics on sigma = 0 are a
+critically damped pair with the integrator):
+
+    e = q - q_ref,   sigma = e' + k1 e + k0 * integral(e)
+
+Control (equivalent control with the estimated input gain, exponential reaching law, optional
+boundary-layer switching term — the appendix law of the thesis is continuous):
+
+    w = q_ref'' - k1 e' - k0 e - ks sigma - eps sat(sigma / phi)
+    u = J_hat (w + c) - d_hat
+
+Adaptation (Lyapunov function V = J sigma^2 / 2 + (J_hat - J)^2 / (2 gamma_J) + (d_hat - d)^2 /
+(2 gamma_d) gives V' = -J ks sigma^2 - J eps |sigma| ... <= 0):
+
+    J_hat' = -gamma_J sigma (w + c),   d_hat' = gamma_d sigma
+
+both with projection onto [J_min, J_max] and [-d_max, d_max], and frozen while the mixer
+saturates in the direction that would wind them up. The thesis adapts d_hat only; with the
+controller's mass fixed that additive term must absorb a disturbance proportional to J, which is
+what makes its 60x mass range slow to converge. See docs/control.md for the derivation.
+
+Discrete time: forward Euler at the loop rate, integrals and estimates clamped every step; the
+only divisions are by constants, by cos(roll)cos(pitch) (bounded away from zero by the tilt
+limit) and by |F| (bounded away from zero by the minimum thrust).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+from firmware_py.control.types import (
+    AttitudeSetpoint,
+    ControlSignals,
+    PositionReference,
+    SaturationFlags,
+    VehicleState,
+)
+
+
+def clamp(v: float, lo: float, hi: float) -> float:
+    return lo if v < lo else (hi if v > hi else v)
+
+
+def sat(v: float) -> float:
+    """Unit saturation (boundary-layer replacement of sgn)."""
+    return -1.0 if v < -1.0 else (1.0 if v > 1.0 else v)
+
+
+@dataclass(frozen=True)
+class AxisGains:
+    """Gains of one sliding-mode channel."""
+
+    k1_1_s: float  # surface gain on e [1/s]
+    k0_1_s2: float  # surface gain on integral(e) [1/s^2]
+    ks_1_s: float  # exponential reaching gain (thesis eta/a) [1/s]
+    eps: float = 0.0  # boundary-layer switching gain [units of q'']
+    phi: float = 1.0  # boundary-layer width [units of sigma]
+    int_limit: float = 1.0  # |integral(e)| bound [units of q * s]
+    gamma_gain: float = 0.0  # adaptation rate of J_hat
+    gamma_dist: float = 0.0  # adaptation rate of d_hat
+    dist_limit: float = 1.0  # |d_hat| bound [N or N m]
+
+
+@dataclass(frozen=True)
+class AxisState:
+    e_int: float = 0.0
+    d_hat: float = 0.0
+    sigma: float = 0.0
+
+
+def axis_step(
+    st: AxisState,
+    e: float,
+    e_dot: float,
+    acc_ref: float,
+    g: AxisGains,
+    dt_s: float,
+    integrate: bool,
+) -> tuple[AxisState, float]:
+    """Advance the surface of one channel; returns the new state and the demand ``w``."""
+    e_int = st.e_int
+    if integrate:
+        e_int = clamp(e_int + e * dt_s, -g.int_limit, g.int_limit)
+    sigma = e_dot + g.k1_1_s * e + g.k0_1_s2 * e_int
+    w = acc_ref - g.k1_1_s * e_dot - g.k0_1_s2 * e - g.ks_1_s * sigma
+    if g.eps > 0.0:
+        w -= g.eps * sat(sigma / g.phi)
+    return AxisState(e_int=e_int, d_hat=st.d_hat, sigma=sigma), w
+
+
+def adapt_dist(st: AxisState, g: AxisGains, dt_s: float) -> AxisState:
+    d = clamp(st.d_hat + g.gamma_dist * st.sigma * dt_s, -g.dist_limit, g.dist_limit)
+    return replace(st, d_hat=d)
+
+
+# --------------------------------------------------------------------------- translation
+@dataclass(frozen=True)
+class PositionParams:
+    """Outer loop (x, y, z) of the project ASMC."""
+
+    xy: AxisGains
+    z: AxisGains
+    g_m_s2: float = 9.8
+    mass_min_kg: float = 0.05
+    mass_max_kg: float = 10.0
+    gamma_mass: float = 0.02  # kg per (m/s * m/s^2) per s
+    tilt_max_rad: float = 0.6
+    thrust_min_n: float = 0.05
+
+
+@dataclass(frozen=True)
+class PositionState:
+    x: AxisState = AxisState()
+    y: AxisState = AxisState()
+    z: AxisState = AxisState()
+    mass_hat_kg: float = 0.5
+
+
+@dataclass(frozen=True)
+class PositionOutput:
+    force_ned_n: tuple[float, float, float]
+    thrust_n: float
+    roll_rad: float
+    pitch_rad: float
+
+
+def position_step(
+    st: PositionState,
+    state: VehicleState,
+    ref: PositionReference,
+    p: PositionParams,
+    dt_s: float,
+    *,
+    adapt: bool = True,
+    sat_flags: SaturationFlags | None = None,
+) -> tuple[PositionState, PositionOutput]:
+    """One outer-loop step: desired thrust force (NED), thrust U1 and roll/pitch setpoints."""
+    up = sat_flags is not None and sat_flags.thrust_upper
+    lo = sat_flags is not None and sat_flags.thrust_lower
+    integ = adapt and not (up or lo)
+    pos, vel = state.pos_ned_m, state.vel_ned_m_s
+    rp, rv, ra = ref.pos_ned_m, ref.vel_ned_m_s, ref.acc_ned_m_s2
+    sx, wx = axis_step(st.x, pos[0] - rp[0], vel[0] - rv[0], ra[0], p.xy, dt_s, integ)
+    sy, wy = axis_step(st.y, pos[1] - rp[1], vel[1] - rv[1], ra[1], p.xy, dt_s, integ)
+    sz, wz = axis_step(st.z, pos[2] - rp[2], vel[2] - rv[2], ra[2], p.z, dt_s, integ)
+    m = st.mass_hat_kg
+    g = p.g_m_s2
+    # thrust force the vehicle must produce: F = m_hat (w - g e_z) - d_hat
+    fx = m * wx - sx.d_hat
+    fy = m * wy - sy.d_hat
+    fz = m * (wz - g) - sz.d_hat
+    if integ:
+        # Lyapunov adaptation of the mass (input gain) and of the additive disturbances
+        reg = sx.sigma * wx + sy.sigma * wy + sz.sigma * (wz - g)
+        m = clamp(m - p.gamma_mass * reg * dt_s, p.mass_min_kg, p.mass_max_kg)
+        sx, sy, sz = adapt_dist(sx, p.xy, dt_s), adapt_dist(sy, p.xy, dt_s), adapt_dist(sz, p.z, dt_s)
+    # attitude from the force direction, tilt limited; U1 gives the vertical force exactly
+    fz = min(fz, -p.thrust_min_n)
+    fh2 = fx * fx + fy * fy
+    fh_max = -fz * math.tan(p.tilt_max_rad)
+    if fh2 > fh_max * fh_max:
+        k = fh_max / math.sqrt(fh2)
+        fx *= k
+        fy *= k
+    roll_d, pitch_d = attitude_from_force(fx, fy, fz, ref.yaw_rad)
+    cr = math.cos(state.euler_rad[0]) * math.cos(state.euler_rad[1])
+    cr = max(cr, math.cos(p.tilt_max_rad))
+    thrust = -fz / cr
+    return PositionState(x=sx, y=sy, z=sz, mass_hat_kg=m), PositionOutput(
+        force_ned_n=(fx, fy, fz), thrust_n=thrust, roll_rad=roll_d, pitch_rad=pitch_d
+    )
+
+
+def attitude_from_force(fx: float, fy: float, fz: float, yaw_rad: float) -> tuple[float, float]:
+    """Roll and pitch (ZYX) that point -z_body along the NED force (fz < 0)."""
+    n = math.sqrt(fx * fx + fy * fy + fz * fz)
+    ux, uy, uz = -fx / n, -fy / n, -fz / n  # body z axis (down) direction
+    c, s = math.cos(yaw_rad), math.sin(yaw_rad)
+    bx = c * ux + s * uy  # = cos(roll) sin(pitch)
+    by = -s * ux + c * uy  # = -sin(roll)
+    roll = math.asin(clamp(-by, -1.0, 1.0))
+    pitch = math.atan2(bx, uz)
+    return roll, pitch
+
+
+# --------------------------------------------------------------------------- attitude
+@dataclass(frozen=True)
+class AttitudeParams:
+    """Inner loop (roll, pitch, yaw) of the project ASMC."""
+
+    rp: AxisGains
+    yaw: AxisGains
+    ixx_kg_m2: float = 3.8278e-3  # design (nominal) inertias
+    iyy_kg_m2: float = 3.8278e-3
+    izz_kg_m2: float = 7.6566e-3
+    rotor_inertia_kg_m2: float = 2.8385e-5
+    inertia_min_ratio: float = 0.1  # projection bounds, relative to the design inertia
+    inertia_max_ratio: float = 20.0
+    gamma_inertia: float = 0.0  # relative adaptation rate, 1/(rad/s * rad/s^2 * s)
+
+
+@dataclass(frozen=True)
+class AttitudeState:
+    roll: AxisState = AxisState()
+    pitch: AxisState = AxisState()
+    yaw: AxisState = AxisState()
+    inertia_scale: tuple[float, float, float] = (1.0, 1.0, 1.0)  # J_hat / J_design per axis
+
+
+def wrap_pi(a: float) -> float:
+    while a > math.pi:
+        a -= 2.0 * math.pi
+    while a < -math.pi:
+        a += 2.0 * math.pi
+    return a
+
+
+def attitude_step(
+    st: AttitudeState,
+    state: VehicleState,
+    sp: AttitudeSetpoint,
+    p: AttitudeParams,
+    dt_s: float,
+    *,
+    adapt: bool = True,
+    sat_flags: SaturationFlags | None = None,
+) -> tuple[AttitudeState, tuple[float, float, float]]:
+    """One inner-loop step: torques U2, U3, U4 [N m]."""
+    rp_sat = sat_flags is not None and (sat_flags.roll_pitch or sat_flags.thrust_upper)
+    yaw_sat = sat_flags is not None and (sat_flags.yaw or rp_sat)
+    phi, th, psi = state.euler_rad
+    dphi, dth, dpsi = state.euler_rate_rad_s
+    sr, w_r = axis_step(st.roll, phi - sp.roll_rad, dphi - sp.roll_rate_rad_s, 0.0, p.rp, dt_s,
+                        adapt and not rp_sat)
+    sp_, w_p = axis_step(st.pitch, th - sp.pitch_rad, dth - sp.pitch_rate_rad_s, 0.0, p.rp, dt_s,
+                         adapt and not rp_sat)
+    sy, w_y = axis_step(st.yaw, wrap_pi(psi - sp.yaw_rad), dpsi - sp.yaw_rate_rad_s, 0.0, p.yaw,
+                        dt_s, adapt and not yaw_sat)
+    kx, ky, kz = st.inertia_scale
+    jx, jy, jz = p.ixx_kg_m2 * kx, p.iyy_kg_m2 * ky, p.izz_kg_m2 * kz
+    ir_om = p.rotor_inertia_kg_m2 * state.rotor_gyro_rad_s
+    # f(x) of eq. 3.46 with estimated inertias, cancelled as in the thesis
+    u2 = jx * w_r - sr.d_hat - (jy - jz) * dth * dpsi + ir_om * dth
+    u3 = jy * w_p - sp_.d_hat - (jz - jx) * dphi * dpsi - ir_om * dphi
+    u4 = jz * w_y - sy.d_hat - (jx - jy) * dphi * dth
+    if adapt:
+        g = p.gamma_inertia
+        lo, hi = p.inertia_min_ratio, p.inertia_max_ratio
+        if not rp_sat:
+            kx = clamp(kx - g * sr.sigma * w_r * dt_s, lo, hi)
+            ky = clamp(ky - g * sp_.sigma * w_p * dt_s, lo, hi)
+            sr, sp_ = adapt_dist(sr, p.rp, dt_s), adapt_dist(sp_, p.rp, dt_s)
+        if not yaw_sat:
+            kz = clamp(kz - g * sy.sigma * w_y * dt_s, lo, hi)
+            sy = adapt_dist(sy, p.yaw, dt_s)
+    return AttitudeState(roll=sr, pitch=sp_, yaw=sy, inertia_scale=(kx, ky, kz)), (u2, u3, u4)
+
+
+# --------------------------------------------------------------------------- controller glue
+@dataclass(frozen=True)
+class AsmcParams:
+    pos: PositionParams
+    att: AttitudeParams
+    design_mass_kg: float = 0.5
+    # spool-up / lift-off phase (part of the controller; see docs/control.md)
+    spool_thrust_start_n: float = 0.05
+    spool_rate_1_s: float = 1.0  # thrust grows as exp(rate * t) until lift-off
+    liftoff_climb_m_s: float = 0.02  # climb rate that declares lift-off
+    inertia_from_mass: bool = True  # prior J_hat = J_design * m_hat / m_design at lift-off
+
+
+def default_asmc_params(design_mass_kg: float = 0.5) -> AsmcParams:
+    xy = AxisGains(k1_1_s=4.0, k0_1_s2=4.0, ks_1_s=3.0, int_limit=2.0,
+                   gamma_dist=0.0, dist_limit=2.0)
+    z = AxisGains(k1_1_s=4.0, k0_1_s2=4.0, ks_1_s=3.0, int_limit=2.0,
+                  gamma_dist=0.0, dist_limit=5.0)
+    rp = AxisGains(k1_1_s=16.0, k0_1_s2=40.0, ks_1_s=12.0, int_limit=0.5,
+                   gamma_dist=0.0, dist_limit=0.5)
+    yaw = AxisGains(k1_1_s=8.0, k0_1_s2=10.0, ks_1_s=6.0, int_limit=0.5,
+                    gamma_dist=0.0, dist_limit=0.5)
+    k = design_mass_kg / 0.5
+    return AsmcParams(
+        pos=PositionParams(xy=xy, z=z, gamma_mass=0.05),
+        att=AttitudeParams(rp=rp, yaw=yaw, ixx_kg_m2=3.8278e-3 * k, iyy_kg_m2=3.8278e-3 * k,
+                           izz_kg_m2=7.6566e-3 * k, gamma_inertia=0.0),
+        design_mass_kg=design_mass_kg,
+    )
+
+
+class AsmcController:
+    """Project ASMC with its lift-off phase. Outer loop ``update_position`` (e.g. 100 Hz), inner
+    loop ``update_attitude`` (e.g. 400 Hz). Phases: ``idle`` (motors at rest), ``spool`` (thrust
+    ramps geometrically, attitude held level, no adaptation), ``flying``.
+    """
+
+    name = "asmc"
+
+    def __init__(self, params: AsmcParams | None = None) -> None:
+        self.p = params or default_asmc_params()
+        self.reset()
+
+    def reset(self) -> None:
+        self.pos_state = PositionState(mass_hat_kg=self.p.design_mass_kg)
+        self.att_state = AttitudeState()
+        self.phase = "idle"
+        self.spool_thrust_n = 0.0
+        self.liftoff_time_s: float | None = None
+        self.setpoint = AttitudeSetpoint(0.0, 0.0, 0.0)
+        self.sat = SaturationFlags()
+        self._prev_sp: tuple[float, float] | None = None
+        self._sp_time_s = 0.0
+        self._rate_ff = (0.0, 0.0)
+        self._prev_vel_d: float | None = None
+
+    def start(self) -> None:
+        """Arm: begin the spool-up and lift-off phase."""
+        if self.phase == "idle":
+            self.phase = "spool"
+            self.spool_thrust_n = self.p.spool_thrust_start_n
+
+    @property
+    def airborne(self) -> bool:
+        return self.phase == "flying"
+
+    def notify_saturation(self, flags: SaturationFlags) -> None:
+        self.sat = flags
+
+    def update_position(self, state: VehicleState, ref: PositionReference, dt_s: float) -> None:
+        if self.phase == "idle":
+            self.setpoint = AttitudeSetpoint(0.0, 0.0, ref.yaw_rad, thrust_n=0.0)
+            return
+        if self.phase == "spool":
+            climb = -state.vel_ned_m_s[2]
+            if climb > self.p.liftoff_climb_m_s:
+                self._liftoff(state)
+            else:
+                self.spool_thrust_n *= math.exp(self.p.spool_rate_1_s * dt_s)
+                self.setpoint = AttitudeSetpoint(0.0, 0.0, ref.yaw_rad, thrust_n=self.spool_thrust_n)
+                return
+        self.pos_state, out = position_step(self.pos_state, state, ref, self.p.pos, dt_s,
+                                            adapt=True, sat_flags=self.sat)
+        # rate feed-forward from the setpoint sequence, used to interpolate in the inner loop
+        if self._prev_sp is not None:
+            rr = (out.roll_rad - self._prev_sp[0]) / dt_s
+            pr = (out.pitch_rad - self._prev_sp[1]) / dt_s
+            a = 0.5
+            self._rate_ff = (a * self._rate_ff[0] + (1 - a) * rr, a * self._rate_ff[1] + (1 - a) * pr)
+        self._prev_sp = (out.roll_rad, out.pitch_rad)
+        self._sp_time_s = state.time_s
+        self.setpoint = AttitudeSetpoint(
+            roll_rad=out.roll_rad, pitch_rad=out.pitch_rad, yaw_rad=ref.yaw_rad,
+            roll_rate_rad_s=self._rate_ff[0], pitch_rate_rad_s=self._rate_ff[1],
+            yaw_rate_rad_s=ref.yaw_rate_rad_s, thrust_n=out.thrust_n,
+        )
+
+    def _liftoff(self, state: VehicleState) -> None:
+        """Learn the hover thrust: m_hat = T / (g + climb acceleration)."""
+        g = self.p.pos.g_m_s2
+        a_up = -state.accel_ned_m_s2[2]
+        m_hat = clamp(self.spool_thrust_n / (g + max(a_up, -0.5 * g)), self.p.pos.mass_min_kg,
+                      self.p.pos.mass_max_kg)
+        self.pos_state = PositionState(mass_hat_kg=m_hat)
+        if self.p.inertia_from_mass:
+            k = m_hat / self.p.design_mass_kg
+            self.att_state = AttitudeState(inertia_scale=(k, k, k))
+        self.phase = "flying"
+        self.liftoff_time_s = state.time_s
+
+    def update_attitude(self, state: VehicleState, dt_s: float) -> ControlSignals:
+        sp = self.setpoint
+        if self.phase != "flying":
+            return ControlSignals(sp.thrust_n, 0.0, 0.0, 0.0)
+        # interpolate the 100 Hz setpoint with its rate at the inner-loop rate
+        tau = state.time_s - self._sp_time_s
+        sp_i = AttitudeSetpoint(
+            roll_rad=sp.roll_rad + sp.roll_rate_rad_s * tau,
+            pitch_rad=sp.pitch_rad + sp.pitch_rate_rad_s * tau,
+            yaw_rad=sp.yaw_rad + sp.yaw_rate_rad_s * tau,
+            roll_rate_rad_s=sp.roll_rate_rad_s, pitch_rate_rad_s=sp.pitch_rate_rad_s,
+            yaw_rate_rad_s=sp.yaw_rate_rad_s, thrust_n=sp.thrust_n,
+        )
+        self.att_state, (u2, u3, u4) = attitude_step(self.att_state, state, sp_i, self.p.att, dt_s,
+                                                     adapt=True, sat_flags=self.sat)
+        return ControlSignals(sp.thrust_n, u2, u3, u4)
+
+    def internals(self) -> dict:
+        ps, at = self.pos_state, self.att_state
+        return {
+            "sigma": (ps.x.sigma, ps.y.sigma, ps.z.sigma, at.roll.sigma, at.pitch.sigma, at.yaw.sigma),
+            "d_hat": (ps.x.d_hat, ps.y.d_hat, ps.z.d_hat, at.roll.d_hat, at.pitch.d_hat, at.yaw.d_hat),
+            "mass_hat_kg": ps.mass_hat_kg,
+            "inertia_scale": at.inertia_scale,
+        }

@@ -1,0 +1,447 @@
+"""Quadcopter plant: the thesis model (eq. 3.50) and a full rigid-body model.
+
+Frames and units
+----------------
+* Earth frame NED (x north, y east, z down), metres; gravity +g along z.
+* Body frame FRD (x forward, y right, z down); thrust acts along -z_body.
+* Attitude of the rigid model is a unit quaternion ``(w, x, y, z)`` rotating body -> NED,
+  reported also as ZYX Euler angles (roll, pitch, yaw) in rad.
+* Rotor speeds in rad/s, thrust per rotor ``b * omega**2`` [N], drag torque ``d * omega**2`` [N m].
+
+Two models
+----------
+``model="rigid"`` (default): quaternion attitude (no gimbal lock), Euler's equations with the
+diagonal inertia tensor, rotor gyroscopic moment, translation in NED, first-order rotor lag with
+speed limits, optional linear aerodynamic drag, ground contact, constant wind force and seeded
+gusts.
+
+``model="thesis"``: the 12-state Euler-angle model of the thesis exactly as written (eq. 3.40,
+3.46/3.47, state order of eq. 3.42): rotational accelerations use Euler-angle rates as if they
+were body rates; no drag. Rotor lag is still applied when ``motor_tau_s > 0`` (set it to 0 for the
+thesis's instantaneous rotors). Ground contact is shared by both models, because the thesis
+mission starts on the ground.
+
+Integration is classical RK4 at a fixed physics rate (default 1200 Hz, an integer multiple of the
+400 Hz control rate), in plain Python floats: on this model a numpy-array RK4 step costs ~20x a
+plain-float one.
+
+Ground contact
+--------------
+The ground is the plane z = 0 (NED). While the vehicle touches it and the forces do not lift it
+(net vertical force pointing down), it rests: position clamped to z = 0, velocity and body rates
+zero, roll and pitch levelled, yaw kept. The touchdown speed is recorded.
+
+Mass and inertia
+----------------
+The mass sweep uses the rule "inertia scales linearly with mass" (same airframe geometry, scaled
+density): ``I = I_ref * m / m_ref`` with ``m_ref = 0.5 kg`` and Table 5.1 inertias. It is a
+parameter: :meth:`VehicleParams.for_mass` takes ``inertia_rule="linear" | "fixed"``.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass, replace
+
+# Rotor layouts of the plant: (roll_factor, pitch_factor, yaw_factor) multiplying (b*l, b*l, d).
+# The "thesis" layout is eq. 3.44 exactly; it must agree with firmware_py.mixer's geometries.
+PLANT_GEOMETRIES: dict[str, tuple[tuple[float, float, float], ...]] = {
+    "thesis": ((1.0, 1.0, -1.0), (-1.0, 1.0, 1.0), (-1.0, -1.0, -1.0), (1.0, -1.0, 1.0)),
+    # true plus: 1 front, 2 right, 3 back, 4 left (roll moment = -y F, pitch moment = x F)
+    "plus": ((0.0, 1.0, -1.0), (-1.0, 0.0, 1.0), (0.0, -1.0, -1.0), (1.0, 0.0, 1.0)),
+    # true X with arm l at 45 degrees: moment arm l / sqrt(2)
+    "x": (
+        (math.sqrt(0.5), math.sqrt(0.5), -1.0),
+        (-math.sqrt(0.5), math.sqrt(0.5), 1.0),
+        (-math.sqrt(0.5), -math.sqrt(0.5), -1.0),
+        (math.sqrt(0.5), -math.sqrt(0.5), 1.0),
+    ),
+}
+
+REFERENCE_MASS_KG = 0.5
+
+
+@dataclass(frozen=True)
+class VehicleParams:
+    """Physical parameters (Table 5.1 defaults, plus the choices the thesis leaves open)."""
+
+    mass_kg: float = 0.5
+    ixx_kg_m2: float = 3.8278e-3
+    iyy_kg_m2: float = 3.8278e-3
+    izz_kg_m2: float = 7.6566e-3
+    rotor_inertia_kg_m2: float = 2.8385e-5
+    b_n_s2: float = 2.9842e-5  # thrust coefficient, N s^2
+    d_n_m_s2: float = 3.2320e-7  # rotor drag-torque coefficient, N m s^2
+    arm_m: float = 0.5
+    g_m_s2: float = 9.8
+    motor_tau_s: float = 0.02  # first-order rotor lag (not in the thesis; chosen)
+    omega_min_rad_s: float = 0.0
+    omega_max_rad_s: float = 1000.0  # thrust/weight ~2 at 6 kg (not in the thesis; chosen)
+    drag_n_s_m: float = 0.0  # linear aerodynamic drag (the thesis neglects it)
+    geometry: str = "thesis"
+
+    @classmethod
+    def for_mass(cls, mass_kg: float, *, inertia_rule: str = "linear", **overrides) -> VehicleParams:
+        """Table 5.1 vehicle with ``mass_kg``; inertia by ``inertia_rule`` ("linear" or "fixed")."""
+        if not (mass_kg > 0.0 and math.isfinite(mass_kg)):
+            raise ValueError(f"mass must be a positive finite number of kg, got {mass_kg!r}")
+        base = cls()
+        if inertia_rule == "linear":
+            k = mass_kg / REFERENCE_MASS_KG
+        elif inertia_rule == "fixed":
+            k = 1.0
+        else:
+            raise ValueError(f"unknown inertia rule {inertia_rule!r} (linear|fixed)")
+        p = replace(
+            base,
+            mass_kg=mass_kg,
+            ixx_kg_m2=base.ixx_kg_m2 * k,
+            iyy_kg_m2=base.iyy_kg_m2 * k,
+            izz_kg_m2=base.izz_kg_m2 * k,
+        )
+        return replace(p, **overrides) if overrides else p
+
+    def hover_omega_rad_s(self) -> float:
+        """Rotor speed at which four rotors carry the weight."""
+        return math.sqrt(self.mass_kg * self.g_m_s2 / (4.0 * self.b_n_s2))
+
+
+@dataclass(frozen=True)
+class GustParams:
+    """First-order Gauss-Markov gust force added to the constant wind, per NED axis."""
+
+    sigma_n: tuple[float, float, float] = (0.05, 0.05, 0.02)
+    tau_s: float = 2.0
+
+
+@dataclass(frozen=True)
+class PlantState:
+    """Truth state published by the plant."""
+
+    time_s: float
+    pos_ned_m: tuple[float, float, float]
+    vel_ned_m_s: tuple[float, float, float]
+    quat_wxyz: tuple[float, float, float, float]
+    euler_rad: tuple[float, float, float]
+    euler_rate_rad_s: tuple[float, float, float]
+    rates_body_rad_s: tuple[float, float, float]
+    omega_rad_s: tuple[float, float, float, float]
+    accel_ned_m_s2: tuple[float, float, float]
+    on_ground: bool
+
+
+def euler_from_quat(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
+    """ZYX (yaw-pitch-roll) Euler angles of a body->NED quaternion, rad."""
+    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+    s = 2.0 * (w * y - z * x)
+    s = 1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)
+    pitch = math.asin(s)
+    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+def quat_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
+    cr, sr = math.cos(roll * 0.5), math.sin(roll * 0.5)
+    cp, sp = math.cos(pitch * 0.5), math.sin(pitch * 0.5)
+    cy, sy = math.cos(yaw * 0.5), math.sin(yaw * 0.5)
+    return (
+        cr * cp * cy + sr * sp * sy,
+        sr * cp * cy - cr * sp * sy,
+        cr * sp * cy + sr * cp * sy,
+        cr * cp * sy - sr * sp * cy,
+    )
+
+
+def euler_rates_from_body(
+    roll: float, pitch: float, p: float, q: float, r: float
+) -> tuple[float, float, float]:
+    """ZYX Euler-angle rates from body rates (pitch kept away from +-90 deg)."""
+    sr, cr = math.sin(roll), math.cos(roll)
+    cp = math.cos(pitch)
+    if abs(cp) < 1e-6:
+        cp = 1e-6 if cp >= 0 else -1e-6
+    tp = math.sin(pitch) / cp
+    return (p + (q * sr + r * cr) * tp, q * cr - r * sr, (q * sr + r * cr) / cp)
+
+
+class Plant:
+    """Fixed-step, deterministic quadcopter plant.
+
+    Motor commands (rad/s) are held between control steps; :meth:`step` advances ``n`` physics
+    steps of ``1/physics_hz`` seconds each.
+    """
+
+    def __init__(
+        self,
+        params: VehicleParams | None = None,
+        *,
+        model: str = "rigid",
+        physics_hz: float = 1200.0,
+        wind_n: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        gust: GustParams | None = None,
+        seed: int = 0,
+        pos_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        yaw_rad: float = 0.0,
+    ) -> None:
+        if model not in ("rigid", "thesis"):
+            raise ValueError(f"unknown plant model {model!r} (rigid|thesis)")
+        if not physics_hz >= 1000.0:
+            raise ValueError(f"physics rate must be >= 1000 Hz, got {physics_hz}")
+        self.params = params or VehicleParams()
+        p = self.params
+        if p.geometry not in PLANT_GEOMETRIES:
+            raise ValueError(f"unknown rotor geometry {p.geometry!r}")
+        self.model = model
+        self.physics_hz = float(physics_hz)
+        self.h_s = 1.0 / self.physics_hz
+        self.wind_n = tuple(float(w) for w in wind_n)
+        self.gust = gust
+        self._rng = random.Random(seed)
+        self._gust_n = [0.0, 0.0, 0.0]
+        self.time_s = 0.0
+        self.step_count = 0
+        # rigid state: n e d, vn ve vd, qw qx qy qz, p q r, w1..w4
+        q0 = quat_from_euler(0.0, 0.0, yaw_rad)
+        self._x = [*pos_ned_m, 0.0, 0.0, 0.0, *q0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0]
+        # thesis state (eq. 3.42): phi phid theta thetad psi psid z zd x xd y yd (+ rotors)
+        self._xt = [0.0, 0.0, 0.0, 0.0, yaw_rad, 0.0, pos_ned_m[2], 0.0, pos_ned_m[0], 0.0,
+                    pos_ned_m[1], 0.0, 0.0, 0.0, 0.0, 0.0]
+        self._cmd = [0.0, 0.0, 0.0, 0.0]
+        self._accel = (0.0, 0.0, 0.0)
+        self.on_ground = pos_ned_m[2] >= 0.0
+        self.touchdown_speed_m_s = 0.0
+        g = PLANT_GEOMETRIES[p.geometry]
+        bl = p.b_n_s2 * p.arm_m
+        self._roll_k = tuple(f[0] * bl for f in g)
+        self._pitch_k = tuple(f[1] * bl for f in g)
+        self._yaw_k = tuple(f[2] * p.d_n_m_s2 for f in g)
+        # gyroscopic sum sign follows the spin direction (yaw factor sign): Omega = w1-w2+w3-w4
+        self._gyro_sign = tuple(-math.copysign(1.0, f[2]) for f in g)
+        self._inv_m = 1.0 / p.mass_kg
+        self._inv_tau = 0.0 if p.motor_tau_s <= 0.0 else 1.0 / p.motor_tau_s
+
+    # ---------------------------------------------------------------- inputs
+    def set_motor_commands(self, omega_cmd_rad_s) -> None:
+        """Rotor speed commands in rad/s, clipped to the rotor limits."""
+        lo, hi = self.params.omega_min_rad_s, self.params.omega_max_rad_s
+        c = self._cmd
+        for i in range(4):
+            w = float(omega_cmd_rad_s[i])
+            if not math.isfinite(w):
+                w = lo
+            c[i] = lo if w < lo else (hi if w > hi else w)
+        if self._inv_tau == 0.0:  # instantaneous rotors
+            rot = self._xt if self.model == "thesis" else self._x
+            off = 12 if self.model == "thesis" else 13
+            for i in range(4):
+                rot[off + i] = c[i]
+
+    def set_wind(self, wind_n: tuple[float, float, float]) -> None:
+        self.wind_n = tuple(float(w) for w in wind_n)
+
+    # ---------------------------------------------------------------- dynamics
+    def _forces(self, w1, w2, w3, w4):
+        b = self.params.b_n_s2
+        s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
+        rk, pk, yk, gs = self._roll_k, self._pitch_k, self._yaw_k, self._gyro_sign
+        thrust = b * (s1 + s2 + s3 + s4)
+        tx = rk[0] * s1 + rk[1] * s2 + rk[2] * s3 + rk[3] * s4
+        ty = pk[0] * s1 + pk[1] * s2 + pk[2] * s3 + pk[3] * s4
+        tz = yk[0] * s1 + yk[1] * s2 + yk[2] * s3 + yk[3] * s4
+        om = gs[0] * w1 + gs[1] * w2 + gs[2] * w3 + gs[3] * w4
+        return thrust, tx, ty, tz, om
+
+    def _deriv_rigid(self, x):
+        p = self.params
+        vn, ve, vd = x[3], x[4], x[5]
+        qw, qx, qy, qz = x[6], x[7], x[8], x[9]
+        pr, qr, rr = x[10], x[11], x[12]
+        w1, w2, w3, w4 = x[13], x[14], x[15], x[16]
+        thrust, tx, ty, tz, om = self._forces(w1, w2, w3, w4)
+        ir = p.rotor_inertia_kg_m2
+        ixx, iyy, izz = p.ixx_kg_m2, p.iyy_kg_m2, p.izz_kg_m2
+        # thrust along -z_body expressed in NED: -(third column of R)
+        r13 = 2.0 * (qx * qz + qw * qy)
+        r23 = 2.0 * (qy * qz - qw * qx)
+        r33 = 1.0 - 2.0 * (qx * qx + qy * qy)
+        im = self._inv_m
+        fw = self.wind_n
+        gn = self._gust_n
+        dr = p.drag_n_s_m
+        an = (-thrust * r13 + fw[0] + gn[0] - dr * vn) * im
+        ae = (-thrust * r23 + fw[1] + gn[1] - dr * ve) * im
+        ad = (-thrust * r33 + fw[2] + gn[2] - dr * vd) * im + p.g_m_s2
+        # Euler's equations with rotor gyroscopic moment (-Ir*Om*q, +Ir*Om*p, 0)
+        dp = ((iyy - izz) * qr * rr + tx - ir * qr * om) / ixx
+        dq = ((izz - ixx) * pr * rr + ty + ir * pr * om) / iyy
+        dr_ = ((ixx - iyy) * pr * qr + tz) / izz
+        dqw = 0.5 * (-qx * pr - qy * qr - qz * rr)
+        dqx = 0.5 * (qw * pr + qy * rr - qz * qr)
+        dqy = 0.5 * (qw * qr + qz * pr - qx * rr)
+        dqz = 0.5 * (qw * rr + qx * qr - qy * pr)
+        it = self._inv_tau
+        c = self._cmd
+        return (vn, ve, vd, an, ae, ad, dqw, dqx, dqy, dqz, dp, dq, dr_,
+                (c[0] - w1) * it, (c[1] - w2) * it, (c[2] - w3) * it, (c[3] - w4) * it)
+
+    def _deriv_thesis(self, x):
+        """Eq. 3.40 and 3.46 exactly (Euler angles, angle rates as body rates)."""
+        p = self.params
+        phi, dphi, th, dth, psi, dpsi = x[0], x[1], x[2], x[3], x[4], x[5]
+        w1, w2, w3, w4 = x[12], x[13], x[14], x[15]
+        u1, u2, u3, u4, om = self._forces(w1, w2, w3, w4)
+        ixx, iyy, izz, ir = p.ixx_kg_m2, p.iyy_kg_m2, p.izz_kg_m2, p.rotor_inertia_kg_m2
+        ddphi = (iyy - izz) / ixx * dth * dpsi + u2 / ixx - ir / ixx * dth * om
+        ddth = (izz - ixx) / iyy * dphi * dpsi + u3 / iyy + ir / iyy * dphi * om
+        ddpsi = (ixx - iyy) / izz * dphi * dth + u4 / izz
+        cph, sph, cth, sth = math.cos(phi), math.sin(phi), math.cos(th), math.sin(th)
+        cps, sps = math.cos(psi), math.sin(psi)
+        im = self._inv_m
+        fw, gn = self.wind_n, self._gust_n
+        ddx = -u1 * im * (cph * sth * cps + sph * sps) + (fw[0] + gn[0]) * im
+        ddy = -u1 * im * (cph * sth * sps - sph * cps) + (fw[1] + gn[1]) * im
+        ddz = p.g_m_s2 - u1 * im * (cph * cth) + (fw[2] + gn[2]) * im
+        it = self._inv_tau
+        c = self._cmd
+        return (dphi, ddphi, dth, ddth, dpsi, ddpsi, x[7], ddz, x[9], ddx, x[11], ddy,
+                (c[0] - w1) * it, (c[1] - w2) * it, (c[2] - w3) * it, (c[3] - w4) * it)
+
+    def _rk4(self, x, f, h):
+        k1 = f(x)
+        x2 = [a + 0.5 * h * k for a, k in zip(x, k1)]
+        k2 = f(x2)
+        x3 = [a + 0.5 * h * k for a, k in zip(x, k2)]
+        k3 = f(x3)
+        x4 = [a + h * k for a, k in zip(x, k3)]
+        k4 = f(x4)
+        h6 = h / 6.0
+        return [a + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+                for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)], k1
+
+    def _update_gust(self) -> None:
+        gp = self.gust
+        if gp is None:
+            return
+        a = math.exp(-self.h_s / gp.tau_s)
+        s = math.sqrt(1.0 - a * a)
+        for i in range(3):
+            self._gust_n[i] = a * self._gust_n[i] + s * gp.sigma_n[i] * self._rng.gauss(0.0, 1.0)
+
+    def _thrust_now(self) -> float:
+        x = self._xt if self.model == "thesis" else self._x
+        off = 12 if self.model == "thesis" else 13
+        return self.params.b_n_s2 * sum(x[off + i] * x[off + i] for i in range(4))
+
+    def step(self, n: int = 1) -> None:
+        """Advance ``n`` physics steps."""
+        h = self.h_s
+        p = self.params
+        thesis = self.model == "thesis"
+        for _ in range(n):
+            self._update_gust()
+            if self.on_ground:
+                # resting: only the rotors spin up; lift off once thrust beats weight + wind
+                lift = self._thrust_now() - (p.mass_kg * p.g_m_s2 + self.wind_n[2] + self._gust_n[2])
+                if lift <= 0.0:
+                    rot = self._xt if thesis else self._x
+                    off = 12 if thesis else 13
+                    if self._inv_tau > 0.0:
+                        a = math.exp(-h * self._inv_tau)
+                        for i in range(4):
+                            rot[off + i] = self._cmd[i] + (rot[off + i] - self._cmd[i]) * a
+                    self._accel = (0.0, 0.0, 0.0)
+                    self.time_s += h
+                    self.step_count += 1
+                    continue
+                self.on_ground = False
+            if thesis:
+                self._xt, k1 = self._rk4(self._xt, self._deriv_thesis, h)
+                self._accel = (k1[9], k1[11], k1[7])
+                self._ground_thesis()
+            else:
+                x, k1 = self._rk4(self._x, self._deriv_rigid, h)
+                nq = 1.0 / math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
+                x[6] *= nq
+                x[7] *= nq
+                x[8] *= nq
+                x[9] *= nq
+                self._x = x
+                self._accel = (k1[3], k1[4], k1[5])
+                self._ground_rigid()
+            self.time_s += h
+            self.step_count += 1
+
+    def _ground_rigid(self) -> None:
+        x = self._x
+        if x[2] < 0.0:
+            return
+        self.touchdown_speed_m_s = max(self.touchdown_speed_m_s, x[5]) if not self.on_ground else 0.0
+        _, _, yaw = euler_from_quat(x[6], x[7], x[8], x[9])
+        x[2] = 0.0
+        x[3] = x[4] = x[5] = 0.0
+        x[6], x[7], x[8], x[9] = quat_from_euler(0.0, 0.0, yaw)
+        x[10] = x[11] = x[12] = 0.0
+        self.on_ground = True
+
+    def _ground_thesis(self) -> None:
+        x = self._xt
+        if x[6] < 0.0:
+            return
+        self.touchdown_speed_m_s = max(self.touchdown_speed_m_s, x[7]) if not self.on_ground else 0.0
+        x[6] = 0.0
+        x[7] = x[9] = x[11] = 0.0
+        x[0] = x[1] = x[2] = x[3] = x[5] = 0.0
+        self.on_ground = True
+
+    # ---------------------------------------------------------------- outputs
+    def state(self) -> PlantState:
+        if self.model == "thesis":
+            x = self._xt
+            eul = (x[0], x[2], x[4])
+            deul = (x[1], x[3], x[5])
+            return PlantState(
+                time_s=self.time_s,
+                pos_ned_m=(x[8], x[10], x[6]),
+                vel_ned_m_s=(x[9], x[11], x[7]),
+                quat_wxyz=quat_from_euler(*eul),
+                euler_rad=eul,
+                euler_rate_rad_s=deul,
+                rates_body_rad_s=deul,
+                omega_rad_s=(x[12], x[13], x[14], x[15]),
+                accel_ned_m_s2=self._accel,
+                on_ground=self.on_ground,
+            )
+        x = self._x
+        eul = euler_from_quat(x[6], x[7], x[8], x[9])
+        return PlantState(
+            time_s=self.time_s,
+            pos_ned_m=(x[0], x[1], x[2]),
+            vel_ned_m_s=(x[3], x[4], x[5]),
+            quat_wxyz=(x[6], x[7], x[8], x[9]),
+            euler_rad=eul,
+            euler_rate_rad_s=euler_rates_from_body(eul[0], eul[1], x[10], x[11], x[12]),
+            rates_body_rad_s=(x[10], x[11], x[12]),
+            omega_rad_s=(x[13], x[14], x[15], x[16]),
+            accel_ned_m_s2=self._accel,
+            on_ground=self.on_ground,
+        )
+
+    def specific_force_body_m_s2(self) -> tuple[float, float, float]:
+        """Accelerometer reading (specific force, FRD body frame), m/s^2."""
+        st = self.state()
+        a = st.accel_ned_m_s2
+        g = self.params.g_m_s2
+        if self.on_ground:
+            a = (0.0, 0.0, 0.0)
+        f = (a[0], a[1], a[2] - g)  # specific force in NED
+        w, x, y, z = st.quat_wxyz
+        # R^T f (NED -> body)
+        r11, r12, r13 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+        r21, r22, r23 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+        r31, r32, r33 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+        return (
+            r11 * f[0] + r21 * f[1] + r31 * f[2],
+            r12 * f[0] + r22 * f[1] + r32 * f[2],
+            r13 * f[0] + r23 * f[1] + r33 * f[2],
+        )
