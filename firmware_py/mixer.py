@@ -1,0 +1,389 @@
+"""Motor mixer: collective thrust and body torques <-> squared rotor speeds (thesis eq. 3.44/3.45).
+
+Model
+-----
+Rotor ``i`` at speed ``w_i`` [rad/s] makes thrust ``F_i = b w_i^2`` [N] along body -z and a drag
+(reaction) torque ``d w_i^2`` [N m] about body z (eq. 3.16).  In FRD body axes (x forward, y
+right, z down) a rotor at ``(x_i, y_i)`` gives roll moment ``-y_i F_i`` and pitch moment
+``+x_i F_i``.  The forward map (eq. 3.44) is linear in ``w^2``::
+
+    U1 = b   * sum(w_i^2)                      thrust [N]
+    U2 = b l * sum(roll_i  * w_i^2)            roll torque about body x [N m]
+    U3 = b l * sum(pitch_i * w_i^2)            pitch torque about body y [N m]
+    U4 = d   * sum(yaw_i   * w_i^2)            yaw torque about body z (down) [N m]
+
+A geometry is declared as one ``(roll_factor, pitch_factor, yaw_factor)`` triple per rotor,
+multipliers of ``(b l, b l, d)``; the rotor sits at ``x_i = pitch_factor * l``,
+``y_i = -roll_factor * l``.  ``yaw_factor = -1`` means the rotor spins about body +z (clockwise
+seen from above), so its reaction torque is about -z; ``+1`` means counter-clockwise.
+
+Named geometries (all keep the thesis's numbering and spin pattern: 1 and 3 clockwise seen
+from above, 2 and 4 counter-clockwise)
+-------------------------------------------------------------------------------------------
+``"thesis"`` -- exactly eq. 3.44: 1 front-left (+1, +1, -1), 2 front-right (-1, +1, +1),
+    3 back-right (-1, -1, -1), 4 back-left (+1, -1, +1).  This is an X layout written with the
+    moment arm ``l`` per axis (rotor at ``(+-l, +-l)``, i.e. ``l*sqrt(2)`` from the centre).
+    The thesis calls it "plus"; with its own sign pattern every rotor acts on both tilt axes,
+    so it is an X.  The inverse is eq. 3.45 (eq. 4.94 prints a stray x0.5 in one entry; not
+    used here).
+``"plus"`` -- true plus, arm ``l``: 1 front (0, +1, -1), 2 right (-1, 0, +1), 3 back (0, -1, -1),
+    4 left (+1, 0, +1); each rotor acts on one tilt axis only.
+``"x"`` -- true X, arm ``l`` at 45 deg (moment arm ``l/sqrt(2)``): 1 front-left, 2 front-right,
+    3 back-right, 4 back-left, factors ``+-1/sqrt(2)`` in the thesis sign pattern.
+A custom geometry may be given as a 4-tuple of triples.
+
+Gyroscopic sum: ``Omega = sum_i s_i w_i`` with ``s_i = -sign(yaw_factor_i)`` (+1 for rotors
+spinning about body +z), i.e. ``Omega = w1 - w2 + w3 - w4`` for every named geometry (eq. 3.22);
+it enters ``phi'' = ... - (Ir/Ix) theta' Omega``, ``theta'' = ... + (Ir/Iy) phi' Omega``.
+
+Saturation (priority: roll/pitch > thrust > yaw)
+------------------------------------------------
+1. ``w^2 = M^-1 U``; if every rotor is inside ``[w_min^2, w_max^2]`` the demand is met.
+2. Otherwise the yaw torque is dropped first: with yaw removed, if roll/pitch and thrust fit,
+   ``|U4|`` is reduced only as far as needed (possibly to zero), sign kept.
+3. If roll/pitch at the demanded thrust do not fit even without yaw, the roll/pitch torques are
+   kept and the collective thrust ``U1`` is moved by the least amount that fits (thrust boost
+   at the lower limit, thrust cut at the upper limit, as ArduPilot does).  Roll/pitch win over
+   thrust because attitude authority is what keeps a multirotor controllable: a thrust
+   shortfall is a bounded altitude error the altitude loop recovers, whereas lost attitude
+   control diverges (and the thrust direction itself depends on attitude).
+4. If roll/pitch cannot fit at any thrust (their spread exceeds the speed range), they are
+   scaled down together (direction kept) to the largest fraction that fits, and the thrust is
+   then moved as little as possible.
+After 3-4, as much of the yaw demand as fits at the new operating point is given back.
+
+Flags (the controllers freeze adaptation/integration on them): ``sat_thrust_upper`` thrust was
+cut below the demand; ``sat_thrust_lower`` thrust was raised above the demand; ``sat_roll_pitch``
+roll/pitch were scaled; ``sat_yaw`` yaw was reduced; ``saturated`` any of them.  Speeds are
+``sqrt`` of the clipped ``w^2``, so no rotor is ever outside ``[w_min, w_max]``; ``u_achieved``
+is the forward map of what is actually commanded.
+
+The hot path (:meth:`Mixer.mix`, :meth:`Mixer.unmix`) uses plain floats; numpy is used only
+to invert the matrix at construction and in the vectorised reference :func:`mix_reference`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+__all__ = [
+    "GEOMETRIES",
+    "Mixer",
+    "MixerConfig",
+    "MixerOutput",
+    "geometry_factors",
+    "mix_reference",
+    "rotor_gyro_sum_rad_s",
+]
+
+RotorFactors = tuple[float, float, float]
+Geometry = tuple[RotorFactors, RotorFactors, RotorFactors, RotorFactors]
+
+_S = 1.0 / math.sqrt(2.0)
+
+#: Named geometries: per rotor (roll_factor, pitch_factor, yaw_factor) multipliers of (b l, b l, d).
+GEOMETRIES: dict[str, Geometry] = {
+    "thesis": ((1.0, 1.0, -1.0), (-1.0, 1.0, 1.0), (-1.0, -1.0, -1.0), (1.0, -1.0, 1.0)),
+    "plus": ((0.0, 1.0, -1.0), (-1.0, 0.0, 1.0), (0.0, -1.0, -1.0), (1.0, 0.0, 1.0)),
+    "x": ((_S, _S, -1.0), (-_S, _S, 1.0), (-_S, -_S, -1.0), (_S, -_S, 1.0)),
+}
+
+
+def geometry_factors(geometry: str | Sequence[Sequence[float]]) -> Geometry:
+    """Resolve a geometry name or a custom 4 x (roll, pitch, yaw) table; ValueError if malformed."""
+    if isinstance(geometry, str):
+        try:
+            return GEOMETRIES[geometry]
+        except KeyError:
+            raise ValueError(
+                f"mixer geometry: unknown name {geometry!r}, expected one of {sorted(GEOMETRIES)}"
+            ) from None
+    rows = tuple(tuple(float(v) for v in row) for row in geometry)
+    if len(rows) != 4 or any(len(r) != 3 for r in rows):
+        raise ValueError("mixer geometry: custom geometry must be 4 rotors x (roll, pitch, yaw) factors")
+    if not all(math.isfinite(v) for r in rows for v in r):
+        raise ValueError(f"mixer geometry: non-finite factor in {rows!r}")
+    return rows  # type: ignore[return-value]
+
+
+def rotor_gyro_sum_rad_s(
+    omegas_rad_s: Sequence[float], geometry: str | Sequence[Sequence[float]] = "thesis"
+) -> float:
+    """Gyroscopic rotor sum ``Omega`` [rad/s]: net rotor spin about body +z (down).
+
+    ``Omega = sum(-sign(yaw_factor_i) * w_i)``; ``w1 - w2 + w3 - w4`` for the named geometries.
+    """
+    g = geometry_factors(geometry)
+    if len(omegas_rad_s) != 4:
+        raise ValueError(f"rotor_gyro_sum_rad_s: expected 4 rotor speeds, got {len(omegas_rad_s)}")
+    total = 0.0
+    for (_, _, yf), w in zip(g, omegas_rad_s, strict=True):
+        if yf < 0.0:
+            total += w
+        elif yf > 0.0:
+            total -= w
+    return total
+
+
+@dataclass(frozen=True)
+class MixerConfig:
+    """Mixer parameters (defaults: thesis Table 5.1; speed limits are ours, the thesis has none).
+
+    b_n_s2: lift coefficient b [N s^2]; d_n_m_s2: drag coefficient d [N m s^2]; arm_m: arm l [m];
+    geometry: a name in GEOMETRIES or a 4 x (roll, pitch, yaw) factor table;
+    omega_min_rad_s / omega_max_rad_s: rotor speed limits [rad/s].
+    """
+
+    b_n_s2: float = 2.9842e-5
+    d_n_m_s2: float = 3.2320e-7
+    arm_m: float = 0.5
+    geometry: str | tuple[tuple[float, float, float], ...] = "thesis"
+    omega_min_rad_s: float = 0.0
+    omega_max_rad_s: float = 1000.0
+
+    def __post_init__(self) -> None:
+        for name in ("b_n_s2", "d_n_m_s2", "arm_m"):
+            v = getattr(self, name)
+            if not (math.isfinite(v) and v > 0.0):
+                raise ValueError(f"MixerConfig: {name} must be finite and > 0, got {v!r}")
+        lo, hi = self.omega_min_rad_s, self.omega_max_rad_s
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0.0 <= lo < hi):
+            raise ValueError(f"MixerConfig: need 0 <= omega_min_rad_s < omega_max_rad_s, got {lo!r}, {hi!r}")
+        geometry_factors(self.geometry)
+
+
+@dataclass(frozen=True, slots=True)
+class MixerOutput:
+    """Result of :meth:`Mixer.mix`.
+
+    omega_rad_s: rotor speeds [rad/s]; omega_sq: squared speeds [rad^2/s^2], clipped to limits;
+    u_achieved: (U1 [N], U2 [N m], U3 [N m], U4 [N m]) produced by omega_sq (forward eq. 3.44);
+    sat_thrust_upper: thrust cut below demand; sat_thrust_lower: thrust raised above demand;
+    sat_roll_pitch: roll/pitch scaled down; sat_yaw: yaw reduced; saturated: any flag.
+    """
+
+    omega_rad_s: tuple[float, float, float, float]
+    omega_sq: tuple[float, float, float, float]
+    u_achieved: tuple[float, float, float, float]
+    sat_thrust_upper: bool
+    sat_thrust_lower: bool
+    sat_roll_pitch: bool
+    sat_yaw: bool
+    saturated: bool
+
+
+class Mixer:
+    """Mixer for one :class:`MixerConfig`; the inverse is computed once at construction."""
+
+    __slots__ = ("config", "factors", "matrix", "inverse", "_fwd", "_cT", "_cR", "_cP", "_cY",
+                 "_lo", "_hi", "_gyro_signs")
+
+    def __init__(self, config: MixerConfig | None = None) -> None:
+        import numpy as np
+
+        cfg = config if config is not None else MixerConfig()
+        self.config = cfg
+        g = geometry_factors(cfg.geometry)
+        self.factors = g
+        bl = cfg.b_n_s2 * cfg.arm_m
+        m = np.array(
+            [
+                [cfg.b_n_s2] * 4,
+                [bl * r[0] for r in g],
+                [bl * r[1] for r in g],
+                [cfg.d_n_m_s2 * r[2] for r in g],
+            ],
+            dtype=float,
+        )
+        if np.linalg.cond(m) > 1e12:
+            raise ValueError(f"Mixer: geometry {cfg.geometry!r} gives a singular mixing matrix")
+        inv = np.linalg.inv(m)
+        #: forward matrix rows (U1..U4) and inverse, as tuples of tuples of floats
+        self.matrix = tuple(tuple(float(v) for v in row) for row in m)
+        self.inverse = tuple(tuple(float(v) for v in row) for row in inv)
+        self._fwd = self.matrix
+        self._cT = tuple(float(v) for v in inv[:, 0])
+        self._cR = tuple(float(v) for v in inv[:, 1])
+        self._cP = tuple(float(v) for v in inv[:, 2])
+        self._cY = tuple(float(v) for v in inv[:, 3])
+        if min(self._cT) <= 0.0:
+            raise ValueError(f"Mixer: geometry {cfg.geometry!r}: collective thrust must raise every rotor")
+        self._lo = cfg.omega_min_rad_s ** 2
+        self._hi = cfg.omega_max_rad_s ** 2
+        self._gyro_signs = tuple(-1.0 if r[2] > 0 else (1.0 if r[2] < 0 else 0.0) for r in g)
+
+    # ---------------------------------------------------------------- forward / gyro
+    def unmix(self, omega_sq: Sequence[float]) -> tuple[float, float, float, float]:
+        """Forward eq. 3.44: squared speeds [rad^2/s^2] -> (U1 [N], U2, U3, U4 [N m])."""
+        w1, w2, w3, w4 = omega_sq
+        r0, r1, r2, r3 = self._fwd
+        return (
+            r0[0] * w1 + r0[1] * w2 + r0[2] * w3 + r0[3] * w4,
+            r1[0] * w1 + r1[1] * w2 + r1[2] * w3 + r1[3] * w4,
+            r2[0] * w1 + r2[1] * w2 + r2[2] * w3 + r2[3] * w4,
+            r3[0] * w1 + r3[1] * w2 + r3[2] * w3 + r3[3] * w4,
+        )
+
+    def gyro_sum_rad_s(self, omegas_rad_s: Sequence[float]) -> float:
+        """Gyroscopic sum Omega [rad/s] for this geometry (see :func:`rotor_gyro_sum_rad_s`)."""
+        s0, s1, s2, s3 = self._gyro_signs
+        w1, w2, w3, w4 = omegas_rad_s
+        return s0 * w1 + s1 * w2 + s2 * w3 + s3 * w4
+
+    # ---------------------------------------------------------------- mix
+    def mix(self, u1_n: float, u2_nm: float, u3_nm: float, u4_nm: float) -> MixerOutput:
+        """Demanded thrust [N] and roll/pitch/yaw torques [N m] -> rotor speeds, with saturation.
+
+        See the module docstring for the priority (roll/pitch > thrust > yaw) and the flags.
+        """
+        cT, cR, cP, cY = self._cT, self._cR, self._cP, self._cY
+        lo, hi = self._lo, self._hi
+        t = (cR[0] * u2_nm + cP[0] * u3_nm, cR[1] * u2_nm + cP[1] * u3_nm,
+             cR[2] * u2_nm + cP[2] * u3_nm, cR[3] * u2_nm + cP[3] * u3_nm)
+        y = (cY[0] * u4_nm, cY[1] * u4_nm, cY[2] * u4_nm, cY[3] * u4_nm)
+        w0 = cT[0] * u1_n + t[0] + y[0]
+        w1 = cT[1] * u1_n + t[1] + y[1]
+        w2 = cT[2] * u1_n + t[2] + y[2]
+        w3 = cT[3] * u1_n + t[3] + y[3]
+        if lo <= w0 <= hi and lo <= w1 <= hi and lo <= w2 <= hi and lo <= w3 <= hi:
+            return MixerOutput(
+                omega_rad_s=(math.sqrt(w0), math.sqrt(w1), math.sqrt(w2), math.sqrt(w3)),
+                omega_sq=(w0, w1, w2, w3),
+                u_achieved=(u1_n, u2_nm, u3_nm, u4_nm),
+                sat_thrust_upper=False,
+                sat_thrust_lower=False,
+                sat_roll_pitch=False,
+                sat_yaw=False,
+                saturated=False,
+            )
+
+        # Largest roll/pitch fraction r for which some thrust fits every rotor:
+        # for all i, j: lo/c_i - r g_i <= hi/c_j - r g_j, with g_i = t_i / c_i.
+        g = [t[i] / cT[i] for i in range(4)]
+        r = 1.0
+        for i in range(4):
+            li = lo / cT[i]
+            for j in range(4):
+                dg = g[j] - g[i]
+                if dg > 0.0:
+                    lim = (hi / cT[j] - li) / dg
+                    if lim < r:
+                        r = lim
+        if r < 0.0:
+            r = 0.0
+        # Thrust interval at that roll/pitch; move the demand as little as possible.
+        u_lo = max((lo - r * t[i]) / cT[i] for i in range(4))
+        u_hi = min((hi - r * t[i]) / cT[i] for i in range(4))
+        if u_lo > u_hi:  # only from rounding at the optimum (or a degenerate custom geometry)
+            u_lo = u_hi = 0.5 * (u_lo + u_hi)
+        u1 = u_lo if u1_n < u_lo else (u_hi if u1_n > u_hi else u1_n)
+        base = [cT[i] * u1 + r * t[i] for i in range(4)]
+        # Largest yaw fraction k in [0, 1] that still fits.
+        k = 1.0
+        for i in range(4):
+            yi = y[i]
+            if yi > 0.0:
+                lim = (hi - base[i]) / yi
+            elif yi < 0.0:
+                lim = (lo - base[i]) / yi
+            else:
+                continue
+            if lim < k:
+                k = lim
+        if k < 0.0:
+            k = 0.0
+        w = [base[i] + k * y[i] for i in range(4)]
+        return self._output(
+            w,
+            u1 < u1_n,
+            u1 > u1_n,
+            r < 1.0 and (u2_nm != 0.0 or u3_nm != 0.0),
+            k < 1.0 and u4_nm != 0.0,
+        )
+
+    def _output(self, w, s_up: bool, s_lo: bool, s_rp: bool, s_yaw: bool) -> MixerOutput:
+        lo, hi = self._lo, self._hi
+        wc = tuple(lo if v < lo else (hi if v > hi else v) for v in w)
+        u = self.unmix(wc)
+        return MixerOutput(
+            omega_rad_s=(math.sqrt(wc[0]), math.sqrt(wc[1]), math.sqrt(wc[2]), math.sqrt(wc[3])),
+            omega_sq=wc,  # type: ignore[arg-type]
+            u_achieved=u,
+            sat_thrust_upper=s_up,
+            sat_thrust_lower=s_lo,
+            sat_roll_pitch=s_rp,
+            sat_yaw=s_yaw,
+            saturated=s_up or s_lo or s_rp or s_yaw,
+        )
+
+
+# --------------------------------------------------------------------------------------------
+# Vectorised numpy reference model (tests / analysis; independent method: bisection)
+# --------------------------------------------------------------------------------------------
+def mix_reference(config: MixerConfig, u, *, iterations: int = 80) -> dict:
+    """Reference of :meth:`Mixer.mix` for an (N, 4) array of demands ``(U1, U2, U3, U4)``.
+
+    Same priority, computed differently: ``np.linalg.solve`` of eq. 3.44 for the unsaturated
+    case, bisection for the roll/pitch fraction ``r`` and the yaw fraction ``k``.  Returns a
+    dict of arrays: ``omega_sq`` (N, 4), ``u_achieved`` (N, 4), ``r`` (N,), ``k`` (N,),
+    ``u1`` (N,) (the thrust kept), ``ok`` (N,) (demand met without saturation).
+    """
+    import numpy as np
+
+    g = np.array(geometry_factors(config.geometry), dtype=float)
+    b, d, l_arm = config.b_n_s2, config.d_n_m_s2, config.arm_m
+    m = np.vstack([np.full(4, b), b * l_arm * g[:, 0], b * l_arm * g[:, 1], d * g[:, 2]])
+    u = np.atleast_2d(np.asarray(u, dtype=float))
+    lo, hi = config.omega_min_rad_s ** 2, config.omega_max_rad_s ** 2
+    n = u.shape[0]
+    eye = np.eye(4)
+    cols = np.linalg.solve(m, eye)  # columns: response of w^2 to unit U1..U4
+    cT = cols[:, 0]
+    tt = u[:, 1:2] * cols[:, 1] + u[:, 2:3] * cols[:, 2]  # (N, 4) roll/pitch part
+    yy = u[:, 3:4] * cols[:, 3]
+    w_full = np.linalg.solve(m, u.T).T
+    ok = np.all((w_full >= lo) & (w_full <= hi), axis=1)
+
+    def thrust_interval(r):
+        a = (lo - r[:, None] * tt) / cT
+        c = (hi - r[:, None] * tt) / cT
+        return a.max(axis=1), c.min(axis=1)
+
+    r_lo = np.zeros(n)
+    r_hi = np.ones(n)
+    a1, c1 = thrust_interval(r_hi)
+    full = a1 <= c1
+    r_lo[full] = 1.0
+    for _ in range(iterations):
+        mid = 0.5 * (r_lo + r_hi)
+        a_m, c_m = thrust_interval(mid)
+        feas = a_m <= c_m
+        r_lo = np.where(feas & ~full, mid, r_lo)
+        r_hi = np.where(feas | full, r_hi, mid)
+    r = r_lo
+    a_r, c_r = thrust_interval(r)
+    u1 = np.clip(u[:, 0], a_r, np.maximum(a_r, c_r))
+    base = u1[:, None] * cT + r[:, None] * tt
+
+    def yaw_fits(k):
+        ww = base + k[:, None] * yy
+        return np.all((ww >= lo - 1e-12 * hi) & (ww <= hi * (1 + 1e-12)), axis=1)
+
+    k_lo = np.zeros(n)
+    k_hi = np.ones(n)
+    one = yaw_fits(k_hi)
+    k_lo[one] = 1.0
+    for _ in range(iterations):
+        mid = 0.5 * (k_lo + k_hi)
+        f = yaw_fits(mid) & ~one
+        k_lo = np.where(f, mid, k_lo)
+        k_hi = np.where(f | one, k_hi, mid)
+    k = k_lo
+    w = np.clip(base + k[:, None] * yy, lo, hi)
+    w = np.where(ok[:, None], w_full, w)
+    r = np.where(ok, 1.0, r)
+    k = np.where(ok, 1.0, k)
+    u1 = np.where(ok, u[:, 0], u1)
+    return {"omega_sq": w, "u_achieved": w @ m.T, "r": r, "k": k, "u1": u1, "ok": ok}
