@@ -218,3 +218,27 @@ def test_mavlink_connection_udp_pair_speaks_our_dialect():
         if tx is not None:
             tx.close()
         rx.close()
+
+
+def test_check_tolerates_other_pymavlink_templates_but_not_other_definitions(tmp_path):
+    committed = generate.DEFAULT_OUT.read_text(encoding="utf-8")
+    header, body = committed.split("\n", 1)
+    assert header.startswith(generate.HEADER_PREFIX)
+    # Same definitions, text as if produced by another pymavlink's templates.
+    other = tmp_path / "asmc.py"
+    other.write_text(f"{generate.HEADER_PREFIX}0.0.1\n# template comment\n{body}", encoding="utf-8")
+    ok, why = generate.check(generate.DEFAULT_XML, other)
+    assert ok and "0.0.1" in why
+    # Changed definition of one of our messages: stale even across versions.
+    xml = tmp_path / "asmc.xml"
+    xml.write_text(
+        generate.DEFAULT_XML.read_text(encoding="utf-8").replace('name="p99_us"', 'name="p95_us"'),
+        encoding="utf-8",
+    )
+    ok, why = generate.check(xml, other)
+    assert not ok and "stale" in why
+    # Same version recorded: any text difference is stale.
+    (tmp_path / "v").mkdir()
+    same_version = tmp_path / "v" / "asmc.py"
+    same_version.write_text(f"{header}\n# template comment\n{body}", encoding="utf-8")
+    assert not generate.check(generate.DEFAULT_XML, same_version)[0]
