@@ -1,0 +1,613 @@
+"""Vehicle side of the MAVLink mission protocol, as a pure state machine.
+
+Design
+------
+`MissionServer` owns the stored mission and answers the mission micro-service. It does no I/O
+and reads no clock: the caller feeds every received message to `handle(msg, now_s)`, calls
+`poll(now_s)` regularly (every loop, at least a few times per second) for re-requests and time
+outs, and sends the messages both return. Every reply is addressed to the sender's sysid/compid
+(MAVProxy ignores a MISSION_REQUEST not addressed exactly to it); STATUSTEXT is broadcast.
+
+The messages returned are unpacked pymavlink message objects built with the `mav` encoder given
+at construction (its `srcSystem`/`srcComponent` are this vehicle's ids, used to filter incoming
+targets). Send them with `mav.send(msg)` if the encoder has a file, else `msg.pack(mav)`.
+Fields a dialect lacks (e.g. `opaque_id`, absent from pymavlink 2.4.50's common.xml, or every
+extension field under MAVLink 1) are silently left out, so any dialect works.
+
+Clock: `now_s` must be WALL-clock-rate time (e.g. `time.monotonic()`), not simulated time: the
+peers are ground stations whose own timeouts run on the wall clock, so a 1.5 s re-request must be
+1.5 real seconds even when the simulation runs faster or slower. Time going backwards is
+tolerated (the timers restart).
+
+Upload (ground -> vehicle)
+    MISSION_COUNT -> MISSION_REQUEST_INT(0) ... -> MISSION_ACK(ACCEPTED, opaque_id).
+    A client answering with legacy MISSION_ITEM (float lat/lon) is then asked with legacy
+    MISSION_REQUEST. The expected item is re-requested every `timeout_s` up to `retries` times;
+    after that, or after `upload_timeout_s` of silence from the uploader (ArduPilot's 8 s rule),
+    the upload ends with OPERATION_CANCELLED. A wrong or duplicate seq gets a NON-final
+    MISSION_ACK(INVALID_SEQUENCE) and an immediate re-request of the expected item. An item that
+    fails validation ends the upload with the matching MAV_MISSION_RESULT. The stored mission is
+    replaced only when the last item was accepted (and persisted); every failure leaves the old
+    mission intact. A second uploader (other sysid/compid) gets DENIED while an upload runs. If
+    the final ACK is lost and the client re-sends its last item, the final ACK is repeated.
+
+Download (vehicle -> ground)
+    MISSION_REQUEST_LIST -> MISSION_COUNT(count, opaque_id); MISSION_REQUEST_INT(seq) is answered
+    with MISSION_ITEM_INT, legacy MISSION_REQUEST(seq) with MISSION_ITEM (float). The download is
+    stateless: requests are served whenever they come, so a client that never sends the final
+    ACK (MAVProxy after `wp list`) blocks nothing, and a new REQUEST_LIST simply starts over.
+
+Mission types
+    Only MAV_MISSION_TYPE_MISSION is stored. FENCE and RALLY behave as an always-empty store:
+    REQUEST_LIST is answered with MISSION_COUNT(0) (what many vehicles do, and what makes QGC and
+    MAVSDK happy), CLEAR_ALL and an upload of count 0 are ACCEPTED (it is empty and stays so), an
+    upload of a non-empty fence/rally plan gets MISSION_ACK(UNSUPPORTED). CLEAR_ALL with
+    MAV_MISSION_TYPE_ALL clears the mission.
+
+Identity of a plan
+    `mission_id` (the MAVLink `opaque_id`) is CRC32 of the canonical content, 0 for an empty
+    mission (the spec's "no mission"); a non-empty plan whose CRC is 0 gets 1. It survives a
+    restart because it is recomputed from the stored content.
+
+Stored coordinates (`StoredItem.x`, `.y`, the MISSION_ITEM_INT encoding)
+    Global frames: degrees * 1e7. LOCAL_NED: metres * 1e4. MISSION frame (DO_ commands): the raw
+    integer param5/param6. `z` is a float (metres, or param7).
+
+ArduPilot identity
+    The vehicle advertises MAV_AUTOPILOT_ARDUPILOTMEGA for interoperability, and ground stations
+    then treat mission item 0 as home: MAVProxy's `wp load` uploads WPL line 0 (home) as item 0,
+    and QGC for ArduPilot inserts home as item 0. MAVSDK's `mission_raw` uploads exactly what it
+    is given and adds no home item. This layer deliberately does NOT special-case item 0; it
+    stores exactly what was uploaded. Skipping a home item 0 is the mission executor's decision.
+
+Supported commands: NAV_WAYPOINT(16), NAV_LOITER_TIME(19), NAV_RETURN_TO_LAUNCH(20), NAV_LAND(21),
+NAV_TAKEOFF(22), DO_JUMP(177), DO_CHANGE_SPEED(178); frames GLOBAL(0), LOCAL_NED(1),
+GLOBAL_RELATIVE_ALT(3), GLOBAL_INT(5), GLOBAL_RELATIVE_ALT_INT(6), and MISSION(2) for the
+commands without a position (RTL, DO_JUMP, DO_CHANGE_SPEED).
+
+Persistence: an accepted mission is written atomically (tmp file, fsync, os.replace) as JSON of
+the MISSION_ITEM_INT fields (NaN params as null) to `storage_path` and loaded at construction. A
+corrupt file gives an empty mission and a one-line `load_warning`, never an exception.
+"""
+
+from __future__ import annotations
+
+import inspect
+import json
+import math
+import os
+import zlib
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+# MAV_MISSION_RESULT
+MAV_MISSION_ACCEPTED = 0
+MAV_MISSION_ERROR = 1
+MAV_MISSION_UNSUPPORTED_FRAME = 2
+MAV_MISSION_UNSUPPORTED = 3
+MAV_MISSION_NO_SPACE = 4
+MAV_MISSION_INVALID = 5
+MAV_MISSION_INVALID_PARAM1 = 6
+MAV_MISSION_INVALID_PARAM2 = 7
+MAV_MISSION_INVALID_PARAM3 = 8
+MAV_MISSION_INVALID_PARAM4 = 9
+MAV_MISSION_INVALID_PARAM5_X = 10
+MAV_MISSION_INVALID_PARAM6_Y = 11
+MAV_MISSION_INVALID_PARAM7 = 12
+MAV_MISSION_INVALID_SEQUENCE = 13
+MAV_MISSION_DENIED = 14
+MAV_MISSION_OPERATION_CANCELLED = 15
+
+# MAV_MISSION_TYPE
+MAV_MISSION_TYPE_MISSION = 0
+MAV_MISSION_TYPE_FENCE = 1
+MAV_MISSION_TYPE_RALLY = 2
+MAV_MISSION_TYPE_ALL = 255
+
+# MAV_FRAME
+MAV_FRAME_GLOBAL = 0
+MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_MISSION = 2
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+MAV_FRAME_GLOBAL_INT = 5
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+
+# MAV_CMD
+MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_NAV_LOITER_TIME = 19
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_JUMP = 177
+MAV_CMD_DO_CHANGE_SPEED = 178
+
+MAV_SEVERITY_WARNING = 4
+MAV_SEVERITY_INFO = 6
+
+GLOBAL_FRAMES = frozenset({MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_INT,
+                           MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
+LOCAL_FRAMES = frozenset({MAV_FRAME_LOCAL_NED})
+POSITION_COMMANDS = frozenset({MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_LAND,
+                               MAV_CMD_NAV_TAKEOFF})
+NON_POSITION_COMMANDS = frozenset({MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_DO_JUMP, MAV_CMD_DO_CHANGE_SPEED})
+SUPPORTED_COMMANDS = POSITION_COMMANDS | NON_POSITION_COMMANDS
+SUPPORTED_FRAMES = GLOBAL_FRAMES | LOCAL_FRAMES | {MAV_FRAME_MISSION}
+
+DEG_E7 = 1e7          # global frames: x, y in degrees * 1e7
+LOCAL_SCALE = 1e4     # LOCAL_NED: x, y in metres * 1e4
+MAX_LAT_E7 = 900_000_000
+MAX_LON_E7 = 1_800_000_000
+
+STORAGE_FORMAT = "asmc-quad-mission"
+STORAGE_VERSION = 1
+
+
+@dataclass(frozen=True)
+class StoredItem:
+    """One mission item as MISSION_ITEM_INT carries it.
+
+    x, y: degE7 for global frames, metres*1e4 for LOCAL_NED, raw int for the MISSION frame.
+    z: metres (altitude in the item's frame) or param7. param1..4 may be NaN.
+    """
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: int
+    y: int
+    z: float
+    mission_type: int = MAV_MISSION_TYPE_MISSION
+
+
+def scale_for_frame(frame: int) -> float:
+    """Factor between a legacy MISSION_ITEM float x/y and the MISSION_ITEM_INT integer."""
+    if frame in GLOBAL_FRAMES:
+        return DEG_E7
+    if frame in LOCAL_FRAMES:
+        return LOCAL_SCALE
+    return 1.0
+
+
+def check_item(item: StoredItem, count: int) -> int:
+    """Return MAV_MISSION_ACCEPTED or the MAV_MISSION_RESULT explaining why `item` is refused.
+
+    `count` is the number of items of the plan (for DO_JUMP targets).
+    """
+    cmd, frame = item.command, item.frame
+    if cmd not in SUPPORTED_COMMANDS:
+        return MAV_MISSION_UNSUPPORTED
+    if frame not in SUPPORTED_FRAMES:
+        return MAV_MISSION_UNSUPPORTED_FRAME
+    if cmd in POSITION_COMMANDS and frame == MAV_FRAME_MISSION:
+        return MAV_MISSION_UNSUPPORTED_FRAME
+    if cmd in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME):  # param1 = hold / loiter time, s
+        if not math.isfinite(item.param1) or item.param1 < 0.0:
+            return MAV_MISSION_INVALID_PARAM1
+    if cmd == MAV_CMD_DO_JUMP:
+        target = item.param1
+        if not math.isfinite(target) or target != int(target) or not 0 <= target < count or \
+                int(target) == item.seq:
+            return MAV_MISSION_INVALID_PARAM1
+        if not math.isfinite(item.param2) or item.param2 < -1.0:  # repeat count, -1 = forever
+            return MAV_MISSION_INVALID_PARAM2
+    if cmd == MAV_CMD_DO_CHANGE_SPEED and not math.isfinite(item.param2):  # speed, m/s
+        return MAV_MISSION_INVALID_PARAM2
+    if cmd in POSITION_COMMANDS:
+        if frame in GLOBAL_FRAMES:
+            if abs(item.x) > MAX_LAT_E7:
+                return MAV_MISSION_INVALID_PARAM5_X
+            if abs(item.y) > MAX_LON_E7:
+                return MAV_MISSION_INVALID_PARAM6_Y
+        if not math.isfinite(item.z):
+            return MAV_MISSION_INVALID_PARAM7
+    return MAV_MISSION_ACCEPTED
+
+
+def mission_crc(items: tuple[StoredItem, ...]) -> int:
+    """Plan id: CRC32 of the canonical content; 0 = empty mission, never 0 otherwise."""
+    if not items:
+        return 0
+    crc = zlib.crc32(json.dumps([_item_to_json(i) for i in items], sort_keys=True,
+                                separators=(",", ":")).encode())
+    return crc or 1
+
+
+def _nan_to_none(v: float) -> float | None:
+    return None if math.isnan(v) else v
+
+
+def _item_to_json(item: StoredItem) -> dict[str, Any]:
+    d = asdict(item)
+    for k in ("param1", "param2", "param3", "param4", "z"):
+        d[k] = _nan_to_none(d[k])
+    return d
+
+
+def _item_from_json(d: Any, index: int) -> StoredItem:
+    if not isinstance(d, dict):
+        raise ValueError(f"item {index} is not an object")
+    ints = ("seq", "frame", "command", "current", "autocontinue", "x", "y", "mission_type")
+    floats = ("param1", "param2", "param3", "param4", "z")
+    kw: dict[str, Any] = {}
+    for k in ints:
+        v = d.get(k)
+        if not isinstance(v, int) or isinstance(v, bool):
+            raise ValueError(f"item {index}: field {k!r} is not an integer")
+        kw[k] = v
+    for k in floats:
+        v = d.get(k)
+        if v is None:
+            kw[k] = math.nan
+        elif isinstance(v, int | float) and not isinstance(v, bool):
+            kw[k] = float(v)
+        else:
+            raise ValueError(f"item {index}: field {k!r} is not a number")
+    item = StoredItem(**kw)
+    if item.seq != index:
+        raise ValueError(f"item {index}: seq is {item.seq}")
+    return item
+
+
+@dataclass
+class _Upload:
+    peer: tuple[int, int]
+    count: int
+    received: list[StoredItem]
+    use_int: bool
+    last_request_s: float
+    last_heard_s: float
+    retries_used: int = 0
+
+
+@dataclass(frozen=True)
+class _Completed:
+    peer: tuple[int, int]
+    count: int
+    result: int
+    opaque_id: int
+    at_s: float
+
+
+_ENCODE_PARAMS: dict[tuple[type, str], frozenset[str]] = {}
+
+
+def encode(mav: Any, name: str, **fields: Any) -> Any:
+    """Build message `name` (e.g. "mission_ack") with `mav`, dropping fields its dialect lacks."""
+    fn = getattr(mav, f"{name}_encode")
+    key = (type(mav), name)
+    params = _ENCODE_PARAMS.get(key)
+    if params is None:
+        params = frozenset(inspect.signature(fn).parameters)
+        _ENCODE_PARAMS[key] = params
+    return fn(**{k: v for k, v in fields.items() if k in params})
+
+
+class MissionServer:
+    """Mission micro-service of one vehicle component. See the module docstring."""
+
+    def __init__(self, mav: Any, *, storage_path: Path | None, max_items: int = 512,
+                 timeout_s: float = 1.5, retries: int = 5, upload_timeout_s: float = 8.0,
+                 validate_item: Callable[[StoredItem], int | None] | None = None) -> None:
+        """`validate_item(item)` may add vehicle-specific checks after the built-in ones; it
+        returns None or MAV_MISSION_ACCEPTED to accept, else the MAV_MISSION_RESULT to refuse."""
+        self._mav = mav
+        self.storage_path = Path(storage_path) if storage_path is not None else None
+        self.max_items = int(max_items)
+        self.timeout_s = float(timeout_s)
+        self.retries = int(retries)
+        self.upload_timeout_s = float(upload_timeout_s)
+        self._validate_extra = validate_item
+        self._items: tuple[StoredItem, ...] = ()
+        self._mission_id = 0
+        self._upload: _Upload | None = None
+        self._completed: _Completed | None = None
+        # Hooks for the integrator / mission executor.
+        self.on_change: Callable[[tuple[StoredItem, ...], int], None] | None = None
+        self.on_set_current: Callable[[int], None] | None = None
+        self.current_seq = 0
+        self.load_warning: str | None = None
+        self._load()
+
+    # ----------------------------------------------------------------- public state
+    @property
+    def items(self) -> tuple[StoredItem, ...]:
+        return self._items
+
+    @property
+    def mission_id(self) -> int:
+        return self._mission_id
+
+    @property
+    def upload_in_progress(self) -> bool:
+        return self._upload is not None
+
+    @property
+    def sysid(self) -> int:
+        return int(self._mav.srcSystem)
+
+    @property
+    def compid(self) -> int:
+        return int(self._mav.srcComponent)
+
+    def mission_current(self, seq: int | None = None, *, mission_state: int = 0,
+                        mission_mode: int = 0) -> Any:
+        """A MISSION_CURRENT message (total and mission_id filled in where the dialect has them)."""
+        return encode(self._mav, "mission_current", seq=self.current_seq if seq is None else seq,
+                      total=len(self._items), mission_state=mission_state, mission_mode=mission_mode,
+                      mission_id=self._mission_id)
+
+    # ----------------------------------------------------------------- entry points
+    def handle(self, msg: Any, now_s: float) -> list[Any]:
+        """Process one received message; returns the messages to send."""
+        mtype = msg.get_type()
+        handler = self._HANDLERS.get(mtype)
+        if handler is None:
+            return []
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        if ts not in (0, self.sysid) or tc not in (0, self.compid):
+            return []
+        return handler(self, msg, (msg.get_srcSystem(), msg.get_srcComponent()), now_s)
+
+    def poll(self, now_s: float) -> list[Any]:
+        """Re-requests and time-outs; call every loop. Returns the messages to send."""
+        up = self._upload
+        if up is None:
+            return []
+        if now_s < up.last_request_s or now_s < up.last_heard_s:  # clock went backwards
+            up.last_request_s = up.last_heard_s = now_s
+            return []
+        if now_s - up.last_heard_s >= self.upload_timeout_s:
+            return self._cancel_upload(now_s)
+        if now_s - up.last_request_s >= self.timeout_s:
+            if up.retries_used >= self.retries:
+                return self._cancel_upload(now_s)
+            up.retries_used += 1
+            return [self._request(up, now_s)]
+        return []
+
+    # ----------------------------------------------------------------- helpers
+    def _ack(self, peer: tuple[int, int], result: int, mission_type: int = MAV_MISSION_TYPE_MISSION,
+             opaque_id: int = 0) -> Any:
+        return encode(self._mav, "mission_ack", target_system=peer[0], target_component=peer[1],
+                      type=result, mission_type=mission_type, opaque_id=opaque_id)
+
+    def _statustext(self, text: str, severity: int = MAV_SEVERITY_WARNING) -> Any:
+        return encode(self._mav, "statustext", severity=severity, text=text.encode()[:50])
+
+    def _request(self, up: _Upload, now_s: float) -> Any:
+        up.last_request_s = now_s
+        seq = len(up.received)
+        name = "mission_request_int" if up.use_int else "mission_request"
+        return encode(self._mav, name, target_system=up.peer[0], target_component=up.peer[1], seq=seq,
+                      mission_type=MAV_MISSION_TYPE_MISSION)
+
+    def _cancel_upload(self, now_s: float) -> list[Any]:
+        up = self._upload
+        assert up is not None
+        self._upload = None
+        return [self._ack(up.peer, MAV_MISSION_OPERATION_CANCELLED),
+                self._statustext(f"Mission upload timed out at item {len(up.received)} of {up.count}")]
+
+    def _commit(self, items: tuple[StoredItem, ...]) -> str | None:
+        """Persist then adopt `items`; returns an error string (and keeps the old mission)."""
+        if self.storage_path is not None:
+            try:
+                self._save(items)
+            except OSError as exc:
+                return f"Mission not saved: {exc.strerror or exc}"
+        self._items = items
+        self._mission_id = mission_crc(items)
+        self.current_seq = 0
+        if self.on_change is not None:
+            self.on_change(self._items, self._mission_id)
+        return None
+
+    def _finish(self, peer: tuple[int, int], items: tuple[StoredItem, ...], now_s: float) -> list[Any]:
+        error = self._commit(items)
+        out: list[Any] = []
+        if error is None:
+            result, oid = MAV_MISSION_ACCEPTED, self._mission_id
+        else:
+            result, oid = MAV_MISSION_ERROR, 0
+            out.append(self._statustext(error))
+        self._completed = _Completed(peer=peer, count=len(items), result=result, opaque_id=oid, at_s=now_s)
+        out.insert(0, self._ack(peer, result, opaque_id=oid))
+        return out
+
+    # ----------------------------------------------------------------- upload
+    def _on_count(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
+        mtype = getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION)
+        count = int(msg.count)
+        if mtype != MAV_MISSION_TYPE_MISSION:
+            # Fence/rally: an always-empty store; emptying it is fine, filling it is not.
+            return [self._ack(peer, MAV_MISSION_ACCEPTED if count == 0 else MAV_MISSION_UNSUPPORTED, mtype)]
+        if self._upload is not None and self._upload.peer != peer:
+            return [self._ack(peer, MAV_MISSION_DENIED),
+                    self._statustext("Mission upload denied: another upload in progress")]
+        self._upload = None  # the same peer restarting (e.g. our first request was lost)
+        if count > self.max_items:
+            return [self._ack(peer, MAV_MISSION_NO_SPACE),
+                    self._statustext(f"Mission too long: {count} items, max {self.max_items}")]
+        if count == 0:
+            return self._finish(peer, (), now_s)
+        up = _Upload(peer=peer, count=count, received=[], use_int=True, last_request_s=now_s,
+                     last_heard_s=now_s)
+        self._upload = up
+        self._completed = None
+        return [self._request(up, now_s)]
+
+    def _on_item(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
+        is_int = msg.get_type() == "MISSION_ITEM_INT"
+        up = self._upload
+        seq = int(msg.seq)
+        if up is None:
+            done = self._completed
+            if done is not None and done.peer == peer and seq == done.count - 1 and \
+                    0.0 <= now_s - done.at_s <= self.upload_timeout_s:
+                return [self._ack(peer, done.result, opaque_id=done.opaque_id)]  # final ACK was lost
+            return []  # stray item outside a transaction: ignore (as ArduPilot does)
+        if up.peer != peer:
+            return [self._ack(peer, MAV_MISSION_DENIED)]
+        up.last_heard_s = now_s
+        if getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION) != MAV_MISSION_TYPE_MISSION:
+            self._upload = None
+            return [self._ack(peer, MAV_MISSION_UNSUPPORTED)]
+        if not is_int:
+            up.use_int = False  # a legacy client: ask it the legacy way from now on
+        expected = len(up.received)
+        if seq != expected:
+            return [self._ack(peer, MAV_MISSION_INVALID_SEQUENCE), self._request(up, now_s)]
+        item = self._to_stored(msg, is_int)
+        result = check_item(item, up.count)
+        if result == MAV_MISSION_ACCEPTED and not is_int and item.command in POSITION_COMMANDS:
+            if not math.isfinite(msg.x):  # legacy float coordinates can be NaN: refuse, don't crash
+                result = MAV_MISSION_INVALID_PARAM5_X
+            elif not math.isfinite(msg.y):
+                result = MAV_MISSION_INVALID_PARAM6_Y
+        if result == MAV_MISSION_ACCEPTED and self._validate_extra is not None:
+            result = self._validate_extra(item) or MAV_MISSION_ACCEPTED
+        if result != MAV_MISSION_ACCEPTED:
+            self._upload = None
+            return [self._ack(peer, result)]
+        up.received.append(item)
+        up.retries_used = 0
+        if len(up.received) == up.count:
+            self._upload = None
+            return self._finish(peer, tuple(up.received), now_s)
+        return [self._request(up, now_s)]
+
+    @staticmethod
+    def _to_stored(msg: Any, is_int: bool) -> StoredItem:
+        frame = int(msg.frame)
+        if is_int:
+            x, y = int(msg.x), int(msg.y)
+        else:
+            x, y = _float_to_int(msg.x, frame), _float_to_int(msg.y, frame)
+        return StoredItem(seq=int(msg.seq), frame=frame, command=int(msg.command), current=int(msg.current),
+                          autocontinue=int(msg.autocontinue), param1=float(msg.param1),
+                          param2=float(msg.param2), param3=float(msg.param3), param4=float(msg.param4),
+                          x=x, y=y, z=float(msg.z), mission_type=MAV_MISSION_TYPE_MISSION)
+
+    # ----------------------------------------------------------------- download
+    def _on_request_list(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
+        mtype = getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION)
+        count, oid = (len(self._items), self._mission_id) if mtype == MAV_MISSION_TYPE_MISSION else (0, 0)
+        return [encode(self._mav, "mission_count", target_system=peer[0], target_component=peer[1],
+                       count=count, mission_type=mtype, opaque_id=oid)]
+
+    def _on_request(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
+        mtype = getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION)
+        if mtype != MAV_MISSION_TYPE_MISSION:
+            return [self._ack(peer, MAV_MISSION_UNSUPPORTED, mtype)]
+        seq = int(msg.seq)
+        if not 0 <= seq < len(self._items):
+            return [self._ack(peer, MAV_MISSION_INVALID_SEQUENCE),
+                    self._statustext(f"Mission request for item {seq}, only {len(self._items)} items")]
+        it = self._items[seq]
+        common = dict(target_system=peer[0], target_component=peer[1], seq=it.seq, frame=it.frame,
+                      command=it.command, current=it.current, autocontinue=it.autocontinue,
+                      param1=it.param1, param2=it.param2, param3=it.param3, param4=it.param4, z=it.z,
+                      mission_type=MAV_MISSION_TYPE_MISSION)
+        if msg.get_type() == "MISSION_REQUEST_INT":
+            return [encode(self._mav, "mission_item_int", x=it.x, y=it.y, **common)]
+        scale = scale_for_frame(it.frame)
+        return [encode(self._mav, "mission_item", x=it.x / scale, y=it.y / scale, **common)]
+
+    def _on_ack(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
+        # The client's final ACK of a download needs no state; an ACK from our uploader aborts it.
+        if self._upload is not None and self._upload.peer == peer:
+            self._upload = None
+        return []
+
+    # ----------------------------------------------------------------- other
+    def _on_clear_all(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
+        mtype = getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION)
+        if mtype not in (MAV_MISSION_TYPE_MISSION, MAV_MISSION_TYPE_ALL):
+            return [self._ack(peer, MAV_MISSION_ACCEPTED, mtype)]  # fence/rally are always empty
+        if self._upload is not None and self._upload.peer != peer:
+            return [self._ack(peer, MAV_MISSION_DENIED, mtype)]
+        self._upload = None
+        error = self._commit(())
+        if error is not None:
+            return [self._ack(peer, MAV_MISSION_ERROR, mtype), self._statustext(error)]
+        return [self._ack(peer, MAV_MISSION_ACCEPTED, mtype, opaque_id=0)]
+
+    def _on_set_current(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
+        seq = int(msg.seq)
+        if not 0 <= seq < len(self._items):
+            return [self._statustext(f"Set current item {seq} refused: mission has {len(self._items)} items")]
+        self.current_seq = seq
+        if self.on_set_current is not None:
+            self.on_set_current(seq)
+        return []  # the integrator answers with MISSION_CURRENT (see mission_current())
+
+    _HANDLERS: dict[str, Callable[[MissionServer, Any, tuple[int, int], float], list[Any]]] = {
+        "MISSION_COUNT": _on_count,
+        "MISSION_ITEM_INT": _on_item,
+        "MISSION_ITEM": _on_item,
+        "MISSION_REQUEST_LIST": _on_request_list,
+        "MISSION_REQUEST_INT": _on_request,
+        "MISSION_REQUEST": _on_request,
+        "MISSION_ACK": _on_ack,
+        "MISSION_CLEAR_ALL": _on_clear_all,
+        "MISSION_SET_CURRENT": _on_set_current,
+    }
+
+    # ----------------------------------------------------------------- persistence
+    def _save(self, items: tuple[StoredItem, ...]) -> None:
+        path = self.storage_path
+        assert path is not None
+        path.parent.mkdir(parents=True, exist_ok=True)
+        doc = {"format": STORAGE_FORMAT, "version": STORAGE_VERSION, "mission_id": mission_crc(items),
+               "items": [_item_to_json(i) for i in items]}
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "w", encoding="utf-8") as f:
+            json.dump(doc, f, indent=1, allow_nan=False)
+            f.write("\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+
+    def _load(self) -> None:
+        path = self.storage_path
+        if path is None or not path.exists():
+            return
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+            if not isinstance(doc, dict) or doc.get("format") != STORAGE_FORMAT:
+                raise ValueError("not a mission file")
+            if doc.get("version") != STORAGE_VERSION:
+                raise ValueError(f"unknown version {doc.get('version')!r}")
+            raw = doc.get("items")
+            if not isinstance(raw, list):
+                raise ValueError("'items' is not a list")
+            if len(raw) > self.max_items:
+                raise ValueError(f"{len(raw)} items, max {self.max_items}")
+            items = tuple(_item_from_json(d, i) for i, d in enumerate(raw))
+            for it in items:
+                result = check_item(it, len(items))
+                if result != MAV_MISSION_ACCEPTED or it.mission_type != MAV_MISSION_TYPE_MISSION:
+                    raise ValueError(f"item {it.seq} refused (MAV_MISSION_RESULT {result})")
+        except (OSError, UnicodeDecodeError, ValueError) as exc:  # JSONDecodeError is a ValueError
+            self.load_warning = f"{path}: corrupt mission file ({exc}); starting with an empty mission"
+            return
+        self._items = items
+        self._mission_id = mission_crc(items)
+
+
+def _float_to_int(v: float, frame: int) -> int:
+    """Legacy MISSION_ITEM float x/y to the integer encoding (clamped to int32). NaN/inf become 0:
+    unused fields of commands without a position; for the others the caller refuses them."""
+    if not math.isfinite(v):
+        return 0
+    n = round(v * scale_for_frame(frame))
+    return max(-(2**31), min(2**31 - 1, n))

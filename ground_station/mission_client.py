@@ -1,0 +1,269 @@
+"""Ground-station side of the MAVLink mission protocol (upload, download, clear).
+
+Design
+------
+Blocking functions over a `pymavlink.mavutil` connection (`master`), in the spirit of MAVSDK's
+mission_raw: they send with `master.mav` (looked up afresh each time, because mavutil swaps it
+when the link switches to MAVLink 2), receive with `master.recv_match`, and accept only messages
+from (target_system, target_component) addressed to us (or broadcast).
+
+* Items go as MISSION_ITEM_INT: global frames degrees -> degE7, LOCAL_NED metres -> m*1e4,
+  MISSION frame (DO_ commands) param5/6 rounded to integers (NaN -> 0). A vehicle asking with
+  legacy MISSION_REQUEST is answered with legacy MISSION_ITEM (floats).
+* Each wait is `timeout_s` of wall-clock time (time.monotonic); on a time-out the last message
+  is re-sent, at most `retries` times, then `MissionProtocolError` is raised, so a dead endpoint
+  fails within about (retries + 1) * timeout_s.
+* MISSION_ACK(INVALID_SEQUENCE) is not final (ArduPilot sends it for a duplicate and then
+  re-requests); only the final ACK is the result. A final ACK other than ACCEPTED raises, naming
+  the MAV_MISSION_RESULT.
+* Items are sent with seq = their position in the list given (their own `seq` is not used).
+  For an ArduPilot-identity vehicle, home must be item 0 (see missionfile.with_home).
+
+Every error is one line: "<endpoint>: <what was expected or what went wrong>".
+"""
+
+from __future__ import annotations
+
+import inspect
+import math
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from ground_station.missionfile import GLOBAL_FRAMES, LOCAL_FRAMES, POSITION_COMMANDS, MissionItem
+
+MAV_MISSION_ACCEPTED = 0
+MAV_MISSION_INVALID_SEQUENCE = 13
+MAV_MISSION_TYPE_MISSION = 0
+
+_RESULT_NAMES = {
+    0: "MAV_MISSION_ACCEPTED", 1: "MAV_MISSION_ERROR", 2: "MAV_MISSION_UNSUPPORTED_FRAME",
+    3: "MAV_MISSION_UNSUPPORTED", 4: "MAV_MISSION_NO_SPACE", 5: "MAV_MISSION_INVALID",
+    6: "MAV_MISSION_INVALID_PARAM1", 7: "MAV_MISSION_INVALID_PARAM2", 8: "MAV_MISSION_INVALID_PARAM3",
+    9: "MAV_MISSION_INVALID_PARAM4", 10: "MAV_MISSION_INVALID_PARAM5_X",
+    11: "MAV_MISSION_INVALID_PARAM6_Y", 12: "MAV_MISSION_INVALID_PARAM7",
+    13: "MAV_MISSION_INVALID_SEQUENCE", 14: "MAV_MISSION_DENIED", 15: "MAV_MISSION_OPERATION_CANCELLED",
+}
+
+Progress = Callable[[int, int], None]
+
+
+class MissionProtocolError(RuntimeError):
+    """The mission transaction failed (time-out or refusal); the message is one line."""
+
+
+def result_name(result: int) -> str:
+    return _RESULT_NAMES.get(result, f"MAV_MISSION_RESULT {result}")
+
+
+def _scale(frame: int) -> float:
+    if frame in GLOBAL_FRAMES:
+        return 1e7
+    if frame in LOCAL_FRAMES:
+        return 1e4
+    return 1.0
+
+
+def _endpoint(master: Any) -> str:
+    return str(getattr(master, "address", None) or master)
+
+
+_SIG: dict[tuple[type, str], frozenset[str]] = {}
+
+
+def _send(master: Any, name: str, **fields: Any) -> None:
+    """Encode `name` with the connection's current dialect (dropping fields it lacks) and send."""
+    mav = master.mav
+    fn = getattr(mav, f"{name}_encode")
+    key = (type(mav), name)
+    if key not in _SIG:
+        _SIG[key] = frozenset(inspect.signature(fn).parameters)
+    mav.send(fn(**{k: v for k, v in fields.items() if k in _SIG[key]}))
+
+
+class _Link:
+    """Filtering receive with a deadline, and re-send on time-out."""
+
+    def __init__(self, master: Any, target_system: int, target_component: int, timeout_s: float,
+                 retries: int, mission_type: int) -> None:
+        self.master = master
+        self.ts = target_system
+        self.tc = target_component
+        self.timeout_s = timeout_s
+        self.retries = retries
+        self.mission_type = mission_type
+        self.name = _endpoint(master)
+
+    def _ours(self, m: Any) -> bool:
+        if m.get_srcSystem() != self.ts or (self.tc != 0 and m.get_srcComponent() != self.tc):
+            return False
+        mine = (self.master.source_system, self.master.source_component)
+        ts, tc = getattr(m, "target_system", 0), getattr(m, "target_component", 0)
+        if ts not in (0, mine[0]) or tc not in (0, mine[1]):
+            return False
+        return getattr(m, "mission_type", MAV_MISSION_TYPE_MISSION) == self.mission_type
+
+    def wait(self, types: Sequence[str], accept: Callable[[Any], bool], resend: Callable[[], None],
+             expected: str) -> Any:
+        """Return the first message of `types` from the target that `accept`s; re-send on time-out."""
+        for _attempt in range(self.retries + 1):
+            deadline = time.monotonic() + self.timeout_s
+            while True:
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    break
+                m = self.master.recv_match(type=list(types), blocking=True, timeout=left)
+                if m is not None and self._ours(m) and accept(m):
+                    return m
+            if _attempt < self.retries:
+                resend()
+        raise MissionProtocolError(
+            f"{self.name}: no {expected} from {self.ts}/{self.tc} after {self.retries + 1} attempts "
+            f"of {self.timeout_s:g} s")
+
+
+def _final_ack_error(link: _Link, ack: Any, what: str) -> MissionProtocolError:
+    return MissionProtocolError(
+        f"{link.name}: {what} refused by {link.ts}/{link.tc}: {result_name(ack.type)}")
+
+
+def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: int = 1,
+                   target_component: int = 1, timeout_s: float = 1.5, retries: int = 5,
+                   progress: Progress | None = None,
+                   mission_type: int = MAV_MISSION_TYPE_MISSION) -> int:
+    """Upload `items`; returns the vehicle's opaque_id of the new plan (0 if it reports none).
+
+    `progress(done, total)` is called as the vehicle confirms items (done = items it has taken).
+    Raises ValueError before sending anything if an item cannot be encoded, MissionProtocolError
+    on time-out or refusal.
+    """
+    total = len(items)
+    encoded = [_encode_item(i, it) for i, it in enumerate(items)]
+    link = _Link(master, target_system, target_component, timeout_s, retries, mission_type)
+    last_sent: list[Callable[[], None]] = []
+
+    def send_count() -> None:
+        _send(master, "mission_count", target_system=target_system, target_component=target_component,
+              count=total, mission_type=mission_type)
+
+    def resend() -> None:
+        (last_sent[-1] if last_sent else send_count)()
+
+    send_count()
+    sent_seq: int | None = None  # last item sent
+    done = 0
+    while True:
+        if total == 0:
+            expected = "MISSION_ACK (reply to MISSION_COUNT 0)"
+        elif sent_seq is None:
+            expected = f"MISSION_REQUEST_INT for item 0 of {total} (reply to MISSION_COUNT)"
+        elif sent_seq == total - 1:
+            expected = f"final MISSION_ACK after item {sent_seq} of {total}"
+        else:
+            expected = f"MISSION_REQUEST_INT for item {sent_seq + 1} of {total}"
+        m = link.wait(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
+                      lambda m: m.get_type() != "MISSION_ACK" or m.type != MAV_MISSION_INVALID_SEQUENCE,
+                      resend, expected)
+        if m.get_type() == "MISSION_ACK":
+            if m.type != MAV_MISSION_ACCEPTED:
+                last = "none" if sent_seq is None else str(sent_seq)
+                raise _final_ack_error(link, m, f"mission upload of {total} items (last item sent: {last})")
+            if progress is not None:
+                progress(total, total)
+            return int(getattr(m, "opaque_id", 0) or 0)
+        seq = int(m.seq)
+        if not 0 <= seq < total:
+            raise MissionProtocolError(f"{link.name}: vehicle requested item {seq} of a {total}-item plan")
+        if seq > done:
+            done = seq
+            if progress is not None:
+                progress(done, total)
+        legacy = m.get_type() == "MISSION_REQUEST"
+
+        def send_item(seq: int = seq, legacy: bool = legacy) -> None:
+            fields = dict(encoded[seq])
+            name = "mission_item_int"
+            if legacy:  # the vehicle asked the legacy way: float coordinates
+                name = "mission_item"
+                fields["x"] = items[seq].x if math.isfinite(items[seq].x) else 0.0
+                fields["y"] = items[seq].y if math.isfinite(items[seq].y) else 0.0
+            _send(master, name, target_system=target_system, target_component=target_component,
+                  mission_type=mission_type, **fields)
+
+        last_sent[:] = [send_item]
+        sent_seq = seq
+        send_item()
+
+
+def _encode_item(index: int, it: MissionItem) -> dict[str, Any]:
+    s = _scale(it.frame)
+    xy = []
+    for name, v in (("x", it.x), ("y", it.y)):
+        if not math.isfinite(v):
+            if it.command in POSITION_COMMANDS and s != 1.0:
+                raise ValueError(f"item {index}: {name} is {v}; a position is required for command "
+                                 f"{it.command} in frame {it.frame}")
+            v = 0.0
+        n = round(v * s)
+        if not -(2**31) <= n < 2**31:
+            raise ValueError(f"item {index}: {name}={v} does not fit MISSION_ITEM_INT in frame {it.frame}")
+        xy.append(n)
+    return dict(seq=index, frame=it.frame, command=it.command, current=it.current,
+                autocontinue=it.autocontinue, param1=it.param1, param2=it.param2, param3=it.param3,
+                param4=it.param4, x=xy[0], y=xy[1], z=it.z)
+
+
+def download_mission(master: Any, *, target_system: int = 1, target_component: int = 1,
+                     timeout_s: float = 1.5, retries: int = 5, progress: Progress | None = None,
+                     mission_type: int = MAV_MISSION_TYPE_MISSION) -> list[MissionItem]:
+    """Download the vehicle's mission (MISSION_REQUEST_INT per item, final ACK ACCEPTED)."""
+    link = _Link(master, target_system, target_component, timeout_s, retries, mission_type)
+
+    def request_list() -> None:
+        _send(master, "mission_request_list", target_system=target_system,
+              target_component=target_component, mission_type=mission_type)
+
+    request_list()
+    cnt = link.wait(["MISSION_COUNT"], lambda m: True, request_list, "MISSION_COUNT")
+    total = int(cnt.count)
+    out: list[MissionItem] = []
+    for seq in range(total):
+        if progress is not None:
+            progress(seq, total)
+
+        def request(seq: int = seq) -> None:
+            _send(master, "mission_request_int", target_system=target_system,
+                  target_component=target_component, seq=seq, mission_type=mission_type)
+
+        request()
+        m = link.wait(["MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK"],
+                      lambda m, seq=seq: m.get_type() == "MISSION_ACK" or int(m.seq) == seq,
+                      request, f"MISSION_ITEM_INT {seq} of {total}")
+        if m.get_type() == "MISSION_ACK":
+            raise _final_ack_error(link, m, f"mission download (item {seq} of {total})")
+        s = 1.0 if m.get_type() == "MISSION_ITEM" else _scale(int(m.frame))
+        out.append(MissionItem(seq=seq, frame=int(m.frame), command=int(m.command), current=int(m.current),
+                               autocontinue=int(m.autocontinue), param1=float(m.param1),
+                               param2=float(m.param2), param3=float(m.param3), param4=float(m.param4),
+                               x=float(m.x) / s, y=float(m.y) / s, z=float(m.z)))
+    _send(master, "mission_ack", target_system=target_system, target_component=target_component,
+          type=MAV_MISSION_ACCEPTED, mission_type=mission_type)
+    if progress is not None:
+        progress(total, total)
+    return out
+
+
+def clear_mission(master: Any, *, target_system: int = 1, target_component: int = 1,
+                  timeout_s: float = 1.5, retries: int = 5,
+                  mission_type: int = MAV_MISSION_TYPE_MISSION) -> None:
+    """MISSION_CLEAR_ALL; returns when the vehicle ACKs ACCEPTED, raises otherwise."""
+    link = _Link(master, target_system, target_component, timeout_s, retries, mission_type)
+
+    def clear() -> None:
+        _send(master, "mission_clear_all", target_system=target_system,
+              target_component=target_component, mission_type=mission_type)
+
+    clear()
+    ack = link.wait(["MISSION_ACK"], lambda m: m.type != MAV_MISSION_INVALID_SEQUENCE, clear, "MISSION_ACK")
+    if ack.type != MAV_MISSION_ACCEPTED:
+        raise _final_ack_error(link, ack, "mission clear")

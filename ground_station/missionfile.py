@@ -1,0 +1,414 @@
+"""Mission files of the ground station: QGC WPL 110 text files and QGroundControl `.plan` JSON.
+
+Design
+------
+Both formats are read into one typed value, a list of frozen `MissionItem`s in "float" form:
+x, y are degrees for the global frames and metres for LOCAL_NED; params, x, y, z may be NaN.
+Everything read is then checked by `validate()`, which refuses what the vehicle cannot execute
+(the same command and frame set as firmware_py.mission_protocol) BEFORE anything is uploaded.
+Every problem is one line: `MissionFileError("<file>: item N (line L): <reason>")`.
+
+Home and numbering
+------------------
+* WPL (MAVProxy's convention): line 0 is home, and the file is uploaded verbatim, so item 0 of
+  the vehicle is home. `read_wpl` returns every line, seq = line index; DO_JUMP targets (param1)
+  are seqs of that numbering.
+* `.plan` (QGroundControl's convention): the mission items EXCLUDE home, which is
+  `mission.plannedHomePosition` [lat, lon, AMSL alt]. `read_plan` returns the items with
+  seq 0..n-1 and home separately; a DO_JUMP's param1 (a `doJumpId` in the file) is translated to
+  the 0-based index of the target in the returned list.
+  To upload a `.plan` to an ArduPilot-identity vehicle (which, like MAVProxy and QGC for
+  ArduPilot, takes item 0 as home), call `with_home(items, home)`: it inserts home as item 0 and
+  shifts every seq and DO_JUMP target by one, so QGC's doJumpId N becomes vehicle seq N (QGC
+  numbers its items from 1 because home is 0). `split_home(items)` is the inverse, for saving a
+  mission downloaded from such a vehicle as `.plan`. MAVSDK's mission_raw adds no home item; a
+  plan for it is uploaded without `with_home`.
+* ComplexItems (survey, corridor scan, structure scan) are refused: the vehicle only executes
+  the simple items, and expanding a survey into waypoints is QGroundControl's job.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+WPL_HEADER = "QGC WPL 110"
+
+MAV_FRAME_GLOBAL = 0
+MAV_FRAME_LOCAL_NED = 1
+MAV_FRAME_MISSION = 2
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+MAV_FRAME_GLOBAL_INT = 5
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+
+MAV_CMD_NAV_WAYPOINT = 16
+MAV_CMD_NAV_LOITER_TIME = 19
+MAV_CMD_NAV_RETURN_TO_LAUNCH = 20
+MAV_CMD_NAV_LAND = 21
+MAV_CMD_NAV_TAKEOFF = 22
+MAV_CMD_DO_JUMP = 177
+MAV_CMD_DO_CHANGE_SPEED = 178
+
+COMMAND_NAMES = {
+    MAV_CMD_NAV_WAYPOINT: "NAV_WAYPOINT",
+    MAV_CMD_NAV_LOITER_TIME: "NAV_LOITER_TIME",
+    MAV_CMD_NAV_RETURN_TO_LAUNCH: "NAV_RETURN_TO_LAUNCH",
+    MAV_CMD_NAV_LAND: "NAV_LAND",
+    MAV_CMD_NAV_TAKEOFF: "NAV_TAKEOFF",
+    MAV_CMD_DO_JUMP: "DO_JUMP",
+    MAV_CMD_DO_CHANGE_SPEED: "DO_CHANGE_SPEED",
+}
+GLOBAL_FRAMES = frozenset({MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_INT,
+                           MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
+LOCAL_FRAMES = frozenset({MAV_FRAME_LOCAL_NED})
+POSITION_COMMANDS = frozenset({MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_LAND,
+                               MAV_CMD_NAV_TAKEOFF})
+SUPPORTED_COMMANDS = frozenset(COMMAND_NAMES)
+SUPPORTED_FRAMES = GLOBAL_FRAMES | LOCAL_FRAMES | {MAV_FRAME_MISSION}
+
+# .plan defaults (QGroundControl values for an ArduPilot multirotor)
+PLAN_FIRMWARE_ARDUPILOT = 3   # MAV_AUTOPILOT_ARDUPILOTMEGA
+PLAN_VEHICLE_QUADROTOR = 2    # MAV_TYPE_QUADROTOR
+
+
+class MissionFileError(ValueError):
+    """A mission file cannot be read or contains something the vehicle cannot fly (one line)."""
+
+
+@dataclass(frozen=True)
+class MissionItem:
+    """One mission item. x, y: degrees (global frames) or metres (LOCAL_NED); z: metres (altitude
+    in the frame) or param7; param1..4, x, y, z may be NaN where the command leaves them unused."""
+
+    seq: int
+    frame: int
+    command: int
+    current: int
+    autocontinue: int
+    param1: float
+    param2: float
+    param3: float
+    param4: float
+    x: float
+    y: float
+    z: float
+
+
+def command_name(command: int) -> str:
+    name = COMMAND_NAMES.get(command)
+    if name is not None:
+        return f"MAV_CMD_{name}"
+    try:
+        from pymavlink.dialects.v20 import common
+        entry = common.enums["MAV_CMD"].get(command)
+        if entry is not None:
+            return entry.name
+    except ImportError:  # pragma: no cover - pymavlink is a dependency
+        pass
+    return f"command {command}"
+
+
+# --------------------------------------------------------------------------- validation
+def _item_problem(item: MissionItem, count: int) -> str | None:
+    cmd, frame = item.command, item.frame
+    if cmd not in SUPPORTED_COMMANDS:
+        supported = ", ".join(f"{c} {n}" for c, n in sorted(COMMAND_NAMES.items()))
+        return f"unsupported command {cmd} ({command_name(cmd)}); the vehicle flies only: {supported}"
+    if frame not in SUPPORTED_FRAMES or (cmd in POSITION_COMMANDS and frame == MAV_FRAME_MISSION):
+        return f"unsupported frame {frame} for {command_name(cmd)}"
+    if item.current not in (0, 1):
+        return f"CURRENT must be 0 or 1, got {item.current}"
+    if item.autocontinue not in (0, 1):
+        return f"AUTOCONTINUE must be 0 or 1, got {item.autocontinue}"
+    if cmd in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME):
+        if not math.isfinite(item.param1) or item.param1 < 0.0:
+            return f"hold time (param1) must be a finite number >= 0 s, got {item.param1}"
+    if cmd == MAV_CMD_DO_JUMP:
+        t = item.param1
+        if not math.isfinite(t) or t != int(t) or not 0 <= t < count or int(t) == item.seq:
+            return f"DO_JUMP target (param1) must be another item 0..{count - 1}, got {t}"
+        if not math.isfinite(item.param2) or item.param2 < -1.0:
+            return f"DO_JUMP repeat count (param2) must be >= -1, got {item.param2}"
+    if cmd == MAV_CMD_DO_CHANGE_SPEED and not math.isfinite(item.param2):
+        return f"DO_CHANGE_SPEED speed (param2) must be a number, got {item.param2}"
+    if cmd in POSITION_COMMANDS:
+        if frame in GLOBAL_FRAMES:
+            if not (math.isfinite(item.x) and -90.0 <= item.x <= 90.0):
+                return f"latitude {item.x} is not within -90..90 degrees"
+            if not (math.isfinite(item.y) and -180.0 <= item.y <= 180.0):
+                return f"longitude {item.y} is not within -180..180 degrees"
+        else:
+            if not (math.isfinite(item.x) and math.isfinite(item.y)):
+                return f"local position ({item.x}, {item.y}) m is not finite"
+            if abs(item.x) > 2e5 or abs(item.y) > 2e5:  # metres*1e4 must fit int32
+                return f"local position ({item.x}, {item.y}) m is beyond 200 km"
+        if not math.isfinite(item.z):
+            return f"altitude {item.z} is not a number"
+    return None
+
+
+def validate(items: Sequence[MissionItem], *, source: str | os.PathLike[str],
+             locations: Sequence[str] | None = None) -> None:
+    """Raise MissionFileError for the first item the vehicle could not execute.
+
+    `locations[i]` (e.g. "line 5", "mission.items[3]") is quoted after "item N" when given.
+    """
+    if not items:
+        raise MissionFileError(f"{source}: mission is empty")
+    for i, item in enumerate(items):
+        where = f"item {item.seq}" + (f" ({locations[i]})" if locations is not None else "")
+        if item.seq != i:
+            raise MissionFileError(f"{source}: {where}: sequence number {item.seq}, expected {i}")
+        problem = _item_problem(item, len(items))
+        if problem is not None:
+            raise MissionFileError(f"{source}: {where}: {problem}")
+
+
+def _read_text(path: Path) -> str:
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise MissionFileError(f"{path}: file not found") from None
+    except UnicodeDecodeError as exc:
+        raise MissionFileError(f"{path}: not a text file ({exc.reason} at byte {exc.start})") from None
+    except OSError as exc:
+        raise MissionFileError(f"{path}: cannot read ({exc.strerror})") from None
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        f.write(text)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+# --------------------------------------------------------------------------- WPL
+_WPL_FIELDS = ("INDEX", "CURRENT", "FRAME", "COMMAND", "P1", "P2", "P3", "P4", "LAT", "LON", "ALT",
+               "AUTOCONTINUE")
+
+
+def read_wpl(path: str | os.PathLike[str]) -> list[MissionItem]:
+    """Read and validate a QGC WPL 110 file (tab- or space-separated). Home is line 0, verbatim."""
+    path = Path(path)
+    lines = _read_text(path).splitlines()
+    numbered = [(n, ln.strip()) for n, ln in enumerate(lines, start=1) if ln.strip()]
+    if not numbered or not numbered[0][1].startswith("QGC WPL"):
+        first = numbered[0][1][:40] if numbered else ""
+        raise MissionFileError(f"{path}: line 1: expected header '{WPL_HEADER}', got '{first}'")
+    hdr_line, hdr = numbered[0]
+    if hdr.split() != WPL_HEADER.split():
+        raise MissionFileError(
+            f"{path}: line {hdr_line}: unsupported format '{hdr}', expected '{WPL_HEADER}'")
+    items: list[MissionItem] = []
+    where: list[str] = []
+    for line_no, text in numbered[1:]:
+        n = len(items)
+        fields = text.split()
+        if len(fields) != 12:
+            raise MissionFileError(f"{path}: item {n} (line {line_no}): expected 12 fields "
+                                   f"({' '.join(_WPL_FIELDS)}), got {len(fields)}")
+        values: list[Any] = []
+        for k, (name, raw) in enumerate(zip(_WPL_FIELDS, fields, strict=True)):
+            try:
+                values.append(int(raw) if k in (0, 1, 2, 3, 11) else float(raw))
+            except ValueError:
+                kind = "an integer" if k in (0, 1, 2, 3, 11) else "a number"
+                raise MissionFileError(f"{path}: item {n} (line {line_no}): {name} is not {kind}: "
+                                       f"'{raw}'") from None
+        index, current, frame, command, p1, p2, p3, p4, lat, lon, alt, auto = values
+        if index != n:
+            raise MissionFileError(f"{path}: item {n} (line {line_no}): INDEX is {index}, expected {n}")
+        items.append(MissionItem(seq=index, frame=frame, command=command, current=current,
+                                 autocontinue=auto, param1=p1, param2=p2, param3=p3, param4=p4,
+                                 x=lat, y=lon, z=alt))
+        where.append(f"line {line_no}")
+    validate(items, source=path, locations=where)
+    return items
+
+
+def _num(v: float) -> str:
+    return "nan" if math.isnan(v) else repr(float(v))  # repr: shortest exact round trip
+
+
+def write_wpl(path: str | os.PathLike[str], items: Sequence[MissionItem]) -> None:
+    """Write a QGC WPL 110 file (tab-separated; seq written as the position in `items`)."""
+    rows = [WPL_HEADER]
+    for i, it in enumerate(items):
+        rows.append("\t".join([str(i), str(it.current), str(it.frame), str(it.command),
+                               *(_num(v) for v in (it.param1, it.param2, it.param3, it.param4,
+                                                   it.x, it.y, it.z)),
+                               str(it.autocontinue)]))
+    _write_atomic(Path(path), "\n".join(rows) + "\n")
+
+
+# --------------------------------------------------------------------------- .plan
+def _plan_float(v: Any, what: str, fail: Any) -> float:
+    if v is None:
+        return math.nan
+    if isinstance(v, bool) or not isinstance(v, int | float):
+        fail(f"{what} is not a number: {v!r}")
+    return float(v)
+
+
+def read_plan(path: str | os.PathLike[str]) -> tuple[list[MissionItem], tuple[float, float, float] | None]:
+    """Read and validate a QGroundControl .plan; returns (items without home, home or None).
+
+    home = (lat_deg, lon_deg, alt_amsl_m) from mission.plannedHomePosition.
+    """
+    path = Path(path)
+    text = _read_text(path)
+    try:
+        doc = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise MissionFileError(f"{path}: line {exc.lineno}: not valid JSON ({exc.msg})") from None
+    if not isinstance(doc, dict) or doc.get("fileType") != "Plan":
+        raise MissionFileError(f"{path}: not a QGroundControl plan (fileType is not \"Plan\")")
+    mission = doc.get("mission")
+    if not isinstance(mission, dict):
+        raise MissionFileError(f"{path}: no \"mission\" object")
+    if mission.get("version") != 2:
+        raise MissionFileError(f"{path}: mission version {mission.get('version')!r} unsupported, expected 2")
+    raw_items = mission.get("items")
+    if not isinstance(raw_items, list):
+        raise MissionFileError(f"{path}: mission.items is not a list")
+
+    home: tuple[float, float, float] | None = None
+    hp = mission.get("plannedHomePosition")
+    if hp is not None:
+        if not (isinstance(hp, list) and len(hp) == 3 and
+                all(isinstance(v, int | float) and not isinstance(v, bool) for v in hp)):
+            raise MissionFileError(f"{path}: mission.plannedHomePosition must be [lat, lon, alt], got {hp!r}")
+        home = (float(hp[0]), float(hp[1]), float(hp[2]))
+
+    items: list[MissionItem] = []
+    where: list[str] = []
+    jump_ids: dict[int, int] = {}
+    for k, raw in enumerate(raw_items):
+        loc = f"mission.items[{k}]"
+
+        def fail(reason: str, loc: str = loc, n: int = len(items)) -> None:
+            raise MissionFileError(f"{path}: item {n} ({loc}): {reason}")
+
+        if not isinstance(raw, dict):
+            fail("is not an object")
+        kind = raw.get("type")
+        if kind == "ComplexItem":
+            fail(f"ComplexItem '{raw.get('complexItemType', '?')}' (survey/corridor/structure scan) is "
+                 "not supported; convert it to simple waypoints in QGroundControl first")
+        if kind != "SimpleItem":
+            fail(f"unknown item type {kind!r}")
+        params = raw.get("params")
+        if not isinstance(params, list) or len(params) != 7:
+            fail("params must be a list of 7 values (null = unused)")
+        for key in ("command", "frame"):
+            if not isinstance(raw.get(key), int) or isinstance(raw.get(key), bool):
+                fail(f"{key} is not an integer: {raw.get(key)!r}")
+        auto = raw.get("autoContinue", True)
+        if not isinstance(auto, bool):
+            fail(f"autoContinue is not true/false: {auto!r}")
+        p = [_plan_float(v, f"params[{j}]", fail) for j, v in enumerate(params)]
+        jid = raw.get("doJumpId")
+        if isinstance(jid, int) and not isinstance(jid, bool):
+            jump_ids[jid] = len(items)
+        items.append(MissionItem(seq=len(items), frame=raw["frame"], command=raw["command"], current=0,
+                                 autocontinue=int(auto), param1=p[0], param2=p[1], param3=p[2],
+                                 param4=p[3], x=p[4], y=p[5], z=p[6]))
+        where.append(loc)
+    for i, it in enumerate(items):  # DO_JUMP param1: doJumpId in the file -> index in `items`
+        if it.command == MAV_CMD_DO_JUMP and math.isfinite(it.param1):
+            target = jump_ids.get(int(it.param1)) if it.param1 == int(it.param1) else None
+            if target is None:
+                raise MissionFileError(f"{path}: item {i} ({where[i]}): DO_JUMP to doJumpId "
+                                       f"{it.param1:g}, which no item has")
+            items[i] = replace(it, param1=float(target))
+    validate(items, source=path, locations=where)
+    return items, home
+
+
+def write_plan(path: str | os.PathLike[str], items: Sequence[MissionItem],
+               home: tuple[float, float, float] | None, *, cruise_speed_m_s: float = 15.0,
+               hover_speed_m_s: float = 5.0) -> None:
+    """Write a QGroundControl .plan. `items` exclude home (use split_home() on a vehicle mission
+    whose item 0 is home). Without `home`, plannedHomePosition is the first global item's lat/lon
+    at altitude 0 (QGC requires one), or [0, 0, 0]."""
+    if home is None:
+        first = next((it for it in items if it.frame in GLOBAL_FRAMES and it.command in POSITION_COMMANDS
+                      and math.isfinite(it.x) and math.isfinite(it.y)), None)
+        home = (first.x, first.y, 0.0) if first is not None else (0.0, 0.0, 0.0)
+
+    def js(v: float) -> float | None:
+        return None if math.isnan(v) else float(v)
+
+    out_items = []
+    for i, it in enumerate(items):
+        p1 = it.param1
+        if it.command == MAV_CMD_DO_JUMP and math.isfinite(p1):
+            p1 = p1 + 1.0  # index -> doJumpId of the target
+        entry: dict[str, Any] = {
+            "autoContinue": bool(it.autocontinue),
+            "command": it.command,
+            "doJumpId": i + 1,
+            "frame": it.frame,
+            "params": [js(p1), js(it.param2), js(it.param3), js(it.param4), js(it.x), js(it.y), js(it.z)],
+            "type": "SimpleItem",
+        }
+        if it.command in POSITION_COMMANDS and it.frame in GLOBAL_FRAMES:
+            entry["AMSLAltAboveTerrain"] = None
+            entry["Altitude"] = js(it.z)
+            entry["AltitudeMode"] = 0 if it.frame in (MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT) else 1
+        out_items.append(entry)
+    doc = {
+        "fileType": "Plan",
+        "version": 1,
+        "groundStation": "asmc-quad ground_station",
+        "mission": {
+            "version": 2,
+            "firmwareType": PLAN_FIRMWARE_ARDUPILOT,
+            "vehicleType": PLAN_VEHICLE_QUADROTOR,
+            "cruiseSpeed": cruise_speed_m_s,
+            "hoverSpeed": hover_speed_m_s,
+            "items": out_items,
+            "plannedHomePosition": [float(home[0]), float(home[1]), float(home[2])],
+        },
+        "geoFence": {"version": 2, "circles": [], "polygons": []},
+        "rallyPoints": {"version": 2, "points": []},
+    }
+    _write_atomic(Path(path), json.dumps(doc, indent=4, allow_nan=False) + "\n")
+
+
+# --------------------------------------------------------------------------- home item 0
+def with_home(items: Sequence[MissionItem], home: tuple[float, float, float]) -> list[MissionItem]:
+    """Items for an ArduPilot-identity vehicle: home (lat_deg, lon_deg, alt_amsl_m) inserted as
+    item 0 (NAV_WAYPOINT, frame GLOBAL), every seq and DO_JUMP target shifted by one."""
+    home_item = MissionItem(seq=0, frame=MAV_FRAME_GLOBAL, command=MAV_CMD_NAV_WAYPOINT, current=0,
+                            autocontinue=1, param1=0.0, param2=0.0, param3=0.0, param4=0.0,
+                            x=float(home[0]), y=float(home[1]), z=float(home[2]))
+    out = [home_item]
+    for it in items:
+        p1 = it.param1 + 1.0 if it.command == MAV_CMD_DO_JUMP else it.param1
+        out.append(replace(it, seq=it.seq + 1, param1=p1))
+    return out
+
+
+def split_home(items: Sequence[MissionItem]) -> tuple[list[MissionItem], tuple[float, float, float] | None]:
+    """Inverse of with_home(): (items without item 0, home of item 0) for a vehicle mission whose
+    item 0 is home. DO_JUMPs to item 0 cannot be expressed and raise MissionFileError."""
+    if not items:
+        return [], None
+    h = items[0]
+    out = []
+    for it in items[1:]:
+        p1 = it.param1
+        if it.command == MAV_CMD_DO_JUMP:
+            if p1 < 1:
+                raise MissionFileError(f"vehicle mission: item {it.seq}: DO_JUMP to home item 0")
+            p1 -= 1.0
+        out.append(replace(it, seq=it.seq - 1, param1=p1))
+    return out, (h.x, h.y, h.z)

@@ -1,0 +1,513 @@
+"""Mission protocol: the vehicle's MissionServer over real pymavlink framing, and the ground
+station's mission_client against it over real UDP sockets on 127.0.0.1."""
+
+from __future__ import annotations
+
+import math
+import socket
+import threading
+import time
+from pathlib import Path
+
+import pytest
+from pymavlink import mavutil
+from pymavlink.dialects.v20 import common as mavlink2
+
+from firmware_py import mission_protocol as mp
+from firmware_py.mission_protocol import MissionServer, StoredItem
+from ground_station import mission_client as mc
+from ground_station.missionfile import MissionItem
+
+GCS = (255, 190)
+OTHER_GCS = (254, 191)
+LAT_E7, LON_E7 = 473977420, 85455940  # Zurich-ish
+
+
+class Wire:
+    """Client encoders -> bytes -> server parser -> MissionServer -> bytes -> client parser."""
+
+    def __init__(self, server: MissionServer, server_mav: mavlink2.MAVLink) -> None:
+        self.server = server
+        self.server_mav = server_mav
+        self.server_rx = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.clients = {ids: mavlink2.MAVLink(None, srcSystem=ids[0], srcComponent=ids[1])
+                        for ids in (GCS, OTHER_GCS)}
+        self.client_rx = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+
+    def _deliver(self, out: list) -> list:
+        got = []
+        for msg in out:
+            buf = msg.pack(self.server_mav)
+            self.server_mav.seq = (self.server_mav.seq + 1) % 256
+            got += self.client_rx.parse_buffer(buf) or []
+        return got
+
+    def send(self, name: str, *args, now_s: float = 0.0, sender=GCS, **kw) -> list:
+        cli = self.clients[sender]
+        msg = getattr(cli, f"{name}_encode")(*args, **kw)
+        buf = msg.pack(cli)
+        cli.seq = (cli.seq + 1) % 256
+        out = []
+        for m in self.server_rx.parse_buffer(buf) or []:
+            out += self.server.handle(m, now_s)
+        return self._deliver(out)
+
+    def poll(self, now_s: float) -> list:
+        return self._deliver(self.server.poll(now_s))
+
+
+def make(tmp_path: Path | None = None, **kw) -> Wire:
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    storage = tmp_path / "mission.json" if tmp_path is not None else None
+    return Wire(MissionServer(mav, storage_path=storage, **kw), mav)
+
+
+def wp(seq: int, *, lat_e7: int = LAT_E7, lon_e7: int = LON_E7, alt_m: float = 10.0, cmd: int = 16,
+       frame: int = 6, p1: float = 0.0, p2: float = 0.0) -> tuple:
+    """Arguments of mission_item_int_encode for target 1/1."""
+    return (1, 1, seq, frame, cmd, 0, 1, p1, p2, 0.0, math.nan, lat_e7 + seq * 1000, lon_e7, alt_m, 0)
+
+
+def legacy_wp(lat_deg: float, lon_deg: float) -> tuple:
+    """Arguments of mission_item_encode (legacy float coordinates), seq 0, relative-alt frame."""
+    return (1, 1, 0, 3, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, lat_deg, lon_deg, 10.0, 0)
+
+
+def types(msgs: list) -> list[str]:
+    return [m.get_type() for m in msgs]
+
+
+def upload(w: Wire, items: list[tuple], *, now_s: float = 0.0, sender=GCS) -> list:
+    """Upload through the protocol, checking each request; returns the final replies."""
+    out = w.send("mission_count", 1, 1, len(items), 0, now_s=now_s, sender=sender)
+    for i, args in enumerate(items):
+        assert types(out) == ["MISSION_REQUEST_INT"] and out[0].seq == i
+        assert (out[0].target_system, out[0].target_component) == sender
+        out = w.send("mission_item_int", *args, now_s=now_s, sender=sender)
+    return out
+
+
+PLAN = [wp(0), wp(1, cmd=22, alt_m=5.0), wp(2, cmd=19, p1=3.0), wp(3, cmd=178, frame=2, p2=4.0),
+        wp(4, cmd=177, frame=2, p1=1.0, p2=2.0), wp(5, cmd=20, frame=2), wp(6, cmd=21, alt_m=0.0)]
+
+
+def test_upload_then_download_int_and_legacy(tmp_path: Path) -> None:
+    w = make(tmp_path)
+    changes = []
+    w.server.on_change = lambda items, mid: changes.append((len(items), mid))
+    out = upload(w, PLAN)
+    assert types(out) == ["MISSION_ACK"] and out[0].type == mp.MAV_MISSION_ACCEPTED
+    assert (out[0].target_system, out[0].target_component) == GCS
+    assert len(w.server.items) == len(PLAN)
+    assert w.server.mission_id == mp.mission_crc(w.server.items) != 0
+    assert changes == [(len(PLAN), w.server.mission_id)]
+    third = w.server.items[2]
+    assert math.isnan(third.param4)
+    assert third == StoredItem(seq=2, frame=6, command=19, current=0, autocontinue=1, param1=3.0, param2=0.0,
+                               param3=0.0, param4=third.param4, x=LAT_E7 + 2000, y=LON_E7, z=10.0)
+
+    out = w.send("mission_request_list", 1, 1, 0)
+    assert types(out) == ["MISSION_COUNT"] and out[0].count == len(PLAN)
+    for i, args in enumerate(PLAN):
+        (item,) = w.send("mission_request_int", 1, 1, i, 0)
+        assert item.get_type() == "MISSION_ITEM_INT"
+        assert (item.seq, item.frame, item.command) == (i, args[3], args[4])
+        assert (item.x, item.y) == (args[11], args[12])
+        assert item.z == pytest.approx(args[13]) and item.param1 == pytest.approx(args[7])
+        assert math.isnan(item.param4)
+    # legacy MISSION_REQUEST is served with MISSION_ITEM in float degrees
+    (item,) = w.send("mission_request", 1, 1, 0, 0)
+    assert item.get_type() == "MISSION_ITEM"
+    assert item.x == pytest.approx(LAT_E7 / 1e7, abs=1e-5) and item.y == pytest.approx(LON_E7 / 1e7, abs=1e-5)
+    # a request past the end is refused, not crashed on
+    out = w.send("mission_request_int", 1, 1, len(PLAN), 0)
+    assert out[0].get_type() == "MISSION_ACK" and out[0].type == mp.MAV_MISSION_INVALID_SEQUENCE
+
+
+def test_download_without_final_ack_blocks_nothing() -> None:
+    w = make()
+    upload(w, PLAN[:2])
+    w.send("mission_request_list", 1, 1, 0)
+    w.send("mission_request_int", 1, 1, 0, 0)  # MAVProxy `wp list`: no final ACK ever comes
+    out = w.send("mission_request_list", 1, 1, 0)
+    assert types(out) == ["MISSION_COUNT"] and out[0].count == 2
+    out = upload(w, PLAN[:3], now_s=1.0)
+    assert out[0].type == mp.MAV_MISSION_ACCEPTED and len(w.server.items) == 3
+
+
+@pytest.mark.parametrize(("args", "legacy", "expected"), [
+    (wp(0, lat_e7=900_000_001), False, mp.MAV_MISSION_INVALID_PARAM5_X),
+    (wp(0, lat_e7=-950_000_000), False, mp.MAV_MISSION_INVALID_PARAM5_X),
+    (wp(0, lon_e7=1_800_000_001), False, mp.MAV_MISSION_INVALID_PARAM6_Y),
+    (wp(0, alt_m=math.nan), False, mp.MAV_MISSION_INVALID_PARAM7),
+    (wp(0, p1=math.nan), False, mp.MAV_MISSION_INVALID_PARAM1),
+    (wp(0, cmd=19, p1=math.nan), False, mp.MAV_MISSION_INVALID_PARAM1),
+    (wp(0, frame=4), False, mp.MAV_MISSION_UNSUPPORTED_FRAME),
+    (wp(0, frame=2), False, mp.MAV_MISSION_UNSUPPORTED_FRAME),   # a waypoint needs a position frame
+    (wp(0, cmd=31000), False, mp.MAV_MISSION_UNSUPPORTED),
+    (wp(0, cmd=177, frame=2, p1=5.0), False, mp.MAV_MISSION_INVALID_PARAM1),  # jump past the end
+    (legacy_wp(math.nan, 8.5), True, mp.MAV_MISSION_INVALID_PARAM5_X),
+    (legacy_wp(47.3, math.nan), True, mp.MAV_MISSION_INVALID_PARAM6_Y),
+    (legacy_wp(91.0, 8.5), True, mp.MAV_MISSION_INVALID_PARAM5_X),
+])
+def test_item_validation_codes_keep_old_mission(args: tuple, legacy: bool, expected: int) -> None:
+    w = make()
+    upload(w, PLAN[:2])
+    old_items, old_id = w.server.items, w.server.mission_id
+    out = w.send("mission_count", 1, 1, 2, 0, now_s=1.0)
+    assert types(out) == ["MISSION_REQUEST_INT"]
+    out = w.send("mission_item" if legacy else "mission_item_int", *args, now_s=1.0)
+    assert types(out) == ["MISSION_ACK"] and out[0].type == expected
+    assert not w.server.upload_in_progress
+    assert w.server.items is old_items and w.server.mission_id == old_id
+
+
+def test_custom_validator_refuses() -> None:
+    w = make(validate_item=lambda item: mp.MAV_MISSION_INVALID_PARAM7 if item.z > 100.0 else None)
+    out = upload(w, [wp(0, alt_m=50.0)])
+    assert out[0].type == mp.MAV_MISSION_ACCEPTED
+    out = w.send("mission_count", 1, 1, 1, 0)
+    out = w.send("mission_item_int", *wp(0, alt_m=150.0))
+    assert out[0].type == mp.MAV_MISSION_INVALID_PARAM7 and w.server.items[0].z == 50.0
+
+
+def test_no_space_names_limit_and_count_zero_clears() -> None:
+    w = make(max_items=5)
+    upload(w, PLAN[:3])
+    out = w.send("mission_count", 1, 1, 6, 0)
+    assert types(out) == ["MISSION_ACK", "STATUSTEXT"] and out[0].type == mp.MAV_MISSION_NO_SPACE
+    assert "5" in out[1].text and len(w.server.items) == 3
+    out = w.send("mission_count", 1, 1, 0, 0)
+    assert types(out) == ["MISSION_ACK"] and out[0].type == mp.MAV_MISSION_ACCEPTED
+    assert w.server.items == () and w.server.mission_id == 0
+
+
+def test_wrong_and_duplicate_seq_are_not_final() -> None:
+    w = make()
+    w.send("mission_count", 1, 1, 3, 0)
+    out = w.send("mission_item_int", *wp(1))  # expected 0
+    assert types(out) == ["MISSION_ACK", "MISSION_REQUEST_INT"]
+    assert out[0].type == mp.MAV_MISSION_INVALID_SEQUENCE and out[1].seq == 0
+    out = w.send("mission_item_int", *wp(0))
+    assert types(out) == ["MISSION_REQUEST_INT"] and out[0].seq == 1
+    out = w.send("mission_item_int", *wp(0))  # duplicate
+    assert out[0].type == mp.MAV_MISSION_INVALID_SEQUENCE and out[1].seq == 1
+    w.send("mission_item_int", *wp(1))
+    out = w.send("mission_item_int", *wp(2))
+    assert types(out) == ["MISSION_ACK"] and out[0].type == mp.MAV_MISSION_ACCEPTED
+    assert [i.seq for i in w.server.items] == [0, 1, 2]
+    # the final ACK got lost: the client re-sends its last item and gets the ACK again
+    out = w.send("mission_item_int", *wp(2), now_s=0.5)
+    assert types(out) == ["MISSION_ACK"] and out[0].type == mp.MAV_MISSION_ACCEPTED
+
+
+def test_rerequest_then_cancel_after_8_s_keeps_old_mission() -> None:
+    w = make()
+    upload(w, PLAN[:2])
+    old = w.server.items
+    w.send("mission_count", 1, 1, 3, 0, now_s=100.0)
+    w.send("mission_item_int", *wp(0), now_s=100.0)
+    assert w.poll(101.4) == []
+    times = []
+    t = 100.0
+    cancelled = None
+    while t < 112.0 and cancelled is None:
+        t = round(t + 0.1, 3)
+        for m in w.poll(t):
+            if m.get_type() == "MISSION_REQUEST_INT":
+                assert m.seq == 1 and (m.target_system, m.target_component) == GCS
+                times.append(t)
+            elif m.get_type() == "MISSION_ACK":
+                cancelled = (t, m.type)
+    assert times == pytest.approx([101.5, 103.0, 104.5, 106.0, 107.5])
+    assert cancelled == (pytest.approx(108.0), mp.MAV_MISSION_OPERATION_CANCELLED)
+    assert w.server.items is old and not w.server.upload_in_progress
+
+
+def test_retries_exhausted_cancels() -> None:
+    w = make(timeout_s=1.0, retries=2)
+    w.send("mission_count", 1, 1, 2, 0, now_s=0.0)
+    assert types(w.poll(1.0)) == ["MISSION_REQUEST_INT"]
+    assert types(w.poll(2.0)) == ["MISSION_REQUEST_INT"]
+    out = w.poll(3.0)
+    assert out[0].get_type() == "MISSION_ACK" and out[0].type == mp.MAV_MISSION_OPERATION_CANCELLED
+
+
+def test_second_uploader_denied_first_completes() -> None:
+    w = make()
+    w.send("mission_count", 1, 1, 2, 0)
+    w.send("mission_item_int", *wp(0))
+    out = w.send("mission_count", 1, 1, 1, 0, sender=OTHER_GCS)
+    assert out[0].get_type() == "MISSION_ACK" and out[0].type == mp.MAV_MISSION_DENIED
+    assert (out[0].target_system, out[0].target_component) == OTHER_GCS
+    out = w.send("mission_item_int", *wp(0), sender=OTHER_GCS)
+    assert out[0].type == mp.MAV_MISSION_DENIED
+    out = w.send("mission_clear_all", 1, 1, 0, sender=OTHER_GCS)
+    assert out[0].type == mp.MAV_MISSION_DENIED
+    out = w.send("mission_item_int", *wp(1))
+    assert types(out) == ["MISSION_ACK"] and out[0].type == mp.MAV_MISSION_ACCEPTED
+    assert (out[0].target_system, out[0].target_component) == GCS and len(w.server.items) == 2
+
+
+def test_messages_for_other_vehicles_are_ignored() -> None:
+    w = make()
+    assert w.send("mission_count", 2, 1, 1, 0) == []
+    assert w.send("mission_request_list", 1, 5, 0) == []
+    assert types(w.send("mission_request_list", 0, 0, 0)) == ["MISSION_COUNT"]
+
+
+def test_legacy_uploader_is_asked_with_mission_request() -> None:
+    w = make()
+    out = w.send("mission_count", 1, 1, 2, 0)
+    assert types(out) == ["MISSION_REQUEST_INT"]
+    out = w.send("mission_item", 1, 1, 0, 3, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, 47.397742, 8.545594, 10.0, 0)
+    assert types(out) == ["MISSION_REQUEST"] and out[0].seq == 1
+    out = w.send("mission_item", 1, 1, 1, 2, 20, 0, 1, 0.0, 0.0, 0.0, 0.0, math.nan, math.nan, math.nan, 0)
+    assert out[0].type == mp.MAV_MISSION_ACCEPTED
+    first = w.server.items[0]
+    assert abs(first.x - 473977420) <= 20 and abs(first.y - 85455940) <= 20  # float32 resolution
+    assert (w.server.items[1].x, w.server.items[1].y) == (0, 0)
+
+
+def test_fence_and_rally_are_an_empty_store() -> None:
+    w = make()
+    upload(w, PLAN[:2])
+    before = w.server.items
+    for mtype in (mp.MAV_MISSION_TYPE_FENCE, mp.MAV_MISSION_TYPE_RALLY):
+        out = w.send("mission_count", 1, 1, 3, mtype)
+        assert types(out) == ["MISSION_ACK"]
+        assert out[0].type == mp.MAV_MISSION_UNSUPPORTED and out[0].mission_type == mtype
+        out = w.send("mission_request_list", 1, 1, mtype)
+        assert types(out) == ["MISSION_COUNT"] and out[0].count == 0 and out[0].mission_type == mtype
+        out = w.send("mission_clear_all", 1, 1, mtype)
+        assert out[0].type == mp.MAV_MISSION_ACCEPTED and out[0].mission_type == mtype
+        out = w.send("mission_request_int", 1, 1, 0, mtype)
+        assert out[0].type == mp.MAV_MISSION_UNSUPPORTED
+    assert w.server.items is before
+
+
+def test_clear_all_and_set_current() -> None:
+    w = make()
+    picked = []
+    w.server.on_set_current = picked.append
+    upload(w, PLAN[:3])
+    assert w.send("mission_set_current", 1, 1, 2) == []
+    assert picked == [2] and w.server.current_seq == 2
+    cur = w._deliver([w.server.mission_current()])[0]
+    assert (cur.seq, cur.total) == (2, 3)
+    out = w.send("mission_set_current", 1, 1, 7)
+    assert types(out) == ["STATUSTEXT"] and "7" in out[0].text and picked == [2]
+    old_id = w.server.mission_id
+    out = w.send("mission_clear_all", 1, 1, 0)
+    assert out[0].type == mp.MAV_MISSION_ACCEPTED
+    assert w.server.items == () and w.server.mission_id == 0 != old_id
+
+
+def test_restart_keeps_mission_and_id_and_corrupt_file_is_empty(tmp_path: Path) -> None:
+    w = make(tmp_path)
+    upload(w, PLAN)
+    items, mid = w.server.items, w.server.mission_id
+    again = make(tmp_path)
+    assert again.server.load_warning is None
+    assert again.server.mission_id == mid
+    assert [(i.seq, i.command, i.x, i.y, i.z) for i in again.server.items] == \
+        [(i.seq, i.command, i.x, i.y, i.z) for i in items]
+    assert math.isnan(again.server.items[0].param4)
+    assert not list(tmp_path.glob("*.tmp"))
+    (tmp_path / "mission.json").write_text('{"format": "asmc-quad-mission", "version": 1, "items": [{"s')
+    broken = make(tmp_path)
+    assert broken.server.items == () and broken.server.mission_id == 0
+    assert "corrupt mission file" in broken.server.load_warning and "\n" not in broken.server.load_warning
+
+
+def test_opaque_id_is_reported_where_the_dialect_has_it(tmp_path: Path) -> None:
+    """Upstream MAVLink has opaque_id (MISSION_ACK, MISSION_COUNT) and mission_id (MISSION_CURRENT)
+    as extensions; pymavlink 2.4.50's common.xml does not. Generate a dialect that has them."""
+    from pymavlink.generator import mavgen
+
+    xml = tmp_path / "missionid.xml"
+    xml.write_text("""<?xml version="1.0"?>
+<mavlink><version>3</version><messages>
+ <message id="44" name="MISSION_COUNT"><field type="uint8_t" name="target_system"/>
+  <field type="uint8_t" name="target_component"/><field type="uint16_t" name="count"/><extensions/>
+  <field type="uint8_t" name="mission_type"/><field type="uint32_t" name="opaque_id"/></message>
+ <message id="47" name="MISSION_ACK"><field type="uint8_t" name="target_system"/>
+  <field type="uint8_t" name="target_component"/><field type="uint8_t" name="type"/><extensions/>
+  <field type="uint8_t" name="mission_type"/><field type="uint32_t" name="opaque_id"/></message>
+ <message id="43" name="MISSION_REQUEST_LIST"><field type="uint8_t" name="target_system"/>
+  <field type="uint8_t" name="target_component"/><extensions/><field type="uint8_t" name="mission_type"/>
+ </message>
+</messages></mavlink>""")
+    out_py = tmp_path / "missionid.py"
+    opts = mavgen.Opts(str(out_py), wire_protocol="2.0", language="Python3", validate=False)
+    assert mavgen.mavgen(opts, [str(xml)])
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("missionid_dialect", out_py)
+    dialect = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(dialect)
+    mav = dialect.MAVLink(None, srcSystem=1, srcComponent=1)
+    cli = dialect.MAVLink(None, srcSystem=255, srcComponent=190)
+    srv_rx = dialect.MAVLink(None, srcSystem=1, srcComponent=1)
+    # the generated dialect lacks MISSION_ITEM_INT: fill the store by a restart from a file instead
+    store = tmp_path / "mission.json"
+    seed = make(tmp_path)
+    upload(seed, PLAN[:2])
+    server = MissionServer(mav, storage_path=store)
+    assert server.mission_id != 0
+    (rx,) = srv_rx.parse_buffer(cli.mission_request_list_encode(1, 1, 0).pack(cli))
+    (count,) = server.handle(rx, 0.0)
+    assert (count.count, count.opaque_id) == (2, server.mission_id)
+    (rx,) = srv_rx.parse_buffer(cli.mission_count_encode(1, 1, 0, 0).pack(cli))
+    (ack,) = server.handle(rx, 0.0)
+    assert ack.type == mp.MAV_MISSION_ACCEPTED and ack.opaque_id == 0 == server.mission_id
+
+
+# --------------------------------------------------------------------------- over UDP
+class UdpVehicle:
+    """MissionServer behind a real `udpin` mavutil connection, served by a thread."""
+
+    def __init__(self, tmp_path: Path, *, drop_first_item: bool = False, duplicate_first_item: bool = False,
+                 **server_kw) -> None:
+        self.conn = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=1, source_component=1)
+        self.port = self.conn.port.getsockname()[1]
+        self.mav = mavlink2.MAVLink(self.conn, srcSystem=1, srcComponent=1)
+        self.server = MissionServer(self.mav, storage_path=tmp_path / "udp_mission.json", **server_kw)
+        self.drop_first_item = drop_first_item
+        self.duplicate_first_item = duplicate_first_item
+        self.dropped = 0
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self) -> None:
+        while not self.stop.is_set():
+            msg = self.conn.recv_match(blocking=True, timeout=0.02)
+            now = time.monotonic()
+            out = []
+            if msg is not None:
+                if msg.get_type() == "MISSION_ITEM_INT" and self.drop_first_item and self.dropped == 0:
+                    self.dropped += 1
+                    msg = None
+                elif msg.get_type() == "MISSION_ITEM_INT" and self.duplicate_first_item and self.dropped == 0:
+                    self.dropped += 1
+                    out += self.server.handle(msg, now)
+            if msg is not None:
+                out += self.server.handle(msg, now)
+            out += self.server.poll(now)
+            for m in out:
+                self.mav.send(m)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(timeout=2.0)
+        self.conn.close()
+
+
+def gcs(port: int):
+    return mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190)
+
+
+ITEMS = [MissionItem(seq=i, frame=f, command=c, current=0, autocontinue=1, param1=p1, param2=p2, param3=0.0,
+                     param4=math.nan, x=x, y=y, z=z)
+         for i, (f, c, p1, p2, x, y, z) in enumerate([
+             (0, 16, 0.0, 0.0, 47.397742, 8.545594, 488.0),       # home (ArduPilot identity)
+             (3, 22, 0.0, 0.0, 47.397742, 8.545594, 10.0),
+             (3, 16, 2.0, 0.0, 47.3980001, 8.5460002, 15.0),
+             (6, 19, 5.0, 0.0, -33.8688197, 151.2092955, 20.0),
+             (2, 178, 1.0, 6.5, 0.0, 0.0, 0.0),
+             (1, 16, 0.0, 0.0, 12.5, -3.25, -10.0),               # LOCAL_NED, metres
+             (2, 177, 2.0, 1.0, 0.0, 0.0, 0.0),
+             (2, 20, 0.0, 0.0, 0.0, 0.0, 0.0)])]
+
+
+def same(a: MissionItem, b: MissionItem) -> bool:
+    def eq(u: float, v: float) -> bool:
+        return (math.isnan(u) and math.isnan(v)) or u == pytest.approx(v, abs=1e-7)
+    return (a.seq, a.frame, a.command, a.autocontinue) == (b.seq, b.frame, b.command, b.autocontinue) and \
+        all(eq(getattr(a, k), getattr(b, k)) for k in ("param1", "param2", "param3", "param4", "x", "y", "z"))
+
+
+@pytest.fixture
+def vehicle(tmp_path: Path, request):
+    v = UdpVehicle(tmp_path, **getattr(request, "param", {}))
+    yield v
+    v.close()
+
+
+def test_udp_upload_download_round_trip(vehicle: UdpVehicle) -> None:
+    master = gcs(vehicle.port)
+    try:
+        seen = []
+        oid = mc.upload_mission(master, ITEMS, timeout_s=0.5, progress=lambda d, t: seen.append((d, t)))
+        assert oid in (0, vehicle.server.mission_id)  # 0: this dialect has no opaque_id field
+        assert seen[-1] == (len(ITEMS), len(ITEMS)) and [d for d, _ in seen] == sorted(d for d, _ in seen)
+        assert vehicle.server.items[1].x == 473977420 and vehicle.server.items[5].x == 125000
+        got = mc.download_mission(master, timeout_s=0.5)
+        assert len(got) == len(ITEMS) and all(same(a, b) for a, b in zip(got, ITEMS, strict=True))
+        mc.clear_mission(master, timeout_s=0.5)
+        assert vehicle.server.items == () and mc.download_mission(master, timeout_s=0.5) == []
+    finally:
+        master.close()
+
+
+@pytest.mark.parametrize("vehicle", [{"drop_first_item": True, "timeout_s": 0.3}], indirect=True)
+def test_udp_dropped_item_recovered_by_retry(vehicle: UdpVehicle) -> None:
+    master = gcs(vehicle.port)
+    try:
+        mc.upload_mission(master, ITEMS, timeout_s=0.5, retries=3)
+        assert vehicle.dropped == 1
+        assert [i.command for i in vehicle.server.items] == [i.command for i in ITEMS]
+    finally:
+        master.close()
+
+
+@pytest.mark.parametrize("vehicle", [{"duplicate_first_item": True}], indirect=True)
+def test_udp_invalid_sequence_ack_is_not_final(vehicle: UdpVehicle) -> None:
+    master = gcs(vehicle.port)
+    try:
+        mc.upload_mission(master, ITEMS[:3], timeout_s=0.5)
+        assert vehicle.dropped == 1 and len(vehicle.server.items) == 3
+    finally:
+        master.close()
+
+
+def test_udp_refusal_names_the_result(vehicle: UdpVehicle) -> None:
+    master = gcs(vehicle.port)
+    try:
+        mc.upload_mission(master, ITEMS[:2], timeout_s=0.5)
+        bad = [ITEMS[0], MissionItem(seq=1, frame=3, command=16, current=0, autocontinue=1, param1=0.0,
+                                     param2=0.0, param3=0.0, param4=0.0, x=95.0, y=8.5, z=10.0)]
+        with pytest.raises(mc.MissionProtocolError, match="MAV_MISSION_INVALID_PARAM5_X") as err:
+            mc.upload_mission(master, bad, timeout_s=0.5)
+        assert f"127.0.0.1:{vehicle.port}" in str(err.value) and "\n" not in str(err.value)
+        assert len(vehicle.server.items) == 2
+    finally:
+        master.close()
+
+
+def test_udp_dead_endpoint_times_out_within_budget() -> None:
+    silent = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    silent.bind(("127.0.0.1", 0))
+    port = silent.getsockname()[1]
+    master = gcs(port)
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(mc.MissionProtocolError) as err:
+            mc.upload_mission(master, ITEMS, timeout_s=0.2, retries=2)
+        elapsed = time.monotonic() - t0
+        assert 0.55 <= elapsed < 1.2
+        msg = str(err.value)
+        assert f"127.0.0.1:{port}" in msg and "MISSION_REQUEST_INT for item 0" in msg and "\n" not in msg
+        packets = []
+        silent.settimeout(0.1)
+        while True:
+            try:
+                packets.append(silent.recv(300))
+            except TimeoutError:
+                break
+        assert len(packets) == 3  # MISSION_COUNT and its 2 retries
+        with pytest.raises(mc.MissionProtocolError, match="MISSION_COUNT"):
+            mc.download_mission(master, timeout_s=0.1, retries=1)
+    finally:
+        master.close()
+        silent.close()
