@@ -276,6 +276,11 @@ class AsmcParams:
     spool_thrust_start_n: float = 0.05
     spool_rate_1_s: float = 1.0  # thrust grows as exp(rate * t) until lift-off
     liftoff_climb_m_s: float = 0.02  # climb rate that declares lift-off
+    liftoff_accel_m_s2: float = 0.1  # or climb acceleration (accelerometer) that declares it
+    # the controller never aims closer to the ground than this while the reference is near it,
+    # so that a vehicle tracking a reference that starts on the ground does not touch down again
+    ground_clearance_m: float = 0.005
+    motor_tau_s: float = 0.02  # rotor lag model used to estimate the thrust actually produced
     inertia_from_mass: bool = True  # prior J_hat = J_design * m_hat / m_design at lift-off
 
 
@@ -314,7 +319,10 @@ class AsmcController:
         self.att_state = AttitudeState()
         self.phase = "idle"
         self.spool_thrust_n = 0.0
+        self.thrust_est_n = 0.0
         self.liftoff_time_s: float | None = None
+        self.ground_alt_m = 0.0
+        self.takeoff_clearance = False
         self.setpoint = AttitudeSetpoint(0.0, 0.0, 0.0)
         self.sat = SaturationFlags()
         self._prev_sp: tuple[float, float] | None = None
@@ -341,12 +349,24 @@ class AsmcController:
             return
         if self.phase == "spool":
             climb = -state.vel_ned_m_s[2]
-            if climb > self.p.liftoff_climb_m_s:
+            a_up = -state.accel_ned_m_s2[2]
+            if climb > self.p.liftoff_climb_m_s or a_up > self.p.liftoff_accel_m_s2:
                 self._liftoff(state)
             else:
+                a = 1.0 - math.exp(-dt_s / self.p.motor_tau_s) if self.p.motor_tau_s > 0 else 1.0
+                self.thrust_est_n += a * (self.spool_thrust_n - self.thrust_est_n)
                 self.spool_thrust_n *= math.exp(self.p.spool_rate_1_s * dt_s)
                 self.setpoint = AttitudeSetpoint(0.0, 0.0, ref.yaw_rad, thrust_n=self.spool_thrust_n)
                 return
+        if self.takeoff_clearance and -ref.pos_ned_m[2] < self.ground_alt_m + self.p.ground_clearance_m:
+            ref = PositionReference(
+                pos_ned_m=(ref.pos_ned_m[0], ref.pos_ned_m[1],
+                           -(self.ground_alt_m + self.p.ground_clearance_m)),
+                vel_ned_m_s=(ref.vel_ned_m_s[0], ref.vel_ned_m_s[1], 0.0),
+                acc_ned_m_s2=(ref.acc_ned_m_s2[0], ref.acc_ned_m_s2[1], 0.0),
+                yaw_rad=ref.yaw_rad, yaw_rate_rad_s=ref.yaw_rate_rad_s)
+        elif self.takeoff_clearance:
+            self.takeoff_clearance = False
         self.pos_state, out = position_step(self.pos_state, state, ref, self.p.pos, dt_s,
                                             adapt=True, sat_flags=self.sat)
         # rate feed-forward from the setpoint sequence, used to interpolate in the inner loop
@@ -367,14 +387,23 @@ class AsmcController:
         """Learn the hover thrust: m_hat = T / (g + climb acceleration)."""
         g = self.p.pos.g_m_s2
         a_up = -state.accel_ned_m_s2[2]
-        m_hat = clamp(self.spool_thrust_n / (g + max(a_up, -0.5 * g)), self.p.pos.mass_min_kg,
+        m_hat = clamp(self.thrust_est_n / (g + max(a_up, -0.5 * g)), self.p.pos.mass_min_kg,
                       self.p.pos.mass_max_kg)
-        self.pos_state = PositionState(mass_hat_kg=m_hat)
+        # the accelerometer at lift-off also shows the horizontal disturbance (wind): d = m a
+        ax, ay = state.accel_ned_m_s2[0], state.accel_ned_m_s2[1]
+        lim = self.p.pos.xy.dist_limit
+        self.pos_state = PositionState(
+            x=AxisState(d_hat=clamp(m_hat * ax, -lim, lim)),
+            y=AxisState(d_hat=clamp(m_hat * ay, -lim, lim)),
+            mass_hat_kg=m_hat,
+        )
         if self.p.inertia_from_mass:
             k = m_hat / self.p.design_mass_kg
             self.att_state = AttitudeState(inertia_scale=(k, k, k))
         self.phase = "flying"
         self.liftoff_time_s = state.time_s
+        self.ground_alt_m = -state.pos_ned_m[2]
+        self.takeoff_clearance = True
 
     def update_attitude(self, state: VehicleState, dt_s: float) -> ControlSignals:
         sp = self.setpoint
