@@ -161,7 +161,7 @@ def validate(items: Sequence[MissionItem], *, source: str | os.PathLike[str],
     if not items:
         raise MissionFileError(f"{source}: mission is empty")
     for i, item in enumerate(items):
-        where = f"item {item.seq}" + (f" ({locations[i]})" if locations is not None else "")
+        where = f"item {i}" + (f" ({locations[i]})" if locations is not None else "")
         if item.seq != i:
             raise MissionFileError(f"{source}: {where}: sequence number {item.seq}, expected {i}")
         problem = _item_problem(item, len(items))
