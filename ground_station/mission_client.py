@@ -149,6 +149,7 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
     def resend() -> None:
         (last_sent[-1] if last_sent else send_count)()
 
+    _drain(master)
     send_count()
     sent_seq: int | None = None  # last item sent
     done = 0
@@ -162,8 +163,7 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
         else:
             expected = f"MISSION_REQUEST_INT for item {sent_seq + 1} of {total}"
         m = link.wait(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
-                      lambda m: m.get_type() != "MISSION_ACK" or m.type != MAV_MISSION_INVALID_SEQUENCE,
-                      resend, expected)
+                      lambda m, sent=sent_seq: _upload_reply(m, total, sent), resend, expected)
         if m.get_type() == "MISSION_ACK":
             if m.type != MAV_MISSION_ACCEPTED:
                 last = "none" if sent_seq is None else str(sent_seq)
@@ -195,6 +195,23 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
         send_item()
 
 
+def _upload_reply(m: Any, total: int, sent_seq: int | None) -> bool:
+    """Whether `m` answers the upload: INVALID_SEQUENCE is not final, and ACCEPTED can only follow
+    the last item (or a count of 0); an earlier ACCEPTED is a stale ACK of a previous upload."""
+    if m.get_type() != "MISSION_ACK":
+        return True
+    if m.type == MAV_MISSION_INVALID_SEQUENCE:
+        return False
+    return m.type != MAV_MISSION_ACCEPTED or total == 0 or sent_seq == total - 1
+
+
+def _drain(master: Any, limit: int = 1000) -> None:
+    """Drop what is already queued (e.g. a late duplicate ACK of an earlier transaction)."""
+    for _ in range(limit):
+        if master.recv_match(blocking=False) is None:
+            return
+
+
 def _encode_item(index: int, it: MissionItem) -> dict[str, Any]:
     s = _scale(it.frame)
     xy = []
@@ -223,6 +240,7 @@ def download_mission(master: Any, *, target_system: int = 1, target_component: i
         _send(master, "mission_request_list", target_system=target_system,
               target_component=target_component, mission_type=mission_type)
 
+    _drain(master)
     request_list()
     cnt = link.wait(["MISSION_COUNT"], lambda m: True, request_list, "MISSION_COUNT")
     total = int(cnt.count)
@@ -263,6 +281,7 @@ def clear_mission(master: Any, *, target_system: int = 1, target_component: int 
         _send(master, "mission_clear_all", target_system=target_system,
               target_component=target_component, mission_type=mission_type)
 
+    _drain(master)
     clear()
     ack = link.wait(["MISSION_ACK"], lambda m: m.type != MAV_MISSION_INVALID_SEQUENCE, clear, "MISSION_ACK")
     if ack.type != MAV_MISSION_ACCEPTED:

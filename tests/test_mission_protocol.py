@@ -367,7 +367,8 @@ class UdpVehicle:
     """MissionServer behind a real `udpin` mavutil connection, served by a thread."""
 
     def __init__(self, tmp_path: Path, *, drop_first_item: bool = False, duplicate_first_item: bool = False,
-                 **server_kw) -> None:
+                 stale_ack_on_count: bool = False, **server_kw) -> None:
+        self.stale_ack_on_count = stale_ack_on_count
         self.conn = mavutil.mavlink_connection("udpin:127.0.0.1:0", source_system=1, source_component=1)
         self.port = self.conn.port.getsockname()[1]
         self.mav = mavlink2.MAVLink(self.conn, srcSystem=1, srcComponent=1)
@@ -391,6 +392,9 @@ class UdpVehicle:
                 elif msg.get_type() == "MISSION_ITEM_INT" and self.duplicate_first_item and self.dropped == 0:
                     self.dropped += 1
                     out += self.server.handle(msg, now)
+            if msg is not None and msg.get_type() == "MISSION_COUNT" and self.stale_ack_on_count:
+                # a late duplicate ACCEPTED of an earlier upload, arriving before the first request
+                out.append(self.mav.mission_ack_encode(255, 190, mp.MAV_MISSION_ACCEPTED, 0))
             if msg is not None:
                 out += self.server.handle(msg, now)
             out += self.server.poll(now)
@@ -467,6 +471,16 @@ def test_udp_invalid_sequence_ack_is_not_final(vehicle: UdpVehicle) -> None:
     try:
         mc.upload_mission(master, ITEMS[:3], timeout_s=0.5)
         assert vehicle.dropped == 1 and len(vehicle.server.items) == 3
+    finally:
+        master.close()
+
+
+@pytest.mark.parametrize("vehicle", [{"stale_ack_on_count": True}], indirect=True)
+def test_udp_stale_accepted_ack_is_not_taken_for_the_result(vehicle: UdpVehicle) -> None:
+    master = gcs(vehicle.port)
+    try:
+        mc.upload_mission(master, ITEMS, timeout_s=0.5)
+        assert len(vehicle.server.items) == len(ITEMS)
     finally:
         master.close()
 
