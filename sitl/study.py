@@ -1,0 +1,249 @@
+"""The thesis study: reproduce the thesis's figures and numbers, then the project's controller.
+
+    python -m sitl.study --out DIR [--quick] [--jobs N]
+
+Writes PNG figures (one per thesis figure group), ``results.md`` and ``results.json``
+(``{"cases": [...]}``, one row per case) into DIR. ``--quick`` shortens every trajectory (for
+tests). Cases run in parallel worker processes; progress is printed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing as mp
+import os
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+from sitl.sim import SimConfig, run
+
+MASSES_KG = (0.1, 0.5, 1.0, 3.0, 6.0)
+WINDS_N = ((0.0, 0.0, 0.0), (0.1, 0.1, 0.1), (-0.1, -0.1, -0.1))
+FLOOR_PEAK_M = 0.02
+
+# what the thesis claims (digest, ch. 5), keyed by (controller, trajectory, mass, wind?)
+THESIS_CLAIMS = {
+    ("asmc", 0.5, False): "Z 0.014 m first 5 s then ~1e-4; X 2e-5 m; Y 4e-6 m; roll 10.5e-6, pitch 5.5e-5 rad",
+    ("asmc", 6.0, False): "Z peak 0.23 m at 6 kg; X 4e-5 m",
+    ("asmc", 6.0, True): "Z ~0.4 m at 6 kg with wind",
+    ("smc", 0.5, False): "fails to track away from 0.1 kg; X peak 0.15 m; chattering in U1-U3",
+    ("smc", 6.0, False): "fails to track away from 0.1 kg; X peak 0.15 m; chattering in U1-U3",
+}
+
+
+def _claim(controller: str, mass: float, windy: bool) -> str | None:
+    key = "asmc" if controller in ("asmc", "asmc_thesis", "asmc_fixed") else controller
+    return THESIS_CLAIMS.get((key, mass, windy))
+
+
+def case_list(quick: bool) -> list[SimConfig]:
+    seg = 8.0 if quick else None
+    cases: list[SimConfig] = []
+    fixed_available = _fixed_available()
+    for m in MASSES_KG:
+        for w in WINDS_N:
+            cases.append(SimConfig(controller="asmc", mass_kg=m, wind_n=w, segment_s=seg))
+            if fixed_available:
+                cases.append(SimConfig(controller="asmc_fixed", mass_kg=m, wind_n=w, segment_s=seg))
+    for m in MASSES_KG:
+        cases.append(SimConfig(controller="smc", mass_kg=m, segment_s=seg))
+        # the thesis ASMC as written needs a fast loop and instant rotors: thesis model, 1.2 kHz
+        cases.append(SimConfig(controller="asmc_thesis", mass_kg=m, model="thesis", inner_hz=1200,
+                               outer_hz=1200, segment_s=seg))
+    for w in WINDS_N[1:]:
+        cases.append(SimConfig(controller="smc", mass_kg=0.1, wind_n=w, segment_s=seg))
+        cases.append(SimConfig(controller="asmc_thesis", mass_kg=0.5, wind_n=w, model="thesis",
+                               inner_hz=1200, outer_hz=1200, segment_s=seg))
+    # replication on the thesis plant model for the project controller at the nominal mass
+    cases.append(SimConfig(controller="asmc", mass_kg=0.5, model="thesis", segment_s=seg))
+    aseg = 2.0 if quick else None
+    for m in (0.5, 6.0):
+        cases.append(SimConfig(controller="asmc", trajectory="aggressive", mass_kg=m, segment_s=aseg))
+    cases.append(SimConfig(controller="smc", trajectory="aggressive", mass_kg=0.1, segment_s=aseg))
+    for m in (0.5, 6.0):
+        cases.append(SimConfig(controller="asmc", trajectory="square", mass_kg=m,
+                               segment_s=3.0 if quick else None))
+    return cases
+
+
+def _fixed_available() -> bool:
+    try:
+        import firmware_py.control.asmc_fixed  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _run_case(cfg: SimConfig):
+    t0 = time.perf_counter()
+    res = run(cfg)
+    return res, time.perf_counter() - t0
+
+
+def verdict(row: dict) -> str:
+    pk = row["peak_error_m"]
+    worst = max(pk.values())
+    c = row["controller"]
+    if not row["lifted_off"] or not all(math.isfinite(v) for v in pk.values()) or worst > 1.0:
+        return f"fails: peak error {worst:.3g} m (diverged or never tracked)"
+    if c in ("asmc", "asmc_fixed"):
+        floor = FLOOR_PEAK_M if c == "asmc" else 0.03
+        ok = "meets" if worst <= floor else "misses"
+        claim = row.get("thesis_claim") or ""
+        better = ""
+        if "0.23 m" in claim or "0.4 m" in claim:
+            better = f"; better than the thesis ({'0.23' if '0.23' in claim else '0.4'} m)"
+        return f"{ok} the {floor} m floor (peak {worst:.4f} m){better}"
+    return f"tracks, peak {worst:.4f} m"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m sitl.study", description=__doc__.split("\n")[1])
+    ap.add_argument("--out", required=True, type=Path, help="output directory")
+    ap.add_argument("--quick", action="store_true", help="shortened trajectories (tests)")
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--no-plots", action="store_true")
+    a = ap.parse_args(argv)
+    a.out.mkdir(parents=True, exist_ok=True)
+    cases = case_list(a.quick)
+    print(f"study: {len(cases)} cases on {a.jobs} worker(s) -> {a.out}", flush=True)
+    t_start = time.perf_counter()
+    results = []
+    ctx = mp.get_context("fork") if sys.platform != "win32" else mp.get_context()
+    with ctx.Pool(a.jobs) as pool:
+        for i, (res, dt) in enumerate(pool.imap(_run_case, cases), 1):
+            c = res.config
+            pk = res.metrics["peak_error_m"]
+            print(f"[{i:2d}/{len(cases)}] {c.controller:11s} {c.trajectory:10s} m={c.mass_kg:<4} "
+                  f"wind={c.wind_n} model={c.model}: peak x/y/z "
+                  f"{pk['x']:.4f}/{pk['y']:.4f}/{pk['z']:.4f} m ({dt:.1f} s)", flush=True)
+            results.append(res)
+    wall = time.perf_counter() - t_start
+    rows = []
+    for res in results:
+        c, m = res.config, res.metrics
+        windy = any(abs(w) > 0 for w in c.wind_n)
+        row = {
+            "controller": c.controller,
+            "trajectory": c.trajectory,
+            "model": c.model,
+            "mass_kg": c.mass_kg,
+            "wind_n": list(c.wind_n),
+            "control_rates_hz": [c.inner_hz, c.outer_hz],
+            "peak_error_m": m["peak_error_m"],
+            "rms_error_m": m["rms_error_m"],
+            "peak_attitude_error_rad": m["peak_attitude_error_rad"],
+            "peak_rotor_speed_rad_s": m["peak_rotor_speed_rad_s"],
+            "rotor_speed_limit_rad_s": m["rotor_speed_limit_rad_s"],
+            "saturated": m["saturated"],
+            "control_tv_per_s": m["control_tv_per_s"],
+            "lifted_off": m["lifted_off"],
+            "reference_start_s": m["ref_start_s"],
+            "thesis_claim": _claim(c.controller, c.mass_kg, windy) if c.trajectory == "thesis" else None,
+        }
+        if c.controller == "asmc" and c.mass_kg == 0.5 and not windy and c.trajectory == "thesis":
+            row["first_5s_peak_z_m"] = _first_window_peak(res, 5.0)
+        row["verdict"] = verdict(row)
+        rows.append(row)
+    summary = _summary(rows)
+    sim_s = sum(r.metrics["sim_time_s"] for r in results)
+    doc = {"cases": rows, "summary": summary, "wall_time_s": wall, "sim_time_s": sim_s,
+           "real_time_factor": sim_s / wall if wall > 0 else None, "quick": a.quick}
+    (a.out / "results.json").write_text(json.dumps(doc, indent=1, default=_json_default))
+    (a.out / "results.md").write_text(_markdown(rows, summary, wall, sim_s, a.quick))
+    if not a.no_plots:
+        from sitl import study_plots
+
+        study_plots.write_all(results, a.out)
+    print(f"study: {len(rows)} cases, {sim_s:.0f} s simulated in {wall:.1f} s wall "
+          f"(real-time factor {sim_s / wall:.0f}x); results in {a.out}", flush=True)
+    for line in summary["lines"]:
+        print("  " + line)
+    return 0
+
+
+def _json_default(o):
+    if isinstance(o, float) and not math.isfinite(o):
+        return None
+    return asdict(o) if hasattr(o, "__dataclass_fields__") else str(o)
+
+
+def _first_window_peak(res, window_s: float) -> float:
+    t0 = res.ref_start_s
+    return max((abs(p[2] - r[2]) for t, p, r in zip(res.t_s, res.pos_ned_m, res.ref_ned_m)
+                if t0 <= t <= t0 + window_s), default=float("nan"))
+
+
+def _summary(rows: list[dict]) -> dict:
+    lines = []
+    thesis_asmc = [r for r in rows if r["controller"] == "asmc" and r["trajectory"] == "thesis"
+                   and r["model"] == "rigid"]
+    worst = max((max(r["peak_error_m"].values()) for r in thesis_asmc), default=float("nan"))
+    lines.append(f"asmc, thesis trajectory, all masses and winds: worst peak error {worst:.4f} m "
+                 f"(floor {FLOOR_PEAK_M} m: {'met' if worst <= FLOOR_PEAK_M else 'MISSED'})")
+    fx = [r for r in rows if r["controller"] == "asmc_fixed"]
+    if fx:
+        wf = max(max(r["peak_error_m"].values()) for r in fx)
+        lines.append(f"asmc_fixed, same cases: worst peak error {wf:.4f} m (floor 0.03 m)")
+    tv = {}
+    for c in ("asmc", "smc"):
+        sel = [r for r in rows if r["controller"] == c and r["trajectory"] == "thesis" and r["mass_kg"] == 0.1
+               and not any(r["wind_n"])]
+        if sel:
+            tv[c] = sel[0]["control_tv_per_s"]
+    ratios = {}
+    if "asmc" in tv and "smc" in tv:
+        for k in ("U1", "U2", "U3", "U4"):
+            a, s = tv["asmc"][k], tv["smc"][k]
+            ratios[k] = s / a if a > 0 else float("inf")
+        lines.append("control total variation smc/asmc at 0.1 kg (smc's design mass): "
+                     + ", ".join(f"{k} {v:.0f}x" for k, v in ratios.items()))
+    over = [r for r in rows if r["peak_rotor_speed_rad_s"] > r["rotor_speed_limit_rad_s"] + 1e-6]
+    lines.append(f"cases above the rotor speed limit: {len(over)}; cases with rotor saturation: "
+                 f"{sum(r['saturated'] for r in rows)}")
+    return {"asmc_worst_peak_m": worst, "tv_ratio_smc_over_asmc": ratios, "lines": lines}
+
+
+def _markdown(rows, summary, wall, sim_s, quick) -> str:
+    out = ["# Thesis study results", ""]
+    if quick:
+        out += ["**Quick run** (shortened trajectories): numbers are not comparable with the thesis.", ""]
+    out += [f"{len(rows)} cases, {sim_s:.0f} s simulated in {wall:.1f} s wall.", ""]
+    out += ["## Summary", ""] + [f"- {line}" for line in summary["lines"]] + [""]
+    out += ["## Cases", "",
+            "| controller | trajectory | model | mass kg | wind N | peak x / y / z m | rms z m | "
+            "peak att rad | peak rotor rad/s | sat | TV U1..U4 /s | thesis claims | verdict |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        pk = r["peak_error_m"]
+        tv = r["control_tv_per_s"]
+        out.append(
+            f"| {r['controller']} | {r['trajectory']} | {r['model']} | {r['mass_kg']} | {r['wind_n']} | "
+            f"{pk['x']:.4g} / {pk['y']:.4g} / {pk['z']:.4g} | {r['rms_error_m']['z']:.3g} | "
+            f"{r['peak_attitude_error_rad']:.3g} | {r['peak_rotor_speed_rad_s']:.0f} | "
+            f"{'yes' if r['saturated'] else 'no'} | "
+            f"{tv['U1']:.3g} / {tv['U2']:.3g} / {tv['U3']:.3g} / {tv['U4']:.3g} | "
+            f"{r['thesis_claim'] or ''} | {r['verdict']} |")
+    nominal = [r for r in rows if r["controller"] == "asmc" and r["mass_kg"] == 0.5 and not any(r["wind_n"])
+               and r["trajectory"] == "thesis"]
+    if nominal:
+        out += ["", "## Nominal case beside the thesis (0.5 kg, no wind)", ""]
+        for r in nominal:
+            pk = r["peak_error_m"]
+            out.append(f"- {r['model']} plant: Z first 5 s {r.get('first_5s_peak_z_m', float('nan')):.4g} m "
+                       f"(thesis 0.014 m), X {pk['x']:.3g} m (thesis 2e-5), Y {pk['y']:.3g} m (thesis 4e-6).")
+        out.append("- Why they differ: the thesis flies from t = 0 with its reference already airborne in a "
+                   "continuous-time simulation with instantaneous rotors and no ground; here the vehicle "
+                   "starts on the ground, spools up, learns its hover thrust at lift-off and keeps a 5 mm "
+                   "ground clearance until the reference climbs past it (the Z figure is dominated by "
+                   "that clearance); X/Y include 400/100 Hz sampling, a 20 ms rotor lag and the attitude "
+                   "loop's lag. See docs/control.md.")
+    return "\n".join(out) + "\n"
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
