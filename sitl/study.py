@@ -27,7 +27,8 @@ FLOOR_PEAK_M = 0.02
 
 # what the thesis claims (digest, ch. 5), keyed by (controller, trajectory, mass, wind?)
 THESIS_CLAIMS = {
-    ("asmc", 0.5, False): "Z 0.014 m first 5 s then ~1e-4; X 2e-5 m; Y 4e-6 m; roll 10.5e-6, pitch 5.5e-5 rad",
+    ("asmc", 0.5, False): ("Z 0.014 m first 5 s then ~1e-4; X 2e-5 m; Y 4e-6 m; "
+                           "roll 10.5e-6, pitch 5.5e-5 rad"),
     ("asmc", 6.0, False): "Z peak 0.23 m at 6 kg; X 4e-5 m",
     ("asmc", 6.0, True): "Z ~0.4 m at 6 kg with wind",
     ("smc", 0.5, False): "fails to track away from 0.1 kg; X peak 0.15 m; chattering in U1-U3",

@@ -1,0 +1,108 @@
+"""Plant: hover equilibrium, free fall, ground contact, torque-free rotation, thesis model."""
+
+import math
+
+import pytest
+
+from sitl.plant import Plant, VehicleParams, euler_from_quat, quat_from_euler
+
+
+def _set_rotors(pl: Plant, w: float) -> None:
+    pl.set_motor_commands([w] * 4)
+    rot, off = (pl._xt, 12) if pl.model == "thesis" else (pl._x, 13)
+    for i in range(4):
+        rot[off + i] = w
+
+
+@pytest.mark.parametrize("model", ["rigid", "thesis"])
+def test_hover_equilibrium_at_203_rad_s(model):
+    p = VehicleParams()
+    w = p.hover_omega_rad_s()
+    assert w == pytest.approx(202.6, abs=0.1)  # thesis: ~203 rad/s at 0.5 kg
+    pl = Plant(p, model=model, pos_ned_m=(0.0, 0.0, -10.0))
+    _set_rotors(pl, w)
+    pl.step(2400)
+    st = pl.state()
+    assert abs(st.pos_ned_m[2] + 10.0) < 1e-6
+    assert max(abs(a) for a in st.euler_rad) < 1e-9
+    # 1 % more speed climbs, 1 % less sinks
+    pl2 = Plant(p, model=model, pos_ned_m=(0.0, 0.0, -10.0))
+    _set_rotors(pl2, w * 1.01)
+    pl2.step(1200)
+    assert pl2.state().pos_ned_m[2] < -10.0
+
+
+@pytest.mark.parametrize("model", ["rigid", "thesis"])
+def test_free_fall(model):
+    pl = Plant(VehicleParams(), model=model, pos_ned_m=(0.0, 0.0, -100.0))
+    pl.step(1200)  # 1 s, motors off
+    st = pl.state()
+    assert st.pos_ned_m[2] == pytest.approx(-100.0 + 0.5 * 9.8, abs=1e-6)
+    assert st.vel_ned_m_s[2] == pytest.approx(9.8, abs=1e-9)
+
+
+def test_ground_contact_rests_and_lifts_off():
+    p = VehicleParams()
+    pl = Plant(p, pos_ned_m=(0.0, 0.0, -1.0))
+    pl.step(1200)
+    st = pl.state()
+    assert st.on_ground and st.pos_ned_m[2] == 0.0 and st.vel_ned_m_s == (0.0, 0.0, 0.0)
+    assert pl.touchdown_speed_m_s == pytest.approx(math.sqrt(2 * 9.8), rel=0.02)
+    # thrust below weight: stays put, does not sink
+    pl.set_motor_commands([p.hover_omega_rad_s() * 0.9] * 4)
+    pl.step(2400)
+    assert pl.state().pos_ned_m[2] == 0.0 and pl.state().on_ground
+    pl.set_motor_commands([p.hover_omega_rad_s() * 1.1] * 4)
+    pl.step(2400)
+    assert pl.state().pos_ned_m[2] < -0.1 and not pl.state().on_ground
+
+
+def test_torque_free_rotation_conserves_momentum_and_energy():
+    p = VehicleParams()
+    pl = Plant(p, pos_ned_m=(0.0, 0.0, -1000.0))
+    pl._x[10:13] = [1.0, -0.5, 2.0]
+    ix, iy, iz = p.ixx_kg_m2, p.iyy_kg_m2, p.izz_kg_m2
+
+    def invariants():
+        w, x, y, z = pl._x[6:10]
+        pr, qr, rr = pl._x[10:13]
+        hb = (ix * pr, iy * qr, iz * rr)
+        # angular momentum in NED: R hb
+        r = ((1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)),
+             (2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)),
+             (2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)))
+        hn = tuple(sum(r[i][j] * hb[j] for j in range(3)) for i in range(3))
+        e = 0.5 * (ix * pr * pr + iy * qr * qr + iz * rr * rr)
+        return hn, e
+
+    h0, e0 = invariants()
+    pl.step(3600)
+    h1, e1 = invariants()
+    assert e1 == pytest.approx(e0, rel=1e-6)
+    for a, b in zip(h0, h1):
+        assert b == pytest.approx(a, abs=1e-8)
+
+
+def test_quaternion_euler_round_trip():
+    for ang in [(0.1, -0.2, 0.3), (-1.0, 0.5, 3.0), (0.0, 0.0, -2.5)]:
+        back = euler_from_quat(*quat_from_euler(*ang))
+        assert back == pytest.approx(ang, abs=1e-12)
+
+
+def test_open_loop_roll_input_rolls_the_thesis_model():
+    pl = Plant(VehicleParams(motor_tau_s=0.0), model="thesis", pos_ned_m=(0.0, 0.0, -100.0))
+    pl.set_motor_commands((203.0, 202.9, 203.0, 203.1))  # §3.10 roll input
+    pl.step(1200)
+    roll, pitch, _ = pl.state().euler_rad
+    assert roll > 1e-3  # U2 = b l (w4^2 - w2^2) > 0
+
+
+def test_wind_force_accelerates_and_mass_rule():
+    p6 = VehicleParams.for_mass(6.0)
+    assert p6.ixx_kg_m2 == pytest.approx(3.8278e-3 * 12)
+    assert VehicleParams.for_mass(6.0, inertia_rule="fixed").ixx_kg_m2 == pytest.approx(3.8278e-3)
+    with pytest.raises(ValueError):
+        VehicleParams.for_mass(float("nan"))
+    pl = Plant(VehicleParams(), wind_n=(0.5, 0.0, 0.0), pos_ned_m=(0.0, 0.0, -100.0))
+    pl.step(1200)
+    assert pl.state().vel_ned_m_s[0] == pytest.approx(1.0, rel=1e-6)  # 0.5 N / 0.5 kg for 1 s

@@ -1,0 +1,27 @@
+"""The study on shortened trajectories writes valid results.json, results.md and figures."""
+
+import json
+
+from sitl import study
+
+
+def test_quick_study_writes_results(tmp_path):
+    assert study.main(["--out", str(tmp_path), "--quick"]) == 0
+    doc = json.loads((tmp_path / "results.json").read_text())
+    cases = doc["cases"]
+    assert len(cases) >= 30
+    need = {"controller", "trajectory", "mass_kg", "wind_n", "peak_error_m", "rms_error_m",
+            "peak_attitude_error_rad", "peak_rotor_speed_rad_s", "saturated", "control_tv_per_s",
+            "thesis_claim", "verdict"}
+    for c in cases:
+        assert need <= set(c), need - set(c)
+        assert set(c["peak_error_m"]) == {"x", "y", "z"}
+        assert set(c["control_tv_per_s"]) == {"U1", "U2", "U3", "U4"}
+        assert c["controller"] in ("smc", "asmc_thesis", "asmc", "asmc_fixed")
+        assert c["trajectory"] in ("thesis", "aggressive", "square")
+        assert c["peak_rotor_speed_rad_s"] <= c["rotor_speed_limit_rad_s"] + 1e-9
+    assert {c["mass_kg"] for c in cases} >= {0.1, 0.5, 1.0, 3.0, 6.0}
+    for png in ("open_loop.png", "asmc_tracking.png", "control_signals.png", "mass_sweep.png",
+                "wind.png", "smc_mass_mismatch.png", "square.png", "aggressive.png"):
+        assert (tmp_path / png).stat().st_size > 10_000, png
+    assert "Thesis study results" in (tmp_path / "results.md").read_text()
