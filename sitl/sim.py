@@ -138,10 +138,14 @@ def run(cfg: SimConfig) -> SimResult:
             rotor_gyro_rad_s=-(gyro_s[0] * om[0] + gyro_s[1] * om[1] + gyro_s[2] * om[2]
                                + gyro_s[3] * om[3]),
         )
+        tr = traj.t0_s + (t - ref_start if ref_start is not None else 0.0)
         if k % n_inner == 0:
-            tr = traj.t0_s + (t - ref_start if ref_start is not None else 0.0)
             ref = _ned_ref(traj.sample(tr))
             ctl.update_position(vs, ref, dt_out)
+            ref_now = ref.pos_ned_m
+        else:  # errors are judged against the reference at this very instant
+            sp_ = traj.sample(tr).pos_m
+            ref_now = (sp_[0], sp_[1], -sp_[2])
         u = ctl.update_attitude(vs, dt_in)
         mo = mixer.mix(u.u1_n, u.u2_nm, u.u3_nm, u.u4_nm)
         flags = SaturationFlags(thrust_upper=mo.sat_thrust_upper, thrust_lower=mo.sat_thrust_lower,
@@ -151,7 +155,7 @@ def run(cfg: SimConfig) -> SimResult:
         # metrics over the reference window
         if ref_start is not None:
             p = ps.pos_ned_m
-            rp = ref.pos_ned_m
+            rp = ref_now
             for i in range(3):
                 e = abs(p[i] - rp[i])
                 if e > e_peak[i]:
@@ -174,7 +178,7 @@ def run(cfg: SimConfig) -> SimResult:
         if k % rec_every == 0:
             res.t_s.append(t)
             res.pos_ned_m.append(ps.pos_ned_m)
-            res.ref_ned_m.append(ref.pos_ned_m)
+            res.ref_ned_m.append(ref_now)
             res.euler_rad.append(ps.euler_rad)
             sp = ctl.setpoint
             res.euler_ref_rad.append((sp.roll_rad, sp.pitch_rad, sp.yaw_rad))

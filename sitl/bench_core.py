@@ -1,0 +1,72 @@
+"""Benchmark of the flight-control core (prints figures; no assertions).
+
+    python -m sitl.bench_core
+
+µs per plant RK4 step (rigid and thesis models), per controller step (outer, inner), per mixer
+call, per trajectory evaluation, and the in-process closed loop's real-time factor; ratios are to
+the rigid plant step measured in the same run.
+"""
+
+from __future__ import annotations
+
+import time
+
+from firmware_py.control import make_controller
+from firmware_py.control.types import PositionReference, VehicleState
+from firmware_py.mixer import Mixer
+from firmware_py.trajectory import thesis_trajectory
+from sitl.plant import Plant, VehicleParams
+from sitl.sim import SimConfig, run
+
+
+def _per_call_us(fn, n: int) -> float:
+    t = time.perf_counter()
+    for _ in range(n):
+        fn()
+    return (time.perf_counter() - t) / n * 1e6
+
+
+def main() -> int:
+    p = VehicleParams()
+    w = p.hover_omega_rad_s()
+    figs: dict[str, float] = {}
+    for model in ("rigid", "thesis"):
+        pl = Plant(p, model=model, pos_ned_m=(0.0, 0.0, -50.0))
+        pl.set_motor_commands([w * 1.001] * 4)
+        figs[f"plant step ({model}, RK4)"] = _per_call_us(lambda pl=pl: pl.step(1), 20000)
+    st = VehicleState(time_s=0.0, pos_ned_m=(0.01, -0.02, -1.0), vel_ned_m_s=(0.1, 0.0, 0.0),
+                      euler_rad=(0.01, -0.01, 0.0), euler_rate_rad_s=(0.0, 0.0, 0.0))
+    ref = PositionReference(pos_ned_m=(0.0, 0.0, -1.0))
+    for name in ("asmc", "smc", "asmc_fixed"):
+        try:
+            c = make_controller(name)
+        except ImportError:
+            continue
+        if hasattr(c, "start"):
+            c.start()
+            for _ in range(2000):  # through the lift-off phase
+                c.update_position(VehicleState(time_s=0.0, pos_ned_m=(0, 0, -0.1), vel_ned_m_s=(0, 0, -0.1),
+                                               euler_rad=(0, 0, 0), euler_rate_rad_s=(0, 0, 0)), ref, 0.01)
+                if c.airborne:
+                    break
+        figs[f"{name} outer step"] = _per_call_us(lambda c=c: c.update_position(st, ref, 0.01), 5000)
+        figs[f"{name} inner step"] = _per_call_us(lambda c=c: c.update_attitude(st, 0.0025), 5000)
+    mx = Mixer()
+    figs["mixer (unsaturated)"] = _per_call_us(lambda: mx.mix(4.9, 0.001, -0.001, 0.0001), 20000)
+    figs["mixer (saturated)"] = _per_call_us(lambda: mx.mix(200.0, 5.0, -5.0, 1.0), 20000)
+    tr = thesis_trajectory()
+    ts = iter([i * 0.01 for i in range(10**6)])
+    figs["trajectory sample"] = _per_call_us(lambda: tr.sample(next(ts)), 20000)
+    base = figs["plant step (rigid, RK4)"]
+    for k, v in figs.items():
+        print(f"{k:32s} {v:8.2f} us   ({v / base:5.2f}x rigid plant step)")
+    t = time.perf_counter()
+    r = run(SimConfig(controller="asmc", mass_kg=0.5))
+    wall = time.perf_counter() - t
+    print(f"closed loop, thesis mission in-process: {r.metrics['sim_time_s']:.1f} s simulated in "
+          f"{wall:.2f} s wall: real-time factor {r.metrics['sim_time_s'] / wall:.1f}x")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
