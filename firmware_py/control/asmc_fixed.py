@@ -1,0 +1,546 @@
+"""The project ASMC in integer (fixed-point) arithmetic: same laws as control/asmc.py.
+
+Design
+------
+The float module ``firmware_py.control.asmc`` is the reference; this module implements the same
+discrete-time laws (``axis_step``, ``adapt_dist``, ``position_step``, ``attitude_from_force``,
+``attitude_step`` and the lift-off phase of ``AsmcController``) on Python ints that hold int32
+values in the Q-formats of :mod:`firmware_py.control.fixed` (table in docs/fixed-point.md):
+
+- gains and limits are taken from the same :class:`~firmware_py.control.asmc.AsmcParams`
+  (``default_asmc_params``) and converted to scaled integers at construction
+  (:func:`quantize_params`), so tuning of the float controller carries over; a parameter that
+  does not fit its Q-format is rejected with ValueError;
+- constants that depend on the loop period (``dt``, ``1/dt``, ``exp(rate dt)``,
+  ``1 - exp(-dt/tau)``) are computed once per distinct period (:func:`rate_constants`), as a
+  firmware computes them from its build-time loop rate; the hot path never sees a float;
+- :class:`AsmcFixedController` converts ``VehicleState`` floats to integers at its boundary
+  (what a sensor driver delivering fixed-point does) and converts the integer outputs back
+  to floats (what the motor driver would take as integers);
+- every step function (``*_q``) uses only int add/sub/multiply/shift/compare, the table/Newton
+  routines of ``fixed`` and clamps; integrators and estimates are clamped in the scaled
+  domain; adaptation freezes on mixer saturation as in the float controller.
+
+Divisions: only by constants (shifts, reciprocal constants) and by ``cos(roll) cos(pitch)``
+(bounded below by ``cos(tilt_max)``), ``|F|`` and ``|F_h|`` (bounded below by the minimum
+thrust), and once at lift-off by ``g + a_up >= g/2``, all via ``fixed.recip``/``fixed.rsqrt``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from firmware_py.control import fixed as fx
+from firmware_py.control.asmc import AsmcParams, AxisGains, default_asmc_params
+from firmware_py.control.fixed import (
+    Q_DT,
+    Q_EST,
+    Q_GAIN,
+    Q_INERTIA,
+    Q_INT,
+    Q_KIN,
+    Q_MASS,
+    Q_UNIT,
+    add,
+    mul,
+    recip,
+    rshift,
+    rsqrt,
+    sat32,
+    sub,
+)
+from firmware_py.control.types import AttitudeSetpoint, ControlSignals, SaturationFlags, VehicleState
+
+_ONE_KIN = 1 << Q_KIN
+_ONE_UNIT = 1 << Q_UNIT
+_US_TO_Q16 = int(round((1 << 42) / 1e6))  # tau_us * K >> 26 -> Q16 s
+
+
+# --------------------------------------------------------------------------- quantised params
+@dataclass(frozen=True, slots=True)
+class AxisGainsQ:
+    """One channel's gains: k1, k0, ks, eps, inv_phi, gamma_dist in Q24; int_limit Q28;
+    dist_limit Q24 (N or N m)."""
+
+    k1: int
+    k0: int
+    ks: int
+    eps: int
+    inv_phi: int
+    int_limit: int
+    gamma_gain: int
+    gamma_dist: int
+    dist_limit: int
+
+
+@dataclass(frozen=True, slots=True)
+class PositionParamsQ:
+    xy: AxisGainsQ
+    z: AxisGainsQ
+    g: int  # Q16 m/s^2
+    mass_min: int  # Q27 kg
+    mass_max: int  # Q27 kg
+    gamma_mass: int  # Q24
+    tan_tilt: int  # Q30
+    cos_tilt: int  # Q30
+    thrust_min: int  # Q16 N
+
+
+@dataclass(frozen=True, slots=True)
+class AttitudeParamsQ:
+    rp: AxisGainsQ
+    yaw: AxisGainsQ
+    ixx: int  # Q30 kg m^2 (design)
+    iyy: int
+    izz: int
+    rotor_inertia: int  # Q30 kg m^2
+    k_min: int  # Q24 inertia scale bounds
+    k_max: int
+    gamma_inertia: int  # Q24
+
+
+@dataclass(frozen=True, slots=True)
+class AsmcParamsQ:
+    pos: PositionParamsQ
+    att: AttitudeParamsQ
+    inv_design_mass: int  # Q24 1/kg
+    spool_thrust_start: int  # Q24 N
+    liftoff_climb: int  # Q16 m/s
+    liftoff_accel: int  # Q16 m/s^2
+    ground_clearance: int  # Q16 m
+    inertia_from_mass: bool
+
+
+def _gains_q(where: str, g: AxisGains) -> AxisGainsQ:
+    c = fx.to_q_checked
+    if not g.phi > 0.0:
+        raise ValueError(f"asmc_fixed: {where}.phi must be > 0, got {g.phi!r}")
+    return AxisGainsQ(
+        k1=c(f"{where}.k1_1_s", g.k1_1_s, Q_GAIN), k0=c(f"{where}.k0_1_s2", g.k0_1_s2, Q_GAIN),
+        ks=c(f"{where}.ks_1_s", g.ks_1_s, Q_GAIN), eps=c(f"{where}.eps", g.eps, Q_GAIN),
+        inv_phi=c(f"{where}.1/phi", 1.0 / g.phi, Q_GAIN),
+        int_limit=c(f"{where}.int_limit", g.int_limit, Q_INT),
+        gamma_gain=c(f"{where}.gamma_gain", g.gamma_gain, Q_GAIN),
+        gamma_dist=c(f"{where}.gamma_dist", g.gamma_dist, Q_GAIN),
+        dist_limit=c(f"{where}.dist_limit", g.dist_limit, Q_EST),
+    )
+
+
+def quantize_params(p: AsmcParams) -> AsmcParamsQ:
+    """Float parameters -> scaled integers (ValueError naming the parameter if out of range)."""
+    c = fx.to_q_checked
+    pp, ap = p.pos, p.att
+    if not 0.0 < pp.tilt_max_rad <= 1.0:
+        raise ValueError(f"asmc_fixed: pos.tilt_max_rad must be in (0, 1] rad, got {pp.tilt_max_rad!r}")
+    pos = PositionParamsQ(
+        xy=_gains_q("pos.xy", pp.xy), z=_gains_q("pos.z", pp.z), g=c("pos.g_m_s2", pp.g_m_s2, Q_KIN),
+        mass_min=c("pos.mass_min_kg", pp.mass_min_kg, Q_MASS),
+        mass_max=c("pos.mass_max_kg", pp.mass_max_kg, Q_MASS),
+        gamma_mass=c("pos.gamma_mass", pp.gamma_mass, Q_GAIN),
+        tan_tilt=c("tan(pos.tilt_max_rad)", math.tan(pp.tilt_max_rad), Q_UNIT),
+        cos_tilt=c("cos(pos.tilt_max_rad)", math.cos(pp.tilt_max_rad), Q_UNIT),
+        thrust_min=c("pos.thrust_min_n", pp.thrust_min_n, Q_KIN),
+    )
+    if pp.thrust_min_n <= 0.0:
+        raise ValueError(f"asmc_fixed: pos.thrust_min_n must be > 0, got {pp.thrust_min_n!r}")
+    att = AttitudeParamsQ(
+        rp=_gains_q("att.rp", ap.rp), yaw=_gains_q("att.yaw", ap.yaw),
+        ixx=c("att.ixx_kg_m2", ap.ixx_kg_m2, Q_INERTIA), iyy=c("att.iyy_kg_m2", ap.iyy_kg_m2, Q_INERTIA),
+        izz=c("att.izz_kg_m2", ap.izz_kg_m2, Q_INERTIA),
+        rotor_inertia=c("att.rotor_inertia_kg_m2", ap.rotor_inertia_kg_m2, Q_INERTIA),
+        k_min=c("att.inertia_min_ratio", ap.inertia_min_ratio, Q_EST),
+        k_max=c("att.inertia_max_ratio", ap.inertia_max_ratio, Q_EST),
+        gamma_inertia=c("att.gamma_inertia", ap.gamma_inertia, Q_GAIN),
+    )
+    for name, j in (("ixx", ap.ixx_kg_m2), ("iyy", ap.iyy_kg_m2), ("izz", ap.izz_kg_m2)):
+        if j * ap.inertia_max_ratio >= 2.0:
+            raise ValueError(f"asmc_fixed: att.{name}_kg_m2 * inertia_max_ratio = "
+                             f"{j * ap.inertia_max_ratio} does not fit Q30 (< 2 kg m^2)")
+    return AsmcParamsQ(
+        pos=pos, att=att, inv_design_mass=c("1/design_mass_kg", 1.0 / p.design_mass_kg, Q_GAIN),
+        spool_thrust_start=c("spool_thrust_start_n", p.spool_thrust_start_n, Q_EST),
+        liftoff_climb=c("liftoff_climb_m_s", p.liftoff_climb_m_s, Q_KIN),
+        liftoff_accel=c("liftoff_accel_m_s2", p.liftoff_accel_m_s2, Q_KIN),
+        ground_clearance=c("ground_clearance_m", p.ground_clearance_m, Q_KIN),
+        inertia_from_mass=p.inertia_from_mass,
+    )
+
+
+@dataclass(frozen=True, slots=True)
+class RateConstants:
+    """Loop-period constants: dt Q31 s, 1/dt Q16 1/s, exp(spool_rate dt) and the rotor-lag
+    filter gain 1 - exp(-dt/tau) in Q30."""
+
+    dt: int
+    inv_dt: int
+    spool_gain: int
+    lag_gain: int
+
+
+def rate_constants(p: AsmcParams, dt_s: float) -> RateConstants:
+    """Configuration-time constants for a loop period (ValueError if out of range)."""
+    if not (0.0 < dt_s < 0.5):
+        raise ValueError(f"asmc_fixed: loop period dt_s must be in (0, 0.5) s, got {dt_s!r}")
+    g = math.exp(p.spool_rate_1_s * dt_s)
+    lag = 1.0 - math.exp(-dt_s / p.motor_tau_s) if p.motor_tau_s > 0 else 1.0
+    c = fx.to_q_checked
+    return RateConstants(dt=c("dt_s", dt_s, Q_DT), inv_dt=c("1/dt_s", 1.0 / dt_s, Q_KIN),
+                         spool_gain=c("exp(spool_rate_1_s * dt_s)", g, Q_UNIT),
+                         lag_gain=c("1 - exp(-dt/motor_tau_s)", lag, Q_UNIT))
+
+
+# --------------------------------------------------------------------------- integer laws
+@dataclass(frozen=True, slots=True)
+class AxisStateQ:
+    e_int: int = 0  # Q28
+    d_hat: int = 0  # Q24
+    sigma: int = 0  # Q16
+
+
+def axis_step_q(st: AxisStateQ, e: int, e_dot: int, acc_ref: int, g: AxisGainsQ, dt: int,
+                integrate: bool) -> tuple[AxisStateQ, int]:
+    """Integer ``axis_step``: e, e_dot, acc_ref, returned w and sigma Q16; e_int Q28; dt Q31."""
+    e_int = st.e_int
+    if integrate:
+        e_int = add(e_int, mul(e, dt, Q_KIN + Q_DT - Q_INT))  # Q16*Q31 >> 19 -> Q28
+        lim = g.int_limit
+        e_int = -lim if e_int < -lim else (lim if e_int > lim else e_int)
+    sigma = add(add(e_dot, mul(g.k1, e, Q_GAIN)), mul(g.k0, e_int, Q_GAIN + Q_INT - Q_KIN))
+    w = sub(sub(sub(acc_ref, mul(g.k1, e_dot, Q_GAIN)), mul(g.k0, e, Q_GAIN)), mul(g.ks, sigma, Q_GAIN))
+    if g.eps > 0:
+        s = mul(sigma, g.inv_phi, Q_GAIN)  # sigma/phi, Q16
+        s = -_ONE_KIN if s < -_ONE_KIN else (_ONE_KIN if s > _ONE_KIN else s)
+        w = sub(w, mul(g.eps, s, Q_GAIN))
+    return AxisStateQ(e_int=e_int, d_hat=st.d_hat, sigma=sigma), w
+
+
+def adapt_dist_q(st: AxisStateQ, g: AxisGainsQ, dt: int) -> AxisStateQ:
+    """d_hat += gamma_dist sigma dt, clamped to +-dist_limit (Q24)."""
+    if g.gamma_dist == 0:
+        return st
+    rate = mul(g.gamma_dist, st.sigma, Q_GAIN + Q_KIN - Q_EST)  # Q24 per s
+    d = add(st.d_hat, mul(rate, dt, Q_DT))
+    lim = g.dist_limit
+    d = -lim if d < -lim else (lim if d > lim else d)
+    return AxisStateQ(e_int=st.e_int, d_hat=d, sigma=st.sigma)
+
+
+@dataclass(frozen=True, slots=True)
+class PositionStateQ:
+    x: AxisStateQ
+    y: AxisStateQ
+    z: AxisStateQ
+    mass_hat: int  # Q27 kg
+
+
+@dataclass(frozen=True, slots=True)
+class PositionOutputQ:
+    fx: int  # Q16 N (NED), after the tilt limit
+    fy: int
+    fz: int
+    thrust: int  # Q16 N
+    roll: int  # Q16 rad
+    pitch: int  # Q16 rad
+
+
+def attitude_from_force_q(f_x: int, f_y: int, f_z: int, yaw: int) -> tuple[int, int]:
+    """Integer ``attitude_from_force``: force Q16 N (f_z < 0), yaw Q16 -> (roll, pitch) Q16."""
+    n2 = f_x * f_x + f_y * f_y + f_z * f_z  # Q32, int64 multiply-accumulate
+    y, s = rsqrt(n2)  # 1/|F| = y 2**-s * 2**16
+    sh = s - Q_UNIT
+    ux = sat32(rshift(-f_x * y, sh))  # Q30 unit vector
+    uy = sat32(rshift(-f_y * y, sh))
+    uz = sat32(rshift(-f_z * y, sh))
+    sn, cs = fx.sincos(yaw)
+    bx = rshift(cs * ux + sn * uy, Q_UNIT)  # cos(roll) sin(pitch), Q30
+    by = rshift(cs * uy - sn * ux, Q_UNIT)  # -sin(roll)
+    roll = rshift(fx.asin_q29(-by), 29 - Q_KIN)
+    pitch = rshift(fx.atan2_q29(bx, uz), 29 - Q_KIN)
+    return roll, pitch
+
+
+def position_step_q(st: PositionStateQ, pos: tuple[int, int, int], vel: tuple[int, int, int],
+                    rpos: tuple[int, int, int], rvel: tuple[int, int, int], racc: tuple[int, int, int],
+                    yaw_ref: int, roll: int, pitch: int, p: PositionParamsQ, dt: int, *,
+                    adapt: bool = True, sat_up: bool = False,
+                    sat_lo: bool = False) -> tuple[PositionStateQ, PositionOutputQ]:
+    """Integer ``position_step``: all vectors Q16 (m, m/s, m/s^2 NED), angles Q16, dt Q31."""
+    integ = adapt and not (sat_up or sat_lo)
+    sx, wx = axis_step_q(st.x, sub(pos[0], rpos[0]), sub(vel[0], rvel[0]), racc[0], p.xy, dt, integ)
+    sy, wy = axis_step_q(st.y, sub(pos[1], rpos[1]), sub(vel[1], rvel[1]), racc[1], p.xy, dt, integ)
+    sz, wz = axis_step_q(st.z, sub(pos[2], rpos[2]), sub(vel[2], rvel[2]), racc[2], p.z, dt, integ)
+    m = st.mass_hat
+    wzg = sub(wz, p.g)
+    dsh = Q_EST - Q_KIN
+    f_x = sub(mul(m, wx, Q_MASS), rshift(sx.d_hat, dsh))  # Q27*Q16 >> 27 -> Q16 N
+    f_y = sub(mul(m, wy, Q_MASS), rshift(sy.d_hat, dsh))
+    f_z = sub(mul(m, wzg, Q_MASS), rshift(sz.d_hat, dsh))
+    if integ:
+        reg = sat32(rshift(sx.sigma * wx + sy.sigma * wy + sz.sigma * wzg, Q_KIN))  # Q32 -> Q16
+        rate = mul(p.gamma_mass, reg, Q_GAIN + Q_KIN - Q_EST)  # Q24 kg/s
+        m = sub(m, mul(rate, dt, Q_EST + Q_DT - Q_MASS))
+        m = p.mass_min if m < p.mass_min else (p.mass_max if m > p.mass_max else m)
+        sx, sy, sz = adapt_dist_q(sx, p.xy, dt), adapt_dist_q(sy, p.xy, dt), adapt_dist_q(sz, p.z, dt)
+    if f_z > -p.thrust_min:
+        f_z = -p.thrust_min
+    fh2 = f_x * f_x + f_y * f_y  # Q32 (int64)
+    fh_max = mul(-f_z, p.tan_tilt, Q_UNIT)  # Q16
+    if fh2 > fh_max * fh_max:
+        y, s = rsqrt(fh2)  # 1/|F_h| = y 2**-s 2**16
+        k = rshift(fh_max * y, s - Q_UNIT)  # Q30, <= 1
+        if k > _ONE_UNIT:
+            k = _ONE_UNIT
+        f_x = mul(f_x, k, Q_UNIT)
+        f_y = mul(f_y, k, Q_UNIT)
+    roll_d, pitch_d = attitude_from_force_q(f_x, f_y, f_z, yaw_ref)
+    _, c1 = fx.sincos(roll)
+    _, c2 = fx.sincos(pitch)
+    cr = rshift(c1 * c2, Q_UNIT)
+    if cr < p.cos_tilt:
+        cr = p.cos_tilt
+    y, s = recip(cr)  # 1/cr = y 2**-s 2**30
+    thrust = sat32(rshift(-f_z * y, s - Q_UNIT))
+    return (PositionStateQ(x=sx, y=sy, z=sz, mass_hat=m),
+            PositionOutputQ(fx=f_x, fy=f_y, fz=f_z, thrust=thrust, roll=roll_d, pitch=pitch_d))
+
+
+@dataclass(frozen=True, slots=True)
+class AttitudeStateQ:
+    roll: AxisStateQ
+    pitch: AxisStateQ
+    yaw: AxisStateQ
+    kx: int  # Q24 inertia scale J_hat / J_design
+    ky: int
+    kz: int
+
+
+def attitude_step_q(st: AttitudeStateQ, euler: tuple[int, int, int], rates: tuple[int, int, int],
+                    rotor_gyro: int, sp_angles: tuple[int, int, int], sp_rates: tuple[int, int, int],
+                    p: AttitudeParamsQ, dt: int, *, adapt: bool = True, rp_sat: bool = False,
+                    yaw_sat: bool = False) -> tuple[AttitudeStateQ, tuple[int, int, int]]:
+    """Integer ``attitude_step``: angles/rates Q16, rotor_gyro Q16 rad/s; torques Q24 N m.
+
+    ``rp_sat`` = roll_pitch or thrust_upper flag, ``yaw_sat`` = yaw flag or rp_sat (as the float
+    law derives them from SaturationFlags).
+    """
+    phi, th, psi = euler
+    dphi, dth, dpsi = rates
+    sr, w_r = axis_step_q(st.roll, sub(phi, sp_angles[0]), sub(dphi, sp_rates[0]), 0, p.rp, dt,
+                          adapt and not rp_sat)
+    sp_, w_p = axis_step_q(st.pitch, sub(th, sp_angles[1]), sub(dth, sp_rates[1]), 0, p.rp, dt,
+                           adapt and not rp_sat)
+    sy, w_y = axis_step_q(st.yaw, fx.wrap_pi_q16(psi - sp_angles[2]), sub(dpsi, sp_rates[2]), 0,
+                          p.yaw, dt, adapt and not yaw_sat)
+    kx, ky, kz = st.kx, st.ky, st.kz
+    jx = mul(p.ixx, kx, Q_EST)  # Q30 kg m^2
+    jy = mul(p.iyy, ky, Q_EST)
+    jz = mul(p.izz, kz, Q_EST)
+    j_sh = Q_INERTIA + Q_KIN - Q_EST  # J (Q30) * rate (Q16) -> Q24
+    ir_om = mul(p.rotor_inertia, rotor_gyro, j_sh)  # Q24 N m s
+    u2 = sub(mul(jx, w_r, j_sh), sr.d_hat)
+    u2 = sub(u2, mul(mul(sub(jy, jz), dth, j_sh), dpsi, Q_KIN))
+    u2 = add(u2, mul(ir_om, dth, Q_KIN))
+    u3 = sub(mul(jy, w_p, j_sh), sp_.d_hat)
+    u3 = sub(u3, mul(mul(sub(jz, jx), dphi, j_sh), dpsi, Q_KIN))
+    u3 = sub(u3, mul(ir_om, dphi, Q_KIN))
+    u4 = sub(mul(jz, w_y, j_sh), sy.d_hat)
+    u4 = sub(u4, mul(mul(sub(jx, jy), dphi, j_sh), dth, Q_KIN))
+    if adapt:
+        g = p.gamma_inertia
+        lo, hi = p.k_min, p.k_max
+        if not rp_sat:
+            if g != 0:
+                kx = sub(kx, mul(mul(g, mul(sr.sigma, w_r, Q_KIN), Q_GAIN), dt, Q_DT))
+                ky = sub(ky, mul(mul(g, mul(sp_.sigma, w_p, Q_KIN), Q_GAIN), dt, Q_DT))
+                kx = lo if kx < lo else (hi if kx > hi else kx)
+                ky = lo if ky < lo else (hi if ky > hi else ky)
+            sr, sp_ = adapt_dist_q(sr, p.rp, dt), adapt_dist_q(sp_, p.rp, dt)
+        if not yaw_sat:
+            if g != 0:
+                kz = sub(kz, mul(mul(g, mul(sy.sigma, w_y, Q_KIN), Q_GAIN), dt, Q_DT))
+                kz = lo if kz < lo else (hi if kz > hi else kz)
+            sy = adapt_dist_q(sy, p.yaw, dt)
+    return AttitudeStateQ(roll=sr, pitch=sp_, yaw=sy, kx=kx, ky=ky, kz=kz), (u2, u3, u4)
+
+
+# --------------------------------------------------------------------------- controller
+def _q3(v: tuple[float, float, float]) -> tuple[int, int, int]:
+    return fx.to_q(v[0], Q_KIN), fx.to_q(v[1], Q_KIN), fx.to_q(v[2], Q_KIN)
+
+
+def _f(v: int, q: int = Q_KIN) -> float:
+    return v / (1 << q)
+
+
+class AsmcFixedController:
+    """Fixed-point project ASMC with the lift-off phase; same interface as ``AsmcController``.
+
+    ``design_mass_kg`` selects ``default_asmc_params(design_mass_kg)`` unless ``params`` is given.
+    Float in (``VehicleState``, references, ``dt_s``), float out (``ControlSignals``,
+    ``setpoint``, ``internals()``); everything in between is integer.
+    """
+
+    name = "asmc_fixed"
+
+    def __init__(self, design_mass_kg: float = 0.5, params: AsmcParams | None = None) -> None:
+        self.p = params or default_asmc_params(design_mass_kg)
+        self.q = quantize_params(self.p)
+        self._rates: dict[float, RateConstants] = {}
+        self.reset()
+
+    def _rc(self, dt_s: float) -> RateConstants:
+        rc = self._rates.get(dt_s)
+        if rc is None:
+            rc = self._rates[dt_s] = rate_constants(self.p, dt_s)
+        return rc
+
+    def reset(self) -> None:
+        q = self.q
+        self.pos_state = PositionStateQ(x=AxisStateQ(), y=AxisStateQ(), z=AxisStateQ(),
+                                        mass_hat=fx.to_q(self.p.design_mass_kg, Q_MASS))
+        one = 1 << Q_EST
+        self.att_state = AttitudeStateQ(roll=AxisStateQ(), pitch=AxisStateQ(), yaw=AxisStateQ(),
+                                        kx=one, ky=one, kz=one)
+        self.phase = "idle"
+        self.spool_thrust = 0  # Q24 N
+        self.thrust_est = 0  # Q24 N
+        self.liftoff_time_s: float | None = None
+        self.ground_alt = 0  # Q16 m
+        self.takeoff_clearance = False
+        self.sp_q = (0, 0, 0, 0, 0, 0, 0)  # roll, pitch, yaw, rates (Q16), thrust Q16
+        self.setpoint = AttitudeSetpoint(0.0, 0.0, 0.0)
+        self.sat = SaturationFlags()
+        self._prev_sp: tuple[int, int] | None = None
+        self._sp_time_us = 0
+        self._rate_ff = (0, 0)
+        del q
+
+    def start(self) -> None:
+        """Arm: begin the spool-up and lift-off phase."""
+        if self.phase == "idle":
+            self.phase = "spool"
+            self.spool_thrust = self.q.spool_thrust_start
+
+    @property
+    def airborne(self) -> bool:
+        return self.phase == "flying"
+
+    def notify_saturation(self, flags: SaturationFlags) -> None:
+        self.sat = flags
+
+    def _set_sp(self, roll: int, pitch: int, yaw: int, rr: int, pr: int, yr: int, thrust: int) -> None:
+        self.sp_q = (roll, pitch, yaw, rr, pr, yr, thrust)
+        self.setpoint = AttitudeSetpoint(roll_rad=_f(roll), pitch_rad=_f(pitch), yaw_rad=_f(yaw),
+                                         roll_rate_rad_s=_f(rr), pitch_rate_rad_s=_f(pr),
+                                         yaw_rate_rad_s=_f(yr), thrust_n=_f(thrust))
+
+    def update_position(self, state: VehicleState, ref, dt_s: float) -> None:
+        rc = self._rc(dt_s)
+        # ---- boundary: floats -> integers
+        pos, vel, acc = _q3(state.pos_ned_m), _q3(state.vel_ned_m_s), _q3(state.accel_ned_m_s2)
+        roll, pitch = fx.to_q(state.euler_rad[0], Q_KIN), fx.to_q(state.euler_rad[1], Q_KIN)
+        rpos, rvel, racc = _q3(ref.pos_ned_m), _q3(ref.vel_ned_m_s), _q3(ref.acc_ned_m_s2)
+        yaw_ref, yaw_rate = fx.to_q(ref.yaw_rad, Q_KIN), fx.to_q(ref.yaw_rate_rad_s, Q_KIN)
+        t_us = int(round(state.time_s * 1e6)) & 0xFFFFFFFF
+        # ---- integer step
+        self._position_int(pos, vel, acc, roll, pitch, rpos, rvel, racc, yaw_ref, yaw_rate, t_us, rc)
+        if self.phase == "flying" and self.liftoff_time_s is None:
+            self.liftoff_time_s = state.time_s
+
+    def _position_int(self, pos, vel, acc, roll, pitch, rpos, rvel, racc, yaw_ref, yaw_rate, t_us,
+                      rc: RateConstants) -> None:
+        q = self.q
+        if self.phase == "idle":
+            self._set_sp(0, 0, yaw_ref, 0, 0, 0, 0)
+            return
+        if self.phase == "spool":
+            if -vel[2] > q.liftoff_climb or -acc[2] > q.liftoff_accel:
+                self._liftoff(pos, acc, t_us)
+            else:
+                self.thrust_est = add(self.thrust_est, mul(rc.lag_gain, sub(self.spool_thrust, self.thrust_est),
+                                                           Q_UNIT))
+                self.spool_thrust = mul(self.spool_thrust, rc.spool_gain, Q_UNIT)
+                self._set_sp(0, 0, yaw_ref, 0, 0, 0, rshift(self.spool_thrust, Q_EST - Q_KIN))
+                return
+        floor = -(self.ground_alt + q.ground_clearance)
+        if self.takeoff_clearance and rpos[2] > floor:
+            rpos = (rpos[0], rpos[1], floor)
+            rvel = (rvel[0], rvel[1], 0)
+            racc = (racc[0], racc[1], 0)
+        elif self.takeoff_clearance:
+            self.takeoff_clearance = False
+        sat = self.sat
+        self.pos_state, out = position_step_q(self.pos_state, pos, vel, rpos, rvel, racc, yaw_ref, roll,
+                                              pitch, q.pos, rc.dt, adapt=True, sat_up=sat.thrust_upper,
+                                              sat_lo=sat.thrust_lower)
+        if self._prev_sp is not None:
+            rr = mul(sub(out.roll, self._prev_sp[0]), rc.inv_dt, Q_KIN)
+            pr = mul(sub(out.pitch, self._prev_sp[1]), rc.inv_dt, Q_KIN)
+            self._rate_ff = (rshift(self._rate_ff[0] + rr, 1), rshift(self._rate_ff[1] + pr, 1))
+        self._prev_sp = (out.roll, out.pitch)
+        self._sp_time_us = t_us
+        self._set_sp(out.roll, out.pitch, yaw_ref, self._rate_ff[0], self._rate_ff[1], yaw_rate, out.thrust)
+
+    def _liftoff(self, pos, acc, t_us: int) -> None:
+        """m_hat = T / (g + climb acceleration), d_hat_xy = m_hat a_xy (integer)."""
+        q = self.q
+        g = q.pos.g
+        a_up = -acc[2]
+        den = g + (a_up if a_up > -(g >> 1) else -(g >> 1))  # Q16, >= g/2
+        y, s = recip(den)  # 1/den_value = y 2**-s 2**16
+        m = sat32(rshift(self.thrust_est * y, s - 16 + Q_EST - Q_MASS))  # Q24 N / (m/s^2) -> Q27
+        m = fx.clamp(m, q.pos.mass_min, q.pos.mass_max)
+        lim = q.pos.xy.dist_limit
+        dx = fx.clamp(mul(m, acc[0], Q_MASS + Q_KIN - Q_EST), -lim, lim)
+        dy = fx.clamp(mul(m, acc[1], Q_MASS + Q_KIN - Q_EST), -lim, lim)
+        self.pos_state = PositionStateQ(x=AxisStateQ(d_hat=dx), y=AxisStateQ(d_hat=dy), z=AxisStateQ(),
+                                        mass_hat=m)
+        if q.inertia_from_mass:
+            k = mul(m, q.inv_design_mass, Q_MASS)  # Q27 * Q24 >> 27 -> Q24
+            self.att_state = AttitudeStateQ(roll=AxisStateQ(), pitch=AxisStateQ(), yaw=AxisStateQ(),
+                                            kx=k, ky=k, kz=k)
+        self.phase = "flying"
+        self.ground_alt = -pos[2]
+        self.takeoff_clearance = True
+
+    def update_attitude(self, state: VehicleState, dt_s: float) -> ControlSignals:
+        rc = self._rc(dt_s)
+        thrust = self.sp_q[6]
+        if self.phase != "flying":
+            return ControlSignals(_f(thrust), 0.0, 0.0, 0.0)
+        # ---- boundary: floats -> integers
+        euler = _q3(state.euler_rad)
+        rates = _q3(state.euler_rate_rad_s)
+        gyro = fx.to_q(state.rotor_gyro_rad_s, Q_KIN)
+        t_us = int(round(state.time_s * 1e6)) & 0xFFFFFFFF
+        # ---- integer step
+        u2, u3, u4 = self._attitude_int(euler, rates, gyro, t_us, rc)
+        # ---- boundary: integers -> floats
+        return ControlSignals(_f(thrust), _f(u2, Q_EST), _f(u3, Q_EST), _f(u4, Q_EST))
+
+    def _attitude_int(self, euler, rates, gyro, t_us: int, rc: RateConstants) -> tuple[int, int, int]:
+        roll, pitch, yaw, rr, pr, yr, _ = self.sp_q
+        d_us = (t_us - self._sp_time_us) & 0xFFFFFFFF  # wrap-around timer difference
+        if d_us >= 1 << 31:
+            d_us -= 1 << 32
+        tau = rshift(d_us * _US_TO_Q16, 26)  # Q16 s
+        sp_ang = (add(roll, mul(rr, tau, Q_KIN)), add(pitch, mul(pr, tau, Q_KIN)), add(yaw, mul(yr, tau, Q_KIN)))
+        s = self.sat
+        rp_sat = s.roll_pitch or s.thrust_upper
+        self.att_state, u = attitude_step_q(self.att_state, euler, rates, gyro, sp_ang, (rr, pr, yr),
+                                            self.q.att, rc.dt, adapt=True, rp_sat=rp_sat,
+                                            yaw_sat=s.yaw or rp_sat)
+        return u
+
+    def internals(self) -> dict:
+        ps, at = self.pos_state, self.att_state
+        e = Q_EST
+        return {
+            "sigma": (_f(ps.x.sigma), _f(ps.y.sigma), _f(ps.z.sigma), _f(at.roll.sigma),
+                      _f(at.pitch.sigma), _f(at.yaw.sigma)),
+            "d_hat": (_f(ps.x.d_hat, e), _f(ps.y.d_hat, e), _f(ps.z.d_hat, e), _f(at.roll.d_hat, e),
+                      _f(at.pitch.d_hat, e), _f(at.yaw.d_hat, e)),
+            "mass_hat_kg": _f(ps.mass_hat, Q_MASS),
+            "inertia_scale": (_f(at.kx, e), _f(at.ky, e), _f(at.kz, e)),
+        }
