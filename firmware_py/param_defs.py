@@ -51,6 +51,18 @@ MISSION_PARAMS: list[ParamDef] = [
              doc="Descent speed in the final landing phase."),
     ParamDef(name="RTL_ALT", default=10.0, min=1.0, max=120.0, unit="m",
              doc="Minimum altitude above home for the return leg of return-to-launch."),
+    ParamDef(name="MIS_VZ_M_S", default=1.5, min=0.1, max=10.0, unit="m/s",
+             doc="Vertical speed limit of the reference trajectory (climbs and descents)."),
+    ParamDef(name="LAND_ALT_SLOW", default=2.0, min=0.2, max=20.0, unit="m",
+             doc="Height above the ground where a landing changes to the constant LAND_SPEED descent."),
+    ParamDef(name="LAND_DET_S", default=1.0, min=0.1, max=10.0, unit="s",
+             doc="Landed detector: time the vehicle must stay slow with low thrust (simulated time) "
+                 "before it counts as landed and disarms."),
+    ParamDef(name="LAND_THR_FRAC", default=0.7, min=0.1, max=0.95, unit="",
+             doc="Landed detector: thrust setpoint below this fraction of the hover-thrust estimate."),
+    ParamDef(name="LAND_UNDERSHOOT", default=0.5, min=0.0, max=3.0, unit="m",
+             doc="The final-descent reference stops this far below the ground, so thrust falls off "
+                 "after touchdown."),
 ]
 
 # Vehicle model used by the controllers, attitude limit.
@@ -73,6 +85,15 @@ MOTOR_PARAMS: list[ParamDef] = [
              doc="Minimum rotor speed command while flying."),
     ParamDef(name="MOT_SPIN_ARM", default=100.0, min=0.0, max=1000.0, unit="rad/s",
              doc="Rotor speed while armed on the ground, before takeoff (0 = motors stopped)."),
+    ParamDef(name="MOT_THST_COEF", default=2.9842e-5, min=1e-7, max=1e-2, unit="N s^2",
+             doc="Rotor thrust coefficient b (thrust = b omega^2) used by the mixer."),
+    ParamDef(name="MOT_DRAG_COEF", default=3.2320e-7, min=1e-10, max=1e-3, unit="N m s^2",
+             doc="Rotor drag-torque coefficient d (torque = d omega^2) used by the mixer."),
+    ParamDef(name="MOT_ARM_M", default=0.5, min=0.02, max=5.0, unit="m",
+             doc="Moment arm l of the mixer geometry."),
+    ParamDef(name="MOT_GEOMETRY", default=0.0, min=0.0, max=2.0, unit="",
+             doc="Rotor geometry: 0 thesis (eq. 3.44), 1 plus, 2 x (see firmware_py/mixer.py).",
+             type="INT32", reboot_required=True),
 ]
 
 # Telemetry stream rates of the project's dialect messages.
@@ -88,7 +109,37 @@ TELEMETRY_PARAMS: list[ParamDef] = [
 ]
 
 # Controller gains: the integrator appends here (see module docstring).
-CONTROL_PARAMS: list[ParamDef] = []
+CONTROL_PARAMS: list[ParamDef] = [
+    # Project ASMC (firmware_py/control/asmc.py); sigma = e' + K1 e + K0 int(e), reaching gain KS.
+    ParamDef(name="ASMC_XY_K1", default=4.0, min=0.1, max=50.0, unit="1/s",
+             doc="ASMC horizontal position surface gain on the error."),
+    ParamDef(name="ASMC_XY_K0", default=4.0, min=0.0, max=100.0, unit="1/s^2",
+             doc="ASMC horizontal position surface gain on the integrated error."),
+    ParamDef(name="ASMC_XY_KS", default=3.0, min=0.0, max=50.0, unit="1/s",
+             doc="ASMC horizontal position exponential reaching gain."),
+    ParamDef(name="ASMC_Z_K1", default=4.0, min=0.1, max=50.0, unit="1/s",
+             doc="ASMC vertical position surface gain on the error."),
+    ParamDef(name="ASMC_Z_K0", default=4.0, min=0.0, max=100.0, unit="1/s^2",
+             doc="ASMC vertical position surface gain on the integrated error."),
+    ParamDef(name="ASMC_Z_KS", default=3.0, min=0.0, max=50.0, unit="1/s",
+             doc="ASMC vertical position exponential reaching gain."),
+    ParamDef(name="ASMC_RP_K1", default=16.0, min=0.1, max=200.0, unit="1/s",
+             doc="ASMC roll/pitch surface gain on the angle error."),
+    ParamDef(name="ASMC_RP_K0", default=40.0, min=0.0, max=2000.0, unit="1/s^2",
+             doc="ASMC roll/pitch surface gain on the integrated angle error."),
+    ParamDef(name="ASMC_RP_KS", default=12.0, min=0.0, max=200.0, unit="1/s",
+             doc="ASMC roll/pitch exponential reaching gain."),
+    ParamDef(name="ASMC_YAW_K1", default=8.0, min=0.1, max=200.0, unit="1/s",
+             doc="ASMC yaw surface gain on the angle error."),
+    ParamDef(name="ASMC_YAW_K0", default=10.0, min=0.0, max=2000.0, unit="1/s^2",
+             doc="ASMC yaw surface gain on the integrated angle error."),
+    ParamDef(name="ASMC_YAW_KS", default=6.0, min=0.0, max=200.0, unit="1/s",
+             doc="ASMC yaw exponential reaching gain."),
+    ParamDef(name="ASMC_GAMMA_M", default=0.05, min=0.0, max=5.0, unit="kg s^3/m^2",
+             doc="ASMC mass (input gain) adaptation rate (0 = mass fixed after the lift-off estimate)."),
+    ParamDef(name="ASMC_SPOOL_RATE", default=1.0, min=0.1, max=10.0, unit="1/s",
+             doc="ASMC spool-up: thrust grows as exp(rate t) from the MOT_SPIN_ARM thrust until lift-off."),
+]
 
 ALL_PARAMS: list[ParamDef] = [
     *SCHED_PARAMS,

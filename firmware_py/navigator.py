@@ -1,0 +1,290 @@
+"""Flight procedures that produce the position reference: hold, go to, take off, land, return.
+
+Design
+------
+The navigator owns the reference the position controller tracks. Every move is one
+minimum-jerk segment (:class:`Segment`, per-axis quintics from ``firmware_py.trajectory``)
+planned from the reference's own current position, velocity and acceleration, so the reference
+is continuous in p, v and a whatever interrupts it (a mode change in mid-leg brakes smoothly).
+A rest-to-rest segment is a straight line and its duration comes from ``min_duration_s`` on the
+3-D distance (speed limit ``MIS_SPEED_M_S``, acceleration ``MIS_ACC_M_S2``) and on the vertical
+distance (vertical limit ``MIS_VZ_M_S``); a segment that starts moving (a brake) takes the largest
+per-axis duration, so each component respects the limits.
+
+Procedures (``proc``), advanced by :meth:`Navigator.update` in simulated time:
+
+- ``hold``: stay at a point (after braking to it).
+- ``goto``: one segment to a target; ``arrived`` when the segment has ended.
+- ``takeoff``: wait for the controller's lift-off (``airborne``) holding the ground point, then a
+  climb segment to the target altitude; ``arrived`` at its end.
+- ``land``: (optional horizontal segment at the current altitude), a descent segment to
+  ``LAND_ALT_SLOW`` above the ground, then a constant-speed descent at ``LAND_SPEED`` whose
+  reference stops ``LAND_UNDERSHOOT`` m below the ground (so the thrust falls off after
+  touchdown); the vehicle's landed detector ends it.
+- ``rtl``: climb (or stay) to ``max(RTL_ALT, current)`` above home, go to home at that altitude,
+  then ``land``.
+
+Frames: NED about home, z down; "altitude" in this module is height above home (``-z``). The
+ground is at home altitude (the SITL ground plane); ``ground_alt_m`` is taken from the
+controller's lift-off height when known.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from firmware_py.control.types import PositionReference, Vec3
+from firmware_py.trajectory import eval_quintic, min_duration_s, quintic_coeffs
+
+ZERO3: Vec3 = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Segment:
+    """Per-axis quintics from ``t0_s`` for ``duration_s``; holds the end state afterwards."""
+
+    t0_s: float
+    duration_s: float
+    coeffs: tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]
+    end_ned_m: Vec3
+
+    @property
+    def t_end_s(self) -> float:
+        return self.t0_s + self.duration_s
+
+    def sample(self, t_s: float) -> tuple[Vec3, Vec3, Vec3]:
+        """(position [m], velocity [m/s], acceleration [m/s^2]) at ``t_s``."""
+        t = t_s - self.t0_s
+        if t >= self.duration_s:
+            return self.end_ned_m, ZERO3, ZERO3
+        p, v, a = [], [], []
+        for c in self.coeffs:
+            pk, vk, ak, _ = eval_quintic(c, t, self.duration_s)
+            p.append(pk)
+            v.append(vk)
+            a.append(ak)
+        return (p[0], p[1], p[2]), (v[0], v[1], v[2]), (a[0], a[1], a[2])
+
+
+def plan_segment(
+    t0_s: float,
+    start: tuple[Vec3, Vec3, Vec3],
+    end_ned_m: Vec3,
+    *,
+    v_max_m_s: float,
+    a_max_m_s2: float,
+    vz_max_m_s: float,
+    t_min_s: float = 0.2,
+) -> Segment:
+    """Minimum-jerk segment from ``start`` = (p, v, a) to rest at ``end_ned_m``."""
+    p0, v0, a0 = start
+    rest = all(abs(x) < 1e-9 for x in v0 + a0)
+    if rest:
+        dz = abs(end_ned_m[2] - p0[2])
+        dur = max(min_duration_s(math.dist(p0, end_ned_m), v_max_m_s, a_max_m_s2, t_min_s=t_min_s),
+                  min_duration_s(dz, vz_max_m_s, a_max_m_s2, t_min_s=t_min_s))
+    else:
+        dur = t_min_s
+        for k in range(3):
+            vmax = vz_max_m_s if k == 2 else v_max_m_s
+            # a boundary value above a limit (e.g. after a speed change) widens that limit
+            vmax = max(vmax, abs(v0[k]) * 1.05)
+            amax = max(a_max_m_s2, abs(a0[k]) * 1.05)
+            try:
+                tk = min_duration_s(end_ned_m[k] - p0[k], vmax, amax, v0=v0[k], a0=a0[k], t_min_s=t_min_s)
+            except ValueError:
+                tk = 4.0 * (abs(v0[k]) / amax + abs(end_ned_m[k] - p0[k]) / vmax) + t_min_s
+            dur = max(dur, tk)
+    coeffs = tuple(quintic_coeffs(p0[k], v0[k], a0[k], end_ned_m[k], 0.0, 0.0, dur) for k in range(3))
+    return Segment(t0_s=t0_s, duration_s=dur, coeffs=coeffs, end_ned_m=tuple(end_ned_m))  # type: ignore[arg-type]
+
+
+@dataclass(frozen=True)
+class NavLimits:
+    """Limits read from the parameters at each plan (units in the names)."""
+
+    speed_m_s: float
+    acc_m_s2: float
+    vz_m_s: float
+    land_speed_m_s: float
+    land_alt_slow_m: float
+    land_undershoot_m: float
+    rtl_alt_m: float
+
+
+class Navigator:
+    """Reference generator; see the module docstring. ``limits()`` gives current NavLimits."""
+
+    def __init__(self, limits: Callable[[], NavLimits]) -> None:
+        self._limits = limits
+        self.speed_override_m_s: float | None = None  # DO_CHANGE_SPEED
+        self.yaw_rad = 0.0
+        self.ground_alt_m = 0.0
+        self.reset()
+
+    def reset(self) -> None:
+        self.proc = "idle"  # idle | hold | goto | takeoff | land | rtl
+        self.stage = ""
+        self.arrived = False
+        self.segment: Segment | None = None
+        self.target_ned_m: Vec3 = ZERO3
+        self._hold: Vec3 = ZERO3
+        self._land_start_s = 0.0
+        self._land_z0 = 0.0
+        self._takeoff_alt_m = 0.0
+        self._rtl_alt_m = 0.0
+        self._last: tuple[Vec3, Vec3, Vec3] | None = None
+
+    # ------------------------------------------------------------------ helpers
+    def limits(self) -> NavLimits:
+        lim = self._limits()
+        if self.speed_override_m_s is not None:
+            lim = NavLimits(**{**lim.__dict__, "speed_m_s": self.speed_override_m_s})
+        return lim
+
+    def _start_state(self, now_s: float, pos_ned_m: Vec3) -> tuple[Vec3, Vec3, Vec3]:
+        if self._last is None or self.proc == "idle":
+            return tuple(pos_ned_m), ZERO3, ZERO3  # type: ignore[return-value]
+        return self.sample(now_s)
+
+    def _plan(self, now_s: float, pos_ned_m: Vec3, target: Vec3) -> None:
+        lim = self.limits()
+        self.segment = plan_segment(now_s, self._start_state(now_s, pos_ned_m), target,
+                                    v_max_m_s=lim.speed_m_s, a_max_m_s2=lim.acc_m_s2, vz_max_m_s=lim.vz_m_s)
+        self.target_ned_m = tuple(target)  # type: ignore[assignment]
+
+    def segment_done(self, now_s: float) -> bool:
+        return self.segment is None or now_s >= self.segment.t_end_s
+
+    # ------------------------------------------------------------------ procedures
+    def hold(self, now_s: float, pos_ned_m: Vec3, point: Vec3 | None = None) -> None:
+        """Brake and hold at ``point`` (default: where a smooth stop from the reference ends)."""
+        start = self._start_state(now_s, pos_ned_m)
+        if point is None:
+            p, v, _ = start
+            lim = self.limits()
+            # stopping distance of a rest-ending quintic at about the acceleration limit
+            point = tuple(p[k] + v[k] * abs(v[k]) / (2.0 * lim.acc_m_s2) * 1.5 for k in range(3))
+        self._plan(now_s, pos_ned_m, point)  # type: ignore[arg-type]
+        self.proc, self.stage, self.arrived = "hold", "", False
+
+    def goto(self, now_s: float, pos_ned_m: Vec3, target: Vec3) -> None:
+        self._plan(now_s, pos_ned_m, target)
+        self.proc, self.stage, self.arrived = "goto", "", False
+
+    def takeoff(self, now_s: float, pos_ned_m: Vec3, alt_m: float, airborne: bool) -> None:
+        """Climb to ``alt_m`` above home (after lift-off if still on the ground)."""
+        self._takeoff_alt_m = alt_m
+        if airborne:
+            p = self._start_state(now_s, pos_ned_m)[0]
+            self._plan(now_s, pos_ned_m, (p[0], p[1], -alt_m))
+            self.stage = "climb"
+        else:
+            self._hold = (pos_ned_m[0], pos_ned_m[1], pos_ned_m[2])
+            self.segment = None
+            self._last = (self._hold, ZERO3, ZERO3)
+            self.stage = "liftoff"
+        self.proc, self.arrived = "takeoff", False
+
+    def land(self, now_s: float, pos_ned_m: Vec3, xy_ned_m: tuple[float, float] | None = None) -> None:
+        p = self._start_state(now_s, pos_ned_m)[0]
+        if xy_ned_m is not None and math.hypot(xy_ned_m[0] - p[0], xy_ned_m[1] - p[1]) > 0.5:
+            self._plan(now_s, pos_ned_m, (xy_ned_m[0], xy_ned_m[1], p[2]))
+            self.stage = "reposition"
+        else:
+            self._begin_descent(now_s, pos_ned_m)
+        self.proc, self.arrived = "land", False
+
+    def rtl(self, now_s: float, pos_ned_m: Vec3) -> None:
+        lim = self.limits()
+        p = self._start_state(now_s, pos_ned_m)[0]
+        self._rtl_alt_m = max(lim.rtl_alt_m, -p[2], -pos_ned_m[2])
+        self._plan(now_s, pos_ned_m, (p[0], p[1], -self._rtl_alt_m))
+        self.proc, self.stage, self.arrived = "rtl", "climb", False
+
+    def _begin_descent(self, now_s: float, pos_ned_m: Vec3) -> None:
+        lim = self.limits()
+        p = self._start_state(now_s, pos_ned_m)[0]
+        slow_z = -(self.ground_alt_m + lim.land_alt_slow_m)
+        if p[2] < slow_z - 0.05:  # above the slow-descent height: one segment down to it
+            self._plan(now_s, pos_ned_m, (p[0], p[1], slow_z))
+            self.stage = "descend"
+        else:
+            self._start_final(now_s, p)
+
+    def _start_final(self, now_s: float, p: Vec3) -> None:
+        self.segment = None
+        self._hold = (p[0], p[1], p[2])
+        self._land_start_s = now_s
+        self._land_z0 = p[2]
+        self.stage = "final"
+
+    # ------------------------------------------------------------------ stepping
+    def update(self, now_s: float, pos_ned_m: Vec3, airborne: bool) -> None:
+        """Advance the procedure's stages (call at the mission rate)."""
+        if self.proc == "takeoff":
+            if self.stage == "liftoff" and airborne:
+                self._last = None
+                self.proc = "idle"  # plan from the actual position at lift-off
+                self._plan(now_s, pos_ned_m, (pos_ned_m[0], pos_ned_m[1], -self._takeoff_alt_m))
+                self.proc, self.stage = "takeoff", "climb"
+            elif self.stage == "climb" and self.segment_done(now_s):
+                self.arrived = True
+        elif self.proc in ("goto", "hold"):
+            if self.segment_done(now_s):
+                self.arrived = True
+        elif self.proc == "rtl":
+            if self.stage == "climb" and self.segment_done(now_s):
+                self._plan(now_s, pos_ned_m, (0.0, 0.0, -self._rtl_alt_m))
+                self.stage = "return"
+            elif self.stage == "return" and self.segment_done(now_s):
+                self._begin_descent(now_s, pos_ned_m)
+            elif self.stage in ("descend", "final"):
+                self._land_stages(now_s, pos_ned_m)
+        elif self.proc == "land":
+            self._land_stages(now_s, pos_ned_m)
+
+    def _land_stages(self, now_s: float, pos_ned_m: Vec3) -> None:
+        if self.stage == "reposition" and self.segment_done(now_s):
+            self._begin_descent(now_s, pos_ned_m)
+        elif self.stage == "descend" and self.segment_done(now_s):
+            self._start_final(now_s, self.segment.end_ned_m if self.segment else tuple(pos_ned_m))
+
+    @property
+    def descending_final(self) -> bool:
+        """In the final constant-speed descent (the landed detector is armed)."""
+        return self.stage == "final" and self.proc in ("land", "rtl")
+
+    def sample(self, now_s: float) -> tuple[Vec3, Vec3, Vec3]:
+        """Current reference (p, v, a) in NED."""
+        if self.stage == "final" and self.proc in ("land", "rtl"):
+            lim = self.limits()
+            z_floor = -self.ground_alt_m + lim.land_undershoot_m
+            # constant descent; the speed ramps in over 0.5 s to keep the reference smooth-ish
+            t = now_s - self._land_start_s
+            ramp = 0.5
+            if t < ramp:
+                dz = 0.5 * lim.land_speed_m_s * t * t / ramp
+                vz = lim.land_speed_m_s * t / ramp
+                az = lim.land_speed_m_s / ramp
+            else:
+                dz = lim.land_speed_m_s * (t - 0.5 * ramp)
+                vz, az = lim.land_speed_m_s, 0.0
+            z = self._land_z0 + dz
+            if z >= z_floor:
+                z, vz, az = z_floor, 0.0, 0.0
+            out = ((self._hold[0], self._hold[1], z), (0.0, 0.0, vz), (0.0, 0.0, az))
+        elif self.segment is not None:
+            out = self.segment.sample(now_s)
+        elif self._last is not None:
+            out = (self._last[0], ZERO3, ZERO3)
+        else:
+            out = (self._hold, ZERO3, ZERO3)
+        self._last = out
+        return out
+
+    def reference(self, now_s: float) -> PositionReference:
+        p, v, a = self.sample(now_s)
+        return PositionReference(pos_ned_m=p, vel_ned_m_s=v, acc_ned_m_s2=a, yaw_rad=self.yaw_rad)

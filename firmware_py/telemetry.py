@@ -1,0 +1,280 @@
+"""Telemetry: which messages stream at which rate, and how each one is built from the vehicle.
+
+Design
+------
+:class:`StreamTable` keeps one interval per message id (seconds; 0 = off). Defaults below are
+what a ground station needs to show the vehicle without asking (ArduPilot streams nothing until
+asked; QGC, MAVSDK and MAVProxy all ask, but a plain pymavlink script should see something).
+SET_MESSAGE_INTERVAL / MAV_CMD_SET_MESSAGE_INTERVAL set one message (-1 off, 0 default), and the
+legacy REQUEST_DATA_STREAM (MAVProxy sends it) sets the group of messages of a MAV_DATA_STREAM
+id, as ArduPilot groups them. The table is vehicle-wide (not per link): every GCS link gets the
+same streams, which keeps the firmware simple; the last request wins.
+
+Clock: streams are paced in SIMULATED time (the telemetry task runs in the lockstep loop), so a
+recorded flight holds the same samples at any speedup; at ``--speedup 10`` a 10 Hz stream is
+100 messages per wall second, which loopback UDP carries easily. HEARTBEAT is sent by its own
+1 Hz task (also simulated time). The project's dialect messages (ASMC_STATUS, ROTOR_STATUS,
+TASK_STATS) take their rates from the TEL_*_HZ parameters, overridable by SET_MESSAGE_INTERVAL.
+
+Builders (``build(name, vehicle, now_s)``) read only the vehicle's public attributes; units are
+converted to the MAVLink field units here and nowhere else.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from mavlink_defs import dialect as d
+
+#: Default intervals [s] of the common messages (0 = only on request).
+DEFAULT_INTERVALS_S: dict[str, float] = {
+    "SYS_STATUS": 1.0,
+    "ATTITUDE": 0.1,
+    "LOCAL_POSITION_NED": 0.1,
+    "GLOBAL_POSITION_INT": 0.1,
+    "GPS_RAW_INT": 0.5,
+    "EXTENDED_SYS_STATE": 1.0,
+    "VFR_HUD": 0.25,
+    "SERVO_OUTPUT_RAW": 0.25,
+    "MISSION_CURRENT": 1.0,
+    "HOME_POSITION": 0.0,
+    "AUTOPILOT_VERSION": 0.0,
+}
+#: Dialect messages and the parameter holding their rate [Hz].
+PARAM_RATE: dict[str, str] = {"ASMC_STATUS": "TEL_ASMC_HZ", "ROTOR_STATUS": "TEL_ROTOR_HZ",
+                              "TASK_STATS": "TEL_TASK_HZ"}
+#: MAV_DATA_STREAM groups (ArduPilot's grouping).
+DATA_STREAMS: dict[int, tuple[str, ...]] = {
+    1: ("GPS_RAW_INT",),  # RAW_SENSORS
+    2: ("SYS_STATUS", "MISSION_CURRENT", "GPS_RAW_INT"),  # EXTENDED_STATUS
+    3: ("SERVO_OUTPUT_RAW",),  # RC_CHANNELS
+    6: ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"),  # POSITION
+    10: ("ATTITUDE",),  # EXTRA1
+    11: ("VFR_HUD",),  # EXTRA2
+    12: ("EXTENDED_SYS_STATE",),  # EXTRA3
+}
+
+
+def msg_id(name: str) -> int:
+    return int(getattr(d, f"MAVLINK_MSG_ID_{name}"))
+
+
+NAME_OF_ID: dict[int, str] = {msg_id(n): n for n in [*DEFAULT_INTERVALS_S, *PARAM_RATE,
+                                                     "HEARTBEAT", "MISSION_ITEM_REACHED"]}
+
+
+class StreamTable:
+    """Per-message intervals in simulated seconds and their next due times."""
+
+    def __init__(self, param_rate_hz) -> None:
+        self._param_rate_hz = param_rate_hz  # fn(param name) -> Hz
+        self._override_s: dict[str, float] = {}
+        self._next_s: dict[str, float] = {}
+
+    def interval_s(self, name: str) -> float:
+        if name in self._override_s:
+            return self._override_s[name]
+        if name in PARAM_RATE:
+            hz = self._param_rate_hz(PARAM_RATE[name])
+            return 1.0 / hz if hz > 0.0 else 0.0
+        return DEFAULT_INTERVALS_S.get(name, 0.0)
+
+    def set_interval_us(self, msgid: int, interval_us: float) -> bool:
+        """MAV_CMD_SET_MESSAGE_INTERVAL semantics: -1 off, 0 default, else microseconds."""
+        name = NAME_OF_ID.get(msgid)
+        if name is None or name in ("HEARTBEAT", "MISSION_ITEM_REACHED") or not math.isfinite(interval_us):
+            return False
+        if interval_us == 0:
+            self._override_s.pop(name, None)
+        elif interval_us < 0:
+            self._override_s[name] = 0.0
+        else:
+            self._override_s[name] = max(interval_us * 1e-6, 0.002)
+        self._next_s.pop(name, None)
+        return True
+
+    def set_data_stream(self, stream_id: int, rate_hz: float, start: bool) -> None:
+        names = {n for g in DATA_STREAMS.values() for n in g} if stream_id == 0 else \
+            set(DATA_STREAMS.get(stream_id, ()))
+        for n in names:
+            self._override_s[n] = 1.0 / rate_hz if start and rate_hz > 0 else 0.0
+            self._next_s.pop(n, None)
+
+    def due(self, now_s: float) -> list[str]:
+        """Names due at ``now_s`` (each rescheduled one interval later, no catch-up bursts)."""
+        out = []
+        for name in (*DEFAULT_INTERVALS_S, *PARAM_RATE):
+            iv = self.interval_s(name)
+            if iv <= 0.0:
+                continue
+            nxt = self._next_s.get(name)
+            if nxt is None or now_s >= nxt or nxt - now_s > iv:  # also recovers from time reset
+                out.append(name)
+                self._next_s[name] = (now_s if nxt is None or now_s - nxt > iv else nxt) + iv
+        return out
+
+
+# ------------------------------------------------------------------------------- builders
+SENSORS = (d.MAV_SYS_STATUS_SENSOR_3D_GYRO | d.MAV_SYS_STATUS_SENSOR_3D_ACCEL
+           | d.MAV_SYS_STATUS_SENSOR_3D_MAG | d.MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+           | d.MAV_SYS_STATUS_SENSOR_GPS | d.MAV_SYS_STATUS_AHRS)
+CONTROL = (d.MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL | d.MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+           | d.MAV_SYS_STATUS_SENSOR_YAW_POSITION | d.MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+           | d.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL | d.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS)
+
+CAPABILITIES = (d.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT | d.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+                | d.MAV_PROTOCOL_CAPABILITY_MISSION_INT | d.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+                | d.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+                | d.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+                | d.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+                | d.MAV_PROTOCOL_CAPABILITY_MAVLINK2)
+FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 0xFF  # 0.1.0, FIRMWARE_VERSION_TYPE_OFFICIAL
+
+
+def _ms(now_s: float) -> int:
+    return int(max(now_s, 0.0) * 1000.0) & 0xFFFFFFFF
+
+
+def _clip(v: float, lo: int, hi: int) -> int:
+    if not math.isfinite(v):
+        return 0
+    return int(min(max(round(v), lo), hi))
+
+
+def build(name: str, v: Any, now_s: float) -> Any | None:
+    """The message ``name`` for vehicle ``v`` at ``now_s``; None if it cannot be built now."""
+    fn = _BUILDERS.get(name)
+    return None if fn is None else fn(v, now_s)
+
+
+def _sys_status(v: Any, now_s: float) -> Any:
+    present = SENSORS | CONTROL | d.MAV_SYS_STATUS_PREARM_CHECK
+    enabled = SENSORS | (CONTROL if v.motors_armed else 0) | d.MAV_SYS_STATUS_PREARM_CHECK
+    health = (SENSORS if v.sensor_ok and v.state is not None else 0) | CONTROL
+    if v.prearm_reason() is None:
+        health |= d.MAV_SYS_STATUS_PREARM_CHECK
+    return v.mav.sys_status_encode(present, enabled, health, 0, 12600, -1, -1, 0, 0, 0, 0, 0, 0)
+
+
+def _attitude(v: Any, now_s: float) -> Any | None:
+    s = v.state
+    if s is None:
+        return None
+    r = s.rates_body_rad_s
+    return v.mav.attitude_encode(_ms(now_s), *s.euler_rad, *r)
+
+
+def _local_position(v: Any, now_s: float) -> Any | None:
+    s = v.state
+    if s is None:
+        return None
+    return v.mav.local_position_ned_encode(_ms(now_s), *s.pos_ned_m, *s.vel_ned_m_s)
+
+
+def _heading_cdeg(yaw_rad: float) -> int:
+    return int(round(math.degrees(yaw_rad) % 360.0 * 100.0)) % 36000
+
+
+def _global_position(v: Any, now_s: float) -> Any | None:
+    s, f = v.state, v.frame
+    if s is None or f is None:
+        return None
+    lat, lon, alt = f.to_global(*s.pos_ned_m)
+    vn, ve, vd = s.vel_ned_m_s
+    return v.mav.global_position_int_encode(
+        _ms(now_s), int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
+        int(round(-s.pos_ned_m[2] * 1000)), _clip(vn * 100, -32768, 32767), _clip(ve * 100, -32768, 32767),
+        _clip(vd * 100, -32768, 32767), _heading_cdeg(s.euler_rad[2]))
+
+
+def _gps_raw(v: Any, now_s: float) -> Any | None:
+    s, f = v.state, v.frame
+    if s is None or f is None:
+        return None
+    lat, lon, alt = f.to_global(*s.pos_ned_m)
+    vn, ve, _ = s.vel_ned_m_s
+    gs = math.hypot(vn, ve)
+    cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100)) % 36000 if gs > 0.1 else 65535
+    return v.mav.gps_raw_int_encode(int(now_s * 1e6), 3, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                                    int(round(alt * 1000)), 100, 100, _clip(gs * 100, 0, 65534), cog, 12)
+
+
+def _extended_sys_state(v: Any, now_s: float) -> Any:
+    return v.mav.extended_sys_state_encode(d.MAV_VTOL_STATE_UNDEFINED, v.landed_state)
+
+
+def _vfr_hud(v: Any, now_s: float) -> Any | None:
+    s = v.state
+    if s is None:
+        return None
+    vn, ve, vd = s.vel_ned_m_s
+    alt = (v.frame.alt0_m if v.frame else 0.0) - s.pos_ned_m[2]
+    heading = int(round(math.degrees(s.euler_rad[2]) % 360.0)) % 360
+    return v.mav.vfr_hud_encode(0.0, math.hypot(vn, ve), heading, _clip(v.throttle_pct, 0, 100), alt, -vd)
+
+
+def _servo_output(v: Any, now_s: float) -> Any:
+    top = max(v.omega_max_rad_s, 1.0)
+    pwm = [_clip(1000.0 + 1000.0 * w / top, 1000, 2000) if v.motors_armed else 1000 for w in v.omega_cmd]
+    return v.mav.servo_output_raw_encode(int(now_s * 1e6) & 0xFFFFFFFF, 0, *pwm, 0, 0, 0, 0)
+
+
+def _mission_current(v: Any, now_s: float) -> Any:
+    return v.mission_current_msg()
+
+
+def _home_position(v: Any, now_s: float) -> Any | None:
+    return v.home_position_msg()
+
+
+def _autopilot_version(v: Any, now_s: float) -> Any:
+    return v.autopilot_version_msg()
+
+
+def _asmc_status(v: Any, now_s: float) -> Any | None:
+    ctl = v.controller
+    if not hasattr(ctl, "internals"):
+        return None
+    it = ctl.internals()
+    sg = tuple(it.get("sigma", (0.0,) * 6))
+    dh = tuple(it.get("d_hat", (0.0,) * 6))
+    m = float(it.get("mass_hat_kg", v.design_mass_kg))
+    k = tuple(it.get("inertia_scale", (1.0, 1.0, 1.0)))
+    inertia = v.design_inertia_kg_m2
+    ref = v.reference
+    sp = ctl.setpoint
+    # d_hat is a force/torque; the message carries it per unit mass / inertia
+    lin = [dh[i] / m for i in range(3)]
+    ang = [dh[3 + i] / max(inertia[i] * k[i], 1e-9) for i in range(3)]
+    return v.mav.asmc_status_encode(
+        int(now_s * 1e6), *sg[:6], lin, ang, m, m * v.g_m_s2, [inertia[i] * k[i] for i in range(3)],
+        list(ref.pos_ned_m), list(ref.vel_ned_m_s), [sp.roll_rad, sp.pitch_rad, sp.yaw_rad],
+        v.sat_bits, v.controller_id)
+
+
+def _rotor_status(v: Any, now_s: float) -> Any:
+    u = v.control_signals
+    return v.mav.rotor_status_encode(int(now_s * 1e6), list(v.omega_cmd), [math.nan] * 4, u[0], list(u[1:]))
+
+
+def _task_stats(v: Any, now_s: float) -> Any | None:
+    return v.next_task_stats_msg(now_s)
+
+
+_BUILDERS = {
+    "SYS_STATUS": _sys_status,
+    "ATTITUDE": _attitude,
+    "LOCAL_POSITION_NED": _local_position,
+    "GLOBAL_POSITION_INT": _global_position,
+    "GPS_RAW_INT": _gps_raw,
+    "EXTENDED_SYS_STATE": _extended_sys_state,
+    "VFR_HUD": _vfr_hud,
+    "SERVO_OUTPUT_RAW": _servo_output,
+    "MISSION_CURRENT": _mission_current,
+    "HOME_POSITION": _home_position,
+    "AUTOPILOT_VERSION": _autopilot_version,
+    "ASMC_STATUS": _asmc_status,
+    "ROTOR_STATUS": _rotor_status,
+    "TASK_STATS": _task_stats,
+}

@@ -1,0 +1,851 @@
+"""The vehicle: everything the firmware does between its HAL inputs and outputs.
+
+The runtime (scheduler, HAL, links) owns no behaviour; it calls this class's tasks at their
+rates and hands it every message from a ground-station link:
+
+================  ======  =====================================================================
+task_attitude     400 Hz  controller inner loop + mixer -> four rotor speed commands [rad/s]
+task_position     100 Hz  reference for the active mode -> controller outer loop
+task_mission       50 Hz  navigator stages, mission executor, landed detector, mode logic
+task_telemetry     50 Hz  streams due (simulated-time rates, see firmware_py.telemetry)
+task_heartbeat      1 Hz  HEARTBEAT
+task_failsafe      10 Hz  GCS-link loss
+task_protocols     (any)  mission/parameter protocol retry timers (wall clock)
+================  ======  =====================================================================
+
+Modules: ``commander`` (identity, modes, pre-arm checks, landed detector), ``navigator``
+(minimum-jerk reference procedures), ``mission_exec`` (mission items), ``telemetry`` (streams),
+``geo`` (lat/lon <-> NED about home), ``mission_protocol`` and ``params`` (micro-services).
+
+Clocks: which timer uses which, and why
+---------------------------------------
+- SIMULATED time (``now_s``, from the plant in lockstep): control, the reference trajectories,
+  mission hold/loiter times, the landed detector and auto-disarm, telemetry stream rates and the
+  heartbeat. So a flight is the same at any speedup.
+- WALL time (``now_wall_s``): the retry/time-out timers of the mission and parameter protocols
+  (``task_protocols``). Their peers are ground stations whose own time-outs run on the wall clock;
+  a 1.5 s re-request must be 1.5 real seconds at any speedup, or a fast simulation would flood
+  and time out a GCS and a slow one would stall it (the speedup complaints in ArduPilot's and
+  PX4's trackers).
+- GCS heartbeat loss (FS_GCS_ENABLE / FS_GCS_TIMEOUT) is judged on BOTH clocks: the link counts
+  as lost only when no GCS heartbeat arrived for FS_GCS_TIMEOUT seconds of wall time AND of
+  simulated time. Wall time is required because the GCS sends at 1 Hz of wall time: judged on
+  simulated time alone, a run at 10x would see 10 s of silence between heartbeats and trip a 5 s
+  failsafe with a healthy GCS. Simulated time is required too so that, when the simulation runs
+  slower than real time, the vehicle still gets the full timeout of flight before it acts. The
+  action itself (RTL or LAND) happens in the simulated timeline.
+
+Identity and modes: see ``firmware_py.commander`` (ArduPilot identity, ArduCopter mode numbers).
+Arming: COMPONENT_ARM_DISARM runs the pre-arm checks; arming never starts a flight by itself.
+A flight starts with NAV_TAKEOFF (GUIDED; other manual/hold modes switch to GUIDED), entering
+AUTO while armed (MAVProxy's ``mode AUTO``), or MISSION_START (MAVSDK's ``start_mission``; it does
+not restart a running mission). After landing (landed detector) the vehicle disarms itself.
+
+Replies (COMMAND_ACK, mission and parameter replies) go back on the link the request came from,
+addressed to the sender's system/component; telemetry, HEARTBEAT, STATUSTEXT and PARAM_VALUE
+after a PARAM_SET go to every link. Everything is sent as component 1 (MAVSDK needs it).
+
+Coordinates: ``VehicleState.pos_ned_m`` is NED about ``home`` (the SITL plant's origin); with
+``home=None`` no global frame exists until ``set_home`` (or DO_SET_HOME) provides it, and arming
+is refused ("PreArm: no home position").
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+from firmware_py import commander as cm
+from firmware_py import telemetry as tm
+from firmware_py.control import CONTROLLERS, make_controller
+from firmware_py.control.types import AttitudeSetpoint, PositionReference, SaturationFlags, VehicleState
+from firmware_py.geo import LocalFrame
+from firmware_py.mission_exec import MISSION_STATE_NO_MISSION, MissionExecutor
+from firmware_py.mission_protocol import MissionServer, encode
+from firmware_py.mixer import Mixer, MixerConfig
+from firmware_py.navigator import Navigator, NavLimits
+from firmware_py.params import ParamProtocol, ParamStore
+from mavlink_defs import dialect as d
+
+G_M_S2 = 9.8
+GEOMETRY_NAMES = ("thesis", "plus", "x")
+
+# MAV_RESULT
+ACCEPTED = d.MAV_RESULT_ACCEPTED
+TEMPORARILY_REJECTED = d.MAV_RESULT_TEMPORARILY_REJECTED
+DENIED = d.MAV_RESULT_DENIED
+UNSUPPORTED = d.MAV_RESULT_UNSUPPORTED
+FAILED = d.MAV_RESULT_FAILED
+
+SEV_CRITICAL = d.MAV_SEVERITY_CRITICAL
+SEV_WARNING = d.MAV_SEVERITY_WARNING
+SEV_NOTICE = d.MAV_SEVERITY_NOTICE
+SEV_INFO = d.MAV_SEVERITY_INFO
+
+SET_MODE_MSG_ID = 11  # ArduPilot answers the SET_MODE message with COMMAND_ACK(command=11)
+
+_GAIN_PARAMS = ("ASMC_XY_K1", "ASMC_XY_K0", "ASMC_XY_KS", "ASMC_Z_K1", "ASMC_Z_K0", "ASMC_Z_KS",
+                "ASMC_RP_K1", "ASMC_RP_K0", "ASMC_RP_KS", "ASMC_YAW_K1", "ASMC_YAW_K0", "ASMC_YAW_KS",
+                "ASMC_GAMMA_M", "ASMC_SPOOL_RATE", "ATT_TILT_MAX", "MOT_SPIN_ARM", "MOT_THST_COEF")
+_MIXER_PARAMS = ("MOT_THST_COEF", "MOT_DRAG_COEF", "MOT_ARM_M", "MOT_OMEGA_MIN", "MOT_OMEGA_MAX")
+
+
+def _num(v: float, default: float) -> float:
+    """A command parameter, with NaN (MAVSDK's 'unset') replaced by ``default``."""
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return default
+    return f if math.isfinite(f) else default
+
+
+class Vehicle:
+    """See the module docstring. ``mav_factory()`` returns an encoder of the ``asmc`` dialect."""
+
+    def __init__(self, *, params: ParamStore, mav_factory: Callable[[], Any], state_dir: Path,
+                 home: tuple[float, float, float] | None, controller_name: str | None = None) -> None:
+        self.params = params
+        self.mav = mav_factory()
+        self.sysid = int(self.mav.srcSystem)
+        self.compid = int(self.mav.srcComponent)
+        state_dir = Path(state_dir)
+        self.param_proto = ParamProtocol(params, self.mav)
+        self.mission = MissionServer(self.mav, storage_path=state_dir / "mission.json")
+        self.mission.on_change = self._on_mission_change
+        self.mission.on_set_current = self._on_mission_set_current
+        self.frame: LocalFrame | None = None
+        self.home_ned_m = (0.0, 0.0, 0.0)
+        if home is not None:
+            self.set_home(*home)
+        # control
+        if controller_name is None:
+            controller_name = CONTROLLERS[params.get_int("CTL_TYPE")]
+        self.controller_name = controller_name
+        self.controller_id = CONTROLLERS.index(controller_name) if controller_name in CONTROLLERS else 0
+        self.design_mass_kg = params.get("CTL_MASS_KG")
+        self.controller = make_controller(controller_name, self.design_mass_kg)
+        self._base_ctl_params = getattr(self.controller, "p", None)
+        self.g_m_s2 = G_M_S2
+        self.mixer = self._make_mixer()
+        self._apply_gains()
+        params.subscribe(self._on_param)
+        # navigation
+        self.nav = Navigator(self._nav_limits)
+        self.executor = MissionExecutor(self.nav, default_radius_m=lambda: params.get("MIS_ACC_RAD_M"))
+        self.executor.frame = self.frame
+        self.executor.load(self.mission.items)
+        self.land_detector = cm.LandDetector()
+        # state
+        self.mode = cm.STABILIZE
+        self.armed = False
+        self.state: VehicleState | None = None
+        self.now_s = 0.0
+        self.sensor_ok = True
+        self._have_state = False
+        self.reference = PositionReference(pos_ned_m=(0.0, 0.0, 0.0))
+        self.omega_cmd: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+        self.control_signals: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self.sat_bits = 0
+        self._ctl_started = False
+        self._alt_hold_z = 0.0
+        self._guided_takeoff = False
+        self._last_mission_current: tuple[int, int] | None = None
+        self._last_landed_state = d.MAV_LANDED_STATE_ON_GROUND
+        self._outbox: list[tuple[int | None, Any]] = []
+        self.streams = tm.StreamTable(self.params.get)
+        # failsafe
+        self._gcs_seen = False
+        self._gcs_last_wall_s = 0.0
+        self._gcs_last_sim_s = 0.0
+        self.gcs_failsafe = False
+        # task statistics
+        self._task_stats_source: Callable[[], list] | None = None
+        self._task_stats_index = 0
+        self.events: list[str] = []  # short log of notable events (tests, diagnostics)
+
+    # ================================================================== configuration
+    def set_home(self, lat_deg: float, lon_deg: float, alt_m: float) -> None:
+        """Set home = the NED origin (the frame the state is measured in)."""
+        self.frame = LocalFrame(float(lat_deg), float(lon_deg), float(alt_m))
+        if hasattr(self, "executor"):
+            self.executor.frame = self.frame
+
+    def set_task_stats_source(self, fn: Callable[[], list]) -> None:
+        self._task_stats_source = fn
+
+    def _make_mixer(self) -> Mixer:
+        p = self.params
+        geo = GEOMETRY_NAMES[min(p.get_int("MOT_GEOMETRY"), len(GEOMETRY_NAMES) - 1)]
+        lo, hi = p.get("MOT_OMEGA_MIN"), p.get("MOT_OMEGA_MAX")
+        return Mixer(MixerConfig(b_n_s2=p.get("MOT_THST_COEF"), d_n_m_s2=p.get("MOT_DRAG_COEF"),
+                                 arm_m=p.get("MOT_ARM_M"), geometry=geo, omega_min_rad_s=min(lo, hi),
+                                 omega_max_rad_s=hi))
+
+    def _apply_gains(self) -> None:
+        """Copy the exposed gains into the controller's parameters (ASMC only)."""
+        base = self._base_ctl_params
+        if base is None or not hasattr(base, "pos") or not hasattr(base, "att"):
+            return
+        g = self.params.get
+        pos = replace(base.pos,
+                      xy=replace(base.pos.xy, k1_1_s=g("ASMC_XY_K1"), k0_1_s2=g("ASMC_XY_K0"),
+                                 ks_1_s=g("ASMC_XY_KS")),
+                      z=replace(base.pos.z, k1_1_s=g("ASMC_Z_K1"), k0_1_s2=g("ASMC_Z_K0"),
+                                ks_1_s=g("ASMC_Z_KS")),
+                      gamma_mass=g("ASMC_GAMMA_M"), tilt_max_rad=math.radians(g("ATT_TILT_MAX")))
+        att = replace(base.att,
+                      rp=replace(base.att.rp, k1_1_s=g("ASMC_RP_K1"), k0_1_s2=g("ASMC_RP_K0"),
+                                 ks_1_s=g("ASMC_RP_KS")),
+                      yaw=replace(base.att.yaw, k1_1_s=g("ASMC_YAW_K1"), k0_1_s2=g("ASMC_YAW_K0"),
+                                  ks_1_s=g("ASMC_YAW_KS")))
+        spin = g("MOT_SPIN_ARM")
+        spool0 = max(base.spool_thrust_start_n, 4.0 * g("MOT_THST_COEF") * spin * spin)
+        self.controller.p = replace(base, pos=pos, att=att, spool_rate_1_s=g("ASMC_SPOOL_RATE"),
+                                    spool_thrust_start_n=spool0)
+
+    def _on_param(self, name: str, value: float) -> None:
+        if name in _GAIN_PARAMS:
+            self._apply_gains()
+        if name in _MIXER_PARAMS:
+            self.mixer = self._make_mixer()
+
+    def _nav_limits(self) -> NavLimits:
+        g = self.params.get
+        return NavLimits(speed_m_s=g("MIS_SPEED_M_S"), acc_m_s2=g("MIS_ACC_M_S2"), vz_m_s=g("MIS_VZ_M_S"),
+                         land_speed_m_s=g("LAND_SPEED"), land_alt_slow_m=g("LAND_ALT_SLOW"),
+                         land_undershoot_m=g("LAND_UNDERSHOOT"), rtl_alt_m=g("RTL_ALT"))
+
+    # ================================================================== public state
+    @property
+    def motors_armed(self) -> bool:
+        return self.armed
+
+    @property
+    def airborne(self) -> bool:
+        return self.armed and self._ctl_started and bool(getattr(self.controller, "airborne", True))
+
+    @property
+    def omega_max_rad_s(self) -> float:
+        return self.params.get("MOT_OMEGA_MAX")
+
+    @property
+    def design_inertia_kg_m2(self) -> tuple[float, float, float]:
+        att = getattr(getattr(self.controller, "p", None), "att", None)
+        if att is None:
+            return (3.8278e-3, 3.8278e-3, 7.6566e-3)
+        return (att.ixx_kg_m2, att.iyy_kg_m2, att.izz_kg_m2)
+
+    @property
+    def hover_thrust_n(self) -> float:
+        it = self.controller.internals() if hasattr(self.controller, "internals") else {}
+        return float(it.get("mass_hat_kg", self.design_mass_kg)) * self.g_m_s2
+
+    @property
+    def throttle_pct(self) -> float:
+        full = 4.0 * self.params.get("MOT_THST_COEF") * self.omega_max_rad_s ** 2
+        return 100.0 * self.control_signals[0] / full if self.armed else 0.0
+
+    @property
+    def landed_state(self) -> int:
+        if not self.armed or not self._ctl_started:
+            return d.MAV_LANDED_STATE_ON_GROUND
+        if not self.airborne or (self.nav.proc == "takeoff" and self.nav.stage == "liftoff"):
+            return d.MAV_LANDED_STATE_TAKEOFF
+        if self.nav.proc in ("land", "rtl") and self.nav.stage in ("descend", "final"):
+            return d.MAV_LANDED_STATE_LANDING
+        return d.MAV_LANDED_STATE_IN_AIR
+
+    def prearm_reason(self) -> str | None:
+        return cm.prearm_failure(cm.ArmContext(
+            have_state=self._have_state, sensor_ok=self.sensor_ok, home_known=self.frame is not None,
+            state=self.state, flying=self.airborne, upload_in_progress=self.mission.upload_in_progress,
+            mode=self.mode))
+
+    def take_outbox(self) -> list[tuple[int | None, Any]]:
+        out, self._outbox = self._outbox, []
+        return out
+
+    # ================================================================== output helpers
+    def _send(self, msg: Any, link_id: int | None = None) -> None:
+        if msg is not None:
+            self._outbox.append((link_id, msg))
+
+    def text(self, text: str, severity: int = SEV_INFO) -> None:
+        self.events.append(text)
+        self._send(self.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
+
+    def _ack(self, link_id: int, msg: Any, command: int, result: int, progress: int = 0) -> None:
+        self._send(encode(self.mav, "command_ack", command=command, result=result, progress=progress,
+                          result_param2=0, target_system=msg.get_srcSystem(),
+                          target_component=msg.get_srcComponent()), link_id)
+
+    def mission_current_msg(self) -> Any:
+        ex = self.executor
+        state = ex.state if self.mission.items else MISSION_STATE_NO_MISSION
+        seq = min(ex.current, max(len(ex.items) - 1, 0))  # complete: the last item, state COMPLETE
+        return self.mission.mission_current(seq, mission_state=state,
+                                            mission_mode=1 if self.mode == cm.AUTO else 0)
+
+    def _mission_current_changed(self) -> None:
+        key = (self.executor.current, self.executor.state)
+        if key != self._last_mission_current:
+            self._last_mission_current = key
+            self.mission.current_seq = self.executor.current
+            self._send(self.mission_current_msg())
+
+    def home_position_msg(self) -> Any | None:
+        f = self.frame
+        if f is None:
+            return None
+        return encode(self.mav, "home_position", latitude=int(round(f.lat0_deg * 1e7)),
+                      longitude=int(round(f.lon0_deg * 1e7)), altitude=int(round(f.alt0_m * 1000)),
+                      x=0.0, y=0.0, z=0.0, q=[1.0, 0.0, 0.0, 0.0], approach_x=0.0, approach_y=0.0,
+                      approach_z=0.0, time_usec=int(self.now_s * 1e6))
+
+    def autopilot_version_msg(self) -> Any:
+        return encode(self.mav, "autopilot_version", capabilities=tm.CAPABILITIES,
+                      flight_sw_version=tm.FLIGHT_SW_VERSION, middleware_sw_version=0, os_sw_version=0,
+                      board_version=0, flight_custom_version=b"asmcpy\0\0",
+                      middleware_custom_version=bytes(8),
+                      os_custom_version=bytes(8), vendor_id=0, product_id=0, uid=self.sysid, uid2=bytes(18))
+
+    def next_task_stats_msg(self, now_s: float) -> Any | None:
+        if self._task_stats_source is None:
+            return None
+        recs = list(self._task_stats_source())
+        if not recs:
+            return None
+        i = self._task_stats_index % len(recs)
+        self._task_stats_index = i + 1
+        name, rate_hz, budget_us, mean_us, max_us, p99_us, runs, overruns = recs[i]
+        return self.mav.task_stats_encode(int(now_s * 1e6), i, len(recs), str(name).encode()[:16],
+                                          float(rate_hz), float(budget_us), float(mean_us), float(max_us),
+                                          float(p99_us),
+                                          int(runs) & 0xFFFFFFFF, int(overruns) & 0xFFFFFFFF)
+
+    # ================================================================== arming and modes
+    def arm(self, force: bool = False) -> tuple[bool, str]:
+        if self.armed:
+            return True, "already armed"
+        if not force:
+            reason = self.prearm_reason()
+            if reason is not None:
+                self.text(f"PreArm: {reason}", SEV_CRITICAL)
+                return False, reason
+        if self.state is None:
+            return False, "no vehicle state"
+        self.armed = True
+        self._reset_flight()
+        self.nav.yaw_rad = self.state.euler_rad[2]
+        self.nav.ground_alt_m = -self.state.pos_ned_m[2]
+        self.text("Arming motors", SEV_INFO)
+        self._send(self._heartbeat_msg())
+        return True, ""
+
+    def disarm(self, reason: str = "") -> None:
+        if not self.armed:
+            return
+        self.armed = False
+        self._reset_flight()
+        self.executor.pause()
+        self.text(f"Disarming motors{': ' + reason if reason else ''}", SEV_INFO)
+        self._send(self._heartbeat_msg())
+
+    def _reset_flight(self) -> None:
+        if hasattr(self.controller, "reset"):
+            self.controller.reset()
+        self._apply_gains()
+        self._ctl_started = False
+        self._guided_takeoff = False
+        self.nav.reset()
+        self.nav.speed_override_m_s = None
+        self.land_detector.reset()
+        self.omega_cmd = (0.0, 0.0, 0.0, 0.0)
+        self.control_signals = (0.0, 0.0, 0.0, 0.0)
+
+    def _pos(self) -> tuple[float, float, float]:
+        return self.state.pos_ned_m if self.state is not None else (0.0, 0.0, 0.0)
+
+    def set_mode(self, mode: int) -> tuple[int, str]:
+        """Enter ``mode``; returns (MAV_RESULT, reason)."""
+        if mode not in cm.MODE_NAMES:
+            self.text("No such mode", SEV_WARNING)
+            return DENIED, "no such mode"
+        if mode == self.mode:
+            return ACCEPTED, "unchanged"
+        if mode in cm.POSITION_MODES and self.frame is None:
+            self.text(f"Mode {cm.mode_name(mode)} needs a home position", SEV_WARNING)
+            return FAILED, "no home"
+        if mode == cm.AUTO and self.executor.n_real == 0:
+            self.text("Mode AUTO refused: no mission", SEV_WARNING)
+            return FAILED, "no mission"
+        old = self.mode
+        self.mode = mode
+        if old == cm.AUTO:
+            self.executor.pause()
+        now, pos = self.now_s, self._pos()
+        if self.armed:
+            if mode == cm.AUTO:
+                for e in self.executor.start():
+                    self._mission_event(e)
+            elif mode in (cm.LOITER, cm.BRAKE, cm.GUIDED):
+                if self.airborne:
+                    self.nav.hold(now, pos)
+            elif mode == cm.RTL:
+                if self.airborne:
+                    self.nav.rtl(now, pos)
+                else:
+                    self.disarm("landed")
+            elif mode == cm.LAND:
+                if self.airborne:
+                    self.nav.land(now, pos)
+                else:
+                    self.disarm("landed")
+            elif mode == cm.ALT_HOLD:
+                self._alt_hold_z = self.reference.pos_ned_m[2] if self.airborne else pos[2]
+        self.text(f"Mode {cm.mode_name(mode)}", SEV_INFO)
+        self._send(self._heartbeat_msg())  # ground stations show the new mode at once
+        self._mission_current_changed()
+        return ACCEPTED, ""
+
+    def _takeoff(self, alt_m: float) -> tuple[int, str]:
+        if not self.armed:
+            self.text("Takeoff refused: not armed", SEV_WARNING)
+            return FAILED, "not armed"
+        if self.airborne:
+            self.text("Takeoff refused: already flying", SEV_WARNING)
+            return FAILED, "flying"
+        if self.mode == cm.AUTO:
+            return FAILED, "in AUTO"
+        if self.mode != cm.GUIDED:
+            r, why = self.set_mode(cm.GUIDED)
+            if r != ACCEPTED:
+                return r, why
+        self.nav.takeoff(self.now_s, self._pos(), alt_m, False)
+        self._guided_takeoff = True
+        self.text(f"Takeoff to {alt_m:.1f} m", SEV_INFO)
+        return ACCEPTED, ""
+
+    def _mission_start(self, first: int | None) -> tuple[int, str]:
+        if self.executor.n_real == 0:
+            self.text("Mission start refused: no mission", SEV_WARNING)
+            return FAILED, "no mission"
+        if not self.armed:
+            self.text("Mission start refused: not armed", SEV_WARNING)
+            return FAILED, "not armed"
+        if self.mode == cm.AUTO and self.executor.running:
+            return ACCEPTED, "running"  # a running mission is not restarted
+        if self.mode != cm.AUTO:
+            r, why = self.set_mode(cm.AUTO)
+            if r != ACCEPTED:
+                return r, why
+            if first is None or self.executor.running:
+                return ACCEPTED, ""
+        for e in self.executor.start(first):
+            self._mission_event(e)
+        self._mission_current_changed()
+        return ACCEPTED, ""
+
+    # ================================================================== mission hooks
+    def _on_mission_change(self, items: tuple, mission_id: int) -> None:
+        was_running = self.executor.running
+        self.executor.load(items)
+        if was_running:
+            self.text("Mission changed: holding", SEV_WARNING)
+            self.set_mode(cm.LOITER)
+        self._mission_current_changed()
+
+    def _on_mission_set_current(self, seq: int) -> None:
+        if self.executor.set_current(seq):
+            self._mission_current_changed()
+
+    def _mission_event(self, e: Any) -> None:
+        if e.kind == "reached":
+            self._send(self.mav.mission_item_reached_encode(e.seq))
+            self.events.append(f"reached {e.seq}")
+        elif e.kind == "text":
+            self.text(e.text, SEV_INFO)
+        elif e.kind == "complete":
+            self.text("Mission complete", SEV_INFO)
+            if self.armed and self.airborne:
+                self.set_mode(cm.LOITER)
+                self.nav.hold(self.now_s, self._pos(), self.nav.target_ned_m)
+        self._mission_current_changed()
+
+    # ================================================================== messages
+    def handle_message(self, msg: Any, link_id: int, now_wall_s: float) -> None:
+        mtype = msg.get_type()
+        if mtype == "BAD_DATA":
+            return
+        if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid:
+            return  # our own message reflected back
+        if mtype == "HEARTBEAT":
+            if msg.type == d.MAV_TYPE_GCS or msg.autopilot == d.MAV_AUTOPILOT_INVALID:
+                self._gcs_heartbeat(now_wall_s)
+            return
+        if mtype.startswith("PARAM_"):
+            for m in self.param_proto.handle(msg):
+                broadcast = mtype == "PARAM_SET" or m.get_type() == "STATUSTEXT"
+                self._send(m, None if broadcast else link_id)
+            return
+        if mtype.startswith("MISSION_"):
+            for m in self.mission.handle(msg, now_wall_s):
+                self._send(m, None if m.get_type() == "STATUSTEXT" else link_id)
+            if mtype == "MISSION_SET_CURRENT":
+                self._send(self.mission_current_msg())
+            return
+        if not self._for_us(msg):
+            return
+        if mtype in ("COMMAND_LONG", "COMMAND_INT"):
+            self._on_command(msg, link_id)
+        elif mtype == "SET_MODE":
+            mode = cm.parse_mode_request(msg.base_mode, msg.custom_mode)
+            result = DENIED if mode is None else self.set_mode(mode)[0]
+            if mode is None:
+                self.text("No such mode", SEV_WARNING)
+            self._ack(link_id, msg, SET_MODE_MSG_ID, result)
+        elif mtype == "REQUEST_DATA_STREAM":
+            self.streams.set_data_stream(int(msg.req_stream_id), float(msg.req_message_rate),
+                                         bool(msg.start_stop))
+        elif mtype in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
+            self._on_position_target(msg)
+
+    def _for_us(self, msg: Any) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        return ts in (0, self.sysid) and tc in (0, self.compid)
+
+    def _gcs_heartbeat(self, now_wall_s: float) -> None:
+        self._gcs_seen = True
+        self._gcs_last_wall_s = now_wall_s
+        self._gcs_last_sim_s = self.now_s
+        if self.gcs_failsafe:
+            self.gcs_failsafe = False
+            self.text("GCS link regained", SEV_NOTICE)
+
+    # ------------------------------------------------------------------ commands
+    def _on_command(self, msg: Any, link_id: int) -> None:
+        is_int = msg.get_type() == "COMMAND_INT"
+        c = int(msg.command)
+        p = [msg.param1, msg.param2, msg.param3, msg.param4]
+        if is_int:
+            x, y, z = msg.x, msg.y, msg.z
+            p += [x / 1e7 if msg.frame in (0, 3, 5, 6, 10, 11) else float(x),
+                  y / 1e7 if msg.frame in (0, 3, 5, 6, 10, 11) else float(y), z]
+        else:
+            p += [msg.param5, msg.param6, msg.param7]
+        handler = self._COMMANDS.get(c)
+        if handler is None:
+            self._ack(link_id, msg, c, UNSUPPORTED)
+            return
+        result = handler(self, p, msg, link_id)
+        if result is not None:
+            self._ack(link_id, msg, c, result)
+
+    def _cmd_arm(self, p: list, msg: Any, link_id: int) -> int:
+        arm = _num(p[0], 0.0)
+        force = _num(p[1], 0.0) == cm.FORCE_MAGIC
+        if arm == 1.0:
+            ok, _ = self.arm(force=force)
+            return ACCEPTED if ok else FAILED
+        if arm == 0.0:
+            if self.airborne and not force:
+                self.text("Disarm refused: flying (force 21196)", SEV_WARNING)
+                return FAILED
+            self.disarm("commanded")
+            return ACCEPTED
+        return DENIED
+
+    def _cmd_set_mode(self, p: list, msg: Any, link_id: int) -> int:
+        mode = cm.parse_mode_request(_num(p[0], 0.0), _num(p[1], math.nan))
+        if mode is None:
+            self.text("No such mode", SEV_WARNING)
+            return DENIED
+        return self.set_mode(mode)[0]
+
+    def _cmd_takeoff(self, p: list, msg: Any, link_id: int) -> int:
+        alt = _num(p[6], 0.0)
+        if alt <= 0.0:
+            alt = self.params.get("TKOFF_ALT")
+        return self._takeoff(alt)[0]
+
+    def _cmd_land(self, p: list, msg: Any, link_id: int) -> int:
+        return self.set_mode(cm.LAND)[0]
+
+    def _cmd_rtl(self, p: list, msg: Any, link_id: int) -> int:
+        return self.set_mode(cm.RTL)[0]
+
+    def _cmd_mission_start(self, p: list, msg: Any, link_id: int) -> int:
+        first = _num(p[0], 0.0)
+        seq = int(first) if first > 0 else None
+        return self._mission_start(seq)[0]
+
+    def _cmd_set_current(self, p: list, msg: Any, link_id: int) -> int:
+        seq = _num(p[0], -1.0)
+        if seq != int(seq) or not self.executor.set_current(int(seq)):
+            return DENIED
+        self._mission_current_changed()
+        self._send(self.mission_current_msg())
+        return ACCEPTED
+
+    def _cmd_message_interval(self, p: list, msg: Any, link_id: int) -> int:
+        ok = self.streams.set_interval_us(int(_num(p[0], -1.0)), _num(p[1], 0.0))
+        return ACCEPTED if ok else DENIED
+
+    def _cmd_request_message(self, p: list, msg: Any, link_id: int) -> int:
+        mid = int(_num(p[0], -1.0))
+        name = tm.NAME_OF_ID.get(mid)
+        if name == "HEARTBEAT":
+            self._ack(link_id, msg, int(msg.command), ACCEPTED)
+            self._send(self._heartbeat_msg(), link_id)
+            return None  # type: ignore[return-value]
+        m = tm.build(name, self, self.now_s) if name else None
+        if m is None:
+            return DENIED
+        self._ack(link_id, msg, int(msg.command), ACCEPTED)
+        self._send(m, link_id)
+        return None  # type: ignore[return-value]
+
+    def _cmd_home(self, p: list, msg: Any, link_id: int) -> int:
+        m = self.home_position_msg()
+        if m is None:
+            return FAILED
+        self._ack(link_id, msg, int(msg.command), ACCEPTED)
+        self._send(m, link_id)
+        return None  # type: ignore[return-value]
+
+    def _cmd_capabilities(self, p: list, msg: Any, link_id: int) -> int:
+        self._ack(link_id, msg, int(msg.command), ACCEPTED)
+        self._send(self.autopilot_version_msg(), link_id)
+        return None  # type: ignore[return-value]
+
+    def _cmd_set_home(self, p: list, msg: Any, link_id: int) -> int:
+        if self.airborne:
+            return TEMPORARILY_REJECTED
+        if _num(p[0], 0.0) == 1.0:
+            return DENIED if self.frame is None else ACCEPTED  # home is the origin, it stays
+        lat, lon, alt = _num(p[4], math.nan), _num(p[5], math.nan), _num(p[6], math.nan)
+        if not (abs(lat) <= 89.0 and abs(lon) <= 180.0 and math.isfinite(alt)):
+            return DENIED
+        if self.frame is not None:
+            return DENIED  # the NED origin cannot move under a running state estimate
+        self.set_home(lat, lon, alt)
+        self._send(self.home_position_msg())
+        return ACCEPTED
+
+    def _cmd_change_speed(self, p: list, msg: Any, link_id: int) -> int:
+        v = _num(p[1], -1.0)
+        if v <= 0.0:
+            return DENIED
+        self.nav.speed_override_m_s = v
+        return ACCEPTED
+
+    _COMMANDS: dict[int, Callable[..., int]] = {
+        d.MAV_CMD_COMPONENT_ARM_DISARM: _cmd_arm,
+        d.MAV_CMD_DO_SET_MODE: _cmd_set_mode,
+        d.MAV_CMD_NAV_TAKEOFF: _cmd_takeoff,
+        d.MAV_CMD_NAV_LAND: _cmd_land,
+        d.MAV_CMD_NAV_RETURN_TO_LAUNCH: _cmd_rtl,
+        d.MAV_CMD_MISSION_START: _cmd_mission_start,
+        d.MAV_CMD_DO_SET_MISSION_CURRENT: _cmd_set_current,
+        d.MAV_CMD_SET_MESSAGE_INTERVAL: _cmd_message_interval,
+        d.MAV_CMD_REQUEST_MESSAGE: _cmd_request_message,
+        d.MAV_CMD_GET_HOME_POSITION: _cmd_home,
+        d.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _cmd_capabilities,
+        d.MAV_CMD_DO_SET_HOME: _cmd_set_home,
+        d.MAV_CMD_DO_CHANGE_SPEED: _cmd_change_speed,
+    }
+
+    # ------------------------------------------------------------------ guided targets
+    def _on_position_target(self, msg: Any) -> None:
+        if self.mode != cm.GUIDED or not self.airborne:
+            self.text("Position target ignored: not flying in GUIDED", SEV_WARNING)
+            return
+        if int(msg.type_mask) & 0b111:  # position ignored: velocity/acceleration targets unsupported
+            self.text("Position target: only position targets supported", SEV_WARNING)
+            return
+        pos = self._pos()
+        here = self.nav.sample(self.now_s)[0] if self.nav.proc != "idle" else pos
+        if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
+            if msg.coordinate_frame == d.MAV_FRAME_LOCAL_NED:
+                target = (msg.x, msg.y, msg.z)
+            elif msg.coordinate_frame == d.MAV_FRAME_LOCAL_OFFSET_NED:
+                target = (here[0] + msg.x, here[1] + msg.y, here[2] + msg.z)
+            else:
+                self.text(f"Position target: frame {msg.coordinate_frame} unsupported", SEV_WARNING)
+                return
+        else:
+            f = self.frame
+            if f is None:
+                return
+            n, e, _ = f.to_ned(msg.lat_int / 1e7, msg.lon_int / 1e7, f.alt0_m)
+            if msg.coordinate_frame in (d.MAV_FRAME_GLOBAL_INT, d.MAV_FRAME_GLOBAL):
+                down = f.alt0_m - msg.alt
+            elif msg.coordinate_frame in (d.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                          d.MAV_FRAME_GLOBAL_RELATIVE_ALT):
+                down = -msg.alt
+            else:
+                self.text(f"Position target: frame {msg.coordinate_frame} unsupported", SEV_WARNING)
+                return
+            target = (n, e, down)
+        if not all(math.isfinite(v) for v in target):
+            return
+        if target[2] > self.nav.ground_alt_m * -1.0 - 0.5:  # keep targets at least 0.5 m up
+            target = (target[0], target[1], -self.nav.ground_alt_m - 0.5)
+        self.nav.goto(self.now_s, pos, target)
+
+    # ================================================================== tasks
+    def task_attitude(self, state: VehicleState, now_s: float,
+                      dt_s: float) -> tuple[float, float, float, float]:
+        self.state = state
+        self.now_s = now_s
+        self._have_state = True
+        if not self.sensor_ok:
+            self.sensor_ok = True
+            self.text("Sensor data resumed", SEV_NOTICE)
+        if not self.armed:
+            self.omega_cmd = (0.0, 0.0, 0.0, 0.0)
+            return (0.0, 0.0, 0.0, 0.0)
+        if not self._ctl_started:
+            spin = self.params.get("MOT_SPIN_ARM")
+            self.omega_cmd = (spin, spin, spin, spin)
+            self.control_signals = (4.0 * self.params.get("MOT_THST_COEF") * spin * spin, 0.0, 0.0, 0.0)
+            return self.omega_cmd  # type: ignore[return-value]
+        u = self.controller.update_attitude(state, dt_s)
+        mo = self.mixer.mix(u.u1_n, u.u2_nm, u.u3_nm, u.u4_nm)
+        flags = SaturationFlags(thrust_upper=mo.sat_thrust_upper, thrust_lower=mo.sat_thrust_lower,
+                                roll_pitch=mo.sat_roll_pitch, yaw=mo.sat_yaw)
+        self.controller.notify_saturation(flags)
+        self.sat_bits = (1 * mo.sat_thrust_upper) | (2 * mo.sat_thrust_lower) | (4 * mo.sat_roll_pitch) | (
+            8 * mo.sat_yaw)
+        w = tuple(float(x) for x in mo.omega_rad_s)
+        if not getattr(self.controller, "airborne", True):
+            spin = self.params.get("MOT_SPIN_ARM")  # spool-up never below the armed idle speed
+            w = tuple(max(x, spin) for x in w)
+        self.omega_cmd = w
+        self.control_signals = (u.u1_n, u.u2_nm, u.u3_nm, u.u4_nm)
+        return w  # type: ignore[return-value]
+
+    def task_position(self, state: VehicleState, now_s: float, dt_s: float) -> None:
+        self.state = state
+        self.now_s = now_s
+        if not self.armed or not self._ctl_started:
+            return
+        ctl = self.controller
+        if self.mode == cm.STABILIZE and self.airborne:
+            # no pilot input exists: level attitude, hover thrust, heading held
+            ctl.setpoint = AttitudeSetpoint(0.0, 0.0, self.nav.yaw_rad, thrust_n=self.hover_thrust_n)
+            if hasattr(ctl, "_sp_time_s"):
+                ctl._sp_time_s = now_s
+                ctl._rate_ff = (0.0, 0.0)
+            return
+        if self.mode == cm.ALT_HOLD and self.airborne:
+            p, v = state.pos_ned_m, state.vel_ned_m_s
+            ref = PositionReference(pos_ned_m=(p[0], p[1], self._alt_hold_z), vel_ned_m_s=(0.0, 0.0, 0.0),
+                                    yaw_rad=self.nav.yaw_rad)
+            del v
+        else:
+            ref = self.nav.reference(now_s)
+        self.reference = ref
+        ctl.update_position(state, ref, dt_s)
+
+    def task_mission(self, state: VehicleState, now_s: float, dt_s: float) -> None:
+        self.state = state
+        self.now_s = now_s
+        if not self.armed:
+            self._mission_current_changed()
+            self._landed_state_changed()
+            return
+        pos = state.pos_ned_m
+        nav = self.nav
+        # start the controller's lift-off phase when a procedure asks for it
+        if not self._ctl_started and nav.proc == "takeoff" and nav.stage == "liftoff":
+            if hasattr(self.controller, "start"):
+                self.controller.start()
+            self._ctl_started = True
+        nav.update(now_s, pos, self.airborne)
+        landed = self.land_detector.update(
+            now_s, active=nav.descending_final and self.airborne, vz_m_s=state.vel_ned_m_s[2],
+            thrust_n=self.controller.setpoint.thrust_n, hover_n=self.hover_thrust_n,
+            thr_frac=self.params.get("LAND_THR_FRAC"), hold_s=self.params.get("LAND_DET_S"))
+        if self.mode == cm.AUTO and self.executor.running:
+            for e in self.executor.step(now_s, pos, airborne=self.airborne, landed=landed):
+                self._mission_event(e)
+            if not self._ctl_started and nav.proc == "takeoff" and nav.stage == "liftoff":
+                if hasattr(self.controller, "start"):
+                    self.controller.start()
+                self._ctl_started = True
+        if self._guided_takeoff and nav.proc == "takeoff" and nav.arrived:
+            self._guided_takeoff = False
+            nav.hold(now_s, pos, nav.target_ned_m)
+            self.text("Takeoff complete", SEV_INFO)
+        if landed:
+            self.text("Landed", SEV_INFO)
+            self.disarm("landed")
+        self._mission_current_changed()
+        self._landed_state_changed()
+
+    def _landed_state_changed(self) -> None:
+        """EXTENDED_SYS_STATE at once when the landed state changes (MAVSDK's in-air flag)."""
+        ls = self.landed_state
+        if ls != self._last_landed_state:
+            self._last_landed_state = ls
+            self._send(tm.build("EXTENDED_SYS_STATE", self, self.now_s))
+
+    def task_telemetry(self, state: VehicleState, now_s: float, now_wall_s: float) -> None:
+        self.state = state
+        self.now_s = now_s
+        for name in self.streams.due(now_s):
+            self._send(tm.build(name, self, now_s))
+
+    def _heartbeat_msg(self) -> Any:
+        if not self.sensor_ok or self.gcs_failsafe:
+            status = d.MAV_STATE_CRITICAL
+        elif self.armed:
+            status = d.MAV_STATE_ACTIVE
+        else:
+            status = d.MAV_STATE_STANDBY
+        return self.mav.heartbeat_encode(d.MAV_TYPE_QUADROTOR, d.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                         cm.base_mode_flags(self.mode, self.armed), self.mode, status, 3)
+
+    def task_heartbeat(self, now_s: float, now_wall_s: float) -> None:
+        self._send(self._heartbeat_msg())
+
+    def task_failsafe(self, state: VehicleState, now_s: float, now_wall_s: float) -> None:
+        self.state = state
+        self.now_s = now_s
+        action = self.params.get_int("FS_GCS_ENABLE")
+        if action == 0 or not self._gcs_seen or self.gcs_failsafe:
+            return
+        timeout = self.params.get("FS_GCS_TIMEOUT")
+        lost = (now_wall_s - self._gcs_last_wall_s >= timeout and now_s - self._gcs_last_sim_s >= timeout)
+        if not lost or not self.armed:
+            return
+        self.gcs_failsafe = True
+        if not self.airborne:
+            self.text("GCS heartbeat lost: disarming", SEV_CRITICAL)
+            self.disarm("GCS failsafe")
+            return
+        mode = cm.RTL if action == 1 else cm.LAND
+        if self.mode in (cm.RTL, cm.LAND):
+            return
+        self.text(f"GCS heartbeat lost: {cm.mode_name(mode)}", SEV_CRITICAL)
+        self.set_mode(mode)
+
+    def task_protocols(self, now_wall_s: float) -> None:
+        for m in self.mission.poll(now_wall_s):
+            self._send(m, None)
+        for m in self.param_proto.poll(now_wall_s):
+            self._send(m, None)
+
+    def on_sensor_timeout(self, now_wall_s: float) -> None:
+        if not self.sensor_ok:
+            return
+        self.sensor_ok = False
+        self.text("Sensor timeout: motors cut", SEV_CRITICAL)
+        if self.armed:
+            self.disarm("sensor timeout")
+        self.omega_cmd = (0.0, 0.0, 0.0, 0.0)

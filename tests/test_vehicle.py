@@ -1,0 +1,377 @@
+"""Vehicle behaviour, driven in-process: plant + Vehicle tasks at their rates, GCS over real framing.
+
+Every message between the test's ground station and the vehicle is packed to MAVLink 2 bytes and
+parsed back by a pymavlink parser of the project dialect, both ways. Simulated time comes from
+the plant (400 Hz control, 1200 Hz physics); the "wall clock" handed to the vehicle is a test
+clock equal to simulated time unless a test moves it, so timers are deterministic.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from firmware_py.control.types import VehicleState
+from firmware_py.mission_protocol import MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+from firmware_py.param_defs import TABLE
+from firmware_py.params import ParamStore
+from firmware_py.vehicle import Vehicle
+from mavlink_defs import dialect as d
+from sitl.plant import Plant, VehicleParams
+
+HOME = (8.5400, 39.2700, 1600.0)  # Adama, Ethiopia (approximately)
+GCS_SYS, GCS_COMP = 255, 190
+M_PER_DEG_LAT = 110_600.0  # rough, for building test waypoints only
+
+
+class Sim:
+    """Plant + Vehicle + a GCS endpoint; ``run_s`` advances simulated time."""
+
+    def __init__(self, tmp: Path, *, home=HOME, params: dict | None = None) -> None:
+        store = ParamStore(TABLE, tmp / "params.json")
+        for k, v in (params or {}).items():
+            ok, why = store.set(k, v)
+            assert ok, why
+        self.vehicle = Vehicle(params=store, mav_factory=lambda: d.MAVLink(None, srcSystem=1, srcComponent=1),
+                               state_dir=tmp, home=home)
+        self.plant = Plant(VehicleParams.for_mass(0.5), physics_hz=1200.0)
+        self.gcs = d.MAVLink(None, srcSystem=GCS_SYS, srcComponent=GCS_COMP)
+        self.veh_parser = d.MAVLink(None)
+        self.gcs_parser = d.MAVLink(None)
+        self.wall_offset_s = 0.0
+        self.k = 0
+        self.received: list = []
+        self.gcs_heartbeats = True
+        self.max_alt_m = 0.0
+        self.last_gcs_hb_t = 0.0
+
+    @property
+    def t(self) -> float:
+        return self.plant.time_s
+
+    @property
+    def wall(self) -> float:
+        return self.plant.time_s + self.wall_offset_s
+
+    def send(self, msg) -> None:
+        """GCS -> vehicle through real framing."""
+        for m in self.veh_parser.parse_buffer(msg.pack(self.gcs)) or []:
+            self.vehicle.handle_message(m, 0, self.wall)
+
+    def _state(self) -> VehicleState:
+        ps = self.plant.state()
+        om = ps.omega_rad_s
+        return VehicleState(time_s=ps.time_s, pos_ned_m=ps.pos_ned_m, vel_ned_m_s=ps.vel_ned_m_s,
+                            euler_rad=ps.euler_rad, euler_rate_rad_s=ps.euler_rate_rad_s,
+                            rates_body_rad_s=ps.rates_body_rad_s, accel_ned_m_s2=ps.accel_ned_m_s2,
+                            rotor_gyro_rad_s=om[0] - om[1] + om[2] - om[3])
+
+    def _drain(self) -> None:
+        for _link, m in self.vehicle.take_outbox():
+            for r in self.gcs_parser.parse_buffer(m.pack(self.vehicle.mav)) or []:
+                self.received.append((self.t, r))
+
+    def step(self) -> None:
+        v, k, t = self.vehicle, self.k, self.t
+        s = self._state()
+        if k % 4 == 0:
+            v.task_position(s, t, 0.01)
+        if k % 8 == 0:
+            v.task_mission(s, t, 0.02)
+            v.task_telemetry(s, t, self.wall)
+        if k % 40 == 0:
+            v.task_failsafe(s, t, self.wall)
+            v.task_protocols(self.wall)
+        if k % 400 == 0:
+            v.task_heartbeat(t, self.wall)
+            if self.gcs_heartbeats:
+                self.last_gcs_hb_t = t
+                self.send(self.gcs.heartbeat_encode(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+        w = v.task_attitude(s, t, 1.0 / 400.0)
+        self.plant.set_motor_commands(w)
+        self.plant.step(3)
+        self.k += 1
+        self.max_alt_m = max(self.max_alt_m, -s.pos_ned_m[2])
+        self._drain()
+
+    def run_s(self, seconds: float, until=None) -> bool:
+        end = self.t + seconds
+        while self.t < end:
+            self.step()
+            if until is not None and until():
+                return True
+        return False
+
+    # ------------------------------------------------------------------ GCS helpers
+    def of_type(self, name: str, since_s: float = -1.0) -> list:
+        return [m for t, m in self.received if m.get_type() == name and t >= since_s]
+
+    def command(self, cmd: int, *p: float, use_int: bool = False):
+        """Send a command, run one step, return its COMMAND_ACK."""
+        n0 = len(self.received)
+        params = list(p) + [0.0] * (7 - len(p))
+        if use_int:
+            self.send(self.gcs.command_int_encode(1, 1, 0, cmd, 0, 0, *params[:4], int(params[4]),
+                                                  int(params[5]), params[6]))
+        else:
+            self.send(self.gcs.command_long_encode(1, 1, cmd, 0, *params))
+        self._drain()
+        acks = [m for _, m in self.received[n0:] if m.get_type() == "COMMAND_ACK" and m.command == cmd]
+        assert len(acks) == 1, f"expected one COMMAND_ACK for {cmd}, got {len(acks)}"
+        a = acks[0]
+        assert (a.target_system, a.target_component) == (GCS_SYS, GCS_COMP)
+        return a
+
+    def texts(self, since_s: float = -1.0) -> list[str]:
+        return [m.text for m in self.of_type("STATUSTEXT", since_s)]
+
+    def upload(self, items: list[tuple]) -> int:
+        """Upload (frame, command, p1, p2, p3, p4, x, y, z) items; returns the MISSION_ACK type."""
+        n0 = len(self.received)
+        self.send(self.gcs.mission_count_encode(1, 1, len(items), 0))
+        self._drain()
+        for _ in range(3 * len(items) + 5):
+            new = [m for _, m in self.received[n0:]]
+            n0 = len(self.received)
+            for m in new:
+                if m.get_type() == "MISSION_ACK":
+                    return m.type
+                if m.get_type() == "MISSION_REQUEST_INT":
+                    f, c, p1, p2, p3, p4, x, y, z = items[m.seq]
+                    self.send(self.gcs.mission_item_int_encode(1, 1, m.seq, f, c, 0, 1, p1, p2, p3, p4,
+                                                               x, y, z, 0))
+            self._drain()
+        raise AssertionError("mission upload did not finish")
+
+
+def gpoint(north_m: float, east_m: float) -> tuple[int, int]:
+    lat = HOME[0] + north_m / M_PER_DEG_LAT
+    lon = HOME[1] + east_m / (M_PER_DEG_LAT * math.cos(math.radians(HOME[0])))
+    return int(round(lat * 1e7)), int(round(lon * 1e7))
+
+
+FAST = {"MIS_SPEED_M_S": 5.0, "MIS_ACC_M_S2": 2.5, "LAND_SPEED": 1.0, "MIS_VZ_M_S": 2.0}
+
+
+@pytest.fixture
+def sim(tmp_path: Path) -> Sim:
+    s = Sim(tmp_path, params=FAST)
+    s.run_s(0.5)
+    return s
+
+
+def _mission_items(alt_m: float = 5.0) -> list[tuple]:
+    rel = MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+    home_lat, home_lon = gpoint(0.0, 0.0)
+    legs = [(20.0, 0.0, 1.0), (20.0, 20.0, 1.5), (0.0, 20.0, 1.0)]
+    items = [(MAV_FRAME_GLOBAL, 16, 0, 0, 0, 0, home_lat, home_lon, HOME[2]),  # ArduPilot home item 0
+             (rel, 22, 0, 0, 0, 0, 0, 0, alt_m)]
+    for n, e, radius in legs:
+        lat, lon = gpoint(n, e)
+        items.append((rel, 16, 0.5, radius, 0, 0, lat, lon, alt_m))
+    items.append((rel, 21, 0, 0, 0, 0, 0, 0, 0.0))
+    return items
+
+
+def test_arm_refused_without_home_and_when_tilted(tmp_path: Path) -> None:
+    s = Sim(tmp_path, home=None)
+    s.run_s(0.2)
+    a = s.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert a.result == d.MAV_RESULT_FAILED and not s.vehicle.motors_armed
+    assert any("PreArm: no home position" in t for t in s.texts())
+    sys_status = s.of_type("SYS_STATUS")[-1]
+    assert not sys_status.onboard_control_sensors_health & d.MAV_SYS_STATUS_PREARM_CHECK
+    # home given by the GCS, then a bad state: a tilted vehicle
+    a = s.command(d.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, HOME[0], HOME[1], HOME[2])
+    assert a.result == d.MAV_RESULT_ACCEPTED
+    tilted = VehicleState(time_s=s.t, pos_ned_m=(0.0, 0.0, 0.0), vel_ned_m_s=(0.0, 0.0, 0.0),
+                          euler_rad=(0.5, 0.0, 0.0), euler_rate_rad_s=(0.0, 0.0, 0.0))
+    s.vehicle.task_attitude(tilted, s.t, 0.0025)
+    t0 = s.t
+    assert s.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == d.MAV_RESULT_FAILED
+    assert any("PreArm: not level" in t for t in s.texts(t0))
+    s.run_s(1.2)  # real level state again
+    assert s.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == d.MAV_RESULT_ACCEPTED
+    assert s.vehicle.motors_armed
+    s.run_s(1.05)
+    hb = s.of_type("HEARTBEAT")[-1]
+    assert hb.base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED and hb.autopilot == d.MAV_AUTOPILOT_ARDUPILOTMEGA
+
+
+def test_mission_flown_to_completion(sim: Sim) -> None:
+    items = _mission_items()
+    assert sim.upload(items) == d.MAV_MISSION_ACCEPTED
+    assert sim.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == d.MAV_RESULT_ACCEPTED
+    # MAVProxy style: mode AUTO while armed starts the mission
+    assert sim.command(d.MAV_CMD_DO_SET_MODE, 1, 3).result == d.MAV_RESULT_ACCEPTED
+    v = sim.vehicle
+    # track distance to each waypoint at the moment it is reported reached
+    reached_at: dict[int, float] = {}
+    n_seen = 0
+
+    def check() -> bool:
+        nonlocal n_seen
+        for _, m in sim.received[n_seen:]:
+            if m.get_type() == "MISSION_ITEM_REACHED":
+                st = v.state
+                tgt = v.frame.to_ned(*_target_of(items[m.seq]))
+                reached_at[m.seq] = math.dist(st.pos_ned_m, tgt) if items[m.seq][1] == 16 else 0.0
+        n_seen = len(sim.received)
+        return not v.motors_armed
+
+    assert sim.run_s(90.0, until=check), "mission did not end with a disarm"
+    assert sorted(reached_at) == [1, 2, 3, 4, 5]
+    for seq in (2, 3, 4):
+        assert reached_at[seq] <= items[seq][3], f"waypoint {seq} reached {reached_at[seq]:.2f} m away"
+    st = v.state
+    assert abs(st.pos_ned_m[2]) < 0.05 and math.hypot(st.pos_ned_m[0], st.pos_ned_m[1] - 20.0) < 1.0
+    assert 4.5 < sim.max_alt_m < 5.6
+    ext = sim.of_type("EXTENDED_SYS_STATE")[-1]
+    assert ext.landed_state == d.MAV_LANDED_STATE_ON_GROUND
+    cur = sim.of_type("MISSION_CURRENT")
+    assert [m.seq for m in cur if m.seq >= 1][:1] == [1] and cur[-1].seq == 5
+    assert any(m.mission_state == d.MISSION_STATE_ACTIVE for m in cur)
+    assert cur[-1].mission_state == d.MISSION_STATE_COMPLETE
+    hb = sim.of_type("HEARTBEAT")[-1]
+    assert not hb.base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED
+
+
+def _target_of(item: tuple) -> tuple[float, float, float]:
+    _, _, _, _, _, _, x, y, z = item
+    return x / 1e7, y / 1e7, HOME[2] + z
+
+
+def test_unknown_command_and_mode(sim: Sim) -> None:
+    assert sim.command(31999, 1, 2).result == d.MAV_RESULT_UNSUPPORTED
+    assert sim.command(31999, use_int=True).result == d.MAV_RESULT_UNSUPPORTED
+    t0 = sim.t
+    assert sim.command(d.MAV_CMD_DO_SET_MODE, 1, 77).result == d.MAV_RESULT_DENIED
+    assert any("No such mode" in t for t in sim.texts(t0))
+    assert sim.command(d.MAV_CMD_DO_SET_MODE, 0, 4).result == d.MAV_RESULT_DENIED  # no custom-mode flag
+    assert sim.vehicle.mode == 0
+    assert sim.command(d.MAV_CMD_DO_SET_MODE, 1, 3).result == d.MAV_RESULT_FAILED  # AUTO, no mission
+
+
+def test_nan_params_guided_takeoff_and_rtl(sim: Sim) -> None:
+    nan = math.nan
+    v = sim.vehicle
+    # MAVSDK sends unset params as NaN
+    assert sim.command(d.MAV_CMD_DO_SET_MODE, 129, 4, nan, nan, nan, nan, nan).result == d.MAV_RESULT_ACCEPTED
+    assert sim.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1, nan, nan, nan, nan, nan, nan).result == 0
+    assert sim.command(d.MAV_CMD_NAV_TAKEOFF, nan, nan, nan, nan, nan, nan, 4.0).result == 0
+    assert sim.run_s(20.0, until=lambda: any("Takeoff complete" in t for t in sim.texts()))
+    assert abs(-v.state.pos_ned_m[2] - 4.0) < 0.3
+    # guided move 12 m north
+    sim.send(sim.gcs.set_position_target_local_ned_encode(0, 1, 1, d.MAV_FRAME_LOCAL_NED, 0b110111111000,
+                                                          12.0, 0.0, -4.0, 0, 0, 0, 0, 0, 0, 0, 0))
+    sim.run_s(10.0)
+    assert math.dist(v.state.pos_ned_m, (12.0, 0.0, -4.0)) < 0.5
+    assert sim.command(d.MAV_CMD_NAV_RETURN_TO_LAUNCH, nan, nan, nan, nan, nan, nan, nan).result == 0
+    assert v.mode == 6
+    assert sim.run_s(60.0, until=lambda: not v.motors_armed)
+    assert math.hypot(*v.state.pos_ned_m[:2]) < 0.5 and abs(v.state.pos_ned_m[2]) < 0.05
+    assert sim.max_alt_m > 9.5  # climbed to RTL_ALT (10 m) before returning
+
+
+def test_gcs_loss_triggers_rtl(sim: Sim) -> None:
+    v = sim.vehicle
+    sim.command(d.MAV_CMD_DO_SET_MODE, 1, 4)
+    sim.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    sim.command(d.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0)
+    assert sim.run_s(20.0, until=lambda: v.airborne and v.nav.arrived)
+    sim.gcs_heartbeats = False
+    t0 = sim.last_gcs_hb_t
+    sim.run_s(3.0)
+    assert v.mode == 4
+    sim.run_s(4.0, until=lambda: v.mode == 6)
+    assert v.mode == 6 and 5.0 <= sim.t - t0 < 5.2  # FS_GCS_TIMEOUT = 5 s (both clocks)
+    assert any("GCS heartbeat lost: RTL" in t for t in sim.texts())
+    assert sim.run_s(60.0, until=lambda: not v.motors_armed)
+
+
+def test_gcs_loss_needs_wall_time_too(sim: Sim) -> None:
+    v = sim.vehicle
+    sim.command(d.MAV_CMD_DO_SET_MODE, 1, 4)
+    sim.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    sim.command(d.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0)
+    assert sim.run_s(20.0, until=lambda: v.airborne and v.nav.arrived)
+    # a GCS on a wall clock that runs 10x slower than the simulation: heartbeats every 10 sim s
+    sim.gcs_heartbeats = False
+    for _ in range(2):
+        start_wall, start_t = sim.wall, sim.t
+        while sim.t - start_t < 9.0:
+            sim.step()
+            sim.wall_offset_s = start_wall + (sim.t - start_t) / 10.0 - sim.t
+        sim.send(sim.gcs.heartbeat_encode(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+    assert v.mode == 4 and not v.gcs_failsafe
+
+
+def test_mission_start_does_not_restart_running_mission(sim: Sim) -> None:
+    v = sim.vehicle
+    assert sim.upload(_mission_items()) == d.MAV_MISSION_ACCEPTED
+    # MAVSDK style: arm, then DO_SET_MODE(129, 3) + MISSION_START
+    assert sim.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    assert sim.command(d.MAV_CMD_DO_SET_MODE, 129, 3, math.nan).result == 0
+    assert sim.command(d.MAV_CMD_MISSION_START, 0, 0).result == 0
+    reached = lambda: [m.seq for m in sim.of_type("MISSION_ITEM_REACHED")]  # noqa: E731
+    assert sim.run_s(40.0, until=lambda: 2 in reached())
+    cur = v.executor.current
+    assert cur == 3
+    assert sim.command(d.MAV_CMD_MISSION_START, 0, 0).result == 0
+    sim.run_s(0.5)
+    assert v.executor.current == 3 and v.executor.running
+    # DO_SET_MISSION_CURRENT jumps; an invalid one is denied
+    assert sim.command(d.MAV_CMD_DO_SET_MISSION_CURRENT, 99).result == d.MAV_RESULT_DENIED
+    assert sim.command(d.MAV_CMD_DO_SET_MISSION_CURRENT, 5).result == 0
+    sim.run_s(0.2)
+    assert v.executor.current == 5 and sim.of_type("MISSION_CURRENT")[-1].seq == 5
+
+
+def test_streams_requests_and_identity(sim: Sim) -> None:
+    t0 = sim.t
+    sim.run_s(1.05)
+    hb = sim.of_type("HEARTBEAT", t0)[-1]
+    assert (hb.type, hb.autopilot) == (d.MAV_TYPE_QUADROTOR, d.MAV_AUTOPILOT_ARDUPILOTMEGA)
+    assert hb.base_mode & d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED and hb.system_status == d.MAV_STATE_STANDBY
+    assert len(sim.of_type("ATTITUDE", t0)) in (10, 11)
+    for name in ("GLOBAL_POSITION_INT", "GPS_RAW_INT", "SYS_STATUS", "EXTENDED_SYS_STATE", "VFR_HUD",
+                 "ASMC_STATUS", "ROTOR_STATUS", "LOCAL_POSITION_NED", "SERVO_OUTPUT_RAW"):
+        assert sim.of_type(name, t0), name
+    gp = sim.of_type("GLOBAL_POSITION_INT", t0)[-1]
+    assert abs(gp.lat - HOME[0] * 1e7) < 2 and abs(gp.alt - HOME[2] * 1000) < 20
+    a = sim.command(d.MAV_CMD_REQUEST_MESSAGE, d.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+    assert a.result == 0
+    av = sim.of_type("AUTOPILOT_VERSION")[-1]
+    assert av.capabilities & d.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    assert av.capabilities & d.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+    assert not av.capabilities & d.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    assert sim.command(d.MAV_CMD_GET_HOME_POSITION).result == 0
+    assert sim.of_type("HOME_POSITION")[-1].latitude == int(round(HOME[0] * 1e7))
+    # SET_MESSAGE_INTERVAL: ATTITUDE at 50 Hz, then off
+    assert sim.command(d.MAV_CMD_SET_MESSAGE_INTERVAL, d.MAVLINK_MSG_ID_ATTITUDE, 20000).result == 0
+    t1 = sim.t
+    sim.run_s(1.0)
+    assert 45 <= len(sim.of_type("ATTITUDE", t1)) <= 51
+    assert sim.command(d.MAV_CMD_SET_MESSAGE_INTERVAL, d.MAVLINK_MSG_ID_ATTITUDE, -1).result == 0
+    t2 = sim.t
+    sim.run_s(0.5)
+    assert not sim.of_type("ATTITUDE", t2 + 0.03)
+    assert sim.command(d.MAV_CMD_SET_MESSAGE_INTERVAL, 60000, 1000).result == d.MAV_RESULT_DENIED
+    # parameters over the vehicle's message entry point
+    sim.send(sim.gcs.param_set_encode(1, 1, b"MIS_SPEED_M_S", 3.5, d.MAV_PARAM_TYPE_REAL32))
+    sim._drain()
+    pv = sim.of_type("PARAM_VALUE")[-1]
+    assert pv.param_id == "MIS_SPEED_M_S" and abs(pv.param_value - 3.5) < 1e-6
+    assert sim.vehicle.params.get("MIS_SPEED_M_S") == pytest.approx(3.5)
+
+
+def test_mission_persisted_across_restart(tmp_path: Path) -> None:
+    s = Sim(tmp_path, params=FAST)
+    s.run_s(0.1)
+    assert s.upload(_mission_items()) == d.MAV_MISSION_ACCEPTED
+    mid = s.vehicle.mission.mission_id
+    s2 = Sim(tmp_path)
+    assert s2.vehicle.mission.mission_id == mid and len(s2.vehicle.executor.items) == 6
+    assert s2.vehicle.executor.first_seq == 1 and s2.vehicle.params.get("MIS_SPEED_M_S") == 5.0
