@@ -431,6 +431,10 @@ class AsmcFixedController:
 
     def _set_sp(self, roll: int, pitch: int, yaw: int, rr: int, pr: int, yr: int, thrust: int) -> None:
         self.sp_q = (roll, pitch, yaw, rr, pr, yr, thrust)
+
+    def _publish_sp(self) -> None:
+        """Boundary: the integer setpoint as the float AttitudeSetpoint (telemetry, interface)."""
+        roll, pitch, yaw, rr, pr, yr, thrust = self.sp_q
         self.setpoint = AttitudeSetpoint(roll_rad=_f(roll), pitch_rad=_f(pitch), yaw_rad=_f(yaw),
                                          roll_rate_rad_s=_f(rr), pitch_rate_rad_s=_f(pr),
                                          yaw_rate_rad_s=_f(yr), thrust_n=_f(thrust))
@@ -445,6 +449,8 @@ class AsmcFixedController:
         t_us = int(round(state.time_s * 1e6)) & 0xFFFFFFFF
         # ---- integer step
         self._position_int(pos, vel, acc, roll, pitch, rpos, rvel, racc, yaw_ref, yaw_rate, t_us, rc)
+        # ---- boundary: integers -> floats
+        self._publish_sp()
         if self.phase == "flying" and self.liftoff_time_s is None:
             self.liftoff_time_s = state.time_s
 
@@ -458,8 +464,8 @@ class AsmcFixedController:
             if -vel[2] > q.liftoff_climb or -acc[2] > q.liftoff_accel:
                 self._liftoff(pos, acc, t_us)
             else:
-                self.thrust_est = add(self.thrust_est, mul(rc.lag_gain, sub(self.spool_thrust, self.thrust_est),
-                                                           Q_UNIT))
+                lag = mul(rc.lag_gain, sub(self.spool_thrust, self.thrust_est), Q_UNIT)
+                self.thrust_est = add(self.thrust_est, lag)
                 self.spool_thrust = mul(self.spool_thrust, rc.spool_gain, Q_UNIT)
                 self._set_sp(0, 0, yaw_ref, 0, 0, 0, rshift(self.spool_thrust, Q_EST - Q_KIN))
                 return
@@ -525,7 +531,8 @@ class AsmcFixedController:
         if d_us >= 1 << 31:
             d_us -= 1 << 32
         tau = rshift(d_us * _US_TO_Q16, 26)  # Q16 s
-        sp_ang = (add(roll, mul(rr, tau, Q_KIN)), add(pitch, mul(pr, tau, Q_KIN)), add(yaw, mul(yr, tau, Q_KIN)))
+        sp_ang = (add(roll, mul(rr, tau, Q_KIN)), add(pitch, mul(pr, tau, Q_KIN)),
+                  add(yaw, mul(yr, tau, Q_KIN)))
         s = self.sat
         rp_sat = s.roll_pitch or s.thrust_upper
         self.att_state, u = attitude_step_q(self.att_state, euler, rates, gyro, sp_ang, (rr, pr, yr),
