@@ -61,8 +61,15 @@ MAV_CMD_MISSION_START = 300
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_RESULT_ACCEPTED = 0
 MAV_RESULT_IN_PROGRESS = 5
-MAV_RESULT_NAMES = {0: "ACCEPTED", 1: "TEMPORARILY_REJECTED", 2: "DENIED", 3: "UNSUPPORTED", 4: "FAILED",
-                    5: "IN_PROGRESS", 6: "CANCELLED"}
+MAV_RESULT_NAMES = {
+    0: "ACCEPTED",
+    1: "TEMPORARILY_REJECTED",
+    2: "DENIED",
+    3: "UNSUPPORTED",
+    4: "FAILED",
+    5: "IN_PROGRESS",
+    6: "CANCELLED",
+}
 COPTER_AUTO, COPTER_RTL, COPTER_LAND = 3, 6, 9
 MAV_DATA_STREAM_ALL = 0
 MAV_PARAM_TYPE_REAL32 = 9
@@ -128,8 +135,9 @@ class Vehicle:
         self.timeout_s = timeout_s
         self.out = out
         try:
-            self.master = mavlink_defs.mavlink_connection(conn, baud=baud, source_system=GCS_SYSID,
-                                                          source_component=GCS_COMPID, autoreconnect=False)
+            self.master = mavlink_defs.mavlink_connection(
+                conn, baud=baud, source_system=GCS_SYSID, source_component=GCS_COMPID, autoreconnect=False
+            )
         except Exception as exc:  # serial.SerialException, OSError, socket.gaierror ...
             raise CliError(f"{conn}: cannot open link ({_one_line(exc)})", EXIT_LINK) from None
         self.sysid = 1
@@ -164,8 +172,11 @@ class Vehicle:
         while True:
             now = time.monotonic()
             if now >= deadline:
-                raise CliError(f"{self.conn_str}: no HEARTBEAT from a vehicle within {self.timeout_s:g} s "
-                               "(expected an autopilot sending to this endpoint)", EXIT_LINK)
+                raise CliError(
+                    f"{self.conn_str}: no HEARTBEAT from a vehicle within {self.timeout_s:g} s "
+                    "(expected an autopilot sending to this endpoint)",
+                    EXIT_LINK,
+                )
             if now >= next_hb:
                 self.send_heartbeat()
                 next_hb = now + 1.0
@@ -194,8 +205,9 @@ class Vehicle:
             if m is not None and self.from_vehicle(m) and accept(m):
                 return m
 
-    def command(self, cmd: int, params: Sequence[float], *, what: str, retries: int = 3,
-                timeout_s: float = 1.5) -> int:
+    def command(
+        self, cmd: int, params: Sequence[float], *, what: str, retries: int = 3, timeout_s: float = 1.5
+    ) -> int:
         """COMMAND_LONG with re-send (confirmation + 1) until a final COMMAND_ACK; returns result."""
         p = list(params) + [0.0] * (7 - len(params))
         for confirmation in range(retries + 1):
@@ -209,12 +221,16 @@ class Vehicle:
                     deadline = time.monotonic() + timeout_s
                     continue
                 return int(ack.result)
-        raise CliError(f"{self.conn_str}: no COMMAND_ACK for {what} from {self.sysid}/{self.compid} after "
-                       f"{retries + 1} attempts of {timeout_s:g} s", EXIT_LINK)
+        raise CliError(
+            f"{self.conn_str}: no COMMAND_ACK for {what} from {self.sysid}/{self.compid} after "
+            f"{retries + 1} attempts of {timeout_s:g} s",
+            EXIT_LINK,
+        )
 
     def set_mode(self, custom_mode: int, name: str) -> int:
-        return self.command(MAV_CMD_DO_SET_MODE, [MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode],
-                            what=f"DO_SET_MODE {name}")
+        return self.command(
+            MAV_CMD_DO_SET_MODE, [MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, custom_mode], what=f"DO_SET_MODE {name}"
+        )
 
     # parameters
     def param_get(self, name: str) -> Any:
@@ -223,22 +239,29 @@ class Vehicle:
             m = self.wait(["PARAM_VALUE"], lambda m: m.param_id == name, self.timeout_s / 3)
             if m is not None:
                 return m
-        raise CliError(f"{self.conn_str}: no PARAM_VALUE for {name} from {self.sysid}/{self.compid} within "
-                       f"{self.timeout_s:g} s (unknown parameter?)", EXIT_LINK)
+        raise CliError(
+            f"{self.conn_str}: no PARAM_VALUE for {name} from {self.sysid}/{self.compid} within "
+            f"{self.timeout_s:g} s (unknown parameter?)",
+            EXIT_LINK,
+        )
 
     def param_set(self, name: str, value: float) -> Any:
         current = self.param_get(name)
         for _ in range(3):
-            self.master.mav.param_set_send(self.sysid, self.compid, name.encode("ascii"), value,
-                                           current.param_type)
+            self.master.mav.param_set_send(
+                self.sysid, self.compid, name.encode("ascii"), value, current.param_type
+            )
             m = self.wait(["PARAM_VALUE"], lambda m: m.param_id == name, self.timeout_s / 3)
             if m is not None:
                 if _f32(m.param_value) != _f32(value):
-                    raise CliError(f"{self.conn_str}: vehicle refused {name} = {value:g}, kept {m.param_value:g}",
-                                   EXIT_REFUSED)
+                    raise CliError(
+                        f"{self.conn_str}: vehicle refused {name} = {value:g}, kept {m.param_value:g}",
+                        EXIT_REFUSED,
+                    )
                 return m
-        raise CliError(f"{self.conn_str}: no PARAM_VALUE after PARAM_SET {name} within {self.timeout_s:g} s",
-                       EXIT_LINK)
+        raise CliError(
+            f"{self.conn_str}: no PARAM_VALUE after PARAM_SET {name} within {self.timeout_s:g} s", EXIT_LINK
+        )
 
     def param_list(self, progress: ProgressBar) -> dict[str, float]:
         self.master.mav.param_request_list_send(self.sysid, self.compid)
@@ -250,14 +273,20 @@ class Vehicle:
             m = self.wait(["PARAM_VALUE"], lambda m: True, idle_s if total is None else 1.0)
             if m is None:
                 if total is None:
-                    raise CliError(f"{self.conn_str}: no PARAM_VALUE after PARAM_REQUEST_LIST within "
-                                   f"{self.timeout_s:g} s", EXIT_LINK)
+                    raise CliError(
+                        f"{self.conn_str}: no PARAM_VALUE after PARAM_REQUEST_LIST within "
+                        f"{self.timeout_s:g} s",
+                        EXIT_LINK,
+                    )
                 missing = [i for i in range(total) if i not in values]
                 if not missing:
                     break
                 if asked_again >= 3:
-                    raise CliError(f"{self.conn_str}: parameter list incomplete: {len(missing)} of {total} "
-                                   f"missing (first index {missing[0]})", EXIT_LINK)
+                    raise CliError(
+                        f"{self.conn_str}: parameter list incomplete: {len(missing)} of {total} "
+                        f"missing (first index {missing[0]})",
+                        EXIT_LINK,
+                    )
                 asked_again += 1
                 for i in missing:
                     self.master.mav.param_request_read_send(self.sysid, self.compid, b"", i)
@@ -290,8 +319,9 @@ def load_mission(path: str) -> list[Any]:
         if p.suffix.lower() == ".plan":
             items, home = mf.read_plan(p)
             if home is None:
-                raise CliError(f"{p}: mission.plannedHomePosition missing; the vehicle takes item 0 as home",
-                               EXIT_USAGE)
+                raise CliError(
+                    f"{p}: mission.plannedHomePosition missing; the vehicle takes item 0 as home", EXIT_USAGE
+                )
             return mf.with_home(items, home)
         return mf.read_wpl(p)
     except mf.MissionFileError as exc:
@@ -349,9 +379,15 @@ def do_upload(v: Vehicle, items: list[Any], out: Out) -> int:
 
     bar = ProgressBar("upload", not out.quiet)
     try:
-        return _mission_call(lambda: upload_mission(v.master, items, target_system=v.sysid,
-                                                    target_component=v.compid,
-                                                    progress=lambda d, t: bar(d, t, f"{d}/{t} items")))
+        return _mission_call(
+            lambda: upload_mission(
+                v.master,
+                items,
+                target_system=v.sysid,
+                target_component=v.compid,
+                progress=lambda d, t: bar(d, t, f"{d}/{t} items"),
+            )
+        )
     finally:
         bar.done()
 
@@ -361,8 +397,14 @@ def do_download(v: Vehicle, out: Out) -> list[Any]:
 
     bar = ProgressBar("download", not out.quiet)
     try:
-        return _mission_call(lambda: download_mission(v.master, target_system=v.sysid, target_component=v.compid,
-                                                      progress=lambda d, t: bar(d, t, f"{d}/{t} items")))
+        return _mission_call(
+            lambda: download_mission(
+                v.master,
+                target_system=v.sysid,
+                target_component=v.compid,
+                progress=lambda d, t: bar(d, t, f"{d}/{t} items"),
+            )
+        )
     finally:
         bar.done()
 
@@ -386,8 +428,10 @@ def cmd_download(args: argparse.Namespace, out: Out) -> dict[str, Any]:
     finally:
         v.close()
     if not items:
-        raise CliError(f"{args.connect}: the vehicle has no mission (MISSION_COUNT 0); {args.out} not written",
-                       EXIT_REFUSED)
+        raise CliError(
+            f"{args.connect}: the vehicle has no mission (MISSION_COUNT 0); {args.out} not written",
+            EXIT_REFUSED,
+        )
     save_mission(args.out, items)
     out.line(f"downloaded {len(items)} items from {args.connect} to {args.out}")
     return {"ok": True, "items": len(items), "file": args.out}
@@ -420,7 +464,9 @@ def cmd_params(args: argparse.Namespace, out: Out) -> dict[str, Any]:
         try:
             value = float(args.value)
         except ValueError:
-            raise CliError(f"params set {args.name}: value '{args.value}' is not a number", EXIT_USAGE) from None
+            raise CliError(
+                f"params set {args.name}: value '{args.value}' is not a number", EXIT_USAGE
+            ) from None
         if not math.isfinite(value):
             raise CliError(f"params set {args.name}: value must be finite, got {args.value}", EXIT_USAGE)
         m = v.param_set(args.name, value)
@@ -439,8 +485,13 @@ def cmd_log(args: argparse.Namespace, out: Out) -> dict[str, Any]:
     except TlogError as exc:
         raise CliError(str(exc), EXIT_USAGE) from None
     try:
-        master = mavlink_defs.mavlink_connection(args.connect, baud=args.baud, source_system=GCS_SYSID,
-                                                 source_component=GCS_COMPID, autoreconnect=False)
+        master = mavlink_defs.mavlink_connection(
+            args.connect,
+            baud=args.baud,
+            source_system=GCS_SYSID,
+            source_component=GCS_COMPID,
+            autoreconnect=False,
+        )
     except Exception as exc:
         writer.close()
         raise CliError(f"{args.connect}: cannot open link ({_one_line(exc)})", EXIT_LINK) from None
@@ -491,8 +542,13 @@ def cmd_replay(args: argparse.Namespace, out: Out) -> dict[str, Any]:
     if not records:
         raise CliError(f"{args.log}: nothing after --start-s {args.start_s:g} s", EXIT_USAGE)
     try:
-        link = mavlink_defs.mavlink_connection(args.out, baud=args.baud, source_system=GCS_SYSID,
-                                               source_component=GCS_COMPID, autoreconnect=False)
+        link = mavlink_defs.mavlink_connection(
+            args.out,
+            baud=args.baud,
+            source_system=GCS_SYSID,
+            source_component=GCS_COMPID,
+            autoreconnect=False,
+        )
     except Exception as exc:
         raise CliError(f"{args.out}: cannot open link ({_one_line(exc)})", EXIT_LINK) from None
     span_s = (records[-1].t_us - start_us) * 1e-6
@@ -532,14 +588,23 @@ def cmd_report(args: argparse.Namespace, out: Out) -> dict[str, Any]:
         summary = write_report(rec, args.out, source=str(args.log))
     except (ReportError, TlogError) as exc:
         raise CliError(str(exc), EXIT_USAGE) from None
-    out.line(f"report written to {args.out}: {', '.join(summary['figures'] + ['summary.json', 'summary.md'])}")
+    out.line(
+        f"report written to {args.out}: {', '.join(summary['figures'] + ['summary.json', 'summary.md'])}"
+    )
     return {"ok": True, "out": str(args.out), "summary": summary}
 
 
 # --------------------------------------------------------------------------- fly
 def cmd_fly(args: argparse.Namespace, out: Out) -> dict[str, Any]:
     from ground_station.geo import ne_from_geo
-    from ground_station.report import FlightRecord, analyse, mode_name, summary_lines, write_report
+    from ground_station.report import (
+        NAV_PARAM_DEFAULTS,
+        FlightRecord,
+        analyse,
+        mode_name,
+        summary_lines,
+        write_report,
+    )
     from ground_station.tlog import TlogError, TlogWriter, record_link
 
     items = load_mission(args.file)
@@ -557,7 +622,7 @@ def cmd_fly(args: argparse.Namespace, out: Out) -> dict[str, Any]:
         v.wait_vehicle()
         rec.uploaded = list(items)
         v.master.mav.request_data_stream_send(v.sysid, v.compid, MAV_DATA_STREAM_ALL, 10, 1)
-        for name in ("MIS_SPEED_M_S", "MIS_ACC_M_S2"):
+        for name in NAV_PARAM_DEFAULTS:
             try:
                 v.param_get(name)  # logged: the report rebuilds the reference with them
             except CliError:
@@ -565,8 +630,10 @@ def cmd_fly(args: argparse.Namespace, out: Out) -> dict[str, Any]:
         do_upload(v, items, out)
         got = do_download(v, out)
         if len(got) != len(items):
-            raise CliError(f"{args.connect}: verify failed: vehicle has {len(got)} items, uploaded {len(items)}",
-                           EXIT_REFUSED)
+            raise CliError(
+                f"{args.connect}: verify failed: vehicle has {len(got)} items, uploaded {len(items)}",
+                EXIT_REFUSED,
+            )
         for a, b in zip(items, got):
             why = same_item(a, b)
             if why is not None:
@@ -580,16 +647,23 @@ def cmd_fly(args: argparse.Namespace, out: Out) -> dict[str, Any]:
                 break
             if time.monotonic() >= deadline:
                 last = next((t for _t, t in reversed(rec.statustext)), "")
-                raise CliError(f"{args.connect}: arming refused ({MAV_RESULT_NAMES.get(res, res)}) for "
-                               f"{args.arm_timeout:g} s{': ' + last if last else ''}", EXIT_REFUSED)
+                raise CliError(
+                    f"{args.connect}: arming refused ({MAV_RESULT_NAMES.get(res, res)}) for "
+                    f"{args.arm_timeout:g} s{': ' + last if last else ''}",
+                    EXIT_REFUSED,
+                )
             time.sleep(1.0)
         armed_by_us = True
         res = v.set_mode(COPTER_AUTO, "AUTO")
         if res != MAV_RESULT_ACCEPTED:
-            raise CliError(f"{args.connect}: mode AUTO refused ({MAV_RESULT_NAMES.get(res, res)})", EXIT_REFUSED)
+            raise CliError(
+                f"{args.connect}: mode AUTO refused ({MAV_RESULT_NAMES.get(res, res)})", EXIT_REFUSED
+            )
         res = v.command(MAV_CMD_MISSION_START, [0.0, 0.0], what="MISSION_START")
         if res != MAV_RESULT_ACCEPTED:
-            out.info(f"note: MISSION_START answered {MAV_RESULT_NAMES.get(res, res)} (AUTO starts the mission)")
+            out.info(
+                f"note: MISSION_START answered {MAV_RESULT_NAMES.get(res, res)} (AUTO starts the mission)"
+            )
         out.info("armed, AUTO: flying")
 
         home = items[0]
@@ -608,10 +682,17 @@ def cmd_fly(args: argparse.Namespace, out: Out) -> dict[str, Any]:
                 if seen_armed and not armed:
                     break
             if now - last_hb > args.link_lost_s:
-                raise CliError(f"{args.connect}: no HEARTBEAT from {v.sysid}/{v.compid} for {args.link_lost_s:g} s "
-                               "(link lost during the flight)", EXIT_LINK)
-            if args.max_flight_s is not None and rec.t_vehicle_s is not None and rec.heartbeats and \
-                    rec.t_vehicle_s - rec.heartbeats[0][0] > args.max_flight_s:
+                raise CliError(
+                    f"{args.connect}: no HEARTBEAT from {v.sysid}/{v.compid} for {args.link_lost_s:g} s "
+                    "(link lost during the flight)",
+                    EXIT_LINK,
+                )
+            if (
+                args.max_flight_s is not None
+                and rec.t_vehicle_s is not None
+                and rec.heartbeats
+                and rec.t_vehicle_s - rec.heartbeats[0][0] > args.max_flight_s
+            ):
                 raise CliError(f"flight exceeded --max-flight-s {args.max_flight_s:g} s", EXIT_MISSION_FAILED)
             if now - t_status >= (0.25 if bar.enabled else 2.0) and rec.gpos:
                 t_status = now
@@ -641,8 +722,9 @@ def cmd_fly(args: argparse.Namespace, out: Out) -> dict[str, Any]:
                 answer = str(exc)
             writer.close()
             v.close()
-            raise CliError(f"interrupted: asked the vehicle to {name} ({answer}); log in {args.log}",
-                           EXIT_INTERRUPTED) from None
+            raise CliError(
+                f"interrupted: asked the vehicle to {name} ({answer}); log in {args.log}", EXIT_INTERRUPTED
+            ) from None
         writer.close()
         if v is not None:
             v.close()
@@ -665,8 +747,11 @@ def cmd_fly(args: argparse.Namespace, out: Out) -> dict[str, Any]:
         out.line(ln)
     out.line(f"log: {args.log}" + (f", report: {args.report}" if args.report else ""))
     if not summary["completed"]:
-        raise CliError(f"mission not completed (vehicle disarmed at item "
-                       f"{rec.current[-1][1] if rec.current else '?'}); log in {args.log}", EXIT_MISSION_FAILED)
+        raise CliError(
+            f"mission not completed (vehicle disarmed at item "
+            f"{rec.current[-1][1] if rec.current else '?'}); log in {args.log}",
+            EXIT_MISSION_FAILED,
+        )
     return {"ok": True, "log": str(args.log), "summary": summary}
 
 
@@ -693,13 +778,24 @@ _COMMON_DEFAULTS = {"connect": DEFAULT_CONNECT, "baud": 115200, "json": False, "
 
 def _add_common(p: argparse.ArgumentParser) -> None:
     s = argparse.SUPPRESS
-    p.add_argument("--connect", default=s, metavar="CONN",
-                   help=f"pymavlink connection string (default {DEFAULT_CONNECT}); udpin:/udpout:/tcp:/serial device")
+    p.add_argument(
+        "--connect",
+        default=s,
+        metavar="CONN",
+        help=f"pymavlink connection string (default {DEFAULT_CONNECT}); udpin:/udpout:/tcp:/serial device",
+    )
     p.add_argument("--baud", type=int, default=s, help="serial baud rate (default 115200)")
     p.add_argument("--json", action="store_true", default=s, help="machine-readable JSON result on stdout")
-    p.add_argument("-q", "--quiet", action="store_true", default=s, help="no progress or informational output")
-    p.add_argument("--timeout", type=float, default=s, metavar="S",
-                   help="seconds to wait for the vehicle's heartbeat / a reply (default 5)")
+    p.add_argument(
+        "-q", "--quiet", action="store_true", default=s, help="no progress or informational output"
+    )
+    p.add_argument(
+        "--timeout",
+        type=float,
+        default=s,
+        metavar="S",
+        help="seconds to wait for the vehicle's heartbeat / a reply (default 5)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -722,19 +818,39 @@ def build_parser() -> argparse.ArgumentParser:
     sp.add_argument("file")
     sp.add_argument("--log", required=True, metavar="PATH", help="telemetry log (.tlog) to write")
     sp.add_argument("--report", metavar="DIR", default=None, help="also write the report into DIR")
-    sp.add_argument("--on-interrupt", choices=("rtl", "land"), default="rtl",
-                    help="what to ask the vehicle on Ctrl-C (default rtl)")
-    sp.add_argument("--arm-timeout", type=float, default=60.0, metavar="S",
-                    help="keep trying to arm for S seconds while the vehicle is not ready (default 60)")
-    sp.add_argument("--link-lost-s", type=float, default=5.0, metavar="S",
-                    help="abort when the vehicle's heartbeat is missing for S seconds (default 5)")
-    sp.add_argument("--max-flight-s", type=float, default=None, metavar="S",
-                    help="give up after S seconds of vehicle time (default: no limit)")
+    sp.add_argument(
+        "--on-interrupt",
+        choices=("rtl", "land"),
+        default="rtl",
+        help="what to ask the vehicle on Ctrl-C (default rtl)",
+    )
+    sp.add_argument(
+        "--arm-timeout",
+        type=float,
+        default=60.0,
+        metavar="S",
+        help="keep trying to arm for S seconds while the vehicle is not ready (default 60)",
+    )
+    sp.add_argument(
+        "--link-lost-s",
+        type=float,
+        default=5.0,
+        metavar="S",
+        help="abort when the vehicle's heartbeat is missing for S seconds (default 5)",
+    )
+    sp.add_argument(
+        "--max-flight-s",
+        type=float,
+        default=None,
+        metavar="S",
+        help="give up after S seconds of vehicle time (default: no limit)",
+    )
     sp = add("log", "record all telemetry from a link to a .tlog until Ctrl-C")
     sp.add_argument("out")
     sp.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
-    sp.add_argument("--idle-timeout", type=float, default=None, metavar="S",
-                    help="stop after S seconds without a packet")
+    sp.add_argument(
+        "--idle-timeout", type=float, default=None, metavar="S", help="stop after S seconds without a packet"
+    )
     sp = add("replay", "re-send a .tlog over a MAVLink link with its timing")
     sp.add_argument("log")
     sp.add_argument("--out", required=True, metavar="CONN", help="e.g. udpout:127.0.0.1:14550")
@@ -759,8 +875,16 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
-COMMANDS = {"upload": cmd_upload, "download": cmd_download, "clear": cmd_clear, "fly": cmd_fly, "log": cmd_log,
-            "replay": cmd_replay, "report": cmd_report, "params": cmd_params}
+COMMANDS = {
+    "upload": cmd_upload,
+    "download": cmd_download,
+    "clear": cmd_clear,
+    "fly": cmd_fly,
+    "log": cmd_log,
+    "replay": cmd_replay,
+    "report": cmd_report,
+    "params": cmd_params,
+}
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -13,7 +13,9 @@ EARTH_RADIUS_M = 6378100.0
 _M_PER_DEG = EARTH_RADIUS_M * math.pi / 180.0
 
 
-def ne_from_geo(lat_deg: float, lon_deg: float, ref_lat_deg: float, ref_lon_deg: float) -> tuple[float, float]:
+def ne_from_geo(
+    lat_deg: float, lon_deg: float, ref_lat_deg: float, ref_lon_deg: float
+) -> tuple[float, float]:
     """(north_m, east_m) of (lat, lon) relative to the reference point."""
     n = (lat_deg - ref_lat_deg) * _M_PER_DEG
     dlon = (lon_deg - ref_lon_deg + 180.0) % 360.0 - 180.0

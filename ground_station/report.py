@@ -60,14 +60,31 @@ from ground_station.missionfile import (
     MissionItem,
 )
 
-DEFAULT_SPEED_M_S = 2.0   # firmware_py.param_defs MIS_SPEED_M_S default
-DEFAULT_ACC_M_S2 = 1.0    # firmware_py.param_defs MIS_ACC_M_S2 default
+#: Navigation parameters the reference depends on, with the firmware defaults (param_defs.py)
+#: used when the log holds no PARAM_VALUE for them.
+NAV_PARAM_DEFAULTS = {
+    "MIS_SPEED_M_S": 2.0,
+    "MIS_ACC_M_S2": 1.0,
+    "MIS_VZ_M_S": 1.5,
+    "LAND_SPEED": 0.5,
+    "LAND_ALT_SLOW": 2.0,
+}
+SEGMENT_T_MIN_S = 0.2  # navigator.plan_segment's floor
+LAND_REPOSITION_M = 0.5  # navigator.land: a horizontal move first when farther than this
 COPTER_MODE_AUTO = 3
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
-ARDUCOPTER_MODES = {0: "STABILIZE", 2: "ALT_HOLD", 3: "AUTO", 4: "GUIDED", 5: "LOITER", 6: "RTL", 9: "LAND",
-                    17: "BRAKE"}
+ARDUCOPTER_MODES = {
+    0: "STABILIZE",
+    2: "ALT_HOLD",
+    3: "AUTO",
+    4: "GUIDED",
+    5: "LOITER",
+    6: "RTL",
+    9: "LAND",
+    17: "BRAKE",
+}
 
 _STAMPED_MS = ("ATTITUDE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")
 _STAMPED_US_SINCE_BOOT = ("ASMC_STATUS", "ROTOR_STATUS", "TASK_STATS")
@@ -95,14 +112,14 @@ class FlightRecord:
     mission: list[MissionItem] = field(default_factory=list)
     uploaded: list[MissionItem] = field(default_factory=list)
     params: dict[str, float] = field(default_factory=dict)
-    gpos: list[tuple[float, float, float, float]] = field(default_factory=list)   # t, lat, lon, rel_alt_m
-    lpos: list[tuple[float, float, float, float]] = field(default_factory=list)   # t, x, y, z (NED m)
-    att: list[tuple[float, float, float, float]] = field(default_factory=list)    # t, roll, pitch, yaw rad
+    gpos: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, lat, lon, rel_alt_m
+    lpos: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, x, y, z (NED m)
+    att: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, roll, pitch, yaw rad
     asmc: list[dict[str, Any]] = field(default_factory=list)
     rotor: list[dict[str, Any]] = field(default_factory=list)
-    heartbeats: list[tuple[float, int, bool]] = field(default_factory=list)       # t, custom_mode, armed
-    current: list[tuple[float, int]] = field(default_factory=list)                # t, seq (changes only)
-    reached: list[tuple[float, int]] = field(default_factory=list)                # t, seq (first each)
+    heartbeats: list[tuple[float, int, bool]] = field(default_factory=list)  # t, custom_mode, armed
+    current: list[tuple[float, int]] = field(default_factory=list)  # t, seq (changes only)
+    reached: list[tuple[float, int]] = field(default_factory=list)  # t, seq (first each)
     statustext: list[tuple[float, str]] = field(default_factory=list)
     _count_vehicle: int | None = None
     _items_vehicle: dict[int, MissionItem] = field(default_factory=dict)
@@ -161,13 +178,34 @@ class FlightRecord:
         elif mtype == "ATTITUDE":
             self.att.append((t, msg.roll, msg.pitch, msg.yaw))
         elif mtype == "ASMC_STATUS":
-            self.asmc.append({"t": t, **{k: getattr(msg, k) for k in (
-                "sigma_x", "sigma_y", "sigma_z", "sigma_roll", "sigma_pitch", "sigma_yaw", "dist_hat_lin",
-                "dist_hat_ang", "mass_hat_kg", "hover_thrust_n", "pos_ref_ned", "att_ref", "sat_flags",
-                "controller_id")}})
+            self.asmc.append(
+                {
+                    "t": t,
+                    **{
+                        k: getattr(msg, k)
+                        for k in (
+                            "sigma_x",
+                            "sigma_y",
+                            "sigma_z",
+                            "sigma_roll",
+                            "sigma_pitch",
+                            "sigma_yaw",
+                            "dist_hat_lin",
+                            "dist_hat_ang",
+                            "mass_hat_kg",
+                            "hover_thrust_n",
+                            "pos_ref_ned",
+                            "att_ref",
+                            "sat_flags",
+                            "controller_id",
+                        )
+                    },
+                }
+            )
         elif mtype == "ROTOR_STATUS":
-            self.rotor.append({"t": t, **{k: getattr(msg, k) for k in (
-                "omega_cmd", "omega_meas", "thrust_n", "torque_nm")}})
+            self.rotor.append(
+                {"t": t, **{k: getattr(msg, k) for k in ("omega_cmd", "omega_meas", "thrust_n", "torque_nm")}}
+            )
         elif mtype == "HEARTBEAT":
             armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
             if not self.heartbeats or self.heartbeats[-1][1:] != (msg.custom_mode, armed):
@@ -203,9 +241,20 @@ class FlightRecord:
 def _item_from_int(m: Any) -> MissionItem:
     frame = int(m.frame)
     s = 1e7 if frame in GLOBAL_FRAMES else 1e4 if frame in LOCAL_FRAMES else 1.0
-    return MissionItem(seq=int(m.seq), frame=frame, command=int(m.command), current=int(m.current),
-                       autocontinue=int(m.autocontinue), param1=float(m.param1), param2=float(m.param2),
-                       param3=float(m.param3), param4=float(m.param4), x=m.x / s, y=m.y / s, z=float(m.z))
+    return MissionItem(
+        seq=int(m.seq),
+        frame=frame,
+        command=int(m.command),
+        current=int(m.current),
+        autocontinue=int(m.autocontinue),
+        param1=float(m.param1),
+        param2=float(m.param2),
+        param3=float(m.param3),
+        param4=float(m.param4),
+        x=m.x / s,
+        y=m.y / s,
+        z=float(m.z),
+    )
 
 
 def read_log(path: str | os.PathLike[str]) -> FlightRecord:
@@ -242,19 +291,34 @@ class Target:
 
 @dataclass(frozen=True)
 class Segment:
+    """One piece of the rebuilt reference (north/east/up [m]): a rest-to-rest minimum-jerk move
+    (`traj`), or a constant-speed descent (`traj` None, LAND's final phase). Holds `end_m` after."""
+
     seq: int
     start_m: tuple[float, float, float]
     end_m: tuple[float, float, float]
     t0_s: float
     duration_s: float
-    traj: MinJerkTrajectory
+    traj: MinJerkTrajectory | None
+
+    @property
+    def t_end_s(self) -> float:
+        return self.t0_s + self.duration_s
+
+    def pos(self, t_s: float) -> tuple[float, float, float]:
+        if t_s >= self.t_end_s:
+            return self.end_m
+        if self.traj is not None:
+            return tuple(self.traj.sample(t_s).pos_m)  # type: ignore[return-value]
+        f = max(0.0, t_s - self.t0_s) / self.duration_s
+        return tuple(a + (b - a) * f for a, b in zip(self.start_m, self.end_m))  # type: ignore[return-value]
 
 
 @dataclass
 class Analysis:
     summary: dict[str, Any]
     t_s: list[float]
-    pos: list[tuple[float, float, float]]         # actual north, east, up [m]
+    pos: list[tuple[float, float, float]]  # actual north, east, up [m]
     ref: list[tuple[float, float, float] | None]  # rebuilt reference (None outside the mission)
     targets: list[Target]
     segments: list[Segment]
@@ -265,8 +329,9 @@ def _up_of(item: MissionItem, home_alt_m: float) -> float:
     return item.z - home_alt_m if item.frame in (MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT) else item.z
 
 
-def mission_targets(items: list[MissionItem]) -> tuple[tuple[float, float, float], list[Target], list[str],
-                                                       dict[int, float]]:
+def mission_targets(
+    items: list[MissionItem],
+) -> tuple[tuple[float, float, float], list[Target], list[str], dict[int, float]]:
     """(home lat/lon/alt, navigation targets in north/east/up from home, notes, speed changes by seq)."""
     if not items:
         raise ReportError("no mission in the log (no complete MISSION_ITEM_INT set from the vehicle or GCS)")
@@ -278,8 +343,12 @@ def mission_targets(items: list[MissionItem]) -> tuple[tuple[float, float, float
     out: list[Target] = []
     for it in items[1:]:
         c = it.command
-        if it.frame in GLOBAL_FRAMES and c in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_TAKEOFF,
-                                               MAV_CMD_NAV_LAND):
+        if it.frame in GLOBAL_FRAMES and c in (
+            MAV_CMD_NAV_WAYPOINT,
+            MAV_CMD_NAV_LOITER_TIME,
+            MAV_CMD_NAV_TAKEOFF,
+            MAV_CMD_NAV_LAND,
+        ):
             has_pos = not (it.x == 0.0 and it.y == 0.0)
             ne = ne_from_geo(it.x, it.y, home[0], home[1]) if has_pos else prev[:2]
             up = _up_of(it, home[2])
@@ -322,15 +391,118 @@ def _interp(series: list[tuple[float, ...]], t: float) -> tuple[float, ...] | No
     return series[lo - 1] if lo else None
 
 
+def _s_inverse(frac: float) -> float:
+    """tau in [0, 1] with 10 tau^3 - 15 tau^4 + 6 tau^5 = frac (the rest-to-rest profile)."""
+    lo, hi = 0.0, 1.0
+    frac = min(max(frac, 0.0), 1.0)
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        if mid**3 * (10.0 - 15.0 * mid + 6.0 * mid * mid) < frac:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def _liftoff_time(rec: FlightRecord, t_cmd: float, climb: Segment, actual: list[tuple[float, Any]]) -> float:
+    """When the takeoff climb began: the vehicle's reference (ASMC_STATUS) or, without it, the
+    actual altitude first rises a little above the ground after the takeoff item started; the
+    start is that instant minus the time the min-jerk profile needs for the rise seen."""
+    h = climb.end_m[2] - climb.start_m[2]
+    if h <= 0:
+        return t_cmd
+    series = (
+        [(r["t"], -r["pos_ref_ned"][2], 0.01) for r in rec.asmc]
+        if rec.asmc
+        else [(t, p[2], 0.05) for t, p in actual]
+    )
+    base = next((u for t, u, _thr in series if t >= t_cmd), None)
+    if base is None:
+        return t_cmd
+    for t, u, thr in series:
+        if t >= t_cmd and u - base > thr:
+            return max(t_cmd, t - climb.duration_s * _s_inverse((u - base) / h))
+    return t_cmd
+
+
+def build_reference(
+    rec: FlightRecord,
+    targets: list[Target],
+    speed_changes: dict[int, float],
+    lim: dict[str, float],
+    t_start: float | None,
+    actual: list[tuple[float, Any]],
+) -> list[Segment]:
+    """The vehicle navigator's planned reference (firmware_py.navigator), rebuilt from the mission:
+    a min-jerk segment per target with T = max(min_duration_s(3-D distance, speed, acc),
+    min_duration_s(vertical distance, MIS_VZ_M_S, acc)), started at the vehicle's MISSION_CURRENT
+    for the item; TAKEOFF starts at lift-off; LAND = (reposition if > 0.5 m away), min-jerk descent
+    to LAND_ALT_SLOW, constant LAND_SPEED descent to the ground."""
+    acc, vz = lim["MIS_ACC_M_S2"], lim["MIS_VZ_M_S"]
+    segs: list[Segment] = []
+    prev = (0.0, 0.0, 0.0)
+    speed = lim["MIS_SPEED_M_S"]
+
+    def minjerk(seq: int, a: tuple[float, float, float], b: tuple[float, float, float], t0: float) -> Segment:
+        T = max(
+            min_duration_s(math.dist(a, b), speed, acc, t_min_s=SEGMENT_T_MIN_S),
+            min_duration_s(abs(b[2] - a[2]), vz, acc, t_min_s=SEGMENT_T_MIN_S),
+        )
+        return Segment(
+            seq=seq,
+            start_m=a,
+            end_m=b,
+            t0_s=t0,
+            duration_s=T,
+            traj=MinJerkTrajectory([a, b], durations_s=[T], t0_s=t0),
+        )
+
+    for tg in targets:
+        for s_seq in sorted(speed_changes):
+            if s_seq < tg.seq and (not segs or s_seq > segs[-1].seq):
+                speed = speed_changes[s_seq]
+        t0 = next(
+            (t for t, s in rec.current if s == tg.seq and (t_start is None or t >= t_start - 1e-9)), None
+        )
+        if t0 is None:
+            break
+        if tg.command == MAV_CMD_NAV_TAKEOFF:
+            climb = minjerk(tg.seq, prev, (prev[0], prev[1], tg.ne_up_m[2]), t0)
+            segs.append(minjerk(tg.seq, climb.start_m, climb.end_m, _liftoff_time(rec, t0, climb, actual)))
+        elif tg.command == MAV_CMD_NAV_LAND:
+            p, t = prev, t0
+            if math.hypot(tg.ne_up_m[0] - p[0], tg.ne_up_m[1] - p[1]) > LAND_REPOSITION_M:
+                segs.append(minjerk(tg.seq, p, (tg.ne_up_m[0], tg.ne_up_m[1], p[2]), t))
+                p, t = segs[-1].end_m, segs[-1].t_end_s
+            if p[2] > lim["LAND_ALT_SLOW"] + 0.05:
+                segs.append(minjerk(tg.seq, p, (p[0], p[1], lim["LAND_ALT_SLOW"]), t))
+                p, t = segs[-1].end_m, segs[-1].t_end_s
+            if p[2] > 0.0:
+                end = (p[0], p[1], 0.0)
+                segs.append(
+                    Segment(
+                        seq=tg.seq,
+                        start_m=p,
+                        end_m=end,
+                        t0_s=t,
+                        duration_s=p[2] / lim["LAND_SPEED"],
+                        traj=None,
+                    )
+                )
+        else:
+            segs.append(minjerk(tg.seq, prev, tg.ne_up_m, t0))
+        prev = segs[-1].end_m
+    return segs
+
+
 def analyse(rec: FlightRecord, *, source: str = "log") -> Analysis:
     """Rebuild the reference, compute tracking errors and per-waypoint miss distances."""
     items = rec.mission_items()
     home, targets, notes, speed_changes = mission_targets(items)
-    speed = rec.params.get("MIS_SPEED_M_S")
-    acc = rec.params.get("MIS_ACC_M_S2")
-    param_source = "log" if speed is not None and acc is not None else "firmware defaults (not in log)"
-    speed = DEFAULT_SPEED_M_S if speed is None else speed
-    acc = DEFAULT_ACC_M_S2 if acc is None else acc
+    lim = {name: rec.params.get(name, default) for name, default in NAV_PARAM_DEFAULTS.items()}
+    missing = [name for name in NAV_PARAM_DEFAULTS if name not in rec.params]
+    param_source = "log" if not missing else f"log, firmware defaults for {', '.join(missing)}"
+    speed, acc = lim["MIS_SPEED_M_S"], lim["MIS_ACC_M_S2"]
 
     # actual positions, north/east/up from home
     t_s: list[float] = []
@@ -362,21 +534,7 @@ def analyse(rec: FlightRecord, *, source: str = "log") -> Analysis:
             t_end = t_s[-1]
 
     # segments, anchored at the vehicle's MISSION_CURRENT changes
-    segments: list[Segment] = []
-    prev = (0.0, 0.0, 0.0)
-    seg_speed = speed
-    for tg in targets:
-        for s_seq, v in speed_changes.items():
-            if s_seq < tg.seq and (not segments or s_seq > segments[-1].seq):
-                seg_speed = v
-        t0 = next((t for t, s in rec.current if s == tg.seq and (t_start is None or t >= t_start - 1e-9)), None)
-        if t0 is None:
-            break
-        d = math.dist(prev, tg.ne_up_m)
-        T = min_duration_s(d, seg_speed, acc)
-        traj = MinJerkTrajectory([prev, tg.ne_up_m], durations_s=[T], t0_s=t0)
-        segments.append(Segment(seq=tg.seq, start_m=prev, end_m=tg.ne_up_m, t0_s=t0, duration_s=T, traj=traj))
-        prev = tg.ne_up_m
+    segments = build_reference(rec, targets, speed_changes, lim, t_start, list(zip(t_s, pos)))
 
     def ref_at(t: float) -> tuple[float, float, float] | None:
         if not segments or t_start is None or t < t_start or (t_end is not None and t > t_end):
@@ -386,21 +544,23 @@ def analyse(rec: FlightRecord, *, source: str = "log") -> Analysis:
             if sg.t0_s <= t:
                 active = sg
         if active is None:
-            return (0.0, 0.0, 0.0)
-        return tuple(active.traj.sample(t).pos_m)  # type: ignore[return-value]
+            return segments[0].start_m
+        return active.pos(t)
 
     ref = [ref_at(t) for t in t_s]
     errs = [(p[0] - r[0], p[1] - r[1], p[2] - r[2]) for p, r in zip(pos, ref) if r is not None]
     err_norm = [math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2) for e in errs]
     tracking: dict[str, Any] = {"samples": len(errs)}
     if errs:
-        tracking.update({
-            "max_m": max(err_norm),
-            "rms_m": math.sqrt(sum(x * x for x in err_norm) / len(err_norm)),
-            "max_abs_north_m": max(abs(e[0]) for e in errs),
-            "max_abs_east_m": max(abs(e[1]) for e in errs),
-            "max_abs_up_m": max(abs(e[2]) for e in errs),
-        })
+        tracking.update(
+            {
+                "max_m": max(err_norm),
+                "rms_m": math.sqrt(sum(x * x for x in err_norm) / len(err_norm)),
+                "max_abs_north_m": max(abs(e[0]) for e in errs),
+                "max_abs_east_m": max(abs(e[1]) for e in errs),
+                "max_abs_up_m": max(abs(e[2]) for e in errs),
+            }
+        )
 
     # vehicle's own reference vs rebuilt
     ref_gap = None
@@ -415,15 +575,21 @@ def analyse(rec: FlightRecord, *, source: str = "log") -> Analysis:
 
     # per-waypoint miss distance: closest approach while the item was the target
     wps = []
-    seg_by_seq = {sg.seq: sg for sg in segments}
+    seg_by_seq: dict[int, Segment] = {}
+    for sg in segments:
+        seg_by_seq.setdefault(sg.seq, sg)  # the first piece of each item
     for k, tg in enumerate(targets):
         sg = seg_by_seq.get(tg.seq)
         reached = [t for t, s in rec.reached if s == tg.seq]
         entry: dict[str, Any] = {
-            "seq": tg.seq, "command": COMMAND_NAMES.get(tg.command, str(tg.command)),
-            "target_north_east_up_m": list(tg.ne_up_m), "started": sg is not None,
-            "reached": bool(reached), "reached_t_s": reached[0] if reached else None,
-            "miss_distance_m": None, "distance_at_reached_m": None,
+            "seq": tg.seq,
+            "command": COMMAND_NAMES.get(tg.command, str(tg.command)),
+            "target_north_east_up_m": list(tg.ne_up_m),
+            "started": sg is not None,
+            "reached": bool(reached),
+            "reached_t_s": reached[0] if reached else None,
+            "miss_distance_m": None,
+            "distance_at_reached_m": None,
         }
         if sg is not None and pos:
             nxt = seg_by_seq.get(targets[k + 1].seq) if k + 1 < len(targets) else None
@@ -441,7 +607,12 @@ def analyse(rec: FlightRecord, *, source: str = "log") -> Analysis:
     completed = False
     if last is not None:
         completed = any(s == last.seq for _t, s in rec.reached)
-        if not completed and last.command == MAV_CMD_NAV_LAND and last.seq in seg_by_seq and t_end is not None:
+        if (
+            not completed
+            and last.command == MAV_CMD_NAV_LAND
+            and last.seq in seg_by_seq
+            and t_end is not None
+        ):
             completed = any(not armed for t, _m, armed in rec.heartbeats if t >= seg_by_seq[last.seq].t0_s)
     summary: dict[str, Any] = {
         "source": source,
@@ -450,9 +621,13 @@ def analyse(rec: FlightRecord, *, source: str = "log") -> Analysis:
         "home_lat_lon_alt": list(home),
         "mission_items": len(items),
         "mission_from": "vehicle (MISSION_ITEM_INT)" if rec.mission else "ground station upload",
-        "reference": {"speed_m_s": speed, "acc_m_s2": acc, "params_from": param_source,
-                      "segments": [{"seq": sg.seq, "t0_s": sg.t0_s, "duration_s": sg.duration_s}
-                                   for sg in segments]},
+        "reference": {
+            "speed_m_s": speed,
+            "acc_m_s2": acc,
+            "params": lim,
+            "params_from": param_source,
+            "segments": [{"seq": sg.seq, "t0_s": sg.t0_s, "duration_s": sg.duration_s} for sg in segments],
+        },
         "position_source": pos_source,
         "mission_start_t_s": t_start,
         "mission_end_t_s": t_end,
@@ -466,14 +641,16 @@ def analyse(rec: FlightRecord, *, source: str = "log") -> Analysis:
         "statustext": [txt for _t, txt in rec.statustext][-20:],
     }
     window = (t_start, t_end) if t_start is not None and t_end is not None else None
-    return Analysis(summary=summary, t_s=t_s, pos=pos, ref=ref, targets=targets, segments=segments,
-                    window=window)
+    return Analysis(
+        summary=summary, t_s=t_s, pos=pos, ref=ref, targets=targets, segments=segments, window=window
+    )
 
 
 # --------------------------------------------------------------------------- figures
 def _fig(plt: Any, nrows: int, title: str, height: float = 2.6):
-    fig, axes = plt.subplots(nrows, 1, figsize=(10, max(3.5, height * nrows)), sharex=True,
-                             layout="constrained", squeeze=False)
+    fig, axes = plt.subplots(
+        nrows, 1, figsize=(10, max(3.5, height * nrows)), sharex=True, layout="constrained", squeeze=False
+    )
     fig.suptitle(title)
     return fig, [a[0] for a in axes]
 
@@ -483,7 +660,9 @@ def _mark_events(ax: Any, rec: FlightRecord, t0: float) -> None:
         ax.axvline(t - t0, color="tab:green", lw=0.6, alpha=0.5)
 
 
-def write_report(rec: FlightRecord, out_dir: str | os.PathLike[str], *, source: str = "log") -> dict[str, Any]:
+def write_report(
+    rec: FlightRecord, out_dir: str | os.PathLike[str], *, source: str = "log"
+) -> dict[str, Any]:
     """Analyse `rec`, write PNGs + summary.json + summary.md into out_dir; returns the summary."""
     import matplotlib
 
@@ -508,15 +687,33 @@ def write_report(rec: FlightRecord, out_dir: str | os.PathLike[str], *, source: 
         # 3D path
         fig = plt.figure(figsize=(9, 7.5), layout="constrained")
         ax = fig.add_subplot(projection="3d")
-        ax.plot([p[1] for p in an.pos], [p[0] for p in an.pos], [p[2] for p in an.pos], color="tab:blue",
-                lw=1.4, label="actual path")
+        ax.plot(
+            [p[1] for p in an.pos],
+            [p[0] for p in an.pos],
+            [p[2] for p in an.pos],
+            color="tab:blue",
+            lw=1.4,
+            label="actual path",
+        )
         if ref_ok:
-            ax.plot([r[1] for _t, r in ref_ok], [r[0] for _t, r in ref_ok], [r[2] for _t, r in ref_ok],
-                    "k--", lw=1.2, label="planned min-jerk reference")
+            ax.plot(
+                [r[1] for _t, r in ref_ok],
+                [r[0] for _t, r in ref_ok],
+                [r[2] for _t, r in ref_ok],
+                "k--",
+                lw=1.2,
+                label="planned min-jerk reference",
+            )
         if an.targets:
-            ax.scatter([tg.ne_up_m[1] for tg in an.targets], [tg.ne_up_m[0] for tg in an.targets],
-                       [tg.ne_up_m[2] for tg in an.targets], color="tab:red", marker="o", s=30,
-                       label="mission targets")
+            ax.scatter(
+                [tg.ne_up_m[1] for tg in an.targets],
+                [tg.ne_up_m[0] for tg in an.targets],
+                [tg.ne_up_m[2] for tg in an.targets],
+                color="tab:red",
+                marker="o",
+                s=30,
+                label="mission targets",
+            )
             for tg in an.targets:
                 ax.text(tg.ne_up_m[1], tg.ne_up_m[0], tg.ne_up_m[2], f" {tg.seq}", fontsize=8)
         ax.set_xlabel("east [m]")
@@ -531,12 +728,23 @@ def write_report(rec: FlightRecord, out_dir: str | os.PathLike[str], *, source: 
         for k, (name, col) in enumerate((("north", "tab:blue"), ("east", "tab:orange"), ("up", "tab:green"))):
             axes[k].plot(tx, [p[k] for p in an.pos], color=col, lw=1.3, label=f"actual {name}")
             if ref_ok:
-                axes[k].plot([t for t, _r in ref_ok], [r[k] for _t, r in ref_ok], "k--", lw=1.1,
-                             label="planned reference")
+                axes[k].plot(
+                    [t for t, _r in ref_ok],
+                    [r[k] for _t, r in ref_ok],
+                    "k--",
+                    lw=1.1,
+                    label="planned reference",
+                )
             if rec.asmc:
                 sign = -1.0 if k == 2 else 1.0
-                axes[k].plot([row["t"] - t0 for row in rec.asmc], [sign * row["pos_ref_ned"][k] for row in rec.asmc],
-                             color="0.55", ls=":", lw=1.1, label="vehicle reference (ASMC_STATUS)")
+                axes[k].plot(
+                    [row["t"] - t0 for row in rec.asmc],
+                    [sign * row["pos_ref_ned"][k] for row in rec.asmc],
+                    color="0.55",
+                    ls=":",
+                    lw=1.1,
+                    label="vehicle reference (ASMC_STATUS)",
+                )
             _mark_events(axes[k], rec, t0)
             axes[k].set_ylabel(f"{name} [m]")
             axes[k].grid(alpha=0.3)
@@ -553,7 +761,9 @@ def write_report(rec: FlightRecord, out_dir: str | os.PathLike[str], *, source: 
                 axes[k].axhline(0.0, color="k", lw=0.6)
                 axes[k].set_ylabel(f"{name} error [m]")
                 axes[k].grid(alpha=0.3)
-            axes[3].plot([t for t, _p, _r in er], [math.dist(p, r) for _t, p, r in er], color="tab:red", lw=1.2)
+            axes[3].plot(
+                [t for t, _p, _r in er], [math.dist(p, r) for _t, p, r in er], color="tab:red", lw=1.2
+            )
             axes[3].set_ylabel("|error| [m]")
             axes[3].grid(alpha=0.3)
             axes[-1].set_xlabel("time since mission start [s]")
@@ -569,8 +779,13 @@ def write_report(rec: FlightRecord, out_dir: str | os.PathLike[str], *, source: 
         for k, name in enumerate(("roll", "pitch", "yaw")):
             axes[k].plot(ta, [math.degrees(a[k + 1]) for a in rec.att], lw=1.2, label=f"actual {name}")
             if rec.asmc:
-                axes[k].plot([row["t"] - t0 for row in rec.asmc], [math.degrees(row["att_ref"][k]) for row in rec.asmc],
-                             "k--", lw=1.0, label="reference (ASMC_STATUS)")
+                axes[k].plot(
+                    [row["t"] - t0 for row in rec.asmc],
+                    [math.degrees(row["att_ref"][k]) for row in rec.asmc],
+                    "k--",
+                    lw=1.0,
+                    label="reference (ASMC_STATUS)",
+                )
             axes[k].set_ylabel(f"{name} [deg]")
             axes[k].grid(alpha=0.3)
             axes[k].legend(loc="best", fontsize=8)
@@ -584,7 +799,13 @@ def write_report(rec: FlightRecord, out_dir: str | os.PathLike[str], *, source: 
         tr = [r["t"] - t0 for r in rec.rotor]
         colors = ("tab:blue", "tab:orange", "tab:green", "tab:red")
         for i in range(4):
-            axes[0].plot(tr, [r["omega_cmd"][i] for r in rec.rotor], color=colors[i], lw=1.1, label=f"rotor {i + 1} cmd")
+            axes[0].plot(
+                tr,
+                [r["omega_cmd"][i] for r in rec.rotor],
+                color=colors[i],
+                lw=1.1,
+                label=f"rotor {i + 1} cmd",
+            )
             meas = [r["omega_meas"][i] for r in rec.rotor]
             if any(math.isfinite(v) for v in meas):
                 axes[0].plot(tr, meas, color=colors[i], ls=":", lw=1.0, label=f"rotor {i + 1} measured")
@@ -618,11 +839,19 @@ def write_report(rec: FlightRecord, out_dir: str | os.PathLike[str], *, source: 
         for i, ax_name in enumerate(("roll", "pitch", "yaw")):
             axes[3].plot(tc, [r["dist_hat_ang"][i] for r in rec.asmc], lw=1.1, label=f"beta_hat {ax_name}")
         axes[3].set_ylabel("disturbance est.\nangular [rad/s²]")
-        axes[4].plot(tc, [r["mass_hat_kg"] for r in rec.asmc], color="tab:purple", lw=1.2, label="mass estimate")
+        axes[4].plot(
+            tc, [r["mass_hat_kg"] for r in rec.asmc], color="tab:purple", lw=1.2, label="mass estimate"
+        )
         axes[4].set_ylabel("mass estimate [kg]")
         ax2 = axes[4].twinx()
-        ax2.plot(tc, [r["hover_thrust_n"] for r in rec.asmc], color="tab:brown", ls="--", lw=1.1,
-                 label="hover thrust estimate")
+        ax2.plot(
+            tc,
+            [r["hover_thrust_n"] for r in rec.asmc],
+            color="tab:brown",
+            ls="--",
+            lw=1.1,
+            label="hover thrust estimate",
+        )
         ax2.set_ylabel("hover thrust [N]")
         h1, l1 = axes[4].get_legend_handles_labels()
         h2, l2 = ax2.get_legend_handles_labels()
@@ -639,8 +868,9 @@ def write_report(rec: FlightRecord, out_dir: str | os.PathLike[str], *, source: 
     summary = dict(an.summary)
     summary["figures"] = figures
     summary["figures_skipped"] = skipped
-    (out / "summary.json").write_text(json.dumps(clean_json(summary), indent=2, allow_nan=False) + "\n",
-                                      encoding="utf-8")
+    (out / "summary.json").write_text(
+        json.dumps(clean_json(summary), indent=2, allow_nan=False) + "\n", encoding="utf-8"
+    )
     (out / "summary.md").write_text(summary_markdown(summary), encoding="utf-8")
     return summary
 
@@ -663,38 +893,51 @@ def _f(v: Any, unit: str = "", nd: int = 3) -> str:
 def summary_lines(s: dict[str, Any]) -> list[str]:
     """Short plain-text summary (what `fly` prints)."""
     te = s.get("tracking_error", {})
-    lines = [f"mission {'COMPLETED' if s['completed'] else 'NOT completed'}: duration {_f(s['duration_s'], 's', 1)}, "
-             f"max tracking error {_f(te.get('max_m'), 'm')}, rms {_f(te.get('rms_m'), 'm')}"]
+    result = "COMPLETED" if s["completed"] else "NOT completed"
+    lines = [
+        f"mission {result}: duration {_f(s['duration_s'], 's', 1)}, "
+        f"max tracking error {_f(te.get('max_m'), 'm')}, rms {_f(te.get('rms_m'), 'm')}"
+    ]
     for w in s["waypoints"]:
-        lines.append(f"  item {w['seq']:>3} {w['command']:<14} miss {_f(w['miss_distance_m'], 'm')}"
-                     f"  {'reached' if w['reached'] else 'not reached'}")
+        lines.append(
+            f"  item {w['seq']:>3} {w['command']:<14} miss {_f(w['miss_distance_m'], 'm')}"
+            f"  {'reached' if w['reached'] else 'not reached'}"
+        )
     return lines
 
 
 def summary_markdown(s: dict[str, Any]) -> str:
     te = s.get("tracking_error", {})
     ref = s["reference"]
+    lat, lon, alt = s["home_lat_lon_alt"]
+    result = "completed" if s["completed"] else "not completed"
     md = [
-        "# Flight report", "",
+        "# Flight report",
+        "",
         f"- Source: `{s['source']}`, {s['messages']} messages, vehicle system id {s['vehicle_sysid']}",
         f"- Mission: {s['mission_items']} items ({s['mission_from']}), home "
-        f"{s['home_lat_lon_alt'][0]:.7f}, {s['home_lat_lon_alt'][1]:.7f}, {s['home_lat_lon_alt'][2]:.1f} m AMSL",
-        f"- Result: **{'completed' if s['completed'] else 'not completed'}**, duration {_f(s['duration_s'], 's', 1)}",
-        f"- Reference: minimum-jerk segments, speed {ref['speed_m_s']} m/s, acceleration {ref['acc_m_s2']} m/s² "
-        f"({ref['params_from']}); position from {s['position_source']}",
-        f"- Tracking error (3D): max {_f(te.get('max_m'), 'm')}, RMS {_f(te.get('rms_m'), 'm')}; per axis max "
+        f"{lat:.7f}, {lon:.7f}, {alt:.1f} m AMSL",
+        f"- Result: **{result}**, duration {_f(s['duration_s'], 's', 1)}",
+        f"- Reference: minimum-jerk segments, speed {ref['speed_m_s']} m/s, "
+        f"acceleration {ref['acc_m_s2']} m/s² ({ref['params_from']}); position from {s['position_source']}",
+        f"- Tracking error (3D): max {_f(te.get('max_m'), 'm')}, RMS {_f(te.get('rms_m'), 'm')}; "
+        "per axis max "
         f"north {_f(te.get('max_abs_north_m'), 'm')}, east {_f(te.get('max_abs_east_m'), 'm')}, "
         f"up {_f(te.get('max_abs_up_m'), 'm')}",
         f"- Rebuilt reference vs the vehicle's own (ASMC_STATUS): max gap "
         f"{_f(s['reference_vs_vehicle_reference_max_m'], 'm')}",
-        "", "## Waypoints", "",
+        "",
+        "## Waypoints",
+        "",
         "| item | command | target N, E, up [m] | miss distance [m] | reached | distance at reached [m] |",
         "|---:|---|---|---:|---|---:|",
     ]
     for w in s["waypoints"]:
         tgt = ", ".join(f"{v:.2f}" for v in w["target_north_east_up_m"])
-        md.append(f"| {w['seq']} | {w['command']} | {tgt} | {_f(w['miss_distance_m'])} | "
-                  f"{'yes' if w['reached'] else 'no'} | {_f(w['distance_at_reached_m'])} |")
+        md.append(
+            f"| {w['seq']} | {w['command']} | {tgt} | {_f(w['miss_distance_m'])} | "
+            f"{'yes' if w['reached'] else 'no'} | {_f(w['distance_at_reached_m'])} |"
+        )
     md += ["", "## Figures", ""]
     md += [f"![{name}]({name})" for name in s.get("figures", [])]
     if s.get("figures_skipped"):

@@ -78,8 +78,9 @@ def packet_length(header: bytes) -> int | None:
 class TlogWriter:
     """Append packets to a .tlog; thread-safe; flushed at least every `flush_interval_s` (<= 1 s)."""
 
-    def __init__(self, path: str | os.PathLike[str], *, flush_interval_s: float = 0.5,
-                 append: bool = False) -> None:
+    def __init__(
+        self, path: str | os.PathLike[str], *, flush_interval_s: float = 0.5, append: bool = False
+    ) -> None:
         if not 0.0 < flush_interval_s <= 1.0:
             raise ValueError(f"flush_interval_s must be in (0, 1] s, got {flush_interval_s}")
         self.path = Path(path)
@@ -183,7 +184,9 @@ def read_tlog(path: str | os.PathLike[str], *, strict: bool = False) -> Iterator
             n = packet_length(head[8:])
             if n is None:
                 if strict:
-                    raise TlogError(f"{path}: byte {offset + 8}: 0x{head[8]:02x} is not a MAVLink packet start")
+                    raise TlogError(
+                        f"{path}: byte {offset + 8}: 0x{head[8]:02x} is not a MAVLink packet start"
+                    )
                 return
             rest = f.read(n - 3)
             if len(rest) < n - 3:

@@ -97,8 +97,9 @@ class UdpVehicle:
 
     def __init__(self, tmp_path: Path) -> None:
         self.gcs_port = free_udp_port()
-        self.conn = mavlink_defs.mavlink_connection(f"udpout:127.0.0.1:{self.gcs_port}", source_system=1,
-                                                    source_component=1)
+        self.conn = mavlink_defs.mavlink_connection(
+            f"udpout:127.0.0.1:{self.gcs_port}", source_system=1, source_component=1
+        )
         self.svc = Services(tmp_path, self.conn.write)
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)
@@ -144,11 +145,31 @@ def test_tlog_round_trip_and_pymavlink_reads_it(tmp_path: Path) -> None:
 
     mav = encoder()
     t0 = 1_700_000_000_000_000
-    msgs = [vehicle_heartbeat(mav), mav.attitude_encode(1234, 0.1, -0.2, 0.3, 0.0, 0.0, 0.0),
-            mav.global_position_int_encode(1300, 85400000, 392700000, 1713000, 1000, 0, 0, 0, 0),
-            mav.asmc_status_encode(1400000, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, [1, 2, 3], [4, 5, 6], 0.5, 4.9,
-                                   [0.01, 0.01, 0.02], [1.0, 2.0, -3.0], [0, 0, 0], [0, 0, 0], 3, 0),
-            mav.statustext_encode(6, b"hello")]
+    msgs = [
+        vehicle_heartbeat(mav),
+        mav.attitude_encode(1234, 0.1, -0.2, 0.3, 0.0, 0.0, 0.0),
+        mav.global_position_int_encode(1300, 85400000, 392700000, 1713000, 1000, 0, 0, 0, 0),
+        mav.asmc_status_encode(
+            1400000,
+            0.1,
+            0.2,
+            0.3,
+            0.4,
+            0.5,
+            0.6,
+            [1, 2, 3],
+            [4, 5, 6],
+            0.5,
+            4.9,
+            [0.01, 0.01, 0.02],
+            [1.0, 2.0, -3.0],
+            [0, 0, 0],
+            [0, 0, 0],
+            3,
+            0,
+        ),
+        mav.statustext_encode(6, b"hello"),
+    ]
     path = tmp_path / "rt.tlog"
     with TlogWriter(path) as w:
         for i, m in enumerate(msgs):
@@ -197,8 +218,12 @@ def test_log_killed_with_sigkill_leaves_a_log_pymavlink_reads(tmp_path: Path) ->
 
     port = free_udp_port()
     out = tmp_path / "killed.tlog"
-    proc = subprocess.Popen([PY, "-m", "ground_station", "log", str(out), "--connect", f"udpin:127.0.0.1:{port}",
-                             "-q"], cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    proc = subprocess.Popen(
+        [PY, "-m", "ground_station", "log", str(out), "--connect", f"udpin:127.0.0.1:{port}", "-q"],
+        cwd=REPO,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+    )
     sender = mavlink_defs.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
     sent = 0
     try:
@@ -264,8 +289,9 @@ def test_replay_at_speed_10_same_messages_in_order_with_timing(tmp_path: Path, c
     th = threading.Thread(target=listen)
     th.start()
     try:
-        code, out, _err = run_cli(["replay", str(path), "--out", f"udpout:127.0.0.1:{port}", "--speed", "10"],
-                                  capsys)
+        code, out, _err = run_cli(
+            ["replay", str(path), "--out", f"udpout:127.0.0.1:{port}", "--speed", "10"], capsys
+        )
         th.join(timeout=5)
     finally:
         sock.close()
@@ -288,8 +314,20 @@ def test_replay_start_offset_skips_the_beginning(tmp_path: Path, capsys) -> None
     sock.bind(("127.0.0.1", 0))
     sock.settimeout(0.3)
     try:
-        code, _out, _err = run_cli(["replay", str(path), "--out", f"udpout:127.0.0.1:{sock.getsockname()[1]}",
-                                    "--speed", "20", "--start-s", "0.55", "-q"], capsys)
+        code, _out, _err = run_cli(
+            [
+                "replay",
+                str(path),
+                "--out",
+                f"udpout:127.0.0.1:{sock.getsockname()[1]}",
+                "--speed",
+                "20",
+                "--start-s",
+                "0.55",
+                "-q",
+            ],
+            capsys,
+        )
         parser = DIALECT.MAVLink(None)
         seen = []
         while True:
@@ -332,8 +370,9 @@ def test_serial_upload_and_download_through_a_pty(tmp_path: Path, capsys) -> Non
     th.start()
     try:
         mission = MISSIONS / "thesis.waypoints"
-        code, out, err = run_cli(["upload", str(mission), "--connect", slave_name, "--baud", "57600",
-                                  "--timeout", "5"], capsys)
+        code, out, err = run_cli(
+            ["upload", str(mission), "--connect", slave_name, "--baud", "57600", "--timeout", "5"], capsys
+        )
         assert code == 0, err
         assert "uploaded 6 items" in out
         stored = svc.missions.items
@@ -364,7 +403,9 @@ def test_udp_plan_round_trip_and_json(udp_vehicle: UdpVehicle, tmp_path: Path, c
     a_items, a_home = read_plan(plan)
     b_items, b_home = read_plan(back)
     assert b_home == pytest.approx(a_home)
-    assert all(cli.same_item(a, b) is None for a, b in zip(with_home(a_items, a_home), with_home(b_items, b_home)))
+    assert all(
+        cli.same_item(a, b) is None for a, b in zip(with_home(a_items, a_home), with_home(b_items, b_home))
+    )
     code, _out, err = run_cli(["clear", "--connect", udp_vehicle.connect], capsys)
     assert code == 0, err
     assert udp_vehicle.svc.missions.items == ()
@@ -395,7 +436,10 @@ def _bad_files(tmp_path: Path) -> dict[str, tuple[Path, str]]:
         return "\n".join(good[:3] + ["\t".join(f)] + good[4:])
 
     cases = {
-        "malformed": ("\n".join(good[:3] + ["\t".join(good[3].split("\t")[:11])] + good[4:]), "expected 12 fields"),
+        "malformed": (
+            "\n".join(good[:3] + ["\t".join(good[3].split("\t")[:11])] + good[4:]),
+            "expected 12 fields",
+        ),
         "unknown_command": (field(3, "183"), "unsupported command 183"),
         "nan_coordinate": (field(8, "nan"), "latitude nan"),
         "out_of_range": (field(9, "181.5"), "longitude 181.5"),
@@ -423,8 +467,17 @@ def test_bad_input_one_line_nonzero_nothing_uploaded(udp_vehicle: UdpVehicle, tm
     assert "MISSION_COUNT" not in udp_vehicle.svc.received
     assert udp_vehicle.svc.missions.items == ()
     # fly refuses the same way, before talking to the vehicle
-    code, _out, err = run_cli(["fly", str(tmp_path / "empty.waypoints"), "--log", str(tmp_path / "x.tlog"),
-                               "--connect", udp_vehicle.connect], capsys)
+    code, _out, err = run_cli(
+        [
+            "fly",
+            str(tmp_path / "empty.waypoints"),
+            "--log",
+            str(tmp_path / "x.tlog"),
+            "--connect",
+            udp_vehicle.connect,
+        ],
+        capsys,
+    )
     assert code == cli.EXIT_USAGE and len(err.strip().splitlines()) == 1
     assert "MISSION_COUNT" not in udp_vehicle.svc.received
 
@@ -439,15 +492,27 @@ def test_unknown_command_and_bad_options_are_one_line(capsys) -> None:
 def test_dead_link_times_out_naming_endpoint(tmp_path: Path, capsys) -> None:
     port = free_udp_port()
     t = time.monotonic()
-    code, out, err = run_cli(["upload", str(MISSIONS / "hop.waypoints"), "--connect", f"udpin:127.0.0.1:{port}",
-                              "--timeout", "1", "--json"], capsys)
+    code, out, err = run_cli(
+        [
+            "upload",
+            str(MISSIONS / "hop.waypoints"),
+            "--connect",
+            f"udpin:127.0.0.1:{port}",
+            "--timeout",
+            "1",
+            "--json",
+        ],
+        capsys,
+    )
     assert time.monotonic() - t < 3.0
     assert code == cli.EXIT_LINK
     line = err.strip()
     assert len(line.splitlines()) == 1
     assert f"udpin:127.0.0.1:{port}" in line and "no HEARTBEAT" in line
     assert json.loads(out) == {"ok": False, "error": line.removeprefix("asmc-gcs: error: "), "exit_code": 3}
-    code, _out, err = run_cli(["params", "list", "--connect", "/dev/nonexistent-tty", "--timeout", "1"], capsys)
+    code, _out, err = run_cli(
+        ["params", "list", "--connect", "/dev/nonexistent-tty", "--timeout", "1"], capsys
+    )
     assert code == cli.EXIT_LINK and "/dev/nonexistent-tty" in err and len(err.strip().splitlines()) == 1
 
 
@@ -456,10 +521,41 @@ HOME = (8.54, 39.27, 1712.0)
 OFFSET_N_M = 0.15  # constant north tracking offset injected in the synthetic flight
 
 
+LIFTOFF_DELAY_S = 1.5  # the vehicle sits on the ground this long after the takeoff item starts
+
+
+def vehicle_model_reference(
+    targets, speed: float, acc: float, vz: float = 1.5, land_slow_m: float = 2.0, land_speed: float = 0.5
+):
+    """The navigator's pieces for our missions, written out independently of the report:
+    [(seq, start, end, duration_s, kind)] (kind "mj" min-jerk or "lin" constant speed)."""
+
+    def dur(a, b):
+        return max(
+            min_duration_s(math.dist(a, b), speed, acc, t_min_s=0.2),
+            min_duration_s(abs(b[2] - a[2]), vz, acc, t_min_s=0.2),
+        )
+
+    pieces = []
+    prev = (0.0, 0.0, 0.0)
+    for seq, tgt, is_land in targets:
+        if is_land:
+            mid = (prev[0], prev[1], land_slow_m)
+            pieces.append((seq, prev, mid, dur(prev, mid), "mj"))
+            end = (prev[0], prev[1], 0.0)
+            pieces.append((seq, mid, end, land_slow_m / land_speed, "lin"))
+        else:
+            pieces.append((seq, prev, tgt, dur(prev, tgt), "mj"))
+            end = tgt
+        prev = end
+    return pieces
+
+
 def synthetic_flight_log(path: Path, *, speed: float = 2.0, acc: float = 1.0) -> dict:
     """A flight of the bundled thesis mission encoded as real messages: the vehicle follows the
-    min-jerk reference with a constant OFFSET_N_M north offset and holds 1 s at each target.
-    Vehicle time runs 4x faster than the log's wall clock (a fast SITL)."""
+    navigator's reference with a constant OFFSET_N_M north offset, lifts off LIFTOFF_DELAY_S
+    after the takeoff item starts, and holds 1 s at each target. Vehicle time runs 4x faster than
+    the log's wall clock (a fast SITL)."""
     mav = encoder()
     gcs = encoder(255, 190)
     items = read_wpl(MISSIONS / "thesis.waypoints")
@@ -477,54 +573,123 @@ def synthetic_flight_log(path: Path, *, speed: float = 2.0, acc: float = 1.0) ->
     put(mav.mission_count_encode(255, 190, len(items), 0))
     for it in items:
         s = 1e7
-        put(mav.mission_item_int_encode(255, 190, it.seq, it.frame, it.command, 0, 1, it.param1, it.param2,
-                                        it.param3, it.param4, round(it.x * s), round(it.y * s), it.z, 0))
-    targets = [(0.0, 0.0, 1.0)]
+        put(
+            mav.mission_item_int_encode(
+                255,
+                190,
+                it.seq,
+                it.frame,
+                it.command,
+                0,
+                1,
+                it.param1,
+                it.param2,
+                it.param3,
+                it.param4,
+                round(it.x * s),
+                round(it.y * s),
+                it.z,
+                0,
+            )
+        )
+    targets = [(1, (0.0, 0.0, 1.0), False)]
     for it in items[2:5]:
         n, e = ne_from_geo(it.x, it.y, HOME[0], HOME[1])
-        targets.append((n, e, it.z))
-    targets.append((targets[-1][0], targets[-1][1], 0.0))
-    prev = (0.0, 0.0, 0.0)
+        targets.append((it.seq, (n, e, it.z), False))
+    targets.append((5, None, True))
+    pieces = vehicle_model_reference(targets, speed, acc)
     dt = 0.05
     clock["t"] = 10.0
     put(mav.attitude_encode(10000, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
     put(vehicle_heartbeat(mav, custom_mode=3, armed=True))
     reached = []
     hb_next = 0.0
-    for k, tgt in enumerate(targets):
-        seq = k + 1
-        T = min_duration_s(math.dist(prev, tgt), speed, acc)
-        traj = MinJerkTrajectory([prev, tgt], durations_s=[T], t0_s=clock["t"])
-        put(mav.mission_current_encode(seq))
-        t_seg_end = clock["t"] + T + 1.0
-        while clock["t"] < t_seg_end:
+
+    def emit(p) -> None:
+        t = clock["t"]
+        n, e, up = p[0] + OFFSET_N_M, p[1], max(0.0, p[2])
+        lat, lon = geo_from_ne(n, e, HOME[0], HOME[1])
+        ms = int(t * 1000)
+        put(
+            mav.global_position_int_encode(
+                ms,
+                round(lat * 1e7),
+                round(lon * 1e7),
+                round((HOME[2] + up) * 1000),
+                round(up * 1000),
+                0,
+                0,
+                0,
+                0,
+            )
+        )
+        put(mav.attitude_encode(ms, 0.05 * math.sin(t), -0.04 * math.sin(0.7 * t), 0.01, 0.0, 0.0, 0.0))
+        put(
+            mav.asmc_status_encode(
+                int(t * 1e6),
+                0.01 * math.sin(t),
+                0.0,
+                -0.02,
+                0.001,
+                0.002,
+                0.0,
+                [0.1, -0.1, 0.2 * math.tanh(t - 10)],
+                [0.0, 0.01, 0.0],
+                0.5 + 0.05 * math.tanh(t - 10),
+                4.9,
+                [0.01, 0.01, 0.02],
+                [p[0], p[1], -p[2]],
+                [0.0, 0.0, 0.0],
+                [0.05 * math.sin(t), 0.0, 0.0],
+                0,
+                0,
+            )
+        )
+        put(
+            mav.rotor_status_encode(
+                int(t * 1e6),
+                [600 + 10 * math.sin(t + i) for i in range(4)],
+                [598 + 10 * math.sin(t + i) for i in range(4)],
+                4.9 + 0.1 * math.sin(t),
+                [0.001, -0.002, 0.0005],
+            )
+        )
+
+    def run_until(t_stop, pos_of) -> None:
+        nonlocal hb_next
+        while clock["t"] < t_stop - 1e-9:
             clock["t"] += dt
-            t = clock["t"]
-            p = traj.sample(t).pos_m
-            n, e, up = p[0] + OFFSET_N_M, p[1], max(0.0, p[2])
-            lat, lon = geo_from_ne(n, e, HOME[0], HOME[1])
-            ms = int(t * 1000)
-            put(mav.global_position_int_encode(ms, round(lat * 1e7), round(lon * 1e7), int((HOME[2] + up) * 1000),
-                                               int(up * 1000), 0, 0, 0, 0))
-            put(mav.attitude_encode(ms, 0.05 * math.sin(t), -0.04 * math.sin(0.7 * t), 0.01, 0.0, 0.0, 0.0))
-            put(mav.asmc_status_encode(int(t * 1e6), 0.01 * math.sin(t), 0.0, -0.02, 0.001, 0.002, 0.0,
-                                       [0.1, -0.1, 0.2 * math.tanh(t - 10)], [0.0, 0.01, 0.0],
-                                       0.5 + 0.05 * math.tanh(t - 10), 4.9, [0.01, 0.01, 0.02],
-                                       [p[0], p[1], -p[2]], [0.0, 0.0, 0.0], [0.05 * math.sin(t), 0.0, 0.0], 0, 0))
-            put(mav.rotor_status_encode(int(t * 1e6), [600 + 10 * math.sin(t + i) for i in range(4)],
-                                        [598 + 10 * math.sin(t + i) for i in range(4)], 4.9 + 0.1 * math.sin(t),
-                                        [0.001, -0.002, 0.0005]))
-            if t >= hb_next:
+            emit(pos_of(clock["t"]))
+            if clock["t"] >= hb_next:
                 put(vehicle_heartbeat(mav, custom_mode=3, armed=True))
-                hb_next = t + 1.0
-            if not reached or reached[-1][1] != seq:
-                if t >= traj.t_end_s:
-                    put(mav.mission_item_reached_encode(seq))
-                    reached.append((t, seq))
-        prev = tgt
+                hb_next = clock["t"] + 1.0
+
+    current = None
+    for k, (seq, a, b, T, kind) in enumerate(pieces):
+        if seq != current:
+            put(mav.mission_current_encode(seq))
+            current = seq
+            if seq == 1:
+                run_until(clock["t"] + LIFTOFF_DELAY_S, lambda t: (0.0, 0.0, 0.0))
+        t0 = clock["t"]
+        if kind == "mj":
+            traj = MinJerkTrajectory([a, b], durations_s=[T], t0_s=t0)
+            run_until(t0 + T, lambda t, traj=traj: traj.sample(t).pos_m)
+        else:
+            run_until(
+                t0 + T,
+                lambda t, a=a, b=b, t0=t0, T=T: tuple(
+                    x + (y - x) * min(1.0, (t - t0) / T) for x, y in zip(a, b)
+                ),
+            )
+        last_of_item = k + 1 == len(pieces) or pieces[k + 1][0] != seq
+        if last_of_item:
+            put(mav.mission_item_reached_encode(seq))
+            reached.append((clock["t"], seq))
+            run_until(clock["t"] + 1.0, lambda t, b=b: b)
     put(vehicle_heartbeat(mav, custom_mode=3, armed=False))
     w.close()
-    return {"targets": targets, "reached": reached, "items": items}
+    return {"targets": targets, "pieces": pieces, "reached": reached, "items": items}
 
 
 def test_report_on_synthetic_log(tmp_path: Path, capsys) -> None:
@@ -533,14 +698,22 @@ def test_report_on_synthetic_log(tmp_path: Path, capsys) -> None:
     out_dir = tmp_path / "report"
     code, out, err = run_cli(["report", str(log), "--out", str(out_dir)], capsys)
     assert code == 0, err
-    figs = ["path_3d.png", "position.png", "tracking_error.png", "attitude.png", "rotors.png", "controller.png"]
+    figs = [
+        "path_3d.png",
+        "position.png",
+        "tracking_error.png",
+        "attitude.png",
+        "rotors.png",
+        "controller.png",
+    ]
     for f in figs + ["summary.json", "summary.md"]:
         assert (out_dir / f).stat().st_size > 1000 if f.endswith(".png") else (out_dir / f).exists(), f
     for f in figs:
         assert (out_dir / f).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     s = json.loads((out_dir / "summary.json").read_text())
     assert s["completed"] is True
-    assert s["reference"]["params_from"] == "log"
+    assert s["reference"]["params_from"].startswith("log, firmware defaults for MIS_VZ_M_S")
+    assert s["reference"]["params"]["MIS_SPEED_M_S"] == 2.0
     assert [w["seq"] for w in s["waypoints"]] == [1, 2, 3, 4, 5]
     assert [e["seq"] for e in s["reached_events"]] == [seq for _t, seq in truth["reached"]]
     assert all(w["reached"] for w in s["waypoints"])
@@ -555,9 +728,11 @@ def test_report_on_synthetic_log(tmp_path: Path, capsys) -> None:
     assert misses.pop(2) == pytest.approx(OFFSET_N_M / math.sqrt(17.0), abs=0.01)
     assert all(m == pytest.approx(OFFSET_N_M, abs=0.02) for m in misses.values()), misses
     assert s["reference_vs_vehicle_reference_max_m"] < 0.002
-    total = sum(min_duration_s(math.dist(a, b), 2.0, 1.0) + 1.0
-                for a, b in zip([(0.0, 0.0, 0.0)] + truth["targets"][:-1], truth["targets"]))
+    total = LIFTOFF_DELAY_S + sum(T for *_x, T, _k in truth["pieces"]) + len(truth["targets"])
     assert s["duration_s"] == pytest.approx(total, abs=0.2)
+    # the takeoff climb is anchored at lift-off, not at the item's start
+    seg0 = s["reference"]["segments"][0]
+    assert seg0["t0_s"] - s["mission_start_t_s"] == pytest.approx(LIFTOFF_DELAY_S, abs=0.06)
     md = (out_dir / "summary.md").read_text()
     assert "![path_3d.png](path_3d.png)" in md and "| 3 | NAV_WAYPOINT |" in md
 
