@@ -164,6 +164,8 @@ class Vehicle:
         # task statistics
         self._task_stats_source: Callable[[], list] | None = None
         self._task_stats_index = 0
+        self._mission_link: int | None = None
+        self._param_link: int | None = None
         self.events: list[str] = []  # short log of notable events (tests, diagnostics)
 
     # ================================================================== configuration
@@ -487,11 +489,15 @@ class Vehicle:
                 self._gcs_heartbeat(now_wall_s)
             return
         if mtype.startswith("PARAM_"):
+            if mtype == "PARAM_REQUEST_LIST":
+                self._param_link = link_id
             for m in self.param_proto.handle(msg):
                 broadcast = mtype == "PARAM_SET" or m.get_type() == "STATUSTEXT"
                 self._send(m, None if broadcast else link_id)
             return
         if mtype.startswith("MISSION_"):
+            if mtype == "MISSION_COUNT":
+                self._mission_link = link_id
             for m in self.mission.handle(msg, now_wall_s):
                 self._send(m, None if m.get_type() == "STATUSTEXT" else link_id)
             if mtype == "MISSION_SET_CURRENT":
@@ -836,10 +842,11 @@ class Vehicle:
         self.set_mode(mode)
 
     def task_protocols(self, now_wall_s: float) -> None:
+        # re-requests go to the uploader's link, a paced parameter list to the requester's
         for m in self.mission.poll(now_wall_s):
-            self._send(m, None)
+            self._send(m, None if m.get_type() == "STATUSTEXT" else self._mission_link)
         for m in self.param_proto.poll(now_wall_s):
-            self._send(m, None)
+            self._send(m, self._param_link)
 
     def on_sensor_timeout(self, now_wall_s: float) -> None:
         if not self.sensor_ok:

@@ -359,6 +359,11 @@ def test_streams_requests_and_identity(sim: Sim) -> None:
     sim.run_s(0.5)
     assert not sim.of_type("ATTITUDE", t2 + 0.03)
     assert sim.command(d.MAV_CMD_SET_MESSAGE_INTERVAL, 60000, 1000).result == d.MAV_RESULT_DENIED
+    # MAVProxy's REQUEST_DATA_STREAM (all streams at 2 Hz)
+    sim.send(sim.gcs.request_data_stream_encode(1, 1, 0, 2, 1))
+    t3 = sim.t
+    sim.run_s(1.0)
+    assert 2 <= len(sim.of_type("ATTITUDE", t3)) <= 3
     # parameters over the vehicle's message entry point
     sim.send(sim.gcs.param_set_encode(1, 1, b"MIS_SPEED_M_S", 3.5, d.MAV_PARAM_TYPE_REAL32))
     sim._drain()
@@ -375,3 +380,39 @@ def test_mission_persisted_across_restart(tmp_path: Path) -> None:
     s2 = Sim(tmp_path)
     assert s2.vehicle.mission.mission_id == mid and len(s2.vehicle.executor.items) == 6
     assert s2.vehicle.executor.first_seq == 1 and s2.vehicle.params.get("MIS_SPEED_M_S") == 5.0
+
+
+def test_jump_speed_and_hold_at_mission_end(sim: Sim) -> None:
+    """DO_CHANGE_SPEED, DO_JUMP (one repeat), LOCAL_NED items, no land item -> LOITER at the end."""
+    v = sim.vehicle
+    local = 1  # MAV_FRAME_LOCAL_NED: x, y in m * 1e4, z down
+    items = [(6, 22, 0, 0, 0, 0, 0, 0, 3.0),
+             (2, 178, 0, 3.0, -1, 0, 0, 0, 0),
+             (local, 16, 0, 0.6, 0, 0, 80000, 0, -3.0),
+             (local, 16, 0, 0.6, 0, 0, 0, 0, -3.0),
+             (2, 177, 2, 1, 0, 0, 0, 0, 0)]
+    assert sim.upload(items) == d.MAV_MISSION_ACCEPTED
+    assert v.executor.first_seq == 0  # a takeoff first: no home item to skip
+    sim.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    sim.command(d.MAV_CMD_DO_SET_MODE, 1, 3)
+    assert sim.run_s(60.0, until=lambda: v.mode == 5)
+    reached = [m.seq for m in sim.of_type("MISSION_ITEM_REACHED")]
+    assert reached == [0, 2, 3, 2, 3]
+    assert v.nav.speed_override_m_s == 3.0 and v.motors_armed
+    assert any("Mission complete" in t for t in sim.texts())
+    sim.run_s(2.0)
+    assert math.dist(v.state.pos_ned_m, (0.0, 0.0, -3.0)) < 0.3
+
+
+def test_sensor_timeout_cuts_motors(sim: Sim) -> None:
+    v = sim.vehicle
+    sim.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    sim.run_s(0.1)
+    assert v.motors_armed and max(v.omega_cmd) > 0
+    v.on_sensor_timeout(sim.wall)
+    sim._drain()
+    assert not v.motors_armed and any("Sensor timeout" in t for t in sim.texts())
+    v.task_heartbeat(sim.t, sim.wall)
+    sim._drain()
+    assert sim.of_type("HEARTBEAT")[-1].system_status == d.MAV_STATE_CRITICAL
+    assert v.prearm_reason() == "sensor timeout"
