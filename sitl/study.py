@@ -48,7 +48,7 @@ def case_list(quick: bool) -> list[SimConfig]:
     for m in MASSES_KG:
         for w in WINDS_N:
             cases.append(SimConfig(controller="asmc", mass_kg=m, wind_n=w, segment_s=seg))
-            if fixed_available:
+            if fixed_available and any(w):  # issue 5: every mass with +-0.1 N wind
                 cases.append(SimConfig(controller="asmc_fixed", mass_kg=m, wind_n=w, segment_s=seg))
     for m in MASSES_KG:
         cases.append(SimConfig(controller="smc", mass_kg=m, segment_s=seg))
@@ -57,8 +57,8 @@ def case_list(quick: bool) -> list[SimConfig]:
                                outer_hz=1200, segment_s=seg))
     for w in WINDS_N[1:]:
         cases.append(SimConfig(controller="smc", mass_kg=0.1, wind_n=w, segment_s=seg))
-        cases.append(SimConfig(controller="asmc_thesis", mass_kg=0.5, wind_n=w, model="thesis",
-                               inner_hz=1200, outer_hz=1200, segment_s=seg))
+    cases.append(SimConfig(controller="asmc_thesis", mass_kg=0.5, wind_n=WINDS_N[1], model="thesis",
+                           inner_hz=1200, outer_hz=1200, segment_s=seg))
     # replication on the thesis plant model for the project controller at the nominal mass
     cases.append(SimConfig(controller="asmc", mass_kg=0.5, model="thesis", segment_s=seg))
     aseg = 2.0 if quick else None
