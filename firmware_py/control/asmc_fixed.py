@@ -41,6 +41,7 @@ from firmware_py.control.fixed import (
     Q_INT,
     Q_KIN,
     Q_MASS,
+    Q_RATE,
     Q_UNIT,
     add,
     mul,
@@ -219,8 +220,8 @@ def adapt_dist_q(st: AxisStateQ, g: AxisGainsQ, dt: int) -> AxisStateQ:
     """d_hat += gamma_dist sigma dt, clamped to +-dist_limit (Q24)."""
     if g.gamma_dist == 0:
         return st
-    rate = mul(g.gamma_dist, st.sigma, Q_GAIN + Q_KIN - Q_EST)  # Q24 per s
-    d = add(st.d_hat, mul(rate, dt, Q_DT))
+    rate = mul(g.gamma_dist, st.sigma, Q_GAIN + Q_KIN - Q_RATE)  # Q20 per s
+    d = add(st.d_hat, mul(rate, dt, Q_RATE + Q_DT - Q_EST))
     lim = g.dist_limit
     d = -lim if d < -lim else (lim if d > lim else d)
     return AxisStateQ(e_int=st.e_int, d_hat=d, sigma=st.sigma)
@@ -278,8 +279,8 @@ def position_step_q(st: PositionStateQ, pos: tuple[int, int, int], vel: tuple[in
     f_z = sub(mul(m, wzg, Q_MASS), rshift(sz.d_hat, dsh))
     if integ:
         reg = sat32(rshift(sx.sigma * wx + sy.sigma * wy + sz.sigma * wzg, Q_KIN))  # Q32 -> Q16
-        rate = mul(p.gamma_mass, reg, Q_GAIN + Q_KIN - Q_EST)  # Q24 kg/s
-        m = sub(m, mul(rate, dt, Q_EST + Q_DT - Q_MASS))
+        rate = mul(p.gamma_mass, reg, Q_GAIN + Q_KIN - Q_RATE)  # Q20 kg/s
+        m = sub(m, mul(rate, dt, Q_RATE + Q_DT - Q_MASS))
         m = p.mass_min if m < p.mass_min else (p.mass_max if m > p.mass_max else m)
         sx, sy, sz = adapt_dist_q(sx, p.xy, dt), adapt_dist_q(sy, p.xy, dt), adapt_dist_q(sz, p.z, dt)
     if f_z > -p.thrust_min:
@@ -349,16 +350,17 @@ def attitude_step_q(st: AttitudeStateQ, euler: tuple[int, int, int], rates: tupl
     if adapt:
         g = p.gamma_inertia
         lo, hi = p.k_min, p.k_max
+        kdt = Q_RATE + Q_DT - Q_EST
         if not rp_sat:
             if g != 0:
-                kx = sub(kx, mul(mul(g, mul(sr.sigma, w_r, Q_KIN), Q_GAIN), dt, Q_DT))
-                ky = sub(ky, mul(mul(g, mul(sp_.sigma, w_p, Q_KIN), Q_GAIN), dt, Q_DT))
+                kx = sub(kx, mul(mul(g, mul(sr.sigma, w_r, Q_KIN), Q_GAIN + Q_KIN - Q_RATE), dt, kdt))
+                ky = sub(ky, mul(mul(g, mul(sp_.sigma, w_p, Q_KIN), Q_GAIN + Q_KIN - Q_RATE), dt, kdt))
                 kx = lo if kx < lo else (hi if kx > hi else kx)
                 ky = lo if ky < lo else (hi if ky > hi else ky)
             sr, sp_ = adapt_dist_q(sr, p.rp, dt), adapt_dist_q(sp_, p.rp, dt)
         if not yaw_sat:
             if g != 0:
-                kz = sub(kz, mul(mul(g, mul(sy.sigma, w_y, Q_KIN), Q_GAIN), dt, Q_DT))
+                kz = sub(kz, mul(mul(g, mul(sy.sigma, w_y, Q_KIN), Q_GAIN + Q_KIN - Q_RATE), dt, kdt))
                 kz = lo if kz < lo else (hi if kz > hi else kz)
             sy = adapt_dist_q(sy, p.yaw, dt)
     return AttitudeStateQ(roll=sr, pitch=sp_, yaw=sy, kx=kx, ky=ky, kz=kz), (u2, u3, u4)

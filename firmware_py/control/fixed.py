@@ -20,7 +20,8 @@ Trigonometry (angles in Q16 rad at the interface):
 
 - :func:`sincos`: angle -> binary angle (2**32 per turn, wrap-around is free), octant
   reduction, odd/even Taylor polynomials on [0, pi/4] in Q30. Truncation <= 1.8e-9, rounding
-  <= 8 LSB(Q30) = 7.5e-9; bound ``SINCOS_ERR = 1.2e-8`` (plus the angle's own rounding).
+  in the polynomial and the octant map <= 8 LSB(Q30) = 7.5e-9, binary-angle rounding 7.3e-10:
+  ``SINCOS_ERR = 1.2e-8``; the rounded turn constant adds ``|a| * SINCOS_ERR_PER_RAD`` (2**-30).
 - :func:`atan2`: octant reduction, ``t = min/max`` by :func:`recip`, table ``atan(k/16)`` and
   ``atan(d) ~ d - d^3/3 + d^5/5`` for ``d = (t - k/16) / (1 + t k/16)``, ``|d| <= 1/32``
   (truncation <= 3.2e-12). Bound ``ATAN2_ERR = 2e-8`` rad before the final rounding to Q16.
@@ -48,11 +49,13 @@ Q_EST = 24  # disturbance estimates [N] / [N m], torques [N m], inertia scale, s
 Q_MASS = 27  # mass estimate [kg]
 Q_INERTIA = 30  # inertias [kg m^2]
 Q_DT = 31  # loop period [s]
+Q_RATE = 20  # adaptation rates d(estimate)/dt [N/s, N m/s, kg/s, 1/s] (range +-2048)
 Q_UNIT = 30  # dimensionless in [-2, 2): unit vectors, sin/cos, fractions, filter constants
 Q_ANG = 29  # angles inside trig routines [rad]
 Q_RECIP = 29  # mantissa of reciprocal / rsqrt results, in (1, 2]
 
 SINCOS_ERR = 1.2e-8
+SINCOS_ERR_PER_RAD = 2.0 ** -30
 ATAN2_ERR = 2e-8
 RSQRT_REL_ERR = 2e-8
 RECIP_REL_ERR = 1e-8
@@ -248,7 +251,7 @@ def _sc_poly(x: int) -> tuple[int, int]:
 
 
 def sincos(a_q16: int) -> tuple[int, int]:
-    """(sin a, cos a) in Q30 for an angle in Q16 rad (any value; error <= SINCOS_ERR)."""
+    """(sin a, cos a) in Q30 for an angle in Q16 rad; error <= SINCOS_ERR + |a| SINCOS_ERR_PER_RAD."""
     bam = ((a_q16 * _BAM_PER_Q16 + (1 << 15)) >> 16) & 0xFFFFFFFF  # 2**32 per turn
     quad = bam >> 30
     f = bam & 0x3FFFFFFF  # Q30 fraction of a quarter turn
