@@ -237,12 +237,14 @@ def _markdown(rows, summary, wall, sim_s, quick) -> str:
             pk = r["peak_error_m"]
             out.append(f"- {r['model']} plant: Z first 5 s {r.get('first_5s_peak_z_m', float('nan')):.4g} m "
                        f"(thesis 0.014 m), X {pk['x']:.3g} m (thesis 2e-5), Y {pk['y']:.3g} m (thesis 4e-6).")
-        out.append("- Why they differ: the thesis flies from t = 0 with its reference already airborne in a "
-                   "continuous-time simulation with instantaneous rotors and no ground; here the vehicle "
-                   "starts on the ground, spools up, learns its hover thrust at lift-off and keeps a 5 mm "
-                   "ground clearance until the reference climbs past it (the Z figure is dominated by "
-                   "that clearance); X/Y include 400/100 Hz sampling, a 20 ms rotor lag and the attitude "
-                   "loop's lag. See docs/control.md.")
+        out.append("- Why they differ: Z: the thesis flies from t = 0 in a continuous-time simulation "
+                   "without ground; here the vehicle starts on the ground, spools up, learns its hover "
+                   "thrust at lift-off and holds a 5 mm ground clearance until the reference climbs past "
+                   "it, which dominates the first-5-s altitude error. X/Y: the project ASMC's exact "
+                   "force-to-attitude inversion and input-gain adaptation leave only the sampling and "
+                   "rotor-lag residue (a few micrometres on the rigid plant). On the thesis plant the X "
+                   "error is larger because its Euler-rate dynamics ignore the body/Euler-rate mapping "
+                   "the controller uses. See docs/control.md.")
     return "\n".join(out) + "\n"
 
 
