@@ -173,13 +173,15 @@ def test_position_step_golden():
         fh = math.hypot(fx_, fy_)
         fn = math.sqrt(fh * fh + fz_ * fz_)
         b_fh = b_f + fh * (fx.RSQRT_REL_ERR + 2 * L30)
-        b_fh += (b_f * math.tan(p.pos.tilt_max_rad) + 0.5 * L16 + abs(fz_) * L30) + L16
+        b_fh += (b_f * math.tan(p.pos.tilt_max_rad) + 0.5 * L16 + abs(fz_) * 2.0 ** -29) + L16
         assert abs(oq.fz * L16 - fz_) <= b_f
         assert abs(oq.fx * L16 - fx_) <= b_fh and abs(oq.fy * L16 - fy_) <= b_fh
         if fh * fh > (abs(fz_) * math.tan(p.pos.tilt_max_rad)) ** 2 * 0.999:
             tilt_hit += 1
-        b_ang = 2.0 * math.hypot(b_fh, b_f) / fn + 4 * fx.RSQRT_REL_ERR + 2 * fx.SINCOS_ERR + fx.ATAN2_ERR \
-            + 4 * fx.RSQRT_REL_ERR + 3 * L30 + 0.5 * L16
+        ct2 = math.cos(p.pos.tilt_max_rad) ** 2
+        b_u = 2.0 * math.sqrt(2 * b_fh ** 2 + b_f ** 2) / fn + fx.RSQRT_REL_ERR + 2 * L30  # (P3) unit vector
+        b_u += 2 * (fx.SINCOS_ERR + 4.0 * fx.SINCOS_ERR_PER_RAD) + 2 * L30  # yaw rotation
+        b_ang = b_u / ct2 + fx.ATAN2_ERR + 4 * fx.RSQRT_REL_ERR + 0.5 * L16
         assert abs(oq.roll * L16 - out.roll_rad) <= b_ang
         assert abs(oq.pitch * L16 - out.pitch_rad) <= b_ang
         ct = math.cos(p.pos.tilt_max_rad)

@@ -53,6 +53,7 @@ from firmware_py.control.fixed import (
 )
 from firmware_py.control.types import AttitudeSetpoint, ControlSignals, SaturationFlags, VehicleState
 
+Q_TAN = 28  # tan(tilt_max)
 _ONE_KIN = 1 << Q_KIN
 _ONE_UNIT = 1 << Q_UNIT
 _US_TO_Q16 = int(round((1 << 42) / 1e6))  # tau_us * K >> 26 -> Q16 s
@@ -83,7 +84,7 @@ class PositionParamsQ:
     mass_min: int  # Q27 kg
     mass_max: int  # Q27 kg
     gamma_mass: int  # Q24
-    tan_tilt: int  # Q30
+    tan_tilt: int  # Q28 (tilt up to 1.3 rad)
     cos_tilt: int  # Q30
     thrust_min: int  # Q16 N
 
@@ -132,14 +133,14 @@ def quantize_params(p: AsmcParams) -> AsmcParamsQ:
     """Float parameters -> scaled integers (ValueError naming the parameter if out of range)."""
     c = fx.to_q_checked
     pp, ap = p.pos, p.att
-    if not 0.0 < pp.tilt_max_rad <= 1.0:
-        raise ValueError(f"asmc_fixed: pos.tilt_max_rad must be in (0, 1] rad, got {pp.tilt_max_rad!r}")
+    if not 0.0 < pp.tilt_max_rad <= 1.3:
+        raise ValueError(f"asmc_fixed: pos.tilt_max_rad must be in (0, 1.3] rad, got {pp.tilt_max_rad!r}")
     pos = PositionParamsQ(
         xy=_gains_q("pos.xy", pp.xy), z=_gains_q("pos.z", pp.z), g=c("pos.g_m_s2", pp.g_m_s2, Q_KIN),
         mass_min=c("pos.mass_min_kg", pp.mass_min_kg, Q_MASS),
         mass_max=c("pos.mass_max_kg", pp.mass_max_kg, Q_MASS),
         gamma_mass=c("pos.gamma_mass", pp.gamma_mass, Q_GAIN),
-        tan_tilt=c("tan(pos.tilt_max_rad)", math.tan(pp.tilt_max_rad), Q_UNIT),
+        tan_tilt=c("tan(pos.tilt_max_rad)", math.tan(pp.tilt_max_rad), Q_TAN),
         cos_tilt=c("cos(pos.tilt_max_rad)", math.cos(pp.tilt_max_rad), Q_UNIT),
         thrust_min=c("pos.thrust_min_n", pp.thrust_min_n, Q_KIN),
     )
@@ -286,7 +287,7 @@ def position_step_q(st: PositionStateQ, pos: tuple[int, int, int], vel: tuple[in
     if f_z > -p.thrust_min:
         f_z = -p.thrust_min
     fh2 = f_x * f_x + f_y * f_y  # Q32 (int64)
-    fh_max = mul(-f_z, p.tan_tilt, Q_UNIT)  # Q16
+    fh_max = mul(-f_z, p.tan_tilt, Q_TAN)  # Q16
     if fh2 > fh_max * fh_max:
         y, s = rsqrt(fh2)  # 1/|F_h| = y 2**-s 2**16
         k = rshift(fh_max * y, s - Q_UNIT)  # Q30, <= 1
