@@ -70,8 +70,8 @@ VEHICLE_PARAMS: list[ParamDef] = [
     ParamDef(name="CTL_MASS_KG", default=0.5, min=0.05, max=10.0, unit="kg",
              doc="Design mass of the vehicle (controller model; nominal thesis runs use 0.5 kg)."),
     ParamDef(name="CTL_TYPE", default=0.0, min=0.0, max=3.0, unit="",
-             doc="Control law: 0 ASMC (project), 1 SMC, 2 ASMC as in the thesis, 3 ASMC with thesis "
-                 "errata fixed (same numbering as MAVLink enum ASMC_CONTROLLER_ID).",
+             doc="Control law: 0 ASMC (project, float), 1 SMC (thesis), 2 ASMC as in the thesis "
+                 "appendix, 3 project ASMC in fixed point (same numbering as ASMC_CONTROLLER_ID).",
              type="INT32", reboot_required=True),
     ParamDef(name="ATT_TILT_MAX", default=35.0, min=5.0, max=70.0, unit="deg",
              doc="Maximum roll/pitch reference produced by the position controller."),

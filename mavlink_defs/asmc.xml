@@ -25,7 +25,7 @@
         <description>Adaptive sliding mode controller exactly as in the thesis (additive disturbance adaptation only).</description>
       </entry>
       <entry value="3" name="ASMC_CONTROLLER_ASMC_FIXED">
-        <description>Adaptive sliding mode controller with the thesis equation errata corrected, no mass adaptation.</description>
+        <description>The project ASMC in int32 fixed-point arithmetic (docs/fixed-point.md).</description>
       </entry>
     </enum>
     <enum name="ASMC_SAT_FLAGS" bitmask="true">

@@ -9,7 +9,8 @@ Timeline of a run: the vehicle rests on the ground at the first waypoint. Thesis
 (``smc``, ``asmc_thesis``) start tracking at t = 0 as in the thesis. The project controller
 (``asmc``, ``asmc_fixed``) spools up first and the reference clock starts at lift-off (its
 documented lift-off phase). Errors are measured over the reference (from its start to its end
-plus ``settle_s``), always against the reference at that instant.
+plus ``settle_s``), always against the (float) reference at that instant. With
+``asmc_fixed`` the reference, the control law and the mixer all run in integer arithmetic.
 """
 
 from __future__ import annotations
@@ -82,6 +83,13 @@ def _ned_ref(s) -> PositionReference:
     )
 
 
+def _fixed_ref(s) -> PositionReference:
+    """FixedTrajectory sample (pos, vel, acc, yaw, yaw rate; z = altitude up) -> NED reference."""
+    p, v, a, yaw, yaw_rate = s
+    return PositionReference(pos_ned_m=(p[0], p[1], -p[2]), vel_ned_m_s=(v[0], v[1], -v[2]),
+                             acc_ned_m_s2=(a[0], a[1], -a[2]), yaw_rad=yaw, yaw_rate_rad_s=yaw_rate)
+
+
 def run(cfg: SimConfig) -> SimResult:
     traj = make_trajectory(cfg.trajectory, cfg.segment_s)
     vp = VehicleParams.for_mass(cfg.mass_kg, geometry=cfg.geometry)
@@ -90,7 +98,15 @@ def run(cfg: SimConfig) -> SimResult:
     start = traj.sample(traj.t0_s).pos_m
     plant = Plant(vp, model=cfg.model, physics_hz=cfg.physics_hz, wind_n=cfg.wind_n,
                   gust=cfg.gust, seed=cfg.seed, pos_ned_m=(start[0], start[1], -start[2]))
-    mixer = Mixer(MixerConfig(b_n_s2=vp.b_n_s2, d_n_m_s2=vp.d_n_m_s2, arm_m=vp.arm_m,
+    fixed = cfg.controller == "asmc_fixed"  # the whole chain in integers: trajectory, law, mixer
+    mixer_cls = Mixer
+    if fixed:
+        from firmware_py.mixer_fixed import FixedMixer
+        from firmware_py.trajectory_fixed import FixedTrajectory
+
+        mixer_cls = FixedMixer
+        ftraj = FixedTrajectory(traj)
+    mixer = mixer_cls(MixerConfig(b_n_s2=vp.b_n_s2, d_n_m_s2=vp.d_n_m_s2, arm_m=vp.arm_m,
                               geometry=cfg.geometry, omega_min_rad_s=vp.omega_min_rad_s,
                               omega_max_rad_s=vp.omega_max_rad_s))
     ctl = make_controller(cfg.controller, cfg.controller_mass_kg)
@@ -140,7 +156,7 @@ def run(cfg: SimConfig) -> SimResult:
         )
         tr = traj.t0_s + (t - ref_start if ref_start is not None else 0.0)
         if k % n_inner == 0:
-            ref = _ned_ref(traj.sample(tr))
+            ref = _fixed_ref(ftraj.sample(tr)) if fixed else _ned_ref(traj.sample(tr))
             ctl.update_position(vs, ref, dt_out)
             ref_now = ref.pos_ned_m
         else:  # errors are judged against the reference at this very instant

@@ -369,7 +369,7 @@ enums["ASMC_CONTROLLER_ID"][1] = EnumEntry("ASMC_CONTROLLER_SMC", """Classical s
 ASMC_CONTROLLER_ASMC_THESIS = 2
 enums["ASMC_CONTROLLER_ID"][2] = EnumEntry("ASMC_CONTROLLER_ASMC_THESIS", """Adaptive sliding mode controller exactly as in the thesis (additive disturbance adaptation only).""")
 ASMC_CONTROLLER_ASMC_FIXED = 3
-enums["ASMC_CONTROLLER_ID"][3] = EnumEntry("ASMC_CONTROLLER_ASMC_FIXED", """Adaptive sliding mode controller with the thesis equation errata corrected, no mass adaptation.""")
+enums["ASMC_CONTROLLER_ID"][3] = EnumEntry("ASMC_CONTROLLER_ASMC_FIXED", """The project ASMC in int32 fixed-point arithmetic (docs/fixed-point.md).""")
 ASMC_CONTROLLER_ID_ENUM_END = 4
 enums["ASMC_CONTROLLER_ID"][4] = EnumEntry("ASMC_CONTROLLER_ID_ENUM_END", """""")
 
