@@ -258,7 +258,14 @@ class Plant:
         qw, qx, qy, qz = x[6], x[7], x[8], x[9]
         pr, qr, rr = x[10], x[11], x[12]
         w1, w2, w3, w4 = x[13], x[14], x[15], x[16]
-        thrust, tx, ty, tz, om = self._forces(w1, w2, w3, w4)
+        # rotor forces and moments (inlined _forces: this is the hot path)
+        s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
+        rk, pk, yk, gs = self._roll_k, self._pitch_k, self._yaw_k, self._gyro_sign
+        thrust = p.b_n_s2 * (s1 + s2 + s3 + s4)
+        tx = rk[0] * s1 + rk[1] * s2 + rk[2] * s3 + rk[3] * s4
+        ty = pk[0] * s1 + pk[1] * s2 + pk[2] * s3 + pk[3] * s4
+        tz = yk[0] * s1 + yk[1] * s2 + yk[2] * s3 + yk[3] * s4
+        om = gs[0] * w1 + gs[1] * w2 + gs[2] * w3 + gs[3] * w4
         ir = p.rotor_inertia_kg_m2
         ixx, iyy, izz = p.ixx_kg_m2, p.iyy_kg_m2, p.izz_kg_m2
         # thrust along -z_body expressed in NED: -(third column of R)

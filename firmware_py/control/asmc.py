@@ -36,7 +36,7 @@ limit) and by |F| (bounded away from zero by the minimum thrust).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 from firmware_py.control.types import (
     AttitudeSetpoint,
@@ -99,8 +99,10 @@ def axis_step(
 
 
 def adapt_dist(st: AxisState, g: AxisGains, dt_s: float) -> AxisState:
+    if g.gamma_dist == 0.0:
+        return st
     d = clamp(st.d_hat + g.gamma_dist * st.sigma * dt_s, -g.dist_limit, g.dist_limit)
-    return replace(st, d_hat=d)
+    return AxisState(e_int=st.e_int, d_hat=d, sigma=st.sigma)
 
 
 # --------------------------------------------------------------------------- translation
