@@ -465,24 +465,12 @@ def test_thesis_flight_fixed_vs_float(mass_kg):
         assert rq["peak_error_m"][ax] <= 1.5 * rf["peak_error_m"][ax] + 1e-4
 
 
-def test_all_integer_chain_flight(monkeypatch):
-    """Integer reference (FixedTrajectory) -> integer ASMC -> integer mixer, 6 kg, wind 0.1 N."""
+def test_all_integer_chain_flight():
+    """Integer reference (FixedTrajectory) -> integer ASMC -> integer mixer, 6 kg, wind 0.1 N.
+
+    sitl.sim builds the whole integer chain when the controller is asmc_fixed."""
     import sitl.sim as sim
-    from firmware_py.trajectory import TrajectorySample
 
-    float_traj = sim.make_trajectory
-
-    class FixedRef:
-        def __init__(self, tr):
-            self.f, self.t0_s, self.duration_s = FixedTrajectory(tr), tr.t0_s, tr.duration_s
-
-        def sample(self, t_s):
-            p, v, a, yaw, yaw_rate = self.f.sample(t_s)
-            return TrajectorySample(t_s=t_s, pos_m=p, vel_m_s=v, acc_m_s2=a, jerk_m_s3=(0.0, 0.0, 0.0),
-                                    yaw_rad=yaw, yaw_rate_rad_s=yaw_rate)
-
-    monkeypatch.setattr(sim, "make_trajectory", lambda name, seg: FixedRef(float_traj(name, seg)))
-    monkeypatch.setattr(sim, "Mixer", FixedMixer)
     rq = sim.run(sim.SimConfig(controller="asmc_fixed", mass_kg=6.0, wind_n=(0.1, 0.1, 0.1))).metrics
     assert rq["lifted_off"] and not rq["saturated"]
     assert max(rq["peak_error_m"].values()) <= 0.03
