@@ -1,0 +1,447 @@
+"""Hardware abstraction layer: clock, sensor/state input, motor output, MAVLink links.
+
+The vehicle code (``firmware_py.vehicle``) never touches a socket or a clock: the firmware main
+loop (``firmware_py.__main__``) builds these HAL objects and hands their values to it. Two sets
+of implementations exist: the SITL one (UDP HIL link to the plant process, pymavlink GCS links)
+and test doubles (:class:`ManualClock`, :class:`RecordingMotorOutput`, :class:`MemoryLink`).
+
+Clocks: which timer uses which
+------------------------------
+- :class:`SimClock` -- the firmware's time. In SITL it is set from the plant's ``time_usec`` in
+  lockstep (PX4's SimulatorMavlink does the same with HIL_SENSOR). Control, the mission, the
+  scheduler and the flight failsafes read only this clock, so a flight is identical at any
+  speedup. It never goes backwards: an older ``time_usec`` is rejected (counted in
+  ``backwards``).
+- Wall clock (``time.monotonic``) -- only for what talks to the outside world in real time:
+  retry timers of the mission/parameter protocols (a ground station retries on its wall clock;
+  a sim-time timer would fire 20x too early at 20x speedup and never while the plant is
+  frozen), the sensor-timeout failsafe (when the plant dies its time freezes, so only the wall
+  clock can notice), and heartbeats while no sensor data arrives.
+- ``time.perf_counter`` -- only to *measure* task run times (scheduler statistics).
+
+Sensor input (PX4 simulator interface, ideal-state mode)
+--------------------------------------------------------
+:class:`HilSensorInput` keeps the latest HIL_SENSOR, HIL_GPS, HIL_STATE_QUATERNION and
+LOCAL_POSITION_NED. A lockstep step is triggered by HIL_STATE_QUATERNION (the plant sends it
+last in each step's datagram). :meth:`HilSensorInput.vehicle_state` builds the controllers'
+:class:`VehicleState`:
+
+- position/velocity NED from LOCAL_POSITION_NED (float metres, m/s) when it belongs to the
+  same step (``time_boot_ms == time_usec // 1000``); HIL_STATE_QUATERNION quantises them
+  (lat/lon degE7 ~ 1 cm, alt mm, vel cm/s), which would show up as noise in the sliding
+  surfaces. Without it (another simulator), they come from HIL_STATE_QUATERNION's lat/lon/alt
+  relative to home (``firmware_py.geo.LocalFrame``, the tangent plane the plant uses too) and
+  its velocity.
+- attitude: ZYX Euler angles from the quaternion; Euler-angle rates from the body rates.
+- acceleration NED: HIL_SENSOR's specific force (body FRD) rotated to NED plus gravity
+  (``G_M_S2`` = 9.8, the plant's value).
+- rotor gyro sum ``w1 - w2 + w3 - w4`` from the last *commanded* rotor speeds (the firmware has
+  no rotor speed sensor).
+
+Motor output scaling (HIL_ACTUATOR_CONTROLS)
+--------------------------------------------
+``controls[i] = omega_i / MOT_OMEGA_MAX`` for rotors i = 0..3 (thesis rotors 1..4), clipped to
+[0, 1]: linear in rotor SPEED, PX4's "motors 0..1" convention; ``controls[4..15] = 0``.
+``mode`` = MAV_MODE_FLAG_SAFETY_ARMED | CUSTOM_MODE_ENABLED when armed (0 disarmed), ``flags`` = 1
+(HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP). The plant multiplies by its own rotor speed limit
+(``--motor-omega-max``, default 1000 rad/s = MOT_OMEGA_MAX's default); keep the two equal.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import select
+import socket
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from firmware_py.control.types import VehicleState
+from firmware_py.geo import LocalFrame
+
+G_M_S2 = 9.8
+HIL_ACTUATOR_FLAG_LOCKSTEP = 1
+_MAV_MODE_FLAG_SAFETY_ARMED = 128
+_MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+
+
+class HalError(ValueError):
+    """A HAL device cannot be opened or is misconfigured; the message names it."""
+
+
+# ------------------------------------------------------------------------------------ clocks
+class SimClock:
+    """Firmware clock set from the plant's time_usec; monotonic (older times are rejected)."""
+
+    def __init__(self) -> None:
+        self.now_us = 0
+        self.valid = False
+        self.backwards = 0
+
+    def set_time_us(self, time_us: int) -> bool:
+        """Advance to ``time_us``; False (and ``backwards`` += 1) if it is older than now."""
+        if self.valid and time_us < self.now_us:
+            self.backwards += 1
+            return False
+        self.now_us = int(time_us)
+        self.valid = True
+        return True
+
+    @property
+    def now_s(self) -> float:
+        return self.now_us * 1e-6
+
+
+class ManualClock(SimClock):
+    """Test double: a SimClock advanced by hand."""
+
+    def advance_us(self, dt_us: int) -> int:
+        self.set_time_us(self.now_us + int(dt_us))
+        return self.now_us
+
+
+def wall_s() -> float:
+    """Wall-clock seconds for protocol timers and the sensor timeout (see module docstring)."""
+    return time.monotonic()
+
+
+# ------------------------------------------------------------------------------------ sensors
+@dataclass(frozen=True)
+class GpsFix:
+    """Latest HIL_GPS, in SI units."""
+
+    time_us: int
+    lat_deg: float
+    lon_deg: float
+    alt_m: float
+    vel_ned_m_s: tuple[float, float, float]
+    fix_type: int
+    satellites: int
+
+
+class HilSensorInput:
+    """Latest HIL input of the plant -> :class:`VehicleState` (see module docstring)."""
+
+    def __init__(self, home: tuple[float, float, float] | None = None) -> None:
+        self.home = home
+        self._frame: LocalFrame | None = LocalFrame(*home) if home is not None else None
+        self.sensor = None  # last HIL_SENSOR message
+        self.state_q = None  # last HIL_STATE_QUATERNION
+        self.local = None  # last LOCAL_POSITION_NED
+        self.gps: GpsFix | None = None
+        self.step_time_us: int | None = None
+        self.samples = 0
+
+    def update(self, msg: Any) -> int | None:
+        """Take one decoded message; returns the step's time_usec when it triggers a step."""
+        mid = msg._header.msgId  # not msg.id: HIL_SENSOR and HIL_GPS have a field named id
+        if mid == 115:  # HIL_STATE_QUATERNION: the step trigger
+            self.state_q = msg
+            self.step_time_us = msg.time_usec
+            self.samples += 1
+            return msg.time_usec
+        if mid == 107:  # HIL_SENSOR
+            self.sensor = msg
+        elif mid == 32:  # LOCAL_POSITION_NED
+            self.local = msg
+        elif mid == 113:  # HIL_GPS
+            self.gps = GpsFix(time_us=msg.time_usec, lat_deg=msg.lat * 1e-7, lon_deg=msg.lon * 1e-7,
+                              alt_m=msg.alt * 1e-3,
+                              vel_ned_m_s=(msg.vn * 0.01, msg.ve * 0.01, msg.vd * 0.01),
+                              fix_type=msg.fix_type, satellites=msg.satellites_visible)
+            if self.home is None and msg.fix_type >= 3:
+                self.home = (self.gps.lat_deg, self.gps.lon_deg, self.gps.alt_m)
+                self._frame = LocalFrame(*self.home)
+        return None
+
+    def vehicle_state(self, time_s: float, omega_cmd_rad_s: Sequence[float]) -> VehicleState | None:
+        """VehicleState of the last step, or None before the first HIL_STATE_QUATERNION."""
+        sq = self.state_q
+        if sq is None:
+            return None
+        w, x, y, z = sq.attitude_quaternion
+        p, q, r = sq.rollspeed, sq.pitchspeed, sq.yawspeed
+        # ZYX Euler angles
+        roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
+        s = 2.0 * (w * y - z * x)
+        pitch = math.asin(1.0 if s > 1.0 else (-1.0 if s < -1.0 else s))
+        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        sr, cr = math.sin(roll), math.cos(roll)
+        cp = math.cos(pitch)
+        if abs(cp) < 1e-6:
+            cp = 1e-6 if cp >= 0.0 else -1e-6
+        tp = math.sin(pitch) / cp
+        qs_rc = q * sr + r * cr
+        euler_rate = (p + qs_rc * tp, q * cr - r * sr, qs_rc / cp)
+        lp = self.local
+        if lp is not None and lp.time_boot_ms == sq.time_usec // 1000:
+            pos = (lp.x, lp.y, lp.z)
+            vel = (lp.vx, lp.vy, lp.vz)
+        else:
+            if self._frame is None:
+                self.home = (sq.lat * 1e-7, sq.lon * 1e-7, sq.alt * 1e-3)
+                self._frame = LocalFrame(*self.home)
+            pos = self._frame.to_ned(sq.lat * 1e-7, sq.lon * 1e-7, sq.alt * 1e-3)
+            vel = (sq.vx * 0.01, sq.vy * 0.01, sq.vz * 0.01)
+        sn = self.sensor
+        if sn is not None:
+            fx, fy, fz = sn.xacc, sn.yacc, sn.zacc
+            # R (body -> NED) * f + g
+            ax = (1 - 2 * (y * y + z * z)) * fx + 2 * (x * y - w * z) * fy + 2 * (x * z + w * y) * fz
+            ay = 2 * (x * y + w * z) * fx + (1 - 2 * (x * x + z * z)) * fy + 2 * (y * z - w * x) * fz
+            az = 2 * (x * z - w * y) * fx + 2 * (y * z + w * x) * fy + (1 - 2 * (x * x + y * y)) * fz + G_M_S2
+            acc = (ax, ay, az)
+        else:
+            acc = (0.0, 0.0, 0.0)
+        o = omega_cmd_rad_s
+        return VehicleState(
+            time_s=time_s, pos_ned_m=pos, vel_ned_m_s=vel, euler_rad=(roll, pitch, yaw),
+            euler_rate_rad_s=euler_rate, rates_body_rad_s=(p, q, r), accel_ned_m_s2=acc,
+            rotor_gyro_rad_s=o[0] - o[1] + o[2] - o[3],
+        )
+
+
+# ------------------------------------------------------------------------------------ HIL link
+def parse_udp_endpoint(device: str) -> tuple[str, str, int]:
+    """``udp:H:P`` / ``udpin:H:P`` (listen) or ``udpout:H:P`` (send to) -> (mode, host, port)."""
+    kind, sep, rest = device.partition(":")
+    host, sep2, port_s = rest.rpartition(":")
+    if not sep or not sep2 or kind not in ("udp", "udpin", "udpout"):
+        raise HalError(f"HIL link {device!r}: expected udp:HOST:PORT, udpin:HOST:PORT or udpout:HOST:PORT")
+    try:
+        port = int(port_s)
+    except ValueError:
+        raise HalError(f"HIL link {device!r}: port {port_s!r} is not a number") from None
+    if not 0 <= port <= 65535:
+        raise HalError(f"HIL link {device!r}: port {port} out of range")
+    return ("out" if kind == "udpout" else "in"), host or "127.0.0.1", port
+
+
+class UdpHilLink:
+    """Lean UDP MAVLink endpoint for the lockstep hot path (no mavutil bookkeeping).
+
+    ``udp:``/``udpin:`` binds HOST:PORT and answers the address the last datagram came from
+    (the firmware side); ``udpout:`` sends to HOST:PORT from an ephemeral port (the plant side).
+    Frames are real MAVLink 2 (pymavlink encoder/parser of our dialect); one ``send`` is one
+    datagram, which may hold several frames (the plant sends a whole step at once).
+    """
+
+    def __init__(self, device: str, *, mav: Any, rcvbuf: int = 1 << 20) -> None:
+        mode, host, port = parse_udp_endpoint(device)
+        self.device = device
+        self.mav = mav  # encoder + parser (pymavlink MAVLink object of our dialect)
+        self.mav.robust_parsing = True
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self.sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, rcvbuf)
+        except OSError:
+            pass
+        self.peer: tuple[str, int] | None = None
+        self._listen = mode == "in"
+        try:
+            if mode == "in":
+                self.sock.bind((host, port))
+            else:
+                self.sock.bind(("127.0.0.1" if host.startswith("127.") else "0.0.0.0", 0))
+                self.peer = (host, port)
+        except OSError as e:
+            self.sock.close()
+            raise HalError(f"HIL link {device!r}: cannot open: {e.strerror or e}") from None
+        self.sock.setblocking(False)
+        self.port = self.sock.getsockname()[1]
+
+    def fileno(self) -> int:
+        return self.sock.fileno()
+
+    def recv(self, timeout_s: float) -> list[Any]:
+        """Decoded messages of every pending datagram; waits up to ``timeout_s`` for the first."""
+        sock = self.sock
+        out: list[Any] = []
+        try:
+            data, addr = sock.recvfrom(65535)
+        except BlockingIOError:
+            if timeout_s <= 0.0:
+                return out
+            r, _, _ = select.select((sock,), (), (), timeout_s)
+            if not r:
+                return out
+            try:
+                data, addr = sock.recvfrom(65535)
+            except (BlockingIOError, ConnectionRefusedError):
+                return out
+        except ConnectionRefusedError:
+            return out
+        parse = self.mav.parse_buffer
+        while True:
+            if self._listen:
+                self.peer = addr
+            msgs = parse(data)
+            if msgs:
+                out.extend(msgs)
+            try:
+                data, addr = sock.recvfrom(65535)
+            except (BlockingIOError, ConnectionRefusedError):
+                return out
+
+    def send_bytes(self, buf: bytes) -> None:
+        if self.peer is None:
+            return
+        try:
+            self.sock.sendto(buf, self.peer)
+        except (BlockingIOError, ConnectionRefusedError):
+            pass
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+# ------------------------------------------------------------------------------------ motors
+class HilMotorOutput:
+    """Rotor speed commands -> HIL_ACTUATOR_CONTROLS (scaling in the module docstring)."""
+
+    def __init__(self, link: UdpHilLink, omega_max_rad_s: float) -> None:
+        if not omega_max_rad_s > 0.0:
+            raise HalError(f"motor output: omega_max_rad_s must be > 0, got {omega_max_rad_s!r}")
+        self.link = link
+        self.omega_max_rad_s = float(omega_max_rad_s)
+        self._inv = 1.0 / self.omega_max_rad_s
+        self._controls = [0.0] * 16
+        from mavlink_defs import load_dialect
+
+        self._msg_cls = load_dialect().MAVLink_hil_actuator_controls_message
+        self.last_packet = b""
+        self.last_time_us: int | None = None
+        self.last_omega_rad_s: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+    def write(self, time_us: int, omega_rad_s: Sequence[float], armed: bool) -> None:
+        """Send the four rotor speed commands [rad/s] for the step ``time_us``."""
+        c = self._controls
+        inv = self._inv
+        for i in range(4):
+            v = omega_rad_s[i] * inv
+            if not v > 0.0:  # also NaN
+                v = 0.0
+            elif v > 1.0:
+                v = 1.0
+            c[i] = v
+        mode = (_MAV_MODE_FLAG_SAFETY_ARMED | _MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) if armed else 0
+        buf = self._msg_cls(time_us, c, mode, HIL_ACTUATOR_FLAG_LOCKSTEP).pack(self.link.mav)
+        self.last_packet = buf
+        self.last_time_us = time_us
+        self.last_omega_rad_s = (c[0] * self.omega_max_rad_s, c[1] * self.omega_max_rad_s,
+                                 c[2] * self.omega_max_rad_s, c[3] * self.omega_max_rad_s)
+        self.link.send_bytes(buf)
+
+    def resend(self) -> None:
+        """Repeat the last packet (the plant re-sent a step we already answered)."""
+        if self.last_packet:
+            self.link.send_bytes(self.last_packet)
+
+
+class RecordingMotorOutput:
+    """Test double: records (time_us, omegas, armed)."""
+
+    def __init__(self) -> None:
+        self.writes: list[tuple[int, tuple[float, ...], bool]] = []
+        self.last_omega_rad_s: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+    def write(self, time_us: int, omega_rad_s: Sequence[float], armed: bool) -> None:
+        self.last_omega_rad_s = tuple(float(w) for w in omega_rad_s[:4])  # type: ignore[assignment]
+        self.writes.append((time_us, self.last_omega_rad_s, armed))
+
+    def resend(self) -> None:
+        pass
+
+
+# ------------------------------------------------------------------------------------ GCS links
+class MavLink:
+    """A ground-station link: any pymavlink connection string (``udpout:H:P``, ``udpin:H:P``,
+    ``tcp:H:P``, a serial device such as ``/dev/pts/3`` with ``baud``), MAVLink 2, our dialect.
+
+    ``udpout`` sends to the given address and reads whatever comes back to its port; ``udpin``
+    answers the last sender; serial is pyserial through mavutil. ``recv_pending`` never blocks.
+    """
+
+    def __init__(self, device: str, *, link_id: int, source_system: int, source_component: int = 1,
+                 baud: int = 57600) -> None:
+        import mavlink_defs
+
+        self.device = device
+        self.link_id = link_id
+        kind = device.split(":", 1)[0]
+        is_net = kind in ("udp", "udpin", "udpout", "udpbcast", "tcp", "tcpin")
+        if not is_net and not os.path.exists(device):
+            raise HalError(f"GCS link {device!r}: no such serial device (or use udpout:HOST:PORT)")
+        try:
+            self.conn = mavlink_defs.mavlink_connection(
+                device, baud=baud, source_system=source_system, source_component=source_component)
+        except Exception as e:  # pymavlink raises many kinds
+            raise HalError(f"GCS link {device!r}: cannot open: {e}") from None
+        self.conn.mav.robust_parsing = True
+        self.rx_count = 0
+        self.tx_count = 0
+
+    def recv_pending(self, max_n: int = 200) -> list[Any]:
+        out = []
+        recv = self.conn.recv_msg
+        for _ in range(max_n):
+            try:
+                m = recv()
+            except (OSError, ValueError):
+                break
+            if m is None:
+                break
+            if m.get_type() == "BAD_DATA":
+                continue
+            out.append(m)
+        self.rx_count += len(out)
+        return out
+
+    def send(self, msg: Any) -> None:
+        try:
+            self.conn.mav.send(msg)
+            self.tx_count += 1
+        except OSError:
+            pass  # a GCS that went away must not stop the firmware
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        except OSError:
+            pass
+
+
+class MemoryLink:
+    """Test double: a link whose 'wire' is two in-memory byte queues with real MAVLink framing.
+
+    ``MemoryLink.pair(mav_factory_a, mav_factory_b)`` gives two connected ends.
+    """
+
+    def __init__(self, mav: Any, link_id: int = 0) -> None:
+        self.mav = mav
+        self.mav.robust_parsing = True
+        self.link_id = link_id
+        self.inbox: list[bytes] = []
+        self.peer: MemoryLink | None = None
+
+    @classmethod
+    def pair(cls, make_mav_a: Callable[[], Any],
+             make_mav_b: Callable[[], Any]) -> tuple[MemoryLink, MemoryLink]:
+        a, b = cls(make_mav_a()), cls(make_mav_b())
+        a.peer, b.peer = b, a
+        return a, b
+
+    def send(self, msg: Any) -> None:
+        if self.peer is not None:
+            self.peer.inbox.append(msg.pack(self.mav))
+
+    def recv_pending(self, max_n: int = 200) -> list[Any]:
+        out: list[Any] = []
+        while self.inbox and len(out) < max_n:
+            out.extend(self.mav.parse_buffer(self.inbox.pop(0)) or [])
+        return out
+
+    def close(self) -> None:
+        self.inbox.clear()

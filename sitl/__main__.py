@@ -1,0 +1,152 @@
+"""``python -m sitl``: start the plant and the firmware as two processes, lockstep over UDP.
+
+Usage: ``python -m sitl [--mass KG] [--wind N E D] [--gust] [--seed S] [--home LAT LON ALT]
+[--speedup N|max] [--out udpout:127.0.0.1:PORT]... [--serial DEV --baud B] [--state-dir DIR]
+[--controller asmc|smc|asmc_thesis|asmc_fixed] [--duration S]`` (also installed as ``asmc-sitl``).
+
+- The firmware (``python -m firmware_py``) listens for the plant on a free UDP port of
+  127.0.0.1; the plant (``python -m sitl.plant_proc``) sends its lockstep steps there. The
+  firmware is started first and given the home position, so ground stations see the vehicle
+  at once; the plant re-sends its first step every 0.1 s until answered, so start-up order is
+  not critical.
+- Ground-station links: by default the vehicle sends to UDP 127.0.0.1:14550 (QGroundControl,
+  MAVProxy: ``mavproxy.py --master udpin:127.0.0.1:14550``) and 127.0.0.1:14540 (MAVSDK:
+  ``udp://:14540`` / ``udpin://0.0.0.0:14540``) and answers whoever talks to it there. Repeated
+  ``--out`` options replace the defaults; ``--serial DEV`` adds a serial link.
+- Ctrl-C / SIGTERM: both children get SIGTERM (SIGKILL after 5 s) and the exit code is 0. If a
+  child dies on its own, the other is stopped and a one-line message names the one that died;
+  exit code 1. With ``--duration`` the plant ends after that much simulated time and the run
+  ends normally (exit 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from sitl.plant_proc import add_plant_options
+
+DEFAULT_OUTS = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540")
+STOP_GRACE_S = 5.0
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port that was free a moment ago (bound to port 0, then released)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def build_arg_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m sitl", description="ASMC quadcopter SITL: plant + firmware")
+    add_plant_options(ap)
+    ap.add_argument("--out", action="append", default=None, metavar="DEVICE",
+                    help="GCS link (pymavlink string), repeatable; default udpout:127.0.0.1:14550 and :14540")
+    ap.add_argument("--serial", default=None, help="also serve a GCS on this serial device")
+    ap.add_argument("--baud", type=int, default=57600, help="serial baud rate (default 57600)")
+    ap.add_argument("--state-dir", default="sitl_state",
+                    help="firmware state: params, mission (default ./sitl_state)")
+    ap.add_argument("--controller", default=None, help="control law (default: parameter CTL_TYPE)")
+    ap.add_argument("--duration", type=float, default=0.0,
+                    help="stop after this many sim seconds (0 = never)")
+    ap.add_argument("--log", default=None, help="plant trajectory CSV log")
+    ap.add_argument("--vehicle-class", default=None, help=argparse.SUPPRESS)
+    return ap
+
+
+def _stop(procs: list[subprocess.Popen]) -> None:
+    for p in procs:
+        if p.poll() is None:
+            try:
+                p.send_signal(signal.SIGTERM)
+            except ProcessLookupError:
+                pass
+    deadline = time.monotonic() + STOP_GRACE_S
+    for p in procs:
+        try:
+            p.wait(timeout=max(0.1, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.wait()
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = build_arg_parser().parse_args(argv)
+    outs = list(a.out) if a.out else list(DEFAULT_OUTS)
+    port = free_udp_port()
+    py = sys.executable
+    fw_cmd = [py, "-m", "firmware_py", "--sim", f"udp:127.0.0.1:{port}",
+              "--state-dir", str(Path(a.state_dir)),
+              "--home", *(repr(float(v)) for v in a.home)]
+    for o in outs:
+        fw_cmd += ["--out", o]
+    if a.serial:
+        fw_cmd += ["--serial", a.serial, "--baud", str(a.baud)]
+    if a.controller:
+        fw_cmd += ["--controller", a.controller]
+    if a.vehicle_class:
+        fw_cmd += ["--vehicle-class", a.vehicle_class]
+    pl_cmd = [py, "-m", "sitl.plant_proc", "--port", str(port), "--mass", repr(a.mass),
+              "--inertia-rule", a.inertia_rule, "--model", a.model, "--wind", *(repr(w) for w in a.wind),
+              "--home", *(repr(float(v)) for v in a.home), "--seed", str(a.seed),
+              "--physics-hz", str(a.physics_hz), "--rate-hz", str(a.rate_hz),
+              "--speedup", repr(a.speedup), "--motor-omega-max", repr(a.motor_omega_max),
+              "--duration", repr(a.duration)]
+    if a.gust:
+        pl_cmd.append("--gust")
+    if a.log:
+        pl_cmd += ["--log", a.log]
+
+    stopping = {"flag": False}
+
+    def on_signal(_sig, _frm):
+        stopping["flag"] = True
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    env = dict(os.environ)
+    procs: list[subprocess.Popen] = []
+    try:
+        fw = subprocess.Popen(fw_cmd, env=env)
+        procs.append(fw)
+        pl = subprocess.Popen(pl_cmd, env=env)
+        procs.append(pl)
+    except OSError as e:
+        _stop(procs)
+        print(f"sitl: cannot start a process: {e}", file=sys.stderr)
+        return 1
+    gcs = ", ".join(o.split(":", 1)[1] if o.startswith("udpout:") else o for o in outs)
+    if a.serial:
+        gcs += f", serial {a.serial} @ {a.baud}"
+    print(f"sitl: firmware pid {fw.pid}, plant pid {pl.pid}, lockstep HIL on udp 127.0.0.1:{port}, speedup "
+          f"{'max' if a.speedup <= 0 else a.speedup}", flush=True)
+    print(f"sitl: vehicle sends MAVLink to {gcs} -- connect a ground station there "
+          f"(e.g. mavproxy.py --master udpin:127.0.0.1:14550; MAVSDK udp://:14540)", flush=True)
+    rc = 0
+    while True:
+        if stopping["flag"]:
+            print("sitl: stopping", flush=True)
+            break
+        frc, prc = fw.poll(), pl.poll()
+        if prc is not None and prc == 0 and a.duration > 0:
+            print(f"sitl: simulation ended after {a.duration:g} s sim", flush=True)
+            break
+        if frc is not None or prc is not None:
+            who, code = ("firmware", frc) if frc is not None else ("plant", prc)
+            print(f"sitl: the {who} process exited unexpectedly (code {code}); stopping", file=sys.stderr,
+                  flush=True)
+            rc = 1
+            break
+        time.sleep(0.05)
+    _stop(procs)
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,267 @@
+"""``python -m sitl.bench [--json]``: the raw lockstep limit vs. the full stack, in one run.
+
+(a) Raw echo: two processes exchange exactly the HIL traffic of a SITL step -- HIL_SENSOR,
+    HIL_GPS (10 Hz), LOCAL_POSITION_NED, HIL_STATE_QUATERNION one way (built by the plant's own
+    :class:`~sitl.plant_proc.HilPacketBuilder`), HIL_ACTUATOR_CONTROLS back (built by the
+    firmware's :class:`~firmware_py.hal.HilMotorOutput`), through the same
+    :class:`~firmware_py.hal.UdpHilLink` -- with no physics and no control, 400 Hz of sim time,
+    as fast as possible. RTF = simulated seconds / wall seconds.
+(b) Full stack: ``python -m sitl --speedup max`` (plant + firmware processes), a pymavlink GCS
+    uploads the thesis waypoints (takeoff to 1 m, (4, 1, 1), (2, -3, 2), (-2, 0, 4) m
+    north/east/up, land), arms, switches to AUTO and waits for the automatic disarm after landing.
+    RTF = simulated time between the arm ACK and the disarm (from ATTITUDE.time_boot_ms) / wall
+    time between them.
+Prints both RTFs, their ratio, the firmware's per-task mean/p99/max us and overruns (from the
+``task_stats.json`` the firmware writes at exit); with ``--json`` the last line is one JSON
+object with ``raw_rtf``, ``full_rtf``, ``ratio``, ``tasks``. No timed assertions anywhere.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import mavlink_defs
+from firmware_py.geo import LocalFrame
+from firmware_py.hal import HilMotorOutput, UdpHilLink
+from firmware_py.scheduler import TaskStatsRecord, format_stats
+from sitl.__main__ import free_udp_port
+from sitl.plant_proc import ADAMA_HOME, HilPacketBuilder
+
+STEP_US = 2500
+THESIS_WAYPOINTS_NEU_M = ((4.0, 1.0, 1.0), (2.0, -3.0, 2.0), (-2.0, 0.0, 4.0))
+
+
+# ------------------------------------------------------------------------------ (a) raw echo
+def echo_firmware(port: int) -> int:
+    """Echo peer: decode each step, answer HIL_ACTUATOR_CONTROLS with its time_usec."""
+    d = mavlink_defs.load_dialect()
+    link = UdpHilLink(f"udp:127.0.0.1:{port}", mav=d.MAVLink(None, srcSystem=1, srcComponent=1))
+    motors = HilMotorOutput(link, 1000.0)
+    omegas = (500.0, 500.0, 500.0, 500.0)
+    idle_since = time.monotonic()
+    while time.monotonic() - idle_since < 2.0:
+        msgs = link.recv(0.1)
+        for m in msgs:
+            if m._header.msgId == 115:
+                motors.write(m.time_usec, omegas, True)
+                idle_since = time.monotonic()
+    link.close()
+    return 0
+
+
+def echo_plant(port: int, sim_s: float) -> int:
+    """Plant side of the echo: a fixed state, no physics; prints one JSON line with the timing."""
+    d = mavlink_defs.load_dialect()
+    mav = d.MAVLink(None, srcSystem=1, srcComponent=200)
+    link = UdpHilLink(f"udpout:127.0.0.1:{port}", mav=mav)
+    builder = HilPacketBuilder(mav, ADAMA_HOME)
+    n = int(round(sim_s * 1e6 / STEP_US))
+    t_us = 0
+    wall0 = None
+    for k in range(n + 1):
+        if k == 1:
+            wall0 = time.perf_counter()  # exclude the first exchange (peer start-up)
+        pkt = builder.build(t_us, pos_ned_m=(1.0, 2.0, -3.0), vel_ned_m_s=(0.1, 0.2, 0.3),
+                            quat_wxyz=(1.0, 0.0, 0.0, 0.0), rates_body_rad_s=(0.01, 0.02, 0.03),
+                            specific_force_body_m_s2=(0.0, 0.0, -9.8))
+        link.send_bytes(pkt)
+        t_sent = time.monotonic()
+        got = False
+        while not got:
+            for m in link.recv(0.1):
+                if m._header.msgId == 93 and m.time_usec == t_us:
+                    c = m.controls
+                    _ = (c[0] * 1000.0, c[1] * 1000.0, c[2] * 1000.0, c[3] * 1000.0)
+                    got = True
+            if not got and time.monotonic() - t_sent > 0.1:
+                link.send_bytes(pkt)
+                t_sent = time.monotonic()
+        t_us += STEP_US
+    wall = time.perf_counter() - wall0
+    link.close()
+    print(json.dumps({"sim_s": n * STEP_US * 1e-6, "wall_s": wall}), flush=True)
+    return 0
+
+
+def run_raw(sim_s: float) -> float:
+    port = free_udp_port()
+    py = sys.executable
+    fw = subprocess.Popen([py, "-m", "sitl.bench", "--echo-firmware", str(port)])
+    try:
+        out = subprocess.run([py, "-m", "sitl.bench", "--echo-plant", str(port), str(sim_s)],
+                             capture_output=True, text=True, timeout=120, check=True).stdout
+    finally:
+        fw.terminate()
+        fw.wait(timeout=10)
+    r = json.loads(out.strip().splitlines()[-1])
+    return r["sim_s"] / r["wall_s"]
+
+
+# ------------------------------------------------------------------------------ (b) full stack
+def thesis_mission(home=ADAMA_HOME):
+    """Mission items (ground_station MissionItem) of the thesis waypoints, home as item 0."""
+    from ground_station.missionfile import MissionItem
+
+    frame = LocalFrame(*home)
+    rel = 3  # MAV_FRAME_GLOBAL_RELATIVE_ALT
+    nan = math.nan
+    items = [MissionItem(seq=0, frame=0, command=16, current=0, autocontinue=1, param1=0.0, param2=0.0,
+                         param3=0.0, param4=nan, x=home[0], y=home[1], z=home[2])]
+    items.append(MissionItem(seq=1, frame=rel, command=22, current=0, autocontinue=1, param1=0.0,
+                             param2=0.0, param3=0.0, param4=nan, x=home[0], y=home[1], z=1.0))
+    for n, e, up in THESIS_WAYPOINTS_NEU_M:
+        lat, lon, _ = frame.to_global(n, e, -up)
+        items.append(MissionItem(seq=len(items), frame=rel, command=16, current=0, autocontinue=1,
+                                 param1=0.0, param2=0.3, param3=0.0, param4=nan, x=lat, y=lon, z=up))
+    lat, lon, _ = frame.to_global(*THESIS_WAYPOINTS_NEU_M[-1][:2], 0.0)
+    items.append(MissionItem(seq=len(items), frame=rel, command=21, current=0, autocontinue=1, param1=0.0,
+                             param2=0.0, param3=0.0, param4=nan, x=lat, y=lon, z=0.0))
+    return items
+
+
+class Gcs:
+    """A minimal pymavlink ground station on ``udpin:127.0.0.1:PORT``."""
+
+    def __init__(self, port: int) -> None:
+        self.conn = mavlink_defs.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255,
+                                                    source_component=190)
+        self.last_hb_sent = 0.0
+        self.armed = False
+        self.sim_ms = None  # latest ATTITUDE.time_boot_ms
+        self.texts: list[str] = []
+        self.reached: list[int] = []
+
+    def pump(self, timeout_s: float = 0.05):
+        now = time.monotonic()
+        if now - self.last_hb_sent > 0.5:
+            self.conn.mav.heartbeat_send(6, 8, 0, 0, 4)
+            self.last_hb_sent = now
+        m = self.conn.recv_match(blocking=True, timeout=timeout_s)
+        if m is None:
+            return None
+        t = m.get_type()
+        if t == "HEARTBEAT" and m.get_srcComponent() == 1:
+            self.armed = bool(m.base_mode & 128)
+        elif t == "ATTITUDE":
+            self.sim_ms = m.time_boot_ms
+        elif t == "STATUSTEXT":
+            self.texts.append(m.text)
+        elif t == "MISSION_ITEM_REACHED":
+            self.reached.append(m.seq)
+        return m
+
+    def wait(self, pred, timeout_s: float, what: str):
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            m = self.pump()
+            if m is not None and pred(m):
+                return m
+        raise TimeoutError(f"GCS: no {what} within {timeout_s} s (texts: {self.texts[-5:]})")
+
+    def command(self, cmd: int, *p: float, timeout_s: float = 5.0):
+        params = list(p) + [0.0] * (7 - len(p))
+        for _ in range(3):
+            self.conn.mav.command_long_send(1, 1, cmd, 0, *params)
+            try:
+                ack = self.wait(lambda m: m.get_type() == "COMMAND_ACK" and m.command == cmd, timeout_s / 3,
+                                f"COMMAND_ACK({cmd})")
+                return ack
+            except TimeoutError:
+                continue
+        raise TimeoutError(f"GCS: command {cmd} not acknowledged")
+
+    def close(self) -> None:
+        self.conn.close()
+
+
+def run_full(controller: str | None, timeout_s: float = 240.0) -> tuple[float, dict, list[TaskStatsRecord]]:
+    from ground_station.mission_client import upload_mission
+
+    gcs_port = free_udp_port()
+    tmp = tempfile.TemporaryDirectory(prefix="asmc-bench-")
+    state = Path(tmp.name) / "state"
+    cmd = [sys.executable, "-m", "sitl", "--speedup", "max", "--out", f"udpout:127.0.0.1:{gcs_port}",
+           "--state-dir", str(state)]
+    if controller:
+        cmd += ["--controller", controller]
+    gcs = Gcs(gcs_port)
+    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    info: dict = {}
+    try:
+        gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, 20, "HEARTBEAT")
+        upload_mission(gcs.conn, thesis_mission())
+        gcs.wait(lambda m: m.get_type() == "ATTITUDE", 10, "ATTITUDE")
+        end = time.monotonic() + 30
+        while True:
+            ack = gcs.command(400, 1.0)
+            if ack.result == 0:
+                break
+            if time.monotonic() > end:
+                raise RuntimeError(f"arming refused: {gcs.texts[-3:]}")
+            time.sleep(0.2)
+        wall0, sim0 = time.monotonic(), gcs.sim_ms
+        gcs.command(176, 1.0, 3.0)  # DO_SET_MODE custom AUTO (ArduCopter 3)
+        gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
+                 and not m.base_mode & 128, timeout_s, "disarm after landing")
+        wall1 = time.monotonic()
+        gcs.wait(lambda m: m.get_type() == "ATTITUDE", 5, "ATTITUDE")
+        sim1 = gcs.sim_ms
+        info = {"sim_s": (sim1 - sim0) * 1e-3, "wall_s": wall1 - wall0, "reached": sorted(set(gcs.reached))}
+    finally:
+        gcs.close()
+        proc.terminate()
+        try:
+            _, err = proc.communicate(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            _, err = proc.communicate()
+        info["stderr_tail"] = err.strip().splitlines()[-3:] if err else []
+    recs: list[TaskStatsRecord] = []
+    p = state / "task_stats.json"
+    if p.exists():
+        recs = [TaskStatsRecord(**r) for r in json.loads(p.read_text())["tasks"]]
+    tmp.cleanup()
+    return info["sim_s"] / info["wall_s"], info, recs
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m sitl.bench", description=__doc__.split("\n")[0])
+    ap.add_argument("--json", action="store_true", help="last line: one JSON object")
+    ap.add_argument("--raw-sim-s", type=float, default=20.0, help="simulated seconds of the raw echo")
+    ap.add_argument("--controller", default=None)
+    ap.add_argument("--echo-firmware", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--echo-plant", nargs=2, default=None, help=argparse.SUPPRESS)
+    a = ap.parse_args(argv)
+    if a.echo_firmware is not None:
+        return echo_firmware(a.echo_firmware)
+    if a.echo_plant is not None:
+        return echo_plant(int(a.echo_plant[0]), float(a.echo_plant[1]))
+    raw = run_raw(a.raw_sim_s)
+    print(f"(a) raw lockstep echo, 2 processes, 400 Hz: RTF {raw:.2f}x real time", flush=True)
+    full, info, recs = run_full(a.controller)
+    print(f"(b) full stack, thesis mission (takeoff, 3 waypoints, land), lockstep max speed: "
+          f"{info['sim_s']:.1f} s sim in {info['wall_s']:.2f} s wall, RTF {full:.2f}x; "
+          f"items reached {info['reached']}", flush=True)
+    ratio = full / raw
+    print(f"ratio full/raw = {ratio:.3f} (floor 0.5)")
+    if recs:
+        print("firmware tasks (wall-clock CPU time per run):")
+        print(format_stats(recs))
+    if a.json:
+        print(json.dumps({"raw_rtf": raw, "full_rtf": full, "ratio": ratio, "mission_sim_s": info["sim_s"],
+                          "mission_wall_s": info["wall_s"], "reached": info["reached"],
+                          "tasks": {r.name: {"mean_us": r.mean_us, "p99_us": r.p99_us, "max_us": r.max_us,
+                                             "runs": r.run_count, "overruns": r.overrun_count}
+                                    for r in recs}}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

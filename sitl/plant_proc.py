@@ -1,0 +1,340 @@
+"""The plant process: :class:`sitl.plant.Plant` behind the PX4 simulator interface, lockstep over UDP.
+
+Run: ``python -m sitl.plant_proc --port 4560 [--mass 0.5] [--wind N E D] [--gust] [--seed 0]
+[--home LAT LON ALT] [--physics-hz 1200] [--rate-hz 400] [--speedup 1|N|0|max] [--log FILE]``.
+
+Wire (UDP, MAVLink 2, our dialect; the firmware listens on ``--host:--port``, this process
+sends to it from an ephemeral port and reads the replies there)
+-------------------------------------------------------------------------------------------
+One datagram per control step ``k`` with ``time_usec = k * round(1e6 / rate_hz)``, frames in
+this order:
+
+1. HIL_SENSOR -- body FRD, SI units: accel = specific force [m/s^2] (``Plant.
+   specific_force_body_m_s2``), gyro = body rates [rad/s], mag [gauss] = a constant earth field
+   (:data:`MAG_FIELD_NED_GAUSS`, roughly Adama's) rotated into the body, abs_pressure [hPa] from
+   the ISA troposphere at the altitude, pressure_alt [m], temperature [degC] (ISA),
+   diff_pressure 0, ``fields_updated`` = 0x1FFF (all 13 fields).
+2. HIL_GPS -- every 100 ms of sim time (10 Hz): lat/lon degE7, alt mm AMSL, vn/ve/vd and ground
+   speed cm/s, course cdeg, fix 3, 12 satellites, eph/epv 100 (HDOP 1.0).
+3. LOCAL_POSITION_NED -- truth position/velocity in float m, m/s relative to home (the firmware
+   prefers it: HIL_STATE_QUATERNION quantises position to ~1 cm and velocity to 1 cm/s),
+   ``time_boot_ms = time_usec // 1000`` (this is how the firmware matches it to the step).
+4. HIL_STATE_QUATERNION -- truth attitude quaternion (w, x, y, z) body->NED, body rates, lat/lon/
+   alt, velocity cm/s, accel mG (specific force, body). It is sent last and triggers the
+   firmware's step.
+
+Geodesy: NED relative to ``--home`` (default Adama, Ethiopia: 8.5400 N, 39.2700 E, 1712 m) in
+the tangent plane of ``firmware_py.geo.LocalFrame`` (WGS-84 radii at home), the same conversion
+the firmware uses, so plant and vehicle agree on lat/lon for every NED point.
+
+Lockstep: after sending step ``k`` the plant waits for HIL_ACTUATOR_CONTROLS with the same
+``time_usec``; replies for other times are dropped. Then it sets the rotor commands
+``omega_i = controls[i] * --motor-omega-max`` (i = 0..3, clipped to [0, 1]; see
+``firmware_py.hal`` for the scaling) and advances ``physics_hz / rate_hz`` physics steps. Time
+never goes backwards. If no answer comes: the last datagram is re-sent every
+:data:`RESEND_S` (1 s, as ArduPilot's JSON backend; 0.1 s until the firmware answered the first
+time, so start-up order does not matter), time stays frozen, and "firmware not answering, time
+frozen at T s" is printed to stderr every :data:`FROZEN_NOTICE_S` of wall time.
+
+Pacing: ``--speedup N`` keeps simulated time at N x the wall clock (it sleeps when ahead, and
+re-anchors after a freeze instead of racing to catch up); ``0`` or ``max`` never sleeps.
+Lockstep makes the trajectory the same at any speedup.
+
+``--log FILE`` writes one CSV line per step (``%.17g``, exact floats): time_us, position NED,
+velocity NED, quaternion, rotor speeds, rotor commands. ``--duration S`` stops after S s of
+simulated time. SIGTERM/SIGINT stop the process with exit code 0.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+import sys
+import time
+from dataclasses import dataclass
+
+import mavlink_defs
+from firmware_py.geo import LocalFrame
+from firmware_py.hal import UdpHilLink
+from sitl.plant import GustParams, Plant, VehicleParams
+
+ADAMA_HOME = (8.5400, 39.2700, 1712.0)
+#: Constant earth magnetic field, NED [gauss] (near-equatorial: weak dip, ~0.36 G total).
+MAG_FIELD_NED_GAUSS = (0.355, 0.005, 0.045)
+RESEND_S = 1.0
+RESEND_START_S = 0.1
+FROZEN_NOTICE_S = 3.0
+SIM_SYSID = 1
+SIM_COMPID = 200  # any id; the firmware's HIL link does not filter on ids
+GPS_PERIOD_US = 100_000
+
+
+def isa_pressure_hpa(alt_m: float) -> float:
+    """ISA troposphere static pressure [hPa] at altitude ``alt_m`` [m AMSL]."""
+    return 1013.25 * (1.0 - 2.25577e-5 * alt_m) ** 5.25588
+
+
+def isa_temperature_c(alt_m: float) -> float:
+    return 15.0 - 0.0065 * alt_m
+
+
+@dataclass(frozen=True)
+class PlantProcConfig:
+    """Command-line configuration of the plant process (units in the names)."""
+
+    host: str = "127.0.0.1"
+    port: int = 4560
+    mass_kg: float = 0.5
+    inertia_rule: str = "linear"
+    model: str = "rigid"
+    wind_n: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    gust: bool = False
+    home: tuple[float, float, float] = ADAMA_HOME
+    seed: int = 0
+    physics_hz: int = 1200
+    rate_hz: int = 400
+    speedup: float = 1.0  # 0 = as fast as possible
+    motor_omega_max_rad_s: float = 1000.0
+    duration_s: float = 0.0  # 0 = run until stopped
+    log_path: str | None = None
+
+
+class HilPacketBuilder:
+    """Encodes one step's HIL frames (see module docstring) into one datagram."""
+
+    def __init__(self, mav, home: tuple[float, float, float]) -> None:
+        d = mavlink_defs.load_dialect()
+        self.mav = mav
+        self.home = home
+        self.frame = LocalFrame(*home)
+        self._sensor = d.MAVLink_hil_sensor_message
+        self._gps = d.MAVLink_hil_gps_message
+        self._lpn = d.MAVLink_local_position_ned_message
+        self._hsq = d.MAVLink_hil_state_quaternion_message
+
+    def build(self, time_us: int, *, pos_ned_m, vel_ned_m_s, quat_wxyz, rates_body_rad_s,
+              specific_force_body_m_s2) -> bytes:
+        mav = self.mav
+        w, x, y, z = quat_wxyz
+        n, e, dd = pos_ned_m
+        vn, ve, vd = vel_ned_m_s
+        fx, fy, fz = specific_force_body_m_s2
+        p, q, r = rates_body_rad_s
+        lat, lon, alt = self.frame.to_global(n, e, dd)
+        # earth field into body: R^T m
+        mn, me, md = MAG_FIELD_NED_GAUSS
+        bx = (1 - 2 * (y * y + z * z)) * mn + 2 * (x * y + w * z) * me + 2 * (x * z - w * y) * md
+        by = 2 * (x * y - w * z) * mn + (1 - 2 * (x * x + z * z)) * me + 2 * (y * z + w * x) * md
+        bz = 2 * (x * z + w * y) * mn + 2 * (y * z - w * x) * me + (1 - 2 * (x * x + y * y)) * md
+        buf = self._sensor(time_us, fx, fy, fz, p, q, r, bx, by, bz, isa_pressure_hpa(alt), 0.0, alt,
+                           isa_temperature_c(alt), 0x1FFF, 0).pack(mav)
+        lat_e7 = int(round(lat * 1e7))
+        lon_e7 = int(round(lon * 1e7))
+        alt_mm = int(round(alt * 1000.0))
+        if time_us % GPS_PERIOD_US == 0:
+            gs = math.hypot(vn, ve)
+            cog = int(round(math.degrees(math.atan2(ve, vn)) * 100.0)) % 36000 if gs > 0.1 else 65535
+            buf += self._gps(time_us, 3, lat_e7, lon_e7, alt_mm, 100, 100, int(round(gs * 100.0)),
+                             _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0), cog, 12, 0, 0).pack(mav)
+        buf += self._lpn(time_us // 1000, n, e, dd, vn, ve, vd).pack(mav)
+        g_to_mg = 1000.0 / 9.80665
+        buf += self._hsq(time_us, (w, x, y, z), p, q, r, lat_e7, lon_e7, alt_mm,
+                         _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0), 0, 0,
+                         _i16(fx * g_to_mg), _i16(fy * g_to_mg), _i16(fz * g_to_mg)).pack(mav)
+        return buf
+
+
+def specific_force_body(st, g_m_s2: float) -> tuple[float, float, float]:
+    """Accelerometer reading [m/s^2, body FRD] of a PlantState (as Plant.specific_force_body_m_s2,
+    without computing the state a second time)."""
+    a = (0.0, 0.0, 0.0) if st.on_ground else st.accel_ned_m_s2
+    f0, f1, f2 = a[0], a[1], a[2] - g_m_s2
+    w, x, y, z = st.quat_wxyz
+    return (
+        (1 - 2 * (y * y + z * z)) * f0 + 2 * (x * y + w * z) * f1 + 2 * (x * z - w * y) * f2,
+        2 * (x * y - w * z) * f0 + (1 - 2 * (x * x + z * z)) * f1 + 2 * (y * z + w * x) * f2,
+        2 * (x * z + w * y) * f0 + 2 * (y * z - w * x) * f1 + (1 - 2 * (x * x + y * y)) * f2,
+    )
+
+
+def _i16(v: float) -> int:
+    i = int(round(v))
+    return 32767 if i > 32767 else (-32768 if i < -32768 else i)
+
+
+class _Stop:
+    flag = False
+
+
+def run(cfg: PlantProcConfig, *, out=sys.stderr) -> int:
+    """Run the lockstep plant until stopped (signal or ``duration_s``); returns the exit code."""
+    if cfg.physics_hz % cfg.rate_hz != 0:
+        raise ValueError(f"--physics-hz {cfg.physics_hz} must be an integer multiple of "
+                         f"--rate-hz {cfg.rate_hz}")
+    if 1_000_000 % cfg.rate_hz != 0:
+        raise ValueError(f"--rate-hz {cfg.rate_hz} must divide 1e6 (integer microsecond steps)")
+    vp = VehicleParams.for_mass(cfg.mass_kg, inertia_rule=cfg.inertia_rule,
+                                omega_max_rad_s=cfg.motor_omega_max_rad_s)
+    plant = Plant(vp, model=cfg.model, physics_hz=cfg.physics_hz, wind_n=cfg.wind_n,
+                  gust=GustParams() if cfg.gust else None, seed=cfg.seed)
+    n_phys = cfg.physics_hz // cfg.rate_hz
+    step_us = 1_000_000 // cfg.rate_hz
+    d = mavlink_defs.load_dialect()
+    mav = d.MAVLink(None, srcSystem=SIM_SYSID, srcComponent=SIM_COMPID)
+    link = UdpHilLink(f"udpout:{cfg.host}:{cfg.port}", mav=mav)
+    builder = HilPacketBuilder(mav, cfg.home)
+    log = open(cfg.log_path, "w", buffering=1 << 16) if cfg.log_path else None  # noqa: SIM115
+    stop = _Stop()
+
+    def on_signal(_sig, _frm):
+        stop.flag = True
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    omax = vp.omega_max_rad_s
+    g = vp.g_m_s2
+    cmd = [0.0, 0.0, 0.0, 0.0]
+    t_us = 0
+    end_us = int(round(cfg.duration_s * 1e6)) if cfg.duration_s > 0 else None
+    speedup = cfg.speedup
+    wall0 = time.monotonic()
+    sim0_us = 0
+    answered_once = False
+    print(f"plant: sending HIL to {cfg.host}:{cfg.port} from port {link.port}, mass {cfg.mass_kg} kg, "
+          f"physics {cfg.physics_hz} Hz, lockstep {cfg.rate_hz} Hz, speedup "
+          f"{'max' if speedup <= 0 else speedup}", file=out, flush=True)
+    try:
+        while not stop.flag:
+            if end_us is not None and t_us >= end_us:
+                break
+            st = plant.state()
+            pkt = builder.build(t_us, pos_ned_m=st.pos_ned_m, vel_ned_m_s=st.vel_ned_m_s,
+                                quat_wxyz=st.quat_wxyz, rates_body_rad_s=st.rates_body_rad_s,
+                                specific_force_body_m_s2=specific_force_body(st, g))
+            link.send_bytes(pkt)
+            t_sent = time.monotonic()
+            t_notice = t_sent
+            froze = False
+            got = None
+            while got is None and not stop.flag:
+                now = time.monotonic()
+                resend = RESEND_S if answered_once else RESEND_START_S
+                wait = t_sent + resend - now
+                msgs = link.recv(wait if wait > 0.0 else 0.0)
+                for m in msgs:
+                    if m._header.msgId == 93 and m.time_usec == t_us:  # HIL_ACTUATOR_CONTROLS of this step
+                        got = m
+                if got is not None:
+                    break
+                now = time.monotonic()
+                if now - t_sent >= resend:
+                    link.send_bytes(pkt)  # time stays frozen at t_us
+                    t_sent = now
+                    if not answered_once and now - t_notice >= FROZEN_NOTICE_S:
+                        print(f"plant: waiting for the firmware on {cfg.host}:{cfg.port}", file=out,
+                              flush=True)
+                        t_notice = now
+                    elif answered_once and (not froze or now - t_notice >= FROZEN_NOTICE_S):
+                        print(f"plant: firmware not answering, time frozen at {t_us * 1e-6:.3f} s",
+                              file=out, flush=True)
+                        froze = True
+                        t_notice = now
+            if got is None:
+                break
+            if froze:
+                print(f"plant: firmware answering again at {t_us * 1e-6:.3f} s", file=out, flush=True)
+            if froze or not answered_once:
+                wall0, sim0_us = time.monotonic(), t_us  # re-anchor the pacing
+            answered_once = True
+            c = got.controls
+            for i in range(4):
+                v = c[i]
+                cmd[i] = (0.0 if not v > 0.0 else (1.0 if v > 1.0 else v)) * omax
+            plant.set_motor_commands(cmd)
+            if log is not None:
+                om = st.omega_rad_s
+                vals = (*st.pos_ned_m, *st.vel_ned_m_s, *st.quat_wxyz, *om, *cmd)
+                log.write(f"{t_us}," + ",".join(f"{v:.17g}" for v in vals) + "\n")
+            plant.step(n_phys)
+            t_us += step_us
+            if speedup > 0.0:
+                ahead = (t_us - sim0_us) * 1e-6 / speedup - (time.monotonic() - wall0)
+                if ahead > 0.0:
+                    time.sleep(ahead)
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        link.close()
+        if log is not None:
+            log.close()
+    print(f"plant: stopped at {t_us * 1e-6:.3f} s sim", file=out, flush=True)
+    return 0
+
+
+def _speedup(s: str) -> float:
+    if s.lower() == "max":
+        return 0.0
+    try:
+        v = float(s)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--speedup {s!r}: expected a number or 'max'") from None
+    if not (v >= 0.0 and math.isfinite(v)):
+        raise argparse.ArgumentTypeError(f"--speedup {s!r}: must be >= 0 (0 = max)")
+    return v
+
+
+def build_arg_parser(prog: str = "python -m sitl.plant_proc") -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog=prog,
+                                 description="SITL plant process (PX4 HIL interface, lockstep UDP)")
+    ap.add_argument("--host", default="127.0.0.1", help="firmware HIL address (default 127.0.0.1)")
+    ap.add_argument("--port", type=int, default=4560, help="firmware HIL UDP port (default 4560)")
+    add_plant_options(ap)
+    ap.add_argument("--duration", type=float, default=0.0,
+                    help="stop after this many sim seconds (0 = never)")
+    ap.add_argument("--log", default=None, help="CSV trajectory log, one line per step")
+    return ap
+
+
+def add_plant_options(ap: argparse.ArgumentParser) -> None:
+    """Options shared with ``python -m sitl``."""
+    ap.add_argument("--mass", type=float, default=0.5, help="vehicle mass, kg (default 0.5)")
+    ap.add_argument("--inertia-rule", choices=("linear", "fixed"), default="linear",
+                    help="inertia vs mass: linear (scaled with mass) or fixed (Table 5.1)")
+    ap.add_argument("--model", choices=("rigid", "thesis"), default="rigid", help="plant model")
+    ap.add_argument("--wind", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("N", "E", "D"),
+                    help="constant wind force NED, N")
+    ap.add_argument("--gust", action="store_true", help="add seeded Gauss-Markov gusts")
+    ap.add_argument("--home", type=float, nargs=3, default=ADAMA_HOME, metavar=("LAT", "LON", "ALT"),
+                    help="home: deg, deg, m AMSL (default Adama, Ethiopia)")
+    ap.add_argument("--seed", type=int, default=0, help="random seed (gusts)")
+    ap.add_argument("--physics-hz", type=int, default=1200, help="physics rate, >= 1000 (default 1200)")
+    ap.add_argument("--rate-hz", type=int, default=400, help="lockstep control rate (default 400)")
+    ap.add_argument("--speedup", type=_speedup, default=1.0,
+                    help="sim time / wall time: 1 real time, N faster, 0 or max as fast as possible")
+    ap.add_argument("--motor-omega-max", type=float, default=1000.0,
+                    help="rotor speed for actuator control 1.0, rad/s (= firmware MOT_OMEGA_MAX)")
+
+
+def config_from_args(a: argparse.Namespace) -> PlantProcConfig:
+    return PlantProcConfig(
+        host=a.host, port=a.port, mass_kg=a.mass, inertia_rule=a.inertia_rule, model=a.model,
+        wind_n=tuple(a.wind), gust=a.gust, home=tuple(a.home), seed=a.seed, physics_hz=a.physics_hz,
+        rate_hz=a.rate_hz, speedup=a.speedup, motor_omega_max_rad_s=a.motor_omega_max,
+        duration_s=a.duration, log_path=a.log,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = build_arg_parser().parse_args(argv)
+    try:
+        cfg = config_from_args(a)
+        if not cfg.physics_hz >= 1000:
+            raise ValueError(f"--physics-hz {cfg.physics_hz}: must be >= 1000")
+        return run(cfg)
+    except (ValueError, OSError) as e:
+        print(f"plant: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
