@@ -226,10 +226,19 @@ class UdpHilLink:
     (the firmware side); ``udpout:`` sends to HOST:PORT from an ephemeral port (the plant side).
     Frames are real MAVLink 2 (pymavlink encoder/parser of our dialect); one ``send`` is one
     datagram, which may hold several frames (the plant sends a whole step at once).
+
+    ``spin_s`` (or the environment variable ``ASMC_HIL_SPIN_US``, read by both processes): busy-
+    poll that long for the next datagram before sleeping in ``select``. On this 2-core VM the
+    wake-up of a process sleeping in ``select`` costs ~150 us per hop, which dominates the
+    lockstep round trip: spinning 2000 us takes the raw echo from ~7.5x to ~28x and the full
+    stack from ~5x to ~12x real time, at the price of two busy cores. Default 0 (sleep).
     """
 
-    def __init__(self, device: str, *, mav: Any, rcvbuf: int = 1 << 20) -> None:
+    def __init__(self, device: str, *, mav: Any, rcvbuf: int = 1 << 20, spin_s: float = 0.0) -> None:
         mode, host, port = parse_udp_endpoint(device)
+        if not spin_s:
+            spin_s = float(os.environ.get("ASMC_HIL_SPIN_US", "0") or 0.0) * 1e-6
+        self.spin_s = float(spin_s)
         self.device = device
         self.mav = mav  # encoder + parser (pymavlink MAVLink object of our dialect)
         self.mav.robust_parsing = True
@@ -255,6 +264,17 @@ class UdpHilLink:
     def fileno(self) -> int:
         return self.sock.fileno()
 
+    def _poll_spin(self, spin_s: float) -> bool:
+        """Busy-wait up to ``spin_s`` for a datagram (True if one is ready)."""
+        end = time.perf_counter() + spin_s
+        sel = select.select
+        sock = (self.sock,)
+        while time.perf_counter() < end:
+            r, _, _ = sel(sock, (), (), 0.0)
+            if r:
+                return True
+        return False
+
     def recv(self, timeout_s: float) -> list[Any]:
         """Decoded messages of every pending datagram; waits up to ``timeout_s`` for the first."""
         sock = self.sock
@@ -264,6 +284,8 @@ class UdpHilLink:
         except BlockingIOError:
             if timeout_s <= 0.0:
                 return out
+            if self.spin_s > 0.0 and self._poll_spin(min(self.spin_s, timeout_s)):
+                timeout_s = 0.0
             r, _, _ = select.select((sock,), (), (), timeout_s)
             if not r:
                 return out

@@ -14,6 +14,8 @@
 Prints both RTFs, their ratio, the firmware's per-task mean/p99/max us and overruns (from the
 ``task_stats.json`` the firmware writes at exit); with ``--json`` the last line is one JSON
 object with ``raw_rtf``, ``full_rtf``, ``ratio``, ``tasks``. No timed assertions anywhere.
+``ASMC_HIL_SPIN_US=2000 python -m sitl.bench`` measures both with busy-polling HIL sockets (see
+``firmware_py.hal.UdpHilLink``); the environment reaches every process started here.
 """
 
 from __future__ import annotations
