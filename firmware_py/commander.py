@@ -34,7 +34,10 @@ Pre-arm checks (all must pass; a refused arm names the first failing one in STAT
 "PreArm: ..."): a vehicle state has been received and is current (no sensor timeout), home is
 known, the state is finite, level (tilt < 15 deg) and at rest (speed < 0.5 m/s), the vehicle is
 not already flying, no mission upload is in progress, and the mode allows arming (not RTL/LAND/
-BRAKE). ``force`` (param2 = 21196) skips them. The result also drives SYS_STATUS's
+LAND). BRAKE is armable although ArduCopter's is not: MAVSDK's ``action.arm()`` switches an
+ArduPilot vehicle that is in AUTO, RTL or LAND to its "hold" mode (BRAKE) and then arms, so a
+vehicle that refused to arm in BRAKE could never be re-armed by MAVSDK after a mission or an RTL.
+``force`` (param2 = 21196) skips them. The result also drives SYS_STATUS's
 MAV_SYS_STATUS_PREARM_CHECK health bit (MAVSDK's ``is_armable``).
 
 Landed detector: in a final descent (or when the controller is not airborne), the vehicle is
@@ -63,7 +66,7 @@ MODE_NAMES: dict[int, str] = {
     RTL: "RTL", LAND: "LAND", BRAKE: "BRAKE",
 }
 #: Modes in which the motors may be armed.
-ARMABLE_MODES = frozenset({STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER})
+ARMABLE_MODES = frozenset({STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, BRAKE})
 #: Modes that need a position (home / global frame).
 POSITION_MODES = frozenset({AUTO, GUIDED, LOITER, RTL, BRAKE})
 

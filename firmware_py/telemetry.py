@@ -151,7 +151,9 @@ def build(name: str, v: Any, now_s: float) -> Any | None:
 def _sys_status(v: Any, now_s: float) -> Any:
     present = SENSORS | CONTROL | d.MAV_SYS_STATUS_PREARM_CHECK
     enabled = SENSORS | (CONTROL if v.motors_armed else 0) | d.MAV_SYS_STATUS_PREARM_CHECK
-    health = (SENSORS if v.sensor_ok and v.state is not None else 0) | CONTROL
+    # GEOFENCE health = "no breach": no fence exists, so none is breached (ArduPilot sets it the same
+    # way; MAVProxy announces "fence breach" when the bit is clear)
+    health = (SENSORS if v.sensor_ok and v.state is not None else 0) | CONTROL | d.MAV_SYS_STATUS_GEOFENCE
     if v.prearm_reason() is None:
         health |= d.MAV_SYS_STATUS_PREARM_CHECK
     return v.mav.sys_status_encode(present, enabled, health, 0, 12600, -1, -1, 0, 0, 0, 0, 0, 0)

@@ -33,7 +33,12 @@ Clocks: which timer uses which, and why
   simulated time alone, a run at 10x would see 10 s of silence between heartbeats and trip a 5 s
   failsafe with a healthy GCS. Simulated time is required too so that, when the simulation runs
   slower than real time, the vehicle still gets the full timeout of flight before it acts. The
-  action itself (RTL or LAND) happens in the simulated timeline.
+  action itself (RTL or LAND) happens in the simulated timeline. Besides a GCS HEARTBEAT, any
+  request only a ground station sends (a command, SET_MODE, mission or parameter traffic) also
+  refreshes the timer once a GCS has been seen: a client that connects after another one left
+  (MAVSDK sends its first heartbeat up to 1 s after it starts talking) and arms at once must not
+  be failsafed on the silence of the one that left. With a GCS gone while disarmed, arming
+  is still allowed; the failsafe acts only once the link is silent again for the timeout.
 
 Identity and modes: see ``firmware_py.commander`` (ArduPilot identity, ArduCopter mode numbers).
 Arming: COMPONENT_ARM_DISARM runs the pre-arm checks; arming never starts a flight by itself.
@@ -86,6 +91,12 @@ SEV_NOTICE = d.MAV_SEVERITY_NOTICE
 SEV_INFO = d.MAV_SEVERITY_INFO
 
 SET_MODE_MSG_ID = 11  # ArduPilot answers the SET_MODE message with COMMAND_ACK(command=11)
+#: Requests only a ground station sends; each one refreshes the GCS-link timer like a heartbeat.
+_GCS_TRAFFIC = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "MISSION_COUNT", "MISSION_ITEM_INT",
+                          "MISSION_ITEM", "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST",
+                          "MISSION_SET_CURRENT", "MISSION_CLEAR_ALL", "PARAM_SET", "PARAM_REQUEST_LIST",
+                          "PARAM_REQUEST_READ", "SET_POSITION_TARGET_LOCAL_NED",
+                          "SET_POSITION_TARGET_GLOBAL_INT"})
 
 _GAIN_PARAMS = ("ASMC_XY_K1", "ASMC_XY_K0", "ASMC_XY_KS", "ASMC_Z_K1", "ASMC_Z_K0", "ASMC_Z_KS",
                 "ASMC_RP_K1", "ASMC_RP_K0", "ASMC_RP_KS", "ASMC_YAW_K1", "ASMC_YAW_K0", "ASMC_YAW_KS",
@@ -472,7 +483,8 @@ class Vehicle:
             self.text(e.text, SEV_INFO)
         elif e.kind == "complete":
             self.text("Mission complete", SEV_INFO)
-            if self.armed and self.airborne:
+            # no land item at the end -> hold; after a land/RTL item the vehicle is disarming in AUTO
+            if self.armed and self.airborne and self.nav.proc not in ("land", "rtl"):
                 self.set_mode(cm.LOITER)
                 self.nav.hold(self.now_s, self._pos(), self.nav.target_ned_m)
         self._mission_current_changed()
@@ -488,6 +500,8 @@ class Vehicle:
             if msg.type == d.MAV_TYPE_GCS or msg.autopilot == d.MAV_AUTOPILOT_INVALID:
                 self._gcs_heartbeat(now_wall_s)
             return
+        if mtype in _GCS_TRAFFIC and self._gcs_seen:
+            self._gcs_heartbeat(now_wall_s)  # a request addressed to us proves a live GCS link too
         if mtype.startswith("PARAM_"):
             if mtype == "PARAM_REQUEST_LIST":
                 self._param_link = link_id
