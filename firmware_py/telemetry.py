@@ -133,7 +133,9 @@ FLIGHT_SW_VERSION = (0 << 24) | (1 << 16) | (0 << 8) | 0xFF  # 0.1.0, FIRMWARE_V
 
 
 def _ms(now_s: float) -> int:
-    return int(max(now_s, 0.0) * 1000.0) & 0xFFFFFFFF
+    # rounded, not truncated: 12.4 s * 1000 is 12399.999..., and a 1 ms early stamp is 2 mm of
+    # apparent tracking error at 2 m/s in a ground station's report
+    return int(round(max(now_s, 0.0) * 1000.0)) & 0xFFFFFFFF
 
 
 def _clip(v: float, lo: int, hi: int) -> int:
