@@ -227,6 +227,11 @@ def test_log_killed_with_sigkill_leaves_a_log_pymavlink_reads(tmp_path: Path) ->
     sender = mavlink_defs.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=1, source_component=1)
     sent = 0
     try:
+        # start the send window once the logger is up (it creates the log when it starts),
+        # so a slow start-up on a loaded machine does not eat the window
+        t_wait = time.monotonic() + 20.0
+        while not out.exists() and time.monotonic() < t_wait and proc.poll() is None:
+            time.sleep(0.02)
         t_end = time.monotonic() + 2.5
         while time.monotonic() < t_end:
             sender.mav.send(sender.mav.attitude_encode(sent, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
@@ -247,7 +252,7 @@ def test_log_killed_with_sigkill_leaves_a_log_pymavlink_reads(tmp_path: Path) ->
     while (m := conn.recv_match(type="ATTITUDE")) is not None:
         got.append((m.time_boot_ms, m._timestamp))
     conn.close()
-    # the process needs ~1 s to start; what it received up to <= 1 s before the kill is on disk
+    # what it received up to <= 1 s before the kill is on disk
     assert len(got) >= 50, f"only {len(got)} of {sent} messages in the log"
     assert [g[0] for g in got] == sorted(g[0] for g in got)
     assert t_kill - got[-1][1] <= 1.2
