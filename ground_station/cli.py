@@ -57,6 +57,18 @@ MAV_STATE_ACTIVE = 4
 MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MAV_CMD_REQUEST_MESSAGE = 512
+MSG_ID_HOME_POSITION = 242
+#: Messages the report is built from, streamed at --telemetry-hz during `fly` (ids: common.xml and
+#: the project dialect): ATTITUDE, LOCAL_POSITION_NED, GLOBAL_POSITION_INT, ASMC_STATUS, ROTOR_STATUS.
+REPORT_STREAMS = {
+    "ATTITUDE": 30,
+    "LOCAL_POSITION_NED": 32,
+    "GLOBAL_POSITION_INT": 33,
+    "ASMC_STATUS": 46000,
+    "ROTOR_STATUS": 46001,
+}
 MAV_CMD_MISSION_START = 300
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_RESULT_ACCEPTED = 0
@@ -595,6 +607,21 @@ def cmd_report(args: argparse.Namespace, out: Out) -> dict[str, Any]:
 
 
 # --------------------------------------------------------------------------- fly
+def request_report_streams(v: Vehicle, rate_hz: float, out: Out) -> None:
+    """Ask for HOME_POSITION once (the report's origin: the vehicle's home, not the mission's item
+    0) and for the report's streams at `rate_hz` of vehicle time. A vehicle that refuses keeps
+    its own rates; the report then works with those (a note says so)."""
+    res = v.command(MAV_CMD_REQUEST_MESSAGE, [MSG_ID_HOME_POSITION], what="REQUEST_MESSAGE HOME_POSITION")
+    if res != MAV_RESULT_ACCEPTED:
+        out.info(f"note: HOME_POSITION request answered {MAV_RESULT_NAMES.get(res, res)}; report uses item 0")
+    for name, msg_id in REPORT_STREAMS.items():
+        res = v.command(
+            MAV_CMD_SET_MESSAGE_INTERVAL, [msg_id, 1e6 / rate_hz], what=f"SET_MESSAGE_INTERVAL {name}"
+        )
+        if res != MAV_RESULT_ACCEPTED:
+            out.info(f"note: {name} at {rate_hz:g} Hz answered {MAV_RESULT_NAMES.get(res, res)}")
+
+
 def cmd_fly(args: argparse.Namespace, out: Out) -> dict[str, Any]:
     from ground_station.geo import ne_from_geo
     from ground_station.report import (
@@ -607,6 +634,8 @@ def cmd_fly(args: argparse.Namespace, out: Out) -> dict[str, Any]:
     )
     from ground_station.tlog import TlogError, TlogWriter, record_link
 
+    if not (math.isfinite(args.telemetry_hz) and 0.0 < args.telemetry_hz <= 400.0):
+        raise CliError(f"fly: --telemetry-hz must be in (0, 400], got {args.telemetry_hz:g}", EXIT_USAGE)
     items = load_mission(args.file)
     try:
         writer = TlogWriter(args.log)
@@ -622,6 +651,7 @@ def cmd_fly(args: argparse.Namespace, out: Out) -> dict[str, Any]:
         v.wait_vehicle()
         rec.uploaded = list(items)
         v.master.mav.request_data_stream_send(v.sysid, v.compid, MAV_DATA_STREAM_ALL, 10, 1)
+        request_report_streams(v, args.telemetry_hz, out)
         for name in NAV_PARAM_DEFAULTS:
             try:
                 v.param_get(name)  # logged: the report rebuilds the reference with them
@@ -837,6 +867,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=5.0,
         metavar="S",
         help="abort when the vehicle's heartbeat is missing for S seconds (default 5)",
+    )
+    sp.add_argument(
+        "--telemetry-hz",
+        type=float,
+        default=25.0,
+        metavar="HZ",
+        help="rate (vehicle time) of the position, attitude, controller streams for the report (default 25)",
     )
     sp.add_argument(
         "--max-flight-s",

@@ -35,14 +35,15 @@ reference lines are dashed black/grey, actual solid colour.
 
 from __future__ import annotations
 
+import bisect
 import json
 import math
 import os
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from firmware_py.trajectory import MinJerkTrajectory, min_duration_s
+from firmware_py.trajectory import min_duration_s
 from ground_station.geo import ne_from_geo
 from ground_station.missionfile import (
     COMMAND_NAMES,
@@ -68,9 +69,13 @@ NAV_PARAM_DEFAULTS = {
     "MIS_VZ_M_S": 1.5,
     "LAND_SPEED": 0.5,
     "LAND_ALT_SLOW": 2.0,
+    "LAND_UNDERSHOOT": 0.5,
+    "MIS_ACC_RAD_M": 0.5,
 }
 SEGMENT_T_MIN_S = 0.2  # navigator.plan_segment's floor
 LAND_REPOSITION_M = 0.5  # navigator.land: a horizontal move first when farther than this
+LAND_RAMP_S = 0.5  # navigator.sample: the final descent's sink rate ramps in over this time
+STAGE_SLACK_S = 0.03  # LAND's next stage starts within one mission period (50 Hz) of the last one's end
 COPTER_MODE_AUTO = 3
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_TYPE_GCS = 6
@@ -121,6 +126,8 @@ class FlightRecord:
     current: list[tuple[float, int]] = field(default_factory=list)  # t, seq (changes only)
     reached: list[tuple[float, int]] = field(default_factory=list)  # t, seq (first each)
     statustext: list[tuple[float, str]] = field(default_factory=list)
+    home: tuple[float, float, float] | None = None  # HOME_POSITION lat, lon [deg], alt [m AMSL]
+    stamps: list[float] = field(default_factory=list)  # every vehicle time stamp seen [s]
     _count_vehicle: int | None = None
     _items_vehicle: dict[int, MissionItem] = field(default_factory=dict)
     _count_gcs: int | None = None
@@ -152,6 +159,8 @@ class FlightRecord:
             self.t_vehicle_s = msg.time_boot_ms * 1e-3
         elif mtype in _STAMPED_US_SINCE_BOOT:
             self.t_vehicle_s = msg.time_usec * 1e-6
+        if self.t_vehicle_s is not None and (not self.stamps or self.stamps[-1] != self.t_vehicle_s):
+            self.stamps.append(self.t_vehicle_s)
         if first_stamp and self.t_vehicle_s is not None and self._pending:
             pending, self._pending = self._pending, []
             for m in pending:  # events seen before any time stamp: at the first stamp
@@ -169,6 +178,8 @@ class FlightRecord:
             self._complete_vehicle()
         elif mtype == "PARAM_VALUE":
             self.params[str(msg.param_id)] = float(msg.param_value)
+        elif mtype == "HOME_POSITION":
+            self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
         elif t is None:
             return
         elif mtype == "GLOBAL_POSITION_INT":
@@ -291,27 +302,56 @@ class Target:
 
 @dataclass(frozen=True)
 class Segment:
-    """One piece of the rebuilt reference (north/east/up [m]): a rest-to-rest minimum-jerk move
-    (`traj`), or a constant-speed descent (`traj` None, LAND's final phase). Holds `end_m` after."""
+    """One piece of the rebuilt reference (north/east/up [m] from home).
+
+    kind "minjerk": the navigator's rest-to-rest quintic from `start_m` to `end_m` in `duration_s`.
+    kind "land": its final descent: the sink rate ramps linearly to `descent_m_s` over `ramp_s`,
+    then stays constant until `end_m` (LAND_UNDERSHOOT below the ground). Before `t0_s` a piece
+    holds `start_m`, after its end `end_m`. `t0_from` says how the start instant was found."""
 
     seq: int
+    kind: str
     start_m: tuple[float, float, float]
     end_m: tuple[float, float, float]
     t0_s: float
     duration_s: float
-    traj: MinJerkTrajectory | None
+    descent_m_s: float = 0.0
+    ramp_s: float = 0.0
+    t0_from: str = "event"
 
     @property
     def t_end_s(self) -> float:
         return self.t0_s + self.duration_s
 
     def pos(self, t_s: float) -> tuple[float, float, float]:
-        if t_s >= self.t_end_s:
+        dt = t_s - self.t0_s
+        if dt <= 0.0:
+            return self.start_m
+        if dt >= self.duration_s:
             return self.end_m
-        if self.traj is not None:
-            return tuple(self.traj.sample(t_s).pos_m)  # type: ignore[return-value]
-        f = max(0.0, t_s - self.t0_s) / self.duration_s
-        return tuple(a + (b - a) * f for a, b in zip(self.start_m, self.end_m))  # type: ignore[return-value]
+        if self.kind == "minjerk":
+            tau = dt / self.duration_s
+            s = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+            a, b = self.start_m, self.end_m
+            return (a[0] + (b[0] - a[0]) * s, a[1] + (b[1] - a[1]) * s, a[2] + (b[2] - a[2]) * s)
+        return (self.start_m[0], self.start_m[1], max(self.start_m[2] - self._sunk_m(dt), self.end_m[2]))
+
+    def _sunk_m(self, dt: float) -> float:
+        v, r = self.descent_m_s, self.ramp_s
+        return 0.5 * v * dt * dt / r if dt < r else v * (dt - 0.5 * r)
+
+    def time_at_up_s(self, up_m: float) -> float:
+        """(land pieces) the instant the descent passes height `up_m`."""
+        return self.t0_s + _land_time_s(self.start_m[2] - up_m, self.descent_m_s, self.ramp_s)
+
+
+def _land_time_s(drop_m: float, v_m_s: float, ramp_s: float) -> float:
+    """Time the navigator's final descent (ramp then constant v) takes to sink `drop_m`."""
+    if drop_m <= 0.0:
+        return 0.0
+    if drop_m <= 0.5 * v_m_s * ramp_s:
+        return math.sqrt(2.0 * drop_m * ramp_s / v_m_s)
+    return drop_m / v_m_s + 0.5 * ramp_s
 
 
 @dataclass
@@ -323,6 +363,8 @@ class Analysis:
     targets: list[Target]
     segments: list[Segment]
     window: tuple[float, float] | None
+    track_window: tuple[float, float] | None = None  # where tracking statistics are taken
+    vehicle_ref: list[tuple[float, tuple[float, float, float]]] = field(default_factory=list)
 
 
 def _up_of(item: MissionItem, home_alt_m: float) -> float:
@@ -330,13 +372,15 @@ def _up_of(item: MissionItem, home_alt_m: float) -> float:
 
 
 def mission_targets(
-    items: list[MissionItem],
+    items: list[MissionItem], home: tuple[float, float, float] | None = None
 ) -> tuple[tuple[float, float, float], list[Target], list[str], dict[int, float]]:
-    """(home lat/lon/alt, navigation targets in north/east/up from home, notes, speed changes by seq)."""
+    """(home lat/lon/alt, navigation targets in north/east/up from home, notes, speed changes by seq).
+
+    `home` is the vehicle's (HOME_POSITION); without it item 0 (ArduPilot's home slot) is used."""
     if not items:
         raise ReportError("no mission in the log (no complete MISSION_ITEM_INT set from the vehicle or GCS)")
     h = items[0]
-    home = (h.x, h.y, h.z)
+    home = home if home is not None else (h.x, h.y, h.z)
     notes: list[str] = []
     speeds: dict[int, float] = {}
     prev = (0.0, 0.0, 0.0)
@@ -366,7 +410,7 @@ def mission_targets(
             p = (0.0, 0.0, 0.0)
             notes.append(f"item {it.seq}: RTL drawn as a straight segment to home on the ground")
         elif c == MAV_CMD_DO_CHANGE_SPEED:
-            if it.param2 > 0:
+            if math.isfinite(it.param2) and it.param2 > 0:
                 speeds[it.seq] = it.param2
             continue
         elif c == MAV_CMD_DO_JUMP:
@@ -404,25 +448,42 @@ def _s_inverse(frac: float) -> float:
     return 0.5 * (lo + hi)
 
 
-def _liftoff_time(rec: FlightRecord, t_cmd: float, climb: Segment, actual: list[tuple[float, Any]]) -> float:
-    """When the takeoff climb began: the vehicle's reference (ASMC_STATUS) or, without it, the
-    actual altitude first rises a little above the ground after the takeoff item started; the
-    start is that instant minus the time the min-jerk profile needs for the rise seen."""
+def _liftoff_from_altitude(t_cmd: float, climb: Segment, actual: list[tuple[float, Any]]) -> float:
+    """Without the vehicle's reference: when the takeoff climb began, from the actual altitude
+    first rising 5 cm above the ground after the takeoff item started, minus the time the
+    min-jerk profile needs for the rise seen."""
     h = climb.end_m[2] - climb.start_m[2]
-    if h <= 0:
+    base = next((p[2] for t, p in actual if t >= t_cmd), None)
+    if h <= 0 or base is None:
         return t_cmd
-    series = (
-        [(r["t"], -r["pos_ref_ned"][2], 0.01) for r in rec.asmc]
-        if rec.asmc
-        else [(t, p[2], 0.05) for t, p in actual]
-    )
-    base = next((u for t, u, _thr in series if t >= t_cmd), None)
-    if base is None:
-        return t_cmd
-    for t, u, thr in series:
-        if t >= t_cmd and u - base > thr:
-            return max(t_cmd, t - climb.duration_s * _s_inverse((u - base) / h))
+    for t, p in actual:
+        if t >= t_cmd and p[2] - base > 0.05:
+            return max(t_cmd, t - climb.duration_s * _s_inverse((p[2] - base) / h))
     return t_cmd
+
+
+def _fit_t0(
+    seg: Segment, lo: float, hi: float, samples: list[tuple[float, tuple[float, float, float]]]
+) -> float | None:
+    """The start instant in [lo, hi] that best lays `seg` over the vehicle's own reference
+    `samples` (least squares): a coarse 10 ms scan, then 0.5 ms around the best."""
+    if len(samples) < 3:
+        return None
+
+    def cost(t0: float) -> float:
+        s = replace(seg, t0_s=t0)
+        total = 0.0
+        for t, p in samples:
+            q = s.pos(t)
+            total += (q[0] - p[0]) ** 2 + (q[1] - p[1]) ** 2 + (q[2] - p[2]) ** 2
+        return total
+
+    hi = max(hi, lo)
+    n = max(1, int(math.ceil((hi - lo) / 0.01)))
+    best = min((lo + (hi - lo) * k / n for k in range(n + 1)), key=cost)
+    a, b = max(lo, best - 0.01), min(hi, best + 0.01)
+    m = max(1, int(math.ceil((b - a) / 0.0005)))
+    return min((a + (b - a) * k / m for k in range(m + 1)), key=cost)
 
 
 def build_reference(
@@ -431,110 +492,188 @@ def build_reference(
     speed_changes: dict[int, float],
     lim: dict[str, float],
     t_start: float | None,
+    t_end: float | None,
     actual: list[tuple[float, Any]],
+    ground_up_m: float = 0.0,
 ) -> list[Segment]:
-    """The vehicle navigator's planned reference (firmware_py.navigator), rebuilt from the mission:
-    a min-jerk segment per target with T = max(min_duration_s(3-D distance, speed, acc),
-    min_duration_s(vertical distance, MIS_VZ_M_S, acc)), started at the vehicle's MISSION_CURRENT
-    for the item; TAKEOFF starts at lift-off; LAND = (reposition if > 0.5 m away), min-jerk descent
-    to LAND_ALT_SLOW, constant LAND_SPEED descent to the ground."""
+    """The vehicle navigator's planned reference (firmware_py.navigator), rebuilt from the mission.
+
+    Shapes: a rest-to-rest min-jerk piece per target, T = max(min_duration_s(3-D distance, speed,
+    acc), min_duration_s(vertical distance, MIS_VZ_M_S, acc)); TAKEOFF climbs from the ground point;
+    LAND = (horizontal move if > 0.5 m away), min-jerk descent to LAND_ALT_SLOW above the ground,
+    then the ramped LAND_SPEED descent to LAND_UNDERSHOOT below it.
+
+    Start instants: item k starts when the vehicle makes it current (MISSION_CURRENT; the item
+    current when AUTO began starts then). Those events carry no time stamp of their own, so the
+    instant is only known to lie between the last and the next stamped message (one telemetry
+    period, 50 ms here: 10 cm of reference at 2 m/s). With the vehicle's own reference in the log
+    (ASMC_STATUS.pos_ref_ned) the start is fitted inside that bracket by least squares; the
+    takeoff climb, which waits for the controller's lift-off, is fitted between the item's start
+    and the next item's; LAND's stages follow each other within one mission period. Without it,
+    the bracket's start is used (lift-off from the actual altitude). The fit moves start instants
+    only: positions, durations and profiles stay the mission's, so the remaining gap to the
+    vehicle's reference checks the rebuild."""
     acc, vz = lim["MIS_ACC_M_S2"], lim["MIS_VZ_M_S"]
-    segs: list[Segment] = []
-    prev = (0.0, 0.0, 0.0)
     speed = lim["MIS_SPEED_M_S"]
+    stamps = sorted(rec.stamps)
+    vref = vehicle_reference(rec)
+
+    def bracket(t: float) -> tuple[float, float]:
+        i = bisect.bisect_right(stamps, t + 1e-9)
+        return t, (stamps[i] if i < len(stamps) else t)
+
+    def item_start(seq: int) -> tuple[float, float] | None:
+        if t_start is None:
+            return None
+        before = _interp(rec.current, t_start + 1e-9)
+        if before is not None and before[1] == seq:
+            return bracket(t_start)
+        t = next((t for t, s in rec.current if s == seq and t >= t_start - 1e-9), None)
+        return None if t is None else bracket(t)
 
     def minjerk(seq: int, a: tuple[float, float, float], b: tuple[float, float, float], t0: float) -> Segment:
         T = max(
             min_duration_s(math.dist(a, b), speed, acc, t_min_s=SEGMENT_T_MIN_S),
             min_duration_s(abs(b[2] - a[2]), vz, acc, t_min_s=SEGMENT_T_MIN_S),
         )
-        return Segment(
-            seq=seq,
-            start_m=a,
-            end_m=b,
-            t0_s=t0,
-            duration_s=T,
-            traj=MinJerkTrajectory([a, b], durations_s=[T], t0_s=t0),
-        )
+        return Segment(seq=seq, kind="minjerk", start_m=a, end_m=b, t0_s=t0, duration_s=T)
 
-    for tg in targets:
-        for s_seq in sorted(speed_changes):
-            if s_seq < tg.seq and (not segs or s_seq > segs[-1].seq):
-                speed = speed_changes[s_seq]
-        t0 = next(
-            (t for t, s in rec.current if s == tg.seq and (t_start is None or t >= t_start - 1e-9)), None
-        )
+    def place(seg: Segment, lo: float, hi: float, upto: float) -> Segment:
+        pts = [(t, p) for t, p in vref if lo - 0.2 <= t <= upto]
+        if seg.kind == "land":  # fit the descent in the air; below ground it depends on the vehicle
+            pts = [(t, p) for t, p in pts if p[2] > ground_up_m + 0.05]
+        t0 = _fit_t0(seg, lo, hi, pts)
         if t0 is None:
+            return replace(seg, t0_s=lo)
+        return replace(seg, t0_s=t0, t0_from="fit to the vehicle's reference")
+
+    segs: list[Segment] = []
+    ground = (0.0, 0.0, ground_up_m)
+    prev = ground
+    starts = {tg.seq: item_start(tg.seq) for tg in targets}
+    horizon = t_end if t_end is not None else (actual[-1][0] if actual else math.inf)
+    for k, tg in enumerate(targets):
+        for s_seq in sorted(speed_changes):
+            if s_seq < tg.seq and (k == 0 or s_seq > targets[k - 1].seq):
+                speed = speed_changes[s_seq]
+        br = starts[tg.seq]
+        if br is None:
             break
+        lo, hi = br
+        nxt = starts.get(targets[k + 1].seq) if k + 1 < len(targets) else None
+        upto = nxt[1] if nxt is not None else horizon  # the next item starts by then
         if tg.command == MAV_CMD_NAV_TAKEOFF:
-            climb = minjerk(tg.seq, prev, (prev[0], prev[1], tg.ne_up_m[2]), t0)
-            segs.append(minjerk(tg.seq, climb.start_m, climb.end_m, _liftoff_time(rec, t0, climb, actual)))
+            climb = minjerk(tg.seq, prev, (prev[0], prev[1], tg.ne_up_m[2]), lo)
+            if vref:  # the climb ends when the item is reached, i.e. when the next one starts
+                seg = place(climb, lo, max(hi, upto - climb.duration_s + STAGE_SLACK_S), upto)
+            else:
+                t0 = _liftoff_from_altitude(lo, climb, actual)
+                seg = replace(climb, t0_s=t0, t0_from="lift-off from the actual altitude")
+            segs.append(seg)
         elif tg.command == MAV_CMD_NAV_LAND:
-            p, t = prev, t0
+            p = prev
             if math.hypot(tg.ne_up_m[0] - p[0], tg.ne_up_m[1] - p[1]) > LAND_REPOSITION_M:
-                segs.append(minjerk(tg.seq, p, (tg.ne_up_m[0], tg.ne_up_m[1], p[2]), t))
-                p, t = segs[-1].end_m, segs[-1].t_end_s
-            if p[2] > lim["LAND_ALT_SLOW"] + 0.05:
-                segs.append(minjerk(tg.seq, p, (p[0], p[1], lim["LAND_ALT_SLOW"]), t))
-                p, t = segs[-1].end_m, segs[-1].t_end_s
-            if p[2] > 0.0:
-                end = (p[0], p[1], 0.0)
-                segs.append(
-                    Segment(
-                        seq=tg.seq,
-                        start_m=p,
-                        end_m=end,
-                        t0_s=t,
-                        duration_s=p[2] / lim["LAND_SPEED"],
-                        traj=None,
-                    )
+                segs.append(place(minjerk(tg.seq, p, (tg.ne_up_m[0], tg.ne_up_m[1], p[2]), lo), lo, hi, upto))
+                p = segs[-1].end_m
+                lo = segs[-1].t_end_s
+                hi = lo + STAGE_SLACK_S
+            slow_up = ground_up_m + lim["LAND_ALT_SLOW"]
+            if p[2] > slow_up + 0.05:
+                segs.append(place(minjerk(tg.seq, p, (p[0], p[1], slow_up), lo), lo, hi, upto))
+                p = segs[-1].end_m
+                lo = segs[-1].t_end_s
+                hi = lo + STAGE_SLACK_S
+            floor = ground_up_m - lim["LAND_UNDERSHOOT"]
+            if p[2] > floor:
+                v = lim["LAND_SPEED"]
+                fin = Segment(
+                    seq=tg.seq,
+                    kind="land",
+                    start_m=p,
+                    end_m=(p[0], p[1], floor),
+                    t0_s=lo,
+                    duration_s=_land_time_s(p[2] - floor, v, LAND_RAMP_S),
+                    descent_m_s=v,
+                    ramp_s=LAND_RAMP_S,
                 )
+                segs.append(place(fin, lo, hi, upto))
         else:
-            segs.append(minjerk(tg.seq, prev, tg.ne_up_m, t0))
+            segs.append(place(minjerk(tg.seq, prev, tg.ne_up_m, lo), lo, hi, upto))
         prev = segs[-1].end_m
+        if tg.command == MAV_CMD_NAV_LAND:
+            prev = (prev[0], prev[1], ground_up_m)
     return segs
+
+
+def vehicle_reference(rec: FlightRecord) -> list[tuple[float, tuple[float, float, float]]]:
+    """The vehicle's own position reference (ASMC_STATUS.pos_ref_ned) as (t, north/east/up [m])."""
+    return [(r["t"], (r["pos_ref_ned"][0], r["pos_ref_ned"][1], -r["pos_ref_ned"][2])) for r in rec.asmc]
+
+
+def actual_positions(
+    rec: FlightRecord, home: tuple[float, float, float]
+) -> tuple[list[float], list[tuple[float, float, float]], str]:
+    """(t, north/east/up from home [m], source). LOCAL_POSITION_NED is preferred (float metres,
+    no 1e-7 deg ~ 1 cm rounding) when its origin is home, i.e. it agrees with GLOBAL_POSITION_INT
+    within 5 cm (median over common time stamps); otherwise GLOBAL_POSITION_INT."""
+    g = [(t, (*ne_from_geo(lat, lon, home[0], home[1]), rel)) for t, lat, lon, rel in rec.gpos]
+    loc = [(t, (x, y, -z)) for t, x, y, z in rec.lpos]
+    if loc and g:
+        gd = dict(g)
+        diffs = sorted(math.dist(p, gd[t]) for t, p in loc if t in gd)
+        if diffs and diffs[len(diffs) // 2] < 0.05:
+            return [t for t, _p in loc], [p for _t, p in loc], "LOCAL_POSITION_NED (origin home, checked)"
+    if g:
+        return [t for t, _p in g], [p for _t, p in g], "GLOBAL_POSITION_INT"
+    if loc:
+        return [t for t, _p in loc], [p for _t, p in loc], "LOCAL_POSITION_NED"
+    return [], [], "none"
+
+
+def _axis_stats(errs: list[tuple[float, float, float]], prefix: str = "") -> dict[str, Any]:
+    if not errs:
+        return {}
+    norm = [math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2) for e in errs]
+    out: dict[str, Any] = {
+        f"{prefix}max_m": max(norm),
+        f"{prefix}rms_m": math.sqrt(sum(x * x for x in norm) / len(norm)),
+    }
+    for k, name in enumerate(("north", "east", "up")):
+        out[f"{prefix}max_abs_{name}_m"] = max(abs(e[k]) for e in errs)
+        out[f"{prefix}rms_{name}_m"] = math.sqrt(sum(e[k] ** 2 for e in errs) / len(errs))
+    return out
 
 
 def analyse(rec: FlightRecord, *, source: str = "log") -> Analysis:
     """Rebuild the reference, compute tracking errors and per-waypoint miss distances."""
     items = rec.mission_items()
-    home, targets, notes, speed_changes = mission_targets(items)
+    home, targets, notes, speed_changes = mission_targets(items, rec.home)
+    home_from = "HOME_POSITION" if rec.home is not None else "mission item 0"
     lim = {name: rec.params.get(name, default) for name, default in NAV_PARAM_DEFAULTS.items()}
     missing = [name for name in NAV_PARAM_DEFAULTS if name not in rec.params]
     param_source = "log" if not missing else f"log, firmware defaults for {', '.join(missing)}"
     speed, acc = lim["MIS_SPEED_M_S"], lim["MIS_ACC_M_S2"]
 
-    # actual positions, north/east/up from home
-    t_s: list[float] = []
-    pos: list[tuple[float, float, float]] = []
-    if rec.gpos:
-        for t, lat, lon, rel in rec.gpos:
-            n, e = ne_from_geo(lat, lon, home[0], home[1])
-            t_s.append(t)
-            pos.append((n, e, rel))
-        pos_source = "GLOBAL_POSITION_INT"
-    elif rec.lpos:
-        for t, x, y, z in rec.lpos:
-            t_s.append(t)
-            pos.append((x, y, -z))
-        pos_source = "LOCAL_POSITION_NED"
-    else:
-        pos_source = "none"
+    t_s, pos, pos_source = actual_positions(rec, home)
+    if not t_s:
         notes.append("no position messages (GLOBAL_POSITION_INT / LOCAL_POSITION_NED) in the log")
+    actual = list(zip(t_s, pos))
 
-    # mission window: first time in AUTO and armed .. first disarm after it
+    # mission window: first time in AUTO and armed .. first disarm after it (vehicle time)
     t_start = next((t for t, mode, armed in rec.heartbeats if mode == COPTER_MODE_AUTO and armed), None)
-    first_seg = next((t for t, s in rec.current if targets and s >= targets[0].seq), None)
     if t_start is None:
-        t_start = first_seg
+        t_start = next((t for t, s in rec.current if targets and s >= targets[0].seq), None)
     t_end = None
     if t_start is not None:
         t_end = next((t for t, _m, armed in rec.heartbeats if t > t_start and not armed), None)
         if t_end is None and t_s:
             t_end = t_s[-1]
 
-    # segments, anchored at the vehicle's MISSION_CURRENT changes
-    segments = build_reference(rec, targets, speed_changes, lim, t_start, list(zip(t_s, pos)))
+    ground_up = 0.0
+    if t_start is not None and actual:
+        smp = _interp(actual, t_start) or actual[0]
+        ground_up = smp[1][2]
+    segments = build_reference(rec, targets, speed_changes, lim, t_start, t_end, actual, ground_up)
 
     def ref_at(t: float) -> tuple[float, float, float] | None:
         if not segments or t_start is None or t < t_start or (t_end is not None and t > t_end):
@@ -548,43 +687,67 @@ def analyse(rec: FlightRecord, *, source: str = "log") -> Analysis:
         return active.pos(t)
 
     ref = [ref_at(t) for t in t_s]
-    errs = [(p[0] - r[0], p[1] - r[1], p[2] - r[2]) for p, r in zip(pos, ref) if r is not None]
-    err_norm = [math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2) for e in errs]
-    tracking: dict[str, Any] = {"samples": len(errs)}
-    if errs:
-        tracking.update(
-            {
-                "max_m": max(err_norm),
-                "rms_m": math.sqrt(sum(x * x for x in err_norm) / len(err_norm)),
-                "max_abs_north_m": max(abs(e[0]) for e in errs),
-                "max_abs_east_m": max(abs(e[1]) for e in errs),
-                "max_abs_up_m": max(abs(e[2]) for e in errs),
-            }
-        )
 
-    # vehicle's own reference vs rebuilt
-    ref_gap = None
-    if rec.asmc and segments:
-        gaps = []
-        for row in rec.asmc:
-            r = ref_at(row["t"])
-            if r is not None:
-                pr = row["pos_ref_ned"]
-                gaps.append(math.dist(r, (pr[0], pr[1], -pr[2])))
-        ref_gap = max(gaps) if gaps else None
+    # tracking statistics: from the first piece's start (lift-off) to touchdown (the descent's
+    # reference reaching the ground; afterwards it keeps sinking by design while the vehicle
+    # stands on the ground) or the end of the mission
+    track: tuple[float, float] | None = None
+    if segments and t_end is not None:
+        last = segments[-1]
+        t1 = min(t_end, last.time_at_up_s(ground_up)) if last.kind == "land" else t_end
+        track = (segments[0].t0_s, t1)
+    in_track = [
+        (t, p, r) for t, p, r in zip(t_s, pos, ref) if r is not None and track and track[0] <= t <= track[1]
+    ]
+    errs = [(p[0] - r[0], p[1] - r[1], p[2] - r[2]) for _t, p, r in in_track]
+    tracking: dict[str, Any] = {"samples": len(errs), "window_t_s": list(track) if track else None}
+    tracking.update(_axis_stats(errs))
+
+    # the vehicle's own reference vs the rebuilt one, over the same window
+    vref = vehicle_reference(rec)
+    gap: dict[str, Any] = {"samples": 0}
+    if vref and track:
+        g = []
+        for t, p in vref:
+            r = ref_at(t)
+            if r is not None and track[0] <= t <= track[1]:
+                g.append((p[0] - r[0], p[1] - r[1], p[2] - r[2]))
+        gap = {"samples": len(g), **_axis_stats(g)}
+    # actual vs the vehicle's own reference at the same instants (linear interpolation between
+    # ASMC_STATUS samples: < 0.5 mm for a 1 m/s^2 reference sampled at 20 Hz)
+    vs_vehicle: dict[str, Any] = {"samples": 0}
+    if vref and track:
+        e = []
+        vt = [t for t, _p in vref]
+        for t, p, _r in in_track:
+            i = bisect.bisect_right(vt, t)
+            if 0 < i < len(vt) and vt[i] - vt[i - 1] < 0.2:
+                f = (t - vt[i - 1]) / (vt[i] - vt[i - 1])
+                a, b = vref[i - 1][1], vref[i][1]
+                v = tuple(a[j] + (b[j] - a[j]) * f for j in range(3))
+                e.append((p[0] - v[0], p[1] - v[1], p[2] - v[2]))
+        vs_vehicle = {"samples": len(e), **_axis_stats(e)}
 
     # per-waypoint miss distance: closest approach while the item was the target
     wps = []
-    seg_by_seq: dict[int, Segment] = {}
+    first_by_seq: dict[int, Segment] = {}
     for sg in segments:
-        seg_by_seq.setdefault(sg.seq, sg)  # the first piece of each item
+        first_by_seq.setdefault(sg.seq, sg)
+    radius_default = lim["MIS_ACC_RAD_M"]
+    item_by_seq = {it.seq: it for it in items}
     for k, tg in enumerate(targets):
-        sg = seg_by_seq.get(tg.seq)
+        sg = first_by_seq.get(tg.seq)
         reached = [t for t, s in rec.reached if s == tg.seq]
+        it = item_by_seq.get(tg.seq)
+        radius = None
+        if tg.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_LOITER_TIME):
+            r = it.param2 if it is not None and tg.command == MAV_CMD_NAV_WAYPOINT else math.nan
+            radius = float(r) if math.isfinite(r) and r > 0 else radius_default
         entry: dict[str, Any] = {
             "seq": tg.seq,
             "command": COMMAND_NAMES.get(tg.command, str(tg.command)),
             "target_north_east_up_m": list(tg.ne_up_m),
+            "acceptance_radius_m": radius,
             "started": sg is not None,
             "reached": bool(reached),
             "reached_t_s": reached[0] if reached else None,
@@ -592,33 +755,36 @@ def analyse(rec: FlightRecord, *, source: str = "log") -> Analysis:
             "distance_at_reached_m": None,
         }
         if sg is not None and pos:
-            nxt = seg_by_seq.get(targets[k + 1].seq) if k + 1 < len(targets) else None
+            nxt = first_by_seq.get(targets[k + 1].seq) if k + 1 < len(targets) else None
+            t_lo = min(sg.t0_s, reached[0]) if reached else sg.t0_s
             t_hi = nxt.t0_s if nxt is not None else (t_end if t_end is not None else t_s[-1])
-            ds = [math.dist(p, tg.ne_up_m) for t, p in zip(t_s, pos) if sg.t0_s <= t <= t_hi + 1e-9]
+            ds = [math.dist(p, tg.ne_up_m) for t, p in zip(t_s, pos) if t_lo <= t <= t_hi + 1e-9]
             if ds:
                 entry["miss_distance_m"] = min(ds)
             if reached:
-                smp = _interp([(t, *p) for t, p in zip(t_s, pos)], reached[0])
+                smp = _interp(actual, reached[0])
                 if smp is not None:
-                    entry["distance_at_reached_m"] = math.dist(smp[1:], tg.ne_up_m)
+                    entry["distance_at_reached_m"] = math.dist(smp[1], tg.ne_up_m)
         wps.append(entry)
 
-    last = targets[-1] if targets else None
+    last_tg = targets[-1] if targets else None
     completed = False
-    if last is not None:
-        completed = any(s == last.seq for _t, s in rec.reached)
+    if last_tg is not None:
+        completed = any(s == last_tg.seq for _t, s in rec.reached)
         if (
             not completed
-            and last.command == MAV_CMD_NAV_LAND
-            and last.seq in seg_by_seq
+            and last_tg.command == MAV_CMD_NAV_LAND
+            and last_tg.seq in first_by_seq
             and t_end is not None
         ):
-            completed = any(not armed for t, _m, armed in rec.heartbeats if t >= seg_by_seq[last.seq].t0_s)
+            t_land = first_by_seq[last_tg.seq].t0_s
+            completed = any(not armed for t, _m, armed in rec.heartbeats if t >= t_land)
     summary: dict[str, Any] = {
         "source": source,
         "vehicle_sysid": rec.vehicle_sysid,
         "messages": rec.messages,
         "home_lat_lon_alt": list(home),
+        "home_from": home_from,
         "mission_items": len(items),
         "mission_from": "vehicle (MISSION_ITEM_INT)" if rec.mission else "ground station upload",
         "reference": {
@@ -626,23 +792,51 @@ def analyse(rec: FlightRecord, *, source: str = "log") -> Analysis:
             "acc_m_s2": acc,
             "params": lim,
             "params_from": param_source,
-            "segments": [{"seq": sg.seq, "t0_s": sg.t0_s, "duration_s": sg.duration_s} for sg in segments],
+            "ground_up_m": ground_up,
+            "segments": [
+                {
+                    "seq": sg.seq,
+                    "kind": sg.kind,
+                    "t0_s": sg.t0_s,
+                    "duration_s": sg.duration_s,
+                    "start_north_east_up_m": list(sg.start_m),
+                    "end_north_east_up_m": list(sg.end_m),
+                    "t0_from": sg.t0_from,
+                }
+                for sg in segments
+            ],
         },
+        "time_base": "vehicle time since boot [s] (time_boot_ms / time_usec of the vehicle's messages)",
         "position_source": pos_source,
         "mission_start_t_s": t_start,
         "mission_end_t_s": t_end,
         "duration_s": (t_end - t_start) if t_start is not None and t_end is not None else None,
+        "log_wall_span_s": (
+            rec.t_last_wall_s - rec.t_first_wall_s
+            if rec.t_first_wall_s is not None and rec.t_last_wall_s is not None
+            else None
+        ),
         "completed": completed,
         "reached_events": [{"seq": s, "t_s": t} for t, s in rec.reached],
         "waypoints": wps,
         "tracking_error": tracking,
-        "reference_vs_vehicle_reference_max_m": ref_gap,
+        "tracking_error_vs_vehicle_reference": vs_vehicle,
+        "reference_vs_vehicle_reference": gap,
+        "reference_vs_vehicle_reference_max_m": gap.get("max_m"),
         "notes": notes,
         "statustext": [txt for _t, txt in rec.statustext][-20:],
     }
     window = (t_start, t_end) if t_start is not None and t_end is not None else None
     return Analysis(
-        summary=summary, t_s=t_s, pos=pos, ref=ref, targets=targets, segments=segments, window=window
+        summary=summary,
+        t_s=t_s,
+        pos=pos,
+        ref=ref,
+        targets=targets,
+        segments=segments,
+        window=window,
+        track_window=track,
+        vehicle_ref=vref,
     )
 
 
@@ -658,6 +852,12 @@ def _fig(plt: Any, nrows: int, title: str, height: float = 2.6):
 def _mark_events(ax: Any, rec: FlightRecord, t0: float) -> None:
     for t, _s in rec.reached:
         ax.axvline(t - t0, color="tab:green", lw=0.6, alpha=0.5)
+
+
+def _mark_window(ax: Any, window: tuple[float, float] | None, t0: float) -> None:
+    if window is not None:
+        for t in window:
+            ax.axvline(t - t0, color="0.4", ls="--", lw=0.8)
 
 
 def write_report(
@@ -677,6 +877,7 @@ def write_report(
     t0 = an.window[0] if an.window else (an.t_s[0] if an.t_s else 0.0)
     tx = [t - t0 for t in an.t_s]
     ref_ok = [(t, r) for t, r in zip(tx, an.ref) if r is not None]
+    tw = an.track_window
 
     def save(fig: Any, name: str) -> None:
         fig.savefig(out / name, dpi=110)
@@ -691,18 +892,21 @@ def write_report(
             [p[1] for p in an.pos],
             [p[0] for p in an.pos],
             [p[2] for p in an.pos],
-            color="tab:blue",
-            lw=1.4,
+            color="tab:cyan",
+            lw=3.5,
+            alpha=0.7,
             label="actual path",
         )
-        if ref_ok:
+        ref_air = [r for t, r in ref_ok if tw is None or tw[0] - t0 <= t <= tw[1] - t0]
+        if ref_air:
             ax.plot(
-                [r[1] for _t, r in ref_ok],
-                [r[0] for _t, r in ref_ok],
-                [r[2] for _t, r in ref_ok],
-                "k--",
+                [r[1] for r in ref_air],
+                [r[0] for r in ref_air],
+                [r[2] for r in ref_air],
+                color="k",
+                ls=(0, (4, 3)),
                 lw=1.2,
-                label="planned min-jerk reference",
+                label="planned min-jerk reference (lift-off to touchdown)",
             )
         if an.targets:
             ax.scatter(
@@ -720,13 +924,15 @@ def write_report(
         ax.set_ylabel("north [m]")
         ax.set_zlabel("up [m]")
         ax.set_title("3D path: actual vs planned reference (from home)")
+        spans = [max(p[k] for p in an.pos) - min(p[k] for p in an.pos) for k in (1, 0, 2)]
+        ax.set_box_aspect([max(v, 0.2 * max(spans), 0.5) for v in spans])  # metres look like metres
         ax.legend(loc="upper left")
         save(fig, "path_3d.png")
 
         # position per axis
         fig, axes = _fig(plt, 3, "Position per axis (from home)")
         for k, (name, col) in enumerate((("north", "tab:blue"), ("east", "tab:orange"), ("up", "tab:green"))):
-            axes[k].plot(tx, [p[k] for p in an.pos], color=col, lw=1.3, label=f"actual {name}")
+            axes[k].plot(tx, [p[k] for p in an.pos], color=col, lw=3.0, alpha=0.6, label=f"actual {name}")
             if ref_ok:
                 axes[k].plot(
                     [t for t, _r in ref_ok],
@@ -746,30 +952,67 @@ def write_report(
                     label="vehicle reference (ASMC_STATUS)",
                 )
             _mark_events(axes[k], rec, t0)
+            _mark_window(axes[k], tw, t0)
             axes[k].set_ylabel(f"{name} [m]")
             axes[k].grid(alpha=0.3)
             axes[k].legend(loc="best", fontsize=8)
-        axes[-1].set_xlabel("time since mission start [s] (green lines: MISSION_ITEM_REACHED)")
+        axes[-1].set_xlabel(
+            "time since mission start [s] (green: MISSION_ITEM_REACHED; grey dashed: lift-off, touchdown)"
+        )
         save(fig, "position.png")
 
-        # tracking error
-        if ref_ok:
-            fig, axes = _fig(plt, 4, "Tracking error: actual - planned reference")
-            er = [(t, p, r) for t, p, r in zip(tx, an.pos, an.ref) if r is not None]
+        # tracking error, where it is measured (lift-off to touchdown), in millimetres
+        er = [
+            (t, p, r)
+            for t, p, r in zip(an.t_s, an.pos, an.ref)
+            if r is not None and tw is not None and tw[0] <= t <= tw[1]
+        ]
+        if er:
+            fig, axes = _fig(plt, 4, "Tracking error, lift-off to touchdown: actual - reference")
+            te_t = [t - t0 for t, _p, _r in er]
+            vt = [t for t, _p in an.vehicle_ref]
+            ev = []  # actual - vehicle's own reference, linearly interpolated
+            for t, p, _r in er:
+                i = bisect.bisect_right(vt, t)
+                if 0 < i < len(vt):
+                    f = (t - vt[i - 1]) / max(vt[i] - vt[i - 1], 1e-9)
+                    a, b = an.vehicle_ref[i - 1][1], an.vehicle_ref[i][1]
+                    ev.append((t - t0, tuple(p[j] - (a[j] + (b[j] - a[j]) * f) for j in range(3))))
             for k, name in enumerate(("north", "east", "up")):
-                axes[k].plot([t for t, _p, _r in er], [p[k] - r[k] for _t, p, r in er], lw=1.2)
+                axes[k].plot(
+                    te_t,
+                    [1e3 * (p[k] - r[k]) for _t, p, r in er],
+                    lw=1.3,
+                    color="tab:blue",
+                    label="vs planned reference (rebuilt from the mission)",
+                )
+                if ev:
+                    axes[k].plot(
+                        [t for t, _e in ev],
+                        [1e3 * e[k] for _t, e in ev],
+                        color="tab:orange",
+                        ls=(0, (2, 2)),
+                        lw=1.1,
+                        label="vs vehicle reference (ASMC_STATUS)",
+                    )
                 axes[k].axhline(0.0, color="k", lw=0.6)
-                axes[k].set_ylabel(f"{name} error [m]")
-                axes[k].grid(alpha=0.3)
+                axes[k].set_ylabel(f"{name} error [mm]")
             axes[3].plot(
-                [t for t, _p, _r in er], [math.dist(p, r) for _t, p, r in er], color="tab:red", lw=1.2
+                te_t,
+                [1e3 * math.dist(p, r) for _t, p, r in er],
+                color="tab:red",
+                lw=1.3,
+                label="|actual - planned reference|",
             )
-            axes[3].set_ylabel("|error| [m]")
-            axes[3].grid(alpha=0.3)
-            axes[-1].set_xlabel("time since mission start [s]")
+            axes[3].set_ylabel("|error| [mm]")
+            for a in axes:
+                _mark_events(a, rec, t0)
+                a.grid(alpha=0.3)
+                a.legend(loc="upper right", fontsize=8)
+            axes[-1].set_xlabel("time since mission start [s] (green lines: MISSION_ITEM_REACHED)")
             save(fig, "tracking_error.png")
         else:
-            skipped.append("tracking_error.png (no reference: mission never started in the log)")
+            skipped.append("tracking_error.png (no reference: the mission did not start in the log)")
     else:
         skipped.append("path_3d.png, position.png, tracking_error.png (no position messages)")
 

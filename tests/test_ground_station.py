@@ -527,6 +527,7 @@ OFFSET_N_M = 0.15  # constant north tracking offset injected in the synthetic fl
 
 
 LIFTOFF_DELAY_S = 1.5  # the vehicle sits on the ground this long after the takeoff item starts
+LAND_RAMP_S = 0.5  # firmware_py.navigator: the final descent's speed ramps in over 0.5 s
 
 
 def vehicle_model_reference(
@@ -548,7 +549,8 @@ def vehicle_model_reference(
             mid = (prev[0], prev[1], land_slow_m)
             pieces.append((seq, prev, mid, dur(prev, mid), "mj"))
             end = (prev[0], prev[1], 0.0)
-            pieces.append((seq, mid, end, land_slow_m / land_speed, "lin"))
+            # the navigator's final descent: sink rate ramps in over LAND_RAMP_S, then constant
+            pieces.append((seq, mid, end, land_slow_m / land_speed + 0.5 * LAND_RAMP_S, "lin"))
         else:
             pieces.append((seq, prev, tgt, dur(prev, tgt), "mj"))
             end = tgt
@@ -670,23 +672,28 @@ def synthetic_flight_log(path: Path, *, speed: float = 2.0, acc: float = 1.0) ->
                 hb_next = clock["t"] + 1.0
 
     current = None
+    t_piece_end = 0.0
     for k, (seq, a, b, T, kind) in enumerate(pieces):
+        t0 = clock["t"]
         if seq != current:
             put(mav.mission_current_encode(seq))
             current = seq
             if seq == 1:
                 run_until(clock["t"] + LIFTOFF_DELAY_S, lambda t: (0.0, 0.0, 0.0))
-        t0 = clock["t"]
+            t0 = clock["t"]
+        else:  # the next stage of the same item (LAND) follows at once, as the navigator's does
+            t0 = t_piece_end
+        t_piece_end = t0 + T
         if kind == "mj":
             traj = MinJerkTrajectory([a, b], durations_s=[T], t0_s=t0)
             run_until(t0 + T, lambda t, traj=traj: traj.sample(t).pos_m)
         else:
-            run_until(
-                t0 + T,
-                lambda t, a=a, b=b, t0=t0, T=T: tuple(
-                    x + (y - x) * min(1.0, (t - t0) / T) for x, y in zip(a, b)
-                ),
-            )
+            def sink(t, a=a, b=b, t0=t0):
+                dt, v, r = t - t0, 0.5, LAND_RAMP_S
+                dz = 0.5 * v * dt * dt / r if dt < r else v * (dt - 0.5 * r)
+                return (a[0], a[1], max(b[2], a[2] - dz))
+
+            run_until(t0 + T, sink)
         last_of_item = k + 1 == len(pieces) or pieces[k + 1][0] != seq
         if last_of_item:
             put(mav.mission_item_reached_encode(seq))
