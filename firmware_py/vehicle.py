@@ -43,7 +43,8 @@ Clocks: which timer uses which, and why
 Identity and modes: see ``firmware_py.commander`` (ArduPilot identity, ArduCopter mode numbers).
 Arming: COMPONENT_ARM_DISARM runs the pre-arm checks; arming never starts a flight by itself.
 A flight starts with NAV_TAKEOFF (GUIDED; other manual/hold modes switch to GUIDED), entering
-AUTO while armed (MAVProxy's ``mode AUTO``), or MISSION_START (MAVSDK's ``start_mission``; it does
+AUTO while armed (MAVProxy's ``mode AUTO``; also when already in AUTO with the mission not
+running, as after an AUTO landing and a re-arm), or MISSION_START (MAVSDK's ``start_mission``; it does
 not restart a running mission). After landing (landed detector) the vehicle disarms itself.
 
 Replies (COMMAND_ACK, mission and parameter replies) go back on the link the request came from,
@@ -388,6 +389,13 @@ class Vehicle:
             self.text("No such mode", SEV_WARNING)
             return DENIED, "no such mode"
         if mode == self.mode:
+            if mode == cm.AUTO and self.armed and not self.executor.running and self.executor.n_real:
+                # armed in AUTO with the mission not running (e.g. re-armed after an AUTO landing):
+                # MAVProxy's `mode AUTO` means "fly the mission", as entering AUTO does
+                for e in self.executor.start():
+                    self._mission_event(e)
+                self._mission_current_changed()
+                return ACCEPTED, "started"
             return ACCEPTED, "unchanged"
         if mode in cm.POSITION_MODES and self.frame is None:
             self.text(f"Mode {cm.mode_name(mode)} needs a home position", SEV_WARNING)

@@ -138,7 +138,10 @@ class Gcs:
         if self.heartbeats and now - self._hb_wall >= 0.5:
             self._hb_wall = now
             self.mav.heartbeat_send(D.MAV_TYPE_GCS, D.MAV_AUTOPILOT_INVALID, 0, 0, 0)
-        m = self.conn.recv_match(blocking=True, timeout=timeout_s)
+        # pymavlink's recv_match(blocking=True, timeout=0) returns None even with data queued
+        m = self.conn.recv_match(blocking=False)
+        if m is None and timeout_s > 0.0:
+            m = self.conn.recv_match(blocking=True, timeout=timeout_s)
         while m is not None:
             if m.get_type() != "BAD_DATA":
                 self.msgs.append(m)
@@ -309,7 +312,7 @@ def test_mission_flown_end_to_end(sitl):
     assert gcs.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == D.MAV_RESULT_ACCEPTED
     wall0 = time.monotonic()
     assert gcs.command(D.MAV_CMD_DO_SET_MODE, D.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 3).result == 0  # AUTO
-    gcs.wait(lambda m: m.get_type() == "MISSION_ITEM_REACHED" and m.seq == 5, 90.0, "land item reached")
+    gcs.wait(lambda m: m.get_type() == "MISSION_ITEM_REACHED" and m.seq == 5, 90.0, "land reached", start)
     gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
              and not m.base_mode & D.MAV_MODE_FLAG_SAFETY_ARMED, 5.0, "disarmed HEARTBEAT")
     wall_s = time.monotonic() - wall0
@@ -488,8 +491,9 @@ def test_commands_unknown_int_and_nan(sitl):
              "LOITER heartbeat")
     # MAVSDK style: every unused param NaN
     assert gcs.command(D.MAV_CMD_DO_SET_MODE, 129, 4, nan, nan, nan, nan, nan).result == 0  # GUIDED
+    since = gcs.drain()
     assert gcs.command(D.MAV_CMD_GET_HOME_POSITION, nan, nan, nan, nan, nan, nan, nan).result == 0
-    home = gcs.wait(lambda m: m.get_type() == "HOME_POSITION", 3.0, "HOME_POSITION")
+    home = gcs.wait(lambda m: m.get_type() == "HOME_POSITION", 3.0, "HOME_POSITION", since)
     assert (home.latitude, home.longitude) == e7(0.0, 0.0)
     assert gcs.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1, nan, nan, nan, nan, nan, nan).result == 0
     assert gcs.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 0, nan, nan, nan, nan, nan, nan).result == 0
