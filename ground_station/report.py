@@ -519,7 +519,8 @@ def build_reference(
     vref = vehicle_reference(rec)
 
     def bracket(t: float) -> tuple[float, float]:
-        i = bisect.bisect_right(stamps, t + 1e-9)
+        # the next stamp of a later step: stamps of one step differ by up to 1 ms (ms vs us fields)
+        i = bisect.bisect_right(stamps, t + 0.0015)
         return t, (stamps[i] if i < len(stamps) else t)
 
     def item_start(seq: int) -> tuple[float, float] | None:
