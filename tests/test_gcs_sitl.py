@@ -296,7 +296,12 @@ def test_fly_log_report_thesis_mission(float_flight: dict) -> None:
     assert disk["figures"] == list(FIGURES) and disk["figures_skipped"] == []
     assert disk["tracking_error"]["max_m"] == pytest.approx(s["tracking_error"]["max_m"])
     md = (rep / "summary.md").read_text()
-    assert "**completed**" in md and "–" not in md.split("## Waypoints")[1].split("## Figures")[0]
+    assert "**completed**" in md
+    rows = [ln for ln in md.split("## Waypoints")[1].splitlines() if ln[:3].strip("| ").isdigit()]
+    assert len(rows) == 5
+    for ln in rows:  # miss distance and distance at reached: numbers, not dashes
+        cells = [c.strip() for c in ln.strip().strip("|").split("|")]
+        assert float(cells[4]) >= 0.0 and float(cells[6]) >= 0.0, ln
     # the log is standard: pymavlink's own mavlogdump reads it
     dump = subprocess.run(
         [PY, "-m", "pymavlink.tools.mavlogdump", "--types", "MISSION_ITEM_REACHED", str(float_flight["log"])],
