@@ -51,6 +51,14 @@ Replies (COMMAND_ACK, mission and parameter replies) go back on the link the req
 addressed to the sender's system/component; telemetry, HEARTBEAT, STATUSTEXT and PARAM_VALUE
 after a PARAM_SET go to every link. Everything is sent as component 1 (MAVSDK needs it).
 
+MAVLink FTP: the vehicle has no files, and AUTOPILOT_VERSION does not claim
+MAV_PROTOCOL_CAPABILITY_FTP. MAVProxy nevertheless starts every session with an FTP download of
+``@PARAM/param.pck`` and falls back to PARAM_REQUEST_LIST only after ~12 s without an answer. So
+each FILE_TRANSFER_PROTOCOL request is answered at once as an empty file system would: NAK
+FileNotFound for opcodes that name a path (open, list, create, remove, ...), NAK UnknownCommand
+for the rest, ACK for TerminateSession/ResetSessions; MAVProxy then reads the parameters at
+once with the parameter protocol.
+
 Coordinates: ``VehicleState.pos_ned_m`` is NED about ``home`` (the SITL plant's origin); with
 ``home=None`` no global frame exists until ``set_home`` (or DO_SET_HOME) provides it, and arming
 is refused ("PreArm: no home position").
@@ -98,6 +106,11 @@ _GCS_TRAFFIC = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "MISSION_CO
                           "MISSION_SET_CURRENT", "MISSION_CLEAR_ALL", "PARAM_SET", "PARAM_REQUEST_LIST",
                           "PARAM_REQUEST_READ", "SET_POSITION_TARGET_LOCAL_NED",
                           "SET_POSITION_TARGET_GLOBAL_INT"})
+
+# MAVLink FTP (an empty file system, see the module docstring)
+FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS, FTP_ACK, FTP_NAK = 1, 2, 128, 129
+FTP_PATH_OPCODES = frozenset({3, 4, 6, 8, 9, 10, 11, 12, 13, 14, 16})  # list, open, create, remove, ...
+FTP_ERR_UNKNOWN_COMMAND, FTP_ERR_FILE_NOT_FOUND = 7, 10
 
 _GAIN_PARAMS = ("ASMC_XY_K1", "ASMC_XY_K0", "ASMC_XY_KS", "ASMC_Z_K1", "ASMC_Z_K0", "ASMC_Z_KS",
                 "ASMC_RP_K1", "ASMC_RP_K0", "ASMC_RP_KS", "ASMC_YAW_K1", "ASMC_YAW_K0", "ASMC_YAW_KS",
@@ -540,6 +553,25 @@ class Vehicle:
                                          bool(msg.start_stop))
         elif mtype in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
             self._on_position_target(msg)
+        elif mtype == "FILE_TRANSFER_PROTOCOL":
+            self._on_ftp(msg, link_id)
+
+    def _on_ftp(self, msg: Any, link_id: int) -> None:
+        """MAVLink FTP as an empty file system: every request gets its NAK at once (see docstring)."""
+        raw = bytes(msg.payload)
+        if len(raw) < 12:
+            return
+        seq, session, opcode = raw[0] | raw[1] << 8, raw[2], raw[3]
+        if opcode in (FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS):
+            reply, size, data = FTP_ACK, 0, b""
+        else:
+            err = FTP_ERR_FILE_NOT_FOUND if opcode in FTP_PATH_OPCODES else FTP_ERR_UNKNOWN_COMMAND
+            reply, size, data = FTP_NAK, 1, bytes([err])
+        nxt = (seq + 1) & 0xFFFF
+        hdr = bytes([nxt & 0xFF, nxt >> 8, session, reply, size, opcode, 0, 0, 0, 0, 0, 0])
+        payload = list(hdr + data) + [0] * (251 - len(hdr) - len(data))
+        self._send(self.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(),
+                                                          payload), link_id)
 
     def _for_us(self, msg: Any) -> bool:
         ts = getattr(msg, "target_system", 0)

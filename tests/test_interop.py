@@ -10,7 +10,8 @@ MAVProxy is the installed ``mavproxy.py`` next to the interpreter, with its defa
 list, driven through a stdin pipe as a user types (``param set``, ``wp load``, ``wp list``,
 ``arm throttle``, ``mode AUTO``, ``mode RTL``); its stdout is read by a thread. HOME, the state
 base directory and the working directory are a tmp dir, so it writes nothing in the repo. It
-is stopped with SIGTERM (its own quit handler) and killed if it does not exit.
+is stopped by closing its stdin (EOF ends its input loop; SIGTERM alone does not interrupt the
+blocked read), then SIGTERM, then SIGKILL if it is still running.
 
 MAVSDK 4.x is the native binding (libcmavsdk through ctypes): there is no ``mavsdk_server``
 process any more; the library runs in this process and ``Mavsdk.destroy()`` (the ``async
@@ -24,7 +25,6 @@ from __future__ import annotations
 import asyncio
 import math
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -112,13 +112,17 @@ class MavProxy:
                              + "\n".join(self.lines[-25:]))
 
     def stop(self) -> None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-        try:
-            self.proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
+        """End of input (its input loop sets the stop event on EOF), then SIGTERM, then SIGKILL."""
+        assert self.proc.stdin is not None
+        self.proc.stdin.close()
+        for action in (None, self.proc.terminate, self.proc.kill):
+            if action is not None and self.proc.poll() is None:
+                action()
+            try:
+                self.proc.wait(timeout=5)
+                break
+            except subprocess.TimeoutExpired:
+                continue
         self._reader.join(timeout=5)
 
 
@@ -137,7 +141,8 @@ def test_mavproxy_wp_load_arm_auto_and_rtl(sitl2, tmp_path):
     mp = MavProxy(port, tmp_path / "mavproxy")
     try:
         mp.expect("online system 1", 20.0)
-        mp.expect("parameters", 20.0)  # MAVProxy fetched the parameter list (MAVFTP, then the protocol)
+        mp.expect("Received", 20.0)  # the parameter list (MAVFTP is tried first and refused at once)
+        assert not any("FTP: request timed out" in ln for ln in mp.lines)
         for name, value in {**FAST_PARAMS, "RTL_ALT": 5.0}.items():
             since = w.drain()
             mp.send(f"param set {name} {value}")
