@@ -332,6 +332,10 @@ class AsmcController:
         self._rate_ff = (0.0, 0.0)
         self._prev_vel_d: float | None = None
 
+    def set_params(self, params: AsmcParams) -> None:
+        """New gains/limits (e.g. from firmware parameters); the estimates are kept."""
+        self.p = params
+
     def start(self) -> None:
         """Arm: begin the spool-up and lift-off phase."""
         if self.phase == "idle":

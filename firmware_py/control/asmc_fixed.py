@@ -392,6 +392,12 @@ class AsmcFixedController:
         self._rates: dict[float, RateConstants] = {}
         self.reset()
 
+    def set_params(self, params: AsmcParams) -> None:
+        """New gains/limits (e.g. from firmware parameters): re-quantised here, off the hot path."""
+        self.p = params
+        self.q = quantize_params(params)
+        self._rates = {}
+
     def _rc(self, dt_s: float) -> RateConstants:
         rc = self._rates.get(dt_s)
         if rc is None:
