@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 OUT ?= out
 
-.PHONY: all venv run study test lint bench clean
+.PHONY: all venv run study test lint bench sitl clean
 
 all: run
 
@@ -18,9 +18,9 @@ $(STAMP): pyproject.toml
 
 venv: $(STAMP)
 
-# Main job: fly the thesis mission (see README).
+# Main job: start SITL, fly the thesis mission, write the log, the report and the study.
 run: $(STAMP)
-	$(PY) -m sitl.study --out $(OUT)/study
+	$(PY) -m sitl.main_job --out $(OUT)
 
 study: $(STAMP)
 	$(PY) -m sitl.study --out $(OUT)/study
@@ -34,6 +34,11 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m sitl.bench_core
+	$(PY) -m sitl.bench
+
+# SITL for a ground station of your own (QGroundControl/MAVProxy on UDP 14550, MAVSDK on 14540)
+sitl: $(STAMP)
+	$(PY) -m sitl --speedup 1
 
 clean:
 	rm -rf $(VENV) $(OUT)
