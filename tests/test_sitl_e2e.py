@@ -39,6 +39,7 @@ import json
 import math
 import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -128,6 +129,9 @@ class Gcs:
         self.sysid, self.compid = sysid, compid
         self.conn = mavlink_defs.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=sysid,
                                                     source_component=compid)
+        # a large receive buffer: at max speedup the vehicle streams hundreds of datagrams per wall
+        # second and a busy test process must not lose them (the kernel caps it at rmem_max)
+        self.conn.port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
         self.mav = self.conn.mav
         self.msgs: list = []
         self.heartbeats = True
@@ -326,8 +330,12 @@ def test_mission_flown_end_to_end(sitl):
     for k, m in enumerate(flight):
         if m.get_type() != "MISSION_ITEM_REACHED":
             continue
-        lpos = next(x for x in flight[k:] if x.get_type() == "LOCAL_POSITION_NED")
-        gpos = next(x for x in flight[k:] if x.get_type() == "GLOBAL_POSITION_INT")
+        prev = next(x for x in reversed(flight[:k]) if x.get_type() == "LOCAL_POSITION_NED")
+        lpos = next((x for x in flight[k:] if x.get_type() == "LOCAL_POSITION_NED"), None)
+        gpos = next((x for x in flight[k:] if x.get_type() == "GLOBAL_POSITION_INT"), None)
+        assert lpos is not None and gpos is not None, f"no position after MISSION_ITEM_REACHED {m.seq}"
+        # consecutive 50 Hz samples (none lost): lpos is the state of the tick that judged the item
+        assert lpos.time_boot_ms - prev.time_boot_ms <= 21 and gpos.time_boot_ms == lpos.time_boot_ms
         reached.setdefault(m.seq, (lpos, gpos))
     assert sorted(reached) == [1, 2, 3, 4, 5]
     for seq in (2, 3, 4):
