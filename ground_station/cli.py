@@ -137,6 +137,20 @@ class ProgressBar:
 
 
 # --------------------------------------------------------------------------- link
+def _big_receive_buffer(master) -> None:
+    """Ask for a 4 MiB UDP receive buffer: a SITL running many times faster than real time streams
+    telemetry in bursts that overflow the default buffer of a busy machine (lost packets, lost
+    MISSION_ITEM_REACHED events). Serial and TCP links are left alone."""
+    import socket
+
+    sock = getattr(master, "port", None)
+    if isinstance(sock, socket.socket) and sock.type == socket.SOCK_DGRAM:
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)
+        except OSError:
+            pass
+
+
 class Vehicle:
     """A pymavlink connection to one vehicle, with our heartbeat and request helpers."""
 
@@ -152,6 +166,7 @@ class Vehicle:
             )
         except Exception as exc:  # serial.SerialException, OSError, socket.gaierror ...
             raise CliError(f"{conn}: cannot open link ({_one_line(exc)})", EXIT_LINK) from None
+        _big_receive_buffer(self.master)
         self.sysid = 1
         self.compid = 1
         self._hb_stop = threading.Event()
@@ -507,6 +522,7 @@ def cmd_log(args: argparse.Namespace, out: Out) -> dict[str, Any]:
     except Exception as exc:
         writer.close()
         raise CliError(f"{args.connect}: cannot open link ({_one_line(exc)})", EXIT_LINK) from None
+    _big_receive_buffer(master)
     record_link(master, writer)
     out.info(f"logging {args.connect} to {args.out} (Ctrl-C to stop)")
     t_end = None if args.duration is None else time.monotonic() + args.duration
