@@ -43,12 +43,18 @@ ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
 @dataclass(frozen=True)
 class Segment:
-    """Per-axis quintics from ``t0_s`` for ``duration_s``; holds the end state afterwards."""
+    """Per-axis quintics from ``t0_s`` for ``duration_s``; holds the end state afterwards.
+
+    With ``fixed`` (the fixed-point controller is flying) the quintics are evaluated in integer
+    arithmetic (:class:`firmware_py.trajectory_fixed.FixedQuintic`, Q16 outputs, normalised time
+    in Q30 from a microsecond offset); the float coefficients are the planning-time reference.
+    """
 
     t0_s: float
     duration_s: float
     coeffs: tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]
     end_ned_m: Vec3
+    fixed: tuple | None = None  # (FixedQuintic x3, (tau mantissa, shift)) when evaluated in ints
 
     @property
     def t_end_s(self) -> float:
@@ -59,6 +65,8 @@ class Segment:
         t = t_s - self.t0_s
         if t >= self.duration_s:
             return self.end_ned_m, ZERO3, ZERO3
+        if self.fixed is not None:
+            return self._sample_fixed(t)
         p, v, a = [], [], []
         for c in self.coeffs:
             pk, vk, ak, _ = eval_quintic(c, t, self.duration_s)
@@ -66,6 +74,16 @@ class Segment:
             v.append(vk)
             a.append(ak)
         return (p[0], p[1], p[2]), (v[0], v[1], v[2]), (a[0], a[1], a[2])
+
+    def _sample_fixed(self, t: float) -> tuple[Vec3, Vec3, Vec3]:
+        from firmware_py.control.fixed import Q_KIN, rshift
+
+        *axes, (m, sh) = self.fixed
+        tau = rshift(int(round(t * 1e6)) * m, sh)  # time enters as the integer us clock
+        out = [ax.eval_q(tau) for ax in axes]
+        f = 1.0 / (1 << Q_KIN)  # Q16 -> SI at the boundary to the (fixed-point) controller
+        return (tuple(o[0] * f for o in out), tuple(o[1] * f for o in out),  # type: ignore[return-value]
+                tuple(o[2] * f for o in out))
 
 
 def plan_segment(
@@ -77,6 +95,7 @@ def plan_segment(
     a_max_m_s2: float,
     vz_max_m_s: float,
     t_min_s: float = 0.2,
+    fixed: bool = False,
 ) -> Segment:
     """Minimum-jerk segment from ``start`` = (p, v, a) to rest at ``end_ned_m``."""
     p0, v0, a0 = start
@@ -98,7 +117,13 @@ def plan_segment(
                 tk = 4.0 * (abs(v0[k]) / amax + abs(end_ned_m[k] - p0[k]) / vmax) + t_min_s
             dur = max(dur, tk)
     coeffs = tuple(quintic_coeffs(p0[k], v0[k], a0[k], end_ned_m[k], 0.0, 0.0, dur) for k in range(3))
-    return Segment(t0_s=t0_s, duration_s=dur, coeffs=coeffs, end_ned_m=tuple(end_ned_m))  # type: ignore[arg-type]
+    fx = None
+    if fixed:
+        from firmware_py.trajectory_fixed import FixedQuintic, _mant
+
+        fx = (*(FixedQuintic.from_coeffs(c, dur) for c in coeffs), _mant((1 << 30) / (dur * 1e6)))
+    return Segment(t0_s=t0_s, duration_s=dur, coeffs=coeffs, end_ned_m=tuple(end_ned_m),  # type: ignore[arg-type]
+                   fixed=fx)
 
 
 @dataclass(frozen=True)
@@ -120,6 +145,7 @@ class Navigator:
     def __init__(self, limits: Callable[[], NavLimits]) -> None:
         self._limits = limits
         self.speed_override_m_s: float | None = None  # DO_CHANGE_SPEED
+        self.fixed_point = False  # evaluate segments in integer arithmetic (CTL_TYPE 3)
         self.yaw_rad = 0.0
         self.ground_alt_m = 0.0
         self.reset()
@@ -152,7 +178,8 @@ class Navigator:
     def _plan(self, now_s: float, pos_ned_m: Vec3, target: Vec3) -> None:
         lim = self.limits()
         self.segment = plan_segment(now_s, self._start_state(now_s, pos_ned_m), target,
-                                    v_max_m_s=lim.speed_m_s, a_max_m_s2=lim.acc_m_s2, vz_max_m_s=lim.vz_m_s)
+                                    v_max_m_s=lim.speed_m_s, a_max_m_s2=lim.acc_m_s2, vz_max_m_s=lim.vz_m_s,
+                                    fixed=self.fixed_point)
         self.target_ned_m = tuple(target)  # type: ignore[assignment]
 
     def segment_done(self, now_s: float) -> bool:

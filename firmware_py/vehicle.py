@@ -80,6 +80,7 @@ from firmware_py.geo import LocalFrame
 from firmware_py.mission_exec import MISSION_STATE_NO_MISSION, MissionExecutor
 from firmware_py.mission_protocol import MissionServer, encode
 from firmware_py.mixer import Mixer, MixerConfig
+from firmware_py.mixer_fixed import FixedMixer
 from firmware_py.navigator import Navigator, NavLimits
 from firmware_py.params import ParamProtocol, ParamStore
 from mavlink_defs import dialect as d
@@ -159,6 +160,7 @@ class Vehicle:
         params.subscribe(self._on_param)
         # navigation
         self.nav = Navigator(self._nav_limits)
+        self.nav.fixed_point = controller_name == "asmc_fixed"  # integer references too
         self.executor = MissionExecutor(self.nav, default_radius_m=lambda: params.get("MIS_ACC_RAD_M"))
         self.executor.frame = self.frame
         self.executor.load(self.mission.items)
@@ -203,11 +205,13 @@ class Vehicle:
     def set_task_stats_source(self, fn: Callable[[], list]) -> None:
         self._task_stats_source = fn
 
-    def _make_mixer(self) -> Mixer:
+    def _make_mixer(self) -> Mixer | FixedMixer:
         p = self.params
         geo = GEOMETRY_NAMES[min(p.get_int("MOT_GEOMETRY"), len(GEOMETRY_NAMES) - 1)]
         lo, hi = p.get("MOT_OMEGA_MIN"), p.get("MOT_OMEGA_MAX")
-        return Mixer(MixerConfig(b_n_s2=p.get("MOT_THST_COEF"), d_n_m_s2=p.get("MOT_DRAG_COEF"),
+        # the fixed-point controller flies with the integer mixer (same flags and priority)
+        mixer_cls = FixedMixer if self.controller_name == "asmc_fixed" else Mixer
+        return mixer_cls(MixerConfig(b_n_s2=p.get("MOT_THST_COEF"), d_n_m_s2=p.get("MOT_DRAG_COEF"),
                                  arm_m=p.get("MOT_ARM_M"), geometry=geo, omega_min_rad_s=min(lo, hi),
                                  omega_max_rad_s=hi))
 
@@ -230,8 +234,12 @@ class Vehicle:
                                   ks_1_s=g("ASMC_YAW_KS")))
         spin = g("MOT_SPIN_ARM")
         spool0 = max(base.spool_thrust_start_n, 4.0 * g("MOT_THST_COEF") * spin * spin)
-        self.controller.p = replace(base, pos=pos, att=att, spool_rate_1_s=g("ASMC_SPOOL_RATE"),
-                                    spool_thrust_start_n=spool0)
+        new = replace(base, pos=pos, att=att, spool_rate_1_s=g("ASMC_SPOOL_RATE"),
+                      spool_thrust_start_n=spool0)
+        if hasattr(self.controller, "set_params"):
+            self.controller.set_params(new)  # the fixed-point controller re-quantises here
+        else:
+            self.controller.p = new
 
     def _on_param(self, name: str, value: float) -> None:
         if name in _GAIN_PARAMS:

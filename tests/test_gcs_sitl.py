@@ -342,8 +342,8 @@ def test_fixed_point_controller_flies_the_mission_like_float(float_flight: dict,
     assert x_max <= 1.5 * f_max + 0.005, (x_max, f_max)
 
     # same mission, same reference: from lift-off to disarm the flights take the same vehicle time
-    # (to the landing detector). The spool-up before lift-off differs (measured: float 1.5 s,
-    # fixed 4.7 s after AUTO), so it is bounded separately.
+    # (to the landing detector), and so does the spool-up before lift-off (both controllers get the
+    # firmware's spool parameters; the fixed-point one re-quantises them).
     def airborne_s(s: dict) -> float:
         return s["mission_end_t_s"] - s["reference"]["segments"][0]["t0_s"]
 
@@ -351,7 +351,8 @@ def test_fixed_point_controller_flies_the_mission_like_float(float_flight: dict,
         return s["reference"]["segments"][0]["t0_s"] - s["mission_start_t_s"]
 
     assert airborne_s(fx["summary"]) == pytest.approx(airborne_s(fl["summary"]), abs=0.5)
-    assert 0.0 < spool_s(fl["summary"]) < 8.0 and 0.0 < spool_s(fx["summary"]) < 8.0
+    assert 0.0 < spool_s(fl["summary"]) < 8.0
+    assert spool_s(fx["summary"]) == pytest.approx(spool_s(fl["summary"]), abs=0.3)
 
 
 def _items_equal(a: list, b: list) -> None:
