@@ -234,3 +234,18 @@ def test_validate_in_memory_items() -> None:
     with pytest.raises(MissionFileError, match=r"^upload: item 1: sequence number 5, expected 1$"):
         validate([MISSION[0], item(5, 16, 3, 1.0, 2.0, 3.0)], source="upload")
     validate(MISSION, source="upload")
+
+
+def test_bundled_example_missions_are_current_and_valid() -> None:
+    """The bundled missions are what ground_station.example_missions generates, and they are valid."""
+    from ground_station import example_missions
+    from ground_station.missionfile import read_plan, read_wpl, validate
+
+    assert example_missions.main(["--check"]) == 0
+    for name in example_missions.PATHS:
+        items = read_wpl(example_missions.MISSIONS_DIR / f"{name}.waypoints")
+        validate(items, source=name)
+        assert items[1].command == 22 and items[-1].command == 21
+    plan_items, home = read_plan(example_missions.MISSIONS_DIR / "thesis.plan")
+    assert home == pytest.approx(example_missions.HOME)
+    assert len(plan_items) == len(read_wpl(example_missions.MISSIONS_DIR / "thesis.waypoints")) - 1
