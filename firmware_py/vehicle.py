@@ -835,6 +835,9 @@ class Vehicle:
                 self.controller.start()
             self._ctl_started = True
         nav.update(now_s, pos, self.airborne)
+        # touchdown suspected (final descent, no vertical motion): hold the adaptation, the
+        # ground's reaction force is not a disturbance or a mass change to learn
+        self.controller.hold_adaptation = bool(nav.descending_final and abs(state.vel_ned_m_s[2]) < 0.15)
         landed = self.land_detector.update(
             now_s, active=nav.descending_final and self.airborne, vz_m_s=state.vel_ned_m_s[2],
             thrust_n=self.controller.setpoint.thrust_n, hover_n=self.hover_thrust_n,

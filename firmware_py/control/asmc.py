@@ -327,6 +327,9 @@ class AsmcController:
         self.takeoff_clearance = False
         self.setpoint = AttitudeSetpoint(0.0, 0.0, 0.0)
         self.sat = SaturationFlags()
+        # set by the firmware while its land detector suspects ground contact: the ground's
+        # reaction is not a disturbance to learn (like ArduPilot freezing I-terms when landing)
+        self.hold_adaptation = False
         self._prev_sp: tuple[float, float] | None = None
         self._sp_time_s = 0.0
         self._rate_ff = (0.0, 0.0)
@@ -374,7 +377,7 @@ class AsmcController:
         elif self.takeoff_clearance:
             self.takeoff_clearance = False
         self.pos_state, out = position_step(self.pos_state, state, ref, self.p.pos, dt_s,
-                                            adapt=True, sat_flags=self.sat)
+                                            adapt=not self.hold_adaptation, sat_flags=self.sat)
         # rate feed-forward from the setpoint sequence, used to interpolate in the inner loop
         if self._prev_sp is not None:
             rr = (out.roll_rad - self._prev_sp[0]) / dt_s
@@ -425,7 +428,7 @@ class AsmcController:
             yaw_rate_rad_s=sp.yaw_rate_rad_s, thrust_n=sp.thrust_n,
         )
         self.att_state, (u2, u3, u4) = attitude_step(self.att_state, state, sp_i, self.p.att, dt_s,
-                                                     adapt=True, sat_flags=self.sat)
+                                                     adapt=not self.hold_adaptation, sat_flags=self.sat)
         return ControlSignals(sp.thrust_n, u2, u3, u4)
 
     def internals(self) -> dict:

@@ -420,6 +420,7 @@ class AsmcFixedController:
         self.sp_q = (0, 0, 0, 0, 0, 0, 0)  # roll, pitch, yaw, rates (Q16), thrust Q16
         self.setpoint = AttitudeSetpoint(0.0, 0.0, 0.0)
         self.sat = SaturationFlags()
+        self.hold_adaptation = False  # ground contact suspected (see AsmcController)
         self._prev_sp: tuple[int, int] | None = None
         self._sp_time_us = 0
         self._rate_ff = (0, 0)
@@ -487,7 +488,8 @@ class AsmcFixedController:
             self.takeoff_clearance = False
         sat = self.sat
         self.pos_state, out = position_step_q(self.pos_state, pos, vel, rpos, rvel, racc, yaw_ref, roll,
-                                              pitch, q.pos, rc.dt, adapt=True, sat_up=sat.thrust_upper,
+                                              pitch, q.pos, rc.dt, adapt=not self.hold_adaptation,
+                                              sat_up=sat.thrust_upper,
                                               sat_lo=sat.thrust_lower)
         if self._prev_sp is not None:
             rr = mul(sub(out.roll, self._prev_sp[0]), rc.inv_dt, Q_KIN)
@@ -545,7 +547,7 @@ class AsmcFixedController:
         s = self.sat
         rp_sat = s.roll_pitch or s.thrust_upper
         self.att_state, u = attitude_step_q(self.att_state, euler, rates, gyro, sp_ang, (rr, pr, yr),
-                                            self.q.att, rc.dt, adapt=True, rp_sat=rp_sat,
+                                            self.q.att, rc.dt, adapt=not self.hold_adaptation, rp_sat=rp_sat,
                                             yaw_sat=s.yaw or rp_sat)
         return u
 
