@@ -322,6 +322,11 @@ def test_mission_flown_end_to_end(sitl):
     wall_s = time.monotonic() - wall0
     ext = gcs.wait(lambda m: m.get_type() == "EXTENDED_SYS_STATE", 5.0, "EXTENDED_SYS_STATE")
     assert ext.landed_state == D.MAV_LANDED_STATE_ON_GROUND
+    # the landing is judged, reported and disarmed in one tick whose telemetry follows those
+    # messages: read on until a position stamped after the last MISSION_ITEM_REACHED has arrived
+    i_land = max(k for k in range(start, len(gcs.msgs)) if gcs.msgs[k].get_type() == "MISSION_ITEM_REACHED")
+    gcs.wait(lambda m: m.get_type() == "GLOBAL_POSITION_INT", 5.0, "position after landing", i_land)
+    gcs.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED", 5.0, "position after landing", i_land)
     flight = gcs.msgs[start:]
     assert any(m.get_type() == "EXTENDED_SYS_STATE" and m.landed_state == D.MAV_LANDED_STATE_IN_AIR
                for m in flight)
