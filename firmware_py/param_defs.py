@@ -80,7 +80,9 @@ VEHICLE_PARAMS: list[ParamDef] = [
 # Motor limits.
 MOTOR_PARAMS: list[ParamDef] = [
     ParamDef(name="MOT_OMEGA_MAX", default=1000.0, min=100.0, max=5000.0, unit="rad/s",
-             doc="Maximum rotor speed command."),
+             doc="Maximum rotor speed command; also the HIL actuator scale (control 1.0 = this speed), "
+                 "so it takes effect at restart (python -m sitl passes it to the plant).",
+             reboot_required=True),
     ParamDef(name="MOT_OMEGA_MIN", default=0.0, min=0.0, max=1000.0, unit="rad/s",
              doc="Minimum rotor speed command while flying."),
     ParamDef(name="MOT_SPIN_ARM", default=100.0, min=0.0, max=1000.0, unit="rad/s",

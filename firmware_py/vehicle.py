@@ -116,7 +116,8 @@ FTP_ERR_UNKNOWN_COMMAND, FTP_ERR_FILE_NOT_FOUND = 7, 10
 _GAIN_PARAMS = ("ASMC_XY_K1", "ASMC_XY_K0", "ASMC_XY_KS", "ASMC_Z_K1", "ASMC_Z_K0", "ASMC_Z_KS",
                 "ASMC_RP_K1", "ASMC_RP_K0", "ASMC_RP_KS", "ASMC_YAW_K1", "ASMC_YAW_K0", "ASMC_YAW_KS",
                 "ASMC_GAMMA_M", "ASMC_SPOOL_RATE", "ATT_TILT_MAX", "MOT_SPIN_ARM", "MOT_THST_COEF")
-_MIXER_PARAMS = ("MOT_THST_COEF", "MOT_DRAG_COEF", "MOT_ARM_M", "MOT_OMEGA_MIN", "MOT_OMEGA_MAX")
+# MOT_OMEGA_MAX is the HIL actuator scale too: reboot-required, so the running mixer keeps its limit
+_MIXER_PARAMS = ("MOT_THST_COEF", "MOT_DRAG_COEF", "MOT_ARM_M", "MOT_OMEGA_MIN")
 
 
 def _num(v: float, default: float) -> float:

@@ -76,8 +76,26 @@ def _stop(procs: list[subprocess.Popen]) -> None:
             p.wait()
 
 
+def _persisted_omega_max(state_dir: Path) -> float | None:
+    """MOT_OMEGA_MAX from the firmware's persisted parameters (the HIL motor-command scale)."""
+    from firmware_py.param_defs import TABLE
+    from firmware_py.params import ParamStore
+
+    path = Path(state_dir) / "params.json"
+    if not path.exists():
+        return None
+    return ParamStore(TABLE, path, autosave=False).get("MOT_OMEGA_MAX")
+
+
 def main(argv: list[str] | None = None) -> int:
-    a = build_arg_parser().parse_args(argv)
+    args = sys.argv[1:] if argv is None else list(argv)
+    a = build_arg_parser().parse_args(args)
+    if not any(x == "--motor-omega-max" or x.startswith("--motor-omega-max=") for x in args):
+        # the plant scales actuator controls 0..1 by the firmware's MOT_OMEGA_MAX: use the value the
+        # firmware will load, so a changed (persisted) limit cannot desynchronise the two processes
+        persisted = _persisted_omega_max(a.state_dir)
+        if persisted is not None:
+            a.motor_omega_max = persisted
     outs = list(a.out) if a.out else list(DEFAULT_OUTS)
     port = free_udp_port()
     py = sys.executable
