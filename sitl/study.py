@@ -23,7 +23,9 @@ from sitl.sim import SimConfig, run
 
 MASSES_KG = (0.1, 0.5, 1.0, 3.0, 6.0)
 WINDS_N = ((0.0, 0.0, 0.0), (0.1, 0.1, 0.1), (-0.1, -0.1, -0.1))
-FLOOR_PEAK_M = 0.02
+FLOOR_PEAK_M = 0.02  # issue 2: asmc, every mass and wind
+FLOOR_FIXED_M = 0.03  # issue 5: asmc_fixed, and within 1.5x of the float controller
+FLOOR_TV_RATIO = 10.0  # issue 2: smc's control total variation over asmc's on U1-U3
 
 # what the thesis claims (digest, ch. 5), keyed by (controller, trajectory, mass, wind?)
 THESIS_CLAIMS = {
@@ -44,11 +46,10 @@ def _claim(controller: str, mass: float, windy: bool) -> str | None:
 def case_list(quick: bool) -> list[SimConfig]:
     seg = 8.0 if quick else None
     cases: list[SimConfig] = []
-    fixed_available = _fixed_available()
     for m in MASSES_KG:
         for w in WINDS_N:
             cases.append(SimConfig(controller="asmc", mass_kg=m, wind_n=w, segment_s=seg))
-            if fixed_available and any(w):  # issue 5: every mass with +-0.1 N wind
+            if any(w):  # the fixed-point controller (issue 5): every mass with +-0.1 N wind
                 cases.append(SimConfig(controller="asmc_fixed", mass_kg=m, wind_n=w, segment_s=seg))
     for m in MASSES_KG:
         cases.append(SimConfig(controller="smc", mass_kg=m, segment_s=seg))
@@ -71,14 +72,6 @@ def case_list(quick: bool) -> list[SimConfig]:
     return cases
 
 
-def _fixed_available() -> bool:
-    try:
-        import firmware_py.control.asmc_fixed  # noqa: F401
-    except ImportError:
-        return False
-    return True
-
-
 def _run_case(cfg: SimConfig):
     t0 = time.perf_counter()
     res = run(cfg)
@@ -92,12 +85,15 @@ def verdict(row: dict) -> str:
     if not row["lifted_off"] or not all(math.isfinite(v) for v in pk.values()) or worst > 1.0:
         return f"fails: peak error {worst:.3g} m (diverged or never tracked)"
     if c in ("asmc", "asmc_fixed"):
-        floor = FLOOR_PEAK_M if c == "asmc" else 0.03
+        floor = FLOOR_PEAK_M if c == "asmc" else FLOOR_FIXED_M
         ok = "meets" if worst <= floor else "misses"
         claim = row.get("thesis_claim") or ""
         better = ""
         if "0.23 m" in claim or "0.4 m" in claim:
             better = f"; better than the thesis ({'0.23' if '0.23' in claim else '0.4'} m)"
+        if c == "asmc_fixed" and row.get("float_peak_m"):
+            r = worst / row["float_peak_m"]
+            better += f"; {r:.3f}x the float controller ({'within' if r <= 1.5 else 'ABOVE'} 1.5x)"
         return f"{ok} the {floor} m floor (peak {worst:.4f} m){better}"
     return f"tracks, peak {worst:.4f} m"
 
@@ -125,6 +121,9 @@ def main(argv: list[str] | None = None) -> int:
             results.append(res)
     wall = time.perf_counter() - t_start
     rows = []
+    float_peak = {(r.config.mass_kg, r.config.wind_n): max(r.metrics["peak_error_m"].values())
+                  for r in results if r.config.controller == "asmc" and r.config.trajectory == "thesis"
+                  and r.config.model == "rigid"}
     for res in results:
         c, m = res.config, res.metrics
         windy = any(abs(w) > 0 for w in c.wind_n)
@@ -148,6 +147,8 @@ def main(argv: list[str] | None = None) -> int:
         }
         if c.controller == "asmc" and c.mass_kg == 0.5 and not windy and c.trajectory == "thesis":
             row["first_5s_peak_z_m"] = _first_window_peak(res, 5.0)
+        if c.controller == "asmc_fixed":
+            row["float_peak_m"] = float_peak.get((c.mass_kg, c.wind_n))
         row["verdict"] = verdict(row)
         rows.append(row)
     summary = _summary(rows)
@@ -187,9 +188,13 @@ def _summary(rows: list[dict]) -> dict:
     lines.append(f"asmc, thesis trajectory, all masses and winds: worst peak error {worst:.4f} m "
                  f"(floor {FLOOR_PEAK_M} m: {'met' if worst <= FLOOR_PEAK_M else 'MISSED'})")
     fx = [r for r in rows if r["controller"] == "asmc_fixed"]
-    if fx:
-        wf = max(max(r["peak_error_m"].values()) for r in fx)
-        lines.append(f"asmc_fixed, same cases: worst peak error {wf:.4f} m (floor 0.03 m)")
+    wf = max((max(r["peak_error_m"].values()) for r in fx), default=float("nan"))
+    ratio_fx = max((max(r["peak_error_m"].values()) / r["float_peak_m"] for r in fx if r.get("float_peak_m")),
+                   default=float("nan"))
+    fixed_ok = wf <= FLOOR_FIXED_M and ratio_fx <= 1.5
+    lines.append(f"asmc_fixed, every mass with +-0.1 N wind: worst peak error {wf:.4f} m, at most "
+                 f"{ratio_fx:.3f}x the float controller (floors {FLOOR_FIXED_M} m and 1.5x: "
+                 f"{'met' if fixed_ok else 'MISSED'})")
     tv = {}
     for c in ("asmc", "smc"):
         sel = [r for r in rows if r["controller"] == c and r["trajectory"] == "thesis" and r["mass_kg"] == 0.1
@@ -206,7 +211,11 @@ def _summary(rows: list[dict]) -> dict:
     over = [r for r in rows if r["peak_rotor_speed_rad_s"] > r["rotor_speed_limit_rad_s"] + 1e-6]
     lines.append(f"cases above the rotor speed limit: {len(over)}; cases with rotor saturation: "
                  f"{sum(r['saturated'] for r in rows)}")
-    return {"asmc_worst_peak_m": worst, "tv_ratio_smc_over_asmc": ratios, "lines": lines}
+    return {"asmc_worst_peak_m": worst, "asmc_fixed_worst_peak_m": wf,
+            "asmc_fixed_max_ratio_to_float": ratio_fx, "tv_ratio_smc_over_asmc": ratios, "floors_met": {
+                "asmc_peak": worst <= FLOOR_PEAK_M, "asmc_fixed": fixed_ok,
+                "tv_ratio": bool(ratios) and all(ratios[k] >= FLOOR_TV_RATIO for k in ("U1", "U2", "U3")),
+                "rotor_limit": not over}, "lines": lines}
 
 
 def _markdown(rows, summary, wall, sim_s, quick) -> str:

@@ -25,3 +25,16 @@ def test_quick_study_writes_results(tmp_path):
                 "wind.png", "smc_mass_mismatch.png", "square.png", "aggressive.png"):
         assert (tmp_path / png).stat().st_size > 10_000, png
     assert "Thesis study results" in (tmp_path / "results.md").read_text()
+    # the issues' floors, judged by the study itself (shortened trajectories here)
+    asmc = [c for c in cases if c["controller"] == "asmc" and c["trajectory"] == "thesis"
+            and c["model"] == "rigid"]
+    assert {(c["mass_kg"], tuple(c["wind_n"])) for c in asmc} == {
+        (m, w) for m in study.MASSES_KG for w in study.WINDS_N}
+    fixed = [c for c in cases if c["controller"] == "asmc_fixed"]
+    assert {(c["mass_kg"], tuple(c["wind_n"])) for c in fixed} == {
+        (m, w) for m in study.MASSES_KG for w in study.WINDS_N if any(w)}
+    floors = doc["summary"]["floors_met"]
+    assert floors == {"asmc_peak": True, "asmc_fixed": True, "tv_ratio": True, "rotor_limit": True}, \
+        doc["summary"]["lines"]
+    assert all(max(c["peak_error_m"].values()) <= 0.02 for c in asmc)
+    assert all(c["verdict"].startswith("meets") for c in asmc + fixed)
