@@ -206,8 +206,10 @@ def _summary(rows: list[dict]) -> dict:
         for k in ("U1", "U2", "U3", "U4"):
             a, s = tv["asmc"][k], tv["smc"][k]
             ratios[k] = s / a if a > 0 else float("inf")
+        tv_ok = all(ratios[k] >= FLOOR_TV_RATIO for k in ("U1", "U2", "U3"))
         lines.append("control total variation smc/asmc at 0.1 kg (smc's design mass): "
-                     + ", ".join(f"{k} {v:.0f}x" for k, v in ratios.items()))
+                     + ", ".join(f"{k} {v:.3g}x" for k, v in ratios.items())
+                     + f" (floor {FLOOR_TV_RATIO:.0f}x on U1-U3: {'met' if tv_ok else 'MISSED'})")
     over = [r for r in rows if r["peak_rotor_speed_rad_s"] > r["rotor_speed_limit_rad_s"] + 1e-6]
     lines.append(f"cases above the rotor speed limit: {len(over)}; cases with rotor saturation: "
                  f"{sum(r['saturated'] for r in rows)}")
