@@ -22,6 +22,7 @@ Usage: ``python -m sitl [--mass KG] [--wind N E D] [--gust] [--seed S] [--home L
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import signal
 import socket
@@ -87,9 +88,29 @@ def _persisted_omega_max(state_dir: Path) -> float | None:
     return ParamStore(TABLE, path, autosave=False).get("MOT_OMEGA_MAX")
 
 
+def _option_problem(a: argparse.Namespace) -> str | None:
+    """Check the options both children would refuse, so the user gets one line, not two crashes."""
+    finite = all(math.isfinite(v) for v in (a.mass, *a.wind, *a.home))
+    if not finite:
+        return "--mass, --wind and --home must be finite numbers"
+    if not a.mass > 0.0:
+        return f"--mass must be > 0 kg, got {a.mass:g}"
+    if not (-90.0 <= a.home[0] <= 90.0 and -180.0 <= a.home[1] <= 180.0):
+        return (f"--home latitude must be in [-90, 90] and longitude in [-180, 180], "
+                f"got {a.home[0]:g} {a.home[1]:g}")
+    if a.physics_hz < 1000 or a.rate_hz <= 0 or a.physics_hz % a.rate_hz or 1_000_000 % a.rate_hz:
+        return (f"--physics-hz {a.physics_hz} must be >= 1000 and an integer multiple of --rate-hz "
+                f"{a.rate_hz}, which must divide 1e6 (integer microsecond steps)")
+    return None
+
+
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else list(argv)
     a = build_arg_parser().parse_args(args)
+    problem = _option_problem(a)
+    if problem is not None:
+        print(f"sitl: error: {problem}", file=sys.stderr)
+        return 2
     if not any(x == "--motor-omega-max" or x.startswith("--motor-omega-max=") for x in args):
         # the plant scales actuator controls 0..1 by the firmware's MOT_OMEGA_MAX: use the value the
         # firmware will load, so a changed (persisted) limit cannot desynchronise the two processes
