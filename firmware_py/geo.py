@@ -41,14 +41,12 @@ class LocalFrame:
             raise ValueError(f"LocalFrame: latitude {self.lat0_deg} too close to a pole (|lat| <= 89)")
         if abs(self.lon0_deg) > 180.0:
             raise ValueError(f"LocalFrame: longitude {self.lon0_deg} outside [-180, 180]")
-
-    @property
-    def _radii_m(self) -> tuple[float, float]:
         s = math.sin(math.radians(self.lat0_deg))
         w = math.sqrt(1.0 - _E2 * s * s)
         r_n = WGS84_A_M * (1.0 - _E2) / (w * w * w)  # meridional radius of curvature
         r_e = WGS84_A_M / w  # prime-vertical radius
-        return r_n, r_e * math.cos(math.radians(self.lat0_deg))
+        # computed once: to_ned/to_global run every step in the plant and the firmware
+        object.__setattr__(self, "_radii_m", (r_n, r_e * math.cos(math.radians(self.lat0_deg))))
 
     def to_ned(self, lat_deg: float, lon_deg: float, alt_m: float) -> tuple[float, float, float]:
         """(north, east, down) [m] of a point given AMSL altitude."""

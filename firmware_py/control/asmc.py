@@ -26,9 +26,11 @@ Adaptation (Lyapunov function V = J sigma^2 / 2 + (J_hat - J)^2 / (2 gamma_J) + 
 both with projection onto [J_min, J_max] and [-d_max, d_max], and frozen while the mixer
 saturates in the direction that would wind them up. By default only the mass adapts
 (gamma_mass > 0); the inertia scale is the lift-off prior (gamma_inertia = 0) and d_hat starts
-from the lift-off accelerometer reading (gamma_dist = 0) — see docs/control.md. The thesis adapts d_hat only; with the
-controller's mass fixed that additive term must absorb a disturbance proportional to J, which is
-what makes its 60x mass range slow to converge. See docs/control.md for the derivation.
+from the lift-off accelerometer reading (gamma_dist = 0) — see docs/control.md.
+
+The thesis adapts d_hat only; with the controller's mass fixed that additive term must absorb a
+disturbance proportional to J, which is what makes its 60x mass range slow to converge. See
+docs/control.md for the derivation.
 
 Discrete time: forward Euler at the loop rate, integrals and estimates clamped every step; the
 only divisions are by constants, by cos(roll)cos(pitch) (bounded away from zero by the tilt
