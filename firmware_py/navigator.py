@@ -39,6 +39,9 @@ from firmware_py.control.types import PositionReference, Vec3
 from firmware_py.trajectory import eval_quintic, min_duration_s, quintic_coeffs
 
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
+SEGMENT_T_MIN_S = 0.2  # shortest minimum-jerk segment
+LAND_REPOSITION_M = 0.5  # land: move horizontally first when farther than this from the spot
+LAND_RAMP_S = 0.5  # land: the final descent's sink rate ramps in over this time
 
 
 @dataclass(frozen=True)
@@ -94,7 +97,7 @@ def plan_segment(
     v_max_m_s: float,
     a_max_m_s2: float,
     vz_max_m_s: float,
-    t_min_s: float = 0.2,
+    t_min_s: float = SEGMENT_T_MIN_S,
     fixed: bool = False,
 ) -> Segment:
     """Minimum-jerk segment from ``start`` = (p, v, a) to rest at ``end_ned_m``."""
@@ -217,7 +220,7 @@ class Navigator:
 
     def land(self, now_s: float, pos_ned_m: Vec3, xy_ned_m: tuple[float, float] | None = None) -> None:
         p = self._start_state(now_s, pos_ned_m)[0]
-        if xy_ned_m is not None and math.hypot(xy_ned_m[0] - p[0], xy_ned_m[1] - p[1]) > 0.5:
+        if xy_ned_m is not None and math.hypot(xy_ned_m[0] - p[0], xy_ned_m[1] - p[1]) > LAND_REPOSITION_M:
             self._plan(now_s, pos_ned_m, (xy_ned_m[0], xy_ned_m[1], p[2]))
             self.stage = "reposition"
         else:
@@ -291,7 +294,7 @@ class Navigator:
             z_floor = -self.ground_alt_m + lim.land_undershoot_m
             # constant descent; the speed ramps in over 0.5 s to keep the reference smooth-ish
             t = now_s - self._land_start_s
-            ramp = 0.5
+            ramp = LAND_RAMP_S
             if t < ramp:
                 dz = 0.5 * lim.land_speed_m_s * t * t / ramp
                 vz = lim.land_speed_m_s * t / ramp

@@ -43,6 +43,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from firmware_py.navigator import LAND_RAMP_S, LAND_REPOSITION_M, SEGMENT_T_MIN_S  # the vehicle's planner
 from firmware_py.trajectory import min_duration_s
 from ground_station.geo import ne_from_geo
 from ground_station.missionfile import (
@@ -72,9 +73,6 @@ NAV_PARAM_DEFAULTS = {
     "LAND_UNDERSHOOT": 0.5,
     "MIS_ACC_RAD_M": 0.5,
 }
-SEGMENT_T_MIN_S = 0.2  # navigator.plan_segment's floor
-LAND_REPOSITION_M = 0.5  # navigator.land: a horizontal move first when farther than this
-LAND_RAMP_S = 0.5  # navigator.sample: the final descent's sink rate ramps in over this time
 STAGE_SLACK_S = 0.03  # LAND's next stage starts within one mission period (50 Hz) of the last one's end
 COPTER_MODE_AUTO = 3
 MAV_MODE_FLAG_SAFETY_ARMED = 128
