@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from firmware_py.control.types import (
     AttitudeSetpoint,
@@ -75,8 +76,7 @@ class AxisGains:
     dist_limit: float = 1.0  # |d_hat| bound [N or N m]
 
 
-@dataclass(frozen=True)
-class AxisState:
+class AxisState(NamedTuple):
     e_int: float = 0.0
     d_hat: float = 0.0
     sigma: float = 0.0
@@ -124,16 +124,14 @@ class PositionParams:
     thrust_min_n: float = 0.05
 
 
-@dataclass(frozen=True)
-class PositionState:
+class PositionState(NamedTuple):
     x: AxisState = AxisState()
     y: AxisState = AxisState()
     z: AxisState = AxisState()
     mass_hat_kg: float = 0.5
 
 
-@dataclass(frozen=True)
-class PositionOutput:
+class PositionOutput(NamedTuple):
     force_ned_n: tuple[float, float, float]
     thrust_n: float
     roll_rad: float
@@ -215,8 +213,7 @@ class AttitudeParams:
     gamma_inertia: float = 0.0  # relative adaptation rate, 1/(rad/s * rad/s^2 * s)
 
 
-@dataclass(frozen=True)
-class AttitudeState:
+class AttitudeState(NamedTuple):
     roll: AxisState = AxisState()
     pitch: AxisState = AxisState()
     yaw: AxisState = AxisState()
