@@ -166,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"sitl: firmware pid {fw.pid}, plant pid {pl.pid}, lockstep HIL on udp 127.0.0.1:{port}, speedup "
           f"{'max' if a.speedup <= 0 else a.speedup}", flush=True)
     print(f"sitl: vehicle sends MAVLink to {gcs} -- connect a ground station there "
-          f"(e.g. mavproxy.py --master udpin:127.0.0.1:14550; MAVSDK udp://:14540)", flush=True)
+          f"(e.g. mavproxy.py --master udpin:127.0.0.1:14550; MAVSDK udpin://0.0.0.0:14540)", flush=True)
     rc = 0
     while True:
         if stopping["flag"]:
