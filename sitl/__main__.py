@@ -88,6 +88,17 @@ def _persisted_omega_max(state_dir: Path) -> float | None:
     return ParamStore(TABLE, path, autosave=False).get("MOT_OMEGA_MAX")
 
 
+def parse_child_pids(text: str) -> list[int] | None:
+    """[firmware pid, plant pid] from the launcher's start-up line ("sitl: firmware pid N, plant
+    pid M, ..."), or None if ``text`` holds no such line. The line's format is defined here."""
+    for line in text.splitlines():
+        if "firmware pid" in line and "plant pid" in line:
+            fw = int(line.split("firmware pid")[1].split(",")[0])
+            pl = int(line.split("plant pid")[1].split(",")[0])
+            return [fw, pl]
+    return None
+
+
 def _option_problem(a: argparse.Namespace) -> str | None:
     """Check the options both children would refuse, so the user gets one line, not two crashes."""
     finite = all(math.isfinite(v) for v in (a.mass, *a.wind, *a.home))

@@ -40,7 +40,7 @@ import pytest
 import mavlink_defs
 from ground_station import cli
 from ground_station import missionfile as mf
-from sitl.__main__ import free_udp_port
+from sitl.__main__ import free_udp_port, parse_child_pids
 
 ROOT = Path(__file__).resolve().parents[1]
 PY = sys.executable
@@ -89,12 +89,9 @@ class Sitl:
     def _child_pids(self) -> list[int]:
         end = time.monotonic() + 20.0
         while time.monotonic() < end:
-            text = self.out_path.read_text()
-            if "plant pid" in text:
-                line = text.splitlines()[0]
-                fw = int(line.split("firmware pid")[1].split(",")[0])
-                pl = int(line.split("plant pid")[1].split(",")[0])
-                return [fw, pl]
+            pids = parse_child_pids(self.out_path.read_text())
+            if pids is not None:
+                return pids
             if self.proc.poll() is not None:
                 break
             time.sleep(0.05)

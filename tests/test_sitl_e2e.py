@@ -50,7 +50,7 @@ import pytest
 
 import mavlink_defs
 from firmware_py.geo import LocalFrame
-from sitl.__main__ import free_udp_port
+from sitl.__main__ import free_udp_port, parse_child_pids
 from sitl.plant_proc import ADAMA_HOME
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -85,11 +85,9 @@ class SitlProc:
         end = time.monotonic() + 10.0
         while time.monotonic() < end:
             self._out.seek(0)
-            for line in self._out.read().splitlines():
-                if "firmware pid" in line and "plant pid" in line:
-                    fw = int(line.split("firmware pid")[1].split(",")[0])
-                    pl = int(line.split("plant pid")[1].split(",")[0])
-                    return [fw, pl]
+            pids = parse_child_pids(self._out.read())
+            if pids is not None:
+                return pids
             if self.proc.poll() is not None:
                 break
             time.sleep(0.05)
