@@ -53,15 +53,15 @@ import math
 import os
 import select
 import socket
+import struct
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from firmware_py.control.types import VehicleState
+from firmware_py.estimator import SensorSample
 from firmware_py.geo import LocalFrame
 
-G_M_S2 = 9.8
 HIL_ACTUATOR_FLAG_LOCKSTEP = 1
 _MAV_MODE_FLAG_SAFETY_ARMED = 128
 _MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
@@ -156,25 +156,11 @@ class HilSensorInput:
                 self._frame = LocalFrame(*self.home)
         return None
 
-    def vehicle_state(self, time_s: float, omega_cmd_rad_s: Sequence[float]) -> VehicleState | None:
-        """VehicleState of the last step, or None before the first HIL_STATE_QUATERNION."""
+    def sample(self) -> SensorSample | None:
+        """The last step's :class:`SensorSample`, or None before the first HIL_STATE_QUATERNION."""
         sq = self.state_q
         if sq is None:
             return None
-        w, x, y, z = sq.attitude_quaternion
-        p, q, r = sq.rollspeed, sq.pitchspeed, sq.yawspeed
-        # ZYX Euler angles
-        roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-        s = 2.0 * (w * y - z * x)
-        pitch = math.asin(1.0 if s > 1.0 else (-1.0 if s < -1.0 else s))
-        yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        sr, cr = math.sin(roll), math.cos(roll)
-        cp = math.cos(pitch)
-        if abs(cp) < 1e-6:
-            cp = 1e-6 if cp >= 0.0 else -1e-6
-        tp = math.sin(pitch) / cp
-        qs_rc = q * sr + r * cr
-        euler_rate = (p + qs_rc * tp, q * cr - r * sr, qs_rc / cp)
         lp = self.local
         if lp is not None and lp.time_boot_ms == sq.time_usec // 1000:
             pos = (lp.x, lp.y, lp.z)
@@ -186,21 +172,36 @@ class HilSensorInput:
             pos = self._frame.to_ned(sq.lat * 1e-7, sq.lon * 1e-7, sq.alt * 1e-3)
             vel = (sq.vx * 0.01, sq.vy * 0.01, sq.vz * 0.01)
         sn = self.sensor
-        if sn is not None:
-            fx, fy, fz = sn.xacc, sn.yacc, sn.zacc
-            # R (body -> NED) * f + g
-            ax = (1 - 2 * (y * y + z * z)) * fx + 2 * (x * y - w * z) * fy + 2 * (x * z + w * y) * fz
-            ay = 2 * (x * y + w * z) * fx + (1 - 2 * (x * x + z * z)) * fy + 2 * (y * z - w * x) * fz
-            az = 2 * (x * z - w * y) * fx + 2 * (y * z + w * x) * fy + (1 - 2 * (x * x + y * y)) * fz + G_M_S2
-            acc = (ax, ay, az)
-        else:
-            acc = (0.0, 0.0, 0.0)
-        o = omega_cmd_rad_s
-        return VehicleState(
-            time_s=time_s, pos_ned_m=pos, vel_ned_m_s=vel, euler_rad=(roll, pitch, yaw),
-            euler_rate_rad_s=euler_rate, rates_body_rad_s=(p, q, r), accel_ned_m_s2=acc,
-            rotor_gyro_rad_s=o[0] - o[1] + o[2] - o[3],
-        )
+        w, x, y, z = sq.attitude_quaternion
+        return SensorSample(
+            time_us=sq.time_usec, quat_wxyz=(w, x, y, z),
+            rates_body_rad_s=(sq.rollspeed, sq.pitchspeed, sq.yawspeed),
+            specific_force_body_m_s2=(sn.xacc, sn.yacc, sn.zacc) if sn is not None else None,
+            pos_ned_m=pos, vel_ned_m_s=vel)
+
+
+class MemorySensorInput:
+    """In-memory HAL: the in-process simulator (``sitl.sim``) hands each step's
+    :class:`SensorSample` over directly, already rounded as the wire would round it."""
+
+    def __init__(self, home: tuple[float, float, float] | None = None) -> None:
+        self.home = home
+        self._sample: SensorSample | None = None
+        self.samples = 0
+
+    def put(self, sample: SensorSample) -> int:
+        self._sample = sample
+        self.samples += 1
+        return sample.time_us
+
+    def sample(self) -> SensorSample | None:
+        return self._sample
+
+
+def f32_round(values: Sequence[float]) -> tuple[float, ...]:
+    """``values`` rounded to IEEE float32, as a MAVLink float field carries them."""
+    n = len(values)
+    return struct.unpack(f"<{n}f", struct.pack(f"<{n}f", *values))
 
 
 # ------------------------------------------------------------------------------------ HIL link
@@ -360,6 +361,40 @@ class HilMotorOutput:
         """Repeat the last packet (the plant re-sent a step we already answered)."""
         if self.last_packet:
             self.link.send_bytes(self.last_packet)
+
+
+class MemoryMotorOutput:
+    """In-memory HAL motor output: the same scaling and float32 rounding as
+    :class:`HilMotorOutput` (``controls``, what the plant receives), no socket."""
+
+    def __init__(self, omega_max_rad_s: float) -> None:
+        if not omega_max_rad_s > 0.0:
+            raise HalError(f"motor output: omega_max_rad_s must be > 0, got {omega_max_rad_s!r}")
+        self.omega_max_rad_s = float(omega_max_rad_s)
+        self._inv = 1.0 / self.omega_max_rad_s
+        self.controls: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self.armed = False
+        self.last_time_us: int | None = None
+        self.last_omega_rad_s: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+    def write(self, time_us: int, omega_rad_s: Sequence[float], armed: bool) -> None:
+        inv = self._inv
+        c = [0.0, 0.0, 0.0, 0.0]
+        for i in range(4):
+            v = omega_rad_s[i] * inv
+            if not v > 0.0:  # also NaN
+                v = 0.0
+            elif v > 1.0:
+                v = 1.0
+            c[i] = v
+        om = self.omega_max_rad_s
+        self.last_omega_rad_s = (c[0] * om, c[1] * om, c[2] * om, c[3] * om)
+        self.controls = f32_round(c)  # type: ignore[assignment]
+        self.armed = bool(armed)
+        self.last_time_us = time_us
+
+    def resend(self) -> None:
+        pass
 
 
 class RecordingMotorOutput:

@@ -78,17 +78,7 @@ __all__ = [
     "rotor_gyro_sum_rad_s",
 ]
 
-RotorFactors = tuple[float, float, float]
-Geometry = tuple[RotorFactors, RotorFactors, RotorFactors, RotorFactors]
-
-_S = 1.0 / math.sqrt(2.0)
-
-#: Named geometries: per rotor (roll_factor, pitch_factor, yaw_factor) multipliers of (b l, b l, d).
-GEOMETRIES: dict[str, Geometry] = {
-    "thesis": ((1.0, 1.0, -1.0), (-1.0, 1.0, 1.0), (-1.0, -1.0, -1.0), (1.0, -1.0, 1.0)),
-    "plus": ((0.0, 1.0, -1.0), (-1.0, 0.0, 1.0), (0.0, -1.0, -1.0), (1.0, 0.0, 1.0)),
-    "x": ((_S, _S, -1.0), (-_S, _S, 1.0), (-_S, -_S, -1.0), (_S, -_S, 1.0)),
-}
+from firmware_py.airframe import GEOMETRIES, THESIS_AIRFRAME, Geometry
 
 
 def geometry_factors(geometry: str | Sequence[Sequence[float]]) -> Geometry:
@@ -136,12 +126,12 @@ class MixerConfig:
     omega_min_rad_s / omega_max_rad_s: rotor speed limits [rad/s].
     """
 
-    b_n_s2: float = 2.9842e-5
-    d_n_m_s2: float = 3.2320e-7
-    arm_m: float = 0.5
-    geometry: str | tuple[tuple[float, float, float], ...] = "thesis"
-    omega_min_rad_s: float = 0.0
-    omega_max_rad_s: float = 1000.0
+    b_n_s2: float = THESIS_AIRFRAME.b_n_s2
+    d_n_m_s2: float = THESIS_AIRFRAME.d_n_m_s2
+    arm_m: float = THESIS_AIRFRAME.arm_m
+    geometry: str | tuple[tuple[float, float, float], ...] = THESIS_AIRFRAME.geometry
+    omega_min_rad_s: float = THESIS_AIRFRAME.omega_min_rad_s
+    omega_max_rad_s: float = THESIS_AIRFRAME.omega_max_rad_s
 
     def __post_init__(self) -> None:
         for name in ("b_n_s2", "d_n_m_s2", "arm_m"):

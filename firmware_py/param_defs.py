@@ -13,6 +13,7 @@ Rules for editing (indices are the MAVLink ``param_index``, so order matters):
 
 from __future__ import annotations
 
+from firmware_py.airframe import THESIS_AIRFRAME as _AF
 from firmware_py.params import ParamDef, ParamTable
 
 # Scheduler task rates. The task table is built at start, hence reboot_required.
@@ -79,22 +80,22 @@ VEHICLE_PARAMS: list[ParamDef] = [
 
 # Motor limits.
 MOTOR_PARAMS: list[ParamDef] = [
-    ParamDef(name="MOT_OMEGA_MAX", default=1000.0, min=100.0, max=5000.0, unit="rad/s",
+    ParamDef(name="MOT_OMEGA_MAX", default=_AF.omega_max_rad_s, min=100.0, max=5000.0, unit="rad/s",
              doc="Maximum rotor speed command; also the HIL actuator scale (control 1.0 = this speed), "
                  "so it takes effect at restart (python -m sitl passes it to the plant).",
              reboot_required=True),
-    ParamDef(name="MOT_OMEGA_MIN", default=0.0, min=0.0, max=1000.0, unit="rad/s",
+    ParamDef(name="MOT_OMEGA_MIN", default=_AF.omega_min_rad_s, min=0.0, max=1000.0, unit="rad/s",
              doc="Minimum rotor speed command while flying."),
     ParamDef(name="MOT_SPIN_ARM", default=100.0, min=0.0, max=1000.0, unit="rad/s",
              doc="Rotor speed while armed on the ground, before takeoff (0 = motors stopped)."),
-    ParamDef(name="MOT_THST_COEF", default=2.9842e-5, min=1e-7, max=1e-2, unit="N s^2",
+    ParamDef(name="MOT_THST_COEF", default=_AF.b_n_s2, min=1e-7, max=1e-2, unit="N s^2",
              doc="Rotor thrust coefficient b (thrust = b omega^2) used by the mixer."),
-    ParamDef(name="MOT_DRAG_COEF", default=3.2320e-7, min=1e-10, max=1e-3, unit="N m s^2",
+    ParamDef(name="MOT_DRAG_COEF", default=_AF.d_n_m_s2, min=1e-10, max=1e-3, unit="N m s^2",
              doc="Rotor drag-torque coefficient d (torque = d omega^2) used by the mixer."),
-    ParamDef(name="MOT_ARM_M", default=0.5, min=0.02, max=5.0, unit="m",
+    ParamDef(name="MOT_ARM_M", default=_AF.arm_m, min=0.02, max=5.0, unit="m",
              doc="Moment arm l of the mixer geometry."),
     ParamDef(name="MOT_GEOMETRY", default=0.0, min=0.0, max=2.0, unit="",
-             doc="Rotor geometry: 0 thesis (eq. 3.44), 1 plus, 2 x (see firmware_py/mixer.py).",
+             doc="Rotor geometry: 0 thesis (eq. 3.44), 1 plus, 2 x (see firmware_py/airframe.py).",
              type="INT32", reboot_required=True),
 ]
 

@@ -44,20 +44,10 @@ import math
 import random
 from dataclasses import dataclass, replace
 
-# Rotor layouts of the plant: (roll_factor, pitch_factor, yaw_factor) multiplying (b*l, b*l, d).
-# The "thesis" layout is eq. 3.44 exactly; it must agree with firmware_py.mixer's geometries.
-PLANT_GEOMETRIES: dict[str, tuple[tuple[float, float, float], ...]] = {
-    "thesis": ((1.0, 1.0, -1.0), (-1.0, 1.0, 1.0), (-1.0, -1.0, -1.0), (1.0, -1.0, 1.0)),
-    # true plus: 1 front, 2 right, 3 back, 4 left (roll moment = -y F, pitch moment = x F)
-    "plus": ((0.0, 1.0, -1.0), (-1.0, 0.0, 1.0), (0.0, -1.0, -1.0), (1.0, 0.0, 1.0)),
-    # true X with arm l at 45 degrees: moment arm l / sqrt(2)
-    "x": (
-        (math.sqrt(0.5), math.sqrt(0.5), -1.0),
-        (-math.sqrt(0.5), math.sqrt(0.5), 1.0),
-        (-math.sqrt(0.5), -math.sqrt(0.5), -1.0),
-        (math.sqrt(0.5), -math.sqrt(0.5), 1.0),
-    ),
-}
+from firmware_py.airframe import GEOMETRIES as PLANT_GEOMETRIES
+from firmware_py.airframe import THESIS_AIRFRAME as _AF
+from firmware_py.physics import G_M_S2
+from firmware_py.rotation import quat_from_euler_zyx, quat_to_euler_zyx, rotate_ned_to_body
 
 REFERENCE_MASS_KG = 0.5
 
@@ -66,20 +56,20 @@ REFERENCE_MASS_KG = 0.5
 class VehicleParams:
     """Physical parameters (Table 5.1 defaults, plus the choices the thesis leaves open)."""
 
-    mass_kg: float = 0.5
-    ixx_kg_m2: float = 3.8278e-3
-    iyy_kg_m2: float = 3.8278e-3
-    izz_kg_m2: float = 7.6566e-3
-    rotor_inertia_kg_m2: float = 2.8385e-5
-    b_n_s2: float = 2.9842e-5  # thrust coefficient, N s^2
-    d_n_m_s2: float = 3.2320e-7  # rotor drag-torque coefficient, N m s^2
-    arm_m: float = 0.5
-    g_m_s2: float = 9.8
-    motor_tau_s: float = 0.02  # first-order rotor lag (not in the thesis; chosen)
-    omega_min_rad_s: float = 0.0
-    omega_max_rad_s: float = 1000.0  # thrust/weight ~2 at 6 kg (not in the thesis; chosen)
+    mass_kg: float = _AF.mass_kg
+    ixx_kg_m2: float = _AF.ixx_kg_m2
+    iyy_kg_m2: float = _AF.iyy_kg_m2
+    izz_kg_m2: float = _AF.izz_kg_m2
+    rotor_inertia_kg_m2: float = _AF.rotor_inertia_kg_m2
+    b_n_s2: float = _AF.b_n_s2  # thrust coefficient, N s^2
+    d_n_m_s2: float = _AF.d_n_m_s2  # rotor drag-torque coefficient, N m s^2
+    arm_m: float = _AF.arm_m
+    g_m_s2: float = G_M_S2
+    motor_tau_s: float = _AF.motor_tau_s  # first-order rotor lag (not in the thesis; chosen)
+    omega_min_rad_s: float = _AF.omega_min_rad_s
+    omega_max_rad_s: float = _AF.omega_max_rad_s  # thrust/weight ~2 at 6 kg (not in the thesis; chosen)
     drag_n_s_m: float = 0.0  # linear aerodynamic drag (the thesis neglects it)
-    geometry: str = "thesis"
+    geometry: str = _AF.geometry
 
     @classmethod
     def for_mass(cls, mass_kg: float, *, inertia_rule: str = "linear", **overrides) -> VehicleParams:
@@ -132,25 +122,11 @@ class PlantState:
 
 
 def euler_from_quat(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    """ZYX (yaw-pitch-roll) Euler angles of a body->NED quaternion, rad."""
-    roll = math.atan2(2.0 * (w * x + y * z), 1.0 - 2.0 * (x * x + y * y))
-    s = 2.0 * (w * y - z * x)
-    s = 1.0 if s > 1.0 else (-1.0 if s < -1.0 else s)
-    pitch = math.asin(s)
-    yaw = math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-    return roll, pitch, yaw
+    """ZYX (yaw-pitch-roll) Euler angles of a body->NED quaternion, rad (firmware_py.rotation)."""
+    return quat_to_euler_zyx((w, x, y, z))
 
 
-def quat_from_euler(roll: float, pitch: float, yaw: float) -> tuple[float, float, float, float]:
-    cr, sr = math.cos(roll * 0.5), math.sin(roll * 0.5)
-    cp, sp = math.cos(pitch * 0.5), math.sin(pitch * 0.5)
-    cy, sy = math.cos(yaw * 0.5), math.sin(yaw * 0.5)
-    return (
-        cr * cp * cy + sr * sp * sy,
-        sr * cp * cy - cr * sp * sy,
-        cr * sp * cy + sr * cp * sy,
-        cr * cp * sy - sr * sp * cy,
-    )
+quat_from_euler = quat_from_euler_zyx
 
 
 def euler_rates_from_body(
@@ -441,14 +417,4 @@ class Plant:
         g = self.params.g_m_s2
         if self.on_ground:
             a = (0.0, 0.0, 0.0)
-        f = (a[0], a[1], a[2] - g)  # specific force in NED
-        w, x, y, z = st.quat_wxyz
-        # R^T f (NED -> body)
-        r11, r12, r13 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
-        r21, r22, r23 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
-        r31, r32, r33 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
-        return (
-            r11 * f[0] + r21 * f[1] + r31 * f[2],
-            r12 * f[0] + r22 * f[1] + r32 * f[2],
-            r13 * f[0] + r23 * f[1] + r33 * f[2],
-        )
+        return rotate_ned_to_body(st.quat_wxyz, (a[0], a[1], a[2] - g))  # specific force, body

@@ -57,6 +57,8 @@ from dataclasses import dataclass
 import mavlink_defs
 from firmware_py.geo import LocalFrame
 from firmware_py.hal import UdpHilLink
+from firmware_py.physics import G0_M_S2
+from firmware_py.rotation import rotate_ned_to_body
 from sitl.plant import GustParams, Plant, VehicleParams
 
 ADAMA_HOME = (8.5400, 39.2700, 1712.0)
@@ -123,10 +125,7 @@ class HilPacketBuilder:
         p, q, r = rates_body_rad_s
         lat, lon, alt = self.frame.to_global(n, e, dd)
         # earth field into body: R^T m
-        mn, me, md = MAG_FIELD_NED_GAUSS
-        bx = (1 - 2 * (y * y + z * z)) * mn + 2 * (x * y + w * z) * me + 2 * (x * z - w * y) * md
-        by = 2 * (x * y - w * z) * mn + (1 - 2 * (x * x + z * z)) * me + 2 * (y * z + w * x) * md
-        bz = 2 * (x * z + w * y) * mn + 2 * (y * z - w * x) * me + (1 - 2 * (x * x + y * y)) * md
+        bx, by, bz = rotate_ned_to_body(quat_wxyz, MAG_FIELD_NED_GAUSS)
         buf = self._sensor(time_us, fx, fy, fz, p, q, r, bx, by, bz, isa_pressure_hpa(alt), 0.0, alt,
                            isa_temperature_c(alt), 0x1FFF, 0).pack(mav)
         lat_e7 = int(round(lat * 1e7))
@@ -138,7 +137,7 @@ class HilPacketBuilder:
             buf += self._gps(time_us, 3, lat_e7, lon_e7, alt_mm, 100, 100, int(round(gs * 100.0)),
                              _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0), cog, 12, 0, 0).pack(mav)
         buf += self._lpn(time_us // 1000, n, e, dd, vn, ve, vd).pack(mav)
-        g_to_mg = 1000.0 / 9.80665
+        g_to_mg = 1000.0 / G0_M_S2
         buf += self._hsq(time_us, (w, x, y, z), p, q, r, lat_e7, lon_e7, alt_mm,
                          _i16(vn * 100.0), _i16(ve * 100.0), _i16(vd * 100.0), 0, 0,
                          _i16(fx * g_to_mg), _i16(fy * g_to_mg), _i16(fz * g_to_mg)).pack(mav)
@@ -149,13 +148,7 @@ def specific_force_body(st, g_m_s2: float) -> tuple[float, float, float]:
     """Accelerometer reading [m/s^2, body FRD] of a PlantState (as Plant.specific_force_body_m_s2,
     without computing the state a second time)."""
     a = (0.0, 0.0, 0.0) if st.on_ground else st.accel_ned_m_s2
-    f0, f1, f2 = a[0], a[1], a[2] - g_m_s2
-    w, x, y, z = st.quat_wxyz
-    return (
-        (1 - 2 * (y * y + z * z)) * f0 + 2 * (x * y + w * z) * f1 + 2 * (x * z - w * y) * f2,
-        2 * (x * y - w * z) * f0 + (1 - 2 * (x * x + z * z)) * f1 + 2 * (y * z + w * x) * f2,
-        2 * (x * z + w * y) * f0 + 2 * (y * z - w * x) * f1 + (1 - 2 * (x * x + y * y)) * f2,
-    )
+    return rotate_ned_to_body(st.quat_wxyz, (a[0], a[1], a[2] - g_m_s2))
 
 
 def _i16(v: float) -> int:

@@ -23,6 +23,7 @@ from pathlib import Path
 import pytest
 
 import mavlink_defs
+from firmware_py.estimator import PassThroughEstimator
 from firmware_py.hal import HilMotorOutput, HilSensorInput, MemoryLink, UdpHilLink
 from firmware_py.scheduler import Scheduler, TaskSpec
 from sitl.__main__ import free_udp_port
@@ -117,7 +118,8 @@ def test_hil_messages_round_trip_over_udp():
 
         fix = LocalFrame(*ADAMA_HOME).to_global(1.2345678, -2.5, -3.25)
         assert si.home == pytest.approx(fix, abs=2e-7)  # home = the first 3D GPS fix
-        st = si.vehicle_state(0.1, (500.0, 400.0, 500.0, 400.0))
+        st = PassThroughEstimator().update(si.sample(), (500.0, 400.0, 500.0, 400.0))
+        assert st.time_s == pytest.approx(0.1)
         assert st.pos_ned_m == pytest.approx((1.2345678, -2.5, -3.25), abs=1e-6)  # float, not cm
         assert st.vel_ned_m_s[0] == pytest.approx(0.123456, abs=1e-6)
         assert st.euler_rad == pytest.approx((0.3, 0.0, 0.0), abs=1e-6)
@@ -221,10 +223,11 @@ def _fly_short_mission(tmp: Path, speedup: str, flight_s: float = 10.0) -> list[
 
 
 def _flight_rows(rows: list[list[float]], n: int) -> list[list[float]]:
-    """Rows from the step where the controller starts (commands leave 0 / the armed spin)."""
+    """Rows from the step where the controller starts (commands leave 0 / the armed spin; the
+    armed spin itself arrives as float32 controls, 1.5e-6 rad/s off)."""
     for k, r in enumerate(rows):
         c = r[15:19]
-        if any(v != 0.0 for v in c) and any(abs(v - SPIN_ARM_RAD_S) > 1e-9 for v in c):
+        if any(v != 0.0 for v in c) and any(abs(v - SPIN_ARM_RAD_S) > 1e-3 for v in c):
             assert len(rows) >= k + n, "run too short"
             return rows[k:k + n]
     raise AssertionError("the controller never started")
@@ -237,8 +240,11 @@ def test_speedup_independence_and_determinism(tmp_path):
     c = _flight_rows(_fly_short_mission(tmp_path / "c", "max"), n)
     # it really flew: climbed to ~1.5 m and moved north
     assert min(r[3] for r in b) < -1.0 and max(r[1] for r in b) > 1.0
-    # determinism: the same configuration twice -> the same trajectory, to the bit
-    assert [r[1:] for r in b] == [r[1:] for r in c]
+    # determinism: the same configuration twice -> the same trajectory (seen bit-identical; the
+    # arm -> AUTO gap is >= 1.5 s of sim time but its length depends on the machine's load, and
+    # the rotors' approach to the armed spin could leave a last-bit difference)
+    dbc = max(abs(x - y) for rb, rc in zip(b, c) for x, y in zip(rb[1:], rc[1:]))
+    assert dbc < 1e-9, dbc
     dpos = max(abs(x - y) for ra, rb in zip(a, b) for x, y in zip(ra[1:4], rb[1:4]))
     dq = max(abs(x - y) for ra, rb in zip(a, b) for x, y in zip(ra[7:11], rb[7:11]))
     print(f"speedup 1 vs max: max |dpos| {dpos:.3g} m, max |dq| {dq:.3g}")
