@@ -23,6 +23,11 @@ Procedures (``proc``), advanced by :meth:`Navigator.update` in simulated time:
   touchdown); the vehicle's landed detector ends it.
 - ``rtl``: climb (or stay) to ``max(RTL_ALT, current)`` above home, go to home at that altitude,
   then ``land``.
+- ``follow``: fly a planned trajectory (:class:`TrajectoryFollower`, e.g. the thesis's
+  multi-segment minimum-jerk reference): stage ``liftoff`` holds its first point until the
+  controller reports lift-off (at once for controllers without a lift-off phase), stage
+  ``track`` plays it with its clock started at that instant (``follow_t0_s``), and after its
+  end the last point is held (``arrived``). This is how the thesis study enters the firmware.
 
 Frames: NED about home, z down; "altitude" in this module is height above home (``-z``). The
 ground is at home altitude (the SITL ground plane); ``ground_alt_m`` is taken from the
@@ -36,7 +41,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from firmware_py.control.types import PositionReference, Vec3
-from firmware_py.trajectory import eval_quintic, min_duration_s, quintic_coeffs
+from firmware_py.trajectory import MinJerkTrajectory, eval_quintic, min_duration_s, quintic_coeffs
 
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
 SEGMENT_T_MIN_S = 0.2  # shortest minimum-jerk segment
@@ -129,6 +134,36 @@ def plan_segment(
                    fixed=fx)
 
 
+class TrajectoryFollower:
+    """A planned trajectory as a reference source, sampled in NED at a time since its start.
+
+    ``traj``: a :class:`~firmware_py.trajectory.MinJerkTrajectory` in the planning frame of
+    ``firmware_py.trajectory`` (x, y horizontal, z = altitude up); NED is (x, y, -z). With
+    ``fixed`` the samples come from the integer evaluation
+    (:class:`~firmware_py.trajectory_fixed.FixedTrajectory`), as the fixed-point controller flies.
+    """
+
+    def __init__(self, traj: MinJerkTrajectory, *, fixed: bool = False) -> None:
+        self.traj = traj
+        self.duration_s = traj.duration_s
+        self._t0 = traj.t0_s
+        self._fixed = None
+        if fixed:
+            from firmware_py.trajectory_fixed import FixedTrajectory
+
+            self._fixed = FixedTrajectory(traj)
+
+    def sample(self, t_rel_s: float) -> tuple[Vec3, Vec3, Vec3, float, float]:
+        """(position [m], velocity [m/s], acceleration [m/s^2]) NED, yaw [rad], yaw rate [rad/s]."""
+        t = self._t0 + t_rel_s
+        if self._fixed is not None:
+            p, v, a, yaw, yaw_rate = self._fixed.sample(t)
+        else:
+            s = self.traj.sample(t)
+            p, v, a, yaw, yaw_rate = s.pos_m, s.vel_m_s, s.acc_m_s2, s.yaw_rad, s.yaw_rate_rad_s
+        return (p[0], p[1], -p[2]), (v[0], v[1], -v[2]), (a[0], a[1], -a[2]), yaw, yaw_rate
+
+
 @dataclass(frozen=True)
 class NavLimits:
     """Limits read from the parameters at each plan (units in the names)."""
@@ -154,7 +189,7 @@ class Navigator:
         self.reset()
 
     def reset(self) -> None:
-        self.proc = "idle"  # idle | hold | goto | takeoff | land | rtl
+        self.proc = "idle"  # idle | hold | goto | takeoff | land | rtl | follow
         self.stage = ""
         self.arrived = False
         self.segment: Segment | None = None
@@ -165,6 +200,9 @@ class Navigator:
         self._takeoff_alt_m = 0.0
         self._rtl_alt_m = 0.0
         self._last: tuple[Vec3, Vec3, Vec3] | None = None
+        self.follower: TrajectoryFollower | None = None
+        self.follow_t0_s: float | None = None  # when the followed trajectory's clock started
+        self._follow_yaw = (0.0, 0.0)
 
     # ------------------------------------------------------------------ helpers
     def limits(self) -> NavLimits:
@@ -234,6 +272,22 @@ class Navigator:
         self._plan(now_s, pos_ned_m, (p[0], p[1], -self._rtl_alt_m))
         self.proc, self.stage, self.arrived = "rtl", "climb", False
 
+    def follow(self, now_s: float, follower: TrajectoryFollower, airborne: bool) -> None:
+        """Fly ``follower``'s trajectory (see the module docstring, procedure ``follow``)."""
+        self.follower = follower
+        self.segment = None
+        self.target_ned_m = follower.sample(follower.duration_s)[0]
+        if airborne:
+            self.follow_t0_s, self.stage = now_s, "track"
+        else:
+            self.follow_t0_s, self.stage = None, "liftoff"
+        self.proc, self.arrived = "follow", False
+
+    @property
+    def wants_liftoff(self) -> bool:
+        """A procedure waits on the ground for the controller's lift-off phase."""
+        return self.stage == "liftoff" and self.proc in ("takeoff", "follow")
+
     def _begin_descent(self, now_s: float, pos_ned_m: Vec3) -> None:
         lim = self.limits()
         p = self._start_state(now_s, pos_ned_m)[0]
@@ -264,6 +318,11 @@ class Navigator:
                 self.arrived = True
         elif self.proc in ("goto", "hold"):
             if self.segment_done(now_s):
+                self.arrived = True
+        elif self.proc == "follow":
+            if self.stage == "liftoff" and airborne:
+                self.follow_t0_s, self.stage = now_s, "track"
+            elif self.stage == "track" and now_s - self.follow_t0_s >= self.follower.duration_s:
                 self.arrived = True
         elif self.proc == "rtl":
             if self.stage == "climb" and self.segment_done(now_s):
@@ -306,6 +365,11 @@ class Navigator:
             if z >= z_floor:
                 z, vz, az = z_floor, 0.0, 0.0
             out = ((self._hold[0], self._hold[1], z), (0.0, 0.0, vz), (0.0, 0.0, az))
+        elif self.proc == "follow":
+            t0 = self.follow_t0_s
+            p, v, a, yaw, yaw_rate = self.follower.sample(0.0 if t0 is None else now_s - t0)
+            self._follow_yaw = (yaw, yaw_rate)
+            out = (p, v, a)
         elif self.segment is not None:
             out = self.segment.sample(now_s)
         elif self._last is not None:
@@ -317,4 +381,8 @@ class Navigator:
 
     def reference(self, now_s: float) -> PositionReference:
         p, v, a = self.sample(now_s)
+        if self.proc == "follow":
+            yaw, yaw_rate = self._follow_yaw
+            return PositionReference(pos_ned_m=p, vel_ned_m_s=v, acc_ned_m_s2=a, yaw_rad=yaw,
+                                     yaw_rate_rad_s=yaw_rate)
         return PositionReference(pos_ned_m=p, vel_ned_m_s=v, acc_ned_m_s2=a, yaw_rad=self.yaw_rad)

@@ -13,14 +13,17 @@ Rules for editing (indices are the MAVLink ``param_index``, so order matters):
 
 from __future__ import annotations
 
+import math
+
 from firmware_py.airframe import THESIS_AIRFRAME as _AF
+from firmware_py.control.asmc import DEFAULT_TUNING as _TUNE
 from firmware_py.params import ParamDef, ParamTable
 
 # Scheduler task rates. The task table is built at start, hence reboot_required.
 SCHED_PARAMS: list[ParamDef] = [
-    ParamDef(name="ATT_RATE_HZ", default=400.0, min=50.0, max=1000.0, unit="Hz",
-             doc="Attitude controller and mixer task rate.", type="INT32", reboot_required=True),
-    ParamDef(name="POS_RATE_HZ", default=100.0, min=10.0, max=400.0, unit="Hz",
+    ParamDef(name="ATT_RATE_HZ", default=400.0, min=50.0, max=2000.0, unit="Hz",
+             doc="Attitude controller and mixer task rate (the thesis ASMC as written needs 1200).", type="INT32", reboot_required=True),
+    ParamDef(name="POS_RATE_HZ", default=100.0, min=10.0, max=2000.0, unit="Hz",
              doc="Position controller task rate.", type="INT32", reboot_required=True),
     ParamDef(name="MIS_RATE_HZ", default=50.0, min=1.0, max=100.0, unit="Hz",
              doc="Mission / navigation (reference generation) task rate.", type="INT32",
@@ -74,7 +77,7 @@ VEHICLE_PARAMS: list[ParamDef] = [
              doc="Control law: 0 ASMC (project, float), 1 SMC (thesis), 2 ASMC as in the thesis "
                  "appendix, 3 project ASMC in fixed point (same numbering as ASMC_CONTROLLER_ID).",
              type="INT32", reboot_required=True),
-    ParamDef(name="ATT_TILT_MAX", default=35.0, min=5.0, max=70.0, unit="deg",
+    ParamDef(name="ATT_TILT_MAX", default=round(math.degrees(_TUNE.tilt_max_rad), 6), min=5.0, max=70.0, unit="deg",
              doc="Maximum roll/pitch reference produced by the position controller."),
 ]
 
@@ -114,33 +117,33 @@ TELEMETRY_PARAMS: list[ParamDef] = [
 # Controller gains: the integrator appends here (see module docstring).
 CONTROL_PARAMS: list[ParamDef] = [
     # Project ASMC (firmware_py/control/asmc.py); sigma = e' + K1 e + K0 int(e), reaching gain KS.
-    ParamDef(name="ASMC_XY_K1", default=4.0, min=0.1, max=50.0, unit="1/s",
+    ParamDef(name="ASMC_XY_K1", default=_TUNE.xy_k1_1_s, min=0.1, max=50.0, unit="1/s",
              doc="ASMC horizontal position surface gain on the error."),
-    ParamDef(name="ASMC_XY_K0", default=4.0, min=0.0, max=100.0, unit="1/s^2",
+    ParamDef(name="ASMC_XY_K0", default=_TUNE.xy_k0_1_s2, min=0.0, max=100.0, unit="1/s^2",
              doc="ASMC horizontal position surface gain on the integrated error."),
-    ParamDef(name="ASMC_XY_KS", default=3.0, min=0.0, max=50.0, unit="1/s",
+    ParamDef(name="ASMC_XY_KS", default=_TUNE.xy_ks_1_s, min=0.0, max=50.0, unit="1/s",
              doc="ASMC horizontal position exponential reaching gain."),
-    ParamDef(name="ASMC_Z_K1", default=4.0, min=0.1, max=50.0, unit="1/s",
+    ParamDef(name="ASMC_Z_K1", default=_TUNE.z_k1_1_s, min=0.1, max=50.0, unit="1/s",
              doc="ASMC vertical position surface gain on the error."),
-    ParamDef(name="ASMC_Z_K0", default=4.0, min=0.0, max=100.0, unit="1/s^2",
+    ParamDef(name="ASMC_Z_K0", default=_TUNE.z_k0_1_s2, min=0.0, max=100.0, unit="1/s^2",
              doc="ASMC vertical position surface gain on the integrated error."),
-    ParamDef(name="ASMC_Z_KS", default=3.0, min=0.0, max=50.0, unit="1/s",
+    ParamDef(name="ASMC_Z_KS", default=_TUNE.z_ks_1_s, min=0.0, max=50.0, unit="1/s",
              doc="ASMC vertical position exponential reaching gain."),
-    ParamDef(name="ASMC_RP_K1", default=16.0, min=0.1, max=200.0, unit="1/s",
+    ParamDef(name="ASMC_RP_K1", default=_TUNE.rp_k1_1_s, min=0.1, max=200.0, unit="1/s",
              doc="ASMC roll/pitch surface gain on the angle error."),
-    ParamDef(name="ASMC_RP_K0", default=40.0, min=0.0, max=2000.0, unit="1/s^2",
+    ParamDef(name="ASMC_RP_K0", default=_TUNE.rp_k0_1_s2, min=0.0, max=2000.0, unit="1/s^2",
              doc="ASMC roll/pitch surface gain on the integrated angle error."),
-    ParamDef(name="ASMC_RP_KS", default=12.0, min=0.0, max=200.0, unit="1/s",
+    ParamDef(name="ASMC_RP_KS", default=_TUNE.rp_ks_1_s, min=0.0, max=200.0, unit="1/s",
              doc="ASMC roll/pitch exponential reaching gain."),
-    ParamDef(name="ASMC_YAW_K1", default=8.0, min=0.1, max=200.0, unit="1/s",
+    ParamDef(name="ASMC_YAW_K1", default=_TUNE.yaw_k1_1_s, min=0.1, max=200.0, unit="1/s",
              doc="ASMC yaw surface gain on the angle error."),
-    ParamDef(name="ASMC_YAW_K0", default=10.0, min=0.0, max=2000.0, unit="1/s^2",
+    ParamDef(name="ASMC_YAW_K0", default=_TUNE.yaw_k0_1_s2, min=0.0, max=2000.0, unit="1/s^2",
              doc="ASMC yaw surface gain on the integrated angle error."),
-    ParamDef(name="ASMC_YAW_KS", default=6.0, min=0.0, max=200.0, unit="1/s",
+    ParamDef(name="ASMC_YAW_KS", default=_TUNE.yaw_ks_1_s, min=0.0, max=200.0, unit="1/s",
              doc="ASMC yaw exponential reaching gain."),
-    ParamDef(name="ASMC_GAMMA_M", default=0.05, min=0.0, max=5.0, unit="kg s^3/m^2",
+    ParamDef(name="ASMC_GAMMA_M", default=_TUNE.gamma_mass_kg_s3_m2, min=0.0, max=5.0, unit="kg s^3/m^2",
              doc="ASMC mass (input gain) adaptation rate (0 = mass fixed after the lift-off estimate)."),
-    ParamDef(name="ASMC_SPOOL_RATE", default=1.0, min=0.1, max=10.0, unit="1/s",
+    ParamDef(name="ASMC_SPOOL_RATE", default=_TUNE.spool_rate_1_s, min=0.1, max=10.0, unit="1/s",
              doc="ASMC spool-up: thrust grows as exp(rate t) from the MOT_SPIN_ARM thrust until lift-off."),
 ]
 
@@ -155,3 +158,24 @@ ALL_PARAMS: list[ParamDef] = [
 ]
 
 TABLE = ParamTable(ALL_PARAMS)
+
+#: Parameter -> field of :class:`firmware_py.control.asmc.AsmcTuning` it sets (same unit). Two more
+#: parameters enter the tuning with a conversion: ATT_TILT_MAX [deg] -> tilt_max_rad, and
+#: MOT_SPIN_ARM/MOT_THST_COEF -> spool_thrust_start_n (see firmware_py.vehicle.tuning_from_params).
+TUNING_FIELDS: dict[str, str] = {
+    "ASMC_XY_K1": "xy_k1_1_s",
+    "ASMC_XY_K0": "xy_k0_1_s2",
+    "ASMC_XY_KS": "xy_ks_1_s",
+    "ASMC_Z_K1": "z_k1_1_s",
+    "ASMC_Z_K0": "z_k0_1_s2",
+    "ASMC_Z_KS": "z_ks_1_s",
+    "ASMC_RP_K1": "rp_k1_1_s",
+    "ASMC_RP_K0": "rp_k0_1_s2",
+    "ASMC_RP_KS": "rp_ks_1_s",
+    "ASMC_YAW_K1": "yaw_k1_1_s",
+    "ASMC_YAW_K0": "yaw_k0_1_s2",
+    "ASMC_YAW_KS": "yaw_ks_1_s",
+    "ASMC_GAMMA_M": "gamma_mass_kg_s3_m2",
+    "ASMC_SPOOL_RATE": "spool_rate_1_s",
+}
+TUNING_PARAMS: frozenset[str] = frozenset({*TUNING_FIELDS, "ATT_TILT_MAX", "MOT_SPIN_ARM", "MOT_THST_COEF"})

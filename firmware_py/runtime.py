@@ -14,11 +14,13 @@ One step (see ``docs/architecture.md`` for the picture)
 ------------------------------------------------------
 1. The HAL has put the step's :class:`~firmware_py.estimator.SensorSample` in ``sensors``;
    ``step(time_us)`` sets the clock and runs the estimator stage (sample -> VehicleState).
-2. The due tasks of :data:`TASK_TABLE` run in priority order. Right after the attitude task
-   (the row whose ``outputs_motors`` is True) the rotor commands go to the motor HAL with the
-   step's time, so in SITL the plant's physics overlaps with the slower tasks of the step.
-   Consequence: the attitude task sees the position/mission outputs of the previous run of
-   those tasks (at most one step old); deterministic all the same.
+2. The due tasks of :data:`TASK_TABLE` run in priority order: position, then attitude, so the
+   chain state -> position control -> attitude control -> mixer adds no step of delay (the
+   thesis ASMC as written, with its 950 /s surface, loses its altitude with one step of delay
+   between its thrust and the mixer). Right after the attitude task (the row whose
+   ``outputs_motors`` is True) the rotor commands go to the motor HAL with the step's time, so
+   in SITL the plant's physics overlaps with the slower tasks of the step (mission, telemetry,
+   failsafe, heartbeat), which see the step's state and act on the next step.
 3. Every :data:`GCS_EVERY_STEPS` steps (8 = 50 Hz at the 400 Hz lockstep): every pending
    message of every link goes to the vehicle, the protocol retry timers run (wall clock, at
    most every :data:`PROTOCOL_PERIOD_S`), the outbox is sent. A GCS command therefore takes
@@ -64,8 +66,8 @@ class TaskRow:
 
 #: THE task table (the only place that decides what runs when).
 TASK_TABLE: tuple[TaskRow, ...] = (
-    TaskRow("attitude", "task_attitude", "ATT_RATE_HZ", 400.0, 0, outputs_motors=True),
-    TaskRow("position", "task_position", "POS_RATE_HZ", 400.0, 1),
+    TaskRow("position", "task_position", "POS_RATE_HZ", 400.0, 0),
+    TaskRow("attitude", "task_attitude", "ATT_RATE_HZ", 400.0, 1, outputs_motors=True),
     TaskRow("mission", "task_mission", "MIS_RATE_HZ", 800.0, 2),
     TaskRow("telemetry", "task_telemetry", 50.0, 2000.0, 3),
     TaskRow("failsafe", "task_failsafe", 10.0, 500.0, 4),
@@ -155,7 +157,8 @@ class FlightStack:
         self.vehicle.task_mission(self.state, now_s, dt_s)
 
     def _t_telemetry(self, now_s: float, dt_s: float) -> None:
-        self.vehicle.task_telemetry(self.state, now_s, self.wall_clock())
+        if self.links:  # no link, no streams (as PX4's mavlink module without an instance)
+            self.vehicle.task_telemetry(self.state, now_s, self.wall_clock())
 
     def _t_failsafe(self, now_s: float, dt_s: float) -> None:
         self.vehicle.task_failsafe(self.state, now_s, self.wall_clock())

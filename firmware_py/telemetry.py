@@ -238,8 +238,6 @@ def _autopilot_version(v: Any, now_s: float) -> Any:
 
 def _asmc_status(v: Any, now_s: float) -> Any | None:
     ctl = v.controller
-    if not hasattr(ctl, "internals"):
-        return None
     it = ctl.internals()
     sg = tuple(it.get("sigma", (0.0,) * 6))
     dh = tuple(it.get("d_hat", (0.0,) * 6))

@@ -68,25 +68,27 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 from firmware_py import commander as cm
 from firmware_py import telemetry as tm
+from firmware_py.airframe import GEOMETRY_NAMES
 from firmware_py.control import CONTROLLERS, make_controller
-from firmware_py.control.types import AttitudeSetpoint, PositionReference, SaturationFlags, VehicleState
+from firmware_py.control.asmc import DEFAULT_TUNING, AsmcTuning
+from firmware_py.control.interface import Controller
+from firmware_py.control.types import PositionReference, SaturationFlags, VehicleState
 from firmware_py.geo import LocalFrame
 from firmware_py.mission_exec import MISSION_STATE_NO_MISSION, MissionExecutor
 from firmware_py.mission_protocol import MissionServer, encode
 from firmware_py.mixer import Mixer, MixerConfig
 from firmware_py.mixer_fixed import FixedMixer
-from firmware_py.navigator import Navigator, NavLimits
+from firmware_py.navigator import Navigator, NavLimits, TrajectoryFollower
+from firmware_py.param_defs import TUNING_FIELDS, TUNING_PARAMS
 from firmware_py.params import ParamProtocol, ParamStore
+from firmware_py.physics import G_M_S2
+from firmware_py.trajectory import MinJerkTrajectory
 from mavlink_defs import dialect as d
-
-G_M_S2 = 9.8
-GEOMETRY_NAMES = ("thesis", "plus", "x")
 
 # MAV_RESULT
 ACCEPTED = d.MAV_RESULT_ACCEPTED
@@ -113,11 +115,16 @@ FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS, FTP_ACK, FTP_NAK = 1, 2, 128, 129
 FTP_PATH_OPCODES = frozenset({3, 4, 6, 8, 9, 10, 11, 12, 13, 14, 16})  # list, open, create, remove, ...
 FTP_ERR_UNKNOWN_COMMAND, FTP_ERR_FILE_NOT_FOUND = 7, 10
 
-_GAIN_PARAMS = ("ASMC_XY_K1", "ASMC_XY_K0", "ASMC_XY_KS", "ASMC_Z_K1", "ASMC_Z_K0", "ASMC_Z_KS",
-                "ASMC_RP_K1", "ASMC_RP_K0", "ASMC_RP_KS", "ASMC_YAW_K1", "ASMC_YAW_K0", "ASMC_YAW_KS",
-                "ASMC_GAMMA_M", "ASMC_SPOOL_RATE", "ATT_TILT_MAX", "MOT_SPIN_ARM", "MOT_THST_COEF")
-# MOT_OMEGA_MAX is the HIL actuator scale too: reboot-required, so the running mixer keeps its limit
 _MIXER_PARAMS = ("MOT_THST_COEF", "MOT_DRAG_COEF", "MOT_ARM_M", "MOT_OMEGA_MIN")
+
+
+def tuning_from_params(get: Callable[[str], float]) -> AsmcTuning:
+    """The controller's typed tuning update from the parameter values (``get(name)``)."""
+    spin = get("MOT_SPIN_ARM")
+    return AsmcTuning(**{field: get(name) for name, field in TUNING_FIELDS.items()},
+                      tilt_max_rad=math.radians(get("ATT_TILT_MAX")),
+                      spool_thrust_start_n=max(DEFAULT_TUNING.spool_thrust_start_n,
+                                               4.0 * get("MOT_THST_COEF") * spin * spin))
 
 
 def _num(v: float, default: float) -> float:
@@ -132,15 +139,15 @@ def _num(v: float, default: float) -> float:
 class Vehicle:
     """See the module docstring. ``mav_factory()`` returns an encoder of the ``asmc`` dialect."""
 
-    def __init__(self, *, params: ParamStore, mav_factory: Callable[[], Any], state_dir: Path,
+    def __init__(self, *, params: ParamStore, mav_factory: Callable[[], Any], state_dir: Path | None,
                  home: tuple[float, float, float] | None, controller_name: str | None = None) -> None:
         self.params = params
         self.mav = mav_factory()
         self.sysid = int(self.mav.srcSystem)
         self.compid = int(self.mav.srcComponent)
-        state_dir = Path(state_dir)
         self.param_proto = ParamProtocol(params, self.mav)
-        self.mission = MissionServer(self.mav, storage_path=state_dir / "mission.json")
+        self.mission = MissionServer(self.mav, storage_path=(Path(state_dir) / "mission.json"
+                                                             if state_dir is not None else None))
         self.mission.on_change = self._on_mission_change
         self.mission.on_set_current = self._on_mission_set_current
         self.frame: LocalFrame | None = None
@@ -153,11 +160,10 @@ class Vehicle:
         self.controller_name = controller_name
         self.controller_id = CONTROLLERS.index(controller_name) if controller_name in CONTROLLERS else 0
         self.design_mass_kg = params.get("CTL_MASS_KG")
-        self.controller = make_controller(controller_name, self.design_mass_kg)
-        self._base_ctl_params = getattr(self.controller, "p", None)
+        self.controller: Controller = make_controller(controller_name, self.design_mass_kg)
         self.g_m_s2 = G_M_S2
         self.mixer = self._make_mixer()
-        self._apply_gains()
+        self._apply_tuning()
         params.subscribe(self._on_param)
         # navigation
         self.nav = Navigator(self._nav_limits)
@@ -216,35 +222,14 @@ class Vehicle:
                                  arm_m=p.get("MOT_ARM_M"), geometry=geo, omega_min_rad_s=min(lo, hi),
                                  omega_max_rad_s=hi))
 
-    def _apply_gains(self) -> None:
-        """Copy the exposed gains into the controller's parameters (ASMC only)."""
-        base = self._base_ctl_params
-        if base is None or not hasattr(base, "pos") or not hasattr(base, "att"):
-            return
-        g = self.params.get
-        pos = replace(base.pos,
-                      xy=replace(base.pos.xy, k1_1_s=g("ASMC_XY_K1"), k0_1_s2=g("ASMC_XY_K0"),
-                                 ks_1_s=g("ASMC_XY_KS")),
-                      z=replace(base.pos.z, k1_1_s=g("ASMC_Z_K1"), k0_1_s2=g("ASMC_Z_K0"),
-                                ks_1_s=g("ASMC_Z_KS")),
-                      gamma_mass=g("ASMC_GAMMA_M"), tilt_max_rad=math.radians(g("ATT_TILT_MAX")))
-        att = replace(base.att,
-                      rp=replace(base.att.rp, k1_1_s=g("ASMC_RP_K1"), k0_1_s2=g("ASMC_RP_K0"),
-                                 ks_1_s=g("ASMC_RP_KS")),
-                      yaw=replace(base.att.yaw, k1_1_s=g("ASMC_YAW_K1"), k0_1_s2=g("ASMC_YAW_K0"),
-                                  ks_1_s=g("ASMC_YAW_KS")))
-        spin = g("MOT_SPIN_ARM")
-        spool0 = max(base.spool_thrust_start_n, 4.0 * g("MOT_THST_COEF") * spin * spin)
-        new = replace(base, pos=pos, att=att, spool_rate_1_s=g("ASMC_SPOOL_RATE"),
-                      spool_thrust_start_n=spool0)
-        if hasattr(self.controller, "set_params"):
-            self.controller.set_params(new)  # the fixed-point controller re-quantises here
-        else:
-            self.controller.p = new
+    def _apply_tuning(self) -> None:
+        """The one parameter -> controller path: a typed AsmcTuning update (the fixed-point
+        controller re-quantises it; the thesis laws ignore it)."""
+        self.controller.apply_tuning(tuning_from_params(self.params.get))
 
     def _on_param(self, name: str, value: float) -> None:
-        if name in _GAIN_PARAMS:
-            self._apply_gains()
+        if name in TUNING_PARAMS:
+            self._apply_tuning()
         if name in _MIXER_PARAMS:
             self.mixer = self._make_mixer()
 
@@ -261,7 +246,7 @@ class Vehicle:
 
     @property
     def airborne(self) -> bool:
-        return self.armed and self._ctl_started and bool(getattr(self.controller, "airborne", True))
+        return self.armed and self._ctl_started and self.controller.airborne
 
     @property
     def omega_max_rad_s(self) -> float:
@@ -269,15 +254,11 @@ class Vehicle:
 
     @property
     def design_inertia_kg_m2(self) -> tuple[float, float, float]:
-        att = getattr(getattr(self.controller, "p", None), "att", None)
-        if att is None:
-            return (3.8278e-3, 3.8278e-3, 7.6566e-3)
-        return (att.ixx_kg_m2, att.iyy_kg_m2, att.izz_kg_m2)
+        return self.controller.design_inertia_kg_m2
 
     @property
     def hover_thrust_n(self) -> float:
-        it = self.controller.internals() if hasattr(self.controller, "internals") else {}
-        return float(it.get("mass_hat_kg", self.design_mass_kg)) * self.g_m_s2
+        return self.controller.mass_estimate_kg * self.g_m_s2
 
     @property
     def throttle_pct(self) -> float:
@@ -391,9 +372,8 @@ class Vehicle:
         self._send(self._heartbeat_msg())
 
     def _reset_flight(self) -> None:
-        if hasattr(self.controller, "reset"):
-            self.controller.reset()
-        self._apply_gains()
+        self.controller.reset()
+        self._apply_tuning()
         self._ctl_started = False
         self._guided_takeoff = False
         self.nav.reset()
@@ -470,6 +450,24 @@ class Vehicle:
         self.nav.takeoff(self.now_s, self._pos(), alt_m, False)
         self._guided_takeoff = True
         self.text(f"Takeoff to {alt_m:.1f} m", SEV_INFO)
+        return ACCEPTED, ""
+
+    def fly_trajectory(self, traj: MinJerkTrajectory) -> tuple[int, str]:
+        """Fly a planned trajectory from the ground (GUIDED, navigator procedure ``follow``):
+        the controller's lift-off phase first, then the trajectory with its clock started at
+        lift-off. This is how the thesis study's reference enters the firmware."""
+        if not self.armed:
+            self.text("Trajectory refused: not armed", SEV_WARNING)
+            return FAILED, "not armed"
+        if self.airborne:
+            self.text("Trajectory refused: already flying", SEV_WARNING)
+            return FAILED, "flying"
+        if self.mode != cm.GUIDED:
+            r, why = self.set_mode(cm.GUIDED)
+            if r != ACCEPTED:
+                return r, why
+        self.nav.follow(self.now_s, TrajectoryFollower(traj, fixed=self.nav.fixed_point), False)
+        self.text(f"Trajectory of {traj.duration_s:.1f} s", SEV_INFO)
         return ACCEPTED, ""
 
     def _mission_start(self, first: int | None) -> tuple[int, str]:
@@ -791,7 +789,7 @@ class Vehicle:
         self.sat_bits = (1 * mo.sat_thrust_upper) | (2 * mo.sat_thrust_lower) | (4 * mo.sat_roll_pitch) | (
             8 * mo.sat_yaw)
         w = tuple(float(x) for x in mo.omega_rad_s)
-        if not getattr(self.controller, "airborne", True):
+        if not self.controller.airborne:
             spin = self.params.get("MOT_SPIN_ARM")  # spool-up never below the armed idle speed
             w = tuple(max(x, spin) for x in w)
         self.omega_cmd = w
@@ -806,10 +804,7 @@ class Vehicle:
         ctl = self.controller
         if self.mode == cm.STABILIZE and self.airborne:
             # no pilot input exists: level attitude, hover thrust, heading held
-            ctl.setpoint = AttitudeSetpoint(0.0, 0.0, self.nav.yaw_rad, thrust_n=self.hover_thrust_n)
-            if hasattr(ctl, "_sp_time_s"):
-                ctl._sp_time_s = now_s
-                ctl._rate_ff = (0.0, 0.0)
+            ctl.hold_level(self.nav.yaw_rad, self.hover_thrust_n, now_s)
             return
         if self.mode == cm.ALT_HOLD and self.airborne:
             p, v = state.pos_ned_m, state.vel_ned_m_s
@@ -831,9 +826,8 @@ class Vehicle:
         pos = state.pos_ned_m
         nav = self.nav
         # start the controller's lift-off phase when a procedure asks for it
-        if not self._ctl_started and nav.proc == "takeoff" and nav.stage == "liftoff":
-            if hasattr(self.controller, "start"):
-                self.controller.start()
+        if not self._ctl_started and nav.wants_liftoff:
+            self.controller.start()
             self._ctl_started = True
         nav.update(now_s, pos, self.airborne)
         # touchdown suspected (final descent, no vertical motion): hold the adaptation, the
@@ -846,9 +840,8 @@ class Vehicle:
         if self.mode == cm.AUTO and self.executor.running:
             for e in self.executor.step(now_s, pos, airborne=self.airborne, landed=landed):
                 self._mission_event(e)
-            if not self._ctl_started and nav.proc == "takeoff" and nav.stage == "liftoff":
-                if hasattr(self.controller, "start"):
-                    self.controller.start()
+            if not self._ctl_started and nav.wants_liftoff:
+                self.controller.start()
                 self._ctl_started = True
         if self._guided_takeoff and nav.proc == "takeoff" and nav.arrived:
             self._guided_takeoff = False

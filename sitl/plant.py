@@ -196,6 +196,11 @@ class Plant:
         self._gyro_sign = tuple(-math.copysign(1.0, f[2]) for f in g)
         self._inv_m = 1.0 / p.mass_kg
         self._inv_tau = 0.0 if p.motor_tau_s <= 0.0 else 1.0 / p.motor_tau_s
+        ixx, iyy, izz = p.ixx_kg_m2, p.iyy_kg_m2, p.izz_kg_m2
+        self._k = (p.b_n_s2, *self._roll_k, *self._pitch_k, *self._yaw_k, *self._gyro_sign,
+                   p.rotor_inertia_kg_m2, iyy - izz, izz - ixx, ixx - iyy, 1.0 / ixx, 1.0 / iyy, 1.0 / izz,
+                   self._inv_m, p.drag_n_s_m, p.g_m_s2, self._inv_tau)
+        self._ext_n = self.wind_n  # wind + gust force [N], NED, constant over a physics step
 
     # ---------------------------------------------------------------- inputs
     def set_motor_commands(self, omega_cmd_rad_s) -> None:
@@ -215,6 +220,11 @@ class Plant:
 
     def set_wind(self, wind_n: tuple[float, float, float]) -> None:
         self.wind_n = tuple(float(w) for w in wind_n)
+        self._update_ext()
+
+    def _update_ext(self) -> None:
+        w, g = self.wind_n, self._gust_n
+        self._ext_n = (w[0] + g[0], w[1] + g[1], w[2] + g[2])
 
     # ---------------------------------------------------------------- dynamics
     def _forces(self, w1, w2, w3, w4):
@@ -229,43 +239,32 @@ class Plant:
         return thrust, tx, ty, tz, om
 
     def _deriv_rigid(self, x):
-        p = self.params
-        vn, ve, vd = x[3], x[4], x[5]
-        qw, qx, qy, qz = x[6], x[7], x[8], x[9]
-        pr, qr, rr = x[10], x[11], x[12]
-        w1, w2, w3, w4 = x[13], x[14], x[15], x[16]
-        # rotor forces and moments (inlined _forces: this is the hot path)
+        _, _, _, vn, ve, vd, qw, qx, qy, qz, pr, qr, rr, w1, w2, w3, w4 = x
+        (b, rk0, rk1, rk2, rk3, pk0, pk1, pk2, pk3, yk0, yk1, yk2, yk3, gs0, gs1, gs2, gs3, ir, iyy_izz,
+         izz_ixx, ixx_iyy, inv_ixx, inv_iyy, inv_izz, im, dr, g, it) = self._k
+        # rotor forces and moments (the hot path: constants unpacked from one tuple)
         s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
-        rk, pk, yk, gs = self._roll_k, self._pitch_k, self._yaw_k, self._gyro_sign
-        thrust = p.b_n_s2 * (s1 + s2 + s3 + s4)
-        tx = rk[0] * s1 + rk[1] * s2 + rk[2] * s3 + rk[3] * s4
-        ty = pk[0] * s1 + pk[1] * s2 + pk[2] * s3 + pk[3] * s4
-        tz = yk[0] * s1 + yk[1] * s2 + yk[2] * s3 + yk[3] * s4
-        om = gs[0] * w1 + gs[1] * w2 + gs[2] * w3 + gs[3] * w4
-        ir = p.rotor_inertia_kg_m2
-        ixx, iyy, izz = p.ixx_kg_m2, p.iyy_kg_m2, p.izz_kg_m2
+        thrust = b * (s1 + s2 + s3 + s4)
+        tx = rk0 * s1 + rk1 * s2 + rk2 * s3 + rk3 * s4
+        ty = pk0 * s1 + pk1 * s2 + pk2 * s3 + pk3 * s4
+        tz = yk0 * s1 + yk1 * s2 + yk2 * s3 + yk3 * s4
+        om = gs0 * w1 + gs1 * w2 + gs2 * w3 + gs3 * w4
         # thrust along -z_body expressed in NED: -(third column of R)
         r13 = 2.0 * (qx * qz + qw * qy)
         r23 = 2.0 * (qy * qz - qw * qx)
         r33 = 1.0 - 2.0 * (qx * qx + qy * qy)
-        im = self._inv_m
-        fw = self.wind_n
-        gn = self._gust_n
-        dr = p.drag_n_s_m
-        an = (-thrust * r13 + fw[0] + gn[0] - dr * vn) * im
-        ae = (-thrust * r23 + fw[1] + gn[1] - dr * ve) * im
-        ad = (-thrust * r33 + fw[2] + gn[2] - dr * vd) * im + p.g_m_s2
+        fx, fy, fz = self._ext_n
+        an = (-thrust * r13 + fx - dr * vn) * im
+        ae = (-thrust * r23 + fy - dr * ve) * im
+        ad = (-thrust * r33 + fz - dr * vd) * im + g
         # Euler's equations with rotor gyroscopic moment (-Ir*Om*q, +Ir*Om*p, 0)
-        dp = ((iyy - izz) * qr * rr + tx - ir * qr * om) / ixx
-        dq = ((izz - ixx) * pr * rr + ty + ir * pr * om) / iyy
-        dr_ = ((ixx - iyy) * pr * qr + tz) / izz
-        dqw = 0.5 * (-qx * pr - qy * qr - qz * rr)
-        dqx = 0.5 * (qw * pr + qy * rr - qz * qr)
-        dqy = 0.5 * (qw * qr + qz * pr - qx * rr)
-        dqz = 0.5 * (qw * rr + qx * qr - qy * pr)
-        it = self._inv_tau
+        dp = (iyy_izz * qr * rr + tx - ir * qr * om) * inv_ixx
+        dq = (izz_ixx * pr * rr + ty + ir * pr * om) * inv_iyy
+        dr_ = (ixx_iyy * pr * qr + tz) * inv_izz
         c = self._cmd
-        return (vn, ve, vd, an, ae, ad, dqw, dqx, dqy, dqz, dp, dq, dr_,
+        return (vn, ve, vd, an, ae, ad,
+                0.5 * (-qx * pr - qy * qr - qz * rr), 0.5 * (qw * pr + qy * rr - qz * qr),
+                0.5 * (qw * qr + qz * pr - qx * rr), 0.5 * (qw * rr + qx * qr - qy * pr), dp, dq, dr_,
                 (c[0] - w1) * it, (c[1] - w2) * it, (c[2] - w3) * it, (c[3] - w4) * it)
 
     def _deriv_thesis(self, x):
@@ -291,15 +290,13 @@ class Plant:
                 (c[0] - w1) * it, (c[1] - w2) * it, (c[2] - w3) * it, (c[3] - w4) * it)
 
     def _rk4(self, x, f, h):
+        hh = 0.5 * h
         k1 = f(x)
-        x2 = [a + 0.5 * h * k for a, k in zip(x, k1)]
-        k2 = f(x2)
-        x3 = [a + 0.5 * h * k for a, k in zip(x, k2)]
-        k3 = f(x3)
-        x4 = [a + h * k for a, k in zip(x, k3)]
-        k4 = f(x4)
+        k2 = f([a + hh * k for a, k in zip(x, k1)])
+        k3 = f([a + hh * k for a, k in zip(x, k2)])
+        k4 = f([a + h * k for a, k in zip(x, k3)])
         h6 = h / 6.0
-        return [a + h6 * (b1 + 2.0 * b2 + 2.0 * b3 + b4)
+        return [a + h6 * (b1 + 2.0 * (b2 + b3) + b4)
                 for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)], k1
 
     def _update_gust(self) -> None:
@@ -310,6 +307,7 @@ class Plant:
         s = math.sqrt(1.0 - a * a)
         for i in range(3):
             self._gust_n[i] = a * self._gust_n[i] + s * gp.sigma_n[i] * self._rng.gauss(0.0, 1.0)
+        self._update_ext()
 
     def _thrust_now(self) -> float:
         x = self._xt if self.model == "thesis" else self._x
@@ -383,6 +381,12 @@ class Plant:
             x = self._xt
             eul = (x[0], x[2], x[4])
             deul = (x[1], x[3], x[5])
+            # what a gyro would read: the body rates whose Euler-angle rates are deul (the
+            # model's own dynamics use deul as if they were body rates, eq. 3.46 as written)
+            sph, cph = math.sin(x[0]), math.cos(x[0])
+            sth, cth = math.sin(x[2]), math.cos(x[2])
+            body = (deul[0] - sth * deul[2], cph * deul[1] + sph * cth * deul[2],
+                    -sph * deul[1] + cph * cth * deul[2])
             return PlantState(
                 time_s=self.time_s,
                 pos_ned_m=(x[8], x[10], x[6]),
@@ -390,7 +394,7 @@ class Plant:
                 quat_wxyz=quat_from_euler(*eul),
                 euler_rad=eul,
                 euler_rate_rad_s=deul,
-                rates_body_rad_s=deul,
+                rates_body_rad_s=body,
                 omega_rad_s=(x[12], x[13], x[14], x[15]),
                 accel_ned_m_s2=self._accel,
                 on_ground=self.on_ground,

@@ -56,7 +56,8 @@ from dataclasses import dataclass
 
 import mavlink_defs
 from firmware_py.geo import LocalFrame
-from firmware_py.hal import UdpHilLink
+from firmware_py.estimator import SensorSample
+from firmware_py.hal import UdpHilLink, f32_round
 from firmware_py.physics import G0_M_S2
 from firmware_py.rotation import rotate_ned_to_body
 from sitl.plant import GustParams, Plant, VehicleParams
@@ -151,6 +152,25 @@ def specific_force_body(st, g_m_s2: float) -> tuple[float, float, float]:
     return rotate_ned_to_body(st.quat_wxyz, (a[0], a[1], a[2] - g_m_s2))
 
 
+def hil_sample(st, time_us: int, g_m_s2: float) -> SensorSample:
+    """What the firmware reads from this step's HIL frames, as :class:`SensorSample`: the values
+    :class:`HilPacketBuilder` puts in float32 fields (LOCAL_POSITION_NED, HIL_STATE_QUATERNION's
+    attitude and rates, HIL_SENSOR's accelerometer), rounded to float32 as the wire rounds them.
+    The in-process simulator (``sitl.sim``) hands this to the firmware instead of the datagram."""
+    v = f32_round((*st.quat_wxyz, *st.rates_body_rad_s, *specific_force_body(st, g_m_s2),
+                   *st.pos_ned_m, *st.vel_ned_m_s))
+    return SensorSample(time_us=time_us, quat_wxyz=v[0:4], rates_body_rad_s=v[4:7],
+                        specific_force_body_m_s2=v[7:10], pos_ned_m=v[10:13], vel_ned_m_s=v[13:16])
+
+
+def commands_from_controls(controls, omega_max_rad_s: float, out: list[float]) -> list[float]:
+    """HIL_ACTUATOR_CONTROLS controls[0..3] -> rotor speed commands [rad/s] (clipped to [0, 1])."""
+    for i in range(4):
+        v = controls[i]
+        out[i] = (0.0 if not v > 0.0 else (1.0 if v > 1.0 else v)) * omega_max_rad_s
+    return out
+
+
 def _i16(v: float) -> int:
     i = int(round(v))
     return 32767 if i > 32767 else (-32768 if i < -32768 else i)
@@ -239,11 +259,7 @@ def run(cfg: PlantProcConfig, *, out=sys.stderr) -> int:
             if froze or not answered_once:
                 wall0, sim0_us = time.monotonic(), t_us  # re-anchor the pacing
             answered_once = True
-            c = got.controls
-            for i in range(4):
-                v = c[i]
-                cmd[i] = (0.0 if not v > 0.0 else (1.0 if v > 1.0 else v)) * omax
-            plant.set_motor_commands(cmd)
+            plant.set_motor_commands(commands_from_controls(got.controls, omax, cmd))
             if log is not None:
                 om = st.omega_rad_s
                 vals = (*st.pos_ned_m, *st.vel_ned_m_s, *st.quat_wxyz, *om, *cmd)

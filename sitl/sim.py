@@ -1,28 +1,61 @@
-"""In-process closed loop: plant + controller + mixer + minimum-jerk reference, fixed rates.
+"""In-process SITL: the firmware itself and the plant in one process, lockstep, as fast as possible.
 
-No MAVLink here: this is the fast, deterministic harness the thesis study and the controller
-tests use. Rates: physics ``physics_hz`` (default 1200 Hz), inner loop (attitude) ``inner_hz``
-(400 Hz), outer loop (position/altitude) ``outer_hz`` (100 Hz); physics must be an integer
-multiple of the inner rate and the inner rate of the outer rate.
+This is ``python -m sitl`` with another HAL. The firmware's :class:`~firmware_py.runtime.FlightStack`
+(the one task table, scheduler, estimator, commander, navigator, controllers, mixer) runs on
+:class:`~firmware_py.hal.MemorySensorInput` / :class:`~firmware_py.hal.MemoryMotorOutput`
+instead of the UDP HIL link; the sensor values and rotor controls are rounded to float32 exactly
+as the HIL messages carry them, so a mission flown here and in SITL gives the same flight
+(``tests/sitl/test_one_pipeline.py``). Ground-station traffic (mission upload, arm, mode) goes
+through a :class:`~firmware_py.hal.MemoryLink` with real MAVLink framing.
 
-Timeline of a run: the vehicle rests on the ground at the first waypoint. Thesis controllers
-(``smc``, ``asmc_thesis``) start tracking at t = 0 as in the thesis. The project controller
-(``asmc``, ``asmc_fixed``) spools up first and the reference clock starts at lift-off (its
-documented lift-off phase). Errors are measured over the reference (from its start to its end
-plus ``settle_s``), always against the (float) reference at that instant. With
-``asmc_fixed`` the reference, the control law and the mixer all run in integer arithmetic.
+Two uses:
+
+- the thesis study (:func:`run`, ``sitl.study``): the thesis's multi-segment minimum-jerk
+  reference enters the firmware as the navigator's ``follow`` procedure
+  (``Vehicle.fly_trajectory``); the harness only arms, starts it, and measures;
+- a mission file, as a user would fly it in SITL::
+
+      python -m sitl.sim --mission FILE --out DIR [--mass KG] [--wind N E D] [--controller C] ...
+
+  uploads it (mission protocol), arms, switches to AUTO, flies until landed and disarmed, and
+  writes ``DIR/flight.tlog`` with the messages SITL would send (``python -m ground_station
+  report DIR/flight.tlog --out DIR/report`` works on it) and ``DIR/plant.csv`` (the plant log
+  format of ``sitl.plant_proc --log``).
+
+Rates: physics ``physics_hz`` (1200 Hz), lockstep = the attitude task rate ``inner_hz`` (400 Hz;
+1200 Hz for the thesis ASMC as written), position task ``outer_hz`` (100 Hz), as firmware
+parameters ATT_RATE_HZ / POS_RATE_HZ. The firmware's wall clock is simulated time here (there is
+no real-time peer).
+
+Timeline of a study flight: the vehicle rests on the ground at the trajectory's first point and
+is armed; the trajectory is started at once. The project controllers (``asmc``, ``asmc_fixed``)
+spool up first and the reference clock starts at lift-off; the thesis controllers (``smc``,
+``asmc_thesis``) have no lift-off phase and track from the first mission-task step. Errors are
+measured against the reference at each lockstep step from its start to its end plus ``settle_s``.
 """
 
 from __future__ import annotations
 
+import argparse
+import json
 import math
+import sys
+import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
-from firmware_py.control import make_controller
-from firmware_py.control.types import PositionReference, SaturationFlags, VehicleState
-from firmware_py.mixer import Mixer, MixerConfig
+from firmware_py.control import DESIGN_MASS_KG
+from firmware_py.hal import MemoryLink, MemoryMotorOutput, MemorySensorInput
+from firmware_py.param_defs import TABLE
+from firmware_py.params import ParamStore
+from firmware_py.runtime import CONTROLLER_BY_TYPE, FlightStack
 from firmware_py.trajectory import MinJerkTrajectory, square_trajectory, thesis_trajectory
+from mavlink_defs import dialect as d
 from sitl.plant import GustParams, Plant, VehicleParams
+from sitl.plant_proc import ADAMA_HOME, commands_from_controls, hil_sample
+
+CTL_TYPE_BY_NAME = {v: k for k, v in CONTROLLER_BY_TYPE.items()}
+GCS_SYSID, GCS_COMPID = 255, 190
 
 
 @dataclass(frozen=True)
@@ -43,6 +76,7 @@ class SimConfig:
     gust: GustParams | None = None
     geometry: str = "thesis"
     controller_mass_kg: float | None = None  # None: the controller's design value
+    inertia_rule: str = "linear"
 
 
 @dataclass
@@ -71,150 +105,243 @@ def make_trajectory(name: str, segment_s: float | None) -> MinJerkTrajectory:
     raise ValueError(f"unknown trajectory {name!r} (thesis|aggressive|square)")
 
 
-def _ned_ref(s) -> PositionReference:
-    """Trajectory sample (z = altitude up) -> NED reference."""
-    p, v, a = s.pos_m, s.vel_m_s, s.acc_m_s2
-    return PositionReference(
-        pos_ned_m=(p[0], p[1], -p[2]),
-        vel_ned_m_s=(v[0], v[1], -v[2]),
-        acc_ned_m_s2=(a[0], a[1], -a[2]),
-        yaw_rad=s.yaw_rad,
-        yaw_rate_rad_s=s.yaw_rate_rad_s,
-    )
+class TlogLink:
+    """A HAL link that writes what the vehicle sends into a .tlog (time = epoch + sim time)."""
+
+    def __init__(self, writer, mav, clock_us, link_id: int) -> None:
+        self.writer = writer
+        self.mav = mav
+        self.clock_us = clock_us
+        self.link_id = link_id
+
+    def send(self, msg) -> None:
+        self.writer.write(msg.pack(self.mav), t_us=self.clock_us())
+
+    def recv_pending(self, max_n: int = 200) -> list:
+        return []
+
+    def close(self) -> None:
+        pass
 
 
-def _fixed_ref(s) -> PositionReference:
-    """FixedTrajectory sample (pos, vel, acc, yaw, yaw rate; z = altitude up) -> NED reference."""
-    p, v, a, yaw, yaw_rate = s
-    return PositionReference(pos_ned_m=(p[0], p[1], -p[2]), vel_ned_m_s=(v[0], v[1], -v[2]),
-                             acc_ned_m_s2=(a[0], a[1], -a[2]), yaw_rad=yaw, yaw_rate_rad_s=yaw_rate)
+class InProcessSitl:
+    """Plant + FlightStack through the in-memory HAL (see the module docstring).
+
+    ``params``: parameter overrides (name -> value) on top of the table defaults;
+    ``home``: (lat, lon, alt) of the NED origin; ``extra_links``: more HAL links (e.g. a TlogLink).
+    """
+
+    def __init__(self, plant: Plant, *, params: dict[str, float] | None = None,
+                 home: tuple[float, float, float] = ADAMA_HOME, controller: str | None = None,
+                 rate_hz: int = 400, gcs: bool = True, extra_links=(), epoch_us: int = 0) -> None:
+        if plant.physics_hz % rate_hz or 1_000_000 % rate_hz:
+            raise ValueError(f"lockstep rate {rate_hz} Hz must divide the physics rate and 1e6")
+        self.plant = plant
+        self.store = ParamStore(TABLE, None)
+        for k, v in (params or {}).items():
+            ok, why = self.store.set(k, float(v))
+            if not ok:
+                raise ValueError(f"parameter {k}={v}: {why}")
+        self.step_us = 1_000_000 // rate_hz
+        self.n_phys = int(plant.physics_hz) // rate_hz
+        self.t_us = 0
+        self.epoch_us = epoch_us
+        self.sensors = MemorySensorInput(home)
+        self.motors = MemoryMotorOutput(self.store.get("MOT_OMEGA_MAX"))
+        sysid = self.store.get_int("SYSID_THISMAV")
+        self.gcs_link = None
+        links = []
+        if gcs:
+            veh_end, self.gcs_link = MemoryLink.pair(
+                lambda: d.MAVLink(None, srcSystem=sysid, srcComponent=1),
+                lambda: d.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID))
+            links.append(veh_end)
+        for ln in extra_links:
+            ln.link_id = len(links)
+            links.append(ln)
+        self.stack = FlightStack(params=self.store, sensors=self.sensors, motors=self.motors, links=links,
+                                 state_dir=None, home=home, controller_name=controller,
+                                 wall_clock=self.now_s, log=None)
+        self.g_m_s2 = plant.params.g_m_s2
+        self.omega_max_rad_s = plant.params.omega_max_rad_s
+        self._cmd = [0.0, 0.0, 0.0, 0.0]
+        self.received: list = []  # everything the GCS end got (t_s, msg)
+
+    def now_s(self) -> float:
+        return self.t_us * 1e-6
+
+    def now_epoch_us(self) -> int:
+        return self.epoch_us + self.t_us
+
+    @property
+    def vehicle(self):
+        return self.stack.vehicle
+
+    def step(self) -> None:
+        """One lockstep step: sensors -> firmware -> rotor commands -> physics."""
+        st = self.plant.state()
+        self.sensors.put(hil_sample(st, self.t_us, self.g_m_s2))
+        self.stack.step(self.t_us)
+        self.plant.set_motor_commands(commands_from_controls(self.motors.controls, self.omega_max_rad_s,
+                                                             self._cmd))
+        self.plant.step(self.n_phys)
+        self.t_us += self.step_us
+
+    def run_s(self, seconds: float, until=None) -> bool:
+        end_us = self.t_us + int(round(seconds * 1e6))
+        while self.t_us < end_us:
+            self.step()
+            if until is not None and until():
+                return True
+        return False
+
+    # ------------------------------------------------------------------ the GCS end
+    def send(self, msg) -> None:
+        self.gcs_link.send(msg)
+
+    def poll_gcs(self) -> list:
+        got = self.gcs_link.recv_pending(10_000)
+        t = self.now_s()
+        self.received.extend((t, m) for m in got)
+        return got
+
+    def exchange(self, msg, want, max_s: float = 2.0):
+        """Send ``msg`` and step until a reply ``want(m)`` arrives; returns it (None on timeout)."""
+        self.send(msg)
+        end_us = self.t_us + int(max_s * 1e6)
+        while self.t_us < end_us:
+            self.step()
+            for m in self.poll_gcs():
+                if want(m):
+                    return m
+        return None
+
+    def command(self, command: int, *p: float):
+        params = [*p, *([0.0] * (7 - len(p)))]
+        gcs = self.gcs_link.mav
+        return self.exchange(gcs.command_long_encode(1, 1, command, 0, *params),
+                             lambda m: m.get_type() == "COMMAND_ACK" and m.command == command)
+
+    def upload_mission(self, items) -> int:
+        """Mission protocol upload of ``items`` (MissionItem, item 0 = home); returns the ACK type."""
+        gcs = self.gcs_link.mav
+        want = ("MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK")
+        m = self.exchange(gcs.mission_count_encode(1, 1, len(items), 0), lambda m: m.get_type() in want)
+        while m is not None and m.get_type() != "MISSION_ACK":
+            it = items[m.seq]
+            scale = 1e7 if it.frame in (0, 3, 5, 6, 10, 11) else 1.0
+            msg = gcs.mission_item_int_encode(1, 1, m.seq, it.frame, it.command, 0, it.autocontinue,
+                                              it.param1, it.param2, it.param3, it.param4,
+                                              int(round(it.x * scale)), int(round(it.y * scale)), it.z, 0)
+            m = self.exchange(msg, lambda m: m.get_type() in want)
+        if m is None:
+            raise RuntimeError("mission upload: the vehicle stopped answering")
+        return int(m.type)
+
+
+# ---------------------------------------------------------------------------- the study flight
+def _study_params(cfg: SimConfig) -> dict[str, float]:
+    from firmware_py.airframe import GEOMETRY_NAMES
+
+    return {"CTL_TYPE": CTL_TYPE_BY_NAME[cfg.controller],
+            "CTL_MASS_KG": cfg.controller_mass_kg or DESIGN_MASS_KG[cfg.controller],
+            "ATT_RATE_HZ": cfg.inner_hz, "POS_RATE_HZ": cfg.outer_hz,
+            "MOT_GEOMETRY": GEOMETRY_NAMES.index(cfg.geometry),
+            # the thesis's flights start with the rotors at rest; and the default armed spin
+            # (100 rad/s, 1.19 N) would lift the 0.1 kg vehicle (weight 0.98 N) off by itself
+            "MOT_SPIN_ARM": 0.0}
 
 
 def run(cfg: SimConfig) -> SimResult:
+    """One study flight through the firmware (see the module docstring); metrics in ``metrics``."""
     traj = make_trajectory(cfg.trajectory, cfg.segment_s)
-    vp = VehicleParams.for_mass(cfg.mass_kg, geometry=cfg.geometry)
-    if cfg.model == "thesis":
-        vp = VehicleParams.for_mass(cfg.mass_kg, geometry=cfg.geometry, motor_tau_s=0.0)
+    tau = {"motor_tau_s": 0.0} if cfg.model == "thesis" else {}
+    vp = VehicleParams.for_mass(cfg.mass_kg, geometry=cfg.geometry, inertia_rule=cfg.inertia_rule, **tau)
     start = traj.sample(traj.t0_s).pos_m
     plant = Plant(vp, model=cfg.model, physics_hz=cfg.physics_hz, wind_n=cfg.wind_n,
                   gust=cfg.gust, seed=cfg.seed, pos_ned_m=(start[0], start[1], -start[2]))
-    fixed = cfg.controller == "asmc_fixed"  # the whole chain in integers: trajectory, law, mixer
-    mixer_cls = Mixer
-    if fixed:
-        from firmware_py.mixer_fixed import FixedMixer
-        from firmware_py.trajectory_fixed import FixedTrajectory
+    if cfg.inner_hz % cfg.outer_hz:
+        raise ValueError("rates must be integer multiples: inner of outer")
+    sim = InProcessSitl(plant, params=_study_params(cfg), controller=cfg.controller,
+                        rate_hz=cfg.inner_hz, gcs=False)
+    sim.step()  # the vehicle exists and has a state
+    v = sim.vehicle
+    ok, why = v.arm()
+    if not ok:
+        raise RuntimeError(f"study flight: arming refused: {why}")
+    r, why = v.fly_trajectory(traj)
+    if r != d.MAV_RESULT_ACCEPTED:
+        raise RuntimeError(f"study flight: trajectory refused: {why}")
+    return _fly_and_measure(sim, traj, cfg)
 
-        mixer_cls = FixedMixer
-        ftraj = FixedTrajectory(traj)
-    mixer = mixer_cls(MixerConfig(b_n_s2=vp.b_n_s2, d_n_m_s2=vp.d_n_m_s2, arm_m=vp.arm_m,
-                              geometry=cfg.geometry, omega_min_rad_s=vp.omega_min_rad_s,
-                              omega_max_rad_s=vp.omega_max_rad_s))
-    ctl = make_controller(cfg.controller, cfg.controller_mass_kg)
-    n_phys = cfg.physics_hz // cfg.inner_hz
-    n_inner = cfg.inner_hz // cfg.outer_hz
-    if n_phys * cfg.inner_hz != cfg.physics_hz or n_inner * cfg.outer_hz != cfg.inner_hz:
-        raise ValueError("rates must be integer multiples: physics of inner, inner of outer")
-    dt_in = 1.0 / cfg.inner_hz
-    dt_out = 1.0 / cfg.outer_hz
-    rec_every = max(1, int(round(cfg.inner_hz / cfg.record_hz)))
+
+def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig) -> SimResult:
+    v, plant, nav = sim.vehicle, sim.plant, sim.vehicle.nav
     res = SimResult(config=cfg)
-    has_liftoff = hasattr(ctl, "start")
-    if has_liftoff:
-        ctl.start()
-        ref_start = None
-    else:
-        ref_start = 0.0
-    t_end_guard = traj.duration_s + cfg.settle_s + cfg.max_spool_s
-    k = 0
-    ref = _ned_ref(traj.sample(traj.t0_s))
-    e_peak = [0.0, 0.0, 0.0]
-    e_sq = [0.0, 0.0, 0.0]
-    n_e = 0
-    att_peak = 0.0
-    omega_peak = 0.0
-    saturated = False
-    tv = [0.0, 0.0, 0.0, 0.0]
-    u_prev = None
-    t_tv0 = None
-    gyro_s = (-1.0, 1.0, -1.0, 1.0)
+    rec_every = max(1, int(round(cfg.inner_hz / cfg.record_hz)))
+    t_guard = traj.duration_s + cfg.settle_s + cfg.max_spool_s
+    e_peak, e_sq = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+    e3_peak, n_e, att_peak, omega_peak = 0.0, 0, 0.0, 0.0
+    tv, u_prev, t_tv0, saturated = [0.0, 0.0, 0.0, 0.0], None, None, False
+    t0_traj, k = traj.t0_s, 0
     while True:
         ps = plant.state()
         t = ps.time_s
-        if ref_start is None and ctl.airborne:
-            ref_start = t
+        ref_start = nav.follow_t0_s
         if ref_start is not None and t > ref_start + traj.duration_s + cfg.settle_s:
             break
-        if t > t_end_guard:
+        if t > t_guard:
             break
-        om = ps.omega_rad_s
-        vs = VehicleState(
-            time_s=t, pos_ned_m=ps.pos_ned_m, vel_ned_m_s=ps.vel_ned_m_s, euler_rad=ps.euler_rad,
-            euler_rate_rad_s=ps.euler_rate_rad_s, rates_body_rad_s=ps.rates_body_rad_s,
-            accel_ned_m_s2=ps.accel_ned_m_s2,
-            rotor_gyro_rad_s=-(gyro_s[0] * om[0] + gyro_s[1] * om[1] + gyro_s[2] * om[2]
-                               + gyro_s[3] * om[3]),
-        )
-        tr = traj.t0_s + (t - ref_start if ref_start is not None else 0.0)
-        if k % n_inner == 0:
-            ref = _fixed_ref(ftraj.sample(tr)) if fixed else _ned_ref(traj.sample(tr))
-            ctl.update_position(vs, ref, dt_out)
-            ref_now = ref.pos_ned_m
-        else:  # errors are judged against the reference at this very instant
-            sp_ = traj.sample(tr).pos_m
-            ref_now = (sp_[0], sp_[1], -sp_[2])
-        u = ctl.update_attitude(vs, dt_in)
-        mo = mixer.mix(u.u1_n, u.u2_nm, u.u3_nm, u.u4_nm)
-        flags = SaturationFlags(thrust_upper=mo.sat_thrust_upper, thrust_lower=mo.sat_thrust_lower,
-                                roll_pitch=mo.sat_roll_pitch, yaw=mo.sat_yaw)
-        ctl.notify_saturation(flags)
-        plant.set_motor_commands(mo.omega_rad_s)
-        # metrics over the reference window
+        sp_ = traj.sample(t0_traj + (t - ref_start if ref_start is not None else 0.0)).pos_m
+        ref_now = (sp_[0], sp_[1], -sp_[2])
+        sim.step()  # the firmware flies the step; the metrics are of the state it saw
+        u = v.control_signals
         if ref_start is not None:
             p = ps.pos_ned_m
-            rp = ref_now
+            d3 = 0.0
             for i in range(3):
-                e = abs(p[i] - rp[i])
+                e = abs(p[i] - ref_now[i])
                 if e > e_peak[i]:
                     e_peak[i] = e
                 e_sq[i] += e * e
+                d3 += e * e
+            e3_peak = max(e3_peak, math.sqrt(d3))
             n_e += 1
-            sp = ctl.setpoint
-            ea = max(abs(ps.euler_rad[0] - sp.roll_rad), abs(ps.euler_rad[1] - sp.pitch_rad))
-            att_peak = max(att_peak, ea)
-            ua = (u.u1_n, u.u2_nm, u.u3_nm, u.u4_nm)
+            sp = v.controller.setpoint
+            att_peak = max(att_peak, abs(ps.euler_rad[0] - sp.roll_rad), abs(ps.euler_rad[1] - sp.pitch_rad))
             if u_prev is not None:
                 for i in range(4):
-                    tv[i] += abs(ua[i] - u_prev[i])
+                    tv[i] += abs(u[i] - u_prev[i])
             else:
                 t_tv0 = t
-            u_prev = ua
+            u_prev = u
+            if v.sat_bits:
+                saturated = True
         omega_peak = max(omega_peak, max(ps.omega_rad_s))
-        if mo.saturated and ref_start is not None:
-            saturated = True
         if k % rec_every == 0:
             res.t_s.append(t)
             res.pos_ned_m.append(ps.pos_ned_m)
             res.ref_ned_m.append(ref_now)
             res.euler_rad.append(ps.euler_rad)
-            sp = ctl.setpoint
+            sp = v.controller.setpoint
             res.euler_ref_rad.append((sp.roll_rad, sp.pitch_rad, sp.yaw_rad))
-            res.u.append((u.u1_n, u.u2_nm, u.u3_nm, u.u4_nm))
-            res.omega_rad_s.append(tuple(mo.omega_rad_s))
-            if hasattr(ctl, "internals"):
-                res.internals.append(ctl.internals())
-        plant.step(n_phys)
+            res.u.append(tuple(u))
+            res.omega_rad_s.append(tuple(ps.omega_rad_s))
+            res.internals.append(v.controller.internals())
         k += 1
+    ref_start = nav.follow_t0_s
     res.ref_start_s = ref_start if ref_start is not None else float("nan")
     res.ref_end_s = res.ref_start_s + traj.duration_s
     flight_s = (plant.time_s - t_tv0) if t_tv0 is not None else float("nan")
     n = max(n_e, 1)
     res.metrics = {
         "peak_error_m": {"x": e_peak[0], "y": e_peak[1], "z": e_peak[2]},
+        "peak_error_3d_m": e3_peak,
         "rms_error_m": {"x": math.sqrt(e_sq[0] / n), "y": math.sqrt(e_sq[1] / n),
                         "z": math.sqrt(e_sq[2] / n)},
         "peak_attitude_error_rad": att_peak,
         "peak_rotor_speed_rad_s": omega_peak,
-        "rotor_speed_limit_rad_s": vp.omega_max_rad_s,
+        "rotor_speed_limit_rad_s": plant.params.omega_max_rad_s,
         "saturated": saturated,
         "control_tv_per_s": {f"U{i + 1}": tv[i] / flight_s for i in range(4)},
         "lifted_off": ref_start is not None,
@@ -222,3 +349,128 @@ def run(cfg: SimConfig) -> SimResult:
         "sim_time_s": plant.time_s,
     }
     return res
+
+
+# ---------------------------------------------------------------------------- a mission file
+def fly_mission(mission_path: Path, out_dir: Path, *, mass_kg: float = 0.5, wind_n=(0.0, 0.0, 0.0),
+                controller: str | None = None, seed: int = 0, gust: bool = False,
+                inertia_rule: str = "linear", home=ADAMA_HOME, arm_wait_s: float = 0.5,
+                max_flight_s: float = 1800.0, params: dict[str, float] | None = None,
+                log=sys.stderr) -> dict:
+    """Fly a mission file in-process (see the module docstring); returns a summary dict."""
+    from ground_station import missionfile
+    from ground_station.cli import REPORT_STREAMS
+    from ground_station.tlog import TlogWriter
+
+    items = (missionfile.read_plan(mission_path)[0] if str(mission_path).endswith(".plan")
+             else missionfile.read_wpl(mission_path))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    vp = VehicleParams.for_mass(mass_kg, inertia_rule=inertia_rule)
+    plant = Plant(vp, physics_hz=1200, wind_n=tuple(wind_n), gust=GustParams() if gust else None, seed=seed)
+    writer = TlogWriter(out_dir / "flight.tlog")
+    prm = dict(params or {})
+    if controller is not None:
+        prm["CTL_TYPE"] = CTL_TYPE_BY_NAME[controller]
+    sysid = int(prm.get("SYSID_THISMAV", 1))
+    tl = TlogLink(writer, d.MAVLink(None, srcSystem=sysid, srcComponent=1), None, 0)
+    sim = InProcessSitl(plant, params=prm, home=home, controller=controller, extra_links=[tl],
+                        epoch_us=int(time.time() * 1e6))
+    tl.clock_us = sim.now_epoch_us
+    csv = open(out_dir / "plant.csv", "w", buffering=1 << 16)  # noqa: SIM115
+    wall0 = time.perf_counter()
+    try:
+        sim.run_s(0.1)
+        gcs = sim.gcs_link.mav
+        sim.send(gcs.heartbeat_encode(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+        for _name, msg_id in REPORT_STREAMS.items():
+            sim.command(d.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / 25.0)
+        sim.command(d.MAV_CMD_REQUEST_MESSAGE, d.MAVLINK_MSG_ID_HOME_POSITION)
+        ack = sim.upload_mission(items)
+        if ack != d.MAV_MISSION_ACCEPTED:
+            raise RuntimeError(f"{mission_path}: mission refused by the vehicle (MISSION_ACK type {ack})")
+        a = sim.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        if a is None or a.result != d.MAV_RESULT_ACCEPTED:
+            raise RuntimeError(f"arming refused: {sim.vehicle.events[-3:]}")
+        sim.run_s(arm_wait_s)
+        a = sim.command(d.MAV_CMD_DO_SET_MODE, 1.0, 3.0)  # AUTO
+        if a is None or a.result != d.MAV_RESULT_ACCEPTED:
+            raise RuntimeError(f"AUTO refused: {sim.vehicle.events[-3:]}")
+        t_auto_s = sim.now_s()
+        v = sim.vehicle
+        cmd = sim._cmd
+        end_us = sim.t_us + int(max_flight_s * 1e6)
+        while v.armed and sim.t_us < end_us:
+            st = plant.state()
+            t_us = sim.t_us
+            sim.step()
+            vals = (*st.pos_ned_m, *st.vel_ned_m_s, *st.quat_wxyz, *st.omega_rad_s, *cmd)
+            csv.write(f"{t_us}," + ",".join(f"{x:.17g}" for x in vals) + "\n")
+            if t_us % 20_000 == 0:
+                sim.poll_gcs()
+        sim.run_s(0.5)  # the landing's last telemetry
+        sim.poll_gcs()
+    finally:
+        csv.close()
+        writer.close()
+    wall = time.perf_counter() - wall0
+    reached = sorted({m.seq for _, m in sim.received if m.get_type() == "MISSION_ITEM_REACHED"})
+    summary = {"mission": str(mission_path), "completed": not sim.vehicle.armed, "sim_time_s": sim.now_s(),
+               "auto_time_s": t_auto_s, "wall_time_s": wall, "real_time_factor": sim.now_s() / wall,
+               "items_reached": reached, "tlog": str(out_dir / "flight.tlog"),
+               "plant_log": str(out_dir / "plant.csv")}
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def build_arg_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python -m sitl.sim", description=__doc__.split("\n")[0])
+    ap.add_argument("--mission", type=Path, required=True, help="mission file (QGC WPL 110 or .plan)")
+    ap.add_argument("--out", type=Path, required=True, help="output directory (flight.tlog, plant.csv)")
+    ap.add_argument("--mass", type=float, default=0.5, help="vehicle mass [kg] (default 0.5)")
+    ap.add_argument("--inertia-rule", default="linear", choices=("linear", "fixed"))
+    ap.add_argument("--wind", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("N", "E", "D"),
+                    help="constant wind force NED [N]")
+    ap.add_argument("--gust", action="store_true", help="seeded Gauss-Markov gusts")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--controller", default=None, choices=sorted(CTL_TYPE_BY_NAME))
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                    help="firmware parameter override (repeatable)")
+    ap.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = build_arg_parser().parse_args(argv)
+    params: dict[str, float] = {}
+    for kv in a.param:
+        name, sep, val = kv.partition("=")
+        try:
+            params[name.strip().upper()] = float(val)
+        except ValueError:
+            sep = ""
+        if not sep:
+            print(f"sim: --param {kv!r}: expected NAME=VALUE with a number", file=sys.stderr)
+            return 2
+    if not (a.mass > 0 and math.isfinite(a.mass)) or not all(math.isfinite(w) for w in a.wind):
+        print("sim: --mass must be a positive number and --wind finite", file=sys.stderr)
+        return 2
+    if not a.mission.is_file():
+        print(f"sim: {a.mission}: no such mission file", file=sys.stderr)
+        return 2
+    try:
+        s = fly_mission(a.mission, a.out, mass_kg=a.mass, wind_n=a.wind, controller=a.controller,
+                        seed=a.seed, gust=a.gust, inertia_rule=a.inertia_rule, params=params)
+    except (ValueError, RuntimeError, OSError) as e:
+        print(f"sim: {e}", file=sys.stderr)
+        return 1
+    if a.json:
+        print(json.dumps(s))
+    else:
+        print(f"sim: {'completed' if s['completed'] else 'NOT completed'}: {s['sim_time_s']:.1f} s simulated "
+              f"in {s['wall_time_s']:.1f} s ({s['real_time_factor']:.0f}x real time); items reached "
+              f"{s['items_reached']}; log {s['tlog']}")
+    return 0 if s["completed"] else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -53,13 +53,14 @@ def case_list(quick: bool) -> list[SimConfig]:
                 cases.append(SimConfig(controller="asmc_fixed", mass_kg=m, wind_n=w, segment_s=seg))
     for m in MASSES_KG:
         cases.append(SimConfig(controller="smc", mass_kg=m, segment_s=seg))
-        # the thesis ASMC as written needs a fast loop and instant rotors: thesis model, 1.2 kHz
-        cases.append(SimConfig(controller="asmc_thesis", mass_kg=m, model="thesis", inner_hz=1200,
-                               outer_hz=1200, segment_s=seg))
+        # the thesis ASMC as written needs a fast loop and instant rotors: thesis model, 1 kHz
+        # (the firmware's clock is integer microseconds: 1.2 kHz is not a whole period)
+        cases.append(SimConfig(controller="asmc_thesis", mass_kg=m, model="thesis", physics_hz=1000,
+                               inner_hz=1000, outer_hz=1000, segment_s=seg))
     for w in WINDS_N[1:]:
         cases.append(SimConfig(controller="smc", mass_kg=0.1, wind_n=w, segment_s=seg))
     cases.append(SimConfig(controller="asmc_thesis", mass_kg=0.5, wind_n=WINDS_N[1], model="thesis",
-                           inner_hz=1200, outer_hz=1200, segment_s=seg))
+                           physics_hz=1000, inner_hz=1000, outer_hz=1000, segment_s=seg))
     # replication on the thesis plant model for the project controller at the nominal mass
     cases.append(SimConfig(controller="asmc", mass_kg=0.5, model="thesis", segment_s=seg))
     aseg = 2.0 if quick else None

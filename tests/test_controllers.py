@@ -40,8 +40,8 @@ def test_smc_fails_far_from_its_design_mass():
 
 
 def test_asmc_thesis_as_written_runs_on_thesis_model():
-    r = run(SimConfig(controller="asmc_thesis", mass_kg=0.1, model="thesis", inner_hz=1200,
-                      outer_hz=1200, segment_s=10.0))
+    r = run(SimConfig(controller="asmc_thesis", mass_kg=0.1, model="thesis", physics_hz=1000, inner_hz=1000,
+                      outer_hz=1000, segment_s=10.0))
     assert r.metrics["peak_error_m"]["z"] < 0.05
 
 
@@ -53,8 +53,8 @@ def test_make_controller_rejects_unknown():
 def test_asmc_thesis_at_6kg_holds_altitude_but_loses_position():
     """As written (controller mass 0.1 kg), at 6 kg its integral surface recovers the altitude to
     tenths of a metre (thesis: 0.23 m) while its slow attitude poles lose the horizontal track."""
-    r = run(SimConfig(controller="asmc_thesis", mass_kg=6.0, model="thesis", inner_hz=1200,
-                      outer_hz=1200, segment_s=10.0))
+    r = run(SimConfig(controller="asmc_thesis", mass_kg=6.0, model="thesis", physics_hz=1000, inner_hz=1000,
+                      outer_hz=1000, segment_s=10.0))
     pk = r.metrics["peak_error_m"]
     assert 0.05 < pk["z"] < 1.0
     assert pk["x"] > 1.0 and pk["y"] > 1.0

@@ -40,7 +40,7 @@ limit) and by |F| (bounded away from zero by the minimum thrust).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import NamedTuple
 
 from firmware_py.control.types import (
@@ -50,6 +50,7 @@ from firmware_py.control.types import (
     SaturationFlags,
     VehicleState,
 )
+from firmware_py.physics import G_M_S2
 
 
 def clamp(v: float, lo: float, hi: float) -> float:
@@ -116,7 +117,7 @@ class PositionParams:
 
     xy: AxisGains
     z: AxisGains
-    g_m_s2: float = 9.8
+    g_m_s2: float = G_M_S2
     mass_min_kg: float = 0.05
     mass_max_kg: float = 10.0
     gamma_mass: float = 0.02  # kg per (m/s * m/s^2) per s
@@ -287,18 +288,65 @@ class AsmcParams:
     inertia_from_mass: bool = True  # prior J_hat = J_design * m_hat / m_design at lift-off
 
 
-def default_asmc_params(design_mass_kg: float = 0.5) -> AsmcParams:
-    xy = AxisGains(k1_1_s=4.0, k0_1_s2=4.0, ks_1_s=3.0, int_limit=2.0,
+@dataclass(frozen=True)
+class AsmcTuning:
+    """What a user tunes in flight (firmware parameters ``ASMC_*``, ``ATT_TILT_MAX``,
+    ``MOT_SPIN_ARM``): the one typed update that reaches the controller when one of them
+    changes. The defaults here ARE the parameter defaults (``firmware_py.param_defs`` reads them).
+
+    Per channel: surface gains k1 [1/s], k0 [1/s^2], reaching gain ks [1/s];
+    gamma_mass_kg_s3_m2: mass adaptation rate; spool_rate_1_s: spool-up growth rate;
+    tilt_max_rad: largest roll/pitch reference; spool_thrust_start_n: spool-up start thrust.
+    """
+
+    xy_k1_1_s: float = 4.0
+    xy_k0_1_s2: float = 4.0
+    xy_ks_1_s: float = 3.0
+    z_k1_1_s: float = 4.0
+    z_k0_1_s2: float = 4.0
+    z_ks_1_s: float = 3.0
+    rp_k1_1_s: float = 16.0
+    rp_k0_1_s2: float = 40.0
+    rp_ks_1_s: float = 12.0
+    yaw_k1_1_s: float = 8.0
+    yaw_k0_1_s2: float = 10.0
+    yaw_ks_1_s: float = 6.0
+    gamma_mass_kg_s3_m2: float = 0.05
+    spool_rate_1_s: float = 1.0
+    tilt_max_rad: float = math.radians(35.0)
+    spool_thrust_start_n: float = 0.05
+
+
+DEFAULT_TUNING = AsmcTuning()
+
+
+def with_tuning(base: AsmcParams, t: AsmcTuning) -> AsmcParams:
+    """``base`` with the tuned values of ``t`` (everything else, e.g. limits, kept)."""
+    pos = replace(base.pos,
+                  xy=replace(base.pos.xy, k1_1_s=t.xy_k1_1_s, k0_1_s2=t.xy_k0_1_s2, ks_1_s=t.xy_ks_1_s),
+                  z=replace(base.pos.z, k1_1_s=t.z_k1_1_s, k0_1_s2=t.z_k0_1_s2, ks_1_s=t.z_ks_1_s),
+                  gamma_mass=t.gamma_mass_kg_s3_m2, tilt_max_rad=t.tilt_max_rad)
+    att = replace(base.att,
+                  rp=replace(base.att.rp, k1_1_s=t.rp_k1_1_s, k0_1_s2=t.rp_k0_1_s2, ks_1_s=t.rp_ks_1_s),
+                  yaw=replace(base.att.yaw, k1_1_s=t.yaw_k1_1_s, k0_1_s2=t.yaw_k0_1_s2,
+                              ks_1_s=t.yaw_ks_1_s))
+    return replace(base, pos=pos, att=att, spool_rate_1_s=t.spool_rate_1_s,
+                   spool_thrust_start_n=t.spool_thrust_start_n)
+
+
+def default_asmc_params(design_mass_kg: float = 0.5, tuning: AsmcTuning = DEFAULT_TUNING) -> AsmcParams:
+    t = tuning
+    xy = AxisGains(k1_1_s=t.xy_k1_1_s, k0_1_s2=t.xy_k0_1_s2, ks_1_s=t.xy_ks_1_s, int_limit=2.0,
                    gamma_dist=0.0, dist_limit=2.0)
-    z = AxisGains(k1_1_s=4.0, k0_1_s2=4.0, ks_1_s=3.0, int_limit=2.0,
+    z = AxisGains(k1_1_s=t.z_k1_1_s, k0_1_s2=t.z_k0_1_s2, ks_1_s=t.z_ks_1_s, int_limit=2.0,
                   gamma_dist=0.0, dist_limit=5.0)
-    rp = AxisGains(k1_1_s=16.0, k0_1_s2=40.0, ks_1_s=12.0, int_limit=0.5,
+    rp = AxisGains(k1_1_s=t.rp_k1_1_s, k0_1_s2=t.rp_k0_1_s2, ks_1_s=t.rp_ks_1_s, int_limit=0.5,
                    gamma_dist=0.0, dist_limit=0.5)
-    yaw = AxisGains(k1_1_s=8.0, k0_1_s2=10.0, ks_1_s=6.0, int_limit=0.5,
+    yaw = AxisGains(k1_1_s=t.yaw_k1_1_s, k0_1_s2=t.yaw_k0_1_s2, ks_1_s=t.yaw_ks_1_s, int_limit=0.5,
                     gamma_dist=0.0, dist_limit=0.5)
     k = design_mass_kg / 0.5
     return AsmcParams(
-        pos=PositionParams(xy=xy, z=z, gamma_mass=0.05),
+        pos=PositionParams(xy=xy, z=z, gamma_mass=t.gamma_mass_kg_s3_m2),
         att=AttitudeParams(rp=rp, yaw=yaw, ixx_kg_m2=3.8278e-3 * k, iyy_kg_m2=3.8278e-3 * k,
                            izz_kg_m2=7.6566e-3 * k, gamma_inertia=0.0),
         design_mass_kg=design_mass_kg,
@@ -315,6 +363,7 @@ class AsmcController:
 
     def __init__(self, params: AsmcParams | None = None) -> None:
         self.p = params or default_asmc_params()
+        self._base_p = self.p
         self.reset()
 
     def reset(self) -> None:
@@ -337,8 +386,27 @@ class AsmcController:
         self._prev_vel_d: float | None = None
 
     def set_params(self, params: AsmcParams) -> None:
-        """New gains/limits (e.g. from firmware parameters); the estimates are kept."""
+        """New gains/limits; the estimates are kept."""
         self.p = params
+
+    def apply_tuning(self, tuning: AsmcTuning) -> None:
+        """A firmware parameter changed: the tuned values on top of the construction-time params."""
+        self.set_params(with_tuning(self._base_p, tuning))
+
+    @property
+    def mass_estimate_kg(self) -> float:
+        return self.pos_state.mass_hat_kg
+
+    @property
+    def design_inertia_kg_m2(self) -> tuple[float, float, float]:
+        a = self.p.att
+        return (a.ixx_kg_m2, a.iyy_kg_m2, a.izz_kg_m2)
+
+    def hold_level(self, yaw_rad: float, thrust_n: float, now_s: float) -> None:
+        """Level attitude at ``thrust_n`` with the heading held (STABILIZE without a pilot)."""
+        self.setpoint = AttitudeSetpoint(0.0, 0.0, yaw_rad, thrust_n=thrust_n)
+        self._sp_time_s = now_s
+        self._rate_ff = (0.0, 0.0)
 
     def start(self) -> None:
         """Arm: begin the spool-up and lift-off phase."""

@@ -32,7 +32,7 @@ import math
 from dataclasses import dataclass
 
 from firmware_py.control import fixed as fx
-from firmware_py.control.asmc import AsmcParams, AxisGains, default_asmc_params
+from firmware_py.control.asmc import AsmcParams, AsmcTuning, AxisGains, default_asmc_params, with_tuning
 from firmware_py.control.fixed import (
     Q_DT,
     Q_EST,
@@ -388,15 +388,36 @@ class AsmcFixedController:
 
     def __init__(self, design_mass_kg: float = 0.5, params: AsmcParams | None = None) -> None:
         self.p = params or default_asmc_params(design_mass_kg)
+        self._base_p = self.p
         self.q = quantize_params(self.p)
         self._rates: dict[float, RateConstants] = {}
         self.reset()
 
     def set_params(self, params: AsmcParams) -> None:
-        """New gains/limits (e.g. from firmware parameters): re-quantised here, off the hot path."""
+        """New gains/limits: re-quantised here, off the hot path."""
         self.p = params
         self.q = quantize_params(params)
         self._rates = {}
+
+    def apply_tuning(self, tuning: AsmcTuning) -> None:
+        """A firmware parameter changed: tuned values on the construction-time params, re-quantised."""
+        self.set_params(with_tuning(self._base_p, tuning))
+
+    @property
+    def mass_estimate_kg(self) -> float:
+        return self.internals()["mass_hat_kg"]
+
+    @property
+    def design_inertia_kg_m2(self) -> tuple[float, float, float]:
+        a = self.p.att
+        return (a.ixx_kg_m2, a.iyy_kg_m2, a.izz_kg_m2)
+
+    def hold_level(self, yaw_rad: float, thrust_n: float, now_s: float) -> None:
+        """Level attitude at ``thrust_n`` with the heading held (STABILIZE without a pilot)."""
+        self._set_sp(0, 0, fx.to_q(yaw_rad, Q_KIN), 0, 0, 0, fx.to_q(thrust_n, Q_KIN))
+        self._sp_time_us = int(round(now_s * 1e6)) & 0xFFFFFFFF
+        self._rate_ff = (0, 0)
+        self._publish_sp()
 
     def _rc(self, dt_s: float) -> RateConstants:
         rc = self._rates.get(dt_s)
