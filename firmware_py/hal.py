@@ -49,7 +49,6 @@ Motor output scaling (HIL_ACTUATOR_CONTROLS)
 
 from __future__ import annotations
 
-import math
 import os
 import select
 import socket

@@ -22,7 +22,8 @@ from firmware_py.params import ParamDef, ParamTable
 # Scheduler task rates. The task table is built at start, hence reboot_required.
 SCHED_PARAMS: list[ParamDef] = [
     ParamDef(name="ATT_RATE_HZ", default=400.0, min=50.0, max=2000.0, unit="Hz",
-             doc="Attitude controller and mixer task rate (the thesis ASMC as written needs 1200).", type="INT32", reboot_required=True),
+             doc="Attitude controller and mixer task rate (the thesis ASMC as written needs 1000).",
+             type="INT32", reboot_required=True),
     ParamDef(name="POS_RATE_HZ", default=100.0, min=10.0, max=2000.0, unit="Hz",
              doc="Position controller task rate.", type="INT32", reboot_required=True),
     ParamDef(name="MIS_RATE_HZ", default=50.0, min=1.0, max=100.0, unit="Hz",
@@ -77,7 +78,8 @@ VEHICLE_PARAMS: list[ParamDef] = [
              doc="Control law: 0 ASMC (project, float), 1 SMC (thesis), 2 ASMC as in the thesis "
                  "appendix, 3 project ASMC in fixed point (same numbering as ASMC_CONTROLLER_ID).",
              type="INT32", reboot_required=True),
-    ParamDef(name="ATT_TILT_MAX", default=round(math.degrees(_TUNE.tilt_max_rad), 6), min=5.0, max=70.0, unit="deg",
+    ParamDef(name="ATT_TILT_MAX", default=round(math.degrees(_TUNE.tilt_max_rad), 6), min=5.0, max=70.0,
+             unit="deg",
              doc="Maximum roll/pitch reference produced by the position controller."),
 ]
 

@@ -55,8 +55,8 @@ import time
 from dataclasses import dataclass
 
 import mavlink_defs
-from firmware_py.geo import LocalFrame
 from firmware_py.estimator import SensorSample
+from firmware_py.geo import LocalFrame
 from firmware_py.hal import UdpHilLink, f32_round
 from firmware_py.physics import G0_M_S2
 from firmware_py.rotation import rotate_ned_to_body
