@@ -86,7 +86,8 @@ class FlightStack:
     def __init__(self, *, params: ParamStore, sensors: Any, motors: Any, links: Sequence[Any],
                  state_dir: Path | None, home: tuple[float, float, float] | None = None,
                  controller_name: str | None = None, wall_clock: Callable[[], float],
-                 vehicle_factory: Callable[..., Any] | None = None, log=sys.stderr) -> None:
+                 vehicle_factory: Callable[..., Any] | None = None, log=sys.stderr,
+                 start_without_home: bool = False) -> None:
         self.params = params
         self.sensors = sensors
         self.motors = motors
@@ -95,6 +96,7 @@ class FlightStack:
         self.home = home
         self.wall_clock = wall_clock
         self.log = log
+        self.start_without_home = start_without_home  # else steps wait (unanswered) for a home
         self.sysid = params.get_int("SYSID_THISMAV")
         self.dialect = mavlink_defs.load_dialect()
         self.controller_name = controller_name or CONTROLLER_BY_TYPE.get(params.get_int("CTL_TYPE"), "asmc")
@@ -133,13 +135,13 @@ class FlightStack:
     def _mav_factory(self):
         return self.dialect.MAVLink(None, srcSystem=self.sysid, srcComponent=1)
 
-    def _make_vehicle(self, home: tuple[float, float, float]) -> None:
+    def _make_vehicle(self, home: tuple[float, float, float] | None) -> None:
         self.vehicle = self._vehicle_factory(params=self.params, mav_factory=self._mav_factory,
                                              state_dir=self.state_dir, home=home,
                                              controller_name=self.controller_name)
         self.vehicle.set_task_stats_source(self.task_stats_tuples)
-        self.say(f"vehicle up: sysid {self.sysid}, controller {self.controller_name}, home "
-                 f"{home[0]:.7f} {home[1]:.7f} {home[2]:.2f} m")
+        where = f"home {home[0]:.7f} {home[1]:.7f} {home[2]:.2f} m" if home else "no home yet"
+        self.say(f"vehicle up: sysid {self.sysid}, controller {self.controller_name}, {where}")
 
     def task_stats_tuples(self) -> list[tuple]:
         """Per task (name, rate_hz, budget_us, mean_us, max_us, p99_us, run_count, overrun_count)."""
@@ -204,11 +206,13 @@ class FlightStack:
         """One lockstep step at plant time ``time_us`` (the HAL has the step's sample).
 
         Returns False when no vehicle exists yet (no home): the step is not answered."""
+        home = self.home if self.home is not None else self.sensors.home
         if self.vehicle is None:
-            home = self.home if self.home is not None else self.sensors.home
-            if home is None:
+            if home is None and not self.start_without_home:
                 return False
             self._make_vehicle(home)
+        elif home is not None and self.vehicle.frame is None:
+            self.vehicle.set_home(*home)  # the first GPS fix after a start without one
         if self.sensor_timed_out:
             self.sensor_timed_out = False
             self.say(f"sensor data again at {time_us * 1e-6:.3f} s")

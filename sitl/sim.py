@@ -127,17 +127,23 @@ class TlogLink:
 class InProcessSitl:
     """Plant + FlightStack through the in-memory HAL (see the module docstring).
 
-    ``params``: parameter overrides (name -> value) on top of the table defaults;
-    ``home``: (lat, lon, alt) of the NED origin; ``extra_links``: more HAL links (e.g. a TlogLink).
+    ``params``: parameter overrides (name -> value) on top of the table defaults (or of
+    ``state_dir/params.json``); ``home``: (lat, lon, alt) of the NED origin (None: none until a
+    GCS sets it); ``extra_links``: more HAL links (e.g. a TlogLink); ``state_dir``: parameters
+    and mission persist there (None: in memory); ``wall_clock``: the firmware's wall clock
+    (default: simulated time); ``sample_filter``: a fault injected at the HAL, ``f(sample) ->
+    sample``, applied to every sensor sample while set.
     """
 
     def __init__(self, plant: Plant, *, params: dict[str, float] | None = None,
-                 home: tuple[float, float, float] = ADAMA_HOME, controller: str | None = None,
-                 rate_hz: int = 400, gcs: bool = True, extra_links=(), epoch_us: int = 0) -> None:
+                 home: tuple[float, float, float] | None = ADAMA_HOME, controller: str | None = None,
+                 rate_hz: int = 400, gcs: bool = True, extra_links=(), epoch_us: int = 0,
+                 state_dir: Path | None = None, wall_clock=None) -> None:
         if plant.physics_hz % rate_hz or 1_000_000 % rate_hz:
             raise ValueError(f"lockstep rate {rate_hz} Hz must divide the physics rate and 1e6")
         self.plant = plant
-        self.store = ParamStore(TABLE, None)
+        self.sample_filter = None
+        self.store = ParamStore(TABLE, Path(state_dir) / "params.json" if state_dir is not None else None)
         for k, v in (params or {}).items():
             ok, why = self.store.set(k, float(v))
             if not ok:
@@ -159,9 +165,10 @@ class InProcessSitl:
         for ln in extra_links:
             ln.link_id = len(links)
             links.append(ln)
+        self.wall_clock = wall_clock or self.now_s
         self.stack = FlightStack(params=self.store, sensors=self.sensors, motors=self.motors, links=links,
-                                 state_dir=None, home=home, controller_name=controller,
-                                 wall_clock=self.now_s, log=None)
+                                 state_dir=state_dir, home=home, controller_name=controller,
+                                 wall_clock=self.wall_clock, log=None, start_without_home=True)
         self.g_m_s2 = plant.params.g_m_s2
         self.omega_max_rad_s = plant.params.omega_max_rad_s
         self._cmd = [0.0, 0.0, 0.0, 0.0]
@@ -180,7 +187,11 @@ class InProcessSitl:
     def step(self) -> None:
         """One lockstep step: sensors -> firmware -> rotor commands -> physics."""
         st = self.plant.state()
-        self.sensors.put(hil_sample(st, self.t_us, self.g_m_s2))
+        sample = hil_sample(st, self.t_us, self.g_m_s2)
+        if self.sample_filter is not None:
+            sample = self.sample_filter(sample)
+        self.sensors.put(sample)
+        self.stack.note_sensor_data(self.wall_clock())
         self.stack.step(self.t_us)
         self.plant.set_motor_commands(commands_from_controls(self.motors.controls, self.omega_max_rad_s,
                                                              self._cmd))

@@ -1,9 +1,11 @@
-"""Vehicle behaviour, driven in-process: plant + Vehicle tasks at their rates, GCS over real framing.
+"""Vehicle behaviour, flown through the one pipeline: ``sitl.sim.InProcessSitl`` (the firmware's
+FlightStack with its task table, in-memory HAL, the plant in lockstep), GCS over real framing.
 
 Every message between the test's ground station and the vehicle is packed to MAVLink 2 bytes and
-parsed back by a pymavlink parser of the project dialect, both ways. Simulated time comes from
-the plant (400 Hz control, 1200 Hz physics); the "wall clock" handed to the vehicle is a test
-clock equal to simulated time unless a test moves it, so timers are deterministic.
+parsed back (``firmware_py.hal.MemoryLink``); the vehicle serves its links every 8 lockstep steps
+as in SITL. Simulated time comes from the plant (400 Hz control, 1200 Hz physics); the "wall
+clock" handed to the firmware is a test clock equal to simulated time unless a test moves it, so
+timers are deterministic.
 """
 
 from __future__ import annotations
@@ -13,87 +15,52 @@ from pathlib import Path
 
 import pytest
 
-from firmware_py.control.types import VehicleState
 from firmware_py.mission_protocol import MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-from firmware_py.param_defs import TABLE
-from firmware_py.params import ParamStore
-from firmware_py.vehicle import Vehicle
 from mavlink_defs import dialect as d
 from sitl.plant import Plant, VehicleParams
+from sitl.sim import InProcessSitl
 
 HOME = (8.5400, 39.2700, 1600.0)  # Adama, Ethiopia (approximately)
-GCS_SYS, GCS_COMP = 255, 190
 M_PER_DEG_LAT = 110_600.0  # rough, for building test waypoints only
 
 
 class Sim:
-    """Plant + Vehicle + a GCS endpoint; ``run_s`` advances simulated time."""
+    """InProcessSitl + a test ground station; ``run_s`` advances simulated time."""
 
     def __init__(self, tmp: Path, *, home=HOME, params: dict | None = None) -> None:
-        store = ParamStore(TABLE, tmp / "params.json")
-        for k, v in (params or {}).items():
-            ok, why = store.set(k, v)
-            assert ok, why
-        self.vehicle = Vehicle(params=store, mav_factory=lambda: d.MAVLink(None, srcSystem=1, srcComponent=1),
-                               state_dir=tmp, home=home)
-        self.plant = Plant(VehicleParams.for_mass(0.5), physics_hz=1200.0)
-        self.gcs = d.MAVLink(None, srcSystem=GCS_SYS, srcComponent=GCS_COMP)
-        self.veh_parser = d.MAVLink(None)
-        self.gcs_parser = d.MAVLink(None)
         self.wall_offset_s = 0.0
-        self.k = 0
-        self.received: list = []
+        self.sitl = InProcessSitl(Plant(VehicleParams.for_mass(0.5), physics_hz=1200.0), params=params,
+                                  home=home, state_dir=tmp, wall_clock=lambda: self.wall)
+        self.vehicle = None
+        self.gcs = self.sitl.gcs_link.mav
+        self.received = self.sitl.received
         self.gcs_heartbeats = True
         self.max_alt_m = 0.0
         self.last_gcs_hb_t = 0.0
+        self.step()  # the vehicle exists from the first step (home given)
 
     @property
     def t(self) -> float:
-        return self.plant.time_s
+        return self.sitl.now_s()
 
     @property
     def wall(self) -> float:
-        return self.plant.time_s + self.wall_offset_s
+        return self.sitl.now_s() + self.wall_offset_s
 
     def send(self, msg) -> None:
-        """GCS -> vehicle through real framing."""
-        for m in self.veh_parser.parse_buffer(msg.pack(self.gcs)) or []:
-            self.vehicle.handle_message(m, 0, self.wall)
-
-    def _state(self) -> VehicleState:
-        ps = self.plant.state()
-        om = ps.omega_rad_s
-        return VehicleState(time_s=ps.time_s, pos_ned_m=ps.pos_ned_m, vel_ned_m_s=ps.vel_ned_m_s,
-                            euler_rad=ps.euler_rad, euler_rate_rad_s=ps.euler_rate_rad_s,
-                            rates_body_rad_s=ps.rates_body_rad_s, accel_ned_m_s2=ps.accel_ned_m_s2,
-                            rotor_gyro_rad_s=om[0] - om[1] + om[2] - om[3])
+        """GCS -> vehicle through real framing (read by the vehicle at its next GCS service)."""
+        self.sitl.send(msg)
 
     def _drain(self) -> None:
-        for _link, m in self.vehicle.take_outbox():
-            for r in self.gcs_parser.parse_buffer(m.pack(self.vehicle.mav)) or []:
-                self.received.append((self.t, r))
+        self.sitl.poll_gcs()
 
     def step(self) -> None:
-        v, k, t = self.vehicle, self.k, self.t
-        s = self._state()
-        if k % 4 == 0:
-            v.task_position(s, t, 0.01)
-        if k % 8 == 0:
-            v.task_mission(s, t, 0.02)
-            v.task_telemetry(s, t, self.wall)
-        if k % 40 == 0:
-            v.task_failsafe(s, t, self.wall)
-            v.task_protocols(self.wall)
-        if k % 400 == 0:
-            v.task_heartbeat(t, self.wall)
-            if self.gcs_heartbeats:
-                self.last_gcs_hb_t = t
-                self.send(self.gcs.heartbeat_encode(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
-        w = v.task_attitude(s, t, 1.0 / 400.0)
-        self.plant.set_motor_commands(w)
-        self.plant.step(3)
-        self.k += 1
-        self.max_alt_m = max(self.max_alt_m, -s.pos_ned_m[2])
+        if self.sitl.t_us % 1_000_000 == 0 and self.gcs_heartbeats:
+            self.last_gcs_hb_t = self.t
+            self.send(self.gcs.heartbeat_encode(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+        self.sitl.step()
+        self.vehicle = self.sitl.vehicle
+        self.max_alt_m = max(self.max_alt_m, -self.sitl.plant.state().pos_ned_m[2])
         self._drain()
 
     def run_s(self, seconds: float, until=None) -> bool:
@@ -109,7 +76,7 @@ class Sim:
         return [m for t, m in self.received if m.get_type() == name and t >= since_s]
 
     def command(self, cmd: int, *p: float, use_int: bool = False):
-        """Send a command, run one step, return its COMMAND_ACK."""
+        """Send a command, step until its COMMAND_ACK, return it (exactly one must come)."""
         n0 = len(self.received)
         params = list(p) + [0.0] * (7 - len(p))
         if use_int:
@@ -117,11 +84,13 @@ class Sim:
                                                   int(params[5]), params[6]))
         else:
             self.send(self.gcs.command_long_encode(1, 1, cmd, 0, *params))
-        self._drain()
+        self.run_s(0.1, until=lambda: any(m.get_type() == "COMMAND_ACK" and m.command == cmd
+                                          for _, m in self.received[n0:]))
+        self.run_s(0.05)  # a second ACK would have arrived by now
         acks = [m for _, m in self.received[n0:] if m.get_type() == "COMMAND_ACK" and m.command == cmd]
         assert len(acks) == 1, f"expected one COMMAND_ACK for {cmd}, got {len(acks)}"
         a = acks[0]
-        assert (a.target_system, a.target_component) == (GCS_SYS, GCS_COMP)
+        assert (a.target_system, a.target_component) == (self.gcs.srcSystem, self.gcs.srcComponent)
         return a
 
     def texts(self, since_s: float = -1.0) -> list[str]:
@@ -131,8 +100,8 @@ class Sim:
         """Upload (frame, command, p1, p2, p3, p4, x, y, z) items; returns the MISSION_ACK type."""
         n0 = len(self.received)
         self.send(self.gcs.mission_count_encode(1, 1, len(items), 0))
-        self._drain()
         for _ in range(3 * len(items) + 5):
+            self.run_s(0.1, until=lambda: len(self.received) > n0)
             new = [m for _, m in self.received[n0:]]
             n0 = len(self.received)
             for m in new:
@@ -142,7 +111,6 @@ class Sim:
                     f, c, p1, p2, p3, p4, x, y, z = items[m.seq]
                     self.send(self.gcs.mission_item_int_encode(1, 1, m.seq, f, c, 0, 1, p1, p2, p3, p4,
                                                                x, y, z, 0))
-            self._drain()
         raise AssertionError("mission upload did not finish")
 
 
@@ -186,12 +154,13 @@ def test_arm_refused_without_home_and_when_tilted(tmp_path: Path) -> None:
     # home given by the GCS, then a bad state: a tilted vehicle
     a = s.command(d.MAV_CMD_DO_SET_HOME, 0, 0, 0, 0, HOME[0], HOME[1], HOME[2])
     assert a.result == d.MAV_RESULT_ACCEPTED
-    tilted = VehicleState(time_s=s.t, pos_ned_m=(0.0, 0.0, 0.0), vel_ned_m_s=(0.0, 0.0, 0.0),
-                          euler_rad=(0.5, 0.0, 0.0), euler_rate_rad_s=(0.0, 0.0, 0.0))
-    s.vehicle.task_attitude(tilted, s.t, 0.0025)
+    # a sensor that reads 0.5 rad of roll (fault injected at the HAL, the plant stays level)
+    c, sn = math.cos(0.25), math.sin(0.25)
+    s.sitl.sample_filter = lambda smp: smp._replace(quat_wxyz=(c, sn, 0.0, 0.0))
     t0 = s.t
     assert s.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == d.MAV_RESULT_FAILED
     assert any("PreArm: not level" in t for t in s.texts(t0))
+    s.sitl.sample_filter = None
     s.run_s(1.2)  # real level state again
     assert s.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == d.MAV_RESULT_ACCEPTED
     assert s.vehicle.motors_armed
@@ -222,6 +191,8 @@ def test_mission_flown_to_completion(sim: Sim) -> None:
         return not v.motors_armed
 
     assert sim.run_s(90.0, until=check), "mission did not end with a disarm"
+    sim.run_s(0.1)  # the landing's messages leave at the next GCS service (every 8 steps)
+    check()
     assert sorted(reached_at) == [1, 2, 3, 4, 5]
     for seq in (2, 3, 4):
         assert reached_at[seq] <= items[seq][3], f"waypoint {seq} reached {reached_at[seq]:.2f} m away"
@@ -287,6 +258,7 @@ def test_gcs_loss_triggers_rtl(sim: Sim) -> None:
     assert v.mode == 4
     sim.run_s(4.0, until=lambda: v.mode == 6)
     assert v.mode == 6 and 5.0 <= sim.t - t0 < 5.2  # FS_GCS_TIMEOUT = 5 s (both clocks)
+    sim.run_s(0.05)  # its STATUSTEXT leaves at the next GCS service
     assert any("GCS heartbeat lost: RTL" in t for t in sim.texts())
     assert sim.run_s(60.0, until=lambda: not v.motors_armed)
 
@@ -366,7 +338,7 @@ def test_streams_requests_and_identity(sim: Sim) -> None:
     assert 2 <= len(sim.of_type("ATTITUDE", t3)) <= 3
     # parameters over the vehicle's message entry point
     sim.send(sim.gcs.param_set_encode(1, 1, b"MIS_SPEED_M_S", 3.5, d.MAV_PARAM_TYPE_REAL32))
-    sim._drain()
+    sim.run_s(0.05)
     pv = sim.of_type("PARAM_VALUE")[-1]
     assert pv.param_id == "MIS_SPEED_M_S" and abs(pv.param_value - 3.5) < 1e-6
     assert sim.vehicle.params.get("MIS_SPEED_M_S") == pytest.approx(3.5)
@@ -396,6 +368,7 @@ def test_jump_speed_and_hold_at_mission_end(sim: Sim) -> None:
     sim.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     sim.command(d.MAV_CMD_DO_SET_MODE, 1, 3)
     assert sim.run_s(60.0, until=lambda: v.mode == 5)
+    sim.run_s(0.05)  # the last MISSION_ITEM_REACHED leaves at the next GCS service
     reached = [m.seq for m in sim.of_type("MISSION_ITEM_REACHED")]
     assert reached == [0, 2, 3, 2, 3]
     assert v.nav.speed_override_m_s == 3.0 and v.motors_armed
@@ -409,10 +382,18 @@ def test_sensor_timeout_cuts_motors(sim: Sim) -> None:
     sim.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     sim.run_s(0.1)
     assert v.motors_armed and max(v.omega_cmd) > 0
-    v.on_sensor_timeout(sim.wall)
+    # the plant stops: no step for longer than FS_SENSOR_TOUT of wall time; the runtime idles
+    stack = sim.sitl.stack
+    for k in range(1, 80):
+        sim.wall_offset_s += 0.02
+        stack.idle(sim.wall)
+        if not v.motors_armed:
+            break
+    assert 0.45 < 0.02 * k <= sim.vehicle.params.get("FS_SENSOR_TOUT") + 0.05
     sim._drain()
     assert not v.motors_armed and any("Sensor timeout" in t for t in sim.texts())
-    v.task_heartbeat(sim.t, sim.wall)
+    assert stack.motors.controls == (0.0, 0.0, 0.0, 0.0) or stack.omega_cmd == (0.0, 0.0, 0.0, 0.0)
+    stack.idle(sim.wall + 1.0)  # idle heartbeat
     sim._drain()
     assert sim.of_type("HEARTBEAT")[-1].system_status == d.MAV_STATE_CRITICAL
     assert v.prearm_reason() == "sensor timeout"
