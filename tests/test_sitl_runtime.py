@@ -182,8 +182,13 @@ class Sitl:
 
 
 def _upload_short_mission(gcs: Gcs) -> None:
-    from firmware_py.geo import LocalFrame
     from ground_station.mission_client import upload_mission
+
+    upload_mission(gcs.conn, _short_mission_items())
+
+
+def _short_mission_items() -> list:
+    from firmware_py.geo import LocalFrame
     from ground_station.missionfile import MissionItem
 
     h = ADAMA_HOME
@@ -198,7 +203,7 @@ def _upload_short_mission(gcs: Gcs) -> None:
                          param4=nan, x=lat, y=lon, z=1.5),
              MissionItem(seq=3, frame=3, command=21, current=0, autocontinue=1, param1=0, param2=0, param3=0,
                          param4=nan, x=lat, y=lon, z=0.0)]
-    upload_mission(gcs.conn, items)
+    return items
 
 
 def _fly_short_mission(tmp: Path, speedup: str, flight_s: float = 10.0) -> list[list[float]]:
@@ -248,6 +253,44 @@ def test_speedup_independence_and_determinism(tmp_path):
     dpos = max(abs(x - y) for ra, rb in zip(a, b) for x, y in zip(ra[1:4], rb[1:4]))
     dq = max(abs(x - y) for ra, rb in zip(a, b) for x, y in zip(ra[7:11], rb[7:11]))
     print(f"speedup 1 vs max: max |dpos| {dpos:.3g} m, max |dq| {dq:.3g}")
+    assert dpos < 1e-6 and dq < 1e-6, (dpos, dq)
+
+
+def _fly_short_mission_in_process(flight_s: float = 10.0) -> list[list[float]]:
+    """The same flight as :func:`_fly_short_mission`, through ``sitl.sim.InProcessSitl`` (the
+    firmware's FlightStack on the in-memory HAL); returns rows in the plant-log format."""
+    from sitl.plant import Plant, VehicleParams
+    from sitl.sim import InProcessSitl
+
+    plant = Plant(VehicleParams.for_mass(0.5), physics_hz=1200, wind_n=(0.2, 0.1, 0.0), seed=3)
+    sim = InProcessSitl(plant, home=ADAMA_HOME)
+    items = _short_mission_items()
+    sim.run_s(0.3)
+    assert sim.upload_mission(items) == D.MAV_MISSION_ACCEPTED
+    assert sim.command(400, 1.0).result == 0
+    sim.run_s(1.5)
+    assert sim.command(176, 1.0, 3.0).result == 0
+    rows = []
+    cmd = sim._cmd
+    end_us = sim.t_us + int((flight_s + 0.5) * 1e6)
+    while sim.t_us < end_us:
+        st, t_us = plant.state(), sim.t_us
+        sim.step()
+        rows.append([float(t_us), *st.pos_ned_m, *st.vel_ned_m_s, *st.quat_wxyz, *st.omega_rad_s, *cmd])
+    return rows
+
+
+def test_one_pipeline_same_flight_in_process_and_in_sitl(tmp_path):
+    """The same mission flown by ``python -m sitl`` (two processes, UDP, HIL messages) and by the
+    in-process simulator gives the same flight: the firmware code is the same, the in-memory HAL
+    rounds like the wire. Aligned on the AUTO instant (the controller's first command)."""
+    n = 4000  # 10 s at 400 Hz
+    a = _flight_rows(_fly_short_mission(tmp_path / "sitl", "max"), n)
+    b = _flight_rows(_fly_short_mission_in_process(), n)
+    assert min(r[3] for r in b) < -1.0 and max(r[1] for r in b) > 1.0  # it flew: up 1.5 m, 2 m north
+    dpos = max(abs(x - y) for ra, rb in zip(a, b) for x, y in zip(ra[1:4], rb[1:4]))
+    dq = max(abs(x - y) for ra, rb in zip(a, b) for x, y in zip(ra[7:11], rb[7:11]))
+    print(f"SITL vs in-process: max |dpos| {dpos:.3g} m, max |dq| {dq:.3g}")
     assert dpos < 1e-6 and dq < 1e-6, (dpos, dq)
 
 

@@ -101,7 +101,7 @@ class Sim:
         n0 = len(self.received)
         self.send(self.gcs.mission_count_encode(1, 1, len(items), 0))
         for _ in range(3 * len(items) + 5):
-            self.run_s(0.1, until=lambda: len(self.received) > n0)
+            self.run_s(0.1, until=lambda n0=n0: len(self.received) > n0)
             new = [m for _, m in self.received[n0:]]
             n0 = len(self.received)
             for m in new:
@@ -384,11 +384,11 @@ def test_sensor_timeout_cuts_motors(sim: Sim) -> None:
     assert v.motors_armed and max(v.omega_cmd) > 0
     # the plant stops: no step for longer than FS_SENSOR_TOUT of wall time; the runtime idles
     stack = sim.sitl.stack
-    for k in range(1, 80):
+    k = 0
+    while v.motors_armed and k < 80:
+        k += 1
         sim.wall_offset_s += 0.02
         stack.idle(sim.wall)
-        if not v.motors_armed:
-            break
     assert 0.45 < 0.02 * k <= sim.vehicle.params.get("FS_SENSOR_TOUT") + 0.05
     sim._drain()
     assert not v.motors_armed and any("Sensor timeout" in t for t in sim.texts())
