@@ -173,6 +173,9 @@ class InProcessSitl:
         self.omega_max_rad_s = plant.params.omega_max_rad_s
         self._cmd = [0.0, 0.0, 0.0, 0.0]
         self.received: list = []  # everything the GCS end got (t_s, msg)
+        self.gcs_heartbeats = gcs  # the GCS end sends a HEARTBEAT every simulated second
+        self.last_gcs_heartbeat_s: float | None = None
+        self.on_gcs_send = None  # f(msg) after the GCS end sent msg (e.g. a tlog of both directions)
 
     def now_s(self) -> float:
         return self.t_us * 1e-6
@@ -186,6 +189,9 @@ class InProcessSitl:
 
     def step(self) -> None:
         """One lockstep step: sensors -> firmware -> rotor commands -> physics."""
+        if self.gcs_heartbeats and self.t_us % 1_000_000 == 0:
+            self.last_gcs_heartbeat_s = self.now_s()
+            self.send(self.gcs_link.mav.heartbeat_encode(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
         st = self.plant.state()
         sample = hil_sample(st, self.t_us, self.g_m_s2)
         if self.sample_filter is not None:
@@ -209,6 +215,8 @@ class InProcessSitl:
     # ------------------------------------------------------------------ the GCS end
     def send(self, msg) -> None:
         self.gcs_link.send(msg)
+        if self.on_gcs_send is not None:
+            self.on_gcs_send(msg)
 
     def poll_gcs(self) -> list:
         got = self.gcs_link.recv_pending(10_000)
@@ -387,12 +395,11 @@ def fly_mission(mission_path: Path, out_dir: Path, *, mass_kg: float = 0.5, wind
     sim = InProcessSitl(plant, params=prm, home=home, controller=controller, extra_links=[tl],
                         epoch_us=int(time.time() * 1e6))
     tl.clock_us = sim.now_epoch_us
+    sim.on_gcs_send = lambda m: writer.write(m.get_msgbuf(), t_us=sim.now_epoch_us())
     csv = open(out_dir / "plant.csv", "w", buffering=1 << 16)  # noqa: SIM115
     wall0 = time.perf_counter()
     try:
         sim.run_s(0.1)
-        gcs = sim.gcs_link.mav
-        sim.send(gcs.heartbeat_encode(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
         for _name, msg_id in REPORT_STREAMS.items():
             sim.command(d.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / 25.0)
         sim.command(d.MAV_CMD_REQUEST_MESSAGE, d.MAVLINK_MSG_ID_HOME_POSITION)

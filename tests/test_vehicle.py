@@ -34,9 +34,7 @@ class Sim:
         self.vehicle = None
         self.gcs = self.sitl.gcs_link.mav
         self.received = self.sitl.received
-        self.gcs_heartbeats = True
         self.max_alt_m = 0.0
-        self.last_gcs_hb_t = 0.0
         self.step()  # the vehicle exists from the first step (home given)
 
     @property
@@ -55,10 +53,7 @@ class Sim:
         self.sitl.poll_gcs()
 
     def step(self) -> None:
-        if self.sitl.t_us % 1_000_000 == 0 and self.gcs_heartbeats:
-            self.last_gcs_hb_t = self.t
-            self.send(self.gcs.heartbeat_encode(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
-        self.sitl.step()
+        self.sitl.step()  # its GCS end sends a HEARTBEAT every second (sitl.gcs_heartbeats)
         self.vehicle = self.sitl.vehicle
         self.max_alt_m = max(self.max_alt_m, -self.sitl.plant.state().pos_ned_m[2])
         self._drain()
@@ -252,8 +247,8 @@ def test_gcs_loss_triggers_rtl(sim: Sim) -> None:
     sim.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1)
     sim.command(d.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0)
     assert sim.run_s(20.0, until=lambda: v.airborne and v.nav.arrived)
-    sim.gcs_heartbeats = False
-    t0 = sim.last_gcs_hb_t
+    sim.sitl.gcs_heartbeats = False
+    t0 = sim.sitl.last_gcs_heartbeat_s
     sim.run_s(3.0)
     assert v.mode == 4
     sim.run_s(4.0, until=lambda: v.mode == 6)
@@ -270,7 +265,7 @@ def test_gcs_loss_needs_wall_time_too(sim: Sim) -> None:
     sim.command(d.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 3.0)
     assert sim.run_s(20.0, until=lambda: v.airborne and v.nav.arrived)
     # a GCS on a wall clock that runs 10x slower than the simulation: heartbeats every 10 sim s
-    sim.gcs_heartbeats = False
+    sim.sitl.gcs_heartbeats = False
     for _ in range(2):
         start_wall, start_t = sim.wall, sim.t
         while sim.t - start_t < 9.0:
