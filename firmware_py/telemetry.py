@@ -25,6 +25,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from firmware_py.mission_protocol import encode
 from mavlink_defs import dialect as d
 
 #: Default intervals [s] of the common messages (0 = only on request).
@@ -229,11 +230,11 @@ def _mission_current(v: Any, now_s: float) -> Any:
 
 
 def _home_position(v: Any, now_s: float) -> Any | None:
-    return v.home_position_msg()
+    return home_position_msg(v)
 
 
 def _autopilot_version(v: Any, now_s: float) -> Any:
-    return v.autopilot_version_msg()
+    return autopilot_version_msg(v)
 
 
 def _asmc_status(v: Any, now_s: float) -> Any | None:
@@ -261,7 +262,7 @@ def _rotor_status(v: Any, now_s: float) -> Any:
 
 
 def _task_stats(v: Any, now_s: float) -> Any | None:
-    return v.next_task_stats_msg(now_s)
+    return next_task_stats_msg(v, now_s)
 
 
 _BUILDERS = {
@@ -280,3 +281,37 @@ _BUILDERS = {
     "ROTOR_STATUS": _rotor_status,
     "TASK_STATS": _task_stats,
 }
+
+
+# ---------------------------------------------------------------- messages sent on request too
+def home_position_msg(v: Any) -> Any | None:
+    f = v.frame
+    if f is None:
+        return None
+    return encode(v.mav, "home_position", latitude=int(round(f.lat0_deg * 1e7)),
+                  longitude=int(round(f.lon0_deg * 1e7)), altitude=int(round(f.alt0_m * 1000)),
+                  x=0.0, y=0.0, z=0.0, q=[1.0, 0.0, 0.0, 0.0], approach_x=0.0, approach_y=0.0,
+                  approach_z=0.0, time_usec=int(v.now_s * 1e6))
+
+
+def autopilot_version_msg(v: Any) -> Any:
+    return encode(v.mav, "autopilot_version", capabilities=CAPABILITIES,
+                  flight_sw_version=FLIGHT_SW_VERSION, middleware_sw_version=0, os_sw_version=0,
+                  board_version=0, flight_custom_version=b"asmcpy\0\0",
+                  middleware_custom_version=bytes(8),
+                  os_custom_version=bytes(8), vendor_id=0, product_id=0, uid=v.sysid, uid2=bytes(18))
+
+
+def next_task_stats_msg(v: Any, now_s: float) -> Any | None:
+    if v._task_stats_source is None:
+        return None
+    recs = list(v._task_stats_source())
+    if not recs:
+        return None
+    i = v._task_stats_index % len(recs)
+    v._task_stats_index = i + 1
+    name, rate_hz, budget_us, mean_us, max_us, p99_us, runs, overruns = recs[i]
+    return v.mav.task_stats_encode(int(now_s * 1e6), i, len(recs), str(name).encode()[:16],
+                                      float(rate_hz), float(budget_us), float(mean_us), float(max_us),
+                                      float(p99_us),
+                                      int(runs) & 0xFFFFFFFF, int(overruns) & 0xFFFFFFFF)

@@ -51,13 +51,9 @@ Replies (COMMAND_ACK, mission and parameter replies) go back on the link the req
 addressed to the sender's system/component; telemetry, HEARTBEAT, STATUSTEXT and PARAM_VALUE
 after a PARAM_SET go to every link. Everything is sent as component 1 (MAVSDK needs it).
 
-MAVLink FTP: the vehicle has no files, and AUTOPILOT_VERSION does not claim
-MAV_PROTOCOL_CAPABILITY_FTP. MAVProxy nevertheless starts every session with an FTP download of
-``@PARAM/param.pck`` and falls back to PARAM_REQUEST_LIST only after ~12 s without an answer. So
-each FILE_TRANSFER_PROTOCOL request is answered at once as an empty file system would: NAK
-FileNotFound for opcodes that name a path (open, list, create, remove, ...), NAK UnknownCommand
-for the rest, ACK for TerminateSession/ResetSessions; MAVProxy then reads the parameters at
-once with the parameter protocol.
+Split by concern: command handlers in ``firmware_py.commands`` (parameter validation there),
+GUIDED targets in ``firmware_py.guided``, MAVLink FTP in ``firmware_py.ftp``, message builders
+in ``firmware_py.telemetry``.
 
 Coordinates: ``VehicleState.pos_ned_m`` is NED about ``home`` (the SITL plant's origin); with
 ``home=None`` no global frame exists until ``set_home`` (or DO_SET_HOME) provides it, and arming
@@ -74,11 +70,14 @@ from typing import Any
 from firmware_py import commander as cm
 from firmware_py import telemetry as tm
 from firmware_py.airframe import GEOMETRY_NAMES
+from firmware_py.commands import handle_command
 from firmware_py.control import CONTROLLERS, make_controller
 from firmware_py.control.asmc import DEFAULT_TUNING, AsmcTuning
 from firmware_py.control.interface import Controller
 from firmware_py.control.types import PositionReference, SaturationFlags, VehicleState
+from firmware_py.ftp import ftp_reply
 from firmware_py.geo import LocalFrame
+from firmware_py.guided import handle_position_target
 from firmware_py.mission_exec import MISSION_STATE_NO_MISSION, MissionExecutor
 from firmware_py.mission_protocol import MissionServer, encode
 from firmware_py.mixer import Mixer, MixerConfig
@@ -90,13 +89,7 @@ from firmware_py.physics import G_M_S2
 from firmware_py.trajectory import MinJerkTrajectory
 from mavlink_defs import dialect as d
 
-# MAV_RESULT
-ACCEPTED = d.MAV_RESULT_ACCEPTED
-TEMPORARILY_REJECTED = d.MAV_RESULT_TEMPORARILY_REJECTED
-DENIED = d.MAV_RESULT_DENIED
-UNSUPPORTED = d.MAV_RESULT_UNSUPPORTED
-FAILED = d.MAV_RESULT_FAILED
-
+ACCEPTED, DENIED, FAILED = d.MAV_RESULT_ACCEPTED, d.MAV_RESULT_DENIED, d.MAV_RESULT_FAILED
 SEV_CRITICAL = d.MAV_SEVERITY_CRITICAL
 SEV_WARNING = d.MAV_SEVERITY_WARNING
 SEV_NOTICE = d.MAV_SEVERITY_NOTICE
@@ -110,11 +103,6 @@ _GCS_TRAFFIC = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "MISSION_CO
                           "PARAM_REQUEST_READ", "SET_POSITION_TARGET_LOCAL_NED",
                           "SET_POSITION_TARGET_GLOBAL_INT"})
 
-# MAVLink FTP (an empty file system, see the module docstring)
-FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS, FTP_ACK, FTP_NAK = 1, 2, 128, 129
-FTP_PATH_OPCODES = frozenset({3, 4, 6, 8, 9, 10, 11, 12, 13, 14, 16})  # list, open, create, remove, ...
-FTP_ERR_UNKNOWN_COMMAND, FTP_ERR_FILE_NOT_FOUND = 7, 10
-
 _MIXER_PARAMS = ("MOT_THST_COEF", "MOT_DRAG_COEF", "MOT_ARM_M", "MOT_OMEGA_MIN")
 
 
@@ -125,15 +113,6 @@ def tuning_from_params(get: Callable[[str], float]) -> AsmcTuning:
                       tilt_max_rad=math.radians(get("ATT_TILT_MAX")),
                       spool_thrust_start_n=max(DEFAULT_TUNING.spool_thrust_start_n,
                                                4.0 * get("MOT_THST_COEF") * spin * spin))
-
-
-def _num(v: float, default: float) -> float:
-    """A command parameter, with NaN (MAVSDK's 'unset') replaced by ``default``."""
-    try:
-        f = float(v)
-    except (TypeError, ValueError):
-        return default
-    return f if math.isfinite(f) else default
 
 
 class Vehicle:
@@ -286,16 +265,16 @@ class Vehicle:
         return out
 
     # ================================================================== output helpers
-    def _send(self, msg: Any, link_id: int | None = None) -> None:
+    def send(self, msg: Any, link_id: int | None = None) -> None:
         if msg is not None:
             self._outbox.append((link_id, msg))
 
     def text(self, text: str, severity: int = SEV_INFO) -> None:
         self.events.append(text)
-        self._send(self.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
+        self.send(self.mav.statustext_encode(severity, text.encode("ascii", "replace")[:50]))
 
-    def _ack(self, link_id: int, msg: Any, command: int, result: int, progress: int = 0) -> None:
-        self._send(encode(self.mav, "command_ack", command=command, result=result, progress=progress,
+    def ack(self, link_id: int, msg: Any, command: int, result: int, progress: int = 0) -> None:
+        self.send(encode(self.mav, "command_ack", command=command, result=result, progress=progress,
                           result_param2=0, target_system=msg.get_srcSystem(),
                           target_component=msg.get_srcComponent()), link_id)
 
@@ -306,42 +285,12 @@ class Vehicle:
         return self.mission.mission_current(seq, mission_state=state,
                                             mission_mode=1 if self.mode == cm.AUTO else 0)
 
-    def _mission_current_changed(self) -> None:
+    def mission_current_changed(self) -> None:
         key = (self.executor.current, self.executor.state)
         if key != self._last_mission_current:
             self._last_mission_current = key
             self.mission.current_seq = self.executor.current
-            self._send(self.mission_current_msg())
-
-    def home_position_msg(self) -> Any | None:
-        f = self.frame
-        if f is None:
-            return None
-        return encode(self.mav, "home_position", latitude=int(round(f.lat0_deg * 1e7)),
-                      longitude=int(round(f.lon0_deg * 1e7)), altitude=int(round(f.alt0_m * 1000)),
-                      x=0.0, y=0.0, z=0.0, q=[1.0, 0.0, 0.0, 0.0], approach_x=0.0, approach_y=0.0,
-                      approach_z=0.0, time_usec=int(self.now_s * 1e6))
-
-    def autopilot_version_msg(self) -> Any:
-        return encode(self.mav, "autopilot_version", capabilities=tm.CAPABILITIES,
-                      flight_sw_version=tm.FLIGHT_SW_VERSION, middleware_sw_version=0, os_sw_version=0,
-                      board_version=0, flight_custom_version=b"asmcpy\0\0",
-                      middleware_custom_version=bytes(8),
-                      os_custom_version=bytes(8), vendor_id=0, product_id=0, uid=self.sysid, uid2=bytes(18))
-
-    def next_task_stats_msg(self, now_s: float) -> Any | None:
-        if self._task_stats_source is None:
-            return None
-        recs = list(self._task_stats_source())
-        if not recs:
-            return None
-        i = self._task_stats_index % len(recs)
-        self._task_stats_index = i + 1
-        name, rate_hz, budget_us, mean_us, max_us, p99_us, runs, overruns = recs[i]
-        return self.mav.task_stats_encode(int(now_s * 1e6), i, len(recs), str(name).encode()[:16],
-                                          float(rate_hz), float(budget_us), float(mean_us), float(max_us),
-                                          float(p99_us),
-                                          int(runs) & 0xFFFFFFFF, int(overruns) & 0xFFFFFFFF)
+            self.send(self.mission_current_msg())
 
     # ================================================================== arming and modes
     def arm(self, force: bool = False) -> tuple[bool, str]:
@@ -359,7 +308,7 @@ class Vehicle:
         self.nav.yaw_rad = self.state.euler_rad[2]
         self.nav.ground_alt_m = -self.state.pos_ned_m[2]
         self.text("Arming motors", SEV_INFO)
-        self._send(self._heartbeat_msg())
+        self.send(self.heartbeat_msg())
         return True, ""
 
     def disarm(self, reason: str = "") -> None:
@@ -369,7 +318,7 @@ class Vehicle:
         self._reset_flight()
         self.executor.pause()
         self.text(f"Disarming motors{': ' + reason if reason else ''}", SEV_INFO)
-        self._send(self._heartbeat_msg())
+        self.send(self.heartbeat_msg())
 
     def _reset_flight(self) -> None:
         self.controller.reset()
@@ -382,7 +331,7 @@ class Vehicle:
         self.omega_cmd = (0.0, 0.0, 0.0, 0.0)
         self.control_signals = (0.0, 0.0, 0.0, 0.0)
 
-    def _pos(self) -> tuple[float, float, float]:
+    def pos(self) -> tuple[float, float, float]:
         return self.state.pos_ned_m if self.state is not None else (0.0, 0.0, 0.0)
 
     def set_mode(self, mode: int) -> tuple[int, str]:
@@ -396,7 +345,7 @@ class Vehicle:
                 # MAVProxy's `mode AUTO` means "fly the mission", as entering AUTO does
                 for e in self.executor.start():
                     self._mission_event(e)
-                self._mission_current_changed()
+                self.mission_current_changed()
                 return ACCEPTED, "started"
             return ACCEPTED, "unchanged"
         if mode in cm.POSITION_MODES and self.frame is None:
@@ -409,7 +358,7 @@ class Vehicle:
         self.mode = mode
         if old == cm.AUTO:
             self.executor.pause()
-        now, pos = self.now_s, self._pos()
+        now, pos = self.now_s, self.pos()
         if self.armed:
             if mode == cm.AUTO:
                 for e in self.executor.start():
@@ -430,11 +379,11 @@ class Vehicle:
             elif mode == cm.ALT_HOLD:
                 self._alt_hold_z = self.reference.pos_ned_m[2] if self.airborne else pos[2]
         self.text(f"Mode {cm.mode_name(mode)}", SEV_INFO)
-        self._send(self._heartbeat_msg())  # ground stations show the new mode at once
-        self._mission_current_changed()
+        self.send(self.heartbeat_msg())  # ground stations show the new mode at once
+        self.mission_current_changed()
         return ACCEPTED, ""
 
-    def _takeoff(self, alt_m: float) -> tuple[int, str]:
+    def takeoff(self, alt_m: float) -> tuple[int, str]:
         if not self.armed:
             self.text("Takeoff refused: not armed", SEV_WARNING)
             return FAILED, "not armed"
@@ -447,7 +396,7 @@ class Vehicle:
             r, why = self.set_mode(cm.GUIDED)
             if r != ACCEPTED:
                 return r, why
-        self.nav.takeoff(self.now_s, self._pos(), alt_m, False)
+        self.nav.takeoff(self.now_s, self.pos(), alt_m, False)
         self._guided_takeoff = True
         self.text(f"Takeoff to {alt_m:.1f} m", SEV_INFO)
         return ACCEPTED, ""
@@ -470,7 +419,7 @@ class Vehicle:
         self.text(f"Trajectory of {traj.duration_s:.1f} s", SEV_INFO)
         return ACCEPTED, ""
 
-    def _mission_start(self, first: int | None) -> tuple[int, str]:
+    def mission_start(self, first: int | None) -> tuple[int, str]:
         if self.executor.n_real == 0:
             self.text("Mission start refused: no mission", SEV_WARNING)
             return FAILED, "no mission"
@@ -487,7 +436,7 @@ class Vehicle:
                 return ACCEPTED, ""
         for e in self.executor.start(first):
             self._mission_event(e)
-        self._mission_current_changed()
+        self.mission_current_changed()
         return ACCEPTED, ""
 
     # ================================================================== mission hooks
@@ -497,15 +446,15 @@ class Vehicle:
         if was_running:
             self.text("Mission changed: holding", SEV_WARNING)
             self.set_mode(cm.LOITER)
-        self._mission_current_changed()
+        self.mission_current_changed()
 
     def _on_mission_set_current(self, seq: int) -> None:
         if self.executor.set_current(seq):
-            self._mission_current_changed()
+            self.mission_current_changed()
 
     def _mission_event(self, e: Any) -> None:
         if e.kind == "reached":
-            self._send(self.mav.mission_item_reached_encode(e.seq))
+            self.send(self.mav.mission_item_reached_encode(e.seq))
             self.events.append(f"reached {e.seq}")
         elif e.kind == "text":
             self.text(e.text, SEV_INFO)
@@ -514,8 +463,8 @@ class Vehicle:
             # no land item at the end -> hold; after a land/RTL item the vehicle is disarming in AUTO
             if self.armed and self.airborne and self.nav.proc not in ("land", "rtl"):
                 self.set_mode(cm.LOITER)
-                self.nav.hold(self.now_s, self._pos(), self.nav.target_ned_m)
-        self._mission_current_changed()
+                self.nav.hold(self.now_s, self.pos(), self.nav.target_ned_m)
+        self.mission_current_changed()
 
     # ================================================================== messages
     def handle_message(self, msg: Any, link_id: int, now_wall_s: float) -> None:
@@ -535,50 +484,33 @@ class Vehicle:
                 self._param_link = link_id
             for m in self.param_proto.handle(msg):
                 broadcast = mtype == "PARAM_SET" or m.get_type() == "STATUSTEXT"
-                self._send(m, None if broadcast else link_id)
+                self.send(m, None if broadcast else link_id)
             return
         if mtype.startswith("MISSION_"):
             if mtype == "MISSION_COUNT":
                 self._mission_link = link_id
             for m in self.mission.handle(msg, now_wall_s):
-                self._send(m, None if m.get_type() == "STATUSTEXT" else link_id)
+                self.send(m, None if m.get_type() == "STATUSTEXT" else link_id)
             if mtype == "MISSION_SET_CURRENT":
-                self._send(self.mission_current_msg())
+                self.send(self.mission_current_msg())
             return
         if not self._for_us(msg):
             return
         if mtype in ("COMMAND_LONG", "COMMAND_INT"):
-            self._on_command(msg, link_id)
+            handle_command(self, msg, link_id)
         elif mtype == "SET_MODE":
             mode = cm.parse_mode_request(msg.base_mode, msg.custom_mode)
             result = DENIED if mode is None else self.set_mode(mode)[0]
             if mode is None:
                 self.text("No such mode", SEV_WARNING)
-            self._ack(link_id, msg, SET_MODE_MSG_ID, result)
+            self.ack(link_id, msg, SET_MODE_MSG_ID, result)
         elif mtype == "REQUEST_DATA_STREAM":
             self.streams.set_data_stream(int(msg.req_stream_id), float(msg.req_message_rate),
                                          bool(msg.start_stop))
         elif mtype in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
-            self._on_position_target(msg)
+            handle_position_target(self, msg)
         elif mtype == "FILE_TRANSFER_PROTOCOL":
-            self._on_ftp(msg, link_id)
-
-    def _on_ftp(self, msg: Any, link_id: int) -> None:
-        """MAVLink FTP as an empty file system: every request gets its NAK at once (see docstring)."""
-        raw = bytes(msg.payload)
-        if len(raw) < 12:
-            return
-        seq, session, opcode = raw[0] | raw[1] << 8, raw[2], raw[3]
-        if opcode in (FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS):
-            reply, size, data = FTP_ACK, 0, b""
-        else:
-            err = FTP_ERR_FILE_NOT_FOUND if opcode in FTP_PATH_OPCODES else FTP_ERR_UNKNOWN_COMMAND
-            reply, size, data = FTP_NAK, 1, bytes([err])
-        nxt = (seq + 1) & 0xFFFF
-        hdr = bytes([nxt & 0xFF, nxt >> 8, session, reply, size, opcode, 0, 0, 0, 0, 0, 0])
-        payload = list(hdr + data) + [0] * (251 - len(hdr) - len(data))
-        self._send(self.mav.file_transfer_protocol_encode(0, msg.get_srcSystem(), msg.get_srcComponent(),
-                                                          payload), link_id)
+            self.send(ftp_reply(self.mav, msg), link_id)
 
     def _for_us(self, msg: Any) -> bool:
         ts = getattr(msg, "target_system", 0)
@@ -592,177 +524,6 @@ class Vehicle:
         if self.gcs_failsafe:
             self.gcs_failsafe = False
             self.text("GCS link regained", SEV_NOTICE)
-
-    # ------------------------------------------------------------------ commands
-    def _on_command(self, msg: Any, link_id: int) -> None:
-        is_int = msg.get_type() == "COMMAND_INT"
-        c = int(msg.command)
-        p = [msg.param1, msg.param2, msg.param3, msg.param4]
-        if is_int:
-            x, y, z = msg.x, msg.y, msg.z
-            p += [x / 1e7 if msg.frame in (0, 3, 5, 6, 10, 11) else float(x),
-                  y / 1e7 if msg.frame in (0, 3, 5, 6, 10, 11) else float(y), z]
-        else:
-            p += [msg.param5, msg.param6, msg.param7]
-        handler = self._COMMANDS.get(c)
-        if handler is None:
-            self._ack(link_id, msg, c, UNSUPPORTED)
-            return
-        result = handler(self, p, msg, link_id)
-        if result is not None:
-            self._ack(link_id, msg, c, result)
-
-    def _cmd_arm(self, p: list, msg: Any, link_id: int) -> int:
-        arm = _num(p[0], 0.0)
-        force = _num(p[1], 0.0) == cm.FORCE_MAGIC
-        if arm == 1.0:
-            ok, _ = self.arm(force=force)
-            return ACCEPTED if ok else FAILED
-        if arm == 0.0:
-            if self.airborne and not force:
-                self.text("Disarm refused: flying (force 21196)", SEV_WARNING)
-                return FAILED
-            self.disarm("commanded")
-            return ACCEPTED
-        return DENIED
-
-    def _cmd_set_mode(self, p: list, msg: Any, link_id: int) -> int:
-        mode = cm.parse_mode_request(_num(p[0], 0.0), _num(p[1], math.nan))
-        if mode is None:
-            self.text("No such mode", SEV_WARNING)
-            return DENIED
-        return self.set_mode(mode)[0]
-
-    def _cmd_takeoff(self, p: list, msg: Any, link_id: int) -> int:
-        alt = _num(p[6], 0.0)
-        if alt <= 0.0:
-            alt = self.params.get("TKOFF_ALT")
-        return self._takeoff(alt)[0]
-
-    def _cmd_land(self, p: list, msg: Any, link_id: int) -> int:
-        return self.set_mode(cm.LAND)[0]
-
-    def _cmd_rtl(self, p: list, msg: Any, link_id: int) -> int:
-        return self.set_mode(cm.RTL)[0]
-
-    def _cmd_mission_start(self, p: list, msg: Any, link_id: int) -> int:
-        first = _num(p[0], 0.0)
-        seq = int(first) if first > 0 else None
-        return self._mission_start(seq)[0]
-
-    def _cmd_set_current(self, p: list, msg: Any, link_id: int) -> int:
-        seq = _num(p[0], -1.0)
-        if seq != int(seq) or not self.executor.set_current(int(seq)):
-            return DENIED
-        self._mission_current_changed()
-        self._send(self.mission_current_msg())
-        return ACCEPTED
-
-    def _cmd_message_interval(self, p: list, msg: Any, link_id: int) -> int:
-        ok = self.streams.set_interval_us(int(_num(p[0], -1.0)), _num(p[1], 0.0))
-        return ACCEPTED if ok else DENIED
-
-    def _cmd_request_message(self, p: list, msg: Any, link_id: int) -> int:
-        mid = int(_num(p[0], -1.0))
-        name = tm.NAME_OF_ID.get(mid)
-        if name == "HEARTBEAT":
-            self._ack(link_id, msg, int(msg.command), ACCEPTED)
-            self._send(self._heartbeat_msg(), link_id)
-            return None  # type: ignore[return-value]
-        m = tm.build(name, self, self.now_s) if name else None
-        if m is None:
-            return DENIED
-        self._ack(link_id, msg, int(msg.command), ACCEPTED)
-        self._send(m, link_id)
-        return None  # type: ignore[return-value]
-
-    def _cmd_home(self, p: list, msg: Any, link_id: int) -> int:
-        m = self.home_position_msg()
-        if m is None:
-            return FAILED
-        self._ack(link_id, msg, int(msg.command), ACCEPTED)
-        self._send(m, link_id)
-        return None  # type: ignore[return-value]
-
-    def _cmd_capabilities(self, p: list, msg: Any, link_id: int) -> int:
-        self._ack(link_id, msg, int(msg.command), ACCEPTED)
-        self._send(self.autopilot_version_msg(), link_id)
-        return None  # type: ignore[return-value]
-
-    def _cmd_set_home(self, p: list, msg: Any, link_id: int) -> int:
-        if self.airborne:
-            return TEMPORARILY_REJECTED
-        if _num(p[0], 0.0) == 1.0:
-            return DENIED if self.frame is None else ACCEPTED  # home is the origin, it stays
-        lat, lon, alt = _num(p[4], math.nan), _num(p[5], math.nan), _num(p[6], math.nan)
-        if not (abs(lat) <= 89.0 and abs(lon) <= 180.0 and math.isfinite(alt)):
-            return DENIED
-        if self.frame is not None:
-            return DENIED  # the NED origin cannot move under a running state estimate
-        self.set_home(lat, lon, alt)
-        self._send(self.home_position_msg())
-        return ACCEPTED
-
-    def _cmd_change_speed(self, p: list, msg: Any, link_id: int) -> int:
-        v = _num(p[1], -1.0)
-        if v <= 0.0:
-            return DENIED
-        self.nav.speed_override_m_s = v
-        return ACCEPTED
-
-    _COMMANDS: dict[int, Callable[..., int]] = {
-        d.MAV_CMD_COMPONENT_ARM_DISARM: _cmd_arm,
-        d.MAV_CMD_DO_SET_MODE: _cmd_set_mode,
-        d.MAV_CMD_NAV_TAKEOFF: _cmd_takeoff,
-        d.MAV_CMD_NAV_LAND: _cmd_land,
-        d.MAV_CMD_NAV_RETURN_TO_LAUNCH: _cmd_rtl,
-        d.MAV_CMD_MISSION_START: _cmd_mission_start,
-        d.MAV_CMD_DO_SET_MISSION_CURRENT: _cmd_set_current,
-        d.MAV_CMD_SET_MESSAGE_INTERVAL: _cmd_message_interval,
-        d.MAV_CMD_REQUEST_MESSAGE: _cmd_request_message,
-        d.MAV_CMD_GET_HOME_POSITION: _cmd_home,
-        d.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _cmd_capabilities,
-        d.MAV_CMD_DO_SET_HOME: _cmd_set_home,
-        d.MAV_CMD_DO_CHANGE_SPEED: _cmd_change_speed,
-    }
-
-    # ------------------------------------------------------------------ guided targets
-    def _on_position_target(self, msg: Any) -> None:
-        if self.mode != cm.GUIDED or not self.airborne:
-            self.text("Position target ignored: not flying in GUIDED", SEV_WARNING)
-            return
-        if int(msg.type_mask) & 0b111:  # position ignored: velocity/acceleration targets unsupported
-            self.text("Position target: only position targets supported", SEV_WARNING)
-            return
-        pos = self._pos()
-        here = self.nav.sample(self.now_s)[0] if self.nav.proc != "idle" else pos
-        if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
-            if msg.coordinate_frame == d.MAV_FRAME_LOCAL_NED:
-                target = (msg.x, msg.y, msg.z)
-            elif msg.coordinate_frame == d.MAV_FRAME_LOCAL_OFFSET_NED:
-                target = (here[0] + msg.x, here[1] + msg.y, here[2] + msg.z)
-            else:
-                self.text(f"Position target: frame {msg.coordinate_frame} unsupported", SEV_WARNING)
-                return
-        else:
-            f = self.frame
-            if f is None:
-                return
-            n, e, _ = f.to_ned(msg.lat_int / 1e7, msg.lon_int / 1e7, f.alt0_m)
-            if msg.coordinate_frame in (d.MAV_FRAME_GLOBAL_INT, d.MAV_FRAME_GLOBAL):
-                down = f.alt0_m - msg.alt
-            elif msg.coordinate_frame in (d.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
-                                          d.MAV_FRAME_GLOBAL_RELATIVE_ALT):
-                down = -msg.alt
-            else:
-                self.text(f"Position target: frame {msg.coordinate_frame} unsupported", SEV_WARNING)
-                return
-            target = (n, e, down)
-        if not all(math.isfinite(v) for v in target):
-            return
-        if target[2] > self.nav.ground_alt_m * -1.0 - 0.5:  # keep targets at least 0.5 m up
-            target = (target[0], target[1], -self.nav.ground_alt_m - 0.5)
-        self.nav.goto(self.now_s, pos, target)
 
     # ================================================================== tasks
     def task_attitude(self, state: VehicleState, now_s: float,
@@ -820,7 +581,7 @@ class Vehicle:
         self.state = state
         self.now_s = now_s
         if not self.armed:
-            self._mission_current_changed()
+            self.mission_current_changed()
             self._landed_state_changed()
             return
         pos = state.pos_ned_m
@@ -850,7 +611,7 @@ class Vehicle:
         if landed:
             self.text("Landed", SEV_INFO)
             self.disarm("landed")
-        self._mission_current_changed()
+        self.mission_current_changed()
         self._landed_state_changed()
 
     def _landed_state_changed(self) -> None:
@@ -858,15 +619,15 @@ class Vehicle:
         ls = self.landed_state
         if ls != self._last_landed_state:
             self._last_landed_state = ls
-            self._send(tm.build("EXTENDED_SYS_STATE", self, self.now_s))
+            self.send(tm.build("EXTENDED_SYS_STATE", self, self.now_s))
 
     def task_telemetry(self, state: VehicleState, now_s: float, now_wall_s: float) -> None:
         self.state = state
         self.now_s = now_s
         for name in self.streams.due(now_s):
-            self._send(tm.build(name, self, now_s))
+            self.send(tm.build(name, self, now_s))
 
-    def _heartbeat_msg(self) -> Any:
+    def heartbeat_msg(self) -> Any:
         if not self.sensor_ok or self.gcs_failsafe:
             status = d.MAV_STATE_CRITICAL
         elif self.armed:
@@ -877,7 +638,7 @@ class Vehicle:
                                          cm.base_mode_flags(self.mode, self.armed), self.mode, status, 3)
 
     def task_heartbeat(self, now_s: float, now_wall_s: float) -> None:
-        self._send(self._heartbeat_msg())
+        self.send(self.heartbeat_msg())
 
     def task_failsafe(self, state: VehicleState, now_s: float, now_wall_s: float) -> None:
         self.state = state
@@ -903,9 +664,9 @@ class Vehicle:
     def task_protocols(self, now_wall_s: float) -> None:
         # re-requests go to the uploader's link, a paced parameter list to the requester's
         for m in self.mission.poll(now_wall_s):
-            self._send(m, None if m.get_type() == "STATUSTEXT" else self._mission_link)
+            self.send(m, None if m.get_type() == "STATUSTEXT" else self._mission_link)
         for m in self.param_proto.poll(now_wall_s):
-            self._send(m, self._param_link)
+            self.send(m, self._param_link)
 
     def on_sensor_timeout(self, now_wall_s: float) -> None:
         if not self.sensor_ok:
