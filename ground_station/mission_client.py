@@ -7,17 +7,24 @@ mission_raw: they send with `master.mav` (looked up afresh each time, because ma
 when the link switches to MAVLink 2), receive with `master.recv_match`, and accept only messages
 from (target_system, target_component) addressed to us (or broadcast).
 
-* Items go as MISSION_ITEM_INT: global frames degrees -> degE7, LOCAL_NED metres -> m*1e4,
-  MISSION frame (DO_ commands) param5/6 rounded to integers (NaN -> 0). A vehicle asking with
-  legacy MISSION_REQUEST is answered with legacy MISSION_ITEM (floats).
-* Each wait is `timeout_s` of wall-clock time (time.monotonic); on a time-out the last message
-  is re-sent, at most `retries` times, then `MissionProtocolError` is raised, so a dead endpoint
-  fails within about (retries + 1) * timeout_s.
+* Items always go as MISSION_ITEM_INT (global frames degrees -> degE7, LOCAL_NED metres ->
+  m*1e4, MISSION frame param5/6 rounded, NaN -> 0), also in answer to a legacy MISSION_REQUEST
+  (the float MISSION_ITEM loses up to 0.5 m of longitude at 149 deg); downloads ask with
+  MISSION_REQUEST_INT.
+* Time-outs adapt to the measured round trip (`RoundTrip`: Jacobson/Karels, Karn's rule: only
+  replies to a first transmission are timed): time-out = srtt + 4 rttvar, at least
+  `MIN_TIMEOUT_S`, at most `timeout_s` (the spec's 250 ms for mission items). One estimate per
+  connection, shared by every transaction on it. On a time-out the last message is re-sent, at
+  most `retries` times (20 by default: about 5 s of silence on a dead link, and a 30 % lossy link
+  in both directions still finishes), then `MissionProtocolError` is raised.
 * MISSION_ACK(INVALID_SEQUENCE) is not final (ArduPilot sends it for a duplicate and then
   re-requests); only the final ACK is the result. A final ACK other than ACCEPTED raises, naming
-  the MAV_MISSION_RESULT.
+  the MAV_MISSION_RESULT. No final ACK after the last item raises `FinalAckMissing`: the vehicle
+  may well have stored the mission (the ACK was lost), so callers download before they report a
+  failure (ground_station.clients.upload_and_verify).
 * Items are sent with seq = their position in the list given (their own `seq` is not used).
   For an ArduPilot-identity vehicle, home must be item 0 (see missionfile.with_home).
+* `on_retry(what, attempt)` is called before every re-send, so a progress display can say so.
 
 Every error is one line: "<endpoint>: <what was expected or what went wrong>".
 """
@@ -46,10 +53,52 @@ _RESULT_NAMES = {
 }
 
 Progress = Callable[[int, int], None]
+OnRetry = Callable[[str, int], None]
+ITEM_TIMEOUT_S = 0.25
+MIN_TIMEOUT_S = 0.06
+MISSION_RETRIES = 20
 
 
 class MissionProtocolError(RuntimeError):
     """The mission transaction failed (time-out or refusal); the message is one line."""
+
+
+class FinalAckMissing(MissionProtocolError):
+    """Every item was sent but no final MISSION_ACK came: the outcome is unknown until a download."""
+
+
+class RoundTrip:
+    """Smoothed round-trip time and its variation (RFC 6298), in seconds."""
+
+    def __init__(self) -> None:
+        self.srtt_s: float | None = None
+        self.rttvar_s = 0.0
+        self.samples = 0
+
+    def sample(self, rtt_s: float) -> None:
+        self.samples += 1
+        if self.srtt_s is None:
+            self.srtt_s, self.rttvar_s = rtt_s, rtt_s / 2
+        else:
+            self.rttvar_s = 0.75 * self.rttvar_s + 0.25 * abs(self.srtt_s - rtt_s)
+            self.srtt_s = 0.875 * self.srtt_s + 0.125 * rtt_s
+
+    def timeout_s(self, ceiling_s: float, floor_s: float = MIN_TIMEOUT_S) -> float:
+        if self.srtt_s is None:
+            return ceiling_s
+        return min(ceiling_s, max(floor_s, self.srtt_s + 4.0 * self.rttvar_s))
+
+
+def round_trip(master: Any) -> RoundTrip:
+    """The connection's round-trip estimate (created on first use)."""
+    rt = getattr(master, "_gs_round_trip", None)
+    if rt is None:
+        rt = RoundTrip()
+        try:
+            master._gs_round_trip = rt
+        except AttributeError:  # pragma: no cover - a connection without attributes
+            pass
+    return rt
 
 
 def result_name(result: int) -> str:
@@ -82,17 +131,20 @@ def _send(master: Any, name: str, **fields: Any) -> None:
 
 
 class _Link:
-    """Filtering receive with a deadline, and re-send on time-out."""
+    """Filtering receive with an adaptive deadline, and re-send on time-out."""
 
     def __init__(self, master: Any, target_system: int, target_component: int, timeout_s: float,
-                 retries: int, mission_type: int) -> None:
+                 retries: int, mission_type: int, on_retry: OnRetry | None = None) -> None:
         self.master = master
         self.ts = target_system
         self.tc = target_component
         self.timeout_s = timeout_s
         self.retries = retries
         self.mission_type = mission_type
+        self.on_retry = on_retry
+        self.rtt = round_trip(master)
         self.name = _endpoint(master)
+        self.resends = 0
 
     def _ours(self, m: Any) -> bool:
         if m.get_srcSystem() != self.ts or (self.tc != 0 and m.get_srcComponent() != self.tc):
@@ -105,21 +157,29 @@ class _Link:
 
     def wait(self, types: Sequence[str], accept: Callable[[Any], bool], resend: Callable[[], None],
              expected: str) -> Any:
-        """Return the first message of `types` from the target that `accept`s; re-send on time-out."""
-        for _attempt in range(self.retries + 1):
-            deadline = time.monotonic() + self.timeout_s
+        """Return the first message of `types` from the target that `accept`s; re-send on time-out.
+        The first transmission has just been made by the caller."""
+        t_sent = time.monotonic()
+        for attempt in range(self.retries + 1):
+            deadline = t_sent + self.rtt.timeout_s(self.timeout_s)
             while True:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     break
                 m = self.master.recv_match(type=list(types), blocking=True, timeout=left)
                 if m is not None and self._ours(m) and accept(m):
+                    if attempt == 0:
+                        self.rtt.sample(time.monotonic() - t_sent)
                     return m
-            if _attempt < self.retries:
+            if attempt < self.retries:
+                self.resends += 1
+                if self.on_retry is not None:
+                    self.on_retry(expected, attempt + 1)
                 resend()
+                t_sent = time.monotonic()
         raise MissionProtocolError(
             f"{self.name}: no {expected} from {self.ts}/{self.tc} after {self.retries + 1} attempts "
-            f"of {self.timeout_s:g} s")
+            f"(time-out {self.rtt.timeout_s(self.timeout_s):.2f} s)")
 
 
 def _final_ack_error(link: _Link, ack: Any, what: str) -> MissionProtocolError:
@@ -128,9 +188,9 @@ def _final_ack_error(link: _Link, ack: Any, what: str) -> MissionProtocolError:
 
 
 def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: int = 1,
-                   target_component: int = 1, timeout_s: float = 1.5, retries: int = 5,
-                   progress: Progress | None = None,
-                   mission_type: int = MAV_MISSION_TYPE_MISSION) -> int:
+                   target_component: int = 1, timeout_s: float = ITEM_TIMEOUT_S,
+                   retries: int = MISSION_RETRIES, progress: Progress | None = None,
+                   mission_type: int = MAV_MISSION_TYPE_MISSION, on_retry: OnRetry | None = None) -> int:
     """Upload `items`; returns the vehicle's opaque_id of the new plan (0 if it reports none).
 
     `progress(done, total)` is called as the vehicle confirms items (done = items it has taken).
@@ -139,7 +199,7 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
     """
     total = len(items)
     encoded = [_encode_item(i, it) for i, it in enumerate(items)]
-    link = _Link(master, target_system, target_component, timeout_s, retries, mission_type)
+    link = _Link(master, target_system, target_component, timeout_s, retries, mission_type, on_retry)
     last_sent: list[Callable[[], None]] = []
 
     def send_count() -> None:
@@ -162,8 +222,13 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
             expected = f"final MISSION_ACK after item {sent_seq} of {total}"
         else:
             expected = f"MISSION_REQUEST_INT for item {sent_seq + 1} of {total}"
-        m = link.wait(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
-                      lambda m, sent=sent_seq: _upload_reply(m, total, sent), resend, expected)
+        try:
+            m = link.wait(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
+                          lambda m, sent=sent_seq: _upload_reply(m, total, sent), resend, expected)
+        except MissionProtocolError as exc:
+            if total > 0 and sent_seq == total - 1:
+                raise FinalAckMissing(str(exc)) from None
+            raise
         if m.get_type() == "MISSION_ACK":
             if m.type != MAV_MISSION_ACCEPTED:
                 last = "none" if sent_seq is None else str(sent_seq)
@@ -178,17 +243,10 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
             done = seq
             if progress is not None:
                 progress(done, total)
-        legacy = m.get_type() == "MISSION_REQUEST"
 
-        def send_item(seq: int = seq, legacy: bool = legacy) -> None:
-            fields = dict(encoded[seq])
-            name = "mission_item_int"
-            if legacy:  # the vehicle asked the legacy way: float coordinates
-                name = "mission_item"
-                fields["x"] = items[seq].x if math.isfinite(items[seq].x) else 0.0
-                fields["y"] = items[seq].y if math.isfinite(items[seq].y) else 0.0
-            _send(master, name, target_system=target_system, target_component=target_component,
-                  mission_type=mission_type, **fields)
+        def send_item(seq: int = seq) -> None:  # INT also for a legacy MISSION_REQUEST
+            _send(master, "mission_item_int", target_system=target_system, target_component=target_component,
+                  mission_type=mission_type, **encoded[seq])
 
         last_sent[:] = [send_item]
         sent_seq = seq
@@ -231,10 +289,11 @@ def _encode_item(index: int, it: MissionItem) -> dict[str, Any]:
 
 
 def download_mission(master: Any, *, target_system: int = 1, target_component: int = 1,
-                     timeout_s: float = 1.5, retries: int = 5, progress: Progress | None = None,
-                     mission_type: int = MAV_MISSION_TYPE_MISSION) -> list[MissionItem]:
+                     timeout_s: float = ITEM_TIMEOUT_S, retries: int = MISSION_RETRIES,
+                     progress: Progress | None = None, mission_type: int = MAV_MISSION_TYPE_MISSION,
+                     on_retry: OnRetry | None = None) -> list[MissionItem]:
     """Download the vehicle's mission (MISSION_REQUEST_INT per item, final ACK ACCEPTED)."""
-    link = _Link(master, target_system, target_component, timeout_s, retries, mission_type)
+    link = _Link(master, target_system, target_component, timeout_s, retries, mission_type, on_retry)
 
     def request_list() -> None:
         _send(master, "mission_request_list", target_system=target_system,
@@ -272,7 +331,7 @@ def download_mission(master: Any, *, target_system: int = 1, target_component: i
 
 
 def clear_mission(master: Any, *, target_system: int = 1, target_component: int = 1,
-                  timeout_s: float = 1.5, retries: int = 5,
+                  timeout_s: float = ITEM_TIMEOUT_S, retries: int = MISSION_RETRIES,
                   mission_type: int = MAV_MISSION_TYPE_MISSION) -> None:
     """MISSION_CLEAR_ALL; returns when the vehicle ACKs ACCEPTED, raises otherwise."""
     link = _Link(master, target_system, target_component, timeout_s, retries, mission_type)
