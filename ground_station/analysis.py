@@ -1,0 +1,270 @@
+"""Analysis of a flight record: tracking error, miss distances, completion (see ground_station.report)."""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from ground_station.geo import ne_from_geo
+from ground_station.missionfile import (
+    COMMAND_NAMES,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_LOITER_TIME,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_CMD_NAV_WAYPOINT,
+)
+from ground_station.record import COPTER_MODE_AUTO, FlightRecord
+from ground_station.reference import (
+    NAV_PARAM_DEFAULTS,
+    Segment,
+    Target,
+    _interp,
+    build_reference,
+    mission_targets,
+    vehicle_reference,
+)
+
+
+@dataclass
+class Analysis:
+    summary: dict[str, Any]
+    t_s: list[float]
+    pos: list[tuple[float, float, float]]  # actual north, east, up [m]
+    ref: list[tuple[float, float, float] | None]  # rebuilt reference (None outside the mission)
+    targets: list[Target]
+    segments: list[Segment]
+    window: tuple[float, float] | None
+    track_window: tuple[float, float] | None = None  # where tracking statistics are taken
+    vehicle_ref: list[tuple[float, tuple[float, float, float]]] = field(default_factory=list)
+
+
+def actual_positions(
+    rec: FlightRecord, home: tuple[float, float, float]
+) -> tuple[list[float], list[tuple[float, float, float]], str]:
+    """(t, north/east/up from home [m], source). LOCAL_POSITION_NED is preferred (float metres,
+    no 1e-7 deg ~ 1 cm rounding) when its origin is home, i.e. it agrees with GLOBAL_POSITION_INT
+    within 5 cm (median over common time stamps); otherwise GLOBAL_POSITION_INT."""
+    g = [(t, (*ne_from_geo(lat, lon, home[0], home[1]), rel)) for t, lat, lon, rel in rec.gpos]
+    loc = [(t, (x, y, -z)) for t, x, y, z in rec.lpos]
+    if loc and g:
+        gd = dict(g)
+        diffs = sorted(math.dist(p, gd[t]) for t, p in loc if t in gd)
+        if diffs and diffs[len(diffs) // 2] < 0.05:
+            return [t for t, _p in loc], [p for _t, p in loc], "LOCAL_POSITION_NED (origin home, checked)"
+    if g:
+        return [t for t, _p in g], [p for _t, p in g], "GLOBAL_POSITION_INT"
+    if loc:
+        return [t for t, _p in loc], [p for _t, p in loc], "LOCAL_POSITION_NED"
+    return [], [], "none"
+
+
+def _axis_stats(errs: list[tuple[float, float, float]], prefix: str = "") -> dict[str, Any]:
+    if not errs:
+        return {}
+    norm = [math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2) for e in errs]
+    out: dict[str, Any] = {
+        f"{prefix}max_m": max(norm),
+        f"{prefix}rms_m": math.sqrt(sum(x * x for x in norm) / len(norm)),
+    }
+    for k, name in enumerate(("north", "east", "up")):
+        out[f"{prefix}max_abs_{name}_m"] = max(abs(e[k]) for e in errs)
+        out[f"{prefix}rms_{name}_m"] = math.sqrt(sum(e[k] ** 2 for e in errs) / len(errs))
+    return out
+
+
+def analyse(rec: FlightRecord, *, source: str = "log") -> Analysis:
+    """Rebuild the reference, compute tracking errors and per-waypoint miss distances."""
+    items = rec.mission_items()
+    home, targets, notes, speed_changes = mission_targets(items, rec.home)
+    home_from = "HOME_POSITION" if rec.home is not None else "mission item 0"
+    lim = {name: rec.params.get(name, default) for name, default in NAV_PARAM_DEFAULTS.items()}
+    missing = [name for name in NAV_PARAM_DEFAULTS if name not in rec.params]
+    param_source = "log" if not missing else f"log, firmware defaults for {', '.join(missing)}"
+    speed, acc = lim["MIS_SPEED_M_S"], lim["MIS_ACC_M_S2"]
+
+    t_s, pos, pos_source = actual_positions(rec, home)
+    if not t_s:
+        notes.append("no position messages (GLOBAL_POSITION_INT / LOCAL_POSITION_NED) in the log")
+    actual = list(zip(t_s, pos))
+
+    # mission window: first time in AUTO and armed .. first disarm after it (vehicle time)
+    t_start = next((t for t, mode, armed in rec.heartbeats if mode == COPTER_MODE_AUTO and armed), None)
+    if t_start is None:
+        t_start = next((t for t, s in rec.current if targets and s >= targets[0].seq), None)
+    t_end = None
+    if t_start is not None:
+        t_end = next((t for t, _m, armed in rec.heartbeats if t > t_start and not armed), None)
+        if t_end is None and t_s:
+            t_end = t_s[-1]
+
+    ground_up = 0.0
+    if t_start is not None and actual:
+        smp = _interp(actual, t_start) or actual[0]
+        ground_up = smp[1][2]
+    segments = build_reference(rec, targets, speed_changes, lim, t_start, t_end, actual, ground_up)
+
+    def ref_at(t: float) -> tuple[float, float, float] | None:
+        if not segments or t_start is None or t < t_start or (t_end is not None and t > t_end):
+            return None
+        active = None
+        for sg in segments:
+            if sg.t0_s <= t:
+                active = sg
+        if active is None:
+            return segments[0].start_m
+        return active.pos(t)
+
+    ref = [ref_at(t) for t in t_s]
+
+    # tracking statistics: from the first piece's start (lift-off) to touchdown (the descent's
+    # reference reaching the ground; afterwards it keeps sinking by design while the vehicle
+    # stands on the ground) or the end of the mission
+    track: tuple[float, float] | None = None
+    if segments and t_end is not None:
+        last = segments[-1]
+        t1 = min(t_end, last.time_at_up_s(ground_up)) if last.kind == "land" else t_end
+        track = (segments[0].t0_s, t1)
+    in_track = [
+        (t, p, r) for t, p, r in zip(t_s, pos, ref) if r is not None and track and track[0] <= t <= track[1]
+    ]
+    errs = [(p[0] - r[0], p[1] - r[1], p[2] - r[2]) for _t, p, r in in_track]
+    tracking: dict[str, Any] = {"samples": len(errs), "window_t_s": list(track) if track else None}
+    tracking.update(_axis_stats(errs))
+
+    # the vehicle's own reference vs the rebuilt one, over the same window
+    vref = vehicle_reference(rec)
+    gap: dict[str, Any] = {"samples": 0}
+    if vref and track:
+        g = []
+        for t, p in vref:
+            r = ref_at(t)
+            if r is not None and track[0] <= t <= track[1]:
+                g.append((p[0] - r[0], p[1] - r[1], p[2] - r[2]))
+        gap = {"samples": len(g), **_axis_stats(g)}
+    # actual vs the vehicle's own reference at the same instants (linear interpolation between
+    # ASMC_STATUS samples: < 0.5 mm for a 1 m/s^2 reference sampled at 20 Hz)
+    vs_vehicle: dict[str, Any] = {"samples": 0}
+    if vref and track:
+        e = []
+        vt = [t for t, _p in vref]
+        for t, p, _r in in_track:
+            i = bisect.bisect_right(vt, t)
+            if 0 < i < len(vt) and vt[i] - vt[i - 1] < 0.2:
+                f = (t - vt[i - 1]) / (vt[i] - vt[i - 1])
+                a, b = vref[i - 1][1], vref[i][1]
+                v = tuple(a[j] + (b[j] - a[j]) * f for j in range(3))
+                e.append((p[0] - v[0], p[1] - v[1], p[2] - v[2]))
+        vs_vehicle = {"samples": len(e), **_axis_stats(e)}
+
+    # per-waypoint miss distance: closest approach while the item was the target
+    wps = []
+    first_by_seq: dict[int, Segment] = {}
+    for sg in segments:
+        first_by_seq.setdefault(sg.seq, sg)
+    radius_default = lim["MIS_ACC_RAD_M"]
+    item_by_seq = {it.seq: it for it in items}
+    for k, tg in enumerate(targets):
+        sg = first_by_seq.get(tg.seq)
+        reached = [t for t, s in rec.reached if s == tg.seq]
+        it = item_by_seq.get(tg.seq)
+        radius = None
+        if tg.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_LOITER_TIME):
+            r = it.param2 if it is not None and tg.command == MAV_CMD_NAV_WAYPOINT else math.nan
+            radius = float(r) if math.isfinite(r) and r > 0 else radius_default
+        entry: dict[str, Any] = {
+            "seq": tg.seq,
+            "command": COMMAND_NAMES.get(tg.command, str(tg.command)),
+            "target_north_east_up_m": list(tg.ne_up_m),
+            "acceptance_radius_m": radius,
+            "started": sg is not None,
+            "reached": bool(reached),
+            "reached_t_s": reached[0] if reached else None,
+            "miss_distance_m": None,
+            "distance_at_reached_m": None,
+        }
+        if sg is not None and pos:
+            nxt = first_by_seq.get(targets[k + 1].seq) if k + 1 < len(targets) else None
+            t_lo = min(sg.t0_s, reached[0]) if reached else sg.t0_s
+            t_hi = nxt.t0_s if nxt is not None else (t_end if t_end is not None else t_s[-1])
+            ds = [math.dist(p, tg.ne_up_m) for t, p in zip(t_s, pos) if t_lo <= t <= t_hi + 1e-9]
+            if ds:
+                entry["miss_distance_m"] = min(ds)
+            if reached:
+                smp = _interp(actual, reached[0])
+                if smp is not None:
+                    entry["distance_at_reached_m"] = math.dist(smp[1], tg.ne_up_m)
+        wps.append(entry)
+
+    last_tg = targets[-1] if targets else None
+    completed = False
+    if last_tg is not None:
+        completed = any(s == last_tg.seq for _t, s in rec.reached)
+        if (
+            not completed
+            and last_tg.command == MAV_CMD_NAV_LAND
+            and last_tg.seq in first_by_seq
+            and t_end is not None
+        ):
+            t_land = first_by_seq[last_tg.seq].t0_s
+            completed = any(not armed for t, _m, armed in rec.heartbeats if t >= t_land)
+    summary: dict[str, Any] = {
+        "source": source,
+        "vehicle_sysid": rec.vehicle_sysid,
+        "messages": rec.messages,
+        "home_lat_lon_alt": list(home),
+        "home_from": home_from,
+        "mission_items": len(items),
+        "mission_from": "vehicle (MISSION_ITEM_INT)" if rec.mission else "ground station upload",
+        "reference": {
+            "speed_m_s": speed,
+            "acc_m_s2": acc,
+            "params": lim,
+            "params_from": param_source,
+            "ground_up_m": ground_up,
+            "segments": [
+                {
+                    "seq": sg.seq,
+                    "kind": sg.kind,
+                    "t0_s": sg.t0_s,
+                    "duration_s": sg.duration_s,
+                    "start_north_east_up_m": list(sg.start_m),
+                    "end_north_east_up_m": list(sg.end_m),
+                    "t0_from": sg.t0_from,
+                }
+                for sg in segments
+            ],
+        },
+        "time_base": "vehicle time since boot [s] (time_boot_ms / time_usec of the vehicle's messages)",
+        "position_source": pos_source,
+        "mission_start_t_s": t_start,
+        "mission_end_t_s": t_end,
+        "duration_s": (t_end - t_start) if t_start is not None and t_end is not None else None,
+        "log_wall_span_s": (
+            rec.t_last_wall_s - rec.t_first_wall_s
+            if rec.t_first_wall_s is not None and rec.t_last_wall_s is not None
+            else None
+        ),
+        "completed": completed,
+        "reached_events": [{"seq": s, "t_s": t} for t, s in rec.reached],
+        "waypoints": wps,
+        "tracking_error": tracking,
+        "tracking_error_vs_vehicle_reference": vs_vehicle,
+        "reference_vs_vehicle_reference": gap,
+        "reference_vs_vehicle_reference_max_m": gap.get("max_m"),
+        "notes": notes,
+        "statustext": [txt for _t, txt in rec.statustext][-20:],
+    }
+    window = (t_start, t_end) if t_start is not None and t_end is not None else None
+    return Analysis(
+        summary=summary,
+        t_s=t_s,
+        pos=pos,
+        ref=ref,
+        targets=targets,
+        segments=segments,
+        window=window,
+        track_window=track,
+        vehicle_ref=vref,
+    )

@@ -1,0 +1,228 @@
+"""Flight record: everything the report needs, from a live link or a .tlog (one reader for both).
+
+See ground_station.report for the time base and what is recorded."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from ground_station.missionfile import (
+    GLOBAL_FRAMES,
+    LOCAL_FRAMES,
+    MissionItem,
+)
+
+COPTER_MODE_AUTO = 3
+MAV_MODE_FLAG_SAFETY_ARMED = 128
+MAV_TYPE_GCS = 6
+MAV_AUTOPILOT_INVALID = 8
+ARDUCOPTER_MODES = {
+    0: "STABILIZE",
+    2: "ALT_HOLD",
+    3: "AUTO",
+    4: "GUIDED",
+    5: "LOITER",
+    6: "RTL",
+    9: "LAND",
+    17: "BRAKE",
+}
+
+_STAMPED_MS = ("ATTITUDE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")
+_STAMPED_US_SINCE_BOOT = ("ASMC_STATUS", "ROTOR_STATUS", "TASK_STATS")
+_EVENTS = ("HEARTBEAT", "MISSION_CURRENT", "MISSION_ITEM_REACHED", "STATUSTEXT")
+
+
+class ReportError(ValueError):
+    """The log cannot be analysed (one line)."""
+
+
+def mode_name(custom_mode: int) -> str:
+    return ARDUCOPTER_MODES.get(custom_mode, f"MODE{custom_mode}")
+
+
+@dataclass
+class FlightRecord:
+    """Everything the report needs, collected from a message stream (live or log)."""
+
+    vehicle_sysid: int | None = None
+    t_vehicle_s: float | None = None
+    t_first_wall_s: float | None = None
+    t_last_wall_s: float | None = None
+    messages: int = 0
+    mission: list[MissionItem] = field(default_factory=list)
+    uploaded: list[MissionItem] = field(default_factory=list)
+    params: dict[str, float] = field(default_factory=dict)
+    gpos: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, lat, lon, rel_alt_m
+    lpos: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, x, y, z (NED m)
+    att: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, roll, pitch, yaw rad
+    asmc: list[dict[str, Any]] = field(default_factory=list)
+    rotor: list[dict[str, Any]] = field(default_factory=list)
+    heartbeats: list[tuple[float, int, bool]] = field(default_factory=list)  # t, custom_mode, armed
+    current: list[tuple[float, int]] = field(default_factory=list)  # t, seq (changes only)
+    reached: list[tuple[float, int]] = field(default_factory=list)  # t, seq (first each)
+    statustext: list[tuple[float, str]] = field(default_factory=list)
+    home: tuple[float, float, float] | None = None  # HOME_POSITION lat, lon [deg], alt [m AMSL]
+    stamps: list[float] = field(default_factory=list)  # every vehicle time stamp seen [s]
+    _count_vehicle: int | None = None
+    _items_vehicle: dict[int, MissionItem] = field(default_factory=dict)
+    _count_gcs: int | None = None
+    _items_gcs: dict[int, MissionItem] = field(default_factory=dict)
+    _pending: list[Any] = field(default_factory=list)
+
+    def _is_vehicle(self, msg: Any) -> bool:
+        return self.vehicle_sysid is not None and msg.get_srcSystem() == self.vehicle_sysid
+
+    def feed(self, msg: Any, t_wall_s: float | None = None) -> None:
+        """Take one decoded message (t_wall_s: log or receive time, seconds since the epoch)."""
+        mtype = msg.get_type()
+        if mtype in ("BAD_DATA", "UNKNOWN") or mtype.startswith("UNKNOWN_"):
+            return
+        self.messages += 1
+        if t_wall_s is not None:
+            if self.t_first_wall_s is None:
+                self.t_first_wall_s = t_wall_s
+            self.t_last_wall_s = t_wall_s
+        if mtype == "HEARTBEAT" and self.vehicle_sysid is None:
+            if msg.type != MAV_TYPE_GCS and msg.autopilot != MAV_AUTOPILOT_INVALID:
+                self.vehicle_sysid = msg.get_srcSystem()
+        src_vehicle = self._is_vehicle(msg)
+        if not src_vehicle:
+            self._feed_gcs(msg, mtype)
+            return
+        first_stamp = self.t_vehicle_s is None
+        if mtype in _STAMPED_MS and hasattr(msg, "time_boot_ms"):
+            self.t_vehicle_s = msg.time_boot_ms * 1e-3
+        elif mtype in _STAMPED_US_SINCE_BOOT:
+            self.t_vehicle_s = msg.time_usec * 1e-6
+        if self.t_vehicle_s is not None and (not self.stamps or self.stamps[-1] != self.t_vehicle_s):
+            self.stamps.append(self.t_vehicle_s)
+        if first_stamp and self.t_vehicle_s is not None and self._pending:
+            pending, self._pending = self._pending, []
+            for m in pending:  # events seen before any time stamp: at the first stamp
+                self._vehicle_msg(m, m.get_type(), self.t_vehicle_s)
+        if self.t_vehicle_s is None and mtype in _EVENTS:
+            self._pending.append(msg)
+        self._vehicle_msg(msg, mtype, self.t_vehicle_s)
+
+    def _vehicle_msg(self, msg: Any, mtype: str, t: float | None) -> None:
+        if mtype == "MISSION_COUNT" and getattr(msg, "mission_type", 0) == 0:
+            self._count_vehicle = int(msg.count)
+            self._items_vehicle = {}
+        elif mtype == "MISSION_ITEM_INT" and getattr(msg, "mission_type", 0) == 0:
+            self._items_vehicle[int(msg.seq)] = _item_from_int(msg)
+            self._complete_vehicle()
+        elif mtype == "PARAM_VALUE":
+            self.params[str(msg.param_id)] = float(msg.param_value)
+        elif mtype == "HOME_POSITION":
+            self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
+        elif t is None:
+            return
+        elif mtype == "GLOBAL_POSITION_INT":
+            self.gpos.append((t, msg.lat * 1e-7, msg.lon * 1e-7, msg.relative_alt * 1e-3))
+        elif mtype == "LOCAL_POSITION_NED":
+            self.lpos.append((t, msg.x, msg.y, msg.z))
+        elif mtype == "ATTITUDE":
+            self.att.append((t, msg.roll, msg.pitch, msg.yaw))
+        elif mtype == "ASMC_STATUS":
+            self.asmc.append(
+                {
+                    "t": t,
+                    **{
+                        k: getattr(msg, k)
+                        for k in (
+                            "sigma_x",
+                            "sigma_y",
+                            "sigma_z",
+                            "sigma_roll",
+                            "sigma_pitch",
+                            "sigma_yaw",
+                            "dist_hat_lin",
+                            "dist_hat_ang",
+                            "mass_hat_kg",
+                            "hover_thrust_n",
+                            "pos_ref_ned",
+                            "att_ref",
+                            "sat_flags",
+                            "controller_id",
+                        )
+                    },
+                }
+            )
+        elif mtype == "ROTOR_STATUS":
+            self.rotor.append(
+                {"t": t, **{k: getattr(msg, k) for k in ("omega_cmd", "omega_meas", "thrust_n", "torque_nm")}}
+            )
+        elif mtype == "HEARTBEAT":
+            armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
+            if not self.heartbeats or self.heartbeats[-1][1:] != (msg.custom_mode, armed):
+                self.heartbeats.append((t, int(msg.custom_mode), armed))
+        elif mtype == "MISSION_CURRENT":
+            if not self.current or self.current[-1][1] != msg.seq:
+                self.current.append((t, int(msg.seq)))
+        elif mtype == "MISSION_ITEM_REACHED":
+            if not any(s == msg.seq and t - tr < 1.0 for tr, s in self.reached):
+                self.reached.append((t, int(msg.seq)))
+        elif mtype == "STATUSTEXT":
+            self.statustext.append((t, str(msg.text)))
+
+    def _feed_gcs(self, msg: Any, mtype: str) -> None:
+        # what a ground station sent: the mission it uploaded
+        if mtype == "MISSION_COUNT" and getattr(msg, "mission_type", 0) == 0:
+            self._count_gcs = int(msg.count)
+            self._items_gcs = {}
+        elif mtype == "MISSION_ITEM_INT" and getattr(msg, "mission_type", 0) == 0:
+            self._items_gcs[int(msg.seq)] = _item_from_int(msg)
+            if self._count_gcs is not None and len(self._items_gcs) == self._count_gcs:
+                self.uploaded = [self._items_gcs[i] for i in range(self._count_gcs)]
+
+    def _complete_vehicle(self) -> None:
+        n = self._count_vehicle
+        if n is not None and n > 0 and all(i in self._items_vehicle for i in range(n)):
+            self.mission = [self._items_vehicle[i] for i in range(n)]
+
+    def mission_items(self) -> list[MissionItem]:
+        return self.mission or self.uploaded
+
+
+def _item_from_int(m: Any) -> MissionItem:
+    frame = int(m.frame)
+    s = 1e7 if frame in GLOBAL_FRAMES else 1e4 if frame in LOCAL_FRAMES else 1.0
+    return MissionItem(
+        seq=int(m.seq),
+        frame=frame,
+        command=int(m.command),
+        current=int(m.current),
+        autocontinue=int(m.autocontinue),
+        param1=float(m.param1),
+        param2=float(m.param2),
+        param3=float(m.param3),
+        param4=float(m.param4),
+        x=m.x / s,
+        y=m.y / s,
+        z=float(m.z),
+    )
+
+
+def read_log(path: str | os.PathLike[str]) -> FlightRecord:
+    """Decode a .tlog (our dialect) into a FlightRecord."""
+    import mavlink_defs
+
+    path = Path(path)
+    if not path.is_file():
+        raise ReportError(f"{path}: file not found")
+    conn = mavlink_defs.mavlink_connection(str(path), robust_parsing=True)
+    rec = FlightRecord()
+    try:
+        while True:
+            m = conn.recv_msg()
+            if m is None:
+                break
+            rec.feed(m, getattr(m, "_timestamp", None))
+    finally:
+        conn.close()
+    if rec.messages == 0:
+        raise ReportError(f"{path}: no MAVLink messages in the log")
+    return rec

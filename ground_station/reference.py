@@ -1,0 +1,347 @@
+"""The planned reference: mission targets and the project firmware's minimum-jerk segments, rebuilt.
+
+See ground_station.report for the rules."""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass, replace
+from typing import Any
+
+from firmware_py.navigator import LAND_RAMP_S, LAND_REPOSITION_M, SEGMENT_T_MIN_S  # the vehicle's planner
+from firmware_py.trajectory import min_duration_s
+from ground_station.geo import ne_from_geo
+from ground_station.missionfile import (
+    GLOBAL_FRAMES,
+    LOCAL_FRAMES,
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_DO_JUMP,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_LOITER_TIME,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_CMD_NAV_WAYPOINT,
+    MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_INT,
+    MissionItem,
+)
+from ground_station.record import FlightRecord, ReportError
+
+NAV_PARAM_DEFAULTS = {
+    "MIS_SPEED_M_S": 2.0,
+    "MIS_ACC_M_S2": 1.0,
+    "MIS_VZ_M_S": 1.5,
+    "LAND_SPEED": 0.5,
+    "LAND_ALT_SLOW": 2.0,
+    "LAND_UNDERSHOOT": 0.5,
+    "MIS_ACC_RAD_M": 0.5,
+}
+STAGE_SLACK_S = 0.03  # LAND's next stage starts within one mission period (50 Hz) of the last one's end
+
+
+@dataclass(frozen=True)
+class Target:
+    """A navigation target of the rebuilt reference: mission seq, command, north/east/up [m]."""
+
+    seq: int
+    command: int
+    ne_up_m: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One piece of the rebuilt reference (north/east/up [m] from home).
+
+    kind "minjerk": the navigator's rest-to-rest quintic from `start_m` to `end_m` in `duration_s`.
+    kind "land": its final descent: the sink rate ramps linearly to `descent_m_s` over `ramp_s`,
+    then stays constant until `end_m` (LAND_UNDERSHOOT below the ground). Before `t0_s` a piece
+    holds `start_m`, after its end `end_m`. `t0_from` says how the start instant was found."""
+
+    seq: int
+    kind: str
+    start_m: tuple[float, float, float]
+    end_m: tuple[float, float, float]
+    t0_s: float
+    duration_s: float
+    descent_m_s: float = 0.0
+    ramp_s: float = 0.0
+    t0_from: str = "event"
+
+    @property
+    def t_end_s(self) -> float:
+        return self.t0_s + self.duration_s
+
+    def pos(self, t_s: float) -> tuple[float, float, float]:
+        dt = t_s - self.t0_s
+        if dt <= 0.0:
+            return self.start_m
+        if dt >= self.duration_s:
+            return self.end_m
+        if self.kind == "minjerk":
+            tau = dt / self.duration_s
+            s = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
+            a, b = self.start_m, self.end_m
+            return (a[0] + (b[0] - a[0]) * s, a[1] + (b[1] - a[1]) * s, a[2] + (b[2] - a[2]) * s)
+        return (self.start_m[0], self.start_m[1], max(self.start_m[2] - self._sunk_m(dt), self.end_m[2]))
+
+    def _sunk_m(self, dt: float) -> float:
+        v, r = self.descent_m_s, self.ramp_s
+        return 0.5 * v * dt * dt / r if dt < r else v * (dt - 0.5 * r)
+
+    def time_at_up_s(self, up_m: float) -> float:
+        """(land pieces) the instant the descent passes height `up_m`."""
+        return self.t0_s + _land_time_s(self.start_m[2] - up_m, self.descent_m_s, self.ramp_s)
+
+
+def _land_time_s(drop_m: float, v_m_s: float, ramp_s: float) -> float:
+    """Time the navigator's final descent (ramp then constant v) takes to sink `drop_m`."""
+    if drop_m <= 0.0:
+        return 0.0
+    if drop_m <= 0.5 * v_m_s * ramp_s:
+        return math.sqrt(2.0 * drop_m * ramp_s / v_m_s)
+    return drop_m / v_m_s + 0.5 * ramp_s
+
+
+def _up_of(item: MissionItem, home_alt_m: float) -> float:
+    return item.z - home_alt_m if item.frame in (MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_INT) else item.z
+
+
+def mission_targets(
+    items: list[MissionItem], home: tuple[float, float, float] | None = None
+) -> tuple[tuple[float, float, float], list[Target], list[str], dict[int, float]]:
+    """(home lat/lon/alt, navigation targets in north/east/up from home, notes, speed changes by seq).
+
+    `home` is the vehicle's (HOME_POSITION); without it item 0 (ArduPilot's home slot) is used."""
+    if not items:
+        raise ReportError("no mission in the log (no complete MISSION_ITEM_INT set from the vehicle or GCS)")
+    h = items[0]
+    home = home if home is not None else (h.x, h.y, h.z)
+    notes: list[str] = []
+    speeds: dict[int, float] = {}
+    prev = (0.0, 0.0, 0.0)
+    out: list[Target] = []
+    for it in items[1:]:
+        c = it.command
+        if it.frame in GLOBAL_FRAMES and c in (
+            MAV_CMD_NAV_WAYPOINT,
+            MAV_CMD_NAV_LOITER_TIME,
+            MAV_CMD_NAV_TAKEOFF,
+            MAV_CMD_NAV_LAND,
+        ):
+            has_pos = not (it.x == 0.0 and it.y == 0.0)
+            ne = ne_from_geo(it.x, it.y, home[0], home[1]) if has_pos else prev[:2]
+            up = _up_of(it, home[2])
+        elif it.frame in LOCAL_FRAMES:
+            ne, up = (it.x, it.y), -it.z
+        else:
+            ne, up = prev[:2], prev[2]
+        if c == MAV_CMD_NAV_TAKEOFF:
+            p = (prev[0], prev[1], up)  # ArduPilot takes off where it stands
+        elif c in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME):
+            p = (ne[0], ne[1], up)
+        elif c == MAV_CMD_NAV_LAND:
+            p = (ne[0], ne[1], 0.0)
+        elif c == MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            p = (0.0, 0.0, 0.0)
+            notes.append(f"item {it.seq}: RTL drawn as a straight segment to home on the ground")
+        elif c == MAV_CMD_DO_CHANGE_SPEED:
+            if math.isfinite(it.param2) and it.param2 > 0:
+                speeds[it.seq] = it.param2
+            continue
+        elif c == MAV_CMD_DO_JUMP:
+            notes.append(f"item {it.seq}: DO_JUMP not followed by the rebuilt reference")
+            continue
+        else:
+            continue
+        out.append(Target(seq=it.seq, command=c, ne_up_m=(float(p[0]), float(p[1]), float(p[2]))))
+        prev = p
+    return home, out, notes, speeds
+
+
+def _interp(series: list[tuple[float, ...]], t: float) -> tuple[float, ...] | None:
+    """Sample of `series` (sorted by t) nearest before or at t (zero-order hold)."""
+    lo, hi = 0, len(series)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if series[mid][0] <= t:
+            lo = mid + 1
+        else:
+            hi = mid
+    return series[lo - 1] if lo else None
+
+
+def _s_inverse(frac: float) -> float:
+    """tau in [0, 1] with 10 tau^3 - 15 tau^4 + 6 tau^5 = frac (the rest-to-rest profile)."""
+    lo, hi = 0.0, 1.0
+    frac = min(max(frac, 0.0), 1.0)
+    for _ in range(50):
+        mid = 0.5 * (lo + hi)
+        if mid**3 * (10.0 - 15.0 * mid + 6.0 * mid * mid) < frac:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)
+
+
+def _liftoff_from_altitude(t_cmd: float, climb: Segment, actual: list[tuple[float, Any]]) -> float:
+    """Without the vehicle's reference: when the takeoff climb began, from the actual altitude
+    first rising 5 cm above the ground after the takeoff item started, minus the time the
+    min-jerk profile needs for the rise seen."""
+    h = climb.end_m[2] - climb.start_m[2]
+    base = next((p[2] for t, p in actual if t >= t_cmd), None)
+    if h <= 0 or base is None:
+        return t_cmd
+    for t, p in actual:
+        if t >= t_cmd and p[2] - base > 0.05:
+            return max(t_cmd, t - climb.duration_s * _s_inverse((p[2] - base) / h))
+    return t_cmd
+
+
+def _fit_t0(
+    seg: Segment, lo: float, hi: float, samples: list[tuple[float, tuple[float, float, float]]]
+) -> float | None:
+    """The start instant in [lo, hi] that best lays `seg` over the vehicle's own reference
+    `samples` (least squares): a coarse 10 ms scan, then 0.5 ms around the best."""
+    if len(samples) < 3:
+        return None
+
+    def cost(t0: float) -> float:
+        s = replace(seg, t0_s=t0)
+        total = 0.0
+        for t, p in samples:
+            q = s.pos(t)
+            total += (q[0] - p[0]) ** 2 + (q[1] - p[1]) ** 2 + (q[2] - p[2]) ** 2
+        return total
+
+    hi = max(hi, lo)
+    n = max(1, int(math.ceil((hi - lo) / 0.01)))
+    best = min((lo + (hi - lo) * k / n for k in range(n + 1)), key=cost)
+    a, b = max(lo, best - 0.01), min(hi, best + 0.01)
+    m = max(1, int(math.ceil((b - a) / 0.0005)))
+    return min((a + (b - a) * k / m for k in range(m + 1)), key=cost)
+
+
+def build_reference(
+    rec: FlightRecord,
+    targets: list[Target],
+    speed_changes: dict[int, float],
+    lim: dict[str, float],
+    t_start: float | None,
+    t_end: float | None,
+    actual: list[tuple[float, Any]],
+    ground_up_m: float = 0.0,
+) -> list[Segment]:
+    """The vehicle navigator's planned reference (firmware_py.navigator), rebuilt from the mission.
+
+    Shapes: a rest-to-rest min-jerk piece per target, T = max(min_duration_s(3-D distance, speed,
+    acc), min_duration_s(vertical distance, MIS_VZ_M_S, acc)); TAKEOFF climbs from the ground point;
+    LAND = (horizontal move if > 0.5 m away), min-jerk descent to LAND_ALT_SLOW above the ground,
+    then the ramped LAND_SPEED descent to LAND_UNDERSHOOT below it.
+
+    Start instants: item k starts when the vehicle makes it current (MISSION_CURRENT; the item
+    current when AUTO began starts then). Those events carry no time stamp of their own, so the
+    instant is only known to lie between the last and the next stamped message (one telemetry
+    period, 50 ms here: 10 cm of reference at 2 m/s). With the vehicle's own reference in the log
+    (ASMC_STATUS.pos_ref_ned) the start is fitted inside that bracket by least squares; the
+    takeoff climb, which waits for the controller's lift-off, is fitted between the item's start
+    and the next item's; LAND's stages follow each other within one mission period. Without it,
+    the bracket's start is used (lift-off from the actual altitude). The fit moves start instants
+    only: positions, durations and profiles stay the mission's, so the remaining gap to the
+    vehicle's reference checks the rebuild."""
+    acc, vz = lim["MIS_ACC_M_S2"], lim["MIS_VZ_M_S"]
+    speed = lim["MIS_SPEED_M_S"]
+    stamps = sorted(rec.stamps)
+    vref = vehicle_reference(rec)
+
+    def bracket(t: float) -> tuple[float, float]:
+        # the next stamp of a later step: stamps of one step differ by up to 1 ms (ms vs us fields)
+        i = bisect.bisect_right(stamps, t + 0.0015)
+        return t, (stamps[i] if i < len(stamps) else t)
+
+    def item_start(seq: int) -> tuple[float, float] | None:
+        if t_start is None:
+            return None
+        before = _interp(rec.current, t_start + 1e-9)
+        if before is not None and before[1] == seq:
+            return bracket(t_start)
+        t = next((t for t, s in rec.current if s == seq and t >= t_start - 1e-9), None)
+        return None if t is None else bracket(t)
+
+    def minjerk(seq: int, a: tuple[float, float, float], b: tuple[float, float, float], t0: float) -> Segment:
+        T = max(
+            min_duration_s(math.dist(a, b), speed, acc, t_min_s=SEGMENT_T_MIN_S),
+            min_duration_s(abs(b[2] - a[2]), vz, acc, t_min_s=SEGMENT_T_MIN_S),
+        )
+        return Segment(seq=seq, kind="minjerk", start_m=a, end_m=b, t0_s=t0, duration_s=T)
+
+    def place(seg: Segment, lo: float, hi: float, upto: float) -> Segment:
+        pts = [(t, p) for t, p in vref if lo - 0.2 <= t <= upto]
+        if seg.kind == "land":  # fit the descent in the air; below ground it depends on the vehicle
+            pts = [(t, p) for t, p in pts if p[2] > ground_up_m + 0.05]
+        t0 = _fit_t0(seg, lo, hi, pts)
+        if t0 is None:
+            return replace(seg, t0_s=lo)
+        return replace(seg, t0_s=t0, t0_from="fit to the vehicle's reference")
+
+    segs: list[Segment] = []
+    ground = (0.0, 0.0, ground_up_m)
+    prev = ground
+    starts = {tg.seq: item_start(tg.seq) for tg in targets}
+    horizon = t_end if t_end is not None else (actual[-1][0] if actual else math.inf)
+    for k, tg in enumerate(targets):
+        for s_seq in sorted(speed_changes):
+            if s_seq < tg.seq and (k == 0 or s_seq > targets[k - 1].seq):
+                speed = speed_changes[s_seq]
+        br = starts[tg.seq]
+        if br is None:
+            break
+        lo, hi = br
+        nxt = starts.get(targets[k + 1].seq) if k + 1 < len(targets) else None
+        upto = nxt[1] if nxt is not None else horizon  # the next item starts by then
+        if tg.command == MAV_CMD_NAV_TAKEOFF:
+            climb = minjerk(tg.seq, prev, (prev[0], prev[1], tg.ne_up_m[2]), lo)
+            if vref:  # the climb ends when the item is reached, i.e. when the next one starts
+                seg = place(climb, lo, max(hi, upto - climb.duration_s + STAGE_SLACK_S), upto)
+            else:
+                t0 = _liftoff_from_altitude(lo, climb, actual)
+                seg = replace(climb, t0_s=t0, t0_from="lift-off from the actual altitude")
+            segs.append(seg)
+        elif tg.command == MAV_CMD_NAV_LAND:
+            p = prev
+            if math.hypot(tg.ne_up_m[0] - p[0], tg.ne_up_m[1] - p[1]) > LAND_REPOSITION_M:
+                segs.append(place(minjerk(tg.seq, p, (tg.ne_up_m[0], tg.ne_up_m[1], p[2]), lo), lo, hi, upto))
+                p = segs[-1].end_m
+                lo = segs[-1].t_end_s
+                hi = lo + STAGE_SLACK_S
+            slow_up = ground_up_m + lim["LAND_ALT_SLOW"]
+            if p[2] > slow_up + 0.05:
+                segs.append(place(minjerk(tg.seq, p, (p[0], p[1], slow_up), lo), lo, hi, upto))
+                p = segs[-1].end_m
+                lo = segs[-1].t_end_s
+                hi = lo + STAGE_SLACK_S
+            floor = ground_up_m - lim["LAND_UNDERSHOOT"]
+            if p[2] > floor:
+                v = lim["LAND_SPEED"]
+                fin = Segment(
+                    seq=tg.seq,
+                    kind="land",
+                    start_m=p,
+                    end_m=(p[0], p[1], floor),
+                    t0_s=lo,
+                    duration_s=_land_time_s(p[2] - floor, v, LAND_RAMP_S),
+                    descent_m_s=v,
+                    ramp_s=LAND_RAMP_S,
+                )
+                segs.append(place(fin, lo, hi, upto))
+        else:
+            segs.append(place(minjerk(tg.seq, prev, tg.ne_up_m, lo), lo, hi, upto))
+        prev = segs[-1].end_m
+        if tg.command == MAV_CMD_NAV_LAND:
+            prev = (prev[0], prev[1], ground_up_m)
+    return segs
+
+
+def vehicle_reference(rec: FlightRecord) -> list[tuple[float, tuple[float, float, float]]]:
+    """The vehicle's own position reference (ASMC_STATUS.pos_ref_ned) as (t, north/east/up [m])."""
+    return [(r["t"], (r["pos_ref_ned"][0], r["pos_ref_ned"][1], -r["pos_ref_ned"][2])) for r in rec.asmc]

@@ -1,0 +1,102 @@
+"""The report's summary: plain-text lines (what `fly` prints), summary.md and JSON cleaning."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+
+def clean_json(v: Any) -> Any:
+    """Recursively replace non-finite floats by None (JSON has no NaN) and tuples by lists."""
+    if isinstance(v, float):
+        return v if math.isfinite(v) else None
+    if isinstance(v, dict):
+        return {str(k): clean_json(x) for k, x in v.items()}
+    if isinstance(v, list | tuple):
+        return [clean_json(x) for x in v]
+    return v
+
+
+def _f(v: Any, unit: str = "", nd: int = 3) -> str:
+    return "–" if v is None else f"{v:.{nd}f}{(' ' + unit) if unit else ''}"
+
+
+AXES = ("north", "east", "up")
+
+
+def _mm(v_m: Any, nd: int = 1) -> str:
+    """A length given in metres, printed in millimetres ("–" when unknown)."""
+    return "–" if v_m is None else f"{v_m * 1e3:.{nd}f} mm"
+
+
+def summary_lines(s: dict[str, Any]) -> list[str]:
+    """Short plain-text summary (what `fly` prints). Lengths in mm: the errors are mm to cm."""
+    te = s.get("tracking_error", {})
+    result = "COMPLETED" if s["completed"] else "NOT completed"
+    lines = [
+        f"mission {result}: duration {_f(s['duration_s'], 's', 1)} (vehicle time), "
+        f"max tracking error {_mm(te.get('max_m'))}, rms {_mm(te.get('rms_m'))}"
+    ]
+    for w in s["waypoints"]:
+        radius = w.get("acceptance_radius_m")
+        lines.append(
+            f"  item {w['seq']:>3} {w['command']:<14} miss {_mm(w['miss_distance_m']):>9}"
+            + (f" (radius {radius:g} m)" if radius is not None else "")
+            + f"  {'reached' if w['reached'] else 'not reached'}"
+        )
+    return lines
+
+
+def summary_markdown(s: dict[str, Any]) -> str:
+    te = s.get("tracking_error", {})
+    gap = s.get("reference_vs_vehicle_reference", {})
+    vs = s.get("tracking_error_vs_vehicle_reference", {})
+    ref = s["reference"]
+    lat, lon, alt = s["home_lat_lon_alt"]
+    result = "completed" if s["completed"] else "not completed"
+    wall = s.get("log_wall_span_s")
+    win = te.get("window_t_s")
+    md = [
+        "# Flight report",
+        "",
+        f"- Source: `{s['source']}`, {s['messages']} messages, vehicle system id {s['vehicle_sysid']}",
+        f"- Mission: {s['mission_items']} items ({s['mission_from']}), home "
+        f"{lat:.7f}, {lon:.7f}, {alt:.1f} m AMSL (from {s.get('home_from', 'mission item 0')})",
+        f"- Result: **{result}**, duration {_f(s['duration_s'], 's', 1)} of vehicle time, AUTO to disarm"
+        + (f" (the log spans {wall:.1f} s of wall time)" if wall is not None else ""),
+        f"- Reference: minimum-jerk segments, speed {ref['speed_m_s']} m/s, "
+        f"acceleration {ref['acc_m_s2']} m/s² ({ref['params_from']}); position from {s['position_source']}",
+        "- Tracking error, actual - planned reference, "
+        + (f"lift-off to touchdown (t = {win[0]:.2f} .. {win[1]:.2f} s)" if win else "no window")
+        + f", {te.get('samples', 0)} samples:",
+        "",
+        "| | 3-D | north | east | up |",
+        "|---|---:|---:|---:|---:|",
+        "| max | " + " | ".join(_mm(te.get(k)) for k in ("max_m", *(f"max_abs_{a}_m" for a in AXES))) + " |",
+        "| RMS | " + " | ".join(_mm(te.get(k)) for k in ("rms_m", *(f"rms_{a}_m" for a in AXES))) + " |",
+        "",
+        f"- Check of the rebuild: planned reference vs the vehicle's own (ASMC_STATUS.pos_ref_ned) max "
+        f"{_mm(gap.get('max_m'), 2)}, RMS {_mm(gap.get('rms_m'), 2)}; actual vs the vehicle's own reference "
+        f"max {_mm(vs.get('max_m'))}",
+        "",
+        "## Waypoints",
+        "",
+        "| item | command | target N, E, up [m] | acceptance radius [m] | miss distance [mm] | reached "
+        "| distance at reached [mm] |",
+        "|---:|---|---|---:|---:|---|---:|",
+    ]
+    for w in s["waypoints"]:
+        tgt = ", ".join(f"{v:.2f}" for v in w["target_north_east_up_m"])
+        radius = w.get("acceptance_radius_m")
+        md.append(
+            f"| {w['seq']} | {w['command']} | {tgt} | {'–' if radius is None else f'{radius:g}'} | "
+            f"{_mm(w['miss_distance_m']).removesuffix(' mm')} | {'yes' if w['reached'] else 'no'} | "
+            f"{_mm(w['distance_at_reached_m']).removesuffix(' mm')} |"
+        )
+    md += ["", "## Figures", ""]
+    md += [f"![{name}]({name})" for name in s.get("figures", [])]
+    if s.get("figures_skipped"):
+        md += ["", "Skipped: " + "; ".join(s["figures_skipped"])]
+    if s.get("notes"):
+        md += ["", "## Notes", ""] + [f"- {n}" for n in s["notes"]]
+    return "\n".join(md) + "\n"
