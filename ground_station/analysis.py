@@ -15,7 +15,7 @@ from ground_station.missionfile import (
     MAV_CMD_NAV_TAKEOFF,
     MAV_CMD_NAV_WAYPOINT,
 )
-from ground_station.record import COPTER_MODE_AUTO, FlightRecord
+from ground_station.record import FlightRecord
 from ground_station.reference import (
     NAV_PARAM_DEFAULTS,
     Segment,
@@ -38,6 +38,11 @@ class Analysis:
     window: tuple[float, float] | None
     track_window: tuple[float, float] | None = None  # where tracking statistics are taken
     vehicle_ref: list[tuple[float, tuple[float, float, float]]] = field(default_factory=list)
+    legs: list[tuple[tuple[float, float, float], tuple[float, float, float], int]] = field(
+        default_factory=list
+    )
+    cross_track: list[tuple[float, float, float]] = field(default_factory=list)  # t, 3-D, horizontal [m]
+    autopilot: str = ""
 
 
 def actual_positions(
@@ -75,6 +80,98 @@ def _axis_stats(errs: list[tuple[float, float, float]], prefix: str = "") -> dic
 
 
 def analyse(rec: FlightRecord, *, source: str = "log") -> Analysis:
+    """The analysis that fits the autopilot that flew: the project's firmware against its own
+    minimum-jerk planner (rebuilt), any other autopilot against straight legs (ground_station.legs)."""
+    profile = rec.profile()
+    an = (
+        _analyse_minjerk(rec, source=source) if profile.minimum_jerk_reference else _analyse_legs(rec, source)
+    )
+    an.autopilot = profile.label
+    an.summary["autopilot"] = profile.label
+    return an
+
+
+def _basic_summary(rec: FlightRecord, source: str, home: Any, items: list, pos_source: str) -> dict[str, Any]:
+    return {
+        "source": source,
+        "vehicle_sysid": rec.vehicle_sysid,
+        "messages": rec.messages,
+        "home_lat_lon_alt": list(home),
+        "home_from": "HOME_POSITION" if rec.home is not None else "mission item 0",
+        "mission_items": len(items),
+        "mission_from": "vehicle (MISSION_ITEM_INT)" if rec.mission else "ground station upload",
+        "time_base": "vehicle time since boot [s] (time_boot_ms / time_usec of the vehicle's messages)",
+        "position_source": pos_source,
+        "reached_events": [{"seq": s, "t_s": t} for t, s in rec.reached],
+        "statustext": [txt for _t, txt in rec.statustext][-20:],
+        "log_wall_span_s": (
+            rec.t_last_wall_s - rec.t_first_wall_s
+            if rec.t_first_wall_s is not None and rec.t_last_wall_s is not None
+            else None
+        ),
+    }
+
+
+def _analyse_legs(rec: FlightRecord, source: str) -> Analysis:
+    """Straight legs, cross-track error, miss distance against the vehicle's acceptance radius."""
+    from ground_station import legs as lg
+
+    profile = rec.profile()
+    items = rec.mission_items()
+    home, targets, notes, _speeds = mission_targets(items, rec.home)
+    t_s, pos, pos_source = actual_positions(rec, home)
+    t_start, t_end = lg.mission_window(rec, profile)
+    if t_start is not None and t_end is None and t_s:
+        t_end = t_s[-1]
+    window = (t_start, t_end) if t_start is not None and t_end is not None else None
+    radius = profile.to_si("wp_radius", rec.params)
+    up = profile.units.get("wp_radius")
+    if radius is None and up is not None:
+        notes.append(f"{up.name} not in the log: no acceptance radius to judge the miss distances by")
+    start = (0.0, 0.0, 0.0)
+    if window is not None and pos:
+        start = next((p for t, p in zip(t_s, pos) if t >= window[0]), pos[0])
+    xt, legs = lg.cross_track(rec, targets, t_s, pos, window, start) if window else ([], [])
+    wps = lg.waypoint_entries(rec, targets, t_s, pos, window, radius) if window else []
+    if any(tg.command == 20 for tg in targets):
+        notes.append(
+            "RTL legs drawn straight to home and left out of the cross-track error "
+            "(the autopilot climbs to its RTL altitude first)"
+        )
+    summary = _basic_summary(rec, source, home, items, pos_source)
+    summary.update(
+        {
+            "reference": {
+                "kind": "straight legs between the mission's targets (no planner model)",
+                "acceptance_radius_m": radius,
+                "acceptance_radius_param": None if up is None else f"{up.name} [{up.unit}]",
+                "params": {k: v for k, v in rec.params.items()},
+            },
+            "mission_start_t_s": t_start,
+            "mission_end_t_s": t_end,
+            "duration_s": (t_end - t_start) if window else None,
+            "completed": lg.completed(rec, targets, t_end),
+            "waypoints": wps,
+            "cross_track_error": lg.stats(xt),
+            "tracking_error": {},
+            "notes": notes,
+        }
+    )
+    return Analysis(
+        summary=summary,
+        t_s=t_s,
+        pos=pos,
+        ref=[None] * len(t_s),
+        targets=targets,
+        segments=[],
+        window=window,
+        track_window=window,
+        legs=legs,
+        cross_track=xt,
+    )
+
+
+def _analyse_minjerk(rec: FlightRecord, *, source: str = "log") -> Analysis:
     """Rebuild the reference, compute tracking errors and per-waypoint miss distances."""
     items = rec.mission_items()
     home, targets, notes, speed_changes = mission_targets(items, rec.home)
@@ -90,7 +187,8 @@ def analyse(rec: FlightRecord, *, source: str = "log") -> Analysis:
     actual = list(zip(t_s, pos))
 
     # mission window: first time in AUTO and armed .. first disarm after it (vehicle time)
-    t_start = next((t for t, mode, armed in rec.heartbeats if mode == COPTER_MODE_AUTO and armed), None)
+    auto = rec.profile().mode("AUTO").custom_mode
+    t_start = next((t for t, mode, armed in rec.heartbeats if mode == auto and armed), None)
     if t_start is None:
         t_start = next((t for t, s in rec.current if targets and s >= targets[0].seq), None)
     t_end = None

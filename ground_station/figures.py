@@ -9,7 +9,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from ground_station.analysis import analyse
+from ground_station.analysis import Analysis, analyse
 from ground_station.record import FlightRecord
 from ground_station.summary import clean_json, summary_markdown
 
@@ -31,6 +31,21 @@ def _mark_window(ax: Any, window: tuple[float, float] | None, t0: float) -> None
     if window is not None:
         for t in window:
             ax.axvline(t - t0, color="0.4", ls="--", lw=0.8)
+
+
+def _cross_track_figure(plt: Any, an: Analysis, rec: FlightRecord, t0: float) -> Any:
+    fig, axes = _fig(plt, 2, f"{an.autopilot}: distance from the straight leg being flown")
+    tx = [t - t0 for t, _e, _h in an.cross_track]
+    axes[0].plot(tx, [e for _t, e, _h in an.cross_track], color="tab:red", lw=1.2, label="3-D")
+    axes[0].set_ylabel("cross-track 3-D [m]")
+    axes[1].plot(tx, [h for _t, _e, h in an.cross_track], color="tab:blue", lw=1.2, label="horizontal")
+    axes[1].set_ylabel("cross-track horizontal [m]")
+    for a in axes:
+        _mark_events(a, rec, t0)
+        a.grid(alpha=0.3)
+        a.legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel("time since mission start [s] (green lines: MISSION_ITEM_REACHED; RTL legs left out)")
+    return fig
 
 
 def write_report(
@@ -80,6 +95,16 @@ def write_report(
                 ls=(0, (4, 3)),
                 lw=1.2,
                 label="planned min-jerk reference (lift-off to touchdown)",
+            )
+        for k, (a, b, _seq) in enumerate(an.legs):
+            ax.plot(
+                [a[1], b[1]],
+                [a[0], b[0]],
+                [a[2], b[2]],
+                color="k",
+                ls=(0, (4, 3)),
+                lw=1.2,
+                label="planned path: straight legs" if k == 0 else None,
             )
         if an.targets:
             ax.scatter(
@@ -185,9 +210,15 @@ def write_report(
             axes[-1].set_xlabel("time since mission start [s] (green lines: MISSION_ITEM_REACHED)")
             save(fig, "tracking_error.png")
         else:
-            skipped.append("tracking_error.png (no reference: the mission did not start in the log)")
+            skipped.append(
+                "tracking_error.png (no minimum-jerk reference: another autopilot, or the mission "
+                "did not start in the log)"
+            )
     else:
         skipped.append("path_3d.png, position.png, tracking_error.png (no position messages)")
+
+    if an.cross_track:
+        save(_cross_track_figure(plt, an, rec, t0), "cross_track.png")
 
     if rec.att:
         fig, axes = _fig(plt, 3, "Attitude")

@@ -29,6 +29,7 @@ ARDUCOPTER_MODES = {
     9: "LAND",
     17: "BRAKE",
 }
+from ground_station.profiles import ASMC, Profile, UnsupportedAutopilot, by_name, detect  # noqa: E402
 
 _STAMPED_MS = ("ATTITUDE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")
 _STAMPED_US_SINCE_BOOT = ("ASMC_STATUS", "ROTOR_STATUS", "TASK_STATS")
@@ -61,6 +62,10 @@ class FlightRecord:
     asmc: list[dict[str, Any]] = field(default_factory=list)
     rotor: list[dict[str, Any]] = field(default_factory=list)
     heartbeats: list[tuple[float, int, bool]] = field(default_factory=list)  # t, custom_mode, armed
+    autopilot: int | None = None  # HEARTBEAT.autopilot / .type of the vehicle
+    mav_type: int | None = None
+    autopilot_version: Any | None = None  # the vehicle's AUTOPILOT_VERSION, if any
+    profile_name: str | None = None  # set by `fly` (the profile it flew with)
     current: list[tuple[float, int]] = field(default_factory=list)  # t, seq (changes only)
     reached: list[tuple[float, int]] = field(default_factory=list)  # t, seq (first each)
     statustext: list[tuple[float, str]] = field(default_factory=list)
@@ -88,6 +93,7 @@ class FlightRecord:
         if mtype == "HEARTBEAT" and self.vehicle_sysid is None:
             if msg.type != MAV_TYPE_GCS and msg.autopilot != MAV_AUTOPILOT_INVALID:
                 self.vehicle_sysid = msg.get_srcSystem()
+                self.autopilot, self.mav_type = int(msg.autopilot), int(msg.type)
         src_vehicle = self._is_vehicle(msg)
         if not src_vehicle:
             self._feed_gcs(msg, mtype)
@@ -116,6 +122,8 @@ class FlightRecord:
             self._complete_vehicle()
         elif mtype == "PARAM_VALUE":
             self.params[str(msg.param_id)] = float(msg.param_value)
+        elif mtype == "AUTOPILOT_VERSION":
+            self.autopilot_version = msg
         elif mtype == "HOME_POSITION":
             self.home = (msg.latitude * 1e-7, msg.longitude * 1e-7, msg.altitude * 1e-3)
         elif t is None:
@@ -182,6 +190,21 @@ class FlightRecord:
         n = self._count_vehicle
         if n is not None and n > 0 and all(i in self._items_vehicle for i in range(n)):
             self.mission = [self._items_vehicle[i] for i in range(n)]
+
+    def profile(self) -> Profile:
+        """The autopilot that flew: as `fly` identified it, else from HEARTBEAT/AUTOPILOT_VERSION
+        (a log with the project's ASMC_STATUS is the project's firmware)."""
+        if self.profile_name is not None:
+            return by_name(self.profile_name)
+        if self.asmc or self.autopilot is None:
+            return ASMC
+        try:
+            return detect(self.autopilot, self.mav_type or 0, self.autopilot_version)
+        except UnsupportedAutopilot:
+            return ASMC
+
+    def mode_name(self, custom_mode: int) -> str:
+        return self.profile().mode_name(custom_mode)
 
     def mission_items(self) -> list[MissionItem]:
         return self.mission or self.uploaded

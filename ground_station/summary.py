@@ -29,25 +29,107 @@ def _mm(v_m: Any, nd: int = 1) -> str:
     return "–" if v_m is None else f"{v_m * 1e3:.{nd}f} mm"
 
 
+def _m(v_m: Any) -> str:
+    return "–" if v_m is None else f"{v_m:.2f} m"
+
+
 def summary_lines(s: dict[str, Any]) -> list[str]:
-    """Short plain-text summary (what `fly` prints). Lengths in mm: the errors are mm to cm."""
-    te = s.get("tracking_error", {})
+    """Short plain-text summary (what `fly` prints). Lengths in mm against the project's planner
+    (mm to cm errors), in m against straight legs (another autopilot: metres)."""
     result = "COMPLETED" if s["completed"] else "NOT completed"
-    lines = [
-        f"mission {result}: duration {_f(s['duration_s'], 's', 1)} (vehicle time), "
-        f"max tracking error {_mm(te.get('max_m'))}, rms {_mm(te.get('rms_m'))}"
-    ]
+    who = s.get("autopilot", "vehicle")
+    if "cross_track_error" in s:
+        xt = s["cross_track_error"]
+        head = (
+            f"{who}: mission {result}: duration {_f(s['duration_s'], 's', 1)} (vehicle time), "
+            f"max cross-track error from the straight legs {_m(xt.get('max_m'))} "
+            f"(horizontal {_m(xt.get('max_horizontal_m'))})"
+        )
+        dist = _m
+    else:
+        te = s.get("tracking_error", {})
+        head = (
+            f"{who}: mission {result}: duration {_f(s['duration_s'], 's', 1)} (vehicle time), "
+            f"max tracking error {_mm(te.get('max_m'))}, rms {_mm(te.get('rms_m'))}"
+        )
+        dist = _mm
+    lines = [head]
     for w in s["waypoints"]:
         radius = w.get("acceptance_radius_m")
+        within = w.get("within_acceptance_radius")
         lines.append(
-            f"  item {w['seq']:>3} {w['command']:<14} miss {_mm(w['miss_distance_m']):>9}"
-            + (f" (radius {radius:g} m)" if radius is not None else "")
+            f"  item {w['seq']:>3} {w['command']:<14} miss {dist(w['miss_distance_m']):>9}"
+            + (
+                f" (radius {radius:g} m{', within' if within else ', outside' if within is False else ''})"
+                if radius is not None
+                else ""
+            )
             + f"  {'reached' if w['reached'] else 'not reached'}"
         )
     return lines
 
 
+def _legs_markdown(s: dict[str, Any]) -> list[str]:
+    xt = s["cross_track_error"]
+    ref = s["reference"]
+    radius = ref.get("acceptance_radius_m")
+    md = [
+        f"- Reference: {ref['kind']}; acceptance radius "
+        + (f"{radius:g} m (from {ref['acceptance_radius_param']})" if radius is not None
+           else "unknown"),
+        f"- Cross-track error from the leg being flown, {xt.get('samples', 0)} samples: "
+        f"max {_m(xt.get('max_m'))}, "
+        f"RMS {_m(xt.get('rms_m'))}; horizontal max {_m(xt.get('max_horizontal_m'))}, "
+        f"RMS {_m(xt.get('rms_horizontal_m'))}",
+        "",
+        "## Waypoints",
+        "",
+        "| item | command | target N, E, up [m] | acceptance radius [m] | miss distance [m] | within radius "
+        "| reached |",
+        "|---:|---|---|---:|---:|---|---|",
+    ]
+    for w in s["waypoints"]:
+        tgt = ", ".join(f"{v:.2f}" for v in w["target_north_east_up_m"])
+        r = w.get("acceptance_radius_m")
+        within = w.get("within_acceptance_radius")
+        md.append(
+            f"| {w['seq']} | {w['command']} | {tgt} | {'–' if r is None else f'{r:g}'} | "
+            f"{_m(w['miss_distance_m']).removesuffix(' m')} | "
+            f"{'–' if within is None else 'yes' if within else 'no'} "
+            f"| {'yes' if w['reached'] else 'no'} |"
+        )
+    return md
+
+
+def _tail_markdown(s: dict[str, Any]) -> list[str]:
+    md = ["", "## Figures", ""]
+    md += [f"![{name}]({name})" for name in s.get("figures", [])]
+    if s.get("figures_skipped"):
+        md += ["", "Skipped: " + "; ".join(s["figures_skipped"])]
+    if s.get("notes"):
+        md += ["", "## Notes", ""] + [f"- {n}" for n in s["notes"]]
+    return md
+
+
+def _head_markdown(s: dict[str, Any]) -> list[str]:
+    lat, lon, alt = s["home_lat_lon_alt"]
+    result = "completed" if s["completed"] else "not completed"
+    wall = s.get("log_wall_span_s")
+    return [
+        "# Flight report",
+        "",
+        f"- Autopilot: **{s.get('autopilot', 'unknown')}**",
+        f"- Source: `{s['source']}`, {s['messages']} messages, vehicle system id {s['vehicle_sysid']}",
+        f"- Mission: {s['mission_items']} items ({s['mission_from']}), home "
+        f"{lat:.7f}, {lon:.7f}, {alt:.1f} m AMSL (from {s.get('home_from', 'mission item 0')})",
+        f"- Result: **{result}**, duration {_f(s['duration_s'], 's', 1)} of vehicle time, AUTO to disarm"
+        + (f" (the log spans {wall:.1f} s of wall time)" if wall is not None else ""),
+    ]
+
+
 def summary_markdown(s: dict[str, Any]) -> str:
+    if "cross_track_error" in s:
+        return "\n".join(_head_markdown(s) + _legs_markdown(s) + _tail_markdown(s)) + "\n"
     te = s.get("tracking_error", {})
     gap = s.get("reference_vs_vehicle_reference", {})
     vs = s.get("tracking_error_vs_vehicle_reference", {})
