@@ -94,13 +94,14 @@ def waypoint_entries(
     window: tuple[float, float],
     radius_m: float | None,
 ) -> list[dict[str, Any]]:
-    """Per target: miss distance (closest approach while it was current) vs the acceptance radius."""
+    """Per target: miss distance (closest approach while it or the next one was current: the switch
+    comes at the acceptance radius) vs the acceptance radius."""
     wps = []
     for k, tg in enumerate(targets):
         ds = [
             math.dist(p, tg.ne_up_m)
             for t, p in zip(t_s, pos)
-            if window[0] <= t <= window[1] and leg_index(targets, _current_at(rec, t)) == k
+            if window[0] <= t <= window[1] and leg_index(targets, _current_at(rec, t)) in (k, k + 1)
         ]
         reached = [t for t, s in rec.reached if s == tg.seq]
         miss = min(ds) if ds else None

@@ -1,0 +1,242 @@
+"""Ground station against each autopilot profile: scripted ArduCopter / PX4 / project doubles over
+real loopback UDP (tests/gs_autopilot_double.py), the semantic mission comparison, and `fly`
+through a 30 %-each-way lossy link (tests/gs_lossy_link.py)."""
+
+from __future__ import annotations
+
+import json
+import math
+import socket
+import statistics
+import time
+from pathlib import Path
+
+import pytest
+from gs_autopilot_double import ScriptedAutopilot
+from gs_lossy_link import LossyLink
+
+from ground_station import cli
+from ground_station.mission_compare import compare_missions
+from ground_station.missionfile import MissionItem, read_wpl
+from ground_station.profiles import ARDUCOPTER, ASMC, PX4, detect
+
+HOME = (-35.363261, 149.165230, 584.09)
+
+
+def free_udp_port() -> int:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    return port
+
+
+def write_mission(path: Path, *, ending: str = "land", waypoints: int = 2) -> Path:
+    lat, lon, alt = HOME
+    rows = [(0, 0, 16, 0, 0, lat, lon, alt), (1, 3, 22, 0, 0, 0, 0, 10.0)]
+    for k in range(waypoints):
+        rows.append((len(rows), 6, 16, 0, 1.0, lat + 0.0002 * (k + 1), lon + 0.0001652299 * (k % 2), 10.0))
+    rows.append(
+        (len(rows), 3, 21, 0, 0, 0, 0, 0.0) if ending == "land" else (len(rows), 3, 20, 0, 0, 0, 0, 0.0)
+    )
+    text = "QGC WPL 110\n" + "".join(
+        f"{i}\t0\t{fr}\t{c}\t{p1}\t{p2}\t0\t0\t{x:.7f}\t{y:.10f}\t{z}\t1\n"
+        for i, fr, c, p1, p2, x, y, z in rows
+    )
+    path.write_text(text)
+    return path
+
+
+def item(seq=1, frame=6, command=16, x=-35.3630, y=149.1652299, z=10.0, **kw) -> MissionItem:
+    p = dict(param1=0.0, param2=0.0, param3=0.0, param4=0.0)
+    p.update(kw)
+    return MissionItem(seq=seq, frame=frame, command=command, current=0, autocontinue=1, x=x, y=y, z=z, **p)
+
+
+@pytest.fixture
+def autopilot(request):
+    port = free_udp_port()
+    ap = ScriptedAutopilot(request.param, port)
+    ap.gcs_port = port
+    yield ap
+    ap.close()
+
+
+def run(args: list[str], capsys) -> tuple[int, str, str]:
+    code = cli.main(args)
+    cap = capsys.readouterr()
+    return code, cap.out, cap.err
+
+
+# --------------------------------------------------------------------------- profiles, comparison
+def test_profile_detection_from_heartbeat_and_autopilot_version() -> None:
+    class Av:
+        flight_custom_version = list(b"asmcpy\0\0")
+
+    class Other:
+        flight_custom_version = b"4.7.0dev"
+
+    assert detect(3, 2, Av()) is ASMC
+    assert detect(3, 2, Other()) is ARDUCOPTER and detect(3, 2, None) is ARDUCOPTER
+    assert detect(12, 2, None) is PX4
+    assert PX4.mode("AUTO").custom_mode == (4 << 16) | (4 << 24) and PX4.mode("AUTO").set_params == (1, 4, 4)
+    assert ARDUCOPTER.to_si("land_speed", {"LAND_SPEED": 50.0}) == pytest.approx(0.5)
+    assert ASMC.to_si("land_speed", {"LAND_SPEED": 0.5}) == pytest.approx(0.5)
+    assert ARDUCOPTER.to_si("wp_radius", {"WPNAV_RADIUS": 200.0}) == pytest.approx(2.0)
+
+
+def test_comparison_accepts_equivalences_and_catches_real_differences() -> None:
+    home = item(seq=0, frame=0, x=HOME[0], y=HOME[1], z=584.0900268554688)
+    sent = [home, item(param2=1.0), item(seq=2, command=21, frame=3, x=0.0, y=0.0, z=0.0, param4=math.nan)]
+    stored = [
+        item(seq=0, frame=0, x=HOME[0], y=HOME[1], z=584.09),  # cm altitude, home
+        item(frame=3, param2=0.0),  # INT twin, ignored acceptance radius
+        item(seq=2, command=21, frame=3, x=0.0, y=0.0, z=0.0, param4=1.0),
+    ]
+    cmp = compare_missions(sent, stored, ARDUCOPTER)
+    assert cmp.same, cmp.differences
+    assert len(cmp.notes) >= 3
+    # float32 longitude (the legacy MISSION_ITEM): 0.5 m at 149 deg is a real difference
+    lossy = list(stored)
+    lossy[1] = item(frame=3, y=149.1652352)
+    cmp = compare_missions(sent, lossy, ARDUCOPTER)
+    assert not cmp.same and "position" in cmp.differences[0]
+    # 2 cm of altitude, another command, a missing item: real
+    assert not compare_missions(sent, [stored[0], item(frame=3, z=10.02), stored[2]], ARDUCOPTER).same
+    assert not compare_missions(sent, [stored[0], item(frame=3, command=19), stored[2]], ARDUCOPTER).same
+    assert not compare_missions(sent, stored[:2], ARDUCOPTER).same
+    # the project's firmware uses the acceptance radius: a changed param2 is real there
+    assert not compare_missions(sent[1:2], [item(param2=0.0)], ASMC).same
+    # absolute vs relative altitude is real
+    assert not compare_missions(sent[1:2], [item(frame=0, param2=1.0)], ASMC).same
+
+
+# --------------------------------------------------------------------------- the doubles
+@pytest.mark.parametrize("autopilot", ["arducopter"], indirect=True)
+def test_arducopter_upload_answers_legacy_request_with_int_and_download_is_exact(
+    autopilot: ScriptedAutopilot, tmp_path: Path, capsys
+) -> None:
+    f = write_mission(tmp_path / "m.waypoints")
+    conn = f"udpin:127.0.0.1:{autopilot.gcs_port}"
+    code, out, err = run(["upload", str(f), "--connect", conn, "--json"], capsys)
+    assert code == 0, err
+    assert json.loads(out)["autopilot"] == "arducopter"
+    assert autopilot.legacy_items == 0 and "MISSION_ITEM_INT" in autopilot.received
+    sent = read_wpl(f)
+    assert autopilot.items[2]["y"] == round(sent[2].y * 1e7)  # degE7 exact: 149.1652299 stays
+    back = tmp_path / "back.waypoints"
+    code, _out, err = run(["download", str(back), "--connect", conn], capsys)
+    assert code == 0, err
+    assert compare_missions(sent, read_wpl(back), ARDUCOPTER).same
+    assert "MISSION_REQUEST_INT" in autopilot.received
+
+
+@pytest.mark.parametrize("autopilot", ["arducopter"], indirect=True)
+def test_arducopter_fly_twice_land_then_rtl_with_report(
+    autopilot: ScriptedAutopilot, tmp_path: Path, capsys
+) -> None:
+    conn = f"udpin:127.0.0.1:{autopilot.gcs_port}"
+    for k, ending in enumerate(("land", "land", "rtl")):
+        f = write_mission(tmp_path / f"m{k}.waypoints", ending=ending)
+        t0 = time.monotonic()
+        code, out, err = run(
+            [
+                "fly",
+                str(f),
+                "--connect",
+                conn,
+                "--log",
+                str(tmp_path / f"f{k}.tlog"),
+                "--report",
+                str(tmp_path / f"r{k}"),
+                "--json",
+            ],
+            capsys,
+        )
+        assert code == 0, err
+        assert time.monotonic() - t0 < 20.0
+        s = json.loads(out)["summary"]
+        assert s["autopilot"] == "ArduCopter" and s["completed"]
+        assert s["reference"]["acceptance_radius_m"] == pytest.approx(2.0)  # WPNAV_RADIUS 200 cm
+        assert "cross_track_error" in s and s["tracking_error"] == {}
+        wp = [w for w in s["waypoints"] if w["command"] == "NAV_WAYPOINT"]
+        assert wp and all(w["within_acceptance_radius"] for w in wp)
+        md = (tmp_path / f"r{k}" / "summary.md").read_text()
+        assert "ArduCopter" in md and "min-jerk" not in md
+    assert autopilot.flights == 3
+    assert autopilot.arm_refusals == 0  # it switched to GUIDED itself after the AUTO landing
+
+
+@pytest.mark.parametrize("autopilot", ["px4"], indirect=True)
+def test_px4_fly_uses_main_sub_modes_and_no_home_item(
+    autopilot: ScriptedAutopilot, tmp_path: Path, capsys
+) -> None:
+    conn = f"udpin:127.0.0.1:{autopilot.gcs_port}"
+    f = write_mission(tmp_path / "m.waypoints")
+    code, out, err = run(
+        ["fly", str(f), "--connect", conn, "--log", str(tmp_path / "f.tlog"), "--json"], capsys
+    )
+    assert code == 0, err
+    s = json.loads(out)["summary"]
+    assert s["autopilot"] == "PX4 multicopter" and s["completed"]
+    assert len(autopilot.items) == len(read_wpl(f)) - 1 and autopilot.items[0]["command"] == 22
+
+
+@pytest.mark.parametrize("autopilot", ["asmc"], indirect=True)
+def test_project_identity_from_autopilot_version(
+    autopilot: ScriptedAutopilot, tmp_path: Path, capsys
+) -> None:
+    f = write_mission(tmp_path / "m.waypoints")
+    code, out, err = run(
+        ["upload", str(f), "--connect", f"udpin:127.0.0.1:{autopilot.gcs_port}", "--json"], capsys
+    )
+    assert code == 0, err
+    assert json.loads(out)["autopilot"] == "asmc"
+
+
+def test_unknown_autopilot_profile_is_one_line(capsys) -> None:
+    code, _out, err = run(["upload", "x.waypoints", "--autopilot", "inav"], capsys)
+    assert code == 2 and err.count("\n") == 1
+
+
+# --------------------------------------------------------------------------- lossy link
+@pytest.mark.slow
+def test_fly_through_30_percent_loss_each_way(tmp_path: Path, capsys) -> None:
+    """Floor (issue 9): fly completes >= 9 of 10 at 30 % drop both ways; 20-item upload median <= 5 s."""
+    gcs_port = free_udp_port()
+    done = 0
+    upload_s = []
+    for trial in range(10):
+        link = LossyLink(gcs_port, 0.3, seed=trial)
+        ap = ScriptedAutopilot("arducopter", link.vehicle_port)
+        try:
+            conn = f"udpin:127.0.0.1:{gcs_port}"
+            f20 = write_mission(tmp_path / f"u{trial}.waypoints", waypoints=17)
+            t0 = time.monotonic()
+            code, _o, err = run(["upload", str(f20), "--connect", conn, "-q"], capsys)
+            upload_s.append(time.monotonic() - t0 if code == 0 else math.inf)
+            f = write_mission(tmp_path / f"m{trial}.waypoints")
+            code, _o, err = run(
+                [
+                    "fly",
+                    str(f),
+                    "--connect",
+                    conn,
+                    "--log",
+                    str(tmp_path / f"f{trial}.tlog"),
+                    "-q",
+                    "--link-lost-s",
+                    "8",
+                ],
+                capsys,
+            )
+            done += code == 0
+        finally:
+            ap.close()
+            link.close()
+    print(
+        f"lossy 30 %: fly {done}/10, 20-item upload median {statistics.median(upload_s):.2f} s, "
+        f"max {max(upload_s):.2f} s"
+    )
+    assert done >= 9
+    assert statistics.median(upload_s) <= 5.0
