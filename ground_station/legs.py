@@ -48,11 +48,13 @@ def mission_window(rec: FlightRecord, profile: Profile) -> tuple[float | None, f
 
 
 def _current_at(rec: FlightRecord, t: float) -> int:
+    """The furthest item MISSION_CURRENT has named by t: ArduCopter resets it to 1 when the mission
+    ends, while the vehicle still stands armed at the landing point (DO_JUMP is not followed)."""
     seq = 0
     for tc, s in rec.current:
         if tc > t:
             break
-        seq = s
+        seq = max(seq, s)
     return seq
 
 
