@@ -378,7 +378,7 @@ def fly_mission(mission_path: Path, out_dir: Path, *, mass_kg: float = 0.5, wind
                 log=sys.stderr) -> dict:
     """Fly a mission file in-process (see the module docstring); returns a summary dict."""
     from ground_station import missionfile
-    from ground_station.cli import REPORT_STREAMS
+    from ground_station.fly import PROJECT_STREAMS, REPORT_STREAMS
     from ground_station.tlog import TlogWriter
 
     items = (missionfile.read_plan(mission_path)[0] if str(mission_path).endswith(".plan")
@@ -400,7 +400,7 @@ def fly_mission(mission_path: Path, out_dir: Path, *, mass_kg: float = 0.5, wind
     wall0 = time.perf_counter()
     try:
         sim.run_s(0.1)
-        for _name, msg_id in REPORT_STREAMS.items():
+        for msg_id in (*REPORT_STREAMS.values(), *PROJECT_STREAMS.values()):  # as `fly` asks
             sim.command(d.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / 25.0)
         sim.command(d.MAV_CMD_REQUEST_MESSAGE, d.MAVLINK_MSG_ID_HOME_POSITION)
         ack = sim.upload_mission(items)
