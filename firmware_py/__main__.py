@@ -40,10 +40,10 @@ from typing import Any
 
 import mavlink_defs
 from firmware_py.hal import HalError, HilMotorOutput, HilSensorInput, MavLink, UdpHilLink, wall_s
-from firmware_py.param_defs import TABLE
+from firmware_py.lib.scheduler import format_stats
 from firmware_py.params import ParamStore
+from firmware_py.params.table import TABLE
 from firmware_py.runtime import FlightStack
-from firmware_py.scheduler import format_stats
 
 IDLE_WAKE_S = 0.02
 
@@ -57,7 +57,7 @@ class Firmware:
 
     def __init__(self, *, sim_device: str, out_devices: list[str], state_dir: Path,
                  home: tuple[float, float, float] | None = None, controller_name: str | None = None,
-                 baud: int = 57600, vehicle_class: str = "firmware_py.vehicle:Vehicle",
+                 baud: int = 57600, vehicle_class: str = "firmware_py.modules.vehicle:Vehicle",
                  log=sys.stderr) -> None:
         self.log = log
         self.state_dir = Path(state_dir)
@@ -146,7 +146,7 @@ def build_arg_parser() -> argparse.ArgumentParser:
     ap.add_argument("--home", type=float, nargs=3, default=None, metavar=("LAT", "LON", "ALT"),
                     help="home (deg, deg, m AMSL); default: the first HIL_GPS fix")
     ap.add_argument("--controller", default=None, help="control law (default from parameter CTL_TYPE)")
-    ap.add_argument("--vehicle-class", default="firmware_py.vehicle:Vehicle", help=argparse.SUPPRESS)
+    ap.add_argument("--vehicle-class", default="firmware_py.modules.vehicle:Vehicle", help=argparse.SUPPRESS)
     return ap
 
 

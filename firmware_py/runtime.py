@@ -12,7 +12,7 @@ controllers and mixer run in both, so the thesis study flies the code SITL flies
 
 One step (see ``docs/architecture.md`` for the picture)
 ------------------------------------------------------
-1. The HAL has put the step's :class:`~firmware_py.estimator.SensorSample` in ``sensors``;
+1. The HAL has put the step's :class:`~firmware_py.modules.estimator.SensorSample` in ``sensors``;
    ``step(time_us)`` sets the clock and runs the estimator stage (sample -> VehicleState).
 2. The due tasks of :data:`TASK_TABLE` run in priority order: position, then attitude, so the
    chain state -> position control -> attitude control -> mixer adds no step of delay (the
@@ -41,9 +41,9 @@ from pathlib import Path
 from typing import Any
 
 import mavlink_defs
-from firmware_py.estimator import PassThroughEstimator
+from firmware_py.lib.scheduler import Scheduler, TaskSpec
+from firmware_py.modules.estimator import PassThroughEstimator
 from firmware_py.params import ParamStore
-from firmware_py.scheduler import Scheduler, TaskSpec
 
 GCS_EVERY_STEPS = 8
 PROTOCOL_PERIOD_S = 0.02
@@ -101,7 +101,7 @@ class FlightStack:
         self.dialect = mavlink_defs.load_dialect()
         self.controller_name = controller_name or CONTROLLER_BY_TYPE.get(params.get_int("CTL_TYPE"), "asmc")
         if vehicle_factory is None:
-            from firmware_py.vehicle import Vehicle
+            from firmware_py.modules.vehicle import Vehicle
 
             vehicle_factory = Vehicle
         self._vehicle_factory = vehicle_factory

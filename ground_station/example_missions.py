@@ -4,7 +4,7 @@
 
 writes ``ground_station/missions/{thesis,square,hop}.waypoints`` and ``thesis.plan`` (``--check``
 exits 1 if a bundled file differs from what would be written). Waypoints are converted to
-latitude/longitude with the vehicle's own local tangent plane (``firmware_py.geo.LocalFrame``),
+latitude/longitude with the vehicle's own local tangent plane (``firmware_py.lib.geo.LocalFrame``),
 rounded to 1e-7 deg as MISSION_ITEM_INT carries them, so the vehicle flies to the local
 points within ~1 cm. Home: Adama, Ethiopia (8.5400 N, 39.2700 E, 1712 m AMSL), where the thesis
 was written. Altitudes are relative to home (frame GLOBAL_RELATIVE_ALT).
@@ -17,7 +17,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from firmware_py.geo import LocalFrame
+from firmware_py.lib.geo import LocalFrame
 from ground_station.missionfile import MissionItem, with_home, write_plan, write_wpl
 
 HOME = (8.54, 39.27, 1712.0)

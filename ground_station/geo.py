@@ -1,6 +1,6 @@
 """Flat-earth conversion between GPS coordinates and a local north/east frame around home.
 
-A thin wrapper around the vehicle's own :class:`firmware_py.geo.LocalFrame` (local tangent plane
+A thin wrapper around the vehicle's own :class:`firmware_py.lib.geo.LocalFrame` (local tangent plane
 with the WGS-84 radii of curvature at the reference latitude), so a target the report rebuilds
 from a mission's lat/lon is exactly the point the vehicle's navigator flies to. (A spherical
 Earth, as ArduPilot uses, differs by 0.3-0.7 % of the distance: 2.6 cm over 4 m at Adama's
@@ -9,7 +9,7 @@ Earth, as ArduPilot uses, differs by 0.3-0.7 % of the distance: 2.6 cm over 4 m 
 
 from __future__ import annotations
 
-from firmware_py.geo import LocalFrame
+from firmware_py.lib.geo import LocalFrame
 
 
 def ne_from_geo(

@@ -5,7 +5,7 @@ Design
 Both formats are read into one typed value, a list of frozen `MissionItem`s in "float" form:
 x, y are degrees for the global frames and metres for LOCAL_NED; params, x, y, z may be NaN.
 Everything read is then checked by `validate()`, which refuses what the vehicle cannot execute
-(the same command and frame set as firmware_py.mission_protocol) BEFORE anything is uploaded.
+(the same command and frame set as firmware_py.modules.mission_protocol) BEFORE anything is uploaded.
 Every problem is one line: `MissionFileError("<file>: item N (line L): <reason>")`.
 
 Home and numbering
@@ -40,7 +40,7 @@ from typing import Any
 WPL_HEADER = "QGC WPL 110"
 
 # the MAVLink numbers are the vehicle's (one definition for both sides of the protocol)
-from firmware_py.mission_protocol import (  # noqa: E402
+from firmware_py.modules.mission_protocol import (  # noqa: E402
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_DO_JUMP,
     MAV_CMD_NAV_LAND,

@@ -9,8 +9,12 @@ import math
 from dataclasses import dataclass, replace
 from typing import Any
 
-from firmware_py.navigator import LAND_RAMP_S, LAND_REPOSITION_M, SEGMENT_T_MIN_S  # the vehicle's planner
-from firmware_py.trajectory import min_duration_s
+from firmware_py.lib.trajectory import min_duration_s
+from firmware_py.modules.navigator import (  # the vehicle's planner
+    LAND_RAMP_S,
+    LAND_REPOSITION_M,
+    SEGMENT_T_MIN_S,
+)
 from ground_station.geo import ne_from_geo
 from ground_station.missionfile import (
     GLOBAL_FRAMES,
@@ -232,7 +236,7 @@ def build_reference(
     actual: list[tuple[float, Any]],
     ground_up_m: float = 0.0,
 ) -> list[Segment]:
-    """The vehicle navigator's planned reference (firmware_py.navigator), rebuilt from the mission.
+    """The vehicle navigator's planned reference (firmware_py.modules.navigator), rebuilt from the mission.
 
     Shapes: a rest-to-rest min-jerk piece per target, T = max(min_duration_s(3-D distance, speed,
     acc), min_duration_s(vertical distance, MIS_VZ_M_S, acc)); TAKEOFF climbs from the ground point;

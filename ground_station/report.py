@@ -18,7 +18,7 @@ Item 0 is home (ArduPilot convention). Frame for everything: north, east, up [m]
 actual position from GLOBAL_POSITION_INT (lat/lon, relative_alt), else LOCAL_POSITION_NED.
 
 Planned reference (the vehicle's mission executor, rebuilt): between consecutive navigation
-targets a rest-to-rest minimum-jerk segment (firmware_py.trajectory) of duration
+targets a rest-to-rest minimum-jerk segment (firmware_py.lib.trajectory) of duration
 ``min_duration_s(distance, MIS_SPEED_M_S, MIS_ACC_M_S2)``; parameters from PARAM_VALUE in the
 log, else the firmware defaults (the summary says which). Targets: TAKEOFF climbs to its altitude
 above the previous position, WAYPOINT/LOITER_TIME go to their position, LAND descends to the

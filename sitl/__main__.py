@@ -79,8 +79,8 @@ def _stop(procs: list[subprocess.Popen]) -> None:
 
 def _persisted_omega_max(state_dir: Path) -> float | None:
     """MOT_OMEGA_MAX from the firmware's persisted parameters (the HIL motor-command scale)."""
-    from firmware_py.param_defs import TABLE
     from firmware_py.params import ParamStore
+    from firmware_py.params.table import TABLE
 
     path = Path(state_dir) / "params.json"
     if not path.exists():

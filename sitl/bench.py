@@ -30,9 +30,9 @@ import time
 from pathlib import Path
 
 import mavlink_defs
-from firmware_py.geo import LocalFrame
 from firmware_py.hal import HilMotorOutput, UdpHilLink
-from firmware_py.scheduler import TaskStatsRecord, format_stats
+from firmware_py.lib.geo import LocalFrame
+from firmware_py.lib.scheduler import TaskStatsRecord, format_stats
 from sitl.__main__ import free_udp_port
 from sitl.plant_proc import ADAMA_HOME, HilPacketBuilder
 

@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import time
 
-from firmware_py.control import make_controller
-from firmware_py.control.types import PositionReference, VehicleState
-from firmware_py.mixer import Mixer
-from firmware_py.trajectory import thesis_trajectory
+from firmware_py.lib.control import make_controller
+from firmware_py.lib.mixer import Mixer
+from firmware_py.lib.trajectory import thesis_trajectory
+from firmware_py.topics import PositionReference, VehicleState
 from sitl.plant import Plant, VehicleParams
 from sitl.sim import SimConfig, run
 

@@ -44,10 +44,10 @@ import math
 import random
 from dataclasses import dataclass, replace
 
-from firmware_py.airframe import GEOMETRIES as PLANT_GEOMETRIES
-from firmware_py.airframe import THESIS_AIRFRAME as _AF
-from firmware_py.physics import G_M_S2
-from firmware_py.rotation import quat_from_euler_zyx, quat_to_euler_zyx, rotate_ned_to_body
+from firmware_py.lib.airframe import GEOMETRIES as PLANT_GEOMETRIES
+from firmware_py.lib.airframe import THESIS_AIRFRAME as _AF
+from firmware_py.lib.physics import G_M_S2
+from firmware_py.lib.rotation import quat_from_euler_zyx, quat_to_euler_zyx, rotate_ned_to_body
 
 REFERENCE_MASS_KG = 0.5
 
@@ -122,7 +122,7 @@ class PlantState:
 
 
 def euler_from_quat(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
-    """ZYX (yaw-pitch-roll) Euler angles of a body->NED quaternion, rad (firmware_py.rotation)."""
+    """ZYX (yaw-pitch-roll) Euler angles of a body->NED quaternion, rad (firmware_py.lib.rotation)."""
     return quat_to_euler_zyx((w, x, y, z))
 
 

@@ -24,7 +24,7 @@ this order:
    firmware's step.
 
 Geodesy: NED relative to ``--home`` (default Adama, Ethiopia: 8.5400 N, 39.2700 E, 1712 m) in
-the tangent plane of ``firmware_py.geo.LocalFrame`` (WGS-84 radii at home), the same conversion
+the tangent plane of ``firmware_py.lib.geo.LocalFrame`` (WGS-84 radii at home), the same conversion
 the firmware uses, so plant and vehicle agree on lat/lon for every NED point.
 
 Lockstep: after sending step ``k`` the plant waits for HIL_ACTUATOR_CONTROLS with the same
@@ -55,11 +55,11 @@ import time
 from dataclasses import dataclass
 
 import mavlink_defs
-from firmware_py.estimator import SensorSample
-from firmware_py.geo import LocalFrame
 from firmware_py.hal import UdpHilLink, f32_round
-from firmware_py.physics import G0_M_S2
-from firmware_py.rotation import rotate_ned_to_body
+from firmware_py.lib.geo import LocalFrame
+from firmware_py.lib.physics import G0_M_S2
+from firmware_py.lib.rotation import rotate_ned_to_body
+from firmware_py.topics import SensorSample
 from sitl.plant import GustParams, Plant, VehicleParams
 
 ADAMA_HOME = (8.5400, 39.2700, 1712.0)

@@ -44,12 +44,12 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from firmware_py.control import DESIGN_MASS_KG
 from firmware_py.hal import MemoryLink, MemoryMotorOutput, MemorySensorInput
-from firmware_py.param_defs import TABLE
+from firmware_py.lib.control import DESIGN_MASS_KG
+from firmware_py.lib.trajectory import MinJerkTrajectory, square_trajectory, thesis_trajectory
 from firmware_py.params import ParamStore
+from firmware_py.params.table import TABLE
 from firmware_py.runtime import CONTROLLER_BY_TYPE, FlightStack
-from firmware_py.trajectory import MinJerkTrajectory, square_trajectory, thesis_trajectory
 from mavlink_defs import dialect as d
 from sitl.plant import GustParams, Plant, VehicleParams
 from sitl.plant_proc import ADAMA_HOME, commands_from_controls, hil_sample
@@ -260,7 +260,7 @@ class InProcessSitl:
 
 # ---------------------------------------------------------------------------- the study flight
 def _study_params(cfg: SimConfig) -> dict[str, float]:
-    from firmware_py.airframe import GEOMETRY_NAMES
+    from firmware_py.lib.airframe import GEOMETRY_NAMES
 
     return {"CTL_TYPE": CTL_TYPE_BY_NAME[cfg.controller],
             "CTL_MASS_KG": cfg.controller_mass_kg or DESIGN_MASS_KG[cfg.controller],

@@ -2,8 +2,8 @@
 
 import pytest
 
-from firmware_py.control import make_controller
-from firmware_py.control.asmc import attitude_from_force
+from firmware_py.lib.control import make_controller
+from firmware_py.lib.control.asmc import attitude_from_force
 from sitl.sim import SimConfig, run
 
 

@@ -16,15 +16,15 @@ import textwrap
 
 import pytest
 
-from firmware_py.control import asmc as fl
-from firmware_py.control import asmc_fixed as af
-from firmware_py.control import fixed as fx
-from firmware_py.control import make_controller
-from firmware_py.control.types import AttitudeSetpoint, PositionReference, SaturationFlags, VehicleState
-from firmware_py.mixer import Mixer, MixerConfig
-from firmware_py.mixer_fixed import FixedMixer
-from firmware_py.trajectory import square_trajectory, thesis_trajectory
-from firmware_py.trajectory_fixed import FixedQuintic, FixedTrajectory
+from firmware_py.lib.control import asmc as fl
+from firmware_py.lib.control import asmc_fixed as af
+from firmware_py.lib.control import fixed as fx
+from firmware_py.lib.control import make_controller
+from firmware_py.lib.mixer import Mixer, MixerConfig
+from firmware_py.lib.mixer_fixed import FixedMixer
+from firmware_py.lib.trajectory import square_trajectory, thesis_trajectory
+from firmware_py.lib.trajectory_fixed import FixedQuintic, FixedTrajectory
+from firmware_py.topics import AttitudeSetpoint, PositionReference, SaturationFlags, VehicleState
 
 L16 = 2.0 ** -16  # 1 LSB of Q16
 L24 = 2.0 ** -24

@@ -2,7 +2,7 @@
 CLI bad input, report on a synthetic log made of real encoded messages.
 
 The "vehicle" in these tests is the firmware's real mission and parameter services
-(firmware_py.mission_protocol.MissionServer, firmware_py.params.ParamProtocol) behind a real
+(firmware_py.modules.mission_protocol.MissionServer, firmware_py.params.ParamProtocol) behind a real
 transport (UDP socket via mavutil, or a pty pair), plus an ArduPilot-identity HEARTBEAT.
 """
 
@@ -25,10 +25,10 @@ from pathlib import Path
 import pytest
 
 import mavlink_defs
-from firmware_py.mission_protocol import MissionServer
-from firmware_py.param_defs import TABLE
+from firmware_py.lib.trajectory import MinJerkTrajectory, min_duration_s
+from firmware_py.modules.mission_protocol import MissionServer
 from firmware_py.params import ParamProtocol, ParamStore
-from firmware_py.trajectory import MinJerkTrajectory, min_duration_s
+from firmware_py.params.table import TABLE
 from ground_station import cli
 from ground_station.geo import geo_from_ne, ne_from_geo
 from ground_station.missionfile import read_plan, read_wpl, with_home
@@ -527,7 +527,7 @@ OFFSET_N_M = 0.15  # constant north tracking offset injected in the synthetic fl
 
 
 LIFTOFF_DELAY_S = 1.5  # the vehicle sits on the ground this long after the takeoff item starts
-LAND_RAMP_S = 0.5  # firmware_py.navigator: the final descent's speed ramps in over 0.5 s
+LAND_RAMP_S = 0.5  # firmware_py.modules.navigator: the final descent's speed ramps in over 0.5 s
 
 
 def vehicle_model_reference(

@@ -13,8 +13,8 @@ import pytest
 from pymavlink import mavutil
 from pymavlink.dialects.v20 import common as mavlink2
 
-from firmware_py import mission_protocol as mp
-from firmware_py.mission_protocol import MissionServer, StoredItem
+from firmware_py.modules import mission_protocol as mp
+from firmware_py.modules.mission_protocol import MissionServer, StoredItem
 from ground_station import mission_client as mc
 from ground_station.missionfile import MissionItem
 

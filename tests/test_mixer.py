@@ -1,4 +1,4 @@
-"""Unit tests for firmware_py.mixer (thesis eq. 3.44/3.45, saturation priority, flags)."""
+"""Unit tests for firmware_py.lib.mixer (thesis eq. 3.44/3.45, saturation priority, flags)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from firmware_py.mixer import (
+from firmware_py.lib.mixer import (
     GEOMETRIES,
     Mixer,
     MixerConfig,

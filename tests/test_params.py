@@ -13,10 +13,7 @@ from pathlib import Path
 import pytest
 
 import mavlink_defs  # sets MAVLINK20 before pymavlink is used
-from firmware_py import param_defs
 from firmware_py.params import (
-    MAV_PARAM_TYPE_INT32,
-    MAV_PARAM_TYPE_REAL32,
     ParamDef,
     ParamFileError,
     ParamProtocol,
@@ -25,8 +22,10 @@ from firmware_py.params import (
     ParamTableError,
     f32,
     normalize_param_id,
-    render_markdown,
 )
+from firmware_py.params import table as param_defs
+from firmware_py.params.doc import render_markdown
+from firmware_py.params.store import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32
 
 ROOT = Path(__file__).resolve().parents[1]
 ASMC = mavlink_defs.load_dialect()

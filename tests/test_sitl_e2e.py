@@ -49,7 +49,7 @@ from pathlib import Path
 import pytest
 
 import mavlink_defs
-from firmware_py.geo import LocalFrame
+from firmware_py.lib.geo import LocalFrame
 from sitl.__main__ import free_udp_port, parse_child_pids
 from sitl.plant_proc import ADAMA_HOME
 
@@ -274,7 +274,7 @@ def flight_mission() -> list[Item]:
 
 
 def ground_distance_m(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_deg: float) -> float:
-    """Equirectangular distance on a sphere (independent of firmware_py.geo; < 1 mm error at 50 m)."""
+    """Equirectangular distance on a sphere (independent of firmware_py.lib.geo; < 1 mm error at 50 m)."""
     la = math.radians((lat1_deg + lat2_deg) / 2.0)
     dn = math.radians(lat2_deg - lat1_deg) * EARTH_R_M
     de = math.radians(lon2_deg - lon1_deg) * EARTH_R_M * math.cos(la)
@@ -546,7 +546,7 @@ def _stored_id(state: Path) -> int:
 
 
 def _loaded_id(items: list[Item]) -> int:
-    from firmware_py.mission_protocol import StoredItem, mission_crc
+    from firmware_py.modules.mission_protocol import StoredItem, mission_crc
 
     return mission_crc(tuple(StoredItem(seq=k, frame=i.frame, command=i.command, current=0, autocontinue=1,
                                         param1=i.param1, param2=i.param2, param3=i.param3, param4=i.param4,

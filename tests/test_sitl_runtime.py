@@ -23,9 +23,9 @@ from pathlib import Path
 import pytest
 
 import mavlink_defs
-from firmware_py.estimator import PassThroughEstimator
 from firmware_py.hal import HilMotorOutput, HilSensorInput, MemoryLink, UdpHilLink
-from firmware_py.scheduler import Scheduler, TaskSpec
+from firmware_py.lib.scheduler import Scheduler, TaskSpec
+from firmware_py.modules.estimator import PassThroughEstimator
 from sitl.__main__ import free_udp_port
 from sitl.bench import Gcs
 from sitl.plant_proc import ADAMA_HOME, HilPacketBuilder
@@ -114,7 +114,7 @@ def test_hil_messages_round_trip_over_udp():
         for m in fw.recv(2.0):
             trig = si.update(m) or trig
         assert trig == 100_000
-        from firmware_py.geo import LocalFrame
+        from firmware_py.lib.geo import LocalFrame
 
         fix = LocalFrame(*ADAMA_HOME).to_global(1.2345678, -2.5, -3.25)
         assert si.home == pytest.approx(fix, abs=2e-7)  # home = the first 3D GPS fix
@@ -188,7 +188,7 @@ def _upload_short_mission(gcs: Gcs) -> None:
 
 
 def _short_mission_items() -> list:
-    from firmware_py.geo import LocalFrame
+    from firmware_py.lib.geo import LocalFrame
     from ground_station.missionfile import MissionItem
 
     h = ADAMA_HOME

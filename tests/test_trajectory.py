@@ -1,4 +1,4 @@
-"""Unit tests for firmware_py.trajectory (minimum-jerk quintics, thesis §4.1)."""
+"""Unit tests for firmware_py.lib.trajectory (minimum-jerk quintics, thesis §4.1)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import random
 
 import pytest
 
-from firmware_py.trajectory import (
+from firmware_py.lib.trajectory import (
     PEAK_ACC_FACTOR,
     PEAK_VEL_FACTOR,
     MinJerkTrajectory,

@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from firmware_py.mission_protocol import MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
+from firmware_py.modules.mission_protocol import MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
 from mavlink_defs import dialect as d
 from sitl.plant import Plant, VehicleParams
 from sitl.sim import InProcessSitl

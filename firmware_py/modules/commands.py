@@ -19,8 +19,8 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-from firmware_py import commander as cm
-from firmware_py import telemetry as tm
+from firmware_py.modules import commander as cm
+from firmware_py.modules import telemetry as tm
 from mavlink_defs import dialect as d
 
 ACCEPTED = d.MAV_RESULT_ACCEPTED

@@ -15,8 +15,8 @@ from __future__ import annotations
 
 import math
 
-from firmware_py.airframe import THESIS_AIRFRAME as _AF
-from firmware_py.control.asmc import DEFAULT_TUNING as _TUNE
+from firmware_py.lib.airframe import THESIS_AIRFRAME as _AF
+from firmware_py.lib.control.asmc import DEFAULT_TUNING as _TUNE
 from firmware_py.params import ParamDef, ParamTable
 
 # Scheduler task rates. The task table is built at start, hence reboot_required.
@@ -100,7 +100,7 @@ MOTOR_PARAMS: list[ParamDef] = [
     ParamDef(name="MOT_ARM_M", default=_AF.arm_m, min=0.02, max=5.0, unit="m",
              doc="Moment arm l of the mixer geometry."),
     ParamDef(name="MOT_GEOMETRY", default=0.0, min=0.0, max=2.0, unit="",
-             doc="Rotor geometry: 0 thesis (eq. 3.44), 1 plus, 2 x (see firmware_py/airframe.py).",
+             doc="Rotor geometry: 0 thesis (eq. 3.44), 1 plus, 2 x (see firmware_py/lib/airframe.py).",
              type="INT32", reboot_required=True),
 ]
 
@@ -118,7 +118,7 @@ TELEMETRY_PARAMS: list[ParamDef] = [
 
 # Controller gains: the integrator appends here (see module docstring).
 CONTROL_PARAMS: list[ParamDef] = [
-    # Project ASMC (firmware_py/control/asmc.py); sigma = e' + K1 e + K0 int(e), reaching gain KS.
+    # Project ASMC (firmware_py/lib/control/asmc.py); sigma = e' + K1 e + K0 int(e), reaching gain KS.
     ParamDef(name="ASMC_XY_K1", default=_TUNE.xy_k1_1_s, min=0.1, max=50.0, unit="1/s",
              doc="ASMC horizontal position surface gain on the error."),
     ParamDef(name="ASMC_XY_K0", default=_TUNE.xy_k0_1_s2, min=0.0, max=100.0, unit="1/s^2",
@@ -161,9 +161,9 @@ ALL_PARAMS: list[ParamDef] = [
 
 TABLE = ParamTable(ALL_PARAMS)
 
-#: Parameter -> field of :class:`firmware_py.control.asmc.AsmcTuning` it sets (same unit). Two more
+#: Parameter -> field of :class:`firmware_py.lib.control.asmc.AsmcTuning` it sets (same unit). Two more
 #: parameters enter the tuning with a conversion: ATT_TILT_MAX [deg] -> tilt_max_rad, and
-#: MOT_SPIN_ARM/MOT_THST_COEF -> spool_thrust_start_n (see firmware_py.vehicle.tuning_from_params).
+#: MOT_SPIN_ARM/MOT_THST_COEF -> spool_thrust_start_n (see firmware_py.modules.vehicle.tuning_from_params).
 TUNING_FIELDS: dict[str, str] = {
     "ASMC_XY_K1": "xy_k1_1_s",
     "ASMC_XY_K0": "xy_k0_1_s2",

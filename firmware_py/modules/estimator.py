@@ -20,27 +20,10 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import NamedTuple
 
-from firmware_py.control.types import VehicleState
-from firmware_py.physics import G_M_S2
-from firmware_py.rotation import quat_to_euler_zyx, rotate_body_to_ned
-
-
-class SensorSample(NamedTuple):
-    """One lockstep step's sensor values, SI units, as they cross the HAL (float32 on the wire).
-
-    quat_wxyz: attitude body FRD -> NED; rates_body_rad_s: gyro; specific_force_body_m_s2:
-    accelerometer (body FRD, includes -g); pos_ned_m / vel_ned_m_s: position and velocity about
-    home (NED, z down).
-    """
-
-    time_us: int
-    quat_wxyz: tuple[float, float, float, float]
-    rates_body_rad_s: tuple[float, float, float]
-    specific_force_body_m_s2: tuple[float, float, float] | None
-    pos_ned_m: tuple[float, float, float]
-    vel_ned_m_s: tuple[float, float, float]
+from firmware_py.lib.physics import G_M_S2
+from firmware_py.lib.rotation import quat_to_euler_zyx, rotate_body_to_ned
+from firmware_py.topics import SensorSample, VehicleState
 
 
 class PassThroughEstimator:

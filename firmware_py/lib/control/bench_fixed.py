@@ -1,6 +1,6 @@
 """Per-step cost of the float vs fixed-point ASMC (outer, inner loop) and mixer, in CPython.
 
-Run: ``python -m firmware_py.control.bench_fixed [--steps N]``. Both controllers are put in
+Run: ``python -m firmware_py.lib.control.bench_fixed [--steps N]``. Both controllers are put in
 flight (lift-off forced by a climbing state), then each loop is timed over ``N`` calls with a
 slowly varying state; the mixer is timed on an unsaturated and on a saturated demand. Prints
 microseconds per call and the fixed/float ratio. CPython numbers: they measure interpreter
@@ -13,11 +13,11 @@ import argparse
 import math
 import time
 
-from firmware_py.control.asmc import AsmcController, default_asmc_params
-from firmware_py.control.asmc_fixed import AsmcFixedController
-from firmware_py.control.types import PositionReference, VehicleState
-from firmware_py.mixer import Mixer
-from firmware_py.mixer_fixed import FixedMixer
+from firmware_py.lib.control.asmc import AsmcController, default_asmc_params
+from firmware_py.lib.control.asmc_fixed import AsmcFixedController
+from firmware_py.lib.mixer import Mixer
+from firmware_py.lib.mixer_fixed import FixedMixer
+from firmware_py.topics import PositionReference, VehicleState
 
 
 def _state(i: int) -> VehicleState:

@@ -7,7 +7,7 @@ rates and hands it every message from a ground-station link:
 task_attitude     400 Hz  controller inner loop + mixer -> four rotor speed commands [rad/s]
 task_position     100 Hz  reference for the active mode -> controller outer loop
 task_mission       50 Hz  navigator stages, mission executor, landed detector, mode logic
-task_telemetry     50 Hz  streams due (simulated-time rates, see firmware_py.telemetry)
+task_telemetry     50 Hz  streams due (simulated-time rates, see firmware_py.modules.telemetry)
 task_heartbeat      1 Hz  HEARTBEAT
 task_failsafe      10 Hz  GCS-link loss
 task_protocols     (any)  mission/parameter protocol retry timers (wall clock)
@@ -40,7 +40,7 @@ Clocks: which timer uses which, and why
   be failsafed on the silence of the one that left. With a GCS gone while disarmed, arming
   is still allowed; the failsafe acts only once the link is silent again for the timeout.
 
-Identity and modes: see ``firmware_py.commander`` (ArduPilot identity, ArduCopter mode numbers).
+Identity and modes: see ``firmware_py.modules.commander`` (ArduPilot identity, ArduCopter mode numbers).
 Arming: COMPONENT_ARM_DISARM runs the pre-arm checks; arming never starts a flight by itself.
 A flight starts with NAV_TAKEOFF (GUIDED; other manual/hold modes switch to GUIDED), entering
 AUTO while armed (MAVProxy's ``mode AUTO``; also when already in AUTO with the mission not
@@ -51,9 +51,9 @@ Replies (COMMAND_ACK, mission and parameter replies) go back on the link the req
 addressed to the sender's system/component; telemetry, HEARTBEAT, STATUSTEXT and PARAM_VALUE
 after a PARAM_SET go to every link. Everything is sent as component 1 (MAVSDK needs it).
 
-Split by concern: command handlers in ``firmware_py.commands`` (parameter validation there),
-GUIDED targets in ``firmware_py.guided``, MAVLink FTP in ``firmware_py.ftp``, message builders
-in ``firmware_py.telemetry``.
+Split by concern: command handlers in ``firmware_py.modules.commands`` (parameter validation there),
+GUIDED targets in ``firmware_py.modules.guided``, MAVLink FTP in ``firmware_py.modules.ftp``, message builders
+in ``firmware_py.modules.telemetry``.
 
 Coordinates: ``VehicleState.pos_ned_m`` is NED about ``home`` (the SITL plant's origin); with
 ``home=None`` no global frame exists until ``set_home`` (or DO_SET_HOME) provides it, and arming
@@ -67,26 +67,26 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from firmware_py import commander as cm
-from firmware_py import telemetry as tm
-from firmware_py.airframe import GEOMETRY_NAMES
-from firmware_py.commands import handle_command
-from firmware_py.control import CONTROLLERS, make_controller
-from firmware_py.control.asmc import DEFAULT_TUNING, AsmcTuning
-from firmware_py.control.interface import Controller
-from firmware_py.control.types import PositionReference, SaturationFlags, VehicleState
-from firmware_py.ftp import ftp_reply
-from firmware_py.geo import LocalFrame
-from firmware_py.guided import handle_position_target
-from firmware_py.mission_exec import MISSION_STATE_NO_MISSION, MissionExecutor
-from firmware_py.mission_protocol import MissionServer, encode
-from firmware_py.mixer import Mixer, MixerConfig
-from firmware_py.mixer_fixed import FixedMixer
-from firmware_py.navigator import Navigator, NavLimits, TrajectoryFollower
-from firmware_py.param_defs import TUNING_FIELDS, TUNING_PARAMS
+from firmware_py.lib.airframe import GEOMETRY_NAMES
+from firmware_py.lib.control import CONTROLLERS, make_controller
+from firmware_py.lib.control.asmc import DEFAULT_TUNING, AsmcTuning
+from firmware_py.lib.control.interface import Controller
+from firmware_py.lib.geo import LocalFrame
+from firmware_py.lib.mixer import Mixer, MixerConfig
+from firmware_py.lib.mixer_fixed import FixedMixer
+from firmware_py.lib.physics import G_M_S2
+from firmware_py.lib.trajectory import MinJerkTrajectory
+from firmware_py.modules import commander as cm
+from firmware_py.modules import telemetry as tm
+from firmware_py.modules.commands import handle_command
+from firmware_py.modules.ftp import ftp_reply
+from firmware_py.modules.guided import handle_position_target
+from firmware_py.modules.mission_exec import MISSION_STATE_NO_MISSION, MissionExecutor
+from firmware_py.modules.mission_protocol import MissionServer, encode
+from firmware_py.modules.navigator import Navigator, NavLimits, TrajectoryFollower
 from firmware_py.params import ParamProtocol, ParamStore
-from firmware_py.physics import G_M_S2
-from firmware_py.trajectory import MinJerkTrajectory
+from firmware_py.params.table import TUNING_FIELDS, TUNING_PARAMS
+from firmware_py.topics import PositionReference, SaturationFlags, VehicleState
 from mavlink_defs import dialect as d
 
 ACCEPTED, DENIED, FAILED = d.MAV_RESULT_ACCEPTED, d.MAV_RESULT_DENIED, d.MAV_RESULT_FAILED

@@ -1,4 +1,4 @@
-"""Integer motor mixer: same map, saturation priority and flags as :mod:`firmware_py.mixer`.
+"""Integer motor mixer: same map, saturation priority and flags as :mod:`firmware_py.lib.mixer`.
 
 Design
 ------
@@ -6,7 +6,7 @@ Inputs: thrust ``U1`` in Q16 N, torques ``U2..U4`` in Q24 N m (the controller's 
 squared rotor speeds in ``Q_W2 = 6`` (range +-3.3e7 rad^2/s^2, i.e. speeds up to 5700 rad/s,
 above the MOT_OMEGA_MAX limit); rotor speeds in Q16 rad/s.
 
-The mixing matrix and its inverse are computed by the float :class:`~firmware_py.mixer.Mixer`
+The mixing matrix and its inverse are computed by the float :class:`~firmware_py.lib.mixer.Mixer`
 at construction and converted to integers with a per-row/column *block exponent* chosen at
 configuration time so that each coefficient has 30 significant bits (``|c| 2**f in [2**29,
 2**30)``); every product is int32 x int32 -> int64, a sum of four such products is an int64
@@ -26,9 +26,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from firmware_py.control import fixed as fx
-from firmware_py.control.fixed import Q_EST, Q_FORCE, rshift, sat32
-from firmware_py.mixer import Mixer, MixerConfig, MixerOutput
+from firmware_py.lib.control import fixed as fx
+from firmware_py.lib.control.fixed import Q_EST, Q_FORCE, rshift, sat32
+from firmware_py.lib.mixer import Mixer, MixerConfig, MixerOutput
 
 Q_W2 = 6  # squared rotor speed [rad^2/s^2]
 Q_OMEGA = 16  # rotor speed [rad/s]

@@ -2,12 +2,12 @@
 
 Design
 ------
-The float module ``firmware_py.control.asmc`` is the reference; this module implements the same
+The float module ``firmware_py.lib.control.asmc`` is the reference; this module implements the same
 discrete-time laws (``axis_step``, ``adapt_dist``, ``position_step``, ``attitude_from_force``,
 ``attitude_step`` and the lift-off phase of ``AsmcController``) on Python ints that hold int32
-values in the Q-formats of :mod:`firmware_py.control.fixed` (table in docs/fixed-point.md):
+values in the Q-formats of :mod:`firmware_py.lib.control.fixed` (table in docs/fixed-point.md):
 
-- gains and limits are taken from the same :class:`~firmware_py.control.asmc.AsmcParams`
+- gains and limits are taken from the same :class:`~firmware_py.lib.control.asmc.AsmcParams`
   (``default_asmc_params``) and converted to scaled integers at construction
   (:func:`quantize_params`), so tuning of the float controller carries over; a parameter that
   does not fit its Q-format is rejected with ValueError;
@@ -31,9 +31,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from firmware_py.control import fixed as fx
-from firmware_py.control.asmc import AsmcParams, AsmcTuning, AxisGains, default_asmc_params, with_tuning
-from firmware_py.control.fixed import (
+from firmware_py.lib.control import fixed as fx
+from firmware_py.lib.control.asmc import AsmcParams, AsmcTuning, AxisGains, default_asmc_params, with_tuning
+from firmware_py.lib.control.fixed import (
     Q_DT,
     Q_EST,
     Q_GAIN,
@@ -51,7 +51,7 @@ from firmware_py.control.fixed import (
     sat32,
     sub,
 )
-from firmware_py.control.types import AttitudeSetpoint, ControlSignals, SaturationFlags, VehicleState
+from firmware_py.topics import AttitudeSetpoint, ControlSignals, SaturationFlags, VehicleState
 
 Q_TAN = 28  # tan(tilt_max)
 _ONE_KIN = 1 << Q_KIN

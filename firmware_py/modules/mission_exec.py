@@ -3,7 +3,7 @@
 Design
 ------
 The executor is a small state machine over the items of ``MissionServer.items``; it turns each
-navigation item into one navigator procedure (``firmware_py.navigator``) and reports progress as
+navigation item into one navigator procedure (``firmware_py.modules.navigator``) and reports progress as
 events (``current``, ``reached``, ``complete``, ``text``) that the vehicle turns into
 MISSION_CURRENT, MISSION_ITEM_REACHED and STATUSTEXT. It never reads a clock: ``step(now_s)``
 gets simulated time, so a mission flies the same at any speedup.
@@ -35,9 +35,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from firmware_py.control.types import Vec3
-from firmware_py.geo import LocalFrame
-from firmware_py.mission_protocol import (
+from firmware_py.lib.geo import LocalFrame
+from firmware_py.modules.mission_protocol import (
     DEG_E7,
     LOCAL_SCALE,
     MAV_CMD_DO_CHANGE_SPEED,
@@ -54,7 +53,8 @@ from firmware_py.mission_protocol import (
     MAV_FRAME_LOCAL_NED,
     StoredItem,
 )
-from firmware_py.navigator import Navigator
+from firmware_py.modules.navigator import Navigator
+from firmware_py.topics import Vec3
 
 # MISSION_STATE (common.xml)
 MISSION_STATE_NO_MISSION = 1

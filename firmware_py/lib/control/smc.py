@@ -26,8 +26,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from firmware_py.control.asmc import clamp, wrap_pi
-from firmware_py.control.types import (
+from firmware_py.lib.control.asmc import clamp, wrap_pi
+from firmware_py.topics import (
     AttitudeSetpoint,
     ControlSignals,
     PositionReference,
@@ -99,7 +99,7 @@ class SmcController:
         self.sat = SaturationFlags()
         self.hold_adaptation = False  # nothing adapts in this law; kept for the protocol
 
-    # ---- the rest of the Controller protocol (firmware_py.control.interface)
+    # ---- the rest of the Controller protocol (firmware_py.lib.control.interface)
     def start(self) -> None:
         """Armed: nothing to do, this law has no lift-off phase (it tracks from t = 0)."""
 

@@ -3,7 +3,7 @@
 Design (after PX4's ``*_params.yaml`` and ArduPilot's ``@Param`` tables):
 
 - Every runtime setting (gain, limit, rate, failsafe) is one :class:`ParamDef` in
-  ``firmware_py/param_defs.py``: name, default, range, unit, doc, MAVLink type. Nothing else
+  ``firmware_py/params/table.py``: name, default, range, unit, doc, MAVLink type. Nothing else
   declares a default. The :class:`ParamTable` checks the declarations once at import time and
   fixes each parameter's index = its position in the declaration order. Indices are what the
   MAVLink parameter protocol uses to fill gaps in a download, so parameters are only ever
@@ -55,13 +55,11 @@ Design (after PX4's ``*_params.yaml`` and ArduPilot's ``@Param`` tables):
 
 from __future__ import annotations
 
-import argparse
 import json
 import math
 import os
 import re
 import struct
-import sys
 from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -352,183 +350,3 @@ def normalize_param_id(raw: str | bytes | bytearray) -> str:
     return raw[:NAME_MAX_LEN].strip().upper()
 
 
-class ParamProtocol:
-    """MAVLink parameter microservice over a pymavlink ``MAVLink`` encoder object ``mav``.
-
-    ``handle(msg)`` and ``poll(now_wall_s)`` return messages for the caller to send
-    (``mav.send(m)`` or ``m.pack(mav)``). Our ids are ``mav.srcSystem``/``mav.srcComponent``.
-    """
-
-    def __init__(self, store: ParamStore, mav: Any, *, stream_burst: int | None = 10,
-                 stream_interval_s: float = 0.05, int_encoding: str = "cast",
-                 statustext: bool = True) -> None:
-        if int_encoding not in ("cast", "bytewise"):
-            raise ValueError(f"int_encoding {int_encoding!r}: must be 'cast' or 'bytewise'")
-        if stream_burst is not None and stream_burst < 1:
-            raise ValueError(f"stream_burst {stream_burst}: must be >= 1 or None")
-        self.store = store
-        self.mav = mav
-        self.stream_burst = stream_burst
-        self.stream_interval_s = float(stream_interval_s)
-        self.int_encoding = int_encoding
-        self.statustext = statustext
-        self._queue: list[int] = []
-        self._next_send_s: float | None = None
-        self.last_reject: str = ""
-
-    # --- encoding -----------------------------------------------------------------------------
-
-    def _wire_value(self, d: ParamDef, value: float) -> float:
-        if d.type == "INT32" and self.int_encoding == "bytewise":
-            return struct.unpack("<f", struct.pack("<i", int(value)))[0]
-        return value
-
-    def _value_from_set(self, d: ParamDef, msg: Any) -> float:
-        v = float(msg.param_value)
-        if self.int_encoding == "bytewise" and msg.param_type == MAV_PARAM_TYPE_INT32:
-            return float(struct.unpack("<i", struct.pack("<f", v))[0])
-        return v
-
-    def param_value_msg(self, index: int) -> Any:
-        """PARAM_VALUE for parameter ``index`` with its current value."""
-        d = self.store.table.defs[index]
-        return self.mav.param_value_encode(
-            d.name.encode("ascii"),
-            self._wire_value(d, self.store.get_by_index(index)),
-            d.mav_type,
-            len(self.store.table),
-            index,
-        )
-
-    def _text(self, severity: int, text: str) -> list[Any]:
-        if not self.statustext:
-            return []
-        return [self.mav.statustext_encode(severity, text[:50].encode("ascii", errors="replace"))]
-
-    # --- protocol -----------------------------------------------------------------------------
-
-    def _addressed_to_us(self, msg: Any) -> bool:
-        ts = getattr(msg, "target_system", 0)
-        tc = getattr(msg, "target_component", 0)
-        return ts in (0, self.mav.srcSystem) and tc in (0, self.mav.srcComponent)
-
-    def handle(self, msg: Any) -> list[Any]:
-        """React to one received message; non-parameter messages return []."""
-        mtype = msg.get_type()
-        if mtype not in ("PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET"):
-            return []
-        if not self._addressed_to_us(msg):
-            return []
-        if mtype == "PARAM_REQUEST_LIST":
-            self._queue = list(range(len(self.store.table)))
-            if self.stream_burst is None:
-                return self._drain(len(self._queue))
-            self._next_send_s = None
-            return self._drain(self.stream_burst)
-        if mtype == "PARAM_REQUEST_READ":
-            return self._handle_read(msg)
-        return self._handle_set(msg)
-
-    def _handle_read(self, msg: Any) -> list[Any]:
-        table = self.store.table
-        if msg.param_index >= 0:
-            if msg.param_index >= len(table):
-                return self._text(_SEV_WARNING, f"PARAM read: no index {msg.param_index}")
-            return [self.param_value_msg(msg.param_index)]
-        name = normalize_param_id(msg.param_id)
-        if name not in table:
-            return self._text(_SEV_WARNING, f"PARAM read: unknown {name}")
-        return [self.param_value_msg(table.index(name))]
-
-    def _handle_set(self, msg: Any) -> list[Any]:
-        table = self.store.table
-        name = normalize_param_id(msg.param_id)
-        if name not in table:
-            self.last_reject = f"unknown parameter {name!r}"
-            return self._text(_SEV_WARNING, f"PARAM set: unknown {name}")
-        d = table.get_def(name)
-        ok, reason = self.store.set(name, self._value_from_set(d, msg))
-        out = [self.param_value_msg(table.index(name))]
-        if not ok:
-            self.last_reject = reason
-            out += self._text(_SEV_WARNING, f"PARAM set rejected: {reason}")
-        elif d.reboot_required and reason != "unchanged":
-            out += self._text(_SEV_NOTICE, f"{name}: reboot required")
-        return out
-
-    def _drain(self, n: int) -> list[Any]:
-        batch, self._queue = self._queue[:n], self._queue[n:]
-        return [self.param_value_msg(i) for i in batch]
-
-    @property
-    def streaming(self) -> bool:
-        """True while a PARAM_REQUEST_LIST answer is still being streamed."""
-        return bool(self._queue)
-
-    def poll(self, now_wall_s: float) -> list[Any]:
-        """Next paced batch of a running list stream ([] when idle or not yet due)."""
-        if not self._queue:
-            return []
-        if self._next_send_s is not None and now_wall_s < self._next_send_s:
-            return []
-        self._next_send_s = now_wall_s + self.stream_interval_s
-        return self._drain(self.stream_burst or len(self._queue))
-
-
-# --- documentation ----------------------------------------------------------------------------
-
-DOC_PATH = Path(__file__).resolve().parents[1] / "docs" / "parameters.md"
-
-
-def _fmt(v: float) -> str:
-    return f"{v:g}"
-
-
-def render_markdown(table: ParamTable) -> str:
-    """docs/parameters.md text for ``table``."""
-    lines = [
-        "# Firmware parameters",
-        "",
-        "Generated by `python -m firmware_py.params --doc` from `firmware_py/param_defs.py`; do not edit.",
-        "Indices are the MAVLink `param_index` (declaration order; parameters are only appended).",
-        "INT32 values travel as a C-cast float (`param_value = float(value)`).",
-        "",
-        "| # | Name | Default | Min | Max | Unit | Type | Reboot | Description |",
-        "|---|------|---------|-----|-----|------|------|--------|-------------|",
-    ]
-    for i, d in enumerate(table.defs):
-        doc = " ".join(d.doc.split()).replace("|", "\\|")
-        lines.append(
-            f"| {i} | `{d.name}` | {_fmt(d.default)} | {_fmt(d.min)} | {_fmt(d.max)} | {d.unit or '-'} | "
-            f"{d.type} | {'yes' if d.reboot_required else 'no'} | {doc} |"
-        )
-    return "\n".join(lines) + "\n"
-
-
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m firmware_py.params", description="parameter table tools")
-    ap.add_argument("--doc", action="store_true", help="write docs/parameters.md")
-    ap.add_argument("--check", action="store_true", help="exit 1 if docs/parameters.md is stale")
-    ap.add_argument("--out", type=Path, default=DOC_PATH, help="markdown path (default: %(default)s)")
-    args = ap.parse_args(argv)
-    from firmware_py.param_defs import TABLE
-
-    text = render_markdown(TABLE)
-    if args.check:
-        current = args.out.read_text(encoding="utf-8") if args.out.exists() else None
-        if current != text:
-            print(f"{args.out}: stale; run python -m firmware_py.params --doc", file=sys.stderr)
-            return 1
-        print(f"{args.out}: up to date ({len(TABLE)} parameters)")
-        return 0
-    if args.doc:
-        args.out.parent.mkdir(parents=True, exist_ok=True)
-        args.out.write_text(text, encoding="utf-8")
-        print(f"wrote {args.out} ({len(TABLE)} parameters)")
-        return 0
-    sys.stdout.write(text)
-    return 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

@@ -78,7 +78,7 @@ __all__ = [
     "rotor_gyro_sum_rad_s",
 ]
 
-from firmware_py.airframe import GEOMETRIES, THESIS_AIRFRAME, Geometry
+from firmware_py.lib.airframe import GEOMETRIES, THESIS_AIRFRAME, Geometry
 
 
 def geometry_factors(geometry: str | Sequence[Sequence[float]]) -> Geometry:

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from firmware_py import commander as cm
+from firmware_py.modules import commander as cm
 from mavlink_defs import dialect as d
 
 SEV_WARNING = d.MAV_SEVERITY_WARNING

@@ -43,14 +43,14 @@ import math
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
-from firmware_py.control.types import (
+from firmware_py.lib.physics import G_M_S2
+from firmware_py.topics import (
     AttitudeSetpoint,
     ControlSignals,
     PositionReference,
     SaturationFlags,
     VehicleState,
 )
-from firmware_py.physics import G_M_S2
 
 
 def clamp(v: float, lo: float, hi: float) -> float:
@@ -292,7 +292,7 @@ class AsmcParams:
 class AsmcTuning:
     """What a user tunes in flight (firmware parameters ``ASMC_*``, ``ATT_TILT_MAX``,
     ``MOT_SPIN_ARM``): the one typed update that reaches the controller when one of them
-    changes. The defaults here ARE the parameter defaults (``firmware_py.param_defs`` reads them).
+    changes. The defaults here ARE the parameter defaults (``firmware_py.params.table`` reads them).
 
     Per channel: surface gains k1 [1/s], k0 [1/s^2], reaching gain ks [1/s];
     gamma_mass_kg_s3_m2: mass adaptation rate; spool_rate_1_s: spool-up growth rate;

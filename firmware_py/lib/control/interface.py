@@ -1,6 +1,6 @@
 """The one interface every control law implements (checked by tests/firmware_py/test_controller_protocol.py).
 
-The firmware's control glue (``firmware_py.vehicle``) talks to a controller only through this
+The firmware's control glue (``firmware_py.modules.vehicle``) talks to a controller only through this
 protocol: no attribute probing, no writes to a controller's private state.
 """
 
@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any, Protocol, runtime_checkable
 
-from firmware_py.control.types import (
+from firmware_py.topics import (
     AttitudeSetpoint,
     ControlSignals,
     PositionReference,

@@ -1,6 +1,6 @@
 """The airframe: rotor geometry and the thesis vehicle's constants, declared once.
 
-Used by the mixer (``firmware_py.mixer``: its default configuration and named geometries), by the
+Used by the mixer (``firmware_py.lib.mixer``: its default configuration and named geometries), by the
 parameter table (the ``MOT_*`` defaults) and by the plant (``sitl.plant.VehicleParams``), so the
 vehicle the firmware is configured for and the vehicle the simulator flies cannot drift apart.
 

@@ -3,7 +3,7 @@
 Design
 ------
 The navigator owns the reference the position controller tracks. Every move is one
-minimum-jerk segment (:class:`Segment`, per-axis quintics from ``firmware_py.trajectory``)
+minimum-jerk segment (:class:`Segment`, per-axis quintics from ``firmware_py.lib.trajectory``)
 planned from the reference's own current position, velocity and acceleration, so the reference
 is continuous in p, v and a whatever interrupts it (a mode change in mid-leg brakes smoothly).
 A rest-to-rest segment is a straight line and its duration comes from ``min_duration_s`` on the
@@ -40,8 +40,8 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from firmware_py.control.types import PositionReference, Vec3
-from firmware_py.trajectory import MinJerkTrajectory, eval_quintic, min_duration_s, quintic_coeffs
+from firmware_py.lib.trajectory import MinJerkTrajectory, eval_quintic, min_duration_s, quintic_coeffs
+from firmware_py.topics import PositionReference, Vec3
 
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
 SEGMENT_T_MIN_S = 0.2  # shortest minimum-jerk segment
@@ -54,7 +54,7 @@ class Segment:
     """Per-axis quintics from ``t0_s`` for ``duration_s``; holds the end state afterwards.
 
     With ``fixed`` (the fixed-point controller is flying) the quintics are evaluated in integer
-    arithmetic (:class:`firmware_py.trajectory_fixed.FixedQuintic`, Q16 outputs, normalised time
+    arithmetic (:class:`firmware_py.lib.trajectory_fixed.FixedQuintic`, Q16 outputs, normalised time
     in Q30 from a microsecond offset); the float coefficients are the planning-time reference.
     """
 
@@ -84,7 +84,7 @@ class Segment:
         return (p[0], p[1], p[2]), (v[0], v[1], v[2]), (a[0], a[1], a[2])
 
     def _sample_fixed(self, t: float) -> tuple[Vec3, Vec3, Vec3]:
-        from firmware_py.control.fixed import Q_KIN, rshift
+        from firmware_py.lib.control.fixed import Q_KIN, rshift
 
         *axes, (m, sh) = self.fixed
         tau = rshift(int(round(t * 1e6)) * m, sh)  # time enters as the integer us clock
@@ -127,7 +127,7 @@ def plan_segment(
     coeffs = tuple(quintic_coeffs(p0[k], v0[k], a0[k], end_ned_m[k], 0.0, 0.0, dur) for k in range(3))
     fx = None
     if fixed:
-        from firmware_py.trajectory_fixed import FixedQuintic, _mant
+        from firmware_py.lib.trajectory_fixed import FixedQuintic, _mant
 
         fx = (*(FixedQuintic.from_coeffs(c, dur) for c in coeffs), _mant((1 << 30) / (dur * 1e6)))
     return Segment(t0_s=t0_s, duration_s=dur, coeffs=coeffs, end_ned_m=tuple(end_ned_m),  # type: ignore[arg-type]
@@ -137,10 +137,10 @@ def plan_segment(
 class TrajectoryFollower:
     """A planned trajectory as a reference source, sampled in NED at a time since its start.
 
-    ``traj``: a :class:`~firmware_py.trajectory.MinJerkTrajectory` in the planning frame of
-    ``firmware_py.trajectory`` (x, y horizontal, z = altitude up); NED is (x, y, -z). With
+    ``traj``: a :class:`~firmware_py.lib.trajectory.MinJerkTrajectory` in the planning frame of
+    ``firmware_py.lib.trajectory`` (x, y horizontal, z = altitude up); NED is (x, y, -z). With
     ``fixed`` the samples come from the integer evaluation
-    (:class:`~firmware_py.trajectory_fixed.FixedTrajectory`), as the fixed-point controller flies.
+    (:class:`~firmware_py.lib.trajectory_fixed.FixedTrajectory`), as the fixed-point controller flies.
     """
 
     def __init__(self, traj: MinJerkTrajectory, *, fixed: bool = False) -> None:
@@ -149,7 +149,7 @@ class TrajectoryFollower:
         self._t0 = traj.t0_s
         self._fixed = None
         if fixed:
-            from firmware_py.trajectory_fixed import FixedTrajectory
+            from firmware_py.lib.trajectory_fixed import FixedTrajectory
 
             self._fixed = FixedTrajectory(traj)
 

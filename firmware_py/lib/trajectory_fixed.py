@@ -2,7 +2,7 @@
 
 Design
 ------
-Planning stays in floats (:func:`firmware_py.trajectory.quintic_coeffs` runs once per segment,
+Planning stays in floats (:func:`firmware_py.lib.trajectory.quintic_coeffs` runs once per segment,
 not per step). At planning time a segment of duration ``T`` is converted to the
 *normalised-time* form ``p(tau) = c0 + sum_k a_k tau^k`` with ``tau = t/T in [0, 1]`` and
 ``a_k = c_k T^k`` [m]:
@@ -28,8 +28,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from firmware_py.control.fixed import Q_KIN, rshift, sat32, to_q_checked
-from firmware_py.trajectory import MinJerkTrajectory, quintic_coeffs
+from firmware_py.lib.control.fixed import Q_KIN, rshift, sat32, to_q_checked
+from firmware_py.lib.trajectory import MinJerkTrajectory, quintic_coeffs
 
 Q_TAU = 30
 

@@ -1,6 +1,6 @@
 """Hardware abstraction layer: clock, sensor/state input, motor output, MAVLink links.
 
-The vehicle code (``firmware_py.vehicle``) never touches a socket or a clock: the firmware main
+The vehicle code (``firmware_py.modules.vehicle``) never touches a socket or a clock: the firmware main
 loop (``firmware_py.__main__``) builds these HAL objects and hands their values to it. Two sets
 of implementations exist: the SITL one (UDP HIL link to the plant process, pymavlink GCS links)
 and test doubles (:class:`ManualClock`, :class:`RecordingMotorOutput`, :class:`MemoryLink`).
@@ -30,7 +30,7 @@ last in each step's datagram). :meth:`HilSensorInput.vehicle_state` builds the c
   same step (``time_boot_ms == time_usec // 1000``); HIL_STATE_QUATERNION quantises them
   (lat/lon degE7 ~ 1 cm, alt mm, vel cm/s), which would show up as noise in the sliding
   surfaces. Without it (another simulator), they come from HIL_STATE_QUATERNION's lat/lon/alt
-  relative to home (``firmware_py.geo.LocalFrame``, the tangent plane the plant uses too) and
+  relative to home (``firmware_py.lib.geo.LocalFrame``, the tangent plane the plant uses too) and
   its velocity.
 - attitude: ZYX Euler angles from the quaternion; Euler-angle rates from the body rates.
 - acceleration NED: HIL_SENSOR's specific force (body FRD) rotated to NED plus gravity
@@ -52,14 +52,13 @@ from __future__ import annotations
 import os
 import select
 import socket
-import struct
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from firmware_py.estimator import SensorSample
-from firmware_py.geo import LocalFrame
+from firmware_py.lib.geo import LocalFrame
+from firmware_py.topics import SensorSample
 
 HIL_ACTUATOR_FLAG_LOCKSTEP = 1
 _MAV_MODE_FLAG_SAFETY_ARMED = 128
@@ -91,14 +90,6 @@ class SimClock:
     @property
     def now_s(self) -> float:
         return self.now_us * 1e-6
-
-
-class ManualClock(SimClock):
-    """Test double: a SimClock advanced by hand."""
-
-    def advance_us(self, dt_us: int) -> int:
-        self.set_time_us(self.now_us + int(dt_us))
-        return self.now_us
 
 
 def wall_s() -> float:
@@ -177,30 +168,6 @@ class HilSensorInput:
             rates_body_rad_s=(sq.rollspeed, sq.pitchspeed, sq.yawspeed),
             specific_force_body_m_s2=(sn.xacc, sn.yacc, sn.zacc) if sn is not None else None,
             pos_ned_m=pos, vel_ned_m_s=vel)
-
-
-class MemorySensorInput:
-    """In-memory HAL: the in-process simulator (``sitl.sim``) hands each step's
-    :class:`SensorSample` over directly, already rounded as the wire would round it."""
-
-    def __init__(self, home: tuple[float, float, float] | None = None) -> None:
-        self.home = home
-        self._sample: SensorSample | None = None
-        self.samples = 0
-
-    def put(self, sample: SensorSample) -> int:
-        self._sample = sample
-        self.samples += 1
-        return sample.time_us
-
-    def sample(self) -> SensorSample | None:
-        return self._sample
-
-
-def f32_round(values: Sequence[float]) -> tuple[float, ...]:
-    """``values`` rounded to IEEE float32, as a MAVLink float field carries them."""
-    n = len(values)
-    return struct.unpack(f"<{n}f", struct.pack(f"<{n}f", *values))
 
 
 # ------------------------------------------------------------------------------------ HIL link
@@ -362,55 +329,6 @@ class HilMotorOutput:
             self.link.send_bytes(self.last_packet)
 
 
-class MemoryMotorOutput:
-    """In-memory HAL motor output: the same scaling and float32 rounding as
-    :class:`HilMotorOutput` (``controls``, what the plant receives), no socket."""
-
-    def __init__(self, omega_max_rad_s: float) -> None:
-        if not omega_max_rad_s > 0.0:
-            raise HalError(f"motor output: omega_max_rad_s must be > 0, got {omega_max_rad_s!r}")
-        self.omega_max_rad_s = float(omega_max_rad_s)
-        self._inv = 1.0 / self.omega_max_rad_s
-        self.controls: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
-        self.armed = False
-        self.last_time_us: int | None = None
-        self.last_omega_rad_s: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
-
-    def write(self, time_us: int, omega_rad_s: Sequence[float], armed: bool) -> None:
-        inv = self._inv
-        c = [0.0, 0.0, 0.0, 0.0]
-        for i in range(4):
-            v = omega_rad_s[i] * inv
-            if not v > 0.0:  # also NaN
-                v = 0.0
-            elif v > 1.0:
-                v = 1.0
-            c[i] = v
-        om = self.omega_max_rad_s
-        self.last_omega_rad_s = (c[0] * om, c[1] * om, c[2] * om, c[3] * om)
-        self.controls = f32_round(c)  # type: ignore[assignment]
-        self.armed = bool(armed)
-        self.last_time_us = time_us
-
-    def resend(self) -> None:
-        pass
-
-
-class RecordingMotorOutput:
-    """Test double: records (time_us, omegas, armed)."""
-
-    def __init__(self) -> None:
-        self.writes: list[tuple[int, tuple[float, ...], bool]] = []
-        self.last_omega_rad_s: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
-
-    def write(self, time_us: int, omega_rad_s: Sequence[float], armed: bool) -> None:
-        self.last_omega_rad_s = tuple(float(w) for w in omega_rad_s[:4])  # type: ignore[assignment]
-        self.writes.append((time_us, self.last_omega_rad_s, armed))
-
-    def resend(self) -> None:
-        pass
-
-
 # ------------------------------------------------------------------------------------ GCS links
 class MavLink:
     """A ground-station link: any pymavlink connection string (``udpout:H:P``, ``udpin:H:P``,
@@ -469,35 +387,3 @@ class MavLink:
             pass
 
 
-class MemoryLink:
-    """Test double: a link whose 'wire' is two in-memory byte queues with real MAVLink framing.
-
-    ``MemoryLink.pair(mav_factory_a, mav_factory_b)`` gives two connected ends.
-    """
-
-    def __init__(self, mav: Any, link_id: int = 0) -> None:
-        self.mav = mav
-        self.mav.robust_parsing = True
-        self.link_id = link_id
-        self.inbox: list[bytes] = []
-        self.peer: MemoryLink | None = None
-
-    @classmethod
-    def pair(cls, make_mav_a: Callable[[], Any],
-             make_mav_b: Callable[[], Any]) -> tuple[MemoryLink, MemoryLink]:
-        a, b = cls(make_mav_a()), cls(make_mav_b())
-        a.peer, b.peer = b, a
-        return a, b
-
-    def send(self, msg: Any) -> None:
-        if self.peer is not None:
-            self.peer.inbox.append(msg.pack(self.mav))
-
-    def recv_pending(self, max_n: int = 200) -> list[Any]:
-        out: list[Any] = []
-        while self.inbox and len(out) < max_n:
-            out.extend(self.mav.parse_buffer(self.inbox.pop(0)) or [])
-        return out
-
-    def close(self) -> None:
-        self.inbox.clear()

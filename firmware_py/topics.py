@@ -1,4 +1,7 @@
-"""Typed values exchanged between the control modules (frozen, with units in the names).
+"""Typed messages between the stages (as PX4's uORB topics): frozen, time-stamped, units in names.
+
+HAL -> SensorSample -> estimator -> VehicleState -> navigator (PositionReference) -> position
+control (AttitudeSetpoint) -> attitude control (ControlSignals) -> mixer (SaturationFlags back).
 
 Frames: earth NED (z down), body FRD; Euler angles ZYX (roll, pitch, yaw) in rad.
 """
@@ -6,6 +9,7 @@ Frames: earth NED (z down), body FRD; Euler angles ZYX (roll, pitch, yaw) in rad
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 Vec3 = tuple[float, float, float]
 
@@ -73,3 +77,19 @@ class SaturationFlags:
 
 
 NO_SATURATION = SaturationFlags()
+
+
+class SensorSample(NamedTuple):
+    """One lockstep step's sensor values, SI units, as they cross the HAL (float32 on the wire).
+
+    quat_wxyz: attitude body FRD -> NED; rates_body_rad_s: gyro; specific_force_body_m_s2:
+    accelerometer (body FRD, includes -g); pos_ned_m / vel_ned_m_s: position and velocity about
+    home (NED, z down).
+    """
+
+    time_us: int
+    quat_wxyz: tuple[float, float, float, float]
+    rates_body_rad_s: tuple[float, float, float]
+    specific_force_body_m_s2: tuple[float, float, float] | None
+    pos_ned_m: tuple[float, float, float]
+    vel_ned_m_s: tuple[float, float, float]

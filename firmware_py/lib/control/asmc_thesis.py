@@ -25,9 +25,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from firmware_py.control.asmc import clamp, wrap_pi
-from firmware_py.control.smc import SmcController, SmcParams
-from firmware_py.control.types import (
+from firmware_py.lib.control.asmc import clamp, wrap_pi
+from firmware_py.lib.control.smc import SmcController, SmcParams
+from firmware_py.topics import (
     AttitudeSetpoint,
     ControlSignals,
     PositionReference,
@@ -74,7 +74,7 @@ class AsmcThesisController:
         self.sat = SaturationFlags()
         self.hold_adaptation = False  # protocol field; the law as written never holds its adaptation
 
-    # ---- the rest of the Controller protocol (firmware_py.control.interface)
+    # ---- the rest of the Controller protocol (firmware_py.lib.control.interface)
     def start(self) -> None:
         """Armed: nothing to do, this law has no lift-off phase (it tracks from t = 0)."""
 

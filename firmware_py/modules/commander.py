@@ -50,7 +50,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from firmware_py.control.types import VehicleState
+from firmware_py.topics import VehicleState
 
 STABILIZE = 0
 ALT_HOLD = 2

@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from firmware_py.mission_protocol import encode
+from firmware_py.modules.mission_protocol import encode
 from mavlink_defs import dialect as d
 
 #: Default intervals [s] of the common messages (0 = only on request).

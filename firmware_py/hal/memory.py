@@ -1,0 +1,105 @@
+"""In-memory HAL: what the in-process simulator (``sitl.sim``) and the tests plug into the
+FlightStack instead of sockets. Values cross it rounded to float32 exactly as the HIL messages
+carry them, so a flight in-process and a flight over UDP are the same flight.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from firmware_py.hal.sitl import HalError
+from firmware_py.topics import SensorSample
+
+
+class MemorySensorInput:
+    """In-memory HAL: the in-process simulator (``sitl.sim``) hands each step's
+    :class:`SensorSample` over directly, already rounded as the wire would round it."""
+
+    def __init__(self, home: tuple[float, float, float] | None = None) -> None:
+        self.home = home
+        self._sample: SensorSample | None = None
+        self.samples = 0
+
+    def put(self, sample: SensorSample) -> int:
+        self._sample = sample
+        self.samples += 1
+        return sample.time_us
+
+    def sample(self) -> SensorSample | None:
+        return self._sample
+
+
+def f32_round(values: Sequence[float]) -> tuple[float, ...]:
+    """``values`` rounded to IEEE float32, as a MAVLink float field carries them."""
+    n = len(values)
+    return struct.unpack(f"<{n}f", struct.pack(f"<{n}f", *values))
+
+
+class MemoryMotorOutput:
+    """In-memory HAL motor output: the same scaling and float32 rounding as
+    :class:`HilMotorOutput` (``controls``, what the plant receives), no socket."""
+
+    def __init__(self, omega_max_rad_s: float) -> None:
+        if not omega_max_rad_s > 0.0:
+            raise HalError(f"motor output: omega_max_rad_s must be > 0, got {omega_max_rad_s!r}")
+        self.omega_max_rad_s = float(omega_max_rad_s)
+        self._inv = 1.0 / self.omega_max_rad_s
+        self.controls: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+        self.armed = False
+        self.last_time_us: int | None = None
+        self.last_omega_rad_s: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
+
+    def write(self, time_us: int, omega_rad_s: Sequence[float], armed: bool) -> None:
+        inv = self._inv
+        c = [0.0, 0.0, 0.0, 0.0]
+        for i in range(4):
+            v = omega_rad_s[i] * inv
+            if not v > 0.0:  # also NaN
+                v = 0.0
+            elif v > 1.0:
+                v = 1.0
+            c[i] = v
+        om = self.omega_max_rad_s
+        self.last_omega_rad_s = (c[0] * om, c[1] * om, c[2] * om, c[3] * om)
+        self.controls = f32_round(c)  # type: ignore[assignment]
+        self.armed = bool(armed)
+        self.last_time_us = time_us
+
+    def resend(self) -> None:
+        pass
+
+
+class MemoryLink:
+    """Test double: a link whose 'wire' is two in-memory byte queues with real MAVLink framing.
+
+    ``MemoryLink.pair(mav_factory_a, mav_factory_b)`` gives two connected ends.
+    """
+
+    def __init__(self, mav: Any, link_id: int = 0) -> None:
+        self.mav = mav
+        self.mav.robust_parsing = True
+        self.link_id = link_id
+        self.inbox: list[bytes] = []
+        self.peer: MemoryLink | None = None
+
+    @classmethod
+    def pair(cls, make_mav_a: Callable[[], Any],
+             make_mav_b: Callable[[], Any]) -> tuple[MemoryLink, MemoryLink]:
+        a, b = cls(make_mav_a()), cls(make_mav_b())
+        a.peer, b.peer = b, a
+        return a, b
+
+    def send(self, msg: Any) -> None:
+        if self.peer is not None:
+            self.peer.inbox.append(msg.pack(self.mav))
+
+    def recv_pending(self, max_n: int = 200) -> list[Any]:
+        out: list[Any] = []
+        while self.inbox and len(out) < max_n:
+            out.extend(self.mav.parse_buffer(self.inbox.pop(0)) or [])
+        return out
+
+    def close(self) -> None:
+        self.inbox.clear()

@@ -1,0 +1,3 @@
+from firmware_py.params.doc import main
+
+raise SystemExit(main())
