@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 OUT ?= out
 
-.PHONY: all venv run study test lint bench sitl clean
+.PHONY: all venv run study test test-fast lint bench sitl clean
 
 all: run
 
@@ -28,6 +28,11 @@ study: $(STAMP)
 test: $(STAMP)
 	$(PY) -m ruff check .
 	$(PY) -m pytest -q
+
+# The quick subset (under a minute): everything not marked slow (no SITL processes, no whole flights)
+test-fast: $(STAMP)
+	$(PY) -m ruff check .
+	$(PY) -m pytest -q -m "not slow"
 
 lint: $(STAMP)
 	$(PY) -m ruff check .

@@ -30,7 +30,7 @@ Trigonometry (angles in Q16 rad at the interface):
 
 The tables are computed once at import with ``math`` (they stand for ROM constants generated
 offline); the hot-path functions contain no float literal and no true division (checked by
-tests/test_fixed_point.py).
+tests/firmware_py/test_fixed_point.py).
 """
 
 from __future__ import annotations

@@ -21,6 +21,7 @@ import time
 from pathlib import Path
 
 import pytest
+from sitl_process import SitlProcess
 
 import mavlink_defs
 from firmware_py.hal import HilMotorOutput, HilSensorInput, MemoryLink, UdpHilLink
@@ -30,7 +31,7 @@ from sitl.__main__ import free_udp_port
 from sitl.bench import Gcs
 from sitl.plant_proc import ADAMA_HOME, HilPacketBuilder
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
 D = mavlink_defs.load_dialect()
 SPIN_ARM_RAD_S = 100.0  # MOT_SPIN_ARM default
@@ -146,16 +147,12 @@ def test_memory_link_uses_real_framing():
 
 # ------------------------------------------------------------------------------ processes
 class Sitl:
-    """``python -m sitl ...`` with a pymavlink GCS on a free port."""
+    """The suite's SITL launcher (tests/support/sitl_process.py) with a pymavlink GCS on its port."""
 
     def __init__(self, tmp: Path, *args: str, speedup: str = "max", log: Path | None = None) -> None:
-        self.port = free_udp_port()
-        self.gcs = Gcs(self.port)
-        cmd = [PY, "-m", "sitl", "--speedup", speedup, "--out", f"udpout:127.0.0.1:{self.port}",
-               "--state-dir", str(tmp / "state"), *args]
-        if log is not None:
-            cmd += ["--log", str(log)]
-        self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        extra = [*args, "--log", str(log)] if log is not None else list(args)
+        self.proc = SitlProcess(tmp, *extra, speedup=speedup)
+        self.gcs = Gcs(self.proc.port)
 
     def heartbeat(self, timeout_s: float = 20.0):
         return self.gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, timeout_s,
@@ -170,15 +167,8 @@ class Sitl:
                       f"sim time {until_ms} ms")
 
     def stop(self) -> tuple[int, str, str]:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-        try:
-            out, err = self.proc.communicate(timeout=15)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            out, err = self.proc.communicate()
         self.gcs.close()
-        return self.proc.returncode, out, err
+        return self.proc.stop()
 
 
 def _upload_short_mission(gcs: Gcs) -> None:

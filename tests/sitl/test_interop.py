@@ -1,7 +1,7 @@
 """Stock clients, unmodified, fly the SITL: MAVProxy 1.8.75 (CLI) and MAVSDK-Python 4.1.0.
 
 Both tests start ``python -m sitl --speedup max`` with two GCS links: one for the client under
-test, one for a pymavlink watcher (``tests/test_sitl_e2e.Gcs``, sysid 250) that checks what the
+test, one for a pymavlink watcher (``tests/sitl/test_sitl_e2e.Gcs``, sysid 250) that checks what the
 vehicle really did (MISSION_ITEM_REACHED, HEARTBEAT armed flag and custom_mode,
 LOCAL_POSITION_NED at the end). The SITL is stopped in a finalizer that asserts its children
 are gone.
@@ -32,7 +32,8 @@ import time
 from pathlib import Path
 
 import pytest
-from test_sitl_e2e import FAST_PARAMS, FRAME, HOME, SitlProc, e7, free_udp_port
+from sitl_process import SitlProcess
+from test_sitl_e2e import FAST_PARAMS, FRAME, HOME, e7
 from test_sitl_e2e import Gcs as Watcher
 
 D = __import__("mavlink_defs").load_dialect()
@@ -41,15 +42,16 @@ MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
 
 @pytest.fixture
 def sitl2(tmp_path):
-    """A SITL with two links: (SitlProc, client port, watcher)."""
-    s = SitlProc(tmp_path / "state", [free_udp_port(), free_udp_port()])
+    """A SITL with two links: (SitlProcess, client port, watcher)."""
+    s = SitlProcess(tmp_path, n_links=2)
     w = Watcher(s.ports[1], sysid=250)
     try:
         w.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, 20.0, "HEARTBEAT")
         yield s, s.ports[0], w
     finally:
         w.close()
-        assert s.stop() == 0, s.stderr()
+        rc, _, err = s.stop()
+        assert rc == 0, err
 
 
 def _vehicle_hb(w: Watcher, pred, timeout_s: float, what: str, since: int | None = None):

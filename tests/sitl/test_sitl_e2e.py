@@ -2,7 +2,8 @@
 
 Every test talks to the SITL exactly as a user's ground station would: ``python -m sitl
 --speedup max --out udpout:127.0.0.1:P1 --out udpout:127.0.0.1:P2 --state-dir DIR`` is started
-as a subprocess (free ports on 127.0.0.1), GCS A (sysid 255/190) listens on P1 and GCS B
+as a subprocess (free ports on 127.0.0.1; the suite's one launcher,
+tests/support/sitl_process.py), GCS A (sysid 255/190) listens on P1 and GCS B
 (sysid 250/190) on P2, both with real pymavlink sockets and the project dialect. The SITL is
 stopped by SIGTERM in the fixture finalizer; the finalizer asserts exit code 0 and that the
 firmware and plant processes (pids from the first stdout line) are gone.
@@ -26,7 +27,7 @@ What is checked
   PARAM_SET round trip; a rejected set (out of range) is answered with the old value.
 - Commands: unknown COMMAND_LONG and COMMAND_INT -> UNSUPPORTED; COMMAND_INT variants of set
   mode and of REQUEST_MESSAGE; NaN in unused params accepted (MAVSDK style).
-GCS-heartbeat loss -> RTL is covered in-process by tests/test_vehicle.py (both clocks) and not
+GCS-heartbeat loss -> RTL is covered in-process by tests/firmware_py/test_vehicle.py (both clocks) and not
 repeated here.
 
 Speeds: the tests set MIS_SPEED_M_S 5, MIS_ACC_M_S2 2.5, MIS_VZ_M_S 2, LAND_SPEED 1 by PARAM_SET
@@ -37,23 +38,19 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import signal
 import socket
-import subprocess
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from sitl_process import SitlProcess
 
 import mavlink_defs
 from firmware_py.lib.geo import LocalFrame
-from sitl.__main__ import free_udp_port, parse_child_pids
 from sitl.plant_proc import ADAMA_HOME
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 D = mavlink_defs.load_dialect()
 HOME = ADAMA_HOME
 FRAME = LocalFrame(*HOME)
@@ -66,60 +63,6 @@ WAYPOINT, LAND, TAKEOFF = 16, 21, 22
 
 
 # ------------------------------------------------------------------------------ processes
-class SitlProc:
-    """``python -m sitl --speedup max`` with one UDP GCS link per port; see the module docstring."""
-
-    def __init__(self, state_dir: Path, ports: list[int], *extra: str) -> None:
-        self.ports = ports
-        self.state_dir = state_dir
-        state_dir.parent.mkdir(parents=True, exist_ok=True)
-        self._out = open(state_dir.parent / f"sitl_{ports[0]}.out", "w+")
-        self._err = open(state_dir.parent / f"sitl_{ports[0]}.err", "w+")
-        cmd = [sys.executable, "-m", "sitl", "--speedup", "max", "--state-dir", str(state_dir), *extra]
-        for p in ports:
-            cmd += ["--out", f"udpout:127.0.0.1:{p}"]
-        self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=self._out, stderr=self._err, text=True)
-        self.child_pids = self._read_pids()
-
-    def _read_pids(self) -> list[int]:
-        end = time.monotonic() + 10.0
-        while time.monotonic() < end:
-            self._out.seek(0)
-            pids = parse_child_pids(self._out.read())
-            if pids is not None:
-                return pids
-            if self.proc.poll() is not None:
-                break
-            time.sleep(0.05)
-        raise AssertionError(f"python -m sitl printed no pids: {self.stderr()}")
-
-    def stderr(self) -> str:
-        self._err.seek(0)
-        return self._err.read()
-
-    def stop(self) -> int:
-        """SIGTERM, wait; returns the exit code after checking that both children are gone."""
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-        try:
-            rc = self.proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            rc = self.proc.wait()
-        alive = []
-        for pid in self.child_pids:
-            try:
-                os.kill(pid, 0)
-            except ProcessLookupError:
-                continue
-            alive.append(pid)
-            os.kill(pid, signal.SIGKILL)  # ours: started by our python -m sitl
-        self._out.close()
-        self._err.close()
-        assert not alive, f"children still running after python -m sitl stopped: {alive}"
-        return rc
-
-
 class Gcs:
     """A pymavlink ground station on ``udpin:127.0.0.1:PORT``; keeps every message it received."""
 
@@ -285,7 +228,7 @@ def ground_distance_m(lat1_deg: float, lon1_deg: float, lat2_deg: float, lon2_de
 @pytest.fixture(scope="module")
 def sitl(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("e2e")
-    s = SitlProc(tmp / "state", [free_udp_port(), free_udp_port()])
+    s = SitlProcess(tmp, n_links=2)
     a = Gcs(s.ports[0])
     b = Gcs(s.ports[1], sysid=250)
     try:
@@ -295,8 +238,8 @@ def sitl(tmp_path_factory):
     finally:
         a.close()
         b.close()
-        rc = s.stop()
-        assert rc == 0, s.stderr()
+        rc, _, err = s.stop()
+        assert rc == 0, err
 
 
 # ------------------------------------------------------------------------------ flight
@@ -521,7 +464,7 @@ def test_restart_keeps_mission_and_id(tmp_path):
     changed = [*items[:2], waypoint(-8.0, 5.0, 6.0, radius_m=0.4), items[3]]
     ids = []
     for run in range(2):
-        s = SitlProc(state, [free_udp_port()])
+        s = SitlProcess(tmp_path / f"run{run}", state_dir=state)
         gcs = Gcs(s.ports[0])
         try:
             gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, 20.0, "HEARTBEAT")
@@ -537,7 +480,8 @@ def test_restart_keeps_mission_and_id(tmp_path):
                 ids.append(_stored_id(state))
         finally:
             gcs.close()
-            assert s.stop() == 0, s.stderr()
+            rc, _, err = s.stop()
+            assert rc == 0, err
     assert ids[0] == ids[1] != 0 and ids[2] not in (0, ids[0])
 
 

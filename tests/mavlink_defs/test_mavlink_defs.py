@@ -15,7 +15,7 @@ import pytest
 import mavlink_defs
 from mavlink_defs import generate
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ASMC = mavlink_defs.load_dialect()
 OUR_IDS = {
     "ASMC_STATUS": ASMC.MAVLINK_MSG_ID_ASMC_STATUS,

@@ -27,7 +27,7 @@ from firmware_py.params import table as param_defs
 from firmware_py.params.doc import render_markdown
 from firmware_py.params.store import MAV_PARAM_TYPE_INT32, MAV_PARAM_TYPE_REAL32
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 ASMC = mavlink_defs.load_dialect()
 
 

@@ -35,7 +35,7 @@ from ground_station.missionfile import read_plan, read_wpl, with_home
 from ground_station.report import read_log
 from ground_station.tlog import TlogWriter, read_tlog
 
-REPO = Path(__file__).resolve().parents[1]
+REPO = Path(__file__).resolve().parents[2]
 MISSIONS = REPO / "ground_station" / "missions"
 PY = sys.executable
 DIALECT = mavlink_defs.load_dialect()

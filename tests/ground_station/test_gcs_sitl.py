@@ -27,8 +27,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import signal
 import subprocess
 import sys
 import time
@@ -36,13 +34,13 @@ from contextlib import contextmanager
 from pathlib import Path
 
 import pytest
+from sitl_process import SitlProcess
 
 import mavlink_defs
 from ground_station import cli
 from ground_station import missionfile as mf
-from sitl.__main__ import free_udp_port, parse_child_pids
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
 THESIS = ROOT / "ground_station" / "missions" / "thesis.waypoints"
 THESIS_PLAN = ROOT / "ground_station" / "missions" / "thesis.plan"
@@ -61,59 +59,13 @@ FLY_TIMEOUT_S = 90.0
 
 
 # --------------------------------------------------------------------------- SITL process
-class Sitl:
-    """`python -m sitl` as a subprocess; `stop()` ends it and checks its children are gone."""
+class Sitl(SitlProcess):
+    """The suite's SITL launcher (tests/support/sitl_process.py); ``stop()`` also asserts exit 0."""
 
-    def __init__(self, tmp: Path, *extra: str) -> None:
-        self.port = free_udp_port()
-        self.connect = f"udpin:127.0.0.1:{self.port}"
-        self.out_path = tmp / "sitl.out"
-        self.err_path = tmp / "sitl.err"
-        cmd = [
-            PY,
-            "-m",
-            "sitl",
-            "--speedup",
-            "max",
-            "--out",
-            f"udpout:127.0.0.1:{self.port}",
-            "--state-dir",
-            str(tmp / "state"),
-            *extra,
-        ]
-        self._out = open(self.out_path, "w")
-        self._err = open(self.err_path, "w")
-        self.proc = subprocess.Popen(cmd, cwd=ROOT, stdout=self._out, stderr=self._err)
-        self.children = self._child_pids()
-
-    def _child_pids(self) -> list[int]:
-        end = time.monotonic() + 20.0
-        while time.monotonic() < end:
-            pids = parse_child_pids(self.out_path.read_text())
-            if pids is not None:
-                return pids
-            if self.proc.poll() is not None:
-                break
-            time.sleep(0.05)
-        raise AssertionError(f"python -m sitl did not report its children: {self.err_path.read_text()}")
-
-    def stop(self) -> None:
-        try:
-            if self.proc.poll() is None:
-                self.proc.send_signal(signal.SIGTERM)
-            try:
-                rc = self.proc.wait(timeout=15.0)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-                raise AssertionError("python -m sitl did not stop within 15 s of SIGTERM") from None
-        finally:
-            self._out.close()
-            self._err.close()
-        assert rc == 0, f"python -m sitl exited {rc}: {self.err_path.read_text()[-500:]}"
-        for pid in self.children:  # reaped by python -m sitl before it exits
-            with pytest.raises(ProcessLookupError):
-                os.kill(pid, 0)
+    def stop(self) -> tuple[int, str, str]:
+        rc, out, err = super().stop()
+        assert rc == 0, f"python -m sitl exited {rc}: {err[-500:]}"
+        return rc, out, err
 
 
 @contextmanager
