@@ -62,31 +62,26 @@ is refused ("PreArm: no home position").
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from firmware_py.lib.airframe import GEOMETRY_NAMES
-from firmware_py.lib.control import CONTROLLERS, make_controller
-from firmware_py.lib.control.asmc import DEFAULT_TUNING, AsmcTuning
+from firmware_py.lib.control import CONTROLLERS
 from firmware_py.lib.control.interface import Controller
 from firmware_py.lib.geo import LocalFrame
-from firmware_py.lib.mixer import Mixer, MixerConfig
-from firmware_py.lib.mixer_fixed import FixedMixer
 from firmware_py.lib.physics import G_M_S2
 from firmware_py.lib.trajectory import MinJerkTrajectory
 from firmware_py.modules import commander as cm
 from firmware_py.modules import telemetry as tm
 from firmware_py.modules.commands import handle_command
+from firmware_py.modules.flight_control import FlightControl
 from firmware_py.modules.ftp import ftp_reply
 from firmware_py.modules.guided import handle_position_target
 from firmware_py.modules.mission_exec import MISSION_STATE_NO_MISSION, MissionExecutor
 from firmware_py.modules.mission_protocol import MissionServer, encode
 from firmware_py.modules.navigator import Navigator, NavLimits, TrajectoryFollower
 from firmware_py.params import ParamProtocol, ParamStore
-from firmware_py.params.table import TUNING_FIELDS, TUNING_PARAMS
-from firmware_py.topics import PositionReference, SaturationFlags, VehicleState
+from firmware_py.topics import PositionReference, VehicleState
 from mavlink_defs import dialect as d
 
 ACCEPTED, DENIED, FAILED = d.MAV_RESULT_ACCEPTED, d.MAV_RESULT_DENIED, d.MAV_RESULT_FAILED
@@ -102,18 +97,6 @@ _GCS_TRAFFIC = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "MISSION_CO
                           "MISSION_SET_CURRENT", "MISSION_CLEAR_ALL", "PARAM_SET", "PARAM_REQUEST_LIST",
                           "PARAM_REQUEST_READ", "SET_POSITION_TARGET_LOCAL_NED",
                           "SET_POSITION_TARGET_GLOBAL_INT"})
-
-_MIXER_PARAMS = ("MOT_THST_COEF", "MOT_DRAG_COEF", "MOT_ARM_M", "MOT_OMEGA_MIN")
-
-
-def tuning_from_params(get: Callable[[str], float]) -> AsmcTuning:
-    """The controller's typed tuning update from the parameter values (``get(name)``)."""
-    spin = get("MOT_SPIN_ARM")
-    return AsmcTuning(**{field: get(name) for name, field in TUNING_FIELDS.items()},
-                      tilt_max_rad=math.radians(get("ATT_TILT_MAX")),
-                      spool_thrust_start_n=max(DEFAULT_TUNING.spool_thrust_start_n,
-                                               4.0 * get("MOT_THST_COEF") * spin * spin))
-
 
 class Vehicle:
     """See the module docstring. ``mav_factory()`` returns an encoder of the ``asmc`` dialect."""
@@ -139,10 +122,8 @@ class Vehicle:
         self.controller_name = controller_name
         self.controller_id = CONTROLLERS.index(controller_name) if controller_name in CONTROLLERS else 0
         self.design_mass_kg = params.get("CTL_MASS_KG")
-        self.controller: Controller = make_controller(controller_name, self.design_mass_kg)
+        self.fc = FlightControl(params, controller_name, self.design_mass_kg)  # the control glue
         self.g_m_s2 = G_M_S2
-        self.mixer = self._make_mixer()
-        self._apply_tuning()
         params.subscribe(self._on_param)
         # navigation
         self.nav = Navigator(self._nav_limits)
@@ -158,11 +139,6 @@ class Vehicle:
         self.now_s = 0.0
         self.sensor_ok = True
         self._have_state = False
-        self.reference = PositionReference(pos_ned_m=(0.0, 0.0, 0.0))
-        self.omega_cmd: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
-        self.control_signals: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
-        self.sat_bits = 0
-        self._ctl_started = False
         self._alt_hold_z = 0.0
         self._guided_takeoff = False
         self._last_mission_current: tuple[int, int] | None = None
@@ -191,26 +167,8 @@ class Vehicle:
     def set_task_stats_source(self, fn: Callable[[], list]) -> None:
         self._task_stats_source = fn
 
-    def _make_mixer(self) -> Mixer | FixedMixer:
-        p = self.params
-        geo = GEOMETRY_NAMES[min(p.get_int("MOT_GEOMETRY"), len(GEOMETRY_NAMES) - 1)]
-        lo, hi = p.get("MOT_OMEGA_MIN"), p.get("MOT_OMEGA_MAX")
-        # the fixed-point controller flies with the integer mixer (same flags and priority)
-        mixer_cls = FixedMixer if self.controller_name == "asmc_fixed" else Mixer
-        return mixer_cls(MixerConfig(b_n_s2=p.get("MOT_THST_COEF"), d_n_m_s2=p.get("MOT_DRAG_COEF"),
-                                 arm_m=p.get("MOT_ARM_M"), geometry=geo, omega_min_rad_s=min(lo, hi),
-                                 omega_max_rad_s=hi))
-
-    def _apply_tuning(self) -> None:
-        """The one parameter -> controller path: a typed AsmcTuning update (the fixed-point
-        controller re-quantises it; the thesis laws ignore it)."""
-        self.controller.apply_tuning(tuning_from_params(self.params.get))
-
     def _on_param(self, name: str, value: float) -> None:
-        if name in TUNING_PARAMS:
-            self._apply_tuning()
-        if name in _MIXER_PARAMS:
-            self.mixer = self._make_mixer()
+        self.fc.on_param(name)
 
     def _nav_limits(self) -> NavLimits:
         g = self.params.get
@@ -225,7 +183,32 @@ class Vehicle:
 
     @property
     def airborne(self) -> bool:
-        return self.armed and self._ctl_started and self.controller.airborne
+        return self.armed and self.fc.airborne
+
+    # the control glue's outputs, read by telemetry and the tools
+    @property
+    def controller(self) -> Controller:
+        return self.fc.controller
+
+    @property
+    def mixer(self):
+        return self.fc.mixer
+
+    @property
+    def omega_cmd(self) -> tuple[float, ...]:
+        return self.fc.omega_cmd
+
+    @property
+    def control_signals(self) -> tuple[float, float, float, float]:
+        return self.fc.control_signals
+
+    @property
+    def sat_bits(self) -> int:
+        return self.fc.sat_bits
+
+    @property
+    def reference(self) -> PositionReference:
+        return self.fc.reference
 
     @property
     def omega_max_rad_s(self) -> float:
@@ -237,7 +220,7 @@ class Vehicle:
 
     @property
     def hover_thrust_n(self) -> float:
-        return self.controller.mass_estimate_kg * self.g_m_s2
+        return self.fc.hover_thrust_n
 
     @property
     def throttle_pct(self) -> float:
@@ -246,7 +229,7 @@ class Vehicle:
 
     @property
     def landed_state(self) -> int:
-        if not self.armed or not self._ctl_started:
+        if not self.armed or not self.fc.started:
             return d.MAV_LANDED_STATE_ON_GROUND
         if not self.airborne or (self.nav.proc == "takeoff" and self.nav.stage == "liftoff"):
             return d.MAV_LANDED_STATE_TAKEOFF
@@ -321,15 +304,11 @@ class Vehicle:
         self.send(self.heartbeat_msg())
 
     def _reset_flight(self) -> None:
-        self.controller.reset()
-        self._apply_tuning()
-        self._ctl_started = False
+        self.fc.reset()
         self._guided_takeoff = False
         self.nav.reset()
         self.nav.speed_override_m_s = None
         self.land_detector.reset()
-        self.omega_cmd = (0.0, 0.0, 0.0, 0.0)
-        self.control_signals = (0.0, 0.0, 0.0, 0.0)
 
     def pos(self) -> tuple[float, float, float]:
         return self.state.pos_ned_m if self.state is not None else (0.0, 0.0, 0.0)
@@ -527,55 +506,30 @@ class Vehicle:
 
     # ================================================================== tasks
     def task_attitude(self, state: VehicleState, now_s: float,
-                      dt_s: float) -> tuple[float, float, float, float]:
+                      dt_s: float) -> tuple[float, ...]:
         self.state = state
         self.now_s = now_s
         self._have_state = True
         if not self.sensor_ok:
             self.sensor_ok = True
             self.text("Sensor data resumed", SEV_NOTICE)
-        if not self.armed:
-            self.omega_cmd = (0.0, 0.0, 0.0, 0.0)
-            return (0.0, 0.0, 0.0, 0.0)
-        if not self._ctl_started:
-            spin = self.params.get("MOT_SPIN_ARM")
-            self.omega_cmd = (spin, spin, spin, spin)
-            self.control_signals = (4.0 * self.params.get("MOT_THST_COEF") * spin * spin, 0.0, 0.0, 0.0)
-            return self.omega_cmd  # type: ignore[return-value]
-        u = self.controller.update_attitude(state, dt_s)
-        mo = self.mixer.mix(u.u1_n, u.u2_nm, u.u3_nm, u.u4_nm)
-        flags = SaturationFlags(thrust_upper=mo.sat_thrust_upper, thrust_lower=mo.sat_thrust_lower,
-                                roll_pitch=mo.sat_roll_pitch, yaw=mo.sat_yaw)
-        self.controller.notify_saturation(flags)
-        self.sat_bits = (1 * mo.sat_thrust_upper) | (2 * mo.sat_thrust_lower) | (4 * mo.sat_roll_pitch) | (
-            8 * mo.sat_yaw)
-        w = tuple(float(x) for x in mo.omega_rad_s)
-        if not self.controller.airborne:
-            spin = self.params.get("MOT_SPIN_ARM")  # spool-up never below the armed idle speed
-            w = tuple(max(x, spin) for x in w)
-        self.omega_cmd = w
-        self.control_signals = (u.u1_n, u.u2_nm, u.u3_nm, u.u4_nm)
-        return w  # type: ignore[return-value]
+        return self.fc.attitude(state, dt_s, self.armed)
 
     def task_position(self, state: VehicleState, now_s: float, dt_s: float) -> None:
         self.state = state
         self.now_s = now_s
-        if not self.armed or not self._ctl_started:
+        if not self.armed or not self.fc.started:
             return
-        ctl = self.controller
         if self.mode == cm.STABILIZE and self.airborne:
-            # no pilot input exists: level attitude, hover thrust, heading held
-            ctl.hold_level(self.nav.yaw_rad, self.hover_thrust_n, now_s)
+            self.fc.hold_level(self.nav.yaw_rad, now_s)
             return
         if self.mode == cm.ALT_HOLD and self.airborne:
-            p, v = state.pos_ned_m, state.vel_ned_m_s
+            p = state.pos_ned_m
             ref = PositionReference(pos_ned_m=(p[0], p[1], self._alt_hold_z), vel_ned_m_s=(0.0, 0.0, 0.0),
                                     yaw_rad=self.nav.yaw_rad)
-            del v
         else:
             ref = self.nav.reference(now_s)
-        self.reference = ref
-        ctl.update_position(state, ref, dt_s)
+        self.fc.position(state, ref, dt_s)
 
     def task_mission(self, state: VehicleState, now_s: float, dt_s: float) -> None:
         self.state = state
@@ -587,9 +541,8 @@ class Vehicle:
         pos = state.pos_ned_m
         nav = self.nav
         # start the controller's lift-off phase when a procedure asks for it
-        if not self._ctl_started and nav.wants_liftoff:
-            self.controller.start()
-            self._ctl_started = True
+        if nav.wants_liftoff:
+            self.fc.start()
         nav.update(now_s, pos, self.airborne)
         # touchdown suspected (final descent, no vertical motion): hold the adaptation, the
         # ground's reaction force is not a disturbance or a mass change to learn
@@ -601,9 +554,8 @@ class Vehicle:
         if self.mode == cm.AUTO and self.executor.running:
             for e in self.executor.step(now_s, pos, airborne=self.airborne, landed=landed):
                 self._mission_event(e)
-            if not self._ctl_started and nav.wants_liftoff:
-                self.controller.start()
-                self._ctl_started = True
+            if nav.wants_liftoff:
+                self.fc.start()
         if self._guided_takeoff and nav.proc == "takeoff" and nav.arrived:
             self._guided_takeoff = False
             nav.hold(now_s, pos, nav.target_ned_m)
@@ -675,4 +627,4 @@ class Vehicle:
         self.text("Sensor timeout: motors cut", SEV_CRITICAL)
         if self.armed:
             self.disarm("sensor timeout")
-        self.omega_cmd = (0.0, 0.0, 0.0, 0.0)
+        self.fc.cut()

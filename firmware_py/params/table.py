@@ -163,7 +163,8 @@ TABLE = ParamTable(ALL_PARAMS)
 
 #: Parameter -> field of :class:`firmware_py.lib.control.asmc.AsmcTuning` it sets (same unit). Two more
 #: parameters enter the tuning with a conversion: ATT_TILT_MAX [deg] -> tilt_max_rad, and
-#: MOT_SPIN_ARM/MOT_THST_COEF -> spool_thrust_start_n (see firmware_py.modules.vehicle.tuning_from_params).
+#: MOT_SPIN_ARM/MOT_THST_COEF -> spool_thrust_start_n
+#: (see firmware_py.modules.flight_control.tuning_from_params).
 TUNING_FIELDS: dict[str, str] = {
     "ASMC_XY_K1": "xy_k1_1_s",
     "ASMC_XY_K0": "xy_k0_1_s2",
