@@ -20,16 +20,32 @@ peers are ground stations whose own timeouts run on the wall clock, so a 1.5 s r
 tolerated (the timers restart).
 
 Upload (ground -> vehicle)
-    MISSION_COUNT -> MISSION_REQUEST_INT(0) ... -> MISSION_ACK(ACCEPTED, opaque_id).
+    MISSION_COUNT -> MISSION_REQUEST_INT(0) ... -> MISSION_ACK(ACCEPTED, opaque_id); the state
+    machine is written down in docs/protocols.md. In short:
+    - A MISSION_COUNT always starts a fresh upload (a partial one of the same uploader is
+      discarded); another uploader (other sysid/compid) gets DENIED while one runs.
+    - Items are taken strictly in order. An out-of-sequence or duplicate item is dropped and the
+      expected item re-requested (no error ACK: the spec says out-of-sequence is recoverable and
+      clients end an upload on any error ACK). That re-request is rate-limited (at most one per
+      `2 * srtt`, at least 20 ms apart), so duplicates cannot multiply into a request flood.
+    - The expected item is re-requested by a timer: first after the retransmission timeout
+      (RTO = srtt + 4 * rttvar measured on first-try items, clamped to [timeout_s,
+      max_timeout_s]; 250 ms, the spec's item timeout, until measured), doubling after each
+      unanswered re-request. After `retries` unanswered re-requests, or `upload_timeout_s`
+      without progress (ArduPilot's 8 s rule), the upload is abandoned: MISSION_ACK(
+      OPERATION_CANCELLED) and a STATUSTEXT. Timers run on `poll(now_s)` (wall clock).
+    - A MISSION_ACK with an error (OPERATION_CANCELLED or any other non-ACCEPTED result) from
+      the uploader cancels the upload silently; an ACCEPTED there is a late ACK of one of its
+      downloads and is ignored.
+    - An item that fails validation ends the upload with the matching MAV_MISSION_RESULT.
+    - The mission is committed (persisted, then adopted) only when the last item of ONE upload
+      (one MISSION_COUNT) was accepted; every failure leaves the old mission intact. Items are
+      never carried from one upload to the next.
+    - For `ack_linger_s` after the upload ended (8 s by default, longer than a client's 5
+      retries at 1.5 s), a re-sent copy of the item that ended it (the last item, or the refused
+      one) is answered with the same final MISSION_ACK, so a lost final ACK costs one retry.
     A client answering with legacy MISSION_ITEM (float lat/lon) is then asked with legacy
-    MISSION_REQUEST. The expected item is re-requested every `timeout_s` up to `retries` times;
-    after that, or after `upload_timeout_s` of silence from the uploader (ArduPilot's 8 s rule),
-    the upload ends with OPERATION_CANCELLED. A wrong or duplicate seq gets a NON-final
-    MISSION_ACK(INVALID_SEQUENCE) and an immediate re-request of the expected item. An item that
-    fails validation ends the upload with the matching MAV_MISSION_RESULT. The stored mission is
-    replaced only when the last item was accepted (and persisted); every failure leaves the old
-    mission intact. A second uploader (other sysid/compid) gets DENIED while an upload runs. If
-    the final ACK is lost and the client re-sends its last item, the final ACK is repeated.
+    MISSION_REQUEST.
 
 Download (vehicle -> ground)
     MISSION_REQUEST_LIST -> MISSION_COUNT(count, opaque_id); MISSION_REQUEST_INT(seq) is answered
@@ -256,21 +272,32 @@ def _item_from_json(d: Any, index: int) -> StoredItem:
     return item
 
 
+MIN_REREQUEST_GAP_S = 0.02   # never re-request an item more often than this on duplicates
+
+
 @dataclass
 class _Upload:
+    """One upload transaction (one MISSION_COUNT) of one uploader."""
+
     peer: tuple[int, int]
     count: int
     received: list[StoredItem]
     use_int: bool
-    last_request_s: float
-    last_heard_s: float
-    retries_used: int = 0
+    last_progress_s: float      # MISSION_COUNT or the last accepted item
+    last_request_s: float       # the expected item was last requested then
+    first_request_s: float      # ... and first requested then (RTT sample on a first-try answer)
+    requests_for_expected: int  # how many times the expected item was requested
+    wait_s: float               # timer: re-request when last_request_s + wait_s has passed
+    unanswered: int = 0         # timer re-requests since the uploader was last heard
 
 
 @dataclass(frozen=True)
 class _Completed:
+    """How the last upload ended, to repeat its final ACK to a re-sent copy of its last item."""
+
     peer: tuple[int, int]
-    count: int
+    seq: int
+    item: dict[str, Any]  # canonical form of the item that ended the upload (_item_to_json)
     result: int
     opaque_id: int
     at_s: float
@@ -294,21 +321,38 @@ class MissionServer:
     """Mission micro-service of one vehicle component. See the module docstring."""
 
     def __init__(self, mav: Any, *, storage_path: Path | None, max_items: int = 512,
-                 timeout_s: float = 1.5, retries: int = 5, upload_timeout_s: float = 8.0,
+                 timeout_s: float = 0.25, max_timeout_s: float = 2.0, retries: int = 5,
+                 upload_timeout_s: float = 8.0, ack_linger_s: float | None = None,
                  validate_item: Callable[[StoredItem], int | None] | None = None) -> None:
-        """`validate_item(item)` may add vehicle-specific checks after the built-in ones; it
+        """`timeout_s`: first (and shortest) re-request interval of an expected item, s (the
+        spec's 250 ms item timeout); the interval adapts to the measured round trip and doubles
+        per unanswered re-request up to `max_timeout_s`. `retries`: unanswered timer
+        re-requests before the upload is abandoned. `upload_timeout_s`: longest time without
+        progress before it is abandoned. `ack_linger_s` (default `upload_timeout_s`): how long a
+        re-sent last item still gets the final ACK again.
+
+        `validate_item(item)` may add vehicle-specific checks after the built-in ones; it
         returns None or MAV_MISSION_ACCEPTED to accept, else the MAV_MISSION_RESULT to refuse."""
         self._mav = mav
         self.storage_path = Path(storage_path) if storage_path is not None else None
         self.max_items = int(max_items)
         self.timeout_s = float(timeout_s)
+        self.max_timeout_s = max(float(max_timeout_s), self.timeout_s)
         self.retries = int(retries)
         self.upload_timeout_s = float(upload_timeout_s)
+        self.ack_linger_s = self.upload_timeout_s if ack_linger_s is None else float(ack_linger_s)
         self._validate_extra = validate_item
         self._items: tuple[StoredItem, ...] = ()
         self._mission_id = 0
         self._upload: _Upload | None = None
         self._completed: _Completed | None = None
+        # Round-trip estimate of the uploader's answers (RFC 6298 style), kept across uploads.
+        self.srtt_s: float | None = None
+        self.rttvar_s = 0.0
+        # Counters (for tests and diagnostics).
+        self.stats = {"uploads_started": 0, "uploads_committed": 0, "uploads_failed": 0,
+                      "uploads_cancelled_by_client": 0, "uploads_timed_out": 0, "items_out_of_sequence": 0,
+                      "rerequests_timer": 0, "rerequests_out_of_sequence": 0, "final_acks_repeated": 0}
         # Hooks for the integrator / mission executor.
         self.on_change: Callable[[tuple[StoredItem, ...], int], None] | None = None
         self.on_set_current: Callable[[int], None] | None = None
@@ -358,21 +402,40 @@ class MissionServer:
         return handler(self, msg, (msg.get_srcSystem(), msg.get_srcComponent()), now_s)
 
     def poll(self, now_s: float) -> list[Any]:
-        """Re-requests and time-outs; call every loop. Returns the messages to send."""
+        """Re-requests and time-outs; call every loop (at least every 50 ms for the 250 ms item
+        timeout to mean something). Returns the messages to send."""
         up = self._upload
         if up is None:
             return []
-        if now_s < up.last_request_s or now_s < up.last_heard_s:  # clock went backwards
-            up.last_request_s = up.last_heard_s = now_s
+        if now_s < up.last_request_s or now_s < up.last_progress_s:  # clock went backwards
+            up.last_request_s = up.first_request_s = up.last_progress_s = now_s
             return []
-        if now_s - up.last_heard_s >= self.upload_timeout_s:
-            return self._cancel_upload(now_s)
-        if now_s - up.last_request_s >= self.timeout_s:
-            if up.retries_used >= self.retries:
-                return self._cancel_upload(now_s)
-            up.retries_used += 1
+        if now_s - up.last_progress_s >= self.upload_timeout_s:
+            return self._cancel_upload(f"no progress for {self.upload_timeout_s:g} s")
+        if now_s - up.last_request_s >= up.wait_s:
+            if up.unanswered >= self.retries:
+                return self._cancel_upload(f"{up.unanswered} requests unanswered")
+            up.unanswered += 1
+            up.wait_s = min(2.0 * up.wait_s, self.max_timeout_s)
+            self.stats["rerequests_timer"] += 1
             return [self._request(up, now_s)]
         return []
+
+    @property
+    def rto_s(self) -> float:
+        """Current re-request timeout of an expected item, s."""
+        if self.srtt_s is None:
+            return self.timeout_s
+        return min(max(self.srtt_s + 4.0 * self.rttvar_s, self.timeout_s), self.max_timeout_s)
+
+    def _rtt_sample(self, sample_s: float) -> None:
+        if sample_s < 0.0:
+            return
+        if self.srtt_s is None:
+            self.srtt_s, self.rttvar_s = sample_s, sample_s / 2.0
+        else:
+            self.rttvar_s = 0.75 * self.rttvar_s + 0.25 * abs(self.srtt_s - sample_s)
+            self.srtt_s = 0.875 * self.srtt_s + 0.125 * sample_s
 
     # ----------------------------------------------------------------- helpers
     def _ack(self, peer: tuple[int, int], result: int, mission_type: int = MAV_MISSION_TYPE_MISSION,
@@ -384,18 +447,28 @@ class MissionServer:
         return encode(self._mav, "statustext", severity=severity, text=text.encode()[:50])
 
     def _request(self, up: _Upload, now_s: float) -> Any:
+        """The request for the expected item (and its bookkeeping)."""
+        if up.requests_for_expected == 0:
+            up.first_request_s = now_s
+        up.requests_for_expected += 1
         up.last_request_s = now_s
         seq = len(up.received)
         name = "mission_request_int" if up.use_int else "mission_request"
         return encode(self._mav, name, target_system=up.peer[0], target_component=up.peer[1], seq=seq,
                       mission_type=MAV_MISSION_TYPE_MISSION)
 
-    def _cancel_upload(self, now_s: float) -> list[Any]:
+    def _cancel_upload(self, why: str) -> list[Any]:
         up = self._upload
         assert up is not None
         self._upload = None
+        self.stats["uploads_timed_out"] += 1
         return [self._ack(up.peer, MAV_MISSION_OPERATION_CANCELLED),
-                self._statustext(f"Mission upload timed out at item {len(up.received)} of {up.count}")]
+                self._statustext(f"Mission upload cancelled at item {len(up.received)}/{up.count}: {why}")]
+
+    def _new_upload(self, peer: tuple[int, int], count: int, now_s: float) -> _Upload:
+        return _Upload(peer=peer, count=count, received=[], use_int=True, last_progress_s=now_s,
+                       last_request_s=now_s, first_request_s=now_s, requests_for_expected=0,
+                       wait_s=self.rto_s)
 
     def _commit(self, items: tuple[StoredItem, ...]) -> str | None:
         """Persist then adopt `items`; returns an error string (and keeps the old mission)."""
@@ -416,12 +489,20 @@ class MissionServer:
         out: list[Any] = []
         if error is None:
             result, oid = MAV_MISSION_ACCEPTED, self._mission_id
+            self.stats["uploads_committed"] += 1
         else:
             result, oid = MAV_MISSION_ERROR, 0
+            self.stats["uploads_failed"] += 1
             out.append(self._statustext(error))
-        self._completed = _Completed(peer=peer, count=len(items), result=result, opaque_id=oid, at_s=now_s)
+        if items:
+            self._remember_end(peer, items[-1], result, oid, now_s)
         out.insert(0, self._ack(peer, result, opaque_id=oid))
         return out
+
+    def _remember_end(self, peer: tuple[int, int], item: StoredItem, result: int, opaque_id: int,
+                      now_s: float) -> None:
+        self._completed = _Completed(peer=peer, seq=item.seq, item=_item_to_json(item), result=result,
+                                     opaque_id=opaque_id, at_s=now_s)
 
     # ----------------------------------------------------------------- upload
     def _on_count(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
@@ -433,41 +514,21 @@ class MissionServer:
         if self._upload is not None and self._upload.peer != peer:
             return [self._ack(peer, MAV_MISSION_DENIED),
                     self._statustext("Mission upload denied: another upload in progress")]
-        self._upload = None  # the same peer restarting (e.g. our first request was lost)
+        # A MISSION_COUNT always starts afresh: whatever this uploader had sent before is dropped.
+        self._upload = None
+        self._completed = None
         if count > self.max_items:
             return [self._ack(peer, MAV_MISSION_NO_SPACE),
                     self._statustext(f"Mission too long: {count} items, max {self.max_items}")]
+        self.stats["uploads_started"] += 1
         if count == 0:
             return self._finish(peer, (), now_s)
-        up = _Upload(peer=peer, count=count, received=[], use_int=True, last_request_s=now_s,
-                     last_heard_s=now_s)
+        up = self._new_upload(peer, count, now_s)
         self._upload = up
-        self._completed = None
         return [self._request(up, now_s)]
 
-    def _on_item(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
-        is_int = msg.get_type() == "MISSION_ITEM_INT"
-        up = self._upload
-        seq = int(msg.seq)
-        if up is None:
-            done = self._completed
-            if done is not None and done.peer == peer and seq == done.count - 1 and \
-                    0.0 <= now_s - done.at_s <= self.upload_timeout_s:
-                return [self._ack(peer, done.result, opaque_id=done.opaque_id)]  # final ACK was lost
-            return []  # stray item outside a transaction: ignore (as ArduPilot does)
-        if up.peer != peer:
-            return [self._ack(peer, MAV_MISSION_DENIED)]
-        up.last_heard_s = now_s
-        if getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION) != MAV_MISSION_TYPE_MISSION:
-            self._upload = None
-            return [self._ack(peer, MAV_MISSION_UNSUPPORTED)]
-        if not is_int:
-            up.use_int = False  # a legacy client: ask it the legacy way from now on
-        expected = len(up.received)
-        if seq != expected:
-            return [self._ack(peer, MAV_MISSION_INVALID_SEQUENCE), self._request(up, now_s)]
-        item = self._to_stored(msg, is_int)
-        result = check_item(item, up.count)
+    def _item_result(self, msg: Any, item: StoredItem, is_int: bool, count: int) -> int:
+        result = check_item(item, count)
         if result == MAV_MISSION_ACCEPTED and not is_int and item.command in POSITION_COMMANDS:
             if not math.isfinite(msg.x):  # legacy float coordinates can be NaN: refuse, don't crash
                 result = MAV_MISSION_INVALID_PARAM5_X
@@ -475,15 +536,63 @@ class MissionServer:
                 result = MAV_MISSION_INVALID_PARAM6_Y
         if result == MAV_MISSION_ACCEPTED and self._validate_extra is not None:
             result = self._validate_extra(item) or MAV_MISSION_ACCEPTED
+        return result
+
+    def _on_item(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
+        is_int = msg.get_type() == "MISSION_ITEM_INT"
+        up = self._upload
+        seq = int(msg.seq)
+        if up is None:
+            return self._repeat_final_ack(msg, is_int, peer, now_s)
+        if up.peer != peer:
+            return [self._ack(peer, MAV_MISSION_DENIED)]
+        up.unanswered = 0  # the uploader is alive
+        if getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION) != MAV_MISSION_TYPE_MISSION:
+            self._upload = None
+            self.stats["uploads_failed"] += 1
+            return [self._ack(peer, MAV_MISSION_UNSUPPORTED)]
+        if not is_int:
+            up.use_int = False  # a legacy client: ask it the legacy way from now on
+        expected = len(up.received)
+        if seq != expected:
+            # Out of sequence or a duplicate: drop it and re-request the expected item (not an error),
+            # unless it was requested a moment ago (that request or its answer is still on the way).
+            self.stats["items_out_of_sequence"] += 1
+            gap_s = self.timeout_s / 2.0 if self.srtt_s is None else 2.0 * self.srtt_s
+            gap_s = min(max(gap_s, MIN_REREQUEST_GAP_S), self.rto_s)
+            if now_s - up.last_request_s < gap_s:
+                return []
+            self.stats["rerequests_out_of_sequence"] += 1
+            return [self._request(up, now_s)]
+        item = self._to_stored(msg, is_int)
+        result = self._item_result(msg, item, is_int, up.count)
         if result != MAV_MISSION_ACCEPTED:
             self._upload = None
+            self.stats["uploads_failed"] += 1
+            self._remember_end(peer, item, result, 0, now_s)
             return [self._ack(peer, result)]
+        if up.requests_for_expected == 1:  # Karn: only a first-try answer is a clean RTT sample
+            self._rtt_sample(now_s - up.first_request_s)
         up.received.append(item)
-        up.retries_used = 0
+        up.last_progress_s = now_s
+        up.requests_for_expected = 0
+        up.wait_s = self.rto_s
         if len(up.received) == up.count:
             self._upload = None
             return self._finish(peer, tuple(up.received), now_s)
         return [self._request(up, now_s)]
+
+    def _repeat_final_ack(self, msg: Any, is_int: bool, peer: tuple[int, int], now_s: float) -> list[Any]:
+        """An item outside an upload: the final ACK again if it is a copy of the item that ended
+        the last upload (its ACK was lost), else nothing (a stray item, as ArduPilot ignores)."""
+        done = self._completed
+        if done is None or done.peer != peer or int(msg.seq) != done.seq or \
+                not 0.0 <= now_s - done.at_s <= self.ack_linger_s:
+            return []
+        if _item_to_json(self._to_stored(msg, is_int)) != done.item:
+            return []  # same seq, other content: not ours to acknowledge
+        self.stats["final_acks_repeated"] += 1
+        return [self._ack(peer, done.result, opaque_id=done.opaque_id)]
 
     @staticmethod
     def _to_stored(msg: Any, is_int: bool) -> StoredItem:
@@ -523,9 +632,14 @@ class MissionServer:
         return [encode(self._mav, "mission_item", x=it.x / scale, y=it.y / scale, **common)]
 
     def _on_ack(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
-        # The client's final ACK of a download needs no state; an ACK from our uploader aborts it.
-        if self._upload is not None and self._upload.peer == peer:
+        # The client's final ACK of a download needs no state. An error ACK (OPERATION_CANCELLED or
+        # any other non-ACCEPTED result) from our uploader cancels the upload; an ACCEPTED from it
+        # can only be a late ACK of one of its downloads and must not kill the upload.
+        up = self._upload
+        if up is not None and up.peer == peer and int(msg.type) != MAV_MISSION_ACCEPTED and \
+                getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION) == MAV_MISSION_TYPE_MISSION:
             self._upload = None
+            self.stats["uploads_cancelled_by_client"] += 1
         return []
 
     # ----------------------------------------------------------------- other

@@ -182,55 +182,163 @@ def test_no_space_names_limit_and_count_zero_clears() -> None:
     assert w.server.items == () and w.server.mission_id == 0
 
 
-def test_wrong_and_duplicate_seq_are_not_final() -> None:
+def test_out_of_sequence_and_duplicate_items_are_dropped_and_re_requested() -> None:
+    """The spec: an out-of-sequence item is dropped and the expected one re-requested, not an error."""
     w = make()
-    w.send("mission_count", 1, 1, 3, 0)
-    out = w.send("mission_item_int", *wp(1))  # expected 0
-    assert types(out) == ["MISSION_ACK", "MISSION_REQUEST_INT"]
-    assert out[0].type == mp.MAV_MISSION_INVALID_SEQUENCE and out[1].seq == 0
-    out = w.send("mission_item_int", *wp(0))
+    w.send("mission_count", 1, 1, 3, 0, now_s=0.0)
+    # a wrong seq right after the request: that request is still on the way, nothing more to say
+    assert w.send("mission_item_int", *wp(1), now_s=0.001) == []
+    # later on, the expected item is re-requested, and no MISSION_ACK (no error) is sent
+    out = w.send("mission_item_int", *wp(1), now_s=0.2)
+    assert types(out) == ["MISSION_REQUEST_INT"] and out[0].seq == 0
+    out = w.send("mission_item_int", *wp(0), now_s=0.3)
     assert types(out) == ["MISSION_REQUEST_INT"] and out[0].seq == 1
-    out = w.send("mission_item_int", *wp(0))  # duplicate
-    assert out[0].type == mp.MAV_MISSION_INVALID_SEQUENCE and out[1].seq == 1
-    w.send("mission_item_int", *wp(1))
-    out = w.send("mission_item_int", *wp(2))
+    out = w.send("mission_item_int", *wp(0), now_s=0.6)  # a duplicate (our request 1 was lost)
+    assert types(out) == ["MISSION_REQUEST_INT"] and out[0].seq == 1
+    out = w.send("mission_item_int", *wp(2), now_s=0.9)  # ahead of the expected one
+    assert types(out) == ["MISSION_REQUEST_INT"] and out[0].seq == 1
+    assert w.server.upload_in_progress and w.server.items == ()
+    w.send("mission_item_int", *wp(1), now_s=1.0)
+    out = w.send("mission_item_int", *wp(2), now_s=1.1)
     assert types(out) == ["MISSION_ACK"] and out[0].type == mp.MAV_MISSION_ACCEPTED
     assert [i.seq for i in w.server.items] == [0, 1, 2]
-    # the final ACK got lost: the client re-sends its last item and gets the ACK again
-    out = w.send("mission_item_int", *wp(2), now_s=0.5)
-    assert types(out) == ["MISSION_ACK"] and out[0].type == mp.MAV_MISSION_ACCEPTED
+    assert w.server.stats["items_out_of_sequence"] == 4 and w.server.stats["rerequests_out_of_sequence"] == 3
 
 
-def test_rerequest_then_cancel_after_8_s_keeps_old_mission() -> None:
+def test_duplicates_do_not_multiply_requests() -> None:
+    """Every item arriving twice (a duplicating link) must not double the requests."""
+    w = make()
+    out = w.send("mission_count", 1, 1, 20, 0, now_s=0.0)
+    t = 0.0
+    requests = 0
+    for seq in range(20):
+        assert types(out) == ["MISSION_REQUEST_INT"] and out[0].seq == seq
+        requests += 1
+        t += 0.01
+        out = w.send("mission_item_int", *wp(seq), now_s=t)
+        dup = w.send("mission_item_int", *wp(seq), now_s=t + 0.001)
+        assert dup == [] or seq == 19  # the last one's copy gets the final ACK again
+    assert out[0].type == mp.MAV_MISSION_ACCEPTED and requests == 20
+
+
+def test_final_ack_repeated_for_a_resent_last_item_while_the_client_may_retry() -> None:
+    w = make(upload_timeout_s=8.0)
+    out = upload(w, PLAN[:3], now_s=10.0)
+    assert out[0].type == mp.MAV_MISSION_ACCEPTED
+    for t in (10.3, 11.8, 13.3, 16.0, 17.9):  # a client's retries (its final ACK kept getting lost)
+        out = w.send("mission_item_int", *PLAN[2], now_s=t)
+        assert types(out) == ["MISSION_ACK"] and out[0].type == mp.MAV_MISSION_ACCEPTED
+        assert (out[0].target_system, out[0].target_component) == GCS
+    assert w.send("mission_item_int", *PLAN[2], now_s=18.1) == []       # linger over
+    out = upload(w, PLAN[:3], now_s=20.0)
+    assert w.send("mission_item_int", *PLAN[1], now_s=20.1) == []       # not the last item
+    assert w.send("mission_item_int", *wp(2, alt_m=99.0), now_s=20.1) == []  # the same seq, other content
+    assert w.send("mission_item_int", *PLAN[2], now_s=20.1, sender=OTHER_GCS) == []  # another client
+    assert not w.server.upload_in_progress and w.server.stats["final_acks_repeated"] == 5
+
+
+def test_refusal_repeated_for_a_resent_refused_item_and_old_mission_kept() -> None:
     w = make()
     upload(w, PLAN[:2])
     old = w.server.items
+    w.send("mission_count", 1, 1, 3, 0, now_s=1.0)
+    w.send("mission_item_int", *wp(0), now_s=1.0)
+    bad = wp(1, alt_m=math.nan)
+    out = w.send("mission_item_int", *bad, now_s=1.1)
+    assert types(out) == ["MISSION_ACK"] and out[0].type == mp.MAV_MISSION_INVALID_PARAM7
+    out = w.send("mission_item_int", *bad, now_s=1.5)  # its refusal got lost
+    assert types(out) == ["MISSION_ACK"] and out[0].type == mp.MAV_MISSION_INVALID_PARAM7
+    assert w.server.items is old and not w.server.upload_in_progress
+
+
+def test_timer_re_requests_back_off_then_cancel_keeps_old_mission() -> None:
+    w = make(timeout_s=0.25, max_timeout_s=2.0, retries=5)
+    upload(w, PLAN[:2])
+    old = w.server.items
+    w.server.srtt_s = None  # the in-memory wire answers in 0 s: forget that round trip
     w.send("mission_count", 1, 1, 3, 0, now_s=100.0)
     w.send("mission_item_int", *wp(0), now_s=100.0)
-    assert w.poll(101.4) == []
     times = []
     t = 100.0
     cancelled = None
     while t < 112.0 and cancelled is None:
-        t = round(t + 0.1, 3)
+        t = round(t + 0.01, 3)
         for m in w.poll(t):
             if m.get_type() == "MISSION_REQUEST_INT":
                 assert m.seq == 1 and (m.target_system, m.target_component) == GCS
                 times.append(t)
             elif m.get_type() == "MISSION_ACK":
                 cancelled = (t, m.type)
-    assert times == pytest.approx([101.5, 103.0, 104.5, 106.0, 107.5])
-    assert cancelled == (pytest.approx(108.0), mp.MAV_MISSION_OPERATION_CANCELLED)
+    # 0.25 s, then doubling up to 2 s; after 5 unanswered re-requests the upload is abandoned
+    assert times == pytest.approx([100.25, 100.75, 101.75, 103.75, 105.75])
+    assert cancelled == (pytest.approx(107.75), mp.MAV_MISSION_OPERATION_CANCELLED)
     assert w.server.items is old and not w.server.upload_in_progress
 
 
-def test_retries_exhausted_cancels() -> None:
-    w = make(timeout_s=1.0, retries=2)
-    w.send("mission_count", 1, 1, 2, 0, now_s=0.0)
-    assert types(w.poll(1.0)) == ["MISSION_REQUEST_INT"]
-    assert types(w.poll(2.0)) == ["MISSION_REQUEST_INT"]
-    out = w.poll(3.0)
-    assert out[0].get_type() == "MISSION_ACK" and out[0].type == mp.MAV_MISSION_OPERATION_CANCELLED
+def test_no_progress_timeout_cancels_even_if_the_client_keeps_talking() -> None:
+    w = make(upload_timeout_s=8.0)
+    w.send("mission_count", 1, 1, 3, 0, now_s=0.0)
+    w.send("mission_item_int", *wp(0), now_s=0.0)
+    t = 0.0
+    cancelled = None
+    while cancelled is None and t < 20.0:
+        t = round(t + 0.1, 3)
+        w.send("mission_item_int", *wp(0), now_s=t)  # a stuck client re-sending item 0 forever
+        for m in w.poll(t):
+            if m.get_type() == "MISSION_ACK":
+                cancelled = t
+    assert cancelled == pytest.approx(8.0) and w.server.items == ()
+
+
+def test_re_request_timeout_adapts_to_the_round_trip() -> None:
+    w = make(timeout_s=0.25, max_timeout_s=2.0)
+    out = w.send("mission_count", 1, 1, 30, 0, now_s=0.0)
+    t = 0.0
+    for seq in range(29):
+        assert out[0].seq == seq
+        t += 0.6  # a slow radio: every answer comes 0.6 s after its request
+        out = w.send("mission_item_int", *wp(seq), now_s=t)
+    assert w.server.srtt_s == pytest.approx(0.6, rel=0.05) and w.server.rto_s >= 0.6
+    assert w.poll(t + 0.5) == []  # no premature re-request on a link that is merely slow
+    assert types(w.poll(t + w.server.rto_s + 0.01)) == ["MISSION_REQUEST_INT"]
+
+
+def test_uploader_ack_cancels_and_later_items_are_not_taken() -> None:
+    """The issue's mixed mission: the client abandons an upload, its next MISSION_COUNT is lost, and
+    it answers the vehicle's stale request with items of its new mission."""
+    w = make()
+    upload(w, PLAN[:2])
+    old = w.server.items
+    w.send("mission_count", 1, 1, 5, 0, now_s=1.0)
+    for seq in range(3):
+        w.send("mission_item_int", *wp(seq), now_s=1.0)
+    # an ACCEPTED from the uploader (a late ACK of one of its downloads) does not cancel
+    assert w.send("mission_ack", 1, 1, mp.MAV_MISSION_ACCEPTED, 0, now_s=1.1) == []
+    assert w.server.upload_in_progress
+    # another client's ACK does not cancel either
+    w.send("mission_ack", 1, 1, mp.MAV_MISSION_OPERATION_CANCELLED, 0, now_s=1.1, sender=OTHER_GCS)
+    assert w.server.upload_in_progress
+    assert w.send("mission_ack", 1, 1, mp.MAV_MISSION_OPERATION_CANCELLED, 0, now_s=1.2) == []
+    assert not w.server.upload_in_progress
+    for seq in range(3, 5):  # the new plan's items 3..4 (its MISSION_COUNT was lost)
+        assert w.send("mission_item_int", *wp(seq, alt_m=42.0), now_s=1.3) == []
+    assert w.poll(30.0) == [] and w.server.items is old
+
+
+def test_new_count_starts_afresh_and_never_mixes_two_uploads() -> None:
+    w = make()
+    w.send("mission_count", 1, 1, 4, 0, now_s=0.0)
+    for seq in range(3):  # upload A gets items 0..2 of 4
+        w.send("mission_item_int", *wp(seq, alt_m=11.0), now_s=0.0)
+    out = w.send("mission_count", 1, 1, 4, 0, now_s=1.0)  # upload B
+    assert types(out) == ["MISSION_REQUEST_INT"] and out[0].seq == 0
+    # A's last item arriving late is not taken as B's
+    out = w.send("mission_item_int", *wp(3, alt_m=11.0), now_s=1.1)
+    assert types(out) in ([], ["MISSION_REQUEST_INT"]) and all(m.seq == 0 for m in out)
+    for seq in range(4):
+        out = w.send("mission_item_int", *wp(seq, alt_m=22.0), now_s=1.2)
+    assert out[0].type == mp.MAV_MISSION_ACCEPTED
+    assert [i.z for i in w.server.items] == [22.0] * 4
 
 
 def test_second_uploader_denied_first_completes() -> None:
@@ -466,11 +574,12 @@ def test_udp_dropped_item_recovered_by_retry(vehicle: UdpVehicle) -> None:
 
 
 @pytest.mark.parametrize("vehicle", [{"duplicate_first_item": True}], indirect=True)
-def test_udp_invalid_sequence_ack_is_not_final(vehicle: UdpVehicle) -> None:
+def test_udp_duplicate_item_is_no_error(vehicle: UdpVehicle) -> None:
     master = gcs(vehicle.port)
     try:
         mc.upload_mission(master, ITEMS[:3], timeout_s=0.5)
         assert vehicle.dropped == 1 and len(vehicle.server.items) == 3
+        assert vehicle.server.stats["items_out_of_sequence"] == 1
     finally:
         master.close()
 
@@ -525,3 +634,49 @@ def test_udp_dead_endpoint_times_out_within_budget() -> None:
     finally:
         master.close()
         silent.close()
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_random_message_soup_commits_only_whole_uploads_of_one_count(seed: int) -> None:
+    """Seeded soup of MISSION_COUNTs, items of two different plans in any order (duplicates,
+    reordering, items of the other plan), cancelling ACKs and timer polls from one client. Every
+    commit must be exactly the items 0..count-1 received, in order, after the LAST MISSION_COUNT."""
+    import random
+
+    rng = random.Random(seed)
+    w = make()
+    commits = []
+    w.server.on_change = lambda items, mid: commits.append(items)
+    plans = {p: [wp(s, alt_m=10.0 + 10 * p + s / 100) for s in range(n)] for p, n in ((0, 4), (1, 6))}
+    t = 0.0
+    since_count: list[tuple[int, int]] = []  # (plan, seq) of items sent since the last MISSION_COUNT
+    last_count = None
+    for _ in range(3000):
+        t += rng.uniform(0.0, 0.3)
+        r = rng.random()
+        n_before = len(commits)
+        if r < 0.08:
+            last_count = rng.choice([4, 6])
+            since_count = []
+            w.send("mission_count", 1, 1, last_count, 0, now_s=t)
+        elif r < 0.1:
+            w.send("mission_ack", 1, 1, rng.choice([mp.MAV_MISSION_OPERATION_CANCELLED, 0]), 0, now_s=t)
+        elif r < 0.2:
+            w.poll(t)
+        else:
+            p = rng.choice([0, 1])
+            s = rng.randrange(len(plans[p]))
+            since_count.append((p, s))
+            w.send("mission_item_int", *plans[p][s], now_s=t)
+        if len(commits) > n_before:
+            items = commits[-1]
+            assert len(items) == last_count and [i.seq for i in items] == list(range(last_count))
+            # each committed item was sent after the last MISSION_COUNT, in order
+            pos = 0
+            for it in items:
+                match = [k for k in range(pos, len(since_count))
+                         if since_count[k][1] == it.seq and
+                         abs(plans[since_count[k][0]][it.seq][13] - it.z) < 1e-4]
+                assert match, f"item {it.seq} was not sent after the last MISSION_COUNT"
+                pos = match[0] + 1
+    assert commits  # the soup did commit something
