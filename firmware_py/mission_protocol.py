@@ -31,9 +31,10 @@ Upload (ground -> vehicle)
     - The expected item is re-requested by a timer: first after the retransmission timeout
       (RTO = srtt + 4 * rttvar measured on first-try items, clamped to [timeout_s,
       max_timeout_s]; 250 ms, the spec's item timeout, until measured), doubling after each
-      unanswered re-request. After `retries` unanswered re-requests, or `upload_timeout_s`
-      without progress (ArduPilot's 8 s rule), the upload is abandoned: MISSION_ACK(
-      OPERATION_CANCELLED) and a STATUSTEXT. Timers run on `poll(now_s)` (wall clock).
+      unanswered re-request and back to the RTO whenever the uploader is heard (a lossy but live
+      link gets steady re-requests, a silent one fewer and fewer). After `retries` unanswered
+      re-requests, or `upload_timeout_s` without progress (ArduPilot's 8 s rule), the upload is
+      abandoned: MISSION_ACK(OPERATION_CANCELLED) and a STATUSTEXT. Timers run on `poll(now_s)` (wall clock).
     - A MISSION_ACK with an error (OPERATION_CANCELLED or any other non-ACCEPTED result) from
       the uploader cancels the upload silently; an ACCEPTED there is a late ACK of one of its
       downloads and is ignored.
@@ -347,6 +348,7 @@ class MissionServer:
         self._upload: _Upload | None = None
         self._completed: _Completed | None = None
         # Round-trip estimate of the uploader's answers (RFC 6298 style), kept across uploads.
+        self.last_activity_s = -math.inf  # when a mission message for us was last handled
         self.srtt_s: float | None = None
         self.rttvar_s = 0.0
         # Counters (for tests and diagnostics).
@@ -372,6 +374,12 @@ class MissionServer:
     @property
     def upload_in_progress(self) -> bool:
         return self._upload is not None
+
+    def transfer_active(self, now_s: float, window_s: float = 1.0) -> bool:
+        """True during an upload and for `window_s` after any mission message was handled (a
+        download is stateless, so recent traffic is the sign of one). The integrator uses it to
+        answer mission traffic at once instead of at its normal, slower service rate."""
+        return self._upload is not None or 0.0 <= now_s - self.last_activity_s < window_s
 
     @property
     def sysid(self) -> int:
@@ -399,6 +407,7 @@ class MissionServer:
         tc = getattr(msg, "target_component", 0)
         if ts not in (0, self.sysid) or tc not in (0, self.compid):
             return []
+        self.last_activity_s = now_s
         return handler(self, msg, (msg.get_srcSystem(), msg.get_srcComponent()), now_s)
 
     def poll(self, now_s: float) -> list[Any]:
@@ -546,7 +555,8 @@ class MissionServer:
             return self._repeat_final_ack(msg, is_int, peer, now_s)
         if up.peer != peer:
             return [self._ack(peer, MAV_MISSION_DENIED)]
-        up.unanswered = 0  # the uploader is alive
+        up.unanswered = 0  # the uploader is alive: losses, not silence, so no back-off
+        up.wait_s = self.rto_s
         if getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION) != MAV_MISSION_TYPE_MISSION:
             self._upload = None
             self.stats["uploads_failed"] += 1

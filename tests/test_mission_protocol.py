@@ -680,3 +680,26 @@ def test_random_message_soup_commits_only_whole_uploads_of_one_count(seed: int) 
                 assert match, f"item {it.seq} was not sent after the last MISSION_COUNT"
                 pos = match[0] + 1
     assert commits  # the soup did commit something
+
+
+def test_transfer_active_during_upload_and_shortly_after_download_traffic() -> None:
+    w = make()
+    assert not w.server.transfer_active(0.0)
+    w.send("mission_count", 1, 1, 2, 0, now_s=10.0)
+    assert w.server.transfer_active(100.0)  # an upload runs until it ends, however long
+    w.send("mission_ack", 1, 1, mp.MAV_MISSION_OPERATION_CANCELLED, 0, now_s=10.5)
+    assert w.server.transfer_active(11.0) and not w.server.transfer_active(11.6)
+    w.send("mission_request_list", 1, 1, 0, now_s=20.0)
+    assert w.server.transfer_active(20.9) and not w.server.transfer_active(21.0)
+
+
+def test_back_off_only_while_the_uploader_is_silent() -> None:
+    w = make(timeout_s=0.25, max_timeout_s=2.0)
+    w.send("mission_count", 1, 1, 3, 0, now_s=0.0)
+    w.server.srtt_s = None
+    assert types(w.poll(0.25)) == ["MISSION_REQUEST_INT"]   # wait 0.25 s, next 0.5 s
+    assert w.poll(0.6) == []
+    # the client re-sends a stale item (it is alive, our requests are being lost): steady 0.25 s again
+    out = w.send("mission_item_int", *wp(2), now_s=0.6)
+    assert types(out) == ["MISSION_REQUEST_INT"] and out[0].seq == 0
+    assert w.poll(0.8) == [] and types(w.poll(0.86)) == ["MISSION_REQUEST_INT"]
