@@ -89,6 +89,7 @@ class FaultLink:
         self._client_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._server_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         for s in (self._client_sock, self._server_sock):
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 22)  # Linux caps it at rmem_max
             s.bind((host, 0))
             s.setblocking(False)
         self.client_port = self._client_sock.getsockname()[1]
