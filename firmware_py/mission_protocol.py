@@ -45,6 +45,8 @@ Upload (ground -> vehicle)
     - For `ack_linger_s` after the upload ended (8 s by default, longer than a client's 5
       retries at 1.5 s), a re-sent copy of the item that ended it (the last item, or the refused
       one) is answered with the same final MISSION_ACK, so a lost final ACK costs one retry.
+      The final ACK is also repeated unasked `final_ack_repeats` (2) times, after 1 and 2 RTO,
+      unless the uploader is heard first: it is the one loss the vehicle cannot notice.
     A client answering with legacy MISSION_ITEM (float lat/lon) is then asked with legacy
     MISSION_REQUEST.
 
@@ -324,13 +326,15 @@ class MissionServer:
     def __init__(self, mav: Any, *, storage_path: Path | None, max_items: int = 512,
                  timeout_s: float = 0.25, max_timeout_s: float = 2.0, retries: int = 5,
                  upload_timeout_s: float = 8.0, ack_linger_s: float | None = None,
+                 final_ack_repeats: int = 2,
                  validate_item: Callable[[StoredItem], int | None] | None = None) -> None:
         """`timeout_s`: first (and shortest) re-request interval of an expected item, s (the
         spec's 250 ms item timeout); the interval adapts to the measured round trip and doubles
         per unanswered re-request up to `max_timeout_s`. `retries`: unanswered timer
         re-requests before the upload is abandoned. `upload_timeout_s`: longest time without
         progress before it is abandoned. `ack_linger_s` (default `upload_timeout_s`): how long a
-        re-sent last item still gets the final ACK again.
+        re-sent last item still gets the final ACK again. `final_ack_repeats`: how many times the
+        final ACK is repeated unasked (after 1, 2, 4 ... RTO) until the uploader is heard again.
 
         `validate_item(item)` may add vehicle-specific checks after the built-in ones; it
         returns None or MAV_MISSION_ACCEPTED to accept, else the MAV_MISSION_RESULT to refuse."""
@@ -342,6 +346,10 @@ class MissionServer:
         self.retries = int(retries)
         self.upload_timeout_s = float(upload_timeout_s)
         self.ack_linger_s = self.upload_timeout_s if ack_linger_s is None else float(ack_linger_s)
+        self.final_ack_repeats = int(final_ack_repeats)
+        self._repeats_left = 0
+        self._repeat_at_s = 0.0
+        self._repeat_gap_s = 0.0
         self._validate_extra = validate_item
         self._items: tuple[StoredItem, ...] = ()
         self._mission_id = 0
@@ -354,7 +362,8 @@ class MissionServer:
         # Counters (for tests and diagnostics).
         self.stats = {"uploads_started": 0, "uploads_committed": 0, "uploads_failed": 0,
                       "uploads_cancelled_by_client": 0, "uploads_timed_out": 0, "items_out_of_sequence": 0,
-                      "rerequests_timer": 0, "rerequests_out_of_sequence": 0, "final_acks_repeated": 0}
+                      "rerequests_timer": 0, "rerequests_out_of_sequence": 0, "final_acks_repeated": 0,
+                      "final_acks_unasked": 0}
         # Hooks for the integrator / mission executor.
         self.on_change: Callable[[tuple[StoredItem, ...], int], None] | None = None
         self.on_set_current: Callable[[int], None] | None = None
@@ -408,14 +417,17 @@ class MissionServer:
         if ts not in (0, self.sysid) or tc not in (0, self.compid):
             return []
         self.last_activity_s = now_s
-        return handler(self, msg, (msg.get_srcSystem(), msg.get_srcComponent()), now_s)
+        peer = (msg.get_srcSystem(), msg.get_srcComponent())
+        if self._repeats_left and self._completed is not None and peer == self._completed.peer:
+            self._repeats_left = 0  # the uploader speaks again: it is past its upload (or re-sends)
+        return handler(self, msg, peer, now_s)
 
     def poll(self, now_s: float) -> list[Any]:
         """Re-requests and time-outs; call every loop (at least every 50 ms for the 250 ms item
         timeout to mean something). Returns the messages to send."""
         up = self._upload
         if up is None:
-            return []
+            return self._poll_final_ack(now_s)
         if now_s < up.last_request_s or now_s < up.last_progress_s:  # clock went backwards
             up.last_request_s = up.first_request_s = up.last_progress_s = now_s
             return []
@@ -429,6 +441,25 @@ class MissionServer:
             self.stats["rerequests_timer"] += 1
             return [self._request(up, now_s)]
         return []
+
+    def _poll_final_ack(self, now_s: float) -> list[Any]:
+        """Repeat the final ACK unasked a few times: on a lossy link it is the one message whose
+        loss the vehicle cannot notice (the client's re-sent last item would also get it again, but
+        only if that gets through). A spec client ignores an ACK when it has no upload running, and
+        the repeats stop as soon as the uploader is heard again (e.g. its next MISSION_COUNT)."""
+        done = self._completed
+        if not self._repeats_left or done is None:
+            return []
+        if now_s < done.at_s:  # clock went backwards
+            self._repeats_left = 0
+            return []
+        if now_s < self._repeat_at_s:
+            return []
+        self._repeats_left -= 1
+        self._repeat_gap_s *= 2.0
+        self._repeat_at_s = now_s + self._repeat_gap_s
+        self.stats["final_acks_unasked"] += 1
+        return [self._ack(done.peer, done.result, opaque_id=done.opaque_id)]
 
     @property
     def rto_s(self) -> float:
@@ -512,6 +543,9 @@ class MissionServer:
                       now_s: float) -> None:
         self._completed = _Completed(peer=peer, seq=item.seq, item=_item_to_json(item), result=result,
                                      opaque_id=opaque_id, at_s=now_s)
+        self._repeats_left = self.final_ack_repeats
+        self._repeat_gap_s = self.rto_s
+        self._repeat_at_s = now_s + self._repeat_gap_s
 
     # ----------------------------------------------------------------- upload
     def _on_count(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
@@ -526,6 +560,7 @@ class MissionServer:
         # A MISSION_COUNT always starts afresh: whatever this uploader had sent before is dropped.
         self._upload = None
         self._completed = None
+        self._repeats_left = 0
         if count > self.max_items:
             return [self._ack(peer, MAV_MISSION_NO_SPACE),
                     self._statustext(f"Mission too long: {count} items, max {self.max_items}")]

@@ -703,3 +703,20 @@ def test_back_off_only_while_the_uploader_is_silent() -> None:
     out = w.send("mission_item_int", *wp(2), now_s=0.6)
     assert types(out) == ["MISSION_REQUEST_INT"] and out[0].seq == 0
     assert w.poll(0.8) == [] and types(w.poll(0.86)) == ["MISSION_REQUEST_INT"]
+
+
+def test_final_ack_repeated_unasked_until_the_uploader_is_heard() -> None:
+    w = make(timeout_s=0.25, final_ack_repeats=2)
+    out = upload(w, PLAN[:3], now_s=0.0)
+    assert out[0].type == mp.MAV_MISSION_ACCEPTED
+    got = {t: types(w.poll(t)) for t in (0.2, 0.26, 0.5, 0.77, 1.2, 3.0, 9.0)}
+    assert got == {0.2: [], 0.26: ["MISSION_ACK"], 0.5: [], 0.77: ["MISSION_ACK"], 1.2: [], 3.0: [], 9.0: []}
+    # the uploader speaks again (here: it verifies by download): no repeats
+    upload(w, PLAN[:2], now_s=10.0)
+    w.send("mission_request_list", 1, 1, 0, now_s=10.1)
+    assert w.poll(10.3) == [] and w.poll(11.0) == []
+    # a new upload started: no stale ACCEPTED can be repeated into it
+    upload(w, PLAN[:2], now_s=20.0)
+    w.send("mission_count", 1, 1, 3, 0, now_s=20.1)
+    assert all(t == "MISSION_REQUEST_INT" for t in types(w.poll(20.3)) + types(w.poll(20.8)))
+    assert w.server.stats["final_acks_unasked"] == 2

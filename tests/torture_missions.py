@@ -67,12 +67,13 @@ CMD_WAYPOINT, CMD_LAND, CMD_TAKEOFF = 16, 21, 22
 
 #: Fault profiles of the issue's floors (both directions alike, each with its own random stream).
 #: "outage" is 9 s every 25 s scaled by 0.1 (0.9 s every 2.5 s) so a trial meets several outages;
-#: the down direction's outages are shifted by 0.7 s, so the two directions fail independently.
+#: the down direction's outages are shifted by 0.3 s (the two directions fail at different times;
+#: a round trip is impossible for 1.2 s of every 2.5 s).
 PROFILES: dict[str, tuple[FaultProfile, FaultProfile]] = {
     "clean": (FaultProfile(), FaultProfile()),
     "drop30": (FaultProfile(drop=0.3), FaultProfile(drop=0.3)),
     "outage": (FaultProfile(drop=0.05, outage_every_s=2.5, outage_s=0.9),
-               FaultProfile(drop=0.05, outage_every_s=2.5, outage_s=0.9, outage_phase_s=0.7)),
+               FaultProfile(drop=0.05, outage_every_s=2.5, outage_s=0.9, outage_phase_s=0.3)),
     "outage_full": (FaultProfile(outage_every_s=25.0, outage_s=9.0),
                     FaultProfile(outage_every_s=25.0, outage_s=9.0, outage_phase_s=3.0)),
     "chaos": (FaultProfile(drop=0.1, duplicate=0.1, reorder=0.1, corrupt=0.05, delay_s=0.005, jitter_s=0.02,
