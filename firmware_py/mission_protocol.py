@@ -30,7 +30,7 @@ Upload (ground -> vehicle)
       `2 * srtt`, at least 20 ms apart), so duplicates cannot multiply into a request flood.
     - The expected item is re-requested by a timer: first after the retransmission timeout
       (RTO = srtt + 4 * rttvar measured on first-try items, clamped to [timeout_s,
-      max_timeout_s]; 250 ms, the spec's item timeout, until measured), doubling after each
+      max_timeout_s] = [0.1 s, 2 s]; 0.1 s until measured), doubling after each
       unanswered re-request and back to the RTO whenever the uploader is heard (a lossy but live
       link gets steady re-requests, a silent one fewer and fewer). After `retries` unanswered
       re-requests, or `upload_timeout_s` without progress (ArduPilot's 8 s rule), the upload is
@@ -324,12 +324,14 @@ class MissionServer:
     """Mission micro-service of one vehicle component. See the module docstring."""
 
     def __init__(self, mav: Any, *, storage_path: Path | None, max_items: int = 512,
-                 timeout_s: float = 0.25, max_timeout_s: float = 2.0, retries: int = 5,
+                 timeout_s: float = 0.1, max_timeout_s: float = 2.0, retries: int = 5,
                  upload_timeout_s: float = 8.0, ack_linger_s: float | None = None,
                  final_ack_repeats: int = 2,
                  validate_item: Callable[[StoredItem], int | None] | None = None) -> None:
-        """`timeout_s`: first (and shortest) re-request interval of an expected item, s (the
-        spec's 250 ms item timeout); the interval adapts to the measured round trip and doubles
+        """`timeout_s`: first (and shortest) re-request interval of an expected item, s. Not the
+        spec's 250 ms client item timeout on purpose: a vehicle timer in phase with the client's
+        re-sends collapses with them into one attempt per 250 ms (docs/protocols.md: 89 % vs
+        99.9 % exact uploads at 30 % loss). The interval adapts to the measured round trip and doubles
         per unanswered re-request up to `max_timeout_s`. `retries`: unanswered timer
         re-requests before the upload is abandoned. `upload_timeout_s`: longest time without
         progress before it is abandoned. `ack_linger_s` (default `upload_timeout_s`): how long a
@@ -423,8 +425,8 @@ class MissionServer:
         return handler(self, msg, peer, now_s)
 
     def poll(self, now_s: float) -> list[Any]:
-        """Re-requests and time-outs; call every loop (at least every 50 ms for the 250 ms item
-        timeout to mean something). Returns the messages to send."""
+        """Re-requests and time-outs; call every loop (every 20 ms or so: the shortest timer is
+        `timeout_s`). Returns the messages to send."""
         up = self._upload
         if up is None:
             return self._poll_final_ack(now_s)

@@ -720,3 +720,132 @@ def test_final_ack_repeated_unasked_until_the_uploader_is_heard() -> None:
     w.send("mission_count", 1, 1, 3, 0, now_s=20.1)
     assert all(t == "MISSION_REQUEST_INT" for t in types(w.poll(20.3)) + types(w.poll(20.8)))
     assert w.server.stats["final_acks_unasked"] == 2
+
+
+# --------------------------------------------------------------------------- virtual-time lossy link
+class VirtualLossyLink:
+    """MissionServer and a spec-following client (as tests/torture_missions.py's) over a seeded
+    lossy, duplicating, reordering channel in virtual time: real pymavlink framing, no sockets,
+    thousands of uploads per second. The server is polled every 20 ms, as the firmware does."""
+
+    def __init__(self, seed: int, *, drop: float, duplicate: float = 0.0, latency_s: tuple = (0.003, 0.003),
+                 **server_kw) -> None:
+        import heapq
+        import random
+
+        self._heapq = heapq
+        self.rng = random.Random(seed)
+        self.drop, self.duplicate, self.latency_s = drop, duplicate, latency_s
+        self.smav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.server = MissionServer(self.smav, storage_path=None, **server_kw)
+        self.srx = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+        self.crx = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.cmav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.t = 0.0
+        self.q: list = []
+        self.n = 0
+        self.next_poll = 0.0
+
+    def _push(self, to: str, buf: bytes) -> None:
+        for _ in range(2 if self.rng.random() < self.duplicate else 1):
+            if self.rng.random() >= self.drop:
+                self.n += 1
+                self._heapq.heappush(self.q, (self.t + self.rng.uniform(*self.latency_s), self.n, to, buf))
+
+    def client_send(self, msg) -> None:
+        self._push("server", msg.pack(self.cmav))
+
+    def _server_send(self, msgs: list) -> None:
+        for m in msgs:
+            self._push("client", m.pack(self.smav))
+
+    def run_until(self, until: float):
+        """Run the world until `until` or until a message reaches the client (returned)."""
+        while True:
+            at_msg = self.q[0][0] if self.q else math.inf
+            if min(at_msg, self.next_poll) > until:
+                self.t = until
+                return None
+            if self.next_poll <= at_msg:
+                self.t = self.next_poll
+                self.next_poll += 0.02
+                self._server_send(self.server.poll(self.t))
+                continue
+            self.t, _, to, buf = self._heapq.heappop(self.q)
+            if to == "server":
+                for m in self.srx.parse_buffer(buf) or []:
+                    self._server_send(self.server.handle(m, self.t))
+            else:
+                msgs = self.crx.parse_buffer(buf) or []
+                if msgs:
+                    return msgs[0]
+
+    def upload(self, plan: list[tuple], item_timeout_s: float = 0.25, retries: int = 5) -> bool:
+        n = len(plan)
+        last = self.cmav.mission_count_encode(1, 1, n, 0)
+        self.client_send(last)
+        highest, tries, deadline = -1, retries, self.t + item_timeout_s
+        while True:
+            m = self.run_until(deadline)
+            if m is None:
+                if tries == 0:
+                    cancel = mp.MAV_MISSION_OPERATION_CANCELLED
+                    self.client_send(self.cmav.mission_ack_encode(1, 1, cancel, 0))
+                    return False
+                tries -= 1
+                self.client_send(last)
+                deadline = self.t + item_timeout_s
+            elif m.get_type() == "MISSION_REQUEST_INT":
+                seq = m.seq
+                if not 0 <= seq < n or seq > highest + 1 or seq < highest:
+                    continue  # a stale request of an abandoned upload
+                last = self.cmav.mission_item_int_encode(*plan[seq])
+                self.client_send(last)
+                if seq > highest:
+                    highest, tries = seq, retries
+                deadline = self.t + item_timeout_s
+            elif m.get_type() == "MISSION_ACK":
+                if m.type == mp.MAV_MISSION_ACCEPTED:
+                    if highest == n - 1:
+                        return True
+                elif m.type != mp.MAV_MISSION_INVALID_SEQUENCE:
+                    return False
+
+
+def _classify_trials(link: VirtualLossyLink, trials: int) -> dict[str, int]:
+    import random
+
+    rng = random.Random(99)
+    counts = {"exact": 0, "exact_reported_failure": 0, "clean": 0, "corrupt": 0}
+    for k in range(trials):
+        n = rng.randint(5, 12)
+        plan = [wp(s, lat_e7=LAT_E7 + 10_000 * k, alt_m=float(rng.randint(5, 50))) for s in range(n)]
+        old = link.server.items
+        ok = link.upload(plan)
+        link.run_until(link.t + 1.0)  # let the vehicle's timers settle between trials
+        got = [(i.x, i.y, i.z) for i in link.server.items]
+        want = [(a[11], a[12], a[13]) for a in plan]
+        if got == want:
+            counts["exact" if ok else "exact_reported_failure"] += 1
+        elif link.server.items == old and not ok:
+            counts["clean"] += 1
+        else:
+            counts["corrupt"] += 1
+    return counts
+
+
+def test_virtual_time_lossy_uploads_exact_and_never_corrupt() -> None:
+    link = VirtualLossyLink(1, drop=0.3)
+    c = _classify_trials(link, 300)
+    assert c["corrupt"] == 0 and c["exact"] >= 0.97 * 300, c
+    # duplicates and reordering (latency 1..40 ms) on top of 20 % loss: never corrupt
+    link = VirtualLossyLink(2, drop=0.2, duplicate=0.2, latency_s=(0.001, 0.04))
+    c = _classify_trials(link, 200)
+    assert c["corrupt"] == 0 and c["exact"] >= 0.9 * 200, c
+
+
+def test_virtual_time_vehicle_timer_in_phase_with_the_client_costs_uploads() -> None:
+    """Why `timeout_s` is 0.1 s and not the client's 250 ms (docs/protocols.md)."""
+    in_phase = _classify_trials(VirtualLossyLink(3, drop=0.3, timeout_s=0.25), 200)
+    default = _classify_trials(VirtualLossyLink(3, drop=0.3), 200)
+    assert default["exact"] > in_phase["exact"] + 10, (default, in_phase)
