@@ -106,13 +106,14 @@ def drop30_bench():
     assert bench.close() == 0
 
 
+@pytest.mark.slow
 def test_drop30_uploads_exact_never_corrupt(drop30_bench: Bench) -> None:
-    s = run_trials(drop30_bench, "drop30", 20, seed=11)
+    s = run_trials(drop30_bench, "drop30", 24, seed=11)
     print(s.line())
     assert s.corrupt == 0, [t.detail for t in s.trials if t.kind == "corrupt"]
-    # The floor (>= 90 % exact) is measured over 200 trials by tests/torture_missions.py; 20 trials
-    # at the expected ~95 % give >= 16 exact with probability 99.7 %.
-    assert s.exact >= 16, s.line()
+    # The floor is >= 90 % exact over 200 trials (tests/torture_missions.py measured 199/200); here
+    # the same floor on 24 trials: at the measured 99.5 %, fewer than 22 exact has p < 1e-3.
+    assert s.exact >= 22, s.line()
     st = drop30_bench.link.stats
     assert 0.25 <= st["up"].dropped / st["up"].received <= 0.35  # the faults really happened
     assert 0.25 <= st["down"].dropped / st["down"].received <= 0.35
@@ -138,7 +139,7 @@ def test_faulty_links_never_corrupt(profile: str) -> None:
     print(s.line())
     assert rc == 0
     assert s.corrupt == 0, [t.detail for t in s.trials if t.kind == "corrupt"]
-    assert s.exact >= 4, s.line()  # these links are harsh, but uploads still get through
+    assert s.exact >= 10, s.line()  # 200-trial figures: chaos 100 %, outage 99 % exact
     st = bench.link.stats
     if profile == "outage":
         assert st["up"].dropped_outage > 0 and st["down"].dropped_outage > 0
