@@ -32,6 +32,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import select
 import signal
 import sys
 from dataclasses import asdict
@@ -98,6 +99,8 @@ class Firmware:
         stack = self.stack
         last_t: int | None = None
         while not stop.flag:
+            if stack.upload_in_progress:
+                self._serve_transfer_until_hil(IDLE_WAKE_S)
             msgs = hil.recv(IDLE_WAKE_S)
             now_w = wall_s()
             trig = None
@@ -119,6 +122,23 @@ class Firmware:
                 continue
             stack.idle(now_w)  # no step arrived within IDLE_WAKE_S
         return 0
+
+    def _serve_transfer_until_hil(self, timeout_s: float) -> None:
+        """While waiting for the plant's next step during an upload, answer mission messages the
+        moment they arrive (select on the HIL and the GCS sockets)."""
+        gcs_fds = [fd for fd in (getattr(link.conn, "fd", None) for link in self.links) if fd is not None]
+        if not gcs_fds:
+            return
+        hil_fd = self.hil.fileno()
+        end = wall_s() + timeout_s
+        while True:
+            left = end - wall_s()
+            if left <= 0:
+                return
+            ready, _, _ = select.select([hil_fd, *gcs_fds], [], [], left)
+            if not ready or hil_fd in ready:
+                return
+            self.stack.service_mission_transfer(wall_s())
 
     def write_stats(self) -> Path:
         p = self.state_dir / "task_stats.json"

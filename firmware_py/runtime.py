@@ -25,7 +25,10 @@ One step (see ``docs/architecture.md`` for the picture)
    message of every link goes to the vehicle, the protocol retry timers run (wall clock, at
    most every :data:`PROTOCOL_PERIOD_S`), the outbox is sent. A GCS command therefore takes
    effect on a step aligned with every task of 50 Hz or faster, whatever the wall-clock moment
-   it arrived: a flight is the same at ``--speedup 1``, ``max`` and in-process.
+   it arrived: a flight is the same at ``--speedup 1``, ``max`` and in-process. The exception:
+   while a mission upload runs, mission-transfer messages are answered at once
+   (:meth:`FlightStack.service_mission_transfer`, also between steps in SITL) and everything
+   else is held for the aligned service, so a 500-item upload takes well under a second.
 
 Sensor timeout (:meth:`FlightStack.idle`): more than ``FS_SENSOR_TOUT`` wall seconds without
 a step after data had arrived -> ``Vehicle.on_sensor_timeout`` (motors cut, STATUSTEXT) and
@@ -47,6 +50,12 @@ from firmware_py.params import ParamStore
 
 GCS_EVERY_STEPS = 8
 PROTOCOL_PERIOD_S = 0.02
+#: Served the moment they arrive while an upload runs (MissionServer.upload_in_progress): the
+#: ground station's wall-clock round trip, not the lockstep, then paces the upload. Every other
+#: message (commands, modes, MISSION_SET_CURRENT, MISSION_CLEAR_ALL, heartbeats, ...) is held for
+#: the aligned service every GCS_EVERY_STEPS steps, so --speedup 1 and max still fly the same.
+MISSION_TRANSFER_MSGS = frozenset({"MISSION_COUNT", "MISSION_ITEM", "MISSION_ITEM_INT", "MISSION_REQUEST",
+                                   "MISSION_REQUEST_INT", "MISSION_REQUEST_LIST", "MISSION_ACK"})
 CONTROLLER_BY_TYPE = {0: "asmc", 1: "smc", 2: "asmc_thesis", 3: "asmc_fixed"}
 
 
@@ -118,6 +127,7 @@ class FlightStack:
         self._last_protocol_wall = -1e9
         self._last_idle_hb_wall = -1e9
         self.dropped_before_vehicle = 0
+        self._deferred: list[tuple[int, Any]] = []  # (link_id, msg) held for the aligned service
 
     # ------------------------------------------------------------------ setup
     def say(self, text: str) -> None:
@@ -175,6 +185,10 @@ class FlightStack:
     # ------------------------------------------------------------------ GCS
     def service_gcs(self, now_wall: float) -> None:
         v = self.vehicle
+        if self._deferred and v is not None:
+            held, self._deferred = self._deferred, []
+            for lid, m in held:
+                v.handle_message(m, lid, now_wall)
         for link in self.links:
             msgs = link.recv_pending()
             if v is None:
@@ -188,6 +202,24 @@ class FlightStack:
             self._last_protocol_wall = now_wall
             v.task_protocols(now_wall)
         self.flush_outbox()
+
+    def service_mission_transfer(self, now_wall: float) -> None:
+        """Between aligned services during an upload: mission-transfer messages now, the rest held."""
+        v = self.vehicle
+        for link in self.links:
+            for m in link.recv_pending():
+                if m.get_type() in MISSION_TRANSFER_MSGS:
+                    v.handle_message(m, link.link_id, now_wall)
+                else:
+                    self._deferred.append((link.link_id, m))
+        if now_wall - self._last_protocol_wall >= PROTOCOL_PERIOD_S:
+            self._last_protocol_wall = now_wall
+            v.task_protocols(now_wall)
+        self.flush_outbox()
+
+    @property
+    def upload_in_progress(self) -> bool:
+        return self.vehicle is not None and self.vehicle.mission.upload_in_progress
 
     def flush_outbox(self) -> None:
         out = self.vehicle.take_outbox()
@@ -224,6 +256,8 @@ class FlightStack:
         self.steps += 1
         if self.steps % GCS_EVERY_STEPS == 0:
             self.service_gcs(self.wall_clock())
+        elif self.vehicle.mission.upload_in_progress:
+            self.service_mission_transfer(self.wall_clock())
         return True
 
     def note_sensor_data(self, now_wall: float) -> None:

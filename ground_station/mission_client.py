@@ -41,6 +41,7 @@ from ground_station.missionfile import GLOBAL_FRAMES, LOCAL_FRAMES, POSITION_COM
 
 MAV_MISSION_ACCEPTED = 0
 MAV_MISSION_INVALID_SEQUENCE = 13
+MAV_MISSION_OPERATION_CANCELLED = 15
 MAV_MISSION_TYPE_MISSION = 0
 
 _RESULT_NAMES = {
@@ -228,6 +229,9 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
         except MissionProtocolError as exc:
             if total > 0 and sent_seq == total - 1:
                 raise FinalAckMissing(str(exc)) from None
+            # giving up: tell the vehicle, so it never completes this upload with items of another
+            _send(master, "mission_ack", target_system=target_system, target_component=target_component,
+                  type=MAV_MISSION_OPERATION_CANCELLED, mission_type=mission_type)
             raise
         if m.get_type() == "MISSION_ACK":
             if m.type != MAV_MISSION_ACCEPTED:
@@ -255,9 +259,13 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
 
 def _upload_reply(m: Any, total: int, sent_seq: int | None) -> bool:
     """Whether `m` answers the upload: INVALID_SEQUENCE is not final, and ACCEPTED can only follow
-    the last item (or a count of 0); an earlier ACCEPTED is a stale ACK of a previous upload."""
+    the last item (or a count of 0); an earlier ACCEPTED is a stale ACK of a previous upload. A
+    request is ours only for item 0 (before any item was sent) or for the item sent or the next
+    one: anything else is a stale request of an abandoned upload (MISSION_ITEM_INT carries no
+    upload id, so answering it could mix two plans)."""
     if m.get_type() != "MISSION_ACK":
-        return True
+        seq = int(m.seq)
+        return seq == 0 if sent_seq is None else sent_seq <= seq <= sent_seq + 1
     if m.type == MAV_MISSION_INVALID_SEQUENCE:
         return False
     return m.type != MAV_MISSION_ACCEPTED or total == 0 or sent_seq == total - 1

@@ -17,7 +17,8 @@ What is checked
   The position streams are set to 100 Hz with SET_MESSAGE_INTERVAL: the telemetry task runs at
   50 Hz on the same scheduler ticks as the mission task and after it, so a 10 ms interval makes
   the first LOCAL_POSITION_NED after a MISSION_ITEM_REACHED the state the executor judged.
-- Mission protocol: NO_SPACE, INVALID_SEQUENCE (not final: the upload still ends ACCEPTED),
+- Mission protocol: NO_SPACE, an out-of-sequence item re-requested without an error ACK (the
+  upload still ends ACCEPTED),
   INVALID_PARAM5_X / 6_Y / 7, UNSUPPORTED_FRAME, UNSUPPORTED, a second concurrent uploader
   DENIED, the previous mission intact (downloaded item by item) after every failed upload, and
   a stop/start of ``python -m sitl`` on the same ``--state-dir`` keeping the mission and its id.
@@ -339,20 +340,20 @@ def test_mission_error_codes_keep_the_old_mission(sitl):
     _expect_mission(gcs, good)
 
 
-def test_invalid_sequence_is_not_final(sitl):
+def test_out_of_sequence_item_is_re_requested_not_an_error(sitl):
     _, gcs, _ = sitl
     items = [Item(F_REL, TAKEOFF, z=4.0), waypoint(0.0, 12.0, 4.0, radius_m=0.9), Item(F_REL, LAND)]
     since = gcs.drain()
     gcs.mav.mission_count_send(1, 1, len(items), 0)
     req = gcs.wait(lambda m: m.get_type() == "MISSION_REQUEST_INT" and gcs.for_me(m), 3.0, "request 0", since)
     assert req.seq == 0
+    time.sleep(0.1)  # past the vehicle's duplicate guard (2 x round trip, >= 20 ms)
     since = gcs.drain()
-    items[1].send(gcs, 1)  # out of order
-    ack = gcs.wait(lambda m: m.get_type() == "MISSION_ACK" and gcs.for_me(m), 3.0, "MISSION_ACK", since)
-    assert ack.type == D.MAV_MISSION_INVALID_SEQUENCE
+    items[1].send(gcs, 1)  # out of order: dropped, item 0 re-requested, and no error ACK (the spec)
     again = gcs.wait(lambda m: m.get_type() == "MISSION_REQUEST_INT" and gcs.for_me(m), 3.0, "re-request",
                      since)
     assert again.seq == 0
+    assert not [m for m in gcs.msgs[since:] if m.get_type() == "MISSION_ACK" and gcs.for_me(m)]
     # carry on correctly: the upload completes
     items[0].send(gcs, 0)
     since2 = len(gcs.msgs)

@@ -2,8 +2,8 @@
 
 ``SitlProcess(tmp, *extra, n_links=1, speedup="max")`` starts ``python -m sitl --speedup S
 --state-dir TMP/state --out udpout:127.0.0.1:P ...`` with one free UDP port per GCS link
-(``ports``; ``connect`` is the pymavlink string a ground station listens with on the first),
-stdout/stderr in files under ``tmp``, and reads the children's pids from its first line.
+(``ports``, or the given ones; ``connect`` is the pymavlink string a ground station listens
+with on the first), stdout/stderr in files under ``tmp``, and reads the children's pids from its first line.
 ``stop()`` sends SIGTERM, waits (kills after 15 s), checks that the plant and firmware children
 are gone, and returns ``(exit code, stdout, stderr)``; it is idempotent. Use it as a context
 manager or through the ``sitl_process`` fixture of ``tests/conftest.py``, which stops every
@@ -26,11 +26,11 @@ ROOT = Path(__file__).resolve().parents[2]
 
 class SitlProcess:
     def __init__(self, tmp: Path, *extra: str, n_links: int = 1, speedup: str = "max",
-                 state_dir: Path | None = None) -> None:
+                 state_dir: Path | None = None, ports: list[int] | None = None) -> None:
         tmp = Path(tmp)
         tmp.mkdir(parents=True, exist_ok=True)
         self.tmp = tmp
-        self.ports = [free_udp_port() for _ in range(n_links)]
+        self.ports = list(ports) if ports else [free_udp_port() for _ in range(n_links)]
         self.port = self.ports[0]
         self.connect = f"udpin:127.0.0.1:{self.port}"
         self.state_dir = state_dir if state_dir is not None else tmp / "state"
