@@ -187,12 +187,14 @@ class InProcessSitl:
     def vehicle(self):
         return self.stack.vehicle
 
-    def step(self) -> None:
-        """One lockstep step: sensors -> firmware -> rotor commands -> physics."""
+    def step(self, st=None) -> None:
+        """One lockstep step: sensors -> firmware -> rotor commands -> physics (``st``: the
+        plant's state now, if the caller has it already)."""
         if self.gcs_heartbeats and self.t_us % 1_000_000 == 0:
             self.last_gcs_heartbeat_s = self.now_s()
             self.send(self.gcs_link.mav.heartbeat_encode(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
-        st = self.plant.state()
+        if st is None:
+            st = self.plant.state()
         sample = hil_sample(st, self.t_us, self.g_m_s2)
         if self.sample_filter is not None:
             sample = self.sample_filter(sample)
@@ -313,7 +315,7 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
             break
         sp_ = traj.sample(t0_traj + (t - ref_start if ref_start is not None else 0.0)).pos_m
         ref_now = (sp_[0], sp_[1], -sp_[2])
-        sim.step()  # the firmware flies the step; the metrics are of the state it saw
+        sim.step(ps)  # the firmware flies the step; the metrics are of the state it saw
         u = v.control_signals
         if ref_start is not None:
             p = ps.pos_ned_m

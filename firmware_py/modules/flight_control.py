@@ -30,6 +30,9 @@ from firmware_py.topics import PositionReference, SaturationFlags, VehicleState
 
 MIXER_PARAMS = frozenset({"MOT_THST_COEF", "MOT_DRAG_COEF", "MOT_ARM_M", "MOT_OMEGA_MIN"})
 ZERO4 = (0.0, 0.0, 0.0, 0.0)
+#: sat_bits -> SaturationFlags (built once: the hot path does not allocate them)
+_FLAGS = tuple(SaturationFlags(thrust_upper=bool(b & 1), thrust_lower=bool(b & 2), roll_pitch=bool(b & 4),
+                               yaw=bool(b & 8)) for b in range(16))
 
 
 def tuning_from_params(get: Callable[[str], float]) -> AsmcTuning:
@@ -117,12 +120,11 @@ class FlightControl:
         ctl = self.controller
         u = ctl.update_attitude(state, dt_s)
         mo = self.mixer.mix(u.u1_n, u.u2_nm, u.u3_nm, u.u4_nm)
-        ctl.notify_saturation(SaturationFlags(thrust_upper=mo.sat_thrust_upper,
-                                              thrust_lower=mo.sat_thrust_lower,
-                                              roll_pitch=mo.sat_roll_pitch, yaw=mo.sat_yaw))
-        self.sat_bits = (1 * mo.sat_thrust_upper) | (2 * mo.sat_thrust_lower) | (4 * mo.sat_roll_pitch) | (
+        bits = (1 * mo.sat_thrust_upper) | (2 * mo.sat_thrust_lower) | (4 * mo.sat_roll_pitch) | (
             8 * mo.sat_yaw)
-        w = tuple(float(x) for x in mo.omega_rad_s)
+        ctl.notify_saturation(_FLAGS[bits])
+        self.sat_bits = bits
+        w = mo.omega_rad_s  # floats (the integer mixer converts at its boundary too)
         if not ctl.airborne:
             spin = self.params.get("MOT_SPIN_ARM")  # spool-up never below the armed idle speed
             w = tuple(max(x, spin) for x in w)
