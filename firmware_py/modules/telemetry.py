@@ -302,16 +302,30 @@ def autopilot_version_msg(v: Any) -> Any:
                   os_custom_version=bytes(8), vendor_id=0, product_id=0, uid=v.sysid, uid2=bytes(18))
 
 
+class TaskStatsCycle:
+    """The scheduler's statistics, one task per TASK_STATS message, cycling through the table.
+    ``source()`` returns per task (name, rate_hz, budget_us, mean_us, max_us, p99_us, runs, overruns)."""
+
+    def __init__(self) -> None:
+        self.source = None
+        self.index = 0
+
+    def next(self) -> tuple[int, int, tuple] | None:
+        recs = list(self.source()) if self.source is not None else []
+        if not recs:
+            return None
+        i = self.index % len(recs)
+        self.index = i + 1
+        return i, len(recs), recs[i]
+
+
 def next_task_stats_msg(v: Any, now_s: float) -> Any | None:
-    if v._task_stats_source is None:
+    nxt = v.task_stats.next()
+    if nxt is None:
         return None
-    recs = list(v._task_stats_source())
-    if not recs:
-        return None
-    i = v._task_stats_index % len(recs)
-    v._task_stats_index = i + 1
-    name, rate_hz, budget_us, mean_us, max_us, p99_us, runs, overruns = recs[i]
-    return v.mav.task_stats_encode(int(now_s * 1e6), i, len(recs), str(name).encode()[:16],
+    i, n, rec = nxt
+    name, rate_hz, budget_us, mean_us, max_us, p99_us, runs, overruns = rec
+    return v.mav.task_stats_encode(int(now_s * 1e6), i, n, str(name).encode()[:16],
                                       float(rate_hz), float(budget_us), float(mean_us), float(max_us),
                                       float(p99_us),
                                       int(runs) & 0xFFFFFFFF, int(overruns) & 0xFFFFFFFF)

@@ -72,6 +72,7 @@ from firmware_py.lib.geo import LocalFrame
 from firmware_py.lib.physics import G_M_S2
 from firmware_py.lib.trajectory import MinJerkTrajectory
 from firmware_py.modules import commander as cm
+from firmware_py.modules import modes
 from firmware_py.modules import telemetry as tm
 from firmware_py.modules.commands import handle_command
 from firmware_py.modules.flight_control import FlightControl
@@ -79,7 +80,7 @@ from firmware_py.modules.ftp import ftp_reply
 from firmware_py.modules.guided import handle_position_target
 from firmware_py.modules.mission_exec import MISSION_STATE_NO_MISSION, MissionExecutor
 from firmware_py.modules.mission_protocol import MissionServer, encode
-from firmware_py.modules.navigator import Navigator, NavLimits, TrajectoryFollower
+from firmware_py.modules.navigator import Navigator, NavLimits
 from firmware_py.params import ParamProtocol, ParamStore
 from firmware_py.topics import PositionReference, VehicleState
 from mavlink_defs import dialect as d
@@ -110,8 +111,8 @@ class Vehicle:
         self.param_proto = ParamProtocol(params, self.mav)
         self.mission = MissionServer(self.mav, storage_path=(Path(state_dir) / "mission.json"
                                                              if state_dir is not None else None))
-        self.mission.on_change = self._on_mission_change
-        self.mission.on_set_current = self._on_mission_set_current
+        self.mission.on_change = lambda items, mission_id: modes.on_mission_change(self, items, mission_id)
+        self.mission.on_set_current = lambda seq: modes.on_mission_set_current(self, seq)
         self.frame: LocalFrame | None = None
         self.home_ned_m = (0.0, 0.0, 0.0)
         if home is not None:
@@ -139,8 +140,8 @@ class Vehicle:
         self.now_s = 0.0
         self.sensor_ok = True
         self._have_state = False
-        self._alt_hold_z = 0.0
-        self._guided_takeoff = False
+        self.alt_hold_z = 0.0
+        self.guided_takeoff = False
         self._last_mission_current: tuple[int, int] | None = None
         self._last_landed_state = d.MAV_LANDED_STATE_ON_GROUND
         self._outbox: list[tuple[int | None, Any]] = []
@@ -151,8 +152,7 @@ class Vehicle:
         self._gcs_last_sim_s = 0.0
         self.gcs_failsafe = False
         # task statistics
-        self._task_stats_source: Callable[[], list] | None = None
-        self._task_stats_index = 0
+        self.task_stats = tm.TaskStatsCycle()
         self._mission_link: int | None = None
         self._param_link: int | None = None
         self.events: list[str] = []  # short log of notable events (tests, diagnostics)
@@ -165,7 +165,7 @@ class Vehicle:
             self.executor.frame = self.frame
 
     def set_task_stats_source(self, fn: Callable[[], list]) -> None:
-        self._task_stats_source = fn
+        self.task_stats.source = fn
 
     def _on_param(self, name: str, value: float) -> None:
         self.fc.on_param(name)
@@ -305,7 +305,7 @@ class Vehicle:
 
     def _reset_flight(self) -> None:
         self.fc.reset()
-        self._guided_takeoff = False
+        self.guided_takeoff = False
         self.nav.reset()
         self.nav.speed_override_m_s = None
         self.land_detector.reset()
@@ -313,137 +313,23 @@ class Vehicle:
     def pos(self) -> tuple[float, float, float]:
         return self.state.pos_ned_m if self.state is not None else (0.0, 0.0, 0.0)
 
+    # ================================================================== modes (firmware_py.modules.modes)
     def set_mode(self, mode: int) -> tuple[int, str]:
         """Enter ``mode``; returns (MAV_RESULT, reason)."""
-        if mode not in cm.MODE_NAMES:
-            self.text("No such mode", SEV_WARNING)
-            return DENIED, "no such mode"
-        if mode == self.mode:
-            if mode == cm.AUTO and self.armed and not self.executor.running and self.executor.n_real:
-                # armed in AUTO with the mission not running (e.g. re-armed after an AUTO landing):
-                # MAVProxy's `mode AUTO` means "fly the mission", as entering AUTO does
-                for e in self.executor.start():
-                    self._mission_event(e)
-                self.mission_current_changed()
-                return ACCEPTED, "started"
-            return ACCEPTED, "unchanged"
-        if mode in cm.POSITION_MODES and self.frame is None:
-            self.text(f"Mode {cm.mode_name(mode)} needs a home position", SEV_WARNING)
-            return FAILED, "no home"
-        if mode == cm.AUTO and self.executor.n_real == 0:
-            self.text("Mode AUTO refused: no mission", SEV_WARNING)
-            return FAILED, "no mission"
-        old = self.mode
-        self.mode = mode
-        if old == cm.AUTO:
-            self.executor.pause()
-        now, pos = self.now_s, self.pos()
-        if self.armed:
-            if mode == cm.AUTO:
-                for e in self.executor.start():
-                    self._mission_event(e)
-            elif mode in (cm.LOITER, cm.BRAKE, cm.GUIDED):
-                if self.airborne:
-                    self.nav.hold(now, pos)
-            elif mode == cm.RTL:
-                if self.airborne:
-                    self.nav.rtl(now, pos)
-                else:
-                    self.disarm("landed")
-            elif mode == cm.LAND:
-                if self.airborne:
-                    self.nav.land(now, pos)
-                else:
-                    self.disarm("landed")
-            elif mode == cm.ALT_HOLD:
-                self._alt_hold_z = self.reference.pos_ned_m[2] if self.airborne else pos[2]
-        self.text(f"Mode {cm.mode_name(mode)}", SEV_INFO)
-        self.send(self.heartbeat_msg())  # ground stations show the new mode at once
-        self.mission_current_changed()
-        return ACCEPTED, ""
+        return modes.set_mode(self, mode)
 
     def takeoff(self, alt_m: float) -> tuple[int, str]:
-        if not self.armed:
-            self.text("Takeoff refused: not armed", SEV_WARNING)
-            return FAILED, "not armed"
-        if self.airborne:
-            self.text("Takeoff refused: already flying", SEV_WARNING)
-            return FAILED, "flying"
-        if self.mode == cm.AUTO:
-            return FAILED, "in AUTO"
-        if self.mode != cm.GUIDED:
-            r, why = self.set_mode(cm.GUIDED)
-            if r != ACCEPTED:
-                return r, why
-        self.nav.takeoff(self.now_s, self.pos(), alt_m, False)
-        self._guided_takeoff = True
-        self.text(f"Takeoff to {alt_m:.1f} m", SEV_INFO)
-        return ACCEPTED, ""
+        return modes.takeoff(self, alt_m)
 
     def fly_trajectory(self, traj: MinJerkTrajectory) -> tuple[int, str]:
-        """Fly a planned trajectory from the ground (GUIDED, navigator procedure ``follow``):
-        the controller's lift-off phase first, then the trajectory with its clock started at
-        lift-off. This is how the thesis study's reference enters the firmware."""
-        if not self.armed:
-            self.text("Trajectory refused: not armed", SEV_WARNING)
-            return FAILED, "not armed"
-        if self.airborne:
-            self.text("Trajectory refused: already flying", SEV_WARNING)
-            return FAILED, "flying"
-        if self.mode != cm.GUIDED:
-            r, why = self.set_mode(cm.GUIDED)
-            if r != ACCEPTED:
-                return r, why
-        self.nav.follow(self.now_s, TrajectoryFollower(traj, fixed=self.nav.fixed_point), False)
-        self.text(f"Trajectory of {traj.duration_s:.1f} s", SEV_INFO)
-        return ACCEPTED, ""
+        """Fly a planned trajectory from the ground (the thesis study's entry point)."""
+        return modes.fly_trajectory(self, traj)
 
     def mission_start(self, first: int | None) -> tuple[int, str]:
-        if self.executor.n_real == 0:
-            self.text("Mission start refused: no mission", SEV_WARNING)
-            return FAILED, "no mission"
-        if not self.armed:
-            self.text("Mission start refused: not armed", SEV_WARNING)
-            return FAILED, "not armed"
-        if self.mode == cm.AUTO and self.executor.running:
-            return ACCEPTED, "running"  # a running mission is not restarted
-        if self.mode != cm.AUTO:
-            r, why = self.set_mode(cm.AUTO)
-            if r != ACCEPTED:
-                return r, why
-            if first is None or self.executor.running:
-                return ACCEPTED, ""
-        for e in self.executor.start(first):
-            self._mission_event(e)
-        self.mission_current_changed()
-        return ACCEPTED, ""
-
-    # ================================================================== mission hooks
-    def _on_mission_change(self, items: tuple, mission_id: int) -> None:
-        was_running = self.executor.running
-        self.executor.load(items)
-        if was_running:
-            self.text("Mission changed: holding", SEV_WARNING)
-            self.set_mode(cm.LOITER)
-        self.mission_current_changed()
-
-    def _on_mission_set_current(self, seq: int) -> None:
-        if self.executor.set_current(seq):
-            self.mission_current_changed()
+        return modes.mission_start(self, first)
 
     def _mission_event(self, e: Any) -> None:
-        if e.kind == "reached":
-            self.send(self.mav.mission_item_reached_encode(e.seq))
-            self.events.append(f"reached {e.seq}")
-        elif e.kind == "text":
-            self.text(e.text, SEV_INFO)
-        elif e.kind == "complete":
-            self.text("Mission complete", SEV_INFO)
-            # no land item at the end -> hold; after a land/RTL item the vehicle is disarming in AUTO
-            if self.armed and self.airborne and self.nav.proc not in ("land", "rtl"):
-                self.set_mode(cm.LOITER)
-                self.nav.hold(self.now_s, self.pos(), self.nav.target_ned_m)
-        self.mission_current_changed()
+        modes.mission_event(self, e)
 
     # ================================================================== messages
     def handle_message(self, msg: Any, link_id: int, now_wall_s: float) -> None:
@@ -525,7 +411,7 @@ class Vehicle:
             return
         if self.mode == cm.ALT_HOLD and self.airborne:
             p = state.pos_ned_m
-            ref = PositionReference(pos_ned_m=(p[0], p[1], self._alt_hold_z), vel_ned_m_s=(0.0, 0.0, 0.0),
+            ref = PositionReference(pos_ned_m=(p[0], p[1], self.alt_hold_z), vel_ned_m_s=(0.0, 0.0, 0.0),
                                     yaw_rad=self.nav.yaw_rad)
         else:
             ref = self.nav.reference(now_s)
@@ -556,8 +442,8 @@ class Vehicle:
                 self._mission_event(e)
             if nav.wants_liftoff:
                 self.fc.start()
-        if self._guided_takeoff and nav.proc == "takeoff" and nav.arrived:
-            self._guided_takeoff = False
+        if self.guided_takeoff and nav.proc == "takeoff" and nav.arrived:
+            self.guided_takeoff = False
             nav.hold(now_s, pos, nav.target_ned_m)
             self.text("Takeoff complete", SEV_INFO)
         if landed:
