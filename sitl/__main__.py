@@ -14,8 +14,10 @@ Usage: ``python -m sitl [--mass KG] [--wind N E D] [--gust] [--seed S] [--home L
   ``udp://:14540`` / ``udpin://0.0.0.0:14540``) and answers whoever talks to it there. Repeated
   ``--out`` options replace the defaults; ``--serial DEV`` adds a serial link.
 - Ctrl-C / SIGTERM: both children get SIGTERM (SIGKILL after 5 s) and the exit code is 0. If a
-  child dies on its own, the other is stopped and a one-line message names the one that died;
-  exit code 1. With ``--duration`` the plant ends after that much simulated time and the run
+  child dies on its own, a one-line message names it and the exit code is 1; when it is the
+  plant, the firmware keeps answering for :data:`PLANT_LOSS_GRACE_S` (3 s) first, so ground
+  stations see its sensor-timeout failsafe (STATUSTEXT, HEARTBEAT CRITICAL or EMERGENCY) rather
+  than silence; when it is the firmware, the plant is stopped at once. With ``--duration`` the plant ends after that much simulated time and the run
   ends normally (exit 0).
 """
 
@@ -35,6 +37,9 @@ from sitl.plant_proc import add_plant_options
 
 DEFAULT_OUTS = ("udpout:127.0.0.1:14550", "udpout:127.0.0.1:14540")
 STOP_GRACE_S = 5.0
+
+
+PLANT_LOSS_GRACE_S = 3.0  # wall seconds the firmware keeps answering after the plant died
 
 
 def free_udp_port(host: str = "127.0.0.1") -> int:
@@ -86,6 +91,17 @@ def _persisted_omega_max(state_dir: Path) -> float | None:
     if not path.exists():
         return None
     return ParamStore(TABLE, path, autosave=False).get("MOT_OMEGA_MAX")
+
+
+def _connect_hint(outs: list[str]) -> str:
+    """How a ground station connects to the first link: the mirror of its udpout address."""
+    for o in outs:
+        if o.startswith("udpout:"):
+            host_port = o.split(":", 1)[1]
+            port = host_port.rsplit(":", 1)[-1]
+            return (f"mavproxy.py --master udpin:{host_port}; MAVSDK udpin://0.0.0.0:{port}; "
+                    f"python -m ground_station --connect udpin:{host_port} ...")
+    return f"mavproxy.py --master {outs[0]}" if outs else "no GCS link"
 
 
 def parse_child_pids(text: str) -> list[int] | None:
@@ -177,7 +193,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"sitl: firmware pid {fw.pid}, plant pid {pl.pid}, lockstep HIL on udp 127.0.0.1:{port}, speedup "
           f"{'max' if a.speedup <= 0 else a.speedup}", flush=True)
     print(f"sitl: vehicle sends MAVLink to {gcs} -- connect a ground station there "
-          f"(e.g. mavproxy.py --master udpin:127.0.0.1:14550; MAVSDK udpin://0.0.0.0:14540)", flush=True)
+          f"(e.g. {_connect_hint(outs)})", flush=True)
     rc = 0
     while True:
         if stopping["flag"]:
@@ -187,9 +203,18 @@ def main(argv: list[str] | None = None) -> int:
         if prc is not None and prc == 0 and a.duration > 0:
             print(f"sitl: simulation ended after {a.duration:g} s sim", flush=True)
             break
+        if frc is None and prc is not None:
+            # the plant died: keep the firmware answering for a while, so ground stations see its
+            # sensor-timeout failsafe (STATUSTEXT, HEARTBEAT CRITICAL/EMERGENCY), not just silence
+            print(f"sitl: the plant process exited unexpectedly (code {prc}); the firmware keeps "
+                  f"answering for {PLANT_LOSS_GRACE_S:g} s, then stops", file=sys.stderr, flush=True)
+            end = time.monotonic() + PLANT_LOSS_GRACE_S
+            while time.monotonic() < end and not stopping["flag"] and fw.poll() is None:
+                time.sleep(0.05)
+            rc = 1
+            break
         if frc is not None or prc is not None:
-            who, code = ("firmware", frc) if frc is not None else ("plant", prc)
-            print(f"sitl: the {who} process exited unexpectedly (code {code}); stopping", file=sys.stderr,
+            print(f"sitl: the firmware process exited unexpectedly (code {frc}); stopping", file=sys.stderr,
                   flush=True)
             rc = 1
             break

@@ -139,6 +139,7 @@ class Vehicle:
         self.state: VehicleState | None = None
         self.now_s = 0.0
         self.sensor_ok = True
+        self.sensor_loss_in_flight = False
         self._have_state = False
         self.alt_hold_z = 0.0
         self.guided_takeoff = False
@@ -466,7 +467,11 @@ class Vehicle:
             self.send(tm.build(name, self, now_s))
 
     def heartbeat_msg(self) -> Any:
-        if not self.sensor_ok or self.gcs_failsafe:
+        """HEARTBEAT; system_status EMERGENCY after a sensor loss in flight (the motors were cut in
+        the air), CRITICAL for a sensor loss on the ground or a GCS-link failsafe."""
+        if not self.sensor_ok:
+            status = d.MAV_STATE_EMERGENCY if self.sensor_loss_in_flight else d.MAV_STATE_CRITICAL
+        elif self.gcs_failsafe:
             status = d.MAV_STATE_CRITICAL
         elif self.armed:
             status = d.MAV_STATE_ACTIVE
@@ -507,10 +512,18 @@ class Vehicle:
             self.send(m, self._param_link)
 
     def on_sensor_timeout(self, now_wall_s: float) -> None:
+        """No sensor sample for FS_SENSOR_TOUT (wall time): nothing can be controlled any more, so
+        the documented action is to cut the motors (disarm). Announced at once: STATUSTEXT
+        (EMERGENCY in flight, CRITICAL on the ground) and a HEARTBEAT with that system_status."""
         if not self.sensor_ok:
             return
         self.sensor_ok = False
-        self.text("Sensor timeout: motors cut", SEV_CRITICAL)
+        self.sensor_loss_in_flight = self.airborne
+        if self.sensor_loss_in_flight:
+            self.text("Sensor timeout in flight: motors cut", d.MAV_SEVERITY_EMERGENCY)
+        else:
+            self.text("Sensor timeout: motors cut", SEV_CRITICAL)
         if self.armed:
             self.disarm("sensor timeout")
         self.fc.cut()
+        self.send(self.heartbeat_msg())

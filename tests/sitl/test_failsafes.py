@@ -1,0 +1,62 @@
+"""Failsafes that tell the truth, against ``python -m sitl`` at --speedup 1 and max.
+
+Plant loss in flight: the plant process is killed while the vehicle hovers at 3 m. The firmware
+must announce it (STATUSTEXT at EMERGENCY severity, HEARTBEAT system_status EMERGENCY) and apply
+its documented action (motors cut: disarmed) within FS_SENSOR_TOUT (0.5 s) plus the time to
+notice (one 20 ms wake), and the launcher must keep the firmware answering (heartbeats) for a
+few seconds before it exits with code 1 and a one-line reason. GCS-heartbeat loss -> RTL is in
+tests/firmware_py/test_vehicle.py (both clocks); there is no battery model, hence no
+low-battery trigger yet.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import pytest
+from sitl_process import SitlProcess
+from test_sitl_e2e import D, Gcs
+
+
+def _hover(gcs: Gcs, alt_m: float = 3.0) -> None:
+    gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, 20.0, "HEARTBEAT")
+    assert gcs.command(D.MAV_CMD_DO_SET_MODE, 1, 4).result == 0  # GUIDED
+    assert gcs.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
+    assert gcs.command(D.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt_m).result == 0
+    gcs.wait(lambda m: m.get_type() == "LOCAL_POSITION_NED" and m.z < -0.8 * alt_m, 60.0, "climb")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("speedup", ["1", "max"])
+def test_plant_loss_in_flight_is_announced_and_acted_on(tmp_path, speedup):
+    s = SitlProcess(tmp_path, speedup=speedup)
+    gcs = Gcs(s.port)
+    try:
+        _hover(gcs)
+        since = gcs.drain()
+        t_kill = time.monotonic()
+        os.kill(s.child_pids[1], signal.SIGKILL)  # the plant
+        text = gcs.wait(lambda m: m.get_type() == "STATUSTEXT" and "Sensor timeout" in m.text, 5.0,
+                        "sensor-timeout STATUSTEXT", since)
+        t_text = time.monotonic()
+        assert text.severity == D.MAV_SEVERITY_EMERGENCY and "in flight" in text.text
+        hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
+                      and m.system_status == D.MAV_STATE_EMERGENCY, 2.0, "EMERGENCY heartbeat", since)
+        assert not hb.base_mode & D.MAV_MODE_FLAG_SAFETY_ARMED  # the documented action: motors cut
+        # FS_SENSOR_TOUT 0.5 s + one idle wake (20 ms) + the loopback; generous for a loaded machine
+        assert t_text - t_kill < 1.0, t_text - t_kill
+        # the launcher keeps the firmware answering: heartbeats continue for > 2 s after the loss
+        n0 = gcs.drain()
+        end = time.monotonic() + 2.2
+        while time.monotonic() < end:
+            gcs.pump(0.05)
+        beats = [m for m in gcs.msgs[n0:] if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1]
+        assert len(beats) >= 2 and all(m.system_status == D.MAV_STATE_EMERGENCY for m in beats)
+        s.proc.wait(timeout=10)
+    finally:
+        gcs.close()
+        rc, _, err = s.stop()
+    assert rc == 1
+    assert "the plant process exited unexpectedly" in err and "keeps answering" in err
