@@ -17,7 +17,8 @@ Usage: ``python -m sitl [--mass KG] [--wind N E D] [--gust] [--seed S] [--home L
   child dies on its own, a one-line message names it and the exit code is 1; when it is the
   plant, the firmware keeps answering for :data:`PLANT_LOSS_GRACE_S` (3 s) first, so ground
   stations see its sensor-timeout failsafe (STATUSTEXT, HEARTBEAT CRITICAL or EMERGENCY) rather
-  than silence; when it is the firmware, the plant is stopped at once. With ``--duration`` the plant ends after that much simulated time and the run
+  than silence; when it is the firmware, the plant is stopped at once. With ``--duration`` the
+  plant ends after that much simulated time and the run
   ends normally (exit 0).
 """
 
