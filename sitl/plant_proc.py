@@ -235,7 +235,7 @@ def run(cfg: PlantProcConfig, *, out=sys.stderr) -> int:
                 wait = t_sent + resend - now
                 msgs = link.recv(wait if wait > 0.0 else 0.0)
                 for m in msgs:
-                    if m._header.msgId == 93 and m.time_usec == t_us:  # HIL_ACTUATOR_CONTROLS of this step
+                    if m._header.msgId == d.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS and m.time_usec == t_us:
                         got = m
                 if got is not None:
                     break

@@ -59,10 +59,15 @@ from typing import Any
 
 from firmware_py.lib.geo import LocalFrame
 from firmware_py.topics import SensorSample
+from mavlink_defs import dialect as _d
 
-HIL_ACTUATOR_FLAG_LOCKSTEP = 1
-_MAV_MODE_FLAG_SAFETY_ARMED = 128
-_MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = 1
+_ID_HIL_STATE_QUATERNION = _d.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
+_ID_HIL_SENSOR = _d.MAVLINK_MSG_ID_HIL_SENSOR
+_ID_LOCAL_POSITION_NED = _d.MAVLINK_MSG_ID_LOCAL_POSITION_NED
+_ID_HIL_GPS = _d.MAVLINK_MSG_ID_HIL_GPS
+HIL_ACTUATOR_FLAG_LOCKSTEP = _d.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
+_MAV_MODE_FLAG_SAFETY_ARMED = _d.MAV_MODE_FLAG_SAFETY_ARMED
+_MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = _d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
 
 
 class HalError(ValueError):
@@ -127,16 +132,16 @@ class HilSensorInput:
     def update(self, msg: Any) -> int | None:
         """Take one decoded message; returns the step's time_usec when it triggers a step."""
         mid = msg._header.msgId  # not msg.id: HIL_SENSOR and HIL_GPS have a field named id
-        if mid == 115:  # HIL_STATE_QUATERNION: the step trigger
+        if mid == _ID_HIL_STATE_QUATERNION:  # the step trigger
             self.state_q = msg
             self.step_time_us = msg.time_usec
             self.samples += 1
             return msg.time_usec
-        if mid == 107:  # HIL_SENSOR
+        if mid == _ID_HIL_SENSOR:
             self.sensor = msg
-        elif mid == 32:  # LOCAL_POSITION_NED
+        elif mid == _ID_LOCAL_POSITION_NED:
             self.local = msg
-        elif mid == 113:  # HIL_GPS
+        elif mid == _ID_HIL_GPS:
             self.gps = GpsFix(time_us=msg.time_usec, lat_deg=msg.lat * 1e-7, lon_deg=msg.lon * 1e-7,
                               alt_m=msg.alt * 1e-3,
                               vel_ned_m_s=(msg.vn * 0.01, msg.ve * 0.01, msg.vd * 0.01),

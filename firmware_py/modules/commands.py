@@ -30,6 +30,11 @@ UNSUPPORTED = d.MAV_RESULT_UNSUPPORTED
 FAILED = d.MAV_RESULT_FAILED
 SEV_WARNING = d.MAV_SEVERITY_WARNING
 
+#: COMMAND_INT frames whose x/y are degrees * 1e7
+_DEG_E7_FRAMES = frozenset({d.MAV_FRAME_GLOBAL, d.MAV_FRAME_GLOBAL_RELATIVE_ALT, d.MAV_FRAME_GLOBAL_INT,
+                            d.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, d.MAV_FRAME_GLOBAL_TERRAIN_ALT,
+                            d.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT})
+
 #: Parameter indexes (0-based) a command cannot do without: NaN there is refused.
 REQUIRED_PARAMS: dict[int, tuple[int, ...]] = {
     d.MAV_CMD_COMPONENT_ARM_DISARM: (0,),
@@ -66,8 +71,8 @@ def handle_command(v: Any, msg: Any, link_id: int) -> None:
     p = [msg.param1, msg.param2, msg.param3, msg.param4]
     if is_int:
         x, y, z = msg.x, msg.y, msg.z
-        p += [x / 1e7 if msg.frame in (0, 3, 5, 6, 10, 11) else float(x),
-              y / 1e7 if msg.frame in (0, 3, 5, 6, 10, 11) else float(y), z]
+        deg = msg.frame in _DEG_E7_FRAMES
+        p += [x / 1e7 if deg else float(x), y / 1e7 if deg else float(y), z]
     else:
         p += [msg.param5, msg.param6, msg.param7]
     handler = COMMANDS.get(c)
