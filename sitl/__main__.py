@@ -63,6 +63,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=0.0,
                     help="stop after this many sim seconds (0 = never)")
     ap.add_argument("--log", default=None, help="plant trajectory CSV log")
+    ap.add_argument("--cpu", default="auto",
+                    help="pin plant and firmware to one CPU: a CPU number, 'auto' (the last CPU, only "
+                         "with --speedup max and 2+ CPUs: the lockstep hand-over then stays on one core) "
+                         "or 'none'")
     ap.add_argument("--vehicle-class", default=None, help=argparse.SUPPRESS)
     return ap
 
@@ -94,6 +98,33 @@ def _persisted_omega_max(state_dir: Path) -> float | None:
     return ParamStore(TABLE, path, autosave=False).get("MOT_OMEGA_MAX")
 
 
+def _pin(a: argparse.Namespace, pids: list[int]) -> int | None:
+    """Pin the lockstep pair to one CPU (``--cpu``); returns the CPU or None. The plant and the
+    firmware hand each step to each other; on one core that hand-over is a context switch, across
+    cores a cross-core wake-up, which on these 2-core machines cost about half the raw exchange
+    rate (``python -m sitl.bench``)."""
+    if a.cpu == "none" or not hasattr(os, "sched_setaffinity"):
+        return None
+    cpus = sorted(os.sched_getaffinity(0))
+    if a.cpu == "auto":
+        if a.speedup > 0 or len(cpus) < 2:
+            return None
+        cpu = cpus[-1]
+    else:
+        try:
+            cpu = int(a.cpu)
+        except ValueError:
+            return None
+        if cpu not in cpus:
+            return None
+    for pid in pids:
+        try:
+            os.sched_setaffinity(pid, {cpu})
+        except OSError:
+            return None
+    return cpu
+
+
 def _connect_hint(outs: list[str]) -> str:
     """How a ground station connects to the first link: the mirror of its udpout address."""
     for o in outs:
@@ -118,6 +149,10 @@ def parse_child_pids(text: str) -> list[int] | None:
 
 def _option_problem(a: argparse.Namespace) -> str | None:
     """Check the options both children would refuse, so the user gets one line, not two crashes."""
+    if a.cpu not in ("auto", "none"):
+        cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+        if not a.cpu.isdigit() or int(a.cpu) not in cpus:
+            return f"--cpu {a.cpu!r}: expected auto, none or one of the CPUs {cpus}"
     finite = all(math.isfinite(v) for v in (a.mass, *a.wind, *a.home))
     if not finite:
         return "--mass, --wind and --home must be finite numbers"
@@ -188,11 +223,13 @@ def main(argv: list[str] | None = None) -> int:
         _stop(procs)
         print(f"sitl: cannot start a process: {e}", file=sys.stderr)
         return 1
+    pinned = _pin(a, [fw.pid, pl.pid])
     gcs = ", ".join(o.split(":", 1)[1] if o.startswith("udpout:") else o for o in outs)
     if a.serial:
         gcs += f", serial {a.serial} @ {a.baud}"
     print(f"sitl: firmware pid {fw.pid}, plant pid {pl.pid}, lockstep HIL on udp 127.0.0.1:{port}, speedup "
-          f"{'max' if a.speedup <= 0 else a.speedup}", flush=True)
+          f"{'max' if a.speedup <= 0 else a.speedup}"
+          f"{f', both on CPU {pinned}' if pinned is not None else ''}", flush=True)
     print(f"sitl: vehicle sends MAVLink to {gcs} -- connect a ground station there "
           f"(e.g. {_connect_hint(outs)})", flush=True)
     rc = 0

@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import subprocess
 import sys
 import tempfile
@@ -92,13 +93,25 @@ def echo_plant(port: int, sim_s: float) -> int:
     return 0
 
 
-def run_raw(sim_s: float) -> float:
+def _pin_cpu(cpu: str) -> int | None:
+    """The CPU both lockstep processes go on for ``--cpu`` (as ``python -m sitl --speedup max``)."""
+    if cpu == "none" or not hasattr(os, "sched_setaffinity"):
+        return None
+    cpus = sorted(os.sched_getaffinity(0))
+    if cpu == "auto":
+        return cpus[-1] if len(cpus) >= 2 else None
+    return int(cpu)
+
+
+def run_raw(sim_s: float, cpu: str = "auto") -> float:
     port = free_udp_port()
     py = sys.executable
-    fw = subprocess.Popen([py, "-m", "sitl.bench", "--echo-firmware", str(port)])
+    pin = _pin_cpu(cpu)
+    pre = (lambda: os.sched_setaffinity(0, {pin})) if pin is not None else None
+    fw = subprocess.Popen([py, "-m", "sitl.bench", "--echo-firmware", str(port)], preexec_fn=pre)
     try:
         out = subprocess.run([py, "-m", "sitl.bench", "--echo-plant", str(port), str(sim_s)],
-                             capture_output=True, text=True, timeout=120, check=True).stdout
+                             capture_output=True, text=True, timeout=120, check=True, preexec_fn=pre).stdout
     finally:
         fw.terminate()
         fw.wait(timeout=10)
@@ -183,14 +196,15 @@ class Gcs:
         self.conn.close()
 
 
-def run_full(controller: str | None, timeout_s: float = 240.0) -> tuple[float, dict, list[TaskStatsRecord]]:
+def run_full(controller: str | None, timeout_s: float = 240.0,
+             cpu: str = "auto") -> tuple[float, dict, list[TaskStatsRecord]]:
     from ground_station.mission_client import upload_mission
 
     gcs_port = free_udp_port()
     tmp = tempfile.TemporaryDirectory(prefix="asmc-bench-")
     state = Path(tmp.name) / "state"
     cmd = [sys.executable, "-m", "sitl", "--speedup", "max", "--out", f"udpout:127.0.0.1:{gcs_port}",
-           "--state-dir", str(state)]
+           "--state-dir", str(state), "--cpu", cpu]
     if controller:
         cmd += ["--controller", controller]
     gcs = Gcs(gcs_port)
@@ -238,6 +252,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="last line: one JSON object")
     ap.add_argument("--raw-sim-s", type=float, default=20.0, help="simulated seconds of the raw echo")
     ap.add_argument("--controller", default=None)
+    ap.add_argument("--cpu", default="auto", help="auto (both lockstep processes on one CPU, as python -m "
+                    "sitl --speedup max does), none, or a CPU number; applies to (a) and (b) alike")
     ap.add_argument("--echo-firmware", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--echo-plant", nargs=2, default=None, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
@@ -245,19 +261,22 @@ def main(argv: list[str] | None = None) -> int:
         return echo_firmware(a.echo_firmware)
     if a.echo_plant is not None:
         return echo_plant(int(a.echo_plant[0]), float(a.echo_plant[1]))
-    raw = run_raw(a.raw_sim_s)
-    print(f"(a) raw lockstep echo, 2 processes, 400 Hz: RTF {raw:.2f}x real time", flush=True)
-    full, info, recs = run_full(a.controller)
+    pin = _pin_cpu(a.cpu)
+    where = f"both on CPU {pin}" if pin is not None else "unpinned"
+    raw = run_raw(a.raw_sim_s, a.cpu)
+    print(f"(a) raw lockstep echo, 2 processes ({where}), 400 Hz: RTF {raw:.2f}x real time", flush=True)
+    full, info, recs = run_full(a.controller, cpu=a.cpu)
     print(f"(b) full stack, thesis mission (takeoff, 3 waypoints, land), lockstep max speed: "
           f"{info['sim_s']:.1f} s sim in {info['wall_s']:.2f} s wall, RTF {full:.2f}x; "
           f"items reached {info['reached']}", flush=True)
     ratio = full / raw
-    print(f"ratio full/raw = {ratio:.3f} (floor 0.5)")
+    print(f"ratio full/raw = {ratio:.3f} (floor 0.7)")
     if recs:
         print("firmware tasks (wall-clock CPU time per run):")
         print(format_stats(recs))
     if a.json:
-        print(json.dumps({"raw_rtf": raw, "full_rtf": full, "ratio": ratio, "mission_sim_s": info["sim_s"],
+        print(json.dumps({"cpu": pin, "raw_rtf": raw, "full_rtf": full, "ratio": ratio,
+                          "mission_sim_s": info["sim_s"],
                           "mission_wall_s": info["wall_s"], "reached": info["reached"],
                           "tasks": {r.name: {"mean_us": r.mean_us, "p99_us": r.p99_us, "max_us": r.max_us,
                                              "runs": r.run_count, "overruns": r.overrun_count}
