@@ -27,18 +27,10 @@ Clocks: which timer uses which, and why
   a 1.5 s re-request must be 1.5 real seconds at any speedup, or a fast simulation would flood
   and time out a GCS and a slow one would stall it (the speedup complaints in ArduPilot's and
   PX4's trackers).
-- GCS heartbeat loss (FS_GCS_ENABLE / FS_GCS_TIMEOUT) is judged on BOTH clocks: the link counts
-  as lost only when no GCS heartbeat arrived for FS_GCS_TIMEOUT seconds of wall time AND of
-  simulated time. Wall time is required because the GCS sends at 1 Hz of wall time: judged on
-  simulated time alone, a run at 10x would see 10 s of silence between heartbeats and trip a 5 s
-  failsafe with a healthy GCS. Simulated time is required too so that, when the simulation runs
-  slower than real time, the vehicle still gets the full timeout of flight before it acts. The
-  action itself (RTL or LAND) happens in the simulated timeline. Besides a GCS HEARTBEAT, any
-  request only a ground station sends (a command, SET_MODE, mission or parameter traffic) also
-  refreshes the timer once a GCS has been seen: a client that connects after another one left
-  (MAVSDK sends its first heartbeat up to 1 s after it starts talking) and arms at once must not
-  be failsafed on the silence of the one that left. With a GCS gone while disarmed, arming
-  is still allowed; the failsafe acts only once the link is silent again for the timeout.
+- GCS heartbeat loss (FS_GCS_ENABLE / FS_GCS_TIMEOUT) is judged on BOTH clocks: see
+  ``firmware_py.modules.failsafe`` for why. The action (RTL or LAND, disarm on the ground)
+  happens in the simulated timeline. With a GCS gone while disarmed, arming is still allowed;
+  the failsafe acts only once the link is silent again for the timeout.
 
 Identity and modes: see ``firmware_py.modules.commander`` (ArduPilot identity, ArduCopter mode numbers).
 Arming: COMPONENT_ARM_DISARM runs the pre-arm checks; arming never starts a flight by itself.
@@ -75,6 +67,7 @@ from firmware_py.modules import commander as cm
 from firmware_py.modules import modes
 from firmware_py.modules import telemetry as tm
 from firmware_py.modules.commands import handle_command
+from firmware_py.modules.failsafe import GCS_TRAFFIC, GcsLinkMonitor
 from firmware_py.modules.flight_control import FlightControl
 from firmware_py.modules.ftp import ftp_reply
 from firmware_py.modules.guided import handle_position_target
@@ -92,13 +85,6 @@ SEV_NOTICE = d.MAV_SEVERITY_NOTICE
 SEV_INFO = d.MAV_SEVERITY_INFO
 
 SET_MODE_MSG_ID = 11  # ArduPilot answers the SET_MODE message with COMMAND_ACK(command=11)
-#: Requests only a ground station sends; each one refreshes the GCS-link timer like a heartbeat.
-_GCS_TRAFFIC = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "MISSION_COUNT", "MISSION_ITEM_INT",
-                          "MISSION_ITEM", "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST",
-                          "MISSION_SET_CURRENT", "MISSION_CLEAR_ALL", "PARAM_SET", "PARAM_REQUEST_LIST",
-                          "PARAM_REQUEST_READ", "SET_POSITION_TARGET_LOCAL_NED",
-                          "SET_POSITION_TARGET_GLOBAL_INT"})
-
 class Vehicle:
     """See the module docstring. ``mav_factory()`` returns an encoder of the ``asmc`` dialect."""
 
@@ -148,10 +134,7 @@ class Vehicle:
         self._outbox: list[tuple[int | None, Any]] = []
         self.streams = tm.StreamTable(self.params.get)
         # failsafe
-        self._gcs_seen = False
-        self._gcs_last_wall_s = 0.0
-        self._gcs_last_sim_s = 0.0
-        self.gcs_failsafe = False
+        self.gcs_link = GcsLinkMonitor()
         # task statistics
         self.task_stats = tm.TaskStatsCycle()
         self._mission_link: int | None = None
@@ -185,6 +168,10 @@ class Vehicle:
     @property
     def airborne(self) -> bool:
         return self.armed and self.fc.airborne
+
+    @property
+    def gcs_failsafe(self) -> bool:
+        return self.gcs_link.failsafe
 
     # the control glue's outputs, read by telemetry and the tools
     @property
@@ -343,7 +330,7 @@ class Vehicle:
             if msg.type == d.MAV_TYPE_GCS or msg.autopilot == d.MAV_AUTOPILOT_INVALID:
                 self._gcs_heartbeat(now_wall_s)
             return
-        if mtype in _GCS_TRAFFIC and self._gcs_seen:
+        if mtype in GCS_TRAFFIC and self.gcs_link.seen:
             self._gcs_heartbeat(now_wall_s)  # a request addressed to us proves a live GCS link too
         if mtype.startswith("PARAM_"):
             if mtype == "PARAM_REQUEST_LIST":
@@ -384,11 +371,7 @@ class Vehicle:
         return ts in (0, self.sysid) and tc in (0, self.compid)
 
     def _gcs_heartbeat(self, now_wall_s: float) -> None:
-        self._gcs_seen = True
-        self._gcs_last_wall_s = now_wall_s
-        self._gcs_last_sim_s = self.now_s
-        if self.gcs_failsafe:
-            self.gcs_failsafe = False
+        if self.gcs_link.heard(now_wall_s, self.now_s):
             self.text("GCS link regained", SEV_NOTICE)
 
     # ================================================================== tasks
@@ -471,7 +454,7 @@ class Vehicle:
         the air), CRITICAL for a sensor loss on the ground or a GCS-link failsafe."""
         if not self.sensor_ok:
             status = d.MAV_STATE_EMERGENCY if self.sensor_loss_in_flight else d.MAV_STATE_CRITICAL
-        elif self.gcs_failsafe:
+        elif self.gcs_link.failsafe:
             status = d.MAV_STATE_CRITICAL
         elif self.armed:
             status = d.MAV_STATE_ACTIVE
@@ -487,13 +470,11 @@ class Vehicle:
         self.state = state
         self.now_s = now_s
         action = self.params.get_int("FS_GCS_ENABLE")
-        if action == 0 or not self._gcs_seen or self.gcs_failsafe:
+        if action == 0 or self.gcs_link.failsafe:
             return
-        timeout = self.params.get("FS_GCS_TIMEOUT")
-        lost = (now_wall_s - self._gcs_last_wall_s >= timeout and now_s - self._gcs_last_sim_s >= timeout)
-        if not lost or not self.armed:
+        if not self.armed or not self.gcs_link.lost(now_wall_s, now_s, self.params.get("FS_GCS_TIMEOUT")):
             return
-        self.gcs_failsafe = True
+        self.gcs_link.failsafe = True
         if not self.airborne:
             self.text("GCS heartbeat lost: disarming", SEV_CRITICAL)
             self.disarm("GCS failsafe")

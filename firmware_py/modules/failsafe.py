@@ -1,0 +1,46 @@
+"""GCS-link failsafe: is a ground station still there?
+
+The link counts as lost only when no GCS HEARTBEAT arrived for FS_GCS_TIMEOUT seconds of wall
+time AND of simulated time. Wall time is required because a ground station sends at 1 Hz of
+wall time: judged on simulated time alone, a run at 10x would see 10 s of silence between
+heartbeats and trip a 5 s failsafe with a healthy GCS. Simulated time is required too so that,
+when the simulation runs slower than real time, the vehicle still gets the full timeout of
+flight before it acts. Besides a GCS HEARTBEAT, any request only a ground station sends (see
+:data:`GCS_TRAFFIC`) also refreshes the timer once a GCS has been seen: a client that connects
+after another one left (MAVSDK sends its first heartbeat up to 1 s after it starts talking)
+must not be failsafed on the silence of the one that left. The action (RTL or LAND in flight,
+disarm on the ground) is the vehicle's (``Vehicle.task_failsafe``).
+"""
+
+from __future__ import annotations
+
+#: Requests only a ground station sends; each one refreshes the GCS-link timer like a heartbeat.
+GCS_TRAFFIC = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "MISSION_COUNT", "MISSION_ITEM_INT",
+                         "MISSION_ITEM", "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT", "MISSION_REQUEST",
+                         "MISSION_SET_CURRENT", "MISSION_CLEAR_ALL", "PARAM_SET", "PARAM_REQUEST_LIST",
+                         "PARAM_REQUEST_READ", "SET_POSITION_TARGET_LOCAL_NED",
+                         "SET_POSITION_TARGET_GLOBAL_INT"})
+
+
+class GcsLinkMonitor:
+    """``heard(wall, sim)`` on GCS traffic; ``lost(wall, sim, timeout_s)``; ``failsafe`` latched
+    by the vehicle when it acts, cleared when the link is heard again."""
+
+    def __init__(self) -> None:
+        self.seen = False
+        self.last_wall_s = 0.0
+        self.last_sim_s = 0.0
+        self.failsafe = False
+
+    def heard(self, now_wall_s: float, now_sim_s: float) -> bool:
+        """A GCS was heard; True when this ends a failsafe (the link is regained)."""
+        self.seen = True
+        self.last_wall_s = now_wall_s
+        self.last_sim_s = now_sim_s
+        regained = self.failsafe
+        self.failsafe = False
+        return regained
+
+    def lost(self, now_wall_s: float, now_sim_s: float, timeout_s: float) -> bool:
+        return (self.seen and now_wall_s - self.last_wall_s >= timeout_s
+                and now_sim_s - self.last_sim_s >= timeout_s)
