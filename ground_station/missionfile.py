@@ -39,8 +39,12 @@ from typing import Any
 
 WPL_HEADER = "QGC WPL 110"
 
-# the MAVLink numbers are the vehicle's (one definition for both sides of the protocol)
-from firmware_py.modules.mission_protocol import (  # noqa: E402
+# the MAVLink numbers, the item model on the wire and its rules are the vehicle's (one definition
+# for both sides of the protocol; firmware_py.modules.mission_protocol)
+from firmware_py.modules.mission_protocol import (  # noqa: E402, F401  (re-exported to the ground station)
+    COMMAND_NAMES,
+    GLOBAL_FRAMES,
+    LOCAL_FRAMES,
     MAV_CMD_DO_CHANGE_SPEED,
     MAV_CMD_DO_JUMP,
     MAV_CMD_NAV_LAND,
@@ -54,24 +58,13 @@ from firmware_py.modules.mission_protocol import (  # noqa: E402
     MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
     MAV_FRAME_LOCAL_NED,
     MAV_FRAME_MISSION,
+    POSITION_COMMANDS,
+    SUPPORTED_COMMANDS,
+    SUPPORTED_FRAMES,
+    StoredItem,
+    item_problem,
+    scale_for_frame,
 )
-
-COMMAND_NAMES = {
-    MAV_CMD_NAV_WAYPOINT: "NAV_WAYPOINT",
-    MAV_CMD_NAV_LOITER_TIME: "NAV_LOITER_TIME",
-    MAV_CMD_NAV_RETURN_TO_LAUNCH: "NAV_RETURN_TO_LAUNCH",
-    MAV_CMD_NAV_LAND: "NAV_LAND",
-    MAV_CMD_NAV_TAKEOFF: "NAV_TAKEOFF",
-    MAV_CMD_DO_JUMP: "DO_JUMP",
-    MAV_CMD_DO_CHANGE_SPEED: "DO_CHANGE_SPEED",
-}
-GLOBAL_FRAMES = frozenset({MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_INT,
-                           MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
-LOCAL_FRAMES = frozenset({MAV_FRAME_LOCAL_NED})
-POSITION_COMMANDS = frozenset({MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_LAND,
-                               MAV_CMD_NAV_TAKEOFF})
-SUPPORTED_COMMANDS = frozenset(COMMAND_NAMES)
-SUPPORTED_FRAMES = GLOBAL_FRAMES | LOCAL_FRAMES | {MAV_FRAME_MISSION}
 
 # .plan defaults (QGroundControl values for an ArduPilot multirotor)
 PLAN_FIRMWARE_ARDUPILOT = 3   # MAV_AUTOPILOT_ARDUPILOTMEGA
@@ -116,42 +109,43 @@ def command_name(command: int) -> str:
 
 
 # --------------------------------------------------------------------------- validation
+def to_stored(item: MissionItem) -> StoredItem:
+    """The item as MISSION_ITEM_INT carries it (x/y degE7 for global frames, metres*1e4 local)."""
+    k = scale_for_frame(item.frame)
+    return StoredItem(seq=item.seq, frame=item.frame, command=item.command, current=item.current,
+                      autocontinue=item.autocontinue, param1=item.param1, param2=item.param2,
+                      param3=item.param3, param4=item.param4, x=int(round(item.x * k)),
+                      y=int(round(item.y * k)), z=item.z)
+
+
 def _item_problem(item: MissionItem, count: int) -> str | None:
-    cmd, frame = item.command, item.frame
-    if cmd not in SUPPORTED_COMMANDS:
-        supported = ", ".join(f"{c} {n}" for c, n in sorted(COMMAND_NAMES.items()))
-        return f"unsupported command {cmd} ({command_name(cmd)}); the vehicle flies only: {supported}"
-    if frame not in SUPPORTED_FRAMES or (cmd in POSITION_COMMANDS and frame == MAV_FRAME_MISSION):
-        return f"unsupported frame {frame} for {command_name(cmd)}"
+    """What the file side must check before an item can be encoded at all (finite, int32 range,
+    0/1 flags), then the vehicle's own rules (``item_problem``) on the encoded item."""
     if item.current not in (0, 1):
         return f"CURRENT must be 0 or 1, got {item.current}"
     if item.autocontinue not in (0, 1):
         return f"AUTOCONTINUE must be 0 or 1, got {item.autocontinue}"
-    if cmd in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME):
-        if not math.isfinite(item.param1) or item.param1 < 0.0:
-            return f"hold time (param1) must be a finite number >= 0 s, got {item.param1}"
-    if cmd == MAV_CMD_DO_JUMP:
-        t = item.param1
-        if not math.isfinite(t) or t != int(t) or not 0 <= t < count or int(t) == item.seq:
-            return f"DO_JUMP target (param1) must be another item 0..{count - 1}, got {t}"
-        if not math.isfinite(item.param2) or item.param2 < -1.0:
-            return f"DO_JUMP repeat count (param2) must be >= -1, got {item.param2}"
-    if cmd == MAV_CMD_DO_CHANGE_SPEED and not math.isfinite(item.param2):
-        return f"DO_CHANGE_SPEED speed (param2) must be a number, got {item.param2}"
-    if cmd in POSITION_COMMANDS:
-        if frame in GLOBAL_FRAMES:
+    if item.command in POSITION_COMMANDS and item.frame in SUPPORTED_FRAMES:
+        if item.frame in GLOBAL_FRAMES:
             if not (math.isfinite(item.x) and -90.0 <= item.x <= 90.0):
                 return f"latitude {item.x} is not within -90..90 degrees"
             if not (math.isfinite(item.y) and -180.0 <= item.y <= 180.0):
                 return f"longitude {item.y} is not within -180..180 degrees"
-        else:
+        elif item.frame != MAV_FRAME_MISSION:
             if not (math.isfinite(item.x) and math.isfinite(item.y)):
                 return f"local position ({item.x}, {item.y}) m is not finite"
             if abs(item.x) > 2e5 or abs(item.y) > 2e5:  # metres*1e4 must fit int32
                 return f"local position ({item.x}, {item.y}) m is beyond 200 km"
-        if not math.isfinite(item.z):
-            return f"altitude {item.z} is not a number"
-    return None
+    x = item.x if math.isfinite(item.x) else 0.0
+    y = item.y if math.isfinite(item.y) else 0.0
+    p = item_problem(to_stored(replace(item, x=x, y=y)), count)
+    if p is None:
+        return None
+    reason = p[1]
+    if item.command not in SUPPORTED_COMMANDS:
+        named = f"command {item.command} ({command_name(item.command)})"
+        reason = reason.replace(f"command {item.command}", named)
+    return reason
 
 
 def validate(items: Sequence[MissionItem], *, source: str | os.PathLike[str],

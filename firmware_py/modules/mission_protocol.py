@@ -190,39 +190,58 @@ def scale_for_frame(frame: int) -> float:
     return 1.0
 
 
-def check_item(item: StoredItem, count: int) -> int:
-    """Return MAV_MISSION_ACCEPTED or the MAV_MISSION_RESULT explaining why `item` is refused.
+#: The commands the vehicle flies, by name (ground-station messages quote them).
+COMMAND_NAMES = {MAV_CMD_NAV_WAYPOINT: "NAV_WAYPOINT", MAV_CMD_NAV_LOITER_TIME: "NAV_LOITER_TIME",
+                 MAV_CMD_NAV_RETURN_TO_LAUNCH: "NAV_RETURN_TO_LAUNCH", MAV_CMD_NAV_LAND: "NAV_LAND",
+                 MAV_CMD_NAV_TAKEOFF: "NAV_TAKEOFF", MAV_CMD_DO_JUMP: "DO_JUMP",
+                 MAV_CMD_DO_CHANGE_SPEED: "DO_CHANGE_SPEED"}
 
-    `count` is the number of items of the plan (for DO_JUMP targets).
+
+def item_problem(item: StoredItem, count: int) -> tuple[int, str] | None:
+    """None if the vehicle can fly ``item``, else (MAV_MISSION_RESULT, reason in words). The one
+    rule set of a mission item: the vehicle answers the result, the ground station quotes the
+    reason before it uploads anything (``ground_station.missionfile.validate``).
+
+    ``count`` is the number of items of the plan (for DO_JUMP targets).
     """
     cmd, frame = item.command, item.frame
     if cmd not in SUPPORTED_COMMANDS:
-        return MAV_MISSION_UNSUPPORTED
-    if frame not in SUPPORTED_FRAMES:
-        return MAV_MISSION_UNSUPPORTED_FRAME
-    if cmd in POSITION_COMMANDS and frame == MAV_FRAME_MISSION:
-        return MAV_MISSION_UNSUPPORTED_FRAME
+        supported = ", ".join(f"{c} {n}" for c, n in sorted(COMMAND_NAMES.items()))
+        return MAV_MISSION_UNSUPPORTED, f"unsupported command {cmd}; the vehicle flies only: {supported}"
+    if frame not in SUPPORTED_FRAMES or (cmd in POSITION_COMMANDS and frame == MAV_FRAME_MISSION):
+        return MAV_MISSION_UNSUPPORTED_FRAME, f"unsupported frame {frame} for {COMMAND_NAMES[cmd]}"
     if cmd in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME):  # param1 = hold / loiter time, s
         if not math.isfinite(item.param1) or item.param1 < 0.0:
-            return MAV_MISSION_INVALID_PARAM1
+            return (MAV_MISSION_INVALID_PARAM1,
+                    f"hold time (param1) must be a finite number >= 0 s, got {item.param1}")
     if cmd == MAV_CMD_DO_JUMP:
-        target = item.param1
-        if not math.isfinite(target) or target != int(target) or not 0 <= target < count or \
-                int(target) == item.seq:
-            return MAV_MISSION_INVALID_PARAM1
+        t = item.param1
+        if not math.isfinite(t) or t != int(t) or not 0 <= t < count or int(t) == item.seq:
+            return (MAV_MISSION_INVALID_PARAM1,
+                    f"DO_JUMP target (param1) must be another item 0..{count - 1}, got {t}")
         if not math.isfinite(item.param2) or item.param2 < -1.0:  # repeat count, -1 = forever
-            return MAV_MISSION_INVALID_PARAM2
+            return (MAV_MISSION_INVALID_PARAM2,
+                    f"DO_JUMP repeat count (param2) must be >= -1, got {item.param2}")
     if cmd == MAV_CMD_DO_CHANGE_SPEED and not math.isfinite(item.param2):  # speed, m/s
-        return MAV_MISSION_INVALID_PARAM2
+        return (MAV_MISSION_INVALID_PARAM2,
+                f"DO_CHANGE_SPEED speed (param2) must be a number, got {item.param2}")
     if cmd in POSITION_COMMANDS:
         if frame in GLOBAL_FRAMES:
             if abs(item.x) > MAX_LAT_E7:
-                return MAV_MISSION_INVALID_PARAM5_X
+                return (MAV_MISSION_INVALID_PARAM5_X,
+                        f"latitude {item.x / DEG_E7} is not within -90..90 degrees")
             if abs(item.y) > MAX_LON_E7:
-                return MAV_MISSION_INVALID_PARAM6_Y
+                return (MAV_MISSION_INVALID_PARAM6_Y,
+                        f"longitude {item.y / DEG_E7} is not within -180..180 degrees")
         if not math.isfinite(item.z):
-            return MAV_MISSION_INVALID_PARAM7
-    return MAV_MISSION_ACCEPTED
+            return MAV_MISSION_INVALID_PARAM7, f"altitude {item.z} is not a number"
+    return None
+
+
+def check_item(item: StoredItem, count: int) -> int:
+    """MAV_MISSION_ACCEPTED or the MAV_MISSION_RESULT explaining why ``item`` is refused."""
+    p = item_problem(item, count)
+    return MAV_MISSION_ACCEPTED if p is None else p[0]
 
 
 def mission_crc(items: tuple[StoredItem, ...]) -> int:
