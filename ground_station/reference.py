@@ -15,6 +15,7 @@ from firmware_py.modules.navigator import (  # the vehicle's planner
     LAND_REPOSITION_M,
     SEGMENT_T_MIN_S,
 )
+from firmware_py.params.table import TABLE as PARAM_TABLE
 from ground_station.geo import ne_from_geo
 from ground_station.missionfile import (
     GLOBAL_FRAMES,
@@ -32,15 +33,10 @@ from ground_station.missionfile import (
 )
 from ground_station.record import FlightRecord, ReportError
 
-NAV_PARAM_DEFAULTS = {
-    "MIS_SPEED_M_S": 2.0,
-    "MIS_ACC_M_S2": 1.0,
-    "MIS_VZ_M_S": 1.5,
-    "LAND_SPEED": 0.5,
-    "LAND_ALT_SLOW": 2.0,
-    "LAND_UNDERSHOOT": 0.5,
-    "MIS_ACC_RAD_M": 0.5,
-}
+#: The firmware's defaults of the parameters the navigator plans with (its own table, not copies).
+NAV_PARAM_DEFAULTS = {name: float(PARAM_TABLE.get_def(name).default)
+                      for name in ("MIS_SPEED_M_S", "MIS_ACC_M_S2", "MIS_VZ_M_S", "LAND_SPEED",
+                                   "LAND_ALT_SLOW", "LAND_UNDERSHOOT", "MIS_ACC_RAD_M")}
 STAGE_SLACK_S = 0.03  # LAND's next stage starts within one mission period (50 Hz) of the last one's end
 
 
