@@ -9,7 +9,7 @@ import struct
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from firmware_py.hal.sitl import HalError
+from firmware_py.hal.sitl import HalError, scale_controls
 from firmware_py.topics import SensorSample
 
 
@@ -52,15 +52,7 @@ class MemoryMotorOutput:
         self.last_omega_rad_s: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
     def write(self, time_us: int, omega_rad_s: Sequence[float], armed: bool) -> None:
-        inv = self._inv
-        c = [0.0, 0.0, 0.0, 0.0]
-        for i in range(4):
-            v = omega_rad_s[i] * inv
-            if not v > 0.0:  # also NaN
-                v = 0.0
-            elif v > 1.0:
-                v = 1.0
-            c[i] = v
+        c = scale_controls(omega_rad_s, self._inv, [0.0, 0.0, 0.0, 0.0])
         om = self.omega_max_rad_s
         self.last_omega_rad_s = (c[0] * om, c[1] * om, c[2] * om, c[3] * om)
         self.controls = f32_round(c)  # type: ignore[assignment]

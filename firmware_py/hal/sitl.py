@@ -176,6 +176,19 @@ class HilSensorInput:
 
 
 # ------------------------------------------------------------------------------------ HIL link
+def scale_controls(omega_rad_s: Sequence[float], inv_omega_max: float, out: list[float]) -> list[float]:
+    """Rotor speeds [rad/s] -> actuator controls ``out[0..3] = omega_i / MOT_OMEGA_MAX`` clipped to
+    [0, 1] (NaN -> 0); the scaling of HIL_ACTUATOR_CONTROLS (module docstring)."""
+    for i in range(4):
+        v = omega_rad_s[i] * inv_omega_max
+        if not v > 0.0:  # also NaN
+            v = 0.0
+        elif v > 1.0:
+            v = 1.0
+        out[i] = v
+    return out
+
+
 def parse_udp_endpoint(device: str) -> tuple[str, str, int]:
     """``udp:H:P`` / ``udpin:H:P`` (listen) or ``udpout:H:P`` (send to) -> (mode, host, port)."""
     kind, sep, rest = device.partition(":")
@@ -312,14 +325,7 @@ class HilMotorOutput:
     def write(self, time_us: int, omega_rad_s: Sequence[float], armed: bool) -> None:
         """Send the four rotor speed commands [rad/s] for the step ``time_us``."""
         c = self._controls
-        inv = self._inv
-        for i in range(4):
-            v = omega_rad_s[i] * inv
-            if not v > 0.0:  # also NaN
-                v = 0.0
-            elif v > 1.0:
-                v = 1.0
-            c[i] = v
+        scale_controls(omega_rad_s, self._inv, c)
         mode = (_MAV_MODE_FLAG_SAFETY_ARMED | _MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) if armed else 0
         buf = self._msg_cls(time_us, c, mode, HIL_ACTUATOR_FLAG_LOCKSTEP).pack(self.link.mav)
         self.last_packet = buf

@@ -26,7 +26,7 @@ import math
 from dataclasses import dataclass
 
 from firmware_py.lib.control.asmc import clamp, wrap_pi
-from firmware_py.lib.control.smc import SmcController, SmcParams
+from firmware_py.lib.control.smc import FixedGainLaw, SmcController, SmcParams
 from firmware_py.topics import (
     AttitudeSetpoint,
     ControlSignals,
@@ -53,7 +53,7 @@ class AsmcThesisParams:
     tilt_max_rad: float = 0.6
 
 
-class AsmcThesisController:
+class AsmcThesisController(FixedGainLaw):
     name = "asmc_thesis"
     airborne = True
 
@@ -73,25 +73,6 @@ class AsmcThesisController:
         self.setpoint = AttitudeSetpoint(0.0, 0.0, 0.0)
         self.sat = SaturationFlags()
         self.hold_adaptation = False  # protocol field; the law as written never holds its adaptation
-
-    # ---- the rest of the Controller protocol (firmware_py.lib.control.interface)
-    def start(self) -> None:
-        """Armed: nothing to do, this law has no lift-off phase (it tracks from t = 0)."""
-
-    def apply_tuning(self, tuning) -> None:
-        """The thesis's gains are fixed (not firmware parameters): a tuning update is ignored."""
-
-    @property
-    def mass_estimate_kg(self) -> float:
-        return self.p.mass_kg
-
-    @property
-    def design_inertia_kg_m2(self) -> tuple[float, float, float]:
-        return (self.p.ixx_kg_m2, self.p.iyy_kg_m2, self.p.izz_kg_m2)
-
-    def hold_level(self, yaw_rad: float, thrust_n: float, now_s: float) -> None:
-        """Level attitude at ``thrust_n`` with the heading held (STABILIZE without a pilot)."""
-        self.setpoint = AttitudeSetpoint(0.0, 0.0, yaw_rad, thrust_n=thrust_n)
 
     def notify_saturation(self, flags: SaturationFlags) -> None:
         self.sat = flags

@@ -75,7 +75,33 @@ def pid_surface_law(e: float, e_dot: float, e_int: float, g: SmcGains) -> tuple[
     return s, v
 
 
-class SmcController:
+class FixedGainLaw:
+    """The parts of the Controller protocol (``firmware_py.lib.control.interface``) that are the
+    same for both thesis laws: no lift-off phase, fixed gains, design mass and inertia in ``p``."""
+
+    p: SmcParams
+    setpoint: AttitudeSetpoint
+
+    def start(self) -> None:
+        """Armed: nothing to do, this law has no lift-off phase (it tracks from t = 0)."""
+
+    def apply_tuning(self, tuning) -> None:
+        """The thesis's gains are fixed (not firmware parameters): a tuning update is ignored."""
+
+    @property
+    def mass_estimate_kg(self) -> float:
+        return self.p.mass_kg
+
+    @property
+    def design_inertia_kg_m2(self) -> tuple[float, float, float]:
+        return (self.p.ixx_kg_m2, self.p.iyy_kg_m2, self.p.izz_kg_m2)
+
+    def hold_level(self, yaw_rad: float, thrust_n: float, now_s: float) -> None:
+        """Level attitude at ``thrust_n`` with the heading held (STABILIZE without a pilot)."""
+        self.setpoint = AttitudeSetpoint(0.0, 0.0, yaw_rad, thrust_n=thrust_n)
+
+
+class SmcController(FixedGainLaw):
     """Thesis SMC; same interface as the project controller, no lift-off phase."""
 
     name = "smc"
@@ -98,25 +124,6 @@ class SmcController:
         self.setpoint = AttitudeSetpoint(0.0, 0.0, 0.0)
         self.sat = SaturationFlags()
         self.hold_adaptation = False  # nothing adapts in this law; kept for the protocol
-
-    # ---- the rest of the Controller protocol (firmware_py.lib.control.interface)
-    def start(self) -> None:
-        """Armed: nothing to do, this law has no lift-off phase (it tracks from t = 0)."""
-
-    def apply_tuning(self, tuning) -> None:
-        """The thesis's gains are fixed (not firmware parameters): a tuning update is ignored."""
-
-    @property
-    def mass_estimate_kg(self) -> float:
-        return self.p.mass_kg
-
-    @property
-    def design_inertia_kg_m2(self) -> tuple[float, float, float]:
-        return (self.p.ixx_kg_m2, self.p.iyy_kg_m2, self.p.izz_kg_m2)
-
-    def hold_level(self, yaw_rad: float, thrust_n: float, now_s: float) -> None:
-        """Level attitude at ``thrust_n`` with the heading held (STABILIZE without a pilot)."""
-        self.setpoint = AttitudeSetpoint(0.0, 0.0, yaw_rad, thrust_n=thrust_n)
 
     def notify_saturation(self, flags: SaturationFlags) -> None:
         self.sat = flags
