@@ -12,6 +12,7 @@ from ground_station.missionfile import (
     COMMAND_NAMES,
     MAV_CMD_NAV_LAND,
     MAV_CMD_NAV_LOITER_TIME,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
     MAV_CMD_NAV_TAKEOFF,
     MAV_CMD_NAV_WAYPOINT,
 )
@@ -307,6 +308,15 @@ def _analyse_minjerk(rec: FlightRecord, *, source: str = "log") -> Analysis:
         ):
             t_land = first_by_seq[last_tg.seq].t0_s
             completed = any(not armed for t, _m, armed in rec.heartbeats if t >= t_land)
+        if not completed and last_tg.command in (MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH):
+            # on a lossy link the final MISSION_ITEM_REACHED may be lost: the vehicle made the final
+            # land/RTL item current (MISSION_CURRENT) and disarmed after that -> it landed
+            # (and it was on the ground then: the last position before the disarm within 0.5 m of it)
+            t_cur = next((t for t, seq in rec.current if seq == last_tg.seq), None)
+            t_dis = None if t_cur is None else next(
+                (t for t, _m, armed in rec.heartbeats if t >= t_cur and not armed), None)
+            before = [p for p in actual if t_dis is not None and p[0] <= t_dis]
+            completed = bool(before) and abs(before[-1][1][2] - targets[-1].ne_up_m[2]) < 0.5
     summary: dict[str, Any] = {
         "source": source,
         "vehicle_sysid": rec.vehicle_sysid,
