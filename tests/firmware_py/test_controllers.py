@@ -15,6 +15,7 @@ def test_attitude_from_force_signs():
     assert roll > 0 and abs(pitch) < 1e-12
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("mass", [0.1, 6.0])
 def test_asmc_short_trajectory_with_wind(mass):
     r = run(SimConfig(controller="asmc", mass_kg=mass, wind_n=(0.1, -0.1, 0.1), segment_s=10.0))
@@ -26,6 +27,7 @@ def test_asmc_short_trajectory_with_wind(mass):
     assert r.internals[-1]["mass_hat_kg"] == pytest.approx(mass + 0.1 / 9.8, rel=0.05)  # +z wind pushes down
 
 
+@pytest.mark.slow
 def test_smc_tracks_at_design_mass_and_chatters():
     r_smc = run(SimConfig(controller="smc", mass_kg=0.1, segment_s=10.0))
     r_asmc = run(SimConfig(controller="asmc", mass_kg=0.1, segment_s=10.0))
@@ -39,6 +41,7 @@ def test_smc_fails_far_from_its_design_mass():
     assert max(r.metrics["peak_error_m"].values()) > 0.5
 
 
+@pytest.mark.slow
 def test_asmc_thesis_as_written_runs_on_thesis_model():
     r = run(SimConfig(controller="asmc_thesis", mass_kg=0.1, model="thesis", physics_hz=1000, inner_hz=1000,
                       outer_hz=1000, segment_s=10.0))
@@ -50,6 +53,7 @@ def test_make_controller_rejects_unknown():
         make_controller("pid")
 
 
+@pytest.mark.slow
 def test_asmc_thesis_at_6kg_holds_altitude_but_loses_position():
     """As written (controller mass 0.1 kg), at 6 kg its integral surface recovers the altitude to
     tenths of a metre (thesis: 0.23 m) while its slow attitude poles lose the horizontal track."""

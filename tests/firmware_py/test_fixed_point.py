@@ -449,6 +449,7 @@ def test_gains_follow_float_params():
 
 
 # --------------------------------------------------------------------------- flights
+@pytest.mark.slow
 @pytest.mark.parametrize("mass_kg", [0.1, 6.0])
 def test_thesis_flight_fixed_vs_float(mass_kg):
     from sitl.sim import SimConfig, run
@@ -465,6 +466,7 @@ def test_thesis_flight_fixed_vs_float(mass_kg):
         assert rq["peak_error_m"][ax] <= 1.5 * rf["peak_error_m"][ax] + 1e-4
 
 
+@pytest.mark.slow
 def test_all_integer_chain_flight():
     """Integer reference (FixedTrajectory) -> integer ASMC -> integer mixer, 6 kg, wind 0.1 N.
 

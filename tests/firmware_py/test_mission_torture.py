@@ -119,6 +119,7 @@ def test_drop30_uploads_exact_never_corrupt(drop30_bench: Bench) -> None:
     assert 0.25 <= st["down"].dropped / st["down"].received <= 0.35
 
 
+@pytest.mark.slow
 def test_download_through_the_lossy_link_matches_the_clean_one(drop30_bench: Bench) -> None:
     plan = random_plan(random.Random(5), 10, 10)
     ok, why = drop30_bench.clean.upload(plan)

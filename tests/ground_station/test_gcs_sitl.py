@@ -40,6 +40,8 @@ import mavlink_defs
 from ground_station import cli
 from ground_station import missionfile as mf
 
+pytestmark = pytest.mark.slow  # starts processes / flies whole missions (make test-fast skips it)
+
 ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
 THESIS = ROOT / "ground_station" / "missions" / "thesis.waypoints"

@@ -131,6 +131,7 @@ def test_arducopter_upload_answers_legacy_request_with_int_and_download_is_exact
     assert "MISSION_REQUEST_INT" in autopilot.received
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("autopilot", ["arducopter"], indirect=True)
 def test_arducopter_fly_twice_land_then_rtl_with_report(
     autopilot: ScriptedAutopilot, tmp_path: Path, capsys
@@ -167,6 +168,7 @@ def test_arducopter_fly_twice_land_then_rtl_with_report(
     assert autopilot.arm_refusals == 0  # it switched to GUIDED itself after the AUTO landing
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("autopilot", ["px4"], indirect=True)
 def test_px4_fly_uses_main_sub_modes_and_no_home_item(
     autopilot: ScriptedAutopilot, tmp_path: Path, capsys

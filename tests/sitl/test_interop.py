@@ -36,6 +36,8 @@ from sitl_process import SitlProcess
 from test_sitl_e2e import FAST_PARAMS, FRAME, HOME, e7
 from test_sitl_e2e import Gcs as Watcher
 
+pytestmark = pytest.mark.slow  # starts processes / flies whole missions (make test-fast skips it)
+
 D = __import__("mavlink_defs").load_dialect()
 MAVPROXY = Path(sys.executable).with_name("mavproxy.py")
 

@@ -8,6 +8,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+pytestmark = pytest.mark.slow  # starts processes / flies whole missions (make test-fast skips it)
+
 ROOT = Path(__file__).resolve().parents[2]
 SQUARE = ROOT / "ground_station" / "missions" / "square.waypoints"
 

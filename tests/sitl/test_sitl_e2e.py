@@ -51,6 +51,8 @@ import mavlink_defs
 from firmware_py.lib.geo import LocalFrame
 from sitl.plant_proc import ADAMA_HOME
 
+pytestmark = pytest.mark.slow  # starts processes / flies whole missions (make test-fast skips it)
+
 ROOT = Path(__file__).resolve().parents[2]
 D = mavlink_defs.load_dialect()
 HOME = ADAMA_HOME

@@ -98,6 +98,7 @@ def test_scheduler_rejects_bad_table():
 
 
 # ------------------------------------------------------------------------------ HAL
+@pytest.mark.slow
 def test_hil_messages_round_trip_over_udp():
     """Plant-side frames -> real UDP -> HilSensorInput -> VehicleState; motors -> plant scaling."""
     fw = UdpHilLink("udp:127.0.0.1:0", mav=D.MAVLink(None, srcSystem=1, srcComponent=1))
@@ -228,6 +229,7 @@ def _flight_rows(rows: list[list[float]], n: int) -> list[list[float]]:
     raise AssertionError("the controller never started")
 
 
+@pytest.mark.slow
 def test_speedup_independence_and_determinism(tmp_path):
     n = 4000  # 10 s at 400 Hz
     a = _flight_rows(_fly_short_mission(tmp_path / "a", "1"), n)
@@ -270,6 +272,7 @@ def _fly_short_mission_in_process(flight_s: float = 10.0) -> list[list[float]]:
     return rows
 
 
+@pytest.mark.slow
 def test_one_pipeline_same_flight_in_process_and_in_sitl(tmp_path):
     """The same mission flown by ``python -m sitl`` (two processes, UDP, HIL messages) and by the
     in-process simulator gives the same flight: the firmware code is the same, the in-memory HAL
@@ -284,6 +287,7 @@ def test_one_pipeline_same_flight_in_process_and_in_sitl(tmp_path):
     assert dpos < 1e-6 and dq < 1e-6, (dpos, dq)
 
 
+@pytest.mark.slow
 def test_plant_dies_firmware_reports_sensor_timeout(tmp_path):
     gport, hport = free_udp_port(), free_udp_port()
     gcs = Gcs(gport)
@@ -333,6 +337,7 @@ def test_plant_dies_firmware_reports_sensor_timeout(tmp_path):
         gcs.close()
 
 
+@pytest.mark.slow
 def test_firmware_dies_plant_freezes_time(tmp_path):
     hport = free_udp_port()
     log = tmp_path / "plant.csv"
@@ -368,6 +373,7 @@ def test_firmware_dies_plant_freezes_time(tmp_path):
                 p.communicate()
 
 
+@pytest.mark.slow
 def test_sitl_command_serial_link_and_clean_stop(tmp_path):
     master, slave = os.openpty()
     s = Sitl(tmp_path, "--serial", os.ttyname(slave), "--baud", "57600")
@@ -405,6 +411,7 @@ def test_sitl_command_serial_link_and_clean_stop(tmp_path):
     assert "127.0.0.1:" in out and "connect a ground station" in out
 
 
+@pytest.mark.slow
 def test_sitl_reports_a_dead_child(tmp_path):
     s = Sitl(tmp_path)
     try:

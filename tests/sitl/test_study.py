@@ -2,7 +2,11 @@
 
 import json
 
+import pytest
+
 from sitl import study
+
+pytestmark = pytest.mark.slow  # starts processes / flies whole missions (make test-fast skips it)
 
 
 def test_quick_study_writes_results(tmp_path):
