@@ -58,8 +58,9 @@ roll/pitch were scaled; ``sat_yaw`` yaw was reduced; ``saturated`` any of them. 
 ``sqrt`` of the clipped ``w^2``, so no rotor is ever outside ``[w_min, w_max]``; ``u_achieved``
 is the forward map of what is actually commanded.
 
-The hot path (:meth:`Mixer.mix`, :meth:`Mixer.unmix`) uses plain floats; numpy is used only
-to invert the matrix at construction and in the vectorised reference :func:`mix_reference`.
+Everything on the flight path (construction included: a changed parameter rebuilds the mixer in
+flight) uses plain floats; numpy only in the vectorised reference :func:`mix_reference` that the
+tests compare against.
 """
 
 from __future__ import annotations
@@ -164,6 +165,28 @@ class MixerOutput:
     saturated: bool
 
 
+def invert_4x4(m: Sequence[Sequence[float]]) -> list[list[float]] | None:
+    """Inverse of a 4x4 matrix by Gauss-Jordan elimination with partial pivoting on each column,
+    scaled by its rows' magnitudes (the mixing matrix mixes N/rad^2 and N m/rad^2 rows); None when
+    a pivot is below 1e-12 of its row scale (singular or ill-conditioned geometry)."""
+    n = 4
+    scale = [max(abs(v) for v in row) or 1.0 for row in m]
+    a = [[m[i][j] / scale[i] for j in range(n)] + [1.0 / scale[i] if j == i else 0.0 for j in range(n)]
+         for i in range(n)]
+    for col in range(n):
+        piv = max(range(col, n), key=lambda r: abs(a[r][col]))
+        if abs(a[piv][col]) < 1e-12:
+            return None
+        a[col], a[piv] = a[piv], a[col]
+        pv = a[col][col]
+        a[col] = [v / pv for v in a[col]]
+        for r in range(n):
+            if r != col and a[r][col] != 0.0:
+                f = a[r][col]
+                a[r] = [vr - f * vc for vr, vc in zip(a[r], a[col])]
+    return [row[n:] for row in a]
+
+
 class Mixer:
     """Mixer for one :class:`MixerConfig`; the inverse is computed once at construction."""
 
@@ -171,33 +194,28 @@ class Mixer:
                  "_lo", "_hi", "_gyro_signs")
 
     def __init__(self, config: MixerConfig | None = None) -> None:
-        import numpy as np
-
         cfg = config if config is not None else MixerConfig()
         self.config = cfg
         g = geometry_factors(cfg.geometry)
         self.factors = g
         bl = cfg.b_n_s2 * cfg.arm_m
-        m = np.array(
-            [
-                [cfg.b_n_s2] * 4,
-                [bl * r[0] for r in g],
-                [bl * r[1] for r in g],
-                [cfg.d_n_m_s2 * r[2] for r in g],
-            ],
-            dtype=float,
-        )
-        if np.linalg.cond(m) > 1e12:
+        m = [
+            [cfg.b_n_s2] * 4,
+            [bl * r[0] for r in g],
+            [bl * r[1] for r in g],
+            [cfg.d_n_m_s2 * r[2] for r in g],
+        ]
+        inv = invert_4x4(m)  # plain floats: a changed MOT_* parameter rebuilds the mixer in flight
+        if inv is None:
             raise ValueError(f"Mixer: geometry {cfg.geometry!r} gives a singular mixing matrix")
-        inv = np.linalg.inv(m)
         #: forward matrix rows (U1..U4) and inverse, as tuples of tuples of floats
         self.matrix = tuple(tuple(float(v) for v in row) for row in m)
         self.inverse = tuple(tuple(float(v) for v in row) for row in inv)
         self._fwd = self.matrix
-        self._cT = tuple(float(v) for v in inv[:, 0])
-        self._cR = tuple(float(v) for v in inv[:, 1])
-        self._cP = tuple(float(v) for v in inv[:, 2])
-        self._cY = tuple(float(v) for v in inv[:, 3])
+        self._cT = tuple(row[0] for row in self.inverse)
+        self._cR = tuple(row[1] for row in self.inverse)
+        self._cP = tuple(row[2] for row in self.inverse)
+        self._cY = tuple(row[3] for row in self.inverse)
         if min(self._cT) <= 0.0:
             raise ValueError(f"Mixer: geometry {cfg.geometry!r}: collective thrust must raise every rotor")
         self._lo = cfg.omega_min_rad_s ** 2

@@ -149,10 +149,51 @@ def eval_quintic(coeffs: Sequence[float], t_s: float, duration_s: float | None =
 # --------------------------------------------------------------------------------------------
 # Minimal duration under speed / acceleration limits
 # --------------------------------------------------------------------------------------------
+def real_roots_cubic(a: float, b: float, c: float, d: float) -> list[float]:
+    """Real roots of ``a t^3 + b t^2 + c t + d`` in plain floats (Cardano / trigonometric form,
+    each root polished by two Newton steps); degenerates to the quadratic / linear case when the
+    leading coefficients vanish. The navigator plans segments with it in flight (no numpy)."""
+    scale = max(abs(a), abs(b), abs(c), abs(d))
+    if scale == 0.0:
+        return []
+    if abs(a) <= 1e-12 * scale:
+        if abs(b) <= 1e-12 * scale:
+            return [] if abs(c) <= 1e-12 * scale else [-d / c]
+        disc = c * c - 4.0 * b * d
+        if disc < 0.0:
+            return []
+        sq = math.sqrt(disc)
+        return [(-c + sq) / (2.0 * b), (-c - sq) / (2.0 * b)]
+    p, q, r = b / a, c / a, d / a
+    pp = q - p * p / 3.0  # depressed cubic x^3 + pp x + qq, t = x - p/3
+    qq = 2.0 * p * p * p / 27.0 - p * q / 3.0 + r
+    disc = (qq / 2.0) ** 2 + (pp / 3.0) ** 3
+    if disc > 0.0:
+        sq = math.sqrt(disc)
+        u, w = -qq / 2.0 + sq, -qq / 2.0 - sq
+        xs = [math.copysign(abs(u) ** (1.0 / 3.0), u) + math.copysign(abs(w) ** (1.0 / 3.0), w)]
+    elif pp == 0.0:
+        xs = [0.0]
+    else:
+        m = 2.0 * math.sqrt(-pp / 3.0)
+        arg = max(-1.0, min(1.0, 3.0 * qq / (pp * m)))
+        th = math.acos(arg) / 3.0
+        xs = [m * math.cos(th - 2.0 * math.pi * k / 3.0) for k in range(3)]
+    roots = []
+    for x in xs:
+        t = x - p / 3.0
+        for _ in range(2):
+            f = ((a * t + b) * t + c) * t + d
+            df = (3.0 * a * t + 2.0 * b) * t + c
+            if df == 0.0:
+                break
+            t -= f / df
+        roots.append(t)
+    return roots
+
+
 def _peaks_abs_va(c: Coeffs, T: float) -> tuple[float, float]:
     """Exact peak |v| and |a| of a quintic on [0, T] (endpoints + stationary points)."""
-    import numpy as np
-
     _, c1, c2, c3, c4, c5 = c
     cand_a = [0.0, T]
     # jerk j = 6c3 + 24c4 t + 60c5 t^2 -> stationary points of a
@@ -165,11 +206,7 @@ def _peaks_abs_va(c: Coeffs, T: float) -> tuple[float, float]:
     elif abs(qb) > 1e-300:
         cand_a.append(-qc / qb)
     cand_v = [0.0, T]
-    cubic = [20.0 * c5, 12.0 * c4, 6.0 * c3, 2.0 * c2]
-    if any(abs(x) > 0.0 for x in cubic[:-1]):
-        for r in np.roots(cubic):
-            if abs(r.imag) <= 1e-7 * (1.0 + abs(r.real)):
-                cand_v.append(float(r.real))
+    cand_v += real_roots_cubic(20.0 * c5, 12.0 * c4, 6.0 * c3, 2.0 * c2)  # a(t) = 0
     pv = pa = 0.0
     for t in cand_v:
         tc = min(max(t, 0.0), T)
@@ -207,7 +244,8 @@ def min_duration_s(
     geometrically (5 % steps) upward from the lower bound ``max(t_min_s, D/v_max,
     |v1-v0|/a_max)`` to the first feasible value and refined by bisection, returning the
     feasible end.  Raises ``ValueError`` if a boundary value itself violates a limit or no
-    ``T`` up to 1e4 times the lower bound is feasible.  Not for the hot path (uses numpy).
+    ``T`` up to 1e4 times the lower bound is feasible.  Plain floats (the navigator plans with it
+    in flight); a few hundred quintic evaluations in the general case.
     """
     if not v_max_m_s > 0.0:
         raise ValueError(f"min_duration_s: v_max_m_s must be > 0 (inf = unlimited), got {v_max_m_s!r}")

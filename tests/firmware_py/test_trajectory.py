@@ -263,3 +263,28 @@ def test_bad_input_messages():
         MinJerkTrajectory.from_segments([(0, 0, 0), (2, 0, 0)], [(1, 0, 0), (3, 0, 0)], [1.0, 1.0])
     with pytest.raises(ValueError, match="duration_s must be finite"):
         quintic_coeffs(0, 0, 0, 1, 0, 0, float("nan"))
+
+
+def test_real_roots_cubic_matches_numpy():
+    """The navigator's plain-float cubic solver against numpy.roots on random and degenerate cubics."""
+    import random
+
+    import numpy as np
+
+    from firmware_py.lib.trajectory import real_roots_cubic
+
+    rng = random.Random(7)
+    cases = [(1.0, -6.0, 11.0, -6.0), (1.0, 0.0, 0.0, 0.0), (0.0, 1.0, -3.0, 2.0), (0.0, 0.0, 2.0, -1.0),
+             (1.0, -3.0, 3.0, -1.0), (2.0, 0.0, 1.0, 5.0)]
+    cases += [tuple(rng.uniform(-10, 10) for _ in range(4)) for _ in range(300)]
+    for a, b, c, d in cases:
+        got = sorted(real_roots_cubic(a, b, c, d))
+        coeffs = [a, b, c, d]
+        while coeffs and coeffs[0] == 0.0:
+            coeffs.pop(0)
+        want = sorted(float(r.real) for r in np.roots(coeffs) if abs(r.imag) <= 1e-6 * (1 + abs(r.real)))
+        for w in want:  # every real root found
+            assert min(abs(g - w) for g in got) < 1e-5 * (1 + abs(w)), (a, b, c, d, got, want)
+        for g in got:  # and each one found is a root
+            assert abs(((a * g + b) * g + c) * g + d) < 1e-6 * (1 + abs(a) + abs(b) + abs(c) + abs(d)) * (
+                1 + abs(g) ** 3), (a, b, c, d, g)
