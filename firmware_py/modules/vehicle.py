@@ -77,6 +77,7 @@ from firmware_py.lib.mixer_fixed import FixedMixer
 from firmware_py.lib.physics import G_M_S2
 from firmware_py.lib.trajectory import MinJerkTrajectory
 from firmware_py.modules import commander as cm
+from firmware_py.modules import security
 from firmware_py.modules import telemetry as tm
 from firmware_py.modules.commands import handle_command
 from firmware_py.modules.ftp import ftp_reply
@@ -468,6 +469,8 @@ class Vehicle:
 
     # ================================================================== messages
     def handle_message(self, msg: Any, link_id: int, now_wall_s: float) -> None:
+        if not security.admit(self, msg, link_id, now_wall_s):
+            return  # signing / GCS-sysid policy (firmware_py.modules.security)
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
             return

@@ -7,7 +7,7 @@ Rules for editing (indices are the MAVLink ``param_index``, so order matters):
   other index. Fill it with the gains of the control laws (name prefix per law, e.g. ``ASMC_``,
   ``SMC_``), with the thesis values as defaults and units in ``unit``.
 - Names: <= 16 characters, upper case, prefix = subsystem (SCHED_/ATT_/POS_/MIS_, FS_, TKOFF_,
-  LAND_, RTL_, CTL_, MOT_, TEL_, SYSID_). After editing run ``python -m firmware_py.params --doc``.
+  LAND_, RTL_, CTL_, MOT_, TEL_, SYSID_, MAV_). After editing run ``python -m firmware_py.params --doc``.
 - Enumerations are INT32 with their values listed in ``doc``.
 """
 
@@ -114,6 +114,17 @@ TELEMETRY_PARAMS: list[ParamDef] = [
              doc="TASK_STATS messages per second, cycling through the task table (0 = off)."),
     ParamDef(name="SYSID_THISMAV", default=1.0, min=1.0, max=255.0, unit="",
              doc="MAVLink system id of this vehicle.", type="INT32", reboot_required=True),
+    ParamDef(name="MAV_GCS_SYSID", default=0.0, min=0.0, max=255.0, unit="",
+             doc="System id of the one ground station allowed to control the vehicle: commands, "
+                 "modes, mission upload/clear/set-current, parameter sets, setpoints and heartbeats "
+                 "from any other system are refused (read-only requests are still answered). "
+                 "0 = any system (ArduPilot's MAV_GCS_SYSID; docs/security.md).", type="INT32"),
+    ParamDef(name="MAV_UNSIGNED_RO", default=0.0, min=0.0, max=1.0, unit="",
+             doc="With MAVLink 2 signing on: 0 unsigned peers get nothing (every unsigned message is "
+                 "ignored; a udpin link sends only to peers that sent a correctly signed message); "
+                 "1 unsigned peers may read: udpin links send telemetry to them and their read-only "
+                 "requests (parameter and mission download, REQUEST_MESSAGE) are answered. Control "
+                 "is never accepted unsigned (docs/security.md).", type="INT32"),
 ]
 
 # Controller gains: the integrator appends here (see module docstring).
