@@ -2,7 +2,7 @@
 
 Run: ``python -m firmware_py --sim udp:127.0.0.1:PORT --out udpout:127.0.0.1:14550
 --out udpout:127.0.0.1:14540 --state-dir DIR [--serial /dev/pts/N --baud 57600]
-[--home LAT LON ALT] [--controller asmc|smc|asmc_thesis|asmc_fixed]``.
+[--home LAT LON ALT] [--controller asmc|smc|asmc_thesis|asmc_fixed] [--signing-key FILE]``.
 
 This module only owns devices: the HIL socket (``--sim``; this process listens, the plant sends
 to it), the GCS links, and the wall clock. What runs on a step -- task table, estimator,
@@ -25,6 +25,11 @@ second, and the sensor-timeout failsafe after ``FS_SENSOR_TOUT`` wall seconds wi
 Home: ``--home`` if given, else the first HIL_GPS with a 3D fix; the Vehicle is created then.
 State: ``--state-dir`` holds ``params.json`` (ParamStore) and the mission, plus
 ``task_stats.json`` written at exit. SIGTERM/SIGINT: clean exit, code 0.
+
+MAVLink 2 signing (``docs/security.md``): the key is ``--signing-key FILE`` if given (64 hex
+digits, or a passphrase whose SHA-256 is the key, as MAVProxy's), else ``signing.key`` of the
+state directory if present (written there by SETUP_SIGNING), else signing is off. Every GCS link
+signs with it; ``firmware_py.modules.security`` decides what unsigned traffic may do.
 """
 
 from __future__ import annotations
@@ -41,6 +46,7 @@ from typing import Any
 import mavlink_defs
 from firmware_py.hal import HalError, HilMotorOutput, HilSensorInput, MavLink, UdpHilLink, wall_s
 from firmware_py.lib.scheduler import format_stats
+from firmware_py.modules import security
 from firmware_py.params import ParamStore
 from firmware_py.params.table import TABLE
 from firmware_py.runtime import FlightStack
@@ -58,7 +64,7 @@ class Firmware:
     def __init__(self, *, sim_device: str, out_devices: list[str], state_dir: Path,
                  home: tuple[float, float, float] | None = None, controller_name: str | None = None,
                  baud: int = 57600, vehicle_class: str = "firmware_py.modules.vehicle:Vehicle",
-                 log=sys.stderr) -> None:
+                 signing_key_file: Path | None = None, log=sys.stderr) -> None:
         self.log = log
         self.state_dir = Path(state_dir)
         self.state_dir.mkdir(parents=True, exist_ok=True)
@@ -77,13 +83,43 @@ class Firmware:
             self.close()
             raise
         self.sensors = HilSensorInput(home)
+        self.security = self._make_security(signing_key_file)
         mod_name, _, cls_name = vehicle_class.partition(":")
-        factory = getattr(importlib.import_module(mod_name), cls_name)
+        vehicle_cls = getattr(importlib.import_module(mod_name), cls_name)
+
+        def factory(**kw: Any) -> Any:
+            v = vehicle_cls(**kw)
+            v.security = self.security  # the hook in Vehicle.handle_message uses it
+            return v
+
         self.stack = FlightStack(params=self.params, sensors=self.sensors, motors=self.motors,
                                  links=self.links, state_dir=self.state_dir, home=home,
                                  controller_name=controller_name, wall_clock=wall_s,
                                  vehicle_factory=factory, log=log)
         self.backwards = 0
+
+    def _make_security(self, key_file: Path | None) -> security.Security:
+        key_path = self.state_dir / security.KEY_FILE_NAME
+        try:
+            if key_file is not None:
+                key, self.key_source = security.load_key_file(key_file), str(key_file)
+            elif key_path.exists():
+                key, self.key_source = security.load_key_file(key_path), str(key_path)
+            else:
+                key, self.key_source = None, ""
+        except security.KeyFileError:
+            self.close()
+            raise
+
+        def configure(k: bytes | None, ts: int, allow_unsigned: bool) -> None:
+            for link in self.links:
+                link.set_signing_key(k, ts, allow_unsigned_listeners=allow_unsigned)
+
+        sec = security.Security(self.params, key=key, key_path=key_path, configure_links=configure,
+                                wall_clock=wall_s)
+        if key is not None:
+            sec.apply()
+        return sec
 
     @property
     def vehicle(self):
@@ -146,6 +182,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
     ap.add_argument("--home", type=float, nargs=3, default=None, metavar=("LAT", "LON", "ALT"),
                     help="home (deg, deg, m AMSL); default: the first HIL_GPS fix")
     ap.add_argument("--controller", default=None, help="control law (default from parameter CTL_TYPE)")
+    ap.add_argument("--signing-key", default=None, metavar="FILE",
+                    help="MAVLink 2 signing key file (64 hex digits or a passphrase); default: "
+                         "STATE_DIR/signing.key if present, else no signing")
     ap.add_argument("--vehicle-class", default="firmware_py.modules.vehicle:Vehicle", help=argparse.SUPPRESS)
     return ap
 
@@ -165,11 +204,17 @@ def main(argv: list[str] | None = None) -> int:
     try:
         fw = Firmware(sim_device=a.sim, out_devices=outs, state_dir=Path(a.state_dir),
                       home=tuple(a.home) if a.home else None, controller_name=a.controller, baud=a.baud,
-                      vehicle_class=a.vehicle_class)
+                      vehicle_class=a.vehicle_class,
+                      signing_key_file=Path(a.signing_key) if a.signing_key else None)
     except (HalError, ValueError, OSError, ImportError) as e:
         print(f"firmware: error: {e}", file=sys.stderr)
         return 2
     fw._say(f"HIL on {a.sim} (port {fw.hil.port}); GCS links: {', '.join(outs)}")
+    sec = fw.security
+    ro = "allowed" if sec.allow_unsigned_read() else "refused"
+    sig = (f"signing on (key from {fw.key_source}), unsigned read-only {ro}" if sec.signing_on
+           else "signing off")
+    fw._say(sig + (f"; control only from GCS sysid {sec.gcs_sysid()}" if sec.gcs_sysid() else ""))
     try:
         rc = fw.run(stop)
     finally:

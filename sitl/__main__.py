@@ -2,7 +2,8 @@
 
 Usage: ``python -m sitl [--mass KG] [--wind N E D] [--gust] [--seed S] [--home LAT LON ALT]
 [--speedup N|max] [--out udpout:127.0.0.1:PORT]... [--serial DEV --baud B] [--state-dir DIR]
-[--controller asmc|smc|asmc_thesis|asmc_fixed] [--duration S]`` (also installed as ``asmc-sitl``).
+[--controller asmc|smc|asmc_thesis|asmc_fixed] [--duration S] [--signing-key FILE]`` (also installed
+as ``asmc-sitl``).
 
 - The firmware (``python -m firmware_py``) listens for the plant on a free UDP port of
   127.0.0.1; the plant (``python -m sitl.plant_proc``) sends its lockstep steps there. The
@@ -17,6 +18,10 @@ Usage: ``python -m sitl [--mass KG] [--wind N E D] [--gust] [--seed S] [--home L
   child dies on its own, the other is stopped and a one-line message names the one that died;
   exit code 1. With ``--duration`` the plant ends after that much simulated time and the run
   ends normally (exit 0).
+- ``--signing-key FILE``: MAVLink 2 signing on every GCS link (64 hex digits, or a passphrase
+  whose SHA-256 is the key, as MAVProxy's ``signing key PASSPHRASE``); the file is checked here
+  and handed to the firmware. Without it a key stored by SETUP_SIGNING in the state directory
+  is used (``docs/security.md``).
 """
 
 from __future__ import annotations
@@ -57,6 +62,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=0.0,
                     help="stop after this many sim seconds (0 = never)")
     ap.add_argument("--log", default=None, help="plant trajectory CSV log")
+    ap.add_argument("--signing-key", default=None, metavar="FILE",
+                    help="MAVLink 2 signing key file (64 hex digits or a passphrase, as MAVProxy's "
+                         "`signing key`); default: STATE_DIR/signing.key if present, else no signing")
     ap.add_argument("--vehicle-class", default=None, help=argparse.SUPPRESS)
     return ap
 
@@ -112,6 +120,13 @@ def _option_problem(a: argparse.Namespace) -> str | None:
     if a.physics_hz < 1000 or a.rate_hz <= 0 or a.physics_hz % a.rate_hz or 1_000_000 % a.rate_hz:
         return (f"--physics-hz {a.physics_hz} must be >= 1000 and an integer multiple of --rate-hz "
                 f"{a.rate_hz}, which must divide 1e6 (integer microsecond steps)")
+    if a.signing_key is not None:
+        from firmware_py.modules.security import KeyFileError, load_key_file
+
+        try:
+            load_key_file(a.signing_key)
+        except KeyFileError as e:
+            return str(e)
     return None
 
 
@@ -142,6 +157,8 @@ def main(argv: list[str] | None = None) -> int:
         fw_cmd += ["--controller", a.controller]
     if a.vehicle_class:
         fw_cmd += ["--vehicle-class", a.vehicle_class]
+    if a.signing_key:
+        fw_cmd += ["--signing-key", str(Path(a.signing_key).resolve())]
     pl_cmd = [py, "-m", "sitl.plant_proc", "--port", str(port), "--mass", repr(a.mass),
               "--inertia-rule", a.inertia_rule, "--model", a.model, "--wind", *(repr(w) for w in a.wind),
               "--home", *(repr(float(v)) for v in a.home), "--seed", str(a.seed),

@@ -336,10 +336,22 @@ class MavLink:
 
     ``udpout`` sends to the given address and reads whatever comes back to its port; ``udpin``
     answers the last sender; serial is pyserial through mavutil. ``recv_pending`` never blocks.
+
+    MAVLink 2 signing (:meth:`set_signing_key`; policy in ``firmware_py.modules.security``):
+    every frame sent is signed (link id = ``link_id``); every frame received is checked by
+    pymavlink (signature, per-stream timestamp) and passed on, never dropped here: a good one
+    has ``get_signed()`` True, a signed one that failed carries ``_sig_fail`` = ``"replay"``
+    (old timestamp) or ``"bad"`` (wrong signature), so the policy can refuse and count it.
+    pymavlink records a stream's timestamp before it compares the signature, so one forged
+    frame with a far-future timestamp would lock the real ground station out; the check is
+    wrapped to put the stream's timestamp back when the signature is wrong. On a ``udpin``
+    link with signing on and unsigned listeners not allowed, only addresses that sent a
+    correctly signed frame receive anything (pymavlink alone sends to every address it ever
+    heard from).
     """
 
     def __init__(self, device: str, *, link_id: int, source_system: int, source_component: int = 1,
-                 baud: int = 57600) -> None:
+                 baud: int = 57600, signing_key: bytes | None = None) -> None:
         import mavlink_defs
 
         self.device = device
@@ -356,11 +368,77 @@ class MavLink:
         self.conn.mav.robust_parsing = True
         self.rx_count = 0
         self.tx_count = 0
+        self._sig_fail: str | None = None
+        self._filter_listeners = False
+        mav = self.conn.mav
+        check = type(mav).check_signature
+
+        def checked(msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+            streams = mav.signing.stream_timestamps
+            stream = (msgbuf[-13], src_system, src_component)
+            before = streams.get(stream)
+            ok = check(mav, msgbuf, src_system, src_component)
+            if ok:
+                self._sig_fail = None
+                return True
+            if streams.get(stream) == before:
+                self._sig_fail = "replay"  # refused on its timestamp, before the signature was looked at
+            else:
+                self._sig_fail = "bad"
+                if before is None:
+                    del streams[stream]
+                else:
+                    streams[stream] = before
+            return False
+
+        mav.check_signature = checked
+        if signing_key is not None:
+            self.set_signing_key(signing_key)
+
+    @property
+    def signing_on(self) -> bool:
+        return self.conn.mav.signing.secret_key is not None
+
+    def set_signing_key(self, key: bytes | None, initial_timestamp: int | None = None, *,
+                        allow_unsigned_listeners: bool = False) -> None:
+        """Sign with ``key`` (32 bytes) from now on, or stop signing (None). The timestamp goes
+        on from ``max(initial_timestamp, the wall clock, the link's own)``; per-stream
+        timestamps of the previous key are forgotten."""
+        sg = self.conn.mav.signing
+        if key is None:
+            self.conn.disable_signing()
+            self._filter_listeners = False
+            return
+        if len(key) != 32:
+            raise HalError(f"GCS link {self.device!r}: signing key must be 32 bytes, got {len(key)}")
+        ts = initial_timestamp
+        if ts is None:
+            ts = int(max(0.0, time.time() - 1420070400) * 100_000)
+        ts = max(int(ts), sg.timestamp)
+        new_key = sg.secret_key != bytes(key)
+        self.conn.setup_signing(bytes(key), sign_outgoing=True, initial_timestamp=ts,
+                                link_id=self.link_id & 0xFF,
+                                allow_unsigned_callback=lambda _mav, _mid: True)  # the policy decides
+        if new_key:
+            sg.stream_timestamps.clear()
+        server = bool(getattr(self.conn, "udp_server", False))
+        self._filter_listeners = server and not allow_unsigned_listeners
+        if self._filter_listeners:
+            self.conn.clients.clear()  # peers come back with their next signed frame
+            self.conn.clients_last_alive.clear()
+
+    def _tag(self, m: Any) -> None:
+        if self.conn.mav.signing.secret_key is not None and not m._signed and (
+                m._header.incompat_flags & 1):  # MAVLINK_IFLAG_SIGNED
+            m._sig_fail = self._sig_fail or "bad"
 
     def recv_pending(self, max_n: int = 200) -> list[Any]:
+        if self._filter_listeners:
+            return self._recv_signed_listeners(max_n)
         out = []
         recv = self.conn.recv_msg
         for _ in range(max_n):
+            self._sig_fail = None
             try:
                 m = recv()
             except (OSError, ValueError):
@@ -369,7 +447,36 @@ class MavLink:
                 break
             if m.get_type() == "BAD_DATA":
                 continue
+            self._tag(m)
             out.append(m)
+        self.rx_count += len(out)
+        return out
+
+    def _recv_signed_listeners(self, max_n: int) -> list[Any]:
+        """udpin with signing on: read datagrams ourselves so an address becomes a listener only
+        when its datagram held a correctly signed frame."""
+        conn = self.conn
+        out: list[Any] = []
+        while len(out) < max_n:
+            try:
+                data, addr = conn.port.recvfrom(65535)
+            except (BlockingIOError, InterruptedError, ConnectionRefusedError):
+                break
+            except OSError:
+                break
+            trusted = False
+            parse = conn.mav.parse_char
+            m = parse(data)
+            while m is not None:
+                if m.get_type() != "BAD_DATA":
+                    self._tag(m)
+                    trusted = trusted or m._signed
+                    out.append(m)
+                self._sig_fail = None
+                m = parse(b"")
+            if trusted:
+                conn.clients.add(addr)
+                conn.clients_last_alive[addr] = time.time()
         self.rx_count += len(out)
         return out
 
@@ -385,5 +492,3 @@ class MavLink:
             self.conn.close()
         except OSError:
             pass
-
-
