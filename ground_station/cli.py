@@ -10,7 +10,9 @@ report LOG --out DIR                        figures + summary.json + summary.md
 params list | get NAME | set NAME VALUE     parameter protocol
 
 Common options (before or after the subcommand): --connect CONN (pymavlink connection string,
-default udpin:0.0.0.0:14550; a serial device with --baud), --json, -q, --timeout S.
+default udpin:0.0.0.0:14550; a serial device with --baud), --json, -q, --timeout S,
+--signing-key FILE (MAVLink 2 signing: sign everything sent, accept only correctly signed frames;
+64 hex digits or a passphrase, as MAVProxy's `signing key`; docs/security.md).
 
 Exit codes: 0 success; 1 the mission did not complete; 2 bad input (usage, mission file, log);
 3 link problem (no vehicle heartbeat, no reply within the time-out: the message names the
@@ -60,6 +62,7 @@ from ground_station.link import (  # noqa: F401  (public API: exit codes)
     EXIT_USAGE,
     CliError,
     Vehicle,
+    load_signing_key,
     open_vehicle,
 )
 from ground_station.output import Out, ProgressBar  # noqa: F401
@@ -80,6 +83,7 @@ _COMMON_DEFAULTS = {
     "quiet": False,
     "timeout": 5.0,
     "autopilot": "auto",
+    "signing_key": None,
 }
 
 
@@ -102,6 +106,12 @@ def _add_common(p: argparse.ArgumentParser) -> None:
         default=s,
         metavar="S",
         help="seconds to wait for the vehicle's heartbeat / a reply (default 5)",
+    )
+    p.add_argument(
+        "--signing-key",
+        default=s,
+        metavar="FILE",
+        help="MAVLink 2 signing key file (64 hex digits or a passphrase); default: no signing",
     )
     p.add_argument(
         "--autopilot",
@@ -218,6 +228,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 setattr(args, k, val)
         if not (args.timeout > 0 and math.isfinite(args.timeout)):
             raise CliError(f"--timeout must be > 0 s, got {args.timeout}", EXIT_USAGE)
+        if args.signing_key is not None:
+            load_signing_key(args.signing_key)  # a bad key file is refused before anything is sent
         out = Out(json=args.json, quiet=args.quiet)
         result = COMMANDS[args.command](args, out)
         if args.json:

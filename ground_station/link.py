@@ -12,12 +12,18 @@
   never hold up or abort a flight (message intervals, home, parameters for the report).
 * The vehicle's state (mode, armed, last message) is tracked from every received message by a
   pymavlink message hook, so waits elsewhere never miss a HEARTBEAT.
+* MAVLink 2 signing (`--signing-key FILE`, `docs/security.md`): every frame we send is signed
+  (one lock around pymavlink's send, so the heartbeat thread and the main thread never sign
+  two frames with timestamps out of order); every frame received must carry a good signature
+  with a fresh timestamp (pymavlink's check), others are dropped as BAD_DATA and counted, and
+  a vehicle that never sends a good one is reported as such.
 
 Every error is a `CliError`: one line, naming the endpoint and what was expected, and an exit code.
 """
 
 from __future__ import annotations
 
+import os
 import socket
 import struct
 import threading
@@ -101,7 +107,44 @@ def big_receive_buffer(master: Any) -> None:
             pass
 
 
-def open_connection(conn: str, baud: int) -> Any:
+def load_signing_key(path: str | os.PathLike) -> bytes:
+    """The 32-byte key of a `--signing-key` file (the firmware's format: 64 hex digits, or a
+    passphrase whose SHA-256 is the key, as MAVProxy's `signing key PASSPHRASE`)."""
+    from firmware_py.modules.security import KeyFileError, load_key_file
+
+    try:
+        return load_key_file(path)
+    except KeyFileError as exc:
+        raise CliError(str(exc), EXIT_USAGE) from None
+
+
+def enable_signing(master: Any, key: bytes) -> None:
+    """Sign everything we send with `key` and accept only correctly signed frames."""
+    master.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=None)
+    master.mav.robust_parsing = True  # a refused frame is BAD_DATA, not an exception
+    lock = threading.Lock()
+    send = master.mav.send
+
+    def locked_send(*a: Any, **kw: Any) -> None:
+        with lock:
+            send(*a, **kw)
+
+    master.mav.send = locked_send  # the *_send helpers call self.send: signed in timestamp order
+
+
+def signing_problem(master: Any) -> str:
+    """Why a signed link heard nothing usable, from pymavlink's counters ('' if signing is off)."""
+    sg = master.mav.signing
+    if sg.secret_key is None:
+        return ""
+    if sg.badsig_count:
+        return f"; {sg.badsig_count} frames with a bad signature or old timestamp refused (wrong key?)"
+    if sg.reject_count:
+        return f"; {sg.reject_count} unsigned frames refused (is signing on at the vehicle?)"
+    return ""
+
+
+def open_connection(conn: str, baud: int, signing_key: bytes | None = None) -> Any:
     import mavlink_defs
 
     try:
@@ -111,18 +154,29 @@ def open_connection(conn: str, baud: int) -> Any:
     except Exception as exc:  # serial.SerialException, OSError, socket.gaierror ...
         raise CliError(f"{conn}: cannot open link ({one_line(exc)})", EXIT_LINK) from None
     big_receive_buffer(master)
+    if signing_key is not None:
+        enable_signing(master, signing_key)
     return master
 
 
 class Vehicle:
     """A pymavlink connection to one vehicle, with our heartbeat, its profile and request helpers."""
 
-    def __init__(self, conn: str, *, baud: int, timeout_s: float, out: Out, profile: str = "auto") -> None:
+    def __init__(
+        self,
+        conn: str,
+        *,
+        baud: int,
+        timeout_s: float,
+        out: Out,
+        profile: str = "auto",
+        signing_key: bytes | None = None,
+    ) -> None:
         self.conn_str = conn
         self.timeout_s = timeout_s
         self.out = out
         self.forced_profile = None if profile == "auto" else pf.by_name(profile)
-        self.master = open_connection(conn, baud)
+        self.master = open_connection(conn, baud, signing_key)
         self.sysid = 1
         self.compid = 1
         self.profile: pf.Profile = self.forced_profile or pf.ARDUCOPTER
@@ -185,7 +239,7 @@ class Vehicle:
             if now >= deadline:
                 raise CliError(
                     f"{self.conn_str}: no HEARTBEAT from a vehicle within {self.timeout_s:g} s "
-                    "(expected an autopilot sending to this endpoint)",
+                    f"(expected an autopilot sending to this endpoint){signing_problem(self.master)}",
                     EXIT_LINK,
                 )
             if now >= next_hb:
@@ -382,12 +436,14 @@ class Vehicle:
 
 
 def open_vehicle(args: Any, out: Out, *, wait: bool = True) -> Vehicle:
+    key_file = getattr(args, "signing_key", None)
     v = Vehicle(
         args.connect,
         baud=args.baud,
         timeout_s=args.timeout,
         out=out,
         profile=getattr(args, "autopilot", "auto"),
+        signing_key=load_signing_key(key_file) if key_file else None,
     )
     if wait:
         try:
