@@ -453,8 +453,12 @@ def test_sitl_key_from_setup_signing_survives_restart(sitl_process, tmp_path):
         raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         raw.sendto(_arm(stranger).pack(stranger), _vehicle_addr(g))
         raw.close()
-        g.wait(lambda m: m.get_type() == "STATUSTEXT" and m.text.startswith("Refused: unsig 1"), 3.0,
-               "Refused report", since)
+        g.wait(
+            lambda m: m.get_type() == "STATUSTEXT" and m.text.startswith("Refused: unsig 1"),
+            3.0,
+            "Refused report",
+            since,
+        )
         _hb(g, lambda m: not _armed(m), 3.0, "still disarmed")
         assert g.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == D.MAV_RESULT_ACCEPTED
         assert "signing on (key from" in s2.stop()[2]
@@ -609,3 +613,69 @@ def test_sitl_fuzz_no_unsigned_state_change_accepted(sitl_process, tmp_path):
     finally:
         raw.close()
         g.conn.close()
+
+
+# ------------------------------------------------------------------------------ stock MAVProxy
+@pytest.mark.slow
+def test_mavproxy_signing_key_and_setup_interoperate(sitl_process, tmp_path):
+    """Stock MAVProxy against ``python -m sitl --signing-key FILE``: unsigned ``arm throttle``
+    refused; after ``signing key PASSPHRASE`` its arm is accepted; ``signing setup NEWPASS``
+    rotates the vehicle's key (stored in the state directory) and MAVProxy goes on signed."""
+    from test_interop import MavProxy
+
+    key = hashlib.sha256(b"interop-pass").digest()  # MAVProxy: one word, its SHA-256 is the key
+    s = sitl_process("--signing-key", str(_key_file(tmp_path, "interop-pass")), n_links=2)
+    w = _signed_gcs(s.ports[1], key=key, sysid=250)  # watcher: what the vehicle really did
+    mp = MavProxy(s.ports[0], tmp_path / "mavproxy")
+    try:
+        _hb(w, lambda m: m.get_signed(), 20.0, "signed HEARTBEAT")
+        mp.expect("online system 1", 20.0)  # MAVProxy without a key still reads the vehicle
+        since = w.drain()
+        k = mp.send("arm throttle")
+        mp.expect("Refused: unsig", 10.0, k)  # the vehicle's STATUSTEXT, printed by MAVProxy
+        _hb(w, lambda m: not _armed(m), 3.0, "disarmed", since)
+        assert not any("ARM_DISARM: ACCEPTED" in ln for ln in mp.lines[k:])
+        assert not any(_armed(m) for m in w.msgs[since:] if m.get_type() == "HEARTBEAT")
+        k = mp.send("signing key interop-pass")
+        mp.expect("Setup signing key", 5.0, k)
+        since = w.drain()
+        k = mp.send("arm throttle")
+        mp.expect("ARM_DISARM: ACCEPTED", 10.0, k)
+        _hb(w, _armed, 5.0, "armed by signed MAVProxy", since)
+        k = mp.send("disarm")
+        mp.expect("ARM_DISARM: ACCEPTED", 10.0, k)
+        _hb(w, lambda m: not _armed(m), 5.0, "disarmed")
+        # key rotation through SETUP_SIGNING (signed with the current key)
+        k = mp.send("signing setup new-pass")
+        mp.expect("Sent secret_key", 5.0, k)
+        new_key = hashlib.sha256(b"new-pass").digest()
+        key_file = s.state_dir / sec.KEY_FILE_NAME
+        end = time.monotonic() + 5.0
+        while not key_file.exists() and time.monotonic() < end:
+            time.sleep(0.05)
+        assert sec.load_key_file(key_file) == new_key
+        w.conn.setup_signing(new_key, sign_outgoing=True)
+        since = w.drain()
+        k = mp.send("arm throttle")
+        mp.expect("ARM_DISARM: ACCEPTED", 10.0, k)
+        _hb(w, _armed, 5.0, "armed with the new key", since)
+        # a pymavlink sender still on the old key is refused
+        old = D.MAVLink(None, srcSystem=255, srcComponent=190)
+        old.signing.secret_key, old.signing.sign_outgoing = key, True
+        old.signing.timestamp = sec.signing_timestamp_now()
+        raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        raw.sendto(old.command_long_encode(1, 1, 400, 0, 0, 0, 0, 0, 0, 0, 0).pack(old), _vehicle_addr(w))
+        raw.close()
+        w.wait(
+            lambda m: (
+                m.get_type() == "STATUSTEXT" and (REFUSED_RE.search(m.text) or [0]) and _refused(w)[1] >= 1
+            ),
+            5.0,
+            "badsig refusal",
+        )
+        _hb(w, _armed, 3.0, "still armed")
+    finally:
+        mp.stop()
+        w.conn.close()
+    rc, _, err = s.stop()
+    assert rc == 0, err
