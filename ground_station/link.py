@@ -120,7 +120,8 @@ def load_signing_key(path: str | os.PathLike) -> bytes:
 
 def enable_signing(master: Any, key: bytes) -> None:
     """Sign everything we send with `key` and accept only correctly signed frames."""
-    master.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=None)
+    # the callback refuses every unsigned frame, and makes pymavlink count them (reject_count)
+    master.setup_signing(key, sign_outgoing=True, allow_unsigned_callback=lambda _mav, _msg_id: False)
     master.mav.robust_parsing = True  # a refused frame is BAD_DATA, not an exception
     lock = threading.Lock()
     send = master.mav.send
