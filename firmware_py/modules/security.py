@@ -26,9 +26,10 @@ sender is then known: signed, or signing is off). Read-only requests from other 
 still answered.
 
 Nothing refused is answered to the sender when the refusal is about its signature (no ACK to an
-unauthenticated peer). Refused state changes are reported to every link by STATUSTEXT, at most
-one every :data:`REPORT_PERIOD_S` of wall time, as ``Refused: unsig N badsig N replay N sysid N``
-(totals since start); the counters are :attr:`Security.counters`.
+unauthenticated peer). Refused requests (state-changing, and read-only ones not allowed unsigned)
+are reported to every link by STATUSTEXT, at most one every :data:`REPORT_PERIOD_S` of wall time
+while the totals change, as ``Refused: unsig N badsig N replay N sysid N`` (totals since start);
+the counters are :attr:`Security.counters`.
 """
 
 from __future__ import annotations
