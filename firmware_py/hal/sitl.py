@@ -347,7 +347,7 @@ class MavLink:
     wrapped to put the stream's timestamp back when the signature is wrong. On a ``udpin``
     link with signing on and unsigned listeners not allowed, only addresses that sent a
     correctly signed frame receive anything (pymavlink alone sends to every address it ever
-    heard from).
+    heard from). UDP links parse each datagram on its own (see :meth:`_recv_datagrams`).
     """
 
     def __init__(self, device: str, *, link_id: int, source_system: int, source_component: int = 1,
@@ -392,6 +392,12 @@ class MavLink:
             return False
 
         mav.check_signature = checked
+        # UDP links (udpin/udpout, not broadcast) are read one datagram at a time (_recv_datagrams)
+        port = getattr(self.conn, "port", None)
+        self._server = bool(getattr(self.conn, "udp_server", False))
+        self._datagrams = (isinstance(port, socket.socket) and port.type == socket.SOCK_DGRAM
+                           and not getattr(self.conn, "broadcast", False) and hasattr(self.conn, "clients"))
+        self._frame_start_len = mavlink_defs.load_dialect().HEADER_LEN_V1 + 2  # the parser's initial state
         if signing_key is not None:
             self.set_signing_key(signing_key)
 
@@ -400,10 +406,13 @@ class MavLink:
         return self.conn.mav.signing.secret_key is not None
 
     def set_signing_key(self, key: bytes | None, initial_timestamp: int | None = None, *,
-                        allow_unsigned_listeners: bool = False) -> None:
+                        allow_unsigned_listeners: bool = False,
+                        streams: dict[tuple[int, int, int], int] | None = None) -> None:
         """Sign with ``key`` (32 bytes) from now on, or stop signing (None). The timestamp goes
         on from ``max(initial_timestamp, the wall clock, the link's own)``; per-stream
-        timestamps of the previous key are forgotten."""
+        timestamps of the previous key are forgotten. ``streams``: a dict of the last timestamp
+        per stream shared by all the vehicle's links (as ArduPilot's signing streams are global),
+        so a frame heard on one link cannot be replayed on another."""
         sg = self.conn.mav.signing
         if key is None:
             self.conn.disable_signing()
@@ -419,10 +428,11 @@ class MavLink:
         self.conn.setup_signing(bytes(key), sign_outgoing=True, initial_timestamp=ts,
                                 link_id=self.link_id & 0xFF,
                                 allow_unsigned_callback=lambda _mav, _mid: True)  # the policy decides
+        if streams is not None:
+            sg.stream_timestamps = streams
         if new_key:
             sg.stream_timestamps.clear()
-        server = bool(getattr(self.conn, "udp_server", False))
-        self._filter_listeners = server and not allow_unsigned_listeners
+        self._filter_listeners = self._server and self._datagrams and not allow_unsigned_listeners
         if self._filter_listeners:
             self.conn.clients.clear()  # peers come back with their next signed frame
             self.conn.clients_last_alive.clear()
@@ -433,8 +443,8 @@ class MavLink:
             m._sig_fail = self._sig_fail or "bad"
 
     def recv_pending(self, max_n: int = 200) -> list[Any]:
-        if self._filter_listeners:
-            return self._recv_signed_listeners(max_n)
+        if self._datagrams:
+            return self._recv_datagrams(max_n)
         out = []
         recv = self.conn.recv_msg
         for _ in range(max_n):
@@ -452,10 +462,15 @@ class MavLink:
         self.rx_count += len(out)
         return out
 
-    def _recv_signed_listeners(self, max_n: int) -> list[Any]:
-        """udpin with signing on: read datagrams ourselves so an address becomes a listener only
-        when its datagram held a correctly signed frame."""
+    def _recv_datagrams(self, max_n: int) -> list[Any]:
+        """UDP: each datagram parsed on its own. pymavlink's link treats UDP as a byte stream, so a
+        datagram ending in a partial frame (noise, or a stranger's) swallowed the next datagram's
+        frame -- the real ground station's. A ``udpin`` link with signing on (and unsigned
+        listeners not allowed) adds an address to its listeners only when its datagram held a
+        correctly signed frame; otherwise every sender is a listener, as with pymavlink."""
         conn = self.conn
+        mav = conn.mav
+        server = self._server
         out: list[Any] = []
         while len(out) < max_n:
             try:
@@ -464,17 +479,21 @@ class MavLink:
                 break
             except OSError:
                 break
-            trusted = False
-            parse = conn.mav.parse_char
-            m = parse(data)
+            mav.buf = bytearray()  # a new datagram starts a new frame
+            mav.buf_index = 0
+            mav.expected_length = self._frame_start_len
+            mav.have_prefix_error = False
+            trusted = not self._filter_listeners
+            self._sig_fail = None
+            m = mav.parse_char(data)
             while m is not None:
                 if m.get_type() != "BAD_DATA":
                     self._tag(m)
                     trusted = trusted or m._signed
                     out.append(m)
                 self._sig_fail = None
-                m = parse(b"")
-            if trusted:
+                m = mav.parse_char(b"")
+            if server and trusted:
                 conn.clients.add(addr)
                 conn.clients_last_alive[addr] = time.time()
         self.rx_count += len(out)

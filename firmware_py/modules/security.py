@@ -28,8 +28,10 @@ still answered.
 Nothing refused is answered to the sender when the refusal is about its signature (no ACK to an
 unauthenticated peer). Refused requests (state-changing, and read-only ones not allowed unsigned)
 are reported to every link by STATUSTEXT, at most one every :data:`REPORT_PERIOD_S` of wall time
-while the totals change, as ``Refused: unsig N badsig N replay N sysid N`` (totals since start);
-the counters are :attr:`Security.counters`.
+while the totals change, as ``Refused: unsig N badsig N replay N sysid N`` (totals since start;
+:meth:`Security.summary`); the counters are :attr:`Security.counters`. "replay" is pymavlink's
+"old timestamp": a frame refused on its timestamp before its signature is looked at, so a forgery
+with an old timestamp counts there too.
 """
 
 from __future__ import annotations
@@ -206,8 +208,11 @@ class Security:
         return (c["unsigned"], c["bad_signature"], c["replay"], c["sysid"])
 
     def summary(self) -> str:
+        """``Refused: unsig N badsig N replay N sysid N``, or ``Refused u/b/r/s N/N/N/N`` once the
+        totals no longer fit STATUSTEXT's 50 characters."""
         u, b, r, s = self._refusals()
-        return f"Refused: unsig {u} badsig {b} replay {r} sysid {s}"
+        text = f"Refused: unsig {u} badsig {b} replay {r} sysid {s}"
+        return text if len(text) <= 50 else f"Refused u/b/r/s {u}/{b}/{r}/{s}"
 
     # ------------------------------------------------------------------ the gate
     def admit(self, vehicle: Any, msg: Any, link_id: int, now_wall_s: float) -> bool:

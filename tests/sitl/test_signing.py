@@ -41,7 +41,9 @@ from sitl.plant_proc import ADAMA_HOME
 D = mavlink_defs.load_dialect()
 KEY = hashlib.sha256(b"correct horse").digest()
 OTHER_KEY = hashlib.sha256(b"battery staple").digest()
-REFUSED_RE = re.compile(r"Refused: unsig (\d+) badsig (\d+) replay (\d+) sysid (\d+)")
+REFUSED_RE = re.compile(
+    r"Refused(?:: unsig (\d+) badsig (\d+) replay (\d+) sysid (\d+)| u/b/r/s (\d+)/(\d+)/(\d+)/(\d+))$"
+)
 
 
 # ------------------------------------------------------------------------------ helpers
@@ -120,6 +122,26 @@ def test_link_tags_unsigned_bad_replay_and_forgery_cannot_lock_out():
     finally:
         for c in (gcs, stranger, forger):
             c.close()
+        link.close()
+
+
+def test_a_partial_frame_does_not_swallow_the_next_datagram():
+    """UDP is parsed per datagram: a stranger's truncated frame must not eat the GCS's next one."""
+    link = MavLink("udpin:127.0.0.1:0", link_id=0, source_system=1, signing_key=KEY)
+    port = link.conn.port.getsockname()[1]
+    gcs = _peer(port, key=KEY)
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        stranger = D.MAVLink(None, srcSystem=200, srcComponent=190)
+        partial = _arm(stranger).pack(stranger)[:20]  # header says 33 payload bytes; 10 follow
+        for _ in range(3):
+            raw.sendto(partial, ("127.0.0.1", port))
+            gcs.write(_arm(gcs.mav).pack(gcs.mav))
+        got = _recv(link, 3)
+        assert [(m.get_type(), m.get_signed()) for m in got] == [("COMMAND_LONG", True)] * 3
+    finally:
+        raw.close()
+        gcs.close()
         link.close()
 
 
@@ -282,6 +304,14 @@ def test_refusals_reported_by_statustext_at_most_every_period(tmp_path):
         rig.close()
 
 
+def test_summary_fits_statustext():
+    s = sec.Security(ParamStore(TABLE, None))
+    assert s.summary() == "Refused: unsig 0 badsig 0 replay 0 sysid 0"
+    s.counters.update(unsigned=1234567, bad_signature=7654321, replay=100000, sysid=3)
+    assert s.summary() == "Refused u/b/r/s 1234567/7654321/100000/3"
+    assert REFUSED_RE.search(s.summary()) and len(s.summary()) <= 50
+
+
 def test_gcs_sysid_refuses_control_from_other_systems(tmp_path):
     rig = _Rig(tmp_path, key=None, params={"MAV_GCS_SYSID": 255})
     try:
@@ -371,7 +401,7 @@ def _refused(g: Gcs, since: int = 0) -> tuple[int, ...]:
         if m.get_type() == "STATUSTEXT":
             r = REFUSED_RE.search(m.text)
             if r:
-                last = tuple(int(x) for x in r.groups())
+                last = tuple(int(x) for x in r.groups() if x is not None)
     return last
 
 
@@ -606,7 +636,7 @@ def test_sitl_fuzz_no_unsigned_state_change_accepted(sitl_process, tmp_path):
             f"replayed), refused {refused} (unsig, badsig, replay, sysid), heartbeats {len(hbs)}, "
             f"max heartbeat gap {max(gaps):.2f} s, armed 0, mode changes 0, parameters changed 0, mission 0"
         )
-        assert 0.99 * changes <= sum(refused) <= changes  # loopback may drop a few; none was obeyed
+        assert sum(refused) == changes  # every one counted (UDP parsed per datagram), none obeyed
         assert max(gaps) < 1.5
         g.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1)  # the signed GCS is still obeyed
         _hb(g, _armed, 3.0, "armed by the signed GCS")
