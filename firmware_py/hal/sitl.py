@@ -398,6 +398,11 @@ class MavLink:
         self._datagrams = (isinstance(port, socket.socket) and port.type == socket.SOCK_DGRAM
                            and not getattr(self.conn, "broadcast", False) and hasattr(self.conn, "clients"))
         self._frame_start_len = mavlink_defs.load_dialect().HEADER_LEN_V1 + 2  # the parser's initial state
+        if self._datagrams:
+            try:  # room for a few seconds of a busy link while this process is descheduled
+                port.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+            except OSError:
+                pass
         if signing_key is not None:
             self.set_signing_key(signing_key)
 
