@@ -409,10 +409,9 @@ def test_sitl_reports_a_dead_child(tmp_path):
     s = Sitl(tmp_path)
     try:
         s.heartbeat()
-        out_line = s.proc.stdout.readline()
-        plant_pid = int(out_line.split("plant pid")[1].split(",")[0])
+        plant_pid = s.proc.child_pids[1]  # the launcher's first line: [firmware pid, plant pid]
         os.kill(plant_pid, signal.SIGKILL)
-        s.proc.wait(timeout=10)
+        s.proc.proc.wait(timeout=10)
     finally:
         rc, _out, err = s.stop()
     assert rc == 1
