@@ -111,9 +111,11 @@ class Firmware:
             self.close()
             raise
 
+        streams: dict = {}  # one replay window for all links
+
         def configure(k: bytes | None, ts: int, allow_unsigned: bool) -> None:
             for link in self.links:
-                link.set_signing_key(k, ts, allow_unsigned_listeners=allow_unsigned)
+                link.set_signing_key(k, ts, allow_unsigned_listeners=allow_unsigned, streams=streams)
 
         sec = security.Security(self.params, key=key, key_path=key_path, configure_links=configure,
                                 wall_clock=wall_s)
