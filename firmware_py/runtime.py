@@ -96,7 +96,7 @@ class FlightStack:
                  state_dir: Path | None, home: tuple[float, float, float] | None = None,
                  controller_name: str | None = None, wall_clock: Callable[[], float],
                  vehicle_factory: Callable[..., Any] | None = None, log=sys.stderr,
-                 start_without_home: bool = False) -> None:
+                 start_without_home: bool = False, security: Any = None) -> None:
         self.params = params
         self.sensors = sensors
         self.motors = motors
@@ -106,6 +106,7 @@ class FlightStack:
         self.wall_clock = wall_clock
         self.log = log
         self.start_without_home = start_without_home  # else steps wait (unanswered) for a home
+        self.security = security  # the signing / GCS-sysid policy (None: no signing)
         self.sysid = params.get_int("SYSID_THISMAV")
         self.dialect = mavlink_defs.load_dialect()
         self.controller_name = controller_name or CONTROLLER_BY_TYPE.get(params.get_int("CTL_TYPE"), "asmc")
@@ -148,7 +149,7 @@ class FlightStack:
     def _make_vehicle(self, home: tuple[float, float, float] | None) -> None:
         self.vehicle = self._vehicle_factory(params=self.params, mav_factory=self._mav_factory,
                                              state_dir=self.state_dir, home=home,
-                                             controller_name=self.controller_name)
+                                             controller_name=self.controller_name, security=self.security)
         self.vehicle.set_task_stats_source(self.task_stats_tuples)
         where = f"home {home[0]:.7f} {home[1]:.7f} {home[2]:.2f} m" if home else "no home yet"
         self.say(f"vehicle up: sysid {self.sysid}, controller {self.controller_name}, {where}")

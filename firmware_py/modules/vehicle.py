@@ -65,6 +65,7 @@ from firmware_py.lib.physics import G_M_S2
 from firmware_py.lib.trajectory import MinJerkTrajectory
 from firmware_py.modules import commander as cm
 from firmware_py.modules import modes
+from firmware_py.modules import security as security_mod
 from firmware_py.modules import telemetry as tm
 from firmware_py.modules.commands import handle_command
 from firmware_py.modules.failsafe import GCS_TRAFFIC, GcsLinkMonitor
@@ -89,8 +90,11 @@ class Vehicle:
     """See the module docstring. ``mav_factory()`` returns an encoder of the ``asmc`` dialect."""
 
     def __init__(self, *, params: ParamStore, mav_factory: Callable[[], Any], state_dir: Path | None,
-                 home: tuple[float, float, float] | None, controller_name: str | None = None) -> None:
+                 home: tuple[float, float, float] | None, controller_name: str | None = None,
+                 security: security_mod.Security | None = None) -> None:
         self.params = params
+        # signing / GCS-sysid policy (firmware_py.modules.security); without one: no signing
+        self.security = security if security is not None else security_mod.Security(params)
         self.mav = mav_factory()
         self.sysid = int(self.mav.srcSystem)
         self.compid = int(self.mav.srcComponent)
@@ -321,6 +325,8 @@ class Vehicle:
 
     # ================================================================== messages
     def handle_message(self, msg: Any, link_id: int, now_wall_s: float) -> None:
+        if not self.security.admit(self, msg, link_id, now_wall_s):
+            return  # signing / GCS-sysid policy (firmware_py.modules.security)
         mtype = msg.get_type()
         if mtype == "BAD_DATA":
             return
@@ -330,7 +336,7 @@ class Vehicle:
             if msg.type == d.MAV_TYPE_GCS or msg.autopilot == d.MAV_AUTOPILOT_INVALID:
                 self._gcs_heartbeat(now_wall_s)
             return
-        if mtype in GCS_TRAFFIC and self.gcs_link.seen:
+        if mtype in GCS_TRAFFIC and self.gcs_link.seen and self.security.trusted(msg):
             self._gcs_heartbeat(now_wall_s)  # a request addressed to us proves a live GCS link too
         if mtype.startswith("PARAM_"):
             if mtype == "PARAM_REQUEST_LIST":
