@@ -2,7 +2,11 @@
 
 Run: ``python -m firmware_py --sim udp:127.0.0.1:PORT --out udpout:127.0.0.1:14550
 --out udpout:127.0.0.1:14540 --state-dir DIR [--serial /dev/pts/N --baud 57600]
-[--home LAT LON ALT] [--controller asmc|smc|asmc_thesis|asmc_fixed]``.
+[--home LAT LON ALT] [--controller asmc|smc|asmc_thesis|asmc_fixed] [--sensors ideal|mocap|gps|rtk]``.
+
+``--sensors``: ``ideal`` flies on the truth messages (HIL_STATE_QUATERNION + LOCAL_POSITION_NED,
+pass-through estimator); any other profile flies on HIL_SENSOR (the step trigger), HIL_GPS and
+ODOMETRY only, through ``firmware_py.modules.estimator.FusionEstimator`` (``docs/sensors.md``).
 
 This module only owns devices: the HIL socket (``--sim``; this process listens, the plant sends
 to it), the GCS links, and the wall clock. What runs on a step -- task table, estimator,
@@ -59,7 +63,7 @@ class Firmware:
     def __init__(self, *, sim_device: str, out_devices: list[str], state_dir: Path,
                  home: tuple[float, float, float] | None = None, controller_name: str | None = None,
                  baud: int = 57600, vehicle_class: str = "firmware_py.modules.vehicle:Vehicle",
-                 log=sys.stderr) -> None:
+                 log=sys.stderr, sensors: str = "ideal") -> None:
         self.log = log
         self.state_dir = Path(state_dir)
         self.state_dir.mkdir(parents=True, exist_ok=True)
@@ -77,13 +81,15 @@ class Firmware:
         except HalError:
             self.close()
             raise
-        self.sensors = HilSensorInput(home)
+        # ideal: the truth messages (pass-through); any other profile: raw sensors only (fusion)
+        self.sensors = HilSensorInput(home, raw=sensors != "ideal")
         mod_name, _, cls_name = vehicle_class.partition(":")
         factory = getattr(importlib.import_module(mod_name), cls_name)
         self.stack = FlightStack(params=self.params, sensors=self.sensors, motors=self.motors,
                                  links=self.links, state_dir=self.state_dir, home=home,
                                  controller_name=controller_name, wall_clock=wall_s,
-                                 vehicle_factory=factory, log=log)
+                                 vehicle_factory=factory, log=log,
+                                 estimator="passthrough" if sensors == "ideal" else "fusion")
         self.backwards = 0
 
     @property
@@ -166,6 +172,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
     ap.add_argument("--home", type=float, nargs=3, default=None, metavar=("LAT", "LON", "ALT"),
                     help="home (deg, deg, m AMSL); default: the first HIL_GPS fix")
     ap.add_argument("--controller", default=None, help="control law (default from parameter CTL_TYPE)")
+    ap.add_argument("--sensors", choices=("ideal", "mocap", "gps", "rtk"), default="ideal",
+                    help="the plant's sensor profile: ideal = fly on the truth messages (pass-through "
+                         "estimator); otherwise on HIL_SENSOR, HIL_GPS and ODOMETRY only (fusion estimator)")
     ap.add_argument("--vehicle-class", default="firmware_py.modules.vehicle:Vehicle", help=argparse.SUPPRESS)
     return ap
 
@@ -185,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         fw = Firmware(sim_device=a.sim, out_devices=outs, state_dir=Path(a.state_dir),
                       home=tuple(a.home) if a.home else None, controller_name=a.controller, baud=a.baud,
-                      vehicle_class=a.vehicle_class)
+                      vehicle_class=a.vehicle_class, sensors=a.sensors)
     except (HalError, ValueError, OSError, ImportError) as e:
         print(f"firmware: error: {e}", file=sys.stderr)
         return 2

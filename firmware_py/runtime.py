@@ -45,7 +45,7 @@ from typing import Any
 
 import mavlink_defs
 from firmware_py.lib.scheduler import Scheduler, TaskSpec
-from firmware_py.modules.estimator import PassThroughEstimator
+from firmware_py.modules.estimator import make_estimator
 from firmware_py.params import ParamStore
 
 GCS_EVERY_STEPS = 8
@@ -96,7 +96,7 @@ class FlightStack:
                  state_dir: Path | None, home: tuple[float, float, float] | None = None,
                  controller_name: str | None = None, wall_clock: Callable[[], float],
                  vehicle_factory: Callable[..., Any] | None = None, log=sys.stderr,
-                 start_without_home: bool = False) -> None:
+                 start_without_home: bool = False, estimator: str = "passthrough") -> None:
         self.params = params
         self.sensors = sensors
         self.motors = motors
@@ -115,7 +115,8 @@ class FlightStack:
             vehicle_factory = Vehicle
         self._vehicle_factory = vehicle_factory
         self.vehicle: Any = None
-        self.estimator = PassThroughEstimator()
+        # "passthrough" (sensor profile ideal: the simulator's truth) or "fusion" (raw sensors)
+        self.estimator = make_estimator(estimator)
         self.scheduler = Scheduler(self._task_specs())
         self._motor_task = next(r.name for r in TASK_TABLE if r.outputs_motors)
         self.state = None

@@ -93,3 +93,45 @@ class SensorSample(NamedTuple):
     specific_force_body_m_s2: tuple[float, float, float] | None
     pos_ned_m: tuple[float, float, float]
     vel_ned_m_s: tuple[float, float, float]
+
+
+class GpsSample(NamedTuple):
+    """One GPS fix as the firmware decodes HIL_GPS: NED about home [m] (``LocalFrame`` of the
+    degE7/mm integers), velocity NED [m/s] (cm/s on the wire), accuracies [m] (eph/epv in cm, the
+    PX4 simulator convention), fix type (3 = 3D, 5/6 = RTK float/fixed), satellites. ``time_us``
+    is the time of validity (the sample instant, before the receiver's latency)."""
+
+    time_us: int
+    pos_ned_m: tuple[float, float, float]
+    vel_ned_m_s: tuple[float, float, float]
+    eph_m: float
+    epv_m: float
+    fix_type: int
+    satellites: int
+
+
+class MocapSample(NamedTuple):
+    """One external-vision pose (ODOMETRY): position NED about home [m], attitude body FRD -> NED.
+    ``time_us`` is the capture instant (the message's time_usec)."""
+
+    time_us: int
+    pos_ned_m: tuple[float, float, float]
+    quat_wxyz: tuple[float, float, float, float]
+
+
+class RawSensors(NamedTuple):
+    """What a real board's drivers publish in one lockstep step (the non-ideal sensor profiles):
+    the estimator's only input then. Decoded from HIL_SENSOR (``fields_updated`` decides what is
+    new), HIL_GPS and ODOMETRY -- never from the truth messages -- by ``firmware_py.hal``.
+
+    gyro_rad_s / accel_m_s2: body FRD (accel = specific force); mag_gauss: body FRD, None when
+    not updated this step; baro_alt_m: pressure altitude AMSL [m] from abs_pressure (ISA), None
+    when not updated; gps / mocap: a measurement that arrived this step, else None."""
+
+    time_us: int
+    gyro_rad_s: tuple[float, float, float]
+    accel_m_s2: tuple[float, float, float]
+    mag_gauss: tuple[float, float, float] | None
+    baro_alt_m: float | None
+    gps: GpsSample | None
+    mocap: MocapSample | None

@@ -2,7 +2,9 @@
 
 Usage: ``python -m sitl [--mass KG] [--wind N E D] [--gust] [--seed S] [--home LAT LON ALT]
 [--speedup N|max] [--out udpout:127.0.0.1:PORT]... [--serial DEV --baud B] [--state-dir DIR]
-[--controller asmc|smc|asmc_thesis|asmc_fixed] [--duration S]`` (also installed as ``asmc-sitl``).
+[--controller asmc|smc|asmc_thesis|asmc_fixed] [--duration S] [--sensors ideal|mocap|gps|rtk]`` (also
+installed as ``asmc-sitl``). ``--sensors`` goes to both processes: the plant models those sensors
+(``sitl.sensors``) and the firmware flies on them (``docs/sensors.md``); default ``ideal``.
 
 - The firmware (``python -m firmware_py``) listens for the plant on a free UDP port of
   127.0.0.1; the plant (``python -m sitl.plant_proc``) sends its lockstep steps there. The
@@ -194,12 +196,13 @@ def main(argv: list[str] | None = None) -> int:
         fw_cmd += ["--controller", a.controller]
     if a.vehicle_class:
         fw_cmd += ["--vehicle-class", a.vehicle_class]
+    fw_cmd += ["--sensors", a.sensors]
     pl_cmd = [py, "-m", "sitl.plant_proc", "--port", str(port), "--mass", repr(a.mass),
               "--inertia-rule", a.inertia_rule, "--model", a.model, "--wind", *(repr(w) for w in a.wind),
               "--home", *(repr(float(v)) for v in a.home), "--seed", str(a.seed),
               "--physics-hz", str(a.physics_hz), "--rate-hz", str(a.rate_hz),
               "--speedup", repr(a.speedup), "--motor-omega-max", repr(a.motor_omega_max),
-              "--duration", repr(a.duration)]
+              "--duration", repr(a.duration), "--sensors", a.sensors]
     if a.gust:
         pl_cmd.append("--gust")
     if a.log:

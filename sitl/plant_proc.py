@@ -23,6 +23,11 @@ this order:
    alt, velocity cm/s, accel mG (specific force, body). It is sent last and triggers the
    firmware's step.
 
+Sensor profiles (``--sensors mocap|gps|rtk``; ``ideal``, the default, is the above): the
+datagram is [HIL_GPS] [ODOMETRY] HIL_SENSOR with the modelled sensors of ``sitl.sensors``
+(``fields_updated`` says which of IMU / mag / baro are new), HIL_SENSOR last (the trigger), and
+no truth message at all: the firmware flies on what a real board sees (``docs/sensors.md``).
+
 Geodesy: NED relative to ``--home`` (default Adama, Ethiopia: 8.5400 N, 39.2700 E, 1712 m) in
 the tangent plane of ``firmware_py.lib.geo.LocalFrame`` (WGS-84 radii at home), the same conversion
 the firmware uses, so plant and vehicle agree on lat/lon for every NED point.
@@ -101,6 +106,7 @@ class PlantProcConfig:
     motor_omega_max_rad_s: float = 1000.0
     duration_s: float = 0.0  # 0 = run until stopped
     log_path: str | None = None
+    sensors: str = "ideal"  # sensor profile (sitl.sensors)
 
 
 class HilPacketBuilder:
@@ -115,6 +121,31 @@ class HilPacketBuilder:
         self._gps = d.MAVLink_hil_gps_message
         self._lpn = d.MAVLink_local_position_ned_message
         self._hsq = d.MAVLink_hil_state_quaternion_message
+        self._odom = d.MAVLink_odometry_message
+        self._frame_local_ned = d.MAV_FRAME_LOCAL_NED
+        self._frame_body_frd = d.MAV_FRAME_BODY_FRD
+        self._est_mocap = d.MAV_ESTIMATOR_TYPE_MOCAP
+
+    def build_raw(self, fr) -> bytes:
+        """The non-ideal profiles' datagram (``sitl.sensors.SensorFrames``): [HIL_GPS], [ODOMETRY],
+        then HIL_SENSOR (the step trigger) -- no truth message."""
+        mav = self.mav
+        buf = b""
+        if fr.gps is not None:
+            t, fix, lat, lon, alt, eph, epv, vn, ve, vd, sats = fr.gps
+            gs = math.hypot(vn, ve)
+            cog = int(round(math.degrees(math.atan2(ve, vn)) * 100.0)) % 36000 if gs > 10 else 65535
+            buf += self._gps(t, fix, lat, lon, alt, eph, epv, int(round(gs)), vn, ve, vd, cog, sats, 0,
+                             0).pack(mav)
+        if fr.odom is not None:
+            t, x, y, z, q = fr.odom
+            nan = float("nan")
+            cov = [nan] + [0.0] * 20
+            buf += self._odom(t, self._frame_local_ned, self._frame_body_frd, x, y, z, list(q), nan, nan, nan,
+                              nan, nan, nan, cov, cov, 0, self._est_mocap, 100).pack(mav)
+        buf += self._sensor(fr.time_us, *fr.accel, *fr.gyro, *fr.mag, fr.abs_pressure_hpa, 0.0,
+                            fr.pressure_alt_m, fr.temperature_c, fr.fields_updated, 0).pack(mav)
+        return buf
 
     def build(self, time_us: int, *, pos_ned_m, vel_ned_m_s, quat_wxyz, rates_body_rad_s,
               specific_force_body_m_s2) -> bytes:
@@ -163,6 +194,13 @@ def hil_sample(st, time_us: int, g_m_s2: float) -> SensorSample:
                         specific_force_body_m_s2=v[7:10], pos_ned_m=v[10:13], vel_ned_m_s=v[13:16])
 
 
+def sensor_frames(model, st, time_us: int, g_m_s2: float):
+    """This step's wire values from the sensor model (``sitl.sensors.SensorModel``) and the truth."""
+    return model.step(time_us, pos_ned_m=st.pos_ned_m, vel_ned_m_s=st.vel_ned_m_s, quat_wxyz=st.quat_wxyz,
+                      rates_body_rad_s=st.rates_body_rad_s,
+                      specific_force_body_m_s2=specific_force_body(st, g_m_s2))
+
+
 def commands_from_controls(controls, omega_max_rad_s: float, out: list[float]) -> list[float]:
     """HIL_ACTUATOR_CONTROLS controls[0..3] -> rotor speed commands [rad/s] (clipped to [0, 1])."""
     for i in range(4):
@@ -197,6 +235,10 @@ def run(cfg: PlantProcConfig, *, out=sys.stderr) -> int:
     mav = d.MAVLink(None, srcSystem=SIM_SYSID, srcComponent=SIM_COMPID)
     link = UdpHilLink(f"udpout:{cfg.host}:{cfg.port}", mav=mav)
     builder = HilPacketBuilder(mav, cfg.home)
+    from sitl.sensors import SensorModel, profile
+
+    prof = profile(cfg.sensors)
+    smodel = SensorModel(prof, cfg.home, seed=cfg.seed, rate_hz=cfg.rate_hz) if prof is not None else None
     log = open(cfg.log_path, "w", buffering=1 << 16) if cfg.log_path else None  # noqa: SIM115
     stop = _Stop()
 
@@ -221,9 +263,12 @@ def run(cfg: PlantProcConfig, *, out=sys.stderr) -> int:
             if end_us is not None and t_us >= end_us:
                 break
             st = plant.state()
-            pkt = builder.build(t_us, pos_ned_m=st.pos_ned_m, vel_ned_m_s=st.vel_ned_m_s,
-                                quat_wxyz=st.quat_wxyz, rates_body_rad_s=st.rates_body_rad_s,
-                                specific_force_body_m_s2=specific_force_body(st, g))
+            if smodel is None:
+                pkt = builder.build(t_us, pos_ned_m=st.pos_ned_m, vel_ned_m_s=st.vel_ned_m_s,
+                                    quat_wxyz=st.quat_wxyz, rates_body_rad_s=st.rates_body_rad_s,
+                                    specific_force_body_m_s2=specific_force_body(st, g))
+            else:
+                pkt = builder.build_raw(sensor_frames(smodel, st, t_us, g))
             link.send_bytes(pkt)
             t_sent = time.monotonic()
             t_notice = t_sent
@@ -315,7 +360,8 @@ def add_plant_options(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--gust", action="store_true", help="add seeded Gauss-Markov gusts")
     ap.add_argument("--home", type=float, nargs=3, default=ADAMA_HOME, metavar=("LAT", "LON", "ALT"),
                     help="home: deg, deg, m AMSL (default Adama, Ethiopia)")
-    ap.add_argument("--seed", type=int, default=0, help="random seed (gusts)")
+    ap.add_argument("--seed", type=int, default=0, help="random seed (gusts, sensor noise)")
+    add_sensors_option(ap)
     ap.add_argument("--physics-hz", type=int, default=1200, help="physics rate, >= 1000 (default 1200)")
     ap.add_argument("--rate-hz", type=int, default=400, help="lockstep control rate (default 400)")
     ap.add_argument("--speedup", type=_speedup, default=1.0,
@@ -324,12 +370,18 @@ def add_plant_options(ap: argparse.ArgumentParser) -> None:
                     help="rotor speed for actuator control 1.0, rad/s (= firmware MOT_OMEGA_MAX)")
 
 
+def add_sensors_option(ap: argparse.ArgumentParser, default: str = "ideal") -> None:
+    ap.add_argument("--sensors", choices=("ideal", "mocap", "gps", "rtk"), default=default,
+                    help="sensor profile: ideal (truth messages) or modelled sensors (docs/sensors.md); "
+                         f"default {default}")
+
+
 def config_from_args(a: argparse.Namespace) -> PlantProcConfig:
     return PlantProcConfig(
         host=a.host, port=a.port, mass_kg=a.mass, inertia_rule=a.inertia_rule, model=a.model,
         wind_n=tuple(a.wind), gust=a.gust, home=tuple(a.home), seed=a.seed, physics_hz=a.physics_hz,
         rate_hz=a.rate_hz, speedup=a.speedup, motor_omega_max_rad_s=a.motor_omega_max,
-        duration_s=a.duration, log_path=a.log,
+        duration_s=a.duration, log_path=a.log, sensors=a.sensors,
     )
 
 

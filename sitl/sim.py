@@ -52,7 +52,8 @@ from firmware_py.params.table import TABLE
 from firmware_py.runtime import CONTROLLER_BY_TYPE, FlightStack
 from mavlink_defs import dialect as d
 from sitl.plant import GustParams, Plant, VehicleParams
-from sitl.plant_proc import ADAMA_HOME, commands_from_controls, hil_sample
+from sitl.plant_proc import ADAMA_HOME, commands_from_controls, hil_sample, sensor_frames
+from sitl.sensors import SensorModel, profile
 
 CTL_TYPE_BY_NAME = {v: k for k, v in CONTROLLER_BY_TYPE.items()}
 GCS_SYSID, GCS_COMPID = 255, 190
@@ -77,6 +78,8 @@ class SimConfig:
     geometry: str = "thesis"
     controller_mass_kg: float | None = None  # None: the controller's design value
     inertia_rule: str = "linear"
+    sensors: str = "ideal"  # sensor profile (sitl.sensors); ideal = the thesis replication
+    ready_timeout_s: float = 5.0  # non-ideal profiles: wait this long at most for the estimator
 
 
 @dataclass
@@ -138,7 +141,8 @@ class InProcessSitl:
     def __init__(self, plant: Plant, *, params: dict[str, float] | None = None,
                  home: tuple[float, float, float] | None = ADAMA_HOME, controller: str | None = None,
                  rate_hz: int = 400, gcs: bool = True, extra_links=(), epoch_us: int = 0,
-                 state_dir: Path | None = None, wall_clock=None) -> None:
+                 state_dir: Path | None = None, wall_clock=None, sensors: str = "ideal",
+                 seed: int = 0) -> None:
         if plant.physics_hz % rate_hz or 1_000_000 % rate_hz:
             raise ValueError(f"lockstep rate {rate_hz} Hz must divide the physics rate and 1e6")
         self.plant = plant
@@ -166,9 +170,13 @@ class InProcessSitl:
             ln.link_id = len(links)
             links.append(ln)
         self.wall_clock = wall_clock or self.now_s
+        prof = profile(sensors)
+        self.sensor_model = (SensorModel(prof, home if home is not None else ADAMA_HOME, seed=seed,
+                                         rate_hz=rate_hz) if prof is not None else None)
         self.stack = FlightStack(params=self.store, sensors=self.sensors, motors=self.motors, links=links,
                                  state_dir=state_dir, home=home, controller_name=controller,
-                                 wall_clock=self.wall_clock, log=None, start_without_home=True)
+                                 wall_clock=self.wall_clock, log=None, start_without_home=True,
+                                 estimator="passthrough" if prof is None else "fusion")
         self.g_m_s2 = plant.params.g_m_s2
         self.omega_max_rad_s = plant.params.omega_max_rad_s
         self._cmd = [0.0, 0.0, 0.0, 0.0]
@@ -195,10 +203,17 @@ class InProcessSitl:
             self.send(self.gcs_link.mav.heartbeat_encode(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
         if st is None:
             st = self.plant.state()
-        sample = hil_sample(st, self.t_us, self.g_m_s2)
-        if self.sample_filter is not None:
-            sample = self.sample_filter(sample)
-        self.sensors.put(sample)
+        if self.sensor_model is None:
+            sample = hil_sample(st, self.t_us, self.g_m_s2)
+            if self.sample_filter is not None:
+                sample = self.sample_filter(sample)
+            self.sensors.put(sample)
+        else:  # what the plant process would send (HIL_SENSOR, HIL_GPS, ODOMETRY), decoded alike
+            fr = sensor_frames(self.sensor_model, st, self.t_us, self.g_m_s2)
+            if self.sample_filter is not None:
+                fr = self.sample_filter(fr)
+            self.sensors.put_fields(fr.time_us, fr.accel, fr.gyro, fr.mag, fr.abs_pressure_hpa,
+                                    fr.fields_updated, fr.gps, fr.odom)
         self.stack.note_sensor_data(self.wall_clock())
         self.stack.step(self.t_us)
         self.plant.set_motor_commands(commands_from_controls(self.motors.controls, self.omega_max_rad_s,
@@ -284,13 +299,22 @@ def run(cfg: SimConfig) -> SimResult:
     if cfg.inner_hz % cfg.outer_hz:
         raise ValueError("rates must be integer multiples: inner of outer")
     sim = InProcessSitl(plant, params=_study_params(cfg), controller=cfg.controller,
-                        rate_hz=cfg.inner_hz, gcs=False)
+                        rate_hz=cfg.inner_hz, gcs=False, sensors=cfg.sensors, seed=cfg.seed)
     sim.step()  # the vehicle exists and has a state
+    if cfg.sensors != "ideal":  # on the ground until the estimator is ready (as a pre-arm check)
+        sim.run_s(cfg.ready_timeout_s, until=lambda: sim.stack.estimator.ready)
+        if not sim.stack.estimator.ready:
+            raise RuntimeError(f"study flight: estimator not ready after {cfg.ready_timeout_s} s")
+        sim.run_s(1.0)  # let the attitude and bias estimates settle a little
     v = sim.vehicle
     ok, why = v.arm()
     if not ok:
         raise RuntimeError(f"study flight: arming refused: {why}")
-    r, why = v.fly_trajectory(traj)
+    offset = (0.0, 0.0, 0.0)
+    if cfg.sensors != "ideal":  # relative to where the vehicle believes it starts, as a mission from home
+        e, t = sim.stack.state.pos_ned_m, plant.state().pos_ned_m
+        offset = (e[0] - t[0], e[1] - t[1], e[2] - t[2])
+    r, why = v.fly_trajectory(traj, offset)
     if r != d.MAV_RESULT_ACCEPTED:
         raise RuntimeError(f"study flight: trajectory refused: {why}")
     return _fly_and_measure(sim, traj, cfg)
@@ -377,7 +401,7 @@ def fly_mission(mission_path: Path, out_dir: Path, *, mass_kg: float = 0.5, wind
                 controller: str | None = None, seed: int = 0, gust: bool = False,
                 inertia_rule: str = "linear", home=ADAMA_HOME, arm_wait_s: float = 0.5,
                 max_flight_s: float = 1800.0, params: dict[str, float] | None = None,
-                log=sys.stderr) -> dict:
+                log=sys.stderr, sensors: str = "ideal") -> dict:
     """Fly a mission file in-process (see the module docstring); returns a summary dict."""
     from ground_station import missionfile
     from ground_station.fly import PROJECT_STREAMS, REPORT_STREAMS
@@ -395,13 +419,15 @@ def fly_mission(mission_path: Path, out_dir: Path, *, mass_kg: float = 0.5, wind
     sysid = int(prm.get("SYSID_THISMAV", 1))
     tl = TlogLink(writer, d.MAVLink(None, srcSystem=sysid, srcComponent=1), None, 0)
     sim = InProcessSitl(plant, params=prm, home=home, controller=controller, extra_links=[tl],
-                        epoch_us=int(time.time() * 1e6))
+                        epoch_us=int(time.time() * 1e6), sensors=sensors, seed=seed)
     tl.clock_us = sim.now_epoch_us
     sim.on_gcs_send = lambda m: writer.write(m.get_msgbuf(), t_us=sim.now_epoch_us())
     csv = open(out_dir / "plant.csv", "w", buffering=1 << 16)  # noqa: SIM115
     wall0 = time.perf_counter()
     try:
         sim.run_s(0.1)
+        if sensors != "ideal":
+            sim.run_s(5.0, until=lambda: sim.stack.estimator.ready)
         for msg_id in (*REPORT_STREAMS.values(), *PROJECT_STREAMS.values()):  # as `fly` asks
             sim.command(d.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / 25.0)
         sim.command(d.MAV_CMD_REQUEST_MESSAGE, d.MAVLINK_MSG_ID_HOME_POSITION)
@@ -455,6 +481,8 @@ def build_arg_parser() -> argparse.ArgumentParser:
     ap.add_argument("--controller", default=None, choices=sorted(CTL_TYPE_BY_NAME))
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                     help="firmware parameter override (repeatable)")
+    ap.add_argument("--sensors", choices=("ideal", "mocap", "gps", "rtk"), default="ideal",
+                    help="sensor profile (docs/sensors.md); default ideal (the truth)")
     ap.add_argument("--json", action="store_true", help="print the summary as one JSON line")
     return ap
 
@@ -479,7 +507,8 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         s = fly_mission(a.mission, a.out, mass_kg=a.mass, wind_n=a.wind, controller=a.controller,
-                        seed=a.seed, gust=a.gust, inertia_rule=a.inertia_rule, params=params)
+                        seed=a.seed, gust=a.gust, inertia_rule=a.inertia_rule, params=params,
+                        sensors=a.sensors)
     except (ValueError, RuntimeError, OSError) as e:
         print(f"sim: {e}", file=sys.stderr)
         return 1

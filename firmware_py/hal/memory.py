@@ -9,8 +9,10 @@ import struct
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from firmware_py.hal.hil_decode import decode_gps, decode_odometry, raw_from_fields
 from firmware_py.hal.sitl import HalError, scale_controls
-from firmware_py.topics import SensorSample
+from firmware_py.lib.geo import LocalFrame
+from firmware_py.topics import RawSensors, SensorSample
 
 
 class MemorySensorInput:
@@ -19,15 +21,33 @@ class MemorySensorInput:
 
     def __init__(self, home: tuple[float, float, float] | None = None) -> None:
         self.home = home
-        self._sample: SensorSample | None = None
+        self._sample: SensorSample | RawSensors | None = None
         self.samples = 0
+        self._frame: LocalFrame | None = None
+        self._frame_home: tuple[float, float, float] | None = None
 
-    def put(self, sample: SensorSample) -> int:
+    def put(self, sample: SensorSample | RawSensors) -> int:
         self._sample = sample
         self.samples += 1
         return sample.time_us
 
-    def sample(self) -> SensorSample | None:
+    def put_fields(self, time_us: int, accel, gyro, mag, abs_pressure_hpa: float, fields_updated: int,
+                   gps_fields: tuple | None, odom_fields: tuple | None) -> int:
+        """Raw mode (the non-ideal sensor profiles): the values the plant side puts in HIL_SENSOR,
+        HIL_GPS and ODOMETRY (floats already float32-rounded, GPS as its integers), decoded by the
+        same function as the SITL HAL's (``hal.hil_decode``) into :class:`RawSensors`."""
+        if gps_fields is not None and self.home is None and gps_fields[1] >= 3:
+            self.home = (gps_fields[2] * 1e-7, gps_fields[3] * 1e-7, gps_fields[4] * 1e-3)
+        if self.home is not None and (self._frame is None or self._frame_home != self.home):
+            self._frame, self._frame_home = LocalFrame(*self.home), self.home
+        gps = None
+        if gps_fields is not None and self._frame is not None:
+            gps = decode_gps(gps_fields, self._frame)
+        mocap = decode_odometry(odom_fields) if odom_fields is not None else None
+        return self.put(raw_from_fields(time_us, accel, gyro, mag, abs_pressure_hpa, fields_updated, gps,
+                                        mocap))
+
+    def sample(self) -> SensorSample | RawSensors | None:
         return self._sample
 
 

@@ -38,6 +38,15 @@ last in each step's datagram). :meth:`HilSensorInput.vehicle_state` builds the c
 - rotor gyro sum ``w1 - w2 + w3 - w4`` from the last *commanded* rotor speeds (the firmware has
   no rotor speed sensor).
 
+Sensor input, raw mode (``HilSensorInput(raw=True)``: every sensor profile but ideal)
+-------------------------------------------------------------------------------------
+The firmware flies on what a real board sees: HIL_SENSOR triggers the step (lockstep on its
+``time_usec``, as PX4's SimulatorMavlink), HIL_GPS and ODOMETRY that arrived since the previous
+step ride along, and the sample is a :class:`~firmware_py.topics.RawSensors` built by
+``firmware_py.hal.hil_decode`` (the function the in-memory HAL uses too). HIL_STATE_QUATERNION and
+LOCAL_POSITION_NED are ignored (counted in ``truth_ignored``); the estimator
+(``firmware_py.modules.estimator.FusionEstimator``) turns the raw sample into the state.
+
 Motor output scaling (HIL_ACTUATOR_CONTROLS)
 --------------------------------------------
 ``controls[i] = omega_i / MOT_OMEGA_MAX`` for rotors i = 0..3 (thesis rotors 1..4), clipped to
@@ -57,14 +66,16 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from firmware_py.hal.hil_decode import decode_gps, decode_odometry, raw_from_fields
 from firmware_py.lib.geo import LocalFrame
-from firmware_py.topics import SensorSample
+from firmware_py.topics import GpsSample, MocapSample, RawSensors, SensorSample
 from mavlink_defs import dialect as _d
 
 _ID_HIL_STATE_QUATERNION = _d.MAVLINK_MSG_ID_HIL_STATE_QUATERNION
 _ID_HIL_SENSOR = _d.MAVLINK_MSG_ID_HIL_SENSOR
 _ID_LOCAL_POSITION_NED = _d.MAVLINK_MSG_ID_LOCAL_POSITION_NED
 _ID_HIL_GPS = _d.MAVLINK_MSG_ID_HIL_GPS
+_ID_ODOMETRY = _d.MAVLINK_MSG_ID_ODOMETRY
 HIL_ACTUATOR_FLAG_LOCKSTEP = _d.HIL_ACTUATOR_CONTROLS_FLAGS_LOCKSTEP
 _MAV_MODE_FLAG_SAFETY_ARMED = _d.MAV_MODE_FLAG_SAFETY_ARMED
 _MAV_MODE_FLAG_CUSTOM_MODE_ENABLED = _d.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -119,7 +130,7 @@ class GpsFix:
 class HilSensorInput:
     """Latest HIL input of the plant -> :class:`VehicleState` (see module docstring)."""
 
-    def __init__(self, home: tuple[float, float, float] | None = None) -> None:
+    def __init__(self, home: tuple[float, float, float] | None = None, *, raw: bool = False) -> None:
         self.home = home
         self._frame: LocalFrame | None = LocalFrame(*home) if home is not None else None
         self.sensor = None  # last HIL_SENSOR message
@@ -128,10 +139,44 @@ class HilSensorInput:
         self.gps: GpsFix | None = None
         self.step_time_us: int | None = None
         self.samples = 0
+        # raw mode (sensor profiles other than ideal): HIL_SENSOR triggers the step and the sample
+        # is RawSensors; the truth messages are ignored (counted in truth_ignored)
+        self.raw = raw
+        self._raw: RawSensors | None = None
+        self._pending_gps: GpsSample | None = None
+        self._pending_mocap: MocapSample | None = None
+        self.truth_ignored = 0
+
+    def _update_raw(self, msg: Any, mid: int) -> int | None:
+        if mid == _ID_HIL_SENSOR:
+            self.sensor = msg
+            self._raw = raw_from_fields(msg.time_usec, (msg.xacc, msg.yacc, msg.zacc),
+                                        (msg.xgyro, msg.ygyro, msg.zgyro), (msg.xmag, msg.ymag, msg.zmag),
+                                        msg.abs_pressure, msg.fields_updated, self._pending_gps,
+                                        self._pending_mocap)
+            self._pending_gps = self._pending_mocap = None
+            self.step_time_us = msg.time_usec
+            self.samples += 1
+            return msg.time_usec
+        if mid == _ID_HIL_GPS:
+            if self._frame is None and msg.fix_type >= 3:
+                self.home = (msg.lat * 1e-7, msg.lon * 1e-7, msg.alt * 1e-3)
+                self._frame = LocalFrame(*self.home)
+            if self._frame is not None:
+                self._pending_gps = decode_gps((msg.time_usec, msg.fix_type, msg.lat, msg.lon, msg.alt,
+                                                msg.eph, msg.epv, msg.vn, msg.ve, msg.vd,
+                                                msg.satellites_visible), self._frame)
+        elif mid == _ID_ODOMETRY:
+            self._pending_mocap = decode_odometry((msg.time_usec, msg.x, msg.y, msg.z, msg.q))
+        elif mid in (_ID_HIL_STATE_QUATERNION, _ID_LOCAL_POSITION_NED):
+            self.truth_ignored += 1
+        return None
 
     def update(self, msg: Any) -> int | None:
         """Take one decoded message; returns the step's time_usec when it triggers a step."""
         mid = msg._header.msgId  # not msg.id: HIL_SENSOR and HIL_GPS have a field named id
+        if self.raw:
+            return self._update_raw(msg, mid)
         if mid == _ID_HIL_STATE_QUATERNION:  # the step trigger
             self.state_q = msg
             self.step_time_us = msg.time_usec
@@ -151,8 +196,11 @@ class HilSensorInput:
                 self._frame = LocalFrame(*self.home)
         return None
 
-    def sample(self) -> SensorSample | None:
-        """The last step's :class:`SensorSample`, or None before the first HIL_STATE_QUATERNION."""
+    def sample(self) -> SensorSample | RawSensors | None:
+        """The last step's :class:`SensorSample` (raw mode: :class:`RawSensors`), or None before
+        the first trigger."""
+        if self.raw:
+            return self._raw
         sq = self.state_q
         if sq is None:
             return None

@@ -20,10 +20,11 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 from firmware_py.lib.physics import G_M_S2
-from firmware_py.lib.rotation import quat_to_euler_zyx, rotate_body_to_ned
-from firmware_py.topics import SensorSample, VehicleState
+from firmware_py.lib.rotation import quat_to_euler_zyx, rotate_body_to_ned, rotate_ned_to_body
+from firmware_py.topics import RawSensors, SensorSample, VehicleState
 
 
 class PassThroughEstimator:
@@ -56,3 +57,400 @@ class PassThroughEstimator:
         )
         self.state = st
         return st
+
+
+# ============================================================================ the fusion estimator
+@dataclass(frozen=True)
+class FusionParams:
+    """Tuning of :class:`FusionEstimator` (``docs/sensors.md`` derives and explains each)."""
+
+    kp_acc: float = 0.3  # tilt correction from the accelerometer [rad/s per unit error]
+    acc_gate_g: float = 0.15  # accelerometer tilt correction fades out as | |f| - g | -> this * g
+    k_mag: float = 0.02  # heading correction per magnetometer sample (fraction of the error)
+    k_ev_att: float = 0.1  # attitude correction per vision sample
+    ki_gyro: float = 0.02  # gyro-bias integral gain [1/s per unit error]
+    ki_gyro_ev: float = 0.2  # the same, from vision attitude (per sample: ki * T_sample)
+    declination_deg: float = 2.6  # EKF2_MAG_DECL (from the WMM for home)
+    mag_offset_gauss: tuple[float, float, float] = (0.04, -0.025, 0.015)  # compass calibration
+    q_accel_m2_s3: float = 2e-5  # acceleration process noise density (IMU noise + attitude error)
+    q_accel_bias_m2_s5: float = 1e-6  # accelerometer-bias random walk
+    q_baro_bias_m2_s: float = 1e-3  # baro offset random walk
+    r_mocap_pos_m: float = 0.002
+    r_gps_vel_m_s: float = 0.1
+    r_baro_m: float = 0.15
+    gate_sigma: float = 5.0  # innovation gate, in standard deviations
+    rate_lpf_hz: float = 0.0  # first-order low-pass on the rate outputs (0 = off)
+    accel_lpf_hz: float = 20.0  # ... on the acceleration output
+    buffer_steps: int = 128  # history for delayed measurements (320 ms at 400 Hz)
+
+
+class _Axis:
+    """One NED axis of the translational filter: x = [p, v, b_acc, c_baro], 4x4 covariance."""
+
+    __slots__ = ("x", "P")
+
+    def __init__(self) -> None:
+        self.x = [0.0, 0.0, 0.0, 0.0]
+        self.P = [[100.0, 0.0, 0.0, 0.0], [0.0, 10.0, 0.0, 0.0], [0.0, 0.0, 0.1, 0.0],
+                  [0.0, 0.0, 0.0, 100.0]]
+
+    def predict_cov(self, dt: float, qa: float, qb: float, qc: float) -> None:
+        """P <- F P F^T + Q with F = [[1, dt, -dt^2/2, 0], [0, 1, -dt, 0], [0, 0, 1, 0], [0, 0, 0, 1]]."""
+        P = self.P
+        h = 0.5 * dt * dt
+        r0 = [P[0][j] + dt * P[1][j] - h * P[2][j] for j in range(4)]
+        r1 = [P[1][j] - dt * P[2][j] for j in range(4)]
+        r2 = P[2]
+        r3 = P[3]
+        rows = (r0, r1, r2, r3)
+        n = [[0.0] * 4 for _ in range(4)]
+        for i in range(4):
+            r = rows[i]
+            n[i][0] = r[0] + dt * r[1] - h * r[2]
+            n[i][1] = r[1] - dt * r[2]
+            n[i][2] = r[2]
+            n[i][3] = r[3]
+        n[1][1] += qa * dt
+        n[2][2] += qb * dt
+        n[3][3] += qc * dt
+        self.P = n
+
+    def gain(self, H: tuple[float, float, float, float], R: float):
+        """(K, S, PH) of a scalar measurement with row H and variance R."""
+        P = self.P
+        PH = [P[i][0] * H[0] + P[i][1] * H[1] + P[i][2] * H[2] + P[i][3] * H[3] for i in range(4)]
+        S = H[0] * PH[0] + H[1] * PH[1] + H[2] * PH[2] + H[3] * PH[3] + R
+        return [v / S for v in PH], S, PH
+
+    def update_cov(self, K, PH) -> None:
+        P = self.P
+        for i in range(4):
+            Ki = K[i]
+            row = P[i]
+            for j in range(4):
+                row[j] -= Ki * PH[j]
+
+
+def _qmul(a, b):
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
+
+
+def _qnorm(q):
+    s = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
+    return (q[0] * s, q[1] * s, q[2] * s, q[3] * s)
+
+
+def _qrot(q, rx: float, ry: float, rz: float):
+    """q composed with the body-frame rotation vector (rx, ry, rz) (first order, renormalised)."""
+    return _qnorm(_qmul(q, (1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz)))
+
+
+_H_POS = (1.0, 0.0, 0.0, 0.0)
+_H_VEL = (0.0, 1.0, 0.0, 0.0)
+_H_BARO = (1.0, 0.0, 0.0, 1.0)
+
+
+class FusionEstimator:
+    """Estimator on the raw sensors (:class:`~firmware_py.topics.RawSensors`) of the non-ideal
+    sensor profiles; the same interface as :class:`PassThroughEstimator`. Plain floats and
+    ``math``; fixed-size state and history (no growth on the hot path).
+
+    Attitude: a Mahony-type nonlinear complementary filter on the unit quaternion with gyro-bias
+    integral (accelerometer tilt, magnetometer heading, vision attitude). Position and velocity:
+    per NED axis a 4-state Kalman filter [p, v, accelerometer bias, baro offset] driven by the
+    accelerometer rotated into NED, fusing vision position, GPS position and velocity and the
+    barometer at their time of validity (history buffer, correction propagated to now).
+    Equations: ``docs/sensors.md``.
+    """
+
+    def __init__(self, params: FusionParams | None = None, step_us: int = 2500) -> None:
+        self.p = params or FusionParams()
+        self.state: VehicleState | None = None
+        self.q = (1.0, 0.0, 0.0, 0.0)
+        self.bg = [0.0, 0.0, 0.0]
+        self.axes = (_Axis(), _Axis(), _Axis())
+        self.att_ok = False
+        self.pos_ok = False
+        self.baro_ok = False
+        self.t_us: int | None = None
+        n = self.p.buffer_steps
+        self._hist_t = [-(1 << 62)] * n
+        self._hist_q = [self.q] * n
+        self._hist_x = [[(0.0, 0.0, 0.0, 0.0)] * n for _ in range(3)]
+        self._k = 0
+        self._rates = (0.0, 0.0, 0.0)
+        self._acc = (0.0, 0.0, 0.0)
+        dec = math.radians(self.p.declination_deg)
+        self._decl = dec
+        self.fused = {"mocap": 0, "gps": 0, "baro": 0, "mag": 0}
+        self.rejected = {"mocap": 0, "gps": 0, "baro": 0}
+        self.test_ratio = {"mocap": 0.0, "gps_pos": 0.0, "gps_vel": 0.0, "baro": 0.0}
+        self.last_pos_fuse_us: int | None = None
+
+    # ------------------------------------------------------------------ readiness
+    @property
+    def ready(self) -> bool:
+        """Attitude initialised and a position source fused within the last second."""
+        return (self.att_ok and self.pos_ok and self.last_pos_fuse_us is not None and self.t_us is not None
+                and self.t_us - self.last_pos_fuse_us < 1_000_000)
+
+    # ------------------------------------------------------------------ attitude
+    def _init_attitude(self, f, mag) -> None:
+        fx, fy, fz = f
+        roll = math.atan2(-fy, -fz)
+        pitch = math.atan2(fx, math.sqrt(fy * fy + fz * fz))
+        yaw = 0.0
+        if mag is not None:
+            o = self.p.mag_offset_gauss
+            m = (mag[0] - o[0], mag[1] - o[1], mag[2] - o[2])
+            mn, me, _ = rotate_body_to_ned(_euler_q(roll, pitch, 0.0), m)
+            yaw = self._decl - math.atan2(me, mn)
+        self.q = _euler_q(roll, pitch, yaw)
+        self.att_ok = True
+
+    def _attitude(self, raw, dt: float) -> tuple[float, float, float]:
+        p = self.p
+        q = self.q
+        f = raw.accel_m_s2
+        g = raw.gyro_rad_s
+        bg = self.bg
+        ex = ey = ez = 0.0
+        fn = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
+        dev = abs(fn - G_M_S2) / (p.acc_gate_g * G_M_S2)
+        if fn > 1e-3 and dev < 1.0:
+            w = 1.0 - dev
+            inv = 1.0 / fn
+            ux, uy, uz = f[0] * inv, f[1] * inv, f[2] * inv  # measured "up" in the body
+            vx, vy, vz = rotate_ned_to_body(q, (0.0, 0.0, -1.0))  # estimated "up"
+            ex, ey, ez = w * (uy * vz - uz * vy), w * (uz * vx - ux * vz), w * (ux * vy - uy * vx)
+        ki = p.ki_gyro * dt
+        bg[0] -= ki * ex
+        bg[1] -= ki * ey
+        bg[2] -= ki * ez
+        wx, wy, wz = g[0] - bg[0], g[1] - bg[1], g[2] - bg[2]
+        kp = p.kp_acc
+        q = _qrot(q, (wx + kp * ex) * dt, (wy + kp * ey) * dt, (wz + kp * ez) * dt)
+        if raw.mag_gauss is not None:
+            o = p.mag_offset_gauss
+            m = raw.mag_gauss
+            mn, me, _ = rotate_body_to_ned(q, (m[0] - o[0], m[1] - o[1], m[2] - o[2]))
+            d = math.remainder(math.atan2(me, mn) - self._decl, 2.0 * math.pi)  # = yaw_hat - yaw
+            if raw.mocap is None and self.fused["mocap"] == 0:  # vision gives heading when present
+                cx, cy, cz = rotate_ned_to_body(q, (0.0, 0.0, -p.k_mag * d))
+                q = _qrot(q, cx, cy, cz)
+                self.fused["mag"] += 1
+        self.q = q
+        return wx, wy, wz
+
+    def _vision_attitude(self, mc, j: int) -> None:
+        """Vision attitude at the measurement's time (history index j): rotate the estimate now
+        by a fraction of the error then, and integrate it into the gyro bias."""
+        qe = self._hist_q[j]
+        qi = (qe[0], -qe[1], -qe[2], -qe[3])
+        e = _qmul(qi, mc.quat_wxyz)
+        s = 2.0 if e[0] >= 0.0 else -2.0
+        ex, ey, ez = s * e[1], s * e[2], s * e[3]
+        k = self.p.k_ev_att
+        self.q = _qrot(self.q, k * ex, k * ey, k * ez)
+        kb = self.p.ki_gyro_ev * 0.01
+        self.bg[0] -= kb * ex
+        self.bg[1] -= kb * ey
+        self.bg[2] -= kb * ez
+
+    # ------------------------------------------------------------------ translation
+    def _delay_index(self, t_meas_us: int) -> tuple[int, float] | None:
+        """History slot of the step at (or just before) ``t_meas_us`` and the time from it to now."""
+        n = self.p.buffer_steps
+        k = self._k - 1  # the current step's slot
+        for back in range(n):
+            j = (k - back) % n
+            if self._hist_t[j] <= t_meas_us:
+                return j, (self.t_us - self._hist_t[j]) * 1e-6
+        return None
+
+    def _fuse(self, axis: int, H, z: float, R: float, j: int, tau: float, which: str) -> bool:
+        a = self.axes[axis]
+        xh = self._hist_x[axis][j]
+        nu = z - (H[0] * xh[0] + H[1] * xh[1] + H[2] * xh[2] + H[3] * xh[3])
+        K, S, PH = a.gain(H, R)
+        ratio = nu * nu / (S * self.p.gate_sigma ** 2)
+        self.test_ratio[which] = ratio
+        if ratio > 1.0:
+            return False
+        d0, d1, d2, d3 = K[0] * nu, K[1] * nu, K[2] * nu, K[3] * nu
+        x = a.x
+        x[0] += d0 + tau * d1 - 0.5 * tau * tau * d2
+        x[1] += d1 - tau * d2
+        x[2] += d2
+        x[3] += d3
+        # the history from the measurement's time to now sees the same correction
+        n = self.p.buffer_steps
+        hx = self._hist_x[axis]
+        t_now = self.t_us
+        k = self._k - 1
+        back = 0
+        while True:
+            i = (k - back) % n
+            ti = (t_now - self._hist_t[i]) * 1e-6
+            tt = tau - ti
+            h = hx[i]
+            hx[i] = (h[0] + d0 + tt * d1 - 0.5 * tt * tt * d2, h[1] + d1 - tt * d2, h[2] + d2, h[3] + d3)
+            if i == j or back >= n - 1:
+                break
+            back += 1
+        a.update_cov(K, PH)
+        return True
+
+    def _reset_position(self, pos, vel) -> None:
+        for i in range(3):
+            a = self.axes[i]
+            a.x[0] = pos[i]
+            a.x[1] = vel[i] if vel is not None else 0.0
+            a.P[0][0] = 1.0
+            a.P[1][1] = 1.0
+            hx = self._hist_x[i]
+            for s in range(len(hx)):
+                h = hx[s]
+                hx[s] = (a.x[0], a.x[1], h[2], h[3])
+        self.pos_ok = True
+
+    def _translation(self, raw, acc_ned, dt: float) -> None:
+        p = self.p
+        axes = self.axes
+        h = 0.5 * dt * dt
+        for i in range(3):
+            x = axes[i].x
+            u = acc_ned[i] - x[2]
+            x[0] += x[1] * dt + u * h
+            x[1] += u * dt
+        if self._k % 4 == 0:  # covariance at 100 Hz (4 IMU steps)
+            for a in axes:
+                a.predict_cov(4.0 * dt, p.q_accel_m2_s3, p.q_accel_bias_m2_s5, p.q_baro_bias_m2_s)
+
+    def _record(self) -> None:
+        n = self.p.buffer_steps
+        j = self._k % n
+        self._hist_t[j] = self.t_us
+        self._hist_q[j] = self.q
+        for i in range(3):
+            x = self.axes[i].x
+            self._hist_x[i][j] = (x[0], x[1], x[2], x[3])
+        self._k += 1
+
+    def _measurements(self, raw) -> None:
+        p = self.p
+        mc = raw.mocap
+        if mc is not None:
+            if not self.pos_ok:
+                self._reset_position(mc.pos_ned_m, None)
+                self.q = _qnorm(mc.quat_wxyz)
+                for s in range(len(self._hist_q)):
+                    self._hist_q[s] = self.q
+            di = self._delay_index(mc.time_us)
+            if di is not None:
+                j, tau = di
+                ok = True
+                for i in range(3):
+                    ok = self._fuse(i, _H_POS, mc.pos_ned_m[i], p.r_mocap_pos_m ** 2, j, tau, "mocap") and ok
+                self._vision_attitude(mc, j)
+                self.fused["mocap"] += 1
+                if not ok:
+                    self.rejected["mocap"] += 1
+                self.last_pos_fuse_us = self.t_us
+        gp = raw.gps
+        if gp is not None and gp.fix_type >= 3:
+            if not self.pos_ok:
+                self._reset_position(gp.pos_ned_m, gp.vel_ned_m_s)
+            di = self._delay_index(gp.time_us)
+            if di is not None:
+                j, tau = di
+                ok = True
+                for i in range(3):
+                    r = gp.eph_m if i < 2 else gp.epv_m
+                    ok = self._fuse(i, _H_POS, gp.pos_ned_m[i], r * r, j, tau, "gps_pos") and ok
+                    rv = p.r_gps_vel_m_s ** 2
+                    ok = self._fuse(i, _H_VEL, gp.vel_ned_m_s[i], rv, j, tau, "gps_vel") and ok
+                self.fused["gps"] += 1
+                if not ok:
+                    self.rejected["gps"] += 1
+                self.last_pos_fuse_us = self.t_us
+        if raw.baro_alt_m is not None and math.isfinite(raw.baro_alt_m):
+            y = -raw.baro_alt_m
+            z = self.axes[2]
+            if not self.baro_ok:
+                z.x[3] = y - z.x[0]
+                for s in range(len(self._hist_x[2])):
+                    h = self._hist_x[2][s]
+                    self._hist_x[2][s] = (h[0], h[1], h[2], z.x[3])
+                self.baro_ok = True
+            j = (self._k - 1) % self.p.buffer_steps
+            if not self._fuse(2, _H_BARO, y, p.r_baro_m ** 2, j, 0.0, "baro"):
+                self.rejected["baro"] += 1
+            self.fused["baro"] += 1
+
+    # ------------------------------------------------------------------ the stage
+    def update(self, raw: RawSensors, omega_cmd_rad_s: Sequence[float]) -> VehicleState:
+        p = self.p
+        t = raw.time_us
+        dt = 0.0025 if self.t_us is None else (t - self.t_us) * 1e-6
+        if not 0.0 < dt < 0.1:
+            dt = 0.0025 if self.t_us is None or dt <= 0.0 else 0.1
+        self.t_us = t
+        if not self.att_ok:
+            self._init_attitude(raw.accel_m_s2, raw.mag_gauss)
+        wx, wy, wz = self._attitude(raw, dt)
+        f = raw.accel_m_s2
+        an, ae, ad = rotate_body_to_ned(self.q, f)
+        acc_ned = (an, ae, ad + G_M_S2)
+        self._translation(raw, acc_ned, dt)
+        self._record()
+        self._measurements(raw)
+        # outputs
+        if p.rate_lpf_hz > 0.0:
+            a = 1.0 - math.exp(-2.0 * math.pi * p.rate_lpf_hz * dt)
+            r = self._rates
+            self._rates = (r[0] + a * (wx - r[0]), r[1] + a * (wy - r[1]), r[2] + a * (wz - r[2]))
+        else:
+            self._rates = (wx, wy, wz)
+        ax = self.axes
+        am = (acc_ned[0] - ax[0].x[2], acc_ned[1] - ax[1].x[2], acc_ned[2] - ax[2].x[2])
+        if p.accel_lpf_hz > 0.0:
+            a = 1.0 - math.exp(-2.0 * math.pi * p.accel_lpf_hz * dt)
+            c = self._acc
+            self._acc = (c[0] + a * (am[0] - c[0]), c[1] + a * (am[1] - c[1]), c[2] + a * (am[2] - c[2]))
+        else:
+            self._acc = am
+        roll, pitch, yaw = quat_to_euler_zyx(self.q)
+        pr, qr, rr = self._rates
+        sr, cr = math.sin(roll), math.cos(roll)
+        cp = math.cos(pitch)
+        if abs(cp) < 1e-6:
+            cp = 1e-6 if cp >= 0.0 else -1e-6
+        tp = math.sin(pitch) / cp
+        qs_rc = qr * sr + rr * cr
+        o = omega_cmd_rad_s
+        st = VehicleState(
+            time_s=t * 1e-6, pos_ned_m=(ax[0].x[0], ax[1].x[0], ax[2].x[0]),
+            vel_ned_m_s=(ax[0].x[1], ax[1].x[1], ax[2].x[1]), euler_rad=(roll, pitch, yaw),
+            euler_rate_rad_s=(pr + qs_rc * tp, qr * cr - rr * sr, qs_rc / cp), rates_body_rad_s=self._rates,
+            accel_ned_m_s2=self._acc, rotor_gyro_rad_s=o[0] - o[1] + o[2] - o[3])
+        self.state = st
+        return st
+
+
+def _euler_q(roll: float, pitch: float, yaw: float):
+    from firmware_py.lib.rotation import quat_from_euler_zyx
+
+    return quat_from_euler_zyx(roll, pitch, yaw)
+
+
+def make_estimator(kind: str):
+    """``passthrough`` (the ideal profile: the simulator's truth) or ``fusion`` (raw sensors)."""
+    if kind == "passthrough":
+        return PassThroughEstimator()
+    if kind == "fusion":
+        return FusionEstimator()
+    raise ValueError(f"unknown estimator {kind!r} (passthrough|fusion)")

@@ -99,10 +99,11 @@ def takeoff(v: Any, alt_m: float) -> tuple[int, str]:
     return ACCEPTED, ""
 
 
-def fly_trajectory(v: Any, traj: MinJerkTrajectory) -> tuple[int, str]:
+def fly_trajectory(v: Any, traj: MinJerkTrajectory, offset_ned_m=(0.0, 0.0, 0.0)) -> tuple[int, str]:
     """Fly a planned trajectory from the ground (GUIDED, navigator procedure ``follow``):
     the controller's lift-off phase first, then the trajectory with its clock started at
-    lift-off. This is how the thesis study's reference enters the firmware."""
+    lift-off. This is how the thesis study's reference enters the firmware. ``offset_ned_m`` is
+    added to its positions (the study flies it from the *estimated* start with modelled sensors)."""
     if not v.armed:
         v.text("Trajectory refused: not armed", SEV_WARNING)
         return FAILED, "not armed"
@@ -113,7 +114,8 @@ def fly_trajectory(v: Any, traj: MinJerkTrajectory) -> tuple[int, str]:
         r, why = set_mode(v, cm.GUIDED)
         if r != ACCEPTED:
             return r, why
-    v.nav.follow(v.now_s, TrajectoryFollower(traj, fixed=v.nav.fixed_point), False)
+    v.nav.follow(v.now_s, TrajectoryFollower(traj, fixed=v.nav.fixed_point, offset_ned_m=tuple(offset_ned_m)),
+                 False)
     v.text(f"Trajectory of {traj.duration_s:.1f} s", SEV_INFO)
     return ACCEPTED, ""
 

@@ -143,8 +143,10 @@ class TrajectoryFollower:
     (:class:`~firmware_py.lib.trajectory_fixed.FixedTrajectory`), as the fixed-point controller flies.
     """
 
-    def __init__(self, traj: MinJerkTrajectory, *, fixed: bool = False) -> None:
+    def __init__(self, traj: MinJerkTrajectory, *, fixed: bool = False,
+                 offset_ned_m: Vec3 = (0.0, 0.0, 0.0)) -> None:
         self.traj = traj
+        self.offset_ned_m = offset_ned_m  # added to every position sample (a trajectory relative to a start)
         self.duration_s = traj.duration_s
         self._t0 = traj.t0_s
         self._fixed = None
@@ -161,7 +163,9 @@ class TrajectoryFollower:
         else:
             s = self.traj.sample(t)
             p, v, a, yaw, yaw_rate = s.pos_m, s.vel_m_s, s.acc_m_s2, s.yaw_rad, s.yaw_rate_rad_s
-        return (p[0], p[1], -p[2]), (v[0], v[1], -v[2]), (a[0], a[1], -a[2]), yaw, yaw_rate
+        o = self.offset_ned_m
+        return ((p[0] + o[0], p[1] + o[1], o[2] - p[2]), (v[0], v[1], -v[2]), (a[0], a[1], -a[2]), yaw,
+                yaw_rate)
 
 
 @dataclass(frozen=True)

@@ -309,9 +309,9 @@ class Vehicle:
     def takeoff(self, alt_m: float) -> tuple[int, str]:
         return modes.takeoff(self, alt_m)
 
-    def fly_trajectory(self, traj: MinJerkTrajectory) -> tuple[int, str]:
+    def fly_trajectory(self, traj: MinJerkTrajectory, offset_ned_m=(0.0, 0.0, 0.0)) -> tuple[int, str]:
         """Fly a planned trajectory from the ground (the thesis study's entry point)."""
-        return modes.fly_trajectory(self, traj)
+        return modes.fly_trajectory(self, traj, offset_ned_m)
 
     def mission_start(self, first: int | None) -> tuple[int, str]:
         return modes.mission_start(self, first)

@@ -1,0 +1,307 @@
+"""Seeded, deterministic sensor models of the plant side: what a real board would measure.
+
+Profiles (``--sensors``): ``ideal`` (no model: the truth messages as before, the thesis
+replication), ``mocap`` (IMU, baro, mag + motion-capture pose), ``gps`` (IMU, baro, mag + a
+u-blox M8-class GPS), ``rtk`` (the same with an RTK-fixed receiver). Every parameter and where
+it comes from: ``docs/sensors.md``.
+
+:class:`SensorModel` is stepped once per lockstep step with the plant's truth and returns a
+:class:`SensorFrames`: exactly the field values of that step's HIL_SENSOR, HIL_GPS (when a fix is
+due) and ODOMETRY (when a pose is due), already as the wire carries them (floats rounded to
+float32, GPS fields as integers). The plant process packs them (``HilPacketBuilder.build_raw``),
+the in-process simulator hands them to ``MemorySensorInput.put_fields``; both decode with
+``firmware_py.hal.hil_decode``, so a flight is the same to the bit either way.
+
+Determinism: every sensor has its own ``random.Random`` seeded from a string of ``seed`` and its
+name (string seeds are hashed with SHA-512, independent of PYTHONHASHSEED), and draws the same
+numbers in the same order at every step whether or not it publishes then, so the sequence
+depends only on the seed and the step count. Latency: the model keeps a ring buffer of the truth
+and publishes the sample of ``latency`` ago, stamped with that (validity) time.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from dataclasses import dataclass, field
+from typing import NamedTuple
+
+from firmware_py.hal.memory import f32_round
+from firmware_py.lib.geo import LocalFrame
+
+D2R = math.pi / 180.0
+G0 = 9.80665  # standard gravity, for g / mg units of datasheets
+PROFILES = ("ideal", "mocap", "gps", "rtk")
+
+
+@dataclass(frozen=True)
+class ImuSpec:
+    """Bosch BMI088 (Pixhawk 6C/4, CUAV): gyro 0.014 deg/s/sqrt(Hz), +-2000 deg/s, 16 bit;
+    accel 175 ug/sqrt(Hz) (at +-3 g; we use it at +-24 g as PX4 configures it), 16 bit."""
+
+    gyro_noise_density_rad_s_rthz: float = 0.014 * D2R
+    gyro_bias_walk_rad_s2_rthz: float = 4.0e-5  # rate random walk (chosen; see docs/sensors.md)
+    gyro_turn_on_bias_rad_s: float = 0.1 * D2R  # 1-sigma residual after boot calibration
+    gyro_range_rad_s: float = 2000.0 * D2R
+    gyro_lsb_rad_s: float = 2000.0 * D2R / 32768.0
+    accel_noise_density_m_s2_rthz: float = 175e-6 * G0
+    accel_bias_walk_m_s3_rthz: float = 4.0e-4  # chosen
+    accel_turn_on_bias_m_s2: float = 5e-3 * G0  # 1-sigma residual (datasheet offset +-20 mg)
+    accel_range_m_s2: float = 24.0 * G0
+    accel_lsb_m_s2: float = 24.0 * G0 / 32768.0
+
+
+@dataclass(frozen=True)
+class BaroSpec:
+    """TE MS5611 (most Pixhawks): RMS noise 0.012 mbar at OSR 4096; drift Gauss-Markov (chosen)."""
+
+    period_steps: int = 8  # 50 Hz at the 400 Hz lockstep
+    noise_hpa: float = 0.012
+    drift_sigma_hpa: float = 0.03  # ~0.3 m
+    drift_tau_s: float = 300.0
+
+
+@dataclass(frozen=True)
+class MagSpec:
+    """Magnetometer, 50 Hz: noise 3 mG (HMC5883L-class noise floor 2 mG, rounded up), field of
+    Adama (total ~0.36 G, weak dip), declination 2.6 deg E, a hard-iron offset in the body."""
+
+    period_steps: int = 8
+    noise_gauss: float = 0.003
+    horizontal_gauss: float = 0.355
+    down_gauss: float = 0.045
+    declination_deg: float = 2.6
+    hard_iron_gauss: tuple[float, float, float] = (0.04, -0.025, 0.015)
+
+
+@dataclass(frozen=True)
+class GpsSpec:
+    """Receiver: latency, rate, Gauss-Markov error + white noise, reported eph/epv/fix/sats."""
+
+    period_steps: int = 40  # 10 Hz
+    latency_steps: int = 60  # 150 ms
+    gm_sigma_ne_m: float = 0.7
+    gm_sigma_d_m: float = 1.2
+    gm_tau_s: float = 60.0
+    white_ne_m: float = 0.1
+    white_d_m: float = 0.2
+    vel_white_ne_m_s: float = 0.05
+    vel_white_d_m_s: float = 0.08
+    fix_type: int = 3
+    satellites: int = 14
+
+
+GPS_M8 = GpsSpec()
+#: u-blox ZED-F9P class, RTK fixed: 1 cm + 1 ppm CEP horizontal; 5 Hz; shorter latency.
+GPS_RTK = GpsSpec(period_steps=80, latency_steps=40, gm_sigma_ne_m=0.01, gm_sigma_d_m=0.015, gm_tau_s=60.0,
+                  white_ne_m=0.005, white_d_m=0.01, vel_white_ne_m_s=0.03, vel_white_d_m_s=0.05,
+                  fix_type=6, satellites=24)
+
+
+@dataclass(frozen=True)
+class MocapSpec:
+    """Motion capture (Vicon/OptiTrack class): 100 Hz, 10 ms latency, 1 mm and 0.5 mrad noise."""
+
+    period_steps: int = 4
+    latency_steps: int = 4
+    pos_noise_m: float = 0.001
+    att_noise_rad: float = 0.0005
+
+
+@dataclass(frozen=True)
+class SensorProfile:
+    name: str
+    imu: ImuSpec = field(default_factory=ImuSpec)
+    baro: BaroSpec = field(default_factory=BaroSpec)
+    mag: MagSpec = field(default_factory=MagSpec)
+    gps: GpsSpec | None = None
+    mocap: MocapSpec | None = None
+
+
+def profile(name: str) -> SensorProfile | None:
+    """The named profile (None for ``ideal``: no sensor model, the truth messages)."""
+    if name == "ideal":
+        return None
+    if name == "mocap":
+        return SensorProfile("mocap", mocap=MocapSpec())
+    if name == "gps":
+        return SensorProfile("gps", gps=GPS_M8)
+    if name == "rtk":
+        return SensorProfile("rtk", gps=GPS_RTK)
+    raise ValueError(f"unknown sensor profile {name!r} ({'|'.join(PROFILES)})")
+
+
+class SensorFrames(NamedTuple):
+    """One step's wire values: HIL_SENSOR (float32-rounded), HIL_GPS fields (or None), ODOMETRY
+    fields (or None). ``gps`` = (time_us, fix, lat_e7, lon_e7, alt_mm, eph_cm, epv_cm, vn, ve, vd
+    [cm/s], satellites); ``odom`` = (time_us, x, y, z, (qw, qx, qy, qz))."""
+
+    time_us: int
+    accel: tuple[float, float, float]
+    gyro: tuple[float, float, float]
+    mag: tuple[float, float, float]
+    abs_pressure_hpa: float
+    pressure_alt_m: float
+    temperature_c: float
+    fields_updated: int
+    gps: tuple | None
+    odom: tuple | None
+
+
+def _quant(v: float, lsb: float, rng: float) -> float:
+    v = round(v / lsb) * lsb
+    return rng if v > rng else (-rng if v < -rng else v)
+
+
+def _i16(v: float) -> int:
+    i = int(round(v))
+    return 32767 if i > 32767 else (-32768 if i < -32768 else i)
+
+
+def _rotvec_quat(q, rx: float, ry: float, rz: float):
+    """q (body->NED) composed with a small body-frame rotation (rx, ry, rz) [rad]."""
+    w, x, y, z = q
+    a, b, c = 0.5 * rx, 0.5 * ry, 0.5 * rz
+    d = 1.0
+    n = (w * d - x * a - y * b - z * c, w * a + x * d + y * c - z * b, w * b - x * c + y * d + z * a,
+         w * c + x * b - y * a + z * d)
+    s = 1.0 / math.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2] + n[3] * n[3])
+    return (n[0] * s, n[1] * s, n[2] * s, n[3] * s)
+
+
+def isa_pressure_hpa(alt_m: float) -> float:
+    return 1013.25 * (1.0 - 2.25577e-5 * alt_m) ** 5.25588
+
+
+def isa_altitude_m(p_hpa: float) -> float:
+    return (1.0 - (p_hpa / 1013.25) ** (1.0 / 5.25588)) / 2.25577e-5
+
+
+class SensorModel:
+    """Stepped once per lockstep step (see the module docstring)."""
+
+    def __init__(self, prof: SensorProfile, home: tuple[float, float, float], *, seed: int = 0,
+                 rate_hz: int = 400) -> None:
+        self.profile = prof
+        self.frame = LocalFrame(*home)
+        self.dt = 1.0 / rate_hz
+        self.rate_hz = rate_hz
+        self.k = 0
+        mk = lambda name: random.Random(f"asmc-sensors/{seed}/{name}")  # noqa: E731
+        self._r_imu, self._r_baro, self._r_mag = mk("imu"), mk("baro"), mk("mag")
+        self._r_gps, self._r_mocap = mk("gps"), mk("mocap")
+        im = prof.imu
+        self._gyro_bias = [self._r_imu.gauss(0.0, im.gyro_turn_on_bias_rad_s) for _ in range(3)]
+        self._accel_bias = [self._r_imu.gauss(0.0, im.accel_turn_on_bias_m_s2) for _ in range(3)]
+        sq = math.sqrt(rate_hz)
+        self._g_sig = im.gyro_noise_density_rad_s_rthz * sq  # sigma_d = N / sqrt(dt)
+        self._a_sig = im.accel_noise_density_m_s2_rthz * sq
+        sdt = math.sqrt(self.dt)
+        self._g_walk = im.gyro_bias_walk_rad_s2_rthz * sdt
+        self._a_walk = im.accel_bias_walk_m_s3_rthz * sdt
+        b = prof.baro
+        self._baro_a = math.exp(-self.dt * b.period_steps / b.drift_tau_s)
+        self._baro_drift = self._r_baro.gauss(0.0, b.drift_sigma_hpa)
+        m = prof.mag
+        dec = m.declination_deg * D2R
+        self.mag_ned = (m.horizontal_gauss * math.cos(dec), m.horizontal_gauss * math.sin(dec), m.down_gauss)
+        self._last_mag = (0.0, 0.0, 0.0)
+        self._last_baro = (0.0, 0.0, 0.0)
+        self._gps_err = [0.0, 0.0, 0.0]
+        g = prof.gps
+        if g is not None:
+            sig = (g.gm_sigma_ne_m, g.gm_sigma_ne_m, g.gm_sigma_d_m)
+            self._gps_err = [self._r_gps.gauss(0.0, s) for s in sig]
+            self._gps_a = math.exp(-self.dt * g.period_steps / g.gm_tau_s)
+        lat = max(g.latency_steps if g else 0, prof.mocap.latency_steps if prof.mocap else 0)
+        self._hist_n = lat + 1
+        self._hist: list = [None] * self._hist_n  # truth (time_us, pos, vel, quat) ring buffer
+
+    # ------------------------------------------------------------------ one step
+    def step(self, time_us: int, *, pos_ned_m, vel_ned_m_s, quat_wxyz, rates_body_rad_s,
+             specific_force_body_m_s2) -> SensorFrames:
+        from firmware_py.lib.rotation import rotate_ned_to_body
+
+        k = self.k
+        self.k += 1
+        prof = self.profile
+        im = prof.imu
+        ri = self._r_imu
+        gb, ab = self._gyro_bias, self._accel_bias
+        gyro = [0.0, 0.0, 0.0]
+        acc = [0.0, 0.0, 0.0]
+        for i in range(3):
+            gb[i] += self._g_walk * ri.gauss(0.0, 1.0)
+            ab[i] += self._a_walk * ri.gauss(0.0, 1.0)
+            gyro[i] = _quant(rates_body_rad_s[i] + gb[i] + self._g_sig * ri.gauss(0.0, 1.0),
+                             im.gyro_lsb_rad_s, im.gyro_range_rad_s)
+            acc[i] = _quant(specific_force_body_m_s2[i] + ab[i] + self._a_sig * ri.gauss(0.0, 1.0),
+                            im.accel_lsb_m_s2, im.accel_range_m_s2)
+        fields = 0x3F
+        # barometer: drift (Gauss-Markov) + white noise, every period_steps
+        b = prof.baro
+        nb = self._r_baro.gauss(0.0, 1.0)
+        alt = self.frame.alt0_m - pos_ned_m[2]
+        if k % b.period_steps == 0:
+            w = b.drift_sigma_hpa * math.sqrt(1.0 - self._baro_a ** 2)
+            self._baro_drift = self._baro_a * self._baro_drift + w * self._r_baro.gauss(0.0, 1.0)
+            p = isa_pressure_hpa(alt) + self._baro_drift + b.noise_hpa * nb
+            self._last_baro = (p, isa_altitude_m(p), 15.0 - 0.0065 * alt)
+            fields |= 0x1A00  # abs_pressure, pressure_alt, temperature
+        else:
+            self._r_baro.gauss(0.0, 1.0)  # keep the draw count independent of the phase
+        # magnetometer: earth field into the body + hard iron + noise
+        m = prof.mag
+        nm = (self._r_mag.gauss(0.0, 1.0), self._r_mag.gauss(0.0, 1.0), self._r_mag.gauss(0.0, 1.0))
+        if k % m.period_steps == 0:
+            bx, by, bz = rotate_ned_to_body(quat_wxyz, self.mag_ned)
+            h = m.hard_iron_gauss
+            self._last_mag = (bx + h[0] + m.noise_gauss * nm[0], by + h[1] + m.noise_gauss * nm[1],
+                              bz + h[2] + m.noise_gauss * nm[2])
+            fields |= 0x1C0
+        # truth history for the delayed sensors
+        self._hist[k % self._hist_n] = (time_us, tuple(pos_ned_m), tuple(vel_ned_m_s), tuple(quat_wxyz))
+        gps = self._gps(k) if prof.gps is not None else None
+        odom = self._mocap(k) if prof.mocap is not None else None
+        v = f32_round((*acc, *gyro, *self._last_mag, *self._last_baro))
+        return SensorFrames(time_us=time_us, accel=v[0:3], gyro=v[3:6], mag=v[6:9], abs_pressure_hpa=v[9],
+                            pressure_alt_m=v[10], temperature_c=v[11], fields_updated=fields, gps=gps,
+                            odom=odom)
+
+    def _gps(self, k: int):
+        g = self.profile.gps
+        r = self._r_gps
+        n = [r.gauss(0.0, 1.0) for _ in range(9)]
+        if k % g.period_steps or k < g.latency_steps:
+            return None
+        t_us, pos, vel, _ = self._hist[(k - g.latency_steps) % self._hist_n]
+        a = self._gps_a
+        s = math.sqrt(1.0 - a * a)
+        sig = (g.gm_sigma_ne_m, g.gm_sigma_ne_m, g.gm_sigma_d_m)
+        wn = (g.white_ne_m, g.white_ne_m, g.white_d_m)
+        vw = (g.vel_white_ne_m_s, g.vel_white_ne_m_s, g.vel_white_d_m_s)
+        e = self._gps_err
+        p = [0.0, 0.0, 0.0]
+        vv = [0.0, 0.0, 0.0]
+        for i in range(3):
+            e[i] = a * e[i] + sig[i] * s * n[i]
+            p[i] = pos[i] + e[i] + wn[i] * n[3 + i]
+            vv[i] = vel[i] + vw[i] * n[6 + i]
+        lat, lon, alt = self.frame.to_global(p[0], p[1], p[2])
+        eph = math.hypot(g.gm_sigma_ne_m, g.white_ne_m)
+        epv = math.hypot(g.gm_sigma_d_m, g.white_d_m)
+        return (t_us, g.fix_type, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000.0)),
+                max(1, int(round(eph * 100.0))), max(1, int(round(epv * 100.0))),
+                _i16(vv[0] * 100.0), _i16(vv[1] * 100.0), _i16(vv[2] * 100.0), g.satellites)
+
+    def _mocap(self, k: int):
+        mc = self.profile.mocap
+        r = self._r_mocap
+        n = [r.gauss(0.0, 1.0) for _ in range(6)]
+        if k % mc.period_steps or k < mc.latency_steps:
+            return None
+        t_us, pos, _, q = self._hist[(k - mc.latency_steps) % self._hist_n]
+        sp, sa = mc.pos_noise_m, mc.att_noise_rad
+        qn = _rotvec_quat(q, sa * n[3], sa * n[4], sa * n[5])
+        v = f32_round((pos[0] + sp * n[0], pos[1] + sp * n[1], pos[2] + sp * n[2], *qn))
+        return (t_us, v[0], v[1], v[2], v[3:7])
