@@ -68,8 +68,9 @@ class FusionParams:
     acc_gate_g: float = 0.15  # accelerometer tilt correction fades out as | |f| - g | -> this * g
     k_mag: float = 0.02  # heading correction per magnetometer sample (fraction of the error)
     k_ev_att: float = 0.1  # attitude correction per vision sample
-    ki_gyro: float = 0.02  # gyro-bias integral gain [1/s per unit error]
-    ki_gyro_ev: float = 0.2  # the same, from vision attitude (per sample: ki * T_sample)
+    ki_gyro: float = 0.05  # gyro-bias integral gain from the accelerometer [1/s^2 per unit error]
+    ki_gyro_mag: float = 0.05  # ... from the magnetometer heading
+    ki_gyro_ev: float = 3.0  # ... from vision attitude (per 100 Hz sample: ki * 0.01 s)
     declination_deg: float = 2.6  # EKF2_MAG_DECL (from the WMM for home)
     mag_offset_gauss: tuple[float, float, float] = (0.04, -0.025, 0.015)  # compass calibration
     q_accel_m2_s3: float = 2e-5  # acceleration process noise density (IMU noise + attitude error)
@@ -239,8 +240,12 @@ class FusionEstimator:
             mn, me, _ = rotate_body_to_ned(q, (m[0] - o[0], m[1] - o[1], m[2] - o[2]))
             d = math.remainder(math.atan2(me, mn) - self._decl, 2.0 * math.pi)  # = yaw_hat - yaw
             if raw.mocap is None and self.fused["mocap"] == 0:  # vision gives heading when present
-                cx, cy, cz = rotate_ned_to_body(q, (0.0, 0.0, -p.k_mag * d))
-                q = _qrot(q, cx, cy, cz)
+                cx, cy, cz = rotate_ned_to_body(q, (0.0, 0.0, -d))
+                q = _qrot(q, p.k_mag * cx, p.k_mag * cy, p.k_mag * cz)
+                kb = p.ki_gyro_mag * 0.02  # 50 Hz samples
+                bg[0] -= kb * cx
+                bg[1] -= kb * cy
+                bg[2] -= kb * cz
                 self.fused["mag"] += 1
         self.q = q
         return wx, wy, wz

@@ -1,0 +1,105 @@
+"""The fusion estimator (firmware_py/modules/estimator.py) on the modelled sensors of sitl/sensors.py:
+convergence, delayed-measurement handling, innovation gating, gyro-bias estimation."""
+
+from __future__ import annotations
+
+import math
+
+from firmware_py.hal import MemorySensorInput
+from firmware_py.lib.rotation import quat_from_euler_zyx, quat_to_euler_zyx, rotate_ned_to_body
+from firmware_py.modules.estimator import FusionEstimator
+from sitl.plant_proc import ADAMA_HOME
+from sitl.sensors import SensorModel, profile
+
+STEP_US = 2500
+
+
+def _fly(name: str, seconds: float, truth, *, seed: int = 0, tamper=None, gyro_bias=None):
+    """Feed the estimator the sensor model's frames of the truth ``truth(t) -> (pos, vel, quat)``
+    (constant-velocity motion: specific force = -g up); yields (t, truth, estimate)."""
+    model = SensorModel(profile(name), ADAMA_HOME, seed=seed)
+    hal = MemorySensorInput(ADAMA_HOME)
+    est = FusionEstimator()
+    for k in range(int(seconds * 400)):
+        t_us = k * STEP_US
+        t = t_us * 1e-6
+        pos, vel, q = truth(t)
+        rates = (0.0, 0.0, 0.0)
+        if gyro_bias is not None and t >= gyro_bias[0]:
+            rates = (gyro_bias[1], 0.0, 0.0)  # a bias the gyro shows while the body does not turn
+        fr = model.step(t_us, pos_ned_m=pos, vel_ned_m_s=vel, quat_wxyz=q, rates_body_rad_s=rates,
+                        specific_force_body_m_s2=rotate_ned_to_body(q, (0.0, 0.0, -9.8)))
+        hal.put_fields(fr.time_us, fr.accel, fr.gyro, fr.mag, fr.abs_pressure_hpa, fr.fields_updated, fr.gps,
+                       fr.odom)
+        raw = hal.sample()
+        if tamper is not None:
+            raw = tamper(t, raw)
+        st = est.update(raw, (0.0, 0.0, 0.0, 0.0))
+        yield t, (pos, vel, q), st, est
+
+
+def _att_err(q, st) -> float:
+    r, p, y = quat_to_euler_zyx(q)
+    e = st.euler_rad
+    return max(abs(e[0] - r), abs(e[1] - p), abs(math.remainder(e[2] - y, 2 * math.pi)))
+
+
+def test_mocap_static_converges_and_is_ready():
+    q = quat_from_euler_zyx(0.02, -0.01, 0.3)
+    worst_pos = worst_att = 0.0
+    t_ready = None
+    for t, (pos, _, _), st, est in _fly("mocap", 6.0, lambda t: ((0.5, -1.0, 0.0), (0.0, 0.0, 0.0), q)):
+        if t_ready is None and est.ready:
+            t_ready = t
+        if t > 3.0:
+            worst_pos = max(worst_pos, *(abs(a - b) for a, b in zip(st.pos_ned_m, pos)))
+            worst_att = max(worst_att, _att_err(q, st))
+    assert t_ready is not None and t_ready < 0.1
+    assert worst_pos < 0.003, worst_pos
+    assert worst_att < 0.002, worst_att
+
+
+def test_delayed_vision_is_fused_at_its_time():
+    """Moving at 2 m/s, the 10 ms old mocap pose would lag 2 cm if fused as if it were now."""
+    q = (1.0, 0.0, 0.0, 0.0)
+    worst = 0.0
+    for t, (pos, _, _), st, _ in _fly("mocap", 4.0, lambda t: ((2.0 * t, 0.0, -1.0), (2.0, 0.0, 0.0), q)):
+        if t > 2.0:
+            worst = max(worst, abs(st.pos_ned_m[0] - pos[0]))
+    assert worst < 0.006, worst
+
+
+def test_gps_glitch_is_rejected_by_the_gate():
+    q = (1.0, 0.0, 0.0, 0.0)
+
+    def glitch(t, raw):
+        if 20.0 <= t < 25.0 and raw.gps is not None:
+            g = raw.gps
+            return raw._replace(gps=g._replace(pos_ned_m=(g.pos_ned_m[0] + 20.0, *g.pos_ned_m[1:])))
+        return raw
+
+    err_before = err_during = 0.0
+    rejected_before = 0
+    for t, (pos, _, _), st, est in _fly("gps", 26.0, lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q),
+                                        tamper=glitch):
+        e = abs(st.pos_ned_m[0] - pos[0])
+        if 10.0 < t < 20.0:
+            err_before = max(err_before, e)
+        if t < 20.0:
+            rejected_before = est.rejected["gps"]
+        elif t >= 20.0:
+            err_during = max(err_during, e)
+    assert est.rejected["gps"] >= 45 + rejected_before  # every glitched fix (10 Hz x 5 s)
+    assert err_during < err_before + 0.5, (err_before, err_during)
+
+
+def test_gyro_bias_step_is_absorbed():
+    q = (1.0, 0.0, 0.0, 0.0)
+    errs = []
+    est = None
+    still = lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q)  # noqa: E731
+    for t, _, st, est in _fly("mocap", 20.0, still, gyro_bias=(5.0, 0.05)):  # noqa: B007
+        if t > 15.0:
+            errs.append(_att_err(q, st))
+    assert max(errs) < math.radians(2.0), max(errs)
+    assert abs(est.bg[0] - 0.05) < 0.005, est.bg

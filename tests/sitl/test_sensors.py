@@ -1,0 +1,105 @@
+"""Sensor models (sitl/sensors.py) and their path into the firmware: determinism, rates, latency,
+noise levels, quantisation, and the same RawSensors through the UDP decode and the in-memory HAL."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+import mavlink_defs
+from firmware_py.hal import HilSensorInput, MemorySensorInput
+from sitl.plant_proc import ADAMA_HOME, HilPacketBuilder
+from sitl.sensors import GPS_M8, ImuSpec, SensorModel, profile
+
+D = mavlink_defs.load_dialect()
+LEVEL = dict(pos_ned_m=(1.0, -2.0, -3.0), vel_ned_m_s=(0.5, 0.0, -0.1), quat_wxyz=(1.0, 0.0, 0.0, 0.0),
+             rates_body_rad_s=(0.0, 0.0, 0.0), specific_force_body_m_s2=(0.0, 0.0, -9.8))
+
+
+def _frames(name: str, n: int, seed: int = 0, **truth):
+    m = SensorModel(profile(name), ADAMA_HOME, seed=seed)
+    kw = dict(LEVEL, **truth)
+    return [m.step(k * 2500, **kw) for k in range(n)]
+
+
+def test_ideal_has_no_model_and_unknown_profile_is_refused():
+    assert profile("ideal") is None
+    with pytest.raises(ValueError, match="unknown sensor profile"):
+        profile("lidar")
+
+
+def test_seeded_and_deterministic():
+    a, b, c = _frames("gps", 400, seed=1), _frames("gps", 400, seed=1), _frames("gps", 400, seed=2)
+    assert a == b
+    assert a != c
+
+
+def test_rates_latency_and_fields_updated():
+    fr = _frames("mocap", 400)  # 1 s
+    mag_baro = [f for f in fr if f.fields_updated & 0x1C0]
+    assert len(mag_baro) == 50  # no diff_pressure:
+    assert all(f.fields_updated == 0x1FFF - 0x400 for f in mag_baro)
+    assert all(f.fields_updated == 0x3F for f in fr if f not in mag_baro)
+    od = [f for f in fr if f.odom is not None]
+    assert len(od) == 99  # 100 Hz, the first one 10 ms late
+    assert all(f.time_us - f.odom[0] == 10_000 for f in od)  # stamped with the capture time
+    # 2 s: every 100 ms once 150 ms of latency have passed
+    g = [f for f in _frames("gps", 800) if f.gps is not None]
+    assert len(g) == 18 and all(f.time_us - f.gps[0] == GPS_M8.latency_steps * 2500 for f in g)
+    assert all(f.gps[1] == 3 and f.gps[10] == GPS_M8.satellites for f in g)
+    assert {f.gps[1] for f in _frames("rtk", 400) if f.gps is not None} == {6}
+
+
+def test_imu_noise_quantisation_and_saturation():
+    spec = ImuSpec()
+    fr = _frames("gps", 4000)
+    gx = [f.gyro[0] for f in fr]
+    mean = sum(gx) / len(gx)
+    sd = math.sqrt(sum((v - mean) ** 2 for v in gx) / len(gx))
+    expect = spec.gyro_noise_density_rad_s_rthz * math.sqrt(400.0)
+    assert 0.8 * expect < sd < 1.25 * expect, (sd, expect)
+    assert all(abs(v / spec.gyro_lsb_rad_s - round(v / spec.gyro_lsb_rad_s)) < 1e-3 for v in gx[:50])
+    sat = _frames("gps", 3, rates_body_rad_s=(100.0, 0.0, 0.0), specific_force_body_m_s2=(0.0, 0.0, -1000.0))
+    assert all(abs(f.gyro[0] - spec.gyro_range_rad_s) < 1e-5 for f in sat)
+    assert all(abs(f.accel[2] + spec.accel_range_m_s2) < 1e-3 for f in sat)
+
+
+def test_gps_error_is_time_correlated_and_inside_its_bounds():
+    fr = [f for f in _frames("gps", 40 * 600) if f.gps is not None]  # 60 s
+    from firmware_py.lib.geo import LocalFrame
+
+    lf = LocalFrame(*ADAMA_HOME)
+    err = [lf.to_ned(f.gps[2] * 1e-7, f.gps[3] * 1e-7, f.gps[4] * 1e-3)[0] - 1.0 for f in fr]
+    steps = [abs(b - a) for a, b in zip(err, err[1:])]
+    assert max(abs(e) for e in err) < 5.0 * math.hypot(GPS_M8.gm_sigma_ne_m, GPS_M8.white_ne_m)
+    # successive fixes differ by the white part, far less than the correlated error itself
+    assert sum(steps) / len(steps) < 0.5 * GPS_M8.gm_sigma_ne_m
+
+
+@pytest.mark.parametrize("name", ["mocap", "gps"])
+def test_same_raw_sensors_over_udp_decode_and_in_memory(name):
+    """The plant's datagram decoded by the SITL HAL equals what the in-memory HAL builds."""
+    mav = D.MAVLink(None, srcSystem=1, srcComponent=200)
+    parser = D.MAVLink(None)
+    parser.robust_parsing = True
+    builder = HilPacketBuilder(mav, ADAMA_HOME)
+    hil, mem = HilSensorInput(ADAMA_HOME, raw=True), MemorySensorInput(ADAMA_HOME)
+    n_gps = n_mocap = 0
+    for fr in _frames(name, 200, seed=4, quat_wxyz=(0.99, 0.1, -0.05, 0.08)):
+        trig = None
+        for m in parser.parse_buffer(builder.build_raw(fr)):
+            t = hil.update(m)
+            trig = t if t is not None else trig
+        assert trig == fr.time_us
+        mem.put_fields(fr.time_us, fr.accel, fr.gyro, fr.mag, fr.abs_pressure_hpa, fr.fields_updated, fr.gps,
+                       fr.odom)
+        a, b = hil.sample(), mem.sample()
+        assert a == b
+        n_gps += a.gps is not None
+        n_mocap += a.mocap is not None
+        assert a.mag_gauss is not None and a.baro_alt_m is not None if fr.time_us % 20_000 == 0 else True
+    assert (n_gps > 0) == (name == "gps") and (n_mocap > 0) == (name == "mocap")
+    # the truth messages are ignored in raw mode
+    hq = D.MAVLink_hil_state_quaternion_message(0, (1, 0, 0, 0), 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+    assert hil.update(parser.parse_buffer(hq.pack(mav))[0]) is None and hil.truth_ignored == 1
