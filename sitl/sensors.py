@@ -55,7 +55,7 @@ class ImuSpec:
 class BaroSpec:
     """TE MS5611 (most Pixhawks): RMS noise 0.012 mbar at OSR 4096; drift Gauss-Markov (chosen)."""
 
-    period_steps: int = 8  # 50 Hz at the 400 Hz lockstep
+    rate_hz: float = 50.0
     noise_hpa: float = 0.012
     drift_sigma_hpa: float = 0.03  # ~0.3 m
     drift_tau_s: float = 300.0
@@ -66,7 +66,7 @@ class MagSpec:
     """Magnetometer, 50 Hz: noise 3 mG (HMC5883L-class noise floor 2 mG, rounded up), field of
     Adama (total ~0.36 G, weak dip), declination 2.6 deg E, a hard-iron offset in the body."""
 
-    period_steps: int = 8
+    rate_hz: float = 50.0
     noise_gauss: float = 0.003
     horizontal_gauss: float = 0.355
     down_gauss: float = 0.045
@@ -78,8 +78,8 @@ class MagSpec:
 class GpsSpec:
     """Receiver: latency, rate, Gauss-Markov error + white noise, reported eph/epv/fix/sats."""
 
-    period_steps: int = 40  # 10 Hz
-    latency_steps: int = 60  # 150 ms
+    rate_hz: float = 10.0
+    latency_s: float = 0.150
     gm_sigma_ne_m: float = 0.7
     gm_sigma_d_m: float = 1.2
     gm_tau_s: float = 60.0
@@ -93,7 +93,7 @@ class GpsSpec:
 
 GPS_M8 = GpsSpec()
 #: u-blox ZED-F9P class, RTK fixed: 1 cm + 1 ppm CEP horizontal; 5 Hz; shorter latency.
-GPS_RTK = GpsSpec(period_steps=80, latency_steps=40, gm_sigma_ne_m=0.01, gm_sigma_d_m=0.015, gm_tau_s=60.0,
+GPS_RTK = GpsSpec(rate_hz=5.0, latency_s=0.100, gm_sigma_ne_m=0.01, gm_sigma_d_m=0.015, gm_tau_s=60.0,
                   white_ne_m=0.005, white_d_m=0.01, vel_white_ne_m_s=0.03, vel_white_d_m_s=0.05,
                   fix_type=6, satellites=24)
 
@@ -102,8 +102,8 @@ GPS_RTK = GpsSpec(period_steps=80, latency_steps=40, gm_sigma_ne_m=0.01, gm_sigm
 class MocapSpec:
     """Motion capture (Vicon/OptiTrack class): 100 Hz, 10 ms latency, 1 mm and 0.5 mrad noise."""
 
-    period_steps: int = 4
-    latency_steps: int = 4
+    rate_hz: float = 100.0
+    latency_s: float = 0.010
     pos_noise_m: float = 0.001
     att_noise_rad: float = 0.0005
 
@@ -200,7 +200,17 @@ class SensorModel:
         self._g_walk = im.gyro_bias_walk_rad_s2_rthz * sdt
         self._a_walk = im.accel_bias_walk_m_s3_rthz * sdt
         b = prof.baro
-        self._baro_a = math.exp(-self.dt * b.period_steps / b.drift_tau_s)
+        steps = lambda hz: max(1, int(round(rate_hz / hz)))  # noqa: E731
+        lag = lambda s: int(round(s * rate_hz))  # noqa: E731
+        self.baro_every = steps(b.rate_hz)
+        self.mag_every = steps(prof.mag.rate_hz)
+        g = prof.gps
+        self.gps_every, self.gps_lag = (steps(g.rate_hz), lag(g.latency_s)) if g is not None else (0, 0)
+        mc = prof.mocap
+        self.mocap_every, self.mocap_lag = (0, 0)
+        if mc is not None:
+            self.mocap_every, self.mocap_lag = steps(mc.rate_hz), lag(mc.latency_s)
+        self._baro_a = math.exp(-self.dt * self.baro_every / b.drift_tau_s)
         self._baro_drift = self._r_baro.gauss(0.0, b.drift_sigma_hpa)
         m = prof.mag
         dec = m.declination_deg * D2R
@@ -208,12 +218,11 @@ class SensorModel:
         self._last_mag = (0.0, 0.0, 0.0)
         self._last_baro = (0.0, 0.0, 0.0)
         self._gps_err = [0.0, 0.0, 0.0]
-        g = prof.gps
         if g is not None:
             sig = (g.gm_sigma_ne_m, g.gm_sigma_ne_m, g.gm_sigma_d_m)
             self._gps_err = [self._r_gps.gauss(0.0, s) for s in sig]
-            self._gps_a = math.exp(-self.dt * g.period_steps / g.gm_tau_s)
-        lat = max(g.latency_steps if g else 0, prof.mocap.latency_steps if prof.mocap else 0)
+            self._gps_a = math.exp(-self.dt * self.gps_every / g.gm_tau_s)
+        lat = max(self.gps_lag, self.mocap_lag)
         self._hist_n = lat + 1
         self._hist: list = [None] * self._hist_n  # truth (time_us, pos, vel, quat) ring buffer
 
@@ -242,7 +251,7 @@ class SensorModel:
         b = prof.baro
         nb = self._r_baro.gauss(0.0, 1.0)
         alt = self.frame.alt0_m - pos_ned_m[2]
-        if k % b.period_steps == 0:
+        if k % self.baro_every == 0:
             w = b.drift_sigma_hpa * math.sqrt(1.0 - self._baro_a ** 2)
             self._baro_drift = self._baro_a * self._baro_drift + w * self._r_baro.gauss(0.0, 1.0)
             p = isa_pressure_hpa(alt) + self._baro_drift + b.noise_hpa * nb
@@ -253,7 +262,7 @@ class SensorModel:
         # magnetometer: earth field into the body + hard iron + noise
         m = prof.mag
         nm = (self._r_mag.gauss(0.0, 1.0), self._r_mag.gauss(0.0, 1.0), self._r_mag.gauss(0.0, 1.0))
-        if k % m.period_steps == 0:
+        if k % self.mag_every == 0:
             bx, by, bz = rotate_ned_to_body(quat_wxyz, self.mag_ned)
             h = m.hard_iron_gauss
             self._last_mag = (bx + h[0] + m.noise_gauss * nm[0], by + h[1] + m.noise_gauss * nm[1],
@@ -272,9 +281,9 @@ class SensorModel:
         g = self.profile.gps
         r = self._r_gps
         n = [r.gauss(0.0, 1.0) for _ in range(9)]
-        if k % g.period_steps or k < g.latency_steps:
+        if k % self.gps_every or k < self.gps_lag:
             return None
-        t_us, pos, vel, _ = self._hist[(k - g.latency_steps) % self._hist_n]
+        t_us, pos, vel, _ = self._hist[(k - self.gps_lag) % self._hist_n]
         a = self._gps_a
         s = math.sqrt(1.0 - a * a)
         sig = (g.gm_sigma_ne_m, g.gm_sigma_ne_m, g.gm_sigma_d_m)
@@ -298,9 +307,9 @@ class SensorModel:
         mc = self.profile.mocap
         r = self._r_mocap
         n = [r.gauss(0.0, 1.0) for _ in range(6)]
-        if k % mc.period_steps or k < mc.latency_steps:
+        if k % self.mocap_every or k < self.mocap_lag:
             return None
-        t_us, pos, _, q = self._hist[(k - mc.latency_steps) % self._hist_n]
+        t_us, pos, _, q = self._hist[(k - self.mocap_lag) % self._hist_n]
         sp, sa = mc.pos_noise_m, mc.att_noise_rad
         qn = _rotvec_quat(q, sa * n[3], sa * n[4], sa * n[5])
         v = f32_round((pos[0] + sp * n[0], pos[1] + sp * n[1], pos[2] + sp * n[2], *qn))

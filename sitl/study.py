@@ -1,10 +1,12 @@
 """The thesis study: reproduce the thesis's figures and numbers, then the project's controller.
 
-    python -m sitl.study --out DIR [--quick] [--jobs N]
+    python -m sitl.study --out DIR [--quick] [--jobs N] [--sensors ideal|mocap|gps|rtk]
 
 Writes PNG figures (one per thesis figure group), ``results.md`` and ``results.json``
 (``{"cases": [...]}``, one row per case) into DIR. ``--quick`` shortens every trajectory (for
-tests). Cases run in parallel worker processes; progress is printed.
+tests). Cases run in parallel worker processes; progress is printed. ``--sensors`` flies every
+case on that sensor profile (``docs/sensors.md``) through the fusion estimator; the default,
+``ideal``, is the thesis replication on the simulator's truth. Every row names its profile.
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import multiprocessing as mp
 import os
 import sys
 import time
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 
 from sitl.sim import SimConfig, run
@@ -43,7 +45,12 @@ def _claim(controller: str, mass: float, windy: bool) -> str | None:
     return THESIS_CLAIMS.get((key, mass, windy))
 
 
-def case_list(quick: bool) -> list[SimConfig]:
+def case_list(quick: bool, sensors: str = "ideal") -> list[SimConfig]:
+    cases = _ideal_cases(quick)
+    return cases if sensors == "ideal" else [replace(c, sensors=sensors) for c in cases]
+
+
+def _ideal_cases(quick: bool) -> list[SimConfig]:
     seg = 8.0 if quick else None
     cases: list[SimConfig] = []
     for m in MASSES_KG:
@@ -105,9 +112,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--quick", action="store_true", help="shortened trajectories (tests)")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--no-plots", action="store_true")
+    ap.add_argument("--sensors", choices=("ideal", "mocap", "gps", "rtk"), default="ideal",
+                    help="sensor profile of every case (default ideal: the thesis replication)")
     a = ap.parse_args(argv)
     a.out.mkdir(parents=True, exist_ok=True)
-    cases = case_list(a.quick)
+    cases = case_list(a.quick, a.sensors)
     print(f"study: {len(cases)} cases on {a.jobs} worker(s) -> {a.out}", flush=True)
     t_start = time.perf_counter()
     results = []
@@ -116,8 +125,8 @@ def main(argv: list[str] | None = None) -> int:
         for i, (res, dt) in enumerate(pool.imap(_run_case, cases), 1):
             c = res.config
             pk = res.metrics["peak_error_m"]
-            print(f"[{i:2d}/{len(cases)}] {c.controller:11s} {c.trajectory:10s} m={c.mass_kg:<4} "
-                  f"wind={c.wind_n} model={c.model}: peak x/y/z "
+            print(f"[{i:2d}/{len(cases)}] {c.controller:11s} {c.sensors:5s} {c.trajectory:10s} "
+                  f"m={c.mass_kg:<4} wind={c.wind_n} model={c.model}: peak x/y/z "
                   f"{pk['x']:.4f}/{pk['y']:.4f}/{pk['z']:.4f} m ({dt:.1f} s)", flush=True)
             results.append(res)
     wall = time.perf_counter() - t_start
@@ -130,6 +139,7 @@ def main(argv: list[str] | None = None) -> int:
         windy = any(abs(w) > 0 for w in c.wind_n)
         row = {
             "controller": c.controller,
+            "sensors": c.sensors,
             "trajectory": c.trajectory,
             "model": c.model,
             "mass_kg": c.mass_kg,
@@ -155,9 +165,9 @@ def main(argv: list[str] | None = None) -> int:
     summary = _summary(rows)
     sim_s = sum(r.metrics["sim_time_s"] for r in results)
     doc = {"cases": rows, "summary": summary, "wall_time_s": wall, "sim_time_s": sim_s,
-           "real_time_factor": sim_s / wall if wall > 0 else None, "quick": a.quick}
+           "real_time_factor": sim_s / wall if wall > 0 else None, "quick": a.quick, "sensors": a.sensors}
     (a.out / "results.json").write_text(json.dumps(doc, indent=1, default=_json_default))
-    (a.out / "results.md").write_text(_markdown(rows, summary, wall, sim_s, a.quick))
+    (a.out / "results.md").write_text(_markdown(rows, summary, wall, sim_s, a.quick, a.sensors))
     if not a.no_plots:
         from sitl import study_plots
 
@@ -221,8 +231,11 @@ def _summary(rows: list[dict]) -> dict:
                 "rotor_limit": not over}, "lines": lines}
 
 
-def _markdown(rows, summary, wall, sim_s, quick) -> str:
+def _markdown(rows, summary, wall, sim_s, quick, sensors="ideal") -> str:
     out = ["# Thesis study results", ""]
+    if sensors != "ideal":
+        out += [f"**Sensor profile `{sensors}`**: every case flies on modelled sensors through the fusion "
+                "estimator (docs/sensors.md); errors are of the true position.", ""]
     if quick:
         out += ["**Quick run** (shortened trajectories): numbers are not comparable with the thesis.", ""]
     out += [f"{len(rows)} cases, {sim_s:.0f} s simulated in {wall:.1f} s wall.", ""]

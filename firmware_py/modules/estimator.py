@@ -82,7 +82,7 @@ class FusionParams:
     gate_sigma: float = 5.0  # innovation gate, in standard deviations
     rate_lpf_hz: float = 0.0  # first-order low-pass on the rate outputs (0 = off)
     accel_lpf_hz: float = 20.0  # ... on the acceleration output
-    buffer_steps: int = 128  # history for delayed measurements (320 ms at 400 Hz)
+    buffer_s: float = 0.32  # history for delayed measurements (longest sensor latency + margin)
 
 
 class _Axis:
@@ -167,8 +167,9 @@ class FusionEstimator:
     Equations: ``docs/sensors.md``.
     """
 
-    def __init__(self, params: FusionParams | None = None, step_us: int = 2500) -> None:
+    def __init__(self, params: FusionParams | None = None, rate_hz: float = 400.0) -> None:
         self.p = params or FusionParams()
+        self.buffer_steps = max(8, int(math.ceil(self.p.buffer_s * rate_hz)))
         self.state: VehicleState | None = None
         self.q = (1.0, 0.0, 0.0, 0.0)
         self.bg = [0.0, 0.0, 0.0]
@@ -177,7 +178,7 @@ class FusionEstimator:
         self.pos_ok = False
         self.baro_ok = False
         self.t_us: int | None = None
-        n = self.p.buffer_steps
+        n = self.buffer_steps
         self._hist_t = [-(1 << 62)] * n
         self._hist_q = [self.q] * n
         self._hist_x = [[(0.0, 0.0, 0.0, 0.0)] * n for _ in range(3)]
@@ -268,7 +269,7 @@ class FusionEstimator:
     # ------------------------------------------------------------------ translation
     def _delay_index(self, t_meas_us: int) -> tuple[int, float] | None:
         """History slot of the step at (or just before) ``t_meas_us`` and the time from it to now."""
-        n = self.p.buffer_steps
+        n = self.buffer_steps
         k = self._k - 1  # the current step's slot
         for back in range(n):
             j = (k - back) % n
@@ -292,7 +293,7 @@ class FusionEstimator:
         x[2] += d2
         x[3] += d3
         # the history from the measurement's time to now sees the same correction
-        n = self.p.buffer_steps
+        n = self.buffer_steps
         hx = self._hist_x[axis]
         t_now = self.t_us
         k = self._k - 1
@@ -336,7 +337,7 @@ class FusionEstimator:
                 a.predict_cov(4.0 * dt, p.q_accel_m2_s3, p.q_accel_bias_m2_s5, p.q_baro_bias_m2_s)
 
     def _record(self) -> None:
-        n = self.p.buffer_steps
+        n = self.buffer_steps
         j = self._k % n
         self._hist_t[j] = self.t_us
         self._hist_q[j] = self.q
@@ -391,7 +392,7 @@ class FusionEstimator:
                     h = self._hist_x[2][s]
                     self._hist_x[2][s] = (h[0], h[1], h[2], z.x[3])
                 self.baro_ok = True
-            j = (self._k - 1) % self.p.buffer_steps
+            j = (self._k - 1) % self.buffer_steps
             if not self._fuse(2, _H_BARO, y, p.r_baro_m ** 2, j, 0.0, "baro"):
                 self.rejected["baro"] += 1
             self.fused["baro"] += 1
@@ -452,10 +453,11 @@ def _euler_q(roll: float, pitch: float, yaw: float):
     return quat_from_euler_zyx(roll, pitch, yaw)
 
 
-def make_estimator(kind: str):
-    """``passthrough`` (the ideal profile: the simulator's truth) or ``fusion`` (raw sensors)."""
+def make_estimator(kind: str, rate_hz: float = 400.0):
+    """``passthrough`` (the ideal profile: the simulator's truth) or ``fusion`` (raw sensors; its
+    history covers its latency at the lockstep rate ``rate_hz``)."""
     if kind == "passthrough":
         return PassThroughEstimator()
     if kind == "fusion":
-        return FusionEstimator()
+        return FusionEstimator(rate_hz=rate_hz)
     raise ValueError(f"unknown estimator {kind!r} (passthrough|fusion)")

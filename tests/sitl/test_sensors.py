@@ -46,7 +46,7 @@ def test_rates_latency_and_fields_updated():
     assert all(f.time_us - f.odom[0] == 10_000 for f in od)  # stamped with the capture time
     # 2 s: every 100 ms once 150 ms of latency have passed
     g = [f for f in _frames("gps", 800) if f.gps is not None]
-    assert len(g) == 18 and all(f.time_us - f.gps[0] == GPS_M8.latency_steps * 2500 for f in g)
+    assert len(g) == 18 and all(f.time_us - f.gps[0] == int(GPS_M8.latency_s * 1e6) for f in g)
     assert all(f.gps[1] == 3 and f.gps[10] == GPS_M8.satellites for f in g)
     assert {f.gps[1] for f in _frames("rtk", 400) if f.gps is not None} == {6}
 

@@ -423,3 +423,54 @@ def test_sitl_reports_a_dead_child(tmp_path):
         rc, _out, err = s.stop()
     assert rc == 1
     assert "plant process exited unexpectedly" in err
+
+
+def _estimate_telemetry(msgs, until_ms: int) -> dict:
+    out = {}
+    for m in msgs:
+        t = m.get_type()
+        if t == "ATTITUDE" and m.time_boot_ms <= until_ms:
+            out[(t, m.time_boot_ms)] = (m.roll, m.pitch, m.yaw, m.rollspeed, m.pitchspeed, m.yawspeed)
+        elif t == "LOCAL_POSITION_NED" and m.time_boot_ms <= until_ms:
+            out[(t, m.time_boot_ms)] = (m.x, m.y, m.z, m.vx, m.vy, m.vz)
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("profile", ["mocap", "gps"])
+def test_noisy_profile_same_estimate_in_process_and_in_sitl(tmp_path, profile):
+    """With modelled sensors the firmware flies on HIL_SENSOR / HIL_GPS / ODOMETRY only; the same
+    seeded sensors reach its estimator to the bit in SITL (UDP, MAVLink decode) and in-process
+    (in-memory HAL): its published estimate (ATTITUDE, LOCAL_POSITION_NED) is the same at every
+    time_boot_ms. On the ground, unarmed: a GCS command lands on a wall-clock-dependent step, after
+    which two noisy flights need not align."""
+    from sitl.plant import Plant, VehicleParams
+    from sitl.sim import InProcessSitl
+
+    until_ms = 3000
+    got = []
+    with SitlProcess(tmp_path, "--sensors", profile, "--seed", "5") as s:
+        gcs = Gcs(s.port)
+        try:
+            end = time.monotonic() + 60
+            while time.monotonic() < end:
+                m = gcs.pump()
+                if m is not None:
+                    got.append(m)
+                    if m.get_type() == "ATTITUDE" and m.time_boot_ms > until_ms:
+                        break
+        finally:
+            gcs.conn.close()
+    a = _estimate_telemetry(got, until_ms)
+    sim = InProcessSitl(Plant(VehicleParams.for_mass(0.5), physics_hz=1200, seed=5), home=ADAMA_HOME,
+                        sensors=profile, seed=5)
+    sim.run_s(until_ms * 1e-3 + 0.1)
+    sim.poll_gcs()
+    b = _estimate_telemetry([m for _, m in sim.received], until_ms)
+    common = sorted(set(a) & set(b))
+    assert len(common) >= 40, (len(a), len(b))
+    assert all(a[k] == b[k] for k in common), next((k, a[k], b[k]) for k in common if a[k] != b[k])
+    # the estimate is noisy, not the truth: the vehicle rests at 0 but the estimate moves
+    zs = {b[k][2] for k in common if k[0] == "LOCAL_POSITION_NED"}
+    assert len(zs) > 5 and max(abs(z) for z in zs) > 0.0
+    assert sim.stack.estimator.fused["baro"] > 0
