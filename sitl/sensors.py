@@ -314,3 +314,27 @@ class SensorModel:
         qn = _rotvec_quat(q, sa * n[3], sa * n[4], sa * n[5])
         v = f32_round((pos[0] + sp * n[0], pos[1] + sp * n[1], pos[2] + sp * n[2], *qn))
         return (t_us, v[0], v[1], v[2], v[3:7])
+
+
+class WhiteInputNoise:
+    """The naive experiment of issue 10: plain white noise added to the controllers' inputs (the
+    ideal profile's :class:`~firmware_py.topics.SensorSample`): position, velocity, attitude (a
+    small random rotation), body rates, specific force; 1-sigma values, seeded. No latency, no
+    bias, no estimator -- what the firmware must *not* fly on."""
+
+    ISSUE_SIGMAS = (0.01, 0.02, 0.002, 0.01, 0.1)  # m, m/s, rad, rad/s, m/s^2
+
+    def __init__(self, sigmas=ISSUE_SIGMAS, seed: int = 0) -> None:
+        self.s = sigmas
+        self.rng = random.Random(f"asmc-white-input-noise/{seed}")
+
+    def __call__(self, sample):
+        g = self.rng.gauss
+        sp, sv, sa, sr, sf = self.s
+        p, v, w = sample.pos_ned_m, sample.vel_ned_m_s, sample.rates_body_rad_s
+        f = sample.specific_force_body_m_s2
+        q = _rotvec_quat(sample.quat_wxyz, sa * g(0, 1), sa * g(0, 1), sa * g(0, 1))
+        return sample._replace(
+            pos_ned_m=tuple(x + sp * g(0, 1) for x in p), vel_ned_m_s=tuple(x + sv * g(0, 1) for x in v),
+            quat_wxyz=q, rates_body_rad_s=tuple(x + sr * g(0, 1) for x in w),
+            specific_force_body_m_s2=tuple(x + sf * g(0, 1) for x in f) if f is not None else None)

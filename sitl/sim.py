@@ -53,7 +53,7 @@ from firmware_py.runtime import CONTROLLER_BY_TYPE, FlightStack
 from mavlink_defs import dialect as d
 from sitl.plant import GustParams, Plant, VehicleParams
 from sitl.plant_proc import ADAMA_HOME, commands_from_controls, hil_sample, sensor_frames
-from sitl.sensors import SensorModel, profile
+from sitl.sensors import SensorModel, WhiteInputNoise, profile
 
 CTL_TYPE_BY_NAME = {v: k for k, v in CONTROLLER_BY_TYPE.items()}
 GCS_SYSID, GCS_COMPID = 255, 190
@@ -80,6 +80,7 @@ class SimConfig:
     inertia_rule: str = "linear"
     sensors: str = "ideal"  # sensor profile (sitl.sensors); ideal = the thesis replication
     ready_timeout_s: float = 5.0  # non-ideal profiles: wait this long at most for the estimator
+    white_input_noise: bool = False  # ideal profile + issue 10's white noise on the controller inputs
 
 
 @dataclass
@@ -300,6 +301,10 @@ def run(cfg: SimConfig) -> SimResult:
         raise ValueError("rates must be integer multiples: inner of outer")
     sim = InProcessSitl(plant, params=_study_params(cfg), controller=cfg.controller,
                         rate_hz=cfg.inner_hz, gcs=False, sensors=cfg.sensors, seed=cfg.seed)
+    if cfg.white_input_noise:
+        if cfg.sensors != "ideal":
+            raise ValueError("white_input_noise is an experiment on the ideal profile")
+        sim.sample_filter = WhiteInputNoise(seed=cfg.seed)
     sim.step()  # the vehicle exists and has a state
     if cfg.sensors != "ideal":  # on the ground until the estimator is ready (as a pre-arm check)
         sim.run_s(cfg.ready_timeout_s, until=lambda: sim.stack.estimator.ready)
@@ -329,9 +334,15 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
     e3_peak, n_e, att_peak, omega_peak = 0.0, 0, 0.0, 0.0
     tv, u_prev, t_tv0, saturated = [0.0, 0.0, 0.0, 0.0], None, None, False
     t0_traj, k = traj.t0_s, 0
+    t_true_liftoff = None
+    mass_hat_liftoff = None
     while True:
         ps = plant.state()
         t = ps.time_s
+        if t_true_liftoff is None and not ps.on_ground:
+            t_true_liftoff = t
+        if mass_hat_liftoff is None and nav.follow_t0_s is not None:
+            mass_hat_liftoff = v.controller.internals().get("mass_hat_kg")
         ref_start = nav.follow_t0_s
         if ref_start is not None and t > ref_start + traj.duration_s + cfg.settle_s:
             break
@@ -391,6 +402,11 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
         "control_tv_per_s": {f"U{i + 1}": tv[i] / flight_s for i in range(4)},
         "lifted_off": ref_start is not None,
         "ref_start_s": res.ref_start_s,
+        # when the plant really left the ground (None: never), and the mass the controller learnt
+        # when it declared lift-off (a declaration well before the true lift-off is a false one)
+        "true_liftoff_s": t_true_liftoff,
+        "mass_hat_at_liftoff_kg": mass_hat_liftoff,
+        "mass_hat_end_kg": v.controller.internals().get("mass_hat_kg"),
         "sim_time_s": plant.time_s,
     }
     return res
