@@ -4,13 +4,15 @@ Pipeline position (``docs/architecture.md``)::
 
     HAL sensors --SensorSample--> estimator --VehicleState--> navigator / control --> mixer --> HAL motors
 
-Today this stage is a pass-through of the simulator's ideal state (what the PX4 simulator
+Two estimators, chosen by the sensor profile (``docs/sensors.md``): with ``ideal`` this stage
+is a pass-through of the simulator's ideal state (what the PX4 simulator
 interface calls the "ground truth" messages: HIL_STATE_QUATERNION + LOCAL_POSITION_NED +
 HIL_SENSOR's accelerometer): it only changes representation (quaternion -> ZYX Euler angles,
 body rates -> Euler-angle rates, specific force body FRD -> acceleration NED). Every HAL (the UDP
 HIL link of SITL, the in-memory HAL of ``sitl.sim``) hands it the same :class:`SensorSample`, so
-the controllers see bit-identical inputs in both; a real estimator replaces
-:class:`PassThroughEstimator` behind the same interface.
+the controllers see bit-identical inputs in both. With the modelled sensors (``mocap``, ``gps``,
+``rtk``) :class:`FusionEstimator` replaces it behind the same interface and works on
+:class:`~firmware_py.topics.RawSensors` (IMU, mag, baro, GPS, vision) only.
 
 Rotor gyro term: the firmware has no rotor speed sensor, so Omega = w1 - w2 + w3 - w4 (thesis
 eq. 3.22) is formed from the last *commanded* rotor speeds, as the motor HAL reports them back.

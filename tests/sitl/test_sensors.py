@@ -103,3 +103,25 @@ def test_same_raw_sensors_over_udp_decode_and_in_memory(name):
     # the truth messages are ignored in raw mode
     hq = D.MAVLink_hil_state_quaternion_message(0, (1, 0, 0, 0), 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
     assert hil.update(parser.parse_buffer(hq.pack(mav))[0]) is None and hil.truth_ignored == 1
+
+
+def _study_flight(sensors: str, mass: float):
+    from sitl.sim import SimConfig, run
+
+    return run(SimConfig(controller="asmc", mass_kg=mass, sensors=sensors, segment_s=8.0)).metrics
+
+
+def test_mocap_flight_lifts_off_cleanly_learns_its_mass_and_tracks():
+    """Through the sensor models and the fusion estimator (no truth), shortened thesis trajectory."""
+    m = _study_flight("mocap", 0.5)
+    assert m["lifted_off"] and m["true_liftoff_s"] is not None
+    assert m["true_liftoff_s"] <= m["ref_start_s"] < m["true_liftoff_s"] + 0.1  # not on the ground
+    assert abs(m["mass_hat_at_liftoff_kg"] - 0.5) < 0.05
+    assert max(m["peak_error_m"].values()) < 0.02, m["peak_error_m"]  # of the true position
+
+
+@pytest.mark.xfail(strict=True, reason="known (docs/sensors.md): the ASMC's 2 cm/s climb-rate lift-off "
+                   "threshold is at the noise of a GPS/baro climb estimate; fires on the ground")
+def test_gps_flight_no_false_liftoff():
+    m = _study_flight("gps", 0.5)
+    assert m["true_liftoff_s"] is not None and m["ref_start_s"] >= m["true_liftoff_s"]
