@@ -111,6 +111,7 @@ def _study_flight(sensors: str, mass: float):
     return run(SimConfig(controller="asmc", mass_kg=mass, sensors=sensors, segment_s=8.0)).metrics
 
 
+@pytest.mark.slow  # a whole (shortened) flight
 def test_mocap_flight_lifts_off_cleanly_learns_its_mass_and_tracks():
     """Through the sensor models and the fusion estimator (no truth), shortened thesis trajectory."""
     m = _study_flight("mocap", 0.5)
@@ -120,6 +121,7 @@ def test_mocap_flight_lifts_off_cleanly_learns_its_mass_and_tracks():
     assert max(m["peak_error_m"].values()) < 0.02, m["peak_error_m"]  # of the true position
 
 
+@pytest.mark.slow
 @pytest.mark.xfail(strict=True, reason="known (docs/sensors.md): the ASMC's 2 cm/s climb-rate lift-off "
                    "threshold is at the noise of a GPS/baro climb estimate; fires on the ground")
 def test_gps_flight_no_false_liftoff():
