@@ -80,6 +80,8 @@ class FusionParams:
     q_baro_bias_m2_s: float = 1e-3  # baro offset random walk
     r_mocap_pos_m: float = 0.002
     r_gps_vel_m_s: float = 0.1
+    vel_reset_s: float = 1.0  # GPS velocity rejected this long on an axis -> reset that axis to it
+    pos_reset_s: float = 7.0  # GPS position rejected this long -> reset (a 5 s glitch stays rejected)
     r_baro_m: float = 0.15
     gate_sigma: float = 5.0  # innovation gate, in standard deviations
     rate_lpf_hz: float = 0.0  # first-order low-pass on the rate outputs (0 = off)
@@ -193,6 +195,9 @@ class FusionEstimator:
         self.rejected = {"mocap": 0, "gps": 0, "baro": 0}
         self.test_ratio = {"mocap": 0.0, "gps_pos": 0.0, "gps_vel": 0.0, "baro": 0.0}
         self.last_pos_fuse_us: int | None = None
+        self.resets = 0
+        self._gps_vel_ok_us = [0, 0, 0]  # last accepted GPS velocity / position per axis
+        self._gps_pos_ok_us = [0, 0, 0]
 
     # ------------------------------------------------------------------ readiness
     @property
@@ -325,6 +330,26 @@ class FusionEstimator:
                 hx[s] = (a.x[0], a.x[1], h[2], h[3])
         self.pos_ok = True
 
+    def _reset_axis(self, axis: int, k: int, value: float, var: float) -> None:
+        """Persistent rejection (the filter, not the sensor, is wrong): state ``k`` (0 position, 1
+        velocity) of ``axis`` set to the measurement, its covariance row/column cleared to ``var``,
+        the accelerometer-bias variance re-opened; the history is shifted alike."""
+        a = self.axes[axis]
+        d = value - a.x[k]
+        a.x[k] = value
+        P = a.P
+        for m in range(4):
+            P[k][m] = P[m][k] = 0.0
+            P[2][m] = P[m][2] = 0.0
+        P[k][k] = var
+        P[2][2] = 0.01
+        hx = self._hist_x[axis]
+        for s in range(len(hx)):
+            h = list(hx[s])
+            h[k] += d
+            hx[s] = tuple(h)
+        self.resets += 1
+
     def _translation(self, raw, acc_ned, dt: float) -> None:
         p = self.p
         axes = self.axes
@@ -376,11 +401,24 @@ class FusionEstimator:
             if di is not None:
                 j, tau = di
                 ok = True
+                now = self.t_us
                 for i in range(3):
                     r = gp.eph_m if i < 2 else gp.epv_m
-                    ok = self._fuse(i, _H_POS, gp.pos_ned_m[i], r * r, j, tau, "gps_pos") and ok
+                    if self._fuse(i, _H_POS, gp.pos_ned_m[i], r * r, j, tau, "gps_pos"):
+                        self._gps_pos_ok_us[i] = now
+                    else:
+                        ok = False
+                        if now - self._gps_pos_ok_us[i] > p.pos_reset_s * 1e6:
+                            self._reset_axis(i, 0, gp.pos_ned_m[i] + tau * gp.vel_ned_m_s[i], r * r)
+                            self._gps_pos_ok_us[i] = now
                     rv = p.r_gps_vel_m_s ** 2
-                    ok = self._fuse(i, _H_VEL, gp.vel_ned_m_s[i], rv, j, tau, "gps_vel") and ok
+                    if self._fuse(i, _H_VEL, gp.vel_ned_m_s[i], rv, j, tau, "gps_vel"):
+                        self._gps_vel_ok_us[i] = now
+                    else:
+                        ok = False
+                        if now - self._gps_vel_ok_us[i] > p.vel_reset_s * 1e6:
+                            self._reset_axis(i, 1, gp.vel_ned_m_s[i], rv)
+                            self._gps_vel_ok_us[i] = now
                 self.fused["gps"] += 1
                 if not ok:
                     self.rejected["gps"] += 1

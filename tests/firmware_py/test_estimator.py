@@ -103,3 +103,19 @@ def test_gyro_bias_step_is_absorbed():
             errs.append(_att_err(q, st))
     assert max(errs) < math.radians(2.0), max(errs)
     assert abs(est.bg[0] - 0.05) < 0.005, est.bg
+
+
+def test_persistent_gps_velocity_rejection_resets_the_filter():
+    """A filter whose velocity is wrong by 2 m/s (beyond the gate) recovers by a reset, not never."""
+    q = (1.0, 0.0, 0.0, 0.0)
+    late = []
+    for t, (_, vel, _), st, est in _fly("gps", 6.0, lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q)):
+        if abs(t - 2.0) < 1e-9:
+            for s in range(len(est._hist_x[1])):  # corrupt the state and its history alike
+                h = est._hist_x[1][s]
+                est._hist_x[1][s] = (h[0], h[1] + 2.0, h[2], h[3])
+            est.axes[1].x[1] += 2.0
+        if t > 4.5:
+            late.append(abs(st.vel_ned_m_s[1] - vel[1]))
+    assert est.resets >= 1
+    assert max(late) < 0.2, max(late)
