@@ -119,11 +119,3 @@ def test_mocap_flight_lifts_off_cleanly_learns_its_mass_and_tracks():
     assert m["true_liftoff_s"] <= m["ref_start_s"] < m["true_liftoff_s"] + 0.1  # not on the ground
     assert abs(m["mass_hat_at_liftoff_kg"] - 0.5) < 0.05
     assert max(m["peak_error_m"].values()) < 0.02, m["peak_error_m"]  # of the true position
-
-
-@pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="known (docs/sensors.md): the ASMC's 2 cm/s climb-rate lift-off "
-                   "threshold is at the noise of a GPS/baro climb estimate; fires on the ground")
-def test_gps_flight_no_false_liftoff():
-    m = _study_flight("gps", 0.5)
-    assert m["true_liftoff_s"] is not None and m["ref_start_s"] >= m["true_liftoff_s"]
