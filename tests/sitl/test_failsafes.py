@@ -4,9 +4,12 @@ Plant loss in flight: the plant process is killed while the vehicle hovers at 3 
 must announce it (STATUSTEXT at EMERGENCY severity, HEARTBEAT system_status EMERGENCY) and apply
 its documented action (motors cut: disarmed) within FS_SENSOR_TOUT (0.5 s) plus the time to
 notice (one 20 ms wake), and the launcher must keep the firmware answering (heartbeats) for a
-few seconds before it exits with code 1 and a one-line reason. GCS-heartbeat loss -> RTL is in
-tests/firmware_py/test_vehicle.py (both clocks); there is no battery model, hence no
-low-battery trigger yet.
+few seconds before it exits with code 1 and a one-line reason.
+
+GCS loss in flight: the ground station goes silent while the vehicle hovers; after FS_GCS_TIMEOUT
+(5 s on both clocks) the vehicle announces it (STATUSTEXT CRITICAL, HEARTBEAT CRITICAL) and flies
+RTL (also in-process, both clocks, in tests/firmware_py/test_vehicle.py). There is no battery
+model, hence no low-battery trigger yet.
 """
 
 from __future__ import annotations
@@ -60,3 +63,34 @@ def test_plant_loss_in_flight_is_announced_and_acted_on(tmp_path, speedup):
         rc, _, err = s.stop()
     assert rc == 1
     assert "the plant process exited unexpectedly" in err and "keeps answering" in err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("speedup", ["1", "max"])
+def test_gcs_loss_in_flight_returns_to_launch(tmp_path, speedup):
+    """The ground station goes silent while the vehicle hovers: after FS_GCS_TIMEOUT (5 s, judged
+    on wall AND simulated time) the vehicle announces it and switches to RTL, at 1x and max."""
+    s = SitlProcess(tmp_path, speedup=speedup)
+    gcs = Gcs(s.port)
+    try:
+        _hover(gcs)
+        since = gcs.drain()
+        gcs.heartbeats = False  # the ground station stops sending anything
+        t_quiet = time.monotonic()
+        end = t_quiet + 12.0
+        text = None
+        while time.monotonic() < end and text is None:
+            gcs.pump(0.05)
+            text = next((m for m in gcs.msgs[since:] if m.get_type() == "STATUSTEXT"
+                         and "GCS heartbeat lost" in m.text), None)
+        assert text is not None, "no GCS-loss failsafe within 12 s"
+        dt = time.monotonic() - t_quiet
+        assert text.severity == D.MAV_SEVERITY_CRITICAL and "RTL" in text.text
+        assert 4.5 <= dt < 7.5, dt  # FS_GCS_TIMEOUT 5 s of wall time (the last heartbeat was <= 0.5 s before)
+        hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
+                      and m.custom_mode == 6, 3.0, "RTL heartbeat", since)
+        assert hb.system_status == D.MAV_STATE_CRITICAL and hb.base_mode & D.MAV_MODE_FLAG_SAFETY_ARMED
+    finally:
+        gcs.close()
+        rc, _, err = s.stop()
+    assert rc == 0, err
