@@ -176,7 +176,7 @@ class FlightStack:
             self.vehicle.task_telemetry(self.state, now_s, self.wall_clock())
 
     def _t_failsafe(self, now_s: float, dt_s: float) -> None:
-        self.vehicle.task_failsafe(self.state, now_s, self.wall_clock())
+        self.vehicle.task_failsafe(self.state, now_s, self.wall_clock(), dt_s)
 
     def _t_heartbeat(self, now_s: float, dt_s: float) -> None:
         self.vehicle.task_heartbeat(now_s, self.wall_clock())

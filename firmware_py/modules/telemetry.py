@@ -159,7 +159,11 @@ def _sys_status(v: Any, now_s: float) -> Any:
     health = (SENSORS if v.sensor_ok and v.state is not None else 0) | CONTROL | d.MAV_SYS_STATUS_GEOFENCE
     if v.prearm_reason() is None:
         health |= d.MAV_SYS_STATUS_PREARM_CHECK
-    return v.mav.sys_status_encode(present, enabled, health, 0, 12600, -1, -1, 0, 0, 0, 0, 0, 0)
+    cap = v.params.get("BATT_CAPACITY")
+    b = v.battery
+    volt_mv = int(round(b.voltage_v(cap, 3) * 1000.0))
+    return v.mav.sys_status_encode(present, enabled, health, 0, volt_mv, int(round(b.current_a * 100.0)),
+                                   int(round(b.remaining_pct(cap))), 0, 0, 0, 0, 0, 0)
 
 
 def _attitude(v: Any, now_s: float) -> Any | None:

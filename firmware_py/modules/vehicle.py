@@ -67,6 +67,7 @@ from firmware_py.modules import commander as cm
 from firmware_py.modules import modes
 from firmware_py.modules import security as security_mod
 from firmware_py.modules import telemetry as tm
+from firmware_py.modules.battery import BatterySim
 from firmware_py.modules.commands import handle_command
 from firmware_py.modules.failsafe import GCS_TRAFFIC, GcsLinkMonitor
 from firmware_py.modules.flight_control import FlightControl
@@ -139,6 +140,8 @@ class Vehicle:
         self.streams = tm.StreamTable(self.params.get)
         # failsafe
         self.gcs_link = GcsLinkMonitor()
+        self.battery = BatterySim()
+        self.battery_failsafe = 0  # 0 none, 1 low, 2 critical (latched)
         # task statistics
         self.task_stats = tm.TaskStatsCycle()
         self._mission_link: int | None = None
@@ -279,6 +282,7 @@ class Vehicle:
         if self.state is None:
             return False, "no vehicle state"
         self.armed = True
+        self.battery_failsafe = 0  # a still-low battery triggers again in this flight
         self._reset_flight()
         self.nav.yaw_rad = self.state.euler_rad[2]
         self.nav.ground_alt_m = -self.state.pos_ned_m[2]
@@ -460,7 +464,7 @@ class Vehicle:
         the air), CRITICAL for a sensor loss on the ground or a GCS-link failsafe."""
         if not self.sensor_ok:
             status = d.MAV_STATE_EMERGENCY if self.sensor_loss_in_flight else d.MAV_STATE_CRITICAL
-        elif self.gcs_link.failsafe:
+        elif self.gcs_link.failsafe or self.battery_failsafe:
             status = d.MAV_STATE_CRITICAL
         elif self.armed:
             status = d.MAV_STATE_ACTIVE
@@ -472,9 +476,11 @@ class Vehicle:
     def task_heartbeat(self, now_s: float, now_wall_s: float) -> None:
         self.send(self.heartbeat_msg())
 
-    def task_failsafe(self, state: VehicleState, now_s: float, now_wall_s: float) -> None:
+    def task_failsafe(self, state: VehicleState, now_s: float, now_wall_s: float,
+                      dt_s: float = 0.1) -> None:
         self.state = state
         self.now_s = now_s
+        self._battery_failsafe(dt_s)
         action = self.params.get_int("FS_GCS_ENABLE")
         if action == 0 or self.gcs_link.failsafe:
             return
@@ -490,6 +496,24 @@ class Vehicle:
             return
         self.text(f"GCS heartbeat lost: {cm.mode_name(mode)}", SEV_CRITICAL)
         self.set_mode(mode)
+
+    def _battery_failsafe(self, dt_s: float) -> None:
+        """Simulated battery (``modules.battery``); low -> RTL (or LAND), critical -> LAND, once each."""
+        g = self.params.get
+        self.battery.update(dt_s, self.control_signals[0], self.armed, idle_a=0.2, a_per_n=g("BATT_A_PER_N"))
+        action = self.params.get_int("FS_BATT_ENABLE")
+        rem = self.battery.remaining_pct(g("BATT_CAPACITY"))
+        if action == 0 or not self.airborne:
+            return
+        level = 2 if rem <= g("BATT_CRT_PCT") else (1 if rem <= g("BATT_LOW_PCT") else 0)
+        if level <= self.battery_failsafe:
+            return
+        self.battery_failsafe = level
+        mode = cm.LAND if (level == 2 or action == 2) else cm.RTL
+        self.text(f"Battery {'critical' if level == 2 else 'low'} ({rem:.0f} %): {cm.mode_name(mode)}",
+                  SEV_CRITICAL)
+        if self.mode != mode and not (mode == cm.RTL and self.mode == cm.LAND):
+            self.set_mode(mode)
 
     def task_protocols(self, now_wall_s: float) -> None:
         # re-requests go to the uploader's link, a paced parameter list to the requester's

@@ -38,8 +38,19 @@ FAILSAFE_PARAMS: list[ParamDef] = [
     ParamDef(name="FS_GCS_TIMEOUT", default=5.0, min=1.0, max=120.0, unit="s",
              doc="Time without a GCS heartbeat before the GCS failsafe triggers."),
     ParamDef(name="FS_SENSOR_TOUT", default=0.5, min=0.05, max=5.0, unit="s",
-             doc="Time without a sensor sample before the sensor failsafe (land, or disarm on the "
-                 "ground) triggers."),
+             doc="Time without a sensor sample before the sensor failsafe triggers: the motors are cut "
+                 "(with no sensor data nothing can be controlled)."),
+    ParamDef(name="FS_BATT_ENABLE", default=1.0, min=0.0, max=2.0, unit="",
+             doc="Low-battery action (simulated battery, firmware_py/modules/battery.py): 0 off, "
+                 "1 RTL at BATT_LOW_PCT and LAND at BATT_CRT_PCT, 2 LAND at BATT_LOW_PCT.", type="INT32"),
+    ParamDef(name="BATT_CAPACITY", default=5000.0, min=1.0, max=100000.0, unit="mAh",
+             doc="Simulated battery capacity (full at boot)."),
+    ParamDef(name="BATT_LOW_PCT", default=20.0, min=0.0, max=100.0, unit="%",
+             doc="Remaining charge that triggers the low-battery failsafe."),
+    ParamDef(name="BATT_CRT_PCT", default=10.0, min=0.0, max=100.0, unit="%",
+             doc="Remaining charge that triggers the critical-battery failsafe (LAND)."),
+    ParamDef(name="BATT_A_PER_N", default=2.0, min=0.0, max=100.0, unit="A/N",
+             doc="Simulated current per newton of collective thrust U1."),
 ]
 
 # Mission, takeoff, landing and return-to-launch.

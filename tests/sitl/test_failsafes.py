@@ -94,3 +94,35 @@ def test_gcs_loss_in_flight_returns_to_launch(tmp_path, speedup):
         gcs.close()
         rc, _, err = s.stop()
     assert rc == 0, err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("speedup", ["1", "max"])
+def test_low_battery_in_flight_returns_then_lands(tmp_path, speedup):
+    """The simulated battery drains with the thrust (modules/battery.py). In a hover the thresholds
+    are raised above the remaining charge: at BATT_LOW_PCT the vehicle announces it and flies RTL,
+    at BATT_CRT_PCT it lands. SYS_STATUS reports the charge, never rising."""
+    s = SitlProcess(tmp_path, speedup=speedup)
+    gcs = Gcs(s.port)
+    try:
+        _hover(gcs, 2.0)
+        since = gcs.drain()
+        gcs.set_param("BATT_LOW_PCT", 99.99)
+        low = gcs.wait(lambda m: m.get_type() == "STATUSTEXT" and "Battery low" in m.text, 10.0,
+                       "low-battery STATUSTEXT", since)
+        assert low.severity == D.MAV_SEVERITY_CRITICAL and "RTL" in low.text
+        gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1 and m.custom_mode == 6
+                 and m.system_status == D.MAV_STATE_CRITICAL, 3.0, "RTL heartbeat", since)
+        gcs.set_param("BATT_CRT_PCT", 99.98)
+        crt = gcs.wait(lambda m: m.get_type() == "STATUSTEXT" and "Battery critical" in m.text, 10.0,
+                       "critical-battery STATUSTEXT", since)
+        assert "LAND" in crt.text
+        gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1 and m.custom_mode == 9,
+                 3.0, "LAND heartbeat", since)
+        rem = [m.battery_remaining for m in gcs.msgs if m.get_type() == "SYS_STATUS"]
+        volts = [m.voltage_battery for m in gcs.msgs if m.get_type() == "SYS_STATUS"]
+        assert rem[0] == 100 and rem == sorted(rem, reverse=True) and volts[-1] < volts[0]
+    finally:
+        gcs.close()
+        rc, _, err = s.stop()
+    assert rc == 0, err
