@@ -184,8 +184,10 @@ class Scheduler:
 
 
 def format_stats(records: Sequence[TaskStatsRecord]) -> str:
-    """A fixed-width table of task statistics (for logs and the benchmark)."""
-    lines = [f"{'task':<12}{'rate_hz':>8}{'budget':>9}{'runs':>9}{'mean_us':>9}{'p99_us':>9}"
+    """A fixed-width table of task statistics (for logs and the benchmark). ``mean_us`` and
+    ``max_us`` cover every run; ``p99_last`` is the p99 of the last :data:`RING_SIZE` runs only
+    (after a landing those are idle runs, so it can be far below the mean)."""
+    lines = [f"{'task':<12}{'rate_hz':>8}{'budget':>9}{'runs':>9}{'mean_us':>9}{'p99_last':>9}"
              f"{'max_us':>10}{'overrun':>9}"]
     for r in records:
         lines.append(f"{r.name:<12}{r.rate_hz:>8.0f}{r.budget_us:>9.0f}{r.run_count:>9d}{r.mean_us:>9.1f}"

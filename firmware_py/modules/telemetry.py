@@ -162,7 +162,8 @@ def _sys_status(v: Any, now_s: float) -> Any:
     cap = v.params.get("BATT_CAPACITY")
     b = v.battery
     volt_mv = int(round(b.voltage_v(cap, 3) * 1000.0))
-    return v.mav.sys_status_encode(present, enabled, health, 0, volt_mv, int(round(b.current_a * 100.0)),
+    current_ca = min(int(round(b.current_a * 100.0)), 32767)  # int16 centiamperes
+    return v.mav.sys_status_encode(present, enabled, health, 0, min(volt_mv, 65535), current_ca,
                                    int(round(b.remaining_pct(cap))), 0, 0, 0, 0, 0, 0)
 
 
