@@ -129,7 +129,8 @@ def main(argv: list[str] | None = None) -> int:
         fw_pid, pl_pid = pids
         while gcs.sim_ms == 0:
             gcs.pump()
-        fast = (("MIS_SPEED_M_S", 5.0), ("MIS_ACC_M_S2", 2.5), ("MIS_VZ_M_S", 2.0), ("LAND_SPEED", 1.0))
+        fast = (("MIS_SPEED_M_S", 5.0), ("MIS_ACC_M_S2", 2.5), ("MIS_VZ_M_S", 2.0), ("LAND_SPEED", 1.0),
+                ("BATT_CAPACITY", 100000.0))  # the simulated battery must outlast the soak
         for name, value in fast:
             gcs.conn.mav.param_set_send(1, 1, name.encode(), value, D.MAV_PARAM_TYPE_REAL32)
         while gcs.sim_ms < a.sim_minutes * 60_000:
@@ -149,6 +150,10 @@ def main(argv: list[str] | None = None) -> int:
                    "sim_time_s": gcs.sim_ms / 1000.0, "firmware_rss_kib": rss_kib(fw_pid),
                    "plant_rss_kib": rss_kib(pl_pid), "overruns": sum(gcs.overruns.values())}
             rows.append(row)
+            if len(rows) >= 3 and all(r["sim_time_s"] == rows[-3]["sim_time_s"] for r in rows[-3:]):
+                print(f"soak: simulated time stopped at {row['sim_time_s']:.1f} s (3 missions without "
+                      f"progress): the lockstep is stalled; stopping", flush=True)
+                break
             print(f"mission {row['mission']:3d}: {row['items']} items, exact {exact}, completed "
                   f"{row['completed']}, {row['flight_s']:.1f} s flight, sim {row['sim_time_s']:.0f} s, "
                   f"RSS firmware {row['firmware_rss_kib']} KiB plant {row['plant_rss_kib']} KiB, "
