@@ -286,7 +286,10 @@ def _study_params(cfg: SimConfig) -> dict[str, float]:
             "MOT_GEOMETRY": GEOMETRY_NAMES.index(cfg.geometry),
             # the thesis's flights start with the rotors at rest; and the default armed spin
             # (100 rad/s, 1.19 N) would lift the 0.1 kg vehicle (weight 0.98 N) off by itself
-            "MOT_SPIN_ARM": 0.0}
+            "MOT_SPIN_ARM": 0.0,
+            # the thesis's vehicle has no battery: the simulated one (2 A/N, 5 Ah) would empty in
+            # ~2.5 min at 6 kg and send the vehicle home in the middle of the trajectory
+            "FS_BATT_ENABLE": 0}
 
 
 def run(cfg: SimConfig) -> SimResult:
