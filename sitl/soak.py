@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
     out = open(tmp / "sitl.out", "w+")  # noqa: SIM115
     proc = subprocess.Popen([sys.executable, "-m", "sitl", "--speedup", "max", "--state-dir",
                              str(tmp / "state"), "--out", f"udpout:127.0.0.1:{port}"],
-                            stdout=out, stderr=subprocess.DEVNULL)
+                            stdout=out, stderr=open(tmp / "sitl.err", "w"))  # noqa: SIM115
     gcs = Gcs(port)
     rows = []
     wall0 = time.monotonic()
@@ -152,7 +152,8 @@ def main(argv: list[str] | None = None) -> int:
             rows.append(row)
             if len(rows) >= 3 and all(r["sim_time_s"] == rows[-3]["sim_time_s"] for r in rows[-3:]):
                 print(f"soak: simulated time stopped at {row['sim_time_s']:.1f} s (3 missions without "
-                      f"progress): the lockstep is stalled; stopping", flush=True)
+                      f"progress): the lockstep is stalled; stopping. SITL stderr ({tmp / 'sitl.err'}):\n"
+                      + "\n".join((tmp / "sitl.err").read_text().splitlines()[-12:]), flush=True)
                 break
             print(f"mission {row['mission']:3d}: {row['items']} items, exact {exact}, completed "
                   f"{row['completed']}, {row['flight_s']:.1f} s flight, sim {row['sim_time_s']:.0f} s, "
