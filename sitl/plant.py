@@ -159,6 +159,7 @@ class Plant:
         seed: int = 0,
         pos_ned_m: tuple[float, float, float] = (0.0, 0.0, 0.0),
         yaw_rad: float = 0.0,
+        rotor_efficiency: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0),
     ) -> None:
         if model not in ("rigid", "thesis"):
             raise ValueError(f"unknown plant model {model!r} (rigid|thesis)")
@@ -187,20 +188,45 @@ class Plant:
         self._accel = (0.0, 0.0, 0.0)
         self.on_ground = pos_ned_m[2] >= 0.0
         self.touchdown_speed_m_s = 0.0
+        eff = tuple(float(e) for e in rotor_efficiency)
+        if len(eff) != 4 or not all(math.isfinite(e) and 0.0 <= e <= 1.5 for e in eff):
+            raise ValueError(f"rotor efficiency must be four numbers in [0, 1.5], got {rotor_efficiency!r}")
+        # per-rotor efficiency: scales that rotor's thrust and drag-torque coefficients together (a
+        # damaged or weaker propeller); the rotor's speed and gyroscopic momentum are unchanged
+        self.rotor_efficiency = eff
+        self._rebuild_constants()
+
+    def _rebuild_constants(self) -> None:
+        p = self.params
+        eff = self.rotor_efficiency
         g = PLANT_GEOMETRIES[p.geometry]
         bl = p.b_n_s2 * p.arm_m
-        self._roll_k = tuple(f[0] * bl for f in g)
-        self._pitch_k = tuple(f[1] * bl for f in g)
-        self._yaw_k = tuple(f[2] * p.d_n_m_s2 for f in g)
+        self._thrust_k = tuple(p.b_n_s2 * e for e in eff)
+        self._roll_k = tuple(f[0] * bl * e for f, e in zip(g, eff))
+        self._pitch_k = tuple(f[1] * bl * e for f, e in zip(g, eff))
+        self._yaw_k = tuple(f[2] * p.d_n_m_s2 * e for f, e in zip(g, eff))
         # gyroscopic sum sign follows the spin direction (yaw factor sign): Omega = w1-w2+w3-w4
         self._gyro_sign = tuple(-math.copysign(1.0, f[2]) for f in g)
         self._inv_m = 1.0 / p.mass_kg
         self._inv_tau = 0.0 if p.motor_tau_s <= 0.0 else 1.0 / p.motor_tau_s
         ixx, iyy, izz = p.ixx_kg_m2, p.iyy_kg_m2, p.izz_kg_m2
-        self._k = (p.b_n_s2, *self._roll_k, *self._pitch_k, *self._yaw_k, *self._gyro_sign,
+        self._k = (*self._thrust_k, *self._roll_k, *self._pitch_k, *self._yaw_k, *self._gyro_sign,
                    p.rotor_inertia_kg_m2, iyy - izz, izz - ixx, ixx - iyy, 1.0 / ixx, 1.0 / iyy, 1.0 / izz,
                    self._inv_m, p.drag_n_s_m, p.g_m_s2, self._inv_tau)
-        self._ext_n = self.wind_n  # wind + gust force [N], NED, constant over a physics step
+        self._ext_n = (*self.wind_n,)  # wind + gust force [N], NED, constant over a physics step
+        if hasattr(self, "_gust_n"):
+            self._update_ext()
+
+    def set_mass(self, mass_kg: float, inertia_kg_m2: tuple[float, float, float] | None = None) -> None:
+        """A payload dropped or picked up in flight: new mass [kg] (and, if given, inertia [kg m^2];
+        default: unchanged, a payload at the centre of mass)."""
+        if not (mass_kg > 0.0 and math.isfinite(mass_kg)):
+            raise ValueError(f"mass must be a positive finite number of kg, got {mass_kg!r}")
+        kw = {"mass_kg": float(mass_kg)}
+        if inertia_kg_m2 is not None:
+            kw.update(ixx_kg_m2=inertia_kg_m2[0], iyy_kg_m2=inertia_kg_m2[1], izz_kg_m2=inertia_kg_m2[2])
+        self.params = replace(self.params, **kw)
+        self._rebuild_constants()
 
     # ---------------------------------------------------------------- inputs
     def set_motor_commands(self, omega_cmd_rad_s) -> None:
@@ -228,10 +254,10 @@ class Plant:
 
     # ---------------------------------------------------------------- dynamics
     def _forces(self, w1, w2, w3, w4):
-        b = self.params.b_n_s2
+        bk = self._thrust_k
         s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
         rk, pk, yk, gs = self._roll_k, self._pitch_k, self._yaw_k, self._gyro_sign
-        thrust = b * (s1 + s2 + s3 + s4)
+        thrust = bk[0] * s1 + bk[1] * s2 + bk[2] * s3 + bk[3] * s4
         tx = rk[0] * s1 + rk[1] * s2 + rk[2] * s3 + rk[3] * s4
         ty = pk[0] * s1 + pk[1] * s2 + pk[2] * s3 + pk[3] * s4
         tz = yk[0] * s1 + yk[1] * s2 + yk[2] * s3 + yk[3] * s4
@@ -240,11 +266,11 @@ class Plant:
 
     def _deriv_rigid(self, x):
         _, _, _, vn, ve, vd, qw, qx, qy, qz, pr, qr, rr, w1, w2, w3, w4 = x
-        (b, rk0, rk1, rk2, rk3, pk0, pk1, pk2, pk3, yk0, yk1, yk2, yk3, gs0, gs1, gs2, gs3, ir, iyy_izz,
-         izz_ixx, ixx_iyy, inv_ixx, inv_iyy, inv_izz, im, dr, g, it) = self._k
+        (b0, b1, b2, b3, rk0, rk1, rk2, rk3, pk0, pk1, pk2, pk3, yk0, yk1, yk2, yk3, gs0, gs1, gs2, gs3,
+         ir, iyy_izz, izz_ixx, ixx_iyy, inv_ixx, inv_iyy, inv_izz, im, dr, g, it) = self._k
         # rotor forces and moments (the hot path: constants unpacked from one tuple)
         s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
-        thrust = b * (s1 + s2 + s3 + s4)
+        thrust = b0 * s1 + b1 * s2 + b2 * s3 + b3 * s4
         tx = rk0 * s1 + rk1 * s2 + rk2 * s3 + rk3 * s4
         ty = pk0 * s1 + pk1 * s2 + pk2 * s3 + pk3 * s4
         tz = yk0 * s1 + yk1 * s2 + yk2 * s3 + yk3 * s4
@@ -312,7 +338,7 @@ class Plant:
     def _thrust_now(self) -> float:
         x = self._xt if self.model == "thesis" else self._x
         off = 12 if self.model == "thesis" else 13
-        return self.params.b_n_s2 * sum(x[off + i] * x[off + i] for i in range(4))
+        return sum(self._thrust_k[i] * x[off + i] * x[off + i] for i in range(4))
 
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps."""

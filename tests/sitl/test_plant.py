@@ -106,3 +106,35 @@ def test_wind_force_accelerates_and_mass_rule():
     pl = Plant(VehicleParams(), wind_n=(0.5, 0.0, 0.0), pos_ned_m=(0.0, 0.0, -100.0))
     pl.step(1200)
     assert pl.state().vel_ned_m_s[0] == pytest.approx(1.0, rel=1e-6)  # 0.5 N / 0.5 kg for 1 s
+
+
+@pytest.mark.parametrize("model", ["rigid", "thesis"])
+def test_weak_rotor_loses_its_share_of_thrust_and_tilts(model):
+    p = VehicleParams()
+    w = p.hover_omega_rad_s()
+    pl = Plant(p, model=model, pos_ned_m=(0.0, 0.0, -10.0), rotor_efficiency=(0.8, 1.0, 1.0, 1.0))
+    _set_rotors(pl, w)
+    thrust, tx, ty, tz, _om = pl._forces(w, w, w, w)
+    assert thrust == pytest.approx(0.95 * p.mass_kg * p.g_m_s2, rel=1e-12)  # 3.8 of 4 rotors
+    assert abs(tx) + abs(ty) > 1e-4 and abs(tz) > 1e-6  # an unbalanced roll/pitch and yaw moment
+    pl.step(600)
+    st = pl.state()
+    assert st.pos_ned_m[2] > -10.0 and max(abs(st.euler_rad[0]), abs(st.euler_rad[1])) > 1e-3
+    with pytest.raises(ValueError, match="rotor efficiency"):
+        Plant(p, rotor_efficiency=(1.0, 1.0, float("nan"), 1.0))
+
+
+@pytest.mark.parametrize("model", ["rigid", "thesis"])
+def test_payload_step_changes_mass_in_flight(model):
+    p = VehicleParams()
+    w = p.hover_omega_rad_s()
+    pl = Plant(p, model=model, pos_ned_m=(0.0, 0.0, -10.0))
+    _set_rotors(pl, w)
+    pl.step(1200)
+    assert abs(pl.state().pos_ned_m[2] + 10.0) < 1e-6  # hovers at the old mass
+    pl.set_mass(2.0 * p.mass_kg)
+    assert pl.params.ixx_kg_m2 == p.ixx_kg_m2  # payload at the centre of mass: inertia kept
+    pl.step(1200)  # 1 s at half the needed thrust: falls ~g/2 * t^2 / 2 = 2.45 m
+    assert pl.state().pos_ned_m[2] + 10.0 == pytest.approx(0.25 * p.g_m_s2, rel=0.02)
+    with pytest.raises(ValueError, match="mass"):
+        pl.set_mass(-1.0)

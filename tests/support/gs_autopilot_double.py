@@ -113,7 +113,9 @@ class ScriptedAutopilot:
                         self.received.append(m.get_type())
                         self._handle(m)
             now = time.monotonic()
-            self._fly(now - last)
+            # a starved thread (the ground station under test shares the GIL) slows the flight
+            # down instead of jumping it past a waypoint between two telemetry samples
+            self._fly(min(now - last, 0.05))
             last = now
             if now >= next_hb:
                 next_hb = now + 0.2
@@ -371,6 +373,7 @@ class ScriptedAutopilot:
             self.pos = [self.pos[k] + (p[k] - self.pos[k]) * step / d for k in range(3)]
             return
         self.pos = list(p)
+        self._telemetry()  # the position at which the item was reached is always seen
         last = self.seq == len(self.items) - 1
         if c in (20, 21) and (last or rtl):
             if not (c == 21 and self.kind == "arducopter"):
