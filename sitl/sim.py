@@ -81,6 +81,10 @@ class SimConfig:
     sensors: str = "ideal"  # sensor profile (sitl.sensors); ideal = the thesis replication
     ready_timeout_s: float = 5.0  # non-ideal profiles: wait this long at most for the estimator
     white_input_noise: bool = False  # ideal profile + issue 10's white noise on the controller inputs
+    rotor_efficiency: tuple[float, float, float, float] = (1.0, 1.0, 1.0, 1.0)  # per rotor (plant)
+    payload_step: tuple[float, float] | None = None  # (t_s after the reference starts, new mass_kg)
+    inertia_kg_m2: tuple[float, float, float] | None = None  # explicit plant inertia (over inertia_rule)
+    params: tuple[tuple[str, float], ...] = ()  # firmware parameter overrides, applied last
 
 
 @dataclass
@@ -296,13 +300,17 @@ def run(cfg: SimConfig) -> SimResult:
     """One study flight through the firmware (see the module docstring); metrics in ``metrics``."""
     traj = make_trajectory(cfg.trajectory, cfg.segment_s)
     tau = {"motor_tau_s": 0.0} if cfg.model == "thesis" else {}
+    if cfg.inertia_kg_m2 is not None:
+        ixx, iyy, izz = cfg.inertia_kg_m2
+        tau.update(ixx_kg_m2=ixx, iyy_kg_m2=iyy, izz_kg_m2=izz)
     vp = VehicleParams.for_mass(cfg.mass_kg, geometry=cfg.geometry, inertia_rule=cfg.inertia_rule, **tau)
     start = traj.sample(traj.t0_s).pos_m
     plant = Plant(vp, model=cfg.model, physics_hz=cfg.physics_hz, wind_n=cfg.wind_n,
-                  gust=cfg.gust, seed=cfg.seed, pos_ned_m=(start[0], start[1], -start[2]))
+                  gust=cfg.gust, seed=cfg.seed, pos_ned_m=(start[0], start[1], -start[2]),
+                  rotor_efficiency=cfg.rotor_efficiency)
     if cfg.inner_hz % cfg.outer_hz:
         raise ValueError("rates must be integer multiples: inner of outer")
-    sim = InProcessSitl(plant, params=_study_params(cfg), controller=cfg.controller,
+    sim = InProcessSitl(plant, params={**_study_params(cfg), **dict(cfg.params)}, controller=cfg.controller,
                         rate_hz=cfg.inner_hz, gcs=False, sensors=cfg.sensors, seed=cfg.seed)
     if cfg.white_input_noise:
         if cfg.sensors != "ideal":
@@ -339,9 +347,14 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
     t0_traj, k = traj.t0_s, 0
     t_true_liftoff = None
     mass_hat_liftoff = None
+    step_pending = cfg.payload_step
     while True:
         ps = plant.state()
         t = ps.time_s
+        t_ref0 = nav.follow_t0_s
+        if step_pending is not None and t_ref0 is not None and t >= t_ref0 + step_pending[0]:
+            plant.set_mass(step_pending[1])  # the payload drops (or is picked up) at once
+            step_pending = None
         if t_true_liftoff is None and not ps.on_ground:
             t_true_liftoff = t
         if mass_hat_liftoff is None and nav.follow_t0_s is not None:
