@@ -47,14 +47,17 @@ def mission_window(rec: FlightRecord, profile: Profile) -> tuple[float | None, f
     return t_start, t_end
 
 
-def _current_at(rec: FlightRecord, t: float) -> int:
-    """The furthest item MISSION_CURRENT has named by t: ArduCopter resets it to 1 when the mission
-    ends, while the vehicle still stands armed at the landing point (DO_JUMP is not followed)."""
+def _current_at(rec: FlightRecord, t: float, t_start: float) -> int:
+    """The furthest item MISSION_CURRENT has named from the mission's start `t_start` to t:
+    ArduCopter resets it to 1 when the mission ends, while the vehicle still stands armed at the
+    landing point (DO_JUMP is not followed). What it named before the start (the previous flight's
+    last item, still reported until the new mission starts) does not count."""
     seq = 0
     for tc, s in rec.current:
         if tc > t:
             break
-        seq = max(seq, s)
+        if tc >= t_start:
+            seq = max(seq, s)
     return seq
 
 
@@ -80,7 +83,7 @@ def cross_track(
     for t, p in zip(t_s, pos):
         if not window[0] <= t <= window[1] or not targets:
             continue
-        k = leg_index(targets, _current_at(rec, t))
+        k = leg_index(targets, _current_at(rec, t, window[0]))
         if targets[k].command == MAV_CMD_NAV_RETURN_TO_LAUNCH:
             continue
         a, b, _seq = legs[k]
@@ -99,12 +102,10 @@ def waypoint_entries(
     """Per target: miss distance (closest approach while it or the next one was current: the switch
     comes at the acceptance radius) vs the acceptance radius."""
     wps = []
+    in_window = [(t, p) for t, p in zip(t_s, pos) if window[0] <= t <= window[1]]
+    legs_at = [leg_index(targets, _current_at(rec, t, window[0])) for t, _p in in_window]
     for k, tg in enumerate(targets):
-        ds = [
-            math.dist(p, tg.ne_up_m)
-            for t, p in zip(t_s, pos)
-            if window[0] <= t <= window[1] and leg_index(targets, _current_at(rec, t)) in (k, k + 1)
-        ]
+        ds = [math.dist(p, tg.ne_up_m) for (_t, p), leg in zip(in_window, legs_at) if leg in (k, k + 1)]
         reached = [t for t, s in rec.reached if s == tg.seq]
         miss = min(ds) if ds else None
         radius = radius_m if tg.command not in (MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH) else None

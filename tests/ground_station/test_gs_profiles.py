@@ -161,8 +161,8 @@ def test_arducopter_fly_twice_land_then_rtl_with_report(
         assert s["reference"]["acceptance_radius_m"] == pytest.approx(2.0)  # WPNAV_RADIUS 200 cm
         assert "cross_track_error" in s and s["tracking_error"] == {}
         wp = [w for w in s["waypoints"] if w["command"] == "NAV_WAYPOINT"]
-        assert wp and all(w["within_acceptance_radius"] for w in wp), (
-            k, [(w["seq"], w["miss_distance_m"], w["started"], w["reached"]) for w in wp], s["reached_events"])
+        misses = [(w["seq"], w["miss_distance_m"], w["started"], w["reached"]) for w in wp]
+        assert wp and all(w["within_acceptance_radius"] for w in wp), (k, misses, s["reached_events"])
         md = (tmp_path / f"r{k}" / "summary.md").read_text()
         assert "ArduCopter" in md and "min-jerk" not in md
     assert autopilot.flights == 3
