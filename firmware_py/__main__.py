@@ -9,10 +9,12 @@ Run: ``python -m firmware_py --sim udp:127.0.0.1:PORT --out udpout:127.0.0.1:145
 pass-through estimator); any other profile flies on HIL_SENSOR (the step trigger), HIL_GPS and
 ODOMETRY only, through ``firmware_py.modules.estimator.FusionEstimator`` (``docs/sensors.md``).
 
-This module only owns devices: the HIL socket (``--sim``; this process listens, the plant sends
-to it), the GCS links, and the wall clock. What runs on a step -- task table, estimator,
-commander, navigator, controllers, mixer -- is :class:`firmware_py.runtime.FlightStack`, the
-same object the in-process simulator (``sitl.sim``) drives.
+This module only owns devices: the HIL socket (``--sim udp:HOST:PORT``: this process listens, the
+plant sends to it; ``--sim tcp:HOST:4560``: this process connects to a simulator listening there,
+as PX4's SITL does, ``firmware_py.hal.tcp_hil``), the GCS links, and the wall clock. What runs on
+a step -- task table, estimator, commander, navigator, controllers, mixer -- is
+:class:`firmware_py.runtime.FlightStack`, the same object the in-process simulator (``sitl.sim``)
+drives.
 
 One step (PX4 simulator interface, lockstep)
 --------------------------------------------
@@ -50,7 +52,7 @@ from pathlib import Path
 from typing import Any
 
 import mavlink_defs
-from firmware_py.hal import HalError, HilMotorOutput, HilSensorInput, MavLink, UdpHilLink, wall_s
+from firmware_py.hal import HalError, HilMotorOutput, HilSensorInput, MavLink, UdpHilLink, tcp_hil, wall_s
 from firmware_py.lib.scheduler import format_stats
 from firmware_py.modules import security
 from firmware_py.params import ParamStore
@@ -79,7 +81,12 @@ class Firmware:
             print(f"firmware: params: {w}", file=log, flush=True)
         sysid = self.params.get_int("SYSID_THISMAV")
         dialect = mavlink_defs.load_dialect()
-        self.hil = UdpHilLink(sim_device, mav=dialect.MAVLink(None, srcSystem=sysid, srcComponent=1))
+        mav = dialect.MAVLink(None, srcSystem=sysid, srcComponent=1)
+        if sim_device.startswith("tcp:"):  # PX4's way: a TCP client of the simulator (port 4560)
+            self.hil = tcp_hil.connect(sim_device, mav=mav,
+                                       on_wait=lambda t: print(f"firmware: {t}", file=log, flush=True))
+        else:
+            self.hil = UdpHilLink(sim_device, mav=mav)
         self.motors = HilMotorOutput(self.hil, self.params.get("MOT_OMEGA_MAX"))
         self.links: list[Any] = []
         try:
@@ -97,7 +104,8 @@ class Firmware:
                                  links=self.links, state_dir=self.state_dir, home=home,
                                  controller_name=controller_name, wall_clock=wall_s,
                                  vehicle_factory=vehicle_cls, log=log, security=self.security,
-                                 estimator="passthrough" if sensors == "ideal" else "fusion")
+                                 estimator="passthrough" if sensors == "ideal" else "fusion",
+                                 start_without_home=True)
         self.backwards = 0
 
     def _make_security(self, key_file: Path | None) -> security.Security:
@@ -195,7 +203,8 @@ class Firmware:
 def build_arg_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m firmware_py", description="ASMC quadcopter firmware (SITL)")
     ap.add_argument("--sim", required=True,
-                    help="HIL link to the plant: udp:HOST:PORT (this process listens)")
+                    help="HIL link to the plant: udp:HOST:PORT (this process listens) or tcp:HOST:PORT "
+                         "(this process connects to a simulator listening there, as PX4 does on 4560)")
     ap.add_argument("--out", action="append", default=None,
                     help="GCS link (pymavlink connection string), repeatable; default udpout:127.0.0.1:14550 "
                          "and udpout:127.0.0.1:14540")

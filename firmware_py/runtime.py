@@ -240,10 +240,13 @@ class FlightStack:
     def step(self, time_us: int) -> bool:
         """One lockstep step at plant time ``time_us`` (the HAL has the step's sample).
 
-        Returns False when no vehicle exists yet (no home): the step is not answered."""
+        Returns False when no vehicle exists yet (no home): the step is answered with the rotors
+        stopped (so a lockstep simulator's time goes on and the GPS fix that brings home can come;
+        waiting for it unanswered froze both ends for good), and nothing else runs."""
         home = self.home if self.home is not None else self.sensors.home
         if self.vehicle is None:
             if home is None and not self.start_without_home:
+                self.motors.write(time_us, (0.0, 0.0, 0.0, 0.0), False)
                 return False
             self._make_vehicle(home)
         elif home is not None and self.vehicle.frame is None:

@@ -50,6 +50,13 @@ STOP_GRACE_S = 5.0
 PLANT_LOSS_GRACE_S = 3.0  # wall seconds the firmware keeps answering after the plant died
 
 
+def free_tcp_port(host: str = "127.0.0.1") -> int:
+    """A TCP port that was free a moment ago (bound to port 0, then released)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
 def free_udp_port(host: str = "127.0.0.1") -> int:
     """A UDP port that was free a moment ago (bound to port 0, then released)."""
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
@@ -77,6 +84,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
     ap.add_argument("--signing-key", default=None, metavar="FILE",
                     help="MAVLink 2 signing key file (64 hex digits or a passphrase, as MAVProxy's "
                          "`signing key`); default: STATE_DIR/signing.key if present, else no signing")
+    ap.add_argument("--hil", choices=("udp", "tcp"), default="udp",
+                    help="lockstep HIL transport: udp (the firmware listens, the plant sends) or tcp "
+                         "(PX4's simulator interface: the plant listens, the firmware connects as PX4 "
+                         "does to port 4560); default udp")
     ap.add_argument("--vehicle-class", default=None, help=argparse.SUPPRESS)
     return ap
 
@@ -198,9 +209,9 @@ def main(argv: list[str] | None = None) -> int:
         if persisted is not None:
             a.motor_omega_max = persisted
     outs = list(a.out) if a.out else list(DEFAULT_OUTS)
-    port = free_udp_port()
+    port = free_udp_port() if a.hil == "udp" else free_tcp_port()
     py = sys.executable
-    fw_cmd = [py, "-m", "firmware_py", "--sim", f"udp:127.0.0.1:{port}",
+    fw_cmd = [py, "-m", "firmware_py", "--sim", f"{a.hil}:127.0.0.1:{port}",
               "--state-dir", str(Path(a.state_dir)),
               "--home", *(repr(float(v)) for v in a.home)]
     for o in outs:
@@ -214,7 +225,8 @@ def main(argv: list[str] | None = None) -> int:
     if a.signing_key:
         fw_cmd += ["--signing-key", str(Path(a.signing_key).resolve())]
     fw_cmd += ["--sensors", a.sensors]
-    pl_cmd = [py, "-m", "sitl.plant_proc", "--port", str(port), "--mass", repr(a.mass),
+    hil_opt = ["--port", str(port)] if a.hil == "udp" else ["--listen", f"tcp:127.0.0.1:{port}"]
+    pl_cmd = [py, "-m", "sitl.plant_proc", *hil_opt, "--mass", repr(a.mass),
               "--inertia-rule", a.inertia_rule, "--model", a.model, "--wind", *(repr(w) for w in a.wind),
               "--home", *(repr(float(v)) for v in a.home), "--seed", str(a.seed),
               "--physics-hz", str(a.physics_hz), "--rate-hz", str(a.rate_hz),
@@ -247,7 +259,8 @@ def main(argv: list[str] | None = None) -> int:
     gcs = ", ".join(o.split(":", 1)[1] if o.startswith("udpout:") else o for o in outs)
     if a.serial:
         gcs += f", serial {a.serial} @ {a.baud}"
-    print(f"sitl: firmware pid {fw.pid}, plant pid {pl.pid}, lockstep HIL on udp 127.0.0.1:{port}, speedup "
+    print(f"sitl: firmware pid {fw.pid}, plant pid {pl.pid}, lockstep HIL on {a.hil} 127.0.0.1:{port}, "
+          f"speedup "
           f"{'max' if a.speedup <= 0 else a.speedup}"
           f"{f', both on CPU {pinned}' if pinned is not None else ''}", flush=True)
     print(f"sitl: vehicle sends MAVLink to {gcs} -- connect a ground station there "

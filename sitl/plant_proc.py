@@ -60,7 +60,7 @@ import time
 from dataclasses import dataclass
 
 import mavlink_defs
-from firmware_py.hal import UdpHilLink, f32_round
+from firmware_py.hal import UdpHilLink, f32_round, tcp_hil
 from firmware_py.lib.geo import LocalFrame
 from firmware_py.lib.physics import G0_M_S2
 from firmware_py.lib.rotation import rotate_ned_to_body
@@ -107,6 +107,7 @@ class PlantProcConfig:
     duration_s: float = 0.0  # 0 = run until stopped
     log_path: str | None = None
     sensors: str = "ideal"  # sensor profile (sitl.sensors)
+    listen: str | None = None  # "tcp:HOST:PORT": PX4's way, the firmware connects (None: UDP to host:port)
 
 
 class HilPacketBuilder:
@@ -233,7 +234,8 @@ def run(cfg: PlantProcConfig, *, out=sys.stderr) -> int:
     step_us = 1_000_000 // cfg.rate_hz
     d = mavlink_defs.load_dialect()
     mav = d.MAVLink(None, srcSystem=SIM_SYSID, srcComponent=SIM_COMPID)
-    link = UdpHilLink(f"udpout:{cfg.host}:{cfg.port}", mav=mav)
+    listener = tcp_hil.TcpHilListener(cfg.listen) if cfg.listen else None
+    link = None if listener is not None else UdpHilLink(f"udpout:{cfg.host}:{cfg.port}", mav=mav)
     builder = HilPacketBuilder(mav, cfg.home)
     from sitl.sensors import SensorModel, profile
 
@@ -255,13 +257,24 @@ def run(cfg: PlantProcConfig, *, out=sys.stderr) -> int:
     wall0 = time.monotonic()
     sim0_us = 0
     answered_once = False
-    print(f"plant: sending HIL to {cfg.host}:{cfg.port} from port {link.port}, mass {cfg.mass_kg} kg, "
+    where = (f"listening for the firmware on {cfg.listen} (port {listener.port})" if listener is not None
+             else f"sending HIL to {cfg.host}:{cfg.port} from port {link.port}")
+    print(f"plant: {where}, mass {cfg.mass_kg} kg, "
           f"physics {cfg.physics_hz} Hz, lockstep {cfg.rate_hz} Hz, speedup "
           f"{'max' if speedup <= 0 else speedup}", file=out, flush=True)
     try:
         while not stop.flag:
             if end_us is not None and t_us >= end_us:
                 break
+            if listener is not None and (link is None or link.closed):
+                if link is not None:
+                    link.close()
+                    print(f"plant: the firmware closed the connection, time frozen at {t_us * 1e-6:.3f} s",
+                          file=out, flush=True)
+                link = _accept(listener, mav, stop, out)
+                if link is None:
+                    break
+                answered_once = False
             st = plant.state()
             if smodel is None:
                 pkt = builder.build(t_us, pos_ned_m=st.pos_ned_m, vel_ned_m_s=st.vel_ned_m_s,
@@ -285,18 +298,23 @@ def run(cfg: PlantProcConfig, *, out=sys.stderr) -> int:
                 if got is not None:
                     break
                 now = time.monotonic()
+                if getattr(link, "closed", False):
+                    break  # TCP: the firmware went away; wait for it to connect again
                 if now - t_sent >= resend:
-                    link.send_bytes(pkt)  # time stays frozen at t_us
+                    if not getattr(link, "reliable", False):
+                        link.send_bytes(pkt)  # time stays frozen at t_us (a stream loses nothing)
                     t_sent = now
                     if not answered_once and now - t_notice >= FROZEN_NOTICE_S:
-                        print(f"plant: waiting for the firmware on {cfg.host}:{cfg.port}", file=out,
-                              flush=True)
+                        print(f"plant: waiting for the firmware on {cfg.listen or f'{cfg.host}:{cfg.port}'}",
+                              file=out, flush=True)
                         t_notice = now
                     elif answered_once and (not froze or now - t_notice >= FROZEN_NOTICE_S):
                         print(f"plant: firmware not answering, time frozen at {t_us * 1e-6:.3f} s",
                               file=out, flush=True)
                         froze = True
                         t_notice = now
+            if got is None and getattr(link, "closed", False) and not stop.flag:
+                continue
             if got is None:
                 break
             if froze:
@@ -318,11 +336,28 @@ def run(cfg: PlantProcConfig, *, out=sys.stderr) -> int:
     finally:
         for s, h in old.items():
             signal.signal(s, h)
-        link.close()
+        if link is not None:
+            link.close()
+        if listener is not None:
+            listener.close()
         if log is not None:
             log.close()
     print(f"plant: stopped at {t_us * 1e-6:.3f} s sim", file=out, flush=True)
     return 0
+
+
+def _accept(listener, mav, stop, out):
+    """Wait for the firmware's TCP connection (PX4's simulator_mavlink connects to port 4560)."""
+    t_notice = time.monotonic()
+    while not stop.flag:
+        link = listener.accept(0.2, mav=mav)
+        if link is not None:
+            print(f"plant: firmware connected from {link.peer[0]}:{link.peer[1]}", file=out, flush=True)
+            return link
+        if time.monotonic() - t_notice >= FROZEN_NOTICE_S:
+            print(f"plant: waiting for the firmware to connect to {listener.device}", file=out, flush=True)
+            t_notice = time.monotonic()
+    return None
 
 
 def _speedup(s: str) -> float:
@@ -342,6 +377,9 @@ def build_arg_parser(prog: str = "python -m sitl.plant_proc") -> argparse.Argume
                                  description="SITL plant process (PX4 HIL interface, lockstep UDP)")
     ap.add_argument("--host", default="127.0.0.1", help="firmware HIL address (default 127.0.0.1)")
     ap.add_argument("--port", type=int, default=4560, help="firmware HIL UDP port (default 4560)")
+    ap.add_argument("--listen", default=None, metavar="tcp:HOST:PORT",
+                    help="instead of UDP: listen there and let the firmware connect, as PX4's SITL "
+                         "connects to its simulator (e.g. tcp:127.0.0.1:4560)")
     add_plant_options(ap)
     ap.add_argument("--duration", type=float, default=0.0,
                     help="stop after this many sim seconds (0 = never)")
@@ -381,7 +419,7 @@ def config_from_args(a: argparse.Namespace) -> PlantProcConfig:
         host=a.host, port=a.port, mass_kg=a.mass, inertia_rule=a.inertia_rule, model=a.model,
         wind_n=tuple(a.wind), gust=a.gust, home=tuple(a.home), seed=a.seed, physics_hz=a.physics_hz,
         rate_hz=a.rate_hz, speedup=a.speedup, motor_omega_max_rad_s=a.motor_omega_max,
-        duration_s=a.duration, log_path=a.log, sensors=a.sensors,
+        duration_s=a.duration, log_path=a.log, sensors=a.sensors, listen=getattr(a, "listen", None),
     )
 
 
