@@ -237,19 +237,24 @@ def scale_controls(omega_rad_s: Sequence[float], inv_omega_max: float, out: list
     return out
 
 
-def parse_udp_endpoint(device: str) -> tuple[str, str, int]:
-    """``udp:H:P`` / ``udpin:H:P`` (listen) or ``udpout:H:P`` (send to) -> (mode, host, port)."""
-    kind, sep, rest = device.partition(":")
-    host, sep2, port_s = rest.rpartition(":")
-    if not sep or not sep2 or kind not in ("udp", "udpin", "udpout"):
-        raise HalError(f"HIL link {device!r}: expected udp:HOST:PORT, udpin:HOST:PORT or udpout:HOST:PORT")
+def parse_port(device: str, port_s: str) -> int:
+    """The port number of a HIL device string, or a one-line HalError."""
     try:
         port = int(port_s)
     except ValueError:
         raise HalError(f"HIL link {device!r}: port {port_s!r} is not a number") from None
     if not 0 <= port <= 65535:
         raise HalError(f"HIL link {device!r}: port {port} out of range")
-    return ("out" if kind == "udpout" else "in"), host or "127.0.0.1", port
+    return port
+
+
+def parse_udp_endpoint(device: str) -> tuple[str, str, int]:
+    """``udp:H:P`` / ``udpin:H:P`` (listen) or ``udpout:H:P`` (send to) -> (mode, host, port)."""
+    kind, sep, rest = device.partition(":")
+    host, sep2, port_s = rest.rpartition(":")
+    if not sep or not sep2 or kind not in ("udp", "udpin", "udpout"):
+        raise HalError(f"HIL link {device!r}: expected udp:HOST:PORT, udpin:HOST:PORT or udpout:HOST:PORT")
+    return ("out" if kind == "udpout" else "in"), host or "127.0.0.1", parse_port(device, port_s)
 
 
 class UdpHilLink:

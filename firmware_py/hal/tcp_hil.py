@@ -25,7 +25,7 @@ import socket
 import time
 from typing import Any
 
-from firmware_py.hal.sitl import HalError
+from firmware_py.hal.sitl import HalError, parse_port
 
 RECV_CHUNK = 65536
 
@@ -36,13 +36,7 @@ def parse_tcp_endpoint(device: str) -> tuple[str, int]:
     if kind != "tcp" or not sep or not rest:
         raise HalError(f"HIL link {device!r}: expected tcp:HOST:PORT")
     host, _, port_s = rest.rpartition(":")
-    try:
-        port = int(port_s)
-    except ValueError:
-        raise HalError(f"HIL link {device!r}: port {port_s!r} is not a number") from None
-    if not 0 <= port <= 65535:
-        raise HalError(f"HIL link {device!r}: port {port} out of range")
-    return host or "127.0.0.1", port
+    return host or "127.0.0.1", parse_port(device, port_s)
 
 
 class TcpHilLink:
