@@ -95,6 +95,7 @@ class MemoryLink:
         self.link_id = link_id
         self.inbox: list[bytes] = []
         self.peer: MemoryLink | None = None
+        self.tx_encode_errors = 0
 
     @classmethod
     def pair(cls, make_mav_a: Callable[[], Any],
@@ -104,8 +105,15 @@ class MemoryLink:
         return a, b
 
     def send(self, msg: Any) -> None:
+        """Framed into the peer's inbox; a message whose fields cannot be encoded is dropped and
+        counted in ``tx_encode_errors`` (as :class:`firmware_py.hal.sitl.MavLink` does)."""
         if self.peer is not None:
-            self.peer.inbox.append(msg.pack(self.mav))
+            try:
+                buf = msg.pack(self.mav)
+            except struct.error:
+                self.tx_encode_errors += 1
+                return
+            self.peer.inbox.append(buf)
 
     def recv_pending(self, max_n: int = 200) -> list[Any]:
         out: list[Any] = []

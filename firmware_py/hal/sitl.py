@@ -61,6 +61,7 @@ from __future__ import annotations
 import os
 import select
 import socket
+import struct
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -432,6 +433,7 @@ class MavLink:
         self.conn.mav.robust_parsing = True
         self.rx_count = 0
         self.tx_count = 0
+        self.tx_encode_errors = 0  # messages dropped because a field could not be encoded
         self._sig_fail: str | None = None
         self._filter_listeners = False
         mav = self.conn.mav
@@ -574,6 +576,8 @@ class MavLink:
             self.tx_count += 1
         except OSError:
             pass  # a GCS that went away must not stop the firmware
+        except struct.error:  # a field that cannot be encoded (out of range, NaN in an integer)
+            self.tx_encode_errors += 1  # dropped: a bad message must not stop the firmware either
 
     def close(self) -> None:
         try:

@@ -198,6 +198,7 @@ class FusionEstimator:
         self.resets = 0
         self._gps_vel_ok_us = [0, 0, 0]  # last accepted GPS velocity / position per axis
         self._gps_pos_ok_us = [0, 0, 0]
+        self.too_old = {"mocap": 0, "gps": 0}  # older than the history: not fused
 
     # ------------------------------------------------------------------ readiness
     @property
@@ -275,10 +276,16 @@ class FusionEstimator:
 
     # ------------------------------------------------------------------ translation
     def _delay_index(self, t_meas_us: int) -> tuple[int, float] | None:
-        """History slot of the step at (or just before) ``t_meas_us`` and the time from it to now."""
+        """History slot of the step at (or just before) ``t_meas_us`` and the time from it to now;
+        None when the measurement is older than every recorded step (counted in ``too_old``).
+
+        Only the slots written so far are searched: right after a start the buffer holds fewer
+        than ``buffer_steps`` steps, and a measurement from before the first one (a GPS fix with
+        150 ms latency when the estimator starts on a stream already running) must not be
+        matched to an unwritten slot, whose "time" would make the delay ~4.6e12 s."""
         n = self.buffer_steps
         k = self._k - 1  # the current step's slot
-        for back in range(n):
+        for back in range(min(n, self._k)):
             j = (k - back) % n
             if self._hist_t[j] <= t_meas_us:
                 return j, (self.t_us - self._hist_t[j]) * 1e-6
@@ -393,6 +400,8 @@ class FusionEstimator:
                 if not ok:
                     self.rejected["mocap"] += 1
                 self.last_pos_fuse_us = self.t_us
+            else:
+                self.too_old["mocap"] += 1
         gp = raw.gps
         if gp is not None and gp.fix_type >= 3:
             if not self.pos_ok:
@@ -423,6 +432,8 @@ class FusionEstimator:
                 if not ok:
                     self.rejected["gps"] += 1
                 self.last_pos_fuse_us = self.t_us
+            else:
+                self.too_old["gps"] += 1
         if raw.baro_alt_m is not None and math.isfinite(raw.baro_alt_m):
             y = -raw.baro_alt_m
             z = self.axes[2]

@@ -183,18 +183,48 @@ def _local_position(v: Any, now_s: float) -> Any | None:
 
 
 def _heading_cdeg(yaw_rad: float) -> int:
+    if not math.isfinite(yaw_rad):
+        return 65535  # UINT16_MAX: unknown
     return int(round(math.degrees(yaw_rad) % 360.0 * 100.0)) % 36000
+
+
+_INT32_MIN, _INT32_MAX = -(1 << 31), (1 << 31) - 1
+
+
+def _int32_fields(*values: float) -> tuple[int, ...] | None:
+    """``values`` rounded to int32 fields, or None if one is non-finite or out of the int32 range
+    (a diverged estimate: the message is skipped rather than clipped to a plausible-looking
+    position, and it must not reach the encoder, whose struct.error would stop the firmware)."""
+    out = []
+    for x in values:
+        if not math.isfinite(x):
+            return None
+        i = int(round(x))
+        if not _INT32_MIN <= i <= _INT32_MAX:
+            return None
+        out.append(i)
+    return tuple(out)
+
+
+def _global_fields(s: Any, f: Any) -> tuple[int, ...] | None:
+    """(lat degE7, lon degE7, alt mm AMSL, relative alt mm) of the estimate, or None."""
+    pos = s.pos_ned_m
+    if not all(math.isfinite(x) for x in pos):
+        return None
+    lat_deg, lon_deg, alt_m = f.to_global(*pos)
+    return _int32_fields(lat_deg * 1e7, lon_deg * 1e7, alt_m * 1000.0, -pos[2] * 1000.0)
 
 
 def _global_position(v: Any, now_s: float) -> Any | None:
     s, f = v.state, v.frame
     if s is None or f is None:
         return None
-    lat, lon, alt = f.to_global(*s.pos_ned_m)
+    g = _global_fields(s, f)
+    if g is None:
+        return None
     vn, ve, vd = s.vel_ned_m_s
     return v.mav.global_position_int_encode(
-        _ms(now_s), int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)),
-        int(round(-s.pos_ned_m[2] * 1000)), _clip(vn * 100, -32768, 32767), _clip(ve * 100, -32768, 32767),
+        _ms(now_s), *g, _clip(vn * 100, -32768, 32767), _clip(ve * 100, -32768, 32767),
         _clip(vd * 100, -32768, 32767), _heading_cdeg(s.euler_rad[2]))
 
 
@@ -202,12 +232,16 @@ def _gps_raw(v: Any, now_s: float) -> Any | None:
     s, f = v.state, v.frame
     if s is None or f is None:
         return None
-    lat, lon, alt = f.to_global(*s.pos_ned_m)
+    g = _global_fields(s, f)
+    if g is None:
+        return None
     vn, ve, _ = s.vel_ned_m_s
     gs = math.hypot(vn, ve)
-    cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100)) % 36000 if gs > 0.1 else 65535
-    return v.mav.gps_raw_int_encode(int(now_s * 1e6), 3, int(round(lat * 1e7)), int(round(lon * 1e7)),
-                                    int(round(alt * 1000)), 100, 100, _clip(gs * 100, 0, 65534), cog, 12)
+    moving = 0.1 < gs < math.inf
+    cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100)) % 36000 if moving else 65535
+    lat_e7, lon_e7, alt_mm, _ = g
+    return v.mav.gps_raw_int_encode(int(now_s * 1e6), 3, lat_e7, lon_e7, alt_mm, 100, 100,
+                                    _clip(gs * 100, 0, 65534), cog, 12)
 
 
 def _extended_sys_state(v: Any, now_s: float) -> Any:

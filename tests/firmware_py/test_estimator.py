@@ -5,21 +5,28 @@ from __future__ import annotations
 
 import math
 
+import pytest
+
 from firmware_py.hal import MemorySensorInput
 from firmware_py.lib.rotation import quat_from_euler_zyx, quat_to_euler_zyx, rotate_ned_to_body
 from firmware_py.modules.estimator import FusionEstimator
+from firmware_py.topics import RawSensors
 from sitl.plant_proc import ADAMA_HOME
 from sitl.sensors import SensorModel, profile
 
 STEP_US = 2500
 
 
-def _fly(name: str, seconds: float, truth, *, seed: int = 0, tamper=None, gyro_bias=None):
+def _fly(name: str, seconds: float, truth, *, seed: int = 0, tamper=None, gyro_bias=None,
+         start_s: float = 0.0, home=ADAMA_HOME):
     """Feed the estimator the sensor model's frames of the truth ``truth(t) -> (pos, vel, quat)``
-    (constant-velocity motion: specific force = -g up); yields (t, truth, estimate)."""
+    (constant-velocity motion: specific force = -g up); yields (t, truth, estimate). ``start_s``:
+    the sensors run from 0, the HAL and the estimator see them from then on (a firmware started
+    on a plant already running); ``home`` None: the HAL takes it from the first GPS fix."""
     model = SensorModel(profile(name), ADAMA_HOME, seed=seed)
-    hal = MemorySensorInput(ADAMA_HOME)
+    hal = MemorySensorInput(home)
     est = FusionEstimator()
+    start_us = int(round(start_s * 1e6))
     for k in range(int(seconds * 400)):
         t_us = k * STEP_US
         t = t_us * 1e-6
@@ -29,6 +36,8 @@ def _fly(name: str, seconds: float, truth, *, seed: int = 0, tamper=None, gyro_b
             rates = (gyro_bias[1], 0.0, 0.0)  # a bias the gyro shows while the body does not turn
         fr = model.step(t_us, pos_ned_m=pos, vel_ned_m_s=vel, quat_wxyz=q, rates_body_rad_s=rates,
                         specific_force_body_m_s2=rotate_ned_to_body(q, (0.0, 0.0, -9.8)))
+        if t_us < start_us:
+            continue
         hal.put_fields(fr.time_us, fr.accel, fr.gyro, fr.mag, fr.abs_pressure_hpa, fr.fields_updated, fr.gps,
                        fr.odom)
         raw = hal.sample()
@@ -119,3 +128,39 @@ def test_persistent_gps_velocity_rejection_resets_the_filter():
             late.append(abs(st.vel_ned_m_s[1] - vel[1]))
     assert est.resets >= 1
     assert max(late) < 0.2, max(late)
+
+
+@pytest.mark.parametrize("name", ["gps", "mocap"])
+def test_started_mid_stream_stays_sane(name):
+    """A firmware started on a plant already at t = 4 s, without a home (from the first fix): its
+    first delayed measurements are older than anything in the history. They used to be matched
+    to an unwritten history slot (a "delay" of ~4.6e12 s): the second GPS fix sent the position
+    to ~1e23 m within 0.1 s. They are dropped (``too_old``) and the next ones fused."""
+    q = quat_from_euler_zyx(0.01, -0.02, 0.4)
+    worst = 0.0
+    t_ready = None
+    est = None
+    tol_m = 3.0 if name == "gps" else 0.01  # gps: home is the first fix, its error included
+    for t, (pos, _, _), st, est in _fly(name, 7.0, lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q),
+                                        start_s=4.0, home=None):
+        assert all(math.isfinite(x) for x in (*st.pos_ned_m, *st.vel_ned_m_s, *st.euler_rad)), (t, st)
+        worst = max(worst, *(abs(a - b) for a, b in zip(st.pos_ned_m, pos)))
+        if t_ready is None and est.ready:
+            t_ready = t
+    assert worst < tol_m, worst
+    assert t_ready is not None and t_ready < 4.5, t_ready
+    assert est.too_old[name] >= 1  # the fixes from before the first step were not fused
+    assert est.fused[name] > 20
+
+
+def test_delay_index_searches_only_the_recorded_steps():
+    est = FusionEstimator()
+    raw = RawSensors(time_us=4_000_000, gyro_rad_s=(0.0, 0.0, 0.0), accel_m_s2=(0.0, 0.0, -9.8),
+                     mag_gauss=None, baro_alt_m=None, gps=None, mocap=None)
+    for k in range(3):
+        est.update(raw._replace(time_us=4_000_000 + k * STEP_US), (0.0, 0.0, 0.0, 0.0))
+    assert est._delay_index(3_999_999) is None  # before the first step: no slot (not an unwritten one)
+    j, tau_s = est._delay_index(4_000_000)
+    assert est._hist_t[j] == 4_000_000 and abs(tau_s - 0.005) < 1e-12
+    j, tau_s = est._delay_index(4_003_000)
+    assert est._hist_t[j] == 4_002_500 and abs(tau_s - 0.0025) < 1e-12
