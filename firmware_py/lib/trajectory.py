@@ -247,14 +247,7 @@ def min_duration_s(
     ``T`` up to 1e4 times the lower bound is feasible.  Plain floats (the navigator plans with it
     in flight); a few hundred quintic evaluations in the general case.
     """
-    if not v_max_m_s > 0.0:
-        raise ValueError(f"min_duration_s: v_max_m_s must be > 0 (inf = unlimited), got {v_max_m_s!r}")
-    if not a_max_m_s2 > 0.0:
-        raise ValueError(f"min_duration_s: a_max_m_s2 must be > 0 (inf = unlimited), got {a_max_m_s2!r}")
-    if not (t_min_s > 0.0 and math.isfinite(t_min_s)):
-        raise ValueError(f"min_duration_s: t_min_s must be finite and > 0, got {t_min_s!r}")
-    if not math.isfinite(distance_m):
-        raise ValueError(f"min_duration_s: distance_m must be finite, got {distance_m!r}")
+    _check_limits(distance_m, v_max_m_s, a_max_m_s2, t_min_s)
     if v0 == 0.0 and v1 == 0.0 and a0 == 0.0 and a1 == 0.0:
         d = abs(distance_m)
         t_v = PEAK_VEL_FACTOR * d / v_max_m_s
@@ -273,18 +266,42 @@ def min_duration_s(
     t_lo = max(t_min_s, abs(distance_m) / v_max_m_s, abs(v1 - v0) / a_max_m_s2)
     if feasible(t_lo):
         return t_lo
-    bad, t = t_lo, t_lo
-    while t < 1e4 * t_lo:
-        t *= 1.05
-        if feasible(t):
-            good = t
-            break
-        bad = t
-    else:
+    bracket = _first_feasible_bracket(feasible, t_lo)
+    if bracket is None:
         raise ValueError(
             f"min_duration_s: no feasible duration for distance {distance_m}, v0={v0}, v1={v1}, "
             f"a0={a0}, a1={a1} within v_max={v_max_m_s}, a_max={a_max_m_s2}"
         )
+    return _bisect_feasible_end(feasible, *bracket)
+
+
+def _check_limits(distance_m: float, v_max_m_s: float, a_max_m_s2: float, t_min_s: float) -> None:
+    """The argument checks of :func:`min_duration_s` (``ValueError`` naming the bad one)."""
+    if not v_max_m_s > 0.0:
+        raise ValueError(f"min_duration_s: v_max_m_s must be > 0 (inf = unlimited), got {v_max_m_s!r}")
+    if not a_max_m_s2 > 0.0:
+        raise ValueError(f"min_duration_s: a_max_m_s2 must be > 0 (inf = unlimited), got {a_max_m_s2!r}")
+    if not (t_min_s > 0.0 and math.isfinite(t_min_s)):
+        raise ValueError(f"min_duration_s: t_min_s must be finite and > 0, got {t_min_s!r}")
+    if not math.isfinite(distance_m):
+        raise ValueError(f"min_duration_s: distance_m must be finite, got {distance_m!r}")
+
+
+def _first_feasible_bracket(feasible, t_lo_s: float) -> tuple[float, float] | None:
+    """Scan ``T`` upward from the infeasible ``t_lo_s`` in 5 % steps: ``(last infeasible, first
+    feasible)``, or ``None`` when nothing up to 1e4 times ``t_lo_s`` is feasible."""
+    bad, t = t_lo_s, t_lo_s
+    while t < 1e4 * t_lo_s:
+        t *= 1.05
+        if feasible(t):
+            return bad, t
+        bad = t
+    return None
+
+
+def _bisect_feasible_end(feasible, bad_s: float, good_s: float) -> float:
+    """Bisect ``[bad_s, good_s]`` to relative 1e-12 (at most 60 halvings); the feasible end."""
+    bad, good = bad_s, good_s
     for _ in range(60):
         mid = 0.5 * (bad + good)
         if feasible(mid):
@@ -333,6 +350,83 @@ def _vec3(where: str, item: object) -> Vec3:
     if not all(math.isfinite(v) for v in vals):
         raise ValueError(f"{where}: non-finite value in {vals!r}")
     return vals  # type: ignore[return-value]
+
+
+def _per_waypoint(where: str, name: str, seq: Sequence[Sequence[float]] | None, n_wp: int) -> list[Vec3]:
+    """One (x, y, z) per waypoint from ``seq`` (zeros when ``None``), checked."""
+    if seq is None:
+        return [(0.0, 0.0, 0.0)] * n_wp
+    if len(seq) != n_wp:
+        raise ValueError(f"{where}: {name} has {len(seq)} entries, expected {n_wp} (per waypoint)")
+    return [_vec3(f"{where}: {name}[{i}]", v) for i, v in enumerate(seq)]
+
+
+def _waypoint_yaws(where: str, yaw_rad: Sequence[float] | None, n_wp: int, shortest: bool) -> list[float]:
+    """Yaw per waypoint [rad] (zeros when ``None``); with ``shortest`` each is unwrapped to lie
+    within pi of the previous one."""
+    if yaw_rad is None:
+        return [0.0] * n_wp
+    if len(yaw_rad) != n_wp:
+        raise ValueError(f"{where}: yaw_rad has {len(yaw_rad)} entries, expected {n_wp}")
+    yaws = [float(y) for y in yaw_rad]
+    if not all(math.isfinite(y) for y in yaws):
+        raise ValueError(f"{where}: non-finite yaw in {yaws!r}")
+    if shortest:
+        for i in range(1, n_wp):
+            d = math.remainder(yaws[i] - yaws[i - 1], 2.0 * math.pi)
+            yaws[i] = yaws[i - 1] + d
+    return yaws
+
+
+def _derived_duration_s(
+    ends_m: Sequence[Vec3],
+    vels_m_s: Sequence[Vec3],
+    accs_m_s2: Sequence[Vec3],
+    yaws_rad: Sequence[float],
+    v_max_m_s: float,
+    a_max_m_s2: float,
+    yaw_limits: tuple[float | None, float | None],
+    t_min_s: float,
+) -> float:
+    """Shortest duration [s] of one segment (start and end of each argument) within the limits:
+    on the 3D distance for rest-to-rest, else the maximum over the axes; then the yaw limits
+    ``(rate rad/s, acceleration rad/s^2)`` when any is given (see :class:`MinJerkTrajectory`)."""
+    (p0, p1), (v0, v1), (a0, a1) = ends_m, vels_m_s, accs_m_s2
+    if all(c == 0.0 for c in v0 + v1 + a0 + a1):
+        t = min_duration_s(math.dist(p0, p1), v_max_m_s, a_max_m_s2, t_min_s=t_min_s)
+    else:
+        t = max(
+            min_duration_s(p1[k] - p0[k], v_max_m_s, a_max_m_s2, v0=v0[k], v1=v1[k],
+                           a0=a0[k], a1=a1[k], t_min_s=t_min_s)
+            for k in range(3)
+        )
+    yaw_rate_max, yaw_acc_max = yaw_limits
+    if yaw_rate_max is not None or yaw_acc_max is not None:
+        t = max(t, min_duration_s(
+            yaws_rad[1] - yaws_rad[0],
+            yaw_rate_max if yaw_rate_max is not None else math.inf,
+            yaw_acc_max if yaw_acc_max is not None else math.inf,
+            t_min_s=t_min_s))
+    return t
+
+
+def _build_segments(wps, vels, accs, yaws, durs, t0_s: float) -> tuple[list, list[float], float]:
+    """Expanded quintics per segment ``(T, x, y, z, yaw)``, the segment start times [s] and the
+    end time [s]."""
+    segs = []
+    starts = []
+    t = t0_s
+    for i, T in enumerate(durs):
+        axes = tuple(
+            _expand(quintic_coeffs(wps[i][k], vels[i][k], accs[i][k],
+                                   wps[i + 1][k], vels[i + 1][k], accs[i + 1][k], T))
+            for k in range(3)
+        )
+        yaw_c = _expand(quintic_coeffs(yaws[i], 0.0, 0.0, yaws[i + 1], 0.0, 0.0, T))
+        segs.append((T, axes[0], axes[1], axes[2], yaw_c))
+        starts.append(t)
+        t += T
+    return segs, starts, t
 
 
 class MinJerkTrajectory:
@@ -394,74 +488,26 @@ class MinJerkTrajectory:
         n_wp = len(wps)
         if n_wp < 2:
             raise ValueError(f"{where}: need at least 2 waypoints, got {n_wp}")
-        n_seg = n_wp - 1
         if not math.isfinite(t0_s):
             raise ValueError(f"{where}: t0_s must be finite, got {t0_s!r}")
-
-        def per_wp(name: str, seq: Sequence[Sequence[float]] | None) -> list[Vec3]:
-            if seq is None:
-                return [(0.0, 0.0, 0.0)] * n_wp
-            if len(seq) != n_wp:
-                raise ValueError(f"{where}: {name} has {len(seq)} entries, expected {n_wp} (per waypoint)")
-            return [_vec3(f"{where}: {name}[{i}]", v) for i, v in enumerate(seq)]
-
-        vels = per_wp("velocities_m_s", velocities_m_s)
-        accs = per_wp("accelerations_m_s2", accelerations_m_s2)
-
-        if yaw_rad is None:
-            yaws = [0.0] * n_wp
-        else:
-            if len(yaw_rad) != n_wp:
-                raise ValueError(f"{where}: yaw_rad has {len(yaw_rad)} entries, expected {n_wp}")
-            yaws = [float(y) for y in yaw_rad]
-            if not all(math.isfinite(y) for y in yaws):
-                raise ValueError(f"{where}: non-finite yaw in {yaws!r}")
-            if yaw_shortest:
-                for i in range(1, n_wp):
-                    d = math.remainder(yaws[i] - yaws[i - 1], 2.0 * math.pi)
-                    yaws[i] = yaws[i - 1] + d
-
+        vels = _per_waypoint(where, "velocities_m_s", velocities_m_s, n_wp)
+        accs = _per_waypoint(where, "accelerations_m_s2", accelerations_m_s2, n_wp)
+        yaws = _waypoint_yaws(where, yaw_rad, n_wp, yaw_shortest)
         if durations_s is not None:
-            if len(durations_s) != n_seg:
-                raise ValueError(f"{where}: durations_s has {len(durations_s)} entries, expected {n_seg}")
+            if len(durations_s) != n_wp - 1:
+                raise ValueError(f"{where}: durations_s has {len(durations_s)} entries, expected {n_wp - 1}")
             durs = [_check_duration(f"{where}: durations_s[{i}]", d) for i, d in enumerate(durations_s)]
         else:
             if v_max_m_s is None or a_max_m_s2 is None:
                 raise ValueError(f"{where}: give durations_s or both v_max_m_s and a_max_m_s2")
-            durs = []
-            for i in range(n_seg):
-                p0, p1 = wps[i], wps[i + 1]
-                rest = all(c == 0.0 for c in vels[i] + vels[i + 1] + accs[i] + accs[i + 1])
-                if rest:
-                    t = min_duration_s(math.dist(p0, p1), v_max_m_s, a_max_m_s2, t_min_s=t_min_s)
-                else:
-                    t = max(
-                        min_duration_s(p1[k] - p0[k], v_max_m_s, a_max_m_s2, v0=vels[i][k], v1=vels[i + 1][k],
-                                       a0=accs[i][k], a1=accs[i + 1][k], t_min_s=t_min_s)
-                        for k in range(3)
-                    )
-                if yaw_rate_max_rad_s is not None or yaw_acc_max_rad_s2 is not None:
-                    t = max(t, min_duration_s(
-                        yaws[i + 1] - yaws[i],
-                        yaw_rate_max_rad_s if yaw_rate_max_rad_s is not None else math.inf,
-                        yaw_acc_max_rad_s2 if yaw_acc_max_rad_s2 is not None else math.inf,
-                        t_min_s=t_min_s))
-                durs.append(t)
-
-        segs = []
-        starts = []
-        t = float(t0_s)
-        for i in range(n_seg):
-            T = durs[i]
-            axes = tuple(
-                _expand(quintic_coeffs(wps[i][k], vels[i][k], accs[i][k],
-                                       wps[i + 1][k], vels[i + 1][k], accs[i + 1][k], T))
-                for k in range(3)
-            )
-            yaw_c = _expand(quintic_coeffs(yaws[i], 0.0, 0.0, yaws[i + 1], 0.0, 0.0, T))
-            segs.append((T, axes[0], axes[1], axes[2], yaw_c))
-            starts.append(t)
-            t += T
+            yaw_limits = (yaw_rate_max_rad_s, yaw_acc_max_rad_s2)
+            durs = [
+                _derived_duration_s(wps[i : i + 2], vels[i : i + 2], accs[i : i + 2], yaws[i : i + 2],
+                                    v_max_m_s, a_max_m_s2, yaw_limits, t_min_s)
+                for i in range(n_wp - 1)
+            ]
+        segs, starts, t = _build_segments(wps, vels, accs, yaws, durs, float(t0_s))
+        n_seg = n_wp - 1
         self._t0 = float(t0_s)
         self._starts = tuple(starts)
         self._durs = tuple(durs)
