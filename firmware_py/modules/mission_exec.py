@@ -200,77 +200,93 @@ class MissionExecutor:
 
     def _begin(self, item: StoredItem, now_s: float, pos: Vec3, airborne: bool,
                ev: list[MissionEvent]) -> bool:
-        """Start ``item``; True if it completed immediately (DO_ items)."""
-        cmd = item.command
-        nav = self.nav
-        if cmd == MAV_CMD_DO_CHANGE_SPEED:
-            if math.isfinite(item.param2) and item.param2 > 0.0:
-                nav.speed_override_m_s = float(item.param2)
-                ev.append(MissionEvent("text", text=f"Speed {item.param2:.1f} m/s"))
-            self._advance(ev)
+        """Start ``item``; True if it completed immediately (DO_ items, skipped or refused ones)."""
+        if item.command == MAV_CMD_DO_CHANGE_SPEED:
+            self._do_change_speed(item, ev)
             return True
-        if cmd == MAV_CMD_DO_JUMP:
-            left = self._jumps_left.get(item.seq)
-            if left is None:
-                left = int(item.param2) if math.isfinite(item.param2) else 0
-            if left != 0:
-                self._jumps_left[item.seq] = left - 1 if left > 0 else -1
-                self.current = int(item.param1)
-                self._phase = ""
-                # jumping back re-arms the inner jumps' counters, as ArduPilot does
-                for s in list(self._jumps_left):
-                    if int(item.param1) <= s < item.seq:
-                        del self._jumps_left[s]
-                ev.append(MissionEvent("current", seq=self.current))
-            else:
-                self._advance(ev)
+        if item.command == MAV_CMD_DO_JUMP:
+            self._do_jump(item, ev)
             return True
-        here = nav.sample(now_s)[0] if nav.proc != "idle" else pos
+        here = self.nav.sample(now_s)[0] if self.nav.proc != "idle" else pos
         try:
-            if cmd == MAV_CMD_NAV_TAKEOFF:
-                if item.frame == MAV_FRAME_LOCAL_NED:
-                    alt = -item.z
-                elif item.frame in ABSOLUTE_FRAMES and self.frame is not None:
-                    alt = item.z - self.frame.alt0_m
-                else:
-                    alt = item.z
-                nav.takeoff(now_s, pos, alt, airborne)
-                self._target = (here[0], here[1], -alt)
-                self._radius_m = self._radius(item)
-            elif cmd in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME):
-                target = item_target_ned(item, self.frame, here)
-                self._radius_m = self._radius(item) if cmd == MAV_CMD_NAV_WAYPOINT else self._default_radius()
-                self._target = target
-                if not airborne:
-                    nav.takeoff(now_s, pos, -target[2], airborne)
-                    self._phase = "lifting"
-                    return False
-                nav.goto(now_s, pos, target)
-            elif cmd == MAV_CMD_NAV_LAND:
-                if item.x == 0 and item.y == 0:
-                    xy = None
-                else:
-                    t = item_target_ned(item, self.frame, here)
-                    xy = (t[0], t[1])
-                nav.land(now_s, pos, xy)
-                ev.append(MissionEvent("land", seq=item.seq))
-                self._phase = "wait_land"
-                return False
-            elif cmd == MAV_CMD_NAV_RETURN_TO_LAUNCH:
-                nav.rtl(now_s, pos)
-                ev.append(MissionEvent("land", seq=item.seq))
-                self._phase = "wait_land"
-                return False
-            else:
-                ev.append(MissionEvent("text", text=f"Mission item {item.seq}: command {cmd} skipped"))
-                self._advance(ev)
-                return True
+            started = self._begin_nav(item, now_s, pos, here, airborne, ev)
         except ValueError as exc:
             ev.append(MissionEvent("text", text=str(exc)[:50]))
+            started = False
+        if not started:
             self._advance(ev)
-            return True
-        self._phase = "moving"
-        return False
+        return not started
+
+    def _do_change_speed(self, item: StoredItem, ev: list[MissionEvent]) -> None:
+        if math.isfinite(item.param2) and item.param2 > 0.0:
+            self.nav.speed_override_m_s = float(item.param2)
+            ev.append(MissionEvent("text", text=f"Speed {item.param2:.1f} m/s"))
+        self._advance(ev)
+
+    def _do_jump(self, item: StoredItem, ev: list[MissionEvent]) -> None:
+        left = self._jumps_left.get(item.seq)
+        if left is None:
+            left = int(item.param2) if math.isfinite(item.param2) else 0
+        if left == 0:
+            self._advance(ev)
+            return
+        self._jumps_left[item.seq] = left - 1 if left > 0 else -1
+        self.current = int(item.param1)
+        self._phase = ""
+        # jumping back re-arms the inner jumps' counters, as ArduPilot does
+        for s in list(self._jumps_left):
+            if int(item.param1) <= s < item.seq:
+                del self._jumps_left[s]
+        ev.append(MissionEvent("current", seq=self.current))
+
+    def _begin_nav(self, item: StoredItem, now_s: float, pos: Vec3, here: Vec3, airborne: bool,
+                   ev: list[MissionEvent]) -> bool:
+        """Hand a navigation item to the navigator and set the phase that waits for it; False if
+        the command is not one the executor flies (skipped). ``here``: the reference now [m]."""
+        cmd = item.command
+        nav = self.nav
+        if cmd == MAV_CMD_NAV_TAKEOFF:
+            alt = self._takeoff_alt_m(item)
+            nav.takeoff(now_s, pos, alt, airborne)
+            self._target = (here[0], here[1], -alt)
+            self._radius_m = self._radius(item)
+            self._phase = "moving"
+        elif cmd in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME):
+            target = item_target_ned(item, self.frame, here)
+            self._radius_m = self._radius(item) if cmd == MAV_CMD_NAV_WAYPOINT else self._default_radius()
+            self._target = target
+            if not airborne:
+                nav.takeoff(now_s, pos, -target[2], airborne)
+                self._phase = "lifting"
+            else:
+                nav.goto(now_s, pos, target)
+                self._phase = "moving"
+        elif cmd in (MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH):
+            if cmd == MAV_CMD_NAV_LAND:
+                nav.land(now_s, pos, self._land_xy(item, here))
+            else:
+                nav.rtl(now_s, pos)
+            ev.append(MissionEvent("land", seq=item.seq))
+            self._phase = "wait_land"
+        else:
+            ev.append(MissionEvent("text", text=f"Mission item {item.seq}: command {cmd} skipped"))
+            return False
+        return True
+
+    def _takeoff_alt_m(self, item: StoredItem) -> float:
+        """Takeoff altitude above home [m] of a NAV_TAKEOFF item in any of its frames."""
+        if item.frame == MAV_FRAME_LOCAL_NED:
+            return -item.z
+        if item.frame in ABSOLUTE_FRAMES and self.frame is not None:
+            return item.z - self.frame.alt0_m
+        return item.z
+
+    def _land_xy(self, item: StoredItem, here: Vec3) -> tuple[float, float] | None:
+        """Landing point (north, east) [m] of a NAV_LAND item; None (land here) when x = y = 0."""
+        if item.x == 0 and item.y == 0:
+            return None
+        t = item_target_ned(item, self.frame, here)
+        return (t[0], t[1])
 
     def _radius(self, item: StoredItem) -> float:
         r = item.param2 if item.command == MAV_CMD_NAV_WAYPOINT else math.nan
