@@ -176,174 +176,32 @@ def _analyse_minjerk(rec: FlightRecord, *, source: str = "log") -> Analysis:
     """Rebuild the reference, compute tracking errors and per-waypoint miss distances."""
     items = rec.mission_items()
     home, targets, notes, speed_changes = mission_targets(items, rec.home)
-    home_from = "HOME_POSITION" if rec.home is not None else "mission item 0"
-    lim = {name: rec.params.get(name, default) for name, default in NAV_PARAM_DEFAULTS.items()}
-    missing = [name for name in NAV_PARAM_DEFAULTS if name not in rec.params]
-    param_source = "log" if not missing else f"log, firmware defaults for {', '.join(missing)}"
-    speed, acc = lim["MIS_SPEED_M_S"], lim["MIS_ACC_M_S2"]
-
+    lim, param_source = _nav_limits(rec)
     t_s, pos, pos_source = actual_positions(rec, home)
     if not t_s:
         notes.append("no position messages (GLOBAL_POSITION_INT / LOCAL_POSITION_NED) in the log")
     actual = list(zip(t_s, pos))
-
-    # mission window: first time in AUTO and armed .. first disarm after it (vehicle time)
-    auto = rec.profile().mode("AUTO").custom_mode
-    t_start = next((t for t, mode, armed in rec.heartbeats if mode == auto and armed), None)
-    if t_start is None:
-        t_start = next((t for t, s in rec.current if targets and s >= targets[0].seq), None)
-    t_end = None
-    if t_start is not None:
-        t_end = next((t for t, _m, armed in rec.heartbeats if t > t_start and not armed), None)
-        if t_end is None and t_s:
-            t_end = t_s[-1]
-
+    t_start, t_end = _auto_window(rec, targets, t_s)
     ground_up = 0.0
     if t_start is not None and actual:
         smp = _interp(actual, t_start) or actual[0]
         ground_up = smp[1][2]
     segments = build_reference(rec, targets, speed_changes, lim, t_start, t_end, actual, ground_up)
-
-    def ref_at(t: float) -> tuple[float, float, float] | None:
-        if not segments or t_start is None or t < t_start or (t_end is not None and t > t_end):
-            return None
-        active = None
-        for sg in segments:
-            if sg.t0_s <= t:
-                active = sg
-        if active is None:
-            return segments[0].start_m
-        return active.pos(t)
-
-    ref = [ref_at(t) for t in t_s]
-
-    # tracking statistics: from the first piece's start (lift-off) to touchdown (the descent's
-    # reference reaching the ground; afterwards it keeps sinking by design while the vehicle
-    # stands on the ground) or the end of the mission
-    track: tuple[float, float] | None = None
-    if segments and t_end is not None:
-        last = segments[-1]
-        t1 = min(t_end, last.time_at_up_s(ground_up)) if last.kind == "land" else t_end
-        track = (segments[0].t0_s, t1)
-    in_track = [
-        (t, p, r) for t, p, r in zip(t_s, pos, ref) if r is not None and track and track[0] <= t <= track[1]
-    ]
-    errs = [(p[0] - r[0], p[1] - r[1], p[2] - r[2]) for _t, p, r in in_track]
-    tracking: dict[str, Any] = {"samples": len(errs), "window_t_s": list(track) if track else None}
-    tracking.update(_axis_stats(errs))
-
-    # the vehicle's own reference vs the rebuilt one, over the same window
+    ref = [_reference_at(segments, t_start, t_end, t) for t in t_s]
+    track = _track_window(segments, t_end, ground_up)
     vref = vehicle_reference(rec)
-    gap: dict[str, Any] = {"samples": 0}
-    if vref and track:
-        g = []
-        for t, p in vref:
-            r = ref_at(t)
-            if r is not None and track[0] <= t <= track[1]:
-                g.append((p[0] - r[0], p[1] - r[1], p[2] - r[2]))
-        gap = {"samples": len(g), **_axis_stats(g)}
-    # actual vs the vehicle's own reference at the same instants (linear interpolation between
-    # ASMC_STATUS samples: < 0.5 mm for a 1 m/s^2 reference sampled at 20 Hz)
-    vs_vehicle: dict[str, Any] = {"samples": 0}
-    if vref and track:
-        e = []
-        vt = [t for t, _p in vref]
-        for t, p, _r in in_track:
-            i = bisect.bisect_right(vt, t)
-            if 0 < i < len(vt) and vt[i] - vt[i - 1] < 0.2:
-                f = (t - vt[i - 1]) / (vt[i] - vt[i - 1])
-                a, b = vref[i - 1][1], vref[i][1]
-                v = tuple(a[j] + (b[j] - a[j]) * f for j in range(3))
-                e.append((p[0] - v[0], p[1] - v[1], p[2] - v[2]))
-        vs_vehicle = {"samples": len(e), **_axis_stats(e)}
-
-    # per-waypoint miss distance: closest approach while the item was the target
-    wps = []
     first_by_seq: dict[int, Segment] = {}
     for sg in segments:
         first_by_seq.setdefault(sg.seq, sg)
-    radius_default = lim["MIS_ACC_RAD_M"]
-    item_by_seq = {it.seq: it for it in items}
-    for k, tg in enumerate(targets):
-        sg = first_by_seq.get(tg.seq)
-        reached = [t for t, s in rec.reached if s == tg.seq]
-        it = item_by_seq.get(tg.seq)
-        radius = None
-        if tg.command in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_LOITER_TIME):
-            r = it.param2 if it is not None and tg.command == MAV_CMD_NAV_WAYPOINT else math.nan
-            radius = float(r) if math.isfinite(r) and r > 0 else radius_default
-        entry: dict[str, Any] = {
-            "seq": tg.seq,
-            "command": COMMAND_NAMES.get(tg.command, str(tg.command)),
-            "target_north_east_up_m": list(tg.ne_up_m),
-            "acceptance_radius_m": radius,
-            "started": sg is not None,
-            "reached": bool(reached),
-            "reached_t_s": reached[0] if reached else None,
-            "miss_distance_m": None,
-            "distance_at_reached_m": None,
-        }
-        if sg is not None and pos:
-            nxt = first_by_seq.get(targets[k + 1].seq) if k + 1 < len(targets) else None
-            t_lo = min(sg.t0_s, reached[0]) if reached else sg.t0_s
-            t_hi = nxt.t0_s if nxt is not None else (t_end if t_end is not None else t_s[-1])
-            ds = [math.dist(p, tg.ne_up_m) for t, p in zip(t_s, pos) if t_lo <= t <= t_hi + 1e-9]
-            if ds:
-                entry["miss_distance_m"] = min(ds)
-            if reached:
-                smp = _interp(actual, reached[0])
-                if smp is not None:
-                    entry["distance_at_reached_m"] = math.dist(smp[1], tg.ne_up_m)
-        wps.append(entry)
-
-    last_tg = targets[-1] if targets else None
-    completed = False
-    if last_tg is not None:
-        completed = any(s == last_tg.seq for _t, s in rec.reached)
-        if (
-            not completed
-            and last_tg.command == MAV_CMD_NAV_LAND
-            and last_tg.seq in first_by_seq
-            and t_end is not None
-        ):
-            t_land = first_by_seq[last_tg.seq].t0_s
-            completed = any(not armed for t, _m, armed in rec.heartbeats if t >= t_land)
-        if not completed and last_tg.command in (MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH):
-            # on a lossy link the final MISSION_ITEM_REACHED may be lost: the vehicle made the final
-            # land/RTL item current (MISSION_CURRENT) and disarmed after that -> it landed
-            # (and it was on the ground then: the last position before the disarm within 0.5 m of it)
-            t_cur = next((t for t, seq in rec.current if seq == last_tg.seq), None)
-            t_dis = None if t_cur is None else next(
-                (t for t, _m, armed in rec.heartbeats if t >= t_cur and not armed), None)
-            before = [p for p in actual if t_dis is not None and p[0] <= t_dis]
-            completed = bool(before) and abs(before[-1][1][2] - targets[-1].ne_up_m[2]) < 0.5
     summary: dict[str, Any] = {
         "source": source,
         "vehicle_sysid": rec.vehicle_sysid,
         "messages": rec.messages,
         "home_lat_lon_alt": list(home),
-        "home_from": home_from,
+        "home_from": "HOME_POSITION" if rec.home is not None else "mission item 0",
         "mission_items": len(items),
         "mission_from": "vehicle (MISSION_ITEM_INT)" if rec.mission else "ground station upload",
-        "reference": {
-            "speed_m_s": speed,
-            "acc_m_s2": acc,
-            "params": lim,
-            "params_from": param_source,
-            "ground_up_m": ground_up,
-            "segments": [
-                {
-                    "seq": sg.seq,
-                    "kind": sg.kind,
-                    "t0_s": sg.t0_s,
-                    "duration_s": sg.duration_s,
-                    "start_north_east_up_m": list(sg.start_m),
-                    "end_north_east_up_m": list(sg.end_m),
-                    "t0_from": sg.t0_from,
-                }
-                for sg in segments
-            ],
-        },
+        "reference": _reference_summary(lim, param_source, ground_up, segments),
         "time_base": "vehicle time since boot [s] (time_boot_ms / time_usec of the vehicle's messages)",
         "position_source": pos_source,
         "mission_start_t_s": t_start,
@@ -354,13 +212,10 @@ def _analyse_minjerk(rec: FlightRecord, *, source: str = "log") -> Analysis:
             if rec.t_first_wall_s is not None and rec.t_last_wall_s is not None
             else None
         ),
-        "completed": completed,
+        "completed": _mission_completed(rec, targets, first_by_seq, t_end, actual),
         "reached_events": [{"seq": s, "t_s": t} for t, s in rec.reached],
-        "waypoints": wps,
-        "tracking_error": tracking,
-        "tracking_error_vs_vehicle_reference": vs_vehicle,
-        "reference_vs_vehicle_reference": gap,
-        "reference_vs_vehicle_reference_max_m": gap.get("max_m"),
+        "waypoints": _waypoint_misses(rec, items, targets, first_by_seq, lim, actual, t_end),
+        **_tracking_errors(segments, t_start, t_end, track, actual, ref, vref),
         "notes": notes,
         "statustext": [txt for _t, txt in rec.statustext][-20:],
     }
@@ -376,3 +231,210 @@ def _analyse_minjerk(rec: FlightRecord, *, source: str = "log") -> Analysis:
         track_window=track,
         vehicle_ref=vref,
     )
+
+
+def _nav_limits(rec: FlightRecord) -> tuple[dict[str, float], str]:
+    """The navigator's planning parameters as logged (firmware defaults for the missing ones) and
+    where they came from."""
+    lim = {name: rec.params.get(name, default) for name, default in NAV_PARAM_DEFAULTS.items()}
+    missing = [name for name in NAV_PARAM_DEFAULTS if name not in rec.params]
+    return lim, "log" if not missing else f"log, firmware defaults for {', '.join(missing)}"
+
+
+def _auto_window(
+    rec: FlightRecord, targets: list[Target], t_s: list[float]
+) -> tuple[float | None, float | None]:
+    """Mission window: first time in AUTO and armed .. first disarm after it (vehicle time)."""
+    auto = rec.profile().mode("AUTO").custom_mode
+    t_start = next((t for t, mode, armed in rec.heartbeats if mode == auto and armed), None)
+    if t_start is None:
+        t_start = next((t for t, s in rec.current if targets and s >= targets[0].seq), None)
+    t_end = None
+    if t_start is not None:
+        t_end = next((t for t, _m, armed in rec.heartbeats if t > t_start and not armed), None)
+        if t_end is None and t_s:
+            t_end = t_s[-1]
+    return t_start, t_end
+
+
+def _reference_at(
+    segments: list[Segment], t_start: float | None, t_end: float | None, t: float
+) -> tuple[float, float, float] | None:
+    """The rebuilt reference at `t` (the last piece started by then), None outside the mission."""
+    if not segments or t_start is None or t < t_start or (t_end is not None and t > t_end):
+        return None
+    active = None
+    for sg in segments:
+        if sg.t0_s <= t:
+            active = sg
+    if active is None:
+        return segments[0].start_m
+    return active.pos(t)
+
+
+def _track_window(
+    segments: list[Segment], t_end: float | None, ground_up: float
+) -> tuple[float, float] | None:
+    """Where tracking statistics are taken: from the first piece's start (lift-off) to touchdown
+    (the descent's reference reaching the ground; afterwards it keeps sinking by design while the
+    vehicle stands on the ground) or the end of the mission."""
+    if not segments or t_end is None:
+        return None
+    last = segments[-1]
+    t1 = min(t_end, last.time_at_up_s(ground_up)) if last.kind == "land" else t_end
+    return (segments[0].t0_s, t1)
+
+
+def _tracking_errors(
+    segments: list[Segment],
+    t_start: float | None,
+    t_end: float | None,
+    track: tuple[float, float] | None,
+    actual: list[tuple[float, tuple[float, float, float]]],
+    ref: list[tuple[float, float, float] | None],
+    vref: list[tuple[float, tuple[float, float, float]]],
+) -> dict[str, Any]:
+    """Actual vs the rebuilt reference, the vehicle's own reference vs the rebuilt one, and actual
+    vs the vehicle's own reference, over the tracking window (the summary's entries)."""
+    in_track = [
+        (t, p, r) for (t, p), r in zip(actual, ref) if r is not None and track and track[0] <= t <= track[1]
+    ]
+    errs = [(p[0] - r[0], p[1] - r[1], p[2] - r[2]) for _t, p, r in in_track]
+    tracking: dict[str, Any] = {"samples": len(errs), "window_t_s": list(track) if track else None}
+    tracking.update(_axis_stats(errs))
+    gap: dict[str, Any] = {"samples": 0}
+    vs_vehicle: dict[str, Any] = {"samples": 0}
+    if vref and track:
+        g = []
+        for t, p in vref:
+            r = _reference_at(segments, t_start, t_end, t)
+            if r is not None and track[0] <= t <= track[1]:
+                g.append((p[0] - r[0], p[1] - r[1], p[2] - r[2]))
+        gap = {"samples": len(g), **_axis_stats(g)}
+        vs_vehicle = _vs_vehicle_reference(in_track, vref)
+    return {
+        "tracking_error": tracking,
+        "tracking_error_vs_vehicle_reference": vs_vehicle,
+        "reference_vs_vehicle_reference": gap,
+        "reference_vs_vehicle_reference_max_m": gap.get("max_m"),
+    }
+
+
+def _vs_vehicle_reference(
+    in_track: list, vref: list[tuple[float, tuple[float, float, float]]]
+) -> dict[str, Any]:
+    """Actual vs the vehicle's own reference at the same instants (linear interpolation between
+    ASMC_STATUS samples: < 0.5 mm for a 1 m/s^2 reference sampled at 20 Hz)."""
+    e = []
+    vt = [t for t, _p in vref]
+    for t, p, _r in in_track:
+        i = bisect.bisect_right(vt, t)
+        if 0 < i < len(vt) and vt[i] - vt[i - 1] < 0.2:
+            f = (t - vt[i - 1]) / (vt[i] - vt[i - 1])
+            a, b = vref[i - 1][1], vref[i][1]
+            v = tuple(a[j] + (b[j] - a[j]) * f for j in range(3))
+            e.append((p[0] - v[0], p[1] - v[1], p[2] - v[2]))
+    return {"samples": len(e), **_axis_stats(e)}
+
+
+def _waypoint_misses(
+    rec: FlightRecord,
+    items: list,
+    targets: list[Target],
+    first_by_seq: dict[int, Segment],
+    lim: dict[str, float],
+    actual: list[tuple[float, tuple[float, float, float]]],
+    t_end: float | None,
+) -> list[dict[str, Any]]:
+    """Per waypoint: the miss distance (closest approach while the item was the target) and the
+    distance when the vehicle said it was reached."""
+    wps = []
+    item_by_seq = {it.seq: it for it in items}
+    for k, tg in enumerate(targets):
+        sg = first_by_seq.get(tg.seq)
+        reached = [t for t, s in rec.reached if s == tg.seq]
+        entry: dict[str, Any] = {
+            "seq": tg.seq,
+            "command": COMMAND_NAMES.get(tg.command, str(tg.command)),
+            "target_north_east_up_m": list(tg.ne_up_m),
+            "acceptance_radius_m": _acceptance_radius_m(tg, item_by_seq.get(tg.seq), lim["MIS_ACC_RAD_M"]),
+            "started": sg is not None,
+            "reached": bool(reached),
+            "reached_t_s": reached[0] if reached else None,
+            "miss_distance_m": None,
+            "distance_at_reached_m": None,
+        }
+        if sg is not None and actual:
+            nxt = first_by_seq.get(targets[k + 1].seq) if k + 1 < len(targets) else None
+            t_lo = min(sg.t0_s, reached[0]) if reached else sg.t0_s
+            t_hi = nxt.t0_s if nxt is not None else (t_end if t_end is not None else actual[-1][0])
+            ds = [math.dist(p, tg.ne_up_m) for t, p in actual if t_lo <= t <= t_hi + 1e-9]
+            if ds:
+                entry["miss_distance_m"] = min(ds)
+            if reached:
+                smp = _interp(actual, reached[0])
+                if smp is not None:
+                    entry["distance_at_reached_m"] = math.dist(smp[1], tg.ne_up_m)
+        wps.append(entry)
+    return wps
+
+
+def _acceptance_radius_m(tg: Target, item: Any, radius_default_m: float) -> float | None:
+    """The vehicle's acceptance radius for a target: the WAYPOINT's param2, else MIS_ACC_RAD_M;
+    None for targets the vehicle does not judge by distance."""
+    if tg.command not in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_TAKEOFF, MAV_CMD_NAV_LOITER_TIME):
+        return None
+    r = item.param2 if item is not None and tg.command == MAV_CMD_NAV_WAYPOINT else math.nan
+    return float(r) if math.isfinite(r) and r > 0 else radius_default_m
+
+
+def _mission_completed(
+    rec: FlightRecord,
+    targets: list[Target],
+    first_by_seq: dict[int, Segment],
+    t_end: float | None,
+    actual: list[tuple[float, tuple[float, float, float]]],
+) -> bool:
+    """The last target reached; or, for a final LAND, a disarm after it started; or, for a final
+    LAND/RTL whose MISSION_ITEM_REACHED may have been lost on a lossy link, the item made current
+    and a disarm after that with the last position before it within 0.5 m of the ground target."""
+    if not targets:
+        return False
+    last_tg = targets[-1]
+    if any(s == last_tg.seq for _t, s in rec.reached):
+        return True
+    if last_tg.command == MAV_CMD_NAV_LAND and last_tg.seq in first_by_seq and t_end is not None:
+        t_land = first_by_seq[last_tg.seq].t0_s
+        if any(not armed for t, _m, armed in rec.heartbeats if t >= t_land):
+            return True
+    if last_tg.command not in (MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH):
+        return False
+    t_cur = next((t for t, seq in rec.current if seq == last_tg.seq), None)
+    t_dis = None if t_cur is None else next(
+        (t for t, _m, armed in rec.heartbeats if t >= t_cur and not armed), None)
+    before = [p for p in actual if t_dis is not None and p[0] <= t_dis]
+    return bool(before) and abs(before[-1][1][2] - last_tg.ne_up_m[2]) < 0.5
+
+
+def _reference_summary(
+    lim: dict[str, float], param_source: str, ground_up: float, segments: list[Segment]
+) -> dict[str, Any]:
+    return {
+        "speed_m_s": lim["MIS_SPEED_M_S"],
+        "acc_m_s2": lim["MIS_ACC_M_S2"],
+        "params": lim,
+        "params_from": param_source,
+        "ground_up_m": ground_up,
+        "segments": [
+            {
+                "seq": sg.seq,
+                "kind": sg.kind,
+                "t0_s": sg.t0_s,
+                "duration_s": sg.duration_s,
+                "start_north_east_up_m": list(sg.start_m),
+                "end_north_east_up_m": list(sg.end_m),
+                "t0_from": sg.t0_from,
+            }
+            for sg in segments
+        ],
+    }
