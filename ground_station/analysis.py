@@ -325,16 +325,26 @@ def _vs_vehicle_reference(
 ) -> dict[str, Any]:
     """Actual vs the vehicle's own reference at the same instants (linear interpolation between
     ASMC_STATUS samples: < 0.5 mm for a 1 m/s^2 reference sampled at 20 Hz)."""
-    e = []
     vt = [t for t, _p in vref]
+    e = []
     for t, p, _r in in_track:
-        i = bisect.bisect_right(vt, t)
-        if 0 < i < len(vt) and vt[i] - vt[i - 1] < 0.2:
-            f = (t - vt[i - 1]) / (vt[i] - vt[i - 1])
-            a, b = vref[i - 1][1], vref[i][1]
-            v = tuple(a[j] + (b[j] - a[j]) * f for j in range(3))
+        v = vehicle_reference_at(vref, vt, t, max_gap_s=0.2)
+        if v is not None:
             e.append((p[0] - v[0], p[1] - v[1], p[2] - v[2]))
     return {"samples": len(e), **_axis_stats(e)}
+
+
+def vehicle_reference_at(
+    vref: list[tuple[float, tuple[float, float, float]]], vt: list[float], t: float, *, max_gap_s: float
+) -> tuple[float, ...] | None:
+    """The vehicle's own reference at `t`, linearly interpolated between its samples (`vt`: their
+    times); None before the first, after the last or inside a gap of `max_gap_s` or more."""
+    i = bisect.bisect_right(vt, t)
+    if not (0 < i < len(vt) and vt[i] - vt[i - 1] < max_gap_s):
+        return None
+    f = (t - vt[i - 1]) / (vt[i] - vt[i - 1])
+    a, b = vref[i - 1][1], vref[i][1]
+    return tuple(a[j] + (b[j] - a[j]) * f for j in range(3))
 
 
 def _waypoint_misses(
