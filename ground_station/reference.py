@@ -1,4 +1,5 @@
-"""The planned reference: mission targets and the project firmware's minimum-jerk segments, rebuilt.
+"""The planned reference: mission targets and the project firmware's minimum-jerk segments, rebuilt
+with the navigator's own code (firmware_py.modules.navigator).
 
 See ground_station.report for the rules."""
 
@@ -6,15 +7,11 @@ from __future__ import annotations
 
 import bisect
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
-from firmware_py.lib.trajectory import min_duration_s
-from firmware_py.modules.navigator import (  # the vehicle's planner
-    LAND_RAMP_S,
-    LAND_REPOSITION_M,
-    SEGMENT_T_MIN_S,
-)
+from firmware_py.modules import navigator as nav  # the vehicle's planner
+from firmware_py.modules.navigator import LAND_RAMP_S, LAND_REPOSITION_M
 from firmware_py.params.table import TABLE as PARAM_TABLE
 from ground_station.geo import ne_from_geo
 from ground_station.missionfile import (
@@ -51,12 +48,15 @@ class Target:
 
 @dataclass(frozen=True)
 class Segment:
-    """One piece of the rebuilt reference (north/east/up [m] from home).
+    """One piece of the rebuilt reference (north/east/up [m] from home), drawn by the navigator's
+    own code (firmware_py.modules.navigator).
 
-    kind "minjerk": the navigator's rest-to-rest quintic from `start_m` to `end_m` in `duration_s`.
-    kind "land": its final descent: the sink rate ramps linearly to `descent_m_s` over `ramp_s`,
-    then stays constant until `end_m` (LAND_UNDERSHOOT below the ground). Before `t0_s` a piece
-    holds `start_m`, after its end `end_m`. `t0_from` says how the start instant was found."""
+    kind "minjerk": the navigator's rest-to-rest segment (`plan_segment`, kept in `path`, planned
+    from time 0 in NED) from `start_m` to `end_m` in `duration_s`.
+    kind "land": its final descent (`final_descent`): the sink rate ramps linearly to
+    `descent_m_s` over `ramp_s`, then stays constant until `end_m` (LAND_UNDERSHOOT below the
+    ground). Before `t0_s` a piece holds `start_m`, after its end `end_m`. `t0_from` says how the
+    start instant was found."""
 
     seq: int
     kind: str
@@ -67,6 +67,7 @@ class Segment:
     descent_m_s: float = 0.0
     ramp_s: float = 0.0
     t0_from: str = "event"
+    path: nav.Segment | None = field(default=None, repr=False, compare=False)
 
     @property
     def t_end_s(self) -> float:
@@ -78,29 +79,15 @@ class Segment:
             return self.start_m
         if dt >= self.duration_s:
             return self.end_m
-        if self.kind == "minjerk":
-            tau = dt / self.duration_s
-            s = tau * tau * tau * (10.0 + tau * (-15.0 + 6.0 * tau))
-            a, b = self.start_m, self.end_m
-            return (a[0] + (b[0] - a[0]) * s, a[1] + (b[1] - a[1]) * s, a[2] + (b[2] - a[2]) * s)
-        return (self.start_m[0], self.start_m[1], max(self.start_m[2] - self._sunk_m(dt), self.end_m[2]))
-
-    def _sunk_m(self, dt: float) -> float:
-        v, r = self.descent_m_s, self.ramp_s
-        return 0.5 * v * dt * dt / r if dt < r else v * (dt - 0.5 * r)
+        if self.path is not None:
+            p = self.path.sample(dt)[0]
+            return (p[0], p[1], -p[2])
+        sunk_m = nav.final_descent(dt, self.descent_m_s, self.ramp_s)[0]
+        return (self.start_m[0], self.start_m[1], max(self.start_m[2] - sunk_m, self.end_m[2]))
 
     def time_at_up_s(self, up_m: float) -> float:
         """(land pieces) the instant the descent passes height `up_m`."""
-        return self.t0_s + _land_time_s(self.start_m[2] - up_m, self.descent_m_s, self.ramp_s)
-
-
-def _land_time_s(drop_m: float, v_m_s: float, ramp_s: float) -> float:
-    """Time the navigator's final descent (ramp then constant v) takes to sink `drop_m`."""
-    if drop_m <= 0.0:
-        return 0.0
-    if drop_m <= 0.5 * v_m_s * ramp_s:
-        return math.sqrt(2.0 * drop_m * ramp_s / v_m_s)
-    return drop_m / v_m_s + 0.5 * ramp_s
+        return self.t0_s + nav.final_descent_time_s(self.start_m[2] - up_m, self.descent_m_s, self.ramp_s)
 
 
 def _up_of(item: MissionItem, home_alt_m: float) -> float:
@@ -234,10 +221,11 @@ def build_reference(
 ) -> list[Segment]:
     """The vehicle navigator's planned reference (firmware_py.modules.navigator), rebuilt from the mission.
 
-    Shapes: a rest-to-rest min-jerk piece per target, T = max(min_duration_s(3-D distance, speed,
-    acc), min_duration_s(vertical distance, MIS_VZ_M_S, acc)); TAKEOFF climbs from the ground point;
-    LAND = (horizontal move if > 0.5 m away), min-jerk descent to LAND_ALT_SLOW above the ground,
-    then the ramped LAND_SPEED descent to LAND_UNDERSHOOT below it.
+    Shapes, from the navigator's own code: a rest-to-rest min-jerk piece per target
+    (`plan_segment`: T = max(min_duration_s(3-D distance, speed, acc), min_duration_s(vertical
+    distance, MIS_VZ_M_S, acc))); TAKEOFF climbs from the ground point; LAND = (horizontal move if
+    > LAND_REPOSITION_M away), min-jerk descent to LAND_ALT_SLOW above the ground, then the ramped
+    LAND_SPEED descent (`final_descent`) to LAND_UNDERSHOOT below it.
 
     Start instants: item k starts when the vehicle makes it current (MISSION_CURRENT; the item
     current when AUTO began starts then). Those events carry no time stamp of their own, so the
@@ -249,10 +237,38 @@ def build_reference(
     the bracket's start is used (lift-off from the actual altitude). The fit moves start instants
     only: positions, durations and profiles stay the mission's, so the remaining gap to the
     vehicle's reference checks the rebuild."""
-    acc, vz = lim["MIS_ACC_M_S2"], lim["MIS_VZ_M_S"]
-    speed = lim["MIS_SPEED_M_S"]
+    rb = _Rebuild(lim, vehicle_reference(rec), actual, ground_up_m)
+    segs: list[Segment] = []
+    prev = (0.0, 0.0, ground_up_m)
+    starts = _item_starts(rec, targets, t_start)
+    horizon = t_end if t_end is not None else (actual[-1][0] if actual else math.inf)
+    for k, tg in enumerate(targets):
+        for s_seq in sorted(speed_changes):
+            if s_seq < tg.seq and (k == 0 or s_seq > targets[k - 1].seq):
+                rb.speed_m_s = speed_changes[s_seq]
+        if starts[tg.seq] is None:
+            break
+        lo, hi = starts[tg.seq]
+        nxt = starts.get(targets[k + 1].seq) if k + 1 < len(targets) else None
+        upto = nxt[1] if nxt is not None else horizon  # the next item starts by then
+        if tg.command == MAV_CMD_NAV_TAKEOFF:
+            segs.append(rb.takeoff(tg, prev, lo, hi, upto))
+        elif tg.command == MAV_CMD_NAV_LAND:
+            segs += rb.land(tg, prev, lo, hi, upto)
+        else:
+            segs.append(rb.place(rb.minjerk(tg.seq, prev, tg.ne_up_m, lo), lo, hi, upto))
+        prev = segs[-1].end_m
+        if tg.command == MAV_CMD_NAV_LAND:
+            prev = (prev[0], prev[1], ground_up_m)
+    return segs
+
+
+def _item_starts(
+    rec: FlightRecord, targets: list[Target], t_start: float | None
+) -> dict[int, tuple[float, float] | None]:
+    """Per target seq: the bracket (t, next stamp) in which the vehicle made it current, None if
+    it never did after `t_start` (the item current when AUTO began starts then)."""
     stamps = sorted(rec.stamps)
-    vref = vehicle_reference(rec)
 
     def bracket(t: float) -> tuple[float, float]:
         # the next stamp of a later step: stamps of one step differ by up to 1 ms (ms vs us fields)
@@ -268,78 +284,70 @@ def build_reference(
         t = next((t for t, s in rec.current if s == seq and t >= t_start - 1e-9), None)
         return None if t is None else bracket(t)
 
-    def minjerk(seq: int, a: tuple[float, float, float], b: tuple[float, float, float], t0: float) -> Segment:
-        T = max(
-            min_duration_s(math.dist(a, b), speed, acc, t_min_s=SEGMENT_T_MIN_S),
-            min_duration_s(abs(b[2] - a[2]), vz, acc, t_min_s=SEGMENT_T_MIN_S),
-        )
-        return Segment(seq=seq, kind="minjerk", start_m=a, end_m=b, t0_s=t0, duration_s=T)
+    return {tg.seq: item_start(tg.seq) for tg in targets}
 
-    def place(seg: Segment, lo: float, hi: float, upto: float) -> Segment:
-        pts = [(t, p) for t, p in vref if lo - 0.2 <= t <= upto]
+
+class _Rebuild:
+    """The pieces of one rebuild: the navigator's segments at the logged limits, each placed in
+    time against the vehicle's own reference `vref` (north/east/up)."""
+
+    def __init__(self, lim: dict[str, float], vref: list, actual: list, ground_up_m: float) -> None:
+        self.lim = lim
+        self.speed_m_s = lim["MIS_SPEED_M_S"]  # DO_CHANGE_SPEED changes it
+        self.vref = vref
+        self.actual = actual
+        self.ground_up_m = ground_up_m
+
+    def minjerk(self, seq: int, a: tuple[float, float, float], b: tuple[float, float, float],
+                t0: float) -> Segment:
+        """The navigator's rest-to-rest segment from `a` to `b` (north/east/up) starting at `t0`."""
+        path = nav.plan_segment(0.0, ((a[0], a[1], -a[2]), nav.ZERO3, nav.ZERO3), (b[0], b[1], -b[2]),
+                                v_max_m_s=self.speed_m_s, a_max_m_s2=self.lim["MIS_ACC_M_S2"],
+                                vz_max_m_s=self.lim["MIS_VZ_M_S"])
+        return Segment(seq=seq, kind="minjerk", start_m=a, end_m=b, t0_s=t0, duration_s=path.duration_s,
+                       path=path)
+
+    def place(self, seg: Segment, lo: float, hi: float, upto: float) -> Segment:
+        """`seg` started in [lo, hi], fitted to the vehicle's reference up to `upto` when logged."""
+        pts = [(t, p) for t, p in self.vref if lo - 0.2 <= t <= upto]
         if seg.kind == "land":  # fit the descent in the air; below ground it depends on the vehicle
-            pts = [(t, p) for t, p in pts if p[2] > ground_up_m + 0.05]
+            pts = [(t, p) for t, p in pts if p[2] > self.ground_up_m + 0.05]
         t0 = _fit_t0(seg, lo, hi, pts)
         if t0 is None:
             return replace(seg, t0_s=lo)
         return replace(seg, t0_s=t0, t0_from="fit to the vehicle's reference")
 
-    segs: list[Segment] = []
-    ground = (0.0, 0.0, ground_up_m)
-    prev = ground
-    starts = {tg.seq: item_start(tg.seq) for tg in targets}
-    horizon = t_end if t_end is not None else (actual[-1][0] if actual else math.inf)
-    for k, tg in enumerate(targets):
-        for s_seq in sorted(speed_changes):
-            if s_seq < tg.seq and (k == 0 or s_seq > targets[k - 1].seq):
-                speed = speed_changes[s_seq]
-        br = starts[tg.seq]
-        if br is None:
-            break
-        lo, hi = br
-        nxt = starts.get(targets[k + 1].seq) if k + 1 < len(targets) else None
-        upto = nxt[1] if nxt is not None else horizon  # the next item starts by then
-        if tg.command == MAV_CMD_NAV_TAKEOFF:
-            climb = minjerk(tg.seq, prev, (prev[0], prev[1], tg.ne_up_m[2]), lo)
-            if vref:  # the climb ends when the item is reached, i.e. when the next one starts
-                seg = place(climb, lo, max(hi, upto - climb.duration_s + STAGE_SLACK_S), upto)
-            else:
-                t0 = _liftoff_from_altitude(lo, climb, actual)
-                seg = replace(climb, t0_s=t0, t0_from="lift-off from the actual altitude")
-            segs.append(seg)
-        elif tg.command == MAV_CMD_NAV_LAND:
-            p = prev
-            if math.hypot(tg.ne_up_m[0] - p[0], tg.ne_up_m[1] - p[1]) > LAND_REPOSITION_M:
-                segs.append(place(minjerk(tg.seq, p, (tg.ne_up_m[0], tg.ne_up_m[1], p[2]), lo), lo, hi, upto))
-                p = segs[-1].end_m
-                lo = segs[-1].t_end_s
-                hi = lo + STAGE_SLACK_S
-            slow_up = ground_up_m + lim["LAND_ALT_SLOW"]
-            if p[2] > slow_up + 0.05:
-                segs.append(place(minjerk(tg.seq, p, (p[0], p[1], slow_up), lo), lo, hi, upto))
-                p = segs[-1].end_m
-                lo = segs[-1].t_end_s
-                hi = lo + STAGE_SLACK_S
-            floor = ground_up_m - lim["LAND_UNDERSHOOT"]
-            if p[2] > floor:
-                v = lim["LAND_SPEED"]
-                fin = Segment(
-                    seq=tg.seq,
-                    kind="land",
-                    start_m=p,
-                    end_m=(p[0], p[1], floor),
-                    t0_s=lo,
-                    duration_s=_land_time_s(p[2] - floor, v, LAND_RAMP_S),
-                    descent_m_s=v,
-                    ramp_s=LAND_RAMP_S,
-                )
-                segs.append(place(fin, lo, hi, upto))
-        else:
-            segs.append(place(minjerk(tg.seq, prev, tg.ne_up_m, lo), lo, hi, upto))
-        prev = segs[-1].end_m
-        if tg.command == MAV_CMD_NAV_LAND:
-            prev = (prev[0], prev[1], ground_up_m)
-    return segs
+    def takeoff(self, tg: Target, prev: tuple[float, float, float], lo: float, hi: float,
+                upto: float) -> Segment:
+        """The climb from `prev` to the target altitude, after the controller's lift-off."""
+        climb = self.minjerk(tg.seq, prev, (prev[0], prev[1], tg.ne_up_m[2]), lo)
+        if self.vref:  # the climb ends when the item is reached, i.e. when the next one starts
+            return self.place(climb, lo, max(hi, upto - climb.duration_s + STAGE_SLACK_S), upto)
+        t0 = _liftoff_from_altitude(lo, climb, self.actual)
+        return replace(climb, t0_s=t0, t0_from="lift-off from the actual altitude")
+
+    def land(self, tg: Target, p: tuple[float, float, float], lo: float, hi: float,
+             upto: float) -> list[Segment]:
+        """LAND's stages from `p`: reposition, descent to LAND_ALT_SLOW, the final descent."""
+        segs: list[Segment] = []
+        if math.hypot(tg.ne_up_m[0] - p[0], tg.ne_up_m[1] - p[1]) > LAND_REPOSITION_M:
+            over = self.minjerk(tg.seq, p, (tg.ne_up_m[0], tg.ne_up_m[1], p[2]), lo)
+            segs.append(self.place(over, lo, hi, upto))
+            p, lo = segs[-1].end_m, segs[-1].t_end_s
+            hi = lo + STAGE_SLACK_S
+        slow_up = self.ground_up_m + self.lim["LAND_ALT_SLOW"]
+        if p[2] > slow_up + 0.05:
+            segs.append(self.place(self.minjerk(tg.seq, p, (p[0], p[1], slow_up), lo), lo, hi, upto))
+            p, lo = segs[-1].end_m, segs[-1].t_end_s
+            hi = lo + STAGE_SLACK_S
+        floor = self.ground_up_m - self.lim["LAND_UNDERSHOOT"]
+        if p[2] > floor:
+            v = self.lim["LAND_SPEED"]
+            fin = Segment(seq=tg.seq, kind="land", start_m=p, end_m=(p[0], p[1], floor), t0_s=lo,
+                          duration_s=nav.final_descent_time_s(p[2] - floor, v, LAND_RAMP_S),
+                          descent_m_s=v, ramp_s=LAND_RAMP_S)
+            segs.append(self.place(fin, lo, hi, upto))
+        return segs
 
 
 def vehicle_reference(rec: FlightRecord) -> list[tuple[float, tuple[float, float, float]]]:

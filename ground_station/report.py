@@ -17,10 +17,12 @@ of `fly`) is the mission; if the log holds none, the items the ground station up
 Item 0 is home (ArduPilot convention). Frame for everything: north, east, up [m] from home;
 actual position from GLOBAL_POSITION_INT (lat/lon, relative_alt), else LOCAL_POSITION_NED.
 
-Planned reference (the vehicle's mission executor, rebuilt): between consecutive navigation
-targets a rest-to-rest minimum-jerk segment (firmware_py.lib.trajectory) of duration
-``min_duration_s(distance, MIS_SPEED_M_S, MIS_ACC_M_S2)``; parameters from PARAM_VALUE in the
-log, else the firmware defaults (the summary says which). Targets: TAKEOFF climbs to its altitude
+Planned reference (the vehicle's mission executor, rebuilt with the navigator's own code,
+firmware_py.modules.navigator ``plan_segment`` and ``final_descent``): between consecutive
+navigation targets the navigator's rest-to-rest minimum-jerk segment (duration from
+``min_duration_s`` on the distance and the vertical distance, MIS_SPEED_M_S, MIS_VZ_M_S,
+MIS_ACC_M_S2); parameters from PARAM_VALUE in the log, else the firmware defaults (the summary
+says which). Targets: TAKEOFF climbs to its altitude
 above the previous position, WAYPOINT/LOITER_TIME go to their position, LAND descends to the
 ground at its position (previous position when lat/lon are 0), RTL goes to home on the ground
 (the vehicle's real RTL climbs first; the reference here is a straight approximation),

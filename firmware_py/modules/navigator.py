@@ -134,6 +134,24 @@ def plan_segment(
                    fixed=fx)
 
 
+def final_descent(t_s: float, speed_m_s: float, ramp_s: float = LAND_RAMP_S) -> tuple[float, float, float]:
+    """Land's final descent ``t_s`` after it began: (sunk [m], sink rate [m/s], its rate [m/s^2]).
+    Constant ``speed_m_s``, ramped in linearly over ``ramp_s`` to keep the reference smooth-ish;
+    the caller stops it at the floor (``LAND_UNDERSHOOT`` below the ground)."""
+    if t_s < ramp_s:
+        return 0.5 * speed_m_s * t_s * t_s / ramp_s, speed_m_s * t_s / ramp_s, speed_m_s / ramp_s
+    return speed_m_s * (t_s - 0.5 * ramp_s), speed_m_s, 0.0
+
+
+def final_descent_time_s(drop_m: float, speed_m_s: float, ramp_s: float = LAND_RAMP_S) -> float:
+    """Time [s] the final descent (:func:`final_descent`) takes to sink ``drop_m``."""
+    if drop_m <= 0.0:
+        return 0.0
+    if drop_m <= 0.5 * speed_m_s * ramp_s:
+        return math.sqrt(2.0 * drop_m * ramp_s / speed_m_s)
+    return drop_m / speed_m_s + 0.5 * ramp_s
+
+
 class TrajectoryFollower:
     """A planned trajectory as a reference source, sampled in NED at a time since its start.
 
@@ -355,16 +373,7 @@ class Navigator:
         if self.stage == "final" and self.proc in ("land", "rtl"):
             lim = self.limits()
             z_floor = -self.ground_alt_m + lim.land_undershoot_m
-            # constant descent; the speed ramps in over 0.5 s to keep the reference smooth-ish
-            t = now_s - self._land_start_s
-            ramp = LAND_RAMP_S
-            if t < ramp:
-                dz = 0.5 * lim.land_speed_m_s * t * t / ramp
-                vz = lim.land_speed_m_s * t / ramp
-                az = lim.land_speed_m_s / ramp
-            else:
-                dz = lim.land_speed_m_s * (t - 0.5 * ramp)
-                vz, az = lim.land_speed_m_s, 0.0
+            dz, vz, az = final_descent(now_s - self._land_start_s, lim.land_speed_m_s)
             z = self._land_z0 + dz
             if z >= z_floor:
                 z, vz, az = z_floor, 0.0, 0.0
