@@ -37,7 +37,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from ground_station.missionfile import GLOBAL_FRAMES, LOCAL_FRAMES, POSITION_COMMANDS, MissionItem
+from ground_station.missionfile import POSITION_COMMANDS, MissionItem, from_wire, scale_for_frame
 
 MAV_MISSION_ACCEPTED = 0
 MAV_MISSION_INVALID_SEQUENCE = 13
@@ -104,14 +104,6 @@ def round_trip(master: Any) -> RoundTrip:
 
 def result_name(result: int) -> str:
     return _RESULT_NAMES.get(result, f"MAV_MISSION_RESULT {result}")
-
-
-def _scale(frame: int) -> float:
-    if frame in GLOBAL_FRAMES:
-        return 1e7
-    if frame in LOCAL_FRAMES:
-        return 1e4
-    return 1.0
 
 
 def _endpoint(master: Any) -> str:
@@ -279,7 +271,7 @@ def _drain(master: Any, limit: int = 1000) -> None:
 
 
 def _encode_item(index: int, it: MissionItem) -> dict[str, Any]:
-    s = _scale(it.frame)
+    s = scale_for_frame(it.frame)
     xy = []
     for name, v in (("x", it.x), ("y", it.y)):
         if not math.isfinite(v):
@@ -326,11 +318,7 @@ def download_mission(master: Any, *, target_system: int = 1, target_component: i
                       request, f"MISSION_ITEM_INT {seq} of {total}")
         if m.get_type() == "MISSION_ACK":
             raise _final_ack_error(link, m, f"mission download (item {seq} of {total})")
-        s = 1.0 if m.get_type() == "MISSION_ITEM" else _scale(int(m.frame))
-        out.append(MissionItem(seq=seq, frame=int(m.frame), command=int(m.command), current=int(m.current),
-                               autocontinue=int(m.autocontinue), param1=float(m.param1),
-                               param2=float(m.param2), param3=float(m.param3), param4=float(m.param4),
-                               x=float(m.x) / s, y=float(m.y) / s, z=float(m.z)))
+        out.append(from_wire(m, legacy=m.get_type() == "MISSION_ITEM"))
     _send(master, "mission_ack", target_system=target_system, target_component=target_component,
           type=MAV_MISSION_ACCEPTED, mission_type=mission_type)
     if progress is not None:

@@ -118,6 +118,17 @@ def to_stored(item: MissionItem) -> StoredItem:
                       y=int(round(item.y * k)), z=item.z)
 
 
+def from_wire(m: Any, *, legacy: bool = False) -> MissionItem:
+    """The item of a MISSION_ITEM_INT (or a ``StoredItem``, which has its fields); with ``legacy``
+    of a MISSION_ITEM, whose x, y are already degrees / metres. The inverse of ``to_stored``."""
+    frame = int(m.frame)
+    s = 1.0 if legacy else scale_for_frame(frame)
+    return MissionItem(seq=int(m.seq), frame=frame, command=int(m.command), current=int(m.current),
+                       autocontinue=int(m.autocontinue), param1=float(m.param1), param2=float(m.param2),
+                       param3=float(m.param3), param4=float(m.param4), x=float(m.x) / s, y=float(m.y) / s,
+                       z=float(m.z))
+
+
 def _item_problem(item: MissionItem, count: int) -> str | None:
     """What the file side must check before an item can be encoded at all (finite, int32 range,
     0/1 flags), then the vehicle's own rules (``item_problem``) on the encoded item."""

@@ -9,11 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ground_station.missionfile import (
-    GLOBAL_FRAMES,
-    LOCAL_FRAMES,
-    MissionItem,
-)
+from ground_station.missionfile import MissionItem, from_wire
 
 COPTER_MODE_AUTO = 3
 MAV_MODE_FLAG_SAFETY_ARMED = 128
@@ -118,7 +114,7 @@ class FlightRecord:
             self._count_vehicle = int(msg.count)
             self._items_vehicle = {}
         elif mtype == "MISSION_ITEM_INT" and getattr(msg, "mission_type", 0) == 0:
-            self._items_vehicle[int(msg.seq)] = _item_from_int(msg)
+            self._items_vehicle[int(msg.seq)] = from_wire(msg)
             self._complete_vehicle()
         elif mtype == "PARAM_VALUE":
             self.params[str(msg.param_id)] = float(msg.param_value)
@@ -182,7 +178,7 @@ class FlightRecord:
             self._count_gcs = int(msg.count)
             self._items_gcs = {}
         elif mtype == "MISSION_ITEM_INT" and getattr(msg, "mission_type", 0) == 0:
-            self._items_gcs[int(msg.seq)] = _item_from_int(msg)
+            self._items_gcs[int(msg.seq)] = from_wire(msg)
             if self._count_gcs is not None and len(self._items_gcs) == self._count_gcs:
                 self.uploaded = [self._items_gcs[i] for i in range(self._count_gcs)]
 
@@ -208,25 +204,6 @@ class FlightRecord:
 
     def mission_items(self) -> list[MissionItem]:
         return self.mission or self.uploaded
-
-
-def _item_from_int(m: Any) -> MissionItem:
-    frame = int(m.frame)
-    s = 1e7 if frame in GLOBAL_FRAMES else 1e4 if frame in LOCAL_FRAMES else 1.0
-    return MissionItem(
-        seq=int(m.seq),
-        frame=frame,
-        command=int(m.command),
-        current=int(m.current),
-        autocontinue=int(m.autocontinue),
-        param1=float(m.param1),
-        param2=float(m.param2),
-        param3=float(m.param3),
-        param4=float(m.param4),
-        x=m.x / s,
-        y=m.y / s,
-        z=float(m.z),
-    )
 
 
 def read_log(path: str | os.PathLike[str]) -> FlightRecord:
