@@ -270,7 +270,31 @@ def read_plan(path: str | os.PathLike[str]) -> tuple[list[MissionItem], tuple[fl
     home = (lat_deg, lon_deg, alt_amsl_m) from mission.plannedHomePosition.
     """
     path = Path(path)
-    text = _read_text(path)
+    mission = _plan_mission(path, _read_text(path))
+    home = _planned_home(path, mission.get("plannedHomePosition"))
+    items: list[MissionItem] = []
+    where: list[str] = []
+    jump_ids: dict[int, int] = {}
+    for k, raw in enumerate(mission["items"]):
+        loc = f"mission.items[{k}]"
+        jid = raw.get("doJumpId") if isinstance(raw, dict) else None
+        if isinstance(jid, int) and not isinstance(jid, bool):
+            jump_ids[jid] = len(items)
+        items.append(_plan_item(raw, len(items), f"{path}: item {len(items)} ({loc})"))
+        where.append(loc)
+    for i, it in enumerate(items):  # DO_JUMP param1: doJumpId in the file -> index in `items`
+        if it.command == MAV_CMD_DO_JUMP and math.isfinite(it.param1):
+            target = jump_ids.get(int(it.param1)) if it.param1 == int(it.param1) else None
+            if target is None:
+                raise MissionFileError(f"{path}: item {i} ({where[i]}): DO_JUMP to doJumpId "
+                                       f"{it.param1:g}, which no item has")
+            items[i] = replace(it, param1=float(target))
+    validate(items, source=path, locations=where)
+    return items, home
+
+
+def _plan_mission(path: Path, text: str) -> dict[str, Any]:
+    """The checked ``mission`` object of a .plan text (version 2, ``items`` a list)."""
     try:
         doc = json.loads(text)
     except json.JSONDecodeError as exc:
@@ -282,61 +306,48 @@ def read_plan(path: str | os.PathLike[str]) -> tuple[list[MissionItem], tuple[fl
         raise MissionFileError(f"{path}: no \"mission\" object")
     if mission.get("version") != 2:
         raise MissionFileError(f"{path}: mission version {mission.get('version')!r} unsupported, expected 2")
-    raw_items = mission.get("items")
-    if not isinstance(raw_items, list):
+    if not isinstance(mission.get("items"), list):
         raise MissionFileError(f"{path}: mission.items is not a list")
+    return mission
 
-    home: tuple[float, float, float] | None = None
-    hp = mission.get("plannedHomePosition")
-    if hp is not None:
-        if not (isinstance(hp, list) and len(hp) == 3 and
-                all(isinstance(v, int | float) and not isinstance(v, bool) for v in hp)):
-            raise MissionFileError(f"{path}: mission.plannedHomePosition must be [lat, lon, alt], got {hp!r}")
-        home = (float(hp[0]), float(hp[1]), float(hp[2]))
 
-    items: list[MissionItem] = []
-    where: list[str] = []
-    jump_ids: dict[int, int] = {}
-    for k, raw in enumerate(raw_items):
-        loc = f"mission.items[{k}]"
+def _planned_home(path: Path, hp: Any) -> tuple[float, float, float] | None:
+    """mission.plannedHomePosition as (lat_deg, lon_deg, alt_amsl_m), None when absent."""
+    if hp is None:
+        return None
+    if not (isinstance(hp, list) and len(hp) == 3 and
+            all(isinstance(v, int | float) and not isinstance(v, bool) for v in hp)):
+        raise MissionFileError(f"{path}: mission.plannedHomePosition must be [lat, lon, alt], got {hp!r}")
+    return (float(hp[0]), float(hp[1]), float(hp[2]))
 
-        def fail(reason: str, loc: str = loc, n: int = len(items)) -> None:
-            raise MissionFileError(f"{path}: item {n} ({loc}): {reason}")
 
-        if not isinstance(raw, dict):
-            fail("is not an object")
-        kind = raw.get("type")
-        if kind == "ComplexItem":
-            fail(f"ComplexItem '{raw.get('complexItemType', '?')}' (survey/corridor/structure scan) is "
-                 "not supported; convert it to simple waypoints in QGroundControl first")
-        if kind != "SimpleItem":
-            fail(f"unknown item type {kind!r}")
-        params = raw.get("params")
-        if not isinstance(params, list) or len(params) != 7:
-            fail("params must be a list of 7 values (null = unused)")
-        for key in ("command", "frame"):
-            if not isinstance(raw.get(key), int) or isinstance(raw.get(key), bool):
-                fail(f"{key} is not an integer: {raw.get(key)!r}")
-        auto = raw.get("autoContinue", True)
-        if not isinstance(auto, bool):
-            fail(f"autoContinue is not true/false: {auto!r}")
-        p = [_plan_float(v, f"params[{j}]", fail) for j, v in enumerate(params)]
-        jid = raw.get("doJumpId")
-        if isinstance(jid, int) and not isinstance(jid, bool):
-            jump_ids[jid] = len(items)
-        items.append(MissionItem(seq=len(items), frame=raw["frame"], command=raw["command"], current=0,
-                                 autocontinue=int(auto), param1=p[0], param2=p[1], param3=p[2],
-                                 param4=p[3], x=p[4], y=p[5], z=p[6]))
-        where.append(loc)
-    for i, it in enumerate(items):  # DO_JUMP param1: doJumpId in the file -> index in `items`
-        if it.command == MAV_CMD_DO_JUMP and math.isfinite(it.param1):
-            target = jump_ids.get(int(it.param1)) if it.param1 == int(it.param1) else None
-            if target is None:
-                raise MissionFileError(f"{path}: item {i} ({where[i]}): DO_JUMP to doJumpId "
-                                       f"{it.param1:g}, which no item has")
-            items[i] = replace(it, param1=float(target))
-    validate(items, source=path, locations=where)
-    return items, home
+def _plan_item(raw: Any, seq: int, where: str) -> MissionItem:
+    """One SimpleItem of a .plan as item ``seq``; ``where`` starts every error message."""
+
+    def fail(reason: str) -> None:
+        raise MissionFileError(f"{where}: {reason}")
+
+    if not isinstance(raw, dict):
+        fail("is not an object")
+    kind = raw.get("type")
+    if kind == "ComplexItem":
+        fail(f"ComplexItem '{raw.get('complexItemType', '?')}' (survey/corridor/structure scan) is "
+             "not supported; convert it to simple waypoints in QGroundControl first")
+    if kind != "SimpleItem":
+        fail(f"unknown item type {kind!r}")
+    params = raw.get("params")
+    if not isinstance(params, list) or len(params) != 7:
+        fail("params must be a list of 7 values (null = unused)")
+    for key in ("command", "frame"):
+        if not isinstance(raw.get(key), int) or isinstance(raw.get(key), bool):
+            fail(f"{key} is not an integer: {raw.get(key)!r}")
+    auto = raw.get("autoContinue", True)
+    if not isinstance(auto, bool):
+        fail(f"autoContinue is not true/false: {auto!r}")
+    p = [_plan_float(v, f"params[{j}]", fail) for j, v in enumerate(params)]
+    return MissionItem(seq=seq, frame=raw["frame"], command=raw["command"], current=0,
+                       autocontinue=int(auto), param1=p[0], param2=p[1], param3=p[2],
+                       param4=p[3], x=p[4], y=p[5], z=p[6])
 
 
 def write_plan(path: str | os.PathLike[str], items: Sequence[MissionItem],
