@@ -12,6 +12,13 @@ from typing import Any
 from ground_station.missionfile import MissionItem, from_wire
 
 COPTER_MODE_AUTO = 3
+
+#: The fields of the project's dialect messages the record keeps (mavlink_defs/asmc.xml).
+ASMC_STATUS_FIELDS = ("sigma_x", "sigma_y", "sigma_z", "sigma_roll", "sigma_pitch", "sigma_yaw",
+                      "dist_hat_lin", "dist_hat_ang", "mass_hat_kg", "hover_thrust_n", "pos_ref_ned",
+                      "att_ref", "sat_flags", "controller_id")
+ROTOR_STATUS_FIELDS = ("omega_cmd", "omega_meas", "thrust_n", "torque_nm")
+
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
@@ -131,34 +138,9 @@ class FlightRecord:
         elif mtype == "ATTITUDE":
             self.att.append((t, msg.roll, msg.pitch, msg.yaw))
         elif mtype == "ASMC_STATUS":
-            self.asmc.append(
-                {
-                    "t": t,
-                    **{
-                        k: getattr(msg, k)
-                        for k in (
-                            "sigma_x",
-                            "sigma_y",
-                            "sigma_z",
-                            "sigma_roll",
-                            "sigma_pitch",
-                            "sigma_yaw",
-                            "dist_hat_lin",
-                            "dist_hat_ang",
-                            "mass_hat_kg",
-                            "hover_thrust_n",
-                            "pos_ref_ned",
-                            "att_ref",
-                            "sat_flags",
-                            "controller_id",
-                        )
-                    },
-                }
-            )
+            self.asmc.append({"t": t, **{k: getattr(msg, k) for k in ASMC_STATUS_FIELDS}})
         elif mtype == "ROTOR_STATUS":
-            self.rotor.append(
-                {"t": t, **{k: getattr(msg, k) for k in ("omega_cmd", "omega_meas", "thrust_n", "torque_nm")}}
-            )
+            self.rotor.append({"t": t, **{k: getattr(msg, k) for k in ROTOR_STATUS_FIELDS}})
         elif mtype == "HEARTBEAT":
             armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
             if not self.heartbeats or self.heartbeats[-1][1:] != (msg.custom_mode, armed):
