@@ -137,7 +137,27 @@ def build_parser() -> argparse.ArgumentParser:
     sp = add("download", "download the vehicle's mission to a file (.plan or WPL)")
     sp.add_argument("out")
     add("clear", "clear the vehicle's mission")
-    sp = add("fly", "upload, verify, arm, fly the mission in AUTO, log and summarise")
+    _add_fly_options(add("fly", "upload, verify, arm, fly the mission in AUTO, log and summarise"))
+    sp = add("log", "record all telemetry from a link to a .tlog until Ctrl-C")
+    sp.add_argument("out")
+    sp.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
+    sp.add_argument(
+        "--idle-timeout", type=float, default=None, metavar="S", help="stop after S seconds without a packet"
+    )
+    sp = add("replay", "re-send a .tlog over a MAVLink link with its timing")
+    sp.add_argument("log")
+    sp.add_argument("--out", required=True, metavar="CONN", help="e.g. udpout:127.0.0.1:14550")
+    sp.add_argument("--speed", type=float, default=1.0, help="time scale (default 1 = original timing)")
+    sp.add_argument("--start-s", type=float, default=0.0, metavar="S", help="start S seconds into the log")
+    sp.add_argument("--all", action="store_true", help="also re-send ground-station packets (sysid 255)")
+    sp = add("report", "figures and summary of a flight log")
+    sp.add_argument("log")
+    sp.add_argument("--out", required=True, metavar="DIR")
+    _add_params_actions(add("params", "list, get or set vehicle parameters"))
+    return p
+
+
+def _add_fly_options(sp: argparse.ArgumentParser) -> None:
     sp.add_argument("file")
     sp.add_argument("--log", required=True, metavar="PATH", help="telemetry log (.tlog) to write")
     sp.add_argument("--report", metavar="DIR", default=None, help="also write the report into DIR")
@@ -175,22 +195,9 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="give up after S seconds of vehicle time (default: no limit)",
     )
-    sp = add("log", "record all telemetry from a link to a .tlog until Ctrl-C")
-    sp.add_argument("out")
-    sp.add_argument("--duration", type=float, default=None, metavar="S", help="stop after S seconds")
-    sp.add_argument(
-        "--idle-timeout", type=float, default=None, metavar="S", help="stop after S seconds without a packet"
-    )
-    sp = add("replay", "re-send a .tlog over a MAVLink link with its timing")
-    sp.add_argument("log")
-    sp.add_argument("--out", required=True, metavar="CONN", help="e.g. udpout:127.0.0.1:14550")
-    sp.add_argument("--speed", type=float, default=1.0, help="time scale (default 1 = original timing)")
-    sp.add_argument("--start-s", type=float, default=0.0, metavar="S", help="start S seconds into the log")
-    sp.add_argument("--all", action="store_true", help="also re-send ground-station packets (sysid 255)")
-    sp = add("report", "figures and summary of a flight log")
-    sp.add_argument("log")
-    sp.add_argument("--out", required=True, metavar="DIR")
-    sp = add("params", "list, get or set vehicle parameters")
+
+
+def _add_params_actions(sp: argparse.ArgumentParser) -> None:
     psub = sp.add_subparsers(dest="action", metavar="ACTION", parser_class=_Parser)
     psub.required = True
     a = psub.add_parser("list", help="all parameters")
@@ -202,7 +209,6 @@ def build_parser() -> argparse.ArgumentParser:
     _add_common(a)
     a.add_argument("name")
     a.add_argument("value")
-    return p
 
 
 COMMANDS = {
