@@ -207,17 +207,10 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
     sent_seq: int | None = None  # last item sent
     done = 0
     while True:
-        if total == 0:
-            expected = "MISSION_ACK (reply to MISSION_COUNT 0)"
-        elif sent_seq is None:
-            expected = f"MISSION_REQUEST_INT for item 0 of {total} (reply to MISSION_COUNT)"
-        elif sent_seq == total - 1:
-            expected = f"final MISSION_ACK after item {sent_seq} of {total}"
-        else:
-            expected = f"MISSION_REQUEST_INT for item {sent_seq + 1} of {total}"
         try:
             m = link.wait(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
-                          lambda m, sent=sent_seq: _upload_reply(m, total, sent), resend, expected)
+                          lambda m, sent=sent_seq: _upload_reply(m, total, sent), resend,
+                          _upload_expected(total, sent_seq))
         except MissionProtocolError as exc:
             if total > 0 and sent_seq == total - 1:
                 raise FinalAckMissing(str(exc)) from None
@@ -247,6 +240,17 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
         last_sent[:] = [send_item]
         sent_seq = seq
         send_item()
+
+
+def _upload_expected(total: int, sent_seq: int | None) -> str:
+    """What the upload waits for after item `sent_seq` (None: after the count), for time-out messages."""
+    if total == 0:
+        return "MISSION_ACK (reply to MISSION_COUNT 0)"
+    if sent_seq is None:
+        return f"MISSION_REQUEST_INT for item 0 of {total} (reply to MISSION_COUNT)"
+    if sent_seq == total - 1:
+        return f"final MISSION_ACK after item {sent_seq} of {total}"
+    return f"MISSION_REQUEST_INT for item {sent_seq + 1} of {total}"
 
 
 def _upload_reply(m: Any, total: int, sent_seq: int | None) -> bool:
