@@ -9,10 +9,16 @@ flight before it acts. Besides a GCS HEARTBEAT, any request only a ground statio
 :data:`GCS_TRAFFIC`) also refreshes the timer once a GCS has been seen: a client that connects
 after another one left (MAVSDK sends its first heartbeat up to 1 s after it starts talking)
 must not be failsafed on the silence of the one that left. The action (RTL or LAND in flight,
-disarm on the ground) is the vehicle's (``Vehicle.task_failsafe``).
+disarm on the ground) is :func:`gcs_link_action`, run by ``Vehicle.task_failsafe``; the sensor-loss
+failsafe (no sensor sample for FS_SENSOR_TOUT of wall time) is :func:`sensor_timeout`.
 """
 
 from __future__ import annotations
+
+from typing import Any
+
+from firmware_py.modules import commander as cm
+from mavlink_defs import dialect as d
 
 #: Requests only a ground station sends; each one refreshes the GCS-link timer like a heartbeat.
 GCS_TRAFFIC = frozenset({"COMMAND_LONG", "COMMAND_INT", "SET_MODE", "MISSION_COUNT", "MISSION_ITEM_INT",
@@ -44,3 +50,41 @@ class GcsLinkMonitor:
     def lost(self, now_wall_s: float, now_sim_s: float, timeout_s: float) -> bool:
         return (self.seen and now_wall_s - self.last_wall_s >= timeout_s
                 and now_sim_s - self.last_sim_s >= timeout_s)
+
+
+def gcs_link_action(v: Any, now_s: float, now_wall_s: float) -> None:
+    """The vehicle ``v``'s GCS-link failsafe (FS_GCS_ENABLE 1 RTL, 2 LAND), once per loss: in
+    flight RTL or LAND (unless already returning or landing), on the ground disarm."""
+    action = v.params.get_int("FS_GCS_ENABLE")
+    if action == 0 or v.gcs_link.failsafe:
+        return
+    if not v.armed or not v.gcs_link.lost(now_wall_s, now_s, v.params.get("FS_GCS_TIMEOUT")):
+        return
+    v.gcs_link.failsafe = True
+    if not v.airborne:
+        v.text("GCS heartbeat lost: disarming", d.MAV_SEVERITY_CRITICAL)
+        v.disarm("GCS failsafe")
+        return
+    mode = cm.RTL if action == 1 else cm.LAND
+    if v.mode in (cm.RTL, cm.LAND):
+        return
+    v.text(f"GCS heartbeat lost: {cm.mode_name(mode)}", d.MAV_SEVERITY_CRITICAL)
+    v.set_mode(mode)
+
+
+def sensor_timeout(v: Any) -> None:
+    """No sensor sample for FS_SENSOR_TOUT (wall time): nothing can be controlled any more, so
+    the documented action is to cut the motors (disarm). Announced at once: STATUSTEXT
+    (EMERGENCY in flight, CRITICAL on the ground) and a HEARTBEAT with that system_status."""
+    if not v.sensor_ok:
+        return
+    v.sensor_ok = False
+    v.sensor_loss_in_flight = v.airborne
+    if v.sensor_loss_in_flight:
+        v.text("Sensor timeout in flight: motors cut", d.MAV_SEVERITY_EMERGENCY)
+    else:
+        v.text("Sensor timeout: motors cut", d.MAV_SEVERITY_CRITICAL)
+    if v.armed:
+        v.disarm("sensor timeout")
+    v.fc.cut()
+    v.send(v.heartbeat_msg())

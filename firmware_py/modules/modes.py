@@ -14,6 +14,10 @@ same names call them); each returns (MAV_RESULT, reason) where it answers a requ
   ``mission_start``: MISSION_START (does not restart a running mission).
 - mission hooks: a changed mission while running -> LOITER; MISSION_ITEM_REACHED events; at the
   end of a mission without a land item -> LOITER at the last point.
+- ``mission_rate_step``: the commander at the mission rate (``Vehicle.task_mission``): lift-off
+  start, navigator stages, adaptation held at a suspected touchdown, landed detector, mission
+  executor, GUIDED takeoff completion, disarm after landing, MISSION_CURRENT and
+  EXTENDED_SYS_STATE when they change.
 """
 
 from __future__ import annotations
@@ -22,6 +26,7 @@ from typing import Any
 
 from firmware_py.lib.trajectory import MinJerkTrajectory
 from firmware_py.modules import commander as cm
+from firmware_py.modules import telemetry as tm
 from firmware_py.modules.navigator import TrajectoryFollower
 from mavlink_defs import dialect as d
 
@@ -168,3 +173,47 @@ def mission_event(v: Any, e: Any) -> None:
             set_mode(v, cm.LOITER)
             v.nav.hold(v.now_s, v.pos(), v.nav.target_ned_m)
     v.mission_current_changed()
+
+
+def mission_rate_step(v: Any, now_s: float) -> None:
+    """The commander's step at the mission rate (see the module docstring), on ``v.state``."""
+    if not v.armed:
+        v.mission_current_changed()
+        report_landed_state(v)
+        return
+    state = v.state
+    pos = state.pos_ned_m
+    nav = v.nav
+    # start the controller's lift-off phase when a procedure asks for it
+    if nav.wants_liftoff:
+        v.fc.start()
+    nav.update(now_s, pos, v.airborne)
+    # touchdown suspected (final descent, no vertical motion): hold the adaptation, the
+    # ground's reaction force is not a disturbance or a mass change to learn
+    v.controller.hold_adaptation = bool(nav.descending_final and abs(state.vel_ned_m_s[2]) < 0.15)
+    landed = v.land_detector.update(
+        now_s, active=nav.descending_final and v.airborne, vz_m_s=state.vel_ned_m_s[2],
+        thrust_n=v.controller.setpoint.thrust_n, hover_n=v.hover_thrust_n,
+        thr_frac=v.params.get("LAND_THR_FRAC"), hold_s=v.params.get("LAND_DET_S"))
+    if v.mode == cm.AUTO and v.executor.running:
+        for e in v.executor.step(now_s, pos, airborne=v.airborne, landed=landed):
+            mission_event(v, e)
+        if nav.wants_liftoff:
+            v.fc.start()
+    if v.guided_takeoff and nav.proc == "takeoff" and nav.arrived:
+        v.guided_takeoff = False
+        nav.hold(now_s, pos, nav.target_ned_m)
+        v.text("Takeoff complete", SEV_INFO)
+    if landed:
+        v.text("Landed", SEV_INFO)
+        v.disarm("landed")
+    v.mission_current_changed()
+    report_landed_state(v)
+
+
+def report_landed_state(v: Any) -> None:
+    """EXTENDED_SYS_STATE at once when the landed state changes (MAVSDK's in-air flag)."""
+    ls = v.landed_state
+    if ls != v.reported_landed_state:
+        v.reported_landed_state = ls
+        v.send(tm.build("EXTENDED_SYS_STATE", v, v.now_s))

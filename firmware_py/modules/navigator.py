@@ -198,6 +198,13 @@ class NavLimits:
     land_undershoot_m: float
     rtl_alt_m: float
 
+    @classmethod
+    def from_params(cls, get: Callable[[str], float]) -> NavLimits:
+        """The limits from the parameters (``get(name)``: ParamStore.get)."""
+        return cls(speed_m_s=get("MIS_SPEED_M_S"), acc_m_s2=get("MIS_ACC_M_S2"), vz_m_s=get("MIS_VZ_M_S"),
+                   land_speed_m_s=get("LAND_SPEED"), land_alt_slow_m=get("LAND_ALT_SLOW"),
+                   land_undershoot_m=get("LAND_UNDERSHOOT"), rtl_alt_m=get("RTL_ALT"))
+
 
 class Navigator:
     """Reference generator; see the module docstring. ``limits()`` gives current NavLimits."""

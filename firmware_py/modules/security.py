@@ -1,6 +1,6 @@
 """Who may change the vehicle's state: MAVLink 2 signing policy and the ground-station system id.
 
-One call at the top of ``Vehicle.handle_message`` (:func:`admit`) decides whether a received
+One call at the top of the message routing (``router.route``, :func:`admit`) decides whether a received
 message reaches the vehicle. The signature itself is checked by pymavlink in the link
 (``firmware_py.hal.sitl.MavLink``: SHA-256 over key + frame, 48-bit timestamp per stream
 (link id, sysid, compid) that must grow, a new stream at most one minute behind our own

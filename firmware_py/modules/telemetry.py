@@ -25,6 +25,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from firmware_py.modules import commander as cm
+from firmware_py.modules.mission_exec import MISSION_STATE_NO_MISSION
 from firmware_py.modules.mission_protocol import encode
 from mavlink_defs import dialect as d
 
@@ -231,7 +233,7 @@ def _servo_output(v: Any, now_s: float) -> Any:
 
 
 def _mission_current(v: Any, now_s: float) -> Any:
-    return v.mission_current_msg()
+    return mission_current_msg(v)
 
 
 def _home_position(v: Any, now_s: float) -> Any | None:
@@ -289,6 +291,29 @@ _BUILDERS = {
 
 
 # ---------------------------------------------------------------- messages sent on request too
+def heartbeat_msg(v: Any) -> Any:
+    """HEARTBEAT; system_status EMERGENCY after a sensor loss in flight (the motors were cut in
+    the air), CRITICAL for a sensor loss on the ground or a GCS-link or battery failsafe."""
+    if not v.sensor_ok:
+        status = d.MAV_STATE_EMERGENCY if v.sensor_loss_in_flight else d.MAV_STATE_CRITICAL
+    elif v.gcs_link.failsafe or v.battery_failsafe:
+        status = d.MAV_STATE_CRITICAL
+    elif v.armed:
+        status = d.MAV_STATE_ACTIVE
+    else:
+        status = d.MAV_STATE_STANDBY
+    return v.mav.heartbeat_encode(d.MAV_TYPE_QUADROTOR, d.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                                  cm.base_mode_flags(v.mode, v.armed), v.mode, status, 3)
+
+
+def mission_current_msg(v: Any) -> Any:
+    """MISSION_CURRENT of the executor (a complete mission: its last item, state COMPLETE)."""
+    ex = v.executor
+    state = ex.state if v.mission.items else MISSION_STATE_NO_MISSION
+    seq = min(ex.current, max(len(ex.items) - 1, 0))
+    return v.mission.mission_current(seq, mission_state=state, mission_mode=1 if v.mode == cm.AUTO else 0)
+
+
 def home_position_msg(v: Any) -> Any | None:
     f = v.frame
     if f is None:

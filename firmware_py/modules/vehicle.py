@@ -43,9 +43,12 @@ Replies (COMMAND_ACK, mission and parameter replies) go back on the link the req
 addressed to the sender's system/component; telemetry, HEARTBEAT, STATUSTEXT and PARAM_VALUE
 after a PARAM_SET go to every link. Everything is sent as component 1 (MAVSDK needs it).
 
-Split by concern: command handlers in ``firmware_py.modules.commands`` (parameter validation there),
-GUIDED targets in ``firmware_py.modules.guided``, MAVLink FTP in ``firmware_py.modules.ftp``, message builders
-in ``firmware_py.modules.telemetry``.
+Split by concern: message routing in ``firmware_py.modules.router``, command handlers in
+``firmware_py.modules.commands`` (parameter validation there), GUIDED targets in
+``firmware_py.modules.guided``, MAVLink FTP in ``firmware_py.modules.ftp``, message builders (HEARTBEAT,
+MISSION_CURRENT, the streams) in ``firmware_py.modules.telemetry``, the mission-rate commander step in
+``firmware_py.modules.modes``, the GCS-link and sensor-loss failsafe actions in
+``firmware_py.modules.failsafe``.
 
 Coordinates: ``VehicleState.pos_ned_m`` is NED about ``home`` (the SITL plant's origin); with
 ``home=None`` no global frame exists until ``set_home`` (or DO_SET_HOME) provides it, and arming
@@ -64,29 +67,25 @@ from firmware_py.lib.geo import LocalFrame
 from firmware_py.lib.physics import G_M_S2
 from firmware_py.lib.trajectory import MinJerkTrajectory
 from firmware_py.modules import commander as cm
-from firmware_py.modules import modes
+from firmware_py.modules import failsafe as fs
+from firmware_py.modules import modes, router
 from firmware_py.modules import security as security_mod
 from firmware_py.modules import telemetry as tm
 from firmware_py.modules.battery import BatterySim
-from firmware_py.modules.commands import handle_command
-from firmware_py.modules.failsafe import GCS_TRAFFIC, GcsLinkMonitor
+from firmware_py.modules.failsafe import GcsLinkMonitor
 from firmware_py.modules.flight_control import FlightControl
-from firmware_py.modules.ftp import ftp_reply
-from firmware_py.modules.guided import handle_position_target
-from firmware_py.modules.mission_exec import MISSION_STATE_NO_MISSION, MissionExecutor
+from firmware_py.modules.mission_exec import MissionExecutor
 from firmware_py.modules.mission_protocol import MissionServer, encode
 from firmware_py.modules.navigator import Navigator, NavLimits
 from firmware_py.params import ParamProtocol, ParamStore
 from firmware_py.topics import PositionReference, VehicleState
 from mavlink_defs import dialect as d
 
-ACCEPTED, DENIED, FAILED = d.MAV_RESULT_ACCEPTED, d.MAV_RESULT_DENIED, d.MAV_RESULT_FAILED
 SEV_CRITICAL = d.MAV_SEVERITY_CRITICAL
-SEV_WARNING = d.MAV_SEVERITY_WARNING
 SEV_NOTICE = d.MAV_SEVERITY_NOTICE
 SEV_INFO = d.MAV_SEVERITY_INFO
 
-SET_MODE_MSG_ID = 11  # ArduPilot answers the SET_MODE message with COMMAND_ACK(command=11)
+
 class Vehicle:
     """See the module docstring. ``mav_factory()`` returns an encoder of the ``asmc`` dialect."""
 
@@ -118,7 +117,7 @@ class Vehicle:
         self.g_m_s2 = G_M_S2
         params.subscribe(self._on_param)
         # navigation
-        self.nav = Navigator(self._nav_limits)
+        self.nav = Navigator(lambda: NavLimits.from_params(params.get))
         self.nav.fixed_point = controller_name == "asmc_fixed"  # integer references too
         self.executor = MissionExecutor(self.nav, default_radius_m=lambda: params.get("MIS_ACC_RAD_M"))
         self.executor.frame = self.frame
@@ -135,7 +134,7 @@ class Vehicle:
         self.alt_hold_z = 0.0
         self.guided_takeoff = False
         self._last_mission_current: tuple[int, int] | None = None
-        self._last_landed_state = d.MAV_LANDED_STATE_ON_GROUND
+        self.reported_landed_state = d.MAV_LANDED_STATE_ON_GROUND  # last EXTENDED_SYS_STATE sent
         self._outbox: list[tuple[int | None, Any]] = []
         self.streams = tm.StreamTable(self.params.get)
         # failsafe
@@ -144,8 +143,8 @@ class Vehicle:
         self.battery_failsafe = 0  # 0 none, 1 low, 2 critical (latched)
         # task statistics
         self.task_stats = tm.TaskStatsCycle()
-        self._mission_link: int | None = None
-        self._param_link: int | None = None
+        self.mission_link: int | None = None  # the mission uploader's link (re-requests go there)
+        self.param_link: int | None = None  # the parameter-list requester's link
         self.events: list[str] = []  # short log of notable events (tests, diagnostics)
 
     # ================================================================== configuration
@@ -160,12 +159,6 @@ class Vehicle:
 
     def _on_param(self, name: str, value: float) -> None:
         self.fc.on_param(name)
-
-    def _nav_limits(self) -> NavLimits:
-        g = self.params.get
-        return NavLimits(speed_m_s=g("MIS_SPEED_M_S"), acc_m_s2=g("MIS_ACC_M_S2"), vz_m_s=g("MIS_VZ_M_S"),
-                         land_speed_m_s=g("LAND_SPEED"), land_alt_slow_m=g("LAND_ALT_SLOW"),
-                         land_undershoot_m=g("LAND_UNDERSHOOT"), rtl_alt_m=g("RTL_ALT"))
 
     # ================================================================== public state
     @property
@@ -257,11 +250,7 @@ class Vehicle:
                           target_component=msg.get_srcComponent()), link_id)
 
     def mission_current_msg(self) -> Any:
-        ex = self.executor
-        state = ex.state if self.mission.items else MISSION_STATE_NO_MISSION
-        seq = min(ex.current, max(len(ex.items) - 1, 0))  # complete: the last item, state COMPLETE
-        return self.mission.mission_current(seq, mission_state=state,
-                                            mission_mode=1 if self.mode == cm.AUTO else 0)
+        return tm.mission_current_msg(self)
 
     def mission_current_changed(self) -> None:
         key = (self.executor.current, self.executor.state)
@@ -324,65 +313,14 @@ class Vehicle:
     def mission_start(self, first: int | None) -> tuple[int, str]:
         return modes.mission_start(self, first)
 
-    def _mission_event(self, e: Any) -> None:
-        modes.mission_event(self, e)
-
-    # ================================================================== messages
+    # ================================================================== messages (firmware_py.modules.router)
     def handle_message(self, msg: Any, link_id: int, now_wall_s: float) -> None:
-        if not self.security.admit(self, msg, link_id, now_wall_s):
-            return  # signing / GCS-sysid policy (firmware_py.modules.security)
-        mtype = msg.get_type()
-        if mtype == "BAD_DATA":
-            return
-        if msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == self.compid:
-            return  # our own message reflected back
-        if mtype == "HEARTBEAT":
-            if msg.type == d.MAV_TYPE_GCS or msg.autopilot == d.MAV_AUTOPILOT_INVALID:
-                self._gcs_heartbeat(now_wall_s)
-            return
-        if mtype in GCS_TRAFFIC and self.gcs_link.seen and self.security.trusted(msg):
-            self._gcs_heartbeat(now_wall_s)  # a request addressed to us proves a live GCS link too
-        if mtype.startswith("PARAM_"):
-            if mtype == "PARAM_REQUEST_LIST":
-                self._param_link = link_id
-            for m in self.param_proto.handle(msg):
-                broadcast = mtype == "PARAM_SET" or m.get_type() == "STATUSTEXT"
-                self.send(m, None if broadcast else link_id)
-            return
-        if mtype.startswith("MISSION_"):
-            if mtype == "MISSION_COUNT":
-                self._mission_link = link_id
-            for m in self.mission.handle(msg, now_wall_s):
-                self.send(m, None if m.get_type() == "STATUSTEXT" else link_id)
-            if mtype == "MISSION_SET_CURRENT":
-                self.send(self.mission_current_msg())
-            return
-        if not self._for_us(msg):
-            return
-        if mtype in ("COMMAND_LONG", "COMMAND_INT"):
-            handle_command(self, msg, link_id)
-        elif mtype == "SET_MODE":
-            mode = cm.parse_mode_request(msg.base_mode, msg.custom_mode)
-            result = DENIED if mode is None else self.set_mode(mode)[0]
-            if mode is None:
-                self.text("No such mode", SEV_WARNING)
-            self.ack(link_id, msg, SET_MODE_MSG_ID, result)
-        elif mtype == "REQUEST_DATA_STREAM":
-            self.streams.set_data_stream(int(msg.req_stream_id), float(msg.req_message_rate),
-                                         bool(msg.start_stop))
-        elif mtype in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
-            handle_position_target(self, msg)
-        elif mtype == "FILE_TRANSFER_PROTOCOL":
-            self.send(ftp_reply(self.mav, msg), link_id)
+        router.route(self, msg, link_id, now_wall_s)
 
     def _for_us(self, msg: Any) -> bool:
         ts = getattr(msg, "target_system", 0)
         tc = getattr(msg, "target_component", 0)
         return ts in (0, self.sysid) and tc in (0, self.compid)
-
-    def _gcs_heartbeat(self, now_wall_s: float) -> None:
-        if self.gcs_link.heard(now_wall_s, self.now_s):
-            self.text("GCS link regained", SEV_NOTICE)
 
     # ================================================================== tasks
     def task_attitude(self, state: VehicleState, now_s: float,
@@ -414,44 +352,7 @@ class Vehicle:
     def task_mission(self, state: VehicleState, now_s: float, dt_s: float) -> None:
         self.state = state
         self.now_s = now_s
-        if not self.armed:
-            self.mission_current_changed()
-            self._landed_state_changed()
-            return
-        pos = state.pos_ned_m
-        nav = self.nav
-        # start the controller's lift-off phase when a procedure asks for it
-        if nav.wants_liftoff:
-            self.fc.start()
-        nav.update(now_s, pos, self.airborne)
-        # touchdown suspected (final descent, no vertical motion): hold the adaptation, the
-        # ground's reaction force is not a disturbance or a mass change to learn
-        self.controller.hold_adaptation = bool(nav.descending_final and abs(state.vel_ned_m_s[2]) < 0.15)
-        landed = self.land_detector.update(
-            now_s, active=nav.descending_final and self.airborne, vz_m_s=state.vel_ned_m_s[2],
-            thrust_n=self.controller.setpoint.thrust_n, hover_n=self.hover_thrust_n,
-            thr_frac=self.params.get("LAND_THR_FRAC"), hold_s=self.params.get("LAND_DET_S"))
-        if self.mode == cm.AUTO and self.executor.running:
-            for e in self.executor.step(now_s, pos, airborne=self.airborne, landed=landed):
-                self._mission_event(e)
-            if nav.wants_liftoff:
-                self.fc.start()
-        if self.guided_takeoff and nav.proc == "takeoff" and nav.arrived:
-            self.guided_takeoff = False
-            nav.hold(now_s, pos, nav.target_ned_m)
-            self.text("Takeoff complete", SEV_INFO)
-        if landed:
-            self.text("Landed", SEV_INFO)
-            self.disarm("landed")
-        self.mission_current_changed()
-        self._landed_state_changed()
-
-    def _landed_state_changed(self) -> None:
-        """EXTENDED_SYS_STATE at once when the landed state changes (MAVSDK's in-air flag)."""
-        ls = self.landed_state
-        if ls != self._last_landed_state:
-            self._last_landed_state = ls
-            self.send(tm.build("EXTENDED_SYS_STATE", self, self.now_s))
+        modes.mission_rate_step(self, now_s)
 
     def task_telemetry(self, state: VehicleState, now_s: float, now_wall_s: float) -> None:
         self.state = state
@@ -460,18 +361,7 @@ class Vehicle:
             self.send(tm.build(name, self, now_s))
 
     def heartbeat_msg(self) -> Any:
-        """HEARTBEAT; system_status EMERGENCY after a sensor loss in flight (the motors were cut in
-        the air), CRITICAL for a sensor loss on the ground or a GCS-link failsafe."""
-        if not self.sensor_ok:
-            status = d.MAV_STATE_EMERGENCY if self.sensor_loss_in_flight else d.MAV_STATE_CRITICAL
-        elif self.gcs_link.failsafe or self.battery_failsafe:
-            status = d.MAV_STATE_CRITICAL
-        elif self.armed:
-            status = d.MAV_STATE_ACTIVE
-        else:
-            status = d.MAV_STATE_STANDBY
-        return self.mav.heartbeat_encode(d.MAV_TYPE_QUADROTOR, d.MAV_AUTOPILOT_ARDUPILOTMEGA,
-                                         cm.base_mode_flags(self.mode, self.armed), self.mode, status, 3)
+        return tm.heartbeat_msg(self)
 
     def task_heartbeat(self, now_s: float, now_wall_s: float) -> None:
         self.send(self.heartbeat_msg())
@@ -481,21 +371,7 @@ class Vehicle:
         self.state = state
         self.now_s = now_s
         self._battery_failsafe(dt_s)
-        action = self.params.get_int("FS_GCS_ENABLE")
-        if action == 0 or self.gcs_link.failsafe:
-            return
-        if not self.armed or not self.gcs_link.lost(now_wall_s, now_s, self.params.get("FS_GCS_TIMEOUT")):
-            return
-        self.gcs_link.failsafe = True
-        if not self.airborne:
-            self.text("GCS heartbeat lost: disarming", SEV_CRITICAL)
-            self.disarm("GCS failsafe")
-            return
-        mode = cm.RTL if action == 1 else cm.LAND
-        if self.mode in (cm.RTL, cm.LAND):
-            return
-        self.text(f"GCS heartbeat lost: {cm.mode_name(mode)}", SEV_CRITICAL)
-        self.set_mode(mode)
+        fs.gcs_link_action(self, now_s, now_wall_s)
 
     def _battery_failsafe(self, dt_s: float) -> None:
         """Simulated battery (``modules.battery``); low -> RTL (or LAND), critical -> LAND, once each."""
@@ -516,25 +392,8 @@ class Vehicle:
             self.set_mode(mode)
 
     def task_protocols(self, now_wall_s: float) -> None:
-        # re-requests go to the uploader's link, a paced parameter list to the requester's
-        for m in self.mission.poll(now_wall_s):
-            self.send(m, None if m.get_type() == "STATUSTEXT" else self._mission_link)
-        for m in self.param_proto.poll(now_wall_s):
-            self.send(m, self._param_link)
+        router.serve_protocols(self, now_wall_s)
 
     def on_sensor_timeout(self, now_wall_s: float) -> None:
-        """No sensor sample for FS_SENSOR_TOUT (wall time): nothing can be controlled any more, so
-        the documented action is to cut the motors (disarm). Announced at once: STATUSTEXT
-        (EMERGENCY in flight, CRITICAL on the ground) and a HEARTBEAT with that system_status."""
-        if not self.sensor_ok:
-            return
-        self.sensor_ok = False
-        self.sensor_loss_in_flight = self.airborne
-        if self.sensor_loss_in_flight:
-            self.text("Sensor timeout in flight: motors cut", d.MAV_SEVERITY_EMERGENCY)
-        else:
-            self.text("Sensor timeout: motors cut", SEV_CRITICAL)
-        if self.armed:
-            self.disarm("sensor timeout")
-        self.fc.cut()
-        self.send(self.heartbeat_msg())
+        """No sensor sample for FS_SENSOR_TOUT (wall time): ``failsafe.sensor_timeout``."""
+        fs.sensor_timeout(self)
