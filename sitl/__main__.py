@@ -184,21 +184,8 @@ def _option_problem(a: argparse.Namespace) -> str | None:
     return None
 
 
-def main(argv: list[str] | None = None) -> int:
-    args = sys.argv[1:] if argv is None else list(argv)
-    a = build_arg_parser().parse_args(args)
-    problem = _option_problem(a)
-    if problem is not None:
-        print(f"sitl: error: {problem}", file=sys.stderr)
-        return 2
-    if not any(x == "--motor-omega-max" or x.startswith("--motor-omega-max=") for x in args):
-        # the plant scales actuator controls 0..1 by the firmware's MOT_OMEGA_MAX: use the value the
-        # firmware will load, so a changed (persisted) limit cannot desynchronise the two processes
-        persisted = _persisted_omega_max(a.state_dir)
-        if persisted is not None:
-            a.motor_omega_max = persisted
-    outs = list(a.out) if a.out else list(DEFAULT_OUTS)
-    port = free_udp_port()
+def _firmware_cmd(a: argparse.Namespace, outs: list[str], port: int) -> list[str]:
+    """The firmware process's command line (lockstep HIL on udp 127.0.0.1:``port``)."""
     py = sys.executable
     fw_cmd = [py, "-m", "firmware_py", "--sim", f"udp:127.0.0.1:{port}",
               "--state-dir", str(Path(a.state_dir)),
@@ -214,6 +201,12 @@ def main(argv: list[str] | None = None) -> int:
     if a.signing_key:
         fw_cmd += ["--signing-key", str(Path(a.signing_key).resolve())]
     fw_cmd += ["--sensors", a.sensors]
+    return fw_cmd
+
+
+def _plant_cmd(a: argparse.Namespace, port: int) -> list[str]:
+    """The plant process's command line."""
+    py = sys.executable
     pl_cmd = [py, "-m", "sitl.plant_proc", "--port", str(port), "--mass", repr(a.mass),
               "--inertia-rule", a.inertia_rule, "--model", a.model, "--wind", *(repr(w) for w in a.wind),
               "--home", *(repr(float(v)) for v in a.home), "--seed", str(a.seed),
@@ -224,6 +217,53 @@ def main(argv: list[str] | None = None) -> int:
         pl_cmd.append("--gust")
     if a.log:
         pl_cmd += ["--log", a.log]
+    return pl_cmd
+
+
+def _supervise(a: argparse.Namespace, fw: subprocess.Popen, pl: subprocess.Popen, stopping: dict) -> int:
+    """Wait until a signal asks to stop, the simulation's duration ends or a process dies; the
+    exit code (1 when a process died). A dead plant leaves the firmware answering for
+    PLANT_LOSS_GRACE_S, so ground stations see its sensor-timeout failsafe."""
+    while True:
+        if stopping["flag"]:
+            print("sitl: stopping", flush=True)
+            return 0
+        frc, prc = fw.poll(), pl.poll()
+        if prc is not None and prc == 0 and a.duration > 0:
+            print(f"sitl: simulation ended after {a.duration:g} s sim", flush=True)
+            return 0
+        if frc is None and prc is not None:
+            # the plant died: keep the firmware answering for a while, so ground stations see its
+            # sensor-timeout failsafe (STATUSTEXT, HEARTBEAT CRITICAL/EMERGENCY), not just silence
+            print(f"sitl: the plant process exited unexpectedly (code {prc}); the firmware keeps "
+                  f"answering for {PLANT_LOSS_GRACE_S:g} s, then stops", file=sys.stderr, flush=True)
+            end = time.monotonic() + PLANT_LOSS_GRACE_S
+            while time.monotonic() < end and not stopping["flag"] and fw.poll() is None:
+                time.sleep(0.05)
+            return 1
+        if frc is not None or prc is not None:
+            print(f"sitl: the firmware process exited unexpectedly (code {frc}); stopping", file=sys.stderr,
+                  flush=True)
+            return 1
+        time.sleep(0.05)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = sys.argv[1:] if argv is None else list(argv)
+    a = build_arg_parser().parse_args(args)
+    problem = _option_problem(a)
+    if problem is not None:
+        print(f"sitl: error: {problem}", file=sys.stderr)
+        return 2
+    if not any(x == "--motor-omega-max" or x.startswith("--motor-omega-max=") for x in args):
+        # the plant scales actuator controls 0..1 by the firmware's MOT_OMEGA_MAX: use the value the
+        # firmware will load, so a changed (persisted) limit cannot desynchronise the two processes
+        persisted = _persisted_omega_max(a.state_dir)
+        if persisted is not None:
+            a.motor_omega_max = persisted
+    outs = list(a.out) if a.out else list(DEFAULT_OUTS)
+    port = free_udp_port()
+    fw_cmd, pl_cmd = _firmware_cmd(a, outs, port), _plant_cmd(a, port)
 
     stopping = {"flag": False}
 
@@ -252,31 +292,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{f', both on CPU {pinned}' if pinned is not None else ''}", flush=True)
     print(f"sitl: vehicle sends MAVLink to {gcs} -- connect a ground station there "
           f"(e.g. {_connect_hint(outs)})", flush=True)
-    rc = 0
-    while True:
-        if stopping["flag"]:
-            print("sitl: stopping", flush=True)
-            break
-        frc, prc = fw.poll(), pl.poll()
-        if prc is not None and prc == 0 and a.duration > 0:
-            print(f"sitl: simulation ended after {a.duration:g} s sim", flush=True)
-            break
-        if frc is None and prc is not None:
-            # the plant died: keep the firmware answering for a while, so ground stations see its
-            # sensor-timeout failsafe (STATUSTEXT, HEARTBEAT CRITICAL/EMERGENCY), not just silence
-            print(f"sitl: the plant process exited unexpectedly (code {prc}); the firmware keeps "
-                  f"answering for {PLANT_LOSS_GRACE_S:g} s, then stops", file=sys.stderr, flush=True)
-            end = time.monotonic() + PLANT_LOSS_GRACE_S
-            while time.monotonic() < end and not stopping["flag"] and fw.poll() is None:
-                time.sleep(0.05)
-            rc = 1
-            break
-        if frc is not None or prc is not None:
-            print(f"sitl: the firmware process exited unexpectedly (code {frc}); stopping", file=sys.stderr,
-                  flush=True)
-            rc = 1
-            break
-        time.sleep(0.05)
+    rc = _supervise(a, fw, pl, stopping)
     _stop(procs)
     return rc
 
