@@ -119,49 +119,12 @@ def main(argv: list[str] | None = None) -> int:
     cases = case_list(a.quick, a.sensors)
     print(f"study: {len(cases)} cases on {a.jobs} worker(s) -> {a.out}", flush=True)
     t_start = time.perf_counter()
-    results = []
-    ctx = mp.get_context("fork") if sys.platform != "win32" else mp.get_context()
-    with ctx.Pool(a.jobs) as pool:
-        for i, (res, dt) in enumerate(pool.imap(_run_case, cases), 1):
-            c = res.config
-            pk = res.metrics["peak_error_m"]
-            print(f"[{i:2d}/{len(cases)}] {c.controller:11s} {c.sensors:5s} {c.trajectory:10s} "
-                  f"m={c.mass_kg:<4} wind={c.wind_n} model={c.model}: peak x/y/z "
-                  f"{pk['x']:.4f}/{pk['y']:.4f}/{pk['z']:.4f} m ({dt:.1f} s)", flush=True)
-            results.append(res)
+    results = _run_cases(cases, a.jobs)
     wall = time.perf_counter() - t_start
-    rows = []
     float_peak = {(r.config.mass_kg, r.config.wind_n): max(r.metrics["peak_error_m"].values())
                   for r in results if r.config.controller == "asmc" and r.config.trajectory == "thesis"
                   and r.config.model == "rigid"}
-    for res in results:
-        c, m = res.config, res.metrics
-        windy = any(abs(w) > 0 for w in c.wind_n)
-        row = {
-            "controller": c.controller,
-            "sensors": c.sensors,
-            "trajectory": c.trajectory,
-            "model": c.model,
-            "mass_kg": c.mass_kg,
-            "wind_n": list(c.wind_n),
-            "control_rates_hz": [c.inner_hz, c.outer_hz],
-            "peak_error_m": m["peak_error_m"],
-            "rms_error_m": m["rms_error_m"],
-            "peak_attitude_error_rad": m["peak_attitude_error_rad"],
-            "peak_rotor_speed_rad_s": m["peak_rotor_speed_rad_s"],
-            "rotor_speed_limit_rad_s": m["rotor_speed_limit_rad_s"],
-            "saturated": m["saturated"],
-            "control_tv_per_s": m["control_tv_per_s"],
-            "lifted_off": m["lifted_off"],
-            "reference_start_s": m["ref_start_s"],
-            "thesis_claim": _claim(c.controller, c.mass_kg, windy) if c.trajectory == "thesis" else None,
-        }
-        if c.controller == "asmc" and c.mass_kg == 0.5 and not windy and c.trajectory == "thesis":
-            row["first_5s_peak_z_m"] = _first_window_peak(res, 5.0)
-        if c.controller == "asmc_fixed":
-            row["float_peak_m"] = float_peak.get((c.mass_kg, c.wind_n))
-        row["verdict"] = verdict(row)
-        rows.append(row)
+    rows = [_result_row(res, float_peak) for res in results]
     summary = _summary(rows)
     sim_s = sum(r.metrics["sim_time_s"] for r in results)
     doc = {"cases": rows, "summary": summary, "wall_time_s": wall, "sim_time_s": sim_s,
@@ -177,6 +140,53 @@ def main(argv: list[str] | None = None) -> int:
     for line in summary["lines"]:
         print("  " + line)
     return 0
+
+
+def _run_cases(cases: list, jobs: int) -> list:
+    """Fly ``cases`` on ``jobs`` worker processes, printing one line per finished case."""
+    results = []
+    ctx = mp.get_context("fork") if sys.platform != "win32" else mp.get_context()
+    with ctx.Pool(jobs) as pool:
+        for i, (res, dt) in enumerate(pool.imap(_run_case, cases), 1):
+            c = res.config
+            pk = res.metrics["peak_error_m"]
+            print(f"[{i:2d}/{len(cases)}] {c.controller:11s} {c.sensors:5s} {c.trajectory:10s} "
+                  f"m={c.mass_kg:<4} wind={c.wind_n} model={c.model}: peak x/y/z "
+                  f"{pk['x']:.4f}/{pk['y']:.4f}/{pk['z']:.4f} m ({dt:.1f} s)", flush=True)
+            results.append(res)
+    return results
+
+
+def _result_row(res, float_peak: dict) -> dict:
+    """One case's row of results.json; ``float_peak``: the float asmc's peak by (mass, wind), the
+    reference of the fixed-point rows."""
+    c, m = res.config, res.metrics
+    windy = any(abs(w) > 0 for w in c.wind_n)
+    row = {
+        "controller": c.controller,
+        "sensors": c.sensors,
+        "trajectory": c.trajectory,
+        "model": c.model,
+        "mass_kg": c.mass_kg,
+        "wind_n": list(c.wind_n),
+        "control_rates_hz": [c.inner_hz, c.outer_hz],
+        "peak_error_m": m["peak_error_m"],
+        "rms_error_m": m["rms_error_m"],
+        "peak_attitude_error_rad": m["peak_attitude_error_rad"],
+        "peak_rotor_speed_rad_s": m["peak_rotor_speed_rad_s"],
+        "rotor_speed_limit_rad_s": m["rotor_speed_limit_rad_s"],
+        "saturated": m["saturated"],
+        "control_tv_per_s": m["control_tv_per_s"],
+        "lifted_off": m["lifted_off"],
+        "reference_start_s": m["ref_start_s"],
+        "thesis_claim": _claim(c.controller, c.mass_kg, windy) if c.trajectory == "thesis" else None,
+    }
+    if c.controller == "asmc" and c.mass_kg == 0.5 and not windy and c.trajectory == "thesis":
+        row["first_5s_peak_z_m"] = _first_window_peak(res, 5.0)
+    if c.controller == "asmc_fixed":
+        row["float_peak_m"] = float_peak.get((c.mass_kg, c.wind_n))
+    row["verdict"] = verdict(row)
+    return row
 
 
 def _json_default(o):
