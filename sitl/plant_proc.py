@@ -58,6 +58,7 @@ import signal
 import sys
 import time
 from dataclasses import dataclass
+from typing import Any
 
 import mavlink_defs
 from firmware_py.hal import UdpHilLink, f32_round
@@ -218,8 +219,9 @@ class _Stop:
     flag = False
 
 
-def run(cfg: PlantProcConfig, *, out=sys.stderr) -> int:
-    """Run the lockstep plant until stopped (signal or ``duration_s``); returns the exit code."""
+def _make_plant(cfg: PlantProcConfig) -> tuple[VehicleParams, Plant]:
+    """The vehicle parameters and the plant of ``cfg`` (rates checked: integer physics substeps,
+    integer microsecond lockstep steps)."""
     if cfg.physics_hz % cfg.rate_hz != 0:
         raise ValueError(f"--physics-hz {cfg.physics_hz} must be an integer multiple of "
                          f"--rate-hz {cfg.rate_hz}")
@@ -229,23 +231,81 @@ def run(cfg: PlantProcConfig, *, out=sys.stderr) -> int:
                                 omega_max_rad_s=cfg.motor_omega_max_rad_s)
     plant = Plant(vp, model=cfg.model, physics_hz=cfg.physics_hz, wind_n=cfg.wind_n,
                   gust=GustParams() if cfg.gust else None, seed=cfg.seed)
+    return vp, plant
+
+
+def _sensor_model(cfg: PlantProcConfig):
+    """The seeded sensor models of ``cfg.sensors``; None for ``ideal`` (truth messages)."""
+    from sitl.sensors import SensorModel, profile
+
+    prof = profile(cfg.sensors)
+    return SensorModel(prof, cfg.home, seed=cfg.seed, rate_hz=cfg.rate_hz) if prof is not None else None
+
+
+def _stop_on_signals() -> tuple[_Stop, dict]:
+    """A stop flag raised by SIGTERM / SIGINT, and the handlers it replaced (to restore)."""
+    stop = _Stop()
+
+    def on_signal(_sig, _frm):
+        stop.flag = True
+
+    return stop, {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+
+
+def _hil_packet(builder: HilPacketBuilder, smodel, st, t_us: int, g: float) -> bytes:
+    """The step's sensor packet: the truth messages (``ideal``) or the modelled raw sensors."""
+    if smodel is None:
+        return builder.build(t_us, pos_ned_m=st.pos_ned_m, vel_ned_m_s=st.vel_ned_m_s,
+                             quat_wxyz=st.quat_wxyz, rates_body_rad_s=st.rates_body_rad_s,
+                             specific_force_body_m_s2=specific_force_body(st, g))
+    return builder.build_raw(sensor_frames(smodel, st, t_us, g))
+
+
+def _await_controls(link: UdpHilLink, pkt: bytes, t_us: int, msg_id: int, stop: _Stop, *,
+                    answered_once: bool, peer: str, out) -> tuple[Any | None, bool]:
+    """Wait for the firmware's HIL_ACTUATOR_CONTROLS (``msg_id``) of step ``t_us``, re-sending
+    ``pkt`` (time stays frozen) every RESEND_START_S until the firmware first answered, RESEND_S
+    after, with a notice every FROZEN_NOTICE_S. Returns (the message, None when stopped; whether
+    time froze on a firmware that had answered before)."""
+    t_sent = time.monotonic()
+    t_notice = t_sent
+    froze = False
+    resend = RESEND_S if answered_once else RESEND_START_S
+    while not stop.flag:
+        wait = t_sent + resend - time.monotonic()
+        got = None
+        for m in link.recv(wait if wait > 0.0 else 0.0):
+            if m._header.msgId == msg_id and m.time_usec == t_us:
+                got = m
+        if got is not None:
+            return got, froze
+        now = time.monotonic()
+        if now - t_sent >= resend:
+            link.send_bytes(pkt)  # time stays frozen at t_us
+            t_sent = now
+            if not answered_once and now - t_notice >= FROZEN_NOTICE_S:
+                print(f"plant: waiting for the firmware on {peer}", file=out, flush=True)
+                t_notice = now
+            elif answered_once and (not froze or now - t_notice >= FROZEN_NOTICE_S):
+                print(f"plant: firmware not answering, time frozen at {t_us * 1e-6:.3f} s", file=out,
+                      flush=True)
+                froze = True
+                t_notice = now
+    return None, froze
+
+
+def run(cfg: PlantProcConfig, *, out=sys.stderr) -> int:
+    """Run the lockstep plant until stopped (signal or ``duration_s``); returns the exit code."""
+    vp, plant = _make_plant(cfg)
     n_phys = cfg.physics_hz // cfg.rate_hz
     step_us = 1_000_000 // cfg.rate_hz
     d = mavlink_defs.load_dialect()
     mav = d.MAVLink(None, srcSystem=SIM_SYSID, srcComponent=SIM_COMPID)
     link = UdpHilLink(f"udpout:{cfg.host}:{cfg.port}", mav=mav)
     builder = HilPacketBuilder(mav, cfg.home)
-    from sitl.sensors import SensorModel, profile
-
-    prof = profile(cfg.sensors)
-    smodel = SensorModel(prof, cfg.home, seed=cfg.seed, rate_hz=cfg.rate_hz) if prof is not None else None
+    smodel = _sensor_model(cfg)
     log = open(cfg.log_path, "w", buffering=1 << 16) if cfg.log_path else None  # noqa: SIM115
-    stop = _Stop()
-
-    def on_signal(_sig, _frm):
-        stop.flag = True
-
-    old = {s: signal.signal(s, on_signal) for s in (signal.SIGTERM, signal.SIGINT)}
+    stop, old = _stop_on_signals()
     omax = vp.omega_max_rad_s
     g = vp.g_m_s2
     cmd = [0.0, 0.0, 0.0, 0.0]
@@ -255,7 +315,8 @@ def run(cfg: PlantProcConfig, *, out=sys.stderr) -> int:
     wall0 = time.monotonic()
     sim0_us = 0
     answered_once = False
-    print(f"plant: sending HIL to {cfg.host}:{cfg.port} from port {link.port}, mass {cfg.mass_kg} kg, "
+    peer = f"{cfg.host}:{cfg.port}"
+    print(f"plant: sending HIL to {peer} from port {link.port}, mass {cfg.mass_kg} kg, "
           f"physics {cfg.physics_hz} Hz, lockstep {cfg.rate_hz} Hz, speedup "
           f"{'max' if speedup <= 0 else speedup}", file=out, flush=True)
     try:
@@ -263,40 +324,10 @@ def run(cfg: PlantProcConfig, *, out=sys.stderr) -> int:
             if end_us is not None and t_us >= end_us:
                 break
             st = plant.state()
-            if smodel is None:
-                pkt = builder.build(t_us, pos_ned_m=st.pos_ned_m, vel_ned_m_s=st.vel_ned_m_s,
-                                    quat_wxyz=st.quat_wxyz, rates_body_rad_s=st.rates_body_rad_s,
-                                    specific_force_body_m_s2=specific_force_body(st, g))
-            else:
-                pkt = builder.build_raw(sensor_frames(smodel, st, t_us, g))
+            pkt = _hil_packet(builder, smodel, st, t_us, g)
             link.send_bytes(pkt)
-            t_sent = time.monotonic()
-            t_notice = t_sent
-            froze = False
-            got = None
-            while got is None and not stop.flag:
-                now = time.monotonic()
-                resend = RESEND_S if answered_once else RESEND_START_S
-                wait = t_sent + resend - now
-                msgs = link.recv(wait if wait > 0.0 else 0.0)
-                for m in msgs:
-                    if m._header.msgId == d.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS and m.time_usec == t_us:
-                        got = m
-                if got is not None:
-                    break
-                now = time.monotonic()
-                if now - t_sent >= resend:
-                    link.send_bytes(pkt)  # time stays frozen at t_us
-                    t_sent = now
-                    if not answered_once and now - t_notice >= FROZEN_NOTICE_S:
-                        print(f"plant: waiting for the firmware on {cfg.host}:{cfg.port}", file=out,
-                              flush=True)
-                        t_notice = now
-                    elif answered_once and (not froze or now - t_notice >= FROZEN_NOTICE_S):
-                        print(f"plant: firmware not answering, time frozen at {t_us * 1e-6:.3f} s",
-                              file=out, flush=True)
-                        froze = True
-                        t_notice = now
+            got, froze = _await_controls(link, pkt, t_us, d.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS, stop,
+                                         answered_once=answered_once, peer=peer, out=out)
             if got is None:
                 break
             if froze:
@@ -306,8 +337,7 @@ def run(cfg: PlantProcConfig, *, out=sys.stderr) -> int:
             answered_once = True
             plant.set_motor_commands(commands_from_controls(got.controls, omax, cmd))
             if log is not None:
-                om = st.omega_rad_s
-                vals = (*st.pos_ned_m, *st.vel_ned_m_s, *st.quat_wxyz, *om, *cmd)
+                vals = (*st.pos_ned_m, *st.vel_ned_m_s, *st.quat_wxyz, *st.omega_rad_s, *cmd)
                 log.write(f"{t_us}," + ",".join(f"{v:.17g}" for v in vals) + "\n")
             plant.step(n_phys)
             t_us += step_us
