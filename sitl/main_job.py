@@ -46,25 +46,31 @@ def _say(text: str) -> None:
     print(f"main_job: {text}", flush=True)
 
 
+def _terminate(proc: subprocess.Popen) -> int | None:
+    """SIGTERM and wait SITL_STOP_S: the exit code, None when it had to be killed."""
+    proc.send_signal(signal.SIGTERM)
+    try:
+        return proc.wait(timeout=SITL_STOP_S)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+        return None
+
+
 def _stop_sitl(proc: subprocess.Popen, log_path: Path) -> None:
     """SIGTERM and wait; JobError if it had died before or does not exit 0 in time."""
     died = proc.poll()
     if died is not None:
         raise JobError(f"the SITL exited on its own with code {died} during the job; see {log_path}")
-    proc.send_signal(signal.SIGTERM)
-    try:
-        rc = proc.wait(timeout=SITL_STOP_S)
-    except subprocess.TimeoutExpired:
-        proc.kill()
-        proc.wait()
-        raise JobError(
-            f"the SITL did not stop within {SITL_STOP_S:g} s of SIGTERM (killed); see {log_path}"
-        ) from None
+    rc = _terminate(proc)
+    if rc is None:
+        raise JobError(f"the SITL did not stop within {SITL_STOP_S:g} s of SIGTERM (killed); see {log_path}")
     if rc != 0:
         raise JobError(f"the SITL stopped with exit code {rc}; see {log_path}")
 
 
-def run(args: argparse.Namespace) -> int:
+def _checked_paths(args: argparse.Namespace) -> tuple[Path, Path]:
+    """(output directory, mission file) of valid arguments; JobError otherwise."""
     if args.speedup != "max":
         try:
             ok = float(args.speedup) >= 0.0
@@ -76,72 +82,68 @@ def run(args: argparse.Namespace) -> int:
     mission = Path(args.mission).resolve()
     if not mission.is_file():
         raise JobError(f"{mission}: mission file not found")
+    return out, mission
+
+
+def run(args: argparse.Namespace) -> int:
+    out, mission = _checked_paths(args)
     out.mkdir(parents=True, exist_ok=True)
     state = out / "sitl_state"
     if state.exists():
         shutil.rmtree(state)
     sitl_log = out / "sitl.log"
     tlog, report, study = out / "flight.tlog", out / "report", out / "study"
-    py = sys.executable
     port = free_udp_port()
-
-    sitl_cmd = [
-        py,
-        "-m",
-        "sitl",
-        "--speedup",
-        args.speedup,
-        "--out",
-        f"udpout:127.0.0.1:{port}",
-        "--state-dir",
-        str(state),
-    ]
+    sitl_cmd = [sys.executable, "-m", "sitl", "--speedup", args.speedup, "--out", f"udpout:127.0.0.1:{port}",
+                "--state-dir", str(state)]
     _say(f"starting the SITL: python {' '.join(sitl_cmd[1:])} (output in {sitl_log})")
     with open(sitl_log, "w") as log_file:
         sitl = subprocess.Popen(sitl_cmd, cwd=ROOT, stdout=log_file, stderr=subprocess.STDOUT)
     stopped = False
     try:
-        fly_cmd = [
-            py,
-            "-m",
-            "ground_station",
-            "fly",
-            str(mission),
-            "--log",
-            str(tlog),
-            "--report",
-            str(report),
-            "--connect",
-            f"udpin:127.0.0.1:{port}",
-            "--timeout",
-            str(HEARTBEAT_WAIT_S),
-            "--max-flight-s",
-            str(args.max_flight_s),
-        ]
-        _say(f"flying {mission.name}: python {' '.join(fly_cmd[1:])}")
-        t0 = time.monotonic()
-        fly = subprocess.run(fly_cmd, cwd=ROOT)
-        fly_s = time.monotonic() - t0
-        if sitl.poll() is not None:
-            raise JobError(f"the SITL exited with code {sitl.returncode} during the flight; see {sitl_log}")
-        if fly.returncode != 0:
-            raise JobError(
-                f"fly failed (exit code {fly.returncode}, see its message above); log {tlog}, "
-                f"SITL output {sitl_log}"
-            )
+        fly_s = _fly(args, mission, port, tlog, report, sitl, sitl_log)
         _say(f"flight done in {fly_s:.1f} s wall; stopping the SITL")
         stopped = True
         _stop_sitl(sitl, sitl_log)
     finally:
         if not stopped and sitl.poll() is None:
-            sitl.send_signal(signal.SIGTERM)
-            try:
-                sitl.wait(timeout=SITL_STOP_S)
-            except subprocess.TimeoutExpired:
-                sitl.kill()
-                sitl.wait()
+            _terminate(sitl)
+    _run_study(args, study)
+    _say("done. Results:")
+    print(f"  flight log (tlog):     {tlog}", flush=True)
+    print(
+        f"  flight report:         {report / 'summary.md'} (figures and summary.json in {report})", flush=True
+    )
+    print(
+        f"  thesis study:          {study / 'results.md'} (results.json and figures in {study})", flush=True
+    )
+    print(f"  SITL output:           {sitl_log}", flush=True)
+    return 0
 
-    study_cmd = [py, "-m", "sitl.study", "--out", str(study)]
+
+def _fly(args: argparse.Namespace, mission: Path, port: int, tlog: Path, report: Path,
+         sitl: subprocess.Popen, sitl_log: Path) -> float:
+    """Step 2: ``python -m ground_station fly`` against the running SITL; its wall time [s]."""
+    fly_cmd = [sys.executable, "-m", "ground_station", "fly", str(mission), "--log", str(tlog), "--report",
+               str(report), "--connect", f"udpin:127.0.0.1:{port}", "--timeout", str(HEARTBEAT_WAIT_S),
+               "--max-flight-s", str(args.max_flight_s)]
+    _say(f"flying {mission.name}: python {' '.join(fly_cmd[1:])}")
+    t0 = time.monotonic()
+    fly = subprocess.run(fly_cmd, cwd=ROOT)
+    fly_s = time.monotonic() - t0
+    if sitl.poll() is not None:
+        raise JobError(f"the SITL exited with code {sitl.returncode} during the flight; see {sitl_log}")
+    if fly.returncode != 0:
+        raise JobError(
+            f"fly failed (exit code {fly.returncode}, see its message above); log {tlog}, "
+            f"SITL output {sitl_log}"
+        )
+    return fly_s
+
+
+def _run_study(args: argparse.Namespace, study: Path) -> None:
+    """Step 4: the thesis study (``--quick`` with ``--quick-study``)."""
+    study_cmd = [sys.executable, "-m", "sitl.study", "--out", str(study)]
     if args.quick_study:
         study_cmd.append("--quick")
     if args.jobs is not None:
@@ -153,17 +155,6 @@ def run(args: argparse.Namespace) -> int:
             f"the thesis study failed (exit code {st.returncode}, see its message above); "
             f"output directory {study}"
         )
-
-    _say("done. Results:")
-    print(f"  flight log (tlog):     {tlog}", flush=True)
-    print(
-        f"  flight report:         {report / 'summary.md'} (figures and summary.json in {report})", flush=True
-    )
-    print(
-        f"  thesis study:          {study / 'results.md'} (results.json and figures in {study})", flush=True
-    )
-    print(f"  SITL output:           {sitl_log}", flush=True)
-    return 0
 
 
 def build_arg_parser() -> argparse.ArgumentParser:
