@@ -92,7 +92,8 @@ def analyse(rec: FlightRecord, *, source: str = "log") -> Analysis:
     return an
 
 
-def _basic_summary(rec: FlightRecord, source: str, home: Any, items: list, pos_source: str) -> dict[str, Any]:
+def _record_facts(rec: FlightRecord, source: str, home: Any, items: list) -> dict[str, Any]:
+    """The summary's first entries: where the log, the vehicle, home and the mission came from."""
     return {
         "source": source,
         "vehicle_sysid": rec.vehicle_sysid,
@@ -101,6 +102,12 @@ def _basic_summary(rec: FlightRecord, source: str, home: Any, items: list, pos_s
         "home_from": "HOME_POSITION" if rec.home is not None else "mission item 0",
         "mission_items": len(items),
         "mission_from": "vehicle (MISSION_ITEM_INT)" if rec.mission else "ground station upload",
+    }
+
+
+def _basic_summary(rec: FlightRecord, source: str, home: Any, items: list, pos_source: str) -> dict[str, Any]:
+    return {
+        **_record_facts(rec, source, home, items),
         "time_base": "vehicle time since boot [s] (time_boot_ms / time_usec of the vehicle's messages)",
         "position_source": pos_source,
         "reached_events": [{"seq": s, "t_s": t} for t, s in rec.reached],
@@ -194,13 +201,7 @@ def _analyse_minjerk(rec: FlightRecord, *, source: str = "log") -> Analysis:
     for sg in segments:
         first_by_seq.setdefault(sg.seq, sg)
     summary: dict[str, Any] = {
-        "source": source,
-        "vehicle_sysid": rec.vehicle_sysid,
-        "messages": rec.messages,
-        "home_lat_lon_alt": list(home),
-        "home_from": "HOME_POSITION" if rec.home is not None else "mission item 0",
-        "mission_items": len(items),
-        "mission_from": "vehicle (MISSION_ITEM_INT)" if rec.mission else "ground station upload",
+        **_record_facts(rec, source, home, items),
         "reference": _reference_summary(lim, param_source, ground_up, segments),
         "time_base": "vehicle time since boot [s] (time_boot_ms / time_usec of the vehicle's messages)",
         "position_source": pos_source,

@@ -32,6 +32,15 @@ def _mark_window(ax: Any, window: tuple[float, float] | None, t0: float) -> None
             ax.axvline(t - t0, color="0.4", ls="--", lw=0.8)
 
 
+def _finish_axes(axes: list, rec: FlightRecord, t0: float, xlabel: str) -> None:
+    """MISSION_ITEM_REACHED lines, grid and legend on every axis; the time label under the last."""
+    for a in axes:
+        _mark_events(a, rec, t0)
+        a.grid(alpha=0.3)
+        a.legend(loc="upper right", fontsize=8)
+    axes[-1].set_xlabel(xlabel)
+
+
 def _cross_track_figure(plt: Any, an: Analysis, rec: FlightRecord, t0: float) -> Any:
     fig, axes = _fig(plt, 2, f"{an.autopilot}: distance from the straight leg being flown")
     tx = [t - t0 for t, _e, _h in an.cross_track]
@@ -39,11 +48,8 @@ def _cross_track_figure(plt: Any, an: Analysis, rec: FlightRecord, t0: float) ->
     axes[0].set_ylabel("cross-track 3-D [m]")
     axes[1].plot(tx, [h for _t, _e, h in an.cross_track], color="tab:blue", lw=1.2, label="horizontal")
     axes[1].set_ylabel("cross-track horizontal [m]")
-    for a in axes:
-        _mark_events(a, rec, t0)
-        a.grid(alpha=0.3)
-        a.legend(loc="upper right", fontsize=8)
-    axes[-1].set_xlabel("time since mission start [s] (green lines: MISSION_ITEM_REACHED; RTL legs left out)")
+    _finish_axes(axes, rec, t0,
+                 "time since mission start [s] (green lines: MISSION_ITEM_REACHED; RTL legs left out)")
     return fig
 
 
@@ -233,11 +239,7 @@ def _tracking_error_figure(plt: Any, an: Analysis, rec: FlightRecord, t0: float)
         label="|actual - planned reference|",
     )
     axes[3].set_ylabel("|error| [mm]")
-    for a in axes:
-        _mark_events(a, rec, t0)
-        a.grid(alpha=0.3)
-        a.legend(loc="upper right", fontsize=8)
-    axes[-1].set_xlabel("time since mission start [s] (green lines: MISSION_ITEM_REACHED)")
+    _finish_axes(axes, rec, t0, "time since mission start [s] (green lines: MISSION_ITEM_REACHED)")
     return fig
 
 
