@@ -7,7 +7,7 @@
   HEARTBEAT; a vehicle that never answers is profiled from its HEARTBEAT alone.
 * `Vehicle.command()` sends COMMAND_LONG with `confirmation` incremented on each re-send, until a
   final COMMAND_ACK. The time-out adapts to the measured round trip (the connection's
-  mission_client.RoundTrip: replies to first transmissions only), between 0.2 s and the spec's
+  firmware_py.lib.rtt.RoundTrip: replies to first transmissions only), between 0.2 s and the spec's
   1.5 s. `Vehicle.request()` sends a command once and does not wait: for optional setup that must
   never hold up or abort a flight (message intervals, home, parameters for the report).
 * The vehicle's state (mode, armed, last message) is tracked from every received message by a

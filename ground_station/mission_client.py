@@ -37,6 +37,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
+from firmware_py.lib.rtt import RoundTrip
 from ground_station.missionfile import POSITION_COMMANDS, MissionItem, from_wire, scale_for_frame
 
 MAV_MISSION_ACCEPTED = 0
@@ -66,28 +67,6 @@ class MissionProtocolError(RuntimeError):
 
 class FinalAckMissing(MissionProtocolError):
     """Every item was sent but no final MISSION_ACK came: the outcome is unknown until a download."""
-
-
-class RoundTrip:
-    """Smoothed round-trip time and its variation (RFC 6298), in seconds."""
-
-    def __init__(self) -> None:
-        self.srtt_s: float | None = None
-        self.rttvar_s = 0.0
-        self.samples = 0
-
-    def sample(self, rtt_s: float) -> None:
-        self.samples += 1
-        if self.srtt_s is None:
-            self.srtt_s, self.rttvar_s = rtt_s, rtt_s / 2
-        else:
-            self.rttvar_s = 0.75 * self.rttvar_s + 0.25 * abs(self.srtt_s - rtt_s)
-            self.srtt_s = 0.875 * self.srtt_s + 0.125 * rtt_s
-
-    def timeout_s(self, ceiling_s: float, floor_s: float = MIN_TIMEOUT_S) -> float:
-        if self.srtt_s is None:
-            return ceiling_s
-        return min(ceiling_s, max(floor_s, self.srtt_s + 4.0 * self.rttvar_s))
 
 
 def round_trip(master: Any) -> RoundTrip:
@@ -154,7 +133,7 @@ class _Link:
         The first transmission has just been made by the caller."""
         t_sent = time.monotonic()
         for attempt in range(self.retries + 1):
-            deadline = t_sent + self.rtt.timeout_s(self.timeout_s)
+            deadline = t_sent + self.rtt.timeout_s(self.timeout_s, MIN_TIMEOUT_S)
             while True:
                 left = deadline - time.monotonic()
                 if left <= 0:
@@ -172,7 +151,7 @@ class _Link:
                 t_sent = time.monotonic()
         raise MissionProtocolError(
             f"{self.name}: no {expected} from {self.ts}/{self.tc} after {self.retries + 1} attempts "
-            f"(time-out {self.rtt.timeout_s(self.timeout_s):.2f} s)")
+            f"(time-out {self.rtt.timeout_s(self.timeout_s, MIN_TIMEOUT_S):.2f} s)")
 
 
 def _final_ack_error(link: _Link, ack: Any, what: str) -> MissionProtocolError:

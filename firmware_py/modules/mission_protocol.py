@@ -101,6 +101,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from firmware_py.lib.rtt import RoundTrip
 from mavlink_defs import dialect as _d
 
 # MAVLink numbers from the generated dialect (common.xml through asmc.xml), not typed by hand
@@ -371,10 +372,8 @@ class MissionServer:
         self._mission_id = 0
         self._upload: _Upload | None = None
         self._completed: _Completed | None = None
-        # Round-trip estimate of the uploader's answers (RFC 6298 style), kept across uploads.
         self.last_activity_s = -math.inf  # when a mission message for us was last handled
-        self.srtt_s: float | None = None
-        self.rttvar_s = 0.0
+        self._rtt = RoundTrip()  # of the uploader's answers (firmware_py.lib.rtt), kept across uploads
         # Counters (for tests and diagnostics).
         self.stats = {"uploads_started": 0, "uploads_committed": 0, "uploads_failed": 0,
                       "uploads_cancelled_by_client": 0, "uploads_timed_out": 0, "items_out_of_sequence": 0,
@@ -480,18 +479,16 @@ class MissionServer:
     @property
     def rto_s(self) -> float:
         """Current re-request timeout of an expected item, s."""
-        if self.srtt_s is None:
-            return self.timeout_s
-        return min(max(self.srtt_s + 4.0 * self.rttvar_s, self.timeout_s), self.max_timeout_s)
+        return self._rtt.timeout_s(self.max_timeout_s, self.timeout_s, unsampled_s=self.timeout_s)
 
-    def _rtt_sample(self, sample_s: float) -> None:
-        if sample_s < 0.0:
-            return
-        if self.srtt_s is None:
-            self.srtt_s, self.rttvar_s = sample_s, sample_s / 2.0
-        else:
-            self.rttvar_s = 0.75 * self.rttvar_s + 0.25 * abs(self.srtt_s - sample_s)
-            self.srtt_s = 0.875 * self.srtt_s + 0.125 * sample_s
+    @property
+    def srtt_s(self) -> float | None:
+        """Smoothed round trip of the uploader's answers, s (None before the first)."""
+        return self._rtt.srtt_s
+
+    @srtt_s.setter
+    def srtt_s(self, value: float | None) -> None:  # None forgets the estimate (tests)
+        self._rtt.srtt_s = value
 
     # ----------------------------------------------------------------- helpers
     def _ack(self, peer: tuple[int, int], result: int, mission_type: int = MAV_MISSION_TYPE_MISSION,
@@ -625,7 +622,7 @@ class MissionServer:
                 return []
             self.stats["rerequests_out_of_sequence"] += 1
             return [self._request(up, now_s)]
-        item = self._to_stored(msg, is_int)
+        item = _stored_from_msg(msg, is_int)
         result = self._item_result(msg, item, is_int, up.count)
         if result != MAV_MISSION_ACCEPTED:
             self._upload = None
@@ -633,7 +630,7 @@ class MissionServer:
             self._remember_end(peer, item, result, 0, now_s)
             return [self._ack(peer, result)]
         if up.requests_for_expected == 1:  # Karn: only a first-try answer is a clean RTT sample
-            self._rtt_sample(now_s - up.first_request_s)
+            self._rtt.sample(now_s - up.first_request_s)
         up.received.append(item)
         up.last_progress_s = now_s
         up.requests_for_expected = 0
@@ -650,22 +647,10 @@ class MissionServer:
         if done is None or done.peer != peer or int(msg.seq) != done.seq or \
                 not 0.0 <= now_s - done.at_s <= self.ack_linger_s:
             return []
-        if _item_to_json(self._to_stored(msg, is_int)) != done.item:
+        if _item_to_json(_stored_from_msg(msg, is_int)) != done.item:
             return []  # same seq, other content: not ours to acknowledge
         self.stats["final_acks_repeated"] += 1
         return [self._ack(peer, done.result, opaque_id=done.opaque_id)]
-
-    @staticmethod
-    def _to_stored(msg: Any, is_int: bool) -> StoredItem:
-        frame = int(msg.frame)
-        if is_int:
-            x, y = int(msg.x), int(msg.y)
-        else:
-            x, y = _float_to_int(msg.x, frame), _float_to_int(msg.y, frame)
-        return StoredItem(seq=int(msg.seq), frame=frame, command=int(msg.command), current=int(msg.current),
-                          autocontinue=int(msg.autocontinue), param1=float(msg.param1),
-                          param2=float(msg.param2), param3=float(msg.param3), param4=float(msg.param4),
-                          x=x, y=y, z=float(msg.z), mission_type=MAV_MISSION_TYPE_MISSION)
 
     # ----------------------------------------------------------------- download
     def _on_request_list(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
@@ -739,44 +724,68 @@ class MissionServer:
 
     # ----------------------------------------------------------------- persistence
     def _save(self, items: tuple[StoredItem, ...]) -> None:
-        path = self.storage_path
-        assert path is not None
-        path.parent.mkdir(parents=True, exist_ok=True)
-        doc = {"format": STORAGE_FORMAT, "version": STORAGE_VERSION, "mission_id": mission_crc(items),
-               "items": [_item_to_json(i) for i in items]}
-        tmp = path.with_name(path.name + ".tmp")
-        with open(tmp, "w", encoding="utf-8") as f:
-            json.dump(doc, f, indent=1, allow_nan=False)
-            f.write("\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
+        assert self.storage_path is not None
+        save_mission(self.storage_path, items)
 
     def _load(self) -> None:
         path = self.storage_path
         if path is None or not path.exists():
             return
         try:
-            doc = json.loads(path.read_text(encoding="utf-8"))
-            if not isinstance(doc, dict) or doc.get("format") != STORAGE_FORMAT:
-                raise ValueError("not a mission file")
-            if doc.get("version") != STORAGE_VERSION:
-                raise ValueError(f"unknown version {doc.get('version')!r}")
-            raw = doc.get("items")
-            if not isinstance(raw, list):
-                raise ValueError("'items' is not a list")
-            if len(raw) > self.max_items:
-                raise ValueError(f"{len(raw)} items, max {self.max_items}")
-            items = tuple(_item_from_json(d, i) for i, d in enumerate(raw))
-            for it in items:
-                result = check_item(it, len(items))
-                if result != MAV_MISSION_ACCEPTED or it.mission_type != MAV_MISSION_TYPE_MISSION:
-                    raise ValueError(f"item {it.seq} refused (MAV_MISSION_RESULT {result})")
+            items = load_mission(path, self.max_items)
         except (OSError, UnicodeDecodeError, ValueError) as exc:  # JSONDecodeError is a ValueError
             self.load_warning = f"{path}: corrupt mission file ({exc}); starting with an empty mission"
             return
         self._items = items
         self._mission_id = mission_crc(items)
+
+
+def save_mission(path: Path, items: tuple[StoredItem, ...]) -> None:
+    """Write ``items`` to the mission file ``path`` atomically (temporary file, fsync, rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    doc = {"format": STORAGE_FORMAT, "version": STORAGE_VERSION, "mission_id": mission_crc(items),
+           "items": [_item_to_json(i) for i in items]}
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        json.dump(doc, f, indent=1, allow_nan=False)
+        f.write("\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def load_mission(path: Path, max_items: int) -> tuple[StoredItem, ...]:
+    """The mission stored in ``path``, every item checked as an upload would be; ValueError (or
+    OSError, UnicodeDecodeError) naming what is wrong."""
+    doc = json.loads(path.read_text(encoding="utf-8"))
+    if not isinstance(doc, dict) or doc.get("format") != STORAGE_FORMAT:
+        raise ValueError("not a mission file")
+    if doc.get("version") != STORAGE_VERSION:
+        raise ValueError(f"unknown version {doc.get('version')!r}")
+    raw = doc.get("items")
+    if not isinstance(raw, list):
+        raise ValueError("'items' is not a list")
+    if len(raw) > max_items:
+        raise ValueError(f"{len(raw)} items, max {max_items}")
+    items = tuple(_item_from_json(d, i) for i, d in enumerate(raw))
+    for it in items:
+        result = check_item(it, len(items))
+        if result != MAV_MISSION_ACCEPTED or it.mission_type != MAV_MISSION_TYPE_MISSION:
+            raise ValueError(f"item {it.seq} refused (MAV_MISSION_RESULT {result})")
+    return items
+
+
+def _stored_from_msg(msg: Any, is_int: bool) -> StoredItem:
+    """The item of a received MISSION_ITEM_INT (``is_int``) or legacy MISSION_ITEM."""
+    frame = int(msg.frame)
+    if is_int:
+        x, y = int(msg.x), int(msg.y)
+    else:
+        x, y = _float_to_int(msg.x, frame), _float_to_int(msg.y, frame)
+    return StoredItem(seq=int(msg.seq), frame=frame, command=int(msg.command), current=int(msg.current),
+                      autocontinue=int(msg.autocontinue), param1=float(msg.param1),
+                      param2=float(msg.param2), param3=float(msg.param3), param4=float(msg.param4),
+                      x=x, y=y, z=float(msg.z), mission_type=MAV_MISSION_TYPE_MISSION)
 
 
 def _float_to_int(v: float, frame: int) -> int:
