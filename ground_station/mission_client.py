@@ -37,7 +37,8 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from ground_station.missionfile import GLOBAL_FRAMES, LOCAL_FRAMES, POSITION_COMMANDS, MissionItem
+from firmware_py.lib.rtt import RoundTrip
+from ground_station.missionfile import POSITION_COMMANDS, MissionItem, from_wire, scale_for_frame
 
 MAV_MISSION_ACCEPTED = 0
 MAV_MISSION_INVALID_SEQUENCE = 13
@@ -68,28 +69,6 @@ class FinalAckMissing(MissionProtocolError):
     """Every item was sent but no final MISSION_ACK came: the outcome is unknown until a download."""
 
 
-class RoundTrip:
-    """Smoothed round-trip time and its variation (RFC 6298), in seconds."""
-
-    def __init__(self) -> None:
-        self.srtt_s: float | None = None
-        self.rttvar_s = 0.0
-        self.samples = 0
-
-    def sample(self, rtt_s: float) -> None:
-        self.samples += 1
-        if self.srtt_s is None:
-            self.srtt_s, self.rttvar_s = rtt_s, rtt_s / 2
-        else:
-            self.rttvar_s = 0.75 * self.rttvar_s + 0.25 * abs(self.srtt_s - rtt_s)
-            self.srtt_s = 0.875 * self.srtt_s + 0.125 * rtt_s
-
-    def timeout_s(self, ceiling_s: float, floor_s: float = MIN_TIMEOUT_S) -> float:
-        if self.srtt_s is None:
-            return ceiling_s
-        return min(ceiling_s, max(floor_s, self.srtt_s + 4.0 * self.rttvar_s))
-
-
 def round_trip(master: Any) -> RoundTrip:
     """The connection's round-trip estimate (created on first use)."""
     rt = getattr(master, "_gs_round_trip", None)
@@ -104,14 +83,6 @@ def round_trip(master: Any) -> RoundTrip:
 
 def result_name(result: int) -> str:
     return _RESULT_NAMES.get(result, f"MAV_MISSION_RESULT {result}")
-
-
-def _scale(frame: int) -> float:
-    if frame in GLOBAL_FRAMES:
-        return 1e7
-    if frame in LOCAL_FRAMES:
-        return 1e4
-    return 1.0
 
 
 def _endpoint(master: Any) -> str:
@@ -162,7 +133,7 @@ class _Link:
         The first transmission has just been made by the caller."""
         t_sent = time.monotonic()
         for attempt in range(self.retries + 1):
-            deadline = t_sent + self.rtt.timeout_s(self.timeout_s)
+            deadline = t_sent + self.rtt.timeout_s(self.timeout_s, MIN_TIMEOUT_S)
             while True:
                 left = deadline - time.monotonic()
                 if left <= 0:
@@ -180,7 +151,7 @@ class _Link:
                 t_sent = time.monotonic()
         raise MissionProtocolError(
             f"{self.name}: no {expected} from {self.ts}/{self.tc} after {self.retries + 1} attempts "
-            f"(time-out {self.rtt.timeout_s(self.timeout_s):.2f} s)")
+            f"(time-out {self.rtt.timeout_s(self.timeout_s, MIN_TIMEOUT_S):.2f} s)")
 
 
 def _final_ack_error(link: _Link, ack: Any, what: str) -> MissionProtocolError:
@@ -215,17 +186,10 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
     sent_seq: int | None = None  # last item sent
     done = 0
     while True:
-        if total == 0:
-            expected = "MISSION_ACK (reply to MISSION_COUNT 0)"
-        elif sent_seq is None:
-            expected = f"MISSION_REQUEST_INT for item 0 of {total} (reply to MISSION_COUNT)"
-        elif sent_seq == total - 1:
-            expected = f"final MISSION_ACK after item {sent_seq} of {total}"
-        else:
-            expected = f"MISSION_REQUEST_INT for item {sent_seq + 1} of {total}"
         try:
             m = link.wait(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
-                          lambda m, sent=sent_seq: _upload_reply(m, total, sent), resend, expected)
+                          lambda m, sent=sent_seq: _upload_reply(m, total, sent), resend,
+                          _upload_expected(total, sent_seq))
         except MissionProtocolError as exc:
             if total > 0 and sent_seq == total - 1:
                 raise FinalAckMissing(str(exc)) from None
@@ -257,6 +221,17 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
         send_item()
 
 
+def _upload_expected(total: int, sent_seq: int | None) -> str:
+    """What the upload waits for after item `sent_seq` (None: after the count), for time-out messages."""
+    if total == 0:
+        return "MISSION_ACK (reply to MISSION_COUNT 0)"
+    if sent_seq is None:
+        return f"MISSION_REQUEST_INT for item 0 of {total} (reply to MISSION_COUNT)"
+    if sent_seq == total - 1:
+        return f"final MISSION_ACK after item {sent_seq} of {total}"
+    return f"MISSION_REQUEST_INT for item {sent_seq + 1} of {total}"
+
+
 def _upload_reply(m: Any, total: int, sent_seq: int | None) -> bool:
     """Whether `m` answers the upload: INVALID_SEQUENCE is not final, and ACCEPTED can only follow
     the last item (or a count of 0); an earlier ACCEPTED is a stale ACK of a previous upload. A
@@ -279,7 +254,7 @@ def _drain(master: Any, limit: int = 1000) -> None:
 
 
 def _encode_item(index: int, it: MissionItem) -> dict[str, Any]:
-    s = _scale(it.frame)
+    s = scale_for_frame(it.frame)
     xy = []
     for name, v in (("x", it.x), ("y", it.y)):
         if not math.isfinite(v):
@@ -326,11 +301,7 @@ def download_mission(master: Any, *, target_system: int = 1, target_component: i
                       request, f"MISSION_ITEM_INT {seq} of {total}")
         if m.get_type() == "MISSION_ACK":
             raise _final_ack_error(link, m, f"mission download (item {seq} of {total})")
-        s = 1.0 if m.get_type() == "MISSION_ITEM" else _scale(int(m.frame))
-        out.append(MissionItem(seq=seq, frame=int(m.frame), command=int(m.command), current=int(m.current),
-                               autocontinue=int(m.autocontinue), param1=float(m.param1),
-                               param2=float(m.param2), param3=float(m.param3), param4=float(m.param4),
-                               x=float(m.x) / s, y=float(m.y) / s, z=float(m.z)))
+        out.append(from_wire(m, legacy=m.get_type() == "MISSION_ITEM"))
     _send(master, "mission_ack", target_system=target_system, target_component=target_component,
           type=MAV_MISSION_ACCEPTED, mission_type=mission_type)
     if progress is not None:

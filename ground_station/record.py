@@ -9,13 +9,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ground_station.missionfile import (
-    GLOBAL_FRAMES,
-    LOCAL_FRAMES,
-    MissionItem,
-)
+from ground_station.missionfile import MissionItem, from_wire
 
 COPTER_MODE_AUTO = 3
+
+#: The fields of the project's dialect messages the record keeps (mavlink_defs/asmc.xml).
+ASMC_STATUS_FIELDS = ("sigma_x", "sigma_y", "sigma_z", "sigma_roll", "sigma_pitch", "sigma_yaw",
+                      "dist_hat_lin", "dist_hat_ang", "mass_hat_kg", "hover_thrust_n", "pos_ref_ned",
+                      "att_ref", "sat_flags", "controller_id")
+ROTOR_STATUS_FIELDS = ("omega_cmd", "omega_meas", "thrust_n", "torque_nm")
+
 MAV_MODE_FLAG_SAFETY_ARMED = 128
 MAV_TYPE_GCS = 6
 MAV_AUTOPILOT_INVALID = 8
@@ -118,7 +121,7 @@ class FlightRecord:
             self._count_vehicle = int(msg.count)
             self._items_vehicle = {}
         elif mtype == "MISSION_ITEM_INT" and getattr(msg, "mission_type", 0) == 0:
-            self._items_vehicle[int(msg.seq)] = _item_from_int(msg)
+            self._items_vehicle[int(msg.seq)] = from_wire(msg)
             self._complete_vehicle()
         elif mtype == "PARAM_VALUE":
             self.params[str(msg.param_id)] = float(msg.param_value)
@@ -135,34 +138,9 @@ class FlightRecord:
         elif mtype == "ATTITUDE":
             self.att.append((t, msg.roll, msg.pitch, msg.yaw))
         elif mtype == "ASMC_STATUS":
-            self.asmc.append(
-                {
-                    "t": t,
-                    **{
-                        k: getattr(msg, k)
-                        for k in (
-                            "sigma_x",
-                            "sigma_y",
-                            "sigma_z",
-                            "sigma_roll",
-                            "sigma_pitch",
-                            "sigma_yaw",
-                            "dist_hat_lin",
-                            "dist_hat_ang",
-                            "mass_hat_kg",
-                            "hover_thrust_n",
-                            "pos_ref_ned",
-                            "att_ref",
-                            "sat_flags",
-                            "controller_id",
-                        )
-                    },
-                }
-            )
+            self.asmc.append({"t": t, **{k: getattr(msg, k) for k in ASMC_STATUS_FIELDS}})
         elif mtype == "ROTOR_STATUS":
-            self.rotor.append(
-                {"t": t, **{k: getattr(msg, k) for k in ("omega_cmd", "omega_meas", "thrust_n", "torque_nm")}}
-            )
+            self.rotor.append({"t": t, **{k: getattr(msg, k) for k in ROTOR_STATUS_FIELDS}})
         elif mtype == "HEARTBEAT":
             armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
             if not self.heartbeats or self.heartbeats[-1][1:] != (msg.custom_mode, armed):
@@ -182,7 +160,7 @@ class FlightRecord:
             self._count_gcs = int(msg.count)
             self._items_gcs = {}
         elif mtype == "MISSION_ITEM_INT" and getattr(msg, "mission_type", 0) == 0:
-            self._items_gcs[int(msg.seq)] = _item_from_int(msg)
+            self._items_gcs[int(msg.seq)] = from_wire(msg)
             if self._count_gcs is not None and len(self._items_gcs) == self._count_gcs:
                 self.uploaded = [self._items_gcs[i] for i in range(self._count_gcs)]
 
@@ -208,25 +186,6 @@ class FlightRecord:
 
     def mission_items(self) -> list[MissionItem]:
         return self.mission or self.uploaded
-
-
-def _item_from_int(m: Any) -> MissionItem:
-    frame = int(m.frame)
-    s = 1e7 if frame in GLOBAL_FRAMES else 1e4 if frame in LOCAL_FRAMES else 1.0
-    return MissionItem(
-        seq=int(m.seq),
-        frame=frame,
-        command=int(m.command),
-        current=int(m.current),
-        autocontinue=int(m.autocontinue),
-        param1=float(m.param1),
-        param2=float(m.param2),
-        param3=float(m.param3),
-        param4=float(m.param4),
-        x=m.x / s,
-        y=m.y / s,
-        z=float(m.z),
-    )
 
 
 def read_log(path: str | os.PathLike[str]) -> FlightRecord:
