@@ -33,8 +33,10 @@ MAV_RESULT_FAILED with the reason.
 Pre-arm checks (all must pass; a refused arm names the first failing one in STATUSTEXT,
 "PreArm: ..."): a vehicle state has been received and is current (no sensor timeout), home is
 known, the state is finite, level (tilt < 15 deg) and at rest (speed < 0.5 m/s), the vehicle is
-not already flying, no mission upload is in progress, and the mode allows arming (not RTL/LAND/
-LAND). BRAKE is armable although ArduCopter's is not: MAVSDK's ``action.arm()`` switches an
+not already flying, no mission upload is in progress, the simulated battery is above BATT_LOW_PCT
+(when FS_BATT_ENABLE is on: a vehicle that would enter its low-battery failsafe at once does not
+arm, as PX4's "low battery" and ArduPilot's battery pre-arm checks), and the mode allows arming
+(not RTL/LAND). BRAKE is armable although ArduCopter's is not: MAVSDK's ``action.arm()`` switches an
 ArduPilot vehicle that is in AUTO, RTL or LAND to its "hold" mode (BRAKE) and then arms, so a
 vehicle that refused to arm in BRAKE could never be re-armed by MAVSDK after a mission or an RTL.
 ``force`` (param2 = 21196) skips them. The result also drives SYS_STATUS's
@@ -116,6 +118,9 @@ class ArmContext:
     flying: bool
     upload_in_progress: bool
     mode: int
+    battery_pct: float = 100.0
+    #: BATT_LOW_PCT when the battery failsafe is on (FS_BATT_ENABLE != 0), else None (no check)
+    battery_low_pct: float | None = None
 
 
 TILT_MAX_ARM_RAD = math.radians(15.0)
@@ -144,6 +149,8 @@ def prearm_failure(ctx: ArmContext) -> str | None:
         return "already flying"
     if ctx.upload_in_progress:
         return "mission upload in progress"
+    if ctx.battery_low_pct is not None and ctx.battery_pct <= ctx.battery_low_pct:
+        return f"battery low ({ctx.battery_pct:.0f} %)"
     if ctx.mode not in ARMABLE_MODES:
         return f"mode {mode_name(ctx.mode)} not armable"
     return None

@@ -233,10 +233,12 @@ class Vehicle:
         return d.MAV_LANDED_STATE_IN_AIR
 
     def prearm_reason(self) -> str | None:
+        g = self.params.get
         return cm.prearm_failure(cm.ArmContext(
             have_state=self._have_state, sensor_ok=self.sensor_ok, home_known=self.frame is not None,
             state=self.state, flying=self.airborne, upload_in_progress=self.mission.upload_in_progress,
-            mode=self.mode))
+            mode=self.mode, battery_pct=self.battery.remaining_pct(g("BATT_CAPACITY")),
+            battery_low_pct=g("BATT_LOW_PCT") if self.params.get_int("FS_BATT_ENABLE") else None))
 
     def take_outbox(self) -> list[tuple[int | None, Any]]:
         out, self._outbox = self._outbox, []

@@ -164,6 +164,24 @@ def test_arm_refused_without_home_and_when_tilted(tmp_path: Path) -> None:
     assert hb.base_mode & d.MAV_MODE_FLAG_SAFETY_ARMED and hb.autopilot == d.MAV_AUTOPILOT_ARDUPILOTMEGA
 
 
+def test_arm_refused_on_a_low_battery_with_the_reason(sim: Sim) -> None:
+    """A battery at or below BATT_LOW_PCT (as after a battery-failsafe landing, issue 9's soak)
+    refuses arming with "PreArm: battery low", whatever the mode; with FS_BATT_ENABLE 0 it arms."""
+    v = sim.vehicle
+    v.battery.used_mah = 0.92 * v.params.get("BATT_CAPACITY")  # 8 % left, below the 20 % default
+    t0 = sim.t
+    a = sim.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+    assert a.result == d.MAV_RESULT_FAILED and not v.motors_armed
+    assert "PreArm: battery low (8 %)" in sim.texts(t0)
+    sim.run_s(0.6)
+    status = sim.of_type("SYS_STATUS", t0)[-1]
+    assert status.battery_remaining == 8
+    assert not status.onboard_control_sensors_health & d.MAV_SYS_STATUS_PREARM_CHECK
+    sim.send(sim.gcs.param_set_encode(1, 1, b"FS_BATT_ENABLE", 0.0, d.MAV_PARAM_TYPE_INT32))
+    sim.run_s(0.1)
+    assert sim.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == d.MAV_RESULT_ACCEPTED
+
+
 def test_mission_flown_to_completion(sim: Sim) -> None:
     items = _mission_items()
     assert sim.upload(items) == d.MAV_MISSION_ACCEPTED
