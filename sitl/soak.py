@@ -6,6 +6,14 @@ new seeded random mission (takeoff, 2-4 waypoints within 15 m, land) with the gr
 mission client, download it and compare it semantically (``ground_station.mission_compare``:
 exact within the storage quantisation), arm, AUTO, wait for the automatic disarm after landing.
 
+It stops early, says why and exits with code 1 when the vehicle refuses to arm ("arming refused:
+PreArm: battery low (8 %)": the reason is the vehicle's STATUSTEXT, and the simulated clock is
+checked to be still running) or when simulated time really stops (no advance in ATTITUDE's
+time_boot_ms for :data:`STALL_WALL_S` wall seconds of listening: a lockstep stall). The
+simulated battery is ``--battery-mah`` (default 100 Ah, so it outlasts 30 minutes of missions;
+the firmware's default 5 Ah empties after about 25 minutes of flight and the soak then stops with
+the battery reason).
+
 Printed per mission and at the end: missions flown / exact / completed, the firmware's and the
 plant's resident memory (``/proc/PID/status`` VmRSS) at the first and the last mission and their
 ratio, and the firmware's task overruns from TASK_STATS (a cumulative count; also as a rate per
@@ -37,6 +45,7 @@ from sitl.plant_proc import ADAMA_HOME
 
 D = mavlink_defs.load_dialect()
 NAN = math.nan
+STALL_WALL_S = 5.0  # no simulated-time advance for this long (wall, listening) = lockstep stalled
 
 
 def rss_kib(pid: int) -> int:
@@ -71,6 +80,7 @@ class Gcs:
         self.sim_ms = 0
         self.overruns: dict[str, int] = {}
         self.armed = False
+        self.prearm_text = ""  # the vehicle's last "PreArm: ..." STATUSTEXT
         self._hb = 0.0
 
     def pump(self, timeout_s: float = 0.05):
@@ -88,6 +98,8 @@ class Gcs:
                 self.overruns[m.name] = m.overrun_count
             elif t == "HEARTBEAT" and m.get_srcComponent() == 1:
                 self.armed = bool(m.base_mode & D.MAV_MODE_FLAG_SAFETY_ARMED)
+            elif t == "STATUSTEXT" and m.text.startswith("PreArm:"):
+                self.prearm_text = m.text
             out.append(m)
             m = self.conn.recv_match(blocking=False)
         return out
@@ -103,11 +115,23 @@ class Gcs:
                         return int(m.result)
         raise RuntimeError(f"no COMMAND_ACK for {cmd}")
 
+    def sim_advance_s(self, wall_s: float) -> float:
+        """Listen for ``wall_s`` wall seconds; simulated seconds that passed meanwhile (ATTITUDE).
+        The soak's clock moves only while it listens (the mission client discards telemetry), so a
+        stall is judged here, never from the clock read between two missions."""
+        t0_ms = self.sim_ms
+        end = time.monotonic() + wall_s
+        while time.monotonic() < end:
+            self.pump()
+        return (self.sim_ms - t0_ms) / 1000.0
+
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sitl.soak", description=__doc__.split("\n")[0])
     ap.add_argument("--sim-minutes", type=float, default=30.0)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--battery-mah", type=float, default=100000.0,
+                    help="simulated battery capacity BATT_CAPACITY, mAh (default 100000: outlasts the soak)")
     ap.add_argument("--json", action="store_true")
     a = ap.parse_args(argv)
     rng = random.Random(a.seed)
@@ -119,6 +143,7 @@ def main(argv: list[str] | None = None) -> int:
                             stdout=out, stderr=open(tmp / "sitl.err", "w"))  # noqa: SIM115
     gcs = Gcs(port)
     rows = []
+    stopped: str | None = None  # why the soak ended before --sim-minutes
     wall0 = time.monotonic()
     try:
         pids = None
@@ -130,35 +155,53 @@ def main(argv: list[str] | None = None) -> int:
         while gcs.sim_ms == 0:
             gcs.pump()
         fast = (("MIS_SPEED_M_S", 5.0), ("MIS_ACC_M_S2", 2.5), ("MIS_VZ_M_S", 2.0), ("LAND_SPEED", 1.0),
-                ("BATT_CAPACITY", 100000.0))  # the simulated battery must outlast the soak
+                ("BATT_CAPACITY", a.battery_mah))
         for name, value in fast:
             gcs.conn.mav.param_set_send(1, 1, name.encode(), value, D.MAV_PARAM_TYPE_REAL32)
-        while gcs.sim_ms < a.sim_minutes * 60_000:
+        while gcs.sim_ms < a.sim_minutes * 60_000 and stopped is None:
             items = random_mission(rng)
             upload_mission(gcs.conn, items)
             exact = compare_missions(items, download_mission(gcs.conn), ASMC).same
             t0 = gcs.sim_ms
-            ok_arm = gcs.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0) == 0
-            ok_auto = ok_arm and gcs.command(D.MAV_CMD_DO_SET_MODE, 1.0, 3.0) == 0
+            gcs.prearm_text = ""
+            arm_result = gcs.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+            mode_result = gcs.command(D.MAV_CMD_DO_SET_MODE, 1.0, 3.0) if arm_result == 0 else None
+            ok_auto = mode_result == 0
+            if arm_result != 0:
+                stopped = f"arming refused: {gcs.prearm_text or f'COMMAND_ACK result {arm_result}'}"
+            elif not ok_auto:
+                stopped = f"AUTO refused: COMMAND_ACK result {mode_result}"
             end = time.monotonic() + 300.0
+            last_ms, last_change = gcs.sim_ms, time.monotonic()
             while ok_auto and time.monotonic() < end:
                 gcs.pump()
                 if not gcs.armed and gcs.sim_ms - t0 > 3000:
+                    break
+                if gcs.sim_ms != last_ms:
+                    last_ms, last_change = gcs.sim_ms, time.monotonic()
+                elif time.monotonic() - last_change > STALL_WALL_S:
+                    stopped = f"simulated time stopped at {gcs.sim_ms / 1000.0:.1f} s: lockstep stalled"
                     break
             row = {"mission": len(rows) + 1, "items": len(items), "exact": exact,
                    "completed": ok_auto and not gcs.armed, "flight_s": (gcs.sim_ms - t0) / 1000.0,
                    "sim_time_s": gcs.sim_ms / 1000.0, "firmware_rss_kib": rss_kib(fw_pid),
                    "plant_rss_kib": rss_kib(pl_pid), "overruns": sum(gcs.overruns.values())}
             rows.append(row)
-            if len(rows) >= 3 and all(r["sim_time_s"] == rows[-3]["sim_time_s"] for r in rows[-3:]):
-                print(f"soak: simulated time stopped at {row['sim_time_s']:.1f} s (3 missions without "
-                      f"progress): the lockstep is stalled; stopping. SITL stderr ({tmp / 'sitl.err'}):\n"
-                      + "\n".join((tmp / "sitl.err").read_text().splitlines()[-12:]), flush=True)
-                break
             print(f"mission {row['mission']:3d}: {row['items']} items, exact {exact}, completed "
                   f"{row['completed']}, {row['flight_s']:.1f} s flight, sim {row['sim_time_s']:.0f} s, "
                   f"RSS firmware {row['firmware_rss_kib']} KiB plant {row['plant_rss_kib']} KiB, "
                   f"task overruns {row['overruns']}", flush=True)
+        if stopped is not None:
+            if "stalled" not in stopped:  # a refusal: is the simulated clock still running?
+                adv_s = gcs.sim_advance_s(2.0)
+                clock = (f"simulated time still running ({adv_s:.1f} s in 2 s wall)" if adv_s > 0.0 else
+                         f"and simulated time stopped at {gcs.sim_ms / 1000.0:.1f} s: lockstep stalled")
+                stopped += f"; {clock}"
+            print(f"soak: stopped at {gcs.sim_ms / 1000.0:.1f} s simulated after {len(rows)} missions: "
+                  f"{stopped}", flush=True)
+            if "stalled" in stopped:
+                print(f"SITL stderr ({tmp / 'sitl.err'}):\n"
+                      + "\n".join((tmp / "sitl.err").read_text().splitlines()[-12:]), flush=True)
     finally:
         gcs.conn.close()
         proc.terminate()
@@ -172,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
            "firmware_rss_ratio": last["firmware_rss_kib"] / max(first["firmware_rss_kib"], 1),
            "plant_rss_kib": [first["plant_rss_kib"], last["plant_rss_kib"]],
            "plant_rss_ratio": last["plant_rss_kib"] / max(first["plant_rss_kib"], 1),
-           "overruns": [first["overruns"], last["overruns"]]}
+           "overruns": [first["overruns"], last["overruns"]], "stopped": stopped}
     half = len(rows) // 2
     if half >= 1:  # task overruns per simulated minute, first half of the missions vs second half
         a_s = rows[half - 1]["sim_time_s"] - first["sim_time_s"] + first["flight_s"]
@@ -189,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{', '.join(f'{x:.1f}' for x in fig.get('overruns_per_min', []))})")
     if a.json:
         print(json.dumps(fig))
-    return 0
+    return 0 if stopped is None else 1
 
 
 if __name__ == "__main__":
