@@ -82,6 +82,7 @@ class FusionParams:
     r_gps_vel_m_s: float = 0.1
     vel_reset_s: float = 1.0  # GPS velocity rejected this long on an axis -> reset that axis to it
     pos_reset_s: float = 7.0  # GPS position rejected this long -> reset (a 5 s glitch stays rejected)
+    mocap_reset_s: float = 0.2  # vision position rejected this long on an axis -> reset it (touchdown)
     r_baro_m: float = 0.15
     gate_sigma: float = 5.0  # innovation gate, in standard deviations
     rate_lpf_hz: float = 0.0  # first-order low-pass on the rate outputs (0 = off)
@@ -198,6 +199,7 @@ class FusionEstimator:
         self.resets = 0
         self._gps_vel_ok_us = [0, 0, 0]  # last accepted GPS velocity / position per axis
         self._gps_pos_ok_us = [0, 0, 0]
+        self._mocap_ok_us = [0, 0, 0]  # last accepted vision position per axis
 
     # ------------------------------------------------------------------ readiness
     @property
@@ -386,8 +388,20 @@ class FusionEstimator:
             if di is not None:
                 j, tau = di
                 ok = True
+                now = self.t_us
+                r2 = p.r_mocap_pos_m ** 2
                 for i in range(3):
-                    ok = self._fuse(i, _H_POS, mc.pos_ned_m[i], p.r_mocap_pos_m ** 2, j, tau, "mocap") and ok
+                    if self._fuse(i, _H_POS, mc.pos_ned_m[i], r2, j, tau, "mocap"):
+                        self._mocap_ok_us[i] = now
+                        continue
+                    ok = False
+                    if now - self._mocap_ok_us[i] > p.mocap_reset_s * 1e6:
+                        # millimetre vision rejected for 20 samples: the filter's velocity is wrong
+                        # (a touchdown stops the vehicle within one physics step; the IMU does not
+                        # see it). Position to the measurement, velocity re-opened about zero.
+                        self._reset_axis(i, 0, mc.pos_ned_m[i], r2)
+                        self._reset_axis(i, 1, 0.0, 1.0)
+                        self._mocap_ok_us[i] = now
                 self._vision_attitude(mc, j)
                 self.fused["mocap"] += 1
                 if not ok:

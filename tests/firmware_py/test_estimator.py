@@ -119,3 +119,26 @@ def test_persistent_gps_velocity_rejection_resets_the_filter():
             late.append(abs(st.vel_ned_m_s[1] - vel[1]))
     assert est.resets >= 1
     assert max(late) < 0.2, max(late)
+
+
+def test_mocap_touchdown_stop_is_followed_not_gated_out():
+    """Issue 10: descending at 1 m/s, the vehicle stops dead at touchdown (the plant's ground
+    contact ends the motion within one physics step; the IMU shows no deceleration). The vision
+    position then disagrees with the filter beyond its 5-sigma gate within 50 ms; it was rejected
+    from then on (the estimate sank through the ground at 1 m/s and the landed detector never
+    saw a stop). Persistent rejection must reset the axis: the estimate stops within 0.5 s."""
+    q = (1.0, 0.0, 0.0, 0.0)
+    t_stop_s = 3.0
+
+    def descent(t):
+        z = -3.0 + min(t, t_stop_s)  # NED z: from 3 m up, down at 1 m/s, on the ground at t_stop_s
+        return (0.0, 0.0, z), (0.0, 0.0, 1.0 if t < t_stop_s else 0.0), q
+
+    late_vz, late_dz = [], []
+    for t, (pos, vel, _), st, est in _fly("mocap", 5.0, descent):  # noqa: B007
+        if t > t_stop_s + 0.5:
+            late_vz.append(abs(st.vel_ned_m_s[2] - vel[2]))
+            late_dz.append(abs(st.pos_ned_m[2] - pos[2]))
+    assert est.resets >= 1
+    assert max(late_vz) < 0.05, max(late_vz)
+    assert max(late_dz) < 0.01, max(late_dz)
