@@ -119,3 +119,58 @@ def test_mocap_flight_lifts_off_cleanly_learns_its_mass_and_tracks():
     assert m["true_liftoff_s"] <= m["ref_start_s"] < m["true_liftoff_s"] + 0.1  # not on the ground
     assert abs(m["mass_hat_at_liftoff_kg"] - 0.5) < 0.05
     assert max(m["peak_error_m"].values()) < 0.02, m["peak_error_m"]  # of the true position
+
+
+def _mission_touchdown_to_disarm_s(sensors: str, seed: int = 1) -> tuple[float, float]:
+    """In-process AUTO mission (takeoff 2.5 m, two waypoints, land) on ``sensors``; returns (the
+    simulated seconds from the plant's touchdown to the disarm, the highest true altitude after
+    touchdown)."""
+    from firmware_py.lib.geo import LocalFrame
+    from ground_station.missionfile import MissionItem
+    from sitl.plant import Plant, VehicleParams
+    from sitl.sim import InProcessSitl
+
+    h = ADAMA_HOME
+    frame = LocalFrame(*h)
+
+    def item(seq, fr, cmd, x, y, z, p2=0.0):
+        return MissionItem(seq=seq, frame=fr, command=cmd, current=0, autocontinue=1, param1=0.0, param2=p2,
+                           param3=0.0, param4=math.nan, x=x, y=y, z=z)
+
+    items = [item(0, 0, 16, h[0], h[1], h[2]), item(1, 3, 22, h[0], h[1], 2.5)]
+    for n_m, e_m in ((6.0, 0.0), (6.0, 6.0)):
+        lat, lon, _ = frame.to_global(n_m, e_m, 0.0)
+        items.append(item(len(items), 3, 16, round(lat, 7), round(lon, 7), 2.5, p2=0.5))
+    items.append(item(len(items), 3, 21, items[-1].x, items[-1].y, 0.0))
+    plant = Plant(VehicleParams.for_mass(0.5), physics_hz=1200)
+    sim = InProcessSitl(plant, params={"MIS_SPEED_M_S": 5.0, "MIS_ACC_M_S2": 2.5, "MIS_VZ_M_S": 2.0,
+                                       "LAND_SPEED": 1.0}, sensors=sensors, seed=seed)
+    sim.run_s(0.1)
+    assert sim.run_s(5.0, until=lambda: sim.stack.estimator.ready)
+    assert sim.upload_mission(items) == D.MAV_MISSION_ACCEPTED
+    assert sim.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0).result == D.MAV_RESULT_ACCEPTED
+    sim.run_s(0.5)
+    assert sim.command(D.MAV_CMD_DO_SET_MODE, 1.0, 3.0).result == D.MAV_RESULT_ACCEPTED
+    v = sim.vehicle
+    t_touchdown_s = None
+    alt_after_m = 0.0
+    while v.armed and sim.now_s() < 120.0:
+        sim.step()
+        st = plant.state()
+        if v.nav.descending_final and st.on_ground and t_touchdown_s is None:
+            t_touchdown_s = sim.now_s()
+        if t_touchdown_s is not None:
+            alt_after_m = max(alt_after_m, -st.pos_ned_m[2])
+    assert t_touchdown_s is not None, "no touchdown in the final descent"
+    assert not v.armed, f"still armed {sim.now_s() - t_touchdown_s:.1f} s after touchdown"
+    return sim.now_s() - t_touchdown_s, alt_after_m
+
+
+@pytest.mark.slow  # a whole mission flight
+def test_mocap_mission_disarms_within_seconds_of_touchdown():
+    """Issue 10: on mocap the estimate sank through the ground at touchdown (vision gated out), the
+    vehicle flew away and disarmed ~85 s later, falling from 6 m. Now: LAND_DET_S (1 s) plus the
+    detector's settling, and the vehicle stays on the ground."""
+    delay_s, alt_after_m = _mission_touchdown_to_disarm_s("mocap")
+    assert delay_s < 3.0, delay_s
+    assert alt_after_m < 0.05, alt_after_m
