@@ -42,9 +42,26 @@ vehicle that refused to arm in BRAKE could never be re-armed by MAVSDK after a m
 ``force`` (param2 = 21196) skips them. The result also drives SYS_STATUS's
 MAV_SYS_STATUS_PREARM_CHECK health bit (MAVSDK's ``is_armable``).
 
-Landed detector: in a final descent (or when the controller is not airborne), the vehicle is
-landed when its vertical speed is below 0.15 m/s and the collective thrust setpoint is below
-LAND_THR_FRAC of the hover-thrust estimate, continuously for LAND_DET_S of simulated time.
+Landed detector (:class:`LandDetector`, after PX4's multicopter land detector): armed in a final
+descent, the vehicle is landed when, continuously for LAND_DET_S of simulated time,
+
+- the collective thrust setpoint is below LAND_THR_FRAC of the hover-thrust estimate (the rotors
+  do not carry the weight), and
+- the estimated vertical speed is below :data:`LAND_VZ_MAX_M_S` (0.25 m/s, PX4's
+  LNDMC_Z_VEL_MAX) and the horizontal speed below :data:`LAND_VXY_MAX_M_S` (1.5 m/s,
+  LNDMC_XY_VEL_MAX), and
+- the body rates are below :data:`LAND_ROT_MAX_RAD_S` (20 deg/s, LNDMC_ROT_MAX), and
+- the estimated vertical acceleration is below ``(1 - LAND_THR_FRAC) g / 2`` (1.5 m/s^2 by
+  default): with less than LAND_THR_FRAC of the hover thrust a vehicle in the air accelerates
+  down at ``(1 - LAND_THR_FRAC) g`` or more; only the ground's reaction holds it at rest. This
+  check, from the accelerometer, does not depend on the velocity estimate (PX4's free-fall test
+  plays that part): a velocity estimate that is wrong at low thrust cannot make a falling vehicle
+  "landed".
+
+Margins over the noise of the estimate on the ground after touchdown (measured, in-process
+missions, 0.5 kg): ``mocap`` |vz| < 0.01 m/s, |az| < 0.1 m/s^2, rates < 5 deg/s; ``gps`` |vz|
+< 0.1 m/s, |az| < 0.2 m/s^2. Touchdown to disarm: ``ideal`` and ``mocap`` 1.0-1.3 s, ``gps``
+2.6 s (``docs/sensors.md``).
 """
 
 from __future__ import annotations
@@ -156,18 +173,46 @@ def prearm_failure(ctx: ArmContext) -> str | None:
     return None
 
 
+#: Landed detector limits (PX4's LNDMC_Z_VEL_MAX, LNDMC_XY_VEL_MAX, LNDMC_ROT_MAX defaults).
+LAND_VZ_MAX_M_S = 0.25
+LAND_VXY_MAX_M_S = 1.5
+LAND_ROT_MAX_RAD_S = math.radians(20.0)
+
+
 class LandDetector:
-    """Landed = slow vertically with low thrust for ``hold_s`` (simulated time)."""
+    """Landed = all the conditions of the module docstring for ``hold_s`` (simulated time).
+    ``blocker``: the condition that last failed ("" while they hold), for diagnostics."""
 
     def __init__(self) -> None:
         self._since_s: float | None = None
+        self.blocker = "inactive"
 
     def reset(self) -> None:
         self._since_s = None
+        self.blocker = "inactive"
 
-    def update(self, now_s: float, *, active: bool, vz_m_s: float, thrust_n: float, hover_n: float,
-               thr_frac: float, hold_s: float) -> bool:
-        if not active or abs(vz_m_s) > 0.15 or thrust_n > thr_frac * hover_n:
+    def _blocker(self, active: bool, vel_ned_m_s, accel_down_m_s2: float, rates_body_rad_s, thrust_n: float,
+                 hover_n: float, thr_frac: float, g_m_s2: float) -> str:
+        if not active:
+            return "inactive"
+        if thrust_n > thr_frac * hover_n:
+            return "thrust"
+        if abs(vel_ned_m_s[2]) > LAND_VZ_MAX_M_S:
+            return "vertical speed"
+        if math.hypot(vel_ned_m_s[0], vel_ned_m_s[1]) > LAND_VXY_MAX_M_S:
+            return "horizontal speed"
+        p, q, r = rates_body_rad_s
+        if p * p + q * q + r * r > LAND_ROT_MAX_RAD_S * LAND_ROT_MAX_RAD_S:
+            return "rotation"
+        if abs(accel_down_m_s2) > 0.5 * (1.0 - thr_frac) * g_m_s2:
+            return "acceleration"
+        return ""
+
+    def update(self, now_s: float, *, active: bool, vel_ned_m_s, accel_down_m_s2: float, rates_body_rad_s,
+               thrust_n: float, hover_n: float, thr_frac: float, hold_s: float, g_m_s2: float) -> bool:
+        self.blocker = self._blocker(active, vel_ned_m_s, accel_down_m_s2, rates_body_rad_s, thrust_n,
+                                     hover_n, thr_frac, g_m_s2)
+        if self.blocker:
             self._since_s = None
             return False
         if self._since_s is None:

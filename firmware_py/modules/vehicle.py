@@ -430,9 +430,11 @@ class Vehicle:
         # ground's reaction force is not a disturbance or a mass change to learn
         self.controller.hold_adaptation = bool(nav.descending_final and abs(state.vel_ned_m_s[2]) < 0.15)
         landed = self.land_detector.update(
-            now_s, active=nav.descending_final and self.airborne, vz_m_s=state.vel_ned_m_s[2],
+            now_s, active=nav.descending_final and self.airborne, vel_ned_m_s=state.vel_ned_m_s,
+            accel_down_m_s2=state.accel_ned_m_s2[2], rates_body_rad_s=state.rates_body_rad_s,
             thrust_n=self.controller.setpoint.thrust_n, hover_n=self.hover_thrust_n,
-            thr_frac=self.params.get("LAND_THR_FRAC"), hold_s=self.params.get("LAND_DET_S"))
+            thr_frac=self.params.get("LAND_THR_FRAC"), hold_s=self.params.get("LAND_DET_S"),
+            g_m_s2=self.g_m_s2)
         if self.mode == cm.AUTO and self.executor.running:
             for e in self.executor.step(now_s, pos, airborne=self.airborne, landed=landed):
                 self._mission_event(e)
