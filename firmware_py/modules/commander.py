@@ -58,10 +58,13 @@ descent, the vehicle is landed when, continuously for LAND_DET_S of simulated ti
   plays that part): a velocity estimate that is wrong at low thrust cannot make a falling vehicle
   "landed".
 
-Margins over the noise of the estimate on the ground after touchdown (measured, in-process
-missions, 0.5 kg): ``mocap`` |vz| < 0.01 m/s, |az| < 0.1 m/s^2, rates < 5 deg/s; ``gps`` |vz|
-< 0.1 m/s, |az| < 0.2 m/s^2. Touchdown to disarm: ``ideal`` and ``mocap`` 1.0-1.3 s, ``gps``
-2.6 s (``docs/sensors.md``).
+Margins over the estimate's excursions on the ground from 1 s after touchdown (measured,
+in-process AUTO missions, 0.5 kg): ``mocap`` |vz| <= 0.004 m/s, horizontal <= 0.006 m/s, |az|
+<= 0.05 m/s^2, rates <= 1.3 deg/s; ``gps`` |vz| <= 0.19 m/s, horizontal <= 1.0 m/s, |az| <= 0.14
+m/s^2, rates <= 1.4 deg/s (the old 0.15 m/s limit sat inside the gps excursions). Touchdown to
+disarm (LAND_DET_S 1 s): ``ideal`` 1.0 s, ``mocap`` 1.0-1.3 s, ``gps`` 2.0-2.2 s, and 6.2 s in a
+gps mission whose velocity estimate drifted to 0.8 m/s on the ground (``tests/sitl/
+test_sensors.py``, ``tests/firmware_py/test_land_detector.py``).
 """
 
 from __future__ import annotations

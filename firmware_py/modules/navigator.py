@@ -19,8 +19,12 @@ Procedures (``proc``), advanced by :meth:`Navigator.update` in simulated time:
   climb segment to the target altitude; ``arrived`` at its end.
 - ``land``: (optional horizontal segment at the current altitude), a descent segment to
   ``LAND_ALT_SLOW`` above the ground, then a constant-speed descent at ``LAND_SPEED`` whose
-  reference stops ``LAND_UNDERSHOOT`` m below the ground (so the thrust falls off after
-  touchdown); the vehicle's landed detector ends it.
+  reference is never more than ``LAND_UNDERSHOOT`` m below the *estimated* position (so the
+  thrust falls off after touchdown wherever the estimate puts the ground); the vehicle's landed
+  detector ends it. Not a floor at the ground altitude taken at lift-off: with ``gps`` the
+  altitude estimate at touchdown differs from that one by ~1 m, and a reference stopped there
+  held the vehicle at hover thrust on the ground (issue 10: 24 s to disarm) -- PX4 likewise lands
+  on a descent-velocity setpoint and leaves the end to its land detector.
 - ``rtl``: climb (or stay) to ``max(RTL_ALT, current)`` above home, go to home at that altitude,
   then ``land``.
 - ``follow``: fly a planned trajectory (:class:`TrajectoryFollower`, e.g. the thesis's
@@ -190,6 +194,7 @@ class Navigator:
         self.fixed_point = False  # evaluate segments in integer arithmetic (CTL_TYPE 3)
         self.yaw_rad = 0.0
         self.ground_alt_m = 0.0
+        self.pos_z_m = 0.0  # the estimated z at the last update (the final descent's leash)
         self.reset()
 
     def reset(self) -> None:
@@ -312,6 +317,7 @@ class Navigator:
     # ------------------------------------------------------------------ stepping
     def update(self, now_s: float, pos_ned_m: Vec3, airborne: bool) -> None:
         """Advance the procedure's stages (call at the mission rate)."""
+        self.pos_z_m = pos_ned_m[2]
         if self.proc == "takeoff":
             if self.stage == "liftoff" and airborne:
                 self._last = None
@@ -354,7 +360,7 @@ class Navigator:
         """Current reference (p, v, a) in NED."""
         if self.stage == "final" and self.proc in ("land", "rtl"):
             lim = self.limits()
-            z_floor = -self.ground_alt_m + lim.land_undershoot_m
+            z_floor = self.pos_z_m + lim.land_undershoot_m  # the leash below the estimate
             # constant descent; the speed ramps in over 0.5 s to keep the reference smooth-ish
             t = now_s - self._land_start_s
             ramp = LAND_RAMP_S

@@ -174,3 +174,14 @@ def test_mocap_mission_disarms_within_seconds_of_touchdown():
     delay_s, alt_after_m = _mission_touchdown_to_disarm_s("mocap")
     assert delay_s < 3.0, delay_s
     assert alt_after_m < 0.05, alt_after_m
+
+
+@pytest.mark.slow  # a whole mission flight
+def test_gps_mission_disarms_within_seconds_of_touchdown():
+    """Issue 10, gps profile: the altitude estimate at touchdown differs by ~1 m from the one at
+    lift-off, and the final descent's reference used to stop 0.5 m below that lift-off ground: the
+    vehicle hopped 0.8 m after touchdown and disarmed 34 s later. The reference now stays 0.5 m
+    below the estimate (navigator), and the detector's limits clear the gps estimate's noise."""
+    delay_s, alt_after_m = _mission_touchdown_to_disarm_s("gps", seed=0)
+    assert delay_s < 5.0, delay_s
+    assert alt_after_m < 0.05, alt_after_m
