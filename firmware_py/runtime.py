@@ -153,6 +153,7 @@ class FlightStack:
                                              state_dir=self.state_dir, home=home,
                                              controller_name=self.controller_name, security=self.security)
         self.vehicle.set_task_stats_source(self.task_stats_tuples)
+        self.vehicle.estimator = self.estimator  # pre-arm readiness, ESTIMATOR_STATUS
         where = f"home {home[0]:.7f} {home[1]:.7f} {home[2]:.2f} m" if home else "no home yet"
         self.say(f"vehicle up: sysid {self.sysid}, controller {self.controller_name}, {where}")
 

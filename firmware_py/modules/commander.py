@@ -31,8 +31,10 @@ that cannot be entered now (AUTO with no mission, a position mode without home) 
 MAV_RESULT_FAILED with the reason.
 
 Pre-arm checks (all must pass; a refused arm names the first failing one in STATUSTEXT,
-"PreArm: ..."): a vehicle state has been received and is current (no sensor timeout), home is
-known, the state is finite, level (tilt < 15 deg) and at rest (speed < 0.5 m/s), the vehicle is
+"PreArm: ..."): a vehicle state has been received and is current (no sensor timeout), the state
+estimator is ready (the fusion estimator of the modelled sensors: attitude initialised and a
+position source fused within the last second; "estimator not ready"), home is known, the state is
+finite, level (tilt < 15 deg) and at rest (speed < 0.5 m/s), the vehicle is
 not already flying, no mission upload is in progress, the simulated battery is above BATT_LOW_PCT
 (when FS_BATT_ENABLE is on: a vehicle that would enter its low-battery failsafe at once does not
 arm, as PX4's "low battery" and ArduPilot's battery pre-arm checks), and the mode allows arming
@@ -139,6 +141,7 @@ class ArmContext:
     upload_in_progress: bool
     mode: int
     battery_pct: float = 100.0
+    estimator_ready: bool = True
     #: BATT_LOW_PCT when the battery failsafe is on (FS_BATT_ENABLE != 0), else None (no check)
     battery_low_pct: float | None = None
 
@@ -153,6 +156,8 @@ def prearm_failure(ctx: ArmContext) -> str | None:
         return "no vehicle state yet"
     if not ctx.sensor_ok:
         return "sensor timeout"
+    if not ctx.estimator_ready:
+        return "estimator not ready"
     if not ctx.home_known:
         return "no home position"
     s = ctx.state

@@ -39,6 +39,7 @@ DEFAULT_INTERVALS_S: dict[str, float] = {
     "VFR_HUD": 0.25,
     "SERVO_OUTPUT_RAW": 0.25,
     "MISSION_CURRENT": 1.0,
+    "ESTIMATOR_STATUS": 1.0,  # only with the fusion estimator (modelled sensors)
     "HOME_POSITION": 0.0,
     "AUTOPILOT_VERSION": 0.0,
 }
@@ -270,8 +271,29 @@ def _task_stats(v: Any, now_s: float) -> Any | None:
     return next_task_stats_msg(v, now_s)
 
 
+def _estimator_status(v: Any, now_s: float) -> Any | None:
+    """PX4's ESTIMATOR_STATUS from the fusion estimator (none with the pass-through of ``ideal``):
+    flags say what is usable, the test ratios are the last innovation's ``nu^2 / (S gate^2)`` per
+    source (> 1: rejected), the accuracies the filter's 1-sigma position."""
+    e = v.estimator
+    if e is None or not hasattr(e, "test_ratio"):
+        return None
+    flags = d.ESTIMATOR_ATTITUDE if e.att_ok else 0
+    if e.ready:
+        flags |= (d.ESTIMATOR_VELOCITY_HORIZ | d.ESTIMATOR_VELOCITY_VERT | d.ESTIMATOR_POS_HORIZ_REL
+                  | d.ESTIMATOR_POS_VERT_ABS)
+        if e.fused["gps"]:
+            flags |= d.ESTIMATOR_POS_HORIZ_ABS
+    tr = e.test_ratio
+    ax = e.axes
+    return v.mav.estimator_status_encode(
+        int(round(max(now_s, 0.0) * 1e6)), flags, tr["gps_vel"], max(tr["mocap"], tr["gps_pos"]), tr["baro"],
+        0.0, 0.0, 0.0, math.sqrt(max(ax[0].P[0][0], ax[1].P[0][0], 0.0)), math.sqrt(max(ax[2].P[0][0], 0.0)))
+
+
 _BUILDERS = {
     "SYS_STATUS": _sys_status,
+    "ESTIMATOR_STATUS": _estimator_status,
     "ATTITUDE": _attitude,
     "LOCAL_POSITION_NED": _local_position,
     "GLOBAL_POSITION_INT": _global_position,

@@ -128,6 +128,7 @@ class Vehicle:
         self.mode = cm.STABILIZE
         self.armed = False
         self.state: VehicleState | None = None
+        self.estimator: Any = None  # the state-estimate stage (set by the runtime): readiness, status
         self.now_s = 0.0
         self.sensor_ok = True
         self.sensor_loss_in_flight = False
@@ -238,7 +239,8 @@ class Vehicle:
             have_state=self._have_state, sensor_ok=self.sensor_ok, home_known=self.frame is not None,
             state=self.state, flying=self.airborne, upload_in_progress=self.mission.upload_in_progress,
             mode=self.mode, battery_pct=self.battery.remaining_pct(g("BATT_CAPACITY")),
-            battery_low_pct=g("BATT_LOW_PCT") if self.params.get_int("FS_BATT_ENABLE") else None))
+            battery_low_pct=g("BATT_LOW_PCT") if self.params.get_int("FS_BATT_ENABLE") else None,
+            estimator_ready=getattr(self.estimator, "ready", True)))
 
     def take_outbox(self) -> list[tuple[int | None, Any]]:
         out, self._outbox = self._outbox, []

@@ -185,3 +185,32 @@ def test_gps_mission_disarms_within_seconds_of_touchdown():
     delay_s, alt_after_m = _mission_touchdown_to_disarm_s("gps", seed=0)
     assert delay_s < 5.0, delay_s
     assert alt_after_m < 0.05, alt_after_m
+
+
+def test_arming_waits_for_the_estimator_and_estimator_status_says_why():
+    """Issue 10 item 4: with the modelled sensors, arming is refused with "PreArm: estimator not
+    ready" while no position source has been fused (mocap's ODOMETRY withheld at the HAL), and
+    ESTIMATOR_STATUS (1 Hz) shows attitude but no position; once vision arrives, both turn."""
+    from sitl.plant import Plant, VehicleParams
+    from sitl.sim import InProcessSitl
+
+    sim = InProcessSitl(Plant(VehicleParams.for_mass(0.5), physics_hz=1200), sensors="mocap")
+    sim.sample_filter = lambda fr: fr._replace(odom=None)
+    sim.run_s(1.5)
+    a = sim.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    sim.poll_gcs()
+    assert a.result == D.MAV_RESULT_FAILED and not sim.vehicle.armed
+    texts = [m.text for _, m in sim.received if m.get_type() == "STATUSTEXT"]
+    assert "PreArm: estimator not ready" in texts
+    es = [m for _, m in sim.received if m.get_type() == "ESTIMATOR_STATUS"]
+    assert es and es[-1].flags & D.ESTIMATOR_ATTITUDE and not es[-1].flags & D.ESTIMATOR_POS_HORIZ_REL
+    sim.sample_filter = None
+    n0 = len(sim.received)
+    sim.run_s(1.5)
+    sim.poll_gcs()
+    es = [m for _, m in sim.received[n0:] if m.get_type() == "ESTIMATOR_STATUS"]
+    want = (D.ESTIMATOR_ATTITUDE | D.ESTIMATOR_POS_HORIZ_REL | D.ESTIMATOR_VELOCITY_VERT
+            | D.ESTIMATOR_POS_VERT_ABS)
+    assert es and es[-1].flags & want == want and es[-1].pos_horiz_ratio < 1.0
+    assert es[-1].pos_horiz_accuracy < 0.01
+    assert sim.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0).result == D.MAV_RESULT_ACCEPTED
