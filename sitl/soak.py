@@ -164,10 +164,16 @@ def main(argv: list[str] | None = None) -> int:
             exact = compare_missions(items, download_mission(gcs.conn), ASMC).same
             t0 = gcs.sim_ms
             gcs.prearm_text = ""
-            arm_result = gcs.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-            mode_result = gcs.command(D.MAV_CMD_DO_SET_MODE, 1.0, 3.0) if arm_result == 0 else None
+            arm_result = mode_result = None
+            try:
+                arm_result = gcs.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+                mode_result = gcs.command(D.MAV_CMD_DO_SET_MODE, 1.0, 3.0) if arm_result == 0 else None
+            except RuntimeError as e:  # no answer at all: the clock check below says whether it runs
+                stopped = str(e)
             ok_auto = mode_result == 0
-            if arm_result != 0:
+            if stopped is not None:
+                pass
+            elif arm_result != 0:
                 stopped = f"arming refused: {gcs.prearm_text or f'COMMAND_ACK result {arm_result}'}"
             elif not ok_auto:
                 stopped = f"AUTO refused: COMMAND_ACK result {mode_result}"
