@@ -206,8 +206,13 @@ def main(argv: list[str] | None = None) -> int:
             print(f"soak: stopped at {gcs.sim_ms / 1000.0:.1f} s simulated after {len(rows)} missions: "
                   f"{stopped}", flush=True)
             if "stalled" in stopped:
-                print(f"SITL stderr ({tmp / 'sitl.err'}):\n"
-                      + "\n".join((tmp / "sitl.err").read_text().splitlines()[-12:]), flush=True)
+                err = (tmp / "sitl.err").read_text()
+                if "time frozen" not in err and "sensor timeout" not in err:
+                    # the plant says "time frozen" within 1 s of an unanswered step, the firmware
+                    # "sensor timeout" within 0.5 s without one: neither did, so the lockstep may
+                    # have run while this process heard no telemetry (starved, or its link lost)
+                    print("soak: neither the plant nor the firmware reported a freeze", flush=True)
+                print(f"SITL stderr ({tmp / 'sitl.err'}):\n" + "\n".join(err.splitlines()[-12:]), flush=True)
     finally:
         gcs.conn.close()
         proc.terminate()
