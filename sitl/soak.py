@@ -11,8 +11,8 @@ PreArm: battery low (8 %)": the reason is the vehicle's STATUSTEXT, and the simu
 checked to be still running) or when simulated time really stops (no advance in ATTITUDE's
 time_boot_ms for :data:`STALL_WALL_S` wall seconds of listening: a lockstep stall). The
 simulated battery is ``--battery-mah`` (default 100 Ah, so it outlasts 30 minutes of missions;
-the firmware's default 5 Ah empties after about 25 minutes of flight and the soak then stops with
-the battery reason).
+with the firmware's default 5 Ah, seed 0, the 51st arm is refused at 1558 s simulated, 18 % left:
+"arming refused: PreArm: battery low (18 %)" -- issue 9's "stall" at 1557.4 s).
 
 Printed per mission and at the end: missions flown / exact / completed, the firmware's and the
 plant's resident memory (``/proc/PID/status`` VmRSS) at the first and the last mission and their
