@@ -192,9 +192,10 @@ def mission_rate_step(v: Any, now_s: float) -> None:
     # ground's reaction force is not a disturbance or a mass change to learn
     v.controller.hold_adaptation = bool(nav.descending_final and abs(state.vel_ned_m_s[2]) < 0.15)
     landed = v.land_detector.update(
-        now_s, active=nav.descending_final and v.airborne, vz_m_s=state.vel_ned_m_s[2],
+        now_s, active=nav.descending_final and v.airborne, vel_ned_m_s=state.vel_ned_m_s,
+        accel_down_m_s2=state.accel_ned_m_s2[2], rates_body_rad_s=state.rates_body_rad_s,
         thrust_n=v.controller.setpoint.thrust_n, hover_n=v.hover_thrust_n,
-        thr_frac=v.params.get("LAND_THR_FRAC"), hold_s=v.params.get("LAND_DET_S"))
+        thr_frac=v.params.get("LAND_THR_FRAC"), hold_s=v.params.get("LAND_DET_S"), g_m_s2=v.g_m_s2)
     if v.mode == cm.AUTO and v.executor.running:
         for e in v.executor.step(now_s, pos, airborne=v.airborne, landed=landed):
             mission_event(v, e)

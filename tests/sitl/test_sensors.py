@@ -119,3 +119,98 @@ def test_mocap_flight_lifts_off_cleanly_learns_its_mass_and_tracks():
     assert m["true_liftoff_s"] <= m["ref_start_s"] < m["true_liftoff_s"] + 0.1  # not on the ground
     assert abs(m["mass_hat_at_liftoff_kg"] - 0.5) < 0.05
     assert max(m["peak_error_m"].values()) < 0.02, m["peak_error_m"]  # of the true position
+
+
+def _mission_touchdown_to_disarm_s(sensors: str, seed: int = 1) -> tuple[float, float]:
+    """In-process AUTO mission (takeoff 2.5 m, two waypoints, land) on ``sensors``; returns (the
+    simulated seconds from the plant's touchdown to the disarm, the highest true altitude after
+    touchdown)."""
+    from firmware_py.lib.geo import LocalFrame
+    from ground_station.missionfile import MissionItem
+    from sitl.plant import Plant, VehicleParams
+    from sitl.sim import InProcessSitl
+
+    h = ADAMA_HOME
+    frame = LocalFrame(*h)
+
+    def item(seq, fr, cmd, x, y, z, p2=0.0):
+        return MissionItem(seq=seq, frame=fr, command=cmd, current=0, autocontinue=1, param1=0.0, param2=p2,
+                           param3=0.0, param4=math.nan, x=x, y=y, z=z)
+
+    items = [item(0, 0, 16, h[0], h[1], h[2]), item(1, 3, 22, h[0], h[1], 2.5)]
+    for n_m, e_m in ((6.0, 0.0), (6.0, 6.0)):
+        lat, lon, _ = frame.to_global(n_m, e_m, 0.0)
+        items.append(item(len(items), 3, 16, round(lat, 7), round(lon, 7), 2.5, p2=0.5))
+    items.append(item(len(items), 3, 21, items[-1].x, items[-1].y, 0.0))
+    plant = Plant(VehicleParams.for_mass(0.5), physics_hz=1200)
+    sim = InProcessSitl(plant, params={"MIS_SPEED_M_S": 5.0, "MIS_ACC_M_S2": 2.5, "MIS_VZ_M_S": 2.0,
+                                       "LAND_SPEED": 1.0}, sensors=sensors, seed=seed)
+    sim.run_s(0.1)
+    assert sim.run_s(5.0, until=lambda: sim.stack.estimator.ready)
+    assert sim.upload_mission(items) == D.MAV_MISSION_ACCEPTED
+    assert sim.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0).result == D.MAV_RESULT_ACCEPTED
+    sim.run_s(0.5)
+    assert sim.command(D.MAV_CMD_DO_SET_MODE, 1.0, 3.0).result == D.MAV_RESULT_ACCEPTED
+    v = sim.vehicle
+    t_touchdown_s = None
+    alt_after_m = 0.0
+    while v.armed and sim.now_s() < 120.0:
+        sim.step()
+        st = plant.state()
+        if v.nav.descending_final and st.on_ground and t_touchdown_s is None:
+            t_touchdown_s = sim.now_s()
+        if t_touchdown_s is not None:
+            alt_after_m = max(alt_after_m, -st.pos_ned_m[2])
+    assert t_touchdown_s is not None, "no touchdown in the final descent"
+    assert not v.armed, f"still armed {sim.now_s() - t_touchdown_s:.1f} s after touchdown"
+    return sim.now_s() - t_touchdown_s, alt_after_m
+
+
+@pytest.mark.slow  # a whole mission flight
+def test_mocap_mission_disarms_within_seconds_of_touchdown():
+    """Issue 10: on mocap the estimate sank through the ground at touchdown (vision gated out), the
+    vehicle flew away and disarmed ~85 s later, falling from 6 m. Now: LAND_DET_S (1 s) plus the
+    detector's settling, and the vehicle stays on the ground."""
+    delay_s, alt_after_m = _mission_touchdown_to_disarm_s("mocap")
+    assert delay_s < 3.0, delay_s
+    assert alt_after_m < 0.05, alt_after_m
+
+
+@pytest.mark.slow  # a whole mission flight
+def test_gps_mission_disarms_within_seconds_of_touchdown():
+    """Issue 10, gps profile: the altitude estimate at touchdown differs by ~1 m from the one at
+    lift-off, and the final descent's reference used to stop 0.5 m below that lift-off ground: the
+    vehicle hopped 0.8 m after touchdown and disarmed 34 s later. The reference now stays 0.5 m
+    below the estimate (navigator), and the detector's limits clear the gps estimate's noise."""
+    delay_s, alt_after_m = _mission_touchdown_to_disarm_s("gps", seed=0)
+    assert delay_s < 5.0, delay_s
+    assert alt_after_m < 0.05, alt_after_m
+
+
+def test_arming_waits_for_the_estimator_and_estimator_status_says_why():
+    """Issue 10 item 4: with the modelled sensors, arming is refused with "PreArm: estimator not
+    ready" while no position source has been fused (mocap's ODOMETRY withheld at the HAL), and
+    ESTIMATOR_STATUS (1 Hz) shows attitude but no position; once vision arrives, both turn."""
+    from sitl.plant import Plant, VehicleParams
+    from sitl.sim import InProcessSitl
+
+    sim = InProcessSitl(Plant(VehicleParams.for_mass(0.5), physics_hz=1200), sensors="mocap")
+    sim.sample_filter = lambda fr: fr._replace(odom=None)
+    sim.run_s(1.5)
+    a = sim.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    sim.poll_gcs()
+    assert a.result == D.MAV_RESULT_FAILED and not sim.vehicle.armed
+    texts = [m.text for _, m in sim.received if m.get_type() == "STATUSTEXT"]
+    assert "PreArm: estimator not ready" in texts
+    es = [m for _, m in sim.received if m.get_type() == "ESTIMATOR_STATUS"]
+    assert es and es[-1].flags & D.ESTIMATOR_ATTITUDE and not es[-1].flags & D.ESTIMATOR_POS_HORIZ_REL
+    sim.sample_filter = None
+    n0 = len(sim.received)
+    sim.run_s(1.5)
+    sim.poll_gcs()
+    es = [m for _, m in sim.received[n0:] if m.get_type() == "ESTIMATOR_STATUS"]
+    want = (D.ESTIMATOR_ATTITUDE | D.ESTIMATOR_POS_HORIZ_REL | D.ESTIMATOR_VELOCITY_VERT
+            | D.ESTIMATOR_POS_VERT_ABS)
+    assert es and es[-1].flags & want == want and es[-1].pos_horiz_ratio < 1.0
+    assert es[-1].pos_horiz_accuracy < 0.01
+    assert sim.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0).result == D.MAV_RESULT_ACCEPTED
