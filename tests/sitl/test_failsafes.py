@@ -8,8 +8,9 @@ few seconds before it exits with code 1 and a one-line reason.
 
 GCS loss in flight: the ground station goes silent while the vehicle hovers; after FS_GCS_TIMEOUT
 (5 s on both clocks) the vehicle announces it (STATUSTEXT CRITICAL, HEARTBEAT CRITICAL) and flies
-RTL (also in-process, both clocks, in tests/firmware_py/test_vehicle.py). There is no battery
-model, hence no low-battery trigger yet.
+RTL (also in-process, both clocks, in tests/firmware_py/test_vehicle.py). The battery failsafe
+(the simulated battery, ``firmware_py/modules/battery.py``) is tested further down and its pre-arm
+refusal in tests/sitl/test_soak.py.
 """
 
 from __future__ import annotations
