@@ -85,6 +85,7 @@ class SimConfig:
     payload_step: tuple[float, float] | None = None  # (t_s after the reference starts, new mass_kg)
     inertia_kg_m2: tuple[float, float, float] | None = None  # explicit plant inertia (over inertia_rule)
     params: tuple[tuple[str, float], ...] = ()  # firmware parameter overrides, applied last
+    latency_ms: float | None = None  # sensor latency over the profile's (GPS / mocap); None: the profile's
 
 
 @dataclass
@@ -296,6 +297,23 @@ def _study_params(cfg: SimConfig) -> dict[str, float]:
             "FS_BATT_ENABLE": 0}
 
 
+def latency_sensor_model(sensors: str, latency_ms: float, *, seed: int, rate_hz: int,
+                         home=ADAMA_HOME) -> SensorModel:
+    """The sensor model of profile ``sensors`` with its position-sensor latency (GPS and/or mocap)
+    replaced by ``latency_ms``."""
+    from dataclasses import replace
+
+    prof = profile(sensors)
+    if prof is None:
+        raise ValueError("a sensor latency needs a sensor profile (mocap|gps|rtk), not ideal")
+    if not (latency_ms >= 0.0 and math.isfinite(latency_ms)):
+        raise ValueError(f"latency must be a finite number of ms >= 0, got {latency_ms!r}")
+    lat_s = latency_ms * 1e-3
+    prof = replace(prof, gps=replace(prof.gps, latency_s=lat_s) if prof.gps is not None else None,
+                   mocap=replace(prof.mocap, latency_s=lat_s) if prof.mocap is not None else None)
+    return SensorModel(prof, home, seed=seed, rate_hz=rate_hz)
+
+
 def run(cfg: SimConfig) -> SimResult:
     """One study flight through the firmware (see the module docstring); metrics in ``metrics``."""
     traj = make_trajectory(cfg.trajectory, cfg.segment_s)
@@ -312,6 +330,9 @@ def run(cfg: SimConfig) -> SimResult:
         raise ValueError("rates must be integer multiples: inner of outer")
     sim = InProcessSitl(plant, params={**_study_params(cfg), **dict(cfg.params)}, controller=cfg.controller,
                         rate_hz=cfg.inner_hz, gcs=False, sensors=cfg.sensors, seed=cfg.seed)
+    if cfg.latency_ms is not None:
+        sim.sensor_model = latency_sensor_model(cfg.sensors, cfg.latency_ms, seed=cfg.seed,
+                                                rate_hz=cfg.inner_hz)
     if cfg.white_input_noise:
         if cfg.sensors != "ideal":
             raise ValueError("white_input_noise is an experiment on the ideal profile")
@@ -433,8 +454,12 @@ def fly_mission(mission_path: Path, out_dir: Path, *, mass_kg: float = 0.5, wind
                 controller: str | None = None, seed: int = 0, gust: bool = False,
                 inertia_rule: str = "linear", home=ADAMA_HOME, arm_wait_s: float = 0.5,
                 max_flight_s: float = 1800.0, params: dict[str, float] | None = None,
-                log=sys.stderr, sensors: str = "ideal") -> dict:
-    """Fly a mission file in-process (see the module docstring); returns a summary dict."""
+                log=sys.stderr, sensors: str = "ideal", inertia_kg_m2=None, rotor_efficiency=None,
+                payload_step=None, latency_ms: float | None = None) -> dict:
+    """Fly a mission file in-process (see the module docstring); returns a summary dict.
+
+    ``gust``: True (the default gust) or a :class:`GustParams`; ``payload_step``: (t_s after AUTO,
+    new mass_kg); ``inertia_kg_m2``, ``rotor_efficiency``, ``latency_ms`` as in :class:`SimConfig`."""
     from ground_station import missionfile
     from ground_station.fly import PROJECT_STREAMS, REPORT_STREAMS
     from ground_station.tlog import TlogWriter
@@ -442,8 +467,13 @@ def fly_mission(mission_path: Path, out_dir: Path, *, mass_kg: float = 0.5, wind
     items = (missionfile.read_plan(mission_path)[0] if str(mission_path).endswith(".plan")
              else missionfile.read_wpl(mission_path))
     out_dir.mkdir(parents=True, exist_ok=True)
-    vp = VehicleParams.for_mass(mass_kg, inertia_rule=inertia_rule)
-    plant = Plant(vp, physics_hz=1200, wind_n=tuple(wind_n), gust=GustParams() if gust else None, seed=seed)
+    over = {}
+    if inertia_kg_m2 is not None:
+        over = dict(zip(("ixx_kg_m2", "iyy_kg_m2", "izz_kg_m2"), inertia_kg_m2))
+    vp = VehicleParams.for_mass(mass_kg, inertia_rule=inertia_rule, **over)
+    gp = gust if isinstance(gust, GustParams) else (GustParams() if gust else None)
+    plant = Plant(vp, physics_hz=1200, wind_n=tuple(wind_n), gust=gp, seed=seed,
+                  rotor_efficiency=tuple(rotor_efficiency) if rotor_efficiency else (1.0, 1.0, 1.0, 1.0))
     writer = TlogWriter(out_dir / "flight.tlog")
     prm = dict(params or {})
     if controller is not None:
@@ -453,6 +483,9 @@ def fly_mission(mission_path: Path, out_dir: Path, *, mass_kg: float = 0.5, wind
     sim = InProcessSitl(plant, params=prm, home=home, controller=controller, extra_links=[tl],
                         epoch_us=int(time.time() * 1e6), sensors=sensors, seed=seed)
     tl.clock_us = sim.now_epoch_us
+    if latency_ms is not None:
+        sim.sensor_model = latency_sensor_model(sensors, latency_ms, seed=seed,
+                                                rate_hz=1_000_000 // sim.step_us, home=home)
     sim.on_gcs_send = lambda m: writer.write(m.get_msgbuf(), t_us=sim.now_epoch_us())
     csv = open(out_dir / "plant.csv", "w", buffering=1 << 16)  # noqa: SIM115
     wall0 = time.perf_counter()
@@ -477,7 +510,11 @@ def fly_mission(mission_path: Path, out_dir: Path, *, mass_kg: float = 0.5, wind
         v = sim.vehicle
         cmd = sim._cmd
         end_us = sim.t_us + int(max_flight_s * 1e6)
+        step_pending = payload_step
         while v.armed and sim.t_us < end_us:
+            if step_pending is not None and sim.now_s() >= t_auto_s + step_pending[0]:
+                plant.set_mass(step_pending[1])
+                step_pending = None
             st = plant.state()
             t_us = sim.t_us
             sim.step()
@@ -501,22 +538,150 @@ def fly_mission(mission_path: Path, out_dir: Path, *, mass_kg: float = 0.5, wind
 
 
 def build_arg_parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="python -m sitl.sim", description=__doc__.split("\n")[0])
-    ap.add_argument("--mission", type=Path, required=True, help="mission file (QGC WPL 110 or .plan)")
-    ap.add_argument("--out", type=Path, required=True, help="output directory (flight.tlog, plant.csv)")
+    ap = argparse.ArgumentParser(
+        prog="python -m sitl.sim", description=__doc__.split("\n")[0],
+        epilog="A study flight (--trajectory, the default) prints its campaign row (docs/campaigns.md); "
+               "--mission flies a mission file; --case DIR ID re-flies a campaign's flight.")
+    src = ap.add_mutually_exclusive_group()
+    src.add_argument("--trajectory", choices=("thesis", "aggressive", "square"), default=None,
+                     help="study flight on this reference (default thesis)")
+    src.add_argument("--mission", type=Path, help="mission file (QGC WPL 110 or .plan)")
+    src.add_argument("--case", nargs=2, metavar=("DIR", "ID"), help="re-fly flight ID of campaign DIR")
+    ap.add_argument("--out", type=Path, default=None,
+                    help="output directory (mission: flight.tlog, plant.csv; study flight: row.json, "
+                         "flight.csv, flight.png); required with --mission")
+    ap.add_argument("--segment-s", type=float, default=None, help="study flight: segment duration [s]")
     ap.add_argument("--mass", type=float, default=0.5, help="vehicle mass [kg] (default 0.5)")
-    ap.add_argument("--inertia-rule", default="linear", choices=("linear", "fixed"))
+    inr = ap.add_mutually_exclusive_group()
+    inr.add_argument("--inertia-rule", default="linear", choices=("linear", "fixed"),
+                     help="plant inertia vs mass: linear (the controller's rule) or fixed (Table 5.1)")
+    inr.add_argument("--inertia", type=float, nargs=3, metavar=("IXX", "IYY", "IZZ"),
+                     help="explicit plant inertia [kg m^2]")
     ap.add_argument("--wind", type=float, nargs=3, default=(0.0, 0.0, 0.0), metavar=("N", "E", "D"),
                     help="constant wind force NED [N]")
-    ap.add_argument("--gust", action="store_true", help="seeded Gauss-Markov gusts")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--controller", default=None, choices=sorted(CTL_TYPE_BY_NAME))
-    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
-                    help="firmware parameter override (repeatable)")
+    ap.add_argument("--gust", type=float, nargs="*", metavar="X", default=None,
+                    help="Gauss-Markov gusts: SIGMA_N TAU_S (sigma on every axis) or SN SE SD TAU_S; "
+                         "bare --gust: the default gust (0.05/0.05/0.02 N, 2 s)")
+    ap.add_argument("--payload-step", type=float, nargs=2, metavar=("T_S", "KG"),
+                    help="the mass becomes KG at T_S after the reference starts (mission: after AUTO)")
+    ap.add_argument("--rotor-efficiency", type=float, nargs=4, metavar=("E1", "E2", "E3", "E4"),
+                    help="thrust and torque factor per rotor (1 = nominal)")
     ap.add_argument("--sensors", choices=("ideal", "mocap", "gps", "rtk"), default="ideal",
                     help="sensor profile (docs/sensors.md); default ideal (the truth)")
-    ap.add_argument("--json", action="store_true", help="print the summary as one JSON line")
+    ap.add_argument("--latency-ms", type=float, default=None,
+                    help="position-sensor (GPS/mocap) latency over the profile's [ms]")
+    ap.add_argument("--controller", default=None, choices=sorted(CTL_TYPE_BY_NAME))
+    ap.add_argument("--controller-mass", type=float, default=None,
+                    help="study flight: the controller's mass [kg] (default its design value)")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
+                    help="firmware parameter override (repeatable)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", action="store_true", help="print the summary / row as one JSON line (the last)")
     return ap
+
+
+def _case_from_args(a, params: dict[str, float]) -> dict:
+    """The campaign case (``sitl.campaign.CASE_DEFAULTS`` keys) of the study-flight flags."""
+    case = {"controller": a.controller or "asmc", "trajectory": a.trajectory or "thesis",
+            "segment_s": a.segment_s, "mass_kg": a.mass, "inertia_rule": a.inertia_rule,
+            "inertia_kg_m2": a.inertia, "wind_n": list(a.wind), "sensors": a.sensors,
+            "latency_ms": a.latency_ms, "controller_mass_kg": a.controller_mass, "params": params,
+            "seed": a.seed}
+    if a.gust is not None:
+        g = _gust_params(a.gust)
+        case.update(gust_sigma_n=list(g.sigma_n), gust_tau_s=g.tau_s)
+    if a.payload_step:
+        case.update(payload_step_s=a.payload_step[0], payload_kg=a.payload_step[1])
+    if a.rotor_efficiency:
+        case["rotor_efficiency"] = list(a.rotor_efficiency)
+    return case
+
+
+def _gust_params(vals: list[float]) -> GustParams:
+    if not vals:
+        return GustParams()
+    if len(vals) == 2:
+        return GustParams(sigma_n=(vals[0],) * 3, tau_s=vals[1])
+    if len(vals) == 4:
+        return GustParams(sigma_n=tuple(vals[:3]), tau_s=vals[3])
+    raise ValueError(f"--gust takes SIGMA_N TAU_S or SN SE SD TAU_S, got {len(vals)} numbers")
+
+
+def _check_numbers(a) -> str | None:
+    """A one-line complaint about the numeric flags, or None."""
+    fin = lambda xs: all(math.isfinite(x) for x in xs)  # noqa: E731
+    if not (a.mass > 0 and math.isfinite(a.mass)) or not fin(a.wind):
+        return "--mass must be a positive number and --wind finite"
+    if a.inertia is not None and not all(x > 0 and math.isfinite(x) for x in a.inertia):
+        return "--inertia needs three positive numbers [kg m^2]"
+    if a.gust is not None and (not fin(a.gust) or any(x < 0 for x in a.gust) or (a.gust and a.gust[-1] <= 0)):
+        return "--gust needs sigma >= 0 [N] and TAU_S > 0"
+    if a.payload_step and not (fin(a.payload_step) and a.payload_step[0] >= 0 and a.payload_step[1] > 0):
+        return "--payload-step needs T_S >= 0 and a positive mass KG"
+    if a.rotor_efficiency and not all(0 < e <= 1.5 and math.isfinite(e) for e in a.rotor_efficiency):
+        return "--rotor-efficiency needs four numbers in (0, 1.5]"
+    if a.segment_s is not None and not (a.segment_s > 0 and math.isfinite(a.segment_s)):
+        return "--segment-s must be a positive number of seconds"
+    if a.latency_ms is not None and not (a.latency_ms >= 0 and math.isfinite(a.latency_ms)):
+        return "--latency-ms must be >= 0"
+    if a.latency_ms is not None and a.sensors == "ideal":
+        return "--latency-ms needs a sensor profile (--sensors mocap|gps|rtk)"
+    return None
+
+
+def write_flight_outputs(res: SimResult, row: dict, out_dir: Path) -> None:
+    """A study flight's outputs: ``row.json`` (the campaign row), ``flight.csv`` (the recorded
+    series, 50 Hz) and ``flight.png`` (position vs reference and error per axis)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "row.json").write_text(json.dumps(row, indent=1))
+    with open(out_dir / "flight.csv", "w") as f:
+        f.write("t_s,n_m,e_m,d_m,ref_n_m,ref_e_m,ref_d_m,roll_rad,pitch_rad,yaw_rad,"
+                "U1,U2,U3,U4,w1_rad_s,w2_rad_s,w3_rad_s,w4_rad_s\n")
+        for t, p, r, e, u, w in zip(res.t_s, res.pos_ned_m, res.ref_ned_m, res.euler_rad, res.u,
+                                    res.omega_rad_s):
+            f.write(",".join(f"{x:.9g}" for x in (t, *p, *r, *e, *u, *w)) + "\n")
+    if res.t_s:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(2, 1, figsize=(9, 6), sharex=True)
+        for i, lab in enumerate(("north", "east", "down")):
+            ax[0].plot(res.t_s, [p[i] for p in res.pos_ned_m], label=f"{lab}")
+            ax[0].plot(res.t_s, [r[i] for r in res.ref_ned_m], "k--", lw=0.8)
+            ax[1].plot(res.t_s, [p[i] - r[i] for p, r in zip(res.pos_ned_m, res.ref_ned_m)], label=lab)
+        ax[0].set_ylabel("position NED [m]")
+        ax[0].set_title(f"flight {row['id']} (dashed: reference)")
+        ax[0].legend(loc="best", fontsize=8)
+        ax[1].set_ylabel("error [m]")
+        ax[1].set_xlabel("simulated time [s]")
+        ax[1].legend(loc="best", fontsize=8)
+        fig.tight_layout()
+        fig.savefig(out_dir / "flight.png", dpi=100)
+        plt.close(fig)
+
+
+def _study_flight(case: dict, a) -> int:
+    from sitl.campaign import fly_case
+
+    row, res = fly_case(case, keep_result=True)
+    if row["status"] == "error":
+        print(f"sim: {row['error']}", file=sys.stderr)
+        return 1
+    if a.out is not None:
+        write_flight_outputs(res, row, a.out)
+    if a.json:
+        print(json.dumps(row))
+    else:
+        pk = row["peak_error_m"]
+        print(f"sim: {'completed' if row['completed'] else 'NOT completed'}"
+              f"{', DIVERGED' if row['diverged'] else ''}: peak error x/y/z/3d {pk['x']:.4g}/{pk['y']:.4g}/"
+              f"{pk['z']:.4g}/{pk['3d']:.4g} m, rms 3d {row['rms_error_m']['3d']:.4g} m, saturated "
+              f"{'yes' if row['saturated'] else 'no'}; {row['sim_s']:.1f} s simulated in "
+              f"{row['wall_s']:.1f} s"
+              + (f"; outputs in {a.out}" if a.out is not None else ""))
+    return 0 if row["completed"] and not row["diverged"] else 1
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -531,16 +696,34 @@ def main(argv: list[str] | None = None) -> int:
         if not sep:
             print(f"sim: --param {kv!r}: expected NAME=VALUE with a number", file=sys.stderr)
             return 2
-    if not (a.mass > 0 and math.isfinite(a.mass)) or not all(math.isfinite(w) for w in a.wind):
-        print("sim: --mass must be a positive number and --wind finite", file=sys.stderr)
+    bad = _check_numbers(a)
+    if bad is None and a.gust is not None and len(a.gust) not in (0, 2, 4):
+        bad = "--gust takes SIGMA_N TAU_S or SN SE SD TAU_S"
+    if bad:
+        print(f"sim: {bad}", file=sys.stderr)
+        return 2
+    if a.case is not None:
+        from sitl.campaign.executor import read_rows
+
+        rows = {r["id"]: r for r in read_rows(Path(a.case[0]) / "results.jsonl")}
+        if a.case[1] not in rows:
+            print(f"sim: no flight {a.case[1]!r} in {a.case[0]}/results.jsonl", file=sys.stderr)
+            return 2
+        return _study_flight(rows[a.case[1]]["case"], a)
+    if a.mission is None:
+        return _study_flight(_case_from_args(a, params), a)
+    if a.out is None:
+        print("sim: --mission needs --out DIR", file=sys.stderr)
         return 2
     if not a.mission.is_file():
         print(f"sim: {a.mission}: no such mission file", file=sys.stderr)
         return 2
     try:
         s = fly_mission(a.mission, a.out, mass_kg=a.mass, wind_n=a.wind, controller=a.controller,
-                        seed=a.seed, gust=a.gust, inertia_rule=a.inertia_rule, params=params,
-                        sensors=a.sensors)
+                        seed=a.seed, gust=_gust_params(a.gust) if a.gust is not None else None,
+                        inertia_rule=a.inertia_rule, params=params, sensors=a.sensors,
+                        inertia_kg_m2=a.inertia, rotor_efficiency=a.rotor_efficiency,
+                        payload_step=a.payload_step, latency_ms=a.latency_ms)
     except (ValueError, RuntimeError, OSError) as e:
         print(f"sim: {e}", file=sys.stderr)
         return 1
