@@ -551,6 +551,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
                     help="output directory (mission: flight.tlog, plant.csv; study flight: row.json, "
                          "flight.csv, flight.png); required with --mission")
     ap.add_argument("--segment-s", type=float, default=None, help="study flight: segment duration [s]")
+    ap.add_argument("--model", choices=("rigid", "thesis"), default="rigid",
+                    help="study flight: plant model (thesis: eq. 3.50 as written, instant rotors)")
+    ap.add_argument("--rates", type=int, nargs=3, default=(1200, 400, 100),
+                    metavar=("PHYSICS_HZ", "ATT_HZ", "POS_HZ"), help="study flight: loop rates")
     ap.add_argument("--mass", type=float, default=0.5, help="vehicle mass [kg] (default 0.5)")
     inr = ap.add_mutually_exclusive_group()
     inr.add_argument("--inertia-rule", default="linear", choices=("linear", "fixed"),
@@ -583,8 +587,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
 def _case_from_args(a, params: dict[str, float]) -> dict:
     """The campaign case (``sitl.campaign.CASE_DEFAULTS`` keys) of the study-flight flags."""
     case = {"controller": a.controller or "asmc", "trajectory": a.trajectory or "thesis",
-            "segment_s": a.segment_s, "mass_kg": a.mass, "inertia_rule": a.inertia_rule,
-            "inertia_kg_m2": a.inertia, "wind_n": list(a.wind), "sensors": a.sensors,
+            "segment_s": a.segment_s, "model": a.model, "rates_hz": list(a.rates), "mass_kg": a.mass,
+            "inertia_rule": a.inertia_rule, "inertia_kg_m2": a.inertia, "wind_n": list(a.wind),
+            "sensors": a.sensors,
             "latency_ms": a.latency_ms, "controller_mass_kg": a.controller_mass, "params": params,
             "seed": a.seed}
     if a.gust is not None:

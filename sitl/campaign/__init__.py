@@ -28,6 +28,8 @@ CASE_DEFAULTS: dict = {
     "controller": "asmc",
     "trajectory": "thesis",  # thesis | aggressive | square
     "segment_s": None,  # None: the trajectory's default
+    "model": "rigid",  # plant model: rigid (the project's) | thesis (eq. 3.50 as written, instant rotors)
+    "rates_hz": [1200, 400, 100],  # physics, attitude (lockstep), position loop rates
     "mass_kg": 0.5,
     "inertia_rule": "linear",  # linear | fixed (Table 5.1 inertia at any mass)
     "inertia_kg_m2": None,  # [Ixx, Iyy, Izz] explicit plant inertia (over inertia_rule)
@@ -59,6 +61,9 @@ def normalise_case(case: dict) -> dict:
     for k in ("segment_s", "payload_step_s", "payload_kg", "payload_ratio", "latency_ms",
               "controller_mass_kg"):
         out[k] = None if out[k] is None else float(out[k])
+    out["rates_hz"] = [int(x) for x in out["rates_hz"]]
+    if len(out["rates_hz"]) != 3:
+        raise ValueError(f"rates_hz needs three integers (physics, attitude, position): {out['rates_hz']!r}")
     for k, n in (("wind_n", 3), ("rotor_efficiency", 4), ("inertia_kg_m2", 3)):
         if out[k] is not None:
             v = [float(x) for x in out[k]]
@@ -100,7 +105,9 @@ def config_from_case(case: dict):
     gust = None
     if c["gust_sigma_n"] is not None:
         gust = GustParams(sigma_n=tuple(c["gust_sigma_n"]), tau_s=c["gust_tau_s"])
+    physics_hz, inner_hz, outer_hz = c["rates_hz"]
     return SimConfig(controller=c["controller"], trajectory=c["trajectory"], segment_s=c["segment_s"],
+                     model=c["model"], physics_hz=physics_hz, inner_hz=inner_hz, outer_hz=outer_hz,
                      mass_kg=c["mass_kg"], inertia_rule=c["inertia_rule"],
                      inertia_kg_m2=tuple(c["inertia_kg_m2"]) if c["inertia_kg_m2"] else None,
                      wind_n=tuple(c["wind_n"]), gust=gust, payload_step=payload,
