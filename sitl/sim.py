@@ -714,7 +714,8 @@ def main(argv: list[str] | None = None) -> int:
         if a.case[1] not in rows:
             print(f"sim: no flight {a.case[1]!r} in {a.case[0]}/results.jsonl", file=sys.stderr)
             return 2
-        return _study_flight(rows[a.case[1]]["case"], a)
+        row = rows[a.case[1]]
+        return _study_flight({**row["case"], **({"group": row["group"]} if row.get("group") else {})}, a)
     if a.mission is None:
         return _study_flight(_case_from_args(a, params), a)
     if a.out is None:
