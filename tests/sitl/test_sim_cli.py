@@ -46,3 +46,48 @@ def test_bad_input_one_line_nonzero(tmp_path):
     assert r.returncode != 0 and r.stderr.strip().count("\n") == 0, r.stderr
     r = _run("sitl.sim", "--mission", str(SQUARE), "--out", str(tmp_path), "--param", "NOPE")
     assert r.returncode == 2 and "NAME=VALUE" in r.stderr
+
+
+def test_study_flight_flags_json_row(tmp_path):
+    """Every campaign dimension is a flag; --json's last line is the flight's row."""
+    args = ("sitl.sim", "--trajectory", "square", "--segment-s", "2", "--mass", "1.2", "--gust", "0.1", "2",
+            "--payload-step", "4", "0.9", "--rotor-efficiency", "1", "0.9", "1", "1",
+            "--wind", "0.05", "0", "0", "--seed", "7", "--out", str(tmp_path / "f"), "--json")
+    r = _run(*args)
+    assert r.returncode == 0, r.stderr
+    row = json.loads(r.stdout.strip().splitlines()[-1])
+    for k in ("peak_error_m", "rms_error_m"):
+        assert set(row[k]) == {"x", "y", "z", "3d"} and all(v >= 0 for v in row[k].values())
+    assert row["peak_error_m"]["3d"] >= max(row["peak_error_m"][a] for a in "xyz")
+    assert row["completed"] is True and row["diverged"] is False and row["saturated"] in (True, False)
+    assert row["sim_s"] > 12.0 and row["wall_s"] > 0
+    c = row["case"]
+    assert (c["mass_kg"], c["gust_sigma_n"], c["payload_step_s"], c["payload_kg"], c["seed"]) == (
+        1.2, [0.1, 0.1, 0.1], 4.0, 0.9, 7)
+    assert c["rotor_efficiency"] == [1.0, 0.9, 1.0, 1.0]
+    assert json.loads((tmp_path / "f" / "row.json").read_text())["id"] == row["id"]
+    assert (tmp_path / "f" / "flight.png").stat().st_size > 10_000
+    # the same flags give the same flight; another seed other gusts
+    def flight(*a):
+        row_ = json.loads(_run(*a).stdout.strip().splitlines()[-1])
+        return {k: v for k, v in row_.items() if k != "wall_s"}
+
+    assert flight(*args) == {k: v for k, v in row.items() if k != "wall_s"}
+    other = flight(*[("8" if a == "7" else a) for a in args])
+    assert other["case"]["seed"] == 8 and other["peak_error_m"] != row["peak_error_m"]
+
+
+@pytest.mark.parametrize("bad", [("--gust", "0.1"), ("--rotor-efficiency", "0", "1", "1", "1"),
+                                 ("--latency-ms", "20"), ("--payload-step", "3", "-1"), ("--segment-s", "0"),
+                                 ("--inertia", "0.01", "0", "0.02")])
+def test_study_flight_bad_input_one_line(bad, capsys):
+    from sitl.sim import main
+
+    assert main(["--trajectory", "square", *bad]) == 2
+    err = capsys.readouterr().err
+    assert err.strip().count("\n") == 0 and err.startswith("sim: "), err
+
+
+def test_study_flight_unknown_parameter_fails_one_line():
+    r = _run("sitl.sim", "--trajectory", "square", "--segment-s", "1", "--param", "NO_SUCH_PARAM=1")
+    assert r.returncode == 1 and r.stderr.strip().count("\n") == 0 and "NO_SUCH_PARAM" in r.stderr
