@@ -365,6 +365,7 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
     e_peak, e_sq = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
     e3_peak, n_e, att_peak, omega_peak = 0.0, 0, 0.0, 0.0
     tv, u_prev, t_tv0, saturated = [0.0, 0.0, 0.0, 0.0], None, None, False
+    n_sat = 0  # measured steps with a saturation flag set
     t0_traj, k = traj.t0_s, 0
     t_true_liftoff = None
     mass_hat_liftoff = None
@@ -410,6 +411,7 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
             u_prev = u
             if v.sat_bits:
                 saturated = True
+                n_sat += 1
         omega_peak = max(omega_peak, max(ps.omega_rad_s))
         if k % rec_every == 0:
             res.t_s.append(t)
@@ -436,6 +438,7 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
         "peak_rotor_speed_rad_s": omega_peak,
         "rotor_speed_limit_rad_s": plant.params.omega_max_rad_s,
         "saturated": saturated,
+        "saturated_s": n_sat / cfg.inner_hz,
         "control_tv_per_s": {f"U{i + 1}": tv[i] / flight_s for i in range(4)},
         "lifted_off": ref_start is not None,
         "ref_start_s": res.ref_start_s,

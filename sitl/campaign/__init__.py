@@ -141,6 +141,7 @@ def row_from_result(case: dict, res, wall_s: float) -> dict:
         "peak_rotor_speed_rad_s": m["peak_rotor_speed_rad_s"],
         "rotor_speed_limit_rad_s": m["rotor_speed_limit_rad_s"],
         "saturated": bool(m["saturated"]),
+        "saturated_s": m.get("saturated_s"),
         "control_tv_per_s": m["control_tv_per_s"],
         "lifted_off": bool(m["lifted_off"]),
         "true_liftoff_s": m["true_liftoff_s"],

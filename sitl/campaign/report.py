@@ -192,6 +192,12 @@ def _median(xs: list[float]) -> float:
     return xs[m] if len(xs) % 2 else 0.5 * (xs[m - 1] + xs[m])
 
 
+def _sat(r: dict) -> str:
+    if not r.get("saturated"):
+        return "no"
+    return f"{r['saturated_s']:.2f} s" if r.get("saturated_s") is not None else "yes"
+
+
 def _status(r: dict) -> str:
     if r.get("status") != "ok":
         return "error"
@@ -225,7 +231,7 @@ def write_report(out_dir: Path) -> Path:
         xyz = (" / ".join(f"{pk.get(k, float('nan')):.3g}" for k in "xyz") if pk
                else (r.get("error") or "")[:80])
         md.append(f"| {i} | `{r['id']}` | {r.get('group')} | {_status(r)} | {metric(r):.4g} | {xyz} | "
-                  f"{'yes' if r.get('saturated') else 'no'} | {case_summary(r['case'])} | "
+                  f"{_sat(r)} | {case_summary(r['case'])} | "
                   f"`{refly_command(out_dir, r)}` |")
     errs = [r for r in rows if r.get("status") != "ok"]
     if errs:
