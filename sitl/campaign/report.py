@@ -135,10 +135,10 @@ def _plots(rows: list[dict], out: Path) -> list[tuple[str, str]]:
         plt.close(fig)
         written.append(("error_by_dimension.png", "3-D peak error per value of each varying dimension: "
                         + ", ".join(varying)))
-    scatters = [("gust_sigma", "gust intensity sigma (largest axis) [N]", _gust_sigma),
-                ("mass", "vehicle mass at start [kg]", lambda c: c["mass_kg"]),
-                ("payload_step", "payload step: new mass / mass before the step [-]", _payload_ratio)]
-    for name, xlabel, fx in scatters:
+    scatters = [("gust_sigma", "gust intensity sigma (largest axis) [N]", _gust_sigma, False),
+                ("mass", "vehicle mass at start [kg]", lambda c: c["mass_kg"], True),
+                ("payload_step", "payload step: new mass / mass before the step [-]", _payload_ratio, False)]
+    for name, xlabel, fx, logx in scatters:
         pts = [(fx(r["case"]), metric(r), str(r.get("group"))) for r in ok]
         pts = [p for p in pts if p[0] is not None]
         if len({p[0] for p in pts}) < 2:
@@ -149,6 +149,8 @@ def _plots(rows: list[dict], out: Path) -> list[tuple[str, str]]:
             ax.scatter([p[0] for p in sel], [max(p[1], 1e-6) if math.isfinite(p[1]) else 1e3 for p in sel],
                        s=14, label=g, alpha=0.75)
         ax.set_yscale("log")
+        if logx and min(p[0] for p in pts) > 0:
+            ax.set_xscale("log")
         ax.axhline(DIVERGED_M, color="r", ls=":", lw=0.8)
         ax.set_xlabel(xlabel)
         ax.set_ylabel("3-D peak tracking error [m]")
