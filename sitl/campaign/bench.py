@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 
 from sitl.campaign import fly_case, normalise_case
@@ -37,6 +38,7 @@ def measure(n_flights: int, workers: int) -> dict:
     with cluster as cl, Client(cl) as client:
         client.wait_for_workers(workers)
         client.run(_warm)
+        load = os.getloadavg()[0]
         t0 = time.perf_counter()
         futs = [client.submit(fly_case, c, pure=False) for c in cases]
         wait(futs)
@@ -48,7 +50,8 @@ def measure(n_flights: int, workers: int) -> dict:
     sim_s = sum(r["sim_s"] for r in rows)
     return {"workers": workers, "flights": n_flights, "wall_s": wall_s,
             "flights_per_min": 60.0 * n_flights / wall_s,
-            "sim_s_per_wall_s": sim_s / wall_s, "sim_s": sim_s}
+            "sim_s_per_wall_s": sim_s / wall_s, "sim_s": sim_s, "cores": os.cpu_count(),
+            "load_avg_1min_before": load}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -66,7 +69,8 @@ def main(argv: list[str] | None = None) -> int:
         res.append(m)
         print(f"bench: {w} worker(s): {m['flights']} flights in {m['wall_s']:.1f} s wall: "
               f"{m['flights_per_min']:.1f} flights/min, {m['sim_s_per_wall_s']:.1f} simulated s per wall s, "
-              f"{m['ratio_to_1']:.2f}x of 1 worker", flush=True)
+              f"{m['ratio_to_1']:.2f}x of 1 worker (load average before: {m['load_avg_1min_before']:.2f} "
+              f"on {m['cores']} cores)", flush=True)
     if len(res) >= 2:
         r2 = res[1]["ratio_to_1"]
         print(f"bench: 2 workers / 1 worker = {r2:.2f}x (floor 1.7x: {'met' if r2 >= 1.7 else 'MISSED'})")
