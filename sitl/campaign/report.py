@@ -309,14 +309,20 @@ def write_compare(out_dir: Path) -> dict:
         if lo > 0:
             axs[0].set_xscale("log")
             axs[0].set_yscale("log")
-        axs[0].set_xlabel(f"A: {key} [m]")
-        axs[0].set_ylabel(f"B: {key} [m]")
+        unit = " [m]" if "_m." in key or key.endswith("_m") else ""
+        axs[0].set_xlabel(f"A: {key}{unit}")
+        axs[0].set_ylabel(f"B: {key}{unit}")
         axs[0].set_title("paired flights (below the line: B better)", fontsize=10)
         axs[0].legend(fontsize=8)
         axs[0].grid(True, which="both", alpha=0.3)
         rel = [(vb - va) / va * 100.0 if va > 0 else 0.0 for va, vb in zip(a_v, b_v)]
         axs[1].hist(rel, bins=min(30, max(5, len(rel) // 3)))
         axs[1].axvline(0.0, color="k", lw=0.8)
+        from matplotlib.ticker import MaxNLocator
+
+        axs[1].xaxis.set_major_locator(MaxNLocator(6))
+        axs[1].yaxis.set_major_locator(MaxNLocator(integer=True))
+        axs[1].tick_params(axis="x", labelrotation=20)
         axs[1].set_xlabel(f"change B vs A of {key} [%]")
         axs[1].set_ylabel("flights [-]")
         axs[1].set_title(f"win rate B {100 * st['win_rate_b']:.0f} %, Wilcoxon p = {p_txt}", fontsize=10)
