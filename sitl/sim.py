@@ -8,9 +8,16 @@ as the HIL messages carry them, so a mission flown here and in SITL gives the sa
 (``tests/sitl/test_one_pipeline.py``). Ground-station traffic (mission upload, arm, mode) goes
 through a :class:`~firmware_py.hal.MemoryLink` with real MAVLink framing.
 
-Two uses:
+Three uses:
 
-- the thesis study (:func:`run`, ``sitl.study``): the thesis's multi-segment minimum-jerk
+- one study flight from the command line, every campaign dimension a flag (``docs/campaigns.md``)::
+
+      python -m sitl.sim [--trajectory thesis|aggressive|square] [--mass KG] [--gust SIGMA_N TAU_S]
+                         [--payload-step T_S KG] [--rotor-efficiency E1 E2 E3 E4] ... [--out DIR] [--json]
+      python -m sitl.sim --case CAMPAIGN_DIR ID --out DIR      # re-fly one flight of a campaign
+
+  ``--json``: the last line is the flight's campaign row; ``--out``: row.json, flight.csv, flight.png;
+- the thesis study (:func:`run`, ``sitl.study``, ``sitl.campaign``): the thesis's multi-segment minimum-jerk
   reference enters the firmware as the navigator's ``follow`` procedure
   (``Vehicle.fly_trajectory``); the harness only arms, starts it, and measures;
 - a mission file, as a user would fly it in SITL::
