@@ -166,9 +166,30 @@ CONTROL_PARAMS: list[ParamDef] = [
     ParamDef(name="ASMC_YAW_KS", default=_TUNE.yaw_ks_1_s, min=0.0, max=200.0, unit="1/s",
              doc="ASMC yaw exponential reaching gain."),
     ParamDef(name="ASMC_GAMMA_M", default=_TUNE.gamma_mass_kg_s3_m2, min=0.0, max=5.0, unit="kg s^3/m^2",
-             doc="ASMC mass (input gain) adaptation rate (0 = mass fixed after the lift-off estimate)."),
+             doc="ASMC mass (input gain) adaptation rate (0 = mass fixed after the lift-off estimate). "
+                 "With ASMC_OBS_EN = 1 the float ASMC learns the mass from the hover relation instead "
+                 "(ASMC_MASS_TAU) and this rate applies to asmc_fixed only."),
     ParamDef(name="ASMC_SPOOL_RATE", default=_TUNE.spool_rate_1_s, min=0.1, max=10.0, unit="1/s",
              doc="ASMC spool-up: thrust grows as exp(rate t) from the MOT_SPIN_ARM thrust until lift-off."),
+    # Observers of the float project ASMC (docs/control.md, "Robust ASMC"); asmc_fixed has none.
+    ParamDef(name="ASMC_OBS_EN", default=_TUNE.obs_enabled, min=0.0, max=1.0, unit="",
+             doc="ASMC (float) lumped-disturbance observers, in-flight mass and inertia learning and "
+                 "the noise-robust lift-off test: 1 on, 0 off (the laws without observers, the lift-off "
+                 "inertia prior from the mass).", type="INT32"),
+    ParamDef(name="ASMC_DOB_TAU", default=_TUNE.dob_tau_s, min=0.005, max=2.0, unit="s",
+             doc="ASMC translation disturbance observer time constant (smaller: faster, noisier)."),
+    ParamDef(name="ASMC_ADOB_TAU", default=_TUNE.att_dob_tau_s, min=0.005, max=2.0, unit="s",
+             doc="ASMC attitude (torque) disturbance observer time constant."),
+    ParamDef(name="ASMC_MASS_TAU", default=_TUNE.mass_tau_s, min=0.0, max=60.0, unit="s",
+             doc="ASMC in-flight mass learning time constant (hover relation; 0 = mass fixed at lift-off)."),
+    ParamDef(name="ASMC_GAMMA_J", default=_TUNE.gamma_inertia_1_s, min=0.0, max=50.0, unit="1/s",
+             doc="ASMC inertia learning rate (normalised gradient on the excitation; 0 = design inertia)."),
+    ParamDef(name="ASMC_LIFT_ACC", default=_TUNE.liftoff_accel_m_s2, min=0.01, max=5.0, unit="m/s^2",
+             doc="ASMC lift-off test: filtered climb acceleration threshold (with ASMC_LIFT_VZ)."),
+    ParamDef(name="ASMC_LIFT_VZ", default=_TUNE.liftoff_climb_m_s, min=0.001, max=1.0, unit="m/s",
+             doc="ASMC lift-off test: filtered climb rate threshold (with ASMC_LIFT_ACC)."),
+    ParamDef(name="ASMC_LIFT_WIN", default=_TUNE.liftoff_window_s, min=0.0, max=1.0, unit="s",
+             doc="ASMC lift-off test: both thresholds must hold this long."),
 ]
 
 ALL_PARAMS: list[ParamDef] = [
@@ -202,5 +223,13 @@ TUNING_FIELDS: dict[str, str] = {
     "ASMC_YAW_KS": "yaw_ks_1_s",
     "ASMC_GAMMA_M": "gamma_mass_kg_s3_m2",
     "ASMC_SPOOL_RATE": "spool_rate_1_s",
+    "ASMC_OBS_EN": "obs_enabled",
+    "ASMC_DOB_TAU": "dob_tau_s",
+    "ASMC_ADOB_TAU": "att_dob_tau_s",
+    "ASMC_MASS_TAU": "mass_tau_s",
+    "ASMC_GAMMA_J": "gamma_inertia_1_s",
+    "ASMC_LIFT_ACC": "liftoff_accel_m_s2",
+    "ASMC_LIFT_VZ": "liftoff_climb_m_s",
+    "ASMC_LIFT_WIN": "liftoff_window_s",
 }
 TUNING_PARAMS: frozenset[str] = frozenset({*TUNING_FIELDS, "ATT_TILT_MAX", "MOT_SPIN_ARM", "MOT_THST_COEF"})

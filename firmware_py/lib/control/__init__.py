@@ -13,9 +13,10 @@ DESIGN_MASS_KG = {"asmc": 0.5, "asmc_fixed": 0.5, "smc": 0.1, "asmc_thesis": 0.1
 def make_controller(name: str, controller_mass_kg: float | None = None):
     """Build a controller by name with its design mass (0.5 kg project, 0.1 kg thesis)."""
     if name == "asmc":
-        from firmware_py.lib.control.asmc import AsmcController, default_asmc_params
+        from firmware_py.lib.control.asmc import AsmcController, ObserverParams, default_asmc_params
 
-        return AsmcController(default_asmc_params(controller_mass_kg or DESIGN_MASS_KG[name]))
+        return AsmcController(default_asmc_params(controller_mass_kg or DESIGN_MASS_KG[name],
+                                                  observers=ObserverParams()))
     if name == "asmc_fixed":
         from firmware_py.lib.control.asmc_fixed import AsmcFixedController
 

@@ -270,6 +270,151 @@ def attitude_step(
     return AttitudeState(roll=sr, pitch=sp_, yaw=sy, inertia_scale=(kx, ky, kz)), (u2, u3, u4)
 
 
+# --------------------------------------------------------------------------- observers
+@dataclass(frozen=True)
+class ObserverParams:
+    """Lumped-disturbance observers and in-flight gain learning (docs/control.md, "Robust ASMC").
+
+    Translation: ``d_hat = LP_tau[m_hat (a - g e_z) - F_thrust]`` per axis (NED), projected onto
+    ``|d_hat| <= dist_ratio m_hat g``; the mass follows the hover relation
+    ``m = T_up / (g + a_up)`` with time constant ``tau_mass_s``. Attitude: ``d_hat = LP_tau[J_hat
+    alpha - u - f(x)]`` per axis, projected onto ``|d_hat| <= att_dist_max_nm``; the inertia
+    scale learns from the high-passed (excitation) part of ``J alpha = u + f + d`` by a normalised
+    gradient with a dead zone on the excitation. Everything freezes while the mixer saturates.
+    """
+
+    enabled: bool = True
+    tau_dist_s: float = 0.05  # translation observer time constant
+    dist_ratio: float = 0.6  # |d_hat| <= dist_ratio * m_liftoff * g (projection)
+    tau_mass_s: float = 1.0  # in-flight hover-thrust (mass) learning time constant (0 = off)
+    mass_ratio_min: float = 0.4  # in flight m_hat in [min, max] * m_liftoff (projection)
+    mass_ratio_max: float = 2.5
+    tau_att_dist_s: float = 0.03  # attitude observer time constant
+    att_dist_max_rad_s2: float = 100.0  # |d_hat| <= this * J_hat per axis (projection)
+    tau_excite_s: float = 0.5  # high-pass (excitation) time constant of the inertia learning
+    gamma_inertia_1_s: float = 2.0  # normalised-gradient rate of the inertia scale (0 = off)
+    excite_min_rad_s2: float = 2.0  # dead zone: no inertia learning below this excitation
+    # robust lift-off: filtered climb acceleration AND climb rate above thresholds for a window
+    liftoff_tau_s: float = 0.02
+    liftoff_accel_m_s2: float = 0.3
+    liftoff_climb_m_s: float = 0.01
+    liftoff_window_s: float = 0.03
+
+
+def lp_gain(dt_s: float, tau_s: float) -> float:
+    """Discrete first-order low-pass gain (exact for a constant input over the step)."""
+    return 1.0 - math.exp(-dt_s / tau_s) if tau_s > 0.0 else 1.0
+
+
+class TransObsState(NamedTuple):
+    d_hat: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mass_liftoff_kg: float = 0.5  # the lift-off estimate: centre of the projection sets
+    t_up_lp_n: float = 0.0  # filtered vertical thrust (mass learning)
+    a_up_lp_m_s2: float = 0.0  # filtered climb acceleration
+
+
+def body_z_ned(euler_rad: tuple[float, float, float]) -> tuple[float, float, float]:
+    """Third column of R(roll, pitch, yaw) (ZYX): body z axis (down) in NED."""
+    phi, th, psi = euler_rad
+    cf, sf, ct, st_, cp, sp = (math.cos(phi), math.sin(phi), math.cos(th), math.sin(th),
+                               math.cos(psi), math.sin(psi))
+    return (cf * st_ * cp + sf * sp, cf * st_ * sp - sf * cp, cf * ct)
+
+
+def translation_observer_step(
+    st: TransObsState, state: VehicleState, thrust_n: float, mass_hat_kg: float,
+    p: PositionParams, o: ObserverParams, dt_s: float,
+) -> tuple[TransObsState, float]:
+    """One outer-loop step of the lumped-disturbance observer and the mass learning.
+
+    ``thrust_n``: the thrust the rotors produce now (rotor-lag model of U1). Returns the new state
+    and the new mass estimate."""
+    g = p.g_m_s2
+    bz = body_z_ned(state.euler_rad)
+    a = state.accel_ned_m_s2
+    m = mass_hat_kg
+    if o.tau_mass_s > 0.0:
+        b = lp_gain(dt_s, o.tau_dist_s)
+        t_up = st.t_up_lp_n + b * (thrust_n * bz[2] - st.t_up_lp_n)
+        a_up = st.a_up_lp_m_s2 + b * (-a[2] - st.a_up_lp_m_s2)
+        m_meas = t_up / max(g + a_up, 0.5 * g)
+        m0 = st.mass_liftoff_kg
+        m = clamp(m + lp_gain(dt_s, o.tau_mass_s) * (m_meas - m),
+                  max(p.mass_min_kg, o.mass_ratio_min * m0), min(p.mass_max_kg, o.mass_ratio_max * m0))
+    else:
+        t_up, a_up = st.t_up_lp_n, st.a_up_lp_m_s2
+    b = lp_gain(dt_s, o.tau_dist_s)
+    lim = o.dist_ratio * st.mass_liftoff_kg * g
+    d = st.d_hat
+    d_new = (
+        clamp(d[0] + b * (m * a[0] + thrust_n * bz[0] - d[0]), -lim, lim),
+        clamp(d[1] + b * (m * a[1] + thrust_n * bz[1] - d[1]), -lim, lim),
+        clamp(d[2] + b * (m * (a[2] - g) + thrust_n * bz[2] - d[2]), -lim, lim),
+    )
+    return TransObsState(d_hat=d_new, mass_liftoff_kg=st.mass_liftoff_kg, t_up_lp_n=t_up,
+                         a_up_lp_m_s2=a_up), m
+
+
+class AttObsState(NamedTuple):
+    d_hat: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    rate_prev: tuple[float, float, float] | None = None
+    u_applied: tuple[float, float, float] = (0.0, 0.0, 0.0)  # rotor-lag model of U2..U4
+    a_fast: tuple[float, float, float] = (0.0, 0.0, 0.0)  # LP(alpha)
+    a_slow: tuple[float, float, float] = (0.0, 0.0, 0.0)  # slower LP(alpha): high-pass = fast - slow
+    y_fast: tuple[float, float, float] = (0.0, 0.0, 0.0)  # LP(u + f), per unit design inertia
+    y_slow: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+
+def attitude_observer_step(
+    st: AttObsState, state: VehicleState, inertia_scale: tuple[float, float, float],
+    p: AttitudeParams, o: ObserverParams, dt_s: float, learn: bool,
+) -> tuple[AttObsState, tuple[float, float, float]]:
+    """One inner-loop step of the torque observer and the inertia learning (before the law).
+
+    Model per axis ``J alpha = u + f(x) + d`` with ``alpha`` the finite difference of the Euler
+    rates, ``u`` the applied torque (rotor-lag model of the previous commands) and ``f`` the
+    coupling terms of eq. 3.46 with the estimated inertias. Returns the state and the scale."""
+    rate = state.euler_rate_rad_s
+    if st.rate_prev is None:
+        return st._replace(rate_prev=rate), inertia_scale
+    dphi, dth, dpsi = rate
+    jd = (p.ixx_kg_m2, p.iyy_kg_m2, p.izz_kg_m2)
+    k = inertia_scale
+    jx, jy, jz = jd[0] * k[0], jd[1] * k[1], jd[2] * k[2]
+    ir_om = p.rotor_inertia_kg_m2 * state.rotor_gyro_rad_s
+    f = ((jy - jz) * dth * dpsi - ir_om * dth, (jz - jx) * dphi * dpsi + ir_om * dphi, (jx - jy) * dphi * dth)
+    u = st.u_applied
+    bf = lp_gain(dt_s, o.tau_att_dist_s)
+    bs = lp_gain(dt_s, o.tau_excite_s)
+    d_new, af, as_, yf, ys, k_new = [], [], [], [], [], []
+    for i in range(3):
+        alpha = (rate[i] - st.rate_prev[i]) / dt_s
+        ji = jd[i] * k[i]
+        lim = o.att_dist_max_rad_s2 * ji
+        d_new.append(clamp(st.d_hat[i] + bf * (ji * alpha - u[i] - f[i] - st.d_hat[i]), -lim, lim))
+        y = (u[i] + f[i]) / jd[i]
+        a_f = st.a_fast[i] + bf * (alpha - st.a_fast[i])
+        y_f = st.y_fast[i] + bf * (y - st.y_fast[i])
+        a_s = st.a_slow[i] + bs * (a_f - st.a_slow[i])
+        y_s = st.y_slow[i] + bs * (y_f - st.y_slow[i])
+        ki = k[i]
+        ah, yh = a_f - a_s, y_f - y_s
+        if learn and o.gamma_inertia_1_s > 0.0 and abs(ah) > o.excite_min_rad_s2:
+            # normalised gradient on yh = k ah (the slowly varying disturbance is high-passed away)
+            nu2 = o.excite_min_rad_s2 * o.excite_min_rad_s2
+            ki = clamp(ki + o.gamma_inertia_1_s * dt_s * ah * (yh - ki * ah) / (ah * ah + nu2),
+                       p.inertia_min_ratio, p.inertia_max_ratio)
+        af.append(a_f)
+        as_.append(a_s)
+        yf.append(y_f)
+        ys.append(y_s)
+        k_new.append(ki)
+    new = AttObsState(d_hat=(d_new[0], d_new[1], d_new[2]), rate_prev=rate, u_applied=u,
+                      a_fast=(af[0], af[1], af[2]), a_slow=(as_[0], as_[1], as_[2]),
+                      y_fast=(yf[0], yf[1], yf[2]), y_slow=(ys[0], ys[1], ys[2]))
+    return new, (k_new[0], k_new[1], k_new[2])
+
+
 # --------------------------------------------------------------------------- controller glue
 @dataclass(frozen=True)
 class AsmcParams:
@@ -286,6 +431,7 @@ class AsmcParams:
     ground_clearance_m: float = 0.005
     motor_tau_s: float = 0.02  # rotor lag model used to estimate the thrust actually produced
     inertia_from_mass: bool = True  # prior J_hat = J_design * m_hat / m_design at lift-off
+    obs: ObserverParams = ObserverParams(enabled=False)  # the float controller turns it on
 
 
 @dataclass(frozen=True)
@@ -297,6 +443,9 @@ class AsmcTuning:
     Per channel: surface gains k1 [1/s], k0 [1/s^2], reaching gain ks [1/s];
     gamma_mass_kg_s3_m2: mass adaptation rate; spool_rate_1_s: spool-up growth rate;
     tilt_max_rad: largest roll/pitch reference; spool_thrust_start_n: spool-up start thrust.
+    The rest tune the observers of the float controller (:class:`ObserverParams`; the
+    fixed-point twin has none): obs_enabled (1 on, 0 off: the laws without observers),
+    time constants, inertia learning rate and the lift-off test thresholds.
     """
 
     xy_k1_1_s: float = 4.0
@@ -315,6 +464,14 @@ class AsmcTuning:
     spool_rate_1_s: float = 1.0
     tilt_max_rad: float = math.radians(35.0)
     spool_thrust_start_n: float = 0.05
+    obs_enabled: float = 1.0
+    dob_tau_s: float = ObserverParams.tau_dist_s
+    att_dob_tau_s: float = ObserverParams.tau_att_dist_s
+    mass_tau_s: float = ObserverParams.tau_mass_s
+    gamma_inertia_1_s: float = ObserverParams.gamma_inertia_1_s
+    liftoff_accel_m_s2: float = ObserverParams.liftoff_accel_m_s2
+    liftoff_climb_m_s: float = ObserverParams.liftoff_climb_m_s
+    liftoff_window_s: float = ObserverParams.liftoff_window_s
 
 
 DEFAULT_TUNING = AsmcTuning()
@@ -330,11 +487,20 @@ def with_tuning(base: AsmcParams, t: AsmcTuning) -> AsmcParams:
                   rp=replace(base.att.rp, k1_1_s=t.rp_k1_1_s, k0_1_s2=t.rp_k0_1_s2, ks_1_s=t.rp_ks_1_s),
                   yaw=replace(base.att.yaw, k1_1_s=t.yaw_k1_1_s, k0_1_s2=t.yaw_k0_1_s2,
                               ks_1_s=t.yaw_ks_1_s))
+    # a parameter can turn the observers off, never on where the construction left them off
+    obs = replace(base.obs, enabled=base.obs.enabled and t.obs_enabled >= 0.5, tau_dist_s=t.dob_tau_s,
+                  tau_att_dist_s=t.att_dob_tau_s, tau_mass_s=t.mass_tau_s,
+                  gamma_inertia_1_s=t.gamma_inertia_1_s, liftoff_accel_m_s2=t.liftoff_accel_m_s2,
+                  liftoff_climb_m_s=t.liftoff_climb_m_s, liftoff_window_s=t.liftoff_window_s)
     return replace(base, pos=pos, att=att, spool_rate_1_s=t.spool_rate_1_s,
-                   spool_thrust_start_n=t.spool_thrust_start_n)
+                   spool_thrust_start_n=t.spool_thrust_start_n, obs=obs)
 
 
-def default_asmc_params(design_mass_kg: float = 0.5, tuning: AsmcTuning = DEFAULT_TUNING) -> AsmcParams:
+def default_asmc_params(design_mass_kg: float = 0.5, tuning: AsmcTuning = DEFAULT_TUNING, *,
+                        observers: ObserverParams | None = None) -> AsmcParams:
+    """The project ASMC's parameters. ``observers``: the lumped-disturbance observers, in-flight
+    mass/inertia learning and robust lift-off test (the float controller's default, see
+    ``make_controller``); None keeps them off (the fixed-point twin's laws)."""
     t = tuning
     xy = AxisGains(k1_1_s=t.xy_k1_1_s, k0_1_s2=t.xy_k0_1_s2, ks_1_s=t.xy_ks_1_s, int_limit=2.0,
                    gamma_dist=0.0, dist_limit=2.0)
@@ -350,6 +516,7 @@ def default_asmc_params(design_mass_kg: float = 0.5, tuning: AsmcTuning = DEFAUL
         att=AttitudeParams(rp=rp, yaw=yaw, ixx_kg_m2=3.8278e-3 * k, iyy_kg_m2=3.8278e-3 * k,
                            izz_kg_m2=7.6566e-3 * k, gamma_inertia=0.0),
         design_mass_kg=design_mass_kg,
+        obs=observers if observers is not None else ObserverParams(enabled=False),
     )
 
 
@@ -362,8 +529,8 @@ class AsmcController:
     name = "asmc"
 
     def __init__(self, params: AsmcParams | None = None) -> None:
-        self.p = params or default_asmc_params()
-        self._base_p = self.p
+        self._base_p = params or default_asmc_params()
+        self.set_params(self._base_p)
         self.reset()
 
     def reset(self) -> None:
@@ -384,9 +551,19 @@ class AsmcController:
         self._sp_time_s = 0.0
         self._rate_ff = (0.0, 0.0)
         self._prev_vel_d: float | None = None
+        self.tobs = TransObsState()
+        self.aobs = AttObsState()
+        self._lo_a = 0.0  # robust lift-off: filtered climb acceleration, climb rate, thrust
+        self._lo_v = 0.0
+        self._lo_t = 0.0
+        self._lo_s = 0.0  # time both conditions have held
 
     def set_params(self, params: AsmcParams) -> None:
-        """New gains/limits; the estimates are kept."""
+        """New gains/limits; the estimates are kept. With the observers on, the mass is learnt
+        from the hover relation and the tracking-error (sigma) gradient law is off: driven by
+        large errors it is what ran the mass to its clamp (docs/control.md)."""
+        if params.obs.enabled and params.pos.gamma_mass != 0.0:
+            params = replace(params, pos=replace(params.pos, gamma_mass=0.0))
         self.p = params
 
     def apply_tuning(self, tuning: AsmcTuning) -> None:
@@ -428,10 +605,10 @@ class AsmcController:
         if self.phase == "spool":
             climb = -state.vel_ned_m_s[2]
             a_up = -state.accel_ned_m_s2[2]
-            if climb > self.p.liftoff_climb_m_s or a_up > self.p.liftoff_accel_m_s2:
+            if self._lifted(climb, a_up, dt_s):
                 self._liftoff(state)
             else:
-                a = 1.0 - math.exp(-dt_s / self.p.motor_tau_s) if self.p.motor_tau_s > 0 else 1.0
+                a = lp_gain(dt_s, self.p.motor_tau_s)
                 self.thrust_est_n += a * (self.spool_thrust_n - self.thrust_est_n)
                 self.spool_thrust_n *= math.exp(self.p.spool_rate_1_s * dt_s)
                 self.setpoint = AttitudeSetpoint(0.0, 0.0, ref.yaw_rad, thrust_n=self.spool_thrust_n)
@@ -445,8 +622,19 @@ class AsmcController:
                 yaw_rad=ref.yaw_rad, yaw_rate_rad_s=ref.yaw_rate_rad_s)
         elif self.takeoff_clearance:
             self.takeoff_clearance = False
+        o = self.p.obs
+        if o.enabled:
+            frozen = self.hold_adaptation or self.sat.thrust_upper or self.sat.thrust_lower
+            if not frozen:
+                self.tobs, m = translation_observer_step(self.tobs, state, self.thrust_est_n,
+                                                         self.pos_state.mass_hat_kg, self.p.pos, o, dt_s)
+                ps, dh = self.pos_state, self.tobs.d_hat
+                self.pos_state = ps._replace(x=ps.x._replace(d_hat=dh[0]), y=ps.y._replace(d_hat=dh[1]),
+                                             z=ps.z._replace(d_hat=dh[2]), mass_hat_kg=m)
         self.pos_state, out = position_step(self.pos_state, state, ref, self.p.pos, dt_s,
                                             adapt=not self.hold_adaptation, sat_flags=self.sat)
+        # the rotors' thrust over the next step (rotor-lag model of U1), for the observer
+        self.thrust_est_n += lp_gain(dt_s, self.p.motor_tau_s) * (out.thrust_n - self.thrust_est_n)
         # rate feed-forward from the setpoint sequence, used to interpolate in the inner loop
         if self._prev_sp is not None:
             rr = (out.roll_rad - self._prev_sp[0]) / dt_s
@@ -461,11 +649,32 @@ class AsmcController:
             yaw_rate_rad_s=ref.yaw_rate_rad_s, thrust_n=out.thrust_n,
         )
 
+    def _lifted(self, climb_m_s: float, a_up_m_s2: float, dt_s: float) -> bool:
+        """Lift-off test. Without the observers: climb rate OR climb acceleration above its
+        threshold (noise-free sensors). With them: the filtered climb acceleration AND the
+        filtered climb rate above their thresholds, both held for a window, so that sensor noise
+        on the ground does not declare it."""
+        o = self.p.obs
+        if not o.enabled:
+            return climb_m_s > self.p.liftoff_climb_m_s or a_up_m_s2 > self.p.liftoff_accel_m_s2
+        b = lp_gain(dt_s, o.liftoff_tau_s)
+        self._lo_a += b * (a_up_m_s2 - self._lo_a)
+        self._lo_v += b * (climb_m_s - self._lo_v)
+        self._lo_t += b * (self.thrust_est_n - self._lo_t)
+        if self._lo_a > o.liftoff_accel_m_s2 and self._lo_v > o.liftoff_climb_m_s:
+            self._lo_s += dt_s
+        else:
+            self._lo_s = 0.0
+        return self._lo_s >= o.liftoff_window_s
+
     def _liftoff(self, state: VehicleState) -> None:
         """Learn the hover thrust: m_hat = T / (g + climb acceleration)."""
         g = self.p.pos.g_m_s2
         a_up = -state.accel_ned_m_s2[2]
-        m_hat = clamp(self.thrust_est_n / (g + max(a_up, -0.5 * g)), self.p.pos.mass_min_kg,
+        thrust = self.thrust_est_n
+        if self.p.obs.enabled:  # the filtered values the test used (same delay on both)
+            a_up, thrust = self._lo_a, self._lo_t
+        m_hat = clamp(thrust / (g + max(a_up, -0.5 * g)), self.p.pos.mass_min_kg,
                       self.p.pos.mass_max_kg)
         # the accelerometer at lift-off also shows the horizontal disturbance (wind): d = m a
         ax, ay = state.accel_ned_m_s2[0], state.accel_ned_m_s2[1]
@@ -475,9 +684,13 @@ class AsmcController:
             y=AxisState(d_hat=clamp(m_hat * ay, -lim, lim)),
             mass_hat_kg=m_hat,
         )
-        if self.p.inertia_from_mass:
+        if self.p.inertia_from_mass and not self.p.obs.enabled:  # the observers learn it instead
             k = m_hat / self.p.design_mass_kg
             self.att_state = AttitudeState(inertia_scale=(k, k, k))
+        ps = self.pos_state
+        self.tobs = TransObsState(d_hat=(ps.x.d_hat, ps.y.d_hat, 0.0), mass_liftoff_kg=m_hat,
+                                  t_up_lp_n=thrust, a_up_lp_m_s2=a_up)
+        self.aobs = AttObsState()
         self.phase = "flying"
         self.liftoff_time_s = state.time_s
         self.ground_alt_m = -state.pos_ned_m[2]
@@ -496,8 +709,28 @@ class AsmcController:
             roll_rate_rad_s=sp.roll_rate_rad_s, pitch_rate_rad_s=sp.pitch_rate_rad_s,
             yaw_rate_rad_s=sp.yaw_rate_rad_s, thrust_n=sp.thrust_n,
         )
+        o = self.p.obs
+        if o.enabled:
+            sat = self.sat
+            frozen = self.hold_adaptation or sat.roll_pitch or sat.thrust_upper or sat.yaw
+            at = self.att_state
+            aobs, k = attitude_observer_step(self.aobs, state, at.inertia_scale, self.p.att, o, dt_s,
+                                             learn=not frozen)
+            if frozen:  # keep the estimates, follow the signals
+                aobs = aobs._replace(d_hat=self.aobs.d_hat)
+                k = at.inertia_scale
+            self.aobs = aobs
+            dh = aobs.d_hat
+            self.att_state = at._replace(roll=at.roll._replace(d_hat=dh[0]),
+                                         pitch=at.pitch._replace(d_hat=dh[1]),
+                                         yaw=at.yaw._replace(d_hat=dh[2]), inertia_scale=k)
         self.att_state, (u2, u3, u4) = attitude_step(self.att_state, state, sp_i, self.p.att, dt_s,
                                                      adapt=not self.hold_adaptation, sat_flags=self.sat)
+        if o.enabled:
+            b = lp_gain(dt_s, self.p.motor_tau_s)
+            ua = self.aobs.u_applied
+            self.aobs = self.aobs._replace(u_applied=(ua[0] + b * (u2 - ua[0]), ua[1] + b * (u3 - ua[1]),
+                                                      ua[2] + b * (u4 - ua[2])))
         return ControlSignals(sp.thrust_n, u2, u3, u4)
 
     def internals(self) -> dict:

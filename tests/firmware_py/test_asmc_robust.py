@@ -1,0 +1,116 @@
+"""The float ASMC's observers (issue 12) and its noise-robust lift-off test (issue 10, controller half)."""
+
+import math
+import random
+
+import pytest
+
+from firmware_py.lib.control import make_controller
+from firmware_py.lib.control.asmc import (
+    AttObsState,
+    ObserverParams,
+    TransObsState,
+    attitude_observer_step,
+    default_asmc_params,
+    translation_observer_step,
+)
+from firmware_py.topics import PositionReference, VehicleState
+from sitl.sim import SimConfig, run
+
+G = 9.8
+
+
+def _state(t, acc=(0.0, 0.0, 0.0), rate=(0.0, 0.0, 0.0), pos=(0.0, 0.0, 0.0), vel=(0.0, 0.0, 0.0)):
+    return VehicleState(time_s=t, pos_ned_m=pos, vel_ned_m_s=vel, euler_rad=(0.0, 0.0, 0.0),
+                        euler_rate_rad_s=rate, accel_ned_m_s2=acc)
+
+
+def test_translation_observer_finds_the_lumped_disturbance_and_the_mass():
+    # true 0.75 kg, level, 7 N of thrust (sinking at 0.47 m/s^2) and a 0.2 N north wind
+    p = default_asmc_params().pos
+    o = ObserverParams()
+    m_true, thrust = 0.75, 7.0
+    acc = (0.2 / m_true, 0.0, G - thrust / m_true)
+    st, m_hat = TransObsState(mass_liftoff_kg=0.5), 0.5
+    for k in range(600):  # 6 s at 100 Hz
+        st, m_hat = translation_observer_step(st, _state(k * 0.01, acc), thrust, m_hat, p, o, 0.01)
+    # lumped: m_hat (a - g e_z) - F, with m_hat -> T / (g + a_up) = 0.75 kg
+    assert m_hat == pytest.approx(m_true, rel=0.02)
+    assert st.d_hat[0] == pytest.approx(m_hat * acc[0], abs=1e-3)
+    assert abs(st.d_hat[2]) < 0.05  # the weight is in the mass now, not in d_hat
+    # projection: a disturbance beyond the bound is clipped at dist_ratio * m_liftoff * g
+    st2 = TransObsState(mass_liftoff_kg=0.5)
+    for k in range(100):
+        st2, _ = translation_observer_step(st2, _state(k * 0.01, (50.0, 0.0, 0.0)), G * 0.5, 0.5, p,
+                                           ObserverParams(tau_mass_s=0.0), 0.01)
+    assert st2.d_hat[0] == pytest.approx(o.dist_ratio * 0.5 * G)
+
+
+def test_attitude_observer_learns_the_inertia_from_excitation_and_ignores_a_constant_torque():
+    ap = default_asmc_params().att
+    o = ObserverParams()
+    j_true = 3.0 * ap.ixx_kg_m2  # the vehicle is 3x the design inertia about x
+    dt, rate, st, k = 1.0 / 400.0, 0.0, AttObsState(), (1.0, 1.0, 1.0)
+    for n in range(4000):  # 10 s: a 1 Hz torque square wave plus a constant 0.01 N m disturbance
+        u = 0.05 * math.copysign(1.0, math.sin(2.0 * math.pi * n * dt))
+        rate += (u + 0.01) / j_true * dt  # the torque acts over the step ...
+        st = st._replace(u_applied=(u, 0.0, 0.0))  # ... and the observer knows it (rotor-lag model)
+        st, k = attitude_observer_step(st, _state(n * dt, rate=(rate, 0.0, 0.0)), k, ap, o, dt, learn=True)
+    assert k[0] == pytest.approx(3.0, rel=0.1)
+    assert k[1] == k[2] == 1.0  # no excitation: no learning (dead zone)
+    # the torque observer with the learnt inertia sees the constant disturbance
+    assert st.d_hat[0] == pytest.approx(0.01, abs=3e-3)
+
+
+def _spool_on_ground(ctl, noise: bool, seconds: float, seed: int = 1):
+    """Spool up on the ground (the vehicle at rest) with issue 10's white noise on the inputs."""
+    rnd = random.Random(seed)
+    ref = PositionReference(pos_ned_m=(0.0, 0.0, 0.0))
+    ctl.start()
+    n = int(seconds * 100)
+    for k in range(n):
+        def w(s):
+            return (rnd.gauss(0, s), rnd.gauss(0, s), rnd.gauss(0, s)) if noise else (0.0, 0.0, 0.0)
+        st = VehicleState(time_s=k * 0.01, pos_ned_m=w(0.01), vel_ned_m_s=w(0.02), euler_rad=w(0.002),
+                          euler_rate_rad_s=w(0.01), accel_ned_m_s2=w(0.1))
+        ctl.update_position(st, ref, 0.01)
+        if ctl.airborne:
+            return k * 0.01
+    return None
+
+
+def test_no_false_liftoff_on_a_noisy_ground():
+    # thrust grows from 0.05 N as exp(t): 8 s reach ~150 N, above the weight of any vehicle here
+    for seed in range(3):
+        assert _spool_on_ground(make_controller("asmc", 0.5), noise=True, seconds=8.0, seed=seed) is None
+    # the former test (climb rate OR acceleration) fires within a step on the same noise
+    old = make_controller("asmc", 0.5)
+    old.set_params(default_asmc_params(0.5))
+    assert _spool_on_ground(old, noise=True, seconds=8.0) is not None and old.liftoff_time_s < 0.1
+
+
+def test_liftoff_declared_on_a_real_climb():
+    ctl = make_controller("asmc", 0.5)
+    ref = PositionReference(pos_ned_m=(0.0, 0.0, 0.0))
+    ctl.start()
+    v = 0.0
+    for k in range(100):
+        st = VehicleState(time_s=k * 0.01, pos_ned_m=(0.0, 0.0, 0.0), vel_ned_m_s=(0.0, 0.0, -v),
+                          euler_rad=(0.0, 0.0, 0.0), euler_rate_rad_s=(0.0, 0.0, 0.0),
+                          accel_ned_m_s2=(0.0, 0.0, -1.0 if k >= 20 else 0.0))
+        ctl.update_position(st, ref, 0.01)
+        if k >= 20:
+            v += 0.01
+        if ctl.airborne:
+            break
+    assert ctl.airborne and 0.2 < ctl.liftoff_time_s < 0.35
+
+
+@pytest.mark.slow
+def test_payload_step_and_weak_rotor_flights():
+    # half the mass dropped mid-trajectory: the observer holds the altitude (was 0.19 m)
+    m = run(SimConfig(mass_kg=0.5, segment_s=5.0, payload_step=(7.0, 0.25))).metrics
+    assert m["lifted_off"] and m["peak_error_m"]["z"] < 0.05
+    # one rotor at 80 % thrust: the torque observer covers it (was 0.032 m per axis)
+    m = run(SimConfig(mass_kg=0.5, segment_s=5.0, rotor_efficiency=(0.8, 1.0, 1.0, 1.0))).metrics
+    assert max(m["peak_error_m"].values()) < 0.02
