@@ -294,6 +294,7 @@ class ObserverParams:
     tau_excite_s: float = 0.5  # high-pass (excitation) time constant of the inertia learning
     gamma_inertia_1_s: float = 2.0  # normalised-gradient rate of the inertia scale (0 = off)
     excite_min_rad_s2: float = 2.0  # dead zone: no inertia learning below this excitation
+    inertia_learn_delay_s: float = 0.0  # no inertia learning this long after lift-off
     # robust lift-off: filtered climb acceleration AND climb rate above thresholds for a window
     liftoff_tau_s: float = 0.02
     liftoff_accel_m_s2: float = 0.3
@@ -714,8 +715,9 @@ class AsmcController:
             sat = self.sat
             frozen = self.hold_adaptation or sat.roll_pitch or sat.thrust_upper or sat.yaw
             at = self.att_state
+            t_fly = state.time_s - (self.liftoff_time_s or 0.0)
             aobs, k = attitude_observer_step(self.aobs, state, at.inertia_scale, self.p.att, o, dt_s,
-                                             learn=not frozen)
+                                             learn=not frozen and t_fly > o.inertia_learn_delay_s)
             if frozen:  # keep the estimates, follow the signals
                 aobs = aobs._replace(d_hat=self.aobs.d_hat)
                 k = at.inertia_scale
