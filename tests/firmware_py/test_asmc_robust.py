@@ -97,13 +97,13 @@ def test_liftoff_declared_on_a_real_climb():
     for k in range(100):
         st = VehicleState(time_s=k * 0.01, pos_ned_m=(0.0, 0.0, 0.0), vel_ned_m_s=(0.0, 0.0, -v),
                           euler_rad=(0.0, 0.0, 0.0), euler_rate_rad_s=(0.0, 0.0, 0.0),
-                          accel_ned_m_s2=(0.0, 0.0, -1.0 if k >= 20 else 0.0))
+                          accel_ned_m_s2=(0.0, 0.0, -1.0 if k >= 50 else 0.0))
         ctl.update_position(st, ref, 0.01)
-        if k >= 20:
+        if k >= 50:
             v += 0.01
         if ctl.airborne:
             break
-    assert ctl.airborne and 0.2 < ctl.liftoff_time_s < 0.35
+    assert ctl.airborne and 0.5 < ctl.liftoff_time_s < 0.56
 
 
 @pytest.mark.slow

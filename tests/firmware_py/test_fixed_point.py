@@ -455,7 +455,10 @@ def test_thesis_flight_fixed_vs_float(mass_kg):
     from sitl.sim import SimConfig, run
 
     wind = (0.1, 0.1, 0.1)
-    rf = run(SimConfig(controller="asmc", mass_kg=mass_kg, wind_n=wind)).metrics
+    # the float twin of the same laws: asmc_fixed has no observers (docs/control.md), so the 1.5x
+    # floor (the cost of quantisation) is against the float ASMC with them off
+    rf = run(SimConfig(controller="asmc", mass_kg=mass_kg, wind_n=wind,
+                       params=(("ASMC_OBS_EN", 0.0),))).metrics
     rq = run(SimConfig(controller="asmc_fixed", mass_kg=mass_kg, wind_n=wind)).metrics
     assert rq["lifted_off"] and rf["lifted_off"]
     pf = max(rf["peak_error_m"].values())

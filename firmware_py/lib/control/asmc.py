@@ -292,14 +292,21 @@ class ObserverParams:
     tau_att_dist_s: float = 0.03  # attitude observer time constant
     att_dist_max_rad_s2: float = 100.0  # |d_hat| <= this * J_hat per axis (projection)
     tau_excite_s: float = 0.5  # high-pass (excitation) time constant of the inertia learning
-    gamma_inertia_1_s: float = 2.0  # normalised-gradient rate of the inertia scale (0 = off)
+    gamma_inertia_1_s: float = 0.5  # normalised-gradient rate of the inertia scale (0 = off)
     excite_min_rad_s2: float = 2.0  # dead zone: no inertia learning below this excitation
-    inertia_learn_delay_s: float = 0.0  # no inertia learning this long after lift-off
-    # robust lift-off: filtered climb acceleration AND climb rate above thresholds for a window
-    liftoff_tau_s: float = 0.02
-    liftoff_accel_m_s2: float = 0.3
-    liftoff_climb_m_s: float = 0.01
-    liftoff_window_s: float = 0.03
+    inertia_learn_delay_s: float = 1.0  # no inertia learning this long after lift-off
+    # lift-off inertia prior k0 = (m_hat / m_design)^p: p = 0 the design airframe whatever the mass,
+    # p = 1 the plant's linear mass-inertia rule; 0.5 is the geometric mean of the two hypotheses
+    # (payload at the centre vs. the airframe scaled), which halves the worst-case log ratio
+    inertia_prior_exp: float = 0.5
+    # robust lift-off: filtered climb acceleration AND climb rate above thresholds (each the larger
+    # of a floor and k_sigma times the RMS of that filtered signal seen on the ground), for a window
+    liftoff_tau_s: float = 0.01
+    liftoff_accel_m_s2: float = 0.1  # floor of the acceleration threshold
+    liftoff_climb_m_s: float = 0.003  # floor of the climb-rate threshold
+    liftoff_window_s: float = 0.0
+    liftoff_k_sigma: float = 6.0
+    liftoff_warmup_s: float = 0.5  # the first spool-up time: noise RMS learnt, no lift-off test
 
 
 def lp_gain(dt_s: float, tau_s: float) -> float:
@@ -400,7 +407,10 @@ def attitude_observer_step(
         y_s = st.y_slow[i] + bs * (y_f - st.y_slow[i])
         ki = k[i]
         ah, yh = a_f - a_s, y_f - y_s
-        if learn and o.gamma_inertia_1_s > 0.0 and abs(ah) > o.excite_min_rad_s2:
+        # learn only when the known input excites (|y_h| too): a disturbance step moves alpha with
+        # no input and would read as a small inertia
+        if learn and o.gamma_inertia_1_s > 0.0 and abs(ah) > o.excite_min_rad_s2 \
+                and abs(yh) > o.excite_min_rad_s2:
             # normalised gradient on yh = k ah (the slowly varying disturbance is high-passed away)
             nu2 = o.excite_min_rad_s2 * o.excite_min_rad_s2
             ki = clamp(ki + o.gamma_inertia_1_s * dt_s * ah * (yh - ki * ah) / (ah * ah + nu2),
@@ -558,6 +568,9 @@ class AsmcController:
         self._lo_v = 0.0
         self._lo_t = 0.0
         self._lo_s = 0.0  # time both conditions have held
+        self._lo_ms_a = 0.0  # mean squares of the filtered signals on the ground (noise level)
+        self._lo_ms_v = 0.0
+        self._lo_t_spool = 0.0
 
     def set_params(self, params: AsmcParams) -> None:
         """New gains/limits; the estimates are kept. With the observers on, the mass is learnt
@@ -662,11 +675,21 @@ class AsmcController:
         self._lo_a += b * (a_up_m_s2 - self._lo_a)
         self._lo_v += b * (climb_m_s - self._lo_v)
         self._lo_t += b * (self.thrust_est_n - self._lo_t)
-        if self._lo_a > o.liftoff_accel_m_s2 and self._lo_v > o.liftoff_climb_m_s:
+        a_f, v_f = self._lo_a, self._lo_v
+        thr_a = max(o.liftoff_accel_m_s2, o.liftoff_k_sigma * math.sqrt(self._lo_ms_a))
+        thr_v = max(o.liftoff_climb_m_s, o.liftoff_k_sigma * math.sqrt(self._lo_ms_v))
+        armed = self._lo_t_spool >= o.liftoff_warmup_s
+        up = armed and a_f > thr_a and v_f > thr_v
+        if up:
             self._lo_s += dt_s
         else:
             self._lo_s = 0.0
-        return self._lo_s >= o.liftoff_window_s
+        if not armed:  # the noise level on the ground: mean squares over the warm-up (an offset counts)
+            n = self._lo_t_spool / dt_s + 1.0
+            self._lo_ms_a += (a_f * a_f - self._lo_ms_a) / n
+            self._lo_ms_v += (v_f * v_f - self._lo_ms_v) / n
+        self._lo_t_spool += dt_s
+        return up and self._lo_s >= o.liftoff_window_s
 
     def _liftoff(self, state: VehicleState) -> None:
         """Learn the hover thrust: m_hat = T / (g + climb acceleration)."""
@@ -685,7 +708,10 @@ class AsmcController:
             y=AxisState(d_hat=clamp(m_hat * ay, -lim, lim)),
             mass_hat_kg=m_hat,
         )
-        if self.p.inertia_from_mass and not self.p.obs.enabled:  # the observers learn it instead
+        if self.p.obs.enabled:  # a prior the observers then correct
+            k = (m_hat / self.p.design_mass_kg) ** self.p.obs.inertia_prior_exp
+            self.att_state = AttitudeState(inertia_scale=(k, k, k))
+        elif self.p.inertia_from_mass:
             k = m_hat / self.p.design_mass_kg
             self.att_state = AttitudeState(inertia_scale=(k, k, k))
         ps = self.pos_state
