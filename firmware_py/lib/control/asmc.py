@@ -292,9 +292,9 @@ class ObserverParams:
     tau_att_dist_s: float = 0.03  # attitude observer time constant
     att_dist_max_rad_s2: float = 100.0  # |d_hat| <= this * J_hat per axis (projection)
     tau_excite_s: float = 0.5  # high-pass (excitation) time constant of the inertia learning
-    gamma_inertia_1_s: float = 0.5  # normalised-gradient rate of the inertia scale (0 = off)
+    gamma_inertia_1_s: float = 1.0  # normalised-gradient rate of the inertia scale (0 = off)
     excite_min_rad_s2: float = 2.0  # dead zone: no inertia learning below this excitation
-    inertia_learn_delay_s: float = 1.0  # no inertia learning this long after lift-off
+    inertia_learn_delay_s: float = 0.0  # no inertia learning this long after lift-off
     # lift-off inertia prior k0 = (m_hat / m_design)^p: p = 0 the design airframe whatever the mass,
     # p = 1 the plant's linear mass-inertia rule; 0.5 is the geometric mean of the two hypotheses
     # (payload at the centre vs. the airframe scaled), which halves the worst-case log ratio
