@@ -45,6 +45,10 @@ def _claim(controller: str, mass: float, windy: bool) -> str | None:
     return THESIS_CLAIMS.get((key, mass, windy))
 
 
+#: parameters that make the float ASMC fly the fixed-point twin's laws (docs/control.md)
+FLOAT_TWIN = (("ASMC_OBS_EN", 0.0),)
+
+
 def case_list(quick: bool, sensors: str = "ideal") -> list[SimConfig]:
     cases = _ideal_cases(quick)
     return cases if sensors == "ideal" else [replace(c, sensors=sensors) for c in cases]
@@ -58,6 +62,10 @@ def _ideal_cases(quick: bool) -> list[SimConfig]:
             cases.append(SimConfig(controller="asmc", mass_kg=m, wind_n=w, segment_s=seg))
             if any(w):  # the fixed-point controller (issue 5): every mass with +-0.1 N wind
                 cases.append(SimConfig(controller="asmc_fixed", mass_kg=m, wind_n=w, segment_s=seg))
+                # and its float twin (the same laws: the float ASMC without its observers), the
+                # reference of the 1.5x quantisation floor; not a result row of its own
+                cases.append(SimConfig(controller="asmc", mass_kg=m, wind_n=w, segment_s=seg,
+                                       params=FLOAT_TWIN))
     for m in MASSES_KG:
         cases.append(SimConfig(controller="smc", mass_kg=m, segment_s=seg))
         # the thesis ASMC as written needs a fast loop and instant rotors: thesis model, 1 kHz
@@ -101,7 +109,7 @@ def verdict(row: dict) -> str:
             better = f"; better than the thesis ({'0.23' if '0.23' in claim else '0.4'} m)"
         if c == "asmc_fixed" and row.get("float_peak_m"):
             r = worst / row["float_peak_m"]
-            better += f"; {r:.3f}x the float controller ({'within' if r <= 1.5 else 'ABOVE'} 1.5x)"
+            better += f"; {r:.3f}x the float twin (same laws, {'within' if r <= 1.5 else 'ABOVE'} 1.5x)"
         return f"{ok} the {floor} m floor (peak {worst:.4f} m){better}"
     return f"tracks, peak {worst:.4f} m"
 
@@ -132,8 +140,8 @@ def main(argv: list[str] | None = None) -> int:
     wall = time.perf_counter() - t_start
     rows = []
     float_peak = {(r.config.mass_kg, r.config.wind_n): max(r.metrics["peak_error_m"].values())
-                  for r in results if r.config.controller == "asmc" and r.config.trajectory == "thesis"
-                  and r.config.model == "rigid"}
+                  for r in results if r.config.controller == "asmc" and r.config.params == FLOAT_TWIN}
+    results = [r for r in results if r.config.params != FLOAT_TWIN]  # a reference only, not a case
     for res in results:
         c, m = res.config, res.metrics
         windy = any(abs(w) > 0 for w in c.wind_n)
@@ -204,7 +212,7 @@ def _summary(rows: list[dict]) -> dict:
                    default=float("nan"))
     fixed_ok = wf <= FLOOR_FIXED_M and ratio_fx <= 1.5
     lines.append(f"asmc_fixed, every mass with +-0.1 N wind: worst peak error {wf:.4f} m, at most "
-                 f"{ratio_fx:.3f}x the float controller (floors {FLOOR_FIXED_M} m and 1.5x: "
+                 f"{ratio_fx:.3f}x the float twin of its laws (floors {FLOOR_FIXED_M} m and 1.5x: "
                  f"{'met' if fixed_ok else 'MISSED'})")
     tv = {}
     for c in ("asmc", "smc"):
