@@ -307,6 +307,10 @@ class ObserverParams:
     liftoff_window_s: float = 0.0
     liftoff_k_sigma: float = 6.0
     liftoff_warmup_s: float = 0.5  # the first spool-up time: noise RMS learnt, no lift-off test
+    # caps of the learnt thresholds: a vehicle already climbing during the warm-up (a light one
+    # lifted by the armed spin) must not teach the test that its climb is noise
+    liftoff_accel_cap_m_s2: float = 0.45
+    liftoff_climb_cap_m_s: float = 0.05
 
 
 def lp_gain(dt_s: float, tau_s: float) -> float:
@@ -676,8 +680,10 @@ class AsmcController:
         self._lo_v += b * (climb_m_s - self._lo_v)
         self._lo_t += b * (self.thrust_est_n - self._lo_t)
         a_f, v_f = self._lo_a, self._lo_v
-        thr_a = max(o.liftoff_accel_m_s2, o.liftoff_k_sigma * math.sqrt(self._lo_ms_a))
-        thr_v = max(o.liftoff_climb_m_s, o.liftoff_k_sigma * math.sqrt(self._lo_ms_v))
+        thr_a = max(o.liftoff_accel_m_s2, min(o.liftoff_accel_cap_m_s2,
+                                              o.liftoff_k_sigma * math.sqrt(self._lo_ms_a)))
+        thr_v = max(o.liftoff_climb_m_s, min(o.liftoff_climb_cap_m_s,
+                                             o.liftoff_k_sigma * math.sqrt(self._lo_ms_v)))
         armed = self._lo_t_spool >= o.liftoff_warmup_s
         up = armed and a_f > thr_a and v_f > thr_v
         if up:
