@@ -78,7 +78,7 @@ def test_spec_errors_are_reported():
 
 
 def test_case_to_config_and_thesis_spec_is_the_study():
-    from sitl.study import case_list
+    from sitl.study import FLOAT_TWIN, case_list
 
     cfg = config_from_case({"mass_kg": 2.0, "payload_step_s": 4.0, "payload_ratio": 0.5, "gust_sigma_n": 0.2,
                             "rotor_efficiency": [0.8, 1, 1, 1], "params": {"asmc_k_z": 3}})
@@ -86,7 +86,8 @@ def test_case_to_config_and_thesis_spec_is_the_study():
     assert cfg.rotor_efficiency == (0.8, 1.0, 1.0, 1.0) and cfg.params == (("ASMC_K_Z", 3.0),)
     thesis = expand_spec(load_spec(ROOT / "campaigns" / "thesis.toml"))
     spec_cfgs = sorted(repr(config_from_case(c)) for c in thesis)
-    assert spec_cfgs == sorted(repr(c) for c in case_list(False))
+    # the study's result cases (its float twins of the fixed-point rows are a reference, not a case)
+    assert spec_cfgs == sorted(repr(c) for c in case_list(False) if c.params != FLOAT_TWIN)
     rob = expand_spec(load_spec(ROOT / "campaigns" / "robustness.toml"))
     assert len(rob) >= 200 and len({case_id(c) for c in rob}) == len(rob)
 
