@@ -324,6 +324,9 @@ def latency_sensor_model(sensors: str, latency_ms: float, *, seed: int, rate_hz:
 def run(cfg: SimConfig) -> SimResult:
     """One study flight through the firmware (see the module docstring); metrics in ``metrics``."""
     traj = make_trajectory(cfg.trajectory, cfg.segment_s)
+    if cfg.payload_step is not None and not 0.0 <= cfg.payload_step[0] <= traj.duration_s + cfg.settle_s:
+        raise ValueError(f"payload step at {cfg.payload_step[0]} s: outside the flight (0 .. "
+                         f"{traj.duration_s + cfg.settle_s:g} s after the reference starts)")
     tau = {"motor_tau_s": 0.0} if cfg.model == "thesis" else {}
     if cfg.inertia_kg_m2 is not None:
         ixx, iyy, izz = cfg.inertia_kg_m2

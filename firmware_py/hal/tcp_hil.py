@@ -28,6 +28,7 @@ from typing import Any
 from firmware_py.hal.sitl import HalError, parse_port
 
 RECV_CHUNK = 65536
+SEND_TIMEOUT_S = 1.0
 
 
 def parse_tcp_endpoint(device: str) -> tuple[str, int]:
@@ -87,9 +88,11 @@ class TcpHilLink:
         if self.closed:
             return
         try:
-            self.sock.setblocking(True)  # a step's frames go out whole (a few hundred bytes)
+            # a step's frames go out whole (a few hundred bytes); a peer that stops reading for
+            # SEND_TIMEOUT_S counts as gone rather than blocking this process for ever
+            self.sock.settimeout(SEND_TIMEOUT_S)
             self.sock.sendall(buf)
-        except OSError:
+        except OSError:  # socket.timeout included
             self.closed = True
         finally:
             if not self.closed:
@@ -145,8 +148,15 @@ class TcpHilListener:
         r, _, _ = select.select((self.sock,), (), (), max(0.0, timeout_s))
         if not r:
             return None
-        conn, _addr = self.sock.accept()
-        return TcpHilLink(conn, mav=mav, device=self.device)
+        try:
+            conn, _addr = self.sock.accept()
+        except OSError:
+            return None
+        try:
+            return TcpHilLink(conn, mav=mav, device=self.device)
+        except OSError:  # the peer reset the connection right after connecting
+            conn.close()
+            return None
 
     def close(self) -> None:
         self.sock.close()

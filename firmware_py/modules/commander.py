@@ -203,6 +203,9 @@ class LandDetector:
                  hover_n: float, thr_frac: float, g_m_s2: float) -> str:
         if not active:
             return "inactive"
+        if not all(math.isfinite(x) for x in (*vel_ned_m_s, accel_down_m_s2, *rates_body_rad_s, thrust_n,
+                                               hover_n)):
+            return "non-finite input"  # a broken estimate never counts as landed
         if thrust_n > thr_frac * hover_n:
             return "thrust"
         if abs(vel_ned_m_s[2]) > LAND_VZ_MAX_M_S:

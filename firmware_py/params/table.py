@@ -76,7 +76,7 @@ MISSION_PARAMS: list[ParamDef] = [
                  "before it counts as landed and disarms."),
     ParamDef(name="LAND_THR_FRAC", default=0.7, min=0.1, max=0.95, unit="",
              doc="Landed detector: thrust setpoint below this fraction of the hover-thrust estimate."),
-    ParamDef(name="LAND_UNDERSHOOT", default=0.5, min=0.0, max=3.0, unit="m",
+    ParamDef(name="LAND_UNDERSHOOT", default=0.5, min=0.1, max=3.0, unit="m",
              doc="The final-descent reference stays at most this far below the estimated position, "
                  "so thrust falls off after touchdown wherever the estimate puts the ground."),
 ]

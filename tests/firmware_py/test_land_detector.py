@@ -61,3 +61,10 @@ def test_one_outlier_restarts_the_hold():
     assert not det.update(0.9, **{**kw, "vel_ned_m_s": (0.0, 0.0, 0.5)})
     assert not det.update(1.0, **kw) and not det.update(1.9, **kw)
     assert det.update(2.0, **kw)
+
+
+def test_a_non_finite_estimate_never_counts_as_landed():
+    nan = float("nan")
+    for kw in ({"vz": nan}, {"accel_down": nan}, {"rate_rad_s": float("inf")}, {"thrust_n": nan}):
+        t, det = _run(3.0, **kw)
+        assert t is None and det.blocker == "non-finite input", kw
