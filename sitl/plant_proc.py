@@ -409,7 +409,8 @@ def _speedup(s: str) -> float:
 
 def build_arg_parser(prog: str = "python -m sitl.plant_proc") -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog=prog,
-                                 description="SITL plant process (PX4 HIL interface, lockstep UDP)")
+                                 description="SITL plant process (PX4 HIL interface, lockstep over UDP "
+                                             "or, with --listen, TCP)")
     ap.add_argument("--host", default="127.0.0.1", help="firmware HIL address (default 127.0.0.1)")
     ap.add_argument("--port", type=int, default=4560, help="firmware HIL UDP port (default 4560)")
     ap.add_argument("--listen", default=None, metavar="tcp:HOST:PORT",

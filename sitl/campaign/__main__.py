@@ -54,7 +54,10 @@ def _side(case: dict, params: dict[str, float], controller: str | None, tag: str
 
 
 def cmd_run(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(prog="python -m sitl.campaign", description="fly a campaign spec on Dask")
+    ap = argparse.ArgumentParser(
+        prog="python -m sitl.campaign", description="fly a campaign spec on Dask",
+        epilog="other commands: python -m sitl.campaign report DIR | compare SPEC --a ... --b ... | "
+               "list SPEC | bench (each with --help); docs/campaigns.md")
     ap.add_argument("spec", type=Path, help="TOML spec (docs/campaigns.md)")
     ap.add_argument("--out", type=Path, required=True, help="output directory (results.jsonl)")
     _cluster_args(ap)
