@@ -26,6 +26,10 @@ def test_sitl_over_tcp_flies_on_raw_sensors(tmp_path):
     gcs = Gcs(s.port)
     try:
         assert "lockstep HIL on tcp 127.0.0.1:" in s.stdout()
+        # as with PX4: the estimator reports its position solution before the vehicle will arm
+        want = D.ESTIMATOR_ATTITUDE | D.ESTIMATOR_POS_HORIZ_REL | D.ESTIMATOR_POS_VERT_ABS
+        gcs.wait(lambda m: m.get_type() == "ESTIMATOR_STATUS" and m.flags & want == want, 30.0,
+                 "ESTIMATOR_STATUS with a position solution")
         _hover(gcs, 3.0)
         hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, 5.0, "HEARTBEAT")
         assert hb.base_mode & D.MAV_MODE_FLAG_SAFETY_ARMED
