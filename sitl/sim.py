@@ -702,17 +702,26 @@ def _study_flight(case: dict, a) -> int:
     return 0 if row["completed"] and not row["diverged"] else 1
 
 
+def parse_param_assignment(kv: str) -> dict[str, float]:
+    """``NAME=VALUE`` (a finite number) -> {NAME: value}; a one-line ValueError otherwise."""
+    name, sep, val = kv.partition("=")
+    try:
+        value = float(val)
+    except ValueError:
+        sep = ""
+    if not sep or not name.strip() or not math.isfinite(value):
+        raise ValueError(f"{kv!r}: expected NAME=VALUE with a finite number")
+    return {name.strip().upper(): value}
+
+
 def main(argv: list[str] | None = None) -> int:
     a = build_arg_parser().parse_args(argv)
     params: dict[str, float] = {}
     for kv in a.param:
-        name, sep, val = kv.partition("=")
         try:
-            params[name.strip().upper()] = float(val)
-        except ValueError:
-            sep = ""
-        if not sep:
-            print(f"sim: --param {kv!r}: expected NAME=VALUE with a number", file=sys.stderr)
+            params.update(parse_param_assignment(kv))
+        except ValueError as e:
+            print(f"sim: --param {e}", file=sys.stderr)
             return 2
     bad = _check_numbers(a)
     if bad is None and a.gust is not None and len(a.gust) not in (0, 2, 4):

@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 
 from sitl.campaign import case_id, expand_spec, load_spec, normalise_case
+from sitl.sim import parse_param_assignment
 
 
 def _cluster_args(ap: argparse.ArgumentParser) -> None:
@@ -34,15 +35,10 @@ def _load_cases(spec_path: Path) -> list[dict]:
 
 
 def _parse_params(text: str) -> dict[str, float]:
-    out = {}
+    """``NAME=VALUE,NAME=VALUE`` -> {NAME: value} (finite numbers)."""
+    out: dict[str, float] = {}
     for kv in filter(None, (s.strip() for s in text.split(","))):
-        name, sep, val = kv.partition("=")
-        try:
-            out[name.strip().upper()] = float(val)
-        except ValueError:
-            sep = ""
-        if not sep:
-            raise ValueError(f"{kv!r}: expected NAME=VALUE with a number")
+        out.update(parse_param_assignment(kv))
     return out
 
 
