@@ -85,13 +85,21 @@ def set_mode(v: Any, mode: int) -> tuple[int, str]:
     return ACCEPTED, ""
 
 
-def takeoff(v: Any, alt_m: float) -> tuple[int, str]:
+def _ground_start_refusal(v: Any, what: str) -> tuple[int, str] | None:
+    """A start from the ground (takeoff, trajectory) needs an armed vehicle that is not flying."""
     if not v.armed:
-        v.text("Takeoff refused: not armed", SEV_WARNING)
+        v.text(f"{what} refused: not armed", SEV_WARNING)
         return FAILED, "not armed"
     if v.airborne:
-        v.text("Takeoff refused: already flying", SEV_WARNING)
+        v.text(f"{what} refused: already flying", SEV_WARNING)
         return FAILED, "flying"
+    return None
+
+
+def takeoff(v: Any, alt_m: float) -> tuple[int, str]:
+    refused = _ground_start_refusal(v, "Takeoff")
+    if refused is not None:
+        return refused
     if v.mode == cm.AUTO:
         return FAILED, "in AUTO"
     if v.mode != cm.GUIDED:
@@ -109,12 +117,9 @@ def fly_trajectory(v: Any, traj: MinJerkTrajectory, offset_ned_m=(0.0, 0.0, 0.0)
     the controller's lift-off phase first, then the trajectory with its clock started at
     lift-off. This is how the thesis study's reference enters the firmware. ``offset_ned_m`` is
     added to its positions (the study flies it from the *estimated* start with modelled sensors)."""
-    if not v.armed:
-        v.text("Trajectory refused: not armed", SEV_WARNING)
-        return FAILED, "not armed"
-    if v.airborne:
-        v.text("Trajectory refused: already flying", SEV_WARNING)
-        return FAILED, "flying"
+    refused = _ground_start_refusal(v, "Trajectory")
+    if refused is not None:
+        return refused
     if v.mode != cm.GUIDED:
         r, why = set_mode(v, cm.GUIDED)
         if r != ACCEPTED:
