@@ -141,6 +141,38 @@ def euler_rates_from_body(
     return (p + (q * sr + r * cr) * tp, q * cr - r * sr, (q * sr + r * cr) / cp)
 
 
+def _rigid_derivative(b0, b1, b2, b3, rk0, rk1, rk2, rk3, pk0, pk1, pk2, pk3, yk0, yk1, yk2, yk3,
+                      gs0, gs1, gs2, gs3, ir, iyy_izz, izz_ixx, ixx_iyy, inv_ixx, inv_iyy, inv_izz,
+                      im, dr, g, it, fx, fy, fz, c0, c1, c2, c3):
+    """The rigid model's derivative for fixed constants (``Plant._k``), external force [N] and
+    rotor commands [rad/s] (as ``Plant._deriv_rigid``, term by term). The constants are bound as
+    default arguments, i.e. fast locals: a closure over 38 cells costs ~3x more to build."""
+
+    def f(vn, ve, vd, qw, qx, qy, qz, pr, qr, rr, w1, w2, w3, w4,
+          b0=b0, b1=b1, b2=b2, b3=b3, rk0=rk0, rk1=rk1, rk2=rk2, rk3=rk3, pk0=pk0, pk1=pk1, pk2=pk2,
+          pk3=pk3, yk0=yk0, yk1=yk1, yk2=yk2, yk3=yk3, gs0=gs0, gs1=gs1, gs2=gs2, gs3=gs3, ir=ir,
+          iyy_izz=iyy_izz, izz_ixx=izz_ixx, ixx_iyy=ixx_iyy, inv_ixx=inv_ixx, inv_iyy=inv_iyy,
+          inv_izz=inv_izz, im=im, dr=dr, g=g, it=it, fx=fx, fy=fy, fz=fz, c0=c0, c1=c1, c2=c2, c3=c3):
+        # d/dt of (vn ve vd, qw qx qy qz, p q r, w1..w4); d(pos)/dt is the velocity itself
+        s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
+        thrust = b0 * s1 + b1 * s2 + b2 * s3 + b3 * s4
+        om = gs0 * w1 + gs1 * w2 + gs2 * w3 + gs3 * w4
+        r13 = 2.0 * (qx * qz + qw * qy)
+        r23 = 2.0 * (qy * qz - qw * qx)
+        r33 = 1.0 - 2.0 * (qx * qx + qy * qy)
+        return ((-thrust * r13 + fx - dr * vn) * im,
+                (-thrust * r23 + fy - dr * ve) * im,
+                (-thrust * r33 + fz - dr * vd) * im + g,
+                0.5 * (-qx * pr - qy * qr - qz * rr), 0.5 * (qw * pr + qy * rr - qz * qr),
+                0.5 * (qw * qr + qz * pr - qx * rr), 0.5 * (qw * rr + qx * qr - qy * pr),
+                (iyy_izz * qr * rr + (rk0 * s1 + rk1 * s2 + rk2 * s3 + rk3 * s4) - ir * qr * om) * inv_ixx,
+                (izz_ixx * pr * rr + (pk0 * s1 + pk1 * s2 + pk2 * s3 + pk3 * s4) + ir * pr * om) * inv_iyy,
+                (ixx_iyy * pr * qr + (yk0 * s1 + yk1 * s2 + yk2 * s3 + yk3 * s4)) * inv_izz,
+                (c0 - w1) * it, (c1 - w2) * it, (c2 - w3) * it, (c3 - w4) * it)
+
+    return f
+
+
 class Plant:
     """Fixed-step, deterministic quadcopter plant.
 
@@ -325,6 +357,52 @@ class Plant:
         return [a + h6 * (b1 + 2.0 * (b2 + b3) + b4)
                 for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)], k1
 
+    def _rk4_rigid(self, h: float) -> None:
+        """One classical RK4 step of the rigid model, unrolled on scalars (the hot path: the same
+        arithmetic, in the same order, as ``_rk4(self._x, self._deriv_rigid, h)`` with the
+        quaternion renormalised; no per-stage lists)."""
+        f = _rigid_derivative(*self._k, *self._ext_n, *self._cmd)
+        x = self._x
+        pn, pe, pd, vn, ve, vd, qw, qx, qy, qz, pr, qr, rr, w1, w2, w3, w4 = x
+        hh = 0.5 * h
+        (an1, ae1, ad1, dw1, dx1, dy1, dz1, dp1, dq1, dr1, m11, m21, m31, m41) = f(
+            vn, ve, vd, qw, qx, qy, qz, pr, qr, rr, w1, w2, w3, w4)
+        vn2, ve2, vd2 = vn + hh * an1, ve + hh * ae1, vd + hh * ad1
+        (an2, ae2, ad2, dw2, dx2, dy2, dz2, dp2, dq2, dr2, m12, m22, m32, m42) = f(
+            vn2, ve2, vd2, qw + hh * dw1, qx + hh * dx1, qy + hh * dy1, qz + hh * dz1,
+            pr + hh * dp1, qr + hh * dq1, rr + hh * dr1,
+            w1 + hh * m11, w2 + hh * m21, w3 + hh * m31, w4 + hh * m41)
+        vn3, ve3, vd3 = vn + hh * an2, ve + hh * ae2, vd + hh * ad2
+        (an3, ae3, ad3, dw3, dx3, dy3, dz3, dp3, dq3, dr3, m13, m23, m33, m43) = f(
+            vn3, ve3, vd3, qw + hh * dw2, qx + hh * dx2, qy + hh * dy2, qz + hh * dz2,
+            pr + hh * dp2, qr + hh * dq2, rr + hh * dr2,
+            w1 + hh * m12, w2 + hh * m22, w3 + hh * m32, w4 + hh * m42)
+        vn4, ve4, vd4 = vn + h * an3, ve + h * ae3, vd + h * ad3
+        (an4, ae4, ad4, dw4, dx4, dy4, dz4, dp4, dq4, dr4, m14, m24, m34, m44) = f(
+            vn4, ve4, vd4, qw + h * dw3, qx + h * dx3, qy + h * dy3, qz + h * dz3,
+            pr + h * dp3, qr + h * dq3, rr + h * dr3, w1 + h * m13, w2 + h * m23, w3 + h * m33, w4 + h * m43)
+        h6 = h / 6.0
+        qw = qw + h6 * (dw1 + 2.0 * (dw2 + dw3) + dw4)
+        qx = qx + h6 * (dx1 + 2.0 * (dx2 + dx3) + dx4)
+        qy = qy + h6 * (dy1 + 2.0 * (dy2 + dy3) + dy4)
+        qz = qz + h6 * (dz1 + 2.0 * (dz2 + dz3) + dz4)
+        nq = 1.0 / math.sqrt(qw * qw + qx * qx + qy * qy + qz * qz)
+        x[:] = (pn + h6 * (vn + 2.0 * (vn2 + vn3) + vn4),
+                pe + h6 * (ve + 2.0 * (ve2 + ve3) + ve4),
+                pd + h6 * (vd + 2.0 * (vd2 + vd3) + vd4),
+                vn + h6 * (an1 + 2.0 * (an2 + an3) + an4),
+                ve + h6 * (ae1 + 2.0 * (ae2 + ae3) + ae4),
+                vd + h6 * (ad1 + 2.0 * (ad2 + ad3) + ad4),
+                qw * nq, qx * nq, qy * nq, qz * nq,
+                pr + h6 * (dp1 + 2.0 * (dp2 + dp3) + dp4),
+                qr + h6 * (dq1 + 2.0 * (dq2 + dq3) + dq4),
+                rr + h6 * (dr1 + 2.0 * (dr2 + dr3) + dr4),
+                w1 + h6 * (m11 + 2.0 * (m12 + m13) + m14),
+                w2 + h6 * (m21 + 2.0 * (m22 + m23) + m24),
+                w3 + h6 * (m31 + 2.0 * (m32 + m33) + m34),
+                w4 + h6 * (m41 + 2.0 * (m42 + m43) + m44))
+        self._accel = (an1, ae1, ad1)
+
     def _update_gust(self) -> None:
         gp = self.gust
         if gp is None:
@@ -367,14 +445,7 @@ class Plant:
                 self._accel = (k1[9], k1[11], k1[7])
                 self._ground_thesis()
             else:
-                x, k1 = self._rk4(self._x, self._deriv_rigid, h)
-                nq = 1.0 / math.sqrt(x[6] * x[6] + x[7] * x[7] + x[8] * x[8] + x[9] * x[9])
-                x[6] *= nq
-                x[7] *= nq
-                x[8] *= nq
-                x[9] *= nq
-                self._x = x
-                self._accel = (k1[3], k1[4], k1[5])
+                self._rk4_rigid(h)
                 self._ground_rigid()
             self.time_s += h
             self.step_count += 1

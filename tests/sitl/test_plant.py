@@ -138,3 +138,21 @@ def test_payload_step_changes_mass_in_flight(model):
     assert pl.state().pos_ned_m[2] + 10.0 == pytest.approx(0.25 * p.g_m_s2, rel=0.02)
     with pytest.raises(ValueError, match="mass"):
         pl.set_mass(-1.0)
+
+
+def test_unrolled_rigid_rk4_equals_the_readable_one():
+    """The hot-path RK4 (scalars, unrolled) does exactly the arithmetic of the generic RK4 over
+    ``_deriv_rigid`` (same floats, bit for bit), with drag, wind and uneven rotors."""
+    p = VehicleParams(drag_n_s_m=0.05)
+    pl = Plant(p, pos_ned_m=(1.0, -2.0, -30.0), wind_n=(0.1, -0.05, 0.02), yaw_rad=0.3,
+               rotor_efficiency=(1.0, 0.9, 1.1, 0.95))
+    pl._x[3:6] = [0.4, -0.3, 0.2]
+    pl._x[10:17] = [0.5, -0.2, 0.1, 190.0, 210.0, 205.0, 199.0]
+    pl.set_motor_commands([200.0, 215.0, 190.0, 207.0])
+    for _ in range(50):
+        ref, k1 = pl._rk4(list(pl._x), pl._deriv_rigid, pl.h_s)
+        nq = 1.0 / math.sqrt(ref[6] * ref[6] + ref[7] * ref[7] + ref[8] * ref[8] + ref[9] * ref[9])
+        ref[6:10] = [ref[6] * nq, ref[7] * nq, ref[8] * nq, ref[9] * nq]
+        pl._rk4_rigid(pl.h_s)
+        assert pl._x == ref
+        assert pl._accel == (k1[3], k1[4], k1[5])
