@@ -423,8 +423,10 @@ class Plant:
         h = self.h_s
         p = self.params
         thesis = self.model == "thesis"
+        gust = self.gust is not None
         for _ in range(n):
-            self._update_gust()
+            if gust:
+                self._update_gust()
             if self.on_ground:
                 # resting: only the rotors spin up; lift off once thrust beats weight + wind
                 lift = self._thrust_now() - (p.mass_kg * p.g_m_s2 + self.wind_n[2] + self._gust_n[2])
@@ -497,19 +499,12 @@ class Plant:
                 on_ground=self.on_ground,
             )
         x = self._x
-        eul = euler_from_quat(x[6], x[7], x[8], x[9])
-        return PlantState(
-            time_s=self.time_s,
-            pos_ned_m=(x[0], x[1], x[2]),
-            vel_ned_m_s=(x[3], x[4], x[5]),
-            quat_wxyz=(x[6], x[7], x[8], x[9]),
-            euler_rad=eul,
-            euler_rate_rad_s=euler_rates_from_body(eul[0], eul[1], x[10], x[11], x[12]),
-            rates_body_rad_s=(x[10], x[11], x[12]),
-            omega_rad_s=(x[13], x[14], x[15], x[16]),
-            accel_ned_m_s2=self._accel,
-            on_ground=self.on_ground,
-        )
+        q = (x[6], x[7], x[8], x[9])
+        eul = quat_to_euler_zyx(q)
+        return PlantState(self.time_s, (x[0], x[1], x[2]), (x[3], x[4], x[5]), q, eul,
+                          euler_rates_from_body(eul[0], eul[1], x[10], x[11], x[12]),
+                          (x[10], x[11], x[12]), (x[13], x[14], x[15], x[16]), self._accel,
+                          self.on_ground)
 
     def specific_force_body_m_s2(self) -> tuple[float, float, float]:
         """Accelerometer reading (specific force, FRD body frame), m/s^2."""

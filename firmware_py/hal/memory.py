@@ -51,10 +51,16 @@ class MemorySensorInput:
         return self._sample
 
 
+_F32: dict[int, struct.Struct] = {}
+
+
 def f32_round(values: Sequence[float]) -> tuple[float, ...]:
     """``values`` rounded to IEEE float32, as a MAVLink float field carries them."""
     n = len(values)
-    return struct.unpack(f"<{n}f", struct.pack(f"<{n}f", *values))
+    s = _F32.get(n)
+    if s is None:
+        s = _F32[n] = struct.Struct(f"<{n}f")  # compiled once per length (the hot path)
+    return s.unpack(s.pack(*values))
 
 
 class MemoryMotorOutput:
