@@ -2,7 +2,10 @@
 
 Design
 ------
-`MissionServer` owns the stored mission and answers the mission micro-service. It does no I/O
+`MissionServer` owns the stored mission and answers the mission micro-service. The code is
+split by concern: this module dispatches, serves downloads, CLEAR_ALL and SET_CURRENT and owns
+the stored plan; `mission_upload.MissionUpload` is the upload transaction (the state machine
+below); `mission_items` is the item model, its rules, the plan id and the mission file. It does no I/O
 and reads no clock: the caller feeds every received message to `handle(msg, now_s)`, calls
 `poll(now_s)` regularly (every loop, at least a few times per second) for re-requests and time
 outs, and sends the messages both return. Every reply is addressed to the sender's sysid/compid
@@ -91,248 +94,74 @@ corrupt file gives an empty mission and a one-line `load_warning`, never an exce
 
 from __future__ import annotations
 
-import inspect
-import json
 import math
-import os
-import zlib
 from collections.abc import Callable
-from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from firmware_py.lib.rtt import RoundTrip
-from mavlink_defs import dialect as _d
-
-# MAVLink numbers from the generated dialect (common.xml through asmc.xml), not typed by hand
-MAV_MISSION_ACCEPTED = _d.MAV_MISSION_ACCEPTED
-MAV_MISSION_ERROR = _d.MAV_MISSION_ERROR
-MAV_MISSION_UNSUPPORTED_FRAME = _d.MAV_MISSION_UNSUPPORTED_FRAME
-MAV_MISSION_UNSUPPORTED = _d.MAV_MISSION_UNSUPPORTED
-MAV_MISSION_NO_SPACE = _d.MAV_MISSION_NO_SPACE
-MAV_MISSION_INVALID = _d.MAV_MISSION_INVALID
-MAV_MISSION_INVALID_PARAM1 = _d.MAV_MISSION_INVALID_PARAM1
-MAV_MISSION_INVALID_PARAM2 = _d.MAV_MISSION_INVALID_PARAM2
-MAV_MISSION_INVALID_PARAM3 = _d.MAV_MISSION_INVALID_PARAM3
-MAV_MISSION_INVALID_PARAM4 = _d.MAV_MISSION_INVALID_PARAM4
-MAV_MISSION_INVALID_PARAM5_X = _d.MAV_MISSION_INVALID_PARAM5_X
-MAV_MISSION_INVALID_PARAM6_Y = _d.MAV_MISSION_INVALID_PARAM6_Y
-MAV_MISSION_INVALID_PARAM7 = _d.MAV_MISSION_INVALID_PARAM7
-MAV_MISSION_INVALID_SEQUENCE = _d.MAV_MISSION_INVALID_SEQUENCE
-MAV_MISSION_DENIED = _d.MAV_MISSION_DENIED
-MAV_MISSION_OPERATION_CANCELLED = _d.MAV_MISSION_OPERATION_CANCELLED
-MAV_MISSION_TYPE_MISSION = _d.MAV_MISSION_TYPE_MISSION
-MAV_MISSION_TYPE_FENCE = _d.MAV_MISSION_TYPE_FENCE
-MAV_MISSION_TYPE_RALLY = _d.MAV_MISSION_TYPE_RALLY
-MAV_MISSION_TYPE_ALL = _d.MAV_MISSION_TYPE_ALL
-MAV_FRAME_GLOBAL = _d.MAV_FRAME_GLOBAL
-MAV_FRAME_LOCAL_NED = _d.MAV_FRAME_LOCAL_NED
-MAV_FRAME_MISSION = _d.MAV_FRAME_MISSION
-MAV_FRAME_GLOBAL_RELATIVE_ALT = _d.MAV_FRAME_GLOBAL_RELATIVE_ALT
-MAV_FRAME_GLOBAL_INT = _d.MAV_FRAME_GLOBAL_INT
-MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = _d.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT
-MAV_CMD_NAV_WAYPOINT = _d.MAV_CMD_NAV_WAYPOINT
-MAV_CMD_NAV_LOITER_TIME = _d.MAV_CMD_NAV_LOITER_TIME
-MAV_CMD_NAV_RETURN_TO_LAUNCH = _d.MAV_CMD_NAV_RETURN_TO_LAUNCH
-MAV_CMD_NAV_LAND = _d.MAV_CMD_NAV_LAND
-MAV_CMD_NAV_TAKEOFF = _d.MAV_CMD_NAV_TAKEOFF
-MAV_CMD_DO_JUMP = _d.MAV_CMD_DO_JUMP
-MAV_CMD_DO_CHANGE_SPEED = _d.MAV_CMD_DO_CHANGE_SPEED
-MAV_SEVERITY_WARNING = _d.MAV_SEVERITY_WARNING
-MAV_SEVERITY_INFO = _d.MAV_SEVERITY_INFO
-
-GLOBAL_FRAMES = frozenset({MAV_FRAME_GLOBAL, MAV_FRAME_GLOBAL_RELATIVE_ALT, MAV_FRAME_GLOBAL_INT,
-                           MAV_FRAME_GLOBAL_RELATIVE_ALT_INT})
-LOCAL_FRAMES = frozenset({MAV_FRAME_LOCAL_NED})
-POSITION_COMMANDS = frozenset({MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME, MAV_CMD_NAV_LAND,
-                               MAV_CMD_NAV_TAKEOFF})
-NON_POSITION_COMMANDS = frozenset({MAV_CMD_NAV_RETURN_TO_LAUNCH, MAV_CMD_DO_JUMP, MAV_CMD_DO_CHANGE_SPEED})
-SUPPORTED_COMMANDS = POSITION_COMMANDS | NON_POSITION_COMMANDS
-SUPPORTED_FRAMES = GLOBAL_FRAMES | LOCAL_FRAMES | {MAV_FRAME_MISSION}
-
-DEG_E7 = 1e7          # global frames: x, y in degrees * 1e7
-LOCAL_SCALE = 1e4     # LOCAL_NED: x, y in metres * 1e4
-MAX_LAT_E7 = 900_000_000
-MAX_LON_E7 = 1_800_000_000
-
-STORAGE_FORMAT = "asmc-quad-mission"
-STORAGE_VERSION = 1
-
-
-@dataclass(frozen=True)
-class StoredItem:
-    """One mission item as MISSION_ITEM_INT carries it.
-
-    x, y: degE7 for global frames, metres*1e4 for LOCAL_NED, raw int for the MISSION frame.
-    z: metres (altitude in the item's frame) or param7. param1..4 may be NaN.
-    """
-
-    seq: int
-    frame: int
-    command: int
-    current: int
-    autocontinue: int
-    param1: float
-    param2: float
-    param3: float
-    param4: float
-    x: int
-    y: int
-    z: float
-    mission_type: int = MAV_MISSION_TYPE_MISSION
-
-
-def scale_for_frame(frame: int) -> float:
-    """Factor between a legacy MISSION_ITEM float x/y and the MISSION_ITEM_INT integer."""
-    if frame in GLOBAL_FRAMES:
-        return DEG_E7
-    if frame in LOCAL_FRAMES:
-        return LOCAL_SCALE
-    return 1.0
-
-
-#: The commands the vehicle flies, by name (ground-station messages quote them).
-COMMAND_NAMES = {MAV_CMD_NAV_WAYPOINT: "NAV_WAYPOINT", MAV_CMD_NAV_LOITER_TIME: "NAV_LOITER_TIME",
-                 MAV_CMD_NAV_RETURN_TO_LAUNCH: "NAV_RETURN_TO_LAUNCH", MAV_CMD_NAV_LAND: "NAV_LAND",
-                 MAV_CMD_NAV_TAKEOFF: "NAV_TAKEOFF", MAV_CMD_DO_JUMP: "DO_JUMP",
-                 MAV_CMD_DO_CHANGE_SPEED: "DO_CHANGE_SPEED"}
-
-
-def item_problem(item: StoredItem, count: int) -> tuple[int, str] | None:
-    """None if the vehicle can fly ``item``, else (MAV_MISSION_RESULT, reason in words). The one
-    rule set of a mission item: the vehicle answers the result, the ground station quotes the
-    reason before it uploads anything (``ground_station.missionfile.validate``).
-
-    ``count`` is the number of items of the plan (for DO_JUMP targets).
-    """
-    cmd, frame = item.command, item.frame
-    if cmd not in SUPPORTED_COMMANDS:
-        supported = ", ".join(f"{c} {n}" for c, n in sorted(COMMAND_NAMES.items()))
-        return MAV_MISSION_UNSUPPORTED, f"unsupported command {cmd}; the vehicle flies only: {supported}"
-    if frame not in SUPPORTED_FRAMES or (cmd in POSITION_COMMANDS and frame == MAV_FRAME_MISSION):
-        return MAV_MISSION_UNSUPPORTED_FRAME, f"unsupported frame {frame} for {COMMAND_NAMES[cmd]}"
-    if cmd in (MAV_CMD_NAV_WAYPOINT, MAV_CMD_NAV_LOITER_TIME):  # param1 = hold / loiter time, s
-        if not math.isfinite(item.param1) or item.param1 < 0.0:
-            return (MAV_MISSION_INVALID_PARAM1,
-                    f"hold time (param1) must be a finite number >= 0 s, got {item.param1}")
-    if cmd == MAV_CMD_DO_JUMP:
-        t = item.param1
-        if not math.isfinite(t) or t != int(t) or not 0 <= t < count or int(t) == item.seq:
-            return (MAV_MISSION_INVALID_PARAM1,
-                    f"DO_JUMP target (param1) must be another item 0..{count - 1}, got {t}")
-        if not math.isfinite(item.param2) or item.param2 < -1.0:  # repeat count, -1 = forever
-            return (MAV_MISSION_INVALID_PARAM2,
-                    f"DO_JUMP repeat count (param2) must be >= -1, got {item.param2}")
-    if cmd == MAV_CMD_DO_CHANGE_SPEED and not math.isfinite(item.param2):  # speed, m/s
-        return (MAV_MISSION_INVALID_PARAM2,
-                f"DO_CHANGE_SPEED speed (param2) must be a number, got {item.param2}")
-    if cmd in POSITION_COMMANDS:
-        if frame in GLOBAL_FRAMES:
-            if abs(item.x) > MAX_LAT_E7:
-                return (MAV_MISSION_INVALID_PARAM5_X,
-                        f"latitude {item.x / DEG_E7} is not within -90..90 degrees")
-            if abs(item.y) > MAX_LON_E7:
-                return (MAV_MISSION_INVALID_PARAM6_Y,
-                        f"longitude {item.y / DEG_E7} is not within -180..180 degrees")
-        if not math.isfinite(item.z):
-            return MAV_MISSION_INVALID_PARAM7, f"altitude {item.z} is not a number"
-    return None
-
-
-def check_item(item: StoredItem, count: int) -> int:
-    """MAV_MISSION_ACCEPTED or the MAV_MISSION_RESULT explaining why ``item`` is refused."""
-    p = item_problem(item, count)
-    return MAV_MISSION_ACCEPTED if p is None else p[0]
-
-
-def mission_crc(items: tuple[StoredItem, ...]) -> int:
-    """Plan id: CRC32 of the canonical content; 0 = empty mission, never 0 otherwise."""
-    if not items:
-        return 0
-    crc = zlib.crc32(json.dumps([_item_to_json(i) for i in items], sort_keys=True,
-                                separators=(",", ":")).encode())
-    return crc or 1
-
-
-def _nan_to_none(v: float) -> float | None:
-    return None if math.isnan(v) else v
-
-
-def _item_to_json(item: StoredItem) -> dict[str, Any]:
-    d = asdict(item)
-    for k in ("param1", "param2", "param3", "param4", "z"):
-        d[k] = _nan_to_none(d[k])
-    return d
-
-
-def _item_from_json(d: Any, index: int) -> StoredItem:
-    if not isinstance(d, dict):
-        raise ValueError(f"item {index} is not an object")
-    ints = ("seq", "frame", "command", "current", "autocontinue", "x", "y", "mission_type")
-    floats = ("param1", "param2", "param3", "param4", "z")
-    kw: dict[str, Any] = {}
-    for k in ints:
-        v = d.get(k)
-        if not isinstance(v, int) or isinstance(v, bool):
-            raise ValueError(f"item {index}: field {k!r} is not an integer")
-        kw[k] = v
-    for k in floats:
-        v = d.get(k)
-        if v is None:
-            kw[k] = math.nan
-        elif isinstance(v, int | float) and not isinstance(v, bool):
-            kw[k] = float(v)
-        else:
-            raise ValueError(f"item {index}: field {k!r} is not a number")
-    item = StoredItem(**kw)
-    if item.seq != index:
-        raise ValueError(f"item {index}: seq is {item.seq}")
-    return item
-
-
-MIN_REREQUEST_GAP_S = 0.02   # never re-request an item more often than this on duplicates
-
-
-@dataclass
-class _Upload:
-    """One upload transaction (one MISSION_COUNT) of one uploader."""
-
-    peer: tuple[int, int]
-    count: int
-    received: list[StoredItem]
-    use_int: bool
-    last_progress_s: float      # MISSION_COUNT or the last accepted item
-    last_request_s: float       # the expected item was last requested then
-    first_request_s: float      # ... and first requested then (RTT sample on a first-try answer)
-    requests_for_expected: int  # how many times the expected item was requested
-    wait_s: float               # timer: re-request when last_request_s + wait_s has passed
-    unanswered: int = 0         # timer re-requests since the uploader was last heard
-
-
-@dataclass(frozen=True)
-class _Completed:
-    """How the last upload ended, to repeat its final ACK to a re-sent copy of its last item."""
-
-    peer: tuple[int, int]
-    seq: int
-    item: dict[str, Any]  # canonical form of the item that ended the upload (_item_to_json)
-    result: int
-    opaque_id: int
-    at_s: float
-
-
-_ENCODE_PARAMS: dict[tuple[type, str], frozenset[str]] = {}
-
-
-def encode(mav: Any, name: str, **fields: Any) -> Any:
-    """Build message `name` (e.g. "mission_ack") with `mav`, dropping fields its dialect lacks."""
-    fn = getattr(mav, f"{name}_encode")
-    key = (type(mav), name)
-    params = _ENCODE_PARAMS.get(key)
-    if params is None:
-        params = frozenset(inspect.signature(fn).parameters)
-        _ENCODE_PARAMS[key] = params
-    return fn(**{k: v for k, v in fields.items() if k in params})
+# the item model, its numbers and rules, re-exported: this module is where the vehicle, the
+# mission executor and the ground station import them from
+from firmware_py.modules.mission_items import (  # noqa: F401
+    COMMAND_NAMES,
+    DEG_E7,
+    GLOBAL_FRAMES,
+    LOCAL_FRAMES,
+    LOCAL_SCALE,
+    MAV_CMD_DO_CHANGE_SPEED,
+    MAV_CMD_DO_JUMP,
+    MAV_CMD_NAV_LAND,
+    MAV_CMD_NAV_LOITER_TIME,
+    MAV_CMD_NAV_RETURN_TO_LAUNCH,
+    MAV_CMD_NAV_TAKEOFF,
+    MAV_CMD_NAV_WAYPOINT,
+    MAV_FRAME_GLOBAL,
+    MAV_FRAME_GLOBAL_INT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT,
+    MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+    MAV_FRAME_LOCAL_NED,
+    MAV_FRAME_MISSION,
+    MAV_MISSION_ACCEPTED,
+    MAV_MISSION_DENIED,
+    MAV_MISSION_ERROR,
+    MAV_MISSION_INVALID,
+    MAV_MISSION_INVALID_PARAM1,
+    MAV_MISSION_INVALID_PARAM2,
+    MAV_MISSION_INVALID_PARAM3,
+    MAV_MISSION_INVALID_PARAM4,
+    MAV_MISSION_INVALID_PARAM5_X,
+    MAV_MISSION_INVALID_PARAM6_Y,
+    MAV_MISSION_INVALID_PARAM7,
+    MAV_MISSION_INVALID_SEQUENCE,
+    MAV_MISSION_NO_SPACE,
+    MAV_MISSION_OPERATION_CANCELLED,
+    MAV_MISSION_TYPE_ALL,
+    MAV_MISSION_TYPE_FENCE,
+    MAV_MISSION_TYPE_MISSION,
+    MAV_MISSION_TYPE_RALLY,
+    MAV_MISSION_UNSUPPORTED,
+    MAV_MISSION_UNSUPPORTED_FRAME,
+    MAV_SEVERITY_INFO,
+    MAV_SEVERITY_WARNING,
+    MAX_LAT_E7,
+    MAX_LON_E7,
+    NON_POSITION_COMMANDS,
+    POSITION_COMMANDS,
+    STORAGE_FORMAT,
+    STORAGE_VERSION,
+    SUPPORTED_COMMANDS,
+    SUPPORTED_FRAMES,
+    StoredItem,
+    ack_msg,
+    check_item,
+    encode,
+    item_problem,
+    load_mission,
+    mission_crc,
+    save_mission,
+    scale_for_frame,
+    statustext_msg,
+)
+from firmware_py.modules.mission_upload import MIN_REREQUEST_GAP_S, MissionUpload  # noqa: F401
 
 
 class MissionServer:
@@ -358,27 +187,21 @@ class MissionServer:
         self._mav = mav
         self.storage_path = Path(storage_path) if storage_path is not None else None
         self.max_items = int(max_items)
-        self.timeout_s = float(timeout_s)
-        self.max_timeout_s = max(float(max_timeout_s), self.timeout_s)
-        self.retries = int(retries)
-        self.upload_timeout_s = float(upload_timeout_s)
-        self.ack_linger_s = self.upload_timeout_s if ack_linger_s is None else float(ack_linger_s)
-        self.final_ack_repeats = int(final_ack_repeats)
-        self._repeats_left = 0
-        self._repeat_at_s = 0.0
-        self._repeat_gap_s = 0.0
-        self._validate_extra = validate_item
         self._items: tuple[StoredItem, ...] = ()
         self._mission_id = 0
-        self._upload: _Upload | None = None
-        self._completed: _Completed | None = None
         self.last_activity_s = -math.inf  # when a mission message for us was last handled
-        self._rtt = RoundTrip()  # of the uploader's answers (firmware_py.lib.rtt), kept across uploads
         # Counters (for tests and diagnostics).
         self.stats = {"uploads_started": 0, "uploads_committed": 0, "uploads_failed": 0,
                       "uploads_cancelled_by_client": 0, "uploads_timed_out": 0, "items_out_of_sequence": 0,
                       "rerequests_timer": 0, "rerequests_out_of_sequence": 0, "final_acks_repeated": 0,
                       "final_acks_unasked": 0}
+        upload_timeout_s = float(upload_timeout_s)
+        self.upload = MissionUpload(
+            mav, commit=self._commit_upload, stats=self.stats, max_items=self.max_items,
+            timeout_s=float(timeout_s), max_timeout_s=max(float(max_timeout_s), float(timeout_s)),
+            retries=int(retries), upload_timeout_s=upload_timeout_s,
+            ack_linger_s=upload_timeout_s if ack_linger_s is None else float(ack_linger_s),
+            final_ack_repeats=int(final_ack_repeats), validate_item=validate_item)
         # Hooks for the integrator / mission executor.
         self.on_change: Callable[[tuple[StoredItem, ...], int], None] | None = None
         self.on_set_current: Callable[[int], None] | None = None
@@ -397,13 +220,13 @@ class MissionServer:
 
     @property
     def upload_in_progress(self) -> bool:
-        return self._upload is not None
+        return self.upload.active
 
     def transfer_active(self, now_s: float, window_s: float = 1.0) -> bool:
         """True during an upload and for `window_s` after any mission message was handled (a
         download is stateless, so recent traffic is the sign of one). The integrator uses it to
         answer mission traffic at once instead of at its normal, slower service rate."""
-        return self._upload is not None or 0.0 <= now_s - self.last_activity_s < window_s
+        return self.upload.active or 0.0 <= now_s - self.last_activity_s < window_s
 
     @property
     def sysid(self) -> int:
@@ -412,6 +235,20 @@ class MissionServer:
     @property
     def compid(self) -> int:
         return int(self._mav.srcComponent)
+
+    @property
+    def rto_s(self) -> float:
+        """Current re-request timeout of an expected item, s."""
+        return self.upload.rto_s
+
+    @property
+    def srtt_s(self) -> float | None:
+        """Smoothed round trip of the uploader's answers, s (None before the first)."""
+        return self.upload.srtt_s
+
+    @srtt_s.setter
+    def srtt_s(self, value: float | None) -> None:  # None forgets the estimate (tests)
+        self.upload.srtt_s = value
 
     def mission_current(self, seq: int | None = None, *, mission_state: int = 0,
                         mission_mode: int = 0) -> Any:
@@ -433,101 +270,20 @@ class MissionServer:
             return []
         self.last_activity_s = now_s
         peer = (msg.get_srcSystem(), msg.get_srcComponent())
-        if self._repeats_left and self._completed is not None and peer == self._completed.peer:
-            self._repeats_left = 0  # the uploader speaks again: it is past its upload (or re-sends)
+        self.upload.heard(peer)
         return handler(self, msg, peer, now_s)
 
     def poll(self, now_s: float) -> list[Any]:
         """Re-requests and time-outs; call every loop (every 20 ms or so: the shortest timer is
         `timeout_s`). Returns the messages to send."""
-        up = self._upload
-        if up is None:
-            return self._poll_final_ack(now_s)
-        if now_s < up.last_request_s or now_s < up.last_progress_s:  # clock went backwards
-            up.last_request_s = up.first_request_s = up.last_progress_s = now_s
-            return []
-        if now_s - up.last_progress_s >= self.upload_timeout_s:
-            return self._cancel_upload(f"no progress for {self.upload_timeout_s:g} s")
-        if now_s - up.last_request_s >= up.wait_s:
-            if up.unanswered >= self.retries:
-                return self._cancel_upload(f"{up.unanswered} requests unanswered")
-            up.unanswered += 1
-            up.wait_s = min(2.0 * up.wait_s, self.max_timeout_s)
-            self.stats["rerequests_timer"] += 1
-            return [self._request(up, now_s)]
-        return []
+        return self.upload.poll(now_s)
 
-    def _poll_final_ack(self, now_s: float) -> list[Any]:
-        """Repeat the final ACK unasked a few times: on a lossy link it is the one message whose
-        loss the vehicle cannot notice (the client's re-sent last item would also get it again, but
-        only if that gets through). A spec client ignores an ACK when it has no upload running, and
-        the repeats stop as soon as the uploader is heard again (e.g. its next MISSION_COUNT)."""
-        done = self._completed
-        if not self._repeats_left or done is None:
-            return []
-        if now_s < done.at_s:  # clock went backwards
-            self._repeats_left = 0
-            return []
-        if now_s < self._repeat_at_s:
-            return []
-        self._repeats_left -= 1
-        self._repeat_gap_s *= 2.0
-        self._repeat_at_s = now_s + self._repeat_gap_s
-        self.stats["final_acks_unasked"] += 1
-        return [self._ack(done.peer, done.result, opaque_id=done.opaque_id)]
-
-    @property
-    def rto_s(self) -> float:
-        """Current re-request timeout of an expected item, s."""
-        return self._rtt.timeout_s(self.max_timeout_s, self.timeout_s, unsampled_s=self.timeout_s)
-
-    @property
-    def srtt_s(self) -> float | None:
-        """Smoothed round trip of the uploader's answers, s (None before the first)."""
-        return self._rtt.srtt_s
-
-    @srtt_s.setter
-    def srtt_s(self, value: float | None) -> None:  # None forgets the estimate (tests)
-        self._rtt.srtt_s = value
-
-    # ----------------------------------------------------------------- helpers
-    def _ack(self, peer: tuple[int, int], result: int, mission_type: int = MAV_MISSION_TYPE_MISSION,
-             opaque_id: int = 0) -> Any:
-        return encode(self._mav, "mission_ack", target_system=peer[0], target_component=peer[1],
-                      type=result, mission_type=mission_type, opaque_id=opaque_id)
-
-    def _statustext(self, text: str, severity: int = MAV_SEVERITY_WARNING) -> Any:
-        return encode(self._mav, "statustext", severity=severity, text=text.encode()[:50])
-
-    def _request(self, up: _Upload, now_s: float) -> Any:
-        """The request for the expected item (and its bookkeeping)."""
-        if up.requests_for_expected == 0:
-            up.first_request_s = now_s
-        up.requests_for_expected += 1
-        up.last_request_s = now_s
-        seq = len(up.received)
-        name = "mission_request_int" if up.use_int else "mission_request"
-        return encode(self._mav, name, target_system=up.peer[0], target_component=up.peer[1], seq=seq,
-                      mission_type=MAV_MISSION_TYPE_MISSION)
-
-    def _cancel_upload(self, why: str) -> list[Any]:
-        up = self._upload
-        assert up is not None
-        self._upload = None
-        self.stats["uploads_timed_out"] += 1
-        return [self._ack(up.peer, MAV_MISSION_OPERATION_CANCELLED),
-                self._statustext(f"Mission upload cancelled at item {len(up.received)}/{up.count}: {why}")]
-
-    def _new_upload(self, peer: tuple[int, int], count: int, now_s: float) -> _Upload:
-        return _Upload(peer=peer, count=count, received=[], use_int=True, last_progress_s=now_s,
-                       last_request_s=now_s, first_request_s=now_s, requests_for_expected=0,
-                       wait_s=self.rto_s)
-
+    # ----------------------------------------------------------------- the stored plan
     def _commit(self, items: tuple[StoredItem, ...]) -> str | None:
         """Persist then adopt `items`; returns an error string (and keeps the old mission)."""
         if self.storage_path is not None:
             try:
-                self._save(items)
+                save_mission(self.storage_path, items)
             except OSError as exc:
                 return f"Mission not saved: {exc.strerror or exc}"
         self._items = items
@@ -537,120 +293,32 @@ class MissionServer:
             self.on_change(self._items, self._mission_id)
         return None
 
-    def _finish(self, peer: tuple[int, int], items: tuple[StoredItem, ...], now_s: float) -> list[Any]:
-        error = self._commit(items)
-        out: list[Any] = []
-        if error is None:
-            result, oid = MAV_MISSION_ACCEPTED, self._mission_id
-            self.stats["uploads_committed"] += 1
-        else:
-            result, oid = MAV_MISSION_ERROR, 0
-            self.stats["uploads_failed"] += 1
-            out.append(self._statustext(error))
-        if items:
-            self._remember_end(peer, items[-1], result, oid, now_s)
-        out.insert(0, self._ack(peer, result, opaque_id=oid))
-        return out
+    def _commit_upload(self, items: tuple[StoredItem, ...]) -> tuple[str | None, int]:
+        return self._commit(items), self._mission_id
 
-    def _remember_end(self, peer: tuple[int, int], item: StoredItem, result: int, opaque_id: int,
-                      now_s: float) -> None:
-        self._completed = _Completed(peer=peer, seq=item.seq, item=_item_to_json(item), result=result,
-                                     opaque_id=opaque_id, at_s=now_s)
-        self._repeats_left = self.final_ack_repeats
-        self._repeat_gap_s = self.rto_s
-        self._repeat_at_s = now_s + self._repeat_gap_s
+    def _load(self) -> None:
+        path = self.storage_path
+        if path is None or not path.exists():
+            return
+        try:
+            items = load_mission(path, self.max_items)
+        except (OSError, UnicodeDecodeError, ValueError) as exc:  # JSONDecodeError is a ValueError
+            self.load_warning = f"{path}: corrupt mission file ({exc}); starting with an empty mission"
+            return
+        self._items = items
+        self._mission_id = mission_crc(items)
 
-    # ----------------------------------------------------------------- upload
+    # ----------------------------------------------------------------- upload (mission_upload)
     def _on_count(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
-        mtype = getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION)
-        count = int(msg.count)
-        if mtype != MAV_MISSION_TYPE_MISSION:
-            # Fence/rally: an always-empty store; emptying it is fine, filling it is not.
-            return [self._ack(peer, MAV_MISSION_ACCEPTED if count == 0 else MAV_MISSION_UNSUPPORTED, mtype)]
-        if self._upload is not None and self._upload.peer != peer:
-            return [self._ack(peer, MAV_MISSION_DENIED),
-                    self._statustext("Mission upload denied: another upload in progress")]
-        # A MISSION_COUNT always starts afresh: whatever this uploader had sent before is dropped.
-        self._upload = None
-        self._completed = None
-        self._repeats_left = 0
-        if count > self.max_items:
-            return [self._ack(peer, MAV_MISSION_NO_SPACE),
-                    self._statustext(f"Mission too long: {count} items, max {self.max_items}")]
-        self.stats["uploads_started"] += 1
-        if count == 0:
-            return self._finish(peer, (), now_s)
-        up = self._new_upload(peer, count, now_s)
-        self._upload = up
-        return [self._request(up, now_s)]
-
-    def _item_result(self, msg: Any, item: StoredItem, is_int: bool, count: int) -> int:
-        result = check_item(item, count)
-        if result == MAV_MISSION_ACCEPTED and not is_int and item.command in POSITION_COMMANDS:
-            if not math.isfinite(msg.x):  # legacy float coordinates can be NaN: refuse, don't crash
-                result = MAV_MISSION_INVALID_PARAM5_X
-            elif not math.isfinite(msg.y):
-                result = MAV_MISSION_INVALID_PARAM6_Y
-        if result == MAV_MISSION_ACCEPTED and self._validate_extra is not None:
-            result = self._validate_extra(item) or MAV_MISSION_ACCEPTED
-        return result
+        return self.upload.on_count(msg, peer, now_s)
 
     def _on_item(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
-        is_int = msg.get_type() == "MISSION_ITEM_INT"
-        up = self._upload
-        seq = int(msg.seq)
-        if up is None:
-            return self._repeat_final_ack(msg, is_int, peer, now_s)
-        if up.peer != peer:
-            return [self._ack(peer, MAV_MISSION_DENIED)]
-        up.unanswered = 0  # the uploader is alive: losses, not silence, so no back-off
-        up.wait_s = self.rto_s
-        if getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION) != MAV_MISSION_TYPE_MISSION:
-            self._upload = None
-            self.stats["uploads_failed"] += 1
-            return [self._ack(peer, MAV_MISSION_UNSUPPORTED)]
-        if not is_int:
-            up.use_int = False  # a legacy client: ask it the legacy way from now on
-        expected = len(up.received)
-        if seq != expected:
-            # Out of sequence or a duplicate: drop it and re-request the expected item (not an error),
-            # unless it was requested a moment ago (that request or its answer is still on the way).
-            self.stats["items_out_of_sequence"] += 1
-            gap_s = self.timeout_s / 2.0 if self.srtt_s is None else 2.0 * self.srtt_s
-            gap_s = min(max(gap_s, MIN_REREQUEST_GAP_S), self.rto_s)
-            if now_s - up.last_request_s < gap_s:
-                return []
-            self.stats["rerequests_out_of_sequence"] += 1
-            return [self._request(up, now_s)]
-        item = _stored_from_msg(msg, is_int)
-        result = self._item_result(msg, item, is_int, up.count)
-        if result != MAV_MISSION_ACCEPTED:
-            self._upload = None
-            self.stats["uploads_failed"] += 1
-            self._remember_end(peer, item, result, 0, now_s)
-            return [self._ack(peer, result)]
-        if up.requests_for_expected == 1:  # Karn: only a first-try answer is a clean RTT sample
-            self._rtt.sample(now_s - up.first_request_s)
-        up.received.append(item)
-        up.last_progress_s = now_s
-        up.requests_for_expected = 0
-        up.wait_s = self.rto_s
-        if len(up.received) == up.count:
-            self._upload = None
-            return self._finish(peer, tuple(up.received), now_s)
-        return [self._request(up, now_s)]
+        return self.upload.on_item(msg, peer, now_s)
 
-    def _repeat_final_ack(self, msg: Any, is_int: bool, peer: tuple[int, int], now_s: float) -> list[Any]:
-        """An item outside an upload: the final ACK again if it is a copy of the item that ended
-        the last upload (its ACK was lost), else nothing (a stray item, as ArduPilot ignores)."""
-        done = self._completed
-        if done is None or done.peer != peer or int(msg.seq) != done.seq or \
-                not 0.0 <= now_s - done.at_s <= self.ack_linger_s:
-            return []
-        if _item_to_json(_stored_from_msg(msg, is_int)) != done.item:
-            return []  # same seq, other content: not ours to acknowledge
-        self.stats["final_acks_repeated"] += 1
-        return [self._ack(peer, done.result, opaque_id=done.opaque_id)]
+    def _on_ack(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
+        # The client's final ACK of a download needs no state; an ACK may end our upload.
+        self.upload.on_ack(msg, peer)
+        return []
 
     # ----------------------------------------------------------------- download
     def _on_request_list(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
@@ -662,11 +330,11 @@ class MissionServer:
     def _on_request(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
         mtype = getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION)
         if mtype != MAV_MISSION_TYPE_MISSION:
-            return [self._ack(peer, MAV_MISSION_UNSUPPORTED, mtype)]
+            return [ack_msg(self._mav, peer, MAV_MISSION_UNSUPPORTED, mtype)]
         seq = int(msg.seq)
         if not 0 <= seq < len(self._items):
-            return [self._ack(peer, MAV_MISSION_INVALID_SEQUENCE),
-                    self._statustext(f"Mission request for item {seq}, only {len(self._items)} items")]
+            why = f"Mission request for item {seq}, only {len(self._items)} items"
+            return [ack_msg(self._mav, peer, MAV_MISSION_INVALID_SEQUENCE), statustext_msg(self._mav, why)]
         it = self._items[seq]
         common = dict(target_system=peer[0], target_component=peer[1], seq=it.seq, frame=it.frame,
                       command=it.command, current=it.current, autocontinue=it.autocontinue,
@@ -677,34 +345,24 @@ class MissionServer:
         scale = scale_for_frame(it.frame)
         return [encode(self._mav, "mission_item", x=it.x / scale, y=it.y / scale, **common)]
 
-    def _on_ack(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
-        # The client's final ACK of a download needs no state. An error ACK (OPERATION_CANCELLED or
-        # any other non-ACCEPTED result) from our uploader cancels the upload; an ACCEPTED from it
-        # can only be a late ACK of one of its downloads and must not kill the upload.
-        up = self._upload
-        if up is not None and up.peer == peer and int(msg.type) != MAV_MISSION_ACCEPTED and \
-                getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION) == MAV_MISSION_TYPE_MISSION:
-            self._upload = None
-            self.stats["uploads_cancelled_by_client"] += 1
-        return []
-
     # ----------------------------------------------------------------- other
     def _on_clear_all(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
         mtype = getattr(msg, "mission_type", MAV_MISSION_TYPE_MISSION)
         if mtype not in (MAV_MISSION_TYPE_MISSION, MAV_MISSION_TYPE_ALL):
-            return [self._ack(peer, MAV_MISSION_ACCEPTED, mtype)]  # fence/rally are always empty
-        if self._upload is not None and self._upload.peer != peer:
-            return [self._ack(peer, MAV_MISSION_DENIED, mtype)]
-        self._upload = None
+            return [ack_msg(self._mav, peer, MAV_MISSION_ACCEPTED, mtype)]  # fence/rally are always empty
+        if self.upload.held_by_other(peer):
+            return [ack_msg(self._mav, peer, MAV_MISSION_DENIED, mtype)]
+        self.upload.abort()
         error = self._commit(())
         if error is not None:
-            return [self._ack(peer, MAV_MISSION_ERROR, mtype), self._statustext(error)]
-        return [self._ack(peer, MAV_MISSION_ACCEPTED, mtype, opaque_id=0)]
+            return [ack_msg(self._mav, peer, MAV_MISSION_ERROR, mtype), statustext_msg(self._mav, error)]
+        return [ack_msg(self._mav, peer, MAV_MISSION_ACCEPTED, mtype, opaque_id=0)]
 
     def _on_set_current(self, msg: Any, peer: tuple[int, int], now_s: float) -> list[Any]:
         seq = int(msg.seq)
         if not 0 <= seq < len(self._items):
-            return [self._statustext(f"Set current item {seq} refused: mission has {len(self._items)} items")]
+            return [statustext_msg(self._mav,
+                                   f"Set current item {seq} refused: mission has {len(self._items)} items")]
         self.current_seq = seq
         if self.on_set_current is not None:
             self.on_set_current(seq)
@@ -721,77 +379,3 @@ class MissionServer:
         "MISSION_CLEAR_ALL": _on_clear_all,
         "MISSION_SET_CURRENT": _on_set_current,
     }
-
-    # ----------------------------------------------------------------- persistence
-    def _save(self, items: tuple[StoredItem, ...]) -> None:
-        assert self.storage_path is not None
-        save_mission(self.storage_path, items)
-
-    def _load(self) -> None:
-        path = self.storage_path
-        if path is None or not path.exists():
-            return
-        try:
-            items = load_mission(path, self.max_items)
-        except (OSError, UnicodeDecodeError, ValueError) as exc:  # JSONDecodeError is a ValueError
-            self.load_warning = f"{path}: corrupt mission file ({exc}); starting with an empty mission"
-            return
-        self._items = items
-        self._mission_id = mission_crc(items)
-
-
-def save_mission(path: Path, items: tuple[StoredItem, ...]) -> None:
-    """Write ``items`` to the mission file ``path`` atomically (temporary file, fsync, rename)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    doc = {"format": STORAGE_FORMAT, "version": STORAGE_VERSION, "mission_id": mission_crc(items),
-           "items": [_item_to_json(i) for i in items]}
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(doc, f, indent=1, allow_nan=False)
-        f.write("\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def load_mission(path: Path, max_items: int) -> tuple[StoredItem, ...]:
-    """The mission stored in ``path``, every item checked as an upload would be; ValueError (or
-    OSError, UnicodeDecodeError) naming what is wrong."""
-    doc = json.loads(path.read_text(encoding="utf-8"))
-    if not isinstance(doc, dict) or doc.get("format") != STORAGE_FORMAT:
-        raise ValueError("not a mission file")
-    if doc.get("version") != STORAGE_VERSION:
-        raise ValueError(f"unknown version {doc.get('version')!r}")
-    raw = doc.get("items")
-    if not isinstance(raw, list):
-        raise ValueError("'items' is not a list")
-    if len(raw) > max_items:
-        raise ValueError(f"{len(raw)} items, max {max_items}")
-    items = tuple(_item_from_json(d, i) for i, d in enumerate(raw))
-    for it in items:
-        result = check_item(it, len(items))
-        if result != MAV_MISSION_ACCEPTED or it.mission_type != MAV_MISSION_TYPE_MISSION:
-            raise ValueError(f"item {it.seq} refused (MAV_MISSION_RESULT {result})")
-    return items
-
-
-def _stored_from_msg(msg: Any, is_int: bool) -> StoredItem:
-    """The item of a received MISSION_ITEM_INT (``is_int``) or legacy MISSION_ITEM."""
-    frame = int(msg.frame)
-    if is_int:
-        x, y = int(msg.x), int(msg.y)
-    else:
-        x, y = _float_to_int(msg.x, frame), _float_to_int(msg.y, frame)
-    return StoredItem(seq=int(msg.seq), frame=frame, command=int(msg.command), current=int(msg.current),
-                      autocontinue=int(msg.autocontinue), param1=float(msg.param1),
-                      param2=float(msg.param2), param3=float(msg.param3), param4=float(msg.param4),
-                      x=x, y=y, z=float(msg.z), mission_type=MAV_MISSION_TYPE_MISSION)
-
-
-def _float_to_int(v: float, frame: int) -> int:
-    """Legacy MISSION_ITEM float x/y to the integer encoding (clamped to int32). NaN/inf become 0:
-    unused fields of commands without a position; for the others the caller refuses them."""
-    if not math.isfinite(v):
-        return 0
-    n = round(v * scale_for_frame(frame))
-    return max(-(2**31), min(2**31 - 1, n))
