@@ -267,8 +267,23 @@ class Mixer:
                 saturated=False,
             )
 
-        # Largest roll/pitch fraction r for which some thrust fits every rotor:
-        # for all i, j: lo/c_i - r g_i <= hi/c_j - r g_j, with g_i = t_i / c_i.
+        r = self._roll_pitch_fraction(t)
+        u1 = self._thrust_kept(u1_n, t, r)
+        base = [cT[i] * u1 + r * t[i] for i in range(4)]
+        k = self._yaw_fraction(base, y)
+        w = [base[i] + k * y[i] for i in range(4)]
+        return self._output(
+            w,
+            u1 < u1_n,
+            u1 > u1_n,
+            r < 1.0 and (u2_nm != 0.0 or u3_nm != 0.0),
+            k < 1.0 and u4_nm != 0.0,
+        )
+
+    def _roll_pitch_fraction(self, t: tuple[float, float, float, float]) -> float:
+        """Largest roll/pitch fraction r in [0, 1] for which some thrust fits every rotor:
+        for all i, j: lo/c_i - r g_i <= hi/c_j - r g_j, with g_i = t_i / c_i."""
+        cT, lo, hi = self._cT, self._lo, self._hi
         g = [t[i] / cT[i] for i in range(4)]
         r = 1.0
         for i in range(4):
@@ -279,16 +294,20 @@ class Mixer:
                     lim = (hi / cT[j] - li) / dg
                     if lim < r:
                         r = lim
-        if r < 0.0:
-            r = 0.0
-        # Thrust interval at that roll/pitch; move the demand as little as possible.
+        return 0.0 if r < 0.0 else r
+
+    def _thrust_kept(self, u1_n: float, t: tuple[float, float, float, float], r: float) -> float:
+        """The thrust [N] nearest the demand ``u1_n`` inside the interval that fits at fraction r."""
+        cT, lo, hi = self._cT, self._lo, self._hi
         u_lo = max((lo - r * t[i]) / cT[i] for i in range(4))
         u_hi = min((hi - r * t[i]) / cT[i] for i in range(4))
         if u_lo > u_hi:  # only from rounding at the optimum (or a degenerate custom geometry)
             u_lo = u_hi = 0.5 * (u_lo + u_hi)
-        u1 = u_lo if u1_n < u_lo else (u_hi if u1_n > u_hi else u1_n)
-        base = [cT[i] * u1 + r * t[i] for i in range(4)]
-        # Largest yaw fraction k in [0, 1] that still fits.
+        return u_lo if u1_n < u_lo else (u_hi if u1_n > u_hi else u1_n)
+
+    def _yaw_fraction(self, base: list[float], y: tuple[float, float, float, float]) -> float:
+        """Largest yaw fraction k in [0, 1] that still fits on top of ``base`` (squared speeds)."""
+        lo, hi = self._lo, self._hi
         k = 1.0
         for i in range(4):
             yi = y[i]
@@ -300,16 +319,7 @@ class Mixer:
                 continue
             if lim < k:
                 k = lim
-        if k < 0.0:
-            k = 0.0
-        w = [base[i] + k * y[i] for i in range(4)]
-        return self._output(
-            w,
-            u1 < u1_n,
-            u1 > u1_n,
-            r < 1.0 and (u2_nm != 0.0 or u3_nm != 0.0),
-            k < 1.0 and u4_nm != 0.0,
-        )
+        return 0.0 if k < 0.0 else k
 
     def _output(self, w, s_up: bool, s_lo: bool, s_rp: bool, s_yaw: bool) -> MixerOutput:
         lo, hi = self._lo, self._hi
@@ -345,7 +355,6 @@ def mix_reference(config: MixerConfig, u, *, iterations: int = 80) -> dict:
     m = np.vstack([np.full(4, b), b * l_arm * g[:, 0], b * l_arm * g[:, 1], d * g[:, 2]])
     u = np.atleast_2d(np.asarray(u, dtype=float))
     lo, hi = config.omega_min_rad_s ** 2, config.omega_max_rad_s ** 2
-    n = u.shape[0]
     eye = np.eye(4)
     cols = np.linalg.solve(m, eye)  # columns: response of w^2 to unit U1..U4
     cT = cols[:, 0]
@@ -354,31 +363,54 @@ def mix_reference(config: MixerConfig, u, *, iterations: int = 80) -> dict:
     w_full = np.linalg.solve(m, u.T).T
     ok = np.all((w_full >= lo) & (w_full <= hi), axis=1)
 
-    def thrust_interval(r):
-        a = (lo - r[:, None] * tt) / cT
-        c = (hi - r[:, None] * tt) / cT
-        return a.max(axis=1), c.min(axis=1)
+    r = _bisect_roll_pitch(tt, cT, lo, hi, iterations)
+    a_r, c_r = _thrust_interval(r, tt, cT, lo, hi)
+    u1 = np.clip(u[:, 0], a_r, np.maximum(a_r, c_r))
+    base = u1[:, None] * cT + r[:, None] * tt
+    k = _bisect_yaw(base, yy, lo, hi, iterations)
+    w = np.clip(base + k[:, None] * yy, lo, hi)
+    w = np.where(ok[:, None], w_full, w)
+    r = np.where(ok, 1.0, r)
+    k = np.where(ok, 1.0, k)
+    u1 = np.where(ok, u[:, 0], u1)
+    return {"omega_sq": w, "u_achieved": w @ m.T, "r": r, "k": k, "u1": u1, "ok": ok}
 
+
+def _thrust_interval(r, tt, cT, lo: float, hi: float):
+    """Per demand, the thrust interval [N] in which every rotor fits at roll/pitch fraction r."""
+    a = (lo - r[:, None] * tt) / cT
+    c = (hi - r[:, None] * tt) / cT
+    return a.max(axis=1), c.min(axis=1)
+
+
+def _bisect_roll_pitch(tt, cT, lo: float, hi: float, iterations: int):
+    """Largest roll/pitch fraction r in [0, 1] with a non-empty thrust interval, by bisection."""
+    import numpy as np
+
+    n = tt.shape[0]
     r_lo = np.zeros(n)
     r_hi = np.ones(n)
-    a1, c1 = thrust_interval(r_hi)
+    a1, c1 = _thrust_interval(r_hi, tt, cT, lo, hi)
     full = a1 <= c1
     r_lo[full] = 1.0
     for _ in range(iterations):
         mid = 0.5 * (r_lo + r_hi)
-        a_m, c_m = thrust_interval(mid)
+        a_m, c_m = _thrust_interval(mid, tt, cT, lo, hi)
         feas = a_m <= c_m
         r_lo = np.where(feas & ~full, mid, r_lo)
         r_hi = np.where(feas | full, r_hi, mid)
-    r = r_lo
-    a_r, c_r = thrust_interval(r)
-    u1 = np.clip(u[:, 0], a_r, np.maximum(a_r, c_r))
-    base = u1[:, None] * cT + r[:, None] * tt
+    return r_lo
+
+
+def _bisect_yaw(base, yy, lo: float, hi: float, iterations: int):
+    """Largest yaw fraction k in [0, 1] for which ``base + k yy`` fits every rotor, by bisection."""
+    import numpy as np
 
     def yaw_fits(k):
         ww = base + k[:, None] * yy
         return np.all((ww >= lo - 1e-12 * hi) & (ww <= hi * (1 + 1e-12)), axis=1)
 
+    n = base.shape[0]
     k_lo = np.zeros(n)
     k_hi = np.ones(n)
     one = yaw_fits(k_hi)
@@ -388,10 +420,4 @@ def mix_reference(config: MixerConfig, u, *, iterations: int = 80) -> dict:
         f = yaw_fits(mid) & ~one
         k_lo = np.where(f, mid, k_lo)
         k_hi = np.where(f | one, k_hi, mid)
-    k = k_lo
-    w = np.clip(base + k[:, None] * yy, lo, hi)
-    w = np.where(ok[:, None], w_full, w)
-    r = np.where(ok, 1.0, r)
-    k = np.where(ok, 1.0, k)
-    u1 = np.where(ok, u[:, 0], u1)
-    return {"omega_sq": w, "u_achieved": w @ m.T, "r": r, "k": k, "u1": u1, "ok": ok}
+    return k_lo
