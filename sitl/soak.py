@@ -126,98 +126,81 @@ class Gcs:
         return (self.sim_ms - t0_ms) / 1000.0
 
 
-def main(argv: list[str] | None = None) -> int:
+def _parse_args(argv: list[str] | None) -> argparse.Namespace:
     ap = argparse.ArgumentParser(prog="python -m sitl.soak", description=__doc__.split("\n")[0])
     ap.add_argument("--sim-minutes", type=float, default=30.0)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--battery-mah", type=float, default=100000.0,
                     help="simulated battery capacity BATT_CAPACITY, mAh (default 100000: outlasts the soak)")
     ap.add_argument("--json", action="store_true")
-    a = ap.parse_args(argv)
-    rng = random.Random(a.seed)
-    port = free_udp_port()
-    tmp = Path(tempfile.mkdtemp(prefix="soak_"))
-    out = open(tmp / "sitl.out", "w+")  # noqa: SIM115
-    proc = subprocess.Popen([sys.executable, "-m", "sitl", "--speedup", "max", "--state-dir",
-                             str(tmp / "state"), "--out", f"udpout:127.0.0.1:{port}"],
-                            stdout=out, stderr=open(tmp / "sitl.err", "w"))  # noqa: SIM115
-    gcs = Gcs(port)
-    rows = []
-    stopped: str | None = None  # why the soak ended before --sim-minutes
-    wall0 = time.monotonic()
+    return ap.parse_args(argv)
+
+
+def _fly_one(gcs: Gcs, rng: random.Random, number: int, pids: list[int]) -> tuple[dict, str | None]:
+    """Upload, compare, arm and fly one random mission in AUTO; (its row, why the soak stops or None)."""
+    items = random_mission(rng)
+    upload_mission(gcs.conn, items)
+    exact = compare_missions(items, download_mission(gcs.conn), ASMC).same
+    t0 = gcs.sim_ms
+    gcs.prearm_text = ""
+    stopped = arm_result = mode_result = None
     try:
-        pids = None
-        while pids is None:
-            out.seek(0)
-            pids = parse_child_pids(out.read())
-            time.sleep(0.05)
-        fw_pid, pl_pid = pids
-        while gcs.sim_ms == 0:
-            gcs.pump()
-        fast = (("MIS_SPEED_M_S", 5.0), ("MIS_ACC_M_S2", 2.5), ("MIS_VZ_M_S", 2.0), ("LAND_SPEED", 1.0),
-                ("BATT_CAPACITY", a.battery_mah))
-        for name, value in fast:
-            gcs.conn.mav.param_set_send(1, 1, name.encode(), value, D.MAV_PARAM_TYPE_REAL32)
-        while gcs.sim_ms < a.sim_minutes * 60_000 and stopped is None:
-            items = random_mission(rng)
-            upload_mission(gcs.conn, items)
-            exact = compare_missions(items, download_mission(gcs.conn), ASMC).same
-            t0 = gcs.sim_ms
-            gcs.prearm_text = ""
-            arm_result = mode_result = None
-            try:
-                arm_result = gcs.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-                mode_result = gcs.command(D.MAV_CMD_DO_SET_MODE, 1.0, 3.0) if arm_result == 0 else None
-            except RuntimeError as e:  # no answer at all: the clock check below says whether it runs
-                stopped = str(e)
-            ok_auto = mode_result == 0
-            if stopped is not None:
-                pass
-            elif arm_result != 0:
-                stopped = f"arming refused: {gcs.prearm_text or f'COMMAND_ACK result {arm_result}'}"
-            elif not ok_auto:
-                stopped = f"AUTO refused: COMMAND_ACK result {mode_result}"
-            end = time.monotonic() + 300.0
+        arm_result = gcs.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+        mode_result = gcs.command(D.MAV_CMD_DO_SET_MODE, 1.0, 3.0) if arm_result == 0 else None
+    except RuntimeError as e:  # no answer at all: the clock check below says whether it runs
+        stopped = str(e)
+    ok_auto = mode_result == 0
+    if stopped is not None:
+        pass
+    elif arm_result != 0:
+        stopped = f"arming refused: {gcs.prearm_text or f'COMMAND_ACK result {arm_result}'}"
+    elif not ok_auto:
+        stopped = f"AUTO refused: COMMAND_ACK result {mode_result}"
+    end = time.monotonic() + 300.0
+    last_ms, last_change = gcs.sim_ms, time.monotonic()
+    while ok_auto and time.monotonic() < end:
+        gcs.pump()
+        if not gcs.armed and gcs.sim_ms - t0 > 3000:
+            break
+        if gcs.sim_ms != last_ms:
             last_ms, last_change = gcs.sim_ms, time.monotonic()
-            while ok_auto and time.monotonic() < end:
-                gcs.pump()
-                if not gcs.armed and gcs.sim_ms - t0 > 3000:
-                    break
-                if gcs.sim_ms != last_ms:
-                    last_ms, last_change = gcs.sim_ms, time.monotonic()
-                elif time.monotonic() - last_change > STALL_WALL_S:
-                    stopped = f"simulated time stopped at {gcs.sim_ms / 1000.0:.1f} s: lockstep stalled"
-                    break
-            row = {"mission": len(rows) + 1, "items": len(items), "exact": exact,
-                   "completed": ok_auto and not gcs.armed, "flight_s": (gcs.sim_ms - t0) / 1000.0,
-                   "sim_time_s": gcs.sim_ms / 1000.0, "firmware_rss_kib": rss_kib(fw_pid),
-                   "plant_rss_kib": rss_kib(pl_pid), "overruns": sum(gcs.overruns.values())}
-            rows.append(row)
-            print(f"mission {row['mission']:3d}: {row['items']} items, exact {exact}, completed "
-                  f"{row['completed']}, {row['flight_s']:.1f} s flight, sim {row['sim_time_s']:.0f} s, "
-                  f"RSS firmware {row['firmware_rss_kib']} KiB plant {row['plant_rss_kib']} KiB, "
-                  f"task overruns {row['overruns']}", flush=True)
-        if stopped is not None:
-            if "stalled" not in stopped:  # a refusal: is the simulated clock still running?
-                adv_s = gcs.sim_advance_s(2.0)
-                clock = (f"simulated time still running ({adv_s:.1f} s in 2 s wall)" if adv_s > 0.0 else
-                         f"and simulated time stopped at {gcs.sim_ms / 1000.0:.1f} s: lockstep stalled")
-                stopped += f"; {clock}"
-            print(f"soak: stopped at {gcs.sim_ms / 1000.0:.1f} s simulated after {len(rows)} missions: "
-                  f"{stopped}", flush=True)
-            if "stalled" in stopped:
-                err = (tmp / "sitl.err").read_text()
-                if "time frozen" not in err and "sensor timeout" not in err:
-                    # the plant says "time frozen" within 1 s of an unanswered step, the firmware
-                    # "sensor timeout" within 0.5 s without one: neither did, so the lockstep may
-                    # have run while this process heard no telemetry (starved, or its link lost)
-                    print("soak: neither the plant nor the firmware reported a freeze", flush=True)
-                print(f"SITL stderr ({tmp / 'sitl.err'}):\n" + "\n".join(err.splitlines()[-12:]), flush=True)
-    finally:
-        gcs.conn.close()
-        proc.terminate()
-        proc.wait(timeout=20)
-        out.close()
+        elif time.monotonic() - last_change > STALL_WALL_S:
+            stopped = f"simulated time stopped at {gcs.sim_ms / 1000.0:.1f} s: lockstep stalled"
+            break
+    row = {"mission": number, "items": len(items), "exact": exact,
+           "completed": ok_auto and not gcs.armed, "flight_s": (gcs.sim_ms - t0) / 1000.0,
+           "sim_time_s": gcs.sim_ms / 1000.0, "firmware_rss_kib": rss_kib(pids[0]),
+           "plant_rss_kib": rss_kib(pids[1]), "overruns": sum(gcs.overruns.values())}
+    print(f"mission {row['mission']:3d}: {row['items']} items, exact {exact}, completed "
+          f"{row['completed']}, {row['flight_s']:.1f} s flight, sim {row['sim_time_s']:.0f} s, "
+          f"RSS firmware {row['firmware_rss_kib']} KiB plant {row['plant_rss_kib']} KiB, "
+          f"task overruns {row['overruns']}", flush=True)
+    return row, stopped
+
+
+def _explain_stop(gcs: Gcs, stopped: str, n_rows: int, err_path: Path) -> str:
+    """Print why the soak ended early (is the simulated clock still running? the SITL's last words
+    on a stall); returns ``stopped`` with the clock's state added."""
+    if "stalled" not in stopped:  # a refusal: is the simulated clock still running?
+        adv_s = gcs.sim_advance_s(2.0)
+        clock = (f"simulated time still running ({adv_s:.1f} s in 2 s wall)" if adv_s > 0.0 else
+                 f"and simulated time stopped at {gcs.sim_ms / 1000.0:.1f} s: lockstep stalled")
+        stopped += f"; {clock}"
+    print(f"soak: stopped at {gcs.sim_ms / 1000.0:.1f} s simulated after {n_rows} missions: "
+          f"{stopped}", flush=True)
+    if "stalled" in stopped:
+        err = err_path.read_text()
+        if "time frozen" not in err and "sensor timeout" not in err:
+            # the plant says "time frozen" within 1 s of an unanswered step, the firmware
+            # "sensor timeout" within 0.5 s without one: neither did, so the lockstep may
+            # have run while this process heard no telemetry (starved, or its link lost)
+            print("soak: neither the plant nor the firmware reported a freeze", flush=True)
+        print(f"SITL stderr ({err_path}):\n" + "\n".join(err.splitlines()[-12:]), flush=True)
+    return stopped
+
+
+def _figures(rows: list[dict], wall0: float, stopped: str | None) -> dict:
+    """The soak's summary figures from its per-mission rows."""
     first, last = rows[0], rows[-1]
     fig = {"missions": len(rows), "exact": sum(r["exact"] for r in rows),
            "completed": sum(r["completed"] for r in rows), "sim_time_s": last["sim_time_s"],
@@ -233,6 +216,10 @@ def main(argv: list[str] | None = None) -> int:
         b_s = last["sim_time_s"] - rows[half - 1]["sim_time_s"]
         fig["overruns_per_min"] = [60.0 * (rows[half - 1]["overruns"]) / max(a_s, 1e-9),
                                    60.0 * (last["overruns"] - rows[half - 1]["overruns"]) / max(b_s, 1e-9)]
+    return fig
+
+
+def _print_figures(fig: dict) -> None:
     print(f"soak: {fig['missions']} missions in {fig['sim_time_s'] / 60:.1f} min simulated "
           f"({fig['wall_time_s']:.0f} s wall): exact {fig['exact']}, completed {fig['completed']}; "
           f"RSS firmware {fig['firmware_rss_kib'][0]} -> {fig['firmware_rss_kib'][1]} KiB "
@@ -241,6 +228,48 @@ def main(argv: list[str] | None = None) -> int:
           f"({fig['plant_rss_ratio']:.3f}x); task overruns {fig['overruns'][0]} -> {fig['overruns'][1]} "
           f"(per simulated minute, first half vs second half of the missions: "
           f"{', '.join(f'{x:.1f}' for x in fig.get('overruns_per_min', []))})")
+
+
+def main(argv: list[str] | None = None) -> int:
+    a = _parse_args(argv)
+    rng = random.Random(a.seed)
+    port = free_udp_port()
+    tmp = Path(tempfile.mkdtemp(prefix="soak_"))
+    out = open(tmp / "sitl.out", "w+")  # noqa: SIM115
+    proc = subprocess.Popen([sys.executable, "-m", "sitl", "--speedup", "max", "--state-dir",
+                             str(tmp / "state"), "--out", f"udpout:127.0.0.1:{port}"],
+                            stdout=out, stderr=open(tmp / "sitl.err", "w"))  # noqa: SIM115
+    gcs = Gcs(port)
+    rows: list[dict] = []
+    stopped: str | None = None  # why the soak ended before --sim-minutes
+    wall0 = time.monotonic()
+    try:
+        pids = None
+        while pids is None:
+            out.seek(0)
+            pids = parse_child_pids(out.read())
+            time.sleep(0.05)
+        while gcs.sim_ms == 0:
+            gcs.pump()
+        fast = (("MIS_SPEED_M_S", 5.0), ("MIS_ACC_M_S2", 2.5), ("MIS_VZ_M_S", 2.0), ("LAND_SPEED", 1.0),
+                ("BATT_CAPACITY", a.battery_mah))
+        for name, value in fast:
+            gcs.conn.mav.param_set_send(1, 1, name.encode(), value, D.MAV_PARAM_TYPE_REAL32)
+        while gcs.sim_ms < a.sim_minutes * 60_000 and stopped is None:
+            row, stopped = _fly_one(gcs, rng, len(rows) + 1, pids)
+            rows.append(row)
+        if stopped is not None:
+            stopped = _explain_stop(gcs, stopped, len(rows), tmp / "sitl.err")
+    finally:
+        gcs.conn.close()
+        proc.terminate()
+        proc.wait(timeout=20)
+        out.close()
+    if not rows:
+        print(f"soak: no mission flown ({stopped or 'zero --sim-minutes'})", file=sys.stderr)
+        return 1
+    fig = _figures(rows, wall0, stopped)
+    _print_figures(fig)
     if a.json:
         print(json.dumps(fig))
     return 0 if stopped is None else 1
