@@ -141,38 +141,6 @@ def euler_rates_from_body(
     return (p + (q * sr + r * cr) * tp, q * cr - r * sr, (q * sr + r * cr) / cp)
 
 
-def _rigid_derivative(b0, b1, b2, b3, rk0, rk1, rk2, rk3, pk0, pk1, pk2, pk3, yk0, yk1, yk2, yk3,
-                      gs0, gs1, gs2, gs3, ir, iyy_izz, izz_ixx, ixx_iyy, inv_ixx, inv_iyy, inv_izz,
-                      im, dr, g, it, fx, fy, fz, c0, c1, c2, c3):
-    """The rigid model's derivative for fixed constants (``Plant._k``), external force [N] and
-    rotor commands [rad/s] (as ``Plant._deriv_rigid``, term by term). The constants are bound as
-    default arguments, i.e. fast locals: a closure over 38 cells costs ~3x more to build."""
-
-    def f(vn, ve, vd, qw, qx, qy, qz, pr, qr, rr, w1, w2, w3, w4,
-          b0=b0, b1=b1, b2=b2, b3=b3, rk0=rk0, rk1=rk1, rk2=rk2, rk3=rk3, pk0=pk0, pk1=pk1, pk2=pk2,
-          pk3=pk3, yk0=yk0, yk1=yk1, yk2=yk2, yk3=yk3, gs0=gs0, gs1=gs1, gs2=gs2, gs3=gs3, ir=ir,
-          iyy_izz=iyy_izz, izz_ixx=izz_ixx, ixx_iyy=ixx_iyy, inv_ixx=inv_ixx, inv_iyy=inv_iyy,
-          inv_izz=inv_izz, im=im, dr=dr, g=g, it=it, fx=fx, fy=fy, fz=fz, c0=c0, c1=c1, c2=c2, c3=c3):
-        # d/dt of (vn ve vd, qw qx qy qz, p q r, w1..w4); d(pos)/dt is the velocity itself
-        s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
-        thrust = b0 * s1 + b1 * s2 + b2 * s3 + b3 * s4
-        om = gs0 * w1 + gs1 * w2 + gs2 * w3 + gs3 * w4
-        r13 = 2.0 * (qx * qz + qw * qy)
-        r23 = 2.0 * (qy * qz - qw * qx)
-        r33 = 1.0 - 2.0 * (qx * qx + qy * qy)
-        return ((-thrust * r13 + fx - dr * vn) * im,
-                (-thrust * r23 + fy - dr * ve) * im,
-                (-thrust * r33 + fz - dr * vd) * im + g,
-                0.5 * (-qx * pr - qy * qr - qz * rr), 0.5 * (qw * pr + qy * rr - qz * qr),
-                0.5 * (qw * qr + qz * pr - qx * rr), 0.5 * (qw * rr + qx * qr - qy * pr),
-                (iyy_izz * qr * rr + (rk0 * s1 + rk1 * s2 + rk2 * s3 + rk3 * s4) - ir * qr * om) * inv_ixx,
-                (izz_ixx * pr * rr + (pk0 * s1 + pk1 * s2 + pk2 * s3 + pk3 * s4) + ir * pr * om) * inv_iyy,
-                (ixx_iyy * pr * qr + (yk0 * s1 + yk1 * s2 + yk2 * s3 + yk3 * s4)) * inv_izz,
-                (c0 - w1) * it, (c1 - w2) * it, (c2 - w3) * it, (c3 - w4) * it)
-
-    return f
-
-
 class Plant:
     """Fixed-step, deterministic quadcopter plant.
 
@@ -358,29 +326,112 @@ class Plant:
                 for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4)], k1
 
     def _rk4_rigid(self, h: float) -> None:
-        """One classical RK4 step of the rigid model, unrolled on scalars (the hot path: the same
-        arithmetic, in the same order, as ``_rk4(self._x, self._deriv_rigid, h)`` with the
-        quaternion renormalised; no per-stage lists)."""
-        f = _rigid_derivative(*self._k, *self._ext_n, *self._cmd)
+        """One classical RK4 step of the rigid model on scalars, the four derivative evaluations
+        written out (the hot path: no calls, no per-stage lists). Term by term the arithmetic of
+        ``_rk4(self._x, self._deriv_rigid, h)`` followed by the quaternion renormalisation, in the
+        same order, so the result is bit-identical (tests/sitl/test_plant.py checks it); change
+        the two together. d(pos)/dt is the velocity, so positions take no derivative of their own."""
+        (b0, b1, b2, b3, rk0, rk1, rk2, rk3, pk0, pk1, pk2, pk3, yk0, yk1, yk2, yk3, gs0, gs1, gs2, gs3,
+         ir, iyy_izz, izz_ixx, ixx_iyy, inv_ixx, inv_iyy, inv_izz, im, dr, g, it) = self._k
+        fx, fy, fz = self._ext_n
+        c0, c1, c2, c3 = self._cmd
         x = self._x
         pn, pe, pd, vn, ve, vd, qw, qx, qy, qz, pr, qr, rr, w1, w2, w3, w4 = x
         hh = 0.5 * h
-        (an1, ae1, ad1, dw1, dx1, dy1, dz1, dp1, dq1, dr1, m11, m21, m31, m41) = f(
-            vn, ve, vd, qw, qx, qy, qz, pr, qr, rr, w1, w2, w3, w4)
+        # stage 1: the derivative at the state itself
+        s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
+        thrust = b0 * s1 + b1 * s2 + b2 * s3 + b3 * s4
+        om = gs0 * w1 + gs1 * w2 + gs2 * w3 + gs3 * w4
+        r13 = 2.0 * (qx * qz + qw * qy)
+        r23 = 2.0 * (qy * qz - qw * qx)
+        r33 = 1.0 - 2.0 * (qx * qx + qy * qy)
+        an1 = (-thrust * r13 + fx - dr * vn) * im
+        ae1 = (-thrust * r23 + fy - dr * ve) * im
+        ad1 = (-thrust * r33 + fz - dr * vd) * im + g
+        dw1 = 0.5 * (-qx * pr - qy * qr - qz * rr)
+        dx1 = 0.5 * (qw * pr + qy * rr - qz * qr)
+        dy1 = 0.5 * (qw * qr + qz * pr - qx * rr)
+        dz1 = 0.5 * (qw * rr + qx * qr - qy * pr)
+        dp1 = (iyy_izz * qr * rr + (rk0 * s1 + rk1 * s2 + rk2 * s3 + rk3 * s4) - ir * qr * om) * inv_ixx
+        dq1 = (izz_ixx * pr * rr + (pk0 * s1 + pk1 * s2 + pk2 * s3 + pk3 * s4) + ir * pr * om) * inv_iyy
+        dr1 = (ixx_iyy * pr * qr + (yk0 * s1 + yk1 * s2 + yk2 * s3 + yk3 * s4)) * inv_izz
+        m11, m21 = (c0 - w1) * it, (c1 - w2) * it
+        m31, m41 = (c2 - w3) * it, (c3 - w4) * it
+        # stage 2: the state at t + h/2 along k1
         vn2, ve2, vd2 = vn + hh * an1, ve + hh * ae1, vd + hh * ad1
-        (an2, ae2, ad2, dw2, dx2, dy2, dz2, dp2, dq2, dr2, m12, m22, m32, m42) = f(
-            vn2, ve2, vd2, qw + hh * dw1, qx + hh * dx1, qy + hh * dy1, qz + hh * dz1,
-            pr + hh * dp1, qr + hh * dq1, rr + hh * dr1,
-            w1 + hh * m11, w2 + hh * m21, w3 + hh * m31, w4 + hh * m41)
+        qw2, qx2 = qw + hh * dw1, qx + hh * dx1
+        qy2, qz2 = qy + hh * dy1, qz + hh * dz1
+        pr2, qr2, rr2 = pr + hh * dp1, qr + hh * dq1, rr + hh * dr1
+        w12, w22 = w1 + hh * m11, w2 + hh * m21
+        w32, w42 = w3 + hh * m31, w4 + hh * m41
+        s1, s2, s3, s4 = w12 * w12, w22 * w22, w32 * w32, w42 * w42
+        thrust = b0 * s1 + b1 * s2 + b2 * s3 + b3 * s4
+        om = gs0 * w12 + gs1 * w22 + gs2 * w32 + gs3 * w42
+        r13 = 2.0 * (qx2 * qz2 + qw2 * qy2)
+        r23 = 2.0 * (qy2 * qz2 - qw2 * qx2)
+        r33 = 1.0 - 2.0 * (qx2 * qx2 + qy2 * qy2)
+        an2 = (-thrust * r13 + fx - dr * vn2) * im
+        ae2 = (-thrust * r23 + fy - dr * ve2) * im
+        ad2 = (-thrust * r33 + fz - dr * vd2) * im + g
+        dw2 = 0.5 * (-qx2 * pr2 - qy2 * qr2 - qz2 * rr2)
+        dx2 = 0.5 * (qw2 * pr2 + qy2 * rr2 - qz2 * qr2)
+        dy2 = 0.5 * (qw2 * qr2 + qz2 * pr2 - qx2 * rr2)
+        dz2 = 0.5 * (qw2 * rr2 + qx2 * qr2 - qy2 * pr2)
+        dp2 = (iyy_izz * qr2 * rr2 + (rk0 * s1 + rk1 * s2 + rk2 * s3 + rk3 * s4) - ir * qr2 * om) * inv_ixx
+        dq2 = (izz_ixx * pr2 * rr2 + (pk0 * s1 + pk1 * s2 + pk2 * s3 + pk3 * s4) + ir * pr2 * om) * inv_iyy
+        dr2 = (ixx_iyy * pr2 * qr2 + (yk0 * s1 + yk1 * s2 + yk2 * s3 + yk3 * s4)) * inv_izz
+        m12, m22 = (c0 - w12) * it, (c1 - w22) * it
+        m32, m42 = (c2 - w32) * it, (c3 - w42) * it
+        # stage 3: the state at t + h/2 along k2
         vn3, ve3, vd3 = vn + hh * an2, ve + hh * ae2, vd + hh * ad2
-        (an3, ae3, ad3, dw3, dx3, dy3, dz3, dp3, dq3, dr3, m13, m23, m33, m43) = f(
-            vn3, ve3, vd3, qw + hh * dw2, qx + hh * dx2, qy + hh * dy2, qz + hh * dz2,
-            pr + hh * dp2, qr + hh * dq2, rr + hh * dr2,
-            w1 + hh * m12, w2 + hh * m22, w3 + hh * m32, w4 + hh * m42)
+        qw3, qx3 = qw + hh * dw2, qx + hh * dx2
+        qy3, qz3 = qy + hh * dy2, qz + hh * dz2
+        pr3, qr3, rr3 = pr + hh * dp2, qr + hh * dq2, rr + hh * dr2
+        w13, w23 = w1 + hh * m12, w2 + hh * m22
+        w33, w43 = w3 + hh * m32, w4 + hh * m42
+        s1, s2, s3, s4 = w13 * w13, w23 * w23, w33 * w33, w43 * w43
+        thrust = b0 * s1 + b1 * s2 + b2 * s3 + b3 * s4
+        om = gs0 * w13 + gs1 * w23 + gs2 * w33 + gs3 * w43
+        r13 = 2.0 * (qx3 * qz3 + qw3 * qy3)
+        r23 = 2.0 * (qy3 * qz3 - qw3 * qx3)
+        r33 = 1.0 - 2.0 * (qx3 * qx3 + qy3 * qy3)
+        an3 = (-thrust * r13 + fx - dr * vn3) * im
+        ae3 = (-thrust * r23 + fy - dr * ve3) * im
+        ad3 = (-thrust * r33 + fz - dr * vd3) * im + g
+        dw3 = 0.5 * (-qx3 * pr3 - qy3 * qr3 - qz3 * rr3)
+        dx3 = 0.5 * (qw3 * pr3 + qy3 * rr3 - qz3 * qr3)
+        dy3 = 0.5 * (qw3 * qr3 + qz3 * pr3 - qx3 * rr3)
+        dz3 = 0.5 * (qw3 * rr3 + qx3 * qr3 - qy3 * pr3)
+        dp3 = (iyy_izz * qr3 * rr3 + (rk0 * s1 + rk1 * s2 + rk2 * s3 + rk3 * s4) - ir * qr3 * om) * inv_ixx
+        dq3 = (izz_ixx * pr3 * rr3 + (pk0 * s1 + pk1 * s2 + pk2 * s3 + pk3 * s4) + ir * pr3 * om) * inv_iyy
+        dr3 = (ixx_iyy * pr3 * qr3 + (yk0 * s1 + yk1 * s2 + yk2 * s3 + yk3 * s4)) * inv_izz
+        m13, m23 = (c0 - w13) * it, (c1 - w23) * it
+        m33, m43 = (c2 - w33) * it, (c3 - w43) * it
+        # stage 4: the state at t + h along k3
         vn4, ve4, vd4 = vn + h * an3, ve + h * ae3, vd + h * ad3
-        (an4, ae4, ad4, dw4, dx4, dy4, dz4, dp4, dq4, dr4, m14, m24, m34, m44) = f(
-            vn4, ve4, vd4, qw + h * dw3, qx + h * dx3, qy + h * dy3, qz + h * dz3,
-            pr + h * dp3, qr + h * dq3, rr + h * dr3, w1 + h * m13, w2 + h * m23, w3 + h * m33, w4 + h * m43)
+        qw4, qx4 = qw + h * dw3, qx + h * dx3
+        qy4, qz4 = qy + h * dy3, qz + h * dz3
+        pr4, qr4, rr4 = pr + h * dp3, qr + h * dq3, rr + h * dr3
+        w14, w24 = w1 + h * m13, w2 + h * m23
+        w34, w44 = w3 + h * m33, w4 + h * m43
+        s1, s2, s3, s4 = w14 * w14, w24 * w24, w34 * w34, w44 * w44
+        thrust = b0 * s1 + b1 * s2 + b2 * s3 + b3 * s4
+        om = gs0 * w14 + gs1 * w24 + gs2 * w34 + gs3 * w44
+        r13 = 2.0 * (qx4 * qz4 + qw4 * qy4)
+        r23 = 2.0 * (qy4 * qz4 - qw4 * qx4)
+        r33 = 1.0 - 2.0 * (qx4 * qx4 + qy4 * qy4)
+        an4 = (-thrust * r13 + fx - dr * vn4) * im
+        ae4 = (-thrust * r23 + fy - dr * ve4) * im
+        ad4 = (-thrust * r33 + fz - dr * vd4) * im + g
+        dw4 = 0.5 * (-qx4 * pr4 - qy4 * qr4 - qz4 * rr4)
+        dx4 = 0.5 * (qw4 * pr4 + qy4 * rr4 - qz4 * qr4)
+        dy4 = 0.5 * (qw4 * qr4 + qz4 * pr4 - qx4 * rr4)
+        dz4 = 0.5 * (qw4 * rr4 + qx4 * qr4 - qy4 * pr4)
+        dp4 = (iyy_izz * qr4 * rr4 + (rk0 * s1 + rk1 * s2 + rk2 * s3 + rk3 * s4) - ir * qr4 * om) * inv_ixx
+        dq4 = (izz_ixx * pr4 * rr4 + (pk0 * s1 + pk1 * s2 + pk2 * s3 + pk3 * s4) + ir * pr4 * om) * inv_iyy
+        dr4 = (ixx_iyy * pr4 * qr4 + (yk0 * s1 + yk1 * s2 + yk2 * s3 + yk3 * s4)) * inv_izz
+        m14, m24 = (c0 - w14) * it, (c1 - w24) * it
+        m34, m44 = (c2 - w34) * it, (c3 - w44) * it
         h6 = h / 6.0
         qw = qw + h6 * (dw1 + 2.0 * (dw2 + dw3) + dw4)
         qx = qx + h6 * (dx1 + 2.0 * (dx2 + dx3) + dx4)
