@@ -11,9 +11,15 @@
     north/east/up, land), arms, switches to AUTO and waits for the automatic disarm after landing.
     RTF = simulated time between the arm ACK and the disarm (from ATTITUDE.time_boot_ms) / wall
     time between them.
-Prints both RTFs, their ratio, the firmware's per-task mean/p99/max us and overruns (from the
-``task_stats.json`` the firmware writes at exit); with ``--json`` the last line is one JSON
-object with ``raw_rtf``, ``full_rtf``, ``ratio``, ``tasks``. No timed assertions anywhere.
+(c) CPU time per simulated step of the two lockstep processes together (user + system, from
+    /proc; Linux only) over the same windows as (a) and (b), and ``cpu_ratio`` = raw / full: with
+    both processes on one CPU the wall time of a step is about their CPU time, so this is what
+    the full/raw ratio would be on an otherwise idle machine. Other sessions' load changes the
+    wall-time ratio by 2x from run to run; it changes this one far less.
+Prints both RTFs, their ratio, the CPU figures, the firmware's per-task mean/p99/max us and
+overruns (from the ``task_stats.json`` the firmware writes at exit); with ``--json`` the last line
+is one JSON object with ``raw_rtf``, ``full_rtf``, ``ratio``, ``raw_cpu_us_per_step``,
+``full_cpu_us_per_step``, ``cpu_ratio``, ``tasks``. No timed assertions anywhere.
 ``ASMC_HIL_SPIN_US=2000 python -m sitl.bench`` measures both with busy-polling HIL sockets (see
 ``firmware_py.hal.UdpHilLink``); the environment reaches every process started here.
 """
@@ -38,6 +44,31 @@ from sitl.__main__ import free_udp_port
 from sitl.plant_proc import ADAMA_HOME, HilPacketBuilder
 
 STEP_US = 2500
+_CLK_TCK = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+
+def proc_cpu_s(pid: int) -> float | None:
+    """User + system CPU seconds of process ``pid`` so far (None where /proc cannot tell)."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            fields = f.read().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / _CLK_TCK  # utime, stime (fields 14, 15 of stat)
+
+
+def child_pids(pid: int) -> list[int]:
+    """The direct children of ``pid`` (Linux /proc), [] where unknown."""
+    try:
+        with open(f"/proc/{pid}/task/{pid}/children") as f:
+            return [int(c) for c in f.read().split()]
+    except (OSError, ValueError):
+        return []
+
+
+def _cpu_of(pids: list[int]) -> float | None:
+    vals = [proc_cpu_s(p) for p in pids]
+    return None if not vals or any(v is None for v in vals) else sum(vals)
 THESIS_WAYPOINTS_NEU_M = ((4.0, 1.0, 1.0), (2.0, -3.0, 2.0), (-2.0, 0.0, 4.0))
 
 
@@ -59,8 +90,9 @@ def echo_firmware(port: int) -> int:
     return 0
 
 
-def echo_plant(port: int, sim_s: float) -> int:
-    """Plant side of the echo: a fixed state, no physics; prints one JSON line with the timing."""
+def echo_plant(port: int, sim_s: float, peer_pid: int | None = None) -> int:
+    """Plant side of the echo: a fixed state, no physics; prints one JSON line with the timing
+    (and the CPU time of both echo processes over the timed window, ``peer_pid`` the other's)."""
     d = mavlink_defs.load_dialect()
     mav = d.MAVLink(None, srcSystem=1, srcComponent=200)
     link = UdpHilLink(f"udpout:127.0.0.1:{port}", mav=mav)
@@ -71,6 +103,7 @@ def echo_plant(port: int, sim_s: float) -> int:
     for k in range(n + 1):
         if k == 1:
             wall0 = time.perf_counter()  # exclude the first exchange (peer start-up)
+            cpu0 = time.process_time(), (proc_cpu_s(peer_pid) if peer_pid else None)
         pkt = builder.build(t_us, pos_ned_m=(1.0, 2.0, -3.0), vel_ned_m_s=(0.1, 0.2, 0.3),
                             quat_wxyz=(1.0, 0.0, 0.0, 0.0), rates_body_rad_s=(0.01, 0.02, 0.03),
                             specific_force_body_m_s2=(0.0, 0.0, -9.8))
@@ -88,8 +121,11 @@ def echo_plant(port: int, sim_s: float) -> int:
                 t_sent = time.monotonic()
         t_us += STEP_US
     wall = time.perf_counter() - wall0
+    cpu_s = time.process_time() - cpu0[0]
+    peer_cpu = proc_cpu_s(peer_pid) if peer_pid else None
     link.close()
-    print(json.dumps({"sim_s": n * STEP_US * 1e-6, "wall_s": wall}), flush=True)
+    both = cpu_s + (peer_cpu - cpu0[1]) if peer_cpu is not None and cpu0[1] is not None else None
+    print(json.dumps({"sim_s": n * STEP_US * 1e-6, "wall_s": wall, "steps": n, "cpu_s": both}), flush=True)
     return 0
 
 
@@ -103,20 +139,22 @@ def _pin_cpu(cpu: str) -> int | None:
     return int(cpu)
 
 
-def run_raw(sim_s: float, cpu: str = "auto") -> float:
+def run_raw(sim_s: float, cpu: str = "auto") -> tuple[float, float | None]:
+    """(RTF of the raw echo, CPU us of both processes per simulated step or None)."""
     port = free_udp_port()
     py = sys.executable
     pin = _pin_cpu(cpu)
     pre = (lambda: os.sched_setaffinity(0, {pin})) if pin is not None else None
     fw = subprocess.Popen([py, "-m", "sitl.bench", "--echo-firmware", str(port)], preexec_fn=pre)
     try:
-        out = subprocess.run([py, "-m", "sitl.bench", "--echo-plant", str(port), str(sim_s)],
+        out = subprocess.run([py, "-m", "sitl.bench", "--echo-plant", str(port), str(sim_s), str(fw.pid)],
                              capture_output=True, text=True, timeout=120, check=True, preexec_fn=pre).stdout
     finally:
         fw.terminate()
         fw.wait(timeout=10)
     r = json.loads(out.strip().splitlines()[-1])
-    return r["sim_s"] / r["wall_s"]
+    cpu_us = r["cpu_s"] / r["steps"] * 1e6 if r.get("cpu_s") is not None else None
+    return r["sim_s"] / r["wall_s"], cpu_us
 
 
 # ------------------------------------------------------------------------------ (b) full stack
@@ -222,14 +260,17 @@ def run_full(controller: str | None, timeout_s: float = 240.0,
             if time.monotonic() > end:
                 raise RuntimeError(f"arming refused: {gcs.texts[-3:]}")
             time.sleep(0.2)
-        wall0, sim0 = time.monotonic(), gcs.sim_ms
+        pair = child_pids(proc.pid)  # firmware and plant
+        wall0, sim0, cpu0 = time.monotonic(), gcs.sim_ms, _cpu_of(pair)
         gcs.command(176, 1.0, 3.0)  # DO_SET_MODE custom AUTO (ArduCopter 3)
         gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
                  and not m.base_mode & 128, timeout_s, "disarm after landing")
-        wall1 = time.monotonic()
+        wall1, cpu1 = time.monotonic(), _cpu_of(pair)
         gcs.wait(lambda m: m.get_type() == "ATTITUDE", 5, "ATTITUDE")
         sim1 = gcs.sim_ms
-        info = {"sim_s": (sim1 - sim0) * 1e-3, "wall_s": wall1 - wall0, "reached": sorted(set(gcs.reached))}
+        info = {"sim_s": (sim1 - sim0) * 1e-3, "wall_s": wall1 - wall0, "reached": sorted(set(gcs.reached)),
+                "cpu_us_per_step": ((cpu1 - cpu0) / ((sim1 - sim0) * 1e-3 * 1e6 / STEP_US) * 1e6
+                                    if cpu0 is not None and cpu1 is not None and len(pair) == 2 else None)}
     finally:
         gcs.close()
         proc.terminate()
@@ -255,15 +296,16 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--cpu", default="auto", help="auto (both lockstep processes on one CPU, as python -m "
                     "sitl --speedup max does), none, or a CPU number; applies to (a) and (b) alike")
     ap.add_argument("--echo-firmware", type=int, default=None, help=argparse.SUPPRESS)
-    ap.add_argument("--echo-plant", nargs=2, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--echo-plant", nargs="+", default=None, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
     if a.echo_firmware is not None:
         return echo_firmware(a.echo_firmware)
     if a.echo_plant is not None:
-        return echo_plant(int(a.echo_plant[0]), float(a.echo_plant[1]))
+        return echo_plant(int(a.echo_plant[0]), float(a.echo_plant[1]),
+                          int(a.echo_plant[2]) if len(a.echo_plant) > 2 else None)
     pin = _pin_cpu(a.cpu)
     where = f"both on CPU {pin}" if pin is not None else "unpinned"
-    raw = run_raw(a.raw_sim_s, a.cpu)
+    raw, raw_cpu = run_raw(a.raw_sim_s, a.cpu)
     print(f"(a) raw lockstep echo, 2 processes ({where}), 400 Hz: RTF {raw:.2f}x real time", flush=True)
     full, info, recs = run_full(a.controller, cpu=a.cpu)
     print(f"(b) full stack, thesis mission (takeoff, 3 waypoints, land), lockstep max speed: "
@@ -271,11 +313,18 @@ def main(argv: list[str] | None = None) -> int:
           f"items reached {info['reached']}", flush=True)
     ratio = full / raw
     print(f"ratio full/raw = {ratio:.3f} (floor 0.7)")
+    full_cpu = info.get("cpu_us_per_step")
+    cpu_ratio = raw_cpu / full_cpu if raw_cpu and full_cpu else None
+    if cpu_ratio is not None:
+        print(f"(c) CPU per simulated step, both processes: raw {raw_cpu:.0f} us, full {full_cpu:.0f} us; "
+              f"raw/full {cpu_ratio:.3f} (the full/raw ratio of an idle machine with the pair on one CPU)")
     if recs:
         print("firmware tasks (wall-clock CPU time per run):")
         print(format_stats(recs))
     if a.json:
         print(json.dumps({"cpu": pin, "raw_rtf": raw, "full_rtf": full, "ratio": ratio,
+                          "raw_cpu_us_per_step": raw_cpu, "full_cpu_us_per_step": full_cpu,
+                          "cpu_ratio": cpu_ratio,
                           "mission_sim_s": info["sim_s"],
                           "mission_wall_s": info["wall_s"], "reached": info["reached"],
                           "tasks": {r.name: {"mean_us": r.mean_us, "p99_us": r.p99_us, "max_us": r.max_us,
