@@ -43,6 +43,7 @@ from __future__ import annotations
 import math
 import random
 from dataclasses import dataclass, replace
+from typing import NamedTuple
 
 from firmware_py.lib.airframe import GEOMETRIES as PLANT_GEOMETRIES
 from firmware_py.lib.airframe import THESIS_AIRFRAME as _AF
@@ -105,9 +106,8 @@ class GustParams:
     tau_s: float = 2.0
 
 
-@dataclass(frozen=True)
-class PlantState:
-    """Truth state published by the plant."""
+class PlantState(NamedTuple):
+    """Truth state published by the plant (a NamedTuple: built every step, cheaply)."""
 
     time_s: float
     pos_ned_m: tuple[float, float, float]
