@@ -213,6 +213,10 @@ class Plant:
         self._k = (*self._thrust_k, *self._roll_k, *self._pitch_k, *self._yaw_k, *self._gyro_sign,
                    p.rotor_inertia_kg_m2, iyy - izz, izz - ixx, ixx - iyy, 1.0 / ixx, 1.0 / iyy, 1.0 / izz,
                    self._inv_m, p.drag_n_s_m, p.g_m_s2, self._inv_tau)
+        # the thesis model's constants, with its quotients as eq. 3.46 writes them (a = (J_y - J_z) / J_x ...)
+        self._kt = (*self._thrust_k, *self._roll_k, *self._pitch_k, *self._yaw_k, *self._gyro_sign,
+                    ixx, iyy, izz, (iyy - izz) / ixx, p.rotor_inertia_kg_m2 / ixx, (izz - ixx) / iyy,
+                    p.rotor_inertia_kg_m2 / iyy, (ixx - iyy) / izz, self._inv_m, p.g_m_s2, self._inv_tau)
         self._ext_n = (*self.wind_n,)  # wind + gust force [N], NED, constant over a physics step
         if hasattr(self, "_gust_n"):
             self._update_ext()
@@ -295,22 +299,24 @@ class Plant:
 
     def _deriv_thesis(self, x):
         """Eq. 3.40 and 3.46 exactly (Euler angles, angle rates as body rates)."""
-        p = self.params
+        (b0, b1, b2, b3, rk0, rk1, rk2, rk3, pk0, pk1, pk2, pk3, yk0, yk1, yk2, yk3, gs0, gs1, gs2, gs3,
+         ixx, iyy, izz, a_x, r_x, a_y, r_y, a_z, im, g, it) = self._kt
         phi, dphi, th, dth, psi, dpsi = x[0], x[1], x[2], x[3], x[4], x[5]
         w1, w2, w3, w4 = x[12], x[13], x[14], x[15]
-        u1, u2, u3, u4, om = self._forces(w1, w2, w3, w4)
-        ixx, iyy, izz, ir = p.ixx_kg_m2, p.iyy_kg_m2, p.izz_kg_m2, p.rotor_inertia_kg_m2
-        ddphi = (iyy - izz) / ixx * dth * dpsi + u2 / ixx - ir / ixx * dth * om
-        ddth = (izz - ixx) / iyy * dphi * dpsi + u3 / iyy + ir / iyy * dphi * om
-        ddpsi = (ixx - iyy) / izz * dphi * dth + u4 / izz
+        s1, s2, s3, s4 = w1 * w1, w2 * w2, w3 * w3, w4 * w4
+        u1 = b0 * s1 + b1 * s2 + b2 * s3 + b3 * s4
+        om = gs0 * w1 + gs1 * w2 + gs2 * w3 + gs3 * w4
+        # (iyy - izz) / ixx * dth * dpsi + u2 / ixx - ir / ixx * dth * om, the quotients precomputed
+        ddphi = a_x * dth * dpsi + (rk0 * s1 + rk1 * s2 + rk2 * s3 + rk3 * s4) / ixx - r_x * dth * om
+        ddth = a_y * dphi * dpsi + (pk0 * s1 + pk1 * s2 + pk2 * s3 + pk3 * s4) / iyy + r_y * dphi * om
+        ddpsi = a_z * dphi * dth + (yk0 * s1 + yk1 * s2 + yk2 * s3 + yk3 * s4) / izz
         cph, sph, cth, sth = math.cos(phi), math.sin(phi), math.cos(th), math.sin(th)
         cps, sps = math.cos(psi), math.sin(psi)
-        im = self._inv_m
-        fw, gn = self.wind_n, self._gust_n
-        ddx = -u1 * im * (cph * sth * cps + sph * sps) + (fw[0] + gn[0]) * im
-        ddy = -u1 * im * (cph * sth * sps - sph * cps) + (fw[1] + gn[1]) * im
-        ddz = p.g_m_s2 - u1 * im * (cph * cth) + (fw[2] + gn[2]) * im
-        it = self._inv_tau
+        fx, fy, fz = self._ext_n
+        u1m = u1 * im
+        ddx = -u1m * (cph * sth * cps + sph * sps) + fx * im
+        ddy = -u1m * (cph * sth * sps - sph * cps) + fy * im
+        ddz = g - u1m * (cph * cth) + fz * im
         c = self._cmd
         return (dphi, ddphi, dth, ddth, dpsi, ddpsi, x[7], ddz, x[9], ddx, x[11], ddy,
                 (c[0] - w1) * it, (c[1] - w2) * it, (c[2] - w3) * it, (c[3] - w4) * it)
