@@ -4,7 +4,8 @@
 
 µs per plant RK4 step (rigid and thesis models), per controller step (outer, inner), per mixer
 call, per trajectory evaluation, and the in-process closed loop's real-time factor; ratios are to
-the rigid plant step measured in the same run.
+the rigid plant step measured in the same run. The closed loop's factor is given per wall second
+and per CPU second of this process (on a loaded machine the two part).
 """
 
 from __future__ import annotations
@@ -60,11 +61,15 @@ def main() -> int:
     base = figs["plant step (rigid, RK4)"]
     for k, v in figs.items():
         print(f"{k:32s} {v:8.2f} us   ({v / base:5.2f}x rigid plant step)")
-    t = time.perf_counter()
+    t, c = time.perf_counter(), time.process_time()
     r = run(SimConfig(controller="asmc", mass_kg=0.5))
-    wall = time.perf_counter() - t
-    print(f"closed loop, thesis mission in-process: {r.metrics['sim_time_s']:.1f} s simulated in "
-          f"{wall:.2f} s wall: real-time factor {r.metrics['sim_time_s'] / wall:.1f}x")
+    wall, cpu = time.perf_counter() - t, time.process_time() - c
+    sim_s = r.metrics["sim_time_s"]
+    # last line (tools read it): the real-time factor, and the same from this process's CPU time
+    # (less sensitive to other sessions' load on a shared machine)
+    print(f"closed loop, thesis mission in-process: {sim_s:.1f} s simulated in "
+          f"{wall:.2f} s wall ({cpu:.2f} s CPU): real-time factor {sim_s / wall:.1f}x "
+          f"(per CPU second {sim_s / cpu:.1f}x)")
     return 0
 
 
