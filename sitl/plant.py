@@ -505,7 +505,8 @@ class Plant:
                 self._ground_thesis()
             else:
                 self._rk4_rigid(h)
-                self._ground_rigid()
+                if self._x[2] >= 0.0:  # touching the ground (the check of _ground_rigid, inlined)
+                    self._ground_rigid()
             self.time_s += h
             self.step_count += 1
 
