@@ -367,15 +367,81 @@ def run(cfg: SimConfig) -> SimResult:
     return _fly_and_measure(sim, traj, cfg)
 
 
+class _Meter:
+    """Tracking metrics accumulated step by step: the true position against a reference, attitude
+    error against the controller's setpoint, control total variation, rotor peak and saturation."""
+
+    def __init__(self) -> None:
+        self.e_peak, self.e_sq = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+        self.e3_peak, self.n_e, self.att_peak, self.omega_peak = 0.0, 0, 0.0, 0.0
+        self.tv, self.u_prev, self.t_tv0, self.saturated = [0.0, 0.0, 0.0, 0.0], None, None, False
+        self.n_sat = 0  # measured steps with a saturation flag set
+
+    def track(self, t: float, ps, ref_now, v) -> None:
+        """One measured step: state ``ps`` (before the step) against ``ref_now`` (NED)."""
+        u = v.control_signals
+        p = ps.pos_ned_m
+        d3 = 0.0
+        e_peak, e_sq = self.e_peak, self.e_sq
+        for i in range(3):
+            e = abs(p[i] - ref_now[i])
+            if e > e_peak[i]:
+                e_peak[i] = e
+            e_sq[i] += e * e
+            d3 += e * e
+        self.e3_peak = max(self.e3_peak, math.sqrt(d3))
+        self.n_e += 1
+        sp = v.controller.setpoint
+        self.att_peak = max(self.att_peak, abs(ps.euler_rad[0] - sp.roll_rad),
+                            abs(ps.euler_rad[1] - sp.pitch_rad))
+        if self.u_prev is not None:
+            for i in range(4):
+                self.tv[i] += abs(u[i] - self.u_prev[i])
+        else:
+            self.t_tv0 = t
+        self.u_prev = u
+        if v.sat_bits:
+            self.saturated = True
+            self.n_sat += 1
+
+    def metrics(self, end_s: float, rate_hz: float, omega_max_rad_s: float) -> dict:
+        """The error and control metrics (``end_s``: the flight's last simulated time)."""
+        flight_s = (end_s - self.t_tv0) if self.t_tv0 is not None else float("nan")
+        n = max(self.n_e, 1)
+        e_peak, e_sq, tv = self.e_peak, self.e_sq, self.tv
+        return {
+            "peak_error_m": {"x": e_peak[0], "y": e_peak[1], "z": e_peak[2]},
+            "peak_error_3d_m": self.e3_peak,
+            "rms_error_m": {"x": math.sqrt(e_sq[0] / n), "y": math.sqrt(e_sq[1] / n),
+                            "z": math.sqrt(e_sq[2] / n)},
+            "peak_attitude_error_rad": self.att_peak,
+            "peak_rotor_speed_rad_s": self.omega_peak,
+            "rotor_speed_limit_rad_s": omega_max_rad_s,
+            "saturated": self.saturated,
+            "saturated_s": self.n_sat / rate_hz,
+            "control_tv_per_s": {f"U{i + 1}": tv[i] / flight_s for i in range(4)},
+        }
+
+
+def _record(res: SimResult, t: float, ps, ref_now, v) -> None:
+    """One sample of the recorded series (``record_hz``)."""
+    res.t_s.append(t)
+    res.pos_ned_m.append(ps.pos_ned_m)
+    res.ref_ned_m.append(ref_now)
+    res.euler_rad.append(ps.euler_rad)
+    sp = v.controller.setpoint
+    res.euler_ref_rad.append((sp.roll_rad, sp.pitch_rad, sp.yaw_rad))
+    res.u.append(tuple(v.control_signals))
+    res.omega_rad_s.append(tuple(ps.omega_rad_s))
+    res.internals.append(v.controller.internals())
+
+
 def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig) -> SimResult:
     v, plant, nav = sim.vehicle, sim.plant, sim.vehicle.nav
     res = SimResult(config=cfg)
+    meter = _Meter()
     rec_every = max(1, int(round(cfg.inner_hz / cfg.record_hz)))
     t_guard = traj.duration_s + cfg.settle_s + cfg.max_spool_s
-    e_peak, e_sq = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
-    e3_peak, n_e, att_peak, omega_peak = 0.0, 0, 0.0, 0.0
-    tv, u_prev, t_tv0, saturated = [0.0, 0.0, 0.0, 0.0], None, None, False
-    n_sat = 0  # measured steps with a saturation flag set
     t0_traj, k = traj.t0_s, 0
     t_true_liftoff = None
     mass_hat_liftoff = None
@@ -383,15 +449,14 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
     while True:
         ps = plant.state()
         t = ps.time_s
-        t_ref0 = nav.follow_t0_s
-        if step_pending is not None and t_ref0 is not None and t >= t_ref0 + step_pending[0]:
+        ref_start = nav.follow_t0_s
+        if step_pending is not None and ref_start is not None and t >= ref_start + step_pending[0]:
             plant.set_mass(step_pending[1])  # the payload drops (or is picked up) at once
             step_pending = None
         if t_true_liftoff is None and not ps.on_ground:
             t_true_liftoff = t
-        if mass_hat_liftoff is None and nav.follow_t0_s is not None:
+        if mass_hat_liftoff is None and ref_start is not None:
             mass_hat_liftoff = v.controller.internals().get("mass_hat_kg")
-        ref_start = nav.follow_t0_s
         if ref_start is not None and t > ref_start + traj.duration_s + cfg.settle_s:
             break
         if t > t_guard:
@@ -399,57 +464,17 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
         sp_ = traj.sample(t0_traj + (t - ref_start if ref_start is not None else 0.0)).pos_m
         ref_now = (sp_[0], sp_[1], -sp_[2])
         sim.step(ps)  # the firmware flies the step; the metrics are of the state it saw
-        u = v.control_signals
         if ref_start is not None:
-            p = ps.pos_ned_m
-            d3 = 0.0
-            for i in range(3):
-                e = abs(p[i] - ref_now[i])
-                if e > e_peak[i]:
-                    e_peak[i] = e
-                e_sq[i] += e * e
-                d3 += e * e
-            e3_peak = max(e3_peak, math.sqrt(d3))
-            n_e += 1
-            sp = v.controller.setpoint
-            att_peak = max(att_peak, abs(ps.euler_rad[0] - sp.roll_rad), abs(ps.euler_rad[1] - sp.pitch_rad))
-            if u_prev is not None:
-                for i in range(4):
-                    tv[i] += abs(u[i] - u_prev[i])
-            else:
-                t_tv0 = t
-            u_prev = u
-            if v.sat_bits:
-                saturated = True
-                n_sat += 1
-        omega_peak = max(omega_peak, max(ps.omega_rad_s))
+            meter.track(t, ps, ref_now, v)
+        meter.omega_peak = max(meter.omega_peak, max(ps.omega_rad_s))
         if k % rec_every == 0:
-            res.t_s.append(t)
-            res.pos_ned_m.append(ps.pos_ned_m)
-            res.ref_ned_m.append(ref_now)
-            res.euler_rad.append(ps.euler_rad)
-            sp = v.controller.setpoint
-            res.euler_ref_rad.append((sp.roll_rad, sp.pitch_rad, sp.yaw_rad))
-            res.u.append(tuple(u))
-            res.omega_rad_s.append(tuple(ps.omega_rad_s))
-            res.internals.append(v.controller.internals())
+            _record(res, t, ps, ref_now, v)
         k += 1
     ref_start = nav.follow_t0_s
     res.ref_start_s = ref_start if ref_start is not None else float("nan")
     res.ref_end_s = res.ref_start_s + traj.duration_s
-    flight_s = (plant.time_s - t_tv0) if t_tv0 is not None else float("nan")
-    n = max(n_e, 1)
     res.metrics = {
-        "peak_error_m": {"x": e_peak[0], "y": e_peak[1], "z": e_peak[2]},
-        "peak_error_3d_m": e3_peak,
-        "rms_error_m": {"x": math.sqrt(e_sq[0] / n), "y": math.sqrt(e_sq[1] / n),
-                        "z": math.sqrt(e_sq[2] / n)},
-        "peak_attitude_error_rad": att_peak,
-        "peak_rotor_speed_rad_s": omega_peak,
-        "rotor_speed_limit_rad_s": plant.params.omega_max_rad_s,
-        "saturated": saturated,
-        "saturated_s": n_sat / cfg.inner_hz,
-        "control_tv_per_s": {f"U{i + 1}": tv[i] / flight_s for i in range(4)},
+        **meter.metrics(plant.time_s, cfg.inner_hz, plant.params.omega_max_rad_s),
         "lifted_off": ref_start is not None,
         "ref_start_s": res.ref_start_s,
         # when the plant really left the ground (None: never), and the mass the controller learnt
