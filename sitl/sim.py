@@ -118,7 +118,7 @@ def make_trajectory(name: str, segment_s: float | None) -> MinJerkTrajectory:
         return thesis_trajectory(segment_s or 5.0)
     if name == "square":
         return square_trajectory(segment_s or 10.0)
-    raise ValueError(f"unknown trajectory {name!r} (thesis|aggressive|square)")
+    raise ValueError(f"unknown trajectory {name!r} (thesis|aggressive|square, or a mission file)")
 
 
 class TlogLink:
@@ -321,8 +321,11 @@ def latency_sensor_model(sensors: str, latency_ms: float, *, seed: int, rate_hz:
     return SensorModel(prof, home, seed=seed, rate_hz=rate_hz)
 
 
-def run(cfg: SimConfig) -> SimResult:
-    """One study flight through the firmware (see the module docstring); metrics in ``metrics``."""
+def run(cfg: SimConfig, out_dir: Path | None = None) -> SimResult:
+    """One study flight through the firmware (see the module docstring); metrics in ``metrics``.
+    A ``cfg.trajectory`` that names a mission file flies it (:func:`run_mission`)."""
+    if is_mission(cfg.trajectory):
+        return run_mission(cfg, out_dir)
     traj = make_trajectory(cfg.trajectory, cfg.segment_s)
     if cfg.payload_step is not None and not 0.0 <= cfg.payload_step[0] <= traj.duration_s + cfg.settle_s:
         raise ValueError(f"payload step at {cfg.payload_step[0]} s: outside the flight (0 .. "
@@ -488,91 +491,173 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
 
 
 # ---------------------------------------------------------------------------- a mission file
-def fly_mission(mission_path: Path, out_dir: Path, *, mass_kg: float = 0.5, wind_n=(0.0, 0.0, 0.0),
-                controller: str | None = None, seed: int = 0, gust: bool = False,
-                inertia_rule: str = "linear", home=ADAMA_HOME, arm_wait_s: float = 0.5,
-                max_flight_s: float = 1800.0, params: dict[str, float] | None = None,
-                log=sys.stderr, sensors: str = "ideal", inertia_kg_m2=None, rotor_efficiency=None,
-                payload_step=None, latency_ms: float | None = None) -> dict:
-    """Fly a mission file in-process (see the module docstring); returns a summary dict.
+TRAJECTORIES = ("thesis", "aggressive", "square")
+ROOT = Path(__file__).resolve().parents[1]
+MISSION_MAX_FLIGHT_S = 1800.0  # a mission flight not landed and disarmed by then is not completed
 
-    ``gust``: True (the default gust) or a :class:`GustParams`; ``payload_step``: (t_s after AUTO,
-    new mass_kg); ``inertia_kg_m2``, ``rotor_efficiency``, ``latency_ms`` as in :class:`SimConfig`."""
+
+def is_mission(trajectory: str) -> bool:
+    """A ``trajectory`` that is not one of :data:`TRAJECTORIES` names a mission file."""
+    return trajectory not in TRAJECTORIES
+
+
+def resolve_mission(name: str) -> Path:
+    """The mission file ``name``: as given, else relative to the project root (so the bundled
+    ``ground_station/missions/*`` resolve on every worker); a one-line ValueError otherwise."""
+    p = Path(name)
+    if not p.is_file() and not p.is_absolute() and (ROOT / p).is_file():
+        p = ROOT / p
+    if not p.is_file():
+        raise ValueError(f"{name}: no such mission file (trajectory: {'|'.join(TRAJECTORIES)} or a "
+                         "mission file)")
+    return p
+
+
+def read_mission(path: Path) -> list:
+    """The items of a QGC WPL 110 or .plan mission file (item 0 = home)."""
     from ground_station import missionfile
-    from ground_station.fly import PROJECT_STREAMS, REPORT_STREAMS
-    from ground_station.tlog import TlogWriter
 
-    items = (missionfile.read_plan(mission_path)[0] if str(mission_path).endswith(".plan")
-             else missionfile.read_wpl(mission_path))
-    out_dir.mkdir(parents=True, exist_ok=True)
-    over = {}
-    if inertia_kg_m2 is not None:
-        over = dict(zip(("ixx_kg_m2", "iyy_kg_m2", "izz_kg_m2"), inertia_kg_m2))
-    vp = VehicleParams.for_mass(mass_kg, inertia_rule=inertia_rule, **over)
-    gp = gust if isinstance(gust, GustParams) else (GustParams() if gust else None)
-    plant = Plant(vp, physics_hz=1200, wind_n=tuple(wind_n), gust=gp, seed=seed,
-                  rotor_efficiency=tuple(rotor_efficiency) if rotor_efficiency else (1.0, 1.0, 1.0, 1.0))
-    writer = TlogWriter(out_dir / "flight.tlog")
-    prm = dict(params or {})
-    if controller is not None:
-        prm["CTL_TYPE"] = CTL_TYPE_BY_NAME[controller]
+    return (missionfile.read_plan(path)[0] if str(path).endswith(".plan") else missionfile.read_wpl(path))
+
+
+class _NullWriter:
+    """A tlog writer that keeps nothing (a mission flight without ``out_dir`` sends the same messages)."""
+
+    def write(self, packet: bytes, t_us: int | None = None) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _mission_sitl(cfg: SimConfig, writer, home) -> InProcessSitl:
+    """Plant and firmware of a mission flight: the vehicle on the ground at home, the firmware's
+    parameter defaults but for the case's controller, rates, geometry and overrides."""
+    from firmware_py.lib.airframe import GEOMETRY_NAMES
+
+    if cfg.segment_s is not None or cfg.white_input_noise:
+        raise ValueError("segment_s and white_input_noise apply to trajectory flights, not to a mission")
+    over = {"motor_tau_s": 0.0} if cfg.model == "thesis" else {}
+    if cfg.inertia_kg_m2 is not None:
+        over.update(zip(("ixx_kg_m2", "iyy_kg_m2", "izz_kg_m2"), cfg.inertia_kg_m2))
+    vp = VehicleParams.for_mass(cfg.mass_kg, geometry=cfg.geometry, inertia_rule=cfg.inertia_rule, **over)
+    plant = Plant(vp, model=cfg.model, physics_hz=cfg.physics_hz, wind_n=tuple(cfg.wind_n), gust=cfg.gust,
+                  seed=cfg.seed, rotor_efficiency=tuple(cfg.rotor_efficiency))
+    prm = {"CTL_TYPE": CTL_TYPE_BY_NAME[cfg.controller],
+           "CTL_MASS_KG": cfg.controller_mass_kg or DESIGN_MASS_KG[cfg.controller],
+           "ATT_RATE_HZ": cfg.inner_hz, "POS_RATE_HZ": cfg.outer_hz,
+           "MOT_GEOMETRY": GEOMETRY_NAMES.index(cfg.geometry), **dict(cfg.params)}
     sysid = int(prm.get("SYSID_THISMAV", 1))
     tl = TlogLink(writer, d.MAVLink(None, srcSystem=sysid, srcComponent=1), None, 0)
-    sim = InProcessSitl(plant, params=prm, home=home, controller=controller, extra_links=[tl],
-                        epoch_us=int(time.time() * 1e6), sensors=sensors, seed=seed)
+    sim = InProcessSitl(plant, params=prm, home=home, controller=cfg.controller, rate_hz=cfg.inner_hz,
+                        extra_links=[tl], epoch_us=int(time.time() * 1e6), sensors=cfg.sensors,
+                        seed=cfg.seed)
     tl.clock_us = sim.now_epoch_us
-    if latency_ms is not None:
-        sim.sensor_model = latency_sensor_model(sensors, latency_ms, seed=seed,
-                                                rate_hz=1_000_000 // sim.step_us, home=home)
+    if cfg.latency_ms is not None:
+        sim.sensor_model = latency_sensor_model(cfg.sensors, cfg.latency_ms, seed=cfg.seed,
+                                                rate_hz=cfg.inner_hz, home=home)
     sim.on_gcs_send = lambda m: writer.write(m.get_msgbuf(), t_us=sim.now_epoch_us())
-    csv = open(out_dir / "plant.csv", "w", buffering=1 << 16)  # noqa: SIM115
-    wall0 = time.perf_counter()
-    try:
-        sim.run_s(0.1)
-        if sensors != "ideal":
-            sim.run_s(5.0, until=lambda: sim.stack.estimator.ready)
-        for msg_id in (*REPORT_STREAMS.values(), *PROJECT_STREAMS.values()):  # as `fly` asks
-            sim.command(d.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / 25.0)
-        sim.command(d.MAV_CMD_REQUEST_MESSAGE, d.MAVLINK_MSG_ID_HOME_POSITION)
-        ack = sim.upload_mission(items)
-        if ack != d.MAV_MISSION_ACCEPTED:
-            raise RuntimeError(f"{mission_path}: mission refused by the vehicle (MISSION_ACK type {ack})")
-        a = sim.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-        if a is None or a.result != d.MAV_RESULT_ACCEPTED:
-            raise RuntimeError(f"arming refused: {sim.vehicle.events[-3:]}")
-        sim.run_s(arm_wait_s)
-        a = sim.command(d.MAV_CMD_DO_SET_MODE, 1.0, 3.0)  # AUTO
-        if a is None or a.result != d.MAV_RESULT_ACCEPTED:
-            raise RuntimeError(f"AUTO refused: {sim.vehicle.events[-3:]}")
-        t_auto_s = sim.now_s()
-        v = sim.vehicle
-        cmd = sim._cmd
-        end_us = sim.t_us + int(max_flight_s * 1e6)
-        step_pending = payload_step
-        while v.armed and sim.t_us < end_us:
-            if step_pending is not None and sim.now_s() >= t_auto_s + step_pending[0]:
-                plant.set_mass(step_pending[1])
-                step_pending = None
-            st = plant.state()
-            t_us = sim.t_us
-            sim.step()
+    return sim
+
+
+def _mission_start(sim: InProcessSitl, items, path: Path, sensors: str, arm_wait_s: float = 0.5) -> float:
+    """As a ground station would: telemetry streams, home, mission upload, arm, AUTO; returns the
+    simulated time of the switch to AUTO."""
+    from ground_station.fly import PROJECT_STREAMS, REPORT_STREAMS
+
+    sim.run_s(0.1)
+    if sensors != "ideal":
+        sim.run_s(5.0, until=lambda: sim.stack.estimator.ready)
+    for msg_id in (*REPORT_STREAMS.values(), *PROJECT_STREAMS.values()):  # as `fly` asks
+        sim.command(d.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / 25.0)
+    sim.command(d.MAV_CMD_REQUEST_MESSAGE, d.MAVLINK_MSG_ID_HOME_POSITION)
+    ack = sim.upload_mission(items)
+    if ack != d.MAV_MISSION_ACCEPTED:
+        raise RuntimeError(f"{path}: mission refused by the vehicle (MISSION_ACK type {ack})")
+    a = sim.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    if a is None or a.result != d.MAV_RESULT_ACCEPTED:
+        raise RuntimeError(f"arming refused: {sim.vehicle.events[-3:]}")
+    sim.run_s(arm_wait_s)
+    a = sim.command(d.MAV_CMD_DO_SET_MODE, 1.0, 3.0)  # AUTO
+    if a is None or a.result != d.MAV_RESULT_ACCEPTED:
+        raise RuntimeError(f"AUTO refused: {sim.vehicle.events[-3:]}")
+    return sim.now_s()
+
+
+def _mission_fly(sim: InProcessSitl, cfg: SimConfig, t_auto_s: float, csv, max_flight_s: float) -> SimResult:
+    """Fly in AUTO until disarmed (or ``max_flight_s``), measuring the true position against the
+    reference the navigator gave the position controller; ``csv``: the plant log (or None)."""
+    v, plant = sim.vehicle, sim.plant
+    res, meter = SimResult(config=cfg), _Meter()
+    rec_every = max(1, int(round(cfg.inner_hz / cfg.record_hz)))
+    cmd, k = sim._cmd, 0
+    end_us = sim.t_us + int(max_flight_s * 1e6)
+    step_pending = cfg.payload_step
+    t_true_liftoff = t_liftoff = mass_hat_liftoff = None
+    while v.armed and sim.t_us < end_us:
+        if step_pending is not None and sim.now_s() >= t_auto_s + step_pending[0]:
+            plant.set_mass(step_pending[1])
+            step_pending = None
+        st = plant.state()
+        t, t_us = st.time_s, sim.t_us
+        if t_true_liftoff is None and not st.on_ground:
+            t_true_liftoff = t
+        # measured: the firmware flying (its lift-off declared), not the plant back on the ground
+        measured = v.airborne and not (st.on_ground and t_true_liftoff is not None)
+        if t_liftoff is None and v.airborne:
+            t_liftoff, mass_hat_liftoff = t, v.controller.internals().get("mass_hat_kg")
+        sim.step(st)
+        ref_now = v.fc.reference.pos_ned_m
+        if measured:
+            meter.track(t, st, ref_now, v)
+        meter.omega_peak = max(meter.omega_peak, max(st.omega_rad_s))
+        if k % rec_every == 0:
+            _record(res, t, st, ref_now, v)
+        k += 1
+        if csv is not None:
             vals = (*st.pos_ned_m, *st.vel_ned_m_s, *st.quat_wxyz, *st.omega_rad_s, *cmd)
             csv.write(f"{t_us}," + ",".join(f"{x:.17g}" for x in vals) + "\n")
-            if t_us % 20_000 == 0:
-                sim.poll_gcs()
+        if t_us % 20_000 == 0:
+            sim.poll_gcs()
+    res.ref_start_s = t_liftoff if t_liftoff is not None else float("nan")
+    res.ref_end_s = plant.time_s
+    res.metrics = {**meter.metrics(plant.time_s, cfg.inner_hz, plant.params.omega_max_rad_s),
+                   "lifted_off": t_liftoff is not None, "ref_start_s": res.ref_start_s, "auto_s": t_auto_s,
+                   "true_liftoff_s": t_true_liftoff, "mass_hat_at_liftoff_kg": mass_hat_liftoff,
+                   "mass_hat_end_kg": v.controller.internals().get("mass_hat_kg"),
+                   "sim_time_s": plant.time_s, "disarmed": not v.armed}
+    return res
+
+
+def run_mission(cfg: SimConfig, out_dir: Path | None = None, *, home=ADAMA_HOME,
+                max_flight_s: float = MISSION_MAX_FLIGHT_S) -> SimResult:
+    """Fly the mission file ``cfg.trajectory`` in-process (see the module docstring) with the
+    case's plant and firmware settings; ``cfg.payload_step``'s time counts from the switch to AUTO.
+    ``out_dir``: also ``flight.tlog`` (the messages SITL would send, and the GCS's) and
+    ``plant.csv`` (the plant log format of ``sitl.plant_proc --log``). Metrics as :func:`run`'s,
+    from AUTO to the disarm, plus ``completed`` (landed and disarmed, the last item reached)."""
+    from ground_station.tlog import TlogWriter
+
+    path = resolve_mission(cfg.trajectory)
+    items = read_mission(path)
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    writer = TlogWriter(out_dir / "flight.tlog") if out_dir is not None else _NullWriter()
+    csv = open(out_dir / "plant.csv", "w", buffering=1 << 16) if out_dir is not None else None  # noqa: SIM115
+    try:
+        sim = _mission_sitl(cfg, writer, home)
+        t_auto_s = _mission_start(sim, items, path, cfg.sensors)
+        res = _mission_fly(sim, cfg, t_auto_s, csv, max_flight_s)
         sim.run_s(0.5)  # the landing's last telemetry
         sim.poll_gcs()
     finally:
-        csv.close()
+        if csv is not None:
+            csv.close()
         writer.close()
-    wall = time.perf_counter() - wall0
     reached = sorted({m.seq for _, m in sim.received if m.get_type() == "MISSION_ITEM_REACHED"})
-    summary = {"mission": str(mission_path), "completed": not sim.vehicle.armed, "sim_time_s": sim.now_s(),
-               "auto_time_s": t_auto_s, "wall_time_s": wall, "real_time_factor": sim.now_s() / wall,
-               "items_reached": reached, "tlog": str(out_dir / "flight.tlog"),
-               "plant_log": str(out_dir / "plant.csv")}
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=1))
-    return summary
+    res.metrics.update(mission_items=len(items), items_reached=reached,
+                       completed=res.metrics["disarmed"] and (len(items) - 1) in reached)
+    return res
 
 
 def build_arg_parser() -> argparse.ArgumentParser:
@@ -708,7 +793,7 @@ def write_flight_outputs(res: SimResult, row: dict, out_dir: Path) -> None:
 def _study_flight(case: dict, a) -> int:
     from sitl.campaign import fly_case
 
-    row, res = fly_case(case, keep_result=True)
+    row, res = fly_case(case, keep_result=True, out_dir=a.out)
     if row["status"] == "error":
         print(f"sim: {row['error']}", file=sys.stderr)
         return 1
@@ -718,11 +803,13 @@ def _study_flight(case: dict, a) -> int:
         print(json.dumps(row))
     else:
         pk = row["peak_error_m"]
+        items = (f"; mission items reached {row['items_reached']} of {row['mission_items']}"
+                 if "items_reached" in row else "")
         print(f"sim: {'completed' if row['completed'] else 'NOT completed'}"
               f"{', DIVERGED' if row['diverged'] else ''}: peak error x/y/z/3d {pk['x']:.4g}/{pk['y']:.4g}/"
               f"{pk['z']:.4g}/{pk['3d']:.4g} m, rms 3d {row['rms_error_m']['3d']:.4g} m, saturated "
               f"{'yes' if row['saturated'] else 'no'}; {row['sim_s']:.1f} s simulated in "
-              f"{row['wall_s']:.1f} s"
+              f"{row['wall_s']:.1f} s{items}"
               + (f"; outputs in {a.out}" if a.out is not None else ""))
     return 0 if row["completed"] and not row["diverged"] else 1
 
@@ -739,8 +826,45 @@ def parse_param_assignment(kv: str) -> dict[str, float]:
     return {name.strip().upper(): value}
 
 
+def _flag_given(ap: argparse.ArgumentParser, a, allowed: set[str]) -> str | None:
+    """The first flag given on the command line (not at its default) whose dest is not in ``allowed``."""
+    for act in ap._actions:
+        if act.option_strings and act.dest not in allowed | {"help"} and getattr(a, act.dest) != act.default:
+            return act.option_strings[0]
+    return None
+
+
+def _refusal(ap: argparse.ArgumentParser, a) -> str | None:
+    """A one-line complaint about flags that do not apply to the flight asked for, or None."""
+    if a.case is not None:
+        flag = _flag_given(ap, a, {"case", "out", "json"})
+        if flag:
+            return (f"{flag} does not apply with --case (the flight's parameters are the campaign's; "
+                    "only --out and --json)")
+    if a.mission is not None:
+        if a.segment_s is not None:
+            return "--segment-s applies to a trajectory, not to --mission"
+        try:
+            resolve_mission(str(a.mission))
+        except ValueError:
+            return f"{a.mission}: no such mission file"
+    return None
+
+
+def _case_of_campaign(dir_: str, flight_id: str) -> dict | str:
+    """The case of flight ``flight_id`` of campaign ``dir_`` (or a one-line complaint)."""
+    from sitl.campaign.executor import read_rows
+
+    rows = {r["id"]: r for r in read_rows(Path(dir_) / "results.jsonl")}
+    if flight_id not in rows:
+        return f"no flight {flight_id!r} in {dir_}/results.jsonl"
+    row = rows[flight_id]
+    return {**row["case"], **({"group": row["group"]} if row.get("group") else {})}
+
+
 def main(argv: list[str] | None = None) -> int:
-    a = build_arg_parser().parse_args(argv)
+    ap = build_arg_parser()
+    a = ap.parse_args(argv)
     params: dict[str, float] = {}
     for kv in a.param:
         try:
@@ -748,45 +872,20 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as e:
             print(f"sim: --param {e}", file=sys.stderr)
             return 2
-    bad = _check_numbers(a)
+    bad = _check_numbers(a) or _refusal(ap, a)
     if bad is None and a.gust is not None and len(a.gust) not in (0, 2, 4):
         bad = "--gust takes SIGMA_N TAU_S or SN SE SD TAU_S"
+    if bad is None and a.case is not None:
+        case = _case_of_campaign(*a.case)
+        bad = case if isinstance(case, str) else None
     if bad:
         print(f"sim: {bad}", file=sys.stderr)
         return 2
     if a.case is not None:
-        from sitl.campaign.executor import read_rows
-
-        rows = {r["id"]: r for r in read_rows(Path(a.case[0]) / "results.jsonl")}
-        if a.case[1] not in rows:
-            print(f"sim: no flight {a.case[1]!r} in {a.case[0]}/results.jsonl", file=sys.stderr)
-            return 2
-        row = rows[a.case[1]]
-        return _study_flight({**row["case"], **({"group": row["group"]} if row.get("group") else {})}, a)
-    if a.mission is None:
-        return _study_flight(_case_from_args(a, params), a)
-    if a.out is None:
-        print("sim: --mission needs --out DIR", file=sys.stderr)
-        return 2
-    if not a.mission.is_file():
-        print(f"sim: {a.mission}: no such mission file", file=sys.stderr)
-        return 2
-    try:
-        s = fly_mission(a.mission, a.out, mass_kg=a.mass, wind_n=a.wind, controller=a.controller,
-                        seed=a.seed, gust=_gust_params(a.gust) if a.gust is not None else None,
-                        inertia_rule=a.inertia_rule, params=params, sensors=a.sensors,
-                        inertia_kg_m2=a.inertia, rotor_efficiency=a.rotor_efficiency,
-                        payload_step=a.payload_step, latency_ms=a.latency_ms)
-    except (ValueError, RuntimeError, OSError) as e:
-        print(f"sim: {e}", file=sys.stderr)
-        return 1
-    if a.json:
-        print(json.dumps(s))
-    else:
-        print(f"sim: {'completed' if s['completed'] else 'NOT completed'}: {s['sim_time_s']:.1f} s simulated "
-              f"in {s['wall_time_s']:.1f} s ({s['real_time_factor']:.0f}x real time); items reached "
-              f"{s['items_reached']}; log {s['tlog']}")
-    return 0 if s["completed"] else 1
+        return _study_flight(case, a)
+    if a.mission is not None:
+        a.trajectory = str(a.mission)
+    return _study_flight(_case_from_args(a, params), a)
 
 
 if __name__ == "__main__":

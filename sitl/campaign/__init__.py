@@ -26,7 +26,7 @@ from pathlib import Path
 #: every case key and its default (a key a spec does not give takes this value)
 CASE_DEFAULTS: dict = {
     "controller": "asmc",
-    "trajectory": "thesis",  # thesis | aggressive | square
+    "trajectory": "thesis",  # thesis | aggressive | square | a mission file (sitl.sim.run_mission)
     "segment_s": None,  # None: the trajectory's default
     "model": "rigid",  # plant model: rigid (the project's) | thesis (eq. 3.50 as written, instant rotors)
     "rates_hz": [1200, 400, 100],  # physics, attitude (lockstep), position loop rates
@@ -128,8 +128,11 @@ def row_from_result(case: dict, res, wall_s: float) -> dict:
     pk, rms = m["peak_error_m"], m["rms_error_m"]
     rms3 = math.sqrt(rms["x"] ** 2 + rms["y"] ** 2 + rms["z"] ** 2)  # RMS of the 3-D error's length
     cfg = res.config
-    dur_s = make_trajectory(cfg.trajectory, cfg.segment_s).duration_s
-    completed = bool(m["lifted_off"]) and m["sim_time_s"] >= m["ref_start_s"] + dur_s
+    if "completed" in m:  # a mission: landed and disarmed, its last item reached
+        completed = bool(m["completed"])
+    else:
+        dur_s = make_trajectory(cfg.trajectory, cfg.segment_s).duration_s
+        completed = bool(m["lifted_off"]) and m["sim_time_s"] >= m["ref_start_s"] + dur_s
     nums = [*pk.values(), m["peak_error_3d_m"], *rms.values(), m["peak_attitude_error_rad"]]
     diverged = not all(_finite(v) for v in nums) or m["peak_error_3d_m"] > DIVERGED_M
     return {
@@ -150,6 +153,8 @@ def row_from_result(case: dict, res, wall_s: float) -> dict:
         "mass_hat_end_kg": m["mass_hat_end_kg"],
         "completed": completed, "diverged": diverged,
         "sim_s": m["sim_time_s"], "wall_s": wall_s,
+        **({"mission_items": m["mission_items"], "items_reached": m["items_reached"]}
+           if "items_reached" in m else {}),
     }
 
 
@@ -165,15 +170,16 @@ def error_row(case: dict, exc: BaseException | str, wall_s: float = 0.0) -> dict
             "completed": False, "diverged": False, "sim_s": 0.0, "wall_s": wall_s}
 
 
-def fly_case(case: dict, keep_result: bool = False):
+def fly_case(case: dict, keep_result: bool = False, out_dir: Path | None = None):
     """Fly one case (in this process) and return its row; an exception becomes an error row.
-    With ``keep_result``: ``(row, SimResult or None)``."""
+    With ``keep_result``: ``(row, SimResult or None)``; ``out_dir``: the flight's ``flight.tlog``
+    (and a mission's ``plant.csv``) are written there (``sitl.sim.run_mission`` / ``run``)."""
     from sitl.sim import run
 
     t0 = time.perf_counter()
     res = None
     try:
-        res = run(config_from_case(case))
+        res = run(config_from_case(case), out_dir=out_dir)
         row = row_from_result(case, res, time.perf_counter() - t0)
     except Exception as e:  # noqa: BLE001 - any failure of one flight is that flight's row
         row = error_row(case, e, time.perf_counter() - t0)
