@@ -46,6 +46,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import struct
 import sys
 import time
 from dataclasses import dataclass, field
@@ -122,16 +123,26 @@ def make_trajectory(name: str, segment_s: float | None) -> MinJerkTrajectory:
 
 
 class TlogLink:
-    """A HAL link that writes what the vehicle sends into a .tlog (time = epoch + sim time)."""
+    """A HAL link that writes what the vehicle sends into a .tlog (time = epoch + sim time).
+
+    A message whose fields cannot be encoded (out of range, NaN in an integer field) is dropped
+    and counted in ``tx_encode_errors``, as :class:`firmware_py.hal.sitl.MavLink` and
+    :class:`firmware_py.hal.MemoryLink` do: a bad message must not stop the flight."""
 
     def __init__(self, writer, mav, clock_us, link_id: int) -> None:
         self.writer = writer
         self.mav = mav
         self.clock_us = clock_us
         self.link_id = link_id
+        self.tx_encode_errors = 0
 
     def send(self, msg) -> None:
-        self.writer.write(msg.pack(self.mav), t_us=self.clock_us())
+        try:
+            buf = msg.pack(self.mav)
+        except struct.error:
+            self.tx_encode_errors += 1
+            return
+        self.writer.write(buf, t_us=self.clock_us())
 
     def recv_pending(self, max_n: int = 200) -> list:
         return []
@@ -321,12 +332,8 @@ def latency_sensor_model(sensors: str, latency_ms: float, *, seed: int, rate_hz:
     return SensorModel(prof, home, seed=seed, rate_hz=rate_hz)
 
 
-def run(cfg: SimConfig, out_dir: Path | None = None) -> SimResult:
-    """One study flight through the firmware (see the module docstring); metrics in ``metrics``.
-    A ``cfg.trajectory`` that names a mission file flies it (:func:`run_mission`)."""
-    if is_mission(cfg.trajectory):
-        return run_mission(cfg, out_dir)
-    traj = make_trajectory(cfg.trajectory, cfg.segment_s)
+def _study_sitl(cfg: SimConfig, traj: MinJerkTrajectory, extra_links=()) -> InProcessSitl:
+    """Plant and firmware of a study flight: the vehicle at rest on the trajectory's first point."""
     if cfg.payload_step is not None and not 0.0 <= cfg.payload_step[0] <= traj.duration_s + cfg.settle_s:
         raise ValueError(f"payload step at {cfg.payload_step[0]} s: outside the flight (0 .. "
                          f"{traj.duration_s + cfg.settle_s:g} s after the reference starts)")
@@ -342,7 +349,8 @@ def run(cfg: SimConfig, out_dir: Path | None = None) -> SimResult:
     if cfg.inner_hz % cfg.outer_hz:
         raise ValueError("rates must be integer multiples: inner of outer")
     sim = InProcessSitl(plant, params={**_study_params(cfg), **dict(cfg.params)}, controller=cfg.controller,
-                        rate_hz=cfg.inner_hz, gcs=False, sensors=cfg.sensors, seed=cfg.seed)
+                        rate_hz=cfg.inner_hz, gcs=False, sensors=cfg.sensors, seed=cfg.seed,
+                        extra_links=extra_links, epoch_us=int(time.time() * 1e6) if extra_links else 0)
     if cfg.latency_ms is not None:
         sim.sensor_model = latency_sensor_model(cfg.sensors, cfg.latency_ms, seed=cfg.seed,
                                                 rate_hz=cfg.inner_hz)
@@ -350,7 +358,53 @@ def run(cfg: SimConfig, out_dir: Path | None = None) -> SimResult:
         if cfg.sensors != "ideal":
             raise ValueError("white_input_noise is an experiment on the ideal profile")
         sim.sample_filter = WhiteInputNoise(seed=cfg.seed)
-    sim.step()  # the vehicle exists and has a state
+    return sim
+
+
+def _tlog_streams(sim: InProcessSitl) -> None:
+    """Without a ground station: the telemetry ``ground_station fly`` asks for (25 Hz) and the home
+    position, straight into the vehicle's stream table (telemetry only, the flight is unchanged)."""
+    from firmware_py.modules import telemetry as tm
+    from ground_station.fly import PROJECT_STREAMS, REPORT_STREAMS
+
+    v = sim.vehicle
+    for msg_id in (*REPORT_STREAMS.values(), *PROJECT_STREAMS.values()):
+        v.streams.set_interval_us(msg_id, 1e6 / 25.0)
+    home = tm.build("HOME_POSITION", v, sim.now_s())
+    if home is not None:
+        v.send(home)
+
+
+def run(cfg: SimConfig, out_dir: Path | None = None) -> SimResult:
+    """One study flight through the firmware (see the module docstring); metrics in ``metrics``.
+    A ``cfg.trajectory`` that names a mission file flies it (:func:`run_mission`). ``out_dir``:
+    also ``flight.tlog``, the messages the vehicle sends (the flight is the same with or without)."""
+    if is_mission(cfg.trajectory):
+        return run_mission(cfg, out_dir)
+    traj = make_trajectory(cfg.trajectory, cfg.segment_s)
+    writer = links = None
+    if out_dir is not None:
+        from ground_station.tlog import TlogWriter
+
+        out_dir.mkdir(parents=True, exist_ok=True)
+        writer = TlogWriter(out_dir / "flight.tlog")
+        links = [TlogLink(writer, d.MAVLink(None, srcSystem=int(dict(cfg.params).get("SYSID_THISMAV", 1)),
+                                            srcComponent=1), None, 0)]
+    try:
+        sim = _study_sitl(cfg, traj, links or ())
+        sim.step()  # the vehicle exists and has a state
+        if links:
+            links[0].clock_us = sim.now_epoch_us
+            _tlog_streams(sim)
+        return _start_and_fly(sim, traj, cfg)
+    finally:
+        if writer is not None:
+            writer.close()
+
+
+def _start_and_fly(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig) -> SimResult:
+    """Wait for the estimator (non-ideal sensors), arm, start the trajectory, fly and measure."""
+    plant = sim.plant
     if cfg.sensors != "ideal":  # on the ground until the estimator is ready (as a pre-arm check)
         sim.run_s(cfg.ready_timeout_s, until=lambda: sim.stack.estimator.ready)
         if not sim.stack.estimator.ready:
