@@ -84,12 +84,57 @@ def analyse(rec: FlightRecord, *, source: str = "log") -> Analysis:
     """The analysis that fits the autopilot that flew: the project's firmware against its own
     minimum-jerk planner (rebuilt), any other autopilot against straight legs (ground_station.legs)."""
     profile = rec.profile()
-    an = (
-        _analyse_minjerk(rec, source=source) if profile.minimum_jerk_reference else _analyse_legs(rec, source)
-    )
+    if not rec.mission_items() and rec.asmc:
+        an = _analyse_vehicle_reference(rec, source)
+    elif profile.minimum_jerk_reference:
+        an = _analyse_minjerk(rec, source=source)
+    else:
+        an = _analyse_legs(rec, source)
     an.autopilot = profile.label
     an.summary["autopilot"] = profile.label
     return an
+
+
+def _analyse_vehicle_reference(rec: FlightRecord, source: str) -> Analysis:
+    """A log without a mission from the project's firmware following a planned trajectory (the
+    thesis study's flights, ``python -m sitl.sim --case``): nothing to rebuild, so the reference is
+    the vehicle's own (ASMC_STATUS.pos_ref_ned), while armed; no waypoints, no completion."""
+    from ground_station.record import ReportError
+
+    if rec.home is None:
+        raise ReportError("no mission and no HOME_POSITION in the log: no frame for the positions")
+    t_s, pos, pos_source = actual_positions(rec, rec.home)
+    vref = vehicle_reference(rec)
+    vt = [t for t, _p in vref]
+    t0 = next((t for t, _m, a in rec.heartbeats if a), vt[0] if vt else None)
+    t_end = vt[-1] if vt else None
+    t1 = next((t for t, _m, a in rec.heartbeats if t0 is not None and t > t0 and not a), t_end)
+    window = (t0, t1) if t0 is not None and t1 is not None else None
+    ref = [
+        vehicle_reference_at(vref, vt, t, max_gap_s=0.2) if window and window[0] <= t <= window[1] else None
+        for t in t_s
+    ]
+    errs = [(p[0] - r[0], p[1] - r[1], p[2] - r[2]) for p, r in zip(pos, ref) if r is not None]
+    tracking = {"samples": len(errs), "window_t_s": list(window) if window else None, **_axis_stats(errs)}
+    summary = _basic_summary(rec, source, rec.home, [], pos_source)
+    summary.update(
+        {
+            "mission_from": "none: a trajectory flight",
+            "reference": {"kind": "the vehicle's own (ASMC_STATUS.pos_ref_ned): no mission in the log"},
+            "mission_start_t_s": window[0] if window else None,
+            "mission_end_t_s": window[1] if window else None,
+            "duration_s": (window[1] - window[0]) if window else None,
+            "completed": None,
+            "waypoints": [],
+            "tracking_error": tracking,
+            "tracking_error_vs_vehicle_reference": tracking,
+            "reference_vs_vehicle_reference": {"samples": 0},
+            "reference_vs_vehicle_reference_max_m": None,
+            "notes": ["no mission in the log: tracking error against the vehicle's own reference (armed)"],
+        }
+    )
+    return Analysis(summary=summary, t_s=t_s, pos=pos, ref=ref, targets=[], segments=[], window=window,
+                    track_window=window, vehicle_ref=vref)
 
 
 def _record_facts(rec: FlightRecord, source: str, home: Any, items: list) -> dict[str, Any]:

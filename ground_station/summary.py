@@ -136,6 +136,8 @@ def summary_markdown(s: dict[str, Any]) -> str:
     ref = s["reference"]
     lat, lon, alt = s["home_lat_lon_alt"]
     result = "completed" if s["completed"] else "not completed"
+    if s["completed"] is None:  # no mission (analysis._analyse_vehicle_reference)
+        result = "a trajectory flight, no mission"
     wall = s.get("log_wall_span_s")
     win = te.get("window_t_s")
     md = [
@@ -146,10 +148,12 @@ def summary_markdown(s: dict[str, Any]) -> str:
         f"{lat:.7f}, {lon:.7f}, {alt:.1f} m AMSL (from {s.get('home_from', 'mission item 0')})",
         f"- Result: **{result}**, duration {_f(s['duration_s'], 's', 1)} of vehicle time, AUTO to disarm"
         + (f" (the log spans {wall:.1f} s of wall time)" if wall is not None else ""),
-        f"- Reference: minimum-jerk segments, speed {ref['speed_m_s']} m/s, "
-        f"acceleration {ref['acc_m_s2']} m/s² ({ref['params_from']}); position from {s['position_source']}",
-        "- Tracking error, actual - planned reference, "
-        + (f"lift-off to touchdown (t = {win[0]:.2f} .. {win[1]:.2f} s)" if win else "no window")
+        (f"- Reference: {ref['kind']}" if "kind" in ref else f"- Reference: minimum-jerk segments, speed "
+         f"{ref['speed_m_s']} m/s, acceleration {ref['acc_m_s2']} m/s² ({ref['params_from']})")
+        + f"; position from {s['position_source']}",
+        ("- Tracking error, actual - the vehicle's own reference, armed " if "kind" in ref
+         else "- Tracking error, actual - planned reference, lift-off to touchdown ")
+        + (f"(t = {win[0]:.2f} .. {win[1]:.2f} s)" if win else "no window")
         + f", {te.get('samples', 0)} samples:",
         "",
         "| | 3-D | north | east | up |",

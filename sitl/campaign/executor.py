@@ -3,8 +3,9 @@
 By default an embedded ``LocalCluster`` (one single-threaded worker process per core, or
 ``workers``); with ``scheduler`` (``tcp://HOST:PORT``) an existing Dask cluster. Each flight is
 one task (``sitl.campaign.fly_case``): a flight that raises comes back as an error row; a worker
-that dies has its task re-run elsewhere by the scheduler (``distributed.scheduler.allowed-failures``),
-and a task that kills workers every time becomes an error row too. ``resume`` runs only the
+that dies has its task re-run elsewhere by the scheduler (``distributed.scheduler.allowed-failures``,
+:data:`ALLOWED_FAILURES` on the embedded cluster), and a task that kills workers every time becomes
+an error row too. ``resume`` runs only the
 cases whose id is not in the results file yet.
 """
 
@@ -19,6 +20,11 @@ from pathlib import Path
 from sitl.campaign import case_id, error_row, fly_case, succeeded
 
 RESULTS = "results.jsonl"
+#: how many worker deaths a flight may cause before it is given up (``KilledWorker``, an error row):
+#: Dask's ``distributed.scheduler.allowed-failures``, set explicitly on the embedded cluster; an
+#: external scheduler uses its own configuration (docs/campaigns.md: start it with
+#: ``DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES=3``)
+ALLOWED_FAILURES = 3
 
 
 def read_rows(path: Path) -> list[dict]:
@@ -82,8 +88,11 @@ def make_client(workers: int | None = None, scheduler: str | None = None):
 
     if scheduler:
         return Client(scheduler, timeout="30s"), None
+    import dask
+
     n = workers or os.cpu_count() or 1
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
+    with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
+        cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
     return Client(cluster), cluster
 
 

@@ -5,6 +5,7 @@ row, the report and the A/B comparison are written, a listed flight re-flies alo
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -17,7 +18,7 @@ from pathlib import Path
 import pytest
 
 from sitl.campaign import case_id, config_from_case, expand_spec, load_spec, normalise_case
-from sitl.campaign.executor import read_rows
+from sitl.campaign.executor import ALLOWED_FAILURES, read_rows
 
 ROOT = Path(__file__).resolve().parents[2]
 SMOKE = ROOT / "campaigns" / "smoke.toml"
@@ -44,6 +45,40 @@ def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def _dask_cluster(tmp_path: Path, n_workers: int, nanny: bool = True):
+    """A real ``dask scheduler`` and ``n_workers`` ``dask worker`` processes on loopback (every
+    one stopped at the end); yields the scheduler's address."""
+    from distributed import Client
+
+    port = _free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    env = {**ENV, "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": str(ALLOWED_FAILURES)}
+    procs = [subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port",
+                               str(port), "--no-dashboard"], cwd=tmp_path, env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
+    try:
+        for i in range(n_workers):
+            procs.append(subprocess.Popen(
+                [sys.executable, "-m", "dask", "worker", addr, "--nthreads", "1", "--host", "127.0.0.1",
+                 "--no-dashboard", "--name", f"w{i}", "--local-directory", str(tmp_path / f"w{i}"),
+                 "--nanny" if nanny else "--no-nanny"],
+                cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        with Client(addr, timeout="30s") as c:
+            c.wait_for_workers(n_workers, timeout=60)
+            assert len(c.scheduler_info()["workers"]) == n_workers
+        yield addr
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
 
 
 # ---------------------------------------------------------------------------- specs (fast)
@@ -119,33 +154,9 @@ def test_smoke_same_rows_on_embedded_and_tcp_cluster_report_and_refly(tmp_path):
     for r_ in rows.values():
         assert set(r_["peak_error_m"]) == {"x", "y", "z", "3d"} and 0 < r_["rms_error_m"]["3d"] < 0.1
     # a real scheduler and two worker processes on loopback
-    port = _free_port()
-    addr = f"tcp://127.0.0.1:{port}"
-    procs = [subprocess.Popen([sys.executable, "-m", "dask", "scheduler", "--host", "127.0.0.1", "--port",
-                               str(port), "--no-dashboard"], cwd=tmp_path, env=ENV,
-                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)]
-    try:
-        for i in range(2):
-            procs.append(subprocess.Popen(
-                [sys.executable, "-m", "dask", "worker", addr, "--nthreads", "1", "--host", "127.0.0.1",
-                 "--no-dashboard", "--name", f"w{i}", "--local-directory", str(tmp_path / f"w{i}")],
-                cwd=ROOT, env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        from distributed import Client
-
-        with Client(addr, timeout="30s") as c:
-            c.wait_for_workers(2, timeout=60)
-            assert len(c.scheduler_info()["workers"]) == 2
+    with _dask_cluster(tmp_path, 2) as addr:
         r = _run("sitl.campaign", str(SMOKE), "--out", str(tcp), "--scheduler", addr)
         assert r.returncode == 0, r.stderr
-    finally:
-        for p in reversed(procs):
-            p.terminate()
-        for p in procs:
-            try:
-                p.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                p.wait()
     other = _rows_by_id(tcp)
     assert set(other) == set(rows)
     for k in rows:
@@ -217,3 +228,43 @@ def test_compare_two_controllers_paired(tmp_path):
         assert ca["controller"] == "asmc" and cb["controller"] == "asmc_fixed"
         assert {**ca, "controller": None} == {**cb, "controller": None}
     assert (out / "compare.png").stat().st_size > 5_000 and "Wilcoxon" in (out / "compare.md").read_text()
+
+
+@pytest.mark.slow
+def test_worker_killed_mid_campaign_flight_retried_every_row_once(tmp_path):
+    """SIGKILL of a worker process (no nanny to restart it) while it flies: the scheduler re-runs
+    its flight on the other worker (allowed-failures), the campaign completes, every row once."""
+    from distributed import Client
+
+    spec = tmp_path / "eight.toml"
+    spec.write_text('seed = 5\n[base]\ntrajectory = "square"\nsegment_s = 2.0\n[[group]]\nname = "m"\n'
+                    '[group.grid]\nmass_kg = [0.3, 0.5, 0.7, 0.9, 1.1, 1.3, 1.5, 1.7]\n')
+    want = {case_id(c) for c in expand_spec(load_spec(spec))}
+    out = tmp_path / "out"
+    with _dask_cluster(tmp_path, 2, nanny=False) as addr, Client(addr, timeout="30s") as c:
+        pids = c.run(os.getpid)  # worker address -> its process id
+        camp = subprocess.Popen([sys.executable, "-m", "sitl.campaign", str(spec), "--out", str(out),
+                                 "--scheduler", addr, "--quiet"], cwd=ROOT, env=ENV,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        try:
+            victim = None
+            t_end = time.monotonic() + 120
+            while victim is None and time.monotonic() < t_end and camp.poll() is None:
+                busy = [w for w, keys in c.processing().items() if keys]
+                if len(read_rows(out / "results.jsonl")) >= 1 and busy:
+                    victim = busy[0]
+                    flight = c.processing()[victim]
+                    os.kill(pids[victim], signal.SIGKILL)
+                time.sleep(0.02)
+            assert victim is not None, "no worker was flying while flights were left"
+            _, err = camp.communicate(timeout=180)
+        finally:
+            if camp.poll() is None:
+                camp.kill()
+                camp.wait()
+        assert camp.returncode == 0, err
+        assert len(c.scheduler_info()["workers"]) == 1  # the killed worker stayed dead
+    rows = read_rows(out / "results.jsonl")
+    assert sorted(r["id"] for r in rows) == sorted(want)  # every flight, each exactly once
+    assert all(r["status"] == "ok" and r["completed"] for r in rows)
+    assert {f"flight-{r['id']}" for r in rows} >= set(flight)  # the killed flight too, re-flown
