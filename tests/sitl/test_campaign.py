@@ -175,6 +175,13 @@ def test_smoke_same_rows_on_embedded_and_tcp_cluster_report_and_refly(tmp_path):
     assert r.returncode == 0, r.stderr
     assert _without_wall(json.loads(r.stdout.strip().splitlines()[-1])) == _without_wall(worst)
     assert (tmp_path / "refly" / "flight.csv").stat().st_size > 10_000
+    # its .tlog: the report takes a trajectory flight (no mission) against the vehicle's own reference
+    r = _run("ground_station", "report", str(tmp_path / "refly" / "flight.tlog"), "--out",
+             str(tmp_path / "rep"))
+    assert r.returncode == 0, r.stderr
+    s = json.loads((tmp_path / "rep" / "summary.json").read_text())
+    assert s["completed"] is None and s["mission_items"] == 0
+    assert abs(s["tracking_error"]["max_m"] - worst["peak_error_m"]["3d"]) < 0.01
 
 
 @pytest.mark.slow
@@ -231,14 +238,17 @@ def test_compare_two_controllers_paired(tmp_path):
 
 
 @pytest.mark.slow
-def test_worker_killed_mid_campaign_flight_retried_every_row_once(tmp_path):
+def test_worker_killed_mid_campaign_flight_retried_every_row_once_mission_case_report(tmp_path):
     """SIGKILL of a worker process (no nanny to restart it) while it flies: the scheduler re-runs
-    its flight on the other worker (allowed-failures), the campaign completes, every row once."""
+    its flight on the other worker (allowed-failures), the campaign completes, every row once.
+    One of the flights is a mission file; re-flown alone with --case it gives the same row and a
+    .tlog that ``ground_station report`` reads."""
     from distributed import Client
 
-    spec = tmp_path / "eight.toml"
-    spec.write_text('seed = 5\n[base]\ntrajectory = "square"\nsegment_s = 2.0\n[[group]]\nname = "m"\n'
-                    '[group.grid]\nmass_kg = [0.3, 0.5, 0.7, 0.9, 1.1, 1.3, 1.5, 1.7]\n')
+    spec = tmp_path / "six.toml"
+    spec.write_text('seed = 5\n[[group]]\nname = "m"\n[group.set]\ntrajectory = "square"\nsegment_s = 1.0\n'
+                    '[group.grid]\nmass_kg = [0.3, 0.6, 0.9, 1.2, 1.5]\n[[group]]\nname = "hop"\n'
+                    '[group.set]\ntrajectory = "ground_station/missions/hop.waypoints"\n')
     want = {case_id(c) for c in expand_spec(load_spec(spec))}
     out = tmp_path / "out"
     with _dask_cluster(tmp_path, 2, nanny=False) as addr, Client(addr, timeout="30s") as c:
@@ -266,5 +276,16 @@ def test_worker_killed_mid_campaign_flight_retried_every_row_once(tmp_path):
         assert len(c.scheduler_info()["workers"]) == 1  # the killed worker stayed dead
     rows = read_rows(out / "results.jsonl")
     assert sorted(r["id"] for r in rows) == sorted(want)  # every flight, each exactly once
-    assert all(r["status"] == "ok" and r["completed"] for r in rows)
+    assert all(r["status"] == "ok" and r["completed"] and not r["diverged"] for r in rows)
     assert {f"flight-{r['id']}" for r in rows} >= set(flight)  # the killed flight too, re-flown
+    hop = next(r for r in rows if r["group"] == "hop")
+    assert hop["items_reached"] == [1, 2, 3] and 0 < hop["peak_error_m"]["3d"] < 0.1
+    r = _run("sitl.sim", "--case", str(out), hop["id"], "--out", str(tmp_path / "hop"), "--json")
+    assert r.returncode == 0, r.stderr
+    assert _without_wall(json.loads(r.stdout.strip().splitlines()[-1])) == _without_wall(hop)
+    rep = _run("ground_station", "report", str(tmp_path / "hop" / "flight.tlog"), "--out",
+               str(tmp_path / "rep"))
+    assert rep.returncode == 0, rep.stderr
+    s = json.loads((tmp_path / "rep" / "summary.json").read_text())
+    assert s["completed"] is True and s["mission_items"] == 4
+    assert abs(s["tracking_error"]["max_m"] - hop["peak_error_m"]["3d"]) < 0.01

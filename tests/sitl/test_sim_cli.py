@@ -21,17 +21,24 @@ def _run(*args: str) -> subprocess.CompletedProcess:
                           timeout=300)
 
 
-def test_mission_in_process_then_report(tmp_path):
+def test_mission_in_process_row_then_report(tmp_path):
     r = _run("sitl.sim", "--mission", str(SQUARE), "--out", str(tmp_path), "--json")
     assert r.returncode == 0, r.stderr
-    row = json.loads(r.stdout.strip().splitlines()[-1])
-    assert row["completed"] and row["items_reached"] == [1, 2, 3, 4, 5, 6, 7]
-    assert row["sim_time_s"] > 20.0
+    row = json.loads(r.stdout.strip().splitlines()[-1])  # the flight's campaign row
+    assert row["status"] == "ok" and row["completed"] and not row["diverged"]
+    assert row["items_reached"] == [1, 2, 3, 4, 5, 6, 7] and row["mission_items"] == 8
+    assert row["case"]["trajectory"] == str(SQUARE) and row["sim_s"] > 20.0 and row["wall_s"] > 0
+    for k in ("peak_error_m", "rms_error_m"):
+        assert set(row[k]) == {"x", "y", "z", "3d"} and all(0 <= v < 0.5 for v in row[k].values())
+    assert row["peak_error_m"]["3d"] > 0 and row["saturated"] in (True, False)
+    assert json.loads((tmp_path / "row.json").read_text()) == row
     rep = _run("ground_station", "report", str(tmp_path / "flight.tlog"), "--out", str(tmp_path / "report"))
     assert rep.returncode == 0, rep.stderr
     s = json.loads((tmp_path / "report" / "summary.json").read_text())
     assert s["completed"] is True and s["mission_items"] == 8
     assert (tmp_path / "report" / "position.png").stat().st_size > 10_000
+    # the report's tracking error (25 Hz telemetry) is the row's (every 400 Hz step) within 1 cm
+    assert abs(s["tracking_error"]["max_m"] - row["peak_error_m"]["3d"]) < 0.01
     # the plant log has one row per 400 Hz step of the flight
     rows = (tmp_path / "plant.csv").read_text().splitlines()
     assert len(rows) > 400 * 15
