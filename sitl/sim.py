@@ -12,22 +12,27 @@ Three uses:
 
 - one study flight from the command line, every campaign dimension a flag (``docs/campaigns.md``)::
 
-      python -m sitl.sim [--trajectory thesis|aggressive|square] [--mass KG] [--gust SIGMA_N TAU_S]
-                         [--payload-step T_S KG] [--rotor-efficiency E1 E2 E3 E4] ... [--out DIR] [--json]
+      python -m sitl.sim [--trajectory thesis|aggressive|square | --mission FILE] [--mass KG]
+                         [--gust SIGMA_N TAU_S] [--payload-step T_S KG] [--rotor-efficiency E1 E2 E3 E4]
+                         ... [--out DIR] [--json]
       python -m sitl.sim --case CAMPAIGN_DIR ID --out DIR      # re-fly one flight of a campaign
 
-  ``--json``: the last line is the flight's campaign row; ``--out``: row.json, flight.csv, flight.png;
+  ``--json``: the last line is the flight's campaign row; ``--out``: row.json, flight.csv, flight.png
+  and flight.tlog (the messages the vehicle sends: ``python -m ground_station report
+  DIR/flight.tlog`` reads it; a trajectory flight has no mission, the report then measures
+  against the vehicle's own reference); ``--case`` takes only ``--out`` and ``--json``;
 - the thesis study (:func:`run`, ``sitl.study``, ``sitl.campaign``): the thesis's multi-segment minimum-jerk
   reference enters the firmware as the navigator's ``follow`` procedure
   (``Vehicle.fly_trajectory``); the harness only arms, starts it, and measures;
-- a mission file, as a user would fly it in SITL::
-
-      python -m sitl.sim --mission FILE --out DIR [--mass KG] [--wind N E D] [--controller C] ...
-
-  uploads it (mission protocol), arms, switches to AUTO, flies until landed and disarmed, and
-  writes ``DIR/flight.tlog`` with the messages SITL would send (``python -m ground_station
-  report DIR/flight.tlog --out DIR/report`` works on it) and ``DIR/plant.csv`` (the plant log
-  format of ``sitl.plant_proc --log``).
+- a mission file (:func:`run_mission`; a case whose ``trajectory`` names a mission file, or
+  ``--mission FILE``), as a user would fly it in SITL: uploads it (mission protocol), arms,
+  switches to AUTO, flies until landed and disarmed, measures the true position against the
+  reference the navigator gives the position controller while flying (lift-off declared, not
+  back on the ground), and returns the same row; with ``--out`` also ``DIR/flight.tlog`` (with the
+  mission items: ``ground_station report`` works unchanged) and ``DIR/plant.csv`` (the plant
+  log format of ``sitl.plant_proc --log``). The firmware's parameter defaults apply but for the
+  case's controller, controller mass, rates, geometry and overrides (a study flight also turns
+  the armed spin and the battery failsafe off); the payload step counts from the switch to AUTO.
 
 Rates: physics ``physics_hz`` (1200 Hz), lockstep = the attitude task rate ``inner_hz`` (400 Hz;
 1200 Hz for the thesis ASMC as written), position task ``outer_hz`` (100 Hz), as firmware
@@ -717,21 +722,23 @@ def run_mission(cfg: SimConfig, out_dir: Path | None = None, *, home=ADAMA_HOME,
 def build_arg_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="python -m sitl.sim", description=__doc__.split("\n")[0],
-        epilog="A study flight (--trajectory, the default) prints its campaign row (docs/campaigns.md); "
-               "--mission flies a mission file; --case DIR ID re-flies a campaign's flight.")
+        epilog="A study flight (--trajectory, the default) or a mission file (--mission) prints its "
+               "campaign row (docs/campaigns.md); --case DIR ID re-flies a campaign's flight.")
     src = ap.add_mutually_exclusive_group()
     src.add_argument("--trajectory", choices=("thesis", "aggressive", "square"), default=None,
                      help="study flight on this reference (default thesis)")
-    src.add_argument("--mission", type=Path, help="mission file (QGC WPL 110 or .plan)")
-    src.add_argument("--case", nargs=2, metavar=("DIR", "ID"), help="re-fly flight ID of campaign DIR")
+    src.add_argument("--mission", type=Path, help="mission file (QGC WPL 110 or .plan): the same row")
+    src.add_argument("--case", nargs=2, metavar=("DIR", "ID"),
+                     help="re-fly flight ID of campaign DIR (only --out and --json apply)")
     ap.add_argument("--out", type=Path, default=None,
-                    help="output directory (mission: flight.tlog, plant.csv; study flight: row.json, "
-                         "flight.csv, flight.png); required with --mission")
-    ap.add_argument("--segment-s", type=float, default=None, help="study flight: segment duration [s]")
+                    help="output directory: row.json, flight.csv, flight.png, flight.tlog (and a "
+                         "mission's plant.csv)")
+    ap.add_argument("--segment-s", type=float, default=None,
+                    help="trajectory: segment duration [s] (not with --mission)")
     ap.add_argument("--model", choices=("rigid", "thesis"), default="rigid",
-                    help="study flight: plant model (thesis: eq. 3.50 as written, instant rotors)")
+                    help="plant model (thesis: eq. 3.50 as written, instant rotors)")
     ap.add_argument("--rates", type=int, nargs=3, default=(1200, 400, 100),
-                    metavar=("PHYSICS_HZ", "ATT_HZ", "POS_HZ"), help="study flight: loop rates")
+                    metavar=("PHYSICS_HZ", "ATT_HZ", "POS_HZ"), help="loop rates")
     ap.add_argument("--mass", type=float, default=0.5, help="vehicle mass [kg] (default 0.5)")
     inr = ap.add_mutually_exclusive_group()
     inr.add_argument("--inertia-rule", default="linear", choices=("linear", "fixed"),
@@ -753,7 +760,7 @@ def build_arg_parser() -> argparse.ArgumentParser:
                     help="position-sensor (GPS/mocap) latency over the profile's [ms]")
     ap.add_argument("--controller", default=None, choices=sorted(CTL_TYPE_BY_NAME))
     ap.add_argument("--controller-mass", type=float, default=None,
-                    help="study flight: the controller's mass [kg] (default its design value)")
+                    help="the controller's mass [kg] (default its design value)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                     help="firmware parameter override (repeatable)")
     ap.add_argument("--seed", type=int, default=0)
