@@ -81,6 +81,9 @@ def normalise_case(case: dict) -> dict:
     if (out["payload_step_s"] is None) != (out["payload_kg"] is None and out["payload_ratio"] is None):
         raise ValueError("a payload step needs payload_step_s and payload_kg (or payload_ratio)")
     out["seed"] = int(out["seed"])
+    out["trajectory"] = str(out["trajectory"])
+    if out["trajectory"] not in ("thesis", "aggressive", "square") and out["segment_s"] is not None:
+        raise ValueError(f"segment_s applies to a trajectory, not to the mission file {out['trajectory']!r}")
     if "group" in case:
         out["group"] = str(case["group"])
     return out

@@ -43,6 +43,8 @@ def test_mission_file_is_a_trajectory_of_a_case(tmp_path, monkeypatch):
     c = normalise_case({"trajectory": HOP, "mass_kg": 1.0})
     assert c["trajectory"] == HOP and config_from_case(c).trajectory == HOP
     assert case_id(c) != case_id({"mass_kg": 1.0})
+    with pytest.raises(ValueError, match="segment_s applies to a trajectory"):
+        normalise_case({"trajectory": HOP, "segment_s": 2.0})
 
 
 @pytest.mark.parametrize("argv, needle", [
