@@ -596,6 +596,8 @@ def _mission_sitl(cfg: SimConfig, writer, home) -> InProcessSitl:
 
     if cfg.segment_s is not None or cfg.white_input_noise:
         raise ValueError("segment_s and white_input_noise apply to trajectory flights, not to a mission")
+    if cfg.inner_hz % cfg.outer_hz:
+        raise ValueError("rates must be integer multiples: inner of outer")
     over = {"motor_tau_s": 0.0} if cfg.model == "thesis" else {}
     if cfg.inertia_kg_m2 is not None:
         over.update(zip(("ixx_kg_m2", "iyy_kg_m2", "izz_kg_m2"), cfg.inertia_kg_m2))
