@@ -499,6 +499,8 @@ def _record(res: SimResult, t: float, ps, ref_now, v) -> None:
 
 
 def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig) -> SimResult:
+    """Step the started study flight to the reference's end plus ``settle_s`` (or the spool-up
+    guard), measuring against the trajectory at every lockstep step from its start."""
     v, plant, nav = sim.vehicle, sim.plant, sim.vehicle.nav
     res = SimResult(config=cfg)
     meter = _Meter()

@@ -69,3 +69,11 @@ def test_case_of_an_unknown_flight_one_line(tmp_path, capsys):
 
 def test_root_is_the_project():
     assert (ROOT / "ground_station" / "missions").is_dir() and Path(__file__).resolve().is_relative_to(ROOT)
+
+
+def test_bundled_missions_spec_names_existing_mission_files():
+    from sitl.campaign import expand_spec, load_spec
+
+    cases = expand_spec(load_spec(ROOT / "campaigns" / "missions.toml"))
+    assert len(cases) == 20 and len({case_id(c) for c in cases}) == 20
+    assert all(is_mission(c["trajectory"]) and resolve_mission(c["trajectory"]).is_file() for c in cases)
