@@ -698,7 +698,8 @@ def run_mission(cfg: SimConfig, out_dir: Path | None = None, *, home=ADAMA_HOME,
     case's plant and firmware settings; ``cfg.payload_step``'s time counts from the switch to AUTO.
     ``out_dir``: also ``flight.tlog`` (the messages SITL would send, and the GCS's) and
     ``plant.csv`` (the plant log format of ``sitl.plant_proc --log``). Metrics as :func:`run`'s,
-    from AUTO to the disarm, plus ``completed`` (landed and disarmed, the last item reached)."""
+    over the steps of AUTO to the disarm where the vehicle flies (its lift-off declared, not
+    back on the ground), plus ``completed`` (landed and disarmed, the last item reached)."""
     from ground_station.tlog import TlogWriter
 
     path = resolve_mission(cfg.trajectory)
