@@ -12,22 +12,27 @@ Three uses:
 
 - one study flight from the command line, every campaign dimension a flag (``docs/campaigns.md``)::
 
-      python -m sitl.sim [--trajectory thesis|aggressive|square] [--mass KG] [--gust SIGMA_N TAU_S]
-                         [--payload-step T_S KG] [--rotor-efficiency E1 E2 E3 E4] ... [--out DIR] [--json]
+      python -m sitl.sim [--trajectory thesis|aggressive|square | --mission FILE] [--mass KG]
+                         [--gust SIGMA_N TAU_S] [--payload-step T_S KG] [--rotor-efficiency E1 E2 E3 E4]
+                         ... [--out DIR] [--json]
       python -m sitl.sim --case CAMPAIGN_DIR ID --out DIR      # re-fly one flight of a campaign
 
-  ``--json``: the last line is the flight's campaign row; ``--out``: row.json, flight.csv, flight.png;
+  ``--json``: the last line is the flight's campaign row; ``--out``: row.json, flight.csv, flight.png
+  and flight.tlog (the messages the vehicle sends: ``python -m ground_station report
+  DIR/flight.tlog`` reads it; a trajectory flight has no mission, the report then measures
+  against the vehicle's own reference); ``--case`` takes only ``--out`` and ``--json``;
 - the thesis study (:func:`run`, ``sitl.study``, ``sitl.campaign``): the thesis's multi-segment minimum-jerk
   reference enters the firmware as the navigator's ``follow`` procedure
   (``Vehicle.fly_trajectory``); the harness only arms, starts it, and measures;
-- a mission file, as a user would fly it in SITL::
-
-      python -m sitl.sim --mission FILE --out DIR [--mass KG] [--wind N E D] [--controller C] ...
-
-  uploads it (mission protocol), arms, switches to AUTO, flies until landed and disarmed, and
-  writes ``DIR/flight.tlog`` with the messages SITL would send (``python -m ground_station
-  report DIR/flight.tlog --out DIR/report`` works on it) and ``DIR/plant.csv`` (the plant log
-  format of ``sitl.plant_proc --log``).
+- a mission file (:func:`run_mission`; a case whose ``trajectory`` names a mission file, or
+  ``--mission FILE``), as a user would fly it in SITL: uploads it (mission protocol), arms,
+  switches to AUTO, flies until landed and disarmed, measures the true position against the
+  reference the navigator gives the position controller while flying (lift-off declared, not
+  back on the ground), and returns the same row; with ``--out`` also ``DIR/flight.tlog`` (with the
+  mission items: ``ground_station report`` works unchanged) and ``DIR/plant.csv`` (the plant
+  log format of ``sitl.plant_proc --log``). The firmware's parameter defaults apply but for the
+  case's controller, controller mass, rates, geometry and overrides (a study flight also turns
+  the armed spin and the battery failsafe off); the payload step counts from the switch to AUTO.
 
 Rates: physics ``physics_hz`` (1200 Hz), lockstep = the attitude task rate ``inner_hz`` (400 Hz;
 1200 Hz for the thesis ASMC as written), position task ``outer_hz`` (100 Hz), as firmware
@@ -46,6 +51,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import struct
 import sys
 import time
 from dataclasses import dataclass, field
@@ -118,20 +124,30 @@ def make_trajectory(name: str, segment_s: float | None) -> MinJerkTrajectory:
         return thesis_trajectory(segment_s or 5.0)
     if name == "square":
         return square_trajectory(segment_s or 10.0)
-    raise ValueError(f"unknown trajectory {name!r} (thesis|aggressive|square)")
+    raise ValueError(f"unknown trajectory {name!r} (thesis|aggressive|square, or a mission file)")
 
 
 class TlogLink:
-    """A HAL link that writes what the vehicle sends into a .tlog (time = epoch + sim time)."""
+    """A HAL link that writes what the vehicle sends into a .tlog (time = epoch + sim time).
+
+    A message whose fields cannot be encoded (out of range, NaN in an integer field) is dropped
+    and counted in ``tx_encode_errors``, as :class:`firmware_py.hal.sitl.MavLink` and
+    :class:`firmware_py.hal.MemoryLink` do: a bad message must not stop the flight."""
 
     def __init__(self, writer, mav, clock_us, link_id: int) -> None:
         self.writer = writer
         self.mav = mav
         self.clock_us = clock_us
         self.link_id = link_id
+        self.tx_encode_errors = 0
 
     def send(self, msg) -> None:
-        self.writer.write(msg.pack(self.mav), t_us=self.clock_us())
+        try:
+            buf = msg.pack(self.mav)
+        except struct.error:
+            self.tx_encode_errors += 1
+            return
+        self.writer.write(buf, t_us=self.clock_us())
 
     def recv_pending(self, max_n: int = 200) -> list:
         return []
@@ -321,9 +337,8 @@ def latency_sensor_model(sensors: str, latency_ms: float, *, seed: int, rate_hz:
     return SensorModel(prof, home, seed=seed, rate_hz=rate_hz)
 
 
-def run(cfg: SimConfig) -> SimResult:
-    """One study flight through the firmware (see the module docstring); metrics in ``metrics``."""
-    traj = make_trajectory(cfg.trajectory, cfg.segment_s)
+def _study_sitl(cfg: SimConfig, traj: MinJerkTrajectory, extra_links=()) -> InProcessSitl:
+    """Plant and firmware of a study flight: the vehicle at rest on the trajectory's first point."""
     if cfg.payload_step is not None and not 0.0 <= cfg.payload_step[0] <= traj.duration_s + cfg.settle_s:
         raise ValueError(f"payload step at {cfg.payload_step[0]} s: outside the flight (0 .. "
                          f"{traj.duration_s + cfg.settle_s:g} s after the reference starts)")
@@ -339,7 +354,8 @@ def run(cfg: SimConfig) -> SimResult:
     if cfg.inner_hz % cfg.outer_hz:
         raise ValueError("rates must be integer multiples: inner of outer")
     sim = InProcessSitl(plant, params={**_study_params(cfg), **dict(cfg.params)}, controller=cfg.controller,
-                        rate_hz=cfg.inner_hz, gcs=False, sensors=cfg.sensors, seed=cfg.seed)
+                        rate_hz=cfg.inner_hz, gcs=False, sensors=cfg.sensors, seed=cfg.seed,
+                        extra_links=extra_links, epoch_us=int(time.time() * 1e6) if extra_links else 0)
     if cfg.latency_ms is not None:
         sim.sensor_model = latency_sensor_model(cfg.sensors, cfg.latency_ms, seed=cfg.seed,
                                                 rate_hz=cfg.inner_hz)
@@ -347,7 +363,53 @@ def run(cfg: SimConfig) -> SimResult:
         if cfg.sensors != "ideal":
             raise ValueError("white_input_noise is an experiment on the ideal profile")
         sim.sample_filter = WhiteInputNoise(seed=cfg.seed)
-    sim.step()  # the vehicle exists and has a state
+    return sim
+
+
+def _tlog_streams(sim: InProcessSitl) -> None:
+    """Without a ground station: the telemetry ``ground_station fly`` asks for (25 Hz) and the home
+    position, straight into the vehicle's stream table (telemetry only, the flight is unchanged)."""
+    from firmware_py.modules import telemetry as tm
+    from ground_station.fly import PROJECT_STREAMS, REPORT_STREAMS
+
+    v = sim.vehicle
+    for msg_id in (*REPORT_STREAMS.values(), *PROJECT_STREAMS.values()):
+        v.streams.set_interval_us(msg_id, 1e6 / 25.0)
+    home = tm.build("HOME_POSITION", v, sim.now_s())
+    if home is not None:
+        v.send(home)
+
+
+def run(cfg: SimConfig, out_dir: Path | None = None) -> SimResult:
+    """One study flight through the firmware (see the module docstring); metrics in ``metrics``.
+    A ``cfg.trajectory`` that names a mission file flies it (:func:`run_mission`). ``out_dir``:
+    also ``flight.tlog``, the messages the vehicle sends (the flight is the same with or without)."""
+    if is_mission(cfg.trajectory):
+        return run_mission(cfg, out_dir)
+    traj = make_trajectory(cfg.trajectory, cfg.segment_s)
+    writer = links = None
+    if out_dir is not None:
+        from ground_station.tlog import TlogWriter
+
+        out_dir.mkdir(parents=True, exist_ok=True)
+        writer = TlogWriter(out_dir / "flight.tlog")
+        links = [TlogLink(writer, d.MAVLink(None, srcSystem=int(dict(cfg.params).get("SYSID_THISMAV", 1)),
+                                            srcComponent=1), None, 0)]
+    try:
+        sim = _study_sitl(cfg, traj, links or ())
+        sim.step()  # the vehicle exists and has a state
+        if links:
+            links[0].clock_us = sim.now_epoch_us
+            _tlog_streams(sim)
+        return _start_and_fly(sim, traj, cfg)
+    finally:
+        if writer is not None:
+            writer.close()
+
+
+def _start_and_fly(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig) -> SimResult:
+    """Wait for the estimator (non-ideal sensors), arm, start the trajectory, fly and measure."""
+    plant = sim.plant
     if cfg.sensors != "ideal":  # on the ground until the estimator is ready (as a pre-arm check)
         sim.run_s(cfg.ready_timeout_s, until=lambda: sim.stack.estimator.ready)
         if not sim.stack.estimator.ready:
@@ -367,15 +429,83 @@ def run(cfg: SimConfig) -> SimResult:
     return _fly_and_measure(sim, traj, cfg)
 
 
+class _Meter:
+    """Tracking metrics accumulated step by step: the true position against a reference, attitude
+    error against the controller's setpoint, control total variation, rotor peak and saturation."""
+
+    def __init__(self) -> None:
+        self.e_peak, self.e_sq = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+        self.e3_peak, self.n_e, self.att_peak, self.omega_peak = 0.0, 0, 0.0, 0.0
+        self.tv, self.u_prev, self.t_tv0, self.saturated = [0.0, 0.0, 0.0, 0.0], None, None, False
+        self.n_sat = 0  # measured steps with a saturation flag set
+
+    def track(self, t: float, ps, ref_now, v) -> None:
+        """One measured step: state ``ps`` (before the step) against ``ref_now`` (NED)."""
+        u = v.control_signals
+        p = ps.pos_ned_m
+        d3 = 0.0
+        e_peak, e_sq = self.e_peak, self.e_sq
+        for i in range(3):
+            e = abs(p[i] - ref_now[i])
+            if e > e_peak[i]:
+                e_peak[i] = e
+            e_sq[i] += e * e
+            d3 += e * e
+        self.e3_peak = max(self.e3_peak, math.sqrt(d3))
+        self.n_e += 1
+        sp = v.controller.setpoint
+        self.att_peak = max(self.att_peak, abs(ps.euler_rad[0] - sp.roll_rad),
+                            abs(ps.euler_rad[1] - sp.pitch_rad))
+        if self.u_prev is not None:
+            for i in range(4):
+                self.tv[i] += abs(u[i] - self.u_prev[i])
+        else:
+            self.t_tv0 = t
+        self.u_prev = u
+        if v.sat_bits:
+            self.saturated = True
+            self.n_sat += 1
+
+    def metrics(self, end_s: float, rate_hz: float, omega_max_rad_s: float) -> dict:
+        """The error and control metrics (``end_s``: the flight's last simulated time)."""
+        flight_s = (end_s - self.t_tv0) if self.t_tv0 is not None else float("nan")
+        n = max(self.n_e, 1)
+        e_peak, e_sq, tv = self.e_peak, self.e_sq, self.tv
+        return {
+            "peak_error_m": {"x": e_peak[0], "y": e_peak[1], "z": e_peak[2]},
+            "peak_error_3d_m": self.e3_peak,
+            "rms_error_m": {"x": math.sqrt(e_sq[0] / n), "y": math.sqrt(e_sq[1] / n),
+                            "z": math.sqrt(e_sq[2] / n)},
+            "peak_attitude_error_rad": self.att_peak,
+            "peak_rotor_speed_rad_s": self.omega_peak,
+            "rotor_speed_limit_rad_s": omega_max_rad_s,
+            "saturated": self.saturated,
+            "saturated_s": self.n_sat / rate_hz,
+            "control_tv_per_s": {f"U{i + 1}": tv[i] / flight_s for i in range(4)},
+        }
+
+
+def _record(res: SimResult, t: float, ps, ref_now, v) -> None:
+    """One sample of the recorded series (``record_hz``)."""
+    res.t_s.append(t)
+    res.pos_ned_m.append(ps.pos_ned_m)
+    res.ref_ned_m.append(ref_now)
+    res.euler_rad.append(ps.euler_rad)
+    sp = v.controller.setpoint
+    res.euler_ref_rad.append((sp.roll_rad, sp.pitch_rad, sp.yaw_rad))
+    res.u.append(tuple(v.control_signals))
+    res.omega_rad_s.append(tuple(ps.omega_rad_s))
+    res.internals.append(v.controller.internals())
+
+
 def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig) -> SimResult:
+    """Step the started study flight to the reference's end plus ``settle_s`` (or the spool-up
+    guard), measuring against the trajectory at every lockstep step from its start."""
     v, plant, nav = sim.vehicle, sim.plant, sim.vehicle.nav
     res = SimResult(config=cfg)
+    meter = _Meter()
     rec_every = max(1, int(round(cfg.inner_hz / cfg.record_hz)))
     t_guard = traj.duration_s + cfg.settle_s + cfg.max_spool_s
-    e_peak, e_sq = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
-    e3_peak, n_e, att_peak, omega_peak = 0.0, 0, 0.0, 0.0
-    tv, u_prev, t_tv0, saturated = [0.0, 0.0, 0.0, 0.0], None, None, False
-    n_sat = 0  # measured steps with a saturation flag set
     t0_traj, k = traj.t0_s, 0
     t_true_liftoff = None
     mass_hat_liftoff = None
@@ -383,15 +513,14 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
     while True:
         ps = plant.state()
         t = ps.time_s
-        t_ref0 = nav.follow_t0_s
-        if step_pending is not None and t_ref0 is not None and t >= t_ref0 + step_pending[0]:
+        ref_start = nav.follow_t0_s
+        if step_pending is not None and ref_start is not None and t >= ref_start + step_pending[0]:
             plant.set_mass(step_pending[1])  # the payload drops (or is picked up) at once
             step_pending = None
         if t_true_liftoff is None and not ps.on_ground:
             t_true_liftoff = t
-        if mass_hat_liftoff is None and nav.follow_t0_s is not None:
+        if mass_hat_liftoff is None and ref_start is not None:
             mass_hat_liftoff = v.controller.internals().get("mass_hat_kg")
-        ref_start = nav.follow_t0_s
         if ref_start is not None and t > ref_start + traj.duration_s + cfg.settle_s:
             break
         if t > t_guard:
@@ -399,57 +528,17 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
         sp_ = traj.sample(t0_traj + (t - ref_start if ref_start is not None else 0.0)).pos_m
         ref_now = (sp_[0], sp_[1], -sp_[2])
         sim.step(ps)  # the firmware flies the step; the metrics are of the state it saw
-        u = v.control_signals
         if ref_start is not None:
-            p = ps.pos_ned_m
-            d3 = 0.0
-            for i in range(3):
-                e = abs(p[i] - ref_now[i])
-                if e > e_peak[i]:
-                    e_peak[i] = e
-                e_sq[i] += e * e
-                d3 += e * e
-            e3_peak = max(e3_peak, math.sqrt(d3))
-            n_e += 1
-            sp = v.controller.setpoint
-            att_peak = max(att_peak, abs(ps.euler_rad[0] - sp.roll_rad), abs(ps.euler_rad[1] - sp.pitch_rad))
-            if u_prev is not None:
-                for i in range(4):
-                    tv[i] += abs(u[i] - u_prev[i])
-            else:
-                t_tv0 = t
-            u_prev = u
-            if v.sat_bits:
-                saturated = True
-                n_sat += 1
-        omega_peak = max(omega_peak, max(ps.omega_rad_s))
+            meter.track(t, ps, ref_now, v)
+        meter.omega_peak = max(meter.omega_peak, max(ps.omega_rad_s))
         if k % rec_every == 0:
-            res.t_s.append(t)
-            res.pos_ned_m.append(ps.pos_ned_m)
-            res.ref_ned_m.append(ref_now)
-            res.euler_rad.append(ps.euler_rad)
-            sp = v.controller.setpoint
-            res.euler_ref_rad.append((sp.roll_rad, sp.pitch_rad, sp.yaw_rad))
-            res.u.append(tuple(u))
-            res.omega_rad_s.append(tuple(ps.omega_rad_s))
-            res.internals.append(v.controller.internals())
+            _record(res, t, ps, ref_now, v)
         k += 1
     ref_start = nav.follow_t0_s
     res.ref_start_s = ref_start if ref_start is not None else float("nan")
     res.ref_end_s = res.ref_start_s + traj.duration_s
-    flight_s = (plant.time_s - t_tv0) if t_tv0 is not None else float("nan")
-    n = max(n_e, 1)
     res.metrics = {
-        "peak_error_m": {"x": e_peak[0], "y": e_peak[1], "z": e_peak[2]},
-        "peak_error_3d_m": e3_peak,
-        "rms_error_m": {"x": math.sqrt(e_sq[0] / n), "y": math.sqrt(e_sq[1] / n),
-                        "z": math.sqrt(e_sq[2] / n)},
-        "peak_attitude_error_rad": att_peak,
-        "peak_rotor_speed_rad_s": omega_peak,
-        "rotor_speed_limit_rad_s": plant.params.omega_max_rad_s,
-        "saturated": saturated,
-        "saturated_s": n_sat / cfg.inner_hz,
-        "control_tv_per_s": {f"U{i + 1}": tv[i] / flight_s for i in range(4)},
+        **meter.metrics(plant.time_s, cfg.inner_hz, plant.params.omega_max_rad_s),
         "lifted_off": ref_start is not None,
         "ref_start_s": res.ref_start_s,
         # when the plant really left the ground (None: never), and the mass the controller learnt
@@ -463,111 +552,198 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
 
 
 # ---------------------------------------------------------------------------- a mission file
-def fly_mission(mission_path: Path, out_dir: Path, *, mass_kg: float = 0.5, wind_n=(0.0, 0.0, 0.0),
-                controller: str | None = None, seed: int = 0, gust: bool = False,
-                inertia_rule: str = "linear", home=ADAMA_HOME, arm_wait_s: float = 0.5,
-                max_flight_s: float = 1800.0, params: dict[str, float] | None = None,
-                log=sys.stderr, sensors: str = "ideal", inertia_kg_m2=None, rotor_efficiency=None,
-                payload_step=None, latency_ms: float | None = None) -> dict:
-    """Fly a mission file in-process (see the module docstring); returns a summary dict.
+TRAJECTORIES = ("thesis", "aggressive", "square")
+ROOT = Path(__file__).resolve().parents[1]
+MISSION_MAX_FLIGHT_S = 1800.0  # a mission flight not landed and disarmed by then is not completed
 
-    ``gust``: True (the default gust) or a :class:`GustParams`; ``payload_step``: (t_s after AUTO,
-    new mass_kg); ``inertia_kg_m2``, ``rotor_efficiency``, ``latency_ms`` as in :class:`SimConfig`."""
+
+def is_mission(trajectory: str) -> bool:
+    """A ``trajectory`` that is not one of :data:`TRAJECTORIES` names a mission file."""
+    return trajectory not in TRAJECTORIES
+
+
+def resolve_mission(name: str) -> Path:
+    """The mission file ``name``: as given, else relative to the project root (so the bundled
+    ``ground_station/missions/*`` resolve on every worker); a one-line ValueError otherwise."""
+    p = Path(name)
+    if not p.is_file() and not p.is_absolute() and (ROOT / p).is_file():
+        p = ROOT / p
+    if not p.is_file():
+        raise ValueError(f"{name}: no such mission file (trajectory: {'|'.join(TRAJECTORIES)} or a "
+                         "mission file)")
+    return p
+
+
+def read_mission(path: Path) -> list:
+    """The items of a QGC WPL 110 or .plan mission file (item 0 = home)."""
     from ground_station import missionfile
-    from ground_station.fly import PROJECT_STREAMS, REPORT_STREAMS
-    from ground_station.tlog import TlogWriter
 
-    items = (missionfile.read_plan(mission_path)[0] if str(mission_path).endswith(".plan")
-             else missionfile.read_wpl(mission_path))
-    out_dir.mkdir(parents=True, exist_ok=True)
-    over = {}
-    if inertia_kg_m2 is not None:
-        over = dict(zip(("ixx_kg_m2", "iyy_kg_m2", "izz_kg_m2"), inertia_kg_m2))
-    vp = VehicleParams.for_mass(mass_kg, inertia_rule=inertia_rule, **over)
-    gp = gust if isinstance(gust, GustParams) else (GustParams() if gust else None)
-    plant = Plant(vp, physics_hz=1200, wind_n=tuple(wind_n), gust=gp, seed=seed,
-                  rotor_efficiency=tuple(rotor_efficiency) if rotor_efficiency else (1.0, 1.0, 1.0, 1.0))
-    writer = TlogWriter(out_dir / "flight.tlog")
-    prm = dict(params or {})
-    if controller is not None:
-        prm["CTL_TYPE"] = CTL_TYPE_BY_NAME[controller]
+    return (missionfile.read_plan(path)[0] if str(path).endswith(".plan") else missionfile.read_wpl(path))
+
+
+class _NullWriter:
+    """A tlog writer that keeps nothing (a mission flight without ``out_dir`` sends the same messages)."""
+
+    def write(self, packet: bytes, t_us: int | None = None) -> None:
+        pass
+
+    def close(self) -> None:
+        pass
+
+
+def _mission_sitl(cfg: SimConfig, writer, home) -> InProcessSitl:
+    """Plant and firmware of a mission flight: the vehicle on the ground at home, the firmware's
+    parameter defaults but for the case's controller, rates, geometry and overrides."""
+    from firmware_py.lib.airframe import GEOMETRY_NAMES
+
+    if cfg.segment_s is not None or cfg.white_input_noise:
+        raise ValueError("segment_s and white_input_noise apply to trajectory flights, not to a mission")
+    if cfg.inner_hz % cfg.outer_hz:
+        raise ValueError("rates must be integer multiples: inner of outer")
+    over = {"motor_tau_s": 0.0} if cfg.model == "thesis" else {}
+    if cfg.inertia_kg_m2 is not None:
+        over.update(zip(("ixx_kg_m2", "iyy_kg_m2", "izz_kg_m2"), cfg.inertia_kg_m2))
+    vp = VehicleParams.for_mass(cfg.mass_kg, geometry=cfg.geometry, inertia_rule=cfg.inertia_rule, **over)
+    plant = Plant(vp, model=cfg.model, physics_hz=cfg.physics_hz, wind_n=tuple(cfg.wind_n), gust=cfg.gust,
+                  seed=cfg.seed, rotor_efficiency=tuple(cfg.rotor_efficiency))
+    prm = {"CTL_TYPE": CTL_TYPE_BY_NAME[cfg.controller],
+           "CTL_MASS_KG": cfg.controller_mass_kg or DESIGN_MASS_KG[cfg.controller],
+           "ATT_RATE_HZ": cfg.inner_hz, "POS_RATE_HZ": cfg.outer_hz,
+           "MOT_GEOMETRY": GEOMETRY_NAMES.index(cfg.geometry), **dict(cfg.params)}
     sysid = int(prm.get("SYSID_THISMAV", 1))
     tl = TlogLink(writer, d.MAVLink(None, srcSystem=sysid, srcComponent=1), None, 0)
-    sim = InProcessSitl(plant, params=prm, home=home, controller=controller, extra_links=[tl],
-                        epoch_us=int(time.time() * 1e6), sensors=sensors, seed=seed)
+    sim = InProcessSitl(plant, params=prm, home=home, controller=cfg.controller, rate_hz=cfg.inner_hz,
+                        extra_links=[tl], epoch_us=int(time.time() * 1e6), sensors=cfg.sensors,
+                        seed=cfg.seed)
     tl.clock_us = sim.now_epoch_us
-    if latency_ms is not None:
-        sim.sensor_model = latency_sensor_model(sensors, latency_ms, seed=seed,
-                                                rate_hz=1_000_000 // sim.step_us, home=home)
+    if cfg.latency_ms is not None:
+        sim.sensor_model = latency_sensor_model(cfg.sensors, cfg.latency_ms, seed=cfg.seed,
+                                                rate_hz=cfg.inner_hz, home=home)
     sim.on_gcs_send = lambda m: writer.write(m.get_msgbuf(), t_us=sim.now_epoch_us())
-    csv = open(out_dir / "plant.csv", "w", buffering=1 << 16)  # noqa: SIM115
-    wall0 = time.perf_counter()
-    try:
-        sim.run_s(0.1)
-        if sensors != "ideal":
-            sim.run_s(5.0, until=lambda: sim.stack.estimator.ready)
-        for msg_id in (*REPORT_STREAMS.values(), *PROJECT_STREAMS.values()):  # as `fly` asks
-            sim.command(d.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / 25.0)
-        sim.command(d.MAV_CMD_REQUEST_MESSAGE, d.MAVLINK_MSG_ID_HOME_POSITION)
-        ack = sim.upload_mission(items)
-        if ack != d.MAV_MISSION_ACCEPTED:
-            raise RuntimeError(f"{mission_path}: mission refused by the vehicle (MISSION_ACK type {ack})")
-        a = sim.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
-        if a is None or a.result != d.MAV_RESULT_ACCEPTED:
-            raise RuntimeError(f"arming refused: {sim.vehicle.events[-3:]}")
-        sim.run_s(arm_wait_s)
-        a = sim.command(d.MAV_CMD_DO_SET_MODE, 1.0, 3.0)  # AUTO
-        if a is None or a.result != d.MAV_RESULT_ACCEPTED:
-            raise RuntimeError(f"AUTO refused: {sim.vehicle.events[-3:]}")
-        t_auto_s = sim.now_s()
-        v = sim.vehicle
-        cmd = sim._cmd
-        end_us = sim.t_us + int(max_flight_s * 1e6)
-        step_pending = payload_step
-        while v.armed and sim.t_us < end_us:
-            if step_pending is not None and sim.now_s() >= t_auto_s + step_pending[0]:
-                plant.set_mass(step_pending[1])
-                step_pending = None
-            st = plant.state()
-            t_us = sim.t_us
-            sim.step()
+    return sim
+
+
+def _mission_start(sim: InProcessSitl, items, path: Path, sensors: str, arm_wait_s: float = 0.5) -> float:
+    """As a ground station would: telemetry streams, home, mission upload, arm, AUTO; returns the
+    simulated time of the switch to AUTO."""
+    from ground_station.fly import PROJECT_STREAMS, REPORT_STREAMS
+
+    sim.run_s(0.1)
+    if sensors != "ideal":
+        sim.run_s(5.0, until=lambda: sim.stack.estimator.ready)
+    for msg_id in (*REPORT_STREAMS.values(), *PROJECT_STREAMS.values()):  # as `fly` asks
+        sim.command(d.MAV_CMD_SET_MESSAGE_INTERVAL, msg_id, 1e6 / 25.0)
+    sim.command(d.MAV_CMD_REQUEST_MESSAGE, d.MAVLINK_MSG_ID_HOME_POSITION)
+    ack = sim.upload_mission(items)
+    if ack != d.MAV_MISSION_ACCEPTED:
+        raise RuntimeError(f"{path}: mission refused by the vehicle (MISSION_ACK type {ack})")
+    a = sim.command(d.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    if a is None or a.result != d.MAV_RESULT_ACCEPTED:
+        raise RuntimeError(f"arming refused: {sim.vehicle.events[-3:]}")
+    sim.run_s(arm_wait_s)
+    a = sim.command(d.MAV_CMD_DO_SET_MODE, 1.0, 3.0)  # AUTO
+    if a is None or a.result != d.MAV_RESULT_ACCEPTED:
+        raise RuntimeError(f"AUTO refused: {sim.vehicle.events[-3:]}")
+    return sim.now_s()
+
+
+def _mission_fly(sim: InProcessSitl, cfg: SimConfig, t_auto_s: float, csv, max_flight_s: float) -> SimResult:
+    """Fly in AUTO until disarmed (or ``max_flight_s``), measuring the true position against the
+    reference the navigator gave the position controller; ``csv``: the plant log (or None)."""
+    v, plant = sim.vehicle, sim.plant
+    res, meter = SimResult(config=cfg), _Meter()
+    rec_every = max(1, int(round(cfg.inner_hz / cfg.record_hz)))
+    cmd, k = sim._cmd, 0
+    end_us = sim.t_us + int(max_flight_s * 1e6)
+    step_pending = cfg.payload_step
+    t_true_liftoff = t_liftoff = mass_hat_liftoff = None
+    while v.armed and sim.t_us < end_us:
+        if step_pending is not None and sim.now_s() >= t_auto_s + step_pending[0]:
+            plant.set_mass(step_pending[1])
+            step_pending = None
+        st = plant.state()
+        t, t_us = st.time_s, sim.t_us
+        if t_true_liftoff is None and not st.on_ground:
+            t_true_liftoff = t
+        # measured: the firmware flying (its lift-off declared), not the plant back on the ground
+        measured = v.airborne and not (st.on_ground and t_true_liftoff is not None)
+        if t_liftoff is None and v.airborne:
+            t_liftoff, mass_hat_liftoff = t, v.controller.internals().get("mass_hat_kg")
+        sim.step(st)
+        ref_now = v.fc.reference.pos_ned_m
+        if measured:
+            meter.track(t, st, ref_now, v)
+        meter.omega_peak = max(meter.omega_peak, max(st.omega_rad_s))
+        if k % rec_every == 0:
+            _record(res, t, st, ref_now, v)
+        k += 1
+        if csv is not None:
             vals = (*st.pos_ned_m, *st.vel_ned_m_s, *st.quat_wxyz, *st.omega_rad_s, *cmd)
             csv.write(f"{t_us}," + ",".join(f"{x:.17g}" for x in vals) + "\n")
-            if t_us % 20_000 == 0:
-                sim.poll_gcs()
+        if t_us % 20_000 == 0:
+            sim.poll_gcs()
+    res.ref_start_s = t_liftoff if t_liftoff is not None else float("nan")
+    res.ref_end_s = plant.time_s
+    res.metrics = {**meter.metrics(plant.time_s, cfg.inner_hz, plant.params.omega_max_rad_s),
+                   "lifted_off": t_liftoff is not None, "ref_start_s": res.ref_start_s, "auto_s": t_auto_s,
+                   "true_liftoff_s": t_true_liftoff, "mass_hat_at_liftoff_kg": mass_hat_liftoff,
+                   "mass_hat_end_kg": v.controller.internals().get("mass_hat_kg"),
+                   "sim_time_s": plant.time_s, "disarmed": not v.armed}
+    return res
+
+
+def run_mission(cfg: SimConfig, out_dir: Path | None = None, *, home=ADAMA_HOME,
+                max_flight_s: float = MISSION_MAX_FLIGHT_S) -> SimResult:
+    """Fly the mission file ``cfg.trajectory`` in-process (see the module docstring) with the
+    case's plant and firmware settings; ``cfg.payload_step``'s time counts from the switch to AUTO.
+    ``out_dir``: also ``flight.tlog`` (the messages SITL would send, and the GCS's) and
+    ``plant.csv`` (the plant log format of ``sitl.plant_proc --log``). Metrics as :func:`run`'s,
+    over the steps of AUTO to the disarm where the vehicle flies (its lift-off declared, not
+    back on the ground), plus ``completed`` (landed and disarmed, the last item reached)."""
+    from ground_station.tlog import TlogWriter
+
+    path = resolve_mission(cfg.trajectory)
+    items = read_mission(path)
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+    writer = TlogWriter(out_dir / "flight.tlog") if out_dir is not None else _NullWriter()
+    csv = open(out_dir / "plant.csv", "w", buffering=1 << 16) if out_dir is not None else None  # noqa: SIM115
+    try:
+        sim = _mission_sitl(cfg, writer, home)
+        t_auto_s = _mission_start(sim, items, path, cfg.sensors)
+        res = _mission_fly(sim, cfg, t_auto_s, csv, max_flight_s)
         sim.run_s(0.5)  # the landing's last telemetry
         sim.poll_gcs()
     finally:
-        csv.close()
+        if csv is not None:
+            csv.close()
         writer.close()
-    wall = time.perf_counter() - wall0
     reached = sorted({m.seq for _, m in sim.received if m.get_type() == "MISSION_ITEM_REACHED"})
-    summary = {"mission": str(mission_path), "completed": not sim.vehicle.armed, "sim_time_s": sim.now_s(),
-               "auto_time_s": t_auto_s, "wall_time_s": wall, "real_time_factor": sim.now_s() / wall,
-               "items_reached": reached, "tlog": str(out_dir / "flight.tlog"),
-               "plant_log": str(out_dir / "plant.csv")}
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=1))
-    return summary
+    res.metrics.update(mission_items=len(items), items_reached=reached,
+                       completed=res.metrics["disarmed"] and (len(items) - 1) in reached)
+    return res
 
 
 def build_arg_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="python -m sitl.sim", description=__doc__.split("\n")[0],
-        epilog="A study flight (--trajectory, the default) prints its campaign row (docs/campaigns.md); "
-               "--mission flies a mission file; --case DIR ID re-flies a campaign's flight.")
+        epilog="A study flight (--trajectory, the default) or a mission file (--mission) prints its "
+               "campaign row (docs/campaigns.md); --case DIR ID re-flies a campaign's flight.")
     src = ap.add_mutually_exclusive_group()
     src.add_argument("--trajectory", choices=("thesis", "aggressive", "square"), default=None,
                      help="study flight on this reference (default thesis)")
-    src.add_argument("--mission", type=Path, help="mission file (QGC WPL 110 or .plan)")
-    src.add_argument("--case", nargs=2, metavar=("DIR", "ID"), help="re-fly flight ID of campaign DIR")
+    src.add_argument("--mission", type=Path, help="mission file (QGC WPL 110 or .plan): the same row")
+    src.add_argument("--case", nargs=2, metavar=("DIR", "ID"),
+                     help="re-fly flight ID of campaign DIR (only --out and --json apply)")
     ap.add_argument("--out", type=Path, default=None,
-                    help="output directory (mission: flight.tlog, plant.csv; study flight: row.json, "
-                         "flight.csv, flight.png); required with --mission")
-    ap.add_argument("--segment-s", type=float, default=None, help="study flight: segment duration [s]")
+                    help="output directory: row.json, flight.csv, flight.png, flight.tlog (and a "
+                         "mission's plant.csv)")
+    ap.add_argument("--segment-s", type=float, default=None,
+                    help="trajectory: segment duration [s] (not with --mission)")
     ap.add_argument("--model", choices=("rigid", "thesis"), default="rigid",
-                    help="study flight: plant model (thesis: eq. 3.50 as written, instant rotors)")
+                    help="plant model (thesis: eq. 3.50 as written, instant rotors)")
     ap.add_argument("--rates", type=int, nargs=3, default=(1200, 400, 100),
-                    metavar=("PHYSICS_HZ", "ATT_HZ", "POS_HZ"), help="study flight: loop rates")
+                    metavar=("PHYSICS_HZ", "ATT_HZ", "POS_HZ"), help="loop rates")
     ap.add_argument("--mass", type=float, default=0.5, help="vehicle mass [kg] (default 0.5)")
     inr = ap.add_mutually_exclusive_group()
     inr.add_argument("--inertia-rule", default="linear", choices=("linear", "fixed"),
@@ -589,7 +765,7 @@ def build_arg_parser() -> argparse.ArgumentParser:
                     help="position-sensor (GPS/mocap) latency over the profile's [ms]")
     ap.add_argument("--controller", default=None, choices=sorted(CTL_TYPE_BY_NAME))
     ap.add_argument("--controller-mass", type=float, default=None,
-                    help="study flight: the controller's mass [kg] (default its design value)")
+                    help="the controller's mass [kg] (default its design value)")
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE",
                     help="firmware parameter override (repeatable)")
     ap.add_argument("--seed", type=int, default=0)
@@ -683,7 +859,7 @@ def write_flight_outputs(res: SimResult, row: dict, out_dir: Path) -> None:
 def _study_flight(case: dict, a) -> int:
     from sitl.campaign import fly_case
 
-    row, res = fly_case(case, keep_result=True)
+    row, res = fly_case(case, keep_result=True, out_dir=a.out)
     if row["status"] == "error":
         print(f"sim: {row['error']}", file=sys.stderr)
         return 1
@@ -693,11 +869,13 @@ def _study_flight(case: dict, a) -> int:
         print(json.dumps(row))
     else:
         pk = row["peak_error_m"]
+        items = (f"; mission items reached {row['items_reached']} of {row['mission_items']}"
+                 if "items_reached" in row else "")
         print(f"sim: {'completed' if row['completed'] else 'NOT completed'}"
               f"{', DIVERGED' if row['diverged'] else ''}: peak error x/y/z/3d {pk['x']:.4g}/{pk['y']:.4g}/"
               f"{pk['z']:.4g}/{pk['3d']:.4g} m, rms 3d {row['rms_error_m']['3d']:.4g} m, saturated "
               f"{'yes' if row['saturated'] else 'no'}; {row['sim_s']:.1f} s simulated in "
-              f"{row['wall_s']:.1f} s"
+              f"{row['wall_s']:.1f} s{items}"
               + (f"; outputs in {a.out}" if a.out is not None else ""))
     return 0 if row["completed"] and not row["diverged"] else 1
 
@@ -714,8 +892,45 @@ def parse_param_assignment(kv: str) -> dict[str, float]:
     return {name.strip().upper(): value}
 
 
+def _flag_given(ap: argparse.ArgumentParser, a, allowed: set[str]) -> str | None:
+    """The first flag given on the command line (not at its default) whose dest is not in ``allowed``."""
+    for act in ap._actions:
+        if act.option_strings and act.dest not in allowed | {"help"} and getattr(a, act.dest) != act.default:
+            return act.option_strings[0]
+    return None
+
+
+def _refusal(ap: argparse.ArgumentParser, a) -> str | None:
+    """A one-line complaint about flags that do not apply to the flight asked for, or None."""
+    if a.case is not None:
+        flag = _flag_given(ap, a, {"case", "out", "json"})
+        if flag:
+            return (f"{flag} does not apply with --case (the flight's parameters are the campaign's; "
+                    "only --out and --json)")
+    if a.mission is not None:
+        if a.segment_s is not None:
+            return "--segment-s applies to a trajectory, not to --mission"
+        try:
+            resolve_mission(str(a.mission))
+        except ValueError:
+            return f"{a.mission}: no such mission file"
+    return None
+
+
+def _case_of_campaign(dir_: str, flight_id: str) -> dict | str:
+    """The case of flight ``flight_id`` of campaign ``dir_`` (or a one-line complaint)."""
+    from sitl.campaign.executor import read_rows
+
+    rows = {r["id"]: r for r in read_rows(Path(dir_) / "results.jsonl")}
+    if flight_id not in rows:
+        return f"no flight {flight_id!r} in {dir_}/results.jsonl"
+    row = rows[flight_id]
+    return {**row["case"], **({"group": row["group"]} if row.get("group") else {})}
+
+
 def main(argv: list[str] | None = None) -> int:
-    a = build_arg_parser().parse_args(argv)
+    ap = build_arg_parser()
+    a = ap.parse_args(argv)
     params: dict[str, float] = {}
     for kv in a.param:
         try:
@@ -723,45 +938,20 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as e:
             print(f"sim: --param {e}", file=sys.stderr)
             return 2
-    bad = _check_numbers(a)
+    bad = _check_numbers(a) or _refusal(ap, a)
     if bad is None and a.gust is not None and len(a.gust) not in (0, 2, 4):
         bad = "--gust takes SIGMA_N TAU_S or SN SE SD TAU_S"
+    if bad is None and a.case is not None:
+        case = _case_of_campaign(*a.case)
+        bad = case if isinstance(case, str) else None
     if bad:
         print(f"sim: {bad}", file=sys.stderr)
         return 2
     if a.case is not None:
-        from sitl.campaign.executor import read_rows
-
-        rows = {r["id"]: r for r in read_rows(Path(a.case[0]) / "results.jsonl")}
-        if a.case[1] not in rows:
-            print(f"sim: no flight {a.case[1]!r} in {a.case[0]}/results.jsonl", file=sys.stderr)
-            return 2
-        row = rows[a.case[1]]
-        return _study_flight({**row["case"], **({"group": row["group"]} if row.get("group") else {})}, a)
-    if a.mission is None:
-        return _study_flight(_case_from_args(a, params), a)
-    if a.out is None:
-        print("sim: --mission needs --out DIR", file=sys.stderr)
-        return 2
-    if not a.mission.is_file():
-        print(f"sim: {a.mission}: no such mission file", file=sys.stderr)
-        return 2
-    try:
-        s = fly_mission(a.mission, a.out, mass_kg=a.mass, wind_n=a.wind, controller=a.controller,
-                        seed=a.seed, gust=_gust_params(a.gust) if a.gust is not None else None,
-                        inertia_rule=a.inertia_rule, params=params, sensors=a.sensors,
-                        inertia_kg_m2=a.inertia, rotor_efficiency=a.rotor_efficiency,
-                        payload_step=a.payload_step, latency_ms=a.latency_ms)
-    except (ValueError, RuntimeError, OSError) as e:
-        print(f"sim: {e}", file=sys.stderr)
-        return 1
-    if a.json:
-        print(json.dumps(s))
-    else:
-        print(f"sim: {'completed' if s['completed'] else 'NOT completed'}: {s['sim_time_s']:.1f} s simulated "
-              f"in {s['wall_time_s']:.1f} s ({s['real_time_factor']:.0f}x real time); items reached "
-              f"{s['items_reached']}; log {s['tlog']}")
-    return 0 if s["completed"] else 1
+        return _study_flight(case, a)
+    if a.mission is not None:
+        a.trajectory = str(a.mission)
+    return _study_flight(_case_from_args(a, params), a)
 
 
 if __name__ == "__main__":
