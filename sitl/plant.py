@@ -23,7 +23,9 @@ mission starts on the ground.
 
 Integration is classical RK4 at a fixed physics rate (default 1200 Hz, an integer multiple of the
 400 Hz control rate), in plain Python floats: on this model a numpy-array RK4 step costs ~20x a
-plain-float one.
+plain-float one. The rigid model's step (``_rk4_rigid``, the hot path) has its four derivative
+evaluations written out; it is bit-identical to the generic ``_rk4`` over ``_deriv_rigid``, the
+readable form (tests/sitl/test_plant.py compares the two).
 
 Ground contact
 --------------
