@@ -1,6 +1,10 @@
 # Every target bootstraps the local virtual environment by itself (.venv), so a fresh machine
 # with only Python 3.11 and pip needs nothing else.
 PYTHON ?= python3
+# Every SITL/firmware process imports the 1.8 MB generated dialect (mavlink_defs/generated):
+# compiled once into __pycache__ it loads in ~0.14 s instead of ~1.1 s, so bytecode caching is
+# kept on even where the environment switches it off.
+unexport PYTHONDONTWRITEBYTECODE
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
