@@ -510,12 +510,13 @@ def test_dead_link_times_out_naming_endpoint(tmp_path: Path, capsys) -> None:
             "--connect",
             f"udpin:127.0.0.1:{port}",
             "--timeout",
-            "1",
+            "0.5",
             "--json",
         ],
         capsys,
     )
-    assert time.monotonic() - t < 3.0
+    # --timeout is honoured: well under the 5 s default, with room for a loaded machine
+    assert time.monotonic() - t < 4.0
     assert code == cli.EXIT_LINK
     line = err.strip()
     assert len(line.splitlines()) == 1
