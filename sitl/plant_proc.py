@@ -205,7 +205,7 @@ def sensor_frames(model, st, time_us: int, g_m_s2: float):
     """This step's wire values from the sensor model (``sitl.sensors.SensorModel``) and the truth."""
     return model.step(time_us, pos_ned_m=st.pos_ned_m, vel_ned_m_s=st.vel_ned_m_s, quat_wxyz=st.quat_wxyz,
                       rates_body_rad_s=st.rates_body_rad_s,
-                      specific_force_body_m_s2=specific_force_body(st, g_m_s2))
+                      specific_force_body_m_s2=specific_force_body(st, g_m_s2), g_m_s2=g_m_s2)
 
 
 def commands_from_controls(controls, omega_max_rad_s: float, out: list[float]) -> list[float]:

@@ -28,6 +28,7 @@ from typing import NamedTuple
 
 from firmware_py.hal.memory import f32_round
 from firmware_py.lib.geo import LocalFrame
+from firmware_py.lib.physics import G_M_S2
 
 D2R = math.pi / 180.0
 G0 = 9.80665  # standard gravity, for g / mg units of datasheets
@@ -49,6 +50,11 @@ class ImuSpec:
     accel_turn_on_bias_m_s2: float = 5e-3 * G0  # 1-sigma residual (datasheet offset +-20 mg)
     accel_range_m_s2: float = 24.0 * G0
     accel_lsb_m_s2: float = 24.0 * G0 / 32768.0
+    #: each sample is the mean over its interval (delta angle / delta velocity of the truth over
+    #: the last step, as the sensor's output filter and PX4's integrator see it), not the
+    #: instantaneous truth: a rotation or a velocity change within one step (the plant's ground
+    #: contact levels the vehicle and stops it within one physics step) shows in the IMU
+    mean_over_interval: bool = True
 
 
 @dataclass(frozen=True)
@@ -106,6 +112,19 @@ class MocapSpec:
     latency_s: float = 0.010
     pos_noise_m: float = 0.001
     att_noise_rad: float = 0.0005
+
+
+@dataclass(frozen=True)
+class SensorFaults:
+    """Plant-side sensor faults (issue 10's robustness checks), times in seconds of sensor time.
+
+    ``gyro_bias_step``: (t_s, (bx, by, bz) rad/s) -- from t_s on, the gyro reads this much more
+    (on top of its modelled bias). ``gps_glitch``: (t_s, duration_s, (dn, de, dd) m) -- the fixes
+    describing [t_s, t_s + duration_s) are off by this much in position (a multipath jump; the
+    velocity stays right, as a receiver's Doppler velocity does)."""
+
+    gyro_bias_step: tuple[float, tuple[float, float, float]] | None = None
+    gps_glitch: tuple[float, float, tuple[float, float, float]] | None = None
 
 
 @dataclass(frozen=True)
@@ -181,8 +200,9 @@ class SensorModel:
     """Stepped once per lockstep step (see the module docstring)."""
 
     def __init__(self, prof: SensorProfile, home: tuple[float, float, float], *, seed: int = 0,
-                 rate_hz: int = 400) -> None:
+                 rate_hz: int = 400, faults: SensorFaults | None = None) -> None:
         self.profile = prof
+        self.faults = faults
         self.frame = LocalFrame(*home)
         self.dt = 1.0 / rate_hz
         self.rate_hz = rate_hz
@@ -225,16 +245,43 @@ class SensorModel:
         lat = max(self.gps_lag, self.mocap_lag)
         self._hist_n = lat + 1
         self._hist: list = [None] * self._hist_n  # truth (time_us, pos, vel, quat) ring buffer
+        self._prev_vq = None  # last step's (velocity, attitude) for the interval means
 
     # ------------------------------------------------------------------ one step
+    def _interval_means(self, vel_ned_m_s, quat_wxyz, rates_body_rad_s, specific_force_body_m_s2, g_m_s2):
+        """(body rates, specific force) as means over the last step: the rotation from the last
+        step's attitude to this one's over dt, and R^T (dv/dt - g). The first step: the truth now."""
+        from firmware_py.lib.rotation import rotate_ned_to_body
+
+        prev = self._prev_vq
+        self._prev_vq = (tuple(vel_ned_m_s), tuple(quat_wxyz))
+        if prev is None:
+            return rates_body_rad_s, specific_force_body_m_s2
+        (v0, q0), q1, inv = prev, quat_wxyz, 1.0 / self.dt
+        # body-frame rotation q0^-1 q1 as a rotation vector (exact angle, shortest way)
+        w = q0[0] * q1[0] + q0[1] * q1[1] + q0[2] * q1[2] + q0[3] * q1[3]
+        x = q0[0] * q1[1] - q0[1] * q1[0] - q0[2] * q1[3] + q0[3] * q1[2]
+        y = q0[0] * q1[2] + q0[1] * q1[3] - q0[2] * q1[0] - q0[3] * q1[1]
+        z = q0[0] * q1[3] - q0[1] * q1[2] + q0[2] * q1[1] - q0[3] * q1[0]
+        if w < 0.0:
+            w, x, y, z = -w, -x, -y, -z
+        n = math.sqrt(x * x + y * y + z * z)
+        s = 2.0 * math.atan2(n, w) / n * inv if n > 1e-12 else 2.0 * inv
+        v1 = vel_ned_m_s
+        a = ((v1[0] - v0[0]) * inv, (v1[1] - v0[1]) * inv, (v1[2] - v0[2]) * inv - g_m_s2)
+        return (s * x, s * y, s * z), rotate_ned_to_body(q1, a)
+
     def step(self, time_us: int, *, pos_ned_m, vel_ned_m_s, quat_wxyz, rates_body_rad_s,
-             specific_force_body_m_s2) -> SensorFrames:
+             specific_force_body_m_s2, g_m_s2: float = G_M_S2) -> SensorFrames:
         from firmware_py.lib.rotation import rotate_ned_to_body
 
         k = self.k
         self.k += 1
         prof = self.profile
         im = prof.imu
+        if im.mean_over_interval:
+            rates_body_rad_s, specific_force_body_m_s2 = self._interval_means(
+                vel_ned_m_s, quat_wxyz, rates_body_rad_s, specific_force_body_m_s2, g_m_s2)
         ri = self._r_imu
         gb, ab = self._gyro_bias, self._accel_bias
         gyro = [0.0, 0.0, 0.0]
@@ -246,6 +293,10 @@ class SensorModel:
                              im.gyro_lsb_rad_s, im.gyro_range_rad_s)
             acc[i] = _quant(specific_force_body_m_s2[i] + ab[i] + self._a_sig * ri.gauss(0.0, 1.0),
                             im.accel_lsb_m_s2, im.accel_range_m_s2)
+        f = self.faults
+        if f is not None and f.gyro_bias_step is not None and time_us >= f.gyro_bias_step[0] * 1e6:
+            gyro = [_quant(gyro[i] + f.gyro_bias_step[1][i], im.gyro_lsb_rad_s, im.gyro_range_rad_s)
+                    for i in range(3)]
         fields = 0x3F
         # barometer: drift (Gauss-Markov) + white noise, every period_steps
         b = prof.baro
@@ -292,9 +343,12 @@ class SensorModel:
         e = self._gps_err
         p = [0.0, 0.0, 0.0]
         vv = [0.0, 0.0, 0.0]
+        f = self.faults
+        gl = f.gps_glitch if f is not None else None
+        jump = gl[2] if gl is not None and gl[0] * 1e6 <= t_us < (gl[0] + gl[1]) * 1e6 else (0.0, 0.0, 0.0)
         for i in range(3):
             e[i] = a * e[i] + sig[i] * s * n[i]
-            p[i] = pos[i] + e[i] + wn[i] * n[3 + i]
+            p[i] = pos[i] + e[i] + wn[i] * n[3 + i] + jump[i]
             vv[i] = vel[i] + vw[i] * n[6 + i]
         lat, lon, alt = self.frame.to_global(p[0], p[1], p[2])
         eph = math.hypot(g.gm_sigma_ne_m, g.white_ne_m)

@@ -12,7 +12,7 @@ from firmware_py.lib.rotation import quat_from_euler_zyx, quat_to_euler_zyx, rot
 from firmware_py.modules.estimator import FusionEstimator
 from firmware_py.topics import RawSensors
 from sitl.plant_proc import ADAMA_HOME
-from sitl.sensors import SensorModel, profile
+from sitl.sensors import SensorFaults, SensorModel, profile
 
 STEP_US = 2500
 
@@ -22,8 +22,10 @@ def _fly(name: str, seconds: float, truth, *, seed: int = 0, tamper=None, gyro_b
     """Feed the estimator the sensor model's frames of the truth ``truth(t) -> (pos, vel, quat)``
     (constant-velocity motion: specific force = -g up); yields (t, truth, estimate). ``start_s``:
     the sensors run from 0, the HAL and the estimator see them from then on (a firmware started
-    on a plant already running); ``home`` None: the HAL takes it from the first GPS fix."""
-    model = SensorModel(profile(name), ADAMA_HOME, seed=seed)
+    on a plant already running); ``home`` None: the HAL takes it from the first GPS fix;
+    ``gyro_bias`` (t_s, rad/s about x): a plant-side bias step (``SensorFaults``)."""
+    faults = SensorFaults(gyro_bias_step=(gyro_bias[0], (gyro_bias[1], 0.0, 0.0))) if gyro_bias else None
+    model = SensorModel(profile(name), ADAMA_HOME, seed=seed, faults=faults)
     hal = MemorySensorInput(home)
     est = FusionEstimator()
     start_us = int(round(start_s * 1e6))
@@ -32,8 +34,6 @@ def _fly(name: str, seconds: float, truth, *, seed: int = 0, tamper=None, gyro_b
         t = t_us * 1e-6
         pos, vel, q = truth(t)
         rates = (0.0, 0.0, 0.0)
-        if gyro_bias is not None and t >= gyro_bias[0]:
-            rates = (gyro_bias[1], 0.0, 0.0)  # a bias the gyro shows while the body does not turn
         fr = model.step(t_us, pos_ned_m=pos, vel_ned_m_s=vel, quat_wxyz=q, rates_body_rad_s=rates,
                         specific_force_body_m_s2=rotate_ned_to_body(q, (0.0, 0.0, -9.8)))
         if t_us < start_us:

@@ -4,6 +4,7 @@ noise levels, quantisation, and the same RawSensors through the UDP decode and t
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 
@@ -60,9 +61,37 @@ def test_imu_noise_quantisation_and_saturation():
     expect = spec.gyro_noise_density_rad_s_rthz * math.sqrt(400.0)
     assert 0.8 * expect < sd < 1.25 * expect, (sd, expect)
     assert all(abs(v / spec.gyro_lsb_rad_s - round(v / spec.gyro_lsb_rad_s)) < 1e-3 for v in gx[:50])
-    sat = _frames("gps", 3, rates_body_rad_s=(100.0, 0.0, 0.0), specific_force_body_m_s2=(0.0, 0.0, -1000.0))
-    assert all(abs(f.gyro[0] - spec.gyro_range_rad_s) < 1e-5 for f in sat)
+    # a truth spinning at 100 rad/s about the vertical and accelerating up at 1000 m/s^2
+    m = SensorModel(profile("gps"), ADAMA_HOME, seed=0)
+    sat = []
+    for k in range(3):
+        t = k * 0.0025
+        a = 100.0 * t
+        q = (math.cos(a / 2), 0.0, 0.0, math.sin(a / 2))
+        sat.append(m.step(k * 2500, pos_ned_m=(0.0, 0.0, 0.0), vel_ned_m_s=(0.0, 0.0, -1000.0 * t),
+                          quat_wxyz=q, rates_body_rad_s=(0.0, 0.0, 100.0),
+                          specific_force_body_m_s2=(0.0, 0.0, -1000.0)))
+    assert all(abs(f.gyro[2] - spec.gyro_range_rad_s) < 1e-5 for f in sat)
     assert all(abs(f.accel[2] + spec.accel_range_m_s2) < 1e-3 for f in sat)
+
+
+def test_imu_samples_are_interval_means_and_see_a_step_change():
+    """The plant's ground contact levels a tilted vehicle and stops it within one physics step; the
+    instantaneous rates say nothing of it, the IMU's interval means (delta angle, delta velocity) do."""
+    m = SensorModel(profile("gps"), ADAMA_HOME, seed=0)
+    tilt = math.radians(5.0)
+    q_tilt = (math.cos(tilt / 2), math.sin(tilt / 2), 0.0, 0.0)
+    kw = dict(pos_ned_m=(0.0, 0.0, 0.0), rates_body_rad_s=(0.0, 0.0, 0.0),
+              specific_force_body_m_s2=(0.0, 0.0, -9.8))
+    a = m.step(0, vel_ned_m_s=(0.0, 0.0, 0.5), quat_wxyz=q_tilt, **kw)
+    b = m.step(2500, vel_ned_m_s=(0.0, 0.0, 0.0), quat_wxyz=(1.0, 0.0, 0.0, 0.0), **kw)
+    assert abs(a.gyro[0]) < 0.05  # nothing turning yet: noise and bias only
+    assert abs(b.gyro[0] * 0.0025 + tilt) < 0.002, b.gyro  # the -5 deg of the snap, over 2.5 ms
+    assert b.accel[2] < -9.8 - 150.0  # the 0.5 m/s stop within 2.5 ms: -200 m/s^2 more "up"
+    inst = SensorModel(replace(profile("gps"), imu=ImuSpec(mean_over_interval=False)), ADAMA_HOME, seed=0)
+    inst.step(0, vel_ned_m_s=(0.0, 0.0, 0.5), quat_wxyz=q_tilt, **kw)
+    c = inst.step(2500, vel_ned_m_s=(0.0, 0.0, 0.0), quat_wxyz=(1.0, 0.0, 0.0, 0.0), **kw)
+    assert abs(c.gyro[0]) < 0.05 and abs(c.accel[2] + 9.8) < 0.5  # the old model: blind to it
 
 
 def test_gps_error_is_time_correlated_and_inside_its_bounds():
