@@ -66,19 +66,22 @@ class PassThroughEstimator:
 class FusionParams:
     """Tuning of :class:`FusionEstimator` (``docs/sensors.md`` derives and explains each)."""
 
-    kp_acc: float = 0.3  # tilt correction from the accelerometer [rad/s per unit error]
+    kp_acc: float = 0.5  # tilt correction from the accelerometer [rad/s per unit error]
     acc_gate_g: float = 0.15  # accelerometer tilt correction fades out as | |f| - g | -> this * g
     k_mag: float = 0.02  # heading correction per magnetometer sample (fraction of the error)
     k_ev_att: float = 0.1  # attitude correction per vision sample
-    ki_gyro: float = 0.05  # gyro-bias integral gain from the accelerometer [1/s^2 per unit error]
+    ki_gyro: float = 0.15  # gyro-bias integral gain from the accelerometer [1/s^2 per unit error]
     ki_gyro_mag: float = 0.05  # ... from the magnetometer heading
     ki_gyro_ev: float = 3.0  # ... from vision attitude (per 100 Hz sample: ki * 0.01 s)
     declination_deg: float = 2.6  # EKF2_MAG_DECL (from the WMM for home)
     mag_offset_gauss: tuple[float, float, float] = (0.04, -0.025, 0.015)  # compass calibration
-    q_accel_m2_s3: float = 2e-5  # acceleration process noise density (IMU noise + attitude error)
+    q_accel_m2_s3: float = 2e-3  # horizontal acceleration process noise density (IMU noise + tilt error x g)
+    q_accel_d_m2_s3: float = 2e-5  # ... vertical (IMU noise; a tilt error enters to second order only)
     q_accel_bias_m2_s5: float = 1e-6  # accelerometer-bias random walk
-    q_baro_bias_m2_s: float = 1e-3  # baro offset random walk
+    q_baro_bias_m2_s: float = 4e-4  # baro offset random walk
     r_mocap_pos_m: float = 0.002
+    gps_gm_fraction: float = 0.95  # share of the GPS's reported accuracy (eph/epv) that is time-correlated
+    gps_gm_tau_s: float = 60.0  # ... its correlation time (the Gauss-Markov error state)
     r_gps_vel_m_s: float = 0.1
     vel_reset_s: float = 1.0  # GPS velocity rejected this long on an axis -> reset that axis to it
     pos_reset_s: float = 7.0  # GPS position rejected this long -> reset (a 5 s glitch stays rejected)
@@ -91,49 +94,55 @@ class FusionParams:
 
 
 class _Axis:
-    """One NED axis of the translational filter: x = [p, v, b_acc, c_baro], 4x4 covariance."""
+    """One NED axis of the translational filter: x = [p, v, b_acc, c_baro, e_gps], 5x5 covariance
+    (``e_gps``: the GPS receiver's time-correlated position error, a first-order Gauss-Markov
+    process; ``sig_gm`` its standard deviation, taken from the receiver's reported accuracy)."""
 
-    __slots__ = ("x", "P")
+    __slots__ = ("x", "P", "sig_gm")
 
     def __init__(self) -> None:
-        self.x = [0.0, 0.0, 0.0, 0.0]
-        self.P = [[100.0, 0.0, 0.0, 0.0], [0.0, 10.0, 0.0, 0.0], [0.0, 0.0, 0.1, 0.0],
-                  [0.0, 0.0, 0.0, 100.0]]
+        self.x = [0.0, 0.0, 0.0, 0.0, 0.0]
+        self.P = [[100.0, 0.0, 0.0, 0.0, 0.0], [0.0, 10.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.1, 0.0, 0.0],
+                  [0.0, 0.0, 0.0, 100.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]]
+        self.sig_gm = 0.0
 
-    def predict_cov(self, dt: float, qa: float, qb: float, qc: float) -> None:
-        """P <- F P F^T + Q with F = [[1, dt, -dt^2/2, 0], [0, 1, -dt, 0], [0, 0, 1, 0], [0, 0, 0, 1]]."""
+    def predict_cov(self, dt: float, qa: float, qb: float, qc: float, a_gm: float) -> None:
+        """P <- F P F^T + Q, F = [[1, dt, -dt^2/2, 0, 0], [0, 1, -dt, 0, 0], [0, 0, 1, 0, 0],
+        [0, 0, 0, 1, 0], [0, 0, 0, 0, a_gm]], a_gm = exp(-dt / tau_gm)."""
         P = self.P
         h = 0.5 * dt * dt
-        r0 = [P[0][j] + dt * P[1][j] - h * P[2][j] for j in range(4)]
-        r1 = [P[1][j] - dt * P[2][j] for j in range(4)]
-        r2 = P[2]
-        r3 = P[3]
-        rows = (r0, r1, r2, r3)
-        n = [[0.0] * 4 for _ in range(4)]
-        for i in range(4):
+        r0 = [P[0][j] + dt * P[1][j] - h * P[2][j] for j in range(5)]
+        r1 = [P[1][j] - dt * P[2][j] for j in range(5)]
+        r4 = [a_gm * v for v in P[4]]
+        rows = (r0, r1, P[2], P[3], r4)
+        n = [[0.0] * 5 for _ in range(5)]
+        for i in range(5):
             r = rows[i]
             n[i][0] = r[0] + dt * r[1] - h * r[2]
             n[i][1] = r[1] - dt * r[2]
             n[i][2] = r[2]
             n[i][3] = r[3]
+            n[i][4] = a_gm * r[4]
         n[1][1] += qa * dt
         n[2][2] += qb * dt
         n[3][3] += qc * dt
+        n[4][4] += self.sig_gm * self.sig_gm * (1.0 - a_gm * a_gm)
         self.P = n
 
-    def gain(self, H: tuple[float, float, float, float], R: float):
+    def gain(self, H: tuple[float, ...], R: float):
         """(K, S, PH) of a scalar measurement with row H and variance R."""
         P = self.P
-        PH = [P[i][0] * H[0] + P[i][1] * H[1] + P[i][2] * H[2] + P[i][3] * H[3] for i in range(4)]
-        S = H[0] * PH[0] + H[1] * PH[1] + H[2] * PH[2] + H[3] * PH[3] + R
+        PH = [P[i][0] * H[0] + P[i][1] * H[1] + P[i][2] * H[2] + P[i][3] * H[3] + P[i][4] * H[4]
+              for i in range(5)]
+        S = H[0] * PH[0] + H[1] * PH[1] + H[2] * PH[2] + H[3] * PH[3] + H[4] * PH[4] + R
         return [v / S for v in PH], S, PH
 
     def update_cov(self, K, PH) -> None:
         P = self.P
-        for i in range(4):
+        for i in range(5):
             Ki = K[i]
             row = P[i]
-            for j in range(4):
+            for j in range(5):
                 row[j] -= Ki * PH[j]
 
 
@@ -154,9 +163,10 @@ def _qrot(q, rx: float, ry: float, rz: float):
     return _qnorm(_qmul(q, (1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz)))
 
 
-_H_POS = (1.0, 0.0, 0.0, 0.0)
-_H_VEL = (0.0, 1.0, 0.0, 0.0)
-_H_BARO = (1.0, 0.0, 0.0, 1.0)
+_H_POS = (1.0, 0.0, 0.0, 0.0, 0.0)  # vision position
+_H_GPS = (1.0, 0.0, 0.0, 0.0, 1.0)  # GPS position = p + its correlated error
+_H_VEL = (0.0, 1.0, 0.0, 0.0, 0.0)
+_H_BARO = (1.0, 0.0, 0.0, 1.0, 0.0)
 
 
 class FusionEstimator:
@@ -176,6 +186,7 @@ class FusionEstimator:
         self.p = params or FusionParams()
         self.buffer_steps = max(8, int(math.ceil(self.p.buffer_s * rate_hz)))
         self.state: VehicleState | None = None
+        self.last_raw: RawSensors | None = None
         self.q = (1.0, 0.0, 0.0, 0.0)
         self.bg = [0.0, 0.0, 0.0]
         self.axes = (_Axis(), _Axis(), _Axis())
@@ -186,7 +197,7 @@ class FusionEstimator:
         n = self.buffer_steps
         self._hist_t = [-(1 << 62)] * n
         self._hist_q = [self.q] * n
-        self._hist_x = [[(0.0, 0.0, 0.0, 0.0)] * n for _ in range(3)]
+        self._hist_x = [[(0.0, 0.0, 0.0, 0.0, 0.0)] * n for _ in range(3)]
         self._k = 0
         self._rates = (0.0, 0.0, 0.0)
         self._acc = (0.0, 0.0, 0.0)
@@ -296,18 +307,19 @@ class FusionEstimator:
     def _fuse(self, axis: int, H, z: float, R: float, j: int, tau: float, which: str) -> bool:
         a = self.axes[axis]
         xh = self._hist_x[axis][j]
-        nu = z - (H[0] * xh[0] + H[1] * xh[1] + H[2] * xh[2] + H[3] * xh[3])
+        nu = z - (H[0] * xh[0] + H[1] * xh[1] + H[2] * xh[2] + H[3] * xh[3] + H[4] * xh[4])
         K, S, PH = a.gain(H, R)
         ratio = nu * nu / (S * self.p.gate_sigma ** 2)
         self.test_ratio[which] = ratio
         if ratio > 1.0:
             return False
-        d0, d1, d2, d3 = K[0] * nu, K[1] * nu, K[2] * nu, K[3] * nu
+        d0, d1, d2, d3, d4 = K[0] * nu, K[1] * nu, K[2] * nu, K[3] * nu, K[4] * nu
         x = a.x
         x[0] += d0 + tau * d1 - 0.5 * tau * tau * d2
         x[1] += d1 - tau * d2
         x[2] += d2
         x[3] += d3
+        x[4] += d4  # its decay over the delay (< 0.3 %) neglected
         # the history from the measurement's time to now sees the same correction
         n = self.buffer_steps
         hx = self._hist_x[axis]
@@ -319,7 +331,8 @@ class FusionEstimator:
             ti = (t_now - self._hist_t[i]) * 1e-6
             tt = tau - ti
             h = hx[i]
-            hx[i] = (h[0] + d0 + tt * d1 - 0.5 * tt * tt * d2, h[1] + d1 - tt * d2, h[2] + d2, h[3] + d3)
+            hx[i] = (h[0] + d0 + tt * d1 - 0.5 * tt * tt * d2, h[1] + d1 - tt * d2, h[2] + d2, h[3] + d3,
+                     h[4] + d4)
             if i == j or back >= n - 1:
                 break
             back += 1
@@ -336,8 +349,17 @@ class FusionEstimator:
             hx = self._hist_x[i]
             for s in range(len(hx)):
                 h = hx[s]
-                hx[s] = (a.x[0], a.x[1], h[2], h[3])
+                hx[s] = (a.x[0], a.x[1], h[2], h[3], h[4])
         self.pos_ok = True
+
+    def _gm_sigma(self, axis: int, acc_m: float) -> None:
+        """The correlated part of a fix's 1-sigma accuracy ``acc_m`` (``gps_gm_fraction``); the
+        first fix opens the error state's variance to it."""
+        a = self.axes[axis]
+        s = self.p.gps_gm_fraction * acc_m
+        if a.sig_gm == 0.0:
+            a.P[4][4] = s * s
+        a.sig_gm = s
 
     def _reset_axis(self, axis: int, k: int, value: float, var: float) -> None:
         """Persistent rejection (the filter, not the sensor, is wrong): state ``k`` (0 position, 1
@@ -347,15 +369,23 @@ class FusionEstimator:
         d = value - a.x[k]
         a.x[k] = value
         P = a.P
-        for m in range(4):
+        for m in range(5):
             P[k][m] = P[m][k] = 0.0
             P[2][m] = P[m][2] = 0.0
         P[k][k] = var
         P[2][2] = 0.01
+        de = 0.0
+        if k == 0:  # a position reset also restarts the GPS error state
+            de = -a.x[4]
+            a.x[4] = 0.0
+            for m in range(5):
+                P[4][m] = P[m][4] = 0.0
+            P[4][4] = a.sig_gm * a.sig_gm
         hx = self._hist_x[axis]
         for s in range(len(hx)):
             h = list(hx[s])
             h[k] += d
+            h[4] += de
             hx[s] = tuple(h)
         self.resets += 1
 
@@ -368,9 +398,12 @@ class FusionEstimator:
             u = acc_ned[i] - x[2]
             x[0] += x[1] * dt + u * h
             x[1] += u * dt
-        if self._k % 4 == 0:  # covariance at 100 Hz (4 IMU steps)
-            for a in axes:
-                a.predict_cov(4.0 * dt, p.q_accel_m2_s3, p.q_accel_bias_m2_s5, p.q_baro_bias_m2_s)
+        if self._k % 4 == 0:  # covariance (and the GPS error's decay) at 100 Hz (4 IMU steps)
+            a_gm = math.exp(-4.0 * dt / p.gps_gm_tau_s)
+            for i, a in enumerate(axes):
+                a.x[4] *= a_gm
+                qa = p.q_accel_m2_s3 if i < 2 else p.q_accel_d_m2_s3
+                a.predict_cov(4.0 * dt, qa, p.q_accel_bias_m2_s5, p.q_baro_bias_m2_s, a_gm)
 
     def _record(self) -> None:
         n = self.buffer_steps
@@ -379,7 +412,7 @@ class FusionEstimator:
         self._hist_q[j] = self.q
         for i in range(3):
             x = self.axes[i].x
-            self._hist_x[i][j] = (x[0], x[1], x[2], x[3])
+            self._hist_x[i][j] = (x[0], x[1], x[2], x[3], x[4])
         self._k += 1
 
     def _measurements(self, raw) -> None:
@@ -427,7 +460,9 @@ class FusionEstimator:
                 now = self.t_us
                 for i in range(3):
                     r = gp.eph_m if i < 2 else gp.epv_m
-                    if self._fuse(i, _H_POS, gp.pos_ned_m[i], r * r, j, tau, "gps_pos"):
+                    self._gm_sigma(i, r)
+                    rw = r * r - self.axes[i].sig_gm ** 2  # the white part of the reported accuracy
+                    if self._fuse(i, _H_GPS, gp.pos_ned_m[i], rw, j, tau, "gps_pos"):
                         self._gps_pos_ok_us[i] = now
                     else:
                         ok = False
@@ -455,7 +490,7 @@ class FusionEstimator:
                 z.x[3] = y - z.x[0]
                 for s in range(len(self._hist_x[2])):
                     h = self._hist_x[2][s]
-                    self._hist_x[2][s] = (h[0], h[1], h[2], z.x[3])
+                    self._hist_x[2][s] = (h[0], h[1], h[2], z.x[3], h[4])
                 self.baro_ok = True
             j = (self._k - 1) % self.buffer_steps
             if not self._fuse(2, _H_BARO, y, p.r_baro_m ** 2, j, 0.0, "baro"):
@@ -470,6 +505,7 @@ class FusionEstimator:
         if not 0.0 < dt < 0.1:
             dt = 0.0025 if self.t_us is None or dt <= 0.0 else 0.1
         self.t_us = t
+        self.last_raw = raw  # for tools comparing with the truth (sitl.estimator_check)
         if not self.att_ok:
             self._init_attitude(raw.accel_m_s2, raw.mag_gauss)
         wx, wy, wz = self._attitude(raw, dt)

@@ -18,13 +18,14 @@ STEP_US = 2500
 
 
 def _fly(name: str, seconds: float, truth, *, seed: int = 0, tamper=None, gyro_bias=None,
-         start_s: float = 0.0, home=ADAMA_HOME):
+         start_s: float = 0.0, home=ADAMA_HOME, faults=None):
     """Feed the estimator the sensor model's frames of the truth ``truth(t) -> (pos, vel, quat)``
     (constant-velocity motion: specific force = -g up); yields (t, truth, estimate). ``start_s``:
     the sensors run from 0, the HAL and the estimator see them from then on (a firmware started
     on a plant already running); ``home`` None: the HAL takes it from the first GPS fix;
     ``gyro_bias`` (t_s, rad/s about x): a plant-side bias step (``SensorFaults``)."""
-    faults = SensorFaults(gyro_bias_step=(gyro_bias[0], (gyro_bias[1], 0.0, 0.0))) if gyro_bias else None
+    if gyro_bias:
+        faults = SensorFaults(gyro_bias_step=(gyro_bias[0], (gyro_bias[1], 0.0, 0.0)))
     model = SensorModel(profile(name), ADAMA_HOME, seed=seed, faults=faults)
     hal = MemorySensorInput(home)
     est = FusionEstimator()
@@ -114,6 +115,28 @@ def test_gyro_bias_step_is_absorbed():
     assert abs(est.bg[0] - 0.05) < 0.005, est.bg
 
 
+def test_plant_side_gps_glitch_is_gated_and_a_gyro_bias_step_absorbed_on_gps():
+    """Issue 10's fault floors with the faults in the plant's sensor model (``SensorFaults``): a
+    20 m GPS jump for 5 s moves the estimate < 0.5 m; a 0.05 rad/s gyro bias step leaves < 2 deg
+    of attitude error 10 s later (gps profile: accelerometer tilt and the gyro-bias integral only)."""
+    q = (1.0, 0.0, 0.0, 0.0)
+    still = lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q)  # noqa: E731
+    faults = SensorFaults(gps_glitch=(10.0, 5.0, (20.0, 0.0, 0.0)), gyro_bias_step=(10.0, (0.05, 0.0, 0.0)))
+    before = during = 0.0
+    late = []
+    for t, (pos, _, _), st, est in _fly("gps", 21.0, still, faults=faults):
+        e = abs(st.pos_ned_m[0] - pos[0])
+        if 5.0 < t < 10.0:
+            before = max(before, e)
+        elif 10.0 <= t < 16.0:
+            during = max(during, e)
+        if t >= 20.0:
+            late.append(_att_err(q, st))
+    assert est.rejected["gps"] >= 45  # every glitched fix
+    assert during < before + 0.5, (before, during)
+    assert max(late) < math.radians(2.0), math.degrees(max(late))
+
+
 def test_persistent_gps_velocity_rejection_resets_the_filter():
     """A filter whose velocity is wrong by 2 m/s (beyond the gate) recovers by a reset, not never."""
     q = (1.0, 0.0, 0.0, 0.0)
@@ -122,7 +145,7 @@ def test_persistent_gps_velocity_rejection_resets_the_filter():
         if abs(t - 2.0) < 1e-9:
             for s in range(len(est._hist_x[1])):  # corrupt the state and its history alike
                 h = est._hist_x[1][s]
-                est._hist_x[1][s] = (h[0], h[1] + 2.0, h[2], h[3])
+                est._hist_x[1][s] = (h[0], h[1] + 2.0, *h[2:])
             est.axes[1].x[1] += 2.0
         if t > 4.5:
             late.append(abs(st.vel_ned_m_s[1] - vel[1]))

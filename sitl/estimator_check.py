@@ -1,0 +1,217 @@
+"""Estimator consistency and fault checks on study flights (issue 10; ``docs/sensors.md``).
+
+    python -m sitl.estimator_check [--sensors gps] [--mass-kg 0.5] [--seed 0] [--segment-s 20]
+
+Flies the thesis trajectory through the firmware with the sensor profile and prints:
+
+- NEES (normalised estimation error squared) of position and of velocity against the truth,
+  from the estimator's own covariance (per axis the [p, v] block of its filter; the axes are
+  independent filters, so the 3-D NEES is the sum of three 1-D ones; position and velocity each with
+  their own variance), sampled at 10 Hz while
+  airborne: the time average and the share of samples inside the single-sample 95 % chi-square
+  interval (3 degrees of freedom). The samples are correlated in time, so the chi-square bound
+  of the *average* over N samples (also printed) is far too narrow for them: the share and the
+  average against the single-sample interval are the honest reading.
+- Position error RMS of the estimate vs the GPS's own error RMS (each fix against the truth at
+  its time of validity), attitude error RMS (angle between estimated and true attitude).
+- A GPS glitch (``SensorFaults.gps_glitch``: +20 m north for 5 s at 25 s of flight): the largest
+  distance of the true position from the same flight without the glitch, from the glitch on.
+- A gyro bias step (``SensorFaults.gyro_bias_step``: 0.05 rad/s about x at 25 s of flight): the
+  largest attitude error from 10 s after the step to the end.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import fields, replace
+from unittest import mock
+
+from sitl import sim as simmod
+from sitl.sensors import SensorFaults
+
+CHI2_3_95 = (0.2158, 9.348)  # chi-square, 3 dof: 2.5 % and 97.5 % quantiles
+
+
+def _chi2_mean_bounds(n: int, dof: int = 3) -> tuple[float, float]:
+    """95 % interval of the mean of n independent chi-square(dof) samples (Wilson-Hilferty)."""
+    k = n * dof
+    out = []
+    for z in (-1.959964, 1.959964):
+        c = 1.0 - 2.0 / (9.0 * k) + z * math.sqrt(2.0 / (9.0 * k))
+        out.append(k * c ** 3 / n)
+    return out[0], out[1]
+
+
+def _att_err_rad(q_true, euler_est) -> float:
+    from firmware_py.lib.rotation import quat_from_euler_zyx
+
+    qe = quat_from_euler_zyx(*euler_est)
+    w = abs(sum(a * b for a, b in zip(q_true, qe)))
+    return 2.0 * math.acos(min(1.0, w))
+
+
+class _Recorder:
+    """Wraps ``InProcessSitl.step``: truth, estimate and covariance at 10 Hz, GPS fixes vs truth."""
+
+    def __init__(self) -> None:
+        self.rows: list[tuple] = []
+        self.gps_err: list[tuple[float, float, float]] = []
+        self.truth_by_us: dict[int, tuple] = {}
+        self.path: list[tuple[float, tuple]] = []
+        self.t_ref0: float | None = None
+
+    def step(self, orig, sim, st=None):
+        ps = st if st is not None else sim.plant.state()
+        t_us = sim.t_us
+        orig(sim, ps)
+        self.truth_by_us[t_us] = ps.pos_ned_m
+        if len(self.truth_by_us) > 400:
+            self.truth_by_us.pop(next(iter(self.truth_by_us)))
+        raw = getattr(sim.stack.estimator, "last_raw", None)
+        g = raw.gps if raw is not None else None
+        if g is not None and g.time_us in self.truth_by_us:
+            tp = self.truth_by_us[g.time_us]
+            self.gps_err.append(tuple(g.pos_ned_m[i] - tp[i] for i in range(3)))
+        if self.t_ref0 is None:
+            self.t_ref0 = sim.vehicle.nav.follow_t0_s
+        if t_us % 100_000 or self.t_ref0 is None or ps.on_ground:
+            return
+        e, s = sim.stack.estimator, sim.stack.state
+        cov = [(a.P[0][0], a.P[0][1], a.P[1][1]) for a in e.axes]
+        self.rows.append((ps.time_s - self.t_ref0, ps, s, cov))
+        self.path.append((ps.time_s - self.t_ref0, ps.pos_ned_m))
+
+
+def fly(cfg, faults: SensorFaults | None = None, fusion: dict | None = None) -> _Recorder:
+    """One study flight with ``faults`` in the plant's sensors and ``fusion`` overriding
+    :class:`~firmware_py.modules.estimator.FusionParams` fields (tuning experiments)."""
+    rec = _Recorder()
+    orig_step = simmod.InProcessSitl.step
+    orig_init = simmod.InProcessSitl.__init__
+
+    def init(sim, *a, **k):
+        orig_init(sim, *a, **k)
+        if sim.sensor_model is not None:
+            sim.sensor_model.faults = faults
+        if fusion:
+            e = sim.stack.estimator
+            e.p = replace(e.p, **fusion)
+
+    def step(sim, st=None):
+        rec.step(orig_step, sim, st)
+
+    with mock.patch.object(simmod.InProcessSitl, "step", step), \
+            mock.patch.object(simmod.InProcessSitl, "__init__", init):
+        simmod.run(cfg)
+    return rec
+
+
+def _nees(rows):
+    """Per sample: (position NEES, velocity NEES), each the sum over the three axes."""
+    out = []
+    for _, ps, s, cov in rows:
+        npos = nvel = 0.0
+        for i in range(3):
+            ep = s.pos_ned_m[i] - ps.pos_ned_m[i]
+            ev = s.vel_ned_m_s[i] - ps.vel_ned_m_s[i]
+            _, _, pvv = cov[i]
+            npos += ep * ep / cov[i][0]
+            nvel += ev * ev / pvv
+        out.append((npos, nvel))
+    return out
+
+
+def _rms(xs) -> float:
+    return math.sqrt(sum(x * x for x in xs) / max(1, len(xs)))
+
+
+def report(rec: _Recorder, out=sys.stdout) -> dict:
+    nees = _nees(rec.rows)
+    n = len(nees)
+    lo, hi = CHI2_3_95
+    mlo, mhi = _chi2_mean_bounds(n)
+    res = {}
+    for k, name in ((0, "position"), (1, "velocity")):
+        v = [x[k] for x in nees]
+        avg = sum(v) / n
+        inside = sum(1 for x in v if lo <= x <= hi) / n
+        res[name] = (avg, inside)
+        verdict = "inside" if lo <= avg <= hi else "OUTSIDE"
+        print(f"NEES {name:8s}: mean {avg:8.3g} over {n} samples at 10 Hz ({verdict} the single-sample 95 % "
+              f"chi2(3) interval [{lo:.3g}, {hi:.3g}]; mean-of-{n} bound [{mlo:.3g}, {mhi:.3g}]); "
+              f"{100 * inside:.0f} % of samples inside [{lo:.3g}, {hi:.3g}] (95 % expected)", file=out)
+    est_err = [math.dist(s.pos_ned_m, ps.pos_ned_m) for _, ps, s, _ in rec.rows]
+    gps_err = [math.hypot(*e) for e in rec.gps_err]
+    att = [_att_err_rad(ps.quat_wxyz, s.euler_rad) for _, ps, s, _ in rec.rows]
+    res.update(est_rms_m=_rms(est_err), gps_rms_m=_rms(gps_err), att_rms_deg=math.degrees(_rms(att)))
+    for k, name in ((0, "position"), (1, "velocity")):
+        pick = (lambda x: x.pos_ned_m) if k == 0 else (lambda x: x.vel_ned_m_s)
+        per = [_rms([pick(s)[i] - pick(ps)[i] for _, ps, s, _ in rec.rows]) for i in range(3)]
+        sd = [math.sqrt(sum(c[i][0 if k == 0 else 2] for _, _, _, c in rec.rows) / n) for i in range(3)]
+        print(f"{name} error RMS N/E/D {per[0]:.3f} / {per[1]:.3f} / {per[2]:.3f}; the filter's RMS sigma "
+              f"{sd[0]:.3f} / {sd[1]:.3f} / {sd[2]:.3f}", file=out)
+    print(f"position error RMS (3-D): estimate {res['est_rms_m']:.3f} m, GPS fixes {res['gps_rms_m']:.3f} m "
+          f"({len(gps_err)} fixes); attitude error RMS {res['att_rms_deg']:.3f} deg "
+          f"(peak {math.degrees(max(att)):.2f} deg)", file=out)
+    return res
+
+
+def _deviation_m(a: _Recorder, b: _Recorder, t0: float) -> float:
+    pb = dict((round(t, 1), p) for t, p in b.path)
+    return max((math.dist(p, pb[round(t, 1)]) for t, p in a.path if t >= t0 and round(t, 1) in pb),
+               default=float("nan"))
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m sitl.estimator_check", description=__doc__.split("\n")[0])
+    ap.add_argument("--sensors", default="gps", choices=("gps", "rtk", "mocap"))
+    ap.add_argument("--mass-kg", type=float, default=0.5)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--segment-s", type=float, default=20.0)
+    ap.add_argument("--fault-at-s", type=float, default=25.0,
+                    help="time of the faults after the reference starts")
+    ap.add_argument("--fusion", action="append", default=[], metavar="NAME=VALUE",
+                    help="override a FusionParams field (repeatable), e.g. kp_acc=1.0")
+    ap.add_argument("--no-faults", action="store_true", help="only the consistency figures")
+    a = ap.parse_args(argv)
+    if not (a.mass_kg > 0.0 and math.isfinite(a.mass_kg)):
+        print("--mass-kg must be a positive number", file=sys.stderr)
+        return 2
+    from firmware_py.modules.estimator import FusionParams
+
+    names = {f.name for f in fields(FusionParams) if f.type in ("float", float)}
+    fusion = {}
+    for item in a.fusion:
+        k, _, v = item.partition("=")
+        try:
+            val = float(v)
+        except ValueError:
+            val = float("nan")
+        if k not in names or not math.isfinite(val):
+            print(f"--fusion {item!r}: want NAME=VALUE with a float field of FusionParams "
+                  f"({', '.join(sorted(names))}) and a finite number", file=sys.stderr)
+            return 2
+        fusion[k] = val
+    cfg = simmod.SimConfig(sensors=a.sensors, mass_kg=a.mass_kg, seed=a.seed, segment_s=a.segment_s)
+    print(f"{a.sensors} profile, {a.mass_kg} kg, seed {a.seed}, thesis trajectory, {a.segment_s} s segments")
+    base = fly(cfg, fusion=fusion)
+    report(base)
+    if a.no_faults:
+        return 0
+    # faults: sensor time of the fault = reference start + fault_at (the reference starts at lift-off)
+    t_fault = (base.t_ref0 or 0.0) + a.fault_at_s
+    glitch = fly(cfg, SensorFaults(gps_glitch=(t_fault, 5.0, (20.0, 0.0, 0.0))), fusion)
+    dev = _deviation_m(glitch, base, a.fault_at_s)
+    print(f"GPS glitch +20 m N for 5 s at {a.fault_at_s:g} s: true position at most {dev:.3f} m from the "
+          f"unglitched flight's path (floor 1 m)")
+    bias = fly(cfg, SensorFaults(gyro_bias_step=(t_fault, (0.05, 0.0, 0.0))), fusion)
+    late = [_att_err_rad(ps.quat_wxyz, s.euler_rad) for t, ps, s, _ in bias.rows if t >= a.fault_at_s + 10.0]
+    print(f"gyro bias step 0.05 rad/s (x) at {a.fault_at_s:g} s: attitude error from 10 s after it "
+          f"peak {math.degrees(max(late, default=float('nan'))):.3f} deg (floor 2 deg)")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
