@@ -449,3 +449,54 @@ def _reference_summary(
             for sg in segments
         ],
     }
+
+
+def _nearest(ts: list[float], t: float, max_dt_s: float) -> int | None:
+    """Index of the time stamp in sorted ``ts`` nearest to ``t`` (None if none within max_dt_s)."""
+    i = bisect.bisect_left(ts, t)
+    best = None
+    for j in (i - 1, i):
+        if 0 <= j < len(ts) and abs(ts[j] - t) <= max_dt_s:
+            if best is None or abs(ts[j] - t) < abs(ts[best] - t):
+                best = j
+    return best
+
+
+def estimate_vs_truth(rec: FlightRecord, home: Any = None, max_dt_s: float = 0.06) -> dict[str, Any] | None:
+    """The vehicle's estimate minus a simulator's truth (SIM_STATE), at the truth's samples: t [s],
+    position error north/east/up [m] (the estimate: LOCAL_POSITION_NED if its origin is home, else
+    GLOBAL_POSITION_INT; the truth's lat/lon/alt about HOME_POSITION), velocity error N/E/D [m/s]
+    (LOCAL_POSITION_NED), attitude error roll/pitch/yaw [rad] (ATTITUDE, wrapped), each with its
+    RMS. ``home`` (lat, lon, alt AMSL): HOME_POSITION's by default. None without SIM_STATE or home."""
+    home = home if home is not None else rec.home
+    if not rec.truth or home is None:
+        return None
+    t_pos, pos, _src = actual_positions(rec, home)
+    t_vel = [v[0] for v in rec.lvel]
+    t_att = [a[0] for a in rec.att]
+    out: dict[str, list] = {"t_pos": [], "pos": [], "t_vel": [], "vel": [], "t_att": [], "att": []}
+    for t, lat, lon, alt, vn, ve, vd, roll, pitch, yaw in rec.truth:
+        i = _nearest(t_pos, t, max_dt_s)
+        if i is not None:
+            n, e = ne_from_geo(lat, lon, home[0], home[1])
+            p = pos[i]
+            out["t_pos"].append(t)
+            out["pos"].append((p[0] - n, p[1] - e, p[2] - (alt - home[2])))
+        i = _nearest(t_vel, t, max_dt_s)
+        if i is not None:
+            v = rec.lvel[i]
+            out["t_vel"].append(t)
+            out["vel"].append((v[1] - vn, v[2] - ve, v[3] - vd))
+        i = _nearest(t_att, t, max_dt_s)
+        if i is not None:
+            a = rec.att[i]
+            out["t_att"].append(t)
+            out["att"].append(tuple(math.remainder(a[k + 1] - x, 2.0 * math.pi)
+                                    for k, x in enumerate((roll, pitch, yaw))))
+    rms = {}
+    for key in ("pos", "vel", "att"):
+        rows = out[key]
+        rms[key] = [math.sqrt(sum(r[k] ** 2 for r in rows) / len(rows)) if rows else float("nan")
+                    for k in range(3)]
+    out["rms"] = rms
+    return out

@@ -8,7 +8,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from ground_station.analysis import Analysis, analyse, vehicle_reference_at
+from ground_station.analysis import Analysis, analyse, estimate_vs_truth, vehicle_reference_at
 from ground_station.record import FlightRecord
 from ground_station.summary import clean_json, summary_markdown
 
@@ -101,7 +101,35 @@ def write_report(
             save(make(plt, rec, t0), name)
         else:
             skipped.append(f"{name} ({missing})")
+    home = an.summary.get("home_lat_lon_alt")
+    evt = estimate_vs_truth(rec, tuple(home) if home else None)
+    if evt is not None:  # a simulator's truth (SIM_STATE) is in the log
+        save(_estimate_vs_truth_figure(plt, evt, rec, t0), "estimate_vs_truth.png")
+        an.summary["estimate_vs_truth_rms"] = {
+            "position_m": dict(zip(("n", "e", "up"), evt["rms"]["pos"])),
+            "velocity_m_s": dict(zip(("n", "e", "d"), evt["rms"]["vel"])),
+            "attitude_deg": dict(zip(("roll", "pitch", "yaw"), (math.degrees(x) for x in evt["rms"]["att"]))),
+        }
     return _write_summary(an, out, figures, skipped)
+
+
+def _estimate_vs_truth_figure(plt: Any, evt: dict[str, Any], rec: FlightRecord, t0: float) -> Any:
+    """The vehicle's estimate minus the simulator's truth (SIM_STATE): position, velocity, attitude."""
+    fig, axes = _fig(plt, 3, "Estimate minus truth (SIM_STATE)")
+    rows = (
+        ("t_pos", "pos", ("north", "east", "up"), 1.0, "position error [m]", "rms {:.3f} m"),
+        ("t_vel", "vel", ("north", "east", "down"), 1.0, "velocity error [m/s]", "rms {:.3f} m/s"),
+        ("t_att", "att", ("roll", "pitch", "yaw"), 180.0 / math.pi, "attitude error [deg]", "rms {:.2f} deg"),
+    )
+    for ax, (tk, key, names, scale, ylabel, fmt) in zip(axes, rows):
+        tx = [t - t0 for t in evt[tk]]
+        for k, name in enumerate(names):
+            ax.plot(tx, [r[k] * scale for r in evt[key]], lw=1.0,
+                    label=f"{name} ({fmt.format(evt['rms'][key][k] * scale)})")
+        ax.axhline(0.0, color="0.3", lw=0.6)
+        ax.set_ylabel(ylabel)
+    _finish_axes(axes, rec, t0, "time since mission start [s] (green lines: MISSION_ITEM_REACHED)")
+    return fig
 
 
 def _path_3d_figure(plt: Any, an: Analysis, ref_ok: list, t0: float) -> Any:

@@ -62,6 +62,11 @@ class FlightRecord:
     gpos: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, lat, lon, rel_alt_m
     lpos: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, x, y, z (NED m)
     att: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, roll, pitch, yaw rad
+    lvel: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, vx, vy, vz (NED m/s)
+    # SIM_STATE (a simulator's truth, from any sender): t (the vehicle's last time stamp when it
+    # came; SIM_STATE has no time field), lat, lon [deg], alt [m AMSL], vn, ve, vd [m/s], roll,
+    # pitch, yaw [rad]
+    truth: list[tuple[float, ...]] = field(default_factory=list)
     asmc: list[dict[str, Any]] = field(default_factory=list)
     rotor: list[dict[str, Any]] = field(default_factory=list)
     heartbeats: list[tuple[float, int, bool]] = field(default_factory=list)  # t, custom_mode, armed
@@ -97,6 +102,13 @@ class FlightRecord:
             if msg.type != MAV_TYPE_GCS and msg.autopilot != MAV_AUTOPILOT_INVALID:
                 self.vehicle_sysid = msg.get_srcSystem()
                 self.autopilot, self.mav_type = int(msg.autopilot), int(msg.type)
+        if mtype == "SIM_STATE":
+            if self.t_vehicle_s is not None:
+                lat = msg.lat_int * 1e-7 if getattr(msg, "lat_int", 0) else msg.lat
+                lon = msg.lon_int * 1e-7 if getattr(msg, "lon_int", 0) else msg.lon
+                self.truth.append((self.t_vehicle_s, lat, lon, msg.alt, msg.vn, msg.ve, msg.vd, msg.roll,
+                                   msg.pitch, msg.yaw))
+            return
         src_vehicle = self._is_vehicle(msg)
         if not src_vehicle:
             self._feed_gcs(msg, mtype)
@@ -135,6 +147,7 @@ class FlightRecord:
             self.gpos.append((t, msg.lat * 1e-7, msg.lon * 1e-7, msg.relative_alt * 1e-3))
         elif mtype == "LOCAL_POSITION_NED":
             self.lpos.append((t, msg.x, msg.y, msg.z))
+            self.lvel.append((t, msg.vx, msg.vy, msg.vz))
         elif mtype == "ATTITUDE":
             self.att.append((t, msg.roll, msg.pitch, msg.yaw))
         elif mtype == "ASMC_STATUS":

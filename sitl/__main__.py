@@ -27,6 +27,10 @@ processes: the plant models those sensors (``sitl.sensors``) and the firmware fl
   whose SHA-256 is the key, as MAVProxy's ``signing key PASSPHRASE``); the file is checked here
   and handed to the firmware. Without it a key stored by SETUP_SIGNING in the state directory
   is used (``docs/security.md``).
+- ``--sim-state udpout:HOST:PORT``: the plant sends its truth as SIM_STATE there (10 Hz of sim time)
+  for tools comparing the estimate with it; the firmware never sees it. Not on a ground station's
+  own port: a pymavlink/MAVProxy ``udpin`` replies to whoever sent last, which would then be the
+  plant.
 """
 
 from __future__ import annotations
@@ -77,6 +81,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
     ap.add_argument("--duration", type=float, default=0.0,
                     help="stop after this many sim seconds (0 = never)")
     ap.add_argument("--log", default=None, help="plant trajectory CSV log")
+    ap.add_argument("--sim-state", default=None, metavar="udpout:HOST:PORT",
+                    help="the plant also sends the truth as SIM_STATE (10 Hz) there, for tools; use a "
+                         "port of its own (a ground station's udpin answers its last sender)")
     ap.add_argument("--cpu", default="auto",
                     help="pin plant and firmware to one CPU: a CPU number, 'auto' (the last CPU, only "
                          "with --speedup max and 2+ CPUs: the lockstep hand-over then stays on one core) "
@@ -229,6 +236,8 @@ def _plant_cmd(a: argparse.Namespace, port: int) -> list[str]:
         pl_cmd.append("--gust")
     if a.log:
         pl_cmd += ["--log", a.log]
+    if a.sim_state:
+        pl_cmd += ["--sim-state", a.sim_state]
     return pl_cmd
 
 

@@ -50,6 +50,10 @@ Pacing: ``--speedup N`` keeps simulated time at N x the wall clock (it sleeps wh
 re-anchors after a freeze instead of racing to catch up); ``0`` or ``max`` never sleeps.
 Lockstep makes the trajectory the same at any speedup.
 
+``--sim-state udpout:HOST:PORT`` sends the truth as SIM_STATE (common MAVLink, 10 Hz of sim time,
+sysid 1 / compid 200) to a ground station, for tools that compare the estimate with it; the firmware
+never receives it.
+
 ``--log FILE`` writes one CSV line per step (``%.17g``, exact floats): time_us, position NED,
 velocity NED, quaternion, rotor speeds, rotor commands. ``--duration S`` stops after S s of
 simulated time. SIGTERM/SIGINT stop the process with exit code 0.
@@ -114,6 +118,7 @@ class PlantProcConfig:
     log_path: str | None = None
     sensors: str = "ideal"  # sensor profile (sitl.sensors)
     listen: str | None = None  # "tcp:HOST:PORT": PX4's way, the firmware connects (None: UDP to host:port)
+    sim_state: str | None = None  # "udpout:HOST:PORT": SIM_STATE (the truth) to a ground station
 
 
 class HilPacketBuilder:
@@ -206,6 +211,49 @@ def sensor_frames(model, st, time_us: int, g_m_s2: float):
     return model.step(time_us, pos_ned_m=st.pos_ned_m, vel_ned_m_s=st.vel_ned_m_s, quat_wxyz=st.quat_wxyz,
                       rates_body_rad_s=st.rates_body_rad_s,
                       specific_force_body_m_s2=specific_force_body(st, g_m_s2), g_m_s2=g_m_s2)
+
+
+SIM_STATE_PERIOD_US = 100_000  # the truth for ground stations at 10 Hz
+
+
+def sim_state_bytes(mav, st, frame: LocalFrame, g_m_s2: float) -> bytes:
+    """SIM_STATE (common MAVLink; ArduPilot's SITL sends it too) of the plant's truth ``st``: what
+    ground-station tools compare the vehicle's estimate with (``ground_station report``:
+    estimate_vs_truth.png). For ground stations only -- never sent to the firmware."""
+    lat, lon, alt = frame.to_global(*st.pos_ned_m)
+    w, x, y, z = st.quat_wxyz
+    roll, pitch, yaw = st.euler_rad
+    f = specific_force_body(st, g_m_s2)
+    p, q, r = st.rates_body_rad_s
+    vn, ve, vd = st.vel_ned_m_s
+    return mav.sim_state_encode(w, x, y, z, roll, pitch, yaw, f[0], f[1], f[2], p, q, r, lat, lon, alt,
+                                0.0, 0.0, vn, ve, vd, int(round(lat * 1e7)), int(round(lon * 1e7))).pack(mav)
+
+
+class SimStateOut:
+    """``--sim-state udpout:HOST:PORT``: SIM_STATE every :data:`SIM_STATE_PERIOD_US` of sim time."""
+
+    def __init__(self, device: str, home: tuple[float, float, float], dialect) -> None:
+        import socket
+
+        kind, _, hp = device.partition(":")
+        host, _, port = hp.rpartition(":")
+        if kind != "udpout" or not host or not port.isdigit():
+            raise ValueError(f"--sim-state {device!r}: want udpout:HOST:PORT")
+        self.addr = (host, int(port))
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.frame = LocalFrame(*home)
+        self.mav = dialect.MAVLink(None, srcSystem=SIM_SYSID, srcComponent=SIM_COMPID)
+
+    def maybe_send(self, st, t_us: int, g_m_s2: float) -> None:
+        if t_us % SIM_STATE_PERIOD_US == 0:
+            try:
+                self.sock.sendto(sim_state_bytes(self.mav, st, self.frame, g_m_s2), self.addr)
+            except OSError:
+                pass  # nobody listening (ICMP unreachable): a ground station may come later
+
+    def close(self) -> None:
+        self.sock.close()
 
 
 def commands_from_controls(controls, omega_max_rad_s: float, out: list[float]) -> list[float]:
@@ -314,6 +362,9 @@ def run(cfg: PlantProcConfig, *, out=sys.stderr) -> int:
     link = None if listener is not None else UdpHilLink(f"udpout:{cfg.host}:{cfg.port}", mav=mav)
     builder = HilPacketBuilder(mav, cfg.home)
     smodel = _sensor_model(cfg)
+    sim_state = None
+    if cfg.sim_state:
+        sim_state = SimStateOut(cfg.sim_state, cfg.home, d)
     log = open(cfg.log_path, "w", buffering=1 << 16) if cfg.log_path else None  # noqa: SIM115
     stop, old = _stop_on_signals()
     omax = vp.omega_max_rad_s
@@ -347,6 +398,8 @@ def run(cfg: PlantProcConfig, *, out=sys.stderr) -> int:
             st = plant.state()
             pkt = _hil_packet(builder, smodel, st, t_us, g)
             link.send_bytes(pkt)
+            if sim_state is not None:
+                sim_state.maybe_send(st, t_us, g)
             got, froze = _await_controls(link, pkt, t_us, d.MAVLINK_MSG_ID_HIL_ACTUATOR_CONTROLS, stop,
                                          answered_once=answered_once, peer=peer, out=out)
             if got is None and getattr(link, "closed", False) and not stop.flag:
@@ -377,6 +430,8 @@ def run(cfg: PlantProcConfig, *, out=sys.stderr) -> int:
             listener.close()
         if log is not None:
             log.close()
+        if sim_state is not None:
+            sim_state.close()
     print(f"plant: stopped at {t_us * 1e-6:.3f} s sim", file=out, flush=True)
     return 0
 
@@ -420,6 +475,9 @@ def build_arg_parser(prog: str = "python -m sitl.plant_proc") -> argparse.Argume
     ap.add_argument("--duration", type=float, default=0.0,
                     help="stop after this many sim seconds (0 = never)")
     ap.add_argument("--log", default=None, help="CSV trajectory log, one line per step")
+    ap.add_argument("--sim-state", default=None, metavar="udpout:HOST:PORT",
+                    help="also send the truth as SIM_STATE (10 Hz) to a ground station there (never to "
+                         "the firmware); python -m sitl sends it to its first ground-station link")
     return ap
 
 
@@ -456,6 +514,7 @@ def config_from_args(a: argparse.Namespace) -> PlantProcConfig:
         wind_n=tuple(a.wind), gust=a.gust, home=tuple(a.home), seed=a.seed, physics_hz=a.physics_hz,
         rate_hz=a.rate_hz, speedup=a.speedup, motor_omega_max_rad_s=a.motor_omega_max,
         duration_s=a.duration, log_path=a.log, sensors=a.sensors, listen=getattr(a, "listen", None),
+        sim_state=getattr(a, "sim_state", None),
     )
 
 

@@ -189,7 +189,8 @@ def _rotvec_quat(q, rx: float, ry: float, rz: float):
 
 
 def isa_pressure_hpa(alt_m: float) -> float:
-    return 1013.25 * (1.0 - 2.25577e-5 * alt_m) ** 5.25588
+    """ISA troposphere; 0 hPa from 44.3 km up (a diverged flight: no complex numbers)."""
+    return 1013.25 * max(0.0, 1.0 - 2.25577e-5 * alt_m) ** 5.25588
 
 
 def isa_altitude_m(p_hpa: float) -> float:

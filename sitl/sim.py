@@ -501,6 +501,11 @@ def fly_mission(mission_path: Path, out_dir: Path, *, mass_kg: float = 0.5, wind
                                                 rate_hz=1_000_000 // sim.step_us, home=home)
     sim.on_gcs_send = lambda m: writer.write(m.get_msgbuf(), t_us=sim.now_epoch_us())
     csv = open(out_dir / "plant.csv", "w", buffering=1 << 16)  # noqa: SIM115
+    from firmware_py.lib.geo import LocalFrame
+    from sitl.plant_proc import SIM_COMPID, SIM_STATE_PERIOD_US, SIM_SYSID, sim_state_bytes
+
+    sim_mav = d.MAVLink(None, srcSystem=SIM_SYSID, srcComponent=SIM_COMPID)  # the truth: SIM_STATE
+    sim_frame = LocalFrame(*(home or ADAMA_HOME))
     wall0 = time.perf_counter()
     try:
         sim.run_s(0.1)
@@ -533,6 +538,8 @@ def fly_mission(mission_path: Path, out_dir: Path, *, mass_kg: float = 0.5, wind
             sim.step()
             vals = (*st.pos_ned_m, *st.vel_ned_m_s, *st.quat_wxyz, *st.omega_rad_s, *cmd)
             csv.write(f"{t_us}," + ",".join(f"{x:.17g}" for x in vals) + "\n")
+            if t_us % SIM_STATE_PERIOD_US == 0:  # the truth for tools (report: estimate vs truth)
+                writer.write(sim_state_bytes(sim_mav, st, sim_frame, sim.g_m_s2), t_us=sim.now_epoch_us())
             if t_us % 20_000 == 0:
                 sim.poll_gcs()
         sim.run_s(0.5)  # the landing's last telemetry
