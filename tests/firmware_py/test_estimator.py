@@ -124,7 +124,8 @@ def test_plant_side_gps_glitch_is_gated_and_a_gyro_bias_step_absorbed_on_gps():
     faults = SensorFaults(gps_glitch=(10.0, 5.0, (20.0, 0.0, 0.0)), gyro_bias_step=(10.0, (0.05, 0.0, 0.0)))
     before = during = 0.0
     late = []
-    for t, (pos, _, _), st, est in _fly("gps", 21.0, still, faults=faults):
+    est = None
+    for t, (pos, _, _), st, est in _fly("gps", 21.0, still, faults=faults):  # noqa: B007
         e = abs(st.pos_ned_m[0] - pos[0])
         if 5.0 < t < 10.0:
             before = max(before, e)
