@@ -1,6 +1,7 @@
 """Estimator consistency and fault checks on study flights (issue 10; ``docs/sensors.md``).
 
     python -m sitl.estimator_check [--sensors gps] [--mass-kg 0.5] [--seed 0] [--segment-s 20]
+        [--fusion NAME=VALUE]... [--no-faults] [--bench]
 
 Flies the thesis trajectory through the firmware with the sensor profile and prints:
 
@@ -164,6 +165,37 @@ def _deviation_m(a: _Recorder, b: _Recorder, t0: float) -> float:
                default=float("nan"))
 
 
+def bench_update_us(sensors: str = "gps", n: int = 4000, repeat: int = 3) -> float:
+    """Best-of-``repeat`` mean cost of one ``FusionEstimator.update`` (400 Hz step, at rest, the
+    sensor model's frames decoded by the in-memory HAL beforehand) [microseconds]."""
+    import time
+
+    from firmware_py.hal import MemorySensorInput
+    from firmware_py.modules.estimator import FusionEstimator
+    from sitl.plant_proc import ADAMA_HOME
+    from sitl.sensors import SensorModel, profile
+
+    model = SensorModel(profile(sensors), ADAMA_HOME, seed=0)
+    hal = MemorySensorInput(ADAMA_HOME)
+    raws = []
+    for k in range(n):
+        fr = model.step(k * 2500, pos_ned_m=(0.0, 0.0, 0.0), vel_ned_m_s=(0.0, 0.0, 0.0),
+                        quat_wxyz=(1.0, 0.0, 0.0, 0.0), rates_body_rad_s=(0.0, 0.0, 0.0),
+                        specific_force_body_m_s2=(0.0, 0.0, -9.80665))
+        hal.put_fields(fr.time_us, fr.accel, fr.gyro, fr.mag, fr.abs_pressure_hpa, fr.fields_updated, fr.gps,
+                       fr.odom)
+        raws.append(hal.sample())
+    best = float("inf")
+    omega = (0.0, 0.0, 0.0, 0.0)
+    for _ in range(repeat):
+        est = FusionEstimator()
+        t0 = time.perf_counter()
+        for r in raws:
+            est.update(r, omega)
+        best = min(best, (time.perf_counter() - t0) / n * 1e6)
+    return best
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sitl.estimator_check", description=__doc__.split("\n")[0])
     ap.add_argument("--sensors", default="gps", choices=("gps", "rtk", "mocap"))
@@ -175,6 +207,8 @@ def main(argv=None) -> int:
     ap.add_argument("--fusion", action="append", default=[], metavar="NAME=VALUE",
                     help="override a FusionParams field (repeatable), e.g. kp_acc=1.0")
     ap.add_argument("--no-faults", action="store_true", help="only the consistency figures")
+    ap.add_argument("--bench", action="store_true",
+                    help="only the estimator's cost per 400 Hz IMU step (4000 steps at rest, best of 3)")
     a = ap.parse_args(argv)
     if not (a.mass_kg > 0.0 and math.isfinite(a.mass_kg)):
         print("--mass-kg must be a positive number", file=sys.stderr)
@@ -194,6 +228,13 @@ def main(argv=None) -> int:
                   f"({', '.join(sorted(names))}) and a finite number", file=sys.stderr)
             return 2
         fusion[k] = val
+    if a.bench:
+        import os
+
+        load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
+        print(f"estimator: FusionEstimator.update {bench_update_us(a.sensors):.1f} us per 400 Hz IMU step "
+              f"({a.sensors}, 4000 steps at rest, best of 3; load average {load:.2f})")
+        return 0
     cfg = simmod.SimConfig(sensors=a.sensors, mass_kg=a.mass_kg, seed=a.seed, segment_s=a.segment_s)
     print(f"{a.sensors} profile, {a.mass_kg} kg, seed {a.seed}, thesis trajectory, {a.segment_s} s segments")
     base = fly(cfg, fusion=fusion)
