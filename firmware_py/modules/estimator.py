@@ -176,9 +176,10 @@ class FusionEstimator:
 
     Attitude: a Mahony-type nonlinear complementary filter on the unit quaternion with gyro-bias
     integral (accelerometer tilt, magnetometer heading, vision attitude). Position and velocity:
-    per NED axis a 4-state Kalman filter [p, v, accelerometer bias, baro offset] driven by the
-    accelerometer rotated into NED, fusing vision position, GPS position and velocity and the
-    barometer at their time of validity (history buffer, correction propagated to now).
+    per NED axis a 5-state Kalman filter [p, v, accelerometer bias, baro offset, GPS correlated
+    error] driven by the accelerometer rotated into NED, fusing vision position, GPS position and
+    velocity and the barometer at their time of validity (history buffer, correction propagated
+    to now). Decoupled filters, not a full EKF (no attitude/translation cross-covariance).
     Equations: ``docs/sensors.md``.
     """
 
