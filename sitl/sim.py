@@ -647,9 +647,13 @@ def _mission_start(sim: InProcessSitl, items, path: Path, sensors: str, arm_wait
     return sim.now_s()
 
 
-def _mission_fly(sim: InProcessSitl, cfg: SimConfig, t_auto_s: float, csv, max_flight_s: float) -> SimResult:
+def _mission_fly(sim: InProcessSitl, cfg: SimConfig, t_auto_s: float, csv, max_flight_s: float,
+                 truth=None) -> SimResult:
     """Fly in AUTO until disarmed (or ``max_flight_s``), measuring the true position against the
-    reference the navigator gave the position controller; ``csv``: the plant log (or None)."""
+    reference the navigator gave the position controller; ``csv``: the plant log (or None);
+    ``truth``: f(plant state) called every SIM_STATE period (the tlog's SIM_STATE), or None."""
+    from sitl.plant_proc import SIM_STATE_PERIOD_US
+
     v, plant = sim.vehicle, sim.plant
     res, meter = SimResult(config=cfg), _Meter()
     rec_every = max(1, int(round(cfg.inner_hz / cfg.record_hz)))
@@ -680,6 +684,8 @@ def _mission_fly(sim: InProcessSitl, cfg: SimConfig, t_auto_s: float, csv, max_f
         if csv is not None:
             vals = (*st.pos_ned_m, *st.vel_ned_m_s, *st.quat_wxyz, *st.omega_rad_s, *cmd)
             csv.write(f"{t_us}," + ",".join(f"{x:.17g}" for x in vals) + "\n")
+        if truth is not None and t_us % SIM_STATE_PERIOD_US == 0:  # for tools: estimate vs truth
+            truth(st)
         if t_us % 20_000 == 0:
             sim.poll_gcs()
     res.ref_start_s = t_liftoff if t_liftoff is not None else float("nan")
@@ -690,6 +696,17 @@ def _mission_fly(sim: InProcessSitl, cfg: SimConfig, t_auto_s: float, csv, max_f
                    "mass_hat_end_kg": v.controller.internals().get("mass_hat_kg"),
                    "sim_time_s": plant.time_s, "disarmed": not v.armed}
     return res
+
+
+def _sim_state_writer(sim: InProcessSitl, writer, home):
+    """f(plant state) writing the truth as SIM_STATE (the plant's ids) into the tlog, as the SITL
+    plant sends it with ``--sim-state``; the firmware never receives it."""
+    from firmware_py.lib.geo import LocalFrame
+    from sitl.plant_proc import SIM_COMPID, SIM_SYSID, sim_state_bytes
+
+    mav = d.MAVLink(None, srcSystem=SIM_SYSID, srcComponent=SIM_COMPID)
+    frame = LocalFrame(*(home or ADAMA_HOME))
+    return lambda st: writer.write(sim_state_bytes(mav, st, frame, sim.g_m_s2), t_us=sim.now_epoch_us())
 
 
 def run_mission(cfg: SimConfig, out_dir: Path | None = None, *, home=ADAMA_HOME,
@@ -711,7 +728,8 @@ def run_mission(cfg: SimConfig, out_dir: Path | None = None, *, home=ADAMA_HOME,
     try:
         sim = _mission_sitl(cfg, writer, home)
         t_auto_s = _mission_start(sim, items, path, cfg.sensors)
-        res = _mission_fly(sim, cfg, t_auto_s, csv, max_flight_s)
+        res = _mission_fly(sim, cfg, t_auto_s, csv, max_flight_s,
+                           truth=_sim_state_writer(sim, writer, home) if out_dir is not None else None)
         sim.run_s(0.5)  # the landing's last telemetry
         sim.poll_gcs()
     finally:
