@@ -114,3 +114,26 @@ def test_payload_step_and_weak_rotor_flights():
     # one rotor at 80 % thrust: the torque observer covers it (was 0.032 m per axis)
     m = run(SimConfig(mass_kg=0.5, segment_s=5.0, rotor_efficiency=(0.8, 1.0, 1.0, 1.0))).metrics
     assert max(m["peak_error_m"].values()) < 0.02
+
+
+
+
+def test_inertia_learning_ignores_a_torque_step_and_touchdowns():
+    # the 2.5 kg weak-rotor lift-off: the rotor's torque steps in when the ground lets go and tips
+    # the vehicle back onto the ground, which stops its rotation at once (the plant levels it).
+    # The input opposes those accelerations; no admissible inertia explains them, so they must not
+    # teach the scale (before: 2.3 -> 0.17 here, in the flight 2.3 -> 0.25 and it diverged)
+    ap = default_asmc_params().att
+    o = ObserverParams()
+    k0, j_true = 2.3, 5.0 * ap.ixx_kg_m2  # the lift-off prior under-estimates the inertia
+    dt, rate, st, k, ua, k_min = 1.0 / 400.0, 0.0, AttObsState(), (k0, k0, k0), 0.0, k0
+    for n in range(400):  # 1 s; the law cancels its estimate and damps the rate, rotor lag 20 ms
+        rate += (ua + 0.6) / j_true * dt  # 0.6 N m about x from t = 0
+        if n in (30, 70, 110):
+            rate = 0.0  # touchdown
+        st = st._replace(u_applied=(ua, 0.0, 0.0))
+        st, k = attitude_observer_step(st, _state(n * dt, rate=(rate, 0.0, 0.0)), k, ap, o, dt, learn=True)
+        ua += (1.0 - math.exp(-dt / 0.02)) * (-st.d_hat[0] - 20.0 * k[0] * ap.ixx_kg_m2 * rate - ua)
+        k_min = min(k_min, k[0])
+    assert k_min >= 0.95 * k0  # never learnt downwards from these samples
+    assert k0 <= k[0] <= 5.5  # and what it learnt went toward the truth (5)

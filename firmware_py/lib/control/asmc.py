@@ -412,9 +412,12 @@ def attitude_observer_step(
         ki = k[i]
         ah, yh = a_f - a_s, y_f - y_s
         # learn only when the known input excites (|y_h| too): a disturbance step moves alpha with
-        # no input and would read as a small inertia
+        # no input and would read as a small inertia; and only from samples that an admissible
+        # inertia explains (y_h / a_h inside the projection set): where the input opposes the
+        # acceleration (a torque stepping in, a touchdown) the sample is disturbance, not inertia
         if learn and o.gamma_inertia_1_s > 0.0 and abs(ah) > o.excite_min_rad_s2 \
-                and abs(yh) > o.excite_min_rad_s2:
+                and abs(yh) > o.excite_min_rad_s2 \
+                and p.inertia_min_ratio * ah * ah <= ah * yh <= p.inertia_max_ratio * ah * ah:
             # normalised gradient on yh = k ah (the slowly varying disturbance is high-passed away)
             nu2 = o.excite_min_rad_s2 * o.excite_min_rad_s2
             ki = clamp(ki + o.gamma_inertia_1_s * dt_s * ah * (yh - ki * ah) / (ah * ah + nu2),
@@ -751,8 +754,12 @@ class AsmcController:
             aobs, k = attitude_observer_step(self.aobs, state, at.inertia_scale, self.p.att, o, dt_s,
                                              learn=not frozen and t_fly > o.inertia_learn_delay_s)
             if frozen:  # keep the estimates, follow the signals
-                aobs = aobs._replace(d_hat=self.aobs.d_hat)
                 k = at.inertia_scale
+                if not (self.hold_adaptation or sat.roll_pitch or sat.thrust_upper):
+                    # only the yaw torque was reduced: roll and pitch got what was asked
+                    aobs = aobs._replace(d_hat=(aobs.d_hat[0], aobs.d_hat[1], self.aobs.d_hat[2]))
+                else:
+                    aobs = aobs._replace(d_hat=self.aobs.d_hat)
             self.aobs = aobs
             dh = aobs.d_hat
             self.att_state = at._replace(roll=at.roll._replace(d_hat=dh[0]),
