@@ -292,9 +292,12 @@ class ObserverParams:
     tau_att_dist_s: float = 0.03  # attitude observer time constant
     att_dist_max_rad_s2: float = 100.0  # |d_hat| <= this * J_hat per axis (projection)
     tau_excite_s: float = 0.5  # high-pass (excitation) time constant of the inertia learning
-    gamma_inertia_1_s: float = 1.0  # normalised-gradient rate of the inertia scale (0 = off)
+    gamma_inertia_1_s: float = 3.0  # normalised-gradient rate of the inertia scale (0 = off)
     excite_min_rad_s2: float = 2.0  # dead zone: no inertia learning below this excitation
-    inertia_learn_delay_s: float = 0.0  # no inertia learning this long after lift-off
+    # no inertia learning this long after lift-off (5 tau_att_dist_s: the torque observer has
+    # converged on the torque that stepped in when the ground let go), then the high-passes of the
+    # regression restart from where they are, so that step is DC to it, not excitation
+    inertia_learn_delay_s: float = 0.15
     # lift-off inertia prior k0 = (m_hat / m_design)^p: p = 0 the design airframe whatever the mass,
     # p = 1 the plant's linear mass-inertia rule; 0.5 is the geometric mean of the two hypotheses
     # (payload at the centre vs. the airframe scaled), which halves the worst-case log ratio
@@ -375,6 +378,7 @@ class AttObsState(NamedTuple):
     a_slow: tuple[float, float, float] = (0.0, 0.0, 0.0)  # slower LP(alpha): high-pass = fast - slow
     y_fast: tuple[float, float, float] = (0.0, 0.0, 0.0)  # LP(u + f), per unit design inertia
     y_slow: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    hp_started: bool = False  # the high-passes have restarted (the first learning step)
 
 
 def attitude_observer_step(
@@ -396,6 +400,8 @@ def attitude_observer_step(
     ir_om = p.rotor_inertia_kg_m2 * state.rotor_gyro_rad_s
     f = ((jy - jz) * dth * dpsi - ir_om * dth, (jz - jx) * dphi * dpsi + ir_om * dphi, (jx - jy) * dphi * dth)
     u = st.u_applied
+    if learn and not st.hp_started:
+        st = st._replace(a_slow=st.a_fast, y_slow=st.y_fast, hp_started=True)
     bf = lp_gain(dt_s, o.tau_att_dist_s)
     bs = lp_gain(dt_s, o.tau_excite_s)
     d_new, af, as_, yf, ys, k_new = [], [], [], [], [], []
@@ -429,7 +435,7 @@ def attitude_observer_step(
         k_new.append(ki)
     new = AttObsState(d_hat=(d_new[0], d_new[1], d_new[2]), rate_prev=rate, u_applied=u,
                       a_fast=(af[0], af[1], af[2]), a_slow=(as_[0], as_[1], as_[2]),
-                      y_fast=(yf[0], yf[1], yf[2]), y_slow=(ys[0], ys[1], ys[2]))
+                      y_fast=(yf[0], yf[1], yf[2]), y_slow=(ys[0], ys[1], ys[2]), hp_started=st.hp_started)
     return new, (k_new[0], k_new[1], k_new[2])
 
 
