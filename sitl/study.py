@@ -45,6 +45,11 @@ def _claim(controller: str, mass: float, windy: bool) -> str | None:
     return THESIS_CLAIMS.get((key, mass, windy))
 
 
+#: the flight conditions the thesis ASMC as written needs (thesis plant, instant rotors, every loop
+#: at 1 kHz); the A/B table flies all three controllers on them
+AB_THESIS_PLANT = {"model": "thesis", "physics_hz": 1000, "inner_hz": 1000, "outer_hz": 1000}
+AB_CONTROLLERS = ("smc", "asmc_thesis", "asmc")
+
 #: parameters that make the float ASMC fly the fixed-point twin's laws (docs/control.md)
 FLOAT_TWIN = (("ASMC_OBS_EN", 0.0),)
 
@@ -76,6 +81,10 @@ def _ideal_cases(quick: bool) -> list[SimConfig]:
         cases.append(SimConfig(controller="smc", mass_kg=0.1, wind_n=w, segment_s=seg))
     cases.append(SimConfig(controller="asmc_thesis", mass_kg=0.5, wind_n=WINDS_N[1], model="thesis",
                            physics_hz=1000, inner_hz=1000, outer_hz=1000, segment_s=seg))
+    # A/B: the thesis SMC and the project ASMC on the thesis ASMC's own flights (thesis plant, 1 kHz)
+    for m in MASSES_KG:
+        for c in ("smc", "asmc"):
+            cases.append(SimConfig(controller=c, mass_kg=m, **AB_THESIS_PLANT, segment_s=seg))
     # replication on the thesis plant model for the project controller at the nominal mass
     cases.append(SimConfig(controller="asmc", mass_kg=0.5, model="thesis", segment_s=seg))
     aseg = 2.0 if quick else None
@@ -134,11 +143,13 @@ def main(argv: list[str] | None = None) -> int:
     results = [r for r in results if r.config.params != FLOAT_TWIN]  # a reference only, not a case
     rows = [_result_row(res, float_peak) for res in results]
     summary = _summary(rows)
+    ab = ab_table(rows)
     sim_s = sum(r.metrics["sim_time_s"] for r in results)
-    doc = {"cases": rows, "summary": summary, "wall_time_s": wall, "sim_time_s": sim_s,
+    doc = {"cases": rows, "summary": summary, "ab": ab, "wall_time_s": wall, "sim_time_s": sim_s,
            "real_time_factor": sim_s / wall if wall > 0 else None, "quick": a.quick, "sensors": a.sensors}
     (a.out / "results.json").write_text(json.dumps(doc, indent=1, default=_json_default))
-    (a.out / "results.md").write_text(_markdown(rows, summary, wall, sim_s, a.quick, a.sensors))
+    (a.out / "results.md").write_text(_markdown(rows, summary, wall, sim_s, a.quick, a.sensors)
+                                      + _ab_markdown(ab))
     if not a.no_plots:
         from sitl import study_plots
 
@@ -179,6 +190,7 @@ def _result_row(res, float_peak: dict) -> dict:
         "wind_n": list(c.wind_n),
         "control_rates_hz": [c.inner_hz, c.outer_hz],
         "peak_error_m": m["peak_error_m"],
+        "peak_error_3d_m": m["peak_error_3d_m"],
         "rms_error_m": m["rms_error_m"],
         "peak_attitude_error_rad": m["peak_attitude_error_rad"],
         "peak_rotor_speed_rad_s": m["peak_rotor_speed_rad_s"],
@@ -189,12 +201,53 @@ def _result_row(res, float_peak: dict) -> dict:
         "reference_start_s": m["ref_start_s"],
         "thesis_claim": _claim(c.controller, c.mass_kg, windy) if c.trajectory == "thesis" else None,
     }
-    if c.controller == "asmc" and c.mass_kg == 0.5 and not windy and c.trajectory == "thesis":
+    if c.controller == "asmc" and c.mass_kg == 0.5 and not windy and c.trajectory == "thesis" \
+            and c.inner_hz != AB_THESIS_PLANT["inner_hz"]:
         row["first_5s_peak_z_m"] = _first_window_peak(res, 5.0)
     if c.controller == "asmc_fixed":
         row["float_peak_m"] = float_peak.get((c.mass_kg, c.wind_n))
     row["verdict"] = verdict(row)
     return row
+
+
+def ab_table(rows: list[dict]) -> list[dict]:
+    """The A/B rows: per plant and mass (thesis trajectory, no wind), the peak error per axis and
+    3-D of each controller flown there (None: not flown on that plant)."""
+    plants = (("rigid plant, firmware rates 400/100 Hz", "rigid", 400),
+              ("thesis plant, instant rotors, 1 kHz", "thesis", AB_THESIS_PLANT["inner_hz"]))
+    out = []
+    for label, model, inner in plants:
+        for m in MASSES_KG:
+            entry = {"plant": label, "mass_kg": m}
+            for c in AB_CONTROLLERS:
+                sel = [r for r in rows if r["controller"] == c and r["model"] == model and r["mass_kg"] == m
+                       and r["trajectory"] == "thesis" and not any(r["wind_n"])
+                       and r["control_rates_hz"][0] == inner]
+                entry[c] = ({**sel[0]["peak_error_m"], "3d": sel[0]["peak_error_3d_m"]} if sel else None)
+            if any(entry[c] for c in AB_CONTROLLERS):
+                out.append(entry)
+    return out
+
+
+def _ab_markdown(ab: list[dict]) -> str:
+    out = ["", "## A/B: thesis SMC, thesis ASMC, project ASMC on the same flights", "",
+           "Thesis trajectory, no wind; peak error of the true position, x / y / z and 3-D [m]; "
+           "\"diverged\" above 1 m. The thesis ASMC as written is flown only on the thesis plant at 1 kHz "
+           "(below ~500 Hz, or with rotor lag, its 950 /s loop is unstable: docs/control.md). Figure "
+           "`ab.png`.", "",
+           "| plant | mass kg | " + " | ".join(AB_CONTROLLERS) + " |",
+           "|---|---|" + "---|" * len(AB_CONTROLLERS)]
+
+    def cell(v):
+        if v is None:
+            return "not flown"
+        if not all(math.isfinite(x) for x in v.values()) or v["3d"] > 1.0:
+            return f"diverged ({v['3d']:.3g})"
+        return f"{v['x']:.3g} / {v['y']:.3g} / {v['z']:.3g}, **{v['3d']:.3g}**"
+    for e in ab:
+        cells = " | ".join(cell(e[c]) for c in AB_CONTROLLERS)
+        out.append(f"| {e['plant']} | {e['mass_kg']} | {cells} |")
+    return "\n".join(out) + "\n"
 
 
 def _json_default(o):
@@ -273,7 +326,7 @@ def _markdown(rows, summary, wall, sim_s, quick, sensors="ideal") -> str:
             f"{tv['U1']:.3g} / {tv['U2']:.3g} / {tv['U3']:.3g} / {tv['U4']:.3g} | "
             f"{r['thesis_claim'] or ''} | {r['verdict']} |")
     nominal = [r for r in rows if r["controller"] == "asmc" and r["mass_kg"] == 0.5 and not any(r["wind_n"])
-               and r["trajectory"] == "thesis"]
+               and r["trajectory"] == "thesis" and r["control_rates_hz"][0] != AB_THESIS_PLANT["inner_hz"]]
     if nominal:
         out += ["", "## Nominal case beside the thesis (0.5 kg, no wind)", ""]
         for r in nominal:

@@ -172,7 +172,8 @@ def write_all(results, out: Path) -> list[Path]:
     if nom:
         paths.append(tracking(nom[0], out, "asmc_tracking.png",
                               "Project ASMC, thesis trajectory, m = 0.5 kg (figs 5.1-5.12)"))
-    smc01 = _pick(results, controller="smc", trajectory="thesis", mass_kg=0.1, wind_n=(0.0, 0.0, 0.0))
+    smc01 = _pick(results, controller="smc", trajectory="thesis", mass_kg=0.1, wind_n=(0.0, 0.0, 0.0),
+                  model="rigid")
     paths.append(control_signals(nom[0] if nom else None, smc01[0] if smc01 else None, out))
     sweep = sorted(_pick(results, controller="asmc", trajectory="thesis", wind_n=(0.0, 0.0, 0.0),
                          model="rigid"), key=lambda r: r.config.mass_kg)
@@ -184,7 +185,7 @@ def write_all(results, out: Path) -> list[Path]:
     if windy:
         paths.append(error_sweep(windy, out, "wind.png",
                                  "Project ASMC with constant wind +-0.1 N per axis (figs 5.23-5.26)"))
-    smc = sorted(_pick(results, controller="smc", trajectory="thesis", wind_n=(0.0, 0.0, 0.0)),
+    smc = sorted(_pick(results, controller="smc", trajectory="thesis", wind_n=(0.0, 0.0, 0.0), model="rigid"),
                  key=lambda r: r.config.mass_kg)
     if smc:
         paths.append(tracking_sweep(smc, out, "smc_mass_mismatch.png",
@@ -200,4 +201,59 @@ def write_all(results, out: Path) -> list[Path]:
         sel = _pick(results, controller="asmc", trajectory=traj, mass_kg=6.0)
         if sel:
             paths.append(tracking(sel[0], out, fname, title))
+    p = ab_figure(results, out)
+    if p is not None:
+        paths.append(p)
     return paths
+
+
+AB_STYLE = {"smc": ("s", "--", "thesis SMC"), "asmc_thesis": ("^", "-.", "thesis ASMC (appendix A)"),
+            "asmc": ("o", "-", "project ASMC")}
+DIVERGED_M = 1.0
+
+
+def ab_figure(results, out: Path) -> Path | None:
+    """Thesis SMC, thesis ASMC and project ASMC on the same flights (thesis trajectory, no wind):
+    peak error per axis and 3-D against mass, one row per plant; a diverged flight is drawn at the
+    1 m line."""
+    plants = (("rigid plant, 400/100 Hz, rotor lag 20 ms", "rigid", 400),
+              ("thesis plant, instant rotors, every loop 1 kHz", "thesis", 1000))
+    cols = (("x", "peak error x [m]"), ("y", "peak error y [m]"), ("z", "peak error altitude [m]"),
+            ("3d", "3-D peak error [m]"))
+    fig, axs = plt.subplots(2, 4, figsize=(16, 8), constrained_layout=True, sharex=True)
+    drawn = False
+    for row, (label, model, inner) in enumerate(plants):
+        for c, (marker, ls, name) in AB_STYLE.items():
+            sel = sorted((r for r in _pick(results, controller=c, trajectory="thesis", model=model,
+                                           wind_n=(0.0, 0.0, 0.0)) if r.config.inner_hz == inner),
+                         key=lambda r: r.config.mass_kg)
+            if not sel:
+                continue
+            drawn = True
+            ms = [r.config.mass_kg for r in sel]
+            for j, (key, _) in enumerate(cols):
+                vals = [r.metrics["peak_error_3d_m"] if key == "3d" else r.metrics["peak_error_m"][key]
+                        for r in sel]
+                vals = [min(max(v, 1e-7), DIVERGED_M) for v in vals]
+                axs[row][j].plot(ms, vals, marker=marker, linestyle=ls, label=name)
+        for j, (_, ylab) in enumerate(cols):
+            ax = axs[row][j]
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.axhline(DIVERGED_M, color="r", ls=":", lw=0.8)
+            ax.axhline(0.02, color="g", ls=":", lw=0.8)
+            ax.set_ylabel(ylab)
+            ax.set_title(label, fontsize=9)
+            ax.grid(True, which="both", alpha=0.3)
+            if row == 1:
+                ax.set_xlabel("vehicle mass [kg]")
+        axs[row][0].legend(fontsize=8, loc="best")
+    if not drawn:
+        plt.close(fig)
+        return None
+    fig.suptitle("A/B on the same flights: thesis trajectory, no wind (red dotted: diverged, drawn at "
+                 "1 m; green dotted: the 0.02 m floor)")
+    p = out / "ab.png"
+    fig.savefig(p, dpi=80)
+    plt.close(fig)
+    return p

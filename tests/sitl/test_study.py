@@ -42,3 +42,13 @@ def test_quick_study_writes_results(tmp_path):
         doc["summary"]["lines"]
     assert all(max(c["peak_error_m"].values()) <= 0.02 for c in asmc)
     assert all(c["verdict"].startswith("meets") for c in asmc + fixed)
+    # A/B: the three controllers on the same flights (the thesis ASMC's own: thesis plant, 1 kHz)
+    assert (tmp_path / "ab.png").stat().st_size > 10_000
+    assert "## A/B" in (tmp_path / "results.md").read_text()
+    thesis_plant = [e for e in doc["ab"] if e["plant"].startswith("thesis plant")]
+    assert [e["mass_kg"] for e in thesis_plant] == list(study.MASSES_KG)
+    for e in thesis_plant:
+        assert all(e[c] is not None for c in study.AB_CONTROLLERS), e
+        assert e["asmc"]["3d"] < min(e["smc"]["3d"], e["asmc_thesis"]["3d"]), e
+    rigid = [e for e in doc["ab"] if e["plant"].startswith("rigid plant")]
+    assert all(e["smc"] is not None and e["asmc"] is not None and e["asmc_thesis"] is None for e in rigid)
