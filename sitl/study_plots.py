@@ -207,8 +207,9 @@ def write_all(results, out: Path) -> list[Path]:
     return paths
 
 
-AB_STYLE = {"smc": ("s", "--", "thesis SMC"), "asmc_thesis": ("^", "-.", "thesis ASMC (appendix A)"),
-            "asmc": ("o", "-", "project ASMC")}
+AB_STYLE = {"smc": ("s", "--", "C0", "thesis SMC"),
+            "asmc_thesis": ("^", "-.", "C1", "thesis ASMC (appendix A)"),
+            "asmc": ("o", "-", "C2", "project ASMC")}
 DIVERGED_M = 1.0
 
 
@@ -216,14 +217,15 @@ def ab_figure(results, out: Path) -> Path | None:
     """Thesis SMC, thesis ASMC and project ASMC on the same flights (thesis trajectory, no wind):
     peak error per axis and 3-D against mass, one row per plant; a diverged flight is drawn at the
     1 m line."""
-    plants = (("rigid plant, 400/100 Hz, rotor lag 20 ms", "rigid", 400),
+    plants = (("rigid plant, 400/100 Hz, rotor lag 20 ms (thesis ASMC not flown: unstable here)",
+               "rigid", 400),
               ("thesis plant, instant rotors, every loop 1 kHz", "thesis", 1000))
     cols = (("x", "peak error x [m]"), ("y", "peak error y [m]"), ("z", "peak error altitude [m]"),
             ("3d", "3-D peak error [m]"))
     fig, axs = plt.subplots(2, 4, figsize=(16, 8), constrained_layout=True, sharex=True)
     drawn = False
     for row, (label, model, inner) in enumerate(plants):
-        for c, (marker, ls, name) in AB_STYLE.items():
+        for c, (marker, ls, color, name) in AB_STYLE.items():
             sel = sorted((r for r in _pick(results, controller=c, trajectory="thesis", model=model,
                                            wind_n=(0.0, 0.0, 0.0)) if r.config.inner_hz == inner),
                          key=lambda r: r.config.mass_kg)
@@ -235,7 +237,7 @@ def ab_figure(results, out: Path) -> Path | None:
                 vals = [r.metrics["peak_error_3d_m"] if key == "3d" else r.metrics["peak_error_m"][key]
                         for r in sel]
                 vals = [min(max(v, 1e-7), DIVERGED_M) for v in vals]
-                axs[row][j].plot(ms, vals, marker=marker, linestyle=ls, label=name)
+                axs[row][j].plot(ms, vals, marker=marker, linestyle=ls, color=color, label=name)
         for j, (_, ylab) in enumerate(cols):
             ax = axs[row][j]
             ax.set_xscale("log")
@@ -243,7 +245,8 @@ def ab_figure(results, out: Path) -> Path | None:
             ax.axhline(DIVERGED_M, color="r", ls=":", lw=0.8)
             ax.axhline(0.02, color="g", ls=":", lw=0.8)
             ax.set_ylabel(ylab)
-            ax.set_title(label, fontsize=9)
+            if j == 0:
+                ax.set_title(label, fontsize=9, loc="left")
             ax.grid(True, which="both", alpha=0.3)
             if row == 1:
                 ax.set_xlabel("vehicle mass [kg]")
