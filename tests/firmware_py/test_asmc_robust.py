@@ -137,3 +137,8 @@ def test_inertia_learning_ignores_a_torque_step_and_touchdowns():
         k_min = min(k_min, k[0])
     assert k_min >= 0.95 * k0  # never learnt downwards from these samples
     assert k0 <= k[0] <= 5.5  # and what it learnt went toward the truth (5)
+    # the issue-12 regression: at 2.5 kg (inertia 2.2x the lift-off prior) a rotor at 80 % diverged
+    # (25 m here, 17.6 m on the robustness campaign's 20 s segments): its lift-off transient taught
+    # the inertia learning a scale 0.05x the truth
+    m = run(SimConfig(mass_kg=2.5, segment_s=5.0, rotor_efficiency=(1.0, 1.0, 1.0, 0.8))).metrics
+    assert max(m["peak_error_m"].values()) < 0.02
