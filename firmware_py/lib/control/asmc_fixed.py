@@ -29,10 +29,18 @@ thrust), and once at lift-off by ``g + a_up >= g/2``, all via ``fixed.recip``/``
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
+from firmware_py.lib.control import asmc_fixed_obs as ob
 from firmware_py.lib.control import fixed as fx
-from firmware_py.lib.control.asmc import AsmcParams, AsmcTuning, AxisGains, default_asmc_params, with_tuning
+from firmware_py.lib.control.asmc import (
+    AsmcParams,
+    AsmcTuning,
+    AxisGains,
+    ObserverParams,
+    default_asmc_params,
+    with_tuning,
+)
 from firmware_py.lib.control.fixed import (
     Q_DT,
     Q_EST,
@@ -112,6 +120,7 @@ class AsmcParamsQ:
     liftoff_accel: int  # Q16 m/s^2
     ground_clearance: int  # Q16 m
     inertia_from_mass: bool
+    obs: ob.ObserverParamsQ  # observers, in-flight learning, robust lift-off (asmc_fixed_obs)
 
 
 def _gains_q(where: str, g: AxisGains) -> AxisGainsQ:
@@ -165,19 +174,20 @@ def quantize_params(p: AsmcParams) -> AsmcParamsQ:
         liftoff_climb=c("liftoff_climb_m_s", p.liftoff_climb_m_s, Q_KIN),
         liftoff_accel=c("liftoff_accel_m_s2", p.liftoff_accel_m_s2, Q_KIN),
         ground_clearance=c("ground_clearance_m", p.ground_clearance_m, Q_KIN),
-        inertia_from_mass=p.inertia_from_mass,
+        inertia_from_mass=p.inertia_from_mass, obs=ob.quantize_observers(p.obs, p.att),
     )
 
 
 @dataclass(frozen=True, slots=True)
 class RateConstants:
     """Loop-period constants: dt Q31 s, 1/dt Q16 1/s, exp(spool_rate dt) and the rotor-lag
-    filter gain 1 - exp(-dt/tau) in Q30."""
+    filter gain 1 - exp(-dt/tau) in Q30; the observers' filter gains."""
 
     dt: int
     inv_dt: int
     spool_gain: int
     lag_gain: int
+    obs: ob.ObsRates
 
 
 def rate_constants(p: AsmcParams, dt_s: float) -> RateConstants:
@@ -189,7 +199,8 @@ def rate_constants(p: AsmcParams, dt_s: float) -> RateConstants:
     c = fx.to_q_checked
     return RateConstants(dt=c("dt_s", dt_s, Q_DT), inv_dt=c("1/dt_s", 1.0 / dt_s, Q_KIN),
                          spool_gain=c("exp(spool_rate_1_s * dt_s)", g, Q_UNIT),
-                         lag_gain=c("1 - exp(-dt/motor_tau_s)", lag, Q_UNIT))
+                         lag_gain=c("1 - exp(-dt/motor_tau_s)", lag, Q_UNIT),
+                         obs=ob.obs_rate_constants(p.obs, dt_s))
 
 
 # --------------------------------------------------------------------------- integer laws
@@ -265,9 +276,12 @@ def attitude_from_force_q(f_x: int, f_y: int, f_z: int, yaw: int) -> tuple[int, 
 def position_step_q(st: PositionStateQ, pos: tuple[int, int, int], vel: tuple[int, int, int],
                     rpos: tuple[int, int, int], rvel: tuple[int, int, int], racc: tuple[int, int, int],
                     yaw_ref: int, roll: int, pitch: int, p: PositionParamsQ, dt: int, *,
-                    adapt: bool = True, sat_up: bool = False,
-                    sat_lo: bool = False) -> tuple[PositionStateQ, PositionOutputQ]:
-    """Integer ``position_step``: all vectors Q16 (m, m/s, m/s^2 NED), angles Q16, dt Q31."""
+                    adapt: bool = True, sat_up: bool = False, sat_lo: bool = False,
+                    tilt_cos: int | None = None) -> tuple[PositionStateQ, PositionOutputQ]:
+    """Integer ``position_step``: all vectors Q16 (m, m/s, m/s^2 NED), angles Q16, dt Q31.
+
+    ``tilt_cos``: cos(roll) cos(pitch) in Q30 if the caller has it (the observer's b3_z), else
+    computed from ``roll``, ``pitch``."""
     integ = adapt and not (sat_up or sat_lo)
     sx, wx = axis_step_q(st.x, sub(pos[0], rpos[0]), sub(vel[0], rvel[0]), racc[0], p.xy, dt, integ)
     sy, wy = axis_step_q(st.y, sub(pos[1], rpos[1]), sub(vel[1], rvel[1]), racc[1], p.xy, dt, integ)
@@ -296,9 +310,11 @@ def position_step_q(st: PositionStateQ, pos: tuple[int, int, int], vel: tuple[in
         f_x = mul(f_x, k, Q_UNIT)
         f_y = mul(f_y, k, Q_UNIT)
     roll_d, pitch_d = attitude_from_force_q(f_x, f_y, f_z, yaw_ref)
-    _, c1 = fx.sincos(roll)
-    _, c2 = fx.sincos(pitch)
-    cr = rshift(c1 * c2, Q_UNIT)
+    if tilt_cos is None:
+        _, c1 = fx.sincos(roll)
+        _, c2 = fx.sincos(pitch)
+        tilt_cos = rshift(c1 * c2, Q_UNIT)
+    cr = tilt_cos
     if cr < p.cos_tilt:
         cr = p.cos_tilt
     y, s = recip(cr)  # 1/cr = y 2**-s 2**30
@@ -340,14 +356,10 @@ def attitude_step_q(st: AttitudeStateQ, euler: tuple[int, int, int], rates: tupl
     jz = mul(p.izz, kz, Q_EST)
     j_sh = Q_INERTIA + Q_KIN - Q_EST  # J (Q30) * rate (Q16) -> Q24
     ir_om = mul(p.rotor_inertia, rotor_gyro, j_sh)  # Q24 N m s
-    u2 = sub(mul(jx, w_r, j_sh), sr.d_hat)
-    u2 = sub(u2, mul(mul(sub(jy, jz), dth, j_sh), dpsi, Q_KIN))
-    u2 = add(u2, mul(ir_om, dth, Q_KIN))
-    u3 = sub(mul(jy, w_p, j_sh), sp_.d_hat)
-    u3 = sub(u3, mul(mul(sub(jz, jx), dphi, j_sh), dpsi, Q_KIN))
-    u3 = sub(u3, mul(ir_om, dphi, Q_KIN))
-    u4 = sub(mul(jz, w_y, j_sh), sy.d_hat)
-    u4 = sub(u4, mul(mul(sub(jx, jy), dphi, j_sh), dth, Q_KIN))
+    f = ob.coupling_q((jx, jy, jz), rates, ir_om)  # f(x) of eq. 3.46, cancelled
+    u2 = sub(sub(mul(jx, w_r, j_sh), sr.d_hat), f[0])
+    u3 = sub(sub(mul(jy, w_p, j_sh), sp_.d_hat), f[1])
+    u4 = sub(sub(mul(jz, w_y, j_sh), sy.d_hat), f[2])
     if adapt:
         g = p.gamma_inertia
         lo, hi = p.k_min, p.k_max
@@ -379,7 +391,8 @@ def _f(v: int, q: int = Q_KIN) -> float:
 class AsmcFixedController:
     """Fixed-point project ASMC with the lift-off phase; same interface as ``AsmcController``.
 
-    ``design_mass_kg`` selects ``default_asmc_params(design_mass_kg)`` unless ``params`` is given.
+    ``design_mass_kg`` selects ``default_asmc_params(design_mass_kg, observers=ObserverParams())``
+    (the float ``make_controller("asmc")`` default: observers on) unless ``params`` is given.
     Float in (``VehicleState``, references, ``dt_s``), float out (``ControlSignals``,
     ``setpoint``, ``internals()``); everything in between is integer.
     """
@@ -387,17 +400,18 @@ class AsmcFixedController:
     name = "asmc_fixed"
 
     def __init__(self, design_mass_kg: float = 0.5, params: AsmcParams | None = None) -> None:
-        self.p = params or default_asmc_params(design_mass_kg)
-        self._base_p = self.p
-        self.q = quantize_params(self.p)
-        self._rates: dict[float, RateConstants] = {}
+        self._base_p = params or default_asmc_params(design_mass_kg, observers=ObserverParams())
+        self.set_params(self._base_p)
         self.reset()
 
     def set_params(self, params: AsmcParams) -> None:
-        """New gains/limits: re-quantised here, off the hot path."""
+        """New gains/limits: re-quantised here, off the hot path. With the observers on the mass
+        is learnt from the hover relation and the sigma-gradient mass law is off (as the float)."""
+        if params.obs.enabled and params.pos.gamma_mass != 0.0:
+            params = replace(params, pos=replace(params.pos, gamma_mass=0.0))
         self.p = params
         self.q = quantize_params(params)
-        self._rates = {}
+        self._rates: dict[float, RateConstants] = {}
 
     def apply_tuning(self, tuning: AsmcTuning) -> None:
         """A firmware parameter changed: tuned values on the construction-time params, re-quantised."""
@@ -426,7 +440,6 @@ class AsmcFixedController:
         return rc
 
     def reset(self) -> None:
-        q = self.q
         self.pos_state = PositionStateQ(x=AxisStateQ(), y=AxisStateQ(), z=AxisStateQ(),
                                         mass_hat=fx.to_q(self.p.design_mass_kg, Q_MASS))
         one = 1 << Q_EST
@@ -434,8 +447,9 @@ class AsmcFixedController:
                                         kx=one, ky=one, kz=one)
         self.phase = "idle"
         self.spool_thrust = 0  # Q24 N
-        self.thrust_est = 0  # Q24 N
+        self.thrust_est = 0  # Q24 N, rotor-lag model of U1 (the whole flight)
         self.liftoff_time_s: float | None = None
+        self._liftoff_us = 0
         self.ground_alt = 0  # Q16 m
         self.takeoff_clearance = False
         self.sp_q = (0, 0, 0, 0, 0, 0, 0)  # roll, pitch, yaw, rates (Q16), thrust Q16
@@ -445,7 +459,9 @@ class AsmcFixedController:
         self._prev_sp: tuple[int, int] | None = None
         self._sp_time_us = 0
         self._rate_ff = (0, 0)
-        del q
+        self.tobs = ob.TransObsStateQ()
+        self.aobs = ob.AttObsStateQ()
+        self.lift = ob.LiftoffTestQ()
 
     def start(self) -> None:
         """Arm: begin the spool-up and lift-off phase."""
@@ -474,32 +490,56 @@ class AsmcFixedController:
         rc = self._rc(dt_s)
         # ---- boundary: floats -> integers
         pos, vel, acc = _q3(state.pos_ned_m), _q3(state.vel_ned_m_s), _q3(state.accel_ned_m_s2)
-        roll, pitch = fx.to_q(state.euler_rad[0], Q_KIN), fx.to_q(state.euler_rad[1], Q_KIN)
+        euler = _q3(state.euler_rad)
         rpos, rvel, racc = _q3(ref.pos_ned_m), _q3(ref.vel_ned_m_s), _q3(ref.acc_ned_m_s2)
         yaw_ref, yaw_rate = fx.to_q(ref.yaw_rad, Q_KIN), fx.to_q(ref.yaw_rate_rad_s, Q_KIN)
         t_us = int(round(state.time_s * 1e6)) & 0xFFFFFFFF
         # ---- integer step
-        self._position_int(pos, vel, acc, roll, pitch, rpos, rvel, racc, yaw_ref, yaw_rate, t_us, rc)
+        self._position_int(pos, vel, acc, euler, rpos, rvel, racc, yaw_ref, yaw_rate, t_us, rc)
         # ---- boundary: integers -> floats
         self._publish_sp()
         if self.phase == "flying" and self.liftoff_time_s is None:
             self.liftoff_time_s = state.time_s
 
-    def _position_int(self, pos, vel, acc, roll, pitch, rpos, rvel, racc, yaw_ref, yaw_rate, t_us,
+    def _spool_int(self, vel, acc, yaw_ref: int, rc: RateConstants) -> bool:
+        """One spool-up step; True when lift-off is declared (then the caller flies this step)."""
+        q = self.q
+        if q.obs.enabled:
+            lifted = self.lift.step(-vel[2], -acc[2], self.thrust_est, q.obs, rc.obs)
+        else:
+            lifted = -vel[2] > q.liftoff_climb or -acc[2] > q.liftoff_accel
+        if lifted:
+            return True
+        self.thrust_est = ob.lp_q(self.thrust_est, self.spool_thrust, rc.lag_gain)
+        self.spool_thrust = mul(self.spool_thrust, rc.spool_gain, Q_UNIT)
+        self._set_sp(0, 0, yaw_ref, 0, 0, 0, rshift(self.spool_thrust, Q_EST - Q_KIN))
+        return False
+
+    def _observe_int(self, acc, euler, rc: RateConstants) -> int | None:
+        """Translation observer and mass learning before the law (frozen on thrust saturation or
+        ground contact); returns cos(roll) cos(pitch) in Q30 (b3_z) when it ran."""
+        q, s = self.q, self.sat
+        if not q.obs.enabled or self.hold_adaptation or s.thrust_upper or s.thrust_lower:
+            return None
+        bz = ob.body_z_q((fx.sincos(euler[0]), fx.sincos(euler[1]), fx.sincos(euler[2])))
+        ps = self.pos_state
+        self.tobs, m = ob.translation_observer_step_q(self.tobs, bz, acc, self.thrust_est, ps.mass_hat,
+                                                      q.pos.g, q.obs, rc.obs)
+        d = self.tobs.d_hat
+        self.pos_state = PositionStateQ(x=_with_d(ps.x, d[0]), y=_with_d(ps.y, d[1]), z=_with_d(ps.z, d[2]),
+                                        mass_hat=m)
+        return bz[2]
+
+    def _position_int(self, pos, vel, acc, euler, rpos, rvel, racc, yaw_ref, yaw_rate, t_us,
                       rc: RateConstants) -> None:
         q = self.q
         if self.phase == "idle":
             self._set_sp(0, 0, yaw_ref, 0, 0, 0, 0)
             return
         if self.phase == "spool":
-            if -vel[2] > q.liftoff_climb or -acc[2] > q.liftoff_accel:
-                self._liftoff(pos, acc, t_us)
-            else:
-                lag = mul(rc.lag_gain, sub(self.spool_thrust, self.thrust_est), Q_UNIT)
-                self.thrust_est = add(self.thrust_est, lag)
-                self.spool_thrust = mul(self.spool_thrust, rc.spool_gain, Q_UNIT)
-                self._set_sp(0, 0, yaw_ref, 0, 0, 0, rshift(self.spool_thrust, Q_EST - Q_KIN))
+            if not self._spool_int(vel, acc, yaw_ref, rc):
                 return
+            self._liftoff(pos, acc, t_us)
         floor = -(self.ground_alt + q.ground_clearance)
         if self.takeoff_clearance and rpos[2] > floor:
             rpos = (rpos[0], rpos[1], floor)
@@ -507,11 +547,15 @@ class AsmcFixedController:
             racc = (racc[0], racc[1], 0)
         elif self.takeoff_clearance:
             self.takeoff_clearance = False
+        tilt_cos = self._observe_int(acc, euler, rc)
         sat = self.sat
-        self.pos_state, out = position_step_q(self.pos_state, pos, vel, rpos, rvel, racc, yaw_ref, roll,
-                                              pitch, q.pos, rc.dt, adapt=not self.hold_adaptation,
-                                              sat_up=sat.thrust_upper,
-                                              sat_lo=sat.thrust_lower)
+        self.pos_state, out = position_step_q(self.pos_state, pos, vel, rpos, rvel, racc, yaw_ref, euler[0],
+                                              euler[1], q.pos, rc.dt, adapt=not self.hold_adaptation,
+                                              sat_up=sat.thrust_upper, sat_lo=sat.thrust_lower,
+                                              tilt_cos=tilt_cos)
+        # the rotors' thrust over the next step (rotor-lag model of U1, Q24), for the observer
+        t24 = sat32(out.thrust << (Q_EST - Q_KIN))
+        self.thrust_est = ob.lp_q(self.thrust_est, t24, rc.lag_gain)
         if self._prev_sp is not None:
             rr = mul(sub(out.roll, self._prev_sp[0]), rc.inv_dt, Q_KIN)
             pr = mul(sub(out.pitch, self._prev_sp[1]), rc.inv_dt, Q_KIN)
@@ -521,24 +565,32 @@ class AsmcFixedController:
         self._set_sp(out.roll, out.pitch, yaw_ref, self._rate_ff[0], self._rate_ff[1], yaw_rate, out.thrust)
 
     def _liftoff(self, pos, acc, t_us: int) -> None:
-        """m_hat = T / (g + climb acceleration), d_hat_xy = m_hat a_xy (integer)."""
+        """m_hat = T / (g + climb acceleration), d_hat_xy = m_hat a_xy (integer); with the
+        observers the filtered T and a_up of the test, the inertia prior (m_hat/m_design)^p."""
         q = self.q
         g = q.pos.g
-        a_up = -acc[2]
+        thrust, a_up = self.thrust_est, -acc[2]
+        if q.obs.enabled:
+            thrust, a_up = self.lift.t, self.lift.a
         den = g + (a_up if a_up > -(g >> 1) else -(g >> 1))  # Q16, >= g/2
         y, s = recip(den)  # 1/den_value = y 2**-s 2**16
-        m = sat32(rshift(self.thrust_est * y, s - 16 + Q_EST - Q_MASS))  # Q24 N / (m/s^2) -> Q27
+        m = sat32(rshift(thrust * y, s - 16 + Q_EST - Q_MASS))  # Q24 N / (m/s^2) -> Q27
         m = fx.clamp(m, q.pos.mass_min, q.pos.mass_max)
         lim = q.pos.xy.dist_limit
         dx = fx.clamp(mul(m, acc[0], Q_MASS + Q_KIN - Q_EST), -lim, lim)
         dy = fx.clamp(mul(m, acc[1], Q_MASS + Q_KIN - Q_EST), -lim, lim)
         self.pos_state = PositionStateQ(x=AxisStateQ(d_hat=dx), y=AxisStateQ(d_hat=dy), z=AxisStateQ(),
                                         mass_hat=m)
-        if q.inertia_from_mass:
-            k = mul(m, q.inv_design_mass, Q_MASS)  # Q27 * Q24 >> 27 -> Q24
+        ratio = mul(m, q.inv_design_mass, Q_MASS)  # m_hat / m_design: Q27 * Q24 >> 27 -> Q24
+        if q.obs.enabled or q.inertia_from_mass:
+            k = ob.inertia_prior_q(ratio, q.obs.prior_half_powers) if q.obs.enabled else ratio
             self.att_state = AttitudeStateQ(roll=AxisStateQ(), pitch=AxisStateQ(), yaw=AxisStateQ(),
                                             kx=k, ky=k, kz=k)
+        self.tobs = ob.trans_obs_liftoff_q((dx, dy), m, thrust, a_up, g, q.pos.mass_min, q.pos.mass_max,
+                                           q.obs)
+        self.aobs = ob.AttObsStateQ()
         self.phase = "flying"
+        self._liftoff_us = t_us
         self.ground_alt = -pos[2]
         self.takeoff_clearance = True
 
@@ -557,19 +609,43 @@ class AsmcFixedController:
         # ---- boundary: integers -> floats
         return ControlSignals(_f(thrust), _f(u2, Q_EST), _f(u3, Q_EST), _f(u4, Q_EST))
 
+    def _att_observe_int(self, rates, gyro, t_us: int, rc: RateConstants) -> None:
+        """Torque observer and inertia learning before the law; estimates frozen (signals
+        followed) on any mixer saturation or ground contact."""
+        q, s, at = self.q, self.sat, self.att_state
+        frozen = self.hold_adaptation or s.roll_pitch or s.thrust_upper or s.yaw
+        t_fly = _us_diff(t_us, self._liftoff_us)
+        a = q.att
+        ir_om = mul(a.rotor_inertia, gyro, Q_INERTIA + Q_KIN - Q_EST)
+        aobs, k = ob.attitude_observer_step_q(self.aobs, rates, ir_om, (at.kx, at.ky, at.kz),
+                                              (a.ixx, a.iyy, a.izz), q.obs, rc.obs, rc.inv_dt, rc.dt,
+                                              a.k_min, a.k_max,
+                                              not frozen and t_fly > q.obs.learn_delay_us)
+        if frozen:  # keep the estimates, follow the signals
+            aobs = ob.AttObsStateQ(d_hat=self.aobs.d_hat, rate_prev=aobs.rate_prev, u_applied=aobs.u_applied,
+                                   a_fast=aobs.a_fast, a_slow=aobs.a_slow, y_fast=aobs.y_fast,
+                                   y_slow=aobs.y_slow)
+            k = (at.kx, at.ky, at.kz)
+        self.aobs = aobs
+        d = aobs.d_hat
+        self.att_state = AttitudeStateQ(roll=_with_d(at.roll, d[0]), pitch=_with_d(at.pitch, d[1]),
+                                        yaw=_with_d(at.yaw, d[2]), kx=k[0], ky=k[1], kz=k[2])
+
     def _attitude_int(self, euler, rates, gyro, t_us: int, rc: RateConstants) -> tuple[int, int, int]:
         roll, pitch, yaw, rr, pr, yr, _ = self.sp_q
-        d_us = (t_us - self._sp_time_us) & 0xFFFFFFFF  # wrap-around timer difference
-        if d_us >= 1 << 31:
-            d_us -= 1 << 32
-        tau = rshift(d_us * _US_TO_Q16, 26)  # Q16 s
+        tau = rshift(_us_diff(t_us, self._sp_time_us) * _US_TO_Q16, 26)  # Q16 s
         sp_ang = (add(roll, mul(rr, tau, Q_KIN)), add(pitch, mul(pr, tau, Q_KIN)),
                   add(yaw, mul(yr, tau, Q_KIN)))
+        obs = self.q.obs.enabled
+        if obs:
+            self._att_observe_int(rates, gyro, t_us, rc)
         s = self.sat
         rp_sat = s.roll_pitch or s.thrust_upper
         self.att_state, u = attitude_step_q(self.att_state, euler, rates, gyro, sp_ang, (rr, pr, yr),
                                             self.q.att, rc.dt, adapt=not self.hold_adaptation, rp_sat=rp_sat,
                                             yaw_sat=s.yaw or rp_sat)
+        if obs:
+            self.aobs = ob.applied_torque_q(self.aobs, u, rc.lag_gain)
         return u
 
     def internals(self) -> dict:
@@ -583,3 +659,13 @@ class AsmcFixedController:
             "mass_hat_kg": _f(ps.mass_hat, Q_MASS),
             "inertia_scale": (_f(at.kx, e), _f(at.ky, e), _f(at.kz, e)),
         }
+
+
+def _with_d(a: AxisStateQ, d: int) -> AxisStateQ:
+    return AxisStateQ(e_int=a.e_int, d_hat=d, sigma=a.sigma)
+
+
+def _us_diff(a_us: int, b_us: int) -> int:
+    """Signed difference of two wrap-around 32-bit microsecond stamps."""
+    d = (a_us - b_us) & 0xFFFFFFFF
+    return d - (1 << 32) if d >= 1 << 31 else d
