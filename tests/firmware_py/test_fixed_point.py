@@ -18,6 +18,7 @@ import pytest
 
 from firmware_py.lib.control import asmc as fl
 from firmware_py.lib.control import asmc_fixed as af
+from firmware_py.lib.control import asmc_fixed_obs as ob
 from firmware_py.lib.control import fixed as fx
 from firmware_py.lib.control import make_controller
 from firmware_py.lib.mixer import Mixer, MixerConfig
@@ -317,6 +318,11 @@ HOT_PATH = [
     af.axis_step_q, af.adapt_dist_q, af.attitude_from_force_q, af.position_step_q, af.attitude_step_q,
     af.AsmcFixedController._position_int, af.AsmcFixedController._liftoff,
     af.AsmcFixedController._attitude_int, af.AsmcFixedController._set_sp,
+    af.AsmcFixedController._spool_int, af.AsmcFixedController._observe_int,
+    af.AsmcFixedController._att_observe_int, af._with_d, af._us_diff,
+    ob.lp_q, ob.body_z_q, ob.trans_obs_liftoff_q, ob.translation_observer_step_q, ob.inertia_learn_q,
+    ob._att_obs_axis_q, ob.coupling_q, ob.attitude_observer_step_q, ob.applied_torque_q, ob.inertia_prior_q,
+    ob.LiftoffTestQ._thresholds, ob.LiftoffTestQ.step,
     FixedMixer.mix_q, FixedMixer._thrust_interval, FixedMixer._output, FixedQuintic.eval_q,
 ]
 
@@ -391,30 +397,33 @@ def test_integer_core_runs_on_traced_ints():
     T = TInt
     t3 = lambda a, b, c: (T(a), T(b), T(c))  # noqa: E731
     ctl.start()
-    ctl.spool_thrust = T(ctl.spool_thrust)
+    ctl.spool_thrust = T(fx.to_q(3.0, 24))  # a lift-off mass inside the clamps: every estimate traced
     ctl.thrust_est = T(0)
     zero = t3(0, 0, 0)
-    for k in range(5):  # spool
-        ctl._position_int(zero, zero, zero, T(0), T(0), zero, zero, zero, T(0), T(0), T(k * 10000), rc)
-    assert ctl.phase == "spool" and type(ctl.spool_thrust) is TInt
+    for k in range(55):  # spool, past the lift-off test's 0.5 s warm-up (noise on the ground)
+        n = t3(0, 0, 30 * (k % 3) - 30)
+        ctl._position_int(zero, n, n, t3(0, 0, 0), zero, zero, zero, T(0), T(0), T(k * 10000), rc)
+    assert ctl.phase == "spool" and type(ctl.spool_thrust) is TInt and type(ctl.lift.ms_a) is TInt
     climb = t3(0, 0, -fx.to_q(0.1, 16))
-    ctl._position_int(t3(0, 0, -50), climb, t3(300, -200, -6553), T(0), T(0), zero, zero, zero, T(0), T(0),
-                      T(60000), rc)
+    for k in range(3):
+        ctl._position_int(t3(0, 0, -50), climb, t3(300, -200, -fx.to_q(2.0, 16)), t3(0, 0, 0), zero, zero,
+                          zero, T(0), T(0), T(560000 + 10000 * k), rc)
     assert ctl.phase == "flying"
     for k in range(40):
         pos = t3(655 * k, -300, -65536 + 100 * k)
         vel = t3(3000, -2000, 1000)
-        ctl._position_int(pos, vel, zero, T(3000), T(-2000), t3(0, 655, -65536), t3(1000, 0, -500),
-                          t3(100, -50, 20), T(6553), T(100), T(70000 + 10000 * k), rc)
+        ctl._position_int(pos, vel, t3(500, -300, -200), t3(3000, -2000, 1000), t3(0, 655, -65536),
+                          t3(1000, 0, -500), t3(100, -50, 20), T(6553), T(100), T(600000 + 10000 * k), rc)
         for j in range(4):
-            u = ctl._attitude_int(t3(3000, -2000, 6000), t3(1000, -500, 100), T(5 * 65536),
-                                  T(72500 + 10000 * k + 2500 * j), rci)
+            u = ctl._attitude_int(t3(3000, -2000, 6000), t3(1000 + 3000 * j, -500 * j, 100), T(5 * 65536),
+                                  T(602500 + 10000 * k + 2500 * j), rci)
             assert _all_ints(u) == 3
         if k == 20:
             ctl.sat = SaturationFlags(thrust_upper=True, roll_pitch=True)
     assert TInt.n_ops > 10000
     assert _all_ints(ctl.pos_state) >= 7 and _all_ints(ctl.att_state) >= 6
     assert _all_ints(ctl.sp_q) == 7
+    assert _all_ints(ctl.tobs) == 8 and _all_ints(ctl.aobs) >= 18
     # the mixer and the quintic evaluation, too
     mq = FixedMixer()
     demands = ((T(4 << 16), T(1 << 20), T(-(1 << 19)), T(1 << 14)),
@@ -455,10 +464,8 @@ def test_thesis_flight_fixed_vs_float(mass_kg):
     from sitl.sim import SimConfig, run
 
     wind = (0.1, 0.1, 0.1)
-    # the float twin of the same laws: asmc_fixed has no observers (docs/control.md), so the 1.5x
-    # floor (the cost of quantisation) is against the float ASMC with them off
-    rf = run(SimConfig(controller="asmc", mass_kg=mass_kg, wind_n=wind,
-                       params=(("ASMC_OBS_EN", 0.0),))).metrics
+    # the same laws (observers, in-flight learning, robust lift-off) in float: the default asmc
+    rf = run(SimConfig(controller="asmc", mass_kg=mass_kg, wind_n=wind)).metrics
     rq = run(SimConfig(controller="asmc_fixed", mass_kg=mass_kg, wind_n=wind)).metrics
     assert rq["lifted_off"] and rf["lifted_off"]
     pf = max(rf["peak_error_m"].values())

@@ -140,8 +140,10 @@ def obs_rate_constants(o: ObserverParams, dt_s: float) -> ObsRates:
 
 
 def lp_q(y: int, x: int, b: int) -> int:
-    """One first-order low-pass step ``y + b (x - y)``, ``b`` Q30, ``x, y`` any common format."""
-    return add(y, mul(b, sub(x, y), Q_UNIT))
+    """One first-order low-pass step ``y + b (x - y)``, ``b`` Q30 in (0, 1], ``x, y`` int32 in any
+    common format. The innovation ``x - y`` (33 bits) is kept in int64, not saturated: the result
+    lies between ``x`` and ``y`` and fits int32."""
+    return add(y, mul(b, x - y, Q_UNIT))
 
 
 def body_z_q(sc: tuple[tuple[int, int], tuple[int, int], tuple[int, int]]) -> tuple[int, int, int]:
@@ -190,9 +192,11 @@ def translation_observer_step_q(st: TransObsStateQ, bz: tuple[int, int, int], ac
         m = fx.clamp(lp_q(m, m_meas, r.b_mass), st.m_lo, st.m_hi)
     ma = Q_MASS + Q_KIN - Q_EST  # m (Q27) * a (Q16) -> Q24 N
     lim, d = st.lim, st.d_hat
-    meas = (add(mul(m, acc[0], ma), mul(thrust, bz[0], Q_UNIT)),
-            add(mul(m, acc[1], ma), mul(thrust, bz[1], Q_UNIT)),
-            add(mul(m, sub(acc[2], g), ma), mul(thrust, bz[2], Q_UNIT)))
+    # m a_i + T b3_i: both products accumulated in int64, saturated once (the weight term alone
+    # may exceed the Q24 range when the thrust cancels most of it)
+    meas = (sat32(rshift(m * acc[0], ma) + rshift(thrust * bz[0], Q_UNIT)),
+            sat32(rshift(m * acc[1], ma) + rshift(thrust * bz[1], Q_UNIT)),
+            sat32(rshift(m * (acc[2] - g), ma) + rshift(thrust * bz[2], Q_UNIT)))
     d_new = (fx.clamp(lp_q(d[0], meas[0], b), -lim, lim), fx.clamp(lp_q(d[1], meas[1], b), -lim, lim),
              fx.clamp(lp_q(d[2], meas[2], b), -lim, lim))
     return TransObsStateQ(d_hat=d_new, t_up=t_up, a_up=a_up, lim=lim, m_lo=st.m_lo, m_hi=st.m_hi), m
