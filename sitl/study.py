@@ -45,8 +45,9 @@ def _claim(controller: str, mass: float, windy: bool) -> str | None:
     return THESIS_CLAIMS.get((key, mass, windy))
 
 
-#: parameters that make the float ASMC fly the fixed-point twin's laws (docs/control.md)
-FLOAT_TWIN = (("ASMC_OBS_EN", 0.0),)
+#: no separate float twin any more: asmc_fixed flies the default float asmc's laws (observers
+#: ported, docs/fixed-point.md), so the reference of the 1.5x floor is the asmc row of the same case
+FLOAT_TWIN = None
 
 
 def case_list(quick: bool, sensors: str = "ideal") -> list[SimConfig]:
@@ -62,10 +63,6 @@ def _ideal_cases(quick: bool) -> list[SimConfig]:
             cases.append(SimConfig(controller="asmc", mass_kg=m, wind_n=w, segment_s=seg))
             if any(w):  # the fixed-point controller (issue 5): every mass with +-0.1 N wind
                 cases.append(SimConfig(controller="asmc_fixed", mass_kg=m, wind_n=w, segment_s=seg))
-                # and its float twin (the same laws: the float ASMC without its observers), the
-                # reference of the 1.5x quantisation floor; not a result row of its own
-                cases.append(SimConfig(controller="asmc", mass_kg=m, wind_n=w, segment_s=seg,
-                                       params=FLOAT_TWIN))
     for m in MASSES_KG:
         cases.append(SimConfig(controller="smc", mass_kg=m, segment_s=seg))
         # the thesis ASMC as written needs a fast loop and instant rotors: thesis model, 1 kHz
@@ -130,8 +127,8 @@ def main(argv: list[str] | None = None) -> int:
     results = _run_cases(cases, a.jobs)
     wall = time.perf_counter() - t_start
     float_peak = {(r.config.mass_kg, r.config.wind_n): max(r.metrics["peak_error_m"].values())
-                  for r in results if r.config.controller == "asmc" and r.config.params == FLOAT_TWIN}
-    results = [r for r in results if r.config.params != FLOAT_TWIN]  # a reference only, not a case
+                  for r in results if r.config.controller == "asmc" and not r.config.params
+                  and r.config.trajectory == "thesis" and r.config.model == "rigid"}
     rows = [_result_row(res, float_peak) for res in results]
     summary = _summary(rows)
     sim_s = sum(r.metrics["sim_time_s"] for r in results)
