@@ -4,8 +4,10 @@ Design
 ------
 The float module ``firmware_py.lib.control.asmc`` is the reference; this module implements the same
 discrete-time laws (``axis_step``, ``adapt_dist``, ``position_step``, ``attitude_from_force``,
-``attitude_step`` and the lift-off phase of ``AsmcController``) on Python ints that hold int32
-values in the Q-formats of :mod:`firmware_py.lib.control.fixed` (table in docs/fixed-point.md):
+``attitude_step`` and the lift-off phase of ``AsmcController``; the observers, in-flight mass and
+inertia learning and the robust lift-off test in :mod:`firmware_py.lib.control.asmc_fixed_obs`) on
+Python ints that hold int32 values in the Q-formats of :mod:`firmware_py.lib.control.fixed` (table
+in docs/fixed-point.md). With default parameters it flies the laws of ``make_controller("asmc")``:
 
 - gains and limits are taken from the same :class:`~firmware_py.lib.control.asmc.AsmcParams`
   (``default_asmc_params``) and converted to scaled integers at construction
@@ -23,7 +25,8 @@ values in the Q-formats of :mod:`firmware_py.lib.control.fixed` (table in docs/f
 
 Divisions: only by constants (shifts, reciprocal constants) and by ``cos(roll) cos(pitch)``
 (bounded below by ``cos(tilt_max)``), ``|F|`` and ``|F_h|`` (bounded below by the minimum
-thrust), and once at lift-off by ``g + a_up >= g/2``, all via ``fixed.recip``/``fixed.rsqrt``.
+thrust), ``max(g + a_up, g/2)`` (lift-off and the mass learning), ``a_h^2 + a_min^2`` (inertia
+learning) and the warm-up sample count (lift-off test), all via ``fixed.recip``/``fixed.rsqrt``.
 """
 
 from __future__ import annotations
