@@ -1,10 +1,12 @@
 """Per-step cost of the float vs fixed-point ASMC (outer, inner loop) and mixer, in CPython.
 
-Run: ``python -m firmware_py.lib.control.bench_fixed [--steps N]``. Both controllers are put in
-flight (lift-off forced by a climbing state), then each loop is timed over ``N`` calls with a
-slowly varying state; the mixer is timed on an unsaturated and on a saturated demand. Prints
-microseconds per call and the fixed/float ratio. CPython numbers: they measure interpreter
-work (the integer version does more, smaller operations), not what an MCU would take.
+Run: ``python -m firmware_py.lib.control.bench_fixed [--steps N]``. Both controllers (the same
+laws: observers on, as ``make_controller``) are put in flight (lift-off forced by a climbing,
+accelerating state after the lift-off test's warm-up on the ground), then each loop is timed
+over ``N`` calls with a slowly varying state; the mixer is timed on an unsaturated and on a
+saturated demand. Prints microseconds per call and the fixed/float ratio. CPython numbers: they
+measure interpreter work (the integer version does more, smaller operations), not what an MCU
+would take.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import argparse
 import math
 import time
 
-from firmware_py.lib.control.asmc import AsmcController, default_asmc_params
+from firmware_py.lib.control.asmc import AsmcController, ObserverParams, default_asmc_params
 from firmware_py.lib.control.asmc_fixed import AsmcFixedController
 from firmware_py.lib.mixer import Mixer
 from firmware_py.lib.mixer_fixed import FixedMixer
@@ -31,10 +33,14 @@ def _state(i: int) -> VehicleState:
 def _airborne(ctl) -> None:
     ctl.start()
     ref = PositionReference(pos_ned_m=(0.0, 0.0, -1.0))
-    up = VehicleState(time_s=0.5, pos_ned_m=(0.0, 0.0, -0.01), vel_ned_m_s=(0.0, 0.0, -0.1),
-                      euler_rad=(0.0, 0.0, 0.0), euler_rate_rad_s=(0.0, 0.0, 0.0))
-    for _ in range(50):
-        ctl.update_position(up, ref, 0.01)
+    for k in range(120):  # 0.6 s on the ground (the warm-up), then a climb
+        up = k >= 60
+        st = VehicleState(time_s=0.01 * k, pos_ned_m=(0.0, 0.0, -0.01),
+                          vel_ned_m_s=(0.0, 0.0, -0.1 if up else 0.0), euler_rad=(0.0, 0.0, 0.0),
+                          euler_rate_rad_s=(0.0, 0.0, 0.0), accel_ned_m_s2=(0.0, 0.0, -1.0 if up else 0.0))
+        ctl.update_position(st, ref, 0.01)
+        if ctl.airborne:
+            break
     if not ctl.airborne:
         raise RuntimeError("bench: controller did not lift off")
 
@@ -52,7 +58,8 @@ def run(steps: int = 5000) -> dict[str, tuple[float, float]]:
                             acc_ned_m_s2=(0.01, 0.0, 0.0), yaw_rad=0.1)
     states = [_state(i) for i in range(steps)]
     out: dict[str, tuple[float, float]] = {}
-    ctls = (AsmcController(default_asmc_params(0.5)), AsmcFixedController(design_mass_kg=0.5))
+    ctls = (AsmcController(default_asmc_params(0.5, observers=ObserverParams())),
+            AsmcFixedController(design_mass_kg=0.5))
     for c in ctls:
         _airborne(c)
     outer = [_time(lambda i, c=c: c.update_position(states[i], ref, 0.01), steps) for c in ctls]
