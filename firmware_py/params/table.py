@@ -167,13 +167,13 @@ CONTROL_PARAMS: list[ParamDef] = [
              doc="ASMC yaw exponential reaching gain."),
     ParamDef(name="ASMC_GAMMA_M", default=_TUNE.gamma_mass_kg_s3_m2, min=0.0, max=5.0, unit="kg s^3/m^2",
              doc="ASMC mass (input gain) adaptation rate (0 = mass fixed after the lift-off estimate). "
-                 "With ASMC_OBS_EN = 1 the float ASMC learns the mass from the hover relation instead "
-                 "(ASMC_MASS_TAU) and this rate applies to asmc_fixed only."),
+                 "With ASMC_OBS_EN = 1 the ASMC (float and fixed point) learns the mass from the hover "
+                 "relation instead (ASMC_MASS_TAU) and this rate applies only with ASMC_OBS_EN = 0."),
     ParamDef(name="ASMC_SPOOL_RATE", default=_TUNE.spool_rate_1_s, min=0.1, max=10.0, unit="1/s",
              doc="ASMC spool-up: thrust grows as exp(rate t) from the MOT_SPIN_ARM thrust until lift-off."),
-    # Observers of the float project ASMC (docs/control.md, "Robust ASMC"); asmc_fixed has none.
+    # Observers of the project ASMC, float and fixed point (docs/control.md, "Robust ASMC").
     ParamDef(name="ASMC_OBS_EN", default=_TUNE.obs_enabled, min=0.0, max=1.0, unit="",
-             doc="ASMC (float) lumped-disturbance observers, in-flight mass and inertia learning and "
+             doc="ASMC lumped-disturbance observers, in-flight mass and inertia learning and "
                  "the noise-robust lift-off test: 1 on, 0 off (the laws without observers, the lift-off "
                  "inertia prior from the mass).", type="INT32"),
     ParamDef(name="ASMC_DOB_TAU", default=_TUNE.dob_tau_s, min=0.005, max=2.0, unit="s",
