@@ -167,20 +167,23 @@ def test_attitude_observer_step_golden():
     learnt = clipped = 0
     for _ in range(600):
         rates, prev, gyro, k, u, d, fast = _att_case(rnd, p, pq)
-        learn = rnd.random() < 0.8
+        learn, started = rnd.random() < 0.8, rnd.random() < 0.7
         st = fl.AttObsState(d_hat=d, rate_prev=prev, u_applied=u, a_fast=fast[0], a_slow=fast[1],
-                            y_fast=fast[2], y_slow=fast[3])
+                            y_fast=fast[2], y_slow=fast[3], hp_started=started)
         s1, k1 = fl.attitude_observer_step(st, _vs(rates=rates, gyro=gyro), k, p.att, o, dt, learn)
         i3 = lambda v, n: tuple(fx.to_q(x, n) for x in v)  # noqa: E731
         sq = ob.AttObsStateQ(d_hat=i3(d, 24), rate_prev=i3(prev, 16), u_applied=i3(u, 24),
                              a_fast=i3(fast[0], 16), a_slow=i3(fast[1], 16), y_fast=i3(fast[2], 16),
-                             y_slow=i3(fast[3], 16))
+                             y_slow=i3(fast[3], 16), hp_started=started)
         a = pq.att
         ir_om = fx.mul(a.rotor_inertia, fx.to_q(gyro, 16), 22)
         s1q, k1q = ob.attitude_observer_step_q(sq, i3(rates, 16), ir_om, i3(k, 24), (a.ixx, a.iyy, a.izz),
                                                pq.obs, rc.obs, rc.inv_dt, rc.dt, a.k_min, a.k_max, learn)
+        # the first learning step restarts the high-passes at the operating point (both)
+        st_b = st._replace(a_slow=st.a_fast, y_slow=st.y_fast) if learn and not started else st
+        assert s1q.hp_started == s1.hp_started == (started or learn)
         for i in range(3):
-            b_d, b_ah, b_yh = _att_bounds(i, st, s1, rates, prev, gyro, k, p, b, bs, dt)
+            b_d, b_ah, b_yh = _att_bounds(i, st_b, s1, rates, prev, gyro, k, p, b, bs, dt)
             clipped += abs(s1.d_hat[i]) >= 100.0 * p.att.ixx_kg_m2 * k[i] * (1 - 1e-9) and i < 2
             assert abs(s1q.d_hat[i] * L24 - s1.d_hat[i]) <= b_d, (i, s1q.d_hat[i] * L24, s1.d_hat[i], b_d)
             ah, yh = s1.a_fast[i] - s1.a_slow[i], s1.y_fast[i] - s1.y_slow[i]
@@ -188,13 +191,17 @@ def test_attitude_observer_step_golden():
             yhq = (s1q.y_fast[i] - s1q.y_slow[i]) * L16
             assert abs(ahq - ah) <= b_ah and abs(yhq - yh) <= b_yh
             em = o.excite_min_rad_s2
-            if min(abs(abs(ah) - em) - b_ah, abs(abs(yh) - em) - b_yh) <= 0.0:
+            r, b_r = yh / ah, (b_yh + abs(yh / ah) * b_ah) / max(abs(ah) - b_ah, 1e-9)
+            lo, hi = p.att.inertia_min_ratio, p.att.inertia_max_ratio
+            margins = (abs(abs(ah) - em) - b_ah, abs(abs(yh) - em) - b_yh, abs(r - lo) - b_r,
+                       abs(r - hi) - b_r)
+            if min(margins) <= 0.0:
                 continue  # the float and the integer gate may decide differently inside the bound
             b_k = _learn_bound(k[i], ah, yh, b_ah, b_yh, o, dt)
             if k1[i] != k[i]:
                 learnt += 1
             assert abs(k1q[i] * L24 - k1[i]) <= b_k, (i, k1q[i] * L24, k1[i], b_k)
-    assert learnt > 100 and clipped > 10  # the grid exercises the learning and the projection
+    assert learnt > 50 and clipped > 10  # the grid exercises the learning and the projection
 
 
 # --------------------------------------------------------------------------- scenarios (float tests)
@@ -232,7 +239,8 @@ def test_attitude_observer_scenario_as_the_float():
         st = st._replace(u_applied=(u, 0.0, 0.0))
         st, k = fl.attitude_observer_step(st, _vs(rates=(rate, 0.0, 0.0)), k, p.att, p.obs, dt, learn=True)
         sq = ob.AttObsStateQ(d_hat=sq.d_hat, rate_prev=sq.rate_prev, u_applied=(fx.to_q(u, 24), 0, 0),
-                             a_fast=sq.a_fast, a_slow=sq.a_slow, y_fast=sq.y_fast, y_slow=sq.y_slow)
+                             a_fast=sq.a_fast, a_slow=sq.a_slow, y_fast=sq.y_fast, y_slow=sq.y_slow,
+                             hp_started=sq.hp_started)
         sq, kq = ob.attitude_observer_step_q(sq, (fx.to_q(rate, 16), 0, 0), 0, kq, (a.ixx, a.iyy, a.izz),
                                              pq.obs, rc.obs, rc.inv_dt, rc.dt, a.k_min, a.k_max, True)
     assert k[0] == pytest.approx(3.0, rel=0.1)
@@ -296,6 +304,16 @@ def test_observers_freeze_on_saturation_and_ground_contact():
         after = c.internals()
         assert after["d_hat"] == before["d_hat"] and after["mass_hat_kg"] == before["mass_hat_kg"]
         assert after["inertia_scale"] == before["inertia_scale"]
+    # only yaw saturated: roll and pitch got what was asked, their torque estimates keep running
+    before = c.internals()
+    c.notify_saturation(SaturationFlags(yaw=True))
+    c.hold_adaptation = False
+    for j in range(5):
+        c.update_attitude(replace(moving, time_s=1.15 + 0.0025 * j,
+                                  euler_rate_rad_s=(0.5 + 0.1 * j, -0.3 - 0.1 * j, 0.1 + 0.1 * j)), 0.0025)
+    after = c.internals()
+    assert after["d_hat"][3] != before["d_hat"][3] and after["d_hat"][4] != before["d_hat"][4]
+    assert after["d_hat"][5] == before["d_hat"][5] and after["inertia_scale"] == before["inertia_scale"]
     c.notify_saturation(SaturationFlags())  # released: the same steps move them again
     c.hold_adaptation = False
     for j in range(5):
@@ -305,6 +323,22 @@ def test_observers_freeze_on_saturation_and_ground_contact():
     moved = c.internals()
     assert moved["d_hat"][0] != after["d_hat"][0] and moved["d_hat"][3] != after["d_hat"][3]
     assert moved["mass_hat_kg"] != after["mass_hat_kg"]
+
+
+def test_admissible_sample_gate_is_the_float_condition():
+    # k_min a^2 <= a y <= k_max a^2 on Q16 values: the integer test is exact (no rounding)
+    rnd = random.Random(4)
+    lo, hi = fx.to_q(0.1, 24), fx.to_q(20.0, 24)
+    hits = [0, 0]
+    for _ in range(4000):
+        a = rnd.choice((-1, 1)) * rnd.randint(1 << 17, 1 << 26)
+        y = int(a * rnd.choice((0.1, 20.0, -1.0)) + rnd.randint(-3, 3)) if rnd.random() < 0.3 \
+            else rnd.randint(-(1 << 30), 1 << 30)
+        ah, yh, kl, kh = a * L16, y * L16, lo * L24, hi * L24
+        want = kl * ah * ah <= ah * yh <= kh * ah * ah
+        assert ob._admissible(a, y, lo, hi) == want, (a, y)
+        hits[want] += 1
+    assert min(hits) > 500
 
 
 def test_observer_param_validation():

@@ -321,7 +321,8 @@ HOT_PATH = [
     af.AsmcFixedController._spool_int, af.AsmcFixedController._observe_int,
     af.AsmcFixedController._att_observe_int, af._with_d, af._us_diff,
     ob.lp_q, ob.body_z_q, ob.trans_obs_liftoff_q, ob.translation_observer_step_q, ob.inertia_learn_q,
-    ob._att_obs_axis_q, ob.coupling_q, ob.attitude_observer_step_q, ob.applied_torque_q, ob.inertia_prior_q,
+    ob._att_obs_axis_q, ob._admissible, ob.coupling_q, ob.attitude_observer_step_q, ob.applied_torque_q,
+    ob.inertia_prior_q,
     ob.LiftoffTestQ._thresholds, ob.LiftoffTestQ.step,
     FixedMixer.mix_q, FixedMixer._thrust_interval, FixedMixer._output, FixedQuintic.eval_q,
 ]

@@ -624,10 +624,13 @@ class AsmcFixedController:
                                               (a.ixx, a.iyy, a.izz), q.obs, rc.obs, rc.inv_dt, rc.dt,
                                               a.k_min, a.k_max,
                                               not frozen and t_fly > q.obs.learn_delay_us)
-        if frozen:  # keep the estimates, follow the signals
-            aobs = ob.AttObsStateQ(d_hat=self.aobs.d_hat, rate_prev=aobs.rate_prev, u_applied=aobs.u_applied,
-                                   a_fast=aobs.a_fast, a_slow=aobs.a_slow, y_fast=aobs.y_fast,
-                                   y_slow=aobs.y_slow)
+        if frozen:  # keep the estimates (only yaw's if only yaw saturated), follow the signals
+            d_old, d_new = self.aobs.d_hat, aobs.d_hat
+            yaw_only = not (self.hold_adaptation or s.roll_pitch or s.thrust_upper)
+            aobs = ob.AttObsStateQ(d_hat=(d_new[0], d_new[1], d_old[2]) if yaw_only else d_old,
+                                   rate_prev=aobs.rate_prev, u_applied=aobs.u_applied, a_fast=aobs.a_fast,
+                                   a_slow=aobs.a_slow, y_fast=aobs.y_fast, y_slow=aobs.y_slow,
+                                   hp_started=aobs.hp_started)
             k = (at.kx, at.ky, at.kz)
         self.aobs = aobs
         d = aobs.d_hat

@@ -212,6 +212,7 @@ class AttObsStateQ:
     a_slow: tuple[int, int, int] = (0, 0, 0)
     y_fast: tuple[int, int, int] = (0, 0, 0)  # Q16 rad/s^2, LP((u + f) / J_design)
     y_slow: tuple[int, int, int] = (0, 0, 0)
+    hp_started: bool = False  # the excitation high-passes have restarted (first learning step)
 
 
 def inertia_learn_q(k: int, ah: int, yh: int, o: ObserverParamsQ, k_min: int, k_max: int, dt: int) -> int:
@@ -225,6 +226,15 @@ def inertia_learn_q(k: int, ah: int, yh: int, o: ObserverParamsQ, k_min: int, k_
     ratio = mul(err, gh, Q_KIN + Q_UNIT - Q_RATE)  # Q20
     rate = mul(o.gamma_inertia, ratio, Q_GAIN)  # Q20 1/s
     return fx.clamp(add(k, mul(rate, dt, Q_RATE + Q_DT - Q_EST)), k_min, k_max)
+
+
+def _admissible(ah: int, yh: int, k_min: int, k_max: int) -> bool:
+    """``k_min a_h^2 <= a_h y_h <= k_max a_h^2`` (the sample's own ratio inside the projection set),
+    exactly, as ``k_min |a_h| <= sgn(a_h) y_h <= k_max |a_h|`` in int64 (Q40; a_h != 0 here)."""
+    if ah < 0:
+        ah, yh = -ah, -yh
+    y40 = yh << Q_EST
+    return k_min * ah <= y40 <= k_max * ah
 
 
 def _att_obs_axis_q(i: int, st: AttObsStateQ, alpha: int, ji: int, f: int, k: int, o: ObserverParamsQ,
@@ -241,7 +251,8 @@ def _att_obs_axis_q(i: int, st: AttObsStateQ, alpha: int, ji: int, f: int, k: in
     y_s = lp_q(st.y_slow[i], y_f, r.b_excite)
     ah, yh = sub(a_f, a_s), sub(y_f, y_s)
     em = o.excite_min
-    if learn and o.gamma_inertia > 0 and (ah > em or ah < -em) and (yh > em or yh < -em):
+    if learn and o.gamma_inertia > 0 and (ah > em or ah < -em) and (yh > em or yh < -em) \
+            and _admissible(ah, yh, k_min, k_max):
         k = inertia_learn_q(k, ah, yh, o, k_min, k_max, dt)
     return d, a_f, a_s, y_f, y_s, k
 
@@ -265,21 +276,25 @@ def attitude_observer_step_q(st: AttObsStateQ, rates: tuple[int, int, int], ir_o
     inv_dt Q16, dt Q31. Returns the state and the inertia scales."""
     if st.rate_prev is None:
         return AttObsStateQ(d_hat=st.d_hat, rate_prev=rates, u_applied=st.u_applied, a_fast=st.a_fast,
-                            a_slow=st.a_slow, y_fast=st.y_fast, y_slow=st.y_slow), k
+                            a_slow=st.a_slow, y_fast=st.y_fast, y_slow=st.y_slow,
+                            hp_started=st.hp_started), k
+    if learn and not st.hp_started:  # restart the high-passes at the operating point
+        st = AttObsStateQ(d_hat=st.d_hat, rate_prev=st.rate_prev, u_applied=st.u_applied, a_fast=st.a_fast,
+                          a_slow=st.a_fast, y_fast=st.y_fast, y_slow=st.y_fast, hp_started=True)
     j = (mul(jd[0], k[0], Q_EST), mul(jd[1], k[1], Q_EST), mul(jd[2], k[2], Q_EST))
     f = coupling_q(j, rates, ir_om)
     out = [_att_obs_axis_q(i, st, mul(sub(rates[i], st.rate_prev[i]), inv_dt, Q_KIN), j[i], f[i], k[i],
                            o, r, learn, k_min, k_max, dt) for i in range(3)]
     d, af, as_, yf, ys, kn = zip(*out)
     return AttObsStateQ(d_hat=d, rate_prev=rates, u_applied=st.u_applied, a_fast=af, a_slow=as_,
-                        y_fast=yf, y_slow=ys), kn
+                        y_fast=yf, y_slow=ys, hp_started=st.hp_started), kn
 
 
 def applied_torque_q(st: AttObsStateQ, u: tuple[int, int, int], lag_gain: int) -> AttObsStateQ:
     """The rotor-lag model of the commanded torques (Q24), after the law."""
     ua = st.u_applied
     return AttObsStateQ(d_hat=st.d_hat, rate_prev=st.rate_prev, a_fast=st.a_fast, a_slow=st.a_slow,
-                        y_fast=st.y_fast, y_slow=st.y_slow,
+                        y_fast=st.y_fast, y_slow=st.y_slow, hp_started=st.hp_started,
                         u_applied=(lp_q(ua[0], u[0], lag_gain), lp_q(ua[1], u[1], lag_gain),
                                    lp_q(ua[2], u[2], lag_gain)))
 
