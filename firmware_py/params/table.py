@@ -102,8 +102,11 @@ MOTOR_PARAMS: list[ParamDef] = [
              reboot_required=True),
     ParamDef(name="MOT_OMEGA_MIN", default=_AF.omega_min_rad_s, min=0.0, max=1000.0, unit="rad/s",
              doc="Minimum rotor speed command while flying."),
-    ParamDef(name="MOT_SPIN_ARM", default=100.0, min=0.0, max=1000.0, unit="rad/s",
-             doc="Rotor speed while armed on the ground, before takeoff (0 = motors stopped)."),
+    ParamDef(name="MOT_SPIN_ARM", default=60.0, min=0.0, max=1000.0, unit="rad/s",
+             doc="Rotor speed while armed on the ground, before takeoff (0 = motors stopped). "
+                 "The default's thrust (0.43 N with the default MOT_THST_COEF) is under half the weight "
+                 "of the lightest vehicle flown (0.1 kg): at 100 rad/s (1.19 N) a 0.1 kg vehicle left "
+                 "the ground on arming."),
     ParamDef(name="MOT_THST_COEF", default=_AF.b_n_s2, min=1e-7, max=1e-2, unit="N s^2",
              doc="Rotor thrust coefficient b (thrust = b omega^2) used by the mixer."),
     ParamDef(name="MOT_DRAG_COEF", default=_AF.d_n_m_s2, min=1e-10, max=1e-3, unit="N m s^2",

@@ -27,6 +27,7 @@ import mavlink_defs
 from firmware_py.hal import HilMotorOutput, HilSensorInput, MemoryLink, UdpHilLink
 from firmware_py.lib.scheduler import Scheduler, TaskSpec
 from firmware_py.modules.estimator import PassThroughEstimator
+from firmware_py.params.table import ALL_PARAMS
 from sitl.__main__ import free_udp_port
 from sitl.bench import Gcs
 from sitl.plant_proc import ADAMA_HOME, HilPacketBuilder
@@ -34,7 +35,7 @@ from sitl.plant_proc import ADAMA_HOME, HilPacketBuilder
 ROOT = Path(__file__).resolve().parents[2]
 PY = sys.executable
 D = mavlink_defs.load_dialect()
-SPIN_ARM_RAD_S = 100.0  # MOT_SPIN_ARM default
+SPIN_ARM_RAD_S = next(p.default for p in ALL_PARAMS if p.name == "MOT_SPIN_ARM")
 
 
 # ------------------------------------------------------------------------------ scheduler
