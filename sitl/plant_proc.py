@@ -244,9 +244,13 @@ class SimStateOut:
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.frame = LocalFrame(*home)
         self.mav = dialect.MAVLink(None, srcSystem=SIM_SYSID, srcComponent=SIM_COMPID)
+        self._period = -1
 
     def maybe_send(self, st, t_us: int, g_m_s2: float) -> None:
-        if t_us % SIM_STATE_PERIOD_US == 0:
+        """Send at the first step of every period (any step length, not only divisors of it)."""
+        k = t_us // SIM_STATE_PERIOD_US
+        if k != self._period:
+            self._period = k
             try:
                 self.sock.sendto(sim_state_bytes(self.mav, st, self.frame, g_m_s2), self.addr)
             except OSError:
@@ -476,8 +480,8 @@ def build_arg_parser(prog: str = "python -m sitl.plant_proc") -> argparse.Argume
                     help="stop after this many sim seconds (0 = never)")
     ap.add_argument("--log", default=None, help="CSV trajectory log, one line per step")
     ap.add_argument("--sim-state", default=None, metavar="udpout:HOST:PORT",
-                    help="also send the truth as SIM_STATE (10 Hz) to a ground station there (never to "
-                         "the firmware); python -m sitl sends it to its first ground-station link")
+                    help="also send the truth as SIM_STATE (10 Hz) to this address (never to the "
+                         "firmware); use a port of its own, not a ground station's link port")
     return ap
 
 

@@ -661,6 +661,7 @@ def _mission_fly(sim: InProcessSitl, cfg: SimConfig, t_auto_s: float, csv, max_f
     end_us = sim.t_us + int(max_flight_s * 1e6)
     step_pending = cfg.payload_step
     t_true_liftoff = t_liftoff = mass_hat_liftoff = None
+    truth_period = -1
     while v.armed and sim.t_us < end_us:
         if step_pending is not None and sim.now_s() >= t_auto_s + step_pending[0]:
             plant.set_mass(step_pending[1])
@@ -684,7 +685,8 @@ def _mission_fly(sim: InProcessSitl, cfg: SimConfig, t_auto_s: float, csv, max_f
         if csv is not None:
             vals = (*st.pos_ned_m, *st.vel_ned_m_s, *st.quat_wxyz, *st.omega_rad_s, *cmd)
             csv.write(f"{t_us}," + ",".join(f"{x:.17g}" for x in vals) + "\n")
-        if truth is not None and t_us % SIM_STATE_PERIOD_US == 0:  # for tools: estimate vs truth
+        if truth is not None and t_us // SIM_STATE_PERIOD_US != truth_period:  # for tools: estimate vs truth
+            truth_period = t_us // SIM_STATE_PERIOD_US
             truth(st)
         if t_us % 20_000 == 0:
             sim.poll_gcs()

@@ -92,6 +92,10 @@ class FusionParams:
     accel_lpf_hz: float = 20.0  # ... on the acceleration output
     buffer_s: float = 0.32  # history for delayed measurements (longest sensor latency + margin)
 
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.gps_gm_fraction < 1.0:  # the white part r^2 (1 - f^2) must stay positive
+            raise ValueError(f"gps_gm_fraction {self.gps_gm_fraction}: want 0 <= f < 1")
+
 
 class _Axis:
     """One NED axis of the translational filter: x = [p, v, b_acc, c_baro, e_gps], 5x5 covariance

@@ -209,3 +209,15 @@ def test_mocap_touchdown_stop_is_followed_not_gated_out():
     assert est.resets >= 1
     assert max(late_vz) < 0.05, max(late_vz)
     assert max(late_dz) < 0.01, max(late_dz)
+
+
+def test_gps_correlated_fraction_outside_0_1_is_refused() -> None:
+    """At f >= 1 the GPS's white variance r^2 (1 - f^2) would be zero or negative."""
+    import pytest
+
+    from firmware_py.modules.estimator import FusionParams
+
+    FusionParams(gps_gm_fraction=0.0)
+    for bad in (1.0, 1.2, -0.1):
+        with pytest.raises(ValueError, match="gps_gm_fraction"):
+            FusionParams(gps_gm_fraction=bad)

@@ -260,10 +260,12 @@ def test_worker_killed_mid_campaign_flight_retried_every_row_once_mission_case_r
             victim = None
             t_end = time.monotonic() + 120
             while victim is None and time.monotonic() < t_end and camp.poll() is None:
-                busy = [w for w, keys in c.processing().items() if keys]
+                snapshot = c.processing()  # one snapshot: the victim and the flight it is flying
+                busy = [w for w, keys in snapshot.items() if keys]
                 if len(read_rows(out / "results.jsonl")) >= 1 and busy:
                     victim = busy[0]
-                    flight = c.processing()[victim]
+                    flight = snapshot[victim]
+                    assert flight
                     os.kill(pids[victim], signal.SIGKILL)
                 time.sleep(0.02)
             assert victim is not None, "no worker was flying while flights were left"
