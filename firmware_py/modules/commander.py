@@ -229,3 +229,37 @@ class LandDetector:
         if self._since_s is None:
             self._since_s = now_s
         return now_s - self._since_s >= hold_s
+
+
+# ------------------------------------------------------------------ ground contact in flight
+CONTACT_TILT_ERR_RAD = 0.12  # roll or pitch this far from the setpoint ...
+CONTACT_RATE_MAX_RAD_S = 0.3  # ... while the vehicle does not rotate towards it ...
+CONTACT_SAMPLES = 2  # ... for this many mission-rate samples in a row (40 ms at 50 Hz)
+
+
+class GroundContactMonitor:
+    """Ground contact while flying: the attitude does not follow its setpoint (roll or pitch error
+    over :data:`CONTACT_TILT_ERR_RAD`) although the vehicle does not rotate (roll/pitch rate under
+    :data:`CONTACT_RATE_MAX_RAD_S`), for :data:`CONTACT_SAMPLES` samples. In the air an attitude
+    error that large drives the rates well past that limit within one sample; on the ground the
+    contact holds the vehicle level. Seen on a metre-level GPS, whose estimate flies the thesis
+    trajectory's first seconds into the ground: the torque and disturbance observers then learnt
+    the ground's reaction and released it at the next lift-off as a flip (docs/control.md,
+    "Ground contact in flight"). ``contacts`` counts the episodes."""
+
+    def __init__(self) -> None:
+        self._n = 0
+        self.contacts = 0
+
+    def reset(self) -> None:
+        self._n = 0
+
+    def update(self, *, airborne: bool, roll_sp_rad: float, pitch_sp_rad: float, state: VehicleState) -> bool:
+        """True while ground contact is suspected (call at the mission rate)."""
+        e, r = state.euler_rad, state.rates_body_rad_s
+        stuck = (airborne and max(abs(roll_sp_rad - e[0]), abs(pitch_sp_rad - e[1])) > CONTACT_TILT_ERR_RAD
+                 and r[0] * r[0] + r[1] * r[1] < CONTACT_RATE_MAX_RAD_S * CONTACT_RATE_MAX_RAD_S)
+        self._n = self._n + 1 if stuck else 0
+        if self._n == CONTACT_SAMPLES:
+            self.contacts += 1
+        return self._n >= CONTACT_SAMPLES

@@ -193,9 +193,13 @@ def mission_rate_step(v: Any, now_s: float) -> None:
     if nav.wants_liftoff:
         v.fc.start()
     nav.update(now_s, pos, v.airborne)
-    # touchdown suspected (final descent, no vertical motion): hold the adaptation, the
-    # ground's reaction force is not a disturbance or a mass change to learn
-    v.controller.hold_adaptation = bool(nav.descending_final and abs(state.vel_ned_m_s[2]) < 0.15)
+    # touchdown suspected (final descent, no vertical motion) or ground contact in flight (the
+    # attitude held away from its setpoint): hold the adaptation, the ground's reaction force is
+    # not a disturbance or a mass change to learn
+    sp = v.controller.setpoint
+    contact = v.contact_monitor.update(airborne=v.airborne, roll_sp_rad=sp.roll_rad,
+                                       pitch_sp_rad=sp.pitch_rad, state=state)
+    v.controller.hold_adaptation = bool(nav.descending_final and abs(state.vel_ned_m_s[2]) < 0.15) or contact
     landed = v.land_detector.update(
         now_s, active=nav.descending_final and v.airborne, vel_ned_m_s=state.vel_ned_m_s,
         accel_down_m_s2=state.accel_ned_m_s2[2], rates_body_rad_s=state.rates_body_rad_s,

@@ -123,6 +123,7 @@ class Vehicle:
         self.executor.frame = self.frame
         self.executor.load(self.mission.items)
         self.land_detector = cm.LandDetector()
+        self.contact_monitor = cm.GroundContactMonitor()
         # state
         self.mode = cm.STABILIZE
         self.armed = False
@@ -298,6 +299,7 @@ class Vehicle:
         self.nav.reset()
         self.nav.speed_override_m_s = None
         self.land_detector.reset()
+        self.contact_monitor.reset()
 
     def pos(self) -> tuple[float, float, float]:
         return self.state.pos_ned_m if self.state is not None else (0.0, 0.0, 0.0)

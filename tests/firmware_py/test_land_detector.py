@@ -68,3 +68,39 @@ def test_a_non_finite_estimate_never_counts_as_landed():
     for kw in ({"vz": nan}, {"accel_down": nan}, {"rate_rad_s": float("inf")}, {"thrust_n": nan}):
         t, det = _run(3.0, **kw)
         assert t is None and det.blocker == "non-finite input", kw
+
+
+# ------------------------------------------------------------------ ground contact in flight
+def _contact_states(n: int, *, roll_rad: float, p_rad_s: float):
+    from firmware_py.topics import VehicleState
+
+    return [VehicleState(time_s=k * 0.02, pos_ned_m=(0.0, 0.0, 0.0), vel_ned_m_s=(0.0, 0.0, 0.0),
+                         euler_rad=(roll_rad, 0.0, 0.0), euler_rate_rad_s=(p_rad_s, 0.0, 0.0),
+                         rates_body_rad_s=(p_rad_s, 0.0, 0.0)) for k in range(n)]
+
+
+def test_ground_contact_in_flight_needs_a_held_attitude_error_without_rotation() -> None:
+    from firmware_py.modules.commander import CONTACT_SAMPLES, GroundContactMonitor
+
+    sp = math.radians(17.0)  # the gps fly-away: 17 deg roll commanded, the ground holds it level
+    m = GroundContactMonitor()
+    out = [m.update(airborne=True, roll_sp_rad=sp, pitch_sp_rad=0.0, state=s)
+           for s in _contact_states(6, roll_rad=0.0, p_rad_s=0.0)]
+    assert out == [k + 1 >= CONTACT_SAMPLES for k in range(6)] and m.contacts == 1
+    # in the air the same error comes with the vehicle rotating towards the setpoint: no contact
+    m = GroundContactMonitor()
+    assert not any(m.update(airborne=True, roll_sp_rad=sp, pitch_sp_rad=0.0, state=s)
+                   for s in _contact_states(6, roll_rad=0.0, p_rad_s=1.5))
+    # a small error (ordinary tracking) or the vehicle not airborne (spool-up on the ground): none
+    assert not any(m.update(airborne=True, roll_sp_rad=math.radians(5.0), pitch_sp_rad=0.0, state=s)
+                   for s in _contact_states(6, roll_rad=0.0, p_rad_s=0.0))
+    assert not any(m.update(airborne=False, roll_sp_rad=sp, pitch_sp_rad=0.0, state=s)
+                   for s in _contact_states(6, roll_rad=0.0, p_rad_s=0.0))
+    assert m.contacts == 0
+    # one sample of rotation ends an episode; a new one counts again
+    m = GroundContactMonitor()
+    seq = (_contact_states(3, roll_rad=0.0, p_rad_s=0.0) + _contact_states(1, roll_rad=0.0, p_rad_s=1.0)
+           + _contact_states(3, roll_rad=0.0, p_rad_s=0.0))
+    out = [m.update(airborne=True, roll_sp_rad=sp, pitch_sp_rad=0.0, state=s) for s in seq]
+    assert out == [False, True, True, False, False, True, True] and m.contacts == 2
+

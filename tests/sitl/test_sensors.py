@@ -243,3 +243,16 @@ def test_arming_waits_for_the_estimator_and_estimator_status_says_why():
     assert es and es[-1].flags & want == want and es[-1].pos_horiz_ratio < 1.0
     assert es[-1].pos_horiz_accuracy < 0.01
     assert sim.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0).result == D.MAV_RESULT_ACCEPTED
+
+
+@pytest.mark.slow
+def test_gps_flight_into_the_ground_holds_the_adaptation_and_recovers() -> None:
+    """The thesis trajectory on gps, 0.36 kg, seed 736159: the estimate flew the vehicle into the
+    ground 2 s after lift-off; the observers learnt the ground's reaction and it flipped and flew
+    away (1.7 km) at the next lift-off. With the adaptation held during the contact it recovers
+    (1.5 m peak: the GPS's own error). One case of a chaotic set: which gps flights are lost moves
+    with upstream changes; docs/control.md "Ground contact in flight" has the campaign figures."""
+    from sitl.sim import SimConfig, run
+
+    r = run(SimConfig(mass_kg=0.358, seed=736159, sensors="gps", segment_s=20.0))
+    assert r.metrics["peak_error_3d_m"] < 3.0, r.metrics["peak_error_3d_m"]
