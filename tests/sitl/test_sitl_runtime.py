@@ -249,9 +249,10 @@ def test_speedup_independence_and_determinism(tmp_path):
     assert dpos < 1e-6 and dq < 1e-6, (dpos, dq)
 
 
-def _fly_short_mission_in_process(flight_s: float = 10.0) -> list[list[float]]:
+def _fly_short_mission_in_process(flight_s: float = 10.0, gap_s: float = 1.5) -> list[list[float]]:
     """The same flight as :func:`_fly_short_mission`, through ``sitl.sim.InProcessSitl`` (the
-    firmware's FlightStack on the in-memory HAL); returns rows in the plant-log format."""
+    firmware's FlightStack on the in-memory HAL), AUTO ``gap_s`` after arming; returns rows in the
+    plant-log format."""
     from sitl.plant import Plant, VehicleParams
     from sitl.sim import InProcessSitl
 
@@ -261,7 +262,7 @@ def _fly_short_mission_in_process(flight_s: float = 10.0) -> list[list[float]]:
     sim.run_s(0.3)
     assert sim.upload_mission(items) == D.MAV_MISSION_ACCEPTED
     assert sim.command(400, 1.0).result == 0
-    sim.run_s(1.5)
+    sim.run_s(gap_s)
     assert sim.command(176, 1.0, 3.0).result == 0
     rows = []
     cmd = sim._cmd
@@ -280,7 +281,14 @@ def test_one_pipeline_same_flight_in_process_and_in_sitl(tmp_path):
     rounds like the wire. Aligned on the AUTO instant (the controller's first command)."""
     n = 4000  # 10 s at 400 Hz
     a = _flight_rows(_fly_short_mission(tmp_path / "sitl", "max"), n)
+    # SITL's arm -> AUTO gap depends on the machine's load (the GCS's wall clock); the flight then
+    # starts at another absolute time, and the spool-up's time arithmetic rounds differently (a
+    # 20 ms later start moved the lift-off by one step: 1.6e-6 m). So the in-process flight is
+    # started at SITL's instant: one probe with the default gap, then the gap that matches.
     b = _flight_rows(_fly_short_mission_in_process(), n)
+    if b[0][0] != a[0][0]:
+        b = _flight_rows(_fly_short_mission_in_process(gap_s=1.5 + (a[0][0] - b[0][0]) * 1e-6), n)
+    assert b[0][0] == a[0][0], (a[0][0], b[0][0])  # the controller starts at the same microsecond
     assert min(r[3] for r in b) < -1.0 and max(r[1] for r in b) > 1.0  # it flew: up 1.5 m, 2 m north
     dpos = max(abs(x - y) for ra, rb in zip(a, b) for x, y in zip(ra[1:4], rb[1:4]))
     dq = max(abs(x - y) for ra, rb in zip(a, b) for x, y in zip(ra[7:11], rb[7:11]))
