@@ -64,9 +64,9 @@ Margins over the estimate's excursions on the ground from 1 s after touchdown (m
 in-process AUTO missions, 0.5 kg): ``mocap`` |vz| <= 0.004 m/s, horizontal <= 0.006 m/s, |az|
 <= 0.05 m/s^2, rates <= 1.3 deg/s; ``gps`` |vz| <= 0.19 m/s, horizontal <= 1.0 m/s, |az| <= 0.14
 m/s^2, rates <= 1.4 deg/s (the old 0.15 m/s limit sat inside the gps excursions). Touchdown to
-disarm (LAND_DET_S 1 s): ``ideal`` 1.0 s, ``mocap`` 1.2-5.1 s (a 1 m/s touchdown bounces; docs/sensors.md), ``gps`` 2.0-2.2 s, and 6.2 s in a
-gps mission whose velocity estimate drifted to 0.8 m/s on the ground (``tests/sitl/
-test_sensors.py``, ``tests/firmware_py/test_land_detector.py``).
+disarm (LAND_DET_S 1 s): ``ideal`` 1.0 s, ``mocap`` 1.2-5.1 s (a 1 m/s touchdown bounces;
+docs/sensors.md), ``gps`` 2.0-2.2 s, and 6.2 s in a gps mission whose velocity estimate drifted
+to 0.8 m/s on the ground (``tests/sitl/test_sensors.py``, ``tests/firmware_py/test_land_detector.py``).
 """
 
 from __future__ import annotations
