@@ -112,7 +112,7 @@ def verdict(row: dict) -> str:
             better = f"; better than the thesis ({'0.23' if '0.23' in claim else '0.4'} m)"
         if c == "asmc_fixed" and row.get("float_peak_m"):
             r = worst / row["float_peak_m"]
-            better += f"; {r:.3f}x the float twin (same laws, {'within' if r <= 1.5 else 'ABOVE'} 1.5x)"
+            better += f"; {r:.3f}x the float asmc (same laws, {'within' if r <= 1.5 else 'ABOVE'} 1.5x)"
         return f"{ok} the {floor} m floor (peak {worst:.4f} m){better}"
     return f"tracks, peak {worst:.4f} m"
 
@@ -269,7 +269,7 @@ def _summary(rows: list[dict]) -> dict:
                    default=float("nan"))
     fixed_ok = wf <= FLOOR_FIXED_M and ratio_fx <= 1.5
     lines.append(f"asmc_fixed, every mass with +-0.1 N wind: worst peak error {wf:.4f} m, at most "
-                 f"{ratio_fx:.3f}x the float twin of its laws (floors {FLOOR_FIXED_M} m and 1.5x: "
+                 f"{ratio_fx:.3f}x the float asmc of the same case (floors {FLOOR_FIXED_M} m and 1.5x: "
                  f"{'met' if fixed_ok else 'MISSED'})")
     tv = {}
     for c in ("asmc", "smc"):

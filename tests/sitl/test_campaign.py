@@ -121,7 +121,7 @@ def test_case_to_config_and_thesis_spec_is_the_study():
     assert cfg.rotor_efficiency == (0.8, 1.0, 1.0, 1.0) and cfg.params == (("ASMC_K_Z", 3.0),)
     thesis = expand_spec(load_spec(ROOT / "campaigns" / "thesis.toml"))
     spec_cfgs = sorted(repr(config_from_case(c)) for c in thesis)
-    # the study's result cases (its float twins of the fixed-point rows are a reference, not a case)
+    # the study's result cases
     assert spec_cfgs == sorted(repr(c) for c in case_list(False))
     rob = expand_spec(load_spec(ROOT / "campaigns" / "robustness.toml"))
     assert len(rob) >= 200 and len({case_id(c) for c in rob}) == len(rob)

@@ -467,8 +467,8 @@ class AsmcTuning:
     Per channel: surface gains k1 [1/s], k0 [1/s^2], reaching gain ks [1/s];
     gamma_mass_kg_s3_m2: mass adaptation rate; spool_rate_1_s: spool-up growth rate;
     tilt_max_rad: largest roll/pitch reference; spool_thrust_start_n: spool-up start thrust.
-    The rest tune the observers of the float controller (:class:`ObserverParams`; the
-    fixed-point twin has none): obs_enabled (1 on, 0 off: the laws without observers),
+    The rest tune the observers (:class:`ObserverParams`; the fixed-point controller reads the
+    same parameters): obs_enabled (1 on, 0 off: the laws without observers),
     time constants, inertia learning rate and the lift-off test thresholds.
     """
 
@@ -524,7 +524,7 @@ def default_asmc_params(design_mass_kg: float = 0.5, tuning: AsmcTuning = DEFAUL
                         observers: ObserverParams | None = None) -> AsmcParams:
     """The project ASMC's parameters. ``observers``: the lumped-disturbance observers, in-flight
     mass/inertia learning and robust lift-off test (the float controller's default, see
-    ``make_controller``); None keeps them off (the fixed-point twin's laws)."""
+    ``make_controller``); None keeps them off (the laws without observers, as ASMC_OBS_EN = 0)."""
     t = tuning
     xy = AxisGains(k1_1_s=t.xy_k1_1_s, k0_1_s2=t.xy_k0_1_s2, ks_1_s=t.xy_ks_1_s, int_limit=2.0,
                    gamma_dist=0.0, dist_limit=2.0)
