@@ -118,7 +118,8 @@ class FlightStack:
         self._vehicle_factory = vehicle_factory
         self.vehicle: Any = None
         # "passthrough" (sensor profile ideal: the simulator's truth) or "fusion" (raw sensors)
-        self.estimator = make_estimator(estimator, float(params.get("ATT_RATE_HZ")))
+        self.estimator = make_estimator(estimator, float(params.get("ATT_RATE_HZ")),
+                                        params.get_int("EKF_HGT_REF"))
         self.scheduler = Scheduler(self._task_specs())
         self._motor_task = next(r.name for r in TASK_TABLE if r.outputs_motors)
         self.state = None

@@ -99,6 +99,8 @@ class SimConfig:
     inertia_kg_m2: tuple[float, float, float] | None = None  # explicit plant inertia (over inertia_rule)
     params: tuple[tuple[str, float], ...] = ()  # firmware parameter overrides, applied last
     latency_ms: float | None = None  # sensor latency over the profile's (GPS / mocap); None: the profile's
+    takeoff_m: float | None = None  # vertical climb before the trajectory, which is raised by it; None: the
+    # profile's (TAKEOFF_M_BY_SENSORS)
 
 
 @dataclass
@@ -125,6 +127,37 @@ def make_trajectory(name: str, segment_s: float | None) -> MinJerkTrajectory:
     if name == "square":
         return square_trajectory(segment_s or 10.0)
     raise ValueError(f"unknown trajectory {name!r} (thesis|aggressive|square, or a mission file)")
+
+
+# Vertical takeoff before a trajectory that starts on the ground. The thesis trajectory stays within
+# 6 cm of the ground for its first 4 s; on GPS + baro the height estimate wanders by several cm and
+# the horizontal one by decimetres, so flown from the ground it hops in and out of ground contact
+# (docs/sensors.md, "The gps robustness flights"). A mission begins with a takeoff item; a study
+# or campaign flight on gps climbs this much first (10 s per metre, rest to rest) and flies the
+# trajectory raised by it. ideal / mocap / rtk fly from the ground as the thesis does.
+TAKEOFF_M_BY_SENSORS = {"ideal": 0.0, "mocap": 0.0, "rtk": 0.0, "gps": 0.5}
+TAKEOFF_S_PER_M = 10.0
+
+
+def takeoff_height_m(cfg: SimConfig) -> float:
+    h = TAKEOFF_M_BY_SENSORS.get(cfg.sensors, 0.0) if cfg.takeoff_m is None else cfg.takeoff_m
+    if not (h >= 0.0 and math.isfinite(h)):
+        raise ValueError(f"takeoff_m must be a finite height >= 0 [m], got {h!r}")
+    return h
+
+
+def flight_trajectory(cfg: SimConfig) -> MinJerkTrajectory:
+    """The reference a study flight flies: ``cfg.trajectory``, after a vertical climb of
+    :func:`takeoff_height_m` from its first point when that is above zero (and raised by it)."""
+    traj = make_trajectory(cfg.trajectory, cfg.segment_s)
+    h = takeoff_height_m(cfg)
+    if h == 0.0:
+        return traj
+    wps = traj.waypoints_m
+    yaws = [traj.sample(t).yaw_rad for t in traj.segment_times_s]  # one per waypoint
+    return MinJerkTrajectory([wps[0], *((w[0], w[1], w[2] + h) for w in wps)],
+                             durations_s=[max(2.0, TAKEOFF_S_PER_M * h), *traj.segment_durations_s],
+                             yaw_rad=[yaws[0], *yaws], t0_s=traj.t0_s)
 
 
 class TlogLink:
@@ -386,7 +419,7 @@ def run(cfg: SimConfig, out_dir: Path | None = None) -> SimResult:
     also ``flight.tlog``, the messages the vehicle sends (the flight is the same with or without)."""
     if is_mission(cfg.trajectory):
         return run_mission(cfg, out_dir)
-    traj = make_trajectory(cfg.trajectory, cfg.segment_s)
+    traj = flight_trajectory(cfg)
     writer = links = None
     if out_dir is not None:
         from ground_station.tlog import TlogWriter
@@ -783,6 +816,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
                     help="sensor profile (docs/sensors.md); default ideal (the truth)")
     ap.add_argument("--latency-ms", type=float, default=None,
                     help="position-sensor (GPS/mocap) latency over the profile's [ms]")
+    ap.add_argument("--takeoff-m", type=float, default=None,
+                    help="trajectory: climb this much [m] first and fly it raised by it (default: "
+                         "0.5 with --sensors gps, else 0)")
     ap.add_argument("--controller", default=None, choices=sorted(CTL_TYPE_BY_NAME))
     ap.add_argument("--controller-mass", type=float, default=None,
                     help="the controller's mass [kg] (default its design value)")
@@ -800,7 +836,7 @@ def _case_from_args(a, params: dict[str, float]) -> dict:
             "inertia_rule": a.inertia_rule, "inertia_kg_m2": a.inertia, "wind_n": list(a.wind),
             "sensors": a.sensors,
             "latency_ms": a.latency_ms, "controller_mass_kg": a.controller_mass, "params": params,
-            "seed": a.seed}
+            "seed": a.seed, "takeoff_m": a.takeoff_m}
     if a.gust is not None:
         g = _gust_params(a.gust)
         case.update(gust_sigma_n=list(g.sigma_n), gust_tau_s=g.tau_s)
@@ -838,6 +874,8 @@ def _check_numbers(a) -> str | None:
         return "--segment-s must be a positive number of seconds"
     if a.latency_ms is not None and not (a.latency_ms >= 0 and math.isfinite(a.latency_ms)):
         return "--latency-ms must be >= 0"
+    if a.takeoff_m is not None and not (a.takeoff_m >= 0 and math.isfinite(a.takeoff_m)):
+        return "--takeoff-m must be a height >= 0 [m]"
     if a.latency_ms is not None and a.sensors == "ideal":
         return "--latency-ms needs a sensor profile (--sensors mocap|gps|rtk)"
     return None

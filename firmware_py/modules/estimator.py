@@ -62,6 +62,9 @@ class PassThroughEstimator:
 
 
 # ============================================================================ the fusion estimator
+HGT_REFS = ("baro", "gps")  # EKF_HGT_REF 0, 1 (PX4's EKF2_HGT_REF numbering)
+
+
 @dataclass(frozen=True)
 class FusionParams:
     """Tuning of :class:`FusionEstimator` (``docs/sensors.md`` derives and explains each)."""
@@ -91,10 +94,13 @@ class FusionParams:
     rate_lpf_hz: float = 0.0  # first-order low-pass on the rate outputs (0 = off)
     accel_lpf_hz: float = 20.0  # ... on the acceleration output
     buffer_s: float = 0.32  # history for delayed measurements (longest sensor latency + margin)
+    hgt_ref: str = "baro"  # height reference (EKF_HGT_REF): "baro" (GPS height not fused) or "gps"
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.gps_gm_fraction < 1.0:  # the white part r^2 (1 - f^2) must stay positive
             raise ValueError(f"gps_gm_fraction {self.gps_gm_fraction}: want 0 <= f < 1")
+        if self.hgt_ref not in HGT_REFS:
+            raise ValueError(f"hgt_ref {self.hgt_ref!r}: want one of {', '.join(HGT_REFS)}")
 
 
 class _Axis:
@@ -344,13 +350,18 @@ class FusionEstimator:
         a.update_cov(K, PH)
         return True
 
-    def _reset_position(self, pos, vel) -> None:
+    def _reset_position(self, pos, vel, var_m2=(1.0, 1.0, 1.0)) -> None:
+        """The first fix: position (and velocity) to it, their variances to ``var_m2`` / 1 m^2/s^2."""
         for i in range(3):
             a = self.axes[i]
             a.x[0] = pos[i]
             a.x[1] = vel[i] if vel is not None else 0.0
-            a.P[0][0] = 1.0
-            a.P[1][1] = 1.0
+            P = a.P
+            for k in (0, 1):  # rows and columns cleared: the prior's p-v covariance (2.1 m^2/s from
+                for m in range(5):  # 100 m^2 / 10 m^2/s^2) with unit variances is not positive definite
+                    P[k][m] = P[m][k] = 0.0
+            P[0][0] = var_m2[i]
+            P[1][1] = 1.0
             hx = self._hist_x[i]
             for s in range(len(hx)):
                 h = hx[s]
@@ -455,25 +466,19 @@ class FusionEstimator:
             else:
                 self.too_old["mocap"] += 1
         gp = raw.gps
+        gps_hgt = p.hgt_ref == "gps"
         if gp is not None and gp.fix_type >= 3:
             if not self.pos_ok:
-                self._reset_position(gp.pos_ned_m, gp.vel_ned_m_s)
+                h2, v2 = gp.eph_m ** 2, gp.epv_m ** 2
+                self._reset_position(gp.pos_ned_m, gp.vel_ned_m_s, (h2, h2, v2))
             di = self._delay_index(gp.time_us)
             if di is not None:
                 j, tau = di
                 ok = True
                 now = self.t_us
                 for i in range(3):
-                    r = gp.eph_m if i < 2 else gp.epv_m
-                    self._gm_sigma(i, r)
-                    rw = r * r - self.axes[i].sig_gm ** 2  # the white part of the reported accuracy
-                    if self._fuse(i, _H_GPS, gp.pos_ned_m[i], rw, j, tau, "gps_pos"):
-                        self._gps_pos_ok_us[i] = now
-                    else:
-                        ok = False
-                        if now - self._gps_pos_ok_us[i] > p.pos_reset_s * 1e6:
-                            self._reset_axis(i, 0, gp.pos_ned_m[i] + tau * gp.vel_ned_m_s[i], r * r)
-                            self._gps_pos_ok_us[i] = now
+                    if i < 2 or gps_hgt:  # with the baro as height reference, GPS velocity only
+                        ok = self._fuse_gps_pos(i, gp, j, tau, now) and ok
                     rv = p.r_gps_vel_m_s ** 2
                     if self._fuse(i, _H_VEL, gp.vel_ned_m_s[i], rv, j, tau, "gps_vel"):
                         self._gps_vel_ok_us[i] = now
@@ -491,6 +496,16 @@ class FusionEstimator:
         if raw.baro_alt_m is not None and math.isfinite(raw.baro_alt_m):
             y = -raw.baro_alt_m
             z = self.axes[2]
+            if not self.baro_ok and not gps_hgt:
+                if not self.pos_ok:
+                    return  # the baro is relative: it waits for the position source's first fix
+                # c = y - p exactly: cov(c, s) = -cov(p, s), var(c) = var(p) + R (the baro then
+                # carries the height's changes, the first fix its absolute level)
+                P = z.P
+                for m in range(5):
+                    if m != 3:
+                        P[3][m] = P[m][3] = -P[0][m]
+                P[3][3] = P[0][0] + p.r_baro_m ** 2
             if not self.baro_ok:
                 z.x[3] = y - z.x[0]
                 for s in range(len(self._hist_x[2])):
@@ -501,6 +516,20 @@ class FusionEstimator:
             if not self._fuse(2, _H_BARO, y, p.r_baro_m ** 2, j, 0.0, "baro"):
                 self.rejected["baro"] += 1
             self.fused["baro"] += 1
+
+    def _fuse_gps_pos(self, i: int, gp, j: int, tau: float, now: int) -> bool:
+        """GPS position on axis ``i`` (error state ``e``: its correlated part); reset after
+        ``pos_reset_s`` of rejection. False when rejected."""
+        r = gp.eph_m if i < 2 else gp.epv_m
+        self._gm_sigma(i, r)
+        rw = r * r - self.axes[i].sig_gm ** 2  # the white part of the reported accuracy
+        if self._fuse(i, _H_GPS, gp.pos_ned_m[i], rw, j, tau, "gps_pos"):
+            self._gps_pos_ok_us[i] = now
+            return True
+        if now - self._gps_pos_ok_us[i] > self.p.pos_reset_s * 1e6:
+            self._reset_axis(i, 0, gp.pos_ned_m[i] + tau * gp.vel_ned_m_s[i], r * r)
+            self._gps_pos_ok_us[i] = now
+        return False
 
     # ------------------------------------------------------------------ the stage
     def update(self, raw: RawSensors, omega_cmd_rad_s: Sequence[float]) -> VehicleState:
@@ -559,11 +588,13 @@ def _euler_q(roll: float, pitch: float, yaw: float):
     return quat_from_euler_zyx(roll, pitch, yaw)
 
 
-def make_estimator(kind: str, rate_hz: float = 400.0):
+def make_estimator(kind: str, rate_hz: float = 400.0, hgt_ref: int = 0):
     """``passthrough`` (the ideal profile: the simulator's truth) or ``fusion`` (raw sensors; its
-    history covers its latency at the lockstep rate ``rate_hz``)."""
+    history covers its latency at the lockstep rate ``rate_hz``; ``hgt_ref``: EKF_HGT_REF)."""
     if kind == "passthrough":
         return PassThroughEstimator()
     if kind == "fusion":
-        return FusionEstimator(rate_hz=rate_hz)
+        if not 0 <= hgt_ref < len(HGT_REFS):
+            raise ValueError(f"EKF_HGT_REF {hgt_ref}: want 0 (baro) or 1 (gps)")
+        return FusionEstimator(FusionParams(hgt_ref=HGT_REFS[hgt_ref]), rate_hz=rate_hz)
     raise ValueError(f"unknown estimator {kind!r} (passthrough|fusion)")

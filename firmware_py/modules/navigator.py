@@ -30,7 +30,9 @@ Procedures (``proc``), advanced by :meth:`Navigator.update` in simulated time:
 - ``follow``: fly a planned trajectory (:class:`TrajectoryFollower`, e.g. the thesis's
   multi-segment minimum-jerk reference): stage ``liftoff`` holds its first point until the
   controller reports lift-off (at once for controllers without a lift-off phase), stage
-  ``track`` plays it with its clock started at that instant (``follow_t0_s``), and after its
+  ``track`` plays it with its clock started at that instant (``follow_t0_s``) and its start moved
+  horizontally to the estimated position at that instant (as ``takeoff`` climbs from where it
+  lifted off: no step in the reference from the estimate's wander on the ground), and after its
   end the last point is held (``arrived``). This is how the thesis study enters the firmware.
 
 Frames: NED about home, z down; "altitude" in this module is height above home (``-z``). The
@@ -188,6 +190,14 @@ class TrajectoryFollower:
         o = self.offset_ned_m
         return ((p[0] + o[0], p[1] + o[1], o[2] - p[2]), (v[0], v[1], -v[2]), (a[0], a[1], -a[2]), yaw,
                 yaw_rate)
+
+    def anchor_xy(self, pos_ned_m: Vec3) -> None:
+        """Shift the trajectory horizontally so that it starts at ``pos_ned_m`` (north, east; the
+        height is kept): at lift-off the vehicle is where the estimate says, not where it was
+        estimated at arming (with GPS the two differ by the receiver's wander, decimetres)."""
+        p0 = self.sample(0.0)[0]
+        o = self.offset_ned_m
+        self.offset_ned_m = (o[0] + pos_ned_m[0] - p0[0], o[1] + pos_ned_m[1] - p0[1], o[2])
 
 
 @dataclass(frozen=True)
@@ -356,6 +366,9 @@ class Navigator:
                 self.arrived = True
         elif self.proc == "follow":
             if self.stage == "liftoff" and airborne:
+                # as a takeoff climbs from where it lifted off: no step in the horizontal reference
+                self.follower.anchor_xy(pos_ned_m)
+                self.target_ned_m = self.follower.sample(self.follower.duration_s)[0]
                 self.follow_t0_s, self.stage = now_s, "track"
             elif self.stage == "track" and now_s - self.follow_t0_s >= self.follower.duration_s:
                 self.arrived = True

@@ -195,6 +195,14 @@ CONTROL_PARAMS: list[ParamDef] = [
              doc="ASMC lift-off test: both thresholds must hold this long."),
 ]
 
+# The fusion estimator (firmware_py/modules/estimator.py), built at start.
+ESTIMATOR_PARAMS: list[ParamDef] = [
+    ParamDef(name="EKF_HGT_REF", default=0, min=0, max=1, unit="",
+             doc="Height reference of the fusion estimator (sensor profiles other than ideal): 0 baro "
+                 "(GPS vertical velocity fused, GPS height not; as PX4's EKF2_HGT_REF 0), 1 GPS height "
+                 "(with its time-correlated error state).", type="INT32", reboot_required=True),
+]
+
 ALL_PARAMS: list[ParamDef] = [
     *SCHED_PARAMS,
     *FAILSAFE_PARAMS,
@@ -203,6 +211,7 @@ ALL_PARAMS: list[ParamDef] = [
     *MOTOR_PARAMS,
     *TELEMETRY_PARAMS,
     *CONTROL_PARAMS,
+    *ESTIMATOR_PARAMS,
 ]
 
 TABLE = ParamTable(ALL_PARAMS)

@@ -42,11 +42,21 @@ CASE_DEFAULTS: dict = {
     "rotor_efficiency": [1.0, 1.0, 1.0, 1.0],
     "sensors": "ideal",  # ideal | mocap | gps | rtk
     "latency_ms": None,  # position-sensor latency over the profile's (not with ideal)
+    "takeoff_m": None,  # trajectory: vertical climb first, trajectory raised by it; None: the profile's
     "controller_mass_kg": None,  # None: the controller's design value
     "params": {},  # firmware parameter overrides NAME -> value
     "seed": 0,  # plant gusts and sensor noise
 }
 DIVERGED_M = 1.0  # a flight whose 3-D peak error exceeds this (or is not finite) diverged
+# ... except on a sensor profile whose own error is of that size: the error measured is of the true
+# position, and a gps flight flies its estimate, which wanders with the receiver's correlated error
+# (0.7 m 1-sigma per horizontal axis, docs/sensors.md): 3 sigma of the horizontal error's length.
+DIVERGED_M_BY_SENSORS = {"gps": 3.0}
+
+
+def diverged_m(sensors: str) -> float:
+    """The 3-D peak error [m] above which a flight on ``sensors`` counts as diverged."""
+    return DIVERGED_M_BY_SENSORS.get(sensors, DIVERGED_M)
 
 
 def normalise_case(case: dict) -> dict:
@@ -59,7 +69,7 @@ def normalise_case(case: dict) -> dict:
     for k in ("mass_kg", "gust_tau_s"):
         out[k] = float(out[k])
     for k in ("segment_s", "payload_step_s", "payload_kg", "payload_ratio", "latency_ms",
-              "controller_mass_kg"):
+              "controller_mass_kg", "takeoff_m"):
         out[k] = None if out[k] is None else float(out[k])
     out["rates_hz"] = [int(x) for x in out["rates_hz"]]
     if len(out["rates_hz"]) != 3:
@@ -116,7 +126,7 @@ def config_from_case(case: dict):
                      wind_n=tuple(c["wind_n"]), gust=gust, payload_step=payload,
                      rotor_efficiency=tuple(c["rotor_efficiency"]), sensors=c["sensors"],
                      latency_ms=c["latency_ms"], controller_mass_kg=c["controller_mass_kg"],
-                     params=tuple(c["params"].items()), seed=c["seed"])
+                     params=tuple(c["params"].items()), seed=c["seed"], takeoff_m=c["takeoff_m"])
 
 
 def _finite(x) -> bool:
@@ -125,7 +135,7 @@ def _finite(x) -> bool:
 
 def row_from_result(case: dict, res, wall_s: float) -> dict:
     """A campaign row from a flight's :class:`~sitl.sim.SimResult`."""
-    from sitl.sim import make_trajectory
+    from sitl.sim import flight_trajectory
 
     m = res.metrics
     pk, rms = m["peak_error_m"], m["rms_error_m"]
@@ -134,10 +144,10 @@ def row_from_result(case: dict, res, wall_s: float) -> dict:
     if "completed" in m:  # a mission: landed and disarmed, its last item reached
         completed = bool(m["completed"])
     else:
-        dur_s = make_trajectory(cfg.trajectory, cfg.segment_s).duration_s
+        dur_s = flight_trajectory(cfg).duration_s
         completed = bool(m["lifted_off"]) and m["sim_time_s"] >= m["ref_start_s"] + dur_s
     nums = [*pk.values(), m["peak_error_3d_m"], *rms.values(), m["peak_attitude_error_rad"]]
-    diverged = not all(_finite(v) for v in nums) or m["peak_error_3d_m"] > DIVERGED_M
+    diverged = not all(_finite(v) for v in nums) or m["peak_error_3d_m"] > diverged_m(cfg.sensors)
     return {
         "id": case_id(case), "group": case.get("group"), "status": "ok", "error": None,
         "case": {k: v for k, v in normalise_case(case).items() if k != "group"},

@@ -14,7 +14,7 @@ import json
 import math
 from pathlib import Path
 
-from sitl.campaign import CASE_DEFAULTS, DIVERGED_M, succeeded
+from sitl.campaign import CASE_DEFAULTS, DIVERGED_M, DIVERGED_M_BY_SENSORS, succeeded
 from sitl.campaign.executor import RESULTS, read_rows
 
 CATEGORICAL = ("controller", "trajectory", "sensors", "inertia_rule", "rotor_efficiency", "latency_ms",
@@ -216,7 +216,8 @@ def write_report(out_dir: Path) -> Path:
     pngs = _plots(rows, out_dir)
     md = [f"# Campaign report: {out_dir.name}", "",
           f"{s['flights']} flights: **{s['succeeded']} succeeded ({100 * s['success_rate']:.1f} %)** "
-          f"(completed the trajectory, 3-D peak error <= {DIVERGED_M} m), {s['errors']} error rows; "
+          f"(completed the trajectory, 3-D peak error <= {DIVERGED_M} m; gps "
+          f"{DIVERGED_M_BY_SENSORS['gps']} m), {s['errors']} error rows; "
           f"{s['sim_s']:.0f} s simulated, {s['wall_s']:.0f} s of worker time.", "",
           "## Per group", "",
           "| group | flights | succeeded | diverged | errors | saturated | median 3-D peak m "
