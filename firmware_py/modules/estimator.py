@@ -470,7 +470,10 @@ class FusionEstimator:
         if gp is not None and gp.fix_type >= 3:
             if not self.pos_ok:
                 h2, v2 = gp.eph_m ** 2, gp.epv_m ** 2
-                self._reset_position(gp.pos_ned_m, gp.vel_ned_m_s, (h2, h2, v2))
+                pos = gp.pos_ned_m
+                if not gps_hgt:  # baro height: the height origin is where the estimator starts (as
+                    pos, v2 = (pos[0], pos[1], 0.0), p.r_baro_m ** 2  # PX4's EKF origin), not the fix's
+                self._reset_position(pos, gp.vel_ned_m_s, (h2, h2, v2))
             di = self._delay_index(gp.time_us)
             if di is not None:
                 j, tau = di
