@@ -9,7 +9,7 @@ import pytest
 
 from firmware_py.hal import MemorySensorInput
 from firmware_py.lib.rotation import quat_from_euler_zyx, quat_to_euler_zyx, rotate_ned_to_body
-from firmware_py.modules.estimator import FusionEstimator
+from firmware_py.modules.estimator import FusionEstimator, FusionParams, make_estimator
 from firmware_py.topics import RawSensors
 from sitl.plant_proc import ADAMA_HOME
 from sitl.sensors import SensorFaults, SensorModel, profile
@@ -18,7 +18,7 @@ STEP_US = 2500
 
 
 def _fly(name: str, seconds: float, truth, *, seed: int = 0, tamper=None, gyro_bias=None,
-         start_s: float = 0.0, home=ADAMA_HOME, faults=None):
+         start_s: float = 0.0, home=ADAMA_HOME, faults=None, params=None):
     """Feed the estimator the sensor model's frames of the truth ``truth(t) -> (pos, vel, quat)``
     (constant-velocity motion: specific force = -g up); yields (t, truth, estimate). ``start_s``:
     the sensors run from 0, the HAL and the estimator see them from then on (a firmware started
@@ -28,7 +28,7 @@ def _fly(name: str, seconds: float, truth, *, seed: int = 0, tamper=None, gyro_b
         faults = SensorFaults(gyro_bias_step=(gyro_bias[0], (gyro_bias[1], 0.0, 0.0)))
     model = SensorModel(profile(name), ADAMA_HOME, seed=seed, faults=faults)
     hal = MemorySensorInput(home)
-    est = FusionEstimator()
+    est = FusionEstimator(params)
     start_us = int(round(start_s * 1e6))
     for k in range(int(seconds * 400)):
         t_us = k * STEP_US
@@ -221,3 +221,41 @@ def test_gps_correlated_fraction_outside_0_1_is_refused() -> None:
     for bad in (1.0, 1.2, -0.1):
         with pytest.raises(ValueError, match="gps_gm_fraction"):
             FusionParams(gps_gm_fraction=bad)
+
+
+@pytest.mark.parametrize("hgt_ref", ["baro", "gps"])
+def test_baro_height_reference_ignores_a_wandering_gps_height(hgt_ref):
+    """The vehicle at rest; from 5 s the GPS height creeps up 1 m over 10 s (as its correlated
+    error does over a minute). With the baro as height reference (the default, EKF_HGT_REF 0) the
+    height estimate stays with the baro (its start is the height origin); with GPS height fused
+    it follows the creep part of the way."""
+    q = (1.0, 0.0, 0.0, 0.0)
+
+    def creep(t, raw):
+        if t >= 5.0 and raw.gps is not None:
+            g = raw.gps
+            dz = -min(1.0, 0.1 * (t - 5.0))
+            return raw._replace(gps=g._replace(pos_ned_m=(*g.pos_ned_m[:2], g.pos_ned_m[2] + dz)))
+        return raw
+
+    z0 = None
+    dz_max = 0.0
+    for t, _, st, est in _fly("gps", 16.0, lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q), tamper=creep,
+                              params=FusionParams(hgt_ref=hgt_ref)):
+        if z0 is None and t >= 4.0:
+            z0 = st.pos_ned_m[2]
+        if z0 is not None:
+            dz_max = max(dz_max, abs(st.pos_ned_m[2] - z0))
+    if hgt_ref == "baro":
+        assert abs(z0) < 0.1, z0  # the origin's height is where the estimator started
+        assert dz_max < 0.1, dz_max
+    else:
+        assert dz_max > 0.2, dz_max
+
+
+def test_height_reference_is_validated():
+    with pytest.raises(ValueError, match="hgt_ref"):
+        FusionParams(hgt_ref="lidar")
+    with pytest.raises(ValueError, match="EKF_HGT_REF"):
+        make_estimator("fusion", 400.0, 2)
+    assert make_estimator("fusion", 400.0, 1).p.hgt_ref == "gps"

@@ -254,5 +254,21 @@ def test_gps_flight_into_the_ground_holds_the_adaptation_and_recovers() -> None:
     with upstream changes; docs/control.md "Ground contact in flight" has the campaign figures."""
     from sitl.sim import SimConfig, run
 
-    r = run(SimConfig(mass_kg=0.358, seed=736159, sensors="gps", segment_s=20.0))
+    # flown as then: from the ground (no takeoff climb) on the GPS height, the case's conditions
+    r = run(SimConfig(mass_kg=0.358, seed=736159, sensors="gps", segment_s=20.0, takeoff_m=0.0,
+                      params=(("EKF_HGT_REF", 1.0),)))
     assert r.metrics["peak_error_3d_m"] < 3.0, r.metrics["peak_error_3d_m"]
+
+
+@pytest.mark.slow
+def test_light_gps_flight_takes_off_clear_of_the_ground() -> None:
+    """The thesis trajectory on gps, 0.155 kg, seed 266252 (a robustness case): flown from the
+    ground it hopped in and out of ground contact at 1-3 mm height and flipped (12.6 m). With the
+    baro height, the lift-off anchoring and the 0.5 m takeoff climb it tracks within the GPS's
+    own error (0.51 m measured)."""
+    from sitl.sim import SimConfig, run
+
+    r = run(SimConfig(mass_kg=0.155, seed=266252, sensors="gps", segment_s=20.0))
+    assert r.metrics["lifted_off"]
+    assert r.metrics["peak_error_3d_m"] < 1.5, r.metrics["peak_error_3d_m"]
+    assert r.metrics["peak_error_m"]["z"] < 0.4, r.metrics["peak_error_m"]
