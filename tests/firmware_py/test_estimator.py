@@ -240,7 +240,7 @@ def test_baro_height_reference_ignores_a_wandering_gps_height(hgt_ref):
 
     z0 = None
     dz_max = 0.0
-    for t, _, st, est in _fly("gps", 16.0, lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q), tamper=creep,
+    for t, _, st, _est in _fly("gps", 16.0, lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q), tamper=creep,
                               params=FusionParams(hgt_ref=hgt_ref)):
         if z0 is None and t >= 4.0:
             z0 = st.pos_ned_m[2]
