@@ -507,37 +507,69 @@ def _nearest(ts: list[float], t: float, max_dt_s: float) -> int | None:
     return best
 
 
-def estimate_vs_truth(rec: FlightRecord, home: Any = None, max_dt_s: float = 0.06) -> dict[str, Any] | None:
+def _at(ts: list[float], rows: list[tuple[float, ...]], t: float, max_gap_s: float,
+        wrap: bool = False) -> tuple[float, ...] | None:
+    """``rows`` (sampled at sorted ``ts``) at ``t``: the sample itself when one is within 1 us, else
+    linear interpolation between its neighbours (angles along the short way round when ``wrap``);
+    None before the first, after the last or across a gap over ``max_gap_s``."""
+    i = bisect.bisect_left(ts, t - 1e-6)
+    if i < len(ts) and abs(ts[i] - t) <= 1e-6:
+        return rows[i]
+    if i == 0 or i >= len(ts) or ts[i] - ts[i - 1] > max_gap_s:
+        return None
+    f = (t - ts[i - 1]) / (ts[i] - ts[i - 1])
+    a, b = rows[i - 1], rows[i]
+    if wrap:
+        return tuple(x + f * math.remainder(y - x, 2.0 * math.pi) for x, y in zip(a, b))
+    return tuple(x + f * (y - x) for x, y in zip(a, b))
+
+
+def estimate_vs_truth(rec: FlightRecord, home: Any = None, max_gap_s: float = 0.25, *,
+                      old_pairing: bool = False) -> dict[str, Any] | None:
     """The vehicle's estimate minus a simulator's truth (SIM_STATE), at the truth's samples: t [s],
     position error north/east/up [m] (the estimate: LOCAL_POSITION_NED if its origin is home, else
     GLOBAL_POSITION_INT; the truth's lat/lon/alt about HOME_POSITION), velocity error N/E/D [m/s]
     (LOCAL_POSITION_NED), attitude error roll/pitch/yaw [rad] (ATTITUDE, wrapped), each with its
-    RMS. ``home`` (lat, lon, alt AMSL): HOME_POSITION's by default. None without SIM_STATE or home."""
+    RMS. ``home`` (lat, lon, alt AMSL): HOME_POSITION's by default. None without SIM_STATE or home.
+
+    Pairing: the truth at its own time (the SYSTEM_TIME its sender stamped it with, see
+    FlightRecord.truth), the estimate linearly interpolated to that instant between its samples
+    (no two samples more than ``max_gap_s`` apart); at 25 Hz and 1 m/s^2 the interpolation is off
+    by < 0.2 mm. ``old_pairing``: the pairing before the plant stamped its truth -- the truth at the
+    vehicle's last time stamp before it came, the estimate sample nearest to that within 60 ms
+    (kept to measure what the stamp changes)."""
     home = home if home is not None else rec.home
     if not rec.truth or home is None:
         return None
     t_pos, pos, _src = actual_positions(rec, home)
-    t_vel = [v[0] for v in rec.lvel]
-    t_att = [a[0] for a in rec.att]
+    t_vel, vel = [v[0] for v in rec.lvel], [v[1:] for v in rec.lvel]
+    t_att, att = [a[0] for a in rec.att], [a[1:] for a in rec.att]
+
+    def est(ts: list[float], rows: list, t: float | None, wrap: bool = False):
+        if t is None:
+            return None
+        if old_pairing:
+            i = _nearest(ts, t, 0.06)
+            return None if i is None else rows[i]
+        return _at(ts, rows, t, max_gap_s, wrap)
+
     out: dict[str, list] = {"t_pos": [], "pos": [], "t_vel": [], "vel": [], "t_att": [], "att": []}
-    for t, lat, lon, alt, vn, ve, vd, roll, pitch, yaw in rec.truth:
-        i = _nearest(t_pos, t, max_dt_s)
-        if i is not None:
+    for k, (t, lat, lon, alt, vn, ve, vd, roll, pitch, yaw) in enumerate(rec.truth):
+        tq = rec.truth_vehicle_t[k] if old_pairing and k < len(rec.truth_vehicle_t) else t
+        p = est(t_pos, pos, tq)
+        if p is not None:
             n, e = ne_from_geo(lat, lon, home[0], home[1])
-            p = pos[i]
             out["t_pos"].append(t)
             out["pos"].append((p[0] - n, p[1] - e, p[2] - (alt - home[2])))
-        i = _nearest(t_vel, t, max_dt_s)
-        if i is not None:
-            v = rec.lvel[i]
+        v = est(t_vel, vel, tq)
+        if v is not None:
             out["t_vel"].append(t)
-            out["vel"].append((v[1] - vn, v[2] - ve, v[3] - vd))
-        i = _nearest(t_att, t, max_dt_s)
-        if i is not None:
-            a = rec.att[i]
+            out["vel"].append((v[0] - vn, v[1] - ve, v[2] - vd))
+        a = est(t_att, att, tq, wrap=True)
+        if a is not None:
             out["t_att"].append(t)
-            out["att"].append(tuple(math.remainder(a[k + 1] - x, 2.0 * math.pi)
-                                    for k, x in enumerate((roll, pitch, yaw))))
+            out["att"].append(tuple(math.remainder(a[j] - x, 2.0 * math.pi)
+                                    for j, x in enumerate((roll, pitch, yaw))))
     rms = {}
     for key in ("pos", "vel", "att"):
         rows = out[key]
@@ -545,3 +577,18 @@ def estimate_vs_truth(rec: FlightRecord, home: Any = None, max_dt_s: float = 0.0
                     for k in range(3)]
     out["rms"] = rms
     return out
+
+
+def truth_pairing(rec: FlightRecord) -> dict[str, Any]:
+    """How the truth was paired with the estimate, and how far the old pairing's time (the
+    vehicle's last stamp before each SIM_STATE) is from the truth's own time [s]."""
+    d = [t[0] - tv for t, tv in zip(rec.truth, rec.truth_vehicle_t) if tv is not None]
+    n = len(rec.truth)
+    return {
+        "truth_rows": n,
+        "truth_time": (f"the sender's SYSTEM_TIME just before each SIM_STATE ({rec.truth_stamped} of {n} "
+                       "rows), else the vehicle's last time stamp"),
+        "estimate": "linearly interpolated to the truth's time between its samples",
+        "vehicle_stamp_lag_s": ({"mean": sum(d) / len(d), "max": max(d, key=abs)} if d and rec.truth_stamped
+                                else None),
+    }

@@ -8,8 +8,9 @@ import os
 from pathlib import Path
 from typing import Any
 
-from ground_station.analysis import Analysis, analyse, estimate_vs_truth, vehicle_reference_at
+from ground_station.analysis import Analysis, analyse, estimate_vs_truth, truth_pairing, vehicle_reference_at
 from ground_station.record import FlightRecord
+from ground_station.report_estimator import estimator_summary, innovations_figure
 from ground_station.summary import clean_json, summary_markdown
 
 
@@ -105,12 +106,24 @@ def write_report(
     evt = estimate_vs_truth(rec, tuple(home) if home else None)
     if evt is not None:  # a simulator's truth (SIM_STATE) is in the log
         save(_estimate_vs_truth_figure(plt, evt, rec, t0), "estimate_vs_truth.png")
-        an.summary["estimate_vs_truth_rms"] = {
-            "position_m": dict(zip(("n", "e", "up"), evt["rms"]["pos"])),
-            "velocity_m_s": dict(zip(("n", "e", "d"), evt["rms"]["vel"])),
-            "attitude_deg": dict(zip(("roll", "pitch", "yaw"), (math.degrees(x) for x in evt["rms"]["att"]))),
-        }
+        an.summary["estimate_vs_truth_rms"] = _rms_entry(evt)
+        pairing = truth_pairing(rec)
+        old = estimate_vs_truth(rec, tuple(home), old_pairing=True)
+        pairing["rms_with_the_old_pairing"] = None if old is None else _rms_entry(old)
+        an.summary["estimate_vs_truth_pairing"] = pairing
+    est = estimator_summary(rec)
+    if est is not None:
+        an.summary["estimator"] = est
+        save(innovations_figure(plt, rec, t0), "innovations.png")
     return _write_summary(an, out, figures, skipped)
+
+
+def _rms_entry(evt: dict[str, Any]) -> dict[str, Any]:
+    return {
+        "position_m": dict(zip(("n", "e", "up"), evt["rms"]["pos"])),
+        "velocity_m_s": dict(zip(("n", "e", "d"), evt["rms"]["vel"])),
+        "attitude_deg": dict(zip(("roll", "pitch", "yaw"), (math.degrees(x) for x in evt["rms"]["att"]))),
+    }
 
 
 def _estimate_vs_truth_figure(plt: Any, evt: dict[str, Any], rec: FlightRecord, t0: float) -> Any:

@@ -35,7 +35,14 @@ ARDUCOPTER_MODES = {
 from ground_station.profiles import ASMC, Profile, UnsupportedAutopilot, by_name, detect  # noqa: E402
 
 _STAMPED_MS = ("ATTITUDE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED")
-_STAMPED_US_SINCE_BOOT = ("ASMC_STATUS", "ROTOR_STATUS", "TASK_STATS")
+_STAMPED_US_SINCE_BOOT = ("ASMC_STATUS", "ROTOR_STATUS", "TASK_STATS", "ESTIMATOR_STATUS",
+                          "ESTIMATOR_INNOVATIONS")
+#: ESTIMATOR_STATUS (common; PX4's and the project's firmware) and ESTIMATOR_INNOVATIONS (dialect)
+ESTIMATOR_STATUS_FIELDS = ("flags", "vel_ratio", "pos_horiz_ratio", "pos_vert_ratio", "pos_horiz_accuracy",
+                           "pos_vert_accuracy")
+INNOVATION_FIELDS = ("gps_pos_innov", "gps_pos_innov_var", "gps_vel_innov", "gps_vel_innov_var",
+                     "ev_pos_innov", "ev_pos_innov_var", "baro_innov", "baro_innov_var", "gate_sigma",
+                     "gps_count", "ev_count", "baro_count")
 _EVENTS = ("HEARTBEAT", "MISSION_CURRENT", "MISSION_ITEM_REACHED", "STATUSTEXT")
 
 
@@ -63,10 +70,16 @@ class FlightRecord:
     lpos: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, x, y, z (NED m)
     att: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, roll, pitch, yaw rad
     lvel: list[tuple[float, float, float, float]] = field(default_factory=list)  # t, vx, vy, vz (NED m/s)
-    # SIM_STATE (a simulator's truth, from any sender): t (the vehicle's last time stamp when it
-    # came; SIM_STATE has no time field), lat, lon [deg], alt [m AMSL], vn, ve, vd [m/s], roll,
-    # pitch, yaw [rad]
+    # SIM_STATE (a simulator's truth, from any sender): t, lat, lon [deg], alt [m AMSL], vn, ve,
+    # vd [m/s], roll, pitch, yaw [rad]. SIM_STATE has no time field: t is the time_boot_ms of a
+    # SYSTEM_TIME the same sender sent just before it (the project's plant stamps its truth so),
+    # else the vehicle's last time stamp (up to one stream period late); truth_vehicle_t holds
+    # the latter for every row, truth_stamped how many rows the sender stamped
     truth: list[tuple[float, ...]] = field(default_factory=list)
+    truth_vehicle_t: list[float | None] = field(default_factory=list)
+    truth_stamped: int = 0
+    est_status: list[dict[str, Any]] = field(default_factory=list)  # ESTIMATOR_STATUS rows (+ "t")
+    innovations: list[dict[str, Any]] = field(default_factory=list)  # ESTIMATOR_INNOVATIONS rows
     asmc: list[dict[str, Any]] = field(default_factory=list)
     rotor: list[dict[str, Any]] = field(default_factory=list)
     heartbeats: list[tuple[float, int, bool]] = field(default_factory=list)  # t, custom_mode, armed
@@ -84,6 +97,7 @@ class FlightRecord:
     _count_gcs: int | None = None
     _items_gcs: dict[int, MissionItem] = field(default_factory=dict)
     _pending: list[Any] = field(default_factory=list)
+    _truth_stamp: tuple[int, tuple[int, int], float] | None = None  # message no., sender, t [s]
 
     def _is_vehicle(self, msg: Any) -> bool:
         return self.vehicle_sysid is not None and msg.get_srcSystem() == self.vehicle_sysid
@@ -102,12 +116,11 @@ class FlightRecord:
             if msg.type != MAV_TYPE_GCS and msg.autopilot != MAV_AUTOPILOT_INVALID:
                 self.vehicle_sysid = msg.get_srcSystem()
                 self.autopilot, self.mav_type = int(msg.autopilot), int(msg.type)
+        if mtype == "SYSTEM_TIME":
+            self._truth_stamp = (self.messages, (msg.get_srcSystem(), msg.get_srcComponent()),
+                                 msg.time_boot_ms * 1e-3)
         if mtype == "SIM_STATE":
-            if self.t_vehicle_s is not None:
-                lat = msg.lat_int * 1e-7 if getattr(msg, "lat_int", 0) else msg.lat
-                lon = msg.lon_int * 1e-7 if getattr(msg, "lon_int", 0) else msg.lon
-                self.truth.append((self.t_vehicle_s, lat, lon, msg.alt, msg.vn, msg.ve, msg.vd, msg.roll,
-                                   msg.pitch, msg.yaw))
+            self._sim_state(msg)
             return
         src_vehicle = self._is_vehicle(msg)
         if not src_vehicle:
@@ -127,6 +140,19 @@ class FlightRecord:
         if self.t_vehicle_s is None and mtype in _EVENTS:
             self._pending.append(msg)
         self._vehicle_msg(msg, mtype, self.t_vehicle_s)
+
+    def _sim_state(self, msg: Any) -> None:
+        ts = self._truth_stamp
+        own = ts is not None and ts[0] == self.messages - 1 and ts[1] == (msg.get_srcSystem(),
+                                                                          msg.get_srcComponent())
+        t = ts[2] if own else self.t_vehicle_s
+        if t is None:
+            return
+        lat = msg.lat_int * 1e-7 if getattr(msg, "lat_int", 0) else msg.lat
+        lon = msg.lon_int * 1e-7 if getattr(msg, "lon_int", 0) else msg.lon
+        self.truth.append((t, lat, lon, msg.alt, msg.vn, msg.ve, msg.vd, msg.roll, msg.pitch, msg.yaw))
+        self.truth_vehicle_t.append(self.t_vehicle_s)
+        self.truth_stamped += own
 
     def _vehicle_msg(self, msg: Any, mtype: str, t: float | None) -> None:
         if mtype == "MISSION_COUNT" and getattr(msg, "mission_type", 0) == 0:
@@ -154,6 +180,10 @@ class FlightRecord:
             self.asmc.append({"t": t, **{k: getattr(msg, k) for k in ASMC_STATUS_FIELDS}})
         elif mtype == "ROTOR_STATUS":
             self.rotor.append({"t": t, **{k: getattr(msg, k) for k in ROTOR_STATUS_FIELDS}})
+        elif mtype == "ESTIMATOR_STATUS":
+            self.est_status.append({"t": t, **{k: getattr(msg, k) for k in ESTIMATOR_STATUS_FIELDS}})
+        elif mtype == "ESTIMATOR_INNOVATIONS":
+            self.innovations.append({"t": t, **{k: getattr(msg, k) for k in INNOVATION_FIELDS}})
         elif mtype == "HEARTBEAT":
             armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
             if not self.heartbeats or self.heartbeats[-1][1:] != (msg.custom_mode, armed):

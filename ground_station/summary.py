@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from ground_station.report_estimator import estimator_lines
+
 
 def clean_json(v: Any) -> Any:
     """Recursively replace non-finite floats by None (JSON has no NaN) and tuples by lists."""
@@ -53,7 +55,7 @@ def summary_lines(s: dict[str, Any]) -> list[str]:
             f"max tracking error {_mm(te.get('max_m'))}, rms {_mm(te.get('rms_m'))}"
         )
         dist = _mm
-    lines = [head]
+    lines = [head, *estimator_lines(s)]
     for w in s["waypoints"]:
         radius = w.get("acceptance_radius_m")
         within = w.get("within_acceptance_radius")
@@ -102,7 +104,7 @@ def _legs_markdown(s: dict[str, Any]) -> list[str]:
 
 
 def _tail_markdown(s: dict[str, Any]) -> list[str]:
-    md = ["", "## Figures", ""]
+    md = [""] + [f"- {ln}" for ln in estimator_lines(s)] + ["", "## Figures", ""]
     md += [f"![{name}]({name})" for name in s.get("figures", [])]
     if s.get("figures_skipped"):
         md += ["", "Skipped: " + "; ".join(s["figures_skipped"])]
@@ -179,7 +181,7 @@ def summary_markdown(s: dict[str, Any]) -> str:
             f"{_mm(w['miss_distance_m']).removesuffix(' mm')} | {'yes' if w['reached'] else 'no'} | "
             f"{_mm(w['distance_at_reached_m']).removesuffix(' mm')} |"
         )
-    md += ["", "## Figures", ""]
+    md += [""] + [f"- {ln}" for ln in estimator_lines(s)] + ["", "## Figures", ""]
     md += [f"![{name}]({name})" for name in s.get("figures", [])]
     if s.get("figures_skipped"):
         md += ["", "Skipped: " + "; ".join(s["figures_skipped"])]

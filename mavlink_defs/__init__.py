@@ -1,5 +1,5 @@
 """The project's MAVLink dialect ``asmc`` (``asmc.xml`` = common.xml + ASMC_STATUS, ROTOR_STATUS,
-TASK_STATS, ids 46000-46002) and how to use it with pymavlink.
+TASK_STATS, ESTIMATOR_INNOVATIONS, ids 46000-46003) and how to use it with pymavlink.
 
 - ``load_dialect()`` returns the generated module ``mavlink_defs.generated.asmc`` (a normal
   pymavlink dialect module: ``MAVLink`` encoder/parser class, ``MAVLink_*_message`` classes,

@@ -99,5 +99,21 @@
       <field type="uint32_t" name="run_count">Number of runs since boot.</field>
       <field type="uint32_t" name="overrun_count">Number of runs that exceeded budget_us.</field>
     </message>
+    <message id="46003" name="ESTIMATOR_INNOVATIONS">
+      <description>The fusion estimator's last innovation (measurement minus the prediction at the measurement's time) and its variance S per source and NED axis, as PX4's estimator_innovations / estimator_innovation_variances log topics hold them; the test ratio of a sample is innov^2 / (innov_var * gate_sigma^2), rejected above 1 (ESTIMATOR_STATUS carries the per-source maxima). Streamed at 10 Hz (the GPS rate) with the modelled sensors only. NaN where a source was never fused; the *_count fields tell a new measurement from a repeated sample.</description>
+      <field type="uint64_t" name="time_usec" units="us">Timestamp (time since firmware boot).</field>
+      <field type="float[3]" name="gps_pos_innov" units="m">GPS position innovation, north east down.</field>
+      <field type="float[3]" name="gps_pos_innov_var" units="m^2">GPS position innovation variance, north east down.</field>
+      <field type="float[3]" name="gps_vel_innov" units="m/s">GPS velocity innovation, north east down.</field>
+      <field type="float[3]" name="gps_vel_innov_var" units="m^2/s^2">GPS velocity innovation variance, north east down.</field>
+      <field type="float[3]" name="ev_pos_innov" units="m">Vision (motion capture) position innovation, north east down.</field>
+      <field type="float[3]" name="ev_pos_innov_var" units="m^2">Vision position innovation variance, north east down.</field>
+      <field type="float" name="baro_innov" units="m">Barometer height innovation (down).</field>
+      <field type="float" name="baro_innov_var" units="m^2">Barometer height innovation variance.</field>
+      <field type="float" name="gate_sigma">Innovation gate in standard deviations.</field>
+      <field type="uint32_t" name="gps_count">GPS fixes processed since boot (fused or rejected).</field>
+      <field type="uint32_t" name="ev_count">Vision samples processed since boot.</field>
+      <field type="uint32_t" name="baro_count">Barometer samples processed since boot.</field>
+    </message>
   </messages>
 </mavlink>

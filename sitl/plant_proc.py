@@ -52,7 +52,7 @@ Lockstep makes the trajectory the same at any speedup.
 
 ``--sim-state udpout:HOST:PORT`` sends the truth as SIM_STATE (common MAVLink, 10 Hz of sim time,
 sysid 1 / compid 200) to a ground station, for tools that compare the estimate with it; the firmware
-never receives it.
+never receives it. Each datagram is SYSTEM_TIME (time_boot_ms: the truth's lockstep time) + SIM_STATE.
 
 ``--log FILE`` writes one CSV line per step (``%.17g``, exact floats): time_us, position NED,
 velocity NED, quaternion, rotor speeds, rotor commands. ``--duration S`` stops after S s of
@@ -230,6 +230,13 @@ def sim_state_bytes(mav, st, frame: LocalFrame, g_m_s2: float) -> bytes:
                                 0.0, 0.0, vn, ve, vd, int(round(lat * 1e7)), int(round(lon * 1e7))).pack(mav)
 
 
+def truth_time_bytes(mav, time_us: int) -> bytes:
+    """SYSTEM_TIME (time_boot_ms = the lockstep time of the truth, which is the firmware's time
+    since boot; time_unix_usec 0: unknown), sent by the plant just before each SIM_STATE, which has
+    no time field: ``ground_station report`` pairs the truth with the estimate by it."""
+    return mav.system_time_encode(0, int(round(time_us * 1e-3)) & 0xFFFFFFFF).pack(mav)
+
+
 class SimStateOut:
     """``--sim-state udpout:HOST:PORT``: SIM_STATE every :data:`SIM_STATE_PERIOD_US` of sim time."""
 
@@ -252,7 +259,8 @@ class SimStateOut:
         if k != self._period:
             self._period = k
             try:
-                self.sock.sendto(sim_state_bytes(self.mav, st, self.frame, g_m_s2), self.addr)
+                self.sock.sendto(truth_time_bytes(self.mav, t_us)
+                                 + sim_state_bytes(self.mav, st, self.frame, g_m_s2), self.addr)
             except OSError:
                 pass  # nobody listening (ICMP unreachable): a ground station may come later
 

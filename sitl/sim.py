@@ -737,11 +737,15 @@ def _sim_state_writer(sim: InProcessSitl, writer, home):
     """f(plant state) writing the truth as SIM_STATE (the plant's ids) into the tlog, as the SITL
     plant sends it with ``--sim-state``; the firmware never receives it."""
     from firmware_py.lib.geo import LocalFrame
-    from sitl.plant_proc import SIM_COMPID, SIM_SYSID, sim_state_bytes
+    from sitl.plant_proc import SIM_COMPID, SIM_SYSID, sim_state_bytes, truth_time_bytes
 
     mav = d.MAVLink(None, srcSystem=SIM_SYSID, srcComponent=SIM_COMPID)
     frame = LocalFrame(*(home or ADAMA_HOME))
-    return lambda st: writer.write(sim_state_bytes(mav, st, frame, sim.g_m_s2), t_us=sim.now_epoch_us())
+
+    def write(st) -> None:  # SYSTEM_TIME stamps the truth with its own (lockstep) time
+        writer.write(truth_time_bytes(mav, round(st.time_s * 1e6)), t_us=sim.now_epoch_us())
+        writer.write(sim_state_bytes(mav, st, frame, sim.g_m_s2), t_us=sim.now_epoch_us())
+    return write
 
 
 def run_mission(cfg: SimConfig, out_dir: Path | None = None, *, home=ADAMA_HOME,

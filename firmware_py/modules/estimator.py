@@ -322,6 +322,8 @@ class FusionEstimator:
         K, S, PH = a.gain(H, R)
         ratio = nu * nu / (S * self.p.gate_sigma ** 2)
         self.test_ratio[which] = ratio
+        # the last innovation [m or m/s] and its variance per source and axis (ESTIMATOR_INNOVATIONS)
+        self.__dict__.setdefault("innovation", {})[which, axis] = (nu, S)
         if ratio > 1.0:
             return False
         d0, d1, d2, d3, d4 = K[0] * nu, K[1] * nu, K[2] * nu, K[3] * nu, K[4] * nu

@@ -14,7 +14,8 @@ Clock: streams are paced in SIMULATED time (the telemetry task runs in the locks
 recorded flight holds the same samples at any speedup; at ``--speedup 10`` a 10 Hz stream is
 100 messages per wall second, which loopback UDP carries easily. HEARTBEAT is sent by its own
 1 Hz task (also simulated time). The project's dialect messages (ASMC_STATUS, ROTOR_STATUS,
-TASK_STATS) take their rates from the TEL_*_HZ parameters, overridable by SET_MESSAGE_INTERVAL.
+TASK_STATS) take their rates from the TEL_*_HZ parameters, overridable by SET_MESSAGE_INTERVAL;
+ESTIMATOR_INNOVATIONS (dialect) has a default interval like the common messages.
 
 Builders (``build(name, vehicle, now_s)``) read only the vehicle's public attributes; units are
 converted to the MAVLink field units here and nowhere else.
@@ -41,7 +42,8 @@ DEFAULT_INTERVALS_S: dict[str, float] = {
     "VFR_HUD": 0.25,
     "SERVO_OUTPUT_RAW": 0.25,
     "MISSION_CURRENT": 1.0,
-    "ESTIMATOR_STATUS": 1.0,  # only with the fusion estimator (modelled sensors)
+    "ESTIMATOR_STATUS": 0.2,  # only with the fusion estimator (modelled sensors); PX4: 1-5 Hz
+    "ESTIMATOR_INNOVATIONS": 0.1,  # dialect, ditto: the GPS rate (ground_station report)
     "HOME_POSITION": 0.0,
     "AUTOPILOT_VERSION": 0.0,
 }
@@ -320,16 +322,51 @@ def _estimator_status(v: Any, now_s: float) -> Any | None:
                   | d.ESTIMATOR_POS_VERT_ABS)
         if e.fused["gps"]:
             flags |= d.ESTIMATOR_POS_HORIZ_ABS
-    tr = e.test_ratio
     ax = e.axes
     return v.mav.estimator_status_encode(
-        int(round(max(now_s, 0.0) * 1e6)), flags, tr["gps_vel"], max(tr["mocap"], tr["gps_pos"]), tr["baro"],
+        int(round(max(now_s, 0.0) * 1e6)), flags, _ratio(e, ("gps_vel",), (0, 1, 2)),
+        _ratio(e, ("mocap", "gps_pos"), (0, 1)), _ratio(e, ("baro",), (2,)),
         0.0, 0.0, 0.0, math.sqrt(max(ax[0].P[0][0], ax[1].P[0][0], 0.0)), math.sqrt(max(ax[2].P[0][0], 0.0)))
+
+
+def _ratio(e: Any, sources: tuple[str, ...], axes: tuple[int, ...]) -> float:
+    """The largest last test ratio ``nu^2 / (S gate^2)`` of ``sources`` over ``axes`` (PX4's
+    pos_horiz_ratio: north and east); the estimator's last ratio of any axis when it keeps no
+    innovations."""
+    inn = getattr(e, "innovation", None)
+    if inn is None:
+        return max(e.test_ratio[s] for s in sources)
+    g2 = e.p.gate_sigma ** 2
+    out = 0.0
+    for s in sources:
+        for i in axes:
+            r = inn.get((s, i))
+            if r is not None:
+                out = max(out, r[0] * r[0] / (r[1] * g2))
+    return out
+
+
+def _estimator_innovations(v: Any, now_s: float) -> Any | None:
+    """ESTIMATOR_INNOVATIONS (dialect): the fusion estimator's last innovation and variance per
+    source and NED axis (NaN: never fused), its gate and the samples processed per source."""
+    e = v.estimator
+    inn = None if e is None else getattr(e, "innovation", None)
+    if inn is None:
+        return None
+    nan2 = (math.nan, math.nan)
+    rows = {s: [inn.get((s, i), nan2) for i in range(3)] for s in ("gps_pos", "gps_vel", "mocap")}
+    b = inn.get(("baro", 2), nan2)
+    f = e.fused
+    cols = [[r[k] for r in rows[s]] for s in ("gps_pos", "gps_vel", "mocap") for k in (0, 1)]
+    return v.mav.estimator_innovations_encode(
+        int(round(max(now_s, 0.0) * 1e6)), *cols, b[0], b[1], e.p.gate_sigma,
+        f["gps"] & 0xFFFFFFFF, f["mocap"] & 0xFFFFFFFF, f["baro"] & 0xFFFFFFFF)
 
 
 _BUILDERS = {
     "SYS_STATUS": _sys_status,
     "ESTIMATOR_STATUS": _estimator_status,
+    "ESTIMATOR_INNOVATIONS": _estimator_innovations,
     "ATTITUDE": _attitude,
     "LOCAL_POSITION_NED": _local_position,
     "GLOBAL_POSITION_INT": _global_position,

@@ -6356,6 +6356,7 @@ MAVLINK_MSG_ID_UNKNOWN = -2
 MAVLINK_MSG_ID_ASMC_STATUS = 46000
 MAVLINK_MSG_ID_ROTOR_STATUS = 46001
 MAVLINK_MSG_ID_TASK_STATS = 46002
+MAVLINK_MSG_ID_ESTIMATOR_INNOVATIONS = 46003
 MAVLINK_MSG_ID_SYS_STATUS = 1
 MAVLINK_MSG_ID_SYSTEM_TIME = 2
 MAVLINK_MSG_ID_PING = 4
@@ -6713,6 +6714,64 @@ class MAVLink_task_stats_message(MAVLink_message):
 # Define name on the class for backwards compatibility (it is now msgname).
 # Done with setattr to hide the class variable from mypy.
 setattr(MAVLink_task_stats_message, "name", mavlink_msg_deprecated_name_property())
+
+
+class MAVLink_estimator_innovations_message(MAVLink_message):
+    """
+    The fusion estimator's last innovation (measurement minus the
+    prediction at the measurement's time) and its variance S per
+    source and NED axis, as PX4's estimator_innovations /
+    estimator_innovation_variances log topics hold them; the test
+    ratio of a sample is innov^2 / (innov_var * gate_sigma^2),
+    rejected above 1 (ESTIMATOR_STATUS carries the per-source maxima).
+    Streamed at 10 Hz (the GPS rate) with the modelled sensors only.
+    NaN where a source was never fused; the *_count fields tell a new
+    measurement from a repeated sample.
+    """
+
+    id = MAVLINK_MSG_ID_ESTIMATOR_INNOVATIONS
+    msgname = "ESTIMATOR_INNOVATIONS"
+    fieldnames = ["time_usec", "gps_pos_innov", "gps_pos_innov_var", "gps_vel_innov", "gps_vel_innov_var", "ev_pos_innov", "ev_pos_innov_var", "baro_innov", "baro_innov_var", "gate_sigma", "gps_count", "ev_count", "baro_count"]
+    ordered_fieldnames = ["time_usec", "gps_pos_innov", "gps_pos_innov_var", "gps_vel_innov", "gps_vel_innov_var", "ev_pos_innov", "ev_pos_innov_var", "baro_innov", "baro_innov_var", "gate_sigma", "gps_count", "ev_count", "baro_count"]
+    fieldtypes = ["uint64_t", "float", "float", "float", "float", "float", "float", "float", "float", "float", "uint32_t", "uint32_t", "uint32_t"]
+    fielddisplays_by_name: Dict[str, str] = {}
+    fieldenums_by_name: Dict[str, str] = {}
+    fieldunits_by_name: Dict[str, str] = {"time_usec": "us", "gps_pos_innov": "m", "gps_pos_innov_var": "m^2", "gps_vel_innov": "m/s", "gps_vel_innov_var": "m^2/s^2", "ev_pos_innov": "m", "ev_pos_innov_var": "m^2", "baro_innov": "m", "baro_innov_var": "m^2"}
+    native_format = bytearray(b"<QfffffffffIII")
+    orders = [0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]
+    lengths = [1, 3, 3, 3, 3, 3, 3, 1, 1, 1, 1, 1, 1]
+    array_lengths = [0, 3, 3, 3, 3, 3, 3, 0, 0, 0, 0, 0, 0]
+    crc_extra = 142
+    unpacker = struct.Struct("<Q3f3f3f3f3f3ffffIII")
+    instance_field = None
+    instance_offset = -1
+
+    def __init__(self, time_usec: int, gps_pos_innov: Sequence[float], gps_pos_innov_var: Sequence[float], gps_vel_innov: Sequence[float], gps_vel_innov_var: Sequence[float], ev_pos_innov: Sequence[float], ev_pos_innov_var: Sequence[float], baro_innov: float, baro_innov_var: float, gate_sigma: float, gps_count: int, ev_count: int, baro_count: int):
+        MAVLink_message.__init__(self, MAVLink_estimator_innovations_message.id, MAVLink_estimator_innovations_message.msgname)
+        self._fieldnames = MAVLink_estimator_innovations_message.fieldnames
+        self._instance_field = MAVLink_estimator_innovations_message.instance_field
+        self._instance_offset = MAVLink_estimator_innovations_message.instance_offset
+        self.time_usec = time_usec
+        self.gps_pos_innov = gps_pos_innov
+        self.gps_pos_innov_var = gps_pos_innov_var
+        self.gps_vel_innov = gps_vel_innov
+        self.gps_vel_innov_var = gps_vel_innov_var
+        self.ev_pos_innov = ev_pos_innov
+        self.ev_pos_innov_var = ev_pos_innov_var
+        self.baro_innov = baro_innov
+        self.baro_innov_var = baro_innov_var
+        self.gate_sigma = gate_sigma
+        self.gps_count = gps_count
+        self.ev_count = ev_count
+        self.baro_count = baro_count
+
+    def pack(self, mav: "MAVLink", force_mavlink1: bool = False) -> bytes:
+        return self._pack(mav, self.crc_extra, self.unpacker.pack(self.time_usec, self.gps_pos_innov[0], self.gps_pos_innov[1], self.gps_pos_innov[2], self.gps_pos_innov_var[0], self.gps_pos_innov_var[1], self.gps_pos_innov_var[2], self.gps_vel_innov[0], self.gps_vel_innov[1], self.gps_vel_innov[2], self.gps_vel_innov_var[0], self.gps_vel_innov_var[1], self.gps_vel_innov_var[2], self.ev_pos_innov[0], self.ev_pos_innov[1], self.ev_pos_innov[2], self.ev_pos_innov_var[0], self.ev_pos_innov_var[1], self.ev_pos_innov_var[2], self.baro_innov, self.baro_innov_var, self.gate_sigma, self.gps_count, self.ev_count, self.baro_count), force_mavlink1=force_mavlink1)
+
+
+# Define name on the class for backwards compatibility (it is now msgname).
+# Done with setattr to hide the class variable from mypy.
+setattr(MAVLink_estimator_innovations_message, "name", mavlink_msg_deprecated_name_property())
 
 
 class MAVLink_sys_status_message(MAVLink_message):
@@ -16791,6 +16850,7 @@ mavlink_map: Dict[int, Type[MAVLink_message]] = {
     MAVLINK_MSG_ID_ASMC_STATUS: MAVLink_asmc_status_message,
     MAVLINK_MSG_ID_ROTOR_STATUS: MAVLink_rotor_status_message,
     MAVLINK_MSG_ID_TASK_STATS: MAVLink_task_stats_message,
+    MAVLINK_MSG_ID_ESTIMATOR_INNOVATIONS: MAVLink_estimator_innovations_message,
     MAVLINK_MSG_ID_SYS_STATUS: MAVLink_sys_status_message,
     MAVLINK_MSG_ID_SYSTEM_TIME: MAVLink_system_time_message,
     MAVLINK_MSG_ID_PING: MAVLink_ping_message,
@@ -17514,6 +17574,64 @@ class MAVLink(object):
 
         """
         self.send(self.task_stats_encode(time_usec, task_index, task_count, name, rate_hz, budget_us, mean_us, max_us, p99_us, run_count, overrun_count), force_mavlink1=force_mavlink1)
+
+    def estimator_innovations_encode(self, time_usec: int, gps_pos_innov: Sequence[float], gps_pos_innov_var: Sequence[float], gps_vel_innov: Sequence[float], gps_vel_innov_var: Sequence[float], ev_pos_innov: Sequence[float], ev_pos_innov_var: Sequence[float], baro_innov: float, baro_innov_var: float, gate_sigma: float, gps_count: int, ev_count: int, baro_count: int) -> MAVLink_estimator_innovations_message:
+        """
+        The fusion estimator's last innovation (measurement minus the
+        prediction at the measurement's time) and its variance S per
+        source and NED axis, as PX4's estimator_innovations /
+        estimator_innovation_variances log topics hold them; the test
+        ratio of a sample is innov^2 / (innov_var * gate_sigma^2),
+        rejected above 1 (ESTIMATOR_STATUS carries the per-source
+        maxima). Streamed at 10 Hz (the GPS rate) with the modelled
+        sensors only. NaN where a source was never fused; the *_count
+        fields tell a new measurement from a repeated sample.
+
+        time_usec                 : Timestamp (time since firmware boot). [us] (type:uint64_t)
+        gps_pos_innov             : GPS position innovation, north east down. [m] (type:float)
+        gps_pos_innov_var         : GPS position innovation variance, north east down. [m^2] (type:float)
+        gps_vel_innov             : GPS velocity innovation, north east down. [m/s] (type:float)
+        gps_vel_innov_var         : GPS velocity innovation variance, north east down. [m^2/s^2] (type:float)
+        ev_pos_innov              : Vision (motion capture) position innovation, north east down. [m] (type:float)
+        ev_pos_innov_var          : Vision position innovation variance, north east down. [m^2] (type:float)
+        baro_innov                : Barometer height innovation (down). [m] (type:float)
+        baro_innov_var            : Barometer height innovation variance. [m^2] (type:float)
+        gate_sigma                : Innovation gate in standard deviations. (type:float)
+        gps_count                 : GPS fixes processed since boot (fused or rejected). (type:uint32_t)
+        ev_count                  : Vision samples processed since boot. (type:uint32_t)
+        baro_count                : Barometer samples processed since boot. (type:uint32_t)
+
+        """
+        return MAVLink_estimator_innovations_message(time_usec, gps_pos_innov, gps_pos_innov_var, gps_vel_innov, gps_vel_innov_var, ev_pos_innov, ev_pos_innov_var, baro_innov, baro_innov_var, gate_sigma, gps_count, ev_count, baro_count)
+
+    def estimator_innovations_send(self, time_usec: int, gps_pos_innov: Sequence[float], gps_pos_innov_var: Sequence[float], gps_vel_innov: Sequence[float], gps_vel_innov_var: Sequence[float], ev_pos_innov: Sequence[float], ev_pos_innov_var: Sequence[float], baro_innov: float, baro_innov_var: float, gate_sigma: float, gps_count: int, ev_count: int, baro_count: int, force_mavlink1: bool = False) -> None:
+        """
+        The fusion estimator's last innovation (measurement minus the
+        prediction at the measurement's time) and its variance S per
+        source and NED axis, as PX4's estimator_innovations /
+        estimator_innovation_variances log topics hold them; the test
+        ratio of a sample is innov^2 / (innov_var * gate_sigma^2),
+        rejected above 1 (ESTIMATOR_STATUS carries the per-source
+        maxima). Streamed at 10 Hz (the GPS rate) with the modelled
+        sensors only. NaN where a source was never fused; the *_count
+        fields tell a new measurement from a repeated sample.
+
+        time_usec                 : Timestamp (time since firmware boot). [us] (type:uint64_t)
+        gps_pos_innov             : GPS position innovation, north east down. [m] (type:float)
+        gps_pos_innov_var         : GPS position innovation variance, north east down. [m^2] (type:float)
+        gps_vel_innov             : GPS velocity innovation, north east down. [m/s] (type:float)
+        gps_vel_innov_var         : GPS velocity innovation variance, north east down. [m^2/s^2] (type:float)
+        ev_pos_innov              : Vision (motion capture) position innovation, north east down. [m] (type:float)
+        ev_pos_innov_var          : Vision position innovation variance, north east down. [m^2] (type:float)
+        baro_innov                : Barometer height innovation (down). [m] (type:float)
+        baro_innov_var            : Barometer height innovation variance. [m^2] (type:float)
+        gate_sigma                : Innovation gate in standard deviations. (type:float)
+        gps_count                 : GPS fixes processed since boot (fused or rejected). (type:uint32_t)
+        ev_count                  : Vision samples processed since boot. (type:uint32_t)
+        baro_count                : Barometer samples processed since boot. (type:uint32_t)
+
+        """
+        self.send(self.estimator_innovations_encode(time_usec, gps_pos_innov, gps_pos_innov_var, gps_vel_innov, gps_vel_innov_var, ev_pos_innov, ev_pos_innov_var, baro_innov, baro_innov_var, gate_sigma, gps_count, ev_count, baro_count), force_mavlink1=force_mavlink1)
 
     def sys_status_encode(self, onboard_control_sensors_present: int, onboard_control_sensors_enabled: int, onboard_control_sensors_health: int, load: int, voltage_battery: int, current_battery: int, battery_remaining: int, drop_rate_comm: int, errors_comm: int, errors_count1: int, errors_count2: int, errors_count3: int, errors_count4: int, onboard_control_sensors_present_extended: int = 0, onboard_control_sensors_enabled_extended: int = 0, onboard_control_sensors_health_extended: int = 0) -> MAVLink_sys_status_message:
         """
