@@ -135,3 +135,35 @@ def test_gps_flight_report_draws_innovations_and_test_ratios(tmp_path):
         assert e["pos_horiz_ratio"] == pytest.approx(max(tr[:2]), rel=1e-3, abs=1e-7)
     assert "Estimator: innovation RMS GPS position" in (tmp_path / "rep" / "summary.md").read_text()
     assert s["estimate_vs_truth_pairing"]["truth_rows"] == rec.truth_stamped > 20
+
+
+def test_plant_sim_state_datagram_carries_its_stamp_through_a_pymavlink_udpin():
+    """``sitl.plant_proc --sim-state udpout:...``: one datagram SYSTEM_TIME + SIM_STATE, which a
+    pymavlink ``udpin`` (MAVProxy, a recorder) decodes as two messages, in order."""
+    import socket
+
+    from sitl.plant_proc import SimStateOut
+
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    port = probe.getsockname()[1]
+    probe.close()
+    conn = mavlink_defs.mavlink_connection(f"udpin:127.0.0.1:{port}")
+    out = SimStateOut(f"udpout:127.0.0.1:{port}", ADAMA_HOME, D)
+    try:
+        p, v, e = _truth(1.25)
+        st = PlantState(time_s=1.25, pos_ned_m=p, vel_ned_m_s=v, quat_wxyz=quat_from_euler_zyx(*e),
+                        euler_rad=e, euler_rate_rad_s=(0.0, 0.0, 0.0), rates_body_rad_s=(0.0, 0.0, 0.0),
+                        omega_rad_s=(0.0,) * 4, accel_ned_m_s2=(0.0, 0.0, 0.0), on_ground=False)
+        out.maybe_send(st, 1_250_000, 9.81)
+        out.maybe_send(st, 1_252_500, 9.81)  # same 100 ms period: nothing
+        got = [conn.recv_match(blocking=True, timeout=2.0) for _ in range(2)]
+        assert conn.recv_match(blocking=True, timeout=0.2) is None
+    finally:
+        out.close()
+        conn.close()
+    assert [m.get_type() for m in got] == ["SYSTEM_TIME", "SIM_STATE"]
+    rec = FlightRecord()
+    for m in got:
+        rec.feed(m)
+    assert rec.truth_stamped == 1 and rec.truth[0][0] == 1.25
