@@ -31,6 +31,13 @@ starts when the vehicle's MISSION_CURRENT first names item k (its own clock), an
 holds at the target until the next segment starts. The vehicle's own reference
 (ASMC_STATUS.pos_ref_ned) is drawn too, and the largest gap between the two is reported.
 
+Simulator truth and estimator (ground_station.analysis.estimate_vs_truth, ground_station.
+report_estimator): SIM_STATE's truth is taken at the time of the SYSTEM_TIME its sender sent just
+before it (the project's plant stamps every SIM_STATE so; else the vehicle's last time stamp) and
+compared with the estimate interpolated to that instant (estimate_vs_truth.png); ESTIMATOR_STATUS
+and the dialect's ESTIMATOR_INNOVATIONS give innovations.png (innovations with their gate bound,
+test ratios) and summary.json's ``estimator``.
+
 Figures use matplotlib's Agg backend (no display), constrained layout, labelled axes with units;
 reference lines are dashed black/grey, actual solid colour.
 """

@@ -312,7 +312,8 @@ def _task_stats(v: Any, now_s: float) -> Any | None:
 def _estimator_status(v: Any, now_s: float) -> Any | None:
     """PX4's ESTIMATOR_STATUS from the fusion estimator (none with the pass-through of ``ideal``):
     flags say what is usable, the test ratios are the last innovation's ``nu^2 / (S gate^2)`` per
-    source (> 1: rejected), the accuracies the filter's 1-sigma position."""
+    source (> 1: rejected; horizontal: the larger of north and east), the accuracies the filter's
+    1-sigma position."""
     e = v.estimator
     if e is None or not hasattr(e, "test_ratio"):
         return None
