@@ -83,7 +83,7 @@ def estimator_summary(rec: FlightRecord) -> dict[str, Any] | None:
     ratios: dict[str, Any] = {}
     for name, _what in RATIOS:
         vals = sorted(r[name] for r in rec.est_status if math.isfinite(r[name]))
-        if vals:
+        if any(vals):  # all 0: the source is not used (vel_ratio without GPS)
             ratios[name] = {"samples": len(vals), "max": vals[-1], "median": vals[len(vals) // 2],
                             "over_1_fraction": sum(v > 1.0 for v in vals) / len(vals)}
     return {
@@ -106,7 +106,7 @@ def estimator_lines(s: dict[str, Any]) -> list[str]:
         per = est["innovations"].get(key)
         if per:
             u = unit.replace("/", "_")
-            rms = "/".join(f"{per[a][f'rms_{u}']:.3f}" for a in axes)
+            rms = "/".join(f"{per[a][f'rms_{u}']:.3g}" for a in axes)
             parts.append(f"{label} {rms} {unit}")
     line = "Estimator: innovation RMS " + ("; ".join(parts) if parts else "not in the log")
     tr = est["test_ratios"]
@@ -152,13 +152,14 @@ def innovations_figure(plt: Any, rec: FlightRecord, t0: float) -> Any | None:
             bound = [gate * math.sqrt(r[2][k]) for r in rows]
             rms = math.sqrt(sum(x * x for x in nu) / len(nu))
             col = colors[k % 3] if len(names) > 1 else "tab:purple"
-            ax.plot(tx, nu, color=col, lw=0.9, label=f"{name} (rms {rms:.3f} {unit})")
+            ax.plot(tx, nu, color=col, lw=0.9, label=f"{name} (rms {rms:.3g} {unit})")
             ax.plot(tx, bound, color=col, lw=0.7, ls="--", alpha=0.8)
             ax.plot(tx, [-b for b in bound], color=col, lw=0.7, ls="--", alpha=0.8)
         ax.axhline(0.0, color="0.3", lw=0.6)
         ax.set_ylim(*_innovation_ylim(rows, gate))
         ax.set_ylabel(f"{label}\ninnovation [{unit}]")
-        ax.legend(loc="upper right", fontsize=8, ncol=3, title=f"dashed: ±{gate:g}√S", title_fontsize=7)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8, title=f"dashed: ±{gate:g}√S",
+                  title_fontsize=8)  # outside: nothing of the data or the bounds covered
         ax.grid(alpha=0.3)
     _ratio_axis(axes[-1], rec, series, gate, t0)
     axes[-1].set_xlabel("time since mission start [s]")
@@ -177,13 +178,16 @@ def _innovation_ylim(rows: list, gate: float, settle_s: float = 2.0) -> tuple[fl
 
 def _ratio_axis(ax: Any, rec: FlightRecord, series: dict, gate: float, t0: float) -> None:
     """ESTIMATOR_STATUS's test ratios (or, without it, each source's largest axis ratio from the
-    innovations), clipped at 1e-4 below for the log scale."""
+    innovations), clipped at 1e-4 below for the log scale; a ratio that is 0 throughout (its
+    source is not used) is left out."""
     floor = 1e-4
     if rec.est_status:
         tx = [r["t"] - t0 for r in rec.est_status]
-        for name, what in RATIOS:
+        for (name, what), col in zip(RATIOS, ("tab:blue", "tab:orange", "tab:green")):
             vals = [r[name] for r in rec.est_status]
-            ax.plot(tx, [max(v, floor) for v in vals], lw=0.9, label=f"{name} ({what})")
+            if not any(vals):
+                continue  # the source is not used (vel_ratio without GPS)
+            ax.plot(tx, [max(v, floor) for v in vals], color=col, lw=0.9, label=f"{name}\n({what})")
         src = "ESTIMATOR_STATUS"
     else:
         for key, rows in series.items():
@@ -196,5 +200,5 @@ def _ratio_axis(ax: Any, rec: FlightRecord, series: dict, gate: float, t0: float
     top = max([1.0] + [max(ln.get_ydata()) for ln in ax.get_lines() if len(ln.get_ydata()) > 1])
     ax.set_ylim(floor * 0.8, 3.0 * top)
     ax.set_ylabel(f"test ratio [-]\n({src}, log)")
-    ax.legend(loc="upper left", fontsize=7, ncol=4)
+    ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=8)
     ax.grid(alpha=0.3, which="both")
