@@ -35,7 +35,8 @@ RATIOS = (("pos_horiz_ratio", "horizontal position"), ("vel_ratio", "velocity"),
 
 def innovation_series(rec: FlightRecord) -> dict[str, list[tuple[float, tuple, tuple]]]:
     """Per source with data: (t [s], innovation per axis, variance per axis) of the rows that carry
-    a new measurement of it (its count changed) with finite values."""
+    a new measurement of it (its count changed) with a finite value on some axis (an axis never
+    fused -- GPS height with the baro as height reference -- stays NaN)."""
     out: dict[str, list[tuple[float, tuple, tuple]]] = {}
     for key, _label, _unit, count, _axes in SOURCES:
         last, rows = None, []
@@ -48,11 +49,20 @@ def innovation_series(rec: FlightRecord) -> dict[str, list[tuple[float, tuple, t
                 nu, var = (r["baro_innov"],), (r["baro_innov_var"],)
             else:
                 nu, var = tuple(r[f"{key}_innov"]), tuple(r[f"{key}_innov_var"])
-            if c and all(math.isfinite(x) for x in nu + var) and all(v > 0.0 for v in var):
+            if c and any(_ok(n, v) for n, v in zip(nu, var)):
                 rows.append((r["t"], nu, var))
         if rows:
             out[key] = rows
     return out
+
+
+def _ok(nu: float, var: float) -> bool:
+    return math.isfinite(nu) and math.isfinite(var) and var > 0.0
+
+
+def _axis(rows: list, k: int) -> list[tuple[float, float, float]]:
+    """(t, innovation, variance) of axis ``k`` where it is finite."""
+    return [(r[0], r[1][k], r[2][k]) for r in rows if _ok(r[1][k], r[2][k])]
 
 
 def _gate(rec: FlightRecord) -> float:
@@ -70,8 +80,11 @@ def estimator_summary(rec: FlightRecord) -> dict[str, Any] | None:
         src = next(s for s in SOURCES if s[0] == key)
         per_axis = {}
         for k, name in enumerate(src[4]):
-            nu = [r[1][k] for r in rows]
-            nis = [r[1][k] ** 2 / r[2][k] for r in rows]
+            ax = _axis(rows, k)
+            if not ax:
+                continue  # never fused
+            nu = [a[1] for a in ax]
+            nis = [a[1] ** 2 / a[2] for a in ax]
             per_axis[name] = {
                 "samples": len(nu),
                 f"rms_{src[2].replace('/', '_')}": math.sqrt(sum(x * x for x in nu) / len(nu)),
@@ -106,7 +119,7 @@ def estimator_lines(s: dict[str, Any]) -> list[str]:
         per = est["innovations"].get(key)
         if per:
             u = unit.replace("/", "_")
-            rms = "/".join(f"{per[a][f'rms_{u}']:.3g}" for a in axes)
+            rms = "/".join(f"{per[a][f'rms_{u}']:.3g}" if a in per else "–" for a in axes)
             parts.append(f"{label} {rms} {unit}")
     line = "Estimator: innovation RMS " + ("; ".join(parts) if parts else "not in the log")
     tr = est["test_ratios"]
@@ -146,10 +159,13 @@ def innovations_figure(plt: Any, rec: FlightRecord, t0: float) -> Any | None:
     colors = ("tab:blue", "tab:orange", "tab:green")
     for ax, (key, rows) in zip(axes, series.items()):
         _key, label, unit, _c, names = next(s for s in SOURCES if s[0] == key)
-        tx = [r[0] - t0 for r in rows]
         for k, name in enumerate(names):
-            nu = [r[1][k] for r in rows]
-            bound = [gate * math.sqrt(r[2][k]) for r in rows]
+            axd = _axis(rows, k)
+            if not axd:
+                continue  # never fused (GPS height with the baro as height reference)
+            tx = [a[0] - t0 for a in axd]
+            nu = [a[1] for a in axd]
+            bound = [gate * math.sqrt(a[2]) for a in axd]
             rms = math.sqrt(sum(x * x for x in nu) / len(nu))
             col = colors[k % 3] if len(names) > 1 else "tab:purple"
             ax.plot(tx, nu, color=col, lw=0.9, label=f"{name} (rms {rms:.3g} {unit})")
@@ -170,8 +186,8 @@ def _innovation_ylim(rows: list, gate: float, settle_s: float = 2.0) -> tuple[fl
     """Every innovation and the gate bound once settled (its first ``settle_s`` after the first
     fusion, while the filter's variance is still large, would flatten the rest)."""
     t_settled = rows[0][0] + settle_s
-    top = max(abs(x) for r in rows for x in r[1])
-    bound = [gate * math.sqrt(v) for r in rows if r[0] >= t_settled for v in r[2]]
+    top = max(abs(n) for r in rows for n, v in zip(r[1], r[2]) if _ok(n, v))
+    bound = [gate * math.sqrt(v) for r in rows if r[0] >= t_settled for n, v in zip(r[1], r[2]) if _ok(n, v)]
     top = 1.15 * max([top, *bound]) or 1.0
     return -top, top
 
@@ -192,7 +208,8 @@ def _ratio_axis(ax: Any, rec: FlightRecord, series: dict, gate: float, t0: float
     else:
         for key, rows in series.items():
             ax.plot([r[0] - t0 for r in rows],
-                    [max(max(n * n / (v * gate * gate) for n, v in zip(r[1], r[2])), floor) for r in rows],
+                    [max(max(n * n / (v * gate * gate) for n, v in zip(r[1], r[2]) if _ok(n, v)), floor)
+                     for r in rows],
                     lw=0.9, label=key)
         src = "from the innovations"
     ax.axhline(1.0, color="tab:red", lw=1.2, ls="--", label="rejection (1.0)")
