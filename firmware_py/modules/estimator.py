@@ -217,6 +217,8 @@ class FusionEstimator:
         self.fused = {"mocap": 0, "gps": 0, "baro": 0, "mag": 0}
         self.rejected = {"mocap": 0, "gps": 0, "baro": 0}
         self.test_ratio = {"mocap": 0.0, "gps_pos": 0.0, "gps_vel": 0.0, "baro": 0.0}
+        # the last innovation [m or m/s] and its variance S per (source, axis): ESTIMATOR_INNOVATIONS
+        self.innovation: dict[tuple[str, int], tuple[float, float]] = {}
         self.last_pos_fuse_us: int | None = None
         self.resets = 0
         self._gps_vel_ok_us = [0, 0, 0]  # last accepted GPS velocity / position per axis
@@ -322,8 +324,7 @@ class FusionEstimator:
         K, S, PH = a.gain(H, R)
         ratio = nu * nu / (S * self.p.gate_sigma ** 2)
         self.test_ratio[which] = ratio
-        # the last innovation [m or m/s] and its variance per source and axis (ESTIMATOR_INNOVATIONS)
-        self.__dict__.setdefault("innovation", {})[which, axis] = (nu, S)
+        self.innovation[which, axis] = (nu, S)
         if ratio > 1.0:
             return False
         d0, d1, d2, d3, d4 = K[0] * nu, K[1] * nu, K[2] * nu, K[3] * nu, K[4] * nu
