@@ -5,7 +5,8 @@ Usage: ``python -m sitl [--mass KG] [--wind N E D] [--gust] [--seed S] [--home L
 [--controller asmc|smc|asmc_thesis|asmc_fixed] [--duration S] [--signing-key FILE]
 [--sensors ideal|mocap|gps|rtk]`` (also installed as ``asmc-sitl``). ``--sensors`` goes to both
 processes: the plant models those sensors (``sitl.sensors``) and the firmware flies on them
-(``docs/sensors.md``); default ``ideal``.
+(``docs/sensors.md``); default ``gps``, as ArduPilot's and PX4's SITL fly on a simulated GPS
+(``ideal``: the plant's truth, the thesis replication).
 
 - The firmware (``python -m firmware_py``) listens for the plant on a free UDP port of
   127.0.0.1; the plant (``python -m sitl.plant_proc``) sends its lockstep steps there. The
@@ -70,7 +71,7 @@ def free_udp_port(host: str = "127.0.0.1") -> int:
 
 def build_arg_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python -m sitl", description="ASMC quadcopter SITL: plant + firmware")
-    add_plant_options(ap)
+    add_plant_options(ap, sensors_default="gps")
     ap.add_argument("--out", action="append", default=None, metavar="DEVICE",
                     help="GCS link (pymavlink string), repeatable; default udpout:127.0.0.1:14550 and :14540")
     ap.add_argument("--serial", default=None, help="also serve a GCS on this serial device")

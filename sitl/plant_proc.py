@@ -493,8 +493,8 @@ def build_arg_parser(prog: str = "python -m sitl.plant_proc") -> argparse.Argume
     return ap
 
 
-def add_plant_options(ap: argparse.ArgumentParser) -> None:
-    """Options shared with ``python -m sitl``."""
+def add_plant_options(ap: argparse.ArgumentParser, sensors_default: str = "ideal") -> None:
+    """Options shared with ``python -m sitl`` (whose sensor profile defaults to gps)."""
     ap.add_argument("--mass", type=float, default=0.5, help="vehicle mass, kg (default 0.5)")
     ap.add_argument("--inertia-rule", choices=("linear", "fixed"), default="linear",
                     help="inertia vs mass: linear (scaled with mass) or fixed (Table 5.1)")
@@ -505,7 +505,7 @@ def add_plant_options(ap: argparse.ArgumentParser) -> None:
     ap.add_argument("--home", type=float, nargs=3, default=ADAMA_HOME, metavar=("LAT", "LON", "ALT"),
                     help="home: deg, deg, m AMSL (default Adama, Ethiopia)")
     ap.add_argument("--seed", type=int, default=0, help="random seed (gusts, sensor noise)")
-    add_sensors_option(ap)
+    add_sensors_option(ap, sensors_default)
     ap.add_argument("--physics-hz", type=int, default=1200, help="physics rate, >= 1000 (default 1200)")
     ap.add_argument("--rate-hz", type=int, default=400, help="lockstep control rate (default 400)")
     ap.add_argument("--speedup", type=_speedup, default=1.0,

@@ -237,7 +237,8 @@ def main(argv: list[str] | None = None) -> int:
     tmp = Path(tempfile.mkdtemp(prefix="soak_"))
     out = open(tmp / "sitl.out", "w+")  # noqa: SIM115
     proc = subprocess.Popen([sys.executable, "-m", "sitl", "--speedup", "max", "--state-dir",
-                             str(tmp / "state"), "--out", f"udpout:127.0.0.1:{port}"],
+                             str(tmp / "state"), "--out", f"udpout:127.0.0.1:{port}",
+                             "--sensors", "ideal"],  # the soak's figures are of the truth profile
                             stdout=out, stderr=open(tmp / "sitl.err", "w"))  # noqa: SIM115
     gcs = Gcs(port)
     rows: list[dict] = []

@@ -71,9 +71,9 @@ class Sitl(SitlProcess):
 
 
 @contextmanager
-def running_sitl(tmp: Path, *extra: str):
+def running_sitl(tmp: Path, *extra: str, sensors: str | None = "ideal"):
     tmp.mkdir(parents=True, exist_ok=True)
-    s = Sitl(tmp, *extra)
+    s = Sitl(tmp, *extra, sensors=sensors)
     try:
         yield s
     finally:
@@ -96,11 +96,12 @@ def gcs(args: list[str], capsys) -> tuple[int, str, str]:
 
 
 # --------------------------------------------------------------------------- flights
-def fly(tmp: Path, *sitl_args: str, report: bool) -> dict:
-    """Start a SITL, fly the thesis mission with `python -m ground_station fly`, stop the SITL."""
+def fly(tmp: Path, *sitl_args: str, report: bool, sensors: str | None = "ideal") -> dict:
+    """Start a SITL, fly the thesis mission with `python -m ground_station fly`, stop the SITL
+    (``sensors``: the profile; None: ``python -m sitl``'s default)."""
     log = tmp / "flight.tlog"
     rep = tmp / "report"
-    with running_sitl(tmp / "sitl", *sitl_args) as s:
+    with running_sitl(tmp / "sitl", *sitl_args, sensors=sensors) as s:
         cmd = [
             PY,
             "-m",
@@ -282,6 +283,27 @@ def test_fly_log_report_thesis_mission(float_flight: dict) -> None:
     again = json.loads(p.stdout.strip().splitlines()[-1])["summary"]
     assert again["tracking_error"]["max_m"] == pytest.approx(s["tracking_error"]["max_m"], abs=1e-9)
     assert again["duration_s"] == pytest.approx(s["duration_s"], abs=1e-9)
+
+
+def test_default_profile_gps_flies_the_thesis_mission(tmp_path: Path) -> None:
+    """`python -m sitl` as a user starts it (no --sensors: the gps profile, as ArduPilot's and PX4's
+    SITL fly on a simulated GPS) and `ground_station fly`: arming waits for the estimator, the
+    mission completes, the vehicle reports its estimator (ESTIMATOR_STATUS, ESTIMATOR_INNOVATIONS:
+    sent only when it flies on modelled sensors) and the report draws the innovations."""
+    fl = fly(tmp_path, report=True, sensors=None)
+    assert fl["rc"] == 0, fl["stderr"][-2000:]
+    s = fl["result"]["summary"]
+    assert s["completed"] is True, s
+    assert all(w["reached"] for w in s["waypoints"]), s["waypoints"]
+    # the estimate follows the reference (the truth is the GPS's business: docs/sensors.md)
+    assert s["tracking_error"]["max_m"] < 0.5, s["tracking_error"]
+    conn = mavlink_defs.mavlink_connection(str(fl["log"]), robust_parsing=True)
+    types: set[str] = set()
+    while (m := conn.recv_msg()) is not None:
+        types.add(m.get_type())
+    conn.close()
+    assert {"ESTIMATOR_STATUS", "ESTIMATOR_INNOVATIONS"} <= types
+    assert (fl["report"] / "innovations.png").stat().st_size > 20_000
 
 
 def test_fixed_point_controller_flies_the_mission_like_float(float_flight: dict, fixed_flight: dict) -> None:

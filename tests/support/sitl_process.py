@@ -4,6 +4,9 @@
 --state-dir TMP/state --out udpout:127.0.0.1:P ...`` with one free UDP port per GCS link
 (``ports``, or the given ones; ``connect`` is the pymavlink string a ground station listens
 with on the first), stdout/stderr in files under ``tmp``, and reads the children's pids from its first line.
+Without ``--sensors`` in ``extra`` it adds ``--sensors ideal`` (the protocol, failsafe and interop
+tests assert figures of flights on the truth); ``sensors=None`` leaves ``python -m sitl``'s default
+(gps).
 ``stop()`` sends SIGTERM, waits (kills after 15 s), checks that the plant and firmware children
 are gone, and returns ``(exit code, stdout, stderr)``; it is idempotent. Use it as a context
 manager or through the ``sitl_process`` fixture of ``tests/conftest.py``, which stops every
@@ -26,7 +29,8 @@ ROOT = Path(__file__).resolve().parents[2]
 
 class SitlProcess:
     def __init__(self, tmp: Path, *extra: str, n_links: int = 1, speedup: str = "max",
-                 state_dir: Path | None = None, ports: list[int] | None = None) -> None:
+                 state_dir: Path | None = None, ports: list[int] | None = None,
+                 sensors: str | None = "ideal") -> None:
         tmp = Path(tmp)
         tmp.mkdir(parents=True, exist_ok=True)
         self.tmp = tmp
@@ -36,6 +40,8 @@ class SitlProcess:
         self.state_dir = state_dir if state_dir is not None else tmp / "state"
         self.out_path = tmp / f"sitl_{self.port}.out"
         self.err_path = tmp / f"sitl_{self.port}.err"
+        if "--sensors" not in extra:  # protocol tests fly on the truth; ``sensors=None``: the default (gps)
+            extra = (*extra, "--sensors", sensors) if sensors else extra
         cmd = [sys.executable, "-m", "sitl", "--speedup", speedup, "--state-dir", str(self.state_dir), *extra]
         for p in self.ports:
             cmd += ["--out", f"udpout:127.0.0.1:{p}"]
