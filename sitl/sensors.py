@@ -121,10 +121,12 @@ class SensorFaults:
     ``gyro_bias_step``: (t_s, (bx, by, bz) rad/s) -- from t_s on, the gyro reads this much more
     (on top of its modelled bias). ``gps_glitch``: (t_s, duration_s, (dn, de, dd) m) -- the fixes
     describing [t_s, t_s + duration_s) are off by this much in position (a multipath jump; the
-    velocity stays right, as a receiver's Doppler velocity does)."""
+    velocity stays right, as a receiver's Doppler velocity does). ``gps_outage``: (t_s,
+    duration_s) -- no fix describes [t_s, t_s + duration_s) (the receiver lost its satellites)."""
 
     gyro_bias_step: tuple[float, tuple[float, float, float]] | None = None
     gps_glitch: tuple[float, float, tuple[float, float, float]] | None = None
+    gps_outage: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -336,6 +338,9 @@ class SensorModel:
         if k % self.gps_every or k < self.gps_lag:
             return None
         t_us, pos, vel, _ = self._hist[(k - self.gps_lag) % self._hist_n]
+        out = self.faults.gps_outage if self.faults is not None else None
+        if out is not None and out[0] * 1e6 <= t_us < (out[0] + out[1]) * 1e6:
+            return None  # the noise above was drawn: the streams after the outage are unchanged
         a = self._gps_a
         s = math.sqrt(1.0 - a * a)
         sig = (g.gm_sigma_ne_m, g.gm_sigma_ne_m, g.gm_sigma_d_m)

@@ -10,7 +10,9 @@ flight before it acts. Besides a GCS HEARTBEAT, any request only a ground statio
 after another one left (MAVSDK sends its first heartbeat up to 1 s after it starts talking)
 must not be failsafed on the silence of the one that left. The action (RTL or LAND in flight,
 disarm on the ground) is :func:`gcs_link_action`, run by ``Vehicle.task_failsafe``; the sensor-loss
-failsafe (no sensor sample for FS_SENSOR_TOUT of wall time) is :func:`sensor_timeout`.
+failsafe (no sensor sample for FS_SENSOR_TOUT of wall time) is :func:`sensor_timeout`; the
+estimator failsafe (FS_EKF_ENABLE: no position source fused for FS_EKF_TOUT of simulated time in
+flight -> LAND, as ArduCopter's EKF failsafe FS_EKF_ACTION 1) is :func:`estimator_action`.
 """
 
 from __future__ import annotations
@@ -88,3 +90,25 @@ def sensor_timeout(v: Any) -> None:
         v.disarm("sensor timeout")
     v.fc.cut()
     v.send(v.heartbeat_msg())
+
+
+def estimator_action(v: Any, now_s: float) -> None:
+    """The estimator failsafe (modelled sensors only): airborne with no position source fused
+    for FS_EKF_TOUT s (the estimator's ``last_pos_fuse_us``), switch to LAND once per loss (the
+    height stays on the baro, the horizontal estimate drifts on the IMU: land where it is); the
+    latch clears when a position source is fused again (the mode stays LAND, as ArduCopter's)."""
+    e = v.estimator
+    last = getattr(e, "last_pos_fuse_us", None)
+    t_us = getattr(e, "t_us", None)
+    if last is None or t_us is None or v.params.get_int("FS_EKF_ENABLE") == 0:
+        return
+    lost = (t_us - last) * 1e-6 >= v.params.get("FS_EKF_TOUT")
+    if not lost:
+        v.ekf_failsafe = False
+        return
+    if v.ekf_failsafe or not v.armed or not v.airborne:
+        return
+    v.ekf_failsafe = True
+    v.text("EKF failsafe: position lost, LAND", d.MAV_SEVERITY_CRITICAL)
+    if v.mode != cm.LAND:
+        v.set_mode(cm.LAND)

@@ -9,7 +9,7 @@ task_position     100 Hz  reference for the active mode -> controller outer loop
 task_mission       50 Hz  navigator stages, mission executor, landed detector, mode logic
 task_telemetry     50 Hz  streams due (simulated-time rates, see firmware_py.modules.telemetry)
 task_heartbeat      1 Hz  HEARTBEAT
-task_failsafe      10 Hz  GCS-link loss
+task_failsafe      10 Hz  GCS-link loss, battery, estimator (position lost: LAND)
 task_protocols     (any)  mission/parameter protocol retry timers (wall clock)
 ================  ======  =====================================================================
 
@@ -129,6 +129,7 @@ class Vehicle:
         self.armed = False
         self.state: VehicleState | None = None
         self.estimator: Any = None  # the state-estimate stage (set by the runtime): readiness, status
+        self.ekf_failsafe = False  # the estimator failsafe acted for this loss (failsafe.estimator_action)
         self.now_s = 0.0
         self.sensor_ok = True
         self.sensor_loss_in_flight = False
@@ -378,6 +379,7 @@ class Vehicle:
         self.now_s = now_s
         self._battery_failsafe(dt_s)
         fs.gcs_link_action(self, now_s, now_wall_s)
+        fs.estimator_action(self, now_s)
 
     def _battery_failsafe(self, dt_s: float) -> None:
         """Simulated battery (``modules.battery``); low -> RTL (or LAND), critical -> LAND, once each."""

@@ -201,6 +201,12 @@ ESTIMATOR_PARAMS: list[ParamDef] = [
              doc="Height reference of the fusion estimator (sensor profiles other than ideal): 0 baro "
                  "(GPS vertical velocity fused, GPS height not; as PX4's EKF2_HGT_REF 0), 1 GPS height "
                  "(with its time-correlated error state).", type="INT32", reboot_required=True),
+    ParamDef(name="FS_EKF_ENABLE", default=1, min=0, max=1, unit="",
+             doc="Estimator failsafe (modelled sensors): 1 LAND when no position source (GPS, vision) "
+                 "was fused for FS_EKF_TOUT in flight (ArduCopter's FS_EKF_ACTION 1), 0 off.",
+             type="INT32"),
+    ParamDef(name="FS_EKF_TOUT", default=2.0, min=1.0, max=30.0, unit="s",
+             doc="Estimator failsafe: time without a fused position source (simulated time)."),
 ]
 
 ALL_PARAMS: list[ParamDef] = [
