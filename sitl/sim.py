@@ -439,30 +439,47 @@ class _Meter:
         self.tv, self.u_prev, self.t_tv0, self.saturated = [0.0, 0.0, 0.0, 0.0], None, None, False
         self.n_sat = 0  # measured steps with a saturation flag set
 
-    def track(self, t: float, ps, ref_now, v) -> None:
-        """One measured step: state ``ps`` (before the step) against ``ref_now`` (NED)."""
-        u = v.control_signals
+    def track(self, t: float, ps, ref_now, fc) -> None:
+        """One measured step: state ``ps`` (before the step) against ``ref_now`` (NED); ``fc``:
+        the vehicle's control glue (its controller's setpoint, control signals, saturation)."""
+        u = fc.control_signals
         p = ps.pos_ned_m
-        d3 = 0.0
         e_peak, e_sq = self.e_peak, self.e_sq
-        for i in range(3):
-            e = abs(p[i] - ref_now[i])
-            if e > e_peak[i]:
-                e_peak[i] = e
-            e_sq[i] += e * e
-            d3 += e * e
-        self.e3_peak = max(self.e3_peak, math.sqrt(d3))
+        ex = abs(p[0] - ref_now[0])
+        ey = abs(p[1] - ref_now[1])
+        ez = abs(p[2] - ref_now[2])
+        if ex > e_peak[0]:
+            e_peak[0] = ex
+        if ey > e_peak[1]:
+            e_peak[1] = ey
+        if ez > e_peak[2]:
+            e_peak[2] = ez
+        ex2, ey2, ez2 = ex * ex, ey * ey, ez * ez
+        e_sq[0] += ex2
+        e_sq[1] += ey2
+        e_sq[2] += ez2
+        e3 = math.sqrt(ex2 + ey2 + ez2)
+        if e3 > self.e3_peak:
+            self.e3_peak = e3
         self.n_e += 1
-        sp = v.controller.setpoint
-        self.att_peak = max(self.att_peak, abs(ps.euler_rad[0] - sp.roll_rad),
-                            abs(ps.euler_rad[1] - sp.pitch_rad))
-        if self.u_prev is not None:
-            for i in range(4):
-                self.tv[i] += abs(u[i] - self.u_prev[i])
+        sp = fc.controller.setpoint
+        er = ps.euler_rad
+        a_roll, a_pitch = abs(er[0] - sp.roll_rad), abs(er[1] - sp.pitch_rad)
+        if a_roll > self.att_peak:
+            self.att_peak = a_roll
+        if a_pitch > self.att_peak:
+            self.att_peak = a_pitch
+        up = self.u_prev
+        if up is not None:
+            tv = self.tv
+            tv[0] += abs(u[0] - up[0])
+            tv[1] += abs(u[1] - up[1])
+            tv[2] += abs(u[2] - up[2])
+            tv[3] += abs(u[3] - up[3])
         else:
             self.t_tv0 = t
         self.u_prev = u
-        if v.sat_bits:
+        if fc.sat_bits:
             self.saturated = True
             self.n_sat += 1
 
@@ -510,6 +527,8 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
     t_true_liftoff = None
     mass_hat_liftoff = None
     step_pending = cfg.payload_step
+    fc, position = v.fc, traj.position
+    omega_peak = 0.0
     while True:
         ps = plant.state()
         t = ps.time_s
@@ -519,21 +538,34 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
             step_pending = None
         if t_true_liftoff is None and not ps.on_ground:
             t_true_liftoff = t
-        if mass_hat_liftoff is None and ref_start is not None:
-            mass_hat_liftoff = v.controller.internals().get("mass_hat_kg")
-        if ref_start is not None and t > ref_start + traj.duration_s + cfg.settle_s:
-            break
+        if ref_start is None:
+            sp_ = position(t0_traj)
+        else:
+            if mass_hat_liftoff is None:
+                mass_hat_liftoff = v.controller.internals().get("mass_hat_kg")
+            if t > ref_start + traj.duration_s + cfg.settle_s:
+                break
+            sp_ = position(t0_traj + (t - ref_start))
         if t > t_guard:
             break
-        sp_ = traj.sample(t0_traj + (t - ref_start if ref_start is not None else 0.0)).pos_m
         ref_now = (sp_[0], sp_[1], -sp_[2])
         sim.step(ps)  # the firmware flies the step; the metrics are of the state it saw
         if ref_start is not None:
-            meter.track(t, ps, ref_now, v)
-        meter.omega_peak = max(meter.omega_peak, max(ps.omega_rad_s))
+            meter.track(t, ps, ref_now, fc)
+        om = ps.omega_rad_s  # max(omega_peak, max(om)), unrolled
+        w = om[0]
+        if om[1] > w:
+            w = om[1]
+        if om[2] > w:
+            w = om[2]
+        if om[3] > w:
+            w = om[3]
+        if w > omega_peak:
+            omega_peak = w
         if k % rec_every == 0:
             _record(res, t, ps, ref_now, v)
         k += 1
+    meter.omega_peak = omega_peak
     ref_start = nav.follow_t0_s
     res.ref_start_s = ref_start if ref_start is not None else float("nan")
     res.ref_end_s = res.ref_start_s + traj.duration_s

@@ -617,17 +617,7 @@ class MinJerkTrajectory:
         arbitrary time order is correct too.
         """
         starts = self._starts
-        i = self._cursor
-        n = self._n
-        if t_s < starts[i]:
-            i = bisect_right(starts, t_s) - 1
-            if i < 0:
-                i = 0
-        elif i + 1 < n and t_s >= starts[i + 1]:
-            i += 1
-            if i + 1 < n and t_s >= starts[i + 1]:
-                i = bisect_right(starts, t_s) - 1
-        self._cursor = i
+        i = self._locate(t_s)
         T, kx, ky, kz, kw = self._segs[i]
         t = t_s - starts[i]
         hold = False
@@ -654,6 +644,39 @@ class MinJerkTrajectory:
             yaw_rad=yaw,
             yaw_rate_rad_s=yaw_rate,
         )
+
+    def _locate(self, t_s: float) -> int:
+        """Index of the segment of ``t_s`` from the cursor (O(1) for monotonic time)."""
+        starts = self._starts
+        i = self._cursor
+        n = self._n
+        if t_s < starts[i]:
+            i = bisect_right(starts, t_s) - 1
+            if i < 0:
+                i = 0
+        elif i + 1 < n and t_s >= starts[i + 1]:
+            i += 1
+            if i + 1 < n and t_s >= starts[i + 1]:
+                i = bisect_right(starts, t_s) - 1
+        self._cursor = i
+        return i
+
+    def position(self, t_s: float) -> Vec3:
+        """``sample(t_s).pos_m`` alone (the same arithmetic, so the same bits), for a caller
+        that needs only the position at a high rate (the study measures against it every step)."""
+        i = self._locate(t_s)
+        T, kx, ky, kz, _ = self._segs[i]
+        t = t_s - self._starts[i]
+        if t < 0.0:
+            t = 0.0
+        elif t > T:
+            t = T
+        c0, c1, c2, c3, c4, c5 = kx[:6]
+        px = c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5))))
+        c0, c1, c2, c3, c4, c5 = ky[:6]
+        py = c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5))))
+        c0, c1, c2, c3, c4, c5 = kz[:6]
+        return px, py, c0 + t * (c1 + t * (c2 + t * (c3 + t * (c4 + t * c5))))
 
 
 def _pvaj(k: tuple[float, ...], t: float) -> tuple[float, float, float, float]:
