@@ -4,6 +4,13 @@ HAL -> SensorSample -> estimator -> VehicleState -> navigator (PositionReference
 control (AttitudeSetpoint) -> attitude control (ControlSignals) -> mixer (SaturationFlags back).
 
 Frames: earth NED (z down), body FRD; Euler angles ZYX (roll, pitch, yaw) in rad.
+
+Speed: the four messages made on every lockstep step (VehicleState, PositionReference,
+AttitudeSetpoint, ControlSignals) keep every property of a frozen dataclass (fields, equality,
+hash, repr, ``dataclasses.replace``, assignment raises) but have a hand-written ``__init__`` that
+fills the instance dict in one call: the generated frozen ``__init__`` calls
+``object.__setattr__`` once per field, about twice the cost. ``tests/firmware_py/test_topics.py``
+checks that each signature matches its fields and defaults.
 """
 
 from __future__ import annotations
@@ -14,7 +21,10 @@ from typing import NamedTuple
 Vec3 = tuple[float, float, float]
 
 
-@dataclass(frozen=True)
+_Z3: Vec3 = (0.0, 0.0, 0.0)
+
+
+@dataclass(frozen=True, init=False)
 class VehicleState:
     """Estimated (in SITL: ideal) vehicle state at ``time_s``."""
 
@@ -23,23 +33,35 @@ class VehicleState:
     vel_ned_m_s: Vec3
     euler_rad: Vec3
     euler_rate_rad_s: Vec3
-    rates_body_rad_s: Vec3 = (0.0, 0.0, 0.0)
-    accel_ned_m_s2: Vec3 = (0.0, 0.0, 0.0)
+    rates_body_rad_s: Vec3 = _Z3
+    accel_ned_m_s2: Vec3 = _Z3
     rotor_gyro_rad_s: float = 0.0  # Omega = w1 - w2 + w3 - w4 (eq. 3.22)
 
+    def __init__(self, time_s: float, pos_ned_m: Vec3, vel_ned_m_s: Vec3, euler_rad: Vec3,
+                 euler_rate_rad_s: Vec3, rates_body_rad_s: Vec3 = _Z3, accel_ned_m_s2: Vec3 = _Z3,
+                 rotor_gyro_rad_s: float = 0.0) -> None:
+        self.__dict__.update(time_s=time_s, pos_ned_m=pos_ned_m, vel_ned_m_s=vel_ned_m_s, euler_rad=euler_rad,
+                             euler_rate_rad_s=euler_rate_rad_s, rates_body_rad_s=rates_body_rad_s,
+                             accel_ned_m_s2=accel_ned_m_s2, rotor_gyro_rad_s=rotor_gyro_rad_s)
 
-@dataclass(frozen=True)
+
+@dataclass(frozen=True, init=False)
 class PositionReference:
     """Trajectory sample in NED."""
 
     pos_ned_m: Vec3
-    vel_ned_m_s: Vec3 = (0.0, 0.0, 0.0)
-    acc_ned_m_s2: Vec3 = (0.0, 0.0, 0.0)
+    vel_ned_m_s: Vec3 = _Z3
+    acc_ned_m_s2: Vec3 = _Z3
     yaw_rad: float = 0.0
     yaw_rate_rad_s: float = 0.0
 
+    def __init__(self, pos_ned_m: Vec3, vel_ned_m_s: Vec3 = _Z3, acc_ned_m_s2: Vec3 = _Z3,
+                 yaw_rad: float = 0.0, yaw_rate_rad_s: float = 0.0) -> None:
+        self.__dict__.update(pos_ned_m=pos_ned_m, vel_ned_m_s=vel_ned_m_s, acc_ned_m_s2=acc_ned_m_s2,
+                             yaw_rad=yaw_rad, yaw_rate_rad_s=yaw_rate_rad_s)
 
-@dataclass(frozen=True)
+
+@dataclass(frozen=True, init=False)
 class AttitudeSetpoint:
     """What the outer loop hands the inner loop."""
 
@@ -51,8 +73,14 @@ class AttitudeSetpoint:
     yaw_rate_rad_s: float = 0.0
     thrust_n: float = 0.0
 
+    def __init__(self, roll_rad: float, pitch_rad: float, yaw_rad: float, roll_rate_rad_s: float = 0.0,
+                 pitch_rate_rad_s: float = 0.0, yaw_rate_rad_s: float = 0.0, thrust_n: float = 0.0) -> None:
+        self.__dict__.update(roll_rad=roll_rad, pitch_rad=pitch_rad, yaw_rad=yaw_rad,
+                             roll_rate_rad_s=roll_rate_rad_s, pitch_rate_rad_s=pitch_rate_rad_s,
+                             yaw_rate_rad_s=yaw_rate_rad_s, thrust_n=thrust_n)
 
-@dataclass(frozen=True)
+
+@dataclass(frozen=True, init=False)
 class ControlSignals:
     """Thesis control inputs: U1 thrust [N], U2..U4 roll/pitch/yaw torque [N m] (FRD)."""
 
@@ -60,6 +88,9 @@ class ControlSignals:
     u2_nm: float
     u3_nm: float
     u4_nm: float
+
+    def __init__(self, u1_n: float, u2_nm: float, u3_nm: float, u4_nm: float) -> None:
+        self.__dict__.update(u1_n=u1_n, u2_nm=u2_nm, u3_nm=u3_nm, u4_nm=u4_nm)
 
 
 @dataclass(frozen=True)

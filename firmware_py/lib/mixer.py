@@ -77,6 +77,7 @@ __all__ = [
     "geometry_factors",
     "mix_reference",
     "rotor_gyro_sum_rad_s",
+    "saturation_bits",
 ]
 
 from firmware_py.lib.airframe import GEOMETRIES, THESIS_AIRFRAME, Geometry
@@ -165,6 +166,11 @@ class MixerOutput:
     saturated: bool
 
 
+def saturation_bits(mo: MixerOutput) -> int:
+    """The flags of ``mo`` as bits: 1 thrust upper, 2 thrust lower, 4 roll/pitch, 8 yaw."""
+    return (1 * mo.sat_thrust_upper) | (2 * mo.sat_thrust_lower) | (4 * mo.sat_roll_pitch) | (8 * mo.sat_yaw)
+
+
 def invert_4x4(m: Sequence[Sequence[float]]) -> list[list[float]] | None:
     """Inverse of a 4x4 matrix by Gauss-Jordan elimination with partial pivoting on each column,
     scaled by its rows' magnitudes (the mixing matrix mixes N/rad^2 and N m/rad^2 rows); None when
@@ -241,6 +247,26 @@ class Mixer:
         return s0 * w1 + s1 * w2 + s2 * w3 + s3 * w4
 
     # ---------------------------------------------------------------- mix
+    def mix_speeds(self, u1_n: float, u2_nm: float, u3_nm: float,
+                   u4_nm: float) -> tuple[tuple[float, float, float, float], int]:
+        """:meth:`mix` for the control loop: (rotor speeds [rad/s], saturation bits: 1 thrust
+        upper, 2 thrust lower, 4 roll/pitch, 8 yaw). The same arithmetic, so the same speeds;
+        an unsaturated demand (the usual case) builds no :class:`MixerOutput`."""
+        cT0, cT1, cT2, cT3 = self._cT
+        cR0, cR1, cR2, cR3 = self._cR
+        cP0, cP1, cP2, cP3 = self._cP
+        cY0, cY1, cY2, cY3 = self._cY
+        lo, hi = self._lo, self._hi
+        w0 = cT0 * u1_n + (cR0 * u2_nm + cP0 * u3_nm) + cY0 * u4_nm
+        w1 = cT1 * u1_n + (cR1 * u2_nm + cP1 * u3_nm) + cY1 * u4_nm
+        w2 = cT2 * u1_n + (cR2 * u2_nm + cP2 * u3_nm) + cY2 * u4_nm
+        w3 = cT3 * u1_n + (cR3 * u2_nm + cP3 * u3_nm) + cY3 * u4_nm
+        if lo <= w0 <= hi and lo <= w1 <= hi and lo <= w2 <= hi and lo <= w3 <= hi:
+            sqrt = math.sqrt
+            return (sqrt(w0), sqrt(w1), sqrt(w2), sqrt(w3)), 0
+        mo = self.mix(u1_n, u2_nm, u3_nm, u4_nm)
+        return mo.omega_rad_s, saturation_bits(mo)
+
     def mix(self, u1_n: float, u2_nm: float, u3_nm: float, u4_nm: float) -> MixerOutput:
         """Demanded thrust [N] and roll/pitch/yaw torques [N m] -> rotor speeds, with saturation.
 

@@ -21,7 +21,7 @@ from firmware_py.lib.airframe import GEOMETRY_NAMES
 from firmware_py.lib.control import make_controller
 from firmware_py.lib.control.asmc import DEFAULT_TUNING, AsmcTuning
 from firmware_py.lib.control.interface import Controller
-from firmware_py.lib.mixer import Mixer, MixerConfig
+from firmware_py.lib.mixer import Mixer, MixerConfig, saturation_bits
 from firmware_py.lib.mixer_fixed import FixedMixer
 from firmware_py.lib.physics import G_M_S2
 from firmware_py.params import ParamStore
@@ -33,6 +33,19 @@ ZERO4 = (0.0, 0.0, 0.0, 0.0)
 #: sat_bits -> SaturationFlags (built once: the hot path does not allocate them)
 _FLAGS = tuple(SaturationFlags(thrust_upper=bool(b & 1), thrust_lower=bool(b & 2), roll_pitch=bool(b & 4),
                                yaw=bool(b & 8)) for b in range(16))
+
+
+def _speeds_of(mixer: Mixer | FixedMixer):
+    """``f(U1..U4) -> (rotor speeds, saturation bits)`` of ``mixer`` (the float mixer's fast path;
+    the integer mixer through its MixerOutput)."""
+    if isinstance(mixer, Mixer):
+        return mixer.mix_speeds
+
+    def speeds(u1_n: float, u2_nm: float, u3_nm: float, u4_nm: float):
+        mo = mixer.mix(u1_n, u2_nm, u3_nm, u4_nm)
+        return mo.omega_rad_s, saturation_bits(mo)
+
+    return speeds
 
 
 def tuning_from_params(get: Callable[[str], float]) -> AsmcTuning:
@@ -53,6 +66,7 @@ class FlightControl:
         self.controller_name = controller_name
         self.controller: Controller = make_controller(controller_name, design_mass_kg)
         self.mixer = self._make_mixer()
+        self._mix_speeds = _speeds_of(self.mixer)
         self.apply_tuning()
         self.reference = PositionReference(pos_ned_m=(0.0, 0.0, 0.0))
         self.omega_cmd: tuple[float, ...] = ZERO4
@@ -79,6 +93,7 @@ class FlightControl:
             self.apply_tuning()
         if name in MIXER_PARAMS:
             self.mixer = self._make_mixer()
+            self._mix_speeds = _speeds_of(self.mixer)
 
     # ------------------------------------------------------------------ state
     @property
@@ -119,17 +134,15 @@ class FlightControl:
             return self.omega_cmd
         ctl = self.controller
         u = ctl.update_attitude(state, dt_s)
-        mo = self.mixer.mix(u.u1_n, u.u2_nm, u.u3_nm, u.u4_nm)
-        bits = (1 * mo.sat_thrust_upper) | (2 * mo.sat_thrust_lower) | (4 * mo.sat_roll_pitch) | (
-            8 * mo.sat_yaw)
+        u1, u2, u3, u4 = u.u1_n, u.u2_nm, u.u3_nm, u.u4_nm
+        w, bits = self._mix_speeds(u1, u2, u3, u4)  # floats (the integer mixer converts at its boundary)
         ctl.notify_saturation(_FLAGS[bits])
         self.sat_bits = bits
-        w = mo.omega_rad_s  # floats (the integer mixer converts at its boundary too)
         if not ctl.airborne:
             spin = self.params.get("MOT_SPIN_ARM")  # spool-up never below the armed idle speed
             w = tuple(max(x, spin) for x in w)
         self.omega_cmd = w
-        self.control_signals = (u.u1_n, u.u2_nm, u.u3_nm, u.u4_nm)
+        self.control_signals = (u1, u2, u3, u4)
         return w
 
     def position(self, state: VehicleState, ref: PositionReference, dt_s: float) -> None:

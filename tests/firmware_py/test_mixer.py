@@ -203,3 +203,24 @@ def test_bad_config_messages():
         MixerConfig(b_n_s2=0.0)
     with pytest.raises(ValueError, match="singular"):
         Mixer(MixerConfig(geometry=((1, 1, 1), (1, 1, 1), (-1, -1, -1), (1, -1, 1))))
+
+
+def test_mix_speeds_is_mix_to_the_bit():
+    """The control loop's fast path gives mix()'s speeds and flags, saturated or not."""
+    import random
+
+    from firmware_py.lib.mixer import saturation_bits
+
+    rng = random.Random(7)
+    for geometry in ("thesis", "plus", "x"):
+        mx = Mixer(MixerConfig(geometry=geometry))
+        hover = 4.9
+        seen = set()
+        for _ in range(3000):
+            u = (rng.uniform(0.0, 3.0 * hover), rng.gauss(0.0, 0.05), rng.gauss(0.0, 0.05),
+                 rng.gauss(0.0, 0.01))
+            w, bits = mx.mix_speeds(*u)
+            mo = mx.mix(*u)
+            assert w == mo.omega_rad_s and bits == saturation_bits(mo)
+            seen.add(bits)
+        assert 0 in seen and len(seen) > 2  # both paths were exercised
