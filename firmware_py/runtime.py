@@ -120,7 +120,6 @@ class FlightStack:
         # "passthrough" (sensor profile ideal: the simulator's truth) or "fusion" (raw sensors)
         self.estimator = make_estimator(estimator, float(params.get("ATT_RATE_HZ")))
         self.scheduler = Scheduler(self._task_specs())
-        self._motor_task = next(r.name for r in TASK_TABLE if r.outputs_motors)
         self.state = None
         self.omega_cmd: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
         self.now_us = 0
@@ -142,7 +141,8 @@ class FlightStack:
         for row in TASK_TABLE:
             rate = float(self.params.get(row.rate)) if isinstance(row.rate, str) else float(row.rate)
             specs.append(TaskSpec(name=row.name, fn=getattr(self, "_t_" + row.name), rate_hz=rate,
-                                  budget_us=row.budget_us, priority=row.priority))
+                                  budget_us=row.budget_us, priority=row.priority,
+                                  after=self._write_motors if row.outputs_motors else None))
         return specs
 
     def _mav_factory(self):
@@ -182,9 +182,9 @@ class FlightStack:
     def _t_heartbeat(self, now_s: float, dt_s: float) -> None:
         self.vehicle.task_heartbeat(now_s, self.wall_clock())
 
-    def _after_task(self, spec: TaskSpec) -> None:
-        if spec.name == self._motor_task:
-            self.motors.write(self.now_us, self.omega_cmd, bool(self.vehicle.armed))
+    def _write_motors(self) -> None:
+        """Right after the motor task (its row's ``outputs_motors``): the rotor commands out."""
+        self.motors.write(self.now_us, self.omega_cmd, bool(self.vehicle.armed))
 
     # ------------------------------------------------------------------ GCS
     def service_gcs(self, now_wall: float) -> None:
@@ -257,7 +257,7 @@ class FlightStack:
             self.say(f"sensor data again at {time_us * 1e-6:.3f} s")
         self.now_us = time_us
         self.state = self.estimator.update(self.sensors.sample(), self.motors.last_omega_rad_s)
-        self.scheduler.tick(time_us, self._after_task)
+        self.scheduler.tick(time_us)
         if self.motors.last_time_us != time_us:  # attitude not due this step: hold the command
             self.motors.write(time_us, self.omega_cmd, bool(self.vehicle.armed))
         self.steps += 1

@@ -64,13 +64,14 @@ from __future__ import annotations
 import argparse
 import math
 import signal
+import struct
 import sys
 import time
 from dataclasses import dataclass
 from typing import Any
 
 import mavlink_defs
-from firmware_py.hal import UdpHilLink, f32_round, tcp_hil
+from firmware_py.hal import UdpHilLink, tcp_hil
 from firmware_py.lib.geo import LocalFrame
 from firmware_py.lib.physics import G0_M_S2
 from firmware_py.lib.rotation import rotate_ned_to_body
@@ -200,10 +201,12 @@ def hil_sample(st, time_us: int, g_m_s2: float) -> SensorSample:
     :class:`HilPacketBuilder` puts in float32 fields (LOCAL_POSITION_NED, HIL_STATE_QUATERNION's
     attitude and rates, HIL_SENSOR's accelerometer), rounded to float32 as the wire rounds them.
     The in-process simulator (``sitl.sim``) hands this to the firmware instead of the datagram."""
-    v = f32_round((*st.quat_wxyz, *st.rates_body_rad_s, *specific_force_body(st, g_m_s2),
-                   *st.pos_ned_m, *st.vel_ned_m_s))
-    return SensorSample(time_us=time_us, quat_wxyz=v[0:4], rates_body_rad_s=v[4:7],
-                        specific_force_body_m_s2=v[7:10], pos_ned_m=v[10:13], vel_ned_m_s=v[13:16])
+    v = _F32X16.unpack(_F32X16.pack(*st.quat_wxyz, *st.rates_body_rad_s, *specific_force_body(st, g_m_s2),
+                                    *st.pos_ned_m, *st.vel_ned_m_s))
+    return SensorSample(time_us, v[0:4], v[4:7], v[7:10], v[10:13], v[13:16])
+
+
+_F32X16 = struct.Struct("<16f")  # hil_sample's float32 rounding (f32_round of 16 values, compiled once)
 
 
 def sensor_frames(model, st, time_us: int, g_m_s2: float):

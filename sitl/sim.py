@@ -227,28 +227,31 @@ class InProcessSitl:
     def step(self, st=None) -> None:
         """One lockstep step: sensors -> firmware -> rotor commands -> physics (``st``: the
         plant's state now, if the caller has it already)."""
-        if self.gcs_heartbeats and self.t_us % 1_000_000 == 0:
+        t_us = self.t_us
+        if self.gcs_heartbeats and t_us % 1_000_000 == 0:
             self.last_gcs_heartbeat_s = self.now_s()
             self.send(self.gcs_link.mav.heartbeat_encode(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+        plant = self.plant
         if st is None:
-            st = self.plant.state()
+            st = plant.state()
         if self.sensor_model is None:
-            sample = hil_sample(st, self.t_us, self.g_m_s2)
+            sample = hil_sample(st, t_us, self.g_m_s2)
             if self.sample_filter is not None:
                 sample = self.sample_filter(sample)
             self.sensors.put(sample)
         else:  # what the plant process would send (HIL_SENSOR, HIL_GPS, ODOMETRY), decoded alike
-            fr = sensor_frames(self.sensor_model, st, self.t_us, self.g_m_s2)
+            fr = sensor_frames(self.sensor_model, st, t_us, self.g_m_s2)
             if self.sample_filter is not None:
                 fr = self.sample_filter(fr)
             self.sensors.put_fields(fr.time_us, fr.accel, fr.gyro, fr.mag, fr.abs_pressure_hpa,
                                     fr.fields_updated, fr.gps, fr.odom)
-        self.stack.note_sensor_data(self.wall_clock())
-        self.stack.step(self.t_us)
-        self.plant.set_motor_commands(commands_from_controls(self.motors.controls, self.omega_max_rad_s,
-                                                             self._cmd))
-        self.plant.step(self.n_phys)
-        self.t_us += self.step_us
+        stack = self.stack
+        stack.note_sensor_data(self.wall_clock())
+        stack.step(t_us)
+        plant.set_motor_commands(commands_from_controls(self.motors.controls, self.omega_max_rad_s,
+                                                        self._cmd))
+        plant.step(self.n_phys)
+        self.t_us = t_us + self.step_us
 
     def run_s(self, seconds: float, until=None) -> bool:
         end_us = self.t_us + int(round(seconds * 1e6))

@@ -63,6 +63,9 @@ def f32_round(values: Sequence[float]) -> tuple[float, ...]:
     return s.unpack(s.pack(*values))
 
 
+_F32X4 = struct.Struct("<4f")
+
+
 class MemoryMotorOutput:
     """In-memory HAL motor output: the same scaling and float32 rounding as
     :class:`HilMotorOutput` (``controls``, what the plant receives), no socket."""
@@ -72,16 +75,17 @@ class MemoryMotorOutput:
             raise HalError(f"motor output: omega_max_rad_s must be > 0, got {omega_max_rad_s!r}")
         self.omega_max_rad_s = float(omega_max_rad_s)
         self._inv = 1.0 / self.omega_max_rad_s
+        self._c = [0.0, 0.0, 0.0, 0.0]  # scratch of scale_controls
         self.controls: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self.armed = False
         self.last_time_us: int | None = None
         self.last_omega_rad_s: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
     def write(self, time_us: int, omega_rad_s: Sequence[float], armed: bool) -> None:
-        c = scale_controls(omega_rad_s, self._inv, [0.0, 0.0, 0.0, 0.0])
+        c0, c1, c2, c3 = scale_controls(omega_rad_s, self._inv, self._c)
         om = self.omega_max_rad_s
-        self.last_omega_rad_s = (c[0] * om, c[1] * om, c[2] * om, c[3] * om)
-        self.controls = f32_round(c)  # type: ignore[assignment]
+        self.last_omega_rad_s = (c0 * om, c1 * om, c2 * om, c3 * om)
+        self.controls = _F32X4.unpack(_F32X4.pack(c0, c1, c2, c3))  # f32_round, compiled once
         self.armed = bool(armed)
         self.last_time_us = time_us
 

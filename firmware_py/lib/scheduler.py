@@ -20,9 +20,11 @@ Design (after ArduPilot's ``SCHED_TASK`` table and Betaflight's task list)
   ``budget_us``) and a p99 over the last :data:`RING_SIZE` runs (a fixed preallocated ring, so
   the hot path does not allocate). :meth:`Scheduler.stats` returns :class:`TaskStatsRecord`
   values whose field names are the TASK_STATS message fields (mavlink_defs/asmc.xml).
-- ``after(spec)``: an optional hook called right after a task ran (not timed). The firmware uses
-  it to send the motor output as soon as the attitude task has produced it, before the slower
-  tasks of the same step run (they then overlap with the plant's physics step).
+- ``TaskSpec.after()``: an optional hook of one row, called right after that task ran (not
+  timed). The firmware uses it to send the motor output as soon as the attitude task has
+  produced it, before the slower tasks of the same step run (they then overlap with the plant's
+  physics step). ``tick(now_us, after)`` also takes a hook called after every task as
+  ``after(spec)``.
 """
 
 from __future__ import annotations
@@ -41,7 +43,7 @@ class TaskSpec:
 
     name: <= 16 characters (TASK_STATS.name is char[16]); fn(now_s, dt_s) -> None;
     rate_hz: run rate in simulated time [Hz]; budget_us: CPU time allowed per run [us];
-    priority: order within one tick, lower first.
+    priority: order within one tick, lower first; after: None or a hook run right after the task.
     """
 
     name: str
@@ -49,6 +51,7 @@ class TaskSpec:
     rate_hz: float
     budget_us: float
     priority: int = 0
+    after: Callable[[], None] | None = None  # called right after each run (not timed)
 
     def __post_init__(self) -> None:
         if not self.name or len(self.name) > 16:
@@ -77,11 +80,13 @@ class TaskStatsRecord:
 
 
 class _TaskState:
-    __slots__ = ("spec", "period_us", "next_due_us", "last_run_us", "runs", "overruns", "sum_us",
-                 "max_us", "ring", "ring_pos", "skipped", "budget_s", "dt_max_s")
+    __slots__ = ("spec", "fn", "after", "period_us", "next_due_us", "last_run_us", "runs", "overruns",
+                 "sum_us", "max_us", "ring", "ring_pos", "skipped", "budget_s", "dt_max_s")
 
     def __init__(self, spec: TaskSpec) -> None:
         self.spec = spec
+        self.fn = spec.fn
+        self.after = spec.after
         self.period_us = max(1, int(round(1e6 / spec.rate_hz)))
         self.next_due_us: int | None = None
         self.last_run_us: int | None = None
@@ -140,7 +145,7 @@ class Scheduler:
                 if dt_s > st.dt_max_s:
                     dt_s = st.dt_max_s
             t0 = perf()
-            st.spec.fn(now_s, dt_s)
+            st.fn(now_s, dt_s)
             el = perf() - t0
             st.last_run_us = now_us
             nd += st.period_us
@@ -159,6 +164,8 @@ class Scheduler:
             st.ring[p] = us
             st.ring_pos = p + 1 if p + 1 < RING_SIZE else 0
             ran += 1
+            if st.after is not None:
+                st.after()
             if after is not None:
                 after(st.spec)
         return ran

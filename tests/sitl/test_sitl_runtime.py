@@ -88,6 +88,19 @@ def test_scheduler_overruns_backwards_and_missed_steps():
     assert s.stats()[1].skipped_count == 1
 
 
+def test_scheduler_row_hook_runs_right_after_its_task_only():
+    log = []
+    specs = _table(log)
+    specs[1] = TaskSpec(name="position", fn=specs[1].fn, rate_hz=100, budget_us=1e6, priority=1,
+                        after=lambda: log.append(("after-position", None, None)))
+    s = Scheduler(specs)
+    for k in range(8):
+        s.tick(k * 2500)
+    names = [n for n, _, _ in log]
+    assert names.count("after-position") == 2  # once per position run, no other task's
+    assert all(names[i - 1] == "position" for i, n in enumerate(names) if n == "after-position")
+
+
 def test_scheduler_rejects_bad_table():
     with pytest.raises(ValueError, match="name"):
         TaskSpec(name="a_name_longer_than_16", fn=lambda n, d: None, rate_hz=1, budget_us=1)
