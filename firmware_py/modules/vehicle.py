@@ -48,7 +48,7 @@ Split by concern: message routing in ``firmware_py.modules.router``, command han
 ``firmware_py.modules.guided``, MAVLink FTP in ``firmware_py.modules.ftp``, message builders (HEARTBEAT,
 MISSION_CURRENT, the streams) in ``firmware_py.modules.telemetry``, the mission-rate commander step in
 ``firmware_py.modules.modes``, the GCS-link and sensor-loss failsafe actions in
-``firmware_py.modules.failsafe``.
+``firmware_py.modules.failsafe``, arming and disarming in ``firmware_py.modules.arming``.
 
 Coordinates: ``VehicleState.pos_ned_m`` is NED about ``home`` (the SITL plant's origin); with
 ``home=None`` no global frame exists until ``set_home`` (or DO_SET_HOME) provides it, and arming
@@ -66,9 +66,9 @@ from firmware_py.lib.control.interface import Controller
 from firmware_py.lib.geo import LocalFrame
 from firmware_py.lib.physics import G_M_S2
 from firmware_py.lib.trajectory import MinJerkTrajectory
+from firmware_py.modules import arming, modes, router
 from firmware_py.modules import commander as cm
 from firmware_py.modules import failsafe as fs
-from firmware_py.modules import modes, router
 from firmware_py.modules import security as security_mod
 from firmware_py.modules import telemetry as tm
 from firmware_py.modules.battery import BatterySim
@@ -228,13 +228,7 @@ class Vehicle:
         return d.MAV_LANDED_STATE_IN_AIR
 
     def prearm_reason(self) -> str | None:
-        g = self.params.get
-        return cm.prearm_failure(cm.ArmContext(
-            have_state=self._have_state, sensor_ok=self.sensor_ok, home_known=self.frame is not None,
-            state=self.state, flying=self.airborne, upload_in_progress=self.mission.upload_in_progress,
-            mode=self.mode, battery_pct=self.battery.remaining_pct(g("BATT_CAPACITY")),
-            battery_low_pct=g("BATT_LOW_PCT") if self.params.get_int("FS_BATT_ENABLE") else None,
-            estimator_ready=getattr(self.estimator, "ready", True)))
+        return arming.prearm_reason(self)
 
     def take_outbox(self) -> list[tuple[int | None, Any]]:
         out, self._outbox = self._outbox, []
@@ -264,42 +258,12 @@ class Vehicle:
             self.mission.current_seq = self.executor.current
             self.send(self.mission_current_msg())
 
-    # ================================================================== arming and modes
+    # ================================================================== arming (firmware_py.modules.arming)
     def arm(self, force: bool = False) -> tuple[bool, str]:
-        if self.armed:
-            return True, "already armed"
-        if not force:
-            reason = self.prearm_reason()
-            if reason is not None:
-                self.text(f"PreArm: {reason}", SEV_CRITICAL)
-                return False, reason
-        if self.state is None:
-            return False, "no vehicle state"
-        self.armed = True
-        self.battery_failsafe = 0  # a still-low battery triggers again in this flight
-        self._reset_flight()
-        self.nav.yaw_rad = self.state.euler_rad[2]
-        self.nav.ground_alt_m = -self.state.pos_ned_m[2]
-        self.text("Arming motors", SEV_INFO)
-        self.send(self.heartbeat_msg())
-        return True, ""
+        return arming.arm(self, force)
 
     def disarm(self, reason: str = "") -> None:
-        if not self.armed:
-            return
-        self.armed = False
-        self._reset_flight()
-        self.executor.pause()
-        self.text(f"Disarming motors{': ' + reason if reason else ''}", SEV_INFO)
-        self.send(self.heartbeat_msg())
-
-    def _reset_flight(self) -> None:
-        self.fc.reset()
-        self.guided_takeoff = False
-        self.nav.reset()
-        self.nav.speed_override_m_s = None
-        self.land_detector.reset()
-        self.contact_monitor.reset()
+        arming.disarm(self, reason)
 
     def pos(self) -> tuple[float, float, float]:
         return self.state.pos_ned_m if self.state is not None else (0.0, 0.0, 0.0)
