@@ -217,11 +217,10 @@ class HilSensorInput:
             vel = (sq.vx * 0.01, sq.vy * 0.01, sq.vz * 0.01)
         sn = self.sensor
         w, x, y, z = sq.attitude_quaternion
-        return SensorSample(
-            time_us=sq.time_usec, quat_wxyz=(w, x, y, z),
-            rates_body_rad_s=(sq.rollspeed, sq.pitchspeed, sq.yawspeed),
-            specific_force_body_m_s2=(sn.xacc, sn.yacc, sn.zacc) if sn is not None else None,
-            pos_ned_m=pos, vel_ned_m_s=vel)
+        # SensorSample(time_us, quat_wxyz, rates_body_rad_s, specific_force_body_m_s2, pos_ned_m,
+        # vel_ned_m_s), positional (once per lockstep step)
+        return SensorSample(sq.time_usec, (w, x, y, z), (sq.rollspeed, sq.pitchspeed, sq.yawspeed),
+                            (sn.xacc, sn.yacc, sn.zacc) if sn is not None else None, pos, vel)
 
 
 # ------------------------------------------------------------------------------------ HIL link
