@@ -152,7 +152,7 @@ class FlightStack:
         self.vehicle = self._vehicle_factory(params=self.params, mav_factory=self._mav_factory,
                                              state_dir=self.state_dir, home=home,
                                              controller_name=self.controller_name, security=self.security)
-        self.vehicle.set_task_stats_source(self.task_stats_tuples)
+        self.vehicle.set_task_stats_source(self.task_stat)
         self.vehicle.estimator = self.estimator  # pre-arm readiness, ESTIMATOR_STATUS
         where = f"home {home[0]:.7f} {home[1]:.7f} {home[2]:.2f} m" if home else "no home yet"
         self.say(f"vehicle up: sysid {self.sysid}, controller {self.controller_name}, {where}")
@@ -161,6 +161,14 @@ class FlightStack:
         """Per task (name, rate_hz, budget_us, mean_us, max_us, p99_us, run_count, overrun_count)."""
         return [(r.name, r.rate_hz, r.budget_us, r.mean_us, r.max_us, r.p99_us, r.run_count,
                  r.overrun_count) for r in self.scheduler.stats()]
+
+    def task_stat(self, index: int) -> tuple[int, int, tuple]:
+        """(i, task count, the tuple of :meth:`task_stats_tuples` of task i = index mod count):
+        one TASK_STATS message's worth, without the other tasks' percentiles."""
+        n = len(self.scheduler.table)
+        r = self.scheduler.stats(index % n)[0]
+        return r.task_index, n, (r.name, r.rate_hz, r.budget_us, r.mean_us, r.max_us, r.p99_us,
+                                 r.run_count, r.overrun_count)
 
     # ------------------------------------------------------------------ tasks (table rows)
     def _t_attitude(self, now_s: float, dt_s: float) -> None:

@@ -29,6 +29,7 @@ Design (after ArduPilot's ``SCHED_TASK`` table and Betaflight's task list)
 
 from __future__ import annotations
 
+import heapq
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -170,24 +171,29 @@ class Scheduler:
                 after(st.spec)
         return ran
 
-    def stats(self) -> list[TaskStatsRecord]:
-        """Per-task statistics, in table order."""
+    def stats(self, index: int | None = None) -> list[TaskStatsRecord]:
+        """Per-task statistics, in table order (``index``: only that task's, a list of one)."""
         n = len(self._states)
-        out = []
-        for i, st in enumerate(self._states):
-            k = min(st.runs, RING_SIZE)
-            if k:
-                window = sorted(st.ring[:k]) if st.runs < RING_SIZE else sorted(st.ring)
-                p99 = window[min(k - 1, int(0.99 * k))]
-            else:
-                p99 = 0.0
-            out.append(TaskStatsRecord(
-                task_index=i, task_count=n, name=st.spec.name, rate_hz=st.spec.rate_hz,
-                budget_us=st.spec.budget_us, mean_us=(st.sum_us / st.runs) if st.runs else 0.0,
-                max_us=st.max_us, p99_us=p99, run_count=st.runs, overrun_count=st.overruns,
-                skipped_count=st.skipped,
-            ))
-        return out
+        which = range(n) if index is None else (index,)
+        return [self._record(i, n) for i in which]
+
+    def _record(self, i: int, n: int) -> TaskStatsRecord:
+        st = self._states[i]
+        k = min(st.runs, RING_SIZE)
+        if k:
+            # the element at index min(k - 1, int(0.99 k)) of the sorted window, found as the
+            # (k - index)-th largest: a small heap instead of sorting 512 values (TASK_STATS
+            # streams these several times a second)
+            top = k - min(k - 1, int(0.99 * k))
+            p99 = heapq.nlargest(top, st.ring[:k] if st.runs < RING_SIZE else st.ring)[-1]
+        else:
+            p99 = 0.0
+        return TaskStatsRecord(
+            task_index=i, task_count=n, name=st.spec.name, rate_hz=st.spec.rate_hz,
+            budget_us=st.spec.budget_us, mean_us=(st.sum_us / st.runs) if st.runs else 0.0,
+            max_us=st.max_us, p99_us=p99, run_count=st.runs, overrun_count=st.overruns,
+            skipped_count=st.skipped,
+        )
 
 
 def format_stats(records: Sequence[TaskStatsRecord]) -> str:

@@ -390,19 +390,19 @@ def autopilot_version_msg(v: Any) -> Any:
 
 class TaskStatsCycle:
     """The scheduler's statistics, one task per TASK_STATS message, cycling through the table.
-    ``source()`` returns per task (name, rate_hz, budget_us, mean_us, max_us, p99_us, runs, overruns)."""
+    ``source(index)`` returns (i, task count, (name, rate_hz, budget_us, mean_us, max_us, p99_us,
+    runs, overruns)) of task i = index modulo the count (the runtime's ``FlightStack.task_stat``)."""
 
     def __init__(self) -> None:
         self.source = None
         self.index = 0
 
     def next(self) -> tuple[int, int, tuple] | None:
-        recs = list(self.source()) if self.source is not None else []
-        if not recs:
+        got = self.source(self.index) if self.source is not None else None
+        if got is None:
             return None
-        i = self.index % len(recs)
-        self.index = i + 1
-        return i, len(recs), recs[i]
+        self.index = got[0] + 1
+        return got
 
 
 def next_task_stats_msg(v: Any, now_s: float) -> Any | None:

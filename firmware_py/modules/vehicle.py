@@ -156,7 +156,7 @@ class Vehicle:
         if hasattr(self, "executor"):
             self.executor.frame = self.frame
 
-    def set_task_stats_source(self, fn: Callable[[], list]) -> None:
+    def set_task_stats_source(self, fn: Callable[[int], tuple | None]) -> None:
         self.task_stats.source = fn
 
     def _on_param(self, name: str, value: float) -> None:

@@ -496,3 +496,23 @@ def test_noisy_profile_same_estimate_in_process_and_in_sitl(tmp_path, profile):
     zs = {b[k][2] for k in common if k[0] == "LOCAL_POSITION_NED"}
     assert len(zs) > 5 and max(abs(z) for z in zs) > 0.0
     assert sim.stack.estimator.fused["baro"] > 0
+
+
+def test_task_stats_stream_cycles_through_the_table():
+    """TASK_STATS (TEL_TASK_HZ) carries one task per message, in table order, with the counts the
+    scheduler has (each message computes only its own task's percentile)."""
+    from sitl.plant import Plant, VehicleParams
+    from sitl.sim import InProcessSitl
+
+    sim = InProcessSitl(Plant(VehicleParams.for_mass(0.5), physics_hz=1200), home=ADAMA_HOME,
+                        params={"TEL_TASK_HZ": 50.0})
+    sim.run_s(0.5)
+    msgs = [m for m in sim.poll_gcs() if m.get_type() == "TASK_STATS"]
+    table = sim.stack.scheduler.stats()
+    assert len(msgs) >= 2 * len(table)
+    assert [m.task_index for m in msgs[:len(table)]] == list(range(len(table)))
+    assert all(m.task_count == len(table) for m in msgs)
+    assert [m.name for m in msgs[:len(table)]] == [r.name for r in table]
+    last = {m.task_index: m for m in msgs}
+    att = next(r for r in table if r.name == "attitude")
+    assert 0 < last[att.task_index].run_count <= att.run_count  # sent during the run
