@@ -45,11 +45,15 @@ def main() -> int:
             continue
         if hasattr(c, "start"):
             c.start()
-            for _ in range(2000):  # through the lift-off phase
-                c.update_position(VehicleState(time_s=0.0, pos_ned_m=(0, 0, -0.1), vel_ned_m_s=(0, 0, -0.1),
-                                               euler_rad=(0, 0, 0), euler_rate_rad_s=(0, 0, 0)), ref, 0.01)
+            for i in range(2000):  # through the lift-off phase: time runs, the vehicle climbs
+                c.update_position(VehicleState(time_s=i * 0.01, pos_ned_m=(0, 0, -0.1),
+                                               vel_ned_m_s=(0, 0, -0.3), euler_rad=(0, 0, 0),
+                                               euler_rate_rad_s=(0, 0, 0), accel_ned_m_s2=(0.0, 0.0, -1.0)),
+                                  ref, 0.01)
                 if c.airborne:
                     break
+            if not c.airborne:  # the inner-step row would time the spool-up's early return
+                raise RuntimeError(f"bench_core: {name} did not lift off")
         figs[f"{name} outer step"] = _per_call_us(lambda c=c: c.update_position(st, ref, 0.01), 5000)
         figs[f"{name} inner step"] = _per_call_us(lambda c=c: c.update_attitude(st, 0.0025), 5000)
     mx = Mixer()
