@@ -121,7 +121,6 @@ class FlightStack:
         self.estimator = make_estimator(estimator, float(params.get("ATT_RATE_HZ")),
                                         params.get_int("EKF_HGT_REF"))
         self.scheduler = Scheduler(self._task_specs())
-        self._motor_task = next(r.name for r in TASK_TABLE if r.outputs_motors)
         self.state = None
         self.omega_cmd: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
         self.now_us = 0
@@ -143,7 +142,8 @@ class FlightStack:
         for row in TASK_TABLE:
             rate = float(self.params.get(row.rate)) if isinstance(row.rate, str) else float(row.rate)
             specs.append(TaskSpec(name=row.name, fn=getattr(self, "_t_" + row.name), rate_hz=rate,
-                                  budget_us=row.budget_us, priority=row.priority))
+                                  budget_us=row.budget_us, priority=row.priority,
+                                  after=self._write_motors if row.outputs_motors else None))
         return specs
 
     def _mav_factory(self):
@@ -153,7 +153,7 @@ class FlightStack:
         self.vehicle = self._vehicle_factory(params=self.params, mav_factory=self._mav_factory,
                                              state_dir=self.state_dir, home=home,
                                              controller_name=self.controller_name, security=self.security)
-        self.vehicle.set_task_stats_source(self.task_stats_tuples)
+        self.vehicle.set_task_stats_source(self.task_stat)
         self.vehicle.estimator = self.estimator  # pre-arm readiness, ESTIMATOR_STATUS
         where = f"home {home[0]:.7f} {home[1]:.7f} {home[2]:.2f} m" if home else "no home yet"
         self.say(f"vehicle up: sysid {self.sysid}, controller {self.controller_name}, {where}")
@@ -162,6 +162,14 @@ class FlightStack:
         """Per task (name, rate_hz, budget_us, mean_us, max_us, p99_us, run_count, overrun_count)."""
         return [(r.name, r.rate_hz, r.budget_us, r.mean_us, r.max_us, r.p99_us, r.run_count,
                  r.overrun_count) for r in self.scheduler.stats()]
+
+    def task_stat(self, index: int) -> tuple[int, int, tuple]:
+        """(i, task count, the tuple of :meth:`task_stats_tuples` of task i = index mod count):
+        one TASK_STATS message's worth, without the other tasks' percentiles."""
+        n = len(self.scheduler.table)
+        r = self.scheduler.stats(index % n)[0]
+        return r.task_index, n, (r.name, r.rate_hz, r.budget_us, r.mean_us, r.max_us, r.p99_us,
+                                 r.run_count, r.overrun_count)
 
     # ------------------------------------------------------------------ tasks (table rows)
     def _t_attitude(self, now_s: float, dt_s: float) -> None:
@@ -183,9 +191,9 @@ class FlightStack:
     def _t_heartbeat(self, now_s: float, dt_s: float) -> None:
         self.vehicle.task_heartbeat(now_s, self.wall_clock())
 
-    def _after_task(self, spec: TaskSpec) -> None:
-        if spec.name == self._motor_task:
-            self.motors.write(self.now_us, self.omega_cmd, bool(self.vehicle.armed))
+    def _write_motors(self) -> None:
+        """Right after the motor task (its row's ``outputs_motors``): the rotor commands out."""
+        self.motors.write(self.now_us, self.omega_cmd, bool(self.vehicle.armed))
 
     # ------------------------------------------------------------------ GCS
     def service_gcs(self, now_wall: float) -> None:
@@ -258,7 +266,7 @@ class FlightStack:
             self.say(f"sensor data again at {time_us * 1e-6:.3f} s")
         self.now_us = time_us
         self.state = self.estimator.update(self.sensors.sample(), self.motors.last_omega_rad_s)
-        self.scheduler.tick(time_us, self._after_task)
+        self.scheduler.tick(time_us)
         if self.motors.last_time_us != time_us:  # attitude not due this step: hold the command
             self.motors.write(time_us, self.omega_cmd, bool(self.vehicle.armed))
         self.steps += 1

@@ -260,28 +260,31 @@ class InProcessSitl:
     def step(self, st=None) -> None:
         """One lockstep step: sensors -> firmware -> rotor commands -> physics (``st``: the
         plant's state now, if the caller has it already)."""
-        if self.gcs_heartbeats and self.t_us % 1_000_000 == 0:
+        t_us = self.t_us
+        if self.gcs_heartbeats and t_us % 1_000_000 == 0:
             self.last_gcs_heartbeat_s = self.now_s()
             self.send(self.gcs_link.mav.heartbeat_encode(d.MAV_TYPE_GCS, d.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3))
+        plant = self.plant
         if st is None:
-            st = self.plant.state()
+            st = plant.state()
         if self.sensor_model is None:
-            sample = hil_sample(st, self.t_us, self.g_m_s2)
+            sample = hil_sample(st, t_us, self.g_m_s2)
             if self.sample_filter is not None:
                 sample = self.sample_filter(sample)
             self.sensors.put(sample)
         else:  # what the plant process would send (HIL_SENSOR, HIL_GPS, ODOMETRY), decoded alike
-            fr = sensor_frames(self.sensor_model, st, self.t_us, self.g_m_s2)
+            fr = sensor_frames(self.sensor_model, st, t_us, self.g_m_s2)
             if self.sample_filter is not None:
                 fr = self.sample_filter(fr)
             self.sensors.put_fields(fr.time_us, fr.accel, fr.gyro, fr.mag, fr.abs_pressure_hpa,
                                     fr.fields_updated, fr.gps, fr.odom)
-        self.stack.note_sensor_data(self.wall_clock())
-        self.stack.step(self.t_us)
-        self.plant.set_motor_commands(commands_from_controls(self.motors.controls, self.omega_max_rad_s,
-                                                             self._cmd))
-        self.plant.step(self.n_phys)
-        self.t_us += self.step_us
+        stack = self.stack
+        stack.note_sensor_data(self.wall_clock())
+        stack.step(t_us)
+        plant.set_motor_commands(commands_from_controls(self.motors.controls, self.omega_max_rad_s,
+                                                        self._cmd))
+        plant.step(self.n_phys)
+        self.t_us = t_us + self.step_us
 
     def run_s(self, seconds: float, until=None) -> bool:
         end_us = self.t_us + int(round(seconds * 1e6))
@@ -472,30 +475,47 @@ class _Meter:
         self.tv, self.u_prev, self.t_tv0, self.saturated = [0.0, 0.0, 0.0, 0.0], None, None, False
         self.n_sat = 0  # measured steps with a saturation flag set
 
-    def track(self, t: float, ps, ref_now, v) -> None:
-        """One measured step: state ``ps`` (before the step) against ``ref_now`` (NED)."""
-        u = v.control_signals
+    def track(self, t: float, ps, ref_now, fc) -> None:
+        """One measured step: state ``ps`` (before the step) against ``ref_now`` (NED); ``fc``:
+        the vehicle's control glue (its controller's setpoint, control signals, saturation)."""
+        u = fc.control_signals
         p = ps.pos_ned_m
-        d3 = 0.0
         e_peak, e_sq = self.e_peak, self.e_sq
-        for i in range(3):
-            e = abs(p[i] - ref_now[i])
-            if e > e_peak[i]:
-                e_peak[i] = e
-            e_sq[i] += e * e
-            d3 += e * e
-        self.e3_peak = max(self.e3_peak, math.sqrt(d3))
+        ex = abs(p[0] - ref_now[0])
+        ey = abs(p[1] - ref_now[1])
+        ez = abs(p[2] - ref_now[2])
+        if ex > e_peak[0]:
+            e_peak[0] = ex
+        if ey > e_peak[1]:
+            e_peak[1] = ey
+        if ez > e_peak[2]:
+            e_peak[2] = ez
+        ex2, ey2, ez2 = ex * ex, ey * ey, ez * ez
+        e_sq[0] += ex2
+        e_sq[1] += ey2
+        e_sq[2] += ez2
+        e3 = math.sqrt(ex2 + ey2 + ez2)
+        if e3 > self.e3_peak:
+            self.e3_peak = e3
         self.n_e += 1
-        sp = v.controller.setpoint
-        self.att_peak = max(self.att_peak, abs(ps.euler_rad[0] - sp.roll_rad),
-                            abs(ps.euler_rad[1] - sp.pitch_rad))
-        if self.u_prev is not None:
-            for i in range(4):
-                self.tv[i] += abs(u[i] - self.u_prev[i])
+        sp = fc.controller.setpoint
+        er = ps.euler_rad
+        a_roll, a_pitch = abs(er[0] - sp.roll_rad), abs(er[1] - sp.pitch_rad)
+        if a_roll > self.att_peak:
+            self.att_peak = a_roll
+        if a_pitch > self.att_peak:
+            self.att_peak = a_pitch
+        up = self.u_prev
+        if up is not None:
+            tv = self.tv
+            tv[0] += abs(u[0] - up[0])
+            tv[1] += abs(u[1] - up[1])
+            tv[2] += abs(u[2] - up[2])
+            tv[3] += abs(u[3] - up[3])
         else:
             self.t_tv0 = t
         self.u_prev = u
-        if v.sat_bits:
+        if fc.sat_bits:
             self.saturated = True
             self.n_sat += 1
 
@@ -543,6 +563,8 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
     t_true_liftoff = None
     mass_hat_liftoff = None
     step_pending = cfg.payload_step
+    fc, position = v.fc, traj.position
+    omega_peak = 0.0
     while True:
         ps = plant.state()
         t = ps.time_s
@@ -552,21 +574,34 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
             step_pending = None
         if t_true_liftoff is None and not ps.on_ground:
             t_true_liftoff = t
-        if mass_hat_liftoff is None and ref_start is not None:
-            mass_hat_liftoff = v.controller.internals().get("mass_hat_kg")
-        if ref_start is not None and t > ref_start + traj.duration_s + cfg.settle_s:
-            break
+        if ref_start is None:
+            sp_ = position(t0_traj)
+        else:
+            if mass_hat_liftoff is None:
+                mass_hat_liftoff = v.controller.internals().get("mass_hat_kg")
+            if t > ref_start + traj.duration_s + cfg.settle_s:
+                break
+            sp_ = position(t0_traj + (t - ref_start))
         if t > t_guard:
             break
-        sp_ = traj.sample(t0_traj + (t - ref_start if ref_start is not None else 0.0)).pos_m
         ref_now = (sp_[0], sp_[1], -sp_[2])
         sim.step(ps)  # the firmware flies the step; the metrics are of the state it saw
         if ref_start is not None:
-            meter.track(t, ps, ref_now, v)
-        meter.omega_peak = max(meter.omega_peak, max(ps.omega_rad_s))
+            meter.track(t, ps, ref_now, fc)
+        om = ps.omega_rad_s  # max(omega_peak, max(om)), unrolled
+        w = om[0]
+        if om[1] > w:
+            w = om[1]
+        if om[2] > w:
+            w = om[2]
+        if om[3] > w:
+            w = om[3]
+        if w > omega_peak:
+            omega_peak = w
         if k % rec_every == 0:
             _record(res, t, ps, ref_now, v)
         k += 1
+    meter.omega_peak = omega_peak
     ref_start = nav.follow_t0_s
     res.ref_start_s = ref_start if ref_start is not None else float("nan")
     res.ref_end_s = res.ref_start_s + traj.duration_s

@@ -20,13 +20,16 @@ Design (after ArduPilot's ``SCHED_TASK`` table and Betaflight's task list)
   ``budget_us``) and a p99 over the last :data:`RING_SIZE` runs (a fixed preallocated ring, so
   the hot path does not allocate). :meth:`Scheduler.stats` returns :class:`TaskStatsRecord`
   values whose field names are the TASK_STATS message fields (mavlink_defs/asmc.xml).
-- ``after(spec)``: an optional hook called right after a task ran (not timed). The firmware uses
-  it to send the motor output as soon as the attitude task has produced it, before the slower
-  tasks of the same step run (they then overlap with the plant's physics step).
+- ``TaskSpec.after()``: an optional hook of one row, called right after that task ran (not
+  timed). The firmware uses it to send the motor output as soon as the attitude task has
+  produced it, before the slower tasks of the same step run (they then overlap with the plant's
+  physics step). ``tick(now_us, after)`` also takes a hook called after every task as
+  ``after(spec)``.
 """
 
 from __future__ import annotations
 
+import heapq
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -41,7 +44,7 @@ class TaskSpec:
 
     name: <= 16 characters (TASK_STATS.name is char[16]); fn(now_s, dt_s) -> None;
     rate_hz: run rate in simulated time [Hz]; budget_us: CPU time allowed per run [us];
-    priority: order within one tick, lower first.
+    priority: order within one tick, lower first; after: None or a hook run right after the task.
     """
 
     name: str
@@ -49,6 +52,7 @@ class TaskSpec:
     rate_hz: float
     budget_us: float
     priority: int = 0
+    after: Callable[[], None] | None = None  # called right after each run (not timed)
 
     def __post_init__(self) -> None:
         if not self.name or len(self.name) > 16:
@@ -77,11 +81,13 @@ class TaskStatsRecord:
 
 
 class _TaskState:
-    __slots__ = ("spec", "period_us", "next_due_us", "last_run_us", "runs", "overruns", "sum_us",
-                 "max_us", "ring", "ring_pos", "skipped", "budget_s", "dt_max_s")
+    __slots__ = ("spec", "fn", "after", "period_us", "next_due_us", "last_run_us", "runs", "overruns",
+                 "sum_us", "max_us", "ring", "ring_pos", "skipped", "budget_s", "dt_max_s")
 
     def __init__(self, spec: TaskSpec) -> None:
         self.spec = spec
+        self.fn = spec.fn
+        self.after = spec.after
         self.period_us = max(1, int(round(1e6 / spec.rate_hz)))
         self.next_due_us: int | None = None
         self.last_run_us: int | None = None
@@ -140,7 +146,7 @@ class Scheduler:
                 if dt_s > st.dt_max_s:
                     dt_s = st.dt_max_s
             t0 = perf()
-            st.spec.fn(now_s, dt_s)
+            st.fn(now_s, dt_s)
             el = perf() - t0
             st.last_run_us = now_us
             nd += st.period_us
@@ -159,28 +165,35 @@ class Scheduler:
             st.ring[p] = us
             st.ring_pos = p + 1 if p + 1 < RING_SIZE else 0
             ran += 1
+            if st.after is not None:
+                st.after()
             if after is not None:
                 after(st.spec)
         return ran
 
-    def stats(self) -> list[TaskStatsRecord]:
-        """Per-task statistics, in table order."""
+    def stats(self, index: int | None = None) -> list[TaskStatsRecord]:
+        """Per-task statistics, in table order (``index``: only that task's, a list of one)."""
         n = len(self._states)
-        out = []
-        for i, st in enumerate(self._states):
-            k = min(st.runs, RING_SIZE)
-            if k:
-                window = sorted(st.ring[:k]) if st.runs < RING_SIZE else sorted(st.ring)
-                p99 = window[min(k - 1, int(0.99 * k))]
-            else:
-                p99 = 0.0
-            out.append(TaskStatsRecord(
-                task_index=i, task_count=n, name=st.spec.name, rate_hz=st.spec.rate_hz,
-                budget_us=st.spec.budget_us, mean_us=(st.sum_us / st.runs) if st.runs else 0.0,
-                max_us=st.max_us, p99_us=p99, run_count=st.runs, overrun_count=st.overruns,
-                skipped_count=st.skipped,
-            ))
-        return out
+        which = range(n) if index is None else (index,)
+        return [self._record(i, n) for i in which]
+
+    def _record(self, i: int, n: int) -> TaskStatsRecord:
+        st = self._states[i]
+        k = min(st.runs, RING_SIZE)
+        if k:
+            # the element at index min(k - 1, int(0.99 k)) of the sorted window, found as the
+            # (k - index)-th largest: a small heap instead of sorting 512 values (TASK_STATS
+            # streams these several times a second)
+            top = k - min(k - 1, int(0.99 * k))
+            p99 = heapq.nlargest(top, st.ring[:k] if st.runs < RING_SIZE else st.ring)[-1]
+        else:
+            p99 = 0.0
+        return TaskStatsRecord(
+            task_index=i, task_count=n, name=st.spec.name, rate_hz=st.spec.rate_hz,
+            budget_us=st.spec.budget_us, mean_us=(st.sum_us / st.runs) if st.runs else 0.0,
+            max_us=st.max_us, p99_us=p99, run_count=st.runs, overrun_count=st.overruns,
+            skipped_count=st.skipped,
+        )
 
 
 def format_stats(records: Sequence[TaskStatsRecord]) -> str:
