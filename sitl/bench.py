@@ -242,7 +242,8 @@ def run_full(controller: str | None, timeout_s: float = 240.0,
     tmp = tempfile.TemporaryDirectory(prefix="asmc-bench-")
     state = Path(tmp.name) / "state"
     cmd = [sys.executable, "-m", "sitl", "--speedup", "max", "--out", f"udpout:127.0.0.1:{gcs_port}",
-           "--state-dir", str(state), "--cpu", cpu]
+           "--state-dir", str(state), "--cpu", cpu, "--sensors", "ideal"]  # the figures' profile (python -m
+    # sitl defaults to gps since 2026-12-16; its sensor models and estimator would add their cost)
     if controller:
         cmd += ["--controller", controller]
     gcs = Gcs(gcs_port)
