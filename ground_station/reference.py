@@ -320,9 +320,11 @@ class _Rebuild:
     def takeoff(self, tg: Target, prev: tuple[float, float, float], lo: float, hi: float,
                 upto: float) -> Segment:
         """The climb to the target altitude, after the controller's lift-off, from where the vehicle
-        (its estimate) stood when the item started: the navigator holds that ground point and
-        climbs from its position at lift-off (with GPS decimetres from home, not home itself)."""
-        here = next((p for t, p in self.actual if t >= lo), None)
+        stood when the item started: the navigator holds that ground point and climbs from its
+        position estimate at lift-off (with GPS decimetres from home, not home itself). The point
+        is the vehicle's own reference then when logged, else its reported position."""
+        src = self.vref if self.vref else self.actual
+        here = next((p for t, p in src if t >= lo), None)
         if here is not None:
             prev = (here[0], here[1], prev[2])
         climb = self.minjerk(tg.seq, prev, (prev[0], prev[1], tg.ne_up_m[2]), lo)

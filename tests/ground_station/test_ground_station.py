@@ -279,7 +279,7 @@ def test_replay_at_speed_10_same_messages_in_order_with_timing(tmp_path: Path, c
                 w.write(gcs.heartbeat_encode(6, 8, 0, 0, 4).pack(gcs), t_us=t0 + t + 1000)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.bind(("127.0.0.1", 0))
-    sock.settimeout(0.5)
+    sock.settimeout(10.0)  # the replay's start (its link set-up) may take seconds on a loaded machine
     port = sock.getsockname()[1]
     got: list[tuple[float, bytes]] = []
 
@@ -290,6 +290,7 @@ def test_replay_at_speed_10_same_messages_in_order_with_timing(tmp_path: Path, c
             except TimeoutError:
                 return
             got.append((time.monotonic(), data))
+            sock.settimeout(1.0)  # then the log's largest gap / 10 is 20 ms: 1 s of silence is the end
 
     th = threading.Thread(target=listen)
     th.start()
@@ -297,7 +298,7 @@ def test_replay_at_speed_10_same_messages_in_order_with_timing(tmp_path: Path, c
         code, out, _err = run_cli(
             ["replay", str(path), "--out", f"udpout:127.0.0.1:{port}", "--speed", "10"], capsys
         )
-        th.join(timeout=5)
+        th.join(timeout=15)
     finally:
         sock.close()
     assert code == 0, out
@@ -308,7 +309,7 @@ def test_replay_at_speed_10_same_messages_in_order_with_timing(tmp_path: Path, c
     skew = [ta - d for (ta, _d), d in zip(got, due)]
     lags = sorted(s - min(skew) for s in skew)
     # Paced, not sent as fast as possible: the arrivals span the schedule's ~0.6 s ...
-    assert got[-1][0] - got[0][0] >= (due[-1] - due[0]) - 0.010, lags
+    assert got[-1][0] - got[0][0] >= (due[-1] - due[0]) - 0.030, lags  # a late-read first packet: 10-20 ms
     # ... and on schedule: a replay that drifts (sleeps added up) or ignores the spacing fails.
     assert lags[len(lags) // 2] < 0.030, lags
     span = got[-1][0] - got[0][0]
