@@ -25,7 +25,9 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from firmware_py.lib.physics import G_M_S2
+from firmware_py.lib.rotation import quat_normalize as _qnorm
 from firmware_py.lib.rotation import quat_to_euler_zyx, rotate_body_to_ned, rotate_ned_to_body
+from firmware_py.modules import estimator_fusion as fusion
 from firmware_py.topics import RawSensors, SensorSample, VehicleState
 
 
@@ -163,20 +165,12 @@ def _qmul(a, b):
             aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw)
 
 
-def _qnorm(q):
-    s = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
-    return (q[0] * s, q[1] * s, q[2] * s, q[3] * s)
-
 
 def _qrot(q, rx: float, ry: float, rz: float):
     """q composed with the body-frame rotation vector (rx, ry, rz) (first order, renormalised)."""
     return _qnorm(_qmul(q, (1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz)))
 
 
-_H_POS = (1.0, 0.0, 0.0, 0.0, 0.0)  # vision position
-_H_GPS = (1.0, 0.0, 0.0, 0.0, 1.0)  # GPS position = p + its correlated error
-_H_VEL = (0.0, 1.0, 0.0, 0.0, 0.0)
-_H_BARO = (1.0, 0.0, 0.0, 1.0, 0.0)
 
 
 class FusionEstimator:
@@ -434,109 +428,6 @@ class FusionEstimator:
             self._hist_x[i][j] = (x[0], x[1], x[2], x[3], x[4])
         self._k += 1
 
-    def _measurements(self, raw) -> None:
-        p = self.p
-        mc = raw.mocap
-        if mc is not None:
-            if not self.pos_ok:
-                self._reset_position(mc.pos_ned_m, None)
-                self.q = _qnorm(mc.quat_wxyz)
-                for s in range(len(self._hist_q)):
-                    self._hist_q[s] = self.q
-            di = self._delay_index(mc.time_us)
-            if di is not None:
-                j, tau = di
-                ok = True
-                now = self.t_us
-                r2 = p.r_mocap_pos_m ** 2
-                for i in range(3):
-                    if self._fuse(i, _H_POS, mc.pos_ned_m[i], r2, j, tau, "mocap"):
-                        self._mocap_ok_us[i] = now
-                        continue
-                    ok = False
-                    if now - self._mocap_ok_us[i] > p.mocap_reset_s * 1e6:
-                        # millimetre vision rejected for 20 samples: the filter's velocity is wrong
-                        # (a touchdown stops the vehicle within one physics step; the IMU does not
-                        # see it). Position to the measurement, velocity re-opened about zero.
-                        self._reset_axis(i, 0, mc.pos_ned_m[i], r2)
-                        self._reset_axis(i, 1, 0.0, 1.0)
-                        self._mocap_ok_us[i] = now
-                self._vision_attitude(mc, j)
-                self.fused["mocap"] += 1
-                if not ok:
-                    self.rejected["mocap"] += 1
-                self.last_pos_fuse_us = self.t_us
-            else:
-                self.too_old["mocap"] += 1
-        gp = raw.gps
-        gps_hgt = p.hgt_ref == "gps"
-        if gp is not None and gp.fix_type >= 3:
-            if not self.pos_ok:
-                h2, v2 = gp.eph_m ** 2, gp.epv_m ** 2
-                pos = gp.pos_ned_m
-                if not gps_hgt:  # baro height: the height origin is where the estimator starts (as
-                    pos, v2 = (pos[0], pos[1], 0.0), p.r_baro_m ** 2  # PX4's EKF origin), not the fix's
-                self._reset_position(pos, gp.vel_ned_m_s, (h2, h2, v2))
-            di = self._delay_index(gp.time_us)
-            if di is not None:
-                j, tau = di
-                ok = True
-                now = self.t_us
-                for i in range(3):
-                    if i < 2 or gps_hgt:  # with the baro as height reference, GPS velocity only
-                        ok = self._fuse_gps_pos(i, gp, j, tau, now) and ok
-                    rv = p.r_gps_vel_m_s ** 2
-                    if self._fuse(i, _H_VEL, gp.vel_ned_m_s[i], rv, j, tau, "gps_vel"):
-                        self._gps_vel_ok_us[i] = now
-                    else:
-                        ok = False
-                        if now - self._gps_vel_ok_us[i] > p.vel_reset_s * 1e6:
-                            self._reset_axis(i, 1, gp.vel_ned_m_s[i], rv)
-                            self._gps_vel_ok_us[i] = now
-                self.fused["gps"] += 1
-                if not ok:
-                    self.rejected["gps"] += 1
-                self.last_pos_fuse_us = self.t_us
-            else:
-                self.too_old["gps"] += 1
-        if raw.baro_alt_m is not None and math.isfinite(raw.baro_alt_m):
-            y = -raw.baro_alt_m
-            z = self.axes[2]
-            if not self.baro_ok and not gps_hgt:
-                if not self.pos_ok:
-                    return  # the baro is relative: it waits for the position source's first fix
-                # c = y - p exactly: cov(c, s) = -cov(p, s), var(c) = var(p) + R (the baro then
-                # carries the height's changes, the first fix its absolute level)
-                P = z.P
-                for m in range(5):
-                    if m != 3:
-                        P[3][m] = P[m][3] = -P[0][m]
-                P[3][3] = P[0][0] + p.r_baro_m ** 2
-            if not self.baro_ok:
-                z.x[3] = y - z.x[0]
-                for s in range(len(self._hist_x[2])):
-                    h = self._hist_x[2][s]
-                    self._hist_x[2][s] = (h[0], h[1], h[2], z.x[3], h[4])
-                self.baro_ok = True
-            j = (self._k - 1) % self.buffer_steps
-            if not self._fuse(2, _H_BARO, y, p.r_baro_m ** 2, j, 0.0, "baro"):
-                self.rejected["baro"] += 1
-            self.fused["baro"] += 1
-
-    def _fuse_gps_pos(self, i: int, gp, j: int, tau: float, now: int) -> bool:
-        """GPS position on axis ``i`` (error state ``e``: its correlated part); reset after
-        ``pos_reset_s`` of rejection. False when rejected."""
-        r = gp.eph_m if i < 2 else gp.epv_m
-        self._gm_sigma(i, r)
-        rw = r * r - self.axes[i].sig_gm ** 2  # the white part of the reported accuracy
-        if self._fuse(i, _H_GPS, gp.pos_ned_m[i], rw, j, tau, "gps_pos"):
-            self._gps_pos_ok_us[i] = now
-            return True
-        if now - self._gps_pos_ok_us[i] > self.p.pos_reset_s * 1e6:
-            self._reset_axis(i, 0, gp.pos_ned_m[i] + tau * gp.vel_ned_m_s[i], r * r)
-            self._gps_pos_ok_us[i] = now
-        return False
-
     # ------------------------------------------------------------------ the stage
     def update(self, raw: RawSensors, omega_cmd_rad_s: Sequence[float]) -> VehicleState:
         p = self.p
@@ -554,7 +445,7 @@ class FusionEstimator:
         acc_ned = (an, ae, ad + G_M_S2)
         self._translation(raw, acc_ned, dt)
         self._record()
-        self._measurements(raw)
+        fusion.fuse_measurements(self, raw)
         # outputs
         if p.rate_lpf_hz > 0.0:
             a = 1.0 - math.exp(-2.0 * math.pi * p.rate_lpf_hz * dt)

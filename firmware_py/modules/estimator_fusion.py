@@ -1,0 +1,138 @@
+"""The measurement updates of :class:`~firmware_py.modules.estimator.FusionEstimator`: vision
+(motion-capture) pose, GPS position and velocity, barometric height -- each fused at its time of
+validity through the estimator's history (``est._delay_index``, ``est._fuse``), gated, and the
+persistent-rejection resets. Functions of the estimator they update (as ``modes`` and ``arming``
+are of the vehicle); equations and tuning in ``docs/sensors.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from firmware_py.lib.rotation import quat_normalize
+
+H_POS = (1.0, 0.0, 0.0, 0.0, 0.0)  # vision position
+H_GPS = (1.0, 0.0, 0.0, 0.0, 1.0)  # GPS position = p + its correlated error
+H_VEL = (0.0, 1.0, 0.0, 0.0, 0.0)
+H_BARO = (1.0, 0.0, 0.0, 1.0, 0.0)
+
+
+def fuse_measurements(est: Any, raw: Any) -> None:
+    """Every measurement of the sample ``raw`` (:class:`~firmware_py.topics.RawSensors`)."""
+    if raw.mocap is not None:
+        _mocap(est, raw.mocap)
+    gp = raw.gps
+    if gp is not None and gp.fix_type >= 3:
+        _gps(est, gp)
+    if raw.baro_alt_m is not None and math.isfinite(raw.baro_alt_m):
+        _baro(est, -raw.baro_alt_m)
+
+
+def _mocap(est: Any, mc: Any) -> None:
+    p = est.p
+    if not est.pos_ok:
+        est._reset_position(mc.pos_ned_m, None)
+        est.q = quat_normalize(mc.quat_wxyz)
+        for s in range(len(est._hist_q)):
+            est._hist_q[s] = est.q
+    di = est._delay_index(mc.time_us)
+    if di is None:
+        est.too_old["mocap"] += 1
+        return
+    j, tau = di
+    ok = True
+    now = est.t_us
+    r2 = p.r_mocap_pos_m ** 2
+    for i in range(3):
+        if est._fuse(i, H_POS, mc.pos_ned_m[i], r2, j, tau, "mocap"):
+            est._mocap_ok_us[i] = now
+            continue
+        ok = False
+        if now - est._mocap_ok_us[i] > p.mocap_reset_s * 1e6:
+            # millimetre vision rejected for 20 samples: the filter's velocity is wrong (a
+            # touchdown stops the vehicle within one physics step; the IMU does not see it).
+            # Position to the measurement, velocity re-opened about zero.
+            est._reset_axis(i, 0, mc.pos_ned_m[i], r2)
+            est._reset_axis(i, 1, 0.0, 1.0)
+            est._mocap_ok_us[i] = now
+    est._vision_attitude(mc, j)
+    est.fused["mocap"] += 1
+    if not ok:
+        est.rejected["mocap"] += 1
+    est.last_pos_fuse_us = est.t_us
+
+
+def _gps(est: Any, gp: Any) -> None:
+    p = est.p
+    gps_hgt = p.hgt_ref == "gps"
+    if not est.pos_ok:
+        h2, v2 = gp.eph_m ** 2, gp.epv_m ** 2
+        pos = gp.pos_ned_m
+        if not gps_hgt:  # baro height: the height origin is where the estimator starts (as PX4's
+            pos, v2 = (pos[0], pos[1], 0.0), p.r_baro_m ** 2  # EKF origin), not the fix's
+        est._reset_position(pos, gp.vel_ned_m_s, (h2, h2, v2))
+    di = est._delay_index(gp.time_us)
+    if di is None:
+        est.too_old["gps"] += 1
+        return
+    j, tau = di
+    ok = True
+    now = est.t_us
+    rv = p.r_gps_vel_m_s ** 2
+    for i in range(3):
+        if i < 2 or gps_hgt:  # with the baro as height reference, GPS velocity only
+            ok = _gps_pos(est, i, gp, j, tau, now) and ok
+        if est._fuse(i, H_VEL, gp.vel_ned_m_s[i], rv, j, tau, "gps_vel"):
+            est._gps_vel_ok_us[i] = now
+        else:
+            ok = False
+            if now - est._gps_vel_ok_us[i] > p.vel_reset_s * 1e6:
+                est._reset_axis(i, 1, gp.vel_ned_m_s[i], rv)
+                est._gps_vel_ok_us[i] = now
+    est.fused["gps"] += 1
+    if not ok:
+        est.rejected["gps"] += 1
+    est.last_pos_fuse_us = est.t_us
+
+
+def _gps_pos(est: Any, i: int, gp: Any, j: int, tau: float, now: int) -> bool:
+    """GPS position on axis ``i`` (error state ``e``: its correlated part); reset after
+    ``pos_reset_s`` of rejection. False when rejected."""
+    r = gp.eph_m if i < 2 else gp.epv_m
+    est._gm_sigma(i, r)
+    rw = r * r - est.axes[i].sig_gm ** 2  # the white part of the reported accuracy
+    if est._fuse(i, H_GPS, gp.pos_ned_m[i], rw, j, tau, "gps_pos"):
+        est._gps_pos_ok_us[i] = now
+        return True
+    if now - est._gps_pos_ok_us[i] > est.p.pos_reset_s * 1e6:
+        est._reset_axis(i, 0, gp.pos_ned_m[i] + tau * gp.vel_ned_m_s[i], r * r)
+        est._gps_pos_ok_us[i] = now
+    return False
+
+
+def _baro(est: Any, y: float) -> None:
+    """Barometric height ``y`` = -altitude [m, down] (``-h_baro = p + c``)."""
+    p = est.p
+    z = est.axes[2]
+    if not est.baro_ok and p.hgt_ref != "gps":
+        if not est.pos_ok:
+            return  # the baro is relative: it waits for the position source's first fix
+        # c = y - p exactly: cov(c, s) = -cov(p, s), var(c) = var(p) + R (the baro then carries
+        # the height's changes, the first fix its absolute level)
+        P = z.P
+        for m in range(5):
+            if m != 3:
+                P[3][m] = P[m][3] = -P[0][m]
+        P[3][3] = P[0][0] + p.r_baro_m ** 2
+    if not est.baro_ok:
+        z.x[3] = y - z.x[0]
+        hx = est._hist_x[2]
+        for s in range(len(hx)):
+            h = hx[s]
+            hx[s] = (h[0], h[1], h[2], z.x[3], h[4])
+        est.baro_ok = True
+    j = (est._k - 1) % est.buffer_steps
+    if not est._fuse(2, H_BARO, y, p.r_baro_m ** 2, j, 0.0, "baro"):
+        est.rejected["baro"] += 1
+    est.fused["baro"] += 1
