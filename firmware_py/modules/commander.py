@@ -60,13 +60,21 @@ descent, the vehicle is landed when, continuously for LAND_DET_S of simulated ti
   plays that part): a velocity estimate that is wrong at low thrust cannot make a falling vehicle
   "landed".
 
+Its first stage, ground contact (:meth:`LandDetector.ground_contact`, PX4's): in a final descent
+with the thrust setpoint below LAND_THR_FRAC of the hover thrust, the position step levels the
+attitude setpoint (PX4 zeroes the horizontal thrust on ground contact). At the controller's thrust
+floor the setpoint's direction is otherwise that of a force of a few hundredths of a newton: after
+a 1 m/s touchdown it tilted to 35 deg, the mixer raised the collective to hold it and the vehicle
+tumbled and hopped on the ground (docs/sensors.md, "Touchdown and the landed detector").
+
 Margins over the estimate's excursions on the ground from 1 s after touchdown (measured,
 in-process AUTO missions, 0.5 kg): ``mocap`` |vz| <= 0.004 m/s, horizontal <= 0.006 m/s, |az|
 <= 0.05 m/s^2, rates <= 1.3 deg/s; ``gps`` |vz| <= 0.19 m/s, horizontal <= 1.0 m/s, |az| <= 0.14
 m/s^2, rates <= 1.4 deg/s (the old 0.15 m/s limit sat inside the gps excursions). Touchdown to
-disarm (LAND_DET_S 1 s): ``ideal`` 1.0 s, ``mocap`` 1.2-5.1 s (a 1 m/s touchdown bounces;
-docs/sensors.md), ``gps`` 2.0-2.2 s, and 6.2 s in a gps mission whose velocity estimate drifted
-to 0.8 m/s on the ground (``tests/sitl/test_sensors.py``, ``tests/firmware_py/test_land_detector.py``).
+disarm (LAND_DET_S 1 s) at a 1 m/s touchdown with the ground-contact stage: ``ideal`` 1.01 s,
+``mocap`` 1.23-1.25 s (seeds 1-10), ``gps`` 1.04-3.3 s (seeds 0-5); before it ``mocap`` took
+1.2-5.1 s and hopped up to 6 cm (``tests/sitl/test_sensors.py``,
+``tests/firmware_py/test_land_detector.py``).
 """
 
 from __future__ import annotations
@@ -218,6 +226,20 @@ class LandDetector:
         if abs(accel_down_m_s2) > 0.5 * (1.0 - thr_frac) * g_m_s2:
             return "acceleration"
         return ""
+
+    @staticmethod
+    def ground_contact(*, active: bool, thrust_n: float, hover_n: float, thr_frac: float) -> bool:
+        """Ground contact (PX4's first land-detector stage): in a final descent, the collective thrust
+        setpoint is below ``thr_frac`` of the hover thrust -- the controller is pushing the vehicle
+        down against something. The position step then levels the attitude setpoint (no
+        horizontal thrust; PX4 zeroes the horizontal thrust on ground contact, ArduPilot levels a
+        vehicle that may have landed). Without hysteresis: the attitude setpoint is the direction
+        of the thrust force, and at the controller's thrust floor (0.05 N, 1 % of the hover
+        thrust; PX4's MPC_THR_MIN is 12 % of full thrust) that direction is set by mN of
+        horizontal demand -- the touchdown impulse learnt by the disturbance observer tilted the
+        setpoint to 35 deg within 5 ms, and the mixer raised the collective to hold it (module
+        docstring). A false alarm in the air levels the vehicle while it sinks, no more."""
+        return active and thrust_n < thr_frac * hover_n
 
     def update(self, now_s: float, *, active: bool, vel_ned_m_s, accel_down_m_s2: float, rates_body_rad_s,
                thrust_n: float, hover_n: float, thr_frac: float, hold_s: float, g_m_s2: float) -> bool:

@@ -319,6 +319,12 @@ class Vehicle:
         else:
             ref = self.nav.reference(now_s)
         self.fc.position(state, ref, dt_s)
+        if self.nav.descending_final:  # ground contact: no horizontal thrust (commander.LandDetector)
+            t = self.controller.setpoint.thrust_n
+            if self.land_detector.ground_contact(active=self.airborne, thrust_n=t,
+                                                 hover_n=self.hover_thrust_n,
+                                                 thr_frac=self.params.get("LAND_THR_FRAC")):
+                self.controller.hold_level(self.nav.yaw_rad, t, now_s)
 
     def task_mission(self, state: VehicleState, now_s: float, dt_s: float) -> None:
         self.state = state

@@ -104,3 +104,14 @@ def test_ground_contact_in_flight_needs_a_held_attitude_error_without_rotation()
     out = [m.update(airborne=True, roll_sp_rad=sp, pitch_sp_rad=0.0, state=s) for s in seq]
     assert out == [False, True, True, False, False, True, True] and m.contacts == 2
 
+
+
+def test_ground_contact_is_low_thrust_in_the_final_descent_only():
+    """The first stage (levels the attitude setpoint): low thrust while the detector is armed; the
+    thrust at the boundary, or low thrust outside a final descent, is no contact."""
+    kw = dict(hover_n=HOVER_N, thr_frac=0.7)
+    assert LandDetector.ground_contact(active=True, thrust_n=0.05, **kw)
+    assert LandDetector.ground_contact(active=True, thrust_n=0.69 * HOVER_N, **kw)
+    assert not LandDetector.ground_contact(active=True, thrust_n=0.7 * HOVER_N, **kw)
+    assert not LandDetector.ground_contact(active=False, thrust_n=0.05, **kw)
+    assert not LandDetector.ground_contact(active=True, thrust_n=math.nan, **kw)

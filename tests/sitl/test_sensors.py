@@ -76,8 +76,9 @@ def test_imu_noise_quantisation_and_saturation():
 
 
 def test_imu_samples_are_interval_means_and_see_a_step_change():
-    """The plant's ground contact levels a tilted vehicle and stops it within one physics step; the
-    instantaneous rates say nothing of it, the IMU's interval means (delta angle, delta velocity) do."""
+    """A tilted vehicle levelled and stopped within one IMU interval (the plant's former ground
+    contact did it within one physics step); the instantaneous rates say nothing of it, the IMU's
+    interval means (delta angle, delta velocity) do."""
     m = SensorModel(profile("gps"), ADAMA_HOME, seed=0)
     tilt = math.radians(5.0)
     q_tilt = (math.cos(tilt / 2), math.sin(tilt / 2), 0.0, 0.0)
@@ -150,10 +151,15 @@ def test_mocap_flight_lifts_off_cleanly_learns_its_mass_and_tracks():
     assert max(m["peak_error_m"].values()) < 0.02, m["peak_error_m"]  # of the true position
 
 
-def _mission_touchdown_to_disarm_s(sensors: str, seed: int = 1) -> tuple[float, float]:
-    """In-process AUTO mission (takeoff 2.5 m, two waypoints, land) on ``sensors``; returns (the
-    simulated seconds from the plant's touchdown to the disarm, the highest true altitude after
-    touchdown)."""
+#: waypoints (north, east) [m] of the mission flights below; () = take off and land at home
+MISSION_WAYPOINTS_M = ((6.0, 0.0), (6.0, 6.0))
+
+
+def _mission_touchdown_to_disarm_s(sensors: str, seed: int = 1,
+                                   waypoints=MISSION_WAYPOINTS_M) -> tuple[float, float]:
+    """In-process AUTO mission (takeoff 2.5 m, ``waypoints``, land at LAND_SPEED 1 m/s) on
+    ``sensors``; returns (the simulated seconds from the plant's touchdown to the disarm, the
+    highest true altitude after touchdown: a bounce)."""
     from firmware_py.lib.geo import LocalFrame
     from ground_station.missionfile import MissionItem
     from sitl.plant import Plant, VehicleParams
@@ -167,7 +173,7 @@ def _mission_touchdown_to_disarm_s(sensors: str, seed: int = 1) -> tuple[float, 
                            param3=0.0, param4=math.nan, x=x, y=y, z=z)
 
     items = [item(0, 0, 16, h[0], h[1], h[2]), item(1, 3, 22, h[0], h[1], 2.5)]
-    for n_m, e_m in ((6.0, 0.0), (6.0, 6.0)):
+    for n_m, e_m in waypoints:
         lat, lon, _ = frame.to_global(n_m, e_m, 0.0)
         items.append(item(len(items), 3, 16, round(lat, 7), round(lon, 7), 2.5, p2=0.5))
     items.append(item(len(items), 3, 21, items[-1].x, items[-1].y, 0.0))
@@ -175,34 +181,39 @@ def _mission_touchdown_to_disarm_s(sensors: str, seed: int = 1) -> tuple[float, 
     sim = InProcessSitl(plant, params={"MIS_SPEED_M_S": 5.0, "MIS_ACC_M_S2": 2.5, "MIS_VZ_M_S": 2.0,
                                        "LAND_SPEED": 1.0}, sensors=sensors, seed=seed)
     sim.run_s(0.1)
-    assert sim.run_s(5.0, until=lambda: sim.stack.estimator.ready)
+    assert sim.run_s(5.0, until=lambda: getattr(sim.stack.estimator, "ready", True))
     assert sim.upload_mission(items) == D.MAV_MISSION_ACCEPTED
     assert sim.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0).result == D.MAV_RESULT_ACCEPTED
     sim.run_s(0.5)
     assert sim.command(D.MAV_CMD_DO_SET_MODE, 1.0, 3.0).result == D.MAV_RESULT_ACCEPTED
     v = sim.vehicle
     t_touchdown_s = None
-    alt_after_m = 0.0
+    bounce_m = 0.0
     while v.armed and sim.now_s() < 120.0:
         sim.step()
         st = plant.state()
         if v.nav.descending_final and st.on_ground and t_touchdown_s is None:
             t_touchdown_s = sim.now_s()
         if t_touchdown_s is not None:
-            alt_after_m = max(alt_after_m, -st.pos_ned_m[2])
+            bounce_m = max(bounce_m, -st.pos_ned_m[2])
     assert t_touchdown_s is not None, "no touchdown in the final descent"
     assert not v.armed, f"still armed {sim.now_s() - t_touchdown_s:.1f} s after touchdown"
-    return sim.now_s() - t_touchdown_s, alt_after_m
+    return sim.now_s() - t_touchdown_s, bounce_m
 
 
-@pytest.mark.slow  # a whole mission flight
-def test_mocap_mission_disarms_within_seconds_of_touchdown():
-    """Issue 10: on mocap the estimate sank through the ground at touchdown (vision gated out), the
-    vehicle flew away and disarmed ~85 s later, falling from 6 m. Now: LAND_DET_S (1 s) plus the
-    detector's settling, and the vehicle stays on the ground."""
-    delay_s, alt_after_m = _mission_touchdown_to_disarm_s("mocap")
-    assert delay_s < 3.0, delay_s
-    assert alt_after_m < 0.05, alt_after_m
+@pytest.mark.slow  # six short mission flights (~1-2 s each)
+def test_missions_disarm_a_second_after_a_1_m_s_touchdown_without_a_bounce():
+    """Issue 10, then the 1 m/s touchdown on mocap: the estimate sank through the ground at
+    touchdown (vision gated out) and the vehicle flew away; later it hopped up to 6 cm and
+    disarmed 1.2-5.1 s after touchdown (seeds 1-5 of the two-waypoint mission; 1.3-3.7 s and
+    3.7 cm on these take-off-and-land ones): at the thrust floor the attitude setpoint tilted to
+    35 deg and the mixer raised the collective to hold it. With the ground-contact stage (level
+    setpoint): LAND_DET_S (1 s) plus the estimate's settling after the clipped stop, every seed,
+    and the vehicle stays on the ground."""
+    for sensors, seed in (("ideal", 1), ("mocap", 1), ("mocap", 2), ("mocap", 3), ("mocap", 4), ("mocap", 5)):
+        delay_s, bounce_m = _mission_touchdown_to_disarm_s(sensors, seed, waypoints=())
+        assert 1.0 <= delay_s < 1.5, (sensors, seed, delay_s)
+        assert bounce_m < 0.002, (sensors, seed, bounce_m)
 
 
 @pytest.mark.slow  # a whole mission flight
@@ -210,10 +221,12 @@ def test_gps_mission_disarms_within_seconds_of_touchdown():
     """Issue 10, gps profile: the altitude estimate at touchdown differs by ~1 m from the one at
     lift-off, and the final descent's reference used to stop 0.5 m below that lift-off ground: the
     vehicle hopped 0.8 m after touchdown and disarmed 34 s later. The reference now stays 0.5 m
-    below the estimate (navigator), and the detector's limits clear the gps estimate's noise."""
-    delay_s, alt_after_m = _mission_touchdown_to_disarm_s("gps", seed=0)
+    below the estimate (navigator), and the detector's limits clear the gps estimate's noise
+    (2.9 s here: the velocity error the clipped touchdown stop leaves decays over ~2 s,
+    docs/sensors.md "Touchdown and the landed detector")."""
+    delay_s, bounce_m = _mission_touchdown_to_disarm_s("gps", seed=0)
     assert delay_s < 5.0, delay_s
-    assert alt_after_m < 0.05, alt_after_m
+    assert bounce_m < 0.01, bounce_m
 
 
 def test_arming_waits_for_the_estimator_and_estimator_status_says_why():
