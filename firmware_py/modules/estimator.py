@@ -210,7 +210,8 @@ class FusionEstimator:
         self._decl = dec
         self.fused = {"mocap": 0, "gps": 0, "baro": 0, "mag": 0}
         self.rejected = {"mocap": 0, "gps": 0, "baro": 0}
-        self.test_ratio = {"mocap": 0.0, "gps_pos": 0.0, "gps_vel": 0.0, "baro": 0.0}
+        self.test_ratio = {"mocap": 0.0, "gps_pos": 0.0, "gps_vel": 0.0, "baro": 0.0, "fake_pos": 0.0}
+        self.fake_pos_ned_m: tuple[float, float] | None = None  # held (north, east) without aiding
         # the last innovation [m or m/s] and its variance S per (source, axis): ESTIMATOR_INNOVATIONS
         self.innovation: dict[tuple[str, int], tuple[float, float]] = {}
         self.last_pos_fuse_us: int | None = None

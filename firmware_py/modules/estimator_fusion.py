@@ -18,6 +18,10 @@ H_VEL = (0.0, 1.0, 0.0, 0.0, 0.0)
 H_BARO = (1.0, 0.0, 0.0, 1.0, 0.0)
 
 
+NO_AIDING_S = 1.0  # no position source fused for this long: the fake position below
+FAKE_POS_R_M = 0.5  # its standard deviation (PX4's EKF2 uses 0.5 m when it has no aiding)
+
+
 def fuse_measurements(est: Any, raw: Any) -> None:
     """Every measurement of the sample ``raw`` (:class:`~firmware_py.topics.RawSensors`)."""
     if raw.mocap is not None:
@@ -27,6 +31,27 @@ def fuse_measurements(est: Any, raw: Any) -> None:
         _gps(est, gp)
     if raw.baro_alt_m is not None and math.isfinite(raw.baro_alt_m):
         _baro(est, -raw.baro_alt_m)
+    _no_aiding(est)
+
+
+def _no_aiding(est: Any) -> None:
+    """Without GPS or vision for NO_AIDING_S, the horizontal velocity integrates the accelerometer
+    (and its tilt error) unbounded: 3-4 m/s within 20 s after a GPS outage, so a landed vehicle
+    was never "landed". As PX4's EKF2 does then, fuse the horizontal position held at the loss
+    (a fake position, FAKE_POS_R_M, 10 Hz): the velocity estimate stays near zero, the position
+    and its growing uncertainty are not claimed as measured (``last_pos_fuse_us`` unchanged, so
+    ``ready`` and the estimator failsafe still see the loss)."""
+    last = est.last_pos_fuse_us
+    if last is None or not est.pos_ok or est.t_us - last < NO_AIDING_S * 1e6:
+        est.fake_pos_ned_m = None
+        return
+    if est.fake_pos_ned_m is None:
+        est.fake_pos_ned_m = (est.axes[0].x[0], est.axes[1].x[0])
+    if est._k % 40:  # 10 Hz at the 400 Hz IMU rate
+        return
+    j = (est._k - 1) % est.buffer_steps
+    for i in (0, 1):
+        est._fuse(i, H_POS, est.fake_pos_ned_m[i], FAKE_POS_R_M ** 2, j, 0.0, "fake_pos")
 
 
 def _mocap(est: Any, mc: Any) -> None:
