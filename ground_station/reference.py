@@ -322,9 +322,13 @@ class _Rebuild:
         """The climb to the target altitude, after the controller's lift-off, from where the vehicle
         stood when the item started: the navigator holds that ground point and climbs from its
         position estimate at lift-off (with GPS decimetres from home, not home itself). The point
-        is the vehicle's own reference then when logged, else its reported position."""
-        src = self.vref if self.vref else self.actual
-        here = next((p for t, p in src if t >= lo), None)
+        is the vehicle's own reference as the climb ends (the climb keeps north/east; earlier, the
+        item is current from the upload on, before AUTO, when the reference is still zero), else
+        its reported position when the item starts."""
+        if self.vref:  # the climb keeps north/east: the vehicle's reference as the climb ends
+            here = next((p for t, p in reversed(self.vref) if t <= upto), None)
+        else:  # on the ground when the item starts
+            here = next((p for t, p in self.actual if t >= hi), None)
         if here is not None:
             prev = (here[0], here[1], prev[2])
         climb = self.minjerk(tg.seq, prev, (prev[0], prev[1], tg.ne_up_m[2]), lo)
