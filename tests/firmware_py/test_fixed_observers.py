@@ -113,8 +113,9 @@ def _att_case(rnd, p, pq):
     return rates, prev, gyro, k, u, d, fast
 
 
-def _att_bounds(i, st, s1, rates, prev, gyro, k, p, b, bs, dt):
-    """(O4)-(O6): bounds on d_hat, and on the high-passed a_h, y_h of axis i."""
+def _att_bounds(i, st, s1, rates, prev, gyro, k, p, b, bs, dt, kb=0.0):
+    """(O4)-(O6): bounds on d_hat, and on the high-passed a_h, y_h of axis i (``kb``: the
+    projection bound's inertia scale, J_design max(k, kb))."""
     jd = (p.att.ixx_kg_m2, p.att.iyy_kg_m2, p.att.izz_kg_m2)
     js = [jd[j] * k[j] for j in range(3)]
     dj = [(k[j] + 1) * L30 / 2 for j in range(3)]
@@ -127,9 +128,11 @@ def _att_bounds(i, st, s1, rates, prev, gyro, k, p, b, bs, dt):
     resid = js[i] * alpha - st.u_applied[i] - f[i] - st.d_hat[i]
     b_res = js[i] * b_al + abs(alpha) * dj[i] + L24 / 2 + b_f
     b_d = b * b_res + L30 / 2 * abs(resid) + L24 / 2
-    lim = 100.0 * js[i]
+    kl = max(k[i], kb)
+    am = p.obs.att_dist_max_rad_s2
+    lim = am * jd[i] * kl
     if abs(s1.d_hat[i]) >= lim * (1 - 1e-9):
-        b_d += 100.0 * dj[i] + L24 / 2
+        b_d += am * (kl + 1) * L30 / 2 + am * jd[i] * L24 / 2 + L24 / 2
     y = (st.u_applied[i] + f[i]) / jd[i]
     b_y = b_f / jd[i] + abs(st.u_applied[i] + f[i]) * L16 / 2 + L16 / 2
     b_af = b * b_al + L30 / 2 * abs(alpha - st.a_fast[i]) + L16 / 2
@@ -168,9 +171,11 @@ def test_attitude_observer_step_golden():
     for _ in range(600):
         rates, prev, gyro, k, u, d, fast = _att_case(rnd, p, pq)
         learn, started = rnd.random() < 0.8, rnd.random() < 0.7
+        kb = 0.0 if rnd.random() < 0.5 else fx.to_q(rnd.uniform(0.1, 12.0), 24) * L24  # bound's scale
         st = fl.AttObsState(d_hat=d, rate_prev=prev, u_applied=u, a_fast=fast[0], a_slow=fast[1],
                             y_fast=fast[2], y_slow=fast[3], hp_started=started)
-        s1, k1 = fl.attitude_observer_step(st, _vs(rates=rates, gyro=gyro), k, p.att, o, dt, learn)
+        s1, k1 = fl.attitude_observer_step(st, _vs(rates=rates, gyro=gyro), k, p.att, o, dt, learn,
+                                           bound_scale=kb)
         i3 = lambda v, n: tuple(fx.to_q(x, n) for x in v)  # noqa: E731
         sq = ob.AttObsStateQ(d_hat=i3(d, 24), rate_prev=i3(prev, 16), u_applied=i3(u, 24),
                              a_fast=i3(fast[0], 16), a_slow=i3(fast[1], 16), y_fast=i3(fast[2], 16),
@@ -178,13 +183,15 @@ def test_attitude_observer_step_golden():
         a = pq.att
         ir_om = fx.mul(a.rotor_inertia, fx.to_q(gyro, 16), 22)
         s1q, k1q = ob.attitude_observer_step_q(sq, i3(rates, 16), ir_om, i3(k, 24), (a.ixx, a.iyy, a.izz),
-                                               pq.obs, rc.obs, rc.inv_dt, rc.dt, a.k_min, a.k_max, learn)
+                                               pq.obs, rc.obs, rc.inv_dt, rc.dt, a.k_min, a.k_max, learn,
+                                               fx.to_q(kb, 24))
         # the first learning step restarts the high-passes at the operating point (both)
         st_b = st._replace(a_slow=st.a_fast, y_slow=st.y_fast) if learn and not started else st
         assert s1q.hp_started == s1.hp_started == (started or learn)
         for i in range(3):
-            b_d, b_ah, b_yh = _att_bounds(i, st_b, s1, rates, prev, gyro, k, p, b, bs, dt)
-            clipped += abs(s1.d_hat[i]) >= 100.0 * p.att.ixx_kg_m2 * k[i] * (1 - 1e-9) and i < 2
+            b_d, b_ah, b_yh = _att_bounds(i, st_b, s1, rates, prev, gyro, k, p, b, bs, dt, kb)
+            box = o.att_dist_max_rad_s2 * p.att.ixx_kg_m2 * max(k[i], kb)
+            clipped += abs(s1.d_hat[i]) >= box * (1 - 1e-9) and i < 2
             assert abs(s1q.d_hat[i] * L24 - s1.d_hat[i]) <= b_d, (i, s1q.d_hat[i] * L24, s1.d_hat[i], b_d)
             ah, yh = s1.a_fast[i] - s1.a_slow[i], s1.y_fast[i] - s1.y_slow[i]
             ahq = (s1q.a_fast[i] - s1q.a_slow[i]) * L16

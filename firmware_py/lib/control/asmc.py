@@ -290,7 +290,8 @@ class ObserverParams:
     mass_ratio_min: float = 0.4  # in flight m_hat in [min, max] * m_liftoff (projection)
     mass_ratio_max: float = 2.5
     tau_att_dist_s: float = 0.03  # attitude observer time constant
-    att_dist_max_rad_s2: float = 100.0  # |d_hat| <= this * J_hat per axis (projection)
+    # |d_hat| <= this * J_design * max(k, m_lift / m_design) per axis (projection; docs/control.md)
+    att_dist_max_rad_s2: float = 50.0
     tau_excite_s: float = 0.5  # high-pass (excitation) time constant of the inertia learning
     gamma_inertia_1_s: float = 3.0  # normalised-gradient rate of the inertia scale (0 = off)
     excite_min_rad_s2: float = 2.0  # dead zone: no inertia learning below this excitation
@@ -383,13 +384,16 @@ class AttObsState(NamedTuple):
 
 def attitude_observer_step(
     st: AttObsState, state: VehicleState, inertia_scale: tuple[float, float, float],
-    p: AttitudeParams, o: ObserverParams, dt_s: float, learn: bool,
+    p: AttitudeParams, o: ObserverParams, dt_s: float, learn: bool, bound_scale: float = 0.0,
 ) -> tuple[AttObsState, tuple[float, float, float]]:
     """One inner-loop step of the torque observer and the inertia learning (before the law).
 
     Model per axis ``J alpha = u + f(x) + d`` with ``alpha`` the finite difference of the Euler
     rates, ``u`` the applied torque (rotor-lag model of the previous commands) and ``f`` the
-    coupling terms of eq. 3.46 with the estimated inertias. Returns the state and the scale."""
+    coupling terms of eq. 3.46 with the estimated inertias. ``bound_scale``: the largest inertia
+    scale the airframe can have (the projection box of d_hat is ``att_dist_max_rad_s2 * J_design *
+    max(k, bound_scale)``: fixed by the hypotheses, not by the current estimate alone). Returns the
+    state and the scale."""
     rate = state.euler_rate_rad_s
     if st.rate_prev is None:
         return st._replace(rate_prev=rate), inertia_scale
@@ -408,7 +412,7 @@ def attitude_observer_step(
     for i in range(3):
         alpha = (rate[i] - st.rate_prev[i]) / dt_s
         ji = jd[i] * k[i]
-        lim = o.att_dist_max_rad_s2 * ji
+        lim = o.att_dist_max_rad_s2 * jd[i] * max(k[i], bound_scale)
         d_new.append(clamp(st.d_hat[i] + bf * (ji * alpha - u[i] - f[i] - st.d_hat[i]), -lim, lim))
         y = (u[i] + f[i]) / jd[i]
         a_f = st.a_fast[i] + bf * (alpha - st.a_fast[i])
@@ -758,7 +762,8 @@ class AsmcController:
             at = self.att_state
             t_fly = state.time_s - (self.liftoff_time_s or 0.0)
             aobs, k = attitude_observer_step(self.aobs, state, at.inertia_scale, self.p.att, o, dt_s,
-                                             learn=not frozen and t_fly > o.inertia_learn_delay_s)
+                                             learn=not frozen and t_fly > o.inertia_learn_delay_s,
+                                             bound_scale=self.tobs.mass_liftoff_kg / self.p.design_mass_kg)
             if frozen:  # keep the estimates, follow the signals
                 k = at.inertia_scale
                 if not (self.hold_adaptation or sat.roll_pitch or sat.thrust_upper):

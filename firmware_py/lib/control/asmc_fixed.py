@@ -465,6 +465,7 @@ class AsmcFixedController:
         self.tobs = ob.TransObsStateQ()
         self.aobs = ob.AttObsStateQ()
         self.lift = ob.LiftoffTestQ()
+        self._bound_k = 0  # Q24, m_lift / m_design: the torque observer's projection bound
 
     def start(self) -> None:
         """Arm: begin the spool-up and lift-off phase."""
@@ -585,6 +586,7 @@ class AsmcFixedController:
         self.pos_state = PositionStateQ(x=AxisStateQ(d_hat=dx), y=AxisStateQ(d_hat=dy), z=AxisStateQ(),
                                         mass_hat=m)
         ratio = mul(m, q.inv_design_mass, Q_MASS)  # m_hat / m_design: Q27 * Q24 >> 27 -> Q24
+        self._bound_k = ratio
         if q.obs.enabled or q.inertia_from_mass:
             k = ob.inertia_prior_q(ratio, q.obs.prior_half_powers) if q.obs.enabled else ratio
             self.att_state = AttitudeStateQ(roll=AxisStateQ(), pitch=AxisStateQ(), yaw=AxisStateQ(),
@@ -623,7 +625,8 @@ class AsmcFixedController:
         aobs, k = ob.attitude_observer_step_q(self.aobs, rates, ir_om, (at.kx, at.ky, at.kz),
                                               (a.ixx, a.iyy, a.izz), q.obs, rc.obs, rc.inv_dt, rc.dt,
                                               a.k_min, a.k_max,
-                                              not frozen and t_fly > q.obs.learn_delay_us)
+                                              not frozen and t_fly > q.obs.learn_delay_us,
+                                              self._bound_k)
         if frozen:  # keep the estimates (only yaw's if only yaw saturated), follow the signals
             d_old, d_new = self.aobs.d_hat, aobs.d_hat
             yaw_only = not (self.hold_adaptation or s.roll_pitch or s.thrust_upper)

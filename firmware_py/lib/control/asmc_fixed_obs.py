@@ -237,11 +237,13 @@ def _admissible(ah: int, yh: int, k_min: int, k_max: int) -> bool:
     return k_min * ah <= y40 <= k_max * ah
 
 
-def _att_obs_axis_q(i: int, st: AttObsStateQ, alpha: int, ji: int, f: int, k: int, o: ObserverParamsQ,
-                    r: ObsRates, learn: bool, k_min: int, k_max: int, dt: int) -> tuple[int, ...]:
-    """One axis: (d_hat, a_fast, a_slow, y_fast, y_slow, k)."""
+def _att_obs_axis_q(i: int, st: AttObsStateQ, alpha: int, ji: int, jb: int, f: int, k: int,
+                    o: ObserverParamsQ, r: ObsRates, learn: bool, k_min: int, k_max: int,
+                    dt: int) -> tuple[int, ...]:
+    """One axis: (d_hat, a_fast, a_slow, y_fast, y_slow, k); ``jb`` (Q30) the inertia of the
+    projection bound, J_design max(k, k_bound)."""
     u = st.u_applied[i]
-    lim = mul(o.att_dist_max, ji, Q_KIN + Q_INERTIA - Q_EST)  # Q24 N m
+    lim = mul(o.att_dist_max, jb, Q_KIN + Q_INERTIA - Q_EST)  # Q24 N m
     resid = sub(sub(sub(mul(ji, alpha, Q_INERTIA + Q_KIN - Q_EST), u), f), st.d_hat[i])
     d = fx.clamp(add(st.d_hat[i], mul(r.b_att, resid, Q_UNIT)), -lim, lim)
     y = mul(add(u, f), o.inv_j[i], Q_EST + Q_INV_J - Q_KIN)  # Q16 rad/s^2
@@ -271,9 +273,10 @@ def coupling_q(j: tuple[int, int, int], rates: tuple[int, int, int], ir_om: int)
 def attitude_observer_step_q(st: AttObsStateQ, rates: tuple[int, int, int], ir_om: int,
                              k: tuple[int, int, int], jd: tuple[int, int, int], o: ObserverParamsQ,
                              r: ObsRates, inv_dt: int, dt: int, k_min: int, k_max: int,
-                             learn: bool) -> tuple[AttObsStateQ, tuple[int, int, int]]:
+                             learn: bool, bound_k: int = 0) -> tuple[AttObsStateQ, tuple[int, int, int]]:
     """Integer ``attitude_observer_step``: rates Q16 rad/s, ir_om Q24, k Q24, jd (design) Q30,
-    inv_dt Q16, dt Q31. Returns the state and the inertia scales."""
+    inv_dt Q16, dt Q31, bound_k (Q24) the largest inertia scale of the projection bound.
+    Returns the state and the inertia scales."""
     if st.rate_prev is None:
         return AttObsStateQ(d_hat=st.d_hat, rate_prev=rates, u_applied=st.u_applied, a_fast=st.a_fast,
                             a_slow=st.a_slow, y_fast=st.y_fast, y_slow=st.y_slow,
@@ -283,8 +286,9 @@ def attitude_observer_step_q(st: AttObsStateQ, rates: tuple[int, int, int], ir_o
                           a_slow=st.a_fast, y_fast=st.y_fast, y_slow=st.y_fast, hp_started=True)
     j = (mul(jd[0], k[0], Q_EST), mul(jd[1], k[1], Q_EST), mul(jd[2], k[2], Q_EST))
     f = coupling_q(j, rates, ir_om)
-    out = [_att_obs_axis_q(i, st, mul(sub(rates[i], st.rate_prev[i]), inv_dt, Q_KIN), j[i], f[i], k[i],
-                           o, r, learn, k_min, k_max, dt) for i in range(3)]
+    jb = [mul(jd[i], k[i] if k[i] > bound_k else bound_k, Q_EST) for i in range(3)]
+    out = [_att_obs_axis_q(i, st, mul(sub(rates[i], st.rate_prev[i]), inv_dt, Q_KIN), j[i], jb[i], f[i],
+                           k[i], o, r, learn, k_min, k_max, dt) for i in range(3)]
     d, af, as_, yf, ys, kn = zip(*out)
     return AttObsStateQ(d_hat=d, rate_prev=rates, u_applied=st.u_applied, a_fast=af, a_slow=as_,
                         y_fast=yf, y_slow=ys, hp_started=st.hp_started), kn
