@@ -62,6 +62,34 @@ def test_attitude_observer_learns_the_inertia_from_excitation_and_ignores_a_cons
     assert st.d_hat[0] == pytest.approx(0.01, abs=3e-3)
 
 
+def test_torque_observer_box_holds_a_heavy_vehicles_weak_rotor_torque_with_a_small_inertia_prior():
+    # 5 kg airframe (linear hypothesis: 10x the design inertia), inertia estimate still at the
+    # geometric-mean prior sqrt(10) = 3.16; the weak rotor's torque is 40 rad/s^2 of the largest
+    # hypothesis' inertia, i.e. 127 rad/s^2 of the estimate's: more than a box sized on the estimate
+    ap, o = default_asmc_params().att, ObserverParams()
+    k_prior, k_bound = math.sqrt(10.0), 10.0
+    torque = 40.0 * ap.ixx_kg_m2 * k_bound  # [N m]
+    j_true, dt = k_bound * ap.ixx_kg_m2, 1.0 / 400.0
+
+    def settle(bound_scale):
+        st, rate, k, mid = AttObsState(), 0.0, (k_prior, k_prior, k_prior), 0.0
+        for n in range(400):  # 1 s; the law cancels the estimate, u = -d_hat
+            mid = rate if n == 200 else mid
+            u = -st.d_hat[0]
+            rate += (torque + u) / j_true * dt
+            st = st._replace(u_applied=(u, 0.0, 0.0))
+            st, _ = attitude_observer_step(st, _state(n * dt, rate=(rate, 0.0, 0.0)), k, ap, o, dt,
+                                           learn=False, bound_scale=bound_scale)
+        return st.d_hat[0], rate - mid  # the rate gained over the last 0.5 s
+
+    d_hat, rate = settle(k_bound)  # the box from the hypotheses holds the torque: it is cancelled
+    assert d_hat == pytest.approx(torque, rel=1e-3)
+    d_hat0, rate0 = settle(0.0)  # a box on the estimate alone (the former bound) clips it ...
+    assert d_hat0 == pytest.approx(o.att_dist_max_rad_s2 * ap.ixx_kg_m2 * k_prior)
+    assert torque > d_hat0 and torque < o.att_dist_max_hyp_rad_s2 * ap.ixx_kg_m2 * k_bound
+    assert abs(rate) < 0.05 and rate0 > 2.0  # ... and the vehicle keeps rolling (8 rad/s^2 left)
+
+
 def _spool_on_ground(ctl, noise: bool, seconds: float, seed: int = 1):
     """Spool up on the ground (the vehicle at rest) with issue 10's white noise on the inputs."""
     rnd = random.Random(seed)

@@ -128,11 +128,10 @@ def _att_bounds(i, st, s1, rates, prev, gyro, k, p, b, bs, dt, kb=0.0):
     resid = js[i] * alpha - st.u_applied[i] - f[i] - st.d_hat[i]
     b_res = js[i] * b_al + abs(alpha) * dj[i] + L24 / 2 + b_f
     b_d = b * b_res + L30 / 2 * abs(resid) + L24 / 2
-    kl = max(k[i], kb)
-    am = p.obs.att_dist_max_rad_s2
-    lim = am * jd[i] * kl
+    am, ah = p.obs.att_dist_max_rad_s2, p.obs.att_dist_max_hyp_rad_s2
+    lim = jd[i] * max(am * k[i], ah * kb)
     if abs(s1.d_hat[i]) >= lim * (1 - 1e-9):
-        b_d += am * (kl + 1) * L30 / 2 + am * jd[i] * L24 / 2 + L24 / 2
+        b_d += max(am * (k[i] + 1), ah * (kb + 1)) * L30 / 2 + L24 / 2
     y = (st.u_applied[i] + f[i]) / jd[i]
     b_y = b_f / jd[i] + abs(st.u_applied[i] + f[i]) * L16 / 2 + L16 / 2
     b_af = b * b_al + L30 / 2 * abs(alpha - st.a_fast[i]) + L16 / 2
@@ -190,7 +189,7 @@ def test_attitude_observer_step_golden():
         assert s1q.hp_started == s1.hp_started == (started or learn)
         for i in range(3):
             b_d, b_ah, b_yh = _att_bounds(i, st_b, s1, rates, prev, gyro, k, p, b, bs, dt, kb)
-            box = o.att_dist_max_rad_s2 * p.att.ixx_kg_m2 * max(k[i], kb)
+            box = p.att.ixx_kg_m2 * max(o.att_dist_max_rad_s2 * k[i], o.att_dist_max_hyp_rad_s2 * kb)
             clipped += abs(s1.d_hat[i]) >= box * (1 - 1e-9) and i < 2
             assert abs(s1q.d_hat[i] * L24 - s1.d_hat[i]) <= b_d, (i, s1q.d_hat[i] * L24, s1.d_hat[i], b_d)
             ah, yh = s1.a_fast[i] - s1.a_slow[i], s1.y_fast[i] - s1.y_slow[i]

@@ -290,8 +290,10 @@ class ObserverParams:
     mass_ratio_min: float = 0.4  # in flight m_hat in [min, max] * m_liftoff (projection)
     mass_ratio_max: float = 2.5
     tau_att_dist_s: float = 0.03  # attitude observer time constant
-    # |d_hat| <= this * J_design * max(k, m_lift / m_design) per axis (projection; docs/control.md)
-    att_dist_max_rad_s2: float = 50.0
+    # projection of the torque estimate (docs/control.md, "The torque observer's box"):
+    # |d_hat| <= J_design * max(att_dist_max * k, att_dist_max_hyp * m_lift / m_design) per axis
+    att_dist_max_rad_s2: float = 100.0  # of the estimated inertia J_design k
+    att_dist_max_hyp_rad_s2: float = 50.0  # of the largest-hypothesis inertia J_design m_lift/m_design
     tau_excite_s: float = 0.5  # high-pass (excitation) time constant of the inertia learning
     gamma_inertia_1_s: float = 3.0  # normalised-gradient rate of the inertia scale (0 = off)
     excite_min_rad_s2: float = 2.0  # dead zone: no inertia learning below this excitation
@@ -391,9 +393,9 @@ def attitude_observer_step(
     Model per axis ``J alpha = u + f(x) + d`` with ``alpha`` the finite difference of the Euler
     rates, ``u`` the applied torque (rotor-lag model of the previous commands) and ``f`` the
     coupling terms of eq. 3.46 with the estimated inertias. ``bound_scale``: the largest inertia
-    scale the airframe can have (the projection box of d_hat is ``att_dist_max_rad_s2 * J_design *
-    max(k, bound_scale)``: fixed by the hypotheses, not by the current estimate alone). Returns the
-    state and the scale."""
+    scale the airframe can have, m_lift / m_design (the projection box of d_hat is ``J_design *
+    max(att_dist_max_rad_s2 * k, att_dist_max_hyp_rad_s2 * bound_scale)``: not set by the current
+    estimate alone). Returns the state and the scale."""
     rate = state.euler_rate_rad_s
     if st.rate_prev is None:
         return st._replace(rate_prev=rate), inertia_scale
@@ -412,7 +414,7 @@ def attitude_observer_step(
     for i in range(3):
         alpha = (rate[i] - st.rate_prev[i]) / dt_s
         ji = jd[i] * k[i]
-        lim = o.att_dist_max_rad_s2 * jd[i] * max(k[i], bound_scale)
+        lim = jd[i] * max(o.att_dist_max_rad_s2 * k[i], o.att_dist_max_hyp_rad_s2 * bound_scale)
         d_new.append(clamp(st.d_hat[i] + bf * (ji * alpha - u[i] - f[i] - st.d_hat[i]), -lim, lim))
         y = (u[i] + f[i]) / jd[i]
         a_f = st.a_fast[i] + bf * (alpha - st.a_fast[i])

@@ -60,7 +60,8 @@ class ObserverParamsQ:
     dist_ratio: int  # Q30
     mass_ratio_min: int  # Q24
     mass_ratio_max: int  # Q24
-    att_dist_max: int  # Q16 rad/s^2
+    att_dist_max: int  # Q16 rad/s^2, of the estimated inertia
+    att_dist_max_hyp: int  # Q16 rad/s^2, of the largest-hypothesis inertia J_design m_lift/m_design
     inv_j: tuple[int, int, int]  # Q16 1/(kg m^2), 1/J_design per axis
     gamma_inertia: int  # Q24 1/s
     excite_min: int  # Q16 rad/s^2
@@ -105,6 +106,7 @@ def quantize_observers(o: ObserverParams, att: AttitudeParams) -> ObserverParams
         mass_ratio_min=c("obs.mass_ratio_min", o.mass_ratio_min, Q_GAIN),
         mass_ratio_max=c("obs.mass_ratio_max", o.mass_ratio_max, Q_GAIN),
         att_dist_max=c("obs.att_dist_max_rad_s2", o.att_dist_max_rad_s2, Q_KIN),
+        att_dist_max_hyp=c("obs.att_dist_max_hyp_rad_s2", o.att_dist_max_hyp_rad_s2, Q_KIN),
         inv_j=(inv_j[0], inv_j[1], inv_j[2]),
         gamma_inertia=c("obs.gamma_inertia_1_s", o.gamma_inertia_1_s, Q_GAIN), excite_min=em, nu2=em * em,
         learn_delay_us=us("inertia_learn_delay_s", o.inertia_learn_delay_s), prior_half_powers=int(halves),
@@ -240,10 +242,12 @@ def _admissible(ah: int, yh: int, k_min: int, k_max: int) -> bool:
 def _att_obs_axis_q(i: int, st: AttObsStateQ, alpha: int, ji: int, jb: int, f: int, k: int,
                     o: ObserverParamsQ, r: ObsRates, learn: bool, k_min: int, k_max: int,
                     dt: int) -> tuple[int, ...]:
-    """One axis: (d_hat, a_fast, a_slow, y_fast, y_slow, k); ``jb`` (Q30) the inertia of the
-    projection bound, J_design max(k, k_bound)."""
+    """One axis: (d_hat, a_fast, a_slow, y_fast, y_slow, k); ``jb`` (Q30) the largest-hypothesis
+    inertia J_design k_bound of the projection box."""
     u = st.u_applied[i]
-    lim = mul(o.att_dist_max, jb, Q_KIN + Q_INERTIA - Q_EST)  # Q24 N m
+    lim = mul(o.att_dist_max, ji, Q_KIN + Q_INERTIA - Q_EST)  # Q24 N m
+    lim_h = mul(o.att_dist_max_hyp, jb, Q_KIN + Q_INERTIA - Q_EST)
+    lim = lim if lim > lim_h else lim_h
     resid = sub(sub(sub(mul(ji, alpha, Q_INERTIA + Q_KIN - Q_EST), u), f), st.d_hat[i])
     d = fx.clamp(add(st.d_hat[i], mul(r.b_att, resid, Q_UNIT)), -lim, lim)
     y = mul(add(u, f), o.inv_j[i], Q_EST + Q_INV_J - Q_KIN)  # Q16 rad/s^2
@@ -286,7 +290,7 @@ def attitude_observer_step_q(st: AttObsStateQ, rates: tuple[int, int, int], ir_o
                           a_slow=st.a_fast, y_fast=st.y_fast, y_slow=st.y_fast, hp_started=True)
     j = (mul(jd[0], k[0], Q_EST), mul(jd[1], k[1], Q_EST), mul(jd[2], k[2], Q_EST))
     f = coupling_q(j, rates, ir_om)
-    jb = [mul(jd[i], k[i] if k[i] > bound_k else bound_k, Q_EST) for i in range(3)]
+    jb = [mul(jd[i], bound_k, Q_EST) for i in range(3)]
     out = [_att_obs_axis_q(i, st, mul(sub(rates[i], st.rate_prev[i]), inv_dt, Q_KIN), j[i], jb[i], f[i],
                            k[i], o, r, learn, k_min, k_max, dt) for i in range(3)]
     d, af, as_, yf, ys, kn = zip(*out)
