@@ -278,7 +278,8 @@ class ObserverParams:
     Translation: ``d_hat = LP_tau[m_hat (a - g e_z) - F_thrust]`` per axis (NED), projected onto
     ``|d_hat| <= dist_ratio m_hat g``; the mass follows the hover relation
     ``m = T_up / (g + a_up)`` with time constant ``tau_mass_s``. Attitude: ``d_hat = LP_tau[J_hat
-    alpha - u - f(x)]`` per axis, projected onto ``|d_hat| <= att_dist_max_nm``; the inertia
+    alpha - u - f(x)]`` per axis, projected onto ``|d_hat| <= J_design max(att_dist_max k,
+    att_dist_max_hyp m_lift / m_design)``; the inertia
     scale learns from the high-passed (excitation) part of ``J alpha = u + f + d`` by a normalised
     gradient with a dead zone on the excitation. Everything freezes while the mixer saturates.
     """
