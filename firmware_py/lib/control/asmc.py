@@ -43,6 +43,7 @@ import math
 from dataclasses import dataclass, replace
 from typing import NamedTuple
 
+from firmware_py.lib.control.fast_replace import positional_replace
 from firmware_py.lib.physics import G_M_S2
 from firmware_py.topics import (
     AttitudeSetpoint,
@@ -77,6 +78,7 @@ class AxisGains:
     dist_limit: float = 1.0  # |d_hat| bound [N or N m]
 
 
+@positional_replace
 class AxisState(NamedTuple):
     e_int: float = 0.0
     d_hat: float = 0.0
@@ -125,6 +127,7 @@ class PositionParams:
     thrust_min_n: float = 0.05
 
 
+@positional_replace
 class PositionState(NamedTuple):
     x: AxisState = AxisState()
     y: AxisState = AxisState()
@@ -214,6 +217,7 @@ class AttitudeParams:
     gamma_inertia: float = 0.0  # relative adaptation rate, 1/(rad/s * rad/s^2 * s)
 
 
+@positional_replace
 class AttitudeState(NamedTuple):
     roll: AxisState = AxisState()
     pitch: AxisState = AxisState()
@@ -325,6 +329,7 @@ def lp_gain(dt_s: float, tau_s: float) -> float:
     return 1.0 - math.exp(-dt_s / tau_s) if tau_s > 0.0 else 1.0
 
 
+@positional_replace
 class TransObsState(NamedTuple):
     d_hat: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mass_liftoff_kg: float = 0.5  # the lift-off estimate: centre of the projection sets
@@ -374,6 +379,7 @@ def translation_observer_step(
                          a_up_lp_m_s2=a_up), m
 
 
+@positional_replace
 class AttObsState(NamedTuple):
     d_hat: tuple[float, float, float] = (0.0, 0.0, 0.0)
     rate_prev: tuple[float, float, float] | None = None
