@@ -664,8 +664,9 @@ def _mission_sitl(cfg: SimConfig, writer, home) -> InProcessSitl:
     parameter defaults but for the case's controller, rates, geometry and overrides."""
     from firmware_py.lib.airframe import GEOMETRY_NAMES
 
-    if cfg.segment_s is not None or cfg.white_input_noise:
-        raise ValueError("segment_s and white_input_noise apply to trajectory flights, not to a mission")
+    if cfg.segment_s is not None or cfg.white_input_noise or cfg.takeoff_m is not None:
+        raise ValueError("segment_s, takeoff_m and white_input_noise apply to trajectory flights, not to a "
+                         "mission (a mission's takeoff is its NAV_TAKEOFF item)")
     if cfg.inner_hz % cfg.outer_hz:
         raise ValueError("rates must be integer multiples: inner of outer")
     over = {"motor_tau_s": 0.0} if cfg.model == "thesis" else {}
@@ -1007,6 +1008,8 @@ def _refusal(ap: argparse.ArgumentParser, a) -> str | None:
     if a.mission is not None:
         if a.segment_s is not None:
             return "--segment-s applies to a trajectory, not to --mission"
+        if a.takeoff_m is not None:
+            return "--takeoff-m applies to a trajectory, not to --mission (its takeoff is its item)"
         try:
             resolve_mission(str(a.mission))
         except ValueError:

@@ -190,6 +190,7 @@ class FusionEstimator:
     def __init__(self, params: FusionParams | None = None, rate_hz: float = 400.0) -> None:
         self.p = params or FusionParams()
         self.buffer_steps = max(8, int(math.ceil(self.p.buffer_s * rate_hz)))
+        self.fake_pos_every = max(1, int(round(rate_hz / fusion.FAKE_POS_HZ)))  # IMU steps (no aiding)
         self.state: VehicleState | None = None
         self.last_raw: RawSensors | None = None
         self.q = (1.0, 0.0, 0.0, 0.0)

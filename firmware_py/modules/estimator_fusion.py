@@ -19,7 +19,10 @@ H_BARO = (1.0, 0.0, 0.0, 1.0, 0.0)
 
 
 NO_AIDING_S = 1.0  # no position source fused for this long: the fake position below
-FAKE_POS_R_M = 0.5  # its standard deviation (PX4's EKF2 uses 0.5 m when it has no aiding)
+FAKE_POS_R_M = 0.5  # its standard deviation (PX4's EKF2: 0.5 m on the ground; in the air max(1 m,
+# EKF2_NOAID_NOISE = 10 m). One value here, so in the air the filter's horizontal sigma stays at a few
+# tenths of a metre while the truth drifts: after a loss the estimator failsafe lands the vehicle.)
+FAKE_POS_HZ = 10.0
 
 
 def fuse_measurements(est: Any, raw: Any) -> None:
@@ -38,16 +41,17 @@ def _no_aiding(est: Any) -> None:
     """Without GPS or vision for NO_AIDING_S, the horizontal velocity integrates the accelerometer
     (and its tilt error) unbounded: 3-4 m/s within 20 s after a GPS outage, so a landed vehicle
     was never "landed". As PX4's EKF2 does then, fuse the horizontal position held at the loss
-    (a fake position, FAKE_POS_R_M, 10 Hz): the velocity estimate stays near zero, the position
-    and its growing uncertainty are not claimed as measured (``last_pos_fuse_us`` unchanged, so
-    ``ready`` and the estimator failsafe still see the loss)."""
+    (a fake position, FAKE_POS_R_M, FAKE_POS_HZ): the velocity estimate stays near zero. The fake
+    fixes do not count as a position source (``last_pos_fuse_us`` unchanged, so ``ready`` and the
+    estimator failsafe still see the loss); the horizontal sigma, however, is held at the fake
+    noise's level (see FAKE_POS_R_M), more than the filter knows."""
     last = est.last_pos_fuse_us
     if last is None or not est.pos_ok or est.t_us - last < NO_AIDING_S * 1e6:
         est.fake_pos_ned_m = None
         return
     if est.fake_pos_ned_m is None:
         est.fake_pos_ned_m = (est.axes[0].x[0], est.axes[1].x[0])
-    if est._k % 40:  # 10 Hz at the 400 Hz IMU rate
+    if est._k % est.fake_pos_every:  # FAKE_POS_HZ at the IMU rate
         return
     j = (est._k - 1) % est.buffer_steps
     for i in (0, 1):

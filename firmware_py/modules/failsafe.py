@@ -93,8 +93,10 @@ def sensor_timeout(v: Any) -> None:
 
 
 def estimator_action(v: Any, now_s: float) -> None:
-    """The estimator failsafe (modelled sensors only): airborne with no position source fused
-    for FS_EKF_TOUT s (the estimator's ``last_pos_fuse_us``), switch to LAND once per loss (the
+    """The estimator failsafe (modelled sensors only): airborne with no position sample (GPS fix or
+    vision pose, accepted by the gate or not: a persistently rejected GPS ends in the estimator's
+    own reset after ``pos_reset_s``) processed for FS_EKF_TOUT s (the estimator's
+    ``last_pos_fuse_us``), switch to LAND once per loss (the
     height stays on the baro, the horizontal estimate drifts on the IMU: land where it is); the
     latch clears when a position source is fused again (the mode stays LAND, as ArduCopter's)."""
     e = v.estimator

@@ -47,6 +47,9 @@ CASE_DEFAULTS: dict = {
     "params": {},  # firmware parameter overrides NAME -> value
     "seed": 0,  # plant gusts and sensor noise
 }
+# case keys added after campaigns were flown: at their default (None) they are not part of the id,
+# so earlier results.jsonl files resume and `--case DIR ID` finds their flights
+ID_NEUTRAL_DEFAULTS = ("takeoff_m",)
 DIVERGED_M = 1.0  # a flight whose 3-D peak error exceeds this (or is not finite) diverged
 # ... except on a sensor profile whose own error is of that size: the error measured is of the true
 # position, and a gps flight flies its estimate, which wanders with the receiver's correlated error
@@ -102,6 +105,9 @@ def normalise_case(case: dict) -> dict:
 def case_id(case: dict) -> str:
     """Stable id of a case: a hash of its normalised parameters (the group name is not part of it)."""
     c = {k: v for k, v in normalise_case(case).items() if k != "group"}
+    for k in ID_NEUTRAL_DEFAULTS:  # keys added later leave the ids of cases that do not set them
+        if c.get(k) is None:
+            c.pop(k, None)
     return hashlib.sha256(json.dumps(c, sort_keys=True).encode()).hexdigest()[:12]
 
 

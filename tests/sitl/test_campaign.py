@@ -99,6 +99,9 @@ def test_spec_expansion_is_deterministic_and_groups_are_independent():
     assert [c for c in more if c["group"] != "extra"] == a
     # the id is of the parameters: defaults written out or left out give the same flight
     assert case_id({"mass_kg": 0.5}) == case_id({}) != case_id({"mass_kg": 0.6})
+    # golden: a key added later (takeoff_m) at its default leaves the ids of earlier campaigns
+    assert case_id({}) == "e9a04f5492e8" and case_id({"takeoff_m": None}) == case_id({})
+    assert case_id({"takeoff_m": 0.5}) != case_id({})
 
 
 def test_spec_errors_are_reported():

@@ -40,7 +40,8 @@ class SitlProcess:
         self.state_dir = state_dir if state_dir is not None else tmp / "state"
         self.out_path = tmp / f"sitl_{self.port}.out"
         self.err_path = tmp / f"sitl_{self.port}.err"
-        if "--sensors" not in extra:  # protocol tests fly on the truth; ``sensors=None``: the default (gps)
+        # protocol tests fly on the truth; ``sensors=None``: python -m sitl's default (gps)
+        if not any(a == "--sensors" or a.startswith("--sensors=") for a in extra):
             extra = (*extra, "--sensors", sensors) if sensors else extra
         cmd = [sys.executable, "-m", "sitl", "--speedup", speedup, "--state-dir", str(self.state_dir), *extra]
         for p in self.ports:
