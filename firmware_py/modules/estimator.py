@@ -64,7 +64,8 @@ class PassThroughEstimator:
 
 
 # ============================================================================ the fusion estimator
-HGT_REFS = ("baro", "gps")  # EKF_HGT_REF 0, 1 (PX4's EKF2_HGT_REF numbering)
+HGT_REFS = ("baro", "gps", "auto")  # EKF_HGT_REF 0, 1 (PX4's EKF2_HGT_REF numbering), 2 (ours; PX4's 2
+# is a range finder, which this project has not): GPS height when the first fix is RTK fixed, else baro
 
 
 @dataclass(frozen=True)
@@ -96,7 +97,8 @@ class FusionParams:
     rate_lpf_hz: float = 0.0  # first-order low-pass on the rate outputs (0 = off)
     accel_lpf_hz: float = 20.0  # ... on the acceleration output
     buffer_s: float = 0.32  # history for delayed measurements (longest sensor latency + margin)
-    hgt_ref: str = "baro"  # height reference (EKF_HGT_REF): "baro" (GPS height not fused) or "gps"
+    hgt_ref: str = "auto"  # height reference (EKF_HGT_REF): "baro" (GPS height not fused), "gps" or
+    # "auto" (decided at the first GPS fix: GPS height with RTK fixed, fix_type 6, else baro)
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.gps_gm_fraction < 1.0:  # the white part r^2 (1 - f^2) must stay positive
@@ -213,6 +215,8 @@ class FusionEstimator:
         self.rejected = {"mocap": 0, "gps": 0, "baro": 0}
         self.test_ratio = {"mocap": 0.0, "gps_pos": 0.0, "gps_vel": 0.0, "baro": 0.0, "fake_pos": 0.0}
         self.fake_pos_ned_m: tuple[float, float] | None = None  # held (north, east) without aiding
+        # GPS height fused? None: "auto" and no fix yet (the baro path meanwhile)
+        self.gps_height: bool | None = {"gps": True, "baro": False}.get(self.p.hgt_ref)
         # the last innovation [m or m/s] and its variance S per (source, axis): ESTIMATOR_INNOVATIONS
         self.innovation: dict[tuple[str, int], tuple[float, float]] = {}
         self.last_pos_fuse_us: int | None = None
@@ -487,13 +491,13 @@ def _euler_q(roll: float, pitch: float, yaw: float):
     return quat_from_euler_zyx(roll, pitch, yaw)
 
 
-def make_estimator(kind: str, rate_hz: float = 400.0, hgt_ref: int = 0):
+def make_estimator(kind: str, rate_hz: float = 400.0, hgt_ref: int = 2):
     """``passthrough`` (the ideal profile: the simulator's truth) or ``fusion`` (raw sensors; its
     history covers its latency at the lockstep rate ``rate_hz``; ``hgt_ref``: EKF_HGT_REF)."""
     if kind == "passthrough":
         return PassThroughEstimator()
     if kind == "fusion":
         if not 0 <= hgt_ref < len(HGT_REFS):
-            raise ValueError(f"EKF_HGT_REF {hgt_ref}: want 0 (baro) or 1 (gps)")
+            raise ValueError(f"EKF_HGT_REF {hgt_ref}: want 0 (baro), 1 (gps) or 2 (auto)")
         return FusionEstimator(FusionParams(hgt_ref=HGT_REFS[hgt_ref]), rate_hz=rate_hz)
     raise ValueError(f"unknown estimator {kind!r} (passthrough|fusion)")

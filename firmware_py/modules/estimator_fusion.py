@@ -94,7 +94,9 @@ def _mocap(est: Any, mc: Any) -> None:
 
 def _gps(est: Any, gp: Any) -> None:
     p = est.p
-    gps_hgt = p.hgt_ref == "gps"
+    if est.gps_height is None and not est.pos_ok:  # "auto": this first fix decides
+        est.gps_height = gp.fix_type >= 6  # RTK fixed: centimetre height, better than the baro's drift
+    gps_hgt = est.gps_height is True
     if not est.pos_ok:
         h2, v2 = gp.eph_m ** 2, gp.epv_m ** 2
         pos = gp.pos_ned_m
@@ -144,7 +146,7 @@ def _baro(est: Any, y: float) -> None:
     """Barometric height ``y`` = -altitude [m, down] (``-h_baro = p + c``)."""
     p = est.p
     z = est.axes[2]
-    if not est.baro_ok and p.hgt_ref != "gps":
+    if not est.baro_ok and est.gps_height is not True:
         if not est.pos_ok:
             return  # the baro is relative: it waits for the position source's first fix
         # c = y - p exactly: cov(c, s) = -cov(p, s), var(c) = var(p) + R (the baro then carries

@@ -197,10 +197,12 @@ CONTROL_PARAMS: list[ParamDef] = [
 
 # The fusion estimator (firmware_py/modules/estimator.py), built at start.
 ESTIMATOR_PARAMS: list[ParamDef] = [
-    ParamDef(name="EKF_HGT_REF", default=0, min=0, max=1, unit="",
+    ParamDef(name="EKF_HGT_REF", default=2, min=0, max=2, unit="",
              doc="Height reference of the fusion estimator (sensor profiles other than ideal): 0 baro "
                  "(GPS vertical velocity fused, GPS height not; as PX4's EKF2_HGT_REF 0), 1 GPS height "
-                 "(with its time-correlated error state).", type="INT32", reboot_required=True),
+                 "(with its time-correlated error state), 2 auto: GPS height when the first fix is RTK "
+                 "fixed, else baro (PX4's 2 is a range finder, which this project has not).",
+             type="INT32", reboot_required=True),
     ParamDef(name="FS_EKF_ENABLE", default=1, min=0, max=1, unit="",
              doc="Estimator failsafe (modelled sensors): 1 LAND when no position source (GPS, vision) "
                  "was fused for FS_EKF_TOUT in flight (ArduCopter's FS_EKF_ACTION 1), 0 off.",

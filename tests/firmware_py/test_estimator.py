@@ -257,5 +257,15 @@ def test_height_reference_is_validated():
     with pytest.raises(ValueError, match="hgt_ref"):
         FusionParams(hgt_ref="lidar")
     with pytest.raises(ValueError, match="EKF_HGT_REF"):
-        make_estimator("fusion", 400.0, 2)
+        make_estimator("fusion", 400.0, 3)
     assert make_estimator("fusion", 400.0, 1).p.hgt_ref == "gps"
+    assert make_estimator("fusion", 400.0).p.hgt_ref == "auto"
+
+
+@pytest.mark.parametrize(("name", "want"), [("gps", False), ("rtk", True), ("mocap", None)])
+def test_auto_height_reference_follows_the_first_fix(name, want):
+    """EKF_HGT_REF 2 (the default): GPS height with an RTK-fixed first fix (centimetres, against the
+    baro's 0.25 m drift), the baro with a plain 3-D fix; no GPS (mocap): the baro path."""
+    q = (1.0, 0.0, 0.0, 0.0)
+    ests = [e for _t, _, _st, e in _fly(name, 2.0, lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q))]
+    assert ests[-1].gps_height is want
