@@ -409,10 +409,13 @@ def _waypoint_misses(
     for k, tg in enumerate(targets):
         sg = first_by_seq.get(tg.seq)
         reached = [t for t, s in rec.reached if s == tg.seq]
+        goal = tg.ne_up_m
+        if tg.command == MAV_CMD_NAV_TAKEOFF and sg is not None:
+            goal = sg.end_m  # a takeoff climbs where the vehicle stood (with GPS not at home)
         entry: dict[str, Any] = {
             "seq": tg.seq,
             "command": COMMAND_NAMES.get(tg.command, str(tg.command)),
-            "target_north_east_up_m": list(tg.ne_up_m),
+            "target_north_east_up_m": list(goal),
             "acceptance_radius_m": _acceptance_radius_m(tg, item_by_seq.get(tg.seq), lim["MIS_ACC_RAD_M"]),
             "started": sg is not None,
             "reached": bool(reached),
@@ -424,13 +427,13 @@ def _waypoint_misses(
             nxt = first_by_seq.get(targets[k + 1].seq) if k + 1 < len(targets) else None
             t_lo = min(sg.t0_s, reached[0]) if reached else sg.t0_s
             t_hi = nxt.t0_s if nxt is not None else (t_end if t_end is not None else actual[-1][0])
-            ds = [math.dist(p, tg.ne_up_m) for t, p in actual if t_lo <= t <= t_hi + 1e-9]
+            ds = [math.dist(p, goal) for t, p in actual if t_lo <= t <= t_hi + 1e-9]
             if ds:
                 entry["miss_distance_m"] = min(ds)
             if reached:
                 smp = _interp(actual, reached[0])
                 if smp is not None:
-                    entry["distance_at_reached_m"] = math.dist(smp[1], tg.ne_up_m)
+                    entry["distance_at_reached_m"] = math.dist(smp[1], goal)
         wps.append(entry)
     return wps
 
