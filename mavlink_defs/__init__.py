@@ -1,5 +1,6 @@
-"""The project's MAVLink dialect ``asmc`` (``asmc.xml`` = common.xml + ASMC_STATUS, ROTOR_STATUS,
-TASK_STATS, ESTIMATOR_INNOVATIONS, ids 46000-46003) and how to use it with pymavlink.
+"""The project's MAVLink dialect ``asmc`` (``asmc.xml`` = ardupilotmega.xml, itself common.xml +
+ArduPilot's messages, + ASMC_STATUS, ROTOR_STATUS, TASK_STATS, ESTIMATOR_INNOVATIONS, ids
+46000-46003) and how to use it with pymavlink.
 
 - ``load_dialect()`` returns the generated module ``mavlink_defs.generated.asmc`` (a normal
   pymavlink dialect module: ``MAVLink`` encoder/parser class, ``MAVLink_*_message`` classes,
@@ -14,7 +15,7 @@ How mavutil is made to use a module outside its package: ``mavutil.set_dialect(n
 ``pymavlink.dialects.v20`` package, so that import and that walk both find it; nothing is copied
 into site-packages. Then ``mavlink_connection(..., dialect="asmc")`` selects it. Note that
 ``set_dialect`` is process-global: afterwards ``mavutil.mavlink`` is our module for every
-connection created later in the process (harmless: our dialect is a superset of common).
+connection created later in the process (harmless: our dialect is a superset of common and of ardupilotmega).
 MAVProxy run as a separate program cannot see it this way; it ignores our messages (unknown ids
 are dropped by its parser).
 

@@ -11,7 +11,7 @@
        tests/test_mavlink_defs.py checks that no pymavlink dialect uses these ids or names.
        Field order: MAVLink 2 reorders fields by size on the wire; the order below is the
        order of the generated Python constructor arguments. -->
-  <include>common.xml</include>
+  <include>ardupilotmega.xml</include>
   <enums>
     <enum name="ASMC_CONTROLLER_ID">
       <description>Which control law is flying (firmware parameter CTL_TYPE).</description>

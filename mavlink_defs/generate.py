@@ -9,11 +9,13 @@ Usage::
 Design:
 - The generator is pymavlink's own (``pymavlink.generator.mavgen``), wire protocol 2.0, language
   Python, XML validation on (lxml is a pymavlink dependency); nothing is hand-written.
-- ``asmc.xml`` says ``<include>common.xml</include>``. mavgen resolves includes relative to the
-  including file, so generation runs in a temporary directory holding a copy of our XML and of the
-  ``common.xml``/``standard.xml``/``minimal.xml`` that ship inside the installed pymavlink
-  (``pymavlink/dialects/v20``). The repository therefore does not carry a copy of common.xml,
-  and the common part of our dialect is always the one of the pymavlink we run against.
+- ``asmc.xml`` says ``<include>ardupilotmega.xml</include>`` (which includes common.xml and a few
+  vendor dialects), so the project speaks everything ArduPilot's ground stations decode
+  (EKF_STATUS_REPORT, ...) and its ground station decodes what ArduCopter sends. mavgen resolves
+  includes relative to the including file, so generation runs in a temporary directory holding a
+  copy of our XML and of every dialect XML that ships inside the installed pymavlink
+  (``pymavlink/dialects/v20``). The repository therefore does not carry a copy of those XMLs, and
+  the included part of our dialect is always the one of the pymavlink we run against.
 - The output names only the XML basenames and contains no time stamps, so generation is
   deterministic: ``--check`` compares the generated text byte for byte.
 - The generated text also depends on pymavlink's code templates. When the committed module was
@@ -40,7 +42,6 @@ from types import ModuleType
 HERE = Path(__file__).resolve().parent
 DEFAULT_XML = HERE / "asmc.xml"
 DEFAULT_OUT = HERE / "generated" / "asmc.py"
-COMMON_XMLS = ("common.xml", "standard.xml", "minimal.xml")
 HEADER_PREFIX = "# mavlink_defs.generate: pymavlink "
 
 
@@ -71,11 +72,11 @@ def generate_text(xml_path: Path, dialect_name: str = "asmc") -> str:
     stock_dir = Path(mavparse.__file__).resolve().parent.parent / "dialects" / "v20"
     with tempfile.TemporaryDirectory(prefix="mavgen_") as tmp_str:
         tmp = Path(tmp_str)
-        for name in COMMON_XMLS:
-            src = stock_dir / name
-            if not src.is_file():
-                raise GenerateError(f"{src}: pymavlink ships no {name}; cannot resolve includes")
-            shutil.copyfile(src, tmp / name)
+        stock = sorted(stock_dir.glob("*.xml"))
+        if not any(src.name == "common.xml" for src in stock):
+            raise GenerateError(f"{stock_dir}: pymavlink ships no common.xml; cannot resolve includes")
+        for src in stock:
+            shutil.copyfile(src, tmp / src.name)
         local_xml = tmp / xml_path.name
         shutil.copyfile(xml_path, local_xml)
         out_py = tmp / f"{dialect_name}.py"

@@ -28,7 +28,7 @@ from firmware_py.lib.physics import G_M_S2
 from firmware_py.lib.rotation import quat_normalize as _qnorm
 from firmware_py.lib.rotation import quat_to_euler_zyx, rotate_body_to_ned, rotate_ned_to_body
 from firmware_py.modules import estimator_fusion as fusion
-from firmware_py.topics import RawSensors, SensorSample, VehicleState
+from firmware_py.topics import GpsSample, RawSensors, SensorSample, VehicleState
 
 
 class PassThroughEstimator:
@@ -195,6 +195,7 @@ class FusionEstimator:
         self.fake_pos_every = max(1, int(round(rate_hz / fusion.FAKE_POS_HZ)))  # IMU steps (no aiding)
         self.state: VehicleState | None = None
         self.last_raw: RawSensors | None = None
+        self.last_gps: GpsSample | None = None  # the last fix received (GPS_RAW_INT, pre-arm)
         self.q = (1.0, 0.0, 0.0, 0.0)
         self.bg = [0.0, 0.0, 0.0]
         self.axes = (_Axis(), _Axis(), _Axis())
@@ -443,6 +444,8 @@ class FusionEstimator:
             dt = 0.0025 if self.t_us is None or dt <= 0.0 else 0.1
         self.t_us = t
         self.last_raw = raw  # for tools comparing with the truth (sitl.estimator_check)
+        if raw.gps is not None:
+            self.last_gps = raw.gps
         if not self.att_ok:
             self._init_attitude(raw.accel_m_s2, raw.mag_gauss)
         wx, wy, wz = self._attitude(raw, dt)

@@ -43,6 +43,7 @@ DEFAULT_INTERVALS_S: dict[str, float] = {
     "SERVO_OUTPUT_RAW": 0.25,
     "MISSION_CURRENT": 1.0,
     "ESTIMATOR_STATUS": 0.2,  # only with the fusion estimator (modelled sensors); PX4: 1-5 Hz
+    "EKF_STATUS_REPORT": 0.5,  # ardupilotmega, ditto; ArduCopter's EXTRA3 stream
     "ESTIMATOR_INNOVATIONS": 0.1,  # dialect, ditto: the GPS rate (ground_station report)
     "HOME_POSITION": 0.0,
     "AUTOPILOT_VERSION": 0.0,
@@ -58,7 +59,7 @@ DATA_STREAMS: dict[int, tuple[str, ...]] = {
     6: ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"),  # POSITION
     10: ("ATTITUDE",),  # EXTRA1
     11: ("VFR_HUD",),  # EXTRA2
-    12: ("EXTENDED_SYS_STATE",),  # EXTRA3
+    12: ("EXTENDED_SYS_STATE", "EKF_STATUS_REPORT"),  # EXTRA3
 }
 
 
@@ -234,9 +235,15 @@ def _global_position(v: Any, now_s: float) -> Any | None:
 
 
 def _gps_raw(v: Any, now_s: float) -> Any | None:
+    """The receiver's last fix as it came (position, accuracies, fix type, satellites) with the
+    modelled sensors; NO_GPS without a receiver (mocap); with ``ideal`` (truth, no receiver
+    modelled) the state as a perfect 3D fix."""
     s, f = v.state, v.frame
     if s is None or f is None:
         return None
+    e = v.estimator
+    if e is not None and hasattr(e, "last_gps"):
+        return _gps_raw_fix(v, e.last_gps, f)
     g = _global_fields(s, f)
     if g is None:
         return None
@@ -247,6 +254,21 @@ def _gps_raw(v: Any, now_s: float) -> Any | None:
     lat_e7, lon_e7, alt_mm, _ = g
     return v.mav.gps_raw_int_encode(int(now_s * 1e6), 3, lat_e7, lon_e7, alt_mm, 100, 100,
                                     _clip(gs * 100, 0, 65534), cog, 12)
+
+
+def _gps_raw_fix(v: Any, g: Any, f: Any) -> Any | None:
+    if g is None:  # no receiver (vision only) or no fix yet
+        return v.mav.gps_raw_int_encode(0, d.GPS_FIX_TYPE_NO_GPS, 0, 0, 0, 65535, 65535, 65535, 65535, 255)
+    lat_deg, lon_deg, alt_m = f.to_global(*g.pos_ned_m)
+    ints = _int32_fields(lat_deg * 1e7, lon_deg * 1e7, alt_m * 1000.0)
+    if ints is None:
+        return None
+    vn, ve, _ = g.vel_ned_m_s
+    gs = math.hypot(vn, ve)
+    cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100)) % 36000 if gs > 0.1 else 65535
+    return v.mav.gps_raw_int_encode(g.time_us, g.fix_type, *ints, _clip(g.eph_m * 100, 0, 65534),
+                                    _clip(g.epv_m * 100, 0, 65534), _clip(gs * 100, 0, 65534), cog,
+                                    _clip(g.satellites, 0, 254))
 
 
 def _extended_sys_state(v: Any, now_s: float) -> Any:
@@ -317,17 +339,44 @@ def _estimator_status(v: Any, now_s: float) -> Any | None:
     e = v.estimator
     if e is None or not hasattr(e, "test_ratio"):
         return None
+    ax = e.axes
+    return v.mav.estimator_status_encode(
+        int(round(max(now_s, 0.0) * 1e6)), _estimator_flags(e), _ratio(e, ("gps_vel",), (0, 1, 2)),
+        _ratio(e, ("mocap", "gps_pos"), (0, 1)), _ratio(e, ("baro",), (2,)),
+        0.0, 0.0, 0.0, math.sqrt(max(ax[0].P[0][0], ax[1].P[0][0], 0.0)), math.sqrt(max(ax[2].P[0][0], 0.0)))
+
+
+def _estimator_flags(e: Any) -> int:
+    """What the fusion estimator can give, as ESTIMATOR_STATUS_FLAGS; bits 1-512 have the same
+    values and meanings in ArduPilot's EKF_STATUS_FLAGS."""
     flags = d.ESTIMATOR_ATTITUDE if e.att_ok else 0
     if e.ready:
         flags |= (d.ESTIMATOR_VELOCITY_HORIZ | d.ESTIMATOR_VELOCITY_VERT | d.ESTIMATOR_POS_HORIZ_REL
-                  | d.ESTIMATOR_POS_VERT_ABS)
+                  | d.ESTIMATOR_POS_VERT_ABS | d.ESTIMATOR_PRED_POS_HORIZ_REL)
         if e.fused["gps"]:
-            flags |= d.ESTIMATOR_POS_HORIZ_ABS
-    ax = e.axes
-    return v.mav.estimator_status_encode(
-        int(round(max(now_s, 0.0) * 1e6)), flags, _ratio(e, ("gps_vel",), (0, 1, 2)),
-        _ratio(e, ("mocap", "gps_pos"), (0, 1)), _ratio(e, ("baro",), (2,)),
-        0.0, 0.0, 0.0, math.sqrt(max(ax[0].P[0][0], ax[1].P[0][0], 0.0)), math.sqrt(max(ax[2].P[0][0], 0.0)))
+            flags |= d.ESTIMATOR_POS_HORIZ_ABS | d.ESTIMATOR_PRED_POS_HORIZ_ABS
+    if e.fake_pos_ned_m is not None:  # no aiding: the held position is fused
+        flags |= d.ESTIMATOR_CONST_POS_MODE
+    return flags
+
+
+def _ekf_status_report(v: Any, now_s: float) -> Any | None:
+    """ArduPilot's EKF_STATUS_REPORT (ardupilotmega; MAVProxy's and Mission Planner's EKF
+    indicator), from the fusion estimator (none with ``ideal``). As ArduPilot's EKF3 sends it, the
+    "variance" fields are the square roots of the test ratios (< 0.5 good, 0.5-0.8 warning,
+    >= 1 rejected); compass, terrain and airspeed are not gated here and read 0."""
+    e = v.estimator
+    if e is None or not hasattr(e, "test_ratio"):
+        return None
+    flags = _estimator_flags(e)
+    if not e.att_ok:
+        flags |= d.EKF_UNINITIALIZED
+    if e.test_ratio["gps_pos"] > 1.0:  # the last GPS position was outside the gate
+        flags |= d.EKF_GPS_GLITCHING
+    vel = math.sqrt(_ratio(e, ("gps_vel",), (0, 1, 2)))
+    horiz = math.sqrt(_ratio(e, ("mocap", "gps_pos"), (0, 1)))
+    vert = math.sqrt(_ratio(e, ("baro",), (2,)))
+    return v.mav.ekf_status_report_encode(flags, vel, horiz, vert, 0.0, 0.0, 0.0)
 
 
 def _ratio(e: Any, sources: tuple[str, ...], axes: tuple[int, ...]) -> float:
@@ -367,6 +416,7 @@ def _estimator_innovations(v: Any, now_s: float) -> Any | None:
 _BUILDERS = {
     "SYS_STATUS": _sys_status,
     "ESTIMATOR_STATUS": _estimator_status,
+    "EKF_STATUS_REPORT": _ekf_status_report,
     "ESTIMATOR_INNOVATIONS": _estimator_innovations,
     "ATTITUDE": _attitude,
     "LOCAL_POSITION_NED": _local_position,

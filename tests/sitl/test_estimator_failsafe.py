@@ -8,6 +8,8 @@ from __future__ import annotations
 import pytest
 
 from firmware_py.modules import commander as cm
+from firmware_py.modules import telemetry
+from mavlink_defs import dialect as D
 from sitl import sim as S
 from sitl.sensors import SensorFaults
 
@@ -40,6 +42,9 @@ def test_gps_outage_in_flight_lands(enable: int) -> None:
         return
     assert v.mode == cm.LAND and v.ekf_failsafe
     assert "EKF failsafe: position lost, LAND" in v.events  # the STATUSTEXT it sent
+    # EKF_STATUS_REPORT (MAVProxy's EKF indicator): no absolute position, the held one fused
+    ek = telemetry.build("EKF_STATUS_REPORT", v, sim.plant.time_s)
+    assert ek.flags & D.EKF_CONST_POS_MODE and not ek.flags & D.EKF_POS_HORIZ_ABS, ek.flags
     while v.armed and sim.plant.time_s < t_out + 60.0:
         sim.step()
     st = sim.plant.state()

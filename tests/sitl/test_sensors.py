@@ -12,6 +12,7 @@ import mavlink_defs
 from firmware_py.hal import HilSensorInput, MemorySensorInput
 from sitl.plant_proc import ADAMA_HOME, HilPacketBuilder
 from sitl.sensors import GPS_M8, ImuSpec, SensorModel, profile
+from sitl.sensors import profile as sensor_profile
 
 D = mavlink_defs.load_dialect()
 LEVEL = dict(pos_ned_m=(1.0, -2.0, -3.0), vel_ned_m_s=(0.5, 0.0, -0.1), quat_wxyz=(1.0, 0.0, 0.0, 0.0),
@@ -246,6 +247,9 @@ def test_arming_waits_for_the_estimator_and_estimator_status_says_why():
     assert "PreArm: estimator not ready" in texts
     es = [m for _, m in sim.received if m.get_type() == "ESTIMATOR_STATUS"]
     assert es and es[-1].flags & D.ESTIMATOR_ATTITUDE and not es[-1].flags & D.ESTIMATOR_POS_HORIZ_REL
+    # ArduPilot's EKF_STATUS_REPORT (MAVProxy's EKF indicator) says the same
+    ek = [m for _, m in sim.received if m.get_type() == "EKF_STATUS_REPORT"]
+    assert ek and ek[-1].flags == D.EKF_ATTITUDE, ek[-1].flags if ek else None
     sim.sample_filter = None
     n0 = len(sim.received)
     sim.run_s(1.5)
@@ -255,6 +259,12 @@ def test_arming_waits_for_the_estimator_and_estimator_status_says_why():
             | D.ESTIMATOR_POS_VERT_ABS)
     assert es and es[-1].flags & want == want and es[-1].pos_horiz_ratio < 1.0
     assert es[-1].pos_horiz_accuracy < 0.01
+    ek = [m for _, m in sim.received[n0:] if m.get_type() == "EKF_STATUS_REPORT"]
+    want = D.EKF_ATTITUDE | D.EKF_POS_HORIZ_REL | D.EKF_VELOCITY_VERT | D.EKF_POS_VERT_ABS
+    assert ek and ek[-1].flags & want == want
+    assert not ek[-1].flags & (D.EKF_CONST_POS_MODE | D.EKF_UNINITIALIZED)
+    # the "variances" are the square roots of the test ratios ESTIMATOR_STATUS reports
+    assert 0.0 < ek[-1].pos_horiz_variance < 1.0 and 0.0 < ek[-1].pos_vert_variance < 1.0
     assert sim.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0).result == D.MAV_RESULT_ACCEPTED
 
 
@@ -285,3 +295,28 @@ def test_light_gps_flight_takes_off_clear_of_the_ground() -> None:
     assert r.metrics["lifted_off"]
     assert r.metrics["peak_error_3d_m"] < 1.5, r.metrics["peak_error_3d_m"]
     assert r.metrics["peak_error_m"]["z"] < 0.4, r.metrics["peak_error_m"]
+
+
+@pytest.mark.parametrize("profile", ["gps", "rtk", "mocap"])
+def test_gps_raw_int_is_the_receivers_fix(profile: str) -> None:
+    """GPS_RAW_INT carries what the receiver sent (HIL_GPS: fix type, eph/epv, satellites, its
+    own position), not the estimate dressed as a perfect fix; without a receiver (mocap), NO_GPS."""
+    from sitl.plant import Plant, VehicleParams
+    from sitl.sim import InProcessSitl
+
+    sim = InProcessSitl(Plant(VehicleParams.for_mass(0.5), physics_hz=1200), sensors=profile)
+    sim.run_s(3.0)
+    sim.poll_gcs()
+    raw = [m for _, m in sim.received if m.get_type() == "GPS_RAW_INT"]
+    assert raw
+    if profile == "mocap":
+        assert raw[-1].fix_type == D.GPS_FIX_TYPE_NO_GPS and raw[-1].satellites_visible == 255
+        return
+    g = sensor_profile(profile).gps
+    m = raw[-1]
+    assert (m.fix_type, m.satellites_visible) == (g.fix_type, g.satellites)
+    assert m.eph == max(1, round(math.hypot(g.gm_sigma_ne_m, g.white_ne_m) * 100))
+    est = [m for _, m in sim.received if m.get_type() == "GLOBAL_POSITION_INT"][-1]
+    d_m = math.hypot(m.lat - est.lat, (m.lon - est.lon) * math.cos(math.radians(m.lat * 1e-7))) * 0.0111
+    assert d_m < 5.0  # the same place within the receiver's error ...
+    assert (m.lat, m.lon) != (est.lat, est.lon)  # ... but the fix, not the estimate
