@@ -195,6 +195,13 @@ def _add_fly_options(sp: argparse.ArgumentParser) -> None:
         metavar="S",
         help="give up after S seconds of vehicle time (default: no limit)",
     )
+    sp.add_argument(
+        "--truth",
+        default=None,
+        metavar="CONN",
+        help="also receive a simulator's truth (SIM_STATE, SYSTEM_TIME) on CONN, e.g. udpin:127.0.0.1:14560 "
+        "for `python -m sitl --sim-state udpout:127.0.0.1:14560`; logged and reported (estimate vs truth)",
+    )
 
 
 def _add_params_actions(sp: argparse.ArgumentParser) -> None:

@@ -16,12 +16,17 @@ Works on any autopilot profile (ground_station.profiles):
    counts as lost only when nothing at all came from the vehicle for --link-lost-s.
 5. the report decides completion (a final NAV_LAND/RTL followed by a disarm is complete without
    MISSION_ITEM_REACHED, which ArduCopter does not send for it).
+
+``--truth CONN``: a second, receive-only link (:class:`TruthTap`) on which a simulator sends its
+truth, SIM_STATE (+ the SYSTEM_TIME stamp the project's plant sends before each); both go into
+the same tlog and record, so the report draws estimate vs truth. Nothing is ever sent on it.
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -186,6 +191,50 @@ def follow(v: Vehicle, args: argparse.Namespace, rec: Any, items: list[Any], out
         bar.done()
 
 
+class TruthTap:
+    """``--truth CONN``: receive a simulator's SIM_STATE and SYSTEM_TIME on their own link (a
+    thread), write them into the flight's tlog and feed them to the record under ``lock`` (the
+    record is also fed from the vehicle's link). Other messages on that link are ignored."""
+
+    TYPES = ("SIM_STATE", "SYSTEM_TIME")
+
+    def __init__(self, conn_str: str, writer: Any, feed: Any, lock: threading.Lock) -> None:
+        import mavlink_defs
+
+        if not conn_str.startswith("udpin:"):
+            raise CliError(f"--truth {conn_str!r}: want udpin:HOST:PORT (the simulator sends there)",
+                           EXIT_USAGE)
+        try:
+            self.conn = mavlink_defs.mavlink_connection(conn_str)
+        except Exception as exc:  # noqa: BLE001 - pymavlink raises OSError, ValueError, ...
+            raise CliError(f"--truth {conn_str}: cannot open ({exc})", EXIT_USAGE) from None
+        self._writer, self._feed, self._lock = writer, feed, lock
+        self.count = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="truth-tap", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                m = self.conn.recv_match(type=list(self.TYPES), blocking=True, timeout=0.2)
+            except OSError:
+                return  # closed
+            if m is None:
+                continue
+            buf = m.get_msgbuf()
+            with self._lock:
+                if buf:
+                    self._writer.write(buf)
+                self._feed(m, time.time())
+            self.count += 1
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=2.0)
+        self.conn.close()
+
+
 def _on_interrupt(v: Vehicle | None, args: argparse.Namespace, state: FlyState) -> CliError:
     if v is None or not state.armed_by_us:
         return CliError(f"interrupted before arming; log in {args.log}", EXIT_INTERRUPTED)
@@ -242,15 +291,28 @@ def cmd_fly(args: argparse.Namespace, out: Out) -> dict[str, Any]:
     rec = FlightRecord()
     v: Vehicle | None = None
     state = FlyState()
+    lock = threading.Lock()  # the record is fed from the vehicle's link and from --truth's thread
+    tap: TruthTap | None = None
+
+    def feed(_c: Any, m: Any) -> None:
+        with lock:
+            rec.feed(m, time.time())
+
     try:
+        if getattr(args, "truth", None):
+            tap = TruthTap(args.truth, writer, rec.feed, lock)
         v = open_vehicle(args, out, wait=False)
         record_link(v.master, writer)
-        v.master.message_hooks.append(lambda _c, m: rec.feed(m, time.time()))
+        v.master.message_hooks.append(feed)
         _fly_steps(v, args, out, rec, items, state)
         v.pump(0.5)  # the final events (MISSION_ITEM_REACHED, STATUSTEXT) go into the log
     except KeyboardInterrupt:
         raise _on_interrupt(v, args, state) from None
     finally:
+        if tap is not None:
+            tap.close()
+            if tap.count == 0:
+                state.notes.append(f"--truth {args.truth}: no SIM_STATE received")
         writer.close()
         if v is not None:
             v.close()

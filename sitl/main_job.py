@@ -2,11 +2,13 @@
 
 Steps, each a separate process started the way a user would start it:
 
-1. ``python -m sitl --speedup S --out udpout:127.0.0.1:PORT --state-dir DIR/sitl_state`` (PORT a
-   free UDP port; the state directory is emptied first so every run starts from the firmware's
-   default parameters and no stored mission). Its output goes to ``DIR/sitl.log``.
+1. ``python -m sitl --speedup S --out udpout:127.0.0.1:PORT --state-dir DIR/sitl_state --sim-state
+   udpout:127.0.0.1:PORT2`` (PORT, PORT2 free UDP ports; the plant sends its truth, SIM_STATE, to
+   PORT2; the state directory is emptied first so every run starts from the firmware's default
+   parameters and no stored mission). Its output goes to ``DIR/sitl.log``.
 2. ``python -m ground_station fly MISSION --log DIR/flight.tlog --report DIR/report --connect
-   udpin:127.0.0.1:PORT`` with the bundled thesis mission (``ground_station/missions/
+   udpin:127.0.0.1:PORT --truth udpin:127.0.0.1:PORT2`` (the truth goes into the log and the
+   report's estimate vs truth) with the bundled thesis mission (``ground_station/missions/
    thesis.waypoints``) unless ``--mission`` names another; its progress and summary go to this
    terminal. ``--max-flight-s`` (vehicle time) bounds a flight that never ends.
 3. The SITL is stopped with SIGTERM (its documented clean stop, exit code 0); a SITL that died
@@ -94,14 +96,17 @@ def run(args: argparse.Namespace) -> int:
     sitl_log = out / "sitl.log"
     tlog, report, study = out / "flight.tlog", out / "report", out / "study"
     port = free_udp_port()
+    truth_port = free_udp_port()
+    while truth_port == port:
+        truth_port = free_udp_port()
     sitl_cmd = [sys.executable, "-m", "sitl", "--speedup", args.speedup, "--out", f"udpout:127.0.0.1:{port}",
-                "--state-dir", str(state)]
+                "--state-dir", str(state), "--sim-state", f"udpout:127.0.0.1:{truth_port}"]
     _say(f"starting the SITL: python {' '.join(sitl_cmd[1:])} (output in {sitl_log})")
     with open(sitl_log, "w") as log_file:
         sitl = subprocess.Popen(sitl_cmd, cwd=ROOT, stdout=log_file, stderr=subprocess.STDOUT)
     stopped = False
     try:
-        fly_s = _fly(args, mission, port, tlog, report, sitl, sitl_log)
+        fly_s = _fly(args, mission, (port, truth_port), tlog, report, sitl, sitl_log)
         _say(f"flight done in {fly_s:.1f} s wall; stopping the SITL")
         stopped = True
         _stop_sitl(sitl, sitl_log)
@@ -121,12 +126,14 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _fly(args: argparse.Namespace, mission: Path, port: int, tlog: Path, report: Path,
+def _fly(args: argparse.Namespace, mission: Path, ports: tuple[int, int], tlog: Path, report: Path,
          sitl: subprocess.Popen, sitl_log: Path) -> float:
-    """Step 2: ``python -m ground_station fly`` against the running SITL; its wall time [s]."""
+    """Step 2: ``python -m ground_station fly`` against the running SITL (vehicle link on
+    ``ports[0]``, the plant's SIM_STATE on ``ports[1]``: ``--truth``); its wall time [s]."""
     fly_cmd = [sys.executable, "-m", "ground_station", "fly", str(mission), "--log", str(tlog), "--report",
-               str(report), "--connect", f"udpin:127.0.0.1:{port}", "--timeout", str(HEARTBEAT_WAIT_S),
-               "--max-flight-s", str(args.max_flight_s)]
+               str(report), "--connect", f"udpin:127.0.0.1:{ports[0]}",
+               "--truth", f"udpin:127.0.0.1:{ports[1]}",
+               "--timeout", str(HEARTBEAT_WAIT_S), "--max-flight-s", str(args.max_flight_s)]
     _say(f"flying {mission.name}: python {' '.join(fly_cmd[1:])}")
     t0 = time.monotonic()
     fly = subprocess.run(fly_cmd, cwd=ROOT)

@@ -96,9 +96,11 @@ def gcs(args: list[str], capsys) -> tuple[int, str, str]:
 
 
 # --------------------------------------------------------------------------- flights
-def fly(tmp: Path, *sitl_args: str, report: bool, sensors: str | None = "ideal") -> dict:
+def fly(tmp: Path, *sitl_args: str, report: bool, sensors: str | None = "ideal",
+        fly_args: tuple[str, ...] = ()) -> dict:
     """Start a SITL, fly the thesis mission with `python -m ground_station fly`, stop the SITL
-    (``sensors``: the profile; None: ``python -m sitl``'s default)."""
+    (``sensors``: the profile; None: ``python -m sitl``'s default; ``fly_args``: more options of
+    `fly`)."""
     log = tmp / "flight.tlog"
     rep = tmp / "report"
     with running_sitl(tmp / "sitl", *sitl_args, sensors=sensors) as s:
@@ -115,6 +117,7 @@ def fly(tmp: Path, *sitl_args: str, report: bool, sensors: str | None = "ideal")
             "--timeout",
             "20",
             "--json",
+            *fly_args,
         ]
         if report:
             cmd += ["--report", str(rep)]
@@ -289,8 +292,14 @@ def test_default_profile_gps_flies_the_thesis_mission(tmp_path: Path) -> None:
     """`python -m sitl` as a user starts it (no --sensors: the gps profile, as ArduPilot's and PX4's
     SITL fly on a simulated GPS) and `ground_station fly`: arming waits for the estimator, the
     mission completes, the vehicle reports its estimator (ESTIMATOR_STATUS, ESTIMATOR_INNOVATIONS:
-    sent only when it flies on modelled sensors) and the report draws the innovations."""
-    fl = fly(tmp_path, report=True, sensors=None)
+    sent only when it flies on modelled sensors) and the report draws the innovations. The plant's
+    truth (``--sim-state``) reaches `fly` on its own link (``--truth``), as `make run` does: the
+    log holds SIM_STATE and the report compares the estimate with it."""
+    from sitl.__main__ import free_udp_port
+
+    port = free_udp_port()
+    fl = fly(tmp_path, "--sim-state", f"udpout:127.0.0.1:{port}", report=True, sensors=None,
+             fly_args=("--truth", f"udpin:127.0.0.1:{port}"))
     assert fl["rc"] == 0, fl["stderr"][-2000:]
     s = fl["result"]["summary"]
     assert s["completed"] is True, s
@@ -302,8 +311,13 @@ def test_default_profile_gps_flies_the_thesis_mission(tmp_path: Path) -> None:
     while (m := conn.recv_msg()) is not None:
         types.add(m.get_type())
     conn.close()
-    assert {"ESTIMATOR_STATUS", "ESTIMATOR_INNOVATIONS"} <= types
+    assert {"ESTIMATOR_STATUS", "ESTIMATOR_INNOVATIONS", "EKF_STATUS_REPORT", "SIM_STATE"} <= types
     assert (fl["report"] / "innovations.png").stat().st_size > 20_000
+    # estimate vs truth: within the GPS's metre-level error, and not trivially zero
+    assert (fl["report"] / "estimate_vs_truth.png").stat().st_size > 20_000
+    rms = s["estimate_vs_truth_rms"]["position_m"]
+    assert 0.0 < max(rms.values()) < 3.0, rms
+    assert s["estimate_vs_truth_pairing"]["truth_rows"] > 100
 
 
 def test_fixed_point_controller_flies_the_mission_like_float(float_flight: dict, fixed_flight: dict) -> None:
