@@ -494,6 +494,18 @@ def test_bad_input_one_line_nonzero_nothing_uploaded(udp_vehicle: UdpVehicle, tm
     assert "MISSION_COUNT" not in udp_vehicle.svc.received
 
 
+def test_fly_bad_truth_link_is_one_line_and_nothing_is_sent(udp_vehicle: UdpVehicle, tmp_path: Path,
+                                                             capsys) -> None:
+    """``fly --truth`` wants a receive-only ``udpin:``; anything else is refused before the vehicle
+    hears anything (no mission upload, no arming)."""
+    mission = Path(__file__).resolve().parents[2] / "ground_station" / "missions" / "thesis.waypoints"
+    for bad in ("tcp:127.0.0.1:5760", "udpout:127.0.0.1:9"):
+        code, _out, err = run_cli(["fly", str(mission), "--log", str(tmp_path / "x.tlog"), "--truth", bad,
+                                   "--connect", udp_vehicle.connect], capsys)
+        assert code == cli.EXIT_USAGE and len(err.strip().splitlines()) == 1 and "--truth" in err, err
+    assert "MISSION_COUNT" not in udp_vehicle.svc.received
+
+
 def test_unknown_command_and_bad_options_are_one_line(capsys) -> None:
     for argv in (["takeoff"], ["upload"], ["replay", "x.tlog"], ["upload", "f", "--timeout", "-1"], []):
         code, _out, err = run_cli(argv, capsys)
