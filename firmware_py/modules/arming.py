@@ -23,7 +23,8 @@ def prearm_reason(v: Any) -> str | None:
         state=v.state, flying=v.airborne, upload_in_progress=v.mission.upload_in_progress,
         mode=v.mode, battery_pct=v.battery.remaining_pct(g("BATT_CAPACITY")),
         battery_low_pct=g("BATT_LOW_PCT") if v.params.get_int("FS_BATT_ENABLE") else None,
-        estimator_ready=getattr(v.estimator, "ready", True)))
+        estimator_ready=getattr(v.estimator, "ready", True),
+        gps_fix_type=getattr(getattr(v.estimator, "last_gps", None), "fix_type", None)))
 
 
 def arm(v: Any, force: bool = False) -> tuple[bool, str]:

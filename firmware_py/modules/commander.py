@@ -152,6 +152,8 @@ class ArmContext:
     estimator_ready: bool = True
     #: BATT_LOW_PCT when the battery failsafe is on (FS_BATT_ENABLE != 0), else None (no check)
     battery_low_pct: float | None = None
+    #: fix type of the GPS receiver's last fix (3 = 3D), None without a receiver (ideal, mocap)
+    gps_fix_type: int | None = None
 
 
 TILT_MAX_ARM_RAD = math.radians(15.0)
@@ -164,6 +166,8 @@ def prearm_failure(ctx: ArmContext) -> str | None:
         return "no vehicle state yet"
     if not ctx.sensor_ok:
         return "sensor timeout"
+    if ctx.gps_fix_type is not None and ctx.gps_fix_type < 3:  # ArduPilot: "GPS 1: Bad fix"
+        return f"GPS fix too low (fix type {ctx.gps_fix_type}, need 3D)"
     if not ctx.estimator_ready:
         return "estimator not ready"
     if not ctx.home_known:

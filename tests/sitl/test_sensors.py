@@ -320,3 +320,25 @@ def test_gps_raw_int_is_the_receivers_fix(profile: str) -> None:
     d_m = math.hypot(m.lat - est.lat, (m.lon - est.lon) * math.cos(math.radians(m.lat * 1e-7))) * 0.0111
     assert d_m < 5.0  # the same place within the receiver's error ...
     assert (m.lat, m.lon) != (est.lat, est.lon)  # ... but the fix, not the estimate
+
+
+def test_arming_is_refused_on_a_2d_gps_fix_and_says_so() -> None:
+    """Issue 10 item 4, the GPS pre-arm check: the receiver drops to a 2D fix (at the HAL): arming
+    is refused with "PreArm: GPS fix too low" (the estimator, no longer fusing, would say only
+    "not ready"), and GPS_RAW_INT shows the fix type; back to 3D, it arms."""
+    from sitl.plant import Plant, VehicleParams
+    from sitl.sim import InProcessSitl
+
+    sim = InProcessSitl(Plant(VehicleParams.for_mass(0.5), physics_hz=1200), sensors="gps")
+    assert sim.run_s(5.0, until=lambda: sim.stack.estimator.ready)
+    sim.sample_filter = lambda fr: fr if fr.gps is None else fr._replace(gps=(fr.gps[0], 2, *fr.gps[2:]))
+    sim.run_s(1.0)
+    a = sim.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    sim.poll_gcs()
+    assert a.result == D.MAV_RESULT_FAILED and not sim.vehicle.armed
+    texts = [m.text for _, m in sim.received if m.get_type() == "STATUSTEXT"]
+    assert "PreArm: GPS fix too low (fix type 2, need 3D)" in texts, texts
+    assert [m for _, m in sim.received if m.get_type() == "GPS_RAW_INT"][-1].fix_type == 2
+    sim.sample_filter = None
+    sim.run_s(1.5)
+    assert sim.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0).result == D.MAV_RESULT_ACCEPTED
