@@ -529,7 +529,8 @@ def _at(ts: list[float], rows: list[tuple[float, ...]], t: float, max_gap_s: flo
 
 def estimate_vs_truth(rec: FlightRecord, home: Any = None, max_gap_s: float = 0.25, *,
                       old_pairing: bool = False) -> dict[str, Any] | None:
-    """The vehicle's estimate minus a simulator's truth (SIM_STATE), at the truth's samples: t [s],
+    """The vehicle's estimate minus a simulator's truth (SIM_STATE; ArduPilot's SIMSTATE: horizontal
+    position and attitude only, the rest NaN and left out of the RMS), at the truth's samples: t [s],
     position error north/east/up [m] (the estimate: LOCAL_POSITION_NED if its origin is home, else
     GLOBAL_POSITION_INT; the truth's lat/lon/alt about HOME_POSITION), velocity error N/E/D [m/s]
     (LOCAL_POSITION_NED), attitude error roll/pitch/yaw [rad] (ATTITUDE, wrapped), each with its
@@ -560,11 +561,11 @@ def estimate_vs_truth(rec: FlightRecord, home: Any = None, max_gap_s: float = 0.
     for k, (t, lat, lon, alt, vn, ve, vd, roll, pitch, yaw) in enumerate(rec.truth):
         tq = rec.truth_vehicle_t[k] if old_pairing and k < len(rec.truth_vehicle_t) else t
         p = est(t_pos, pos, tq)
-        if p is not None:
+        if p is not None and math.isfinite(lat) and math.isfinite(lon):
             n, e = ne_from_geo(lat, lon, home[0], home[1])
             out["t_pos"].append(t)
-            out["pos"].append((p[0] - n, p[1] - e, p[2] - (alt - home[2])))
-        v = est(t_vel, vel, tq)
+            out["pos"].append((p[0] - n, p[1] - e, p[2] - (alt - home[2])))  # up NaN: no truth alt
+        v = est(t_vel, vel, tq) if math.isfinite(vn) else None  # SIMSTATE carries no velocity
         if v is not None:
             out["t_vel"].append(t)
             out["vel"].append((v[0] - vn, v[1] - ve, v[2] - vd))
@@ -575,9 +576,10 @@ def estimate_vs_truth(rec: FlightRecord, home: Any = None, max_gap_s: float = 0.
                                     for j, x in enumerate((roll, pitch, yaw))))
     rms = {}
     for key in ("pos", "vel", "att"):
-        rows = out[key]
-        rms[key] = [math.sqrt(sum(r[k] ** 2 for r in rows) / len(rows)) if rows else float("nan")
-                    for k in range(3)]
+        rms[key] = []
+        for k in range(3):
+            xs = [r[k] for r in out[key] if math.isfinite(r[k])]
+            rms[key].append(math.sqrt(sum(x * x for x in xs) / len(xs)) if xs else float("nan"))
     out["rms"] = rms
     return out
 

@@ -38,7 +38,8 @@ def _finish_axes(axes: list, rec: FlightRecord, t0: float, xlabel: str) -> None:
     for a in axes:
         _mark_events(a, rec, t0)
         a.grid(alpha=0.3)
-        a.legend(loc="upper right", fontsize=8)
+        if a.get_legend_handles_labels()[0]:
+            a.legend(loc="upper right", fontsize=8)
     axes[-1].set_xlabel(xlabel)
 
 
@@ -107,6 +108,7 @@ def write_report(
     if evt is not None:  # a simulator's truth (SIM_STATE) is in the log
         save(_estimate_vs_truth_figure(plt, evt, rec, t0), "estimate_vs_truth.png")
         an.summary["estimate_vs_truth_rms"] = _rms_entry(evt)
+        an.summary["truth_source"] = rec.truth_source
         pairing = truth_pairing(rec)
         old = estimate_vs_truth(rec, tuple(home), old_pairing=True)
         pairing["rms_with_the_old_pairing"] = None if old is None else _rms_entry(old)
@@ -119,16 +121,21 @@ def write_report(
 
 
 def _rms_entry(evt: dict[str, Any]) -> dict[str, Any]:
+    """RMS per component; None where the truth has no such component (SIMSTATE)."""
+
+    def fin(xs: Any) -> list[float | None]:
+        return [x if math.isfinite(x) else None for x in xs]
+
     return {
-        "position_m": dict(zip(("n", "e", "up"), evt["rms"]["pos"])),
-        "velocity_m_s": dict(zip(("n", "e", "d"), evt["rms"]["vel"])),
-        "attitude_deg": dict(zip(("roll", "pitch", "yaw"), (math.degrees(x) for x in evt["rms"]["att"]))),
+        "position_m": dict(zip(("n", "e", "up"), fin(evt["rms"]["pos"]))),
+        "velocity_m_s": dict(zip(("n", "e", "d"), fin(evt["rms"]["vel"]))),
+        "attitude_deg": dict(zip(("roll", "pitch", "yaw"), fin(math.degrees(x) for x in evt["rms"]["att"]))),
     }
 
 
 def _estimate_vs_truth_figure(plt: Any, evt: dict[str, Any], rec: FlightRecord, t0: float) -> Any:
     """The vehicle's estimate minus the simulator's truth (SIM_STATE): position, velocity, attitude."""
-    fig, axes = _fig(plt, 3, "Estimate minus truth (SIM_STATE)")
+    fig, axes = _fig(plt, 3, f"Estimate minus truth ({rec.truth_source})")
     rows = (
         ("t_pos", "pos", ("north", "east", "up"), 1.0, "position error [m]", "rms {:.3f} m"),
         ("t_vel", "vel", ("north", "east", "down"), 1.0, "velocity error [m/s]", "rms {:.3f} m/s"),
@@ -137,8 +144,12 @@ def _estimate_vs_truth_figure(plt: Any, evt: dict[str, Any], rec: FlightRecord, 
     for ax, (tk, key, names, scale, ylabel, fmt) in zip(axes, rows):
         tx = [t - t0 for t in evt[tk]]
         for k, name in enumerate(names):
+            if not math.isfinite(evt["rms"][key][k]):  # not in the truth (SIMSTATE: no altitude, velocity)
+                continue
             ax.plot(tx, [r[k] * scale for r in evt[key]], lw=1.0,
                     label=f"{name} ({fmt.format(evt['rms'][key][k] * scale)})")
+        if not evt[key]:
+            ax.text(0.5, 0.5, f"not in {rec.truth_source}", transform=ax.transAxes, ha="center", va="center")
         ax.axhline(0.0, color="0.3", lw=0.6)
         ax.set_ylabel(ylabel)
     _finish_axes(axes, rec, t0, "time since mission start [s] (green lines: MISSION_ITEM_REACHED)")

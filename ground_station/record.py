@@ -4,6 +4,7 @@ See ground_station.report for the time base and what is recorded."""
 
 from __future__ import annotations
 
+import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -78,6 +79,7 @@ class FlightRecord:
     truth: list[tuple[float, ...]] = field(default_factory=list)
     truth_vehicle_t: list[float | None] = field(default_factory=list)
     truth_stamped: int = 0
+    truth_source: str = "SIM_STATE"  # or ArduPilot's SIMSTATE (position and attitude only)
     est_status: list[dict[str, Any]] = field(default_factory=list)  # ESTIMATOR_STATUS rows (+ "t")
     innovations: list[dict[str, Any]] = field(default_factory=list)  # ESTIMATOR_INNOVATIONS rows
     asmc: list[dict[str, Any]] = field(default_factory=list)
@@ -122,6 +124,9 @@ class FlightRecord:
         if mtype == "SIM_STATE":
             self._sim_state(msg)
             return
+        if mtype == "SIMSTATE":  # ArduPilot's SITL: its truth in the vehicle's own stream
+            self._simstate(msg)
+            return
         src_vehicle = self._is_vehicle(msg)
         if not src_vehicle:
             self._feed_gcs(msg, mtype)
@@ -153,6 +158,17 @@ class FlightRecord:
         self.truth.append((t, lat, lon, msg.alt, msg.vn, msg.ve, msg.vd, msg.roll, msg.pitch, msg.yaw))
         self.truth_vehicle_t.append(self.t_vehicle_s)
         self.truth_stamped += own
+
+    def _simstate(self, msg: Any) -> None:
+        """ArduPilot's SIMSTATE (ardupilotmega): lat/lng [degE7] and attitude [rad] only -- no
+        altitude, no velocity (NaN in the row); unstamped: at the vehicle's last time stamp."""
+        if self.t_vehicle_s is None:
+            return
+        nan = math.nan
+        self.truth.append((self.t_vehicle_s, msg.lat * 1e-7, msg.lng * 1e-7, nan, nan, nan, nan,
+                           msg.roll, msg.pitch, msg.yaw))
+        self.truth_vehicle_t.append(self.t_vehicle_s)
+        self.truth_source = "SIMSTATE"
 
     def _vehicle_msg(self, msg: Any, mtype: str, t: float | None) -> None:
         if mtype == "MISSION_COUNT" and getattr(msg, "mission_type", 0) == 0:

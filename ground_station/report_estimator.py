@@ -135,9 +135,14 @@ def _truth_lines(s: dict[str, Any]) -> list[str]:
     if not ev:
         return []
     pos, att = ev["position_m"], ev["attitude_deg"]
-    line = ("Estimate - truth (SIM_STATE) RMS: position n/e/up "
-            f"{pos['n']:.3f}/{pos['e']:.3f}/{pos['up']:.3f} m, "
-            f"attitude roll/pitch/yaw {att['roll']:.2f}/{att['pitch']:.2f}/{att['yaw']:.2f} deg")
+
+    def f(x: float | None, spec: str) -> str:
+        return "–" if x is None else format(x, spec)
+
+    line = (f"Estimate - truth ({s.get('truth_source', 'SIM_STATE')}) RMS: position n/e/up "
+            f"{f(pos['n'], '.3f')}/{f(pos['e'], '.3f')}/{f(pos['up'], '.3f')} m, "
+            f"attitude roll/pitch/yaw {f(att['roll'], '.2f')}/{f(att['pitch'], '.2f')}/"
+            f"{f(att['yaw'], '.2f')} deg")
     lag = (s.get("estimate_vs_truth_pairing") or {}).get("vehicle_stamp_lag_s")
     if lag:
         line += f" (truth stamped by its sender; the vehicle's last stamp was {1e3 * lag['mean']:.0f} ms off)"

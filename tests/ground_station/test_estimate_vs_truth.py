@@ -53,3 +53,48 @@ def test_sim_state_is_recorded_and_compared_with_the_estimate():
     assert rv[1] == pytest.approx(0.05, abs=1e-4) and rv[0] < 1e-4
     assert math.degrees(ra[0]) == pytest.approx(1.0, abs=1e-3) and math.degrees(ra[2]) < 1e-3
     assert estimate_vs_truth(FlightRecord(), ADAMA_HOME) is None  # no SIM_STATE: no figure
+
+
+def test_ardupilot_simstate_gives_horizontal_position_and_attitude_only():
+    """ArduPilot's SITL streams its truth as SIMSTATE (ardupilotmega: lat/lng, attitude; no
+    altitude, no velocity) in the vehicle's own stream: the report compares what it has and says
+    what it lacks (RMS None in summary.json, "–" in summary.md), instead of NaN or nothing."""
+    gcs = D.MAVLink(None, srcSystem=255, srcComponent=190)
+    veh = D.MAVLink(None, srcSystem=1, srcComponent=1)
+    rec = FlightRecord()
+    hb = veh.heartbeat_encode(D.MAV_TYPE_QUADROTOR, D.MAV_AUTOPILOT_ARDUPILOTMEGA, 0, 0, 3)
+    rec.feed(_decode(hb.pack(veh), gcs))
+    h = ADAMA_HOME
+    home = veh.home_position_encode(int(h[0] * 1e7), int(h[1] * 1e7), int(h[2] * 1e3), 0, 0, 0,
+                                    [1.0, 0.0, 0.0, 0.0], 0, 0, 0)
+    rec.feed(_decode(home.pack(veh), gcs))
+    frame = LocalFrame(*ADAMA_HOME)
+    for k in range(40):
+        t = 0.1 * k
+        n, e = 0.5 * t, 1.0
+        ms = int(round(t * 1000))
+        glat, glon, galt = frame.to_global(n + 0.2, e, -2.0)  # the estimate: 0.2 m north of the truth
+        for m in (veh.local_position_ned_encode(ms, n + 0.2, e, -2.0, 0.5, 0.0, 0.0),
+                  veh.global_position_int_encode(ms, int(round(glat * 1e7)), int(round(glon * 1e7)),
+                                                 int(round(galt * 1e3)), 2000, 50, 0, 0, 0),
+                  veh.attitude_encode(ms, 0.1, 0.0, 0.3, 0.0, 0.0, 0.0)):
+            rec.feed(_decode(m.pack(veh), gcs))
+        lat, lon, _ = frame.to_global(n, e, -2.0)
+        ss = veh.simstate_encode(0.1 - math.radians(2.0), 0.0, 0.3, 0, 0, -9.8, 0, 0, 0,
+                                 int(round(lat * 1e7)), int(round(lon * 1e7)))
+        rec.feed(_decode(ss.pack(veh), gcs))
+    assert rec.truth_source == "SIMSTATE" and len(rec.truth) == 40
+    evt = estimate_vs_truth(rec, ADAMA_HOME)
+    rp, rv, ra = evt["rms"]["pos"], evt["rms"]["vel"], evt["rms"]["att"]
+    assert rp[0] == pytest.approx(0.2, abs=0.02) and rp[1] < 0.02 and math.isnan(rp[2])
+    assert evt["vel"] == [] and all(math.isnan(x) for x in rv)
+    assert math.degrees(ra[0]) == pytest.approx(2.0, abs=1e-3)
+    # what summary.json and summary.md say (ground_station.figures / report_estimator)
+    from ground_station.figures import _rms_entry
+    from ground_station.report_estimator import _truth_lines
+
+    ev = _rms_entry(evt)
+    assert ev["position_m"]["up"] is None and ev["velocity_m_s"]["n"] is None
+    assert ev["position_m"]["n"] == pytest.approx(0.2, abs=0.02)
+    (line,) = _truth_lines({"estimate_vs_truth_rms": ev, "truth_source": rec.truth_source})
+    assert line.startswith("Estimate - truth (SIMSTATE) RMS: position n/e/up 0.2") and "/– m" in line
