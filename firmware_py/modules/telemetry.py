@@ -241,7 +241,7 @@ def _gps_raw(v: Any, now_s: float) -> Any | None:
     s, f = v.state, v.frame
     if s is None or f is None:
         return None
-    e = v.estimator
+    e = getattr(v, "estimator", None)
     if e is not None and hasattr(e, "last_gps"):
         return _gps_raw_fix(v, e.last_gps, f)
     g = _global_fields(s, f)
