@@ -25,7 +25,10 @@ Integration is classical RK4 at a fixed physics rate (default 1200 Hz, an intege
 400 Hz control rate), in plain Python floats: on this model a numpy-array RK4 step costs ~20x a
 plain-float one. The rigid model's step (``_rk4_rigid``, the hot path) has its four derivative
 evaluations written out; it is bit-identical to the generic ``_rk4`` over ``_deriv_rigid``, the
-readable form (tests/sitl/test_plant.py compares the two).
+readable form (tests/sitl/test_plant.py compares the two). Where a C compiler is found, the
+rigid model's airborne steps run in ``sitl/_rk4_rigid.c`` (built on first use by
+``sitl._native``), the same arithmetic term by term and bit-identical again (~35 µs of Python per
+400 Hz step becomes ~2 µs); ``ASMC_PLANT_NATIVE=0`` keeps the Python step.
 
 Ground contact
 --------------
@@ -42,6 +45,7 @@ parameter: :meth:`VehicleParams.for_mass` takes ``inertia_rule="linear" | "fixed
 
 from __future__ import annotations
 
+import ctypes
 import math
 import random
 from dataclasses import dataclass, replace
@@ -51,6 +55,7 @@ from firmware_py.lib.airframe import GEOMETRIES as PLANT_GEOMETRIES
 from firmware_py.lib.airframe import THESIS_AIRFRAME as _AF
 from firmware_py.lib.physics import G_M_S2
 from firmware_py.lib.rotation import quat_from_euler_zyx, quat_to_euler_zyx, rotate_ned_to_body
+from sitl import _native
 
 REFERENCE_MASS_KG = 0.5
 
@@ -197,6 +202,15 @@ class Plant:
         # damaged or weaker propeller); the rotor's speed and gyroscopic momentum are unchanged
         self.rotor_efficiency = eff
         self._rebuild_constants()
+        # the C kernel's buffers (sitl/_native.py); the constants and the external force are
+        # copied in when their tuples change (identity checked per call), the state per call
+        self._nk = _native.load() if model == "rigid" else None
+        if self._nk is not None:
+            self._c_x, self._c_cmd = (ctypes.c_double * 17)(), (ctypes.c_double * 4)()
+            self._c_acc, self._c_ext = (ctypes.c_double * 3)(), (ctypes.c_double * 3)()
+            self._c_k = (ctypes.c_double * 31)()
+            self._c_k_src = self._c_ext_src = None
+            self._c_h = ctypes.c_double(self.h_s)
 
     def _rebuild_constants(self) -> None:
         p = self.params
@@ -480,37 +494,79 @@ class Plant:
     def step(self, n: int = 1) -> None:
         """Advance ``n`` physics steps."""
         h = self.h_s
-        p = self.params
+        if self._nk is not None:
+            if self.gust is None:
+                self._step_native(n)
+                return
+            for _ in range(n):  # the gust changes the external force every step
+                self._update_gust()
+                self._step_native(1)
+            return
         thesis = self.model == "thesis"
         gust = self.gust is not None
         for _ in range(n):
             if gust:
                 self._update_gust()
+            self._substep(h, thesis)
+
+    def _step_native(self, n: int) -> None:
+        """``n`` steps of the rigid model (the gust, if any, held): airborne in the C kernel
+        (bit-identical to :meth:`_rk4_rigid`), resting on the ground in :meth:`_substep`."""
+        h = self.h_s
+        x = self._x
+        i = 0
+        while i < n:
             if self.on_ground:
-                # resting: only the rotors spin up; lift off once thrust beats weight + wind
-                lift = self._thrust_now() - (p.mass_kg * p.g_m_s2 + self.wind_n[2] + self._gust_n[2])
-                if lift <= 0.0:
-                    rot = self._xt if thesis else self._x
-                    off = 12 if thesis else 13
-                    if self._inv_tau > 0.0:
-                        a = math.exp(-h * self._inv_tau)
-                        for i in range(4):
-                            rot[off + i] = self._cmd[i] + (rot[off + i] - self._cmd[i]) * a
-                    self._accel = (0.0, 0.0, 0.0)
-                    self.time_s += h
-                    self.step_count += 1
-                    continue
-                self.on_ground = False
-            if thesis:
-                self._xt, k1 = self._rk4(self._xt, self._deriv_thesis, h)
-                self._accel = (k1[9], k1[11], k1[7])
-                self._ground_thesis()
-            else:
-                self._rk4_rigid(h)
-                if self._x[2] >= 0.0:  # touching the ground (the check of _ground_rigid, inlined)
-                    self._ground_rigid()
-            self.time_s += h
-            self.step_count += 1
+                self._substep(h, False)
+                i += 1
+                continue
+            if self._k is not self._c_k_src:
+                self._c_k[:] = self._k
+                self._c_k_src = self._k
+            if self._ext_n is not self._c_ext_src:
+                self._c_ext[:] = self._ext_n
+                self._c_ext_src = self._ext_n
+            cx, ca = self._c_x, self._c_acc
+            cx[:] = x
+            self._c_cmd[:] = self._cmd
+            done = self._nk(cx, self._c_k, self._c_ext, self._c_cmd, self._c_h, n - i, ca)
+            x[:] = cx[:]
+            self._accel = (ca[0], ca[1], ca[2])
+            for _ in range(done):
+                self.time_s += h  # as the per-step sum of the Python path
+            self.step_count += done
+            i += done
+            if x[2] >= 0.0:
+                self._ground_rigid()
+
+    def _substep(self, h: float, thesis: bool) -> None:
+        """One physics step (the gust, if any, already updated)."""
+        p = self.params
+        if self.on_ground:
+            # resting: only the rotors spin up; lift off once thrust beats weight + wind
+            lift = self._thrust_now() - (p.mass_kg * p.g_m_s2 + self.wind_n[2] + self._gust_n[2])
+            if lift <= 0.0:
+                rot = self._xt if thesis else self._x
+                off = 12 if thesis else 13
+                if self._inv_tau > 0.0:
+                    a = math.exp(-h * self._inv_tau)
+                    for i in range(4):
+                        rot[off + i] = self._cmd[i] + (rot[off + i] - self._cmd[i]) * a
+                self._accel = (0.0, 0.0, 0.0)
+                self.time_s += h
+                self.step_count += 1
+                return
+            self.on_ground = False
+        if thesis:
+            self._xt, k1 = self._rk4(self._xt, self._deriv_thesis, h)
+            self._accel = (k1[9], k1[11], k1[7])
+            self._ground_thesis()
+        else:
+            self._rk4_rigid(h)
+            if self._x[2] >= 0.0:  # touching the ground (the check of _ground_rigid, inlined)
+                self._ground_rigid()
+        self.time_s += h
+        self.step_count += 1
 
     def _ground_rigid(self) -> None:
         x = self._x

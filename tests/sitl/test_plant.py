@@ -156,3 +156,47 @@ def test_unrolled_rigid_rk4_equals_the_readable_one():
         pl._rk4_rigid(pl.h_s)
         assert pl._x == ref
         assert pl._accel == (k1[3], k1[4], k1[5])
+
+
+def _random_airborne_plant(case: int, native: bool, **kw) -> Plant:
+    import random
+
+    r = random.Random(case)
+    pl = Plant(VehicleParams.for_mass(r.uniform(0.1, 6.0), drag_n_s_m=r.choice((0.0, 0.05))),
+               pos_ned_m=(0.0, 0.0, -r.uniform(0.02, 3.0)), wind_n=tuple(r.uniform(-1, 1) for _ in range(3)),
+               rotor_efficiency=tuple(r.uniform(0.5, 1.2) for _ in range(4)), **kw)
+    if not native:
+        pl._nk = None
+    pl.on_ground = False
+    pl._x[3:6] = [r.uniform(-2.0, 2.0) for _ in range(3)]
+    pl._x[10:17] = [*(r.uniform(-3.0, 3.0) for _ in range(3)), *(r.uniform(0.0, 400.0) for _ in range(4))]
+    pl.set_motor_commands([r.uniform(0.0, 500.0) for _ in range(4)])
+    return pl
+
+
+def test_native_rigid_step_is_bit_identical_to_the_python_one():
+    """The C kernel (sitl/_rk4_rigid.c) gives the Python step's floats bit for bit: random states,
+    masses, drag, wind, uneven rotors, gusts, touchdowns (some start 2 cm up, falling) and the
+    rests and lift-offs after them. Without a C compiler the plant steps in Python."""
+    from sitl import _native
+    from sitl.plant import GustParams
+
+    if _native.load() is None:
+        assert _native.BACKEND == "python" and Plant()._nk is None
+        return
+    touched = 0
+    for seed in range(40):
+        kw = {"gust": GustParams(), "seed": 7 + seed} if seed % 4 == 0 else {}
+        c, py = _random_airborne_plant(seed, True, **kw), _random_airborne_plant(seed, False, **kw)
+        assert c._nk is not None and py._nk is None
+        for i in range(120):
+            if i == 60:  # new commands mid-way, as a controller would give
+                c.set_motor_commands([150.0, 260.0, 300.0, 210.0])
+                py.set_motor_commands([150.0, 260.0, 300.0, 210.0])
+            c.step(3)
+            py.step(3)
+            assert (c._x, c._accel, c.time_s, c.step_count, c.on_ground) == \
+                (py._x, py._accel, py.time_s, py.step_count, py.on_ground)
+        touched += c.touchdown_speed_m_s > 0.0
+        assert c.touchdown_speed_m_s == py.touchdown_speed_m_s
+    assert touched >= 3  # the ground path was exercised
