@@ -128,6 +128,9 @@ class PlantState(NamedTuple):
     on_ground: bool
 
 
+_tuple_new = tuple.__new__
+
+
 def euler_from_quat(w: float, x: float, y: float, z: float) -> tuple[float, float, float]:
     """ZYX (yaw-pitch-roll) Euler angles of a body->NED quaternion, rad (firmware_py.lib.rotation)."""
     return quat_to_euler_zyx((w, x, y, z))
@@ -251,13 +254,16 @@ class Plant:
     # ---------------------------------------------------------------- inputs
     def set_motor_commands(self, omega_cmd_rad_s) -> None:
         """Rotor speed commands in rad/s, clipped to the rotor limits."""
-        lo, hi = self.params.omega_min_rad_s, self.params.omega_max_rad_s
-        c = self._cmd
-        for i in range(4):
-            w = float(omega_cmd_rad_s[i])
-            if not math.isfinite(w):
-                w = lo
-            c[i] = lo if w < lo else (hi if w > hi else w)
+        p = self.params
+        lo, hi = p.omega_min_rad_s, p.omega_max_rad_s
+        fin = math.isfinite
+        o = omega_cmd_rad_s
+        w0, w1, w2, w3 = float(o[0]), float(o[1]), float(o[2]), float(o[3])
+        c = self._cmd  # per rotor: not finite -> lo, else clipped to [lo, hi] (unrolled: every step)
+        c[0] = lo if not fin(w0) or w0 < lo else (hi if w0 > hi else w0)
+        c[1] = lo if not fin(w1) or w1 < lo else (hi if w1 > hi else w1)
+        c[2] = lo if not fin(w2) or w2 < lo else (hi if w2 > hi else w2)
+        c[3] = lo if not fin(w3) or w3 < lo else (hi if w3 > hi else w3)
         if self._inv_tau == 0.0:  # instantaneous rotors
             rot = self._xt if self.model == "thesis" else self._x
             off = 12 if self.model == "thesis" else 13
@@ -614,13 +620,13 @@ class Plant:
                 accel_ned_m_s2=self._accel,
                 on_ground=self.on_ground,
             )
-        x = self._x
-        q = (x[6], x[7], x[8], x[9])
+        (pn, pe, pd, vn, ve, vd, qw, qx, qy, qz, pr, qr, rr, w1, w2, w3, w4) = self._x
+        q = (qw, qx, qy, qz)
         eul = quat_to_euler_zyx(q)
-        return PlantState(self.time_s, (x[0], x[1], x[2]), (x[3], x[4], x[5]), q, eul,
-                          euler_rates_from_body(eul[0], eul[1], x[10], x[11], x[12]),
-                          (x[10], x[11], x[12]), (x[13], x[14], x[15], x[16]), self._accel,
-                          self.on_ground)
+        # PlantState(...) positionally, without the namedtuple's Python-level __new__ (every step)
+        return _tuple_new(PlantState, (self.time_s, (pn, pe, pd), (vn, ve, vd), q, eul,
+                                       euler_rates_from_body(eul[0], eul[1], pr, qr, rr), (pr, qr, rr),
+                                       (w1, w2, w3, w4), self._accel, self.on_ground))
 
     def specific_force_body_m_s2(self) -> tuple[float, float, float]:
         """Accelerometer reading (specific force, FRD body frame), m/s^2."""

@@ -201,9 +201,18 @@ def hil_sample(st, time_us: int, g_m_s2: float) -> SensorSample:
     :class:`HilPacketBuilder` puts in float32 fields (LOCAL_POSITION_NED, HIL_STATE_QUATERNION's
     attitude and rates, HIL_SENSOR's accelerometer), rounded to float32 as the wire rounds them.
     The in-process simulator (``sitl.sim``) hands this to the firmware instead of the datagram."""
-    v = _F32X16.unpack(_F32X16.pack(*st.quat_wxyz, *st.rates_body_rad_s, *specific_force_body(st, g_m_s2),
-                                    *st.pos_ned_m, *st.vel_ned_m_s))
-    return SensorSample(time_us, v[0:4], v[4:7], v[7:10], v[10:13], v[13:16])
+    q, a = st.quat_wxyz, st.accel_ned_m_s2
+    if st.on_ground:  # specific_force_body(st, g_m_s2), inlined (every step)
+        a = (0.0, 0.0, 0.0)
+    (q0, q1, q2, q3, r0, r1, r2, f0, f1, f2, p0, p1, p2, v0, v1, v2) = _F32X16.unpack(_F32X16.pack(
+        *q, *st.rates_body_rad_s, *rotate_ned_to_body(q, (a[0], a[1], a[2] - g_m_s2)), *st.pos_ned_m,
+        *st.vel_ned_m_s))
+    # SensorSample(...) positionally, without the namedtuple's Python-level __new__
+    return _tuple_new(SensorSample, (time_us, (q0, q1, q2, q3), (r0, r1, r2), (f0, f1, f2), (p0, p1, p2),
+                                     (v0, v1, v2)))
+
+
+_tuple_new = tuple.__new__
 
 
 _F32X16 = struct.Struct("<16f")  # hil_sample's float32 rounding (f32_round of 16 values, compiled once)
@@ -273,9 +282,11 @@ class SimStateOut:
 
 def commands_from_controls(controls, omega_max_rad_s: float, out: list[float]) -> list[float]:
     """HIL_ACTUATOR_CONTROLS controls[0..3] -> rotor speed commands [rad/s] (clipped to [0, 1])."""
-    for i in range(4):
-        v = controls[i]
-        out[i] = (0.0 if not v > 0.0 else (1.0 if v > 1.0 else v)) * omega_max_rad_s
+    v0, v1, v2, v3 = controls[0], controls[1], controls[2], controls[3]  # unrolled: every step
+    out[0] = (0.0 if not v0 > 0.0 else (1.0 if v0 > 1.0 else v0)) * omega_max_rad_s
+    out[1] = (0.0 if not v1 > 0.0 else (1.0 if v1 > 1.0 else v1)) * omega_max_rad_s
+    out[2] = (0.0 if not v2 > 0.0 else (1.0 if v2 > 1.0 else v2)) * omega_max_rad_s
+    out[3] = (0.0 if not v3 > 0.0 else (1.0 if v3 > 1.0 else v3)) * omega_max_rad_s
     return out
 
 

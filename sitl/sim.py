@@ -564,6 +564,8 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
     mass_hat_liftoff = None
     step_pending = cfg.payload_step
     fc, position = v.fc, traj.position
+    dur_s, settle_s = traj.duration_s, cfg.settle_s  # (a property: once, not every step)
+    track = meter.track
     omega_peak = 0.0
     while True:
         ps = plant.state()
@@ -579,7 +581,7 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
         else:
             if mass_hat_liftoff is None:
                 mass_hat_liftoff = v.controller.internals().get("mass_hat_kg")
-            if t > ref_start + traj.duration_s + cfg.settle_s:
+            if t > ref_start + dur_s + settle_s:
                 break
             sp_ = position(t0_traj + (t - ref_start))
         if t > t_guard:
@@ -587,7 +589,7 @@ def _fly_and_measure(sim: InProcessSitl, traj: MinJerkTrajectory, cfg: SimConfig
         ref_now = (sp_[0], sp_[1], -sp_[2])
         sim.step(ps)  # the firmware flies the step; the metrics are of the state it saw
         if ref_start is not None:
-            meter.track(t, ps, ref_now, fc)
+            track(t, ps, ref_now, fc)
         om = ps.omega_rad_s  # max(omega_peak, max(om)), unrolled
         w = om[0]
         if om[1] > w:

@@ -10,7 +10,7 @@ from collections.abc import Callable, Sequence
 from typing import Any
 
 from firmware_py.hal.hil_decode import decode_gps, decode_odometry, raw_from_fields
-from firmware_py.hal.sitl import HalError, scale_controls
+from firmware_py.hal.sitl import HalError
 from firmware_py.lib.geo import LocalFrame
 from firmware_py.topics import RawSensors, SensorSample
 
@@ -75,14 +75,20 @@ class MemoryMotorOutput:
             raise HalError(f"motor output: omega_max_rad_s must be > 0, got {omega_max_rad_s!r}")
         self.omega_max_rad_s = float(omega_max_rad_s)
         self._inv = 1.0 / self.omega_max_rad_s
-        self._c = [0.0, 0.0, 0.0, 0.0]  # scratch of scale_controls
         self.controls: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
         self.armed = False
         self.last_time_us: int | None = None
         self.last_omega_rad_s: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
     def write(self, time_us: int, omega_rad_s: Sequence[float], armed: bool) -> None:
-        c0, c1, c2, c3 = scale_controls(omega_rad_s, self._inv, self._c)
+        # scale_controls (omega / MOT_OMEGA_MAX clipped to [0, 1], NaN -> 0), unrolled: every step
+        inv = self._inv
+        c0, c1, c2, c3 = (omega_rad_s[0] * inv, omega_rad_s[1] * inv, omega_rad_s[2] * inv,
+                          omega_rad_s[3] * inv)
+        c0 = 0.0 if not c0 > 0.0 else (1.0 if c0 > 1.0 else c0)
+        c1 = 0.0 if not c1 > 0.0 else (1.0 if c1 > 1.0 else c1)
+        c2 = 0.0 if not c2 > 0.0 else (1.0 if c2 > 1.0 else c2)
+        c3 = 0.0 if not c3 > 0.0 else (1.0 if c3 > 1.0 else c3)
         om = self.omega_max_rad_s
         self.last_omega_rad_s = (c0 * om, c1 * om, c2 * om, c3 * om)
         self.controls = _F32X4.unpack(_F32X4.pack(c0, c1, c2, c3))  # f32_round, compiled once

@@ -227,13 +227,12 @@ class HilSensorInput:
 def scale_controls(omega_rad_s: Sequence[float], inv_omega_max: float, out: list[float]) -> list[float]:
     """Rotor speeds [rad/s] -> actuator controls ``out[0..3] = omega_i / MOT_OMEGA_MAX`` clipped to
     [0, 1] (NaN -> 0); the scaling of HIL_ACTUATOR_CONTROLS (module docstring)."""
-    for i in range(4):
-        v = omega_rad_s[i] * inv_omega_max
-        if not v > 0.0:  # also NaN
-            v = 0.0
-        elif v > 1.0:
-            v = 1.0
-        out[i] = v
+    v0, v1, v2, v3 = (omega_rad_s[0] * inv_omega_max, omega_rad_s[1] * inv_omega_max,
+                      omega_rad_s[2] * inv_omega_max, omega_rad_s[3] * inv_omega_max)
+    out[0] = 0.0 if not v0 > 0.0 else (1.0 if v0 > 1.0 else v0)  # not > 0: also NaN
+    out[1] = 0.0 if not v1 > 0.0 else (1.0 if v1 > 1.0 else v1)
+    out[2] = 0.0 if not v2 > 0.0 else (1.0 if v2 > 1.0 else v2)
+    out[3] = 0.0 if not v3 > 0.0 else (1.0 if v3 > 1.0 else v3)
     return out
 
 
