@@ -254,25 +254,28 @@ class FlightStack:
         stopped (so a lockstep simulator's time goes on and the GPS fix that brings home can come;
         waiting for it unanswered froze both ends for good), and nothing else runs."""
         home = self.home if self.home is not None else self.sensors.home
-        if self.vehicle is None:
+        v = self.vehicle
+        if v is None:
             if home is None and not self.start_without_home:
                 self.motors.write(time_us, (0.0, 0.0, 0.0, 0.0), False)
                 return False
             self._make_vehicle(home)
-        elif home is not None and self.vehicle.frame is None:
-            self.vehicle.set_home(*home)  # the first GPS fix after a start without one
+            v = self.vehicle
+        elif home is not None and v.frame is None:
+            v.set_home(*home)  # the first GPS fix after a start without one
         if self.sensor_timed_out:
             self.sensor_timed_out = False
             self.say(f"sensor data again at {time_us * 1e-6:.3f} s")
         self.now_us = time_us
-        self.state = self.estimator.update(self.sensors.sample(), self.motors.last_omega_rad_s)
+        motors = self.motors
+        self.state = self.estimator.update(self.sensors.sample(), motors.last_omega_rad_s)
         self.scheduler.tick(time_us)
-        if self.motors.last_time_us != time_us:  # attitude not due this step: hold the command
-            self.motors.write(time_us, self.omega_cmd, bool(self.vehicle.armed))
-        self.steps += 1
-        if self.steps % GCS_EVERY_STEPS == 0:
+        if motors.last_time_us != time_us:  # attitude not due this step: hold the command
+            motors.write(time_us, self.omega_cmd, bool(v.armed))
+        steps = self.steps = self.steps + 1
+        if steps % GCS_EVERY_STEPS == 0:
             self.service_gcs(self.wall_clock())
-        elif self.vehicle.mission.upload_in_progress:
+        elif v.mission.upload_in_progress:
             self.service_mission_transfer(self.wall_clock())
         return True
 

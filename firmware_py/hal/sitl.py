@@ -219,8 +219,12 @@ class HilSensorInput:
         w, x, y, z = sq.attitude_quaternion
         # SensorSample(time_us, quat_wxyz, rates_body_rad_s, specific_force_body_m_s2, pos_ned_m,
         # vel_ned_m_s), positional (once per lockstep step)
-        return SensorSample(sq.time_usec, (w, x, y, z), (sq.rollspeed, sq.pitchspeed, sq.yawspeed),
-                            (sn.xacc, sn.yacc, sn.zacc) if sn is not None else None, pos, vel)
+        return _tuple_new(SensorSample, (sq.time_usec, (w, x, y, z),
+                                         (sq.rollspeed, sq.pitchspeed, sq.yawspeed),
+                                         (sn.xacc, sn.yacc, sn.zacc) if sn is not None else None, pos, vel))
+
+
+_tuple_new = tuple.__new__  # a NamedTuple built without its Python-level __new__ (every step)
 
 
 # ------------------------------------------------------------------------------------ HIL link

@@ -35,6 +35,7 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 RING_SIZE = 512
+_RING_LAST = RING_SIZE - 1
 _perf = time.perf_counter
 
 
@@ -136,7 +137,7 @@ class Scheduler:
             nd = st.next_due_us
             if nd is None:
                 nd = now_us
-            if now_us < nd:
+            elif now_us < nd:
                 continue
             lr = st.last_run_us
             if lr is None:
@@ -163,7 +164,7 @@ class Scheduler:
                 st.overruns += 1
             p = st.ring_pos
             st.ring[p] = us
-            st.ring_pos = p + 1 if p + 1 < RING_SIZE else 0
+            st.ring_pos = p + 1 if p < _RING_LAST else 0
             ran += 1
             if st.after is not None:
                 st.after()

@@ -110,15 +110,22 @@ class StreamTable:
     def due(self, now_s: float) -> list[str]:
         """Names due at ``now_s`` (each rescheduled one interval later, no catch-up bursts)."""
         out = []
-        for name in (*DEFAULT_INTERVALS_S, *PARAM_RATE):
-            iv = self.interval_s(name)
+        override, next_s = self._override_s, self._next_s
+        for name in _STREAM_NAMES:
+            # self.interval_s(name), inlined (every telemetry run, 16 names)
+            iv = override[name] if name in override else (
+                _DEFAULT_S[name] if name not in PARAM_RATE else self.interval_s(name))
             if iv <= 0.0:
                 continue
-            nxt = self._next_s.get(name)
+            nxt = next_s.get(name)
             if nxt is None or now_s >= nxt or nxt - now_s > iv:  # also recovers from time reset
                 out.append(name)
-                self._next_s[name] = (now_s if nxt is None or now_s - nxt > iv else nxt) + iv
+                next_s[name] = (now_s if nxt is None or now_s - nxt > iv else nxt) + iv
         return out
+
+
+_STREAM_NAMES = (*DEFAULT_INTERVALS_S, *PARAM_RATE)  # StreamTable.due's order
+_DEFAULT_S = {n: DEFAULT_INTERVALS_S.get(n, 0.0) for n in _STREAM_NAMES}
 
 
 # ------------------------------------------------------------------------------- builders
