@@ -4,9 +4,10 @@ The rigid model's RK4 step is ~35 % of an in-process lockstep step in Python; in
 The C code repeats the Python arithmetic term by term and is compiled without floating-point
 contraction or fast-math, so a flight is bit-identical either way (tests/sitl/test_plant.py).
 
-Built with the system C compiler (``$CC`` or ``cc``) into ``sitl/__pycache__/`` under a name that
-holds a hash of the source and flags (several processes building at once each write a temporary
-file and rename it). No compiler, a failed build or ``ASMC_PLANT_NATIVE=0`` in the environment:
+Built with the system C compiler (``$CC``, Python's own ``CC`` or ``cc``) into ``sitl/__pycache__/``
+(or ``~/.cache/asmc-quad/`` where that is read-only) under a name that holds a hash of the source
+and flags (several processes building at once each write a temporary file and rename it); a
+build takes ~0.5 s, once. No compiler, a failed build or ``ASMC_PLANT_NATIVE=0`` in the environment:
 :func:`load` returns None and the plant steps in Python (:data:`BACKEND` says which).
 """
 
@@ -37,22 +38,29 @@ def _build() -> Path | None:
         if shutil.which(cc) is None:
             return None
     tag = hashlib.sha256(src + " ".join((cc, *_FLAGS)).encode()).hexdigest()[:16]
-    out_dir = _SRC.parent / "__pycache__"
-    lib = out_dir / f"_rk4_rigid.{tag}.so"
-    if lib.exists():
-        return lib
-    try:
-        out_dir.mkdir(exist_ok=True)
-        fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
-        os.close(fd)
-        r = subprocess.run([cc, *_FLAGS, "-o", tmp, str(_SRC), "-lm"], capture_output=True, timeout=60)
-        if r.returncode != 0:
-            os.unlink(tmp)
+    cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "asmc-quad"
+    for out_dir in (_SRC.parent / "__pycache__", cache):  # the second where the package is read-only
+        lib = out_dir / f"_rk4_rigid.{tag}.so"
+        if lib.exists():
+            return lib
+        try:
+            out_dir.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(suffix=".so", dir=out_dir)
+            os.close(fd)
+        except OSError:
+            continue
+        try:
+            r = subprocess.run([cc, *_FLAGS, "-o", tmp, str(_SRC), "-lm"], capture_output=True, timeout=60)
+            if r.returncode != 0:
+                return None
+            os.replace(tmp, lib)
+            return lib
+        except (OSError, subprocess.SubprocessError):
             return None
-        os.replace(tmp, lib)
-    except (OSError, subprocess.SubprocessError):
-        return None
-    return lib
+        finally:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+    return None
 
 
 def load():

@@ -2,9 +2,11 @@
 
     python -m sitl.bench_core
 
-µs per plant RK4 step (rigid and thesis models), per controller step (outer, inner), per mixer
-call, per trajectory evaluation, and the in-process closed loop's real-time factor; ratios are to
-the rigid plant step measured in the same run. The closed loop's factor is given per wall second
+µs per plant RK4 step (rigid and thesis models; the rigid one also in the C kernel of
+``sitl/_rk4_rigid.c``, one step and the three of a 400 Hz lockstep step, where it is built), per
+controller step (outer, inner), per mixer call, per trajectory evaluation, and the in-process
+closed loop's real-time factor; ratios are to the rigid plant's Python step measured in the same
+run (the unit they had before the C kernel). The closed loop's factor is given per wall second
 and per CPU second of this process (on a loaded machine the two part).
 """
 
@@ -34,7 +36,14 @@ def main() -> int:
     for model in ("rigid", "thesis"):
         pl = Plant(p, model=model, pos_ned_m=(0.0, 0.0, -50.0))
         pl.set_motor_commands([w * 1.001] * 4)
+        native = pl._nk is not None
+        pl._nk = None  # the Python step: the unit of the ratios below, as before the C kernel
         figs[f"plant step ({model}, RK4)"] = _per_call_us(lambda pl=pl: pl.step(1), 20000)
+        if native:
+            pl = Plant(p, model=model, pos_ned_m=(0.0, 0.0, -50.0))
+            pl.set_motor_commands([w * 1.001] * 4)
+            figs[f"plant step ({model}, RK4, C)"] = _per_call_us(lambda pl=pl: pl.step(1), 20000)
+            figs[f"plant 400 Hz step ({model}, RK4, C, 3 steps)"] = _per_call_us(lambda pl=pl: pl.step(3), 20000)
     st = VehicleState(time_s=0.0, pos_ned_m=(0.01, -0.02, -1.0), vel_ned_m_s=(0.1, 0.0, 0.0),
                       euler_rad=(0.01, -0.01, 0.0), euler_rate_rad_s=(0.0, 0.0, 0.0))
     ref = PositionReference(pos_ned_m=(0.0, 0.0, -1.0))
@@ -62,9 +71,12 @@ def main() -> int:
     tr = thesis_trajectory()
     ts = iter([i * 0.01 for i in range(10**6)])
     figs["trajectory sample"] = _per_call_us(lambda: tr.sample(next(ts)), 20000)
+    from sitl import _native
+
+    print(f"plant backend of the closed loop: {_native.BACKEND} (sitl/_native.py)")
     base = figs["plant step (rigid, RK4)"]
     for k, v in figs.items():
-        print(f"{k:32s} {v:8.2f} us   ({v / base:5.2f}x rigid plant step)")
+        print(f"{k:36s} {v:8.2f} us   ({v / base:5.2f}x rigid plant step)")
     t, c = time.perf_counter(), time.process_time()
     r = run(SimConfig(controller="asmc", mass_kg=0.5))
     wall, cpu = time.perf_counter() - t, time.process_time() - c
