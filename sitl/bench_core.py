@@ -43,7 +43,8 @@ def main() -> int:
             pl = Plant(p, model=model, pos_ned_m=(0.0, 0.0, -50.0))
             pl.set_motor_commands([w * 1.001] * 4)
             figs[f"plant step ({model}, RK4, C)"] = _per_call_us(lambda pl=pl: pl.step(1), 20000)
-            figs[f"plant 400 Hz step ({model}, RK4, C, 3 steps)"] = _per_call_us(lambda pl=pl: pl.step(3), 20000)
+            figs[f"plant 400 Hz step ({model}, RK4, C, 3 steps)"] = _per_call_us(
+                lambda pl=pl: pl.step(3), 20000)
     st = VehicleState(time_s=0.0, pos_ned_m=(0.01, -0.02, -1.0), vel_ned_m_s=(0.1, 0.0, 0.0),
                       euler_rad=(0.01, -0.01, 0.0), euler_rate_rad_s=(0.0, 0.0, 0.0))
     ref = PositionReference(pos_ned_m=(0.0, 0.0, -1.0))
