@@ -205,15 +205,26 @@ class Plant:
         # damaged or weaker propeller); the rotor's speed and gyroscopic momentum are unchanged
         self.rotor_efficiency = eff
         self._rebuild_constants()
-        # the C kernel's buffers (sitl/_native.py); the constants and the external force are
-        # copied in when their tuples change (identity checked per call), the state per call
-        self._nk = _native.load() if model == "rigid" else None
+        self._attach_native()
+
+    def _attach_native(self) -> None:
+        """The C kernel and its buffers (sitl/_native.py); the constants and the external force
+        are copied in when their tuples change (identity checked per call), the state per call."""
+        self._nk = _native.load() if self.model == "rigid" else None
         if self._nk is not None:
             self._c_x, self._c_cmd = (ctypes.c_double * 17)(), (ctypes.c_double * 4)()
             self._c_acc, self._c_ext = (ctypes.c_double * 3)(), (ctypes.c_double * 3)()
             self._c_k = (ctypes.c_double * 31)()
             self._c_k_src = self._c_ext_src = None
             self._c_h = ctypes.c_double(self.h_s)
+
+    def __getstate__(self) -> dict:
+        """Pickle / copy without the C kernel's handle and buffers (attached again on load)."""
+        return {k: v for k, v in self.__dict__.items() if k != "_nk" and not k.startswith("_c_")}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._attach_native()
 
     def _rebuild_constants(self) -> None:
         p = self.params

@@ -200,3 +200,19 @@ def test_native_rigid_step_is_bit_identical_to_the_python_one():
         touched += c.touchdown_speed_m_s > 0.0
         assert c.touchdown_speed_m_s == py.touchdown_speed_m_s
     assert touched >= 3  # the ground path was exercised
+
+
+def test_plant_pickles_and_copies_and_flies_on_identically():
+    """A plant (C kernel attached or not) survives pickle and deepcopy, and the copy steps on to
+    the same floats as the original."""
+    import copy
+    import pickle
+
+    pl = _random_airborne_plant(3, True)
+    pl.step(30)
+    copies = (pickle.loads(pickle.dumps(pl)), copy.deepcopy(pl))
+    pl.step(60)
+    for other in copies:
+        assert (other._nk is None) == (pl._nk is None)
+        other.step(60)
+        assert (other._x, other._accel, other.time_s) == (pl._x, pl._accel, pl.time_s)
