@@ -179,10 +179,10 @@ def test_native_rigid_step_is_bit_identical_to_the_python_one():
     """The C kernel (sitl/_rk4_rigid.c) gives the Python step's floats bit for bit: random states,
     masses, drag, wind, uneven rotors, gusts, touchdowns (some start 2 cm up, falling) and the
     rests and lift-offs after them. Without a C compiler the plant steps in Python."""
+    import shutil
+
     from sitl import _native
     from sitl.plant import GustParams
-
-    import shutil
 
     if _native.load() is None:  # only where no C compiler exists (CI and this machine have gcc)
         assert shutil.which("cc") is None and shutil.which(os.environ.get("CC", "cc")) is None, \
