@@ -74,6 +74,7 @@ class FusionParams:
 
     kp_acc: float = 0.5  # tilt correction from the accelerometer [rad/s per unit error]
     acc_gate_g: float = 0.15  # accelerometer tilt correction fades out as | |f| - g | -> this * g
+    acc_comp_tau_s: float = 0.3  # GPS-velocity acceleration compensation: low-pass of dv/dt [s] (0: off)
     k_mag: float = 0.02  # heading correction per magnetometer sample (fraction of the error)
     k_ev_att: float = 0.1  # attitude correction per vision sample
     ki_gyro: float = 0.15  # gyro-bias integral gain from the accelerometer [1/s^2 per unit error]
@@ -196,6 +197,10 @@ class FusionEstimator:
         self.state: VehicleState | None = None
         self.last_raw: RawSensors | None = None
         self.last_gps: GpsSample | None = None  # the last fix received (GPS_RAW_INT, pre-arm)
+        # the vehicle's acceleration NED [m/s^2] from GPS velocity differences (low-passed), for the
+        # tilt correction; None without a recent fix (then gravity alone is the reference)
+        self.acc_kin_ned: list[float] | None = None
+        self._gps_vel_prev: tuple[int, tuple[float, float, float]] | None = None
         self.q = (1.0, 0.0, 0.0, 0.0)
         self.bg = [0.0, 0.0, 0.0]
         self.axes = (_Axis(), _Axis(), _Axis())
@@ -256,12 +261,19 @@ class FusionEstimator:
         bg = self.bg
         ex = ey = ez = 0.0
         fn = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
-        dev = abs(fn - G_M_S2) / (p.acc_gate_g * G_M_S2)
+        ak = self.acc_kin_ned
+        if ak is None:
+            f_ref, fr = (0.0, 0.0, -1.0), G_M_S2  # at rest or unaccelerated: gravity alone
+        else:  # the specific force the vehicle's acceleration predicts, a - g (NED)
+            f_ref = (ak[0], ak[1], ak[2] - G_M_S2)
+            fr = math.sqrt(f_ref[0] * f_ref[0] + f_ref[1] * f_ref[1] + f_ref[2] * f_ref[2])
+            f_ref = (f_ref[0] / fr, f_ref[1] / fr, f_ref[2] / fr)
+        dev = abs(fn - fr) / (p.acc_gate_g * G_M_S2)
         if fn > 1e-3 and dev < 1.0:
             w = 1.0 - dev
             inv = 1.0 / fn
-            ux, uy, uz = f[0] * inv, f[1] * inv, f[2] * inv  # measured "up" in the body
-            vx, vy, vz = rotate_ned_to_body(q, (0.0, 0.0, -1.0))  # estimated "up"
+            ux, uy, uz = f[0] * inv, f[1] * inv, f[2] * inv  # measured specific force direction
+            vx, vy, vz = rotate_ned_to_body(q, f_ref)  # ... the estimate's
             ex, ey, ez = w * (uy * vz - uz * vy), w * (uz * vx - ux * vz), w * (ux * vy - uy * vx)
         ki = p.ki_gyro * dt
         bg[0] -= ki * ex
@@ -285,6 +297,31 @@ class FusionEstimator:
                 self.fused["mag"] += 1
         self.q = q
         return wx, wy, wz
+
+    def _acc_from_gps(self, g: GpsSample) -> None:
+        """Acceleration compensation of the tilt correction (ArduPilot's DCM and PX4's
+        attitude_estimator_q, ATT_ACC_COMP, do the same): the vehicle's acceleration from
+        successive GPS velocities, low-passed with ``acc_comp_tau_s``, so that a sustained
+        acceleration is not read as a tilt. Its lag (the fix's latency plus the filter's) is a
+        fraction of a second, short beside the tilt correction's 1 / kp_acc."""
+        tau = self.p.acc_comp_tau_s
+        prev = self._gps_vel_prev
+        self._gps_vel_prev = (g.time_us, g.vel_ned_m_s)
+        if tau <= 0.0 or g.fix_type < 3 or prev is None:
+            return
+        dt = (g.time_us - prev[0]) * 1e-6
+        if not 0.02 <= dt <= 0.5:
+            self.acc_kin_ned = None
+            return
+        v, v0 = g.vel_ned_m_s, prev[1]
+        a = ((v[0] - v0[0]) / dt, (v[1] - v0[1]) / dt, (v[2] - v0[2]) / dt)
+        ak = self.acc_kin_ned
+        if ak is None:
+            self.acc_kin_ned = [0.0, 0.0, 0.0]  # start from rest: one noisy difference is no estimate
+            ak = self.acc_kin_ned
+        k = dt / (tau + dt)
+        for i in range(3):
+            ak[i] += k * (a[i] - ak[i])
 
     def _vision_attitude(self, mc, j: int) -> None:
         """Vision attitude at the measurement's time (history index j): rotate the estimate now
@@ -446,6 +483,9 @@ class FusionEstimator:
         self.last_raw = raw  # for tools comparing with the truth (sitl.estimator_check)
         if raw.gps is not None:
             self.last_gps = raw.gps
+            self._acc_from_gps(raw.gps)
+        elif self.acc_kin_ned is not None and t - self._gps_vel_prev[0] > 1_000_000:
+            self.acc_kin_ned = None  # no fix for 1 s: gravity alone again
         if not self.att_ok:
             self._init_attitude(raw.accel_m_s2, raw.mag_gauss)
         wx, wy, wz = self._attitude(raw, dt)
