@@ -20,7 +20,8 @@ STEP_US = 2500
 def _fly(name: str, seconds: float, truth, *, seed: int = 0, tamper=None, gyro_bias=None,
          start_s: float = 0.0, home=ADAMA_HOME, faults=None, params=None):
     """Feed the estimator the sensor model's frames of the truth ``truth(t) -> (pos, vel, quat)``
-    (constant-velocity motion: specific force = -g up); yields (t, truth, estimate). ``start_s``:
+    (constant-velocity motion: specific force = -g up; or ``(pos, vel, quat, acc_ned)``: the
+    specific force is acc - g); yields (t, truth, estimate). ``start_s``:
     the sensors run from 0, the HAL and the estimator see them from then on (a firmware started
     on a plant already running); ``home`` None: the HAL takes it from the first GPS fix;
     ``gyro_bias`` (t_s, rad/s about x): a plant-side bias step (``SensorFaults``)."""
@@ -33,10 +34,11 @@ def _fly(name: str, seconds: float, truth, *, seed: int = 0, tamper=None, gyro_b
     for k in range(int(seconds * 400)):
         t_us = k * STEP_US
         t = t_us * 1e-6
-        pos, vel, q = truth(t)
+        pos, vel, q, *acc = truth(t)
+        a = acc[0] if acc else (0.0, 0.0, 0.0)
         rates = (0.0, 0.0, 0.0)
         fr = model.step(t_us, pos_ned_m=pos, vel_ned_m_s=vel, quat_wxyz=q, rates_body_rad_s=rates,
-                        specific_force_body_m_s2=rotate_ned_to_body(q, (0.0, 0.0, -9.8)))
+                        specific_force_body_m_s2=rotate_ned_to_body(q, (a[0], a[1], a[2] - 9.8)))
         if t_us < start_us:
             continue
         hal.put_fields(fr.time_us, fr.accel, fr.gyro, fr.mag, fr.abs_pressure_hpa, fr.fields_updated, fr.gps,
@@ -269,3 +271,32 @@ def test_auto_height_reference_follows_the_first_fix(name, want):
     q = (1.0, 0.0, 0.0, 0.0)
     ests = [e for _t, _, _st, e in _fly(name, 2.0, lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q))]
     assert ests[-1].gps_height is want
+
+
+@pytest.mark.parametrize("tau_s", [0.3, 0.0])
+def test_sustained_acceleration_is_not_read_as_a_tilt(tau_s):
+    """A vehicle accelerating north at 1.5 m/s^2 for 8 s, pitched 8.7 deg nose down (its thrust
+    along body -z gives the acceleration): the accelerometer's specific force then points 8.7 deg
+    away from "up". With the acceleration from GPS velocity differences (acc_comp_tau_s 0.3 s, the
+    default) the tilt estimate finds the tilt and holds it within 2 deg over the last 3 s (1.25 deg
+    measured: the truth steps into the tilt without a rotation rate, which the filter can only learn
+    at kp_acc); without it (0) it is pulled towards level, 9.7 deg off."""
+    a = 1.5
+    pitch = -math.atan2(a, 9.8)
+    q_acc = quat_from_euler_zyx(0.0, pitch, 0.0)
+    q_rest = quat_from_euler_zyx(0.0, 0.0, 0.0)
+
+    def truth(t):
+        if t < 5.0:
+            return (0.0, 0.0, -2.0), (0.0, 0.0, 0.0), q_rest, (0.0, 0.0, 0.0)
+        u = t - 5.0
+        return (0.5 * a * u * u, 0.0, -2.0), (a * u, 0.0, 0.0), q_acc, (a, 0.0, 0.0)
+
+    worst = 0.0
+    for t, _tr, st, _est in _fly("gps", 13.0, truth, params=FusionParams(acc_comp_tau_s=tau_s)):
+        if t >= 10.0:  # the last 3 s of the acceleration
+            worst = max(worst, abs(st.euler_rad[1] - pitch))
+    if tau_s > 0.0:
+        assert math.degrees(worst) < 2.0, math.degrees(worst)
+    else:
+        assert math.degrees(worst) > 5.0, math.degrees(worst)
