@@ -289,6 +289,34 @@ def test_liftoff_test_as_the_float():
     assert c.q.obs.enabled and c.q.pos.gamma_mass == 0  # the sigma-gradient mass law is off with them
 
 
+def _spool_seq(ctl, seq):
+    """0.6 s on a still ground, then the (climb rate, climb acceleration) samples of ``seq``;
+    returns the index of the sample that declares lift-off (None: not declared)."""
+    ref = PositionReference(pos_ned_m=(0.0, 0.0, 0.0))
+    ctl.start()
+    for k in range(60 + len(seq)):
+        v, a = seq[k - 60] if k >= 60 else (0.0, 0.0)
+        z3 = (0.0, 0.0, 0.0)
+        st = VehicleState(time_s=k * 0.01, pos_ned_m=z3, vel_ned_m_s=(0.0, 0.0, -v), euler_rad=z3,
+                          euler_rate_rad_s=z3, accel_ned_m_s2=(0.0, 0.0, -a))
+        ctl.update_position(st, ref, 0.01)
+        if ctl.airborne:
+            return k - 60
+    return None
+
+
+def test_liftoff_test_decides_on_the_float_step_near_its_threshold():
+    # the 5.35 kg weak-rotor flight's climb (robustness campaign, seed 288459): the float's filtered
+    # climb rate passes the 3 mm/s threshold by 1e-6 m/s, a fifteenth of a Q16 LSB; with the test's
+    # signals in Q16 the integer test declared lift-off one outer step (10 ms) later
+    seq = [(0.0, 0.0), (0.000373591, 0.0748638), (0.00172314, 0.173848), (0.00406295, 0.272692),
+           (0.0074, 0.37), (0.0115, 0.47)]
+    flt = make_controller("asmc", 0.5)
+    k_fl = _spool_seq(flt, seq)
+    assert k_fl == 3 and 0.0 < flt._lo_v - 0.003 < 2.0 ** -16
+    assert _spool_seq(make_controller("asmc_fixed", 0.5), seq) == k_fl
+
+
 def test_observers_freeze_on_saturation_and_ground_contact():
     c = make_controller("asmc_fixed", 0.5)
     assert _spool(c, 1.0, False, climb_from=50) is not None

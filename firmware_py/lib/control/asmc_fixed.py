@@ -498,18 +498,26 @@ class AsmcFixedController:
         rpos, rvel, racc = _q3(ref.pos_ned_m), _q3(ref.vel_ned_m_s), _q3(ref.acc_ned_m_s2)
         yaw_ref, yaw_rate = fx.to_q(ref.yaw_rad, Q_KIN), fx.to_q(ref.yaw_rate_rad_s, Q_KIN)
         t_us = int(round(state.time_s * 1e6)) & 0xFFFFFFFF
+        # the lift-off test's climb rate and acceleration at its finer resolution (sensor side)
+        lo_in = None
+        if self.phase == "spool":
+            lo_in = (fx.to_q(-state.vel_ned_m_s[2], ob.Q_LO), fx.to_q(-state.accel_ned_m_s2[2], ob.Q_LO))
         # ---- integer step
-        self._position_int(pos, vel, acc, euler, rpos, rvel, racc, yaw_ref, yaw_rate, t_us, rc)
+        self._position_int(pos, vel, acc, euler, rpos, rvel, racc, yaw_ref, yaw_rate, t_us, rc, lo_in)
         # ---- boundary: integers -> floats
         self._publish_sp()
         if self.phase == "flying" and self.liftoff_time_s is None:
             self.liftoff_time_s = state.time_s
 
-    def _spool_int(self, vel, acc, yaw_ref: int, rc: RateConstants) -> bool:
-        """One spool-up step; True when lift-off is declared (then the caller flies this step)."""
+    def _spool_int(self, vel, acc, yaw_ref: int, rc: RateConstants, lo_in=None) -> bool:
+        """One spool-up step; True when lift-off is declared (then the caller flies this step).
+        ``lo_in``: (climb rate, climb acceleration) in Q24 for the lift-off test; None: from the
+        Q16 ``vel``, ``acc``."""
         q = self.q
         if q.obs.enabled:
-            lifted = self.lift.step(-vel[2], -acc[2], self.thrust_est, q.obs, rc.obs)
+            if lo_in is None:
+                lo_in = (sat32(-vel[2] << (ob.Q_LO - Q_KIN)), sat32(-acc[2] << (ob.Q_LO - Q_KIN)))
+            lifted = self.lift.step(lo_in[0], lo_in[1], self.thrust_est, q.obs, rc.obs)
         else:
             lifted = -vel[2] > q.liftoff_climb or -acc[2] > q.liftoff_accel
         if lifted:
@@ -535,13 +543,13 @@ class AsmcFixedController:
         return bz[2]
 
     def _position_int(self, pos, vel, acc, euler, rpos, rvel, racc, yaw_ref, yaw_rate, t_us,
-                      rc: RateConstants) -> None:
+                      rc: RateConstants, lo_in=None) -> None:
         q = self.q
         if self.phase == "idle":
             self._set_sp(0, 0, yaw_ref, 0, 0, 0, 0)
             return
         if self.phase == "spool":
-            if not self._spool_int(vel, acc, yaw_ref, rc):
+            if not self._spool_int(vel, acc, yaw_ref, rc, lo_in):
                 return
             self._liftoff(pos, acc, t_us)
         floor = -(self.ground_alt + q.ground_clearance)
@@ -575,7 +583,7 @@ class AsmcFixedController:
         g = q.pos.g
         thrust, a_up = self.thrust_est, -acc[2]
         if q.obs.enabled:
-            thrust, a_up = self.lift.t, self.lift.a
+            thrust, a_up = self.lift.t, rshift(self.lift.a, ob.Q_LO - Q_KIN)
         den = g + (a_up if a_up > -(g >> 1) else -(g >> 1))  # Q16, >= g/2
         y, s = recip(den)  # 1/den_value = y 2**-s 2**16
         m = sat32(rshift(thrust * y, s - 16 + Q_EST - Q_MASS))  # Q24 N / (m/s^2) -> Q27

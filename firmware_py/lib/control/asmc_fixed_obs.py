@@ -46,6 +46,11 @@ from firmware_py.lib.control.fixed import (
 )
 
 Q_INV_J = 16  # 1/J_design [1/(kg m^2)], +-32768: J_design >= 3.1e-5 kg m^2 (checked)
+# the lift-off test's inputs, filtered climb acceleration and rate [m/s^2], [m/s], thresholds: +-128,
+# 6e-8 resolution, so that the integer test crosses its 3 mm/s / 0.1 m/s^2 thresholds on the float
+# test's step (in Q16 the inputs' rounding alone moved the decision one outer step late:
+# docs/fixed-point.md); the signals are used only on the ground, where they are far inside the range
+Q_LO = 24
 Q_MS = 30  # mean squares of the lift-off test's filtered signals [(m/s^2)^2], [(m/s)^2]; +-2
 _ONE_UNIT = 1 << Q_UNIT
 _ONE_EST = 1 << Q_EST
@@ -68,13 +73,13 @@ class ObserverParamsQ:
     nu2: int  # Q32 (rad/s^2)^2, excite_min^2 (int64 constant)
     learn_delay_us: int
     prior_half_powers: int  # inertia prior exponent in halves: 0, 1 or 2
-    lo_accel: int  # Q16 m/s^2 floor
-    lo_climb: int  # Q16 m/s floor
+    lo_accel: int  # Q24 (Q_LO) m/s^2 floor
+    lo_climb: int  # Q24 (Q_LO) m/s floor
     lo_window_us: int
     lo_k_sigma: int  # Q24
     lo_warmup_us: int
-    lo_accel_cap: int  # Q16
-    lo_climb_cap: int  # Q16
+    lo_accel_cap: int  # Q24 (Q_LO)
+    lo_climb_cap: int  # Q24 (Q_LO)
 
 
 def quantize_observers(o: ObserverParams, att: AttitudeParams) -> ObserverParamsQ:
@@ -110,13 +115,13 @@ def quantize_observers(o: ObserverParams, att: AttitudeParams) -> ObserverParams
         inv_j=(inv_j[0], inv_j[1], inv_j[2]),
         gamma_inertia=c("obs.gamma_inertia_1_s", o.gamma_inertia_1_s, Q_GAIN), excite_min=em, nu2=em * em,
         learn_delay_us=us("inertia_learn_delay_s", o.inertia_learn_delay_s), prior_half_powers=int(halves),
-        lo_accel=c("obs.liftoff_accel_m_s2", o.liftoff_accel_m_s2, Q_KIN),
-        lo_climb=c("obs.liftoff_climb_m_s", o.liftoff_climb_m_s, Q_KIN),
+        lo_accel=c("obs.liftoff_accel_m_s2", o.liftoff_accel_m_s2, Q_LO),
+        lo_climb=c("obs.liftoff_climb_m_s", o.liftoff_climb_m_s, Q_LO),
         lo_window_us=us("liftoff_window_s", o.liftoff_window_s),
         lo_k_sigma=c("obs.liftoff_k_sigma", o.liftoff_k_sigma, Q_GAIN),
         lo_warmup_us=us("liftoff_warmup_s", o.liftoff_warmup_s),
-        lo_accel_cap=c("obs.liftoff_accel_cap_m_s2", o.liftoff_accel_cap_m_s2, Q_KIN),
-        lo_climb_cap=c("obs.liftoff_climb_cap_m_s", o.liftoff_climb_cap_m_s, Q_KIN),
+        lo_accel_cap=c("obs.liftoff_accel_cap_m_s2", o.liftoff_accel_cap_m_s2, Q_LO),
+        lo_climb_cap=c("obs.liftoff_climb_cap_m_s", o.liftoff_climb_cap_m_s, Q_LO),
     )
 
 
@@ -319,8 +324,8 @@ def inertia_prior_q(ratio: int, half_powers: int) -> int:
 # --------------------------------------------------------------------------- lift-off test
 class LiftoffTestQ:
     """Noise-robust lift-off test (``AsmcController._lifted`` with the observers), integer state:
-    filtered climb acceleration (Q16), climb rate (Q16) and thrust (Q24); mean squares Q30 over
-    the warm-up; thresholds Q16 fixed when the warm-up ends."""
+    filtered climb acceleration and climb rate (Q24, ``Q_LO``) and thrust (Q24); mean squares Q30
+    over the warm-up; thresholds Q24 fixed when the warm-up ends."""
 
     __slots__ = ("a", "v", "t", "held_us", "ms_a", "ms_v", "n", "spool_us", "thr_a", "thr_v")
 
@@ -331,15 +336,15 @@ class LiftoffTestQ:
         self.thr_v: int | None = None
 
     def _thresholds(self, o: ObserverParamsQ) -> None:
-        ra = mul(o.lo_k_sigma, fx.sqrt_q(self.ms_a, Q_MS, Q_KIN), Q_GAIN)
-        rv = mul(o.lo_k_sigma, fx.sqrt_q(self.ms_v, Q_MS, Q_KIN), Q_GAIN)
+        ra = mul(o.lo_k_sigma, fx.sqrt_q(self.ms_a, Q_MS, Q_LO), Q_GAIN)
+        rv = mul(o.lo_k_sigma, fx.sqrt_q(self.ms_v, Q_MS, Q_LO), Q_GAIN)
         ra = ra if ra < o.lo_accel_cap else o.lo_accel_cap
         rv = rv if rv < o.lo_climb_cap else o.lo_climb_cap
         self.thr_a = ra if ra > o.lo_accel else o.lo_accel
         self.thr_v = rv if rv > o.lo_climb else o.lo_climb
 
     def step(self, climb: int, a_up: int, thrust: int, o: ObserverParamsQ, r: ObsRates) -> bool:
-        """climb Q16 m/s, a_up Q16 m/s^2, thrust Q24 N (rotor-lag model); True: lifted off."""
+        """climb Q24 m/s, a_up Q24 m/s^2 (``Q_LO``), thrust Q24 N (rotor-lag model); True: lifted off."""
         b = r.b_liftoff
         self.a = lp_q(self.a, a_up, b)
         self.v = lp_q(self.v, climb, b)
@@ -352,8 +357,8 @@ class LiftoffTestQ:
         if not armed:  # running mean squares: ms += (x - ms) / n (an offset counts as noise)
             self.n += 1
             y, s = recip(self.n)
-            xa = sat32(rshift(self.a * self.a, 2 * Q_KIN - Q_MS))
-            xv = sat32(rshift(self.v * self.v, 2 * Q_KIN - Q_MS))
+            xa = sat32(rshift(self.a * self.a, 2 * Q_LO - Q_MS))
+            xv = sat32(rshift(self.v * self.v, 2 * Q_LO - Q_MS))
             self.ms_a = add(self.ms_a, rshift(sub(xa, self.ms_a) * y, s))
             self.ms_v = add(self.ms_v, rshift(sub(xv, self.ms_v) * y, s))
         self.spool_us += r.dt_us
