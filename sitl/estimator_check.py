@@ -80,7 +80,7 @@ class _Recorder:
         if t_us % 100_000 or self.t_ref0 is None or ps.on_ground:
             return
         e, s = sim.stack.estimator, sim.stack.state
-        cov = [(a.P[0][0], a.P[0][1], a.P[1][1]) for a in e.axes]
+        cov = [(a.cov(0, 0), a.cov(0, 1), a.cov(1, 1)) for a in e.axes]
         self.rows.append((ps.time_s - self.t_ref0, ps, s, cov))
         self.path.append((ps.time_s - self.t_ref0, ps.pos_ned_m))
 

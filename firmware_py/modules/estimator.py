@@ -79,6 +79,11 @@ class FusionParams:
     ki_gyro: float = 0.15  # gyro-bias integral gain from the accelerometer [1/s^2 per unit error]
     ki_gyro_mag: float = 0.05  # ... from the magnetometer heading
     ki_gyro_ev: float = 3.0  # ... from vision attitude (per 100 Hz sample: ki * 0.01 s)
+    gyro_clip_rad_s: float = 0.99 * math.radians(2000.0)  # a sample this large is clipped (BMI088 at
+    # PX4's +-2000 deg/s range): the rotation beyond the range in that step is lost
+    clip_relevel_n: int = 10  # after a clip, the accelerometer over this many samples ...
+    clip_static_rad_s: float = 3.0  # ... re-levels the tilt if the rates stay below this ...
+    clip_static_g: float = 0.5  # ... and the specific force within this of 1 g (not in free fall)
     declination_deg: float = 2.6  # EKF2_MAG_DECL (from the WMM for home)
     mag_offset_gauss: tuple[float, float, float] = (0.04, -0.025, 0.015)  # compass calibration
     q_accel_m2_s3: float = 2e-3  # horizontal acceleration process noise density (IMU noise + tilt error x g)
@@ -110,15 +115,42 @@ class FusionParams:
 class _Axis:
     """One NED axis of the translational filter: x = [p, v, b_acc, c_baro, e_gps], 5x5 covariance
     (``e_gps``: the GPS receiver's time-correlated position error, a first-order Gauss-Markov
-    process; ``sig_gm`` its standard deviation, taken from the receiver's reported accuracy)."""
+    process; ``sig_gm`` its standard deviation, taken from the receiver's reported accuracy).
 
-    __slots__ = ("x", "P", "sig_gm")
+    ``P`` is the covariance the gains are computed from. The error covariance of the estimate is
+    ``P + u v^T + v u^T`` (:meth:`cov`): ``P`` leaves out that a position set from a GPS fix has
+    the fix's correlated error (cov(p, e) = -sigma_e^2, carried by ``u``, ``v``), and the
+    difference between the two covariances of one set of gains K evolves as
+    ``D <- F D F^T`` and ``D <- (I - K H) D (I - K H)^T`` (the Joseph form's R and Q cancel), which
+    keeps it of rank 2: ``u <- F u``, ``u <- u - K (H u)``, and ``v`` alike
+    (``docs/sensors.md``, "Position covariance")."""
+
+    __slots__ = ("x", "P", "sig_gm", "u", "v")
 
     def __init__(self) -> None:
         self.x = [0.0, 0.0, 0.0, 0.0, 0.0]
         self.P = [[100.0, 0.0, 0.0, 0.0, 0.0], [0.0, 10.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.1, 0.0, 0.0],
                   [0.0, 0.0, 0.0, 100.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]]
         self.sig_gm = 0.0
+        self.u = [0.0, 0.0, 0.0, 0.0, 0.0]
+        self.v = [0.0, 0.0, 0.0, 0.0, 0.0]
+
+    def cov(self, i: int, j: int) -> float:
+        """Element (i, j) of the estimate's error covariance (see the class docstring)."""
+        u, v = self.u, self.v
+        return self.P[i][j] + u[i] * v[j] + v[i] * u[j]
+
+    def correlate_fix(self) -> None:
+        """The position was just set from a GPS fix and the error state restarted: the position's
+        error is the fix's correlated error (cov(p, e) = -sigma_e^2), which ``P`` leaves out."""
+        self.u = [1.0, 0.0, 0.0, 0.0, 0.0]
+        self.v = [0.0, 0.0, 0.0, 0.0, -self.sig_gm * self.sig_gm]
+
+    def clear_cov_rows(self, rows) -> None:
+        """The difference term's rows/columns ``rows`` cleared (as a reset clears ``P``'s)."""
+        for k in rows:
+            self.u[k] = 0.0
+            self.v[k] = 0.0
 
     def predict_cov(self, dt: float, qa: float, qb: float, qc: float, a_gm: float) -> None:
         """P <- F P F^T + Q, F = [[1, dt, -dt^2/2, 0, 0], [0, 1, -dt, 0, 0], [0, 0, 1, 0, 0],
@@ -142,6 +174,10 @@ class _Axis:
         n[3][3] += qc * dt
         n[4][4] += self.sig_gm * self.sig_gm * (1.0 - a_gm * a_gm)
         self.P = n
+        for w in (self.u, self.v):
+            w[0] += dt * w[1] - h * w[2]
+            w[1] -= dt * w[2]
+            w[4] *= a_gm
 
     def gain(self, H: tuple[float, ...], R: float):
         """(K, S, PH) of a scalar measurement with row H and variance R."""
@@ -151,7 +187,12 @@ class _Axis:
         S = H[0] * PH[0] + H[1] * PH[1] + H[2] * PH[2] + H[3] * PH[3] + H[4] * PH[4] + R
         return [v / S for v in PH], S, PH
 
-    def update_cov(self, K, PH) -> None:
+    def update_cov(self, K, PH, H) -> None:
+        for w in (self.u, self.v):
+            hw = H[0] * w[0] + H[1] * w[1] + H[2] * w[2] + H[3] * w[3] + H[4] * w[4]
+            if hw != 0.0:
+                for i in range(5):
+                    w[i] -= K[i] * hw
         P = self.P
         for i in range(5):
             Ki = K[i]
@@ -225,6 +266,12 @@ class FusionEstimator:
         self._gps_pos_ok_us = [0, 0, 0]
         self.too_old = {"mocap": 0, "gps": 0}  # older than the history: not fused
         self._mocap_ok_us = [0, 0, 0]  # last accepted vision position per axis
+        self.gyro_clips = 0  # gyro samples at the range limit
+        self.clip_relevels = 0  # tilt re-levelled after a clip
+        self._clip_n = 0  # samples accumulated since a clip (0: none pending)
+        self._clip_f = [0.0, 0.0, 0.0]  # their specific-force sum [m/s^2]
+        self._clip_v = [0.0, 0.0, 0.0]  # ... and estimated-up sum (body)
+        self._clip_w = 0.0  # their largest rate [rad/s]
 
     # ------------------------------------------------------------------ readiness
     @property
@@ -246,6 +293,45 @@ class FusionEstimator:
             yaw = self._decl - math.atan2(me, mn)
         self.q = _euler_q(roll, pitch, yaw)
         self.att_ok = True
+
+    def _clip_relevel(self, f, g) -> None:
+        """A clipped gyro sample (the plant's ground contact snaps a tilted vehicle level within a
+        physics step, faster than the gyro's range) leaves an unknown tilt error the slow
+        accelerometer correction takes seconds to remove. If the vehicle is quasi-static over the
+        next ``clip_relevel_n`` samples (rates low, not in free fall), the tilt is corrected at
+        once by the angle between the mean measured and the mean estimated "up" over them (the
+        accelerometer correction of ``_attitude`` at gain 1; yaw untouched)."""
+        p = self.p
+        gc = p.gyro_clip_rad_s
+        if abs(g[0]) >= gc or abs(g[1]) >= gc or abs(g[2]) >= gc:
+            self.gyro_clips += 1
+            self._clip_n, self._clip_f, self._clip_v, self._clip_w = 1, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0.0
+            return
+        if self._clip_n == 0:
+            return
+        sf, sv = self._clip_f, self._clip_v
+        v = rotate_ned_to_body(self.q, (0.0, 0.0, -1.0))  # estimated "up"
+        for i in range(3):
+            sf[i] += f[i]
+            sv[i] += v[i]
+        self._clip_w = max(self._clip_w, abs(g[0]), abs(g[1]), abs(g[2]))
+        if self._clip_n < p.clip_relevel_n:
+            self._clip_n += 1
+            return
+        self._clip_n = 0
+        fn = math.sqrt(sf[0] ** 2 + sf[1] ** 2 + sf[2] ** 2) / p.clip_relevel_n
+        vn = math.sqrt(sv[0] ** 2 + sv[1] ** 2 + sv[2] ** 2)
+        if self._clip_w >= p.clip_static_rad_s or abs(fn - G_M_S2) >= p.clip_static_g * G_M_S2 or vn < 1e-6:
+            return
+        u = [x / (fn * p.clip_relevel_n) for x in sf]
+        w = [x / vn for x in sv]
+        cx, cy, cz = u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]
+        sn = math.sqrt(cx * cx + cy * cy + cz * cz)
+        if sn < 1e-9:
+            return
+        k = math.atan2(sn, u[0] * w[0] + u[1] * w[1] + u[2] * w[2]) / sn
+        self.q = _qrot(self.q, k * cx, k * cy, k * cz)
+        self.clip_relevels += 1
 
     def _attitude(self, raw, dt: float) -> tuple[float, float, float]:
         p = self.p
@@ -350,7 +436,7 @@ class FusionEstimator:
             if i == j or back >= n - 1:
                 break
             back += 1
-        a.update_cov(K, PH)
+        a.update_cov(K, PH, H)
         return True
 
     def _reset_position(self, pos, vel, var_m2=(1.0, 1.0, 1.0)) -> None:
@@ -365,6 +451,7 @@ class FusionEstimator:
                     P[k][m] = P[m][k] = 0.0
             P[0][0] = var_m2[i]
             P[1][1] = 1.0
+            a.clear_cov_rows((0, 1))
             hx = self._hist_x[i]
             for s in range(len(hx)):
                 h = hx[s]
@@ -393,6 +480,7 @@ class FusionEstimator:
             P[2][m] = P[m][2] = 0.0
         P[k][k] = var
         P[2][2] = 0.01
+        a.clear_cov_rows((k, 2))
         de = 0.0
         if k == 0:  # a position reset also restarts the GPS error state
             de = -a.x[4]
@@ -400,6 +488,7 @@ class FusionEstimator:
             for m in range(5):
                 P[4][m] = P[m][4] = 0.0
             P[4][4] = a.sig_gm * a.sig_gm
+            a.clear_cov_rows((4,))
         hx = self._hist_x[axis]
         for s in range(len(hx)):
             h = list(hx[s])
@@ -445,6 +534,7 @@ class FusionEstimator:
         self.last_raw = raw  # for tools comparing with the truth (sitl.estimator_check)
         if not self.att_ok:
             self._init_attitude(raw.accel_m_s2, raw.mag_gauss)
+        self._clip_relevel(raw.accel_m_s2, raw.gyro_rad_s)
         wx, wy, wz = self._attitude(raw, dt)
         f = raw.accel_m_s2
         an, ae, ad = rotate_body_to_ned(self.q, f)

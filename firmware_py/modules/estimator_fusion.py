@@ -97,7 +97,8 @@ def _gps(est: Any, gp: Any) -> None:
     if est.gps_height is None and not est.pos_ok:  # "auto": this first fix decides
         est.gps_height = gp.fix_type >= 6  # RTK fixed: centimetre height, better than the baro's drift
     gps_hgt = est.gps_height is True
-    if not est.pos_ok:
+    first = not est.pos_ok  # the position is set from this fix (its error: the fix's)
+    if first:
         h2, v2 = gp.eph_m ** 2, gp.epv_m ** 2
         pos = gp.pos_ned_m
         if not gps_hgt:  # baro height: the height origin is where the estimator starts (as PX4's
@@ -113,7 +114,7 @@ def _gps(est: Any, gp: Any) -> None:
     rv = p.r_gps_vel_m_s ** 2
     for i in range(3):
         if i < 2 or gps_hgt:  # with the baro as height reference, GPS velocity only
-            ok = _gps_pos(est, i, gp, j, tau, now) and ok
+            ok = _gps_pos(est, i, gp, j, tau, now, first) and ok
         if est._fuse(i, H_VEL, gp.vel_ned_m_s[i], rv, j, tau, "gps_vel"):
             est._gps_vel_ok_us[i] = now
         else:
@@ -127,17 +128,21 @@ def _gps(est: Any, gp: Any) -> None:
     est.last_pos_fuse_us = est.t_us
 
 
-def _gps_pos(est: Any, i: int, gp: Any, j: int, tau: float, now: int) -> bool:
+def _gps_pos(est: Any, i: int, gp: Any, j: int, tau: float, now: int, first: bool) -> bool:
     """GPS position on axis ``i`` (error state ``e``: its correlated part); reset after
-    ``pos_reset_s`` of rejection. False when rejected."""
+    ``pos_reset_s`` of rejection. False when rejected. ``first``: the position was set from this
+    fix (the estimate's error covariance then carries cov(p, e) = -sigma_e^2)."""
     r = gp.eph_m if i < 2 else gp.epv_m
     est._gm_sigma(i, r)
+    if first:
+        est.axes[i].correlate_fix()
     rw = r * r - est.axes[i].sig_gm ** 2  # the white part of the reported accuracy
     if est._fuse(i, H_GPS, gp.pos_ned_m[i], rw, j, tau, "gps_pos"):
         est._gps_pos_ok_us[i] = now
         return True
     if now - est._gps_pos_ok_us[i] > est.p.pos_reset_s * 1e6:
         est._reset_axis(i, 0, gp.pos_ned_m[i] + tau * gp.vel_ned_m_s[i], r * r)
+        est.axes[i].correlate_fix()  # the position is the fix's again, with its correlated error
         est._gps_pos_ok_us[i] = now
     return False
 
