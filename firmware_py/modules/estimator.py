@@ -64,6 +64,8 @@ class PassThroughEstimator:
 
 
 # ============================================================================ the fusion estimator
+INNOVATION_STALE_S = 1.0  # a source silent this long: its last innovation is not reported (5 missed
+# fixes of the slowest source, the 5 Hz RTK GPS; ESTIMATOR_STATUS is streamed at 5 Hz)
 HGT_REFS = ("baro", "gps", "auto")  # EKF_HGT_REF 0, 1 (PX4's EKF2_HGT_REF numbering), 2 (ours; PX4's 2
 # is a range finder, which this project has not): GPS height when the first fix is RTK fixed, else baro
 
@@ -260,6 +262,7 @@ class FusionEstimator:
         self.gps_height: bool | None = {"gps": True, "baro": False}.get(self.p.hgt_ref)
         # the last innovation [m or m/s] and its variance S per (source, axis): ESTIMATOR_INNOVATIONS
         self.innovation: dict[tuple[str, int], tuple[float, float]] = {}
+        self._innov_us: dict[str, int] = {}  # when each source's innovation was last computed
         self.last_pos_fuse_us: int | None = None
         self.resets = 0
         self._gps_vel_ok_us = [0, 0, 0]  # last accepted GPS velocity / position per axis
@@ -411,6 +414,7 @@ class FusionEstimator:
         ratio = nu * nu / (S * self.p.gate_sigma ** 2)
         self.test_ratio[which] = ratio
         self.innovation[which, axis] = (nu, S)
+        self._innov_us[which] = self.t_us
         if ratio > 1.0:
             return False
         d0, d1, d2, d3, d4 = K[0] * nu, K[1] * nu, K[2] * nu, K[3] * nu, K[4] * nu
@@ -523,6 +527,17 @@ class FusionEstimator:
             self._hist_x[i][j] = (x[0], x[1], x[2], x[3], x[4])
         self._k += 1
 
+    def _expire_innovations(self) -> None:
+        """A source not processed for INNOVATION_STALE_S (it stopped: GPS outage, vision lost) no
+        longer reports its last test ratio and innovation as if current (ESTIMATOR_STATUS reads 0
+        for it, ESTIMATOR_INNOVATIONS NaN, as for a source never fused)."""
+        old = self.t_us - int(INNOVATION_STALE_S * 1e6)
+        for which, t in self._innov_us.items():
+            if t < old:
+                self.test_ratio[which] = 0.0
+                for i in range(3):
+                    self.innovation.pop((which, i), None)
+
     # ------------------------------------------------------------------ the stage
     def update(self, raw: RawSensors, omega_cmd_rad_s: Sequence[float]) -> VehicleState:
         p = self.p
@@ -542,6 +557,8 @@ class FusionEstimator:
         self._translation(raw, acc_ned, dt)
         self._record()
         fusion.fuse_measurements(self, raw)
+        if self._k % 40 == 0:  # 10 Hz
+            self._expire_innovations()
         # outputs
         if p.rate_lpf_hz > 0.0:
             a = 1.0 - math.exp(-2.0 * math.pi * p.rate_lpf_hz * dt)

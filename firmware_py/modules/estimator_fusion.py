@@ -151,23 +151,27 @@ def _baro(est: Any, y: float) -> None:
     """Barometric height ``y`` = -altitude [m, down] (``-h_baro = p + c``)."""
     p = est.p
     z = est.axes[2]
-    if not est.baro_ok and est.gps_height is not True:
-        if not est.pos_ok:
-            return  # the baro is relative: it waits for the position source's first fix
-        # c = y - p exactly: cov(c, s) = -cov(p, s), var(c) = var(p) + R (the baro then carries
-        # the height's changes, the first fix its absolute level)
-        P = z.P
-        for m in range(5):
-            if m != 3:
-                P[3][m] = P[m][3] = -P[0][m]
-        P[3][3] = P[0][0] + p.r_baro_m ** 2
     if not est.baro_ok:
+        set_cov = est.gps_height is not True
+        if set_cov:
+            if not est.pos_ok:
+                return  # the baro is relative: it waits for the position source's first fix
+            # c = y - p exactly: cov(c, s) = -cov(p, s), var(c) = var(p) + R (the baro then carries
+            # the height's changes, the first fix its absolute level)
+            P = z.P
+            for m in range(5):
+                if m != 3:
+                    P[3][m] = P[m][3] = -P[0][m]
+            P[3][3] = P[0][0] + p.r_baro_m ** 2
         z.x[3] = y - z.x[0]
         hx = est._hist_x[2]
         for s in range(len(hx)):
             h = hx[s]
             hx[s] = (h[0], h[1], h[2], z.x[3], h[4])
         est.baro_ok = True
+        if set_cov:  # this sample is in c and its covariance already: fusing it too counted it twice
+            est.fused["baro"] += 1
+            return
     j = (est._k - 1) % est.buffer_steps
     if not est._fuse(2, H_BARO, y, p.r_baro_m ** 2, j, 0.0, "baro"):
         est.rejected["baro"] += 1

@@ -313,7 +313,7 @@ def _estimator_status(v: Any, now_s: float) -> Any | None:
     """PX4's ESTIMATOR_STATUS from the fusion estimator (none with the pass-through of ``ideal``):
     flags say what is usable, the test ratios are the last innovation's ``nu^2 / (S gate^2)`` per
     source (> 1: rejected; horizontal: the larger of north and east), the accuracies the filter's
-    1-sigma position."""
+    1-sigma position (its error covariance, ``_Axis.cov``)."""
     e = v.estimator
     if e is None or not hasattr(e, "test_ratio"):
         return None
@@ -327,7 +327,8 @@ def _estimator_status(v: Any, now_s: float) -> Any | None:
     return v.mav.estimator_status_encode(
         int(round(max(now_s, 0.0) * 1e6)), flags, _ratio(e, ("gps_vel",), (0, 1, 2)),
         _ratio(e, ("mocap", "gps_pos"), (0, 1)), _ratio(e, ("baro",), (2,)),
-        0.0, 0.0, 0.0, math.sqrt(max(ax[0].P[0][0], ax[1].P[0][0], 0.0)), math.sqrt(max(ax[2].P[0][0], 0.0)))
+        0.0, 0.0, 0.0, math.sqrt(max(ax[0].cov(0, 0), ax[1].cov(0, 0), 0.0)),
+        math.sqrt(max(ax[2].cov(0, 0), 0.0)))
 
 
 def _ratio(e: Any, sources: tuple[str, ...], axes: tuple[int, ...]) -> float:
@@ -349,7 +350,8 @@ def _ratio(e: Any, sources: tuple[str, ...], axes: tuple[int, ...]) -> float:
 
 def _estimator_innovations(v: Any, now_s: float) -> Any | None:
     """ESTIMATOR_INNOVATIONS (dialect): the fusion estimator's last innovation and variance per
-    source and NED axis (NaN: never fused), its gate and the samples processed per source."""
+    source and NED axis (NaN: never fused, or not for the estimator's ``INNOVATION_STALE_S``), its
+    gate and the samples processed per source."""
     e = v.estimator
     inn = None if e is None else getattr(e, "innovation", None)
     if inn is None:

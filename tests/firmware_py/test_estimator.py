@@ -269,3 +269,125 @@ def test_auto_height_reference_follows_the_first_fix(name, want):
     q = (1.0, 0.0, 0.0, 0.0)
     ests = [e for _t, _, _st, e in _fly(name, 2.0, lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q))]
     assert ests[-1].gps_height is want
+
+
+def test_error_covariance_term_is_the_joseph_form_of_the_same_gains():
+    """``_Axis.cov`` = P + u v^T + v u^T must be the error covariance of the estimate when the
+    first fix's error is the error state's (cov(p, e) = -sigma^2), propagated with the gains of P:
+    checked against the full Joseph form P_t <- (I - K H) P_t (I - K H)^T + K R K^T on a sequence
+    of predictions and GPS position / velocity / fake-position updates."""
+    from firmware_py.modules.estimator import _Axis
+    from firmware_py.modules.estimator_fusion import H_GPS, H_POS, H_VEL
+
+    a = _Axis()
+    a.sig_gm = 0.67
+    a.P = [[0.5, 0.0, 0.0, 0.0, 0.0], [0.0, 1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.1, 0.0, 0.0],
+           [0.0, 0.0, 0.0, 100.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.45]]
+    a.correlate_fix()
+    pt = [row[:] for row in a.P]
+    pt[0][4] = pt[4][0] = -a.sig_gm ** 2
+
+    def mat(A, B):
+        return [[sum(A[i][k] * B[k][j] for k in range(5)) for j in range(5)] for i in range(5)]
+
+    def tr(A):
+        return [list(r) for r in zip(*A)]
+
+    dt, a_gm = 0.01, math.exp(-0.01 / 60.0)
+    F = [[1, dt, -dt * dt / 2, 0, 0], [0, 1, -dt, 0, 0], [0, 0, 1, 0, 0], [0, 0, 0, 1, 0], [0, 0, 0, 0, a_gm]]
+    Q = [[0.0] * 5 for _ in range(5)]
+    Q[1][1], Q[2][2], Q[3][3] = 2e-3 * dt, 1e-6 * dt, 4e-4 * dt
+    Q[4][4] = a.sig_gm ** 2 * (1 - a_gm ** 2)
+    for k in range(300):
+        a.predict_cov(dt, 2e-3, 1e-6, 4e-4, a_gm)
+        pt = [[x + y for x, y in zip(r, q)] for r, q in zip(mat(mat(F, pt), tr(F)), Q)]
+        if k % 10 == 0:
+            for H, R in ((H_GPS, 0.05), (H_VEL, 0.01), (H_POS, 0.25)):
+                K, _S, PH = a.gain(H, R)
+                a.update_cov(K, PH, H)
+                IKH = [[(1.0 if i == j else 0.0) - K[i] * H[j] for j in range(5)] for i in range(5)]
+                pt = mat(mat(IKH, pt), tr(IKH))
+                pt = [[pt[i][j] + K[i] * R * K[j] for j in range(5)] for i in range(5)]
+            if k == 0:  # the term matters: after the first fix the gains' P is over-confident
+                assert a.cov(0, 0) > 1.3 * a.P[0][0], (a.cov(0, 0), a.P[0][0])
+    for i in range(5):
+        for j in range(5):
+            assert abs(a.cov(i, j) - pt[i][j]) < 1e-9 * (1.0 + abs(pt[i][j])), (i, j, a.cov(i, j), pt[i][j])
+
+
+def test_gps_position_sigma_carries_the_receivers_correlated_error():
+    """At rest on gps, the 1-sigma horizontal position the estimator reports (ESTIMATOR_STATUS)
+    is the receiver's unobservable correlated error (sigma_e = 0.95 eph = 0.67 m), not the
+    ~0.45 m of the gains' covariance (the horizontal errors were 0.45-1.5 m RMS against it)."""
+    q = (1.0, 0.0, 0.0, 0.0)
+    est = None
+    for _t, _, _st, est in _fly("gps", 10.0, lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q)):  # noqa: B007
+        pass
+    sig = math.sqrt(est.axes[0].cov(0, 0))
+    assert 0.6 < sig < 0.75, sig
+    assert math.sqrt(est.axes[0].P[0][0]) < 0.5
+
+
+def test_first_baro_sample_is_not_fused_twice():
+    """The first baro sample sets the baro offset c = y - p with var(p + c) = R exactly; fusing the
+    same sample again halved that variance (a sample counted twice)."""
+    q = (1.0, 0.0, 0.0, 0.0)
+    for _t, _, _st, est in _fly("gps", 0.5, lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q)):
+        if est.baro_ok:
+            P = est.axes[2].P
+            var_pc = P[0][0] + P[3][3] + 2.0 * P[0][3]  # the baro row H = [1, 0, 0, 1, 0]
+            assert abs(var_pc - est.p.r_baro_m ** 2) < 1e-9, var_pc
+            assert est.fused["baro"] == 1
+            return
+    raise AssertionError("no baro sample fused")
+
+
+def test_a_stopped_source_no_longer_reports_its_last_test_ratio():
+    """GPS stops at 5 s: a second later its test ratios read 0 and its innovations are gone (NaN
+    in ESTIMATOR_INNOVATIONS), not the last fix's values repeated as if current."""
+    from types import SimpleNamespace
+
+    from firmware_py.modules.telemetry import _ratio
+
+    q = (1.0, 0.0, 0.0, 0.0)
+    seen = {}
+    cut = lambda t, raw: raw._replace(gps=None) if t >= 5.0 else raw  # noqa: E731
+    for t, _, _st, est in _fly("gps", 6.5, lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q), tamper=cut):
+        if 4.9 < t < 5.0:
+            seen["before"] = (("gps_pos", 0) in est.innovation, est.test_ratio["gps_vel"])
+        if 5.5 < t < 5.6:
+            seen["half"] = ("gps_pos", 0) in est.innovation
+    assert seen["before"][0] and seen["before"][1] > 0.0
+    assert seen["half"]  # within INNOVATION_STALE_S it is still the latest
+    assert not any(k[0].startswith("gps") for k in est.innovation), est.innovation
+    assert est.test_ratio["gps_pos"] == 0.0 and est.test_ratio["gps_vel"] == 0.0
+    assert ("baro", 2) in est.innovation  # the baro goes on
+    assert _ratio(SimpleNamespace(innovation=est.innovation, p=est.p, test_ratio=est.test_ratio),
+                  ("mocap", "gps_pos"), (0, 1)) == 0.0
+
+
+@pytest.mark.parametrize("relevel", [True, False])
+def test_a_clipped_gyro_sample_is_followed_by_a_relevel(relevel):
+    """At rest, one gyro sample reads the range limit about x (as when the plant's contact snaps a
+    tilted vehicle level faster than the gyro's +-2000 deg/s): the estimate turns 5 deg that did not
+    happen. The accelerometer over the next 25 ms re-levels it (< 0.5 deg 50 ms later); without the
+    re-level (clip detection off) the error stays above 4 deg."""
+    q = (1.0, 0.0, 0.0, 0.0)
+    rng = math.radians(2000.0)
+
+    def clip(t, raw):
+        if abs(t - 3.0) < 1e-9:
+            return raw._replace(gyro_rad_s=(rng, *raw.gyro_rad_s[1:]))
+        return raw
+
+    params = FusionParams() if relevel else FusionParams(gyro_clip_rad_s=math.inf)
+    after = None
+    for t, _, st, est in _fly("gps", 3.06, lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q), tamper=clip,  # noqa: B007
+                              params=params):
+        if t > 3.05:
+            after = _att_err(q, st)
+    if relevel:
+        assert est.gyro_clips == 1 and est.clip_relevels == 1
+        assert after < math.radians(0.5), math.degrees(after)
+    else:
+        assert after > math.radians(4.0), math.degrees(after)
