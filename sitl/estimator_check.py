@@ -14,7 +14,8 @@ Flies the thesis trajectory through the firmware with the sensor profile and pri
   of the *average* over N samples (also printed) is far too narrow for them: the share and the
   average against the single-sample interval are the honest reading.
 - Position error RMS of the estimate vs the GPS's own error RMS (each fix against the truth at
-  its time of validity), attitude error RMS (angle between estimated and true attitude).
+  its time of validity; the fixes valid in the window the estimate is sampled in -- airborne,
+  tracking --, and all fixes from power-on), attitude error RMS (angle between estimated and true attitude).
 - A GPS glitch (``SensorFaults.gps_glitch``: +20 m north for 5 s at 25 s of flight): the largest
   distance of the true position from the same flight without the glitch, from the glitch on.
 - A gyro bias step (``SensorFaults.gyro_bias_step``: 0.05 rad/s about x at 25 s of flight): the
@@ -58,7 +59,8 @@ class _Recorder:
 
     def __init__(self) -> None:
         self.rows: list[tuple] = []
-        self.gps_err: list[tuple[float, float, float]] = []
+        self.gps_err: list[tuple[float, float, float]] = []  # every fix's error
+        self.gps_err_air: list[tuple[float, float, float]] = []  # ... of those valid while rows are taken
         self.truth_by_us: dict[int, tuple] = {}
         self.path: list[tuple[float, tuple]] = []
         self.t_ref0: float | None = None
@@ -67,17 +69,21 @@ class _Recorder:
         ps = st if st is not None else sim.plant.state()
         t_us = sim.t_us
         orig(sim, ps)
-        self.truth_by_us[t_us] = ps.pos_ned_m
+        if self.t_ref0 is None:
+            self.t_ref0 = sim.vehicle.nav.follow_t0_s
+        sampled = self.t_ref0 is not None and not ps.on_ground  # the rows' window (airborne, tracking)
+        self.truth_by_us[t_us] = (ps.pos_ned_m, sampled)
         if len(self.truth_by_us) > 400:
             self.truth_by_us.pop(next(iter(self.truth_by_us)))
         raw = getattr(sim.stack.estimator, "last_raw", None)
         g = raw.gps if raw is not None else None
         if g is not None and g.time_us in self.truth_by_us:
-            tp = self.truth_by_us[g.time_us]
-            self.gps_err.append(tuple(g.pos_ned_m[i] - tp[i] for i in range(3)))
-        if self.t_ref0 is None:
-            self.t_ref0 = sim.vehicle.nav.follow_t0_s
-        if t_us % 100_000 or self.t_ref0 is None or ps.on_ground:
+            tp, in_rows = self.truth_by_us[g.time_us]
+            err = tuple(g.pos_ned_m[i] - tp[i] for i in range(3))
+            self.gps_err.append(err)
+            if in_rows:
+                self.gps_err_air.append(err)
+        if t_us % 100_000 or not sampled:
             return
         e, s = sim.stack.estimator, sim.stack.state
         cov = [(a.cov(0, 0), a.cov(0, 1), a.cov(1, 1)) for a in e.axes]
@@ -144,9 +150,11 @@ def report(rec: _Recorder, out=sys.stdout) -> dict:
               f"chi2(3) interval [{lo:.3g}, {hi:.3g}]; mean-of-{n} bound [{mlo:.3g}, {mhi:.3g}]); "
               f"{100 * inside:.0f} % of samples inside [{lo:.3g}, {hi:.3g}] (95 % expected)", file=out)
     est_err = [math.dist(s.pos_ned_m, ps.pos_ned_m) for _, ps, s, _ in rec.rows]
-    gps_err = [math.hypot(*e) for e in rec.gps_err]
+    gps_err = [math.hypot(*e) for e in rec.gps_err_air]
+    gps_all = [math.hypot(*e) for e in rec.gps_err]
     att = [_att_err_rad(ps.quat_wxyz, s.euler_rad) for _, ps, s, _ in rec.rows]
-    res.update(est_rms_m=_rms(est_err), gps_rms_m=_rms(gps_err), att_rms_deg=math.degrees(_rms(att)))
+    res.update(est_rms_m=_rms(est_err), gps_rms_m=_rms(gps_err), gps_all_rms_m=_rms(gps_all),
+               att_rms_deg=math.degrees(_rms(att)))
     for k, name in ((0, "position"), (1, "velocity")):
         pick = (lambda x: x.pos_ned_m) if k == 0 else (lambda x: x.vel_ned_m_s)
         per = [_rms([pick(s)[i] - pick(ps)[i] for _, ps, s, _ in rec.rows]) for i in range(3)]
@@ -154,7 +162,9 @@ def report(rec: _Recorder, out=sys.stdout) -> dict:
         print(f"{name} error RMS N/E/D {per[0]:.3f} / {per[1]:.3f} / {per[2]:.3f}; the filter's RMS sigma "
               f"{sd[0]:.3f} / {sd[1]:.3f} / {sd[2]:.3f}", file=out)
     print(f"position error RMS (3-D): estimate {res['est_rms_m']:.3f} m, GPS fixes {res['gps_rms_m']:.3f} m "
-          f"({len(gps_err)} fixes); attitude error RMS {res['att_rms_deg']:.3f} deg "
+          f"({len(gps_err)} fixes valid in the same window; all {len(gps_all)} fixes "
+          f"{res['gps_all_rms_m']:.3f} m); "
+          f"attitude error RMS {res['att_rms_deg']:.3f} deg "
           f"(peak {math.degrees(max(att)):.2f} deg)", file=out)
     return res
 
