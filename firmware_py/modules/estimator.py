@@ -275,6 +275,7 @@ class FusionEstimator:
         self._clip_f = [0.0, 0.0, 0.0]  # their specific-force sum [m/s^2]
         self._clip_v = [0.0, 0.0, 0.0]  # ... and estimated-up sum (body)
         self._clip_w = 0.0  # their largest rate [rad/s]
+        self._clip_vision_us: int | None = None  # with vision: the last clip not yet corrected
 
     # ------------------------------------------------------------------ readiness
     @property
@@ -303,11 +304,16 @@ class FusionEstimator:
         accelerometer correction takes seconds to remove. If the vehicle is quasi-static over the
         next ``clip_relevel_n`` samples (rates low, not in free fall), the tilt is corrected at
         once by the angle between the mean measured and the mean estimated "up" over them (the
-        accelerometer correction of ``_attitude`` at gain 1; yaw untouched)."""
+        accelerometer correction of ``_attitude`` at gain 1; yaw untouched). With vision, which
+        measures the attitude itself, its first capture after the clip corrects the whole error
+        instead (``_vision_attitude``)."""
         p = self.p
         gc = p.gyro_clip_rad_s
         if abs(g[0]) >= gc or abs(g[1]) >= gc or abs(g[2]) >= gc:
             self.gyro_clips += 1
+            if self.fused["mocap"]:  # vision measures the attitude itself: its next capture resets it
+                self._clip_vision_us = self.t_us
+                return
             self._clip_n, self._clip_f, self._clip_v, self._clip_w = 1, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0.0
             return
         if self._clip_n == 0:
@@ -383,6 +389,16 @@ class FusionEstimator:
         s = 2.0 if e[0] >= 0.0 else -2.0
         ex, ey, ez = s * e[1], s * e[2], s * e[3]
         k = self.p.k_ev_att
+        cv = self._clip_vision_us
+        if cv is not None and mc.time_us > cv:  # the first capture after a clipped gyro sample:
+            self._clip_vision_us = None  # the whole error at once, none of it is gyro bias
+            self.q = _qrot(self.q, ex, ey, ez)
+            n, i = self.buffer_steps, (self._k - 1) % self.buffer_steps
+            while i != j:  # the history since the capture alike: the next captures see no error twice
+                self._hist_q[i] = _qrot(self._hist_q[i], ex, ey, ez)
+                i = (i - 1) % n
+            self.clip_relevels += 1
+            return
         self.q = _qrot(self.q, k * ex, k * ey, k * ez)
         kb = self.p.ki_gyro_ev * 0.01
         self.bg[0] -= kb * ex
