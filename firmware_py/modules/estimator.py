@@ -390,7 +390,7 @@ class FusionEstimator:
         ex, ey, ez = s * e[1], s * e[2], s * e[3]
         k = self.p.k_ev_att
         cv = self._clip_vision_us
-        if cv is not None and mc.time_us > cv:  # the first capture after a clipped gyro sample:
+        if cv is not None and mc.time_us >= cv:  # the first capture since a clipped gyro sample:
             self._clip_vision_us = None  # the whole error at once, none of it is gyro bias
             self.q = _qrot(self.q, ex, ey, ez)
             n, i = self.buffer_steps, (self._k - 1) % self.buffer_steps

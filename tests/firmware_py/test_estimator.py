@@ -391,3 +391,29 @@ def test_a_clipped_gyro_sample_is_followed_by_a_relevel(relevel):
         assert after < math.radians(0.5), math.degrees(after)
     else:
         assert after > math.radians(4.0), math.degrees(after)
+
+
+@pytest.mark.parametrize("reset", [True, False])
+def test_with_vision_a_clipped_gyro_sample_is_corrected_by_the_next_capture(reset):
+    """mocap at rest, one gyro sample at the range limit: the first vision capture after it
+    corrects the whole 5 deg at once (< 0.3 deg 25 ms later); at the usual tenth per capture
+    (clip detection off) more than 2.5 deg remain then."""
+    q = (1.0, 0.0, 0.0, 0.0)
+    rng = math.radians(2000.0)
+
+    def clip(t, raw):
+        if abs(t - 2.0) < 1e-9:
+            return raw._replace(gyro_rad_s=(rng, *raw.gyro_rad_s[1:]))
+        return raw
+
+    params = FusionParams() if reset else FusionParams(gyro_clip_rad_s=math.inf)
+    after = None
+    for t, _, st, est in _fly("mocap", 2.03, lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q), tamper=clip,  # noqa: B007
+                              params=params):
+        if t > 2.024:
+            after = _att_err(q, st)
+    if reset:
+        assert est.gyro_clips == 1 and est.clip_relevels == 1
+        assert after < math.radians(0.3), math.degrees(after)
+    else:
+        assert after > math.radians(2.5), math.degrees(after)
