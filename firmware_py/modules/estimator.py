@@ -127,7 +127,7 @@ class _Axis:
     keeps it of rank 2: ``u <- F u``, ``u <- u - K (H u)``, and ``v`` alike
     (``docs/sensors.md``, "Position covariance")."""
 
-    __slots__ = ("x", "P", "sig_gm", "u", "v")
+    __slots__ = ("x", "P", "sig_gm", "u", "v", "corr")
 
     def __init__(self) -> None:
         self.x = [0.0, 0.0, 0.0, 0.0, 0.0]
@@ -136,6 +136,7 @@ class _Axis:
         self.sig_gm = 0.0
         self.u = [0.0, 0.0, 0.0, 0.0, 0.0]
         self.v = [0.0, 0.0, 0.0, 0.0, 0.0]
+        self.corr = False  # u, v ever set (no GPS: never; the hot path skips them)
 
     def cov(self, i: int, j: int) -> float:
         """Element (i, j) of the estimate's error covariance (see the class docstring)."""
@@ -147,6 +148,7 @@ class _Axis:
         error is the fix's correlated error (cov(p, e) = -sigma_e^2), which ``P`` leaves out."""
         self.u = [1.0, 0.0, 0.0, 0.0, 0.0]
         self.v = [0.0, 0.0, 0.0, 0.0, -self.sig_gm * self.sig_gm]
+        self.corr = True
 
     def clear_cov_rows(self, rows) -> None:
         """The difference term's rows/columns ``rows`` cleared (as a reset clears ``P``'s)."""
@@ -176,7 +178,7 @@ class _Axis:
         n[3][3] += qc * dt
         n[4][4] += self.sig_gm * self.sig_gm * (1.0 - a_gm * a_gm)
         self.P = n
-        for w in (self.u, self.v):
+        for w in (self.u, self.v) if self.corr else ():
             w[0] += dt * w[1] - h * w[2]
             w[1] -= dt * w[2]
             w[4] *= a_gm
@@ -190,7 +192,7 @@ class _Axis:
         return [v / S for v in PH], S, PH
 
     def update_cov(self, K, PH, H) -> None:
-        for w in (self.u, self.v):
+        for w in (self.u, self.v) if self.corr else ():
             hw = H[0] * w[0] + H[1] * w[1] + H[2] * w[2] + H[3] * w[3] + H[4] * w[4]
             if hw != 0.0:
                 for i in range(5):
