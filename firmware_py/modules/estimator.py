@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from firmware_py.lib.physics import G_M_S2
 from firmware_py.lib.rotation import quat_normalize as _qnorm
@@ -64,8 +65,6 @@ class PassThroughEstimator:
 
 
 # ============================================================================ the fusion estimator
-INNOVATION_STALE_S = 1.0  # a source silent this long: its last innovation is not reported (5 missed
-# fixes of the slowest source, the 5 Hz RTK GPS; ESTIMATOR_STATUS is streamed at 5 Hz)
 HGT_REFS = ("baro", "gps", "auto")  # EKF_HGT_REF 0, 1 (PX4's EKF2_HGT_REF numbering), 2 (ours; PX4's 2
 # is a range finder, which this project has not): GPS height when the first fix is RTK fixed, else baro
 
@@ -218,6 +217,49 @@ def _qrot(q, rx: float, ry: float, rz: float):
     return _qnorm(_qmul(q, (1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz)))
 
 
+def _clip_relevel(est: Any, f, g) -> None:
+    """A clipped gyro sample (the plant's ground contact snaps a tilted vehicle level within a
+    physics step, faster than the gyro's range) leaves an unknown tilt error the slow
+    accelerometer correction takes seconds to remove. If the vehicle is quasi-static over the
+    next ``clip_relevel_n`` samples (rates low, not in free fall), the tilt is corrected at
+    once by the angle between the mean measured and the mean estimated "up" over them (the
+    accelerometer correction of ``_attitude`` at gain 1; yaw untouched). With vision, which
+    measures the attitude itself, its first capture after the clip corrects the whole error
+    instead (``_vision_attitude``)."""
+    p = est.p
+    gc = p.gyro_clip_rad_s
+    if abs(g[0]) >= gc or abs(g[1]) >= gc or abs(g[2]) >= gc:
+        est.gyro_clips += 1
+        if est.fused["mocap"]:  # vision measures the attitude itself: its next capture resets it
+            est._clip_vision_us = est.t_us
+            return
+        est._clip_n, est._clip_f, est._clip_v, est._clip_w = 1, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0.0
+        return
+    if est._clip_n == 0:
+        return
+    sf, sv = est._clip_f, est._clip_v
+    v = rotate_ned_to_body(est.q, (0.0, 0.0, -1.0))  # estimated "up"
+    for i in range(3):
+        sf[i] += f[i]
+        sv[i] += v[i]
+    est._clip_w = max(est._clip_w, abs(g[0]), abs(g[1]), abs(g[2]))
+    if est._clip_n < p.clip_relevel_n:
+        est._clip_n += 1
+        return
+    est._clip_n = 0
+    fn = math.sqrt(sf[0] ** 2 + sf[1] ** 2 + sf[2] ** 2) / p.clip_relevel_n
+    vn = math.sqrt(sv[0] ** 2 + sv[1] ** 2 + sv[2] ** 2)
+    if est._clip_w >= p.clip_static_rad_s or abs(fn - G_M_S2) >= p.clip_static_g * G_M_S2 or vn < 1e-6:
+        return
+    u = [x / (fn * p.clip_relevel_n) for x in sf]
+    w = [x / vn for x in sv]
+    cx, cy, cz = u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]
+    sn = math.sqrt(cx * cx + cy * cy + cz * cz)
+    if sn < 1e-9:
+        return
+    k = math.atan2(sn, u[0] * w[0] + u[1] * w[1] + u[2] * w[2]) / sn
+    est.q = _qrot(est.q, k * cx, k * cy, k * cz)
+    est.clip_relevels += 1
 
 
 class FusionEstimator:
@@ -299,50 +341,6 @@ class FusionEstimator:
             yaw = self._decl - math.atan2(me, mn)
         self.q = _euler_q(roll, pitch, yaw)
         self.att_ok = True
-
-    def _clip_relevel(self, f, g) -> None:
-        """A clipped gyro sample (the plant's ground contact snaps a tilted vehicle level within a
-        physics step, faster than the gyro's range) leaves an unknown tilt error the slow
-        accelerometer correction takes seconds to remove. If the vehicle is quasi-static over the
-        next ``clip_relevel_n`` samples (rates low, not in free fall), the tilt is corrected at
-        once by the angle between the mean measured and the mean estimated "up" over them (the
-        accelerometer correction of ``_attitude`` at gain 1; yaw untouched). With vision, which
-        measures the attitude itself, its first capture after the clip corrects the whole error
-        instead (``_vision_attitude``)."""
-        p = self.p
-        gc = p.gyro_clip_rad_s
-        if abs(g[0]) >= gc or abs(g[1]) >= gc or abs(g[2]) >= gc:
-            self.gyro_clips += 1
-            if self.fused["mocap"]:  # vision measures the attitude itself: its next capture resets it
-                self._clip_vision_us = self.t_us
-                return
-            self._clip_n, self._clip_f, self._clip_v, self._clip_w = 1, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0.0
-            return
-        if self._clip_n == 0:
-            return
-        sf, sv = self._clip_f, self._clip_v
-        v = rotate_ned_to_body(self.q, (0.0, 0.0, -1.0))  # estimated "up"
-        for i in range(3):
-            sf[i] += f[i]
-            sv[i] += v[i]
-        self._clip_w = max(self._clip_w, abs(g[0]), abs(g[1]), abs(g[2]))
-        if self._clip_n < p.clip_relevel_n:
-            self._clip_n += 1
-            return
-        self._clip_n = 0
-        fn = math.sqrt(sf[0] ** 2 + sf[1] ** 2 + sf[2] ** 2) / p.clip_relevel_n
-        vn = math.sqrt(sv[0] ** 2 + sv[1] ** 2 + sv[2] ** 2)
-        if self._clip_w >= p.clip_static_rad_s or abs(fn - G_M_S2) >= p.clip_static_g * G_M_S2 or vn < 1e-6:
-            return
-        u = [x / (fn * p.clip_relevel_n) for x in sf]
-        w = [x / vn for x in sv]
-        cx, cy, cz = u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]
-        sn = math.sqrt(cx * cx + cy * cy + cz * cz)
-        if sn < 1e-9:
-            return
-        k = math.atan2(sn, u[0] * w[0] + u[1] * w[1] + u[2] * w[2]) / sn
-        self.q = _qrot(self.q, k * cx, k * cy, k * cz)
-        self.clip_relevels += 1
 
     def _attitude(self, raw, dt: float) -> tuple[float, float, float]:
         p = self.p
@@ -461,64 +459,6 @@ class FusionEstimator:
         a.update_cov(K, PH, H)
         return True
 
-    def _reset_position(self, pos, vel, var_m2=(1.0, 1.0, 1.0)) -> None:
-        """The first fix: position (and velocity) to it, their variances to ``var_m2`` / 1 m^2/s^2."""
-        for i in range(3):
-            a = self.axes[i]
-            a.x[0] = pos[i]
-            a.x[1] = vel[i] if vel is not None else 0.0
-            P = a.P
-            for k in (0, 1):  # rows and columns cleared: the prior's p-v covariance (2.1 m^2/s from
-                for m in range(5):  # 100 m^2 / 10 m^2/s^2) with unit variances is not positive definite
-                    P[k][m] = P[m][k] = 0.0
-            P[0][0] = var_m2[i]
-            P[1][1] = 1.0
-            a.clear_cov_rows((0, 1))
-            hx = self._hist_x[i]
-            for s in range(len(hx)):
-                h = hx[s]
-                hx[s] = (a.x[0], a.x[1], h[2], h[3], h[4])
-        self.pos_ok = True
-
-    def _gm_sigma(self, axis: int, acc_m: float) -> None:
-        """The correlated part of a fix's 1-sigma accuracy ``acc_m`` (``gps_gm_fraction``); the
-        first fix opens the error state's variance to it."""
-        a = self.axes[axis]
-        s = self.p.gps_gm_fraction * acc_m
-        if a.sig_gm == 0.0:
-            a.P[4][4] = s * s
-        a.sig_gm = s
-
-    def _reset_axis(self, axis: int, k: int, value: float, var: float) -> None:
-        """Persistent rejection (the filter, not the sensor, is wrong): state ``k`` (0 position, 1
-        velocity) of ``axis`` set to the measurement, its covariance row/column cleared to ``var``,
-        the accelerometer-bias variance re-opened; the history is shifted alike."""
-        a = self.axes[axis]
-        d = value - a.x[k]
-        a.x[k] = value
-        P = a.P
-        for m in range(5):
-            P[k][m] = P[m][k] = 0.0
-            P[2][m] = P[m][2] = 0.0
-        P[k][k] = var
-        P[2][2] = 0.01
-        a.clear_cov_rows((k, 2))
-        de = 0.0
-        if k == 0:  # a position reset also restarts the GPS error state
-            de = -a.x[4]
-            a.x[4] = 0.0
-            for m in range(5):
-                P[4][m] = P[m][4] = 0.0
-            P[4][4] = a.sig_gm * a.sig_gm
-            a.clear_cov_rows((4,))
-        hx = self._hist_x[axis]
-        for s in range(len(hx)):
-            h = list(hx[s])
-            h[k] += d
-            h[4] += de
-            hx[s] = tuple(h)
-        self.resets += 1
-
     def _translation(self, raw, acc_ned, dt: float) -> None:
         p = self.p
         axes = self.axes
@@ -545,17 +485,6 @@ class FusionEstimator:
             self._hist_x[i][j] = (x[0], x[1], x[2], x[3], x[4])
         self._k += 1
 
-    def _expire_innovations(self) -> None:
-        """A source not processed for INNOVATION_STALE_S (it stopped: GPS outage, vision lost) no
-        longer reports its last test ratio and innovation as if current (ESTIMATOR_STATUS reads 0
-        for it, ESTIMATOR_INNOVATIONS NaN, as for a source never fused)."""
-        old = self.t_us - int(INNOVATION_STALE_S * 1e6)
-        for which, t in self._innov_us.items():
-            if t < old:
-                self.test_ratio[which] = 0.0
-                for i in range(3):
-                    self.innovation.pop((which, i), None)
-
     # ------------------------------------------------------------------ the stage
     def update(self, raw: RawSensors, omega_cmd_rad_s: Sequence[float]) -> VehicleState:
         p = self.p
@@ -567,7 +496,7 @@ class FusionEstimator:
         self.last_raw = raw  # for tools comparing with the truth (sitl.estimator_check)
         if not self.att_ok:
             self._init_attitude(raw.accel_m_s2, raw.mag_gauss)
-        self._clip_relevel(raw.accel_m_s2, raw.gyro_rad_s)
+        _clip_relevel(self, raw.accel_m_s2, raw.gyro_rad_s)
         wx, wy, wz = self._attitude(raw, dt)
         f = raw.accel_m_s2
         an, ae, ad = rotate_body_to_ned(self.q, f)
@@ -576,7 +505,7 @@ class FusionEstimator:
         self._record()
         fusion.fuse_measurements(self, raw)
         if self._k % 40 == 0:  # 10 Hz
-            self._expire_innovations()
+            fusion.expire_innovations(self)
         # outputs
         if p.rate_lpf_hz > 0.0:
             a = 1.0 - math.exp(-2.0 * math.pi * p.rate_lpf_hz * dt)

@@ -23,6 +23,8 @@ FAKE_POS_R_M = 0.5  # its standard deviation (PX4's EKF2: 0.5 m on the ground; i
 # EKF2_NOAID_NOISE = 10 m). One value here, so in the air the filter's horizontal sigma stays at a few
 # tenths of a metre while the truth drifts: after a loss the estimator failsafe lands the vehicle.)
 FAKE_POS_HZ = 10.0
+INNOVATION_STALE_S = 1.0  # a source silent this long: its last innovation is not reported (5 missed
+# fixes of the slowest source, the 5 Hz RTK GPS; ESTIMATOR_STATUS is streamed at 5 Hz)
 
 
 def fuse_measurements(est: Any, raw: Any) -> None:
@@ -61,7 +63,7 @@ def _no_aiding(est: Any) -> None:
 def _mocap(est: Any, mc: Any) -> None:
     p = est.p
     if not est.pos_ok:
-        est._reset_position(mc.pos_ned_m, None)
+        reset_position(est, mc.pos_ned_m, None)
         est.q = quat_normalize(mc.quat_wxyz)
         for s in range(len(est._hist_q)):
             est._hist_q[s] = est.q
@@ -82,8 +84,8 @@ def _mocap(est: Any, mc: Any) -> None:
             # millimetre vision rejected for 20 samples: the filter's velocity is wrong (a
             # touchdown stops the vehicle within one physics step; the IMU does not see it).
             # Position to the measurement, velocity re-opened about zero.
-            est._reset_axis(i, 0, mc.pos_ned_m[i], r2)
-            est._reset_axis(i, 1, 0.0, 1.0)
+            reset_axis(est, i, 0, mc.pos_ned_m[i], r2)
+            reset_axis(est, i, 1, 0.0, 1.0)
             est._mocap_ok_us[i] = now
     est._vision_attitude(mc, j)
     est.fused["mocap"] += 1
@@ -103,7 +105,7 @@ def _gps(est: Any, gp: Any) -> None:
         pos = gp.pos_ned_m
         if not gps_hgt:  # baro height: the height origin is where the estimator starts (as PX4's
             pos, v2 = (pos[0], pos[1], 0.0), p.r_baro_m ** 2  # EKF origin), not the fix's
-        est._reset_position(pos, gp.vel_ned_m_s, (h2, h2, v2))
+        reset_position(est, pos, gp.vel_ned_m_s, (h2, h2, v2))
     di = est._delay_index(gp.time_us)
     if di is None:
         est.too_old["gps"] += 1
@@ -120,7 +122,7 @@ def _gps(est: Any, gp: Any) -> None:
         else:
             ok = False
             if now - est._gps_vel_ok_us[i] > p.vel_reset_s * 1e6:
-                est._reset_axis(i, 1, gp.vel_ned_m_s[i], rv)
+                reset_axis(est, i, 1, gp.vel_ned_m_s[i], rv)
                 est._gps_vel_ok_us[i] = now
     est.fused["gps"] += 1
     if not ok:
@@ -133,7 +135,7 @@ def _gps_pos(est: Any, i: int, gp: Any, j: int, tau: float, now: int, first: boo
     ``pos_reset_s`` of rejection. False when rejected. ``first``: the position was set from this
     fix (the estimate's error covariance then carries cov(p, e) = -sigma_e^2)."""
     r = gp.eph_m if i < 2 else gp.epv_m
-    est._gm_sigma(i, r)
+    _gm_sigma(est, i, r)
     if first:
         est.axes[i].correlate_fix()
     rw = r * r - est.axes[i].sig_gm ** 2  # the white part of the reported accuracy
@@ -141,7 +143,7 @@ def _gps_pos(est: Any, i: int, gp: Any, j: int, tau: float, now: int, first: boo
         est._gps_pos_ok_us[i] = now
         return True
     if now - est._gps_pos_ok_us[i] > est.p.pos_reset_s * 1e6:
-        est._reset_axis(i, 0, gp.pos_ned_m[i] + tau * gp.vel_ned_m_s[i], r * r)
+        reset_axis(est, i, 0, gp.pos_ned_m[i] + tau * gp.vel_ned_m_s[i], r * r)
         est.axes[i].correlate_fix()  # the position is the fix's again, with its correlated error
         est._gps_pos_ok_us[i] = now
     return False
@@ -176,3 +178,76 @@ def _baro(est: Any, y: float) -> None:
     if not est._fuse(2, H_BARO, y, p.r_baro_m ** 2, j, 0.0, "baro"):
         est.rejected["baro"] += 1
     est.fused["baro"] += 1
+
+
+def expire_innovations(est: Any) -> None:
+    """A source not processed for INNOVATION_STALE_S (it stopped: GPS outage, vision lost) no
+    longer reports its last test ratio and innovation as if current (ESTIMATOR_STATUS reads 0
+    for it, ESTIMATOR_INNOVATIONS NaN, as for a source never fused)."""
+    old = est.t_us - int(INNOVATION_STALE_S * 1e6)
+    for which, t in est._innov_us.items():
+        if t < old:
+            est.test_ratio[which] = 0.0
+            for i in range(3):
+                est.innovation.pop((which, i), None)
+
+
+def reset_position(est: Any, pos, vel, var_m2=(1.0, 1.0, 1.0)) -> None:
+    """The first fix: position (and velocity) to it, their variances to ``var_m2`` / 1 m^2/s^2."""
+    for i in range(3):
+        a = est.axes[i]
+        a.x[0] = pos[i]
+        a.x[1] = vel[i] if vel is not None else 0.0
+        P = a.P
+        for k in (0, 1):  # rows and columns cleared: the prior's p-v covariance (2.1 m^2/s from
+            for m in range(5):  # 100 m^2 / 10 m^2/s^2) with unit variances is not positive definite
+                P[k][m] = P[m][k] = 0.0
+        P[0][0] = var_m2[i]
+        P[1][1] = 1.0
+        a.clear_cov_rows((0, 1))
+        hx = est._hist_x[i]
+        for s in range(len(hx)):
+            h = hx[s]
+            hx[s] = (a.x[0], a.x[1], h[2], h[3], h[4])
+    est.pos_ok = True
+
+
+def _gm_sigma(est: Any, axis: int, acc_m: float) -> None:
+    """The correlated part of a fix's 1-sigma accuracy ``acc_m`` (``gps_gm_fraction``); the
+    first fix opens the error state's variance to it."""
+    a = est.axes[axis]
+    s = est.p.gps_gm_fraction * acc_m
+    if a.sig_gm == 0.0:
+        a.P[4][4] = s * s
+    a.sig_gm = s
+
+
+def reset_axis(est: Any, axis: int, k: int, value: float, var: float) -> None:
+    """Persistent rejection (the filter, not the sensor, is wrong): state ``k`` (0 position, 1
+    velocity) of ``axis`` set to the measurement, its covariance row/column cleared to ``var``,
+    the accelerometer-bias variance re-opened; the history is shifted alike."""
+    a = est.axes[axis]
+    d = value - a.x[k]
+    a.x[k] = value
+    P = a.P
+    for m in range(5):
+        P[k][m] = P[m][k] = 0.0
+        P[2][m] = P[m][2] = 0.0
+    P[k][k] = var
+    P[2][2] = 0.01
+    a.clear_cov_rows((k, 2))
+    de = 0.0
+    if k == 0:  # a position reset also restarts the GPS error state
+        de = -a.x[4]
+        a.x[4] = 0.0
+        for m in range(5):
+            P[4][m] = P[m][4] = 0.0
+        P[4][4] = a.sig_gm * a.sig_gm
+        a.clear_cov_rows((4,))
+    hx = est._hist_x[axis]
+    for s in range(len(hx)):
+        h = list(hx[s])
+        h[k] += d
+        h[4] += de
+        hx[s] = tuple(h)
+    est.resets += 1
