@@ -23,6 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from firmware_py.lib.physics import G_M_S2
 from firmware_py.lib.rotation import quat_normalize as _qnorm
@@ -79,6 +80,11 @@ class FusionParams:
     ki_gyro: float = 0.15  # gyro-bias integral gain from the accelerometer [1/s^2 per unit error]
     ki_gyro_mag: float = 0.05  # ... from the magnetometer heading
     ki_gyro_ev: float = 3.0  # ... from vision attitude (per 100 Hz sample: ki * 0.01 s)
+    gyro_clip_rad_s: float = 0.99 * math.radians(2000.0)  # a sample this large is clipped (BMI088 at
+    # PX4's +-2000 deg/s range): the rotation beyond the range in that step is lost
+    clip_relevel_n: int = 10  # after a clip, the accelerometer over this many samples ...
+    clip_static_rad_s: float = 3.0  # ... re-levels the tilt if the rates stay below this ...
+    clip_static_g: float = 0.5  # ... and the specific force within this of 1 g (not in free fall)
     declination_deg: float = 2.6  # EKF2_MAG_DECL (from the WMM for home)
     mag_offset_gauss: tuple[float, float, float] = (0.04, -0.025, 0.015)  # compass calibration
     q_accel_m2_s3: float = 2e-3  # horizontal acceleration process noise density (IMU noise + tilt error x g)
@@ -110,15 +116,44 @@ class FusionParams:
 class _Axis:
     """One NED axis of the translational filter: x = [p, v, b_acc, c_baro, e_gps], 5x5 covariance
     (``e_gps``: the GPS receiver's time-correlated position error, a first-order Gauss-Markov
-    process; ``sig_gm`` its standard deviation, taken from the receiver's reported accuracy)."""
+    process; ``sig_gm`` its standard deviation, taken from the receiver's reported accuracy).
 
-    __slots__ = ("x", "P", "sig_gm")
+    ``P`` is the covariance the gains are computed from. The error covariance of the estimate is
+    ``P + u v^T + v u^T`` (:meth:`cov`): ``P`` leaves out that a position set from a GPS fix has
+    the fix's correlated error (cov(p, e) = -sigma_e^2, carried by ``u``, ``v``), and the
+    difference between the two covariances of one set of gains K evolves as
+    ``D <- F D F^T`` and ``D <- (I - K H) D (I - K H)^T`` (the Joseph form's R and Q cancel), which
+    keeps it of rank 2: ``u <- F u``, ``u <- u - K (H u)``, and ``v`` alike
+    (``docs/sensors.md``, "Position covariance")."""
+
+    __slots__ = ("x", "P", "sig_gm", "u", "v", "corr")
 
     def __init__(self) -> None:
         self.x = [0.0, 0.0, 0.0, 0.0, 0.0]
         self.P = [[100.0, 0.0, 0.0, 0.0, 0.0], [0.0, 10.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.1, 0.0, 0.0],
                   [0.0, 0.0, 0.0, 100.0, 0.0], [0.0, 0.0, 0.0, 0.0, 0.0]]
         self.sig_gm = 0.0
+        self.u = [0.0, 0.0, 0.0, 0.0, 0.0]
+        self.v = [0.0, 0.0, 0.0, 0.0, 0.0]
+        self.corr = False  # u, v ever set (no GPS: never; the hot path skips them)
+
+    def cov(self, i: int, j: int) -> float:
+        """Element (i, j) of the estimate's error covariance (see the class docstring)."""
+        u, v = self.u, self.v
+        return self.P[i][j] + u[i] * v[j] + v[i] * u[j]
+
+    def correlate_fix(self) -> None:
+        """The position was just set from a GPS fix and the error state restarted: the position's
+        error is the fix's correlated error (cov(p, e) = -sigma_e^2), which ``P`` leaves out."""
+        self.u = [1.0, 0.0, 0.0, 0.0, 0.0]
+        self.v = [0.0, 0.0, 0.0, 0.0, -self.sig_gm * self.sig_gm]
+        self.corr = True
+
+    def clear_cov_rows(self, rows) -> None:
+        """The difference term's rows/columns ``rows`` cleared (as a reset clears ``P``'s)."""
+        for k in rows:
+            self.u[k] = 0.0
+            self.v[k] = 0.0
 
     def predict_cov(self, dt: float, qa: float, qb: float, qc: float, a_gm: float) -> None:
         """P <- F P F^T + Q, F = [[1, dt, -dt^2/2, 0, 0], [0, 1, -dt, 0, 0], [0, 0, 1, 0, 0],
@@ -142,6 +177,10 @@ class _Axis:
         n[3][3] += qc * dt
         n[4][4] += self.sig_gm * self.sig_gm * (1.0 - a_gm * a_gm)
         self.P = n
+        for w in (self.u, self.v) if self.corr else ():
+            w[0] += dt * w[1] - h * w[2]
+            w[1] -= dt * w[2]
+            w[4] *= a_gm
 
     def gain(self, H: tuple[float, ...], R: float):
         """(K, S, PH) of a scalar measurement with row H and variance R."""
@@ -151,7 +190,12 @@ class _Axis:
         S = H[0] * PH[0] + H[1] * PH[1] + H[2] * PH[2] + H[3] * PH[3] + H[4] * PH[4] + R
         return [v / S for v in PH], S, PH
 
-    def update_cov(self, K, PH) -> None:
+    def update_cov(self, K, PH, H) -> None:
+        for w in (self.u, self.v) if self.corr else ():
+            hw = H[0] * w[0] + H[1] * w[1] + H[2] * w[2] + H[3] * w[3] + H[4] * w[4]
+            if hw != 0.0:
+                for i in range(5):
+                    w[i] -= K[i] * hw
         P = self.P
         for i in range(5):
             Ki = K[i]
@@ -173,6 +217,49 @@ def _qrot(q, rx: float, ry: float, rz: float):
     return _qnorm(_qmul(q, (1.0, 0.5 * rx, 0.5 * ry, 0.5 * rz)))
 
 
+def _clip_relevel(est: Any, f, g) -> None:
+    """A clipped gyro sample (the plant's ground contact snaps a tilted vehicle level within a
+    physics step, faster than the gyro's range) leaves an unknown tilt error the slow
+    accelerometer correction takes seconds to remove. If the vehicle is quasi-static over the
+    next ``clip_relevel_n`` samples (rates low, not in free fall), the tilt is corrected at
+    once by the angle between the mean measured and the mean estimated "up" over them (the
+    accelerometer correction of ``_attitude`` at gain 1; yaw untouched). With vision, which
+    measures the attitude itself, its first capture after the clip corrects the whole error
+    instead (``_vision_attitude``)."""
+    p = est.p
+    gc = p.gyro_clip_rad_s
+    if abs(g[0]) >= gc or abs(g[1]) >= gc or abs(g[2]) >= gc:
+        est.gyro_clips += 1
+        if est.fused["mocap"]:  # vision measures the attitude itself: its next capture resets it
+            est._clip_vision_us = est.t_us
+            return
+        est._clip_n, est._clip_f, est._clip_v, est._clip_w = 1, [0.0, 0.0, 0.0], [0.0, 0.0, 0.0], 0.0
+        return
+    if est._clip_n == 0:
+        return
+    sf, sv = est._clip_f, est._clip_v
+    v = rotate_ned_to_body(est.q, (0.0, 0.0, -1.0))  # estimated "up"
+    for i in range(3):
+        sf[i] += f[i]
+        sv[i] += v[i]
+    est._clip_w = max(est._clip_w, abs(g[0]), abs(g[1]), abs(g[2]))
+    if est._clip_n < p.clip_relevel_n:
+        est._clip_n += 1
+        return
+    est._clip_n = 0
+    fn = math.sqrt(sf[0] ** 2 + sf[1] ** 2 + sf[2] ** 2) / p.clip_relevel_n
+    vn = math.sqrt(sv[0] ** 2 + sv[1] ** 2 + sv[2] ** 2)
+    if est._clip_w >= p.clip_static_rad_s or abs(fn - G_M_S2) >= p.clip_static_g * G_M_S2 or vn < 1e-6:
+        return
+    u = [x / (fn * p.clip_relevel_n) for x in sf]
+    w = [x / vn for x in sv]
+    cx, cy, cz = u[1] * w[2] - u[2] * w[1], u[2] * w[0] - u[0] * w[2], u[0] * w[1] - u[1] * w[0]
+    sn = math.sqrt(cx * cx + cy * cy + cz * cz)
+    if sn < 1e-9:
+        return
+    k = math.atan2(sn, u[0] * w[0] + u[1] * w[1] + u[2] * w[2]) / sn
+    est.q = _qrot(est.q, k * cx, k * cy, k * cz)
+    est.clip_relevels += 1
 
 
 class FusionEstimator:
@@ -220,12 +307,20 @@ class FusionEstimator:
         self.gps_height: bool | None = {"gps": True, "baro": False}.get(self.p.hgt_ref)
         # the last innovation [m or m/s] and its variance S per (source, axis): ESTIMATOR_INNOVATIONS
         self.innovation: dict[tuple[str, int], tuple[float, float]] = {}
+        self._innov_us: dict[str, int] = {}  # when each source's innovation was last computed
         self.last_pos_fuse_us: int | None = None
         self.resets = 0
         self._gps_vel_ok_us = [0, 0, 0]  # last accepted GPS velocity / position per axis
         self._gps_pos_ok_us = [0, 0, 0]
         self.too_old = {"mocap": 0, "gps": 0}  # older than the history: not fused
         self._mocap_ok_us = [0, 0, 0]  # last accepted vision position per axis
+        self.gyro_clips = 0  # gyro samples at the range limit
+        self.clip_relevels = 0  # tilt re-levelled after a clip
+        self._clip_n = 0  # samples accumulated since a clip (0: none pending)
+        self._clip_f = [0.0, 0.0, 0.0]  # their specific-force sum [m/s^2]
+        self._clip_v = [0.0, 0.0, 0.0]  # ... and estimated-up sum (body)
+        self._clip_w = 0.0  # their largest rate [rad/s]
+        self._clip_vision_us: int | None = None  # with vision: the last clip not yet corrected
 
     # ------------------------------------------------------------------ readiness
     @property
@@ -295,6 +390,16 @@ class FusionEstimator:
         s = 2.0 if e[0] >= 0.0 else -2.0
         ex, ey, ez = s * e[1], s * e[2], s * e[3]
         k = self.p.k_ev_att
+        cv = self._clip_vision_us
+        if cv is not None and mc.time_us >= cv:  # the first capture since a clipped gyro sample:
+            self._clip_vision_us = None  # the whole error at once, none of it is gyro bias
+            self.q = _qrot(self.q, ex, ey, ez)
+            n, i = self.buffer_steps, (self._k - 1) % self.buffer_steps
+            while i != j:  # the history since the capture alike: the next captures see no error twice
+                self._hist_q[i] = _qrot(self._hist_q[i], ex, ey, ez)
+                i = (i - 1) % n
+            self.clip_relevels += 1
+            return
         self.q = _qrot(self.q, k * ex, k * ey, k * ez)
         kb = self.p.ki_gyro_ev * 0.01
         self.bg[0] -= kb * ex
@@ -326,6 +431,7 @@ class FusionEstimator:
         ratio = nu * nu / (S * self.p.gate_sigma ** 2)
         self.test_ratio[which] = ratio
         self.innovation[which, axis] = (nu, S)
+        self._innov_us[which] = self.t_us
         if ratio > 1.0:
             return False
         d0, d1, d2, d3, d4 = K[0] * nu, K[1] * nu, K[2] * nu, K[3] * nu, K[4] * nu
@@ -351,63 +457,8 @@ class FusionEstimator:
             if i == j or back >= n - 1:
                 break
             back += 1
-        a.update_cov(K, PH)
+        a.update_cov(K, PH, H)
         return True
-
-    def _reset_position(self, pos, vel, var_m2=(1.0, 1.0, 1.0)) -> None:
-        """The first fix: position (and velocity) to it, their variances to ``var_m2`` / 1 m^2/s^2."""
-        for i in range(3):
-            a = self.axes[i]
-            a.x[0] = pos[i]
-            a.x[1] = vel[i] if vel is not None else 0.0
-            P = a.P
-            for k in (0, 1):  # rows and columns cleared: the prior's p-v covariance (2.1 m^2/s from
-                for m in range(5):  # 100 m^2 / 10 m^2/s^2) with unit variances is not positive definite
-                    P[k][m] = P[m][k] = 0.0
-            P[0][0] = var_m2[i]
-            P[1][1] = 1.0
-            hx = self._hist_x[i]
-            for s in range(len(hx)):
-                h = hx[s]
-                hx[s] = (a.x[0], a.x[1], h[2], h[3], h[4])
-        self.pos_ok = True
-
-    def _gm_sigma(self, axis: int, acc_m: float) -> None:
-        """The correlated part of a fix's 1-sigma accuracy ``acc_m`` (``gps_gm_fraction``); the
-        first fix opens the error state's variance to it."""
-        a = self.axes[axis]
-        s = self.p.gps_gm_fraction * acc_m
-        if a.sig_gm == 0.0:
-            a.P[4][4] = s * s
-        a.sig_gm = s
-
-    def _reset_axis(self, axis: int, k: int, value: float, var: float) -> None:
-        """Persistent rejection (the filter, not the sensor, is wrong): state ``k`` (0 position, 1
-        velocity) of ``axis`` set to the measurement, its covariance row/column cleared to ``var``,
-        the accelerometer-bias variance re-opened; the history is shifted alike."""
-        a = self.axes[axis]
-        d = value - a.x[k]
-        a.x[k] = value
-        P = a.P
-        for m in range(5):
-            P[k][m] = P[m][k] = 0.0
-            P[2][m] = P[m][2] = 0.0
-        P[k][k] = var
-        P[2][2] = 0.01
-        de = 0.0
-        if k == 0:  # a position reset also restarts the GPS error state
-            de = -a.x[4]
-            a.x[4] = 0.0
-            for m in range(5):
-                P[4][m] = P[m][4] = 0.0
-            P[4][4] = a.sig_gm * a.sig_gm
-        hx = self._hist_x[axis]
-        for s in range(len(hx)):
-            h = list(hx[s])
-            h[k] += d
-            h[4] += de
-            hx[s] = tuple(h)
-        self.resets += 1
 
     def _translation(self, raw, acc_ned, dt: float) -> None:
         p = self.p
@@ -448,6 +499,7 @@ class FusionEstimator:
             self.last_gps = raw.gps
         if not self.att_ok:
             self._init_attitude(raw.accel_m_s2, raw.mag_gauss)
+        _clip_relevel(self, raw.accel_m_s2, raw.gyro_rad_s)
         wx, wy, wz = self._attitude(raw, dt)
         f = raw.accel_m_s2
         an, ae, ad = rotate_body_to_ned(self.q, f)
@@ -455,6 +507,8 @@ class FusionEstimator:
         self._translation(raw, acc_ned, dt)
         self._record()
         fusion.fuse_measurements(self, raw)
+        if self._k % 40 == 0:  # 10 Hz
+            fusion.expire_innovations(self)
         # outputs
         if p.rate_lpf_hz > 0.0:
             a = 1.0 - math.exp(-2.0 * math.pi * p.rate_lpf_hz * dt)
