@@ -75,7 +75,11 @@ class FusionParams:
 
     kp_acc: float = 0.5  # tilt correction from the accelerometer [rad/s per unit error]
     acc_gate_g: float = 0.15  # accelerometer tilt correction fades out as | |f| - g | -> this * g
-    acc_comp_tau_s: float = 0.3  # GPS-velocity acceleration compensation: low-pass of dv/dt [s] (0: off)
+    # GPS-velocity acceleration compensation of the tilt correction: dv/dt over this baseline [s] (0: off)
+    acc_comp_window_s: float = 0.5
+    # ... shrunk towards 0 by this [m/s^2] (horizontal norm, vertical): ~1 sigma of the difference's
+    # noise (GPS velocity white noise 0.05 / 0.08 m/s: 0.14 / 0.23 m/s^2 over 0.5 s)
+    acc_comp_dead_m_s2: tuple[float, float] = (0.15, 0.25)
     k_mag: float = 0.02  # heading correction per magnetometer sample (fraction of the error)
     k_ev_att: float = 0.1  # attitude correction per vision sample
     ki_gyro: float = 0.15  # gyro-bias integral gain from the accelerometer [1/s^2 per unit error]
@@ -286,8 +290,10 @@ class FusionEstimator:
         self.last_gps: GpsSample | None = None  # the last fix received (GPS_RAW_INT, pre-arm)
         # the vehicle's acceleration NED [m/s^2] from GPS velocity differences (low-passed), for the
         # tilt correction; None without a recent fix (then gravity alone is the reference)
-        self.acc_kin_ned: list[float] | None = None
-        self._gps_vel_prev: tuple[int, tuple[float, float, float]] | None = None
+        self.acc_kin_ned: tuple[float, float, float] | None = None
+        self._gps_vel_hist: list[tuple[int, tuple[float, float, float]] | None] = [None] * 16  # ring
+        self._gps_vel_k = 0
+        self._gps_vel_last_us = 0
         self.q = (1.0, 0.0, 0.0, 0.0)
         self.bg = [0.0, 0.0, 0.0]
         self.axes = (_Axis(), _Axis(), _Axis())
@@ -395,28 +401,37 @@ class FusionEstimator:
 
     def _acc_from_gps(self, g: GpsSample) -> None:
         """Acceleration compensation of the tilt correction (ArduPilot's DCM and PX4's
-        attitude_estimator_q, ATT_ACC_COMP, do the same): the vehicle's acceleration from
-        successive GPS velocities, low-passed with ``acc_comp_tau_s``, so that a sustained
-        acceleration is not read as a tilt. Its lag (the fix's latency plus the filter's) is a
-        fraction of a second, short beside the tilt correction's 1 / kp_acc."""
-        tau = self.p.acc_comp_tau_s
-        prev = self._gps_vel_prev
-        self._gps_vel_prev = (g.time_us, g.vel_ned_m_s)
-        if tau <= 0.0 or g.fix_type < 3 or prev is None:
-            return
-        dt = (g.time_us - prev[0]) * 1e-6
-        if not 0.02 <= dt <= 0.5:
+        attitude_estimator_q, ATT_ACC_COMP, do the same): the vehicle's acceleration from GPS
+        velocities ``acc_comp_window_s`` apart (the newest fix against the oldest in that window of
+        a 16-fix ring), shrunk towards zero by ``acc_comp_dead_m_s2`` so that the difference's noise
+        does not tilt a vehicle at rest, so that a sustained acceleration is not read as a tilt. Its
+        lag (the fix's latency plus half the window) is a fraction of a second, short beside the
+        tilt correction's 1 / kp_acc = 2 s."""
+        p = self.p
+        self._gps_vel_last_us = g.time_us
+        hist, n = self._gps_vel_hist, len(self._gps_vel_hist)
+        hist[self._gps_vel_k % n] = (g.time_us, g.vel_ned_m_s)
+        self._gps_vel_k += 1
+        if p.acc_comp_window_s <= 0.0 or g.fix_type < 3:
             self.acc_kin_ned = None
             return
-        v, v0 = g.vel_ned_m_s, prev[1]
-        a = ((v[0] - v0[0]) / dt, (v[1] - v0[1]) / dt, (v[2] - v0[2]) / dt)
-        ak = self.acc_kin_ned
-        if ak is None:
-            self.acc_kin_ned = [0.0, 0.0, 0.0]  # start from rest: one noisy difference is no estimate
-            ak = self.acc_kin_ned
-        k = dt / (tau + dt)
-        for i in range(3):
-            ak[i] += k * (a[i] - ak[i])
+        old = None
+        for back in range(1, min(n, self._gps_vel_k)):
+            h = hist[(self._gps_vel_k - 1 - back) % n]
+            if g.time_us - h[0] > p.acc_comp_window_s * 1e6 + 1e3:
+                break
+            old = h
+        if old is None or g.time_us - old[0] < 0.5 * p.acc_comp_window_s * 1e6:
+            self.acc_kin_ned = None  # fixes too sparse for a derivative
+            return
+        dt = (g.time_us - old[0]) * 1e-6
+        v, v0 = g.vel_ned_m_s, old[1]
+        an, ae, ad = (v[0] - v0[0]) / dt, (v[1] - v0[1]) / dt, (v[2] - v0[2]) / dt
+        dh, dv = p.acc_comp_dead_m_s2
+        ah = math.hypot(an, ae)
+        kh = max(0.0, 1.0 - dh / ah) if ah > 0.0 else 0.0
+        ad = math.copysign(max(0.0, abs(ad) - dv), ad)
+        self.acc_kin_ned = (kh * an, kh * ae, ad)
 
     def _vision_attitude(self, mc, j: int) -> None:
         """Vision attitude at the measurement's time (history index j): rotate the estimate now
@@ -535,7 +550,7 @@ class FusionEstimator:
         if raw.gps is not None:
             self.last_gps = raw.gps
             self._acc_from_gps(raw.gps)
-        elif self.acc_kin_ned is not None and t - self._gps_vel_prev[0] > 1_000_000:
+        elif self.acc_kin_ned is not None and t - self._gps_vel_last_us > 1_000_000:
             self.acc_kin_ned = None  # no fix for 1 s: gravity alone again
         if not self.att_ok:
             self._init_attitude(raw.accel_m_s2, raw.mag_gauss)

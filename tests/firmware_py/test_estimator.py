@@ -421,12 +421,12 @@ def test_with_vision_a_clipped_gyro_sample_is_corrected_by_the_next_capture(rese
         assert after > math.radians(2.5), math.degrees(after)
 
 
-@pytest.mark.parametrize("tau_s", [0.3, 0.0])
-def test_sustained_acceleration_is_not_read_as_a_tilt(tau_s):
+@pytest.mark.parametrize("window_s", [0.5, 0.0])
+def test_sustained_acceleration_is_not_read_as_a_tilt(window_s):
     """A vehicle that accelerates north, ramping to 1.5 m/s^2 in 0.5 s and holding it for 7.5 s,
     pitched nose down to match (8.7 deg: its thrust along body -z gives the acceleration): the
     accelerometer's specific force then points 8.7 deg away from "up". With the acceleration from
-    GPS velocity differences (acc_comp_tau_s 0.3 s, the default) the tilt estimate holds it within
+    GPS velocity differences (over acc_comp_window_s 0.5 s, the default) the tilt estimate holds it within
     1 deg over the last 3 s (0.33 deg measured); without it (0) it is pulled towards level, 10.6 deg
     off. (The gyro reads no rotation here: the tilt is learnt from the accelerometer alone.)"""
     acc, ramp_s = 1.5, 0.5
@@ -446,10 +446,10 @@ def test_sustained_acceleration_is_not_read_as_a_tilt(tau_s):
         return (p, 0.0, -2.0), (v, 0.0, 0.0), q, (a, 0.0, 0.0)
 
     worst = 0.0
-    for t, _tr, st, _est in _fly("gps", 13.0, truth, params=FusionParams(acc_comp_tau_s=tau_s)):
+    for t, _tr, st, _est in _fly("gps", 13.0, truth, params=FusionParams(acc_comp_window_s=window_s)):
         if t >= 10.0:  # the last 3 s of the acceleration
             worst = max(worst, abs(st.euler_rad[1] - pitch))
-    if tau_s > 0.0:
+    if window_s > 0.0:
         assert math.degrees(worst) < 1.0, math.degrees(worst)
     else:
         assert math.degrees(worst) > 5.0, math.degrees(worst)
