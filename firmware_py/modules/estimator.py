@@ -80,6 +80,9 @@ class FusionParams:
     # ... shrunk towards 0 by this [m/s^2] (horizontal norm, vertical): ~1 sigma of the difference's
     # noise (GPS velocity white noise 0.05 / 0.08 m/s: 0.14 / 0.23 m/s^2 over 0.5 s)
     acc_comp_dead_m_s2: tuple[float, float] = (0.15, 0.25)
+    # ... and only this high above where the estimator started [m]: near the ground, lift-off hops
+    # and touchdowns change the acceleration faster than the compensation's ~0.4 s lag follows
+    acc_comp_min_height_m: float = 0.3
     k_mag: float = 0.02  # heading correction per magnetometer sample (fraction of the error)
     k_ev_att: float = 0.1  # attitude correction per vision sample
     ki_gyro: float = 0.15  # gyro-bias integral gain from the accelerometer [1/s^2 per unit error]
@@ -363,7 +366,7 @@ class FusionEstimator:
         ex = ey = ez = 0.0
         fn = math.sqrt(f[0] * f[0] + f[1] * f[1] + f[2] * f[2])
         ak = self.acc_kin_ned
-        if ak is None:
+        if ak is None or self.axes[2].x[0] > -p.acc_comp_min_height_m:
             f_ref, fr = (0.0, 0.0, -1.0), G_M_S2  # at rest or unaccelerated: gravity alone
         else:  # the specific force the vehicle's acceleration predicts, a - g (NED)
             f_ref = (ak[0], ak[1], ak[2] - G_M_S2)
