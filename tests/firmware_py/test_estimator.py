@@ -427,8 +427,9 @@ def test_sustained_acceleration_is_not_read_as_a_tilt(window_s):
     pitched nose down to match (8.7 deg: its thrust along body -z gives the acceleration): the
     accelerometer's specific force then points 8.7 deg away from "up". With the acceleration from
     GPS velocity differences (over acc_comp_window_s 0.5 s, the default) the tilt estimate holds it within
-    1 deg over the last 3 s (0.33 deg measured); without it (0) it is pulled towards level, 10.6 deg
-    off. (The gyro reads no rotation here: the tilt is learnt from the accelerometer alone.)"""
+    1.5 deg over the last 3 s (1.12 deg measured: the 0.15 m/s^2 noise dead zone takes 10 % off the
+    acceleration); without it (0) it is pulled towards level, 10.6 deg off. (The gyro reads no
+    rotation here: the tilt is learnt from the accelerometer alone.)"""
     acc, ramp_s = 1.5, 0.5
     pitch = -math.atan2(acc, 9.8)
 
@@ -450,6 +451,6 @@ def test_sustained_acceleration_is_not_read_as_a_tilt(window_s):
         if t >= 10.0:  # the last 3 s of the acceleration
             worst = max(worst, abs(st.euler_rad[1] - pitch))
     if window_s > 0.0:
-        assert math.degrees(worst) < 1.0, math.degrees(worst)
+        assert math.degrees(worst) < 1.5, math.degrees(worst)
     else:
         assert math.degrees(worst) > 5.0, math.degrees(worst)
