@@ -424,7 +424,7 @@ def test_with_vision_a_clipped_gyro_sample_is_corrected_by_the_next_capture(rese
 @pytest.mark.parametrize("window_s", [0.5, 0.0])
 def test_sustained_acceleration_is_not_read_as_a_tilt(window_s):
     """A vehicle that accelerates north, ramping to 1.5 m/s^2 in 0.5 s and holding it for 7.5 s,
-    pitched nose down to match (8.7 deg: its thrust along body -z gives the acceleration): the
+    pitched nose down to match (8.7 deg: its thrust along body -z gives the acceleration), 2 m up: the
     accelerometer's specific force then points 8.7 deg away from "up". With the acceleration from
     GPS velocity differences (over acc_comp_window_s 0.5 s, the default) the tilt estimate holds it within
     1.5 deg over the last 3 s (1.12 deg measured: the 0.15 m/s^2 noise dead zone takes 10 % off the
@@ -435,8 +435,11 @@ def test_sustained_acceleration_is_not_read_as_a_tilt(window_s):
 
     def truth(t):
         u = t - 5.0
-        if u <= 0.0:
-            return (0.0, 0.0, -2.0), (0.0, 0.0, 0.0), quat_from_euler_zyx(0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
+        if u <= 0.0:  # on the ground until 1 s, then a 2 s climb to 2 m (the compensation needs 0.3 m)
+            c = min(max(t - 1.0, 0.0), 2.0) * math.pi / 2.0
+            w = math.pi / 2.0 if 0.0 < c < math.pi else 0.0
+            pos, vel, a_d = (0.0, 0.0, -1.0 + math.cos(c)), (0.0, 0.0, -w * math.sin(c)), -w * w * math.cos(c)
+            return pos, vel, quat_from_euler_zyx(0.0, 0.0, 0.0), (0.0, 0.0, a_d)
         if u < ramp_s:
             a, v, p = acc * u / ramp_s, acc * u * u / (2 * ramp_s), acc * u ** 3 / (6 * ramp_s)
         else:
@@ -450,6 +453,7 @@ def test_sustained_acceleration_is_not_read_as_a_tilt(window_s):
     for t, _tr, st, _est in _fly("gps", 13.0, truth, params=FusionParams(acc_comp_window_s=window_s)):
         if t >= 10.0:  # the last 3 s of the acceleration
             worst = max(worst, abs(st.euler_rad[1] - pitch))
+    print(f"acc_comp_window_s {window_s}: worst tilt error {math.degrees(worst):.2f} deg")
     if window_s > 0.0:
         assert math.degrees(worst) < 1.5, math.degrees(worst)
     else:
