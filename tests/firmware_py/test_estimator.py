@@ -20,7 +20,8 @@ STEP_US = 2500
 def _fly(name: str, seconds: float, truth, *, seed: int = 0, tamper=None, gyro_bias=None,
          start_s: float = 0.0, home=ADAMA_HOME, faults=None, params=None):
     """Feed the estimator the sensor model's frames of the truth ``truth(t) -> (pos, vel, quat)``
-    (constant-velocity motion: specific force = -g up); yields (t, truth, estimate). ``start_s``:
+    (constant-velocity motion: specific force = -g up; or ``(pos, vel, quat, acc_ned)``: the
+    specific force is acc - g); yields (t, truth, estimate). ``start_s``:
     the sensors run from 0, the HAL and the estimator see them from then on (a firmware started
     on a plant already running); ``home`` None: the HAL takes it from the first GPS fix;
     ``gyro_bias`` (t_s, rad/s about x): a plant-side bias step (``SensorFaults``)."""
@@ -33,10 +34,11 @@ def _fly(name: str, seconds: float, truth, *, seed: int = 0, tamper=None, gyro_b
     for k in range(int(seconds * 400)):
         t_us = k * STEP_US
         t = t_us * 1e-6
-        pos, vel, q = truth(t)
+        pos, vel, q, *acc = truth(t)
+        a = acc[0] if acc else (0.0, 0.0, 0.0)
         rates = (0.0, 0.0, 0.0)
         fr = model.step(t_us, pos_ned_m=pos, vel_ned_m_s=vel, quat_wxyz=q, rates_body_rad_s=rates,
-                        specific_force_body_m_s2=rotate_ned_to_body(q, (0.0, 0.0, -9.8)))
+                        specific_force_body_m_s2=rotate_ned_to_body(q, (a[0], a[1], a[2] - 9.8)))
         if t_us < start_us:
             continue
         hal.put_fields(fr.time_us, fr.accel, fr.gyro, fr.mag, fr.abs_pressure_hpa, fr.fields_updated, fr.gps,
@@ -417,3 +419,42 @@ def test_with_vision_a_clipped_gyro_sample_is_corrected_by_the_next_capture(rese
         assert after < math.radians(0.3), math.degrees(after)
     else:
         assert after > math.radians(2.5), math.degrees(after)
+
+
+@pytest.mark.parametrize("window_s", [0.5, 0.0])
+def test_sustained_acceleration_is_not_read_as_a_tilt(window_s):
+    """A vehicle that accelerates north, ramping to 1.5 m/s^2 in 0.5 s and holding it for 7.5 s,
+    pitched nose down to match (8.7 deg: its thrust along body -z gives the acceleration), 2 m up: the
+    accelerometer's specific force then points 8.7 deg away from "up". With the acceleration from
+    GPS velocity differences (over acc_comp_window_s 0.5 s, the default) the tilt estimate holds it within
+    1.5 deg over the last 3 s (1.12 deg measured: the 0.15 m/s^2 noise dead zone takes 10 % off the
+    acceleration); without it (0) it is pulled towards level, 10.6 deg off. (The gyro reads no
+    rotation here: the tilt is learnt from the accelerometer alone.)"""
+    acc, ramp_s = 1.5, 0.5
+    pitch = -math.atan2(acc, 9.8)
+
+    def truth(t):
+        u = t - 5.0
+        if u <= 0.0:  # on the ground until 1 s, then a 2 s climb to 2 m (the compensation needs 0.3 m)
+            c = min(max(t - 1.0, 0.0), 2.0) * math.pi / 2.0
+            w = math.pi / 2.0 if 0.0 < c < math.pi else 0.0
+            pos, vel, a_d = (0.0, 0.0, -1.0 + math.cos(c)), (0.0, 0.0, -w * math.sin(c)), -w * w * math.cos(c)
+            return pos, vel, quat_from_euler_zyx(0.0, 0.0, 0.0), (0.0, 0.0, a_d)
+        if u < ramp_s:
+            a, v, p = acc * u / ramp_s, acc * u * u / (2 * ramp_s), acc * u ** 3 / (6 * ramp_s)
+        else:
+            w = u - ramp_s
+            a, v = acc, acc * ramp_s / 2 + acc * w
+            p = acc * ramp_s ** 2 / 6 + acc * ramp_s / 2 * w + 0.5 * acc * w * w
+        q = quat_from_euler_zyx(0.0, -math.atan2(a, 9.8), 0.0)
+        return (p, 0.0, -2.0), (v, 0.0, 0.0), q, (a, 0.0, 0.0)
+
+    worst = 0.0
+    for t, _tr, st, _est in _fly("gps", 13.0, truth, params=FusionParams(acc_comp_window_s=window_s)):
+        if t >= 10.0:  # the last 3 s of the acceleration
+            worst = max(worst, abs(st.euler_rad[1] - pitch))
+    print(f"acc_comp_window_s {window_s}: worst tilt error {math.degrees(worst):.2f} deg")
+    if window_s > 0.0:
+        assert math.degrees(worst) < 1.5, math.degrees(worst)
+    else:
+        assert math.degrees(worst) > 5.0, math.degrees(worst)
