@@ -215,6 +215,9 @@ class TruthTap:
         self._thread.start()
 
     def _run(self) -> None:
+        stamp = None  # a SYSTEM_TIME waiting for its SIM_STATE: both go in under one lock, adjacent,
+        # so that no vehicle message comes between them (the record pairs a truth with the stamp
+        # its sender sent just before it)
         while not self._stop.is_set():
             try:
                 m = self.conn.recv_match(type=list(self.TYPES), blocking=True, timeout=0.2)
@@ -222,11 +225,15 @@ class TruthTap:
                 return  # closed
             if m is None:
                 continue
-            buf = m.get_msgbuf()
+            if m.get_type() == "SYSTEM_TIME":
+                stamp = m
+                continue
+            msgs = [x for x in (stamp, m) if x is not None]
+            stamp = None
             with self._lock:
-                if buf:
-                    self._writer.write(buf)
-                self._feed(m, time.time())
+                self._writer.write_many([x.get_msgbuf() for x in msgs])
+                for x in msgs:
+                    self._feed(x, time.time())
             self.count += 1
 
     def close(self) -> None:

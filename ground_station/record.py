@@ -125,7 +125,8 @@ class FlightRecord:
             self._sim_state(msg)
             return
         if mtype == "SIMSTATE":  # ArduPilot's SITL: its truth in the vehicle's own stream
-            self._simstate(msg)
+            if self.truth_source == "SIMSTATE" or not self.truth:  # SIM_STATE, when there, wins
+                self._simstate(msg)
             return
         src_vehicle = self._is_vehicle(msg)
         if not src_vehicle:
@@ -147,6 +148,8 @@ class FlightRecord:
         self._vehicle_msg(msg, mtype, self.t_vehicle_s)
 
     def _sim_state(self, msg: Any) -> None:
+        if self.truth_source != "SIM_STATE":  # a log with both: the full truth replaces SIMSTATE's
+            self.truth, self.truth_vehicle_t, self.truth_source = [], [], "SIM_STATE"
         ts = self._truth_stamp
         own = ts is not None and ts[0] == self.messages - 1 and ts[1] == (msg.get_srcSystem(),
                                                                           msg.get_srcComponent())

@@ -114,6 +114,21 @@ class TlogWriter:
             if time.monotonic() - self._last_flush >= self._interval:
                 self._flush_locked()
 
+    def write_many(self, packets: list[bytes], t_us: int | None = None) -> None:
+        """Log several packets as adjacent records (no other writer's record between them)."""
+        if t_us is None:
+            t_us = int(time.time() * 1e6)
+        stamp = _TS.pack(int(t_us) & ~3)
+        with self._lock:
+            if self._closed:
+                return
+            for packet in packets:
+                if packet:
+                    self._f.write(stamp + bytes(packet))
+                    self.count += 1
+            if time.monotonic() - self._last_flush >= self._interval:
+                self._flush_locked()
+
     def _flush_locked(self) -> None:
         self._f.flush()
         self._last_flush = time.monotonic()

@@ -16,8 +16,10 @@ from __future__ import annotations
 import ctypes
 import hashlib
 import os
+import platform
 import shutil
 import subprocess
+import sys
 import sysconfig
 import tempfile
 from pathlib import Path
@@ -37,7 +39,8 @@ def _build() -> Path | None:
         cc = "cc"
         if shutil.which(cc) is None:
             return None
-    tag = hashlib.sha256(src + " ".join((cc, *_FLAGS)).encode()).hexdigest()[:16]
+    key = " ".join((cc, *_FLAGS, platform.machine(), sys.platform))  # a build per machine kind
+    tag = hashlib.sha256(src + key.encode()).hexdigest()[:16]
     cache = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "asmc-quad"
     for out_dir in (_SRC.parent / "__pycache__", cache):  # the second where the package is read-only
         lib = out_dir / f"_rk4_rigid.{tag}.so"
@@ -73,7 +76,10 @@ def load():
     _tried = True
     if os.environ.get("ASMC_PLANT_NATIVE", "1") == "0":
         return None
-    lib = _build()
+    try:
+        lib = _build()
+    except Exception:  # noqa: BLE001 - no source file, no home directory, ...: the Python step
+        return None
     if lib is None:
         return None
     try:

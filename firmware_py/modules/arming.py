@@ -12,6 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 from firmware_py.modules import commander as cm
+from firmware_py.modules import telemetry
 from mavlink_defs import dialect as d
 
 
@@ -24,7 +25,7 @@ def prearm_reason(v: Any) -> str | None:
         mode=v.mode, battery_pct=v.battery.remaining_pct(g("BATT_CAPACITY")),
         battery_low_pct=g("BATT_LOW_PCT") if v.params.get_int("FS_BATT_ENABLE") else None,
         estimator_ready=getattr(v.estimator, "ready", True),
-        gps_fix_type=getattr(getattr(v.estimator, "last_gps", None), "fix_type", None)))
+        gps_fix_type=telemetry.gps_fix_type(v.estimator)))
 
 
 def arm(v: Any, force: bool = False) -> tuple[bool, str]:

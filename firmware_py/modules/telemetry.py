@@ -250,7 +250,7 @@ def _gps_raw(v: Any, now_s: float) -> Any | None:
         return None
     e = getattr(v, "estimator", None)
     if e is not None and hasattr(e, "last_gps"):
-        return _gps_raw_fix(v, e.last_gps, f)
+        return _gps_raw_fix(v, e, f)
     g = _global_fields(s, f)
     if g is None:
         return None
@@ -263,9 +263,33 @@ def _gps_raw(v: Any, now_s: float) -> Any | None:
                                     _clip(gs * 100, 0, 65534), cog, 12)
 
 
-def _gps_raw_fix(v: Any, g: Any, f: Any) -> Any | None:
-    if g is None:  # no receiver (vision only) or no fix yet
+#: A fix whose time of validity is this much older than the estimator's time is no fix any more
+#: (the receiver stopped sending: 10 fixes at 10 Hz; its latency is 0.1-0.2 s).
+GPS_STALE_US = 1_000_000
+
+
+def gps_fix_type(e: Any) -> int | None:
+    """The receiver's fix type now: its last fix's, NO_FIX (1) when that is older than
+    :data:`GPS_STALE_US`, None without a receiver seen (ideal, mocap)."""
+    g = getattr(e, "last_gps", None)
+    if g is None:
+        return None
+    t = getattr(e, "t_us", None)
+    if t is not None and t - g.time_us > GPS_STALE_US:
+        return d.GPS_FIX_TYPE_NO_FIX
+    return g.fix_type
+
+
+def _gps_raw_fix(v: Any, e: Any, f: Any) -> Any | None:
+    """GPS_RAW_INT as PX4 and ArduPilot fill it: ``eph``/``epv`` are the dilutions of precision
+    (x100; not modelled here: UINT16_MAX, unknown), ``h_acc``/``v_acc`` the receiver's reported
+    accuracies [mm]."""
+    g = e.last_gps
+    if g is None:  # no receiver (vision only)
         return v.mav.gps_raw_int_encode(0, d.GPS_FIX_TYPE_NO_GPS, 0, 0, 0, 65535, 65535, 65535, 65535, 255)
+    if gps_fix_type(e) == d.GPS_FIX_TYPE_NO_FIX:  # the receiver went silent: no position to show
+        return v.mav.gps_raw_int_encode(int(e.t_us), d.GPS_FIX_TYPE_NO_FIX, 0, 0, 0, 65535, 65535, 65535,
+                                        65535, 255)
     lat_deg, lon_deg, alt_m = f.to_global(*g.pos_ned_m)
     ints = _int32_fields(lat_deg * 1e7, lon_deg * 1e7, alt_m * 1000.0)
     if ints is None:
@@ -273,9 +297,9 @@ def _gps_raw_fix(v: Any, g: Any, f: Any) -> Any | None:
     vn, ve, _ = g.vel_ned_m_s
     gs = math.hypot(vn, ve)
     cog = int(round(math.degrees(math.atan2(ve, vn)) % 360.0 * 100)) % 36000 if gs > 0.1 else 65535
-    return v.mav.gps_raw_int_encode(g.time_us, g.fix_type, *ints, _clip(g.eph_m * 100, 0, 65534),
-                                    _clip(g.epv_m * 100, 0, 65534), _clip(gs * 100, 0, 65534), cog,
-                                    _clip(g.satellites, 0, 254))
+    return v.mav.gps_raw_int_encode(g.time_us, g.fix_type, *ints, 65535, 65535, _clip(gs * 100, 0, 65534),
+                                    cog, _clip(g.satellites, 0, 254), 0, _clip(g.eph_m * 1000, 0, 2**31 - 1),
+                                    _clip(g.epv_m * 1000, 0, 2**31 - 1))
 
 
 def _extended_sys_state(v: Any, now_s: float) -> Any:
@@ -379,7 +403,7 @@ def _ekf_status_report(v: Any, now_s: float) -> Any | None:
     flags = _estimator_flags(e)
     if not e.att_ok:
         flags |= d.EKF_UNINITIALIZED
-    if e.test_ratio["gps_pos"] > 1.0:  # the last GPS position was outside the gate
+    if _ratio(e, ("gps_pos",), (0, 1)) > 1.0:  # the last GPS position was outside the gate (N or E)
         flags |= d.EKF_GPS_GLITCHING
     vel = math.sqrt(_ratio(e, ("gps_vel",), (0, 1, 2)))
     horiz = math.sqrt(_ratio(e, ("mocap", "gps_pos"), (0, 1)))

@@ -88,10 +88,20 @@ def test_gps_glitch_is_rejected_by_the_gate():
             return raw._replace(gps=g._replace(pos_ned_m=(g.pos_ned_m[0] + 20.0, *g.pos_ned_m[1:])))
         return raw
 
+    from types import SimpleNamespace
+
+    from firmware_py.modules import telemetry
+    from mavlink_defs import dialect as D
+
     err_before = err_during = 0.0
     rejected_before = 0
+    glitching = []  # EKF_STATUS_REPORT's GPS_GLITCHING flag, per GPS fix
+    mav = D.MAVLink(None, srcSystem=1, srcComponent=1)
     for t, (pos, _, _), st, est in _fly("gps", 26.0, lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q),
                                         tamper=glitch):
+        if est.last_raw.gps is not None and t > 5.0:
+            m = telemetry.build("EKF_STATUS_REPORT", SimpleNamespace(estimator=est, mav=mav), t)
+            glitching.append((t, bool(m.flags & D.EKF_GPS_GLITCHING)))
         e = abs(st.pos_ned_m[0] - pos[0])
         if 10.0 < t < 20.0:
             err_before = max(err_before, e)
@@ -101,6 +111,9 @@ def test_gps_glitch_is_rejected_by_the_gate():
             err_during = max(err_during, e)
     assert est.rejected["gps"] >= 45 + rejected_before  # every glitched fix (10 Hz x 5 s)
     assert err_during < err_before + 0.5, (err_before, err_during)
+    # a glitch on the north axis alone sets GPS_GLITCHING (the ratio of N or E, not of the last axis)
+    assert sum(g for t, g in glitching if 20.3 <= t < 25.0) >= 40
+    assert not any(g for t, g in glitching if t < 20.0)
 
 
 def test_gyro_bias_step_is_absorbed():

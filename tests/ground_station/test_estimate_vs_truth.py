@@ -84,6 +84,15 @@ def test_ardupilot_simstate_gives_horizontal_position_and_attitude_only():
                                  int(round(lat * 1e7)), int(round(lon * 1e7)))
         rec.feed(_decode(ss.pack(veh), gcs))
     assert rec.truth_source == "SIMSTATE" and len(rec.truth) == 40
+    # a log with both truths keeps SIM_STATE's full one (ArduPilot's SITL can send both)
+    both = FlightRecord()
+    both.feed(_decode(hb.pack(veh), gcs))
+    both.feed(_decode(veh.attitude_encode(100, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0).pack(veh), gcs))
+    both.feed(_decode(ss.pack(veh), gcs))
+    sim_state = veh.sim_state_encode(1.0, *(0.0,) * 12, 8.54, 39.27, 1712.0, *(0.0,) * 5)
+    for m in (sim_state, ss, sim_state):
+        both.feed(_decode(m.pack(veh), gcs))
+    assert both.truth_source == "SIM_STATE" and len(both.truth) == 2 and both.truth[0][3] == 1712.0
     evt = estimate_vs_truth(rec, ADAMA_HOME)
     rp, rv, ra = evt["rms"]["pos"], evt["rms"]["vel"], evt["rms"]["att"]
     assert rp[0] == pytest.approx(0.2, abs=0.02) and rp[1] < 0.02 and math.isnan(rp[2])

@@ -184,8 +184,9 @@ def test_native_rigid_step_is_bit_identical_to_the_python_one():
     from sitl import _native
     from sitl.plant import GustParams
 
-    if _native.load() is None:  # only where no C compiler exists (CI and this machine have gcc)
-        assert shutil.which("cc") is None and shutil.which(os.environ.get("CC", "cc")) is None, \
+    if _native.load() is None:  # only where switched off or no C compiler exists (CI has gcc)
+        off = os.environ.get("ASMC_PLANT_NATIVE") == "0"
+        assert off or (shutil.which("cc") is None and shutil.which(os.environ.get("CC", "cc")) is None), \
             "a C compiler exists but the plant's kernel did not build or load"
         assert _native.BACKEND == "python" and Plant()._nk is None
         return

@@ -315,7 +315,9 @@ def test_gps_raw_int_is_the_receivers_fix(profile: str) -> None:
     g = sensor_profile(profile).gps
     m = raw[-1]
     assert (m.fix_type, m.satellites_visible) == (g.fix_type, g.satellites)
-    assert m.eph == max(1, round(math.hypot(g.gm_sigma_ne_m, g.white_ne_m) * 100))
+    # eph/epv are dilutions of precision (not modelled: unknown); h_acc the reported accuracy [mm]
+    assert (m.eph, m.epv) == (65535, 65535)
+    assert m.h_acc == 10 * max(1, round(math.hypot(g.gm_sigma_ne_m, g.white_ne_m) * 100))
     est = [m for _, m in sim.received if m.get_type() == "GLOBAL_POSITION_INT"][-1]
     d_m = math.hypot(m.lat - est.lat, (m.lon - est.lon) * math.cos(math.radians(m.lat * 1e-7))) * 0.0111
     assert d_m < 5.0  # the same place within the receiver's error ...
@@ -342,3 +344,29 @@ def test_arming_is_refused_on_a_2d_gps_fix_and_says_so() -> None:
     sim.sample_filter = None
     sim.run_s(1.5)
     assert sim.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0).result == D.MAV_RESULT_ACCEPTED
+
+
+def test_a_silent_gps_is_no_fix_in_gps_raw_int_and_at_pre_arm() -> None:
+    """The receiver stops sending (the HAL gets no HIL_GPS): after 1 s GPS_RAW_INT says NO_FIX
+    instead of repeating the last 3D fix, and arming is refused for the GPS, not only for the
+    estimator."""
+    from sitl.plant import Plant, VehicleParams
+    from sitl.sim import InProcessSitl
+
+    sim = InProcessSitl(Plant(VehicleParams.for_mass(0.5), physics_hz=1200), sensors="gps")
+    assert sim.run_s(5.0, until=lambda: sim.stack.estimator.ready)
+    sim.sample_filter = lambda fr: fr._replace(gps=None)
+    sim.run_s(0.5)
+    sim.poll_gcs()
+    assert [m for _, m in sim.received if m.get_type() == "GPS_RAW_INT"][-1].fix_type == D.GPS_FIX_TYPE_3D_FIX
+    sim.run_s(1.5)
+    sim.poll_gcs()
+    n0 = len(sim.received)
+    sim.run_s(1.0)
+    a = sim.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    sim.poll_gcs()
+    raw = [m for _, m in sim.received[n0:] if m.get_type() == "GPS_RAW_INT"]
+    assert raw and all(m.fix_type == D.GPS_FIX_TYPE_NO_FIX and m.lat == 0 for m in raw)
+    assert a.result == D.MAV_RESULT_FAILED
+    texts = [m.text for _, m in sim.received if m.get_type() == "STATUSTEXT"]
+    assert "PreArm: GPS fix too low (fix type 1, need 3D)" in texts, texts
