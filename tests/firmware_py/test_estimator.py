@@ -381,26 +381,35 @@ def test_a_stopped_source_no_longer_reports_its_last_test_ratio():
                   ("mocap", "gps_pos"), (0, 1)) == 0.0
 
 
+def _one_clipped_gyro_sample(profile: str, t_clip_s: float, t_end_s: float, t_after_s: float, detect: bool):
+    """At rest on ``profile`` for ``t_end_s``, one gyro sample at the +-2000 deg/s range limit about
+    x at ``t_clip_s``; returns (the attitude error [rad] at the last sample after ``t_after_s``, the
+    estimator). ``detect``
+    False: clip detection off (``gyro_clip_rad_s`` infinite)."""
+    q = (1.0, 0.0, 0.0, 0.0)
+    rng = math.radians(2000.0)
+
+    def clip(t, raw):
+        if abs(t - t_clip_s) < 1e-9:
+            return raw._replace(gyro_rad_s=(rng, *raw.gyro_rad_s[1:]))
+        return raw
+
+    params = FusionParams() if detect else FusionParams(gyro_clip_rad_s=math.inf)
+    after = est = None
+    for t, _, st, est in _fly(profile, t_end_s, lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q),  # noqa: B007 (the last one is returned)
+                              tamper=clip, params=params):
+        if t > t_after_s:
+            after = _att_err(q, st)
+    return after, est
+
+
 @pytest.mark.parametrize("relevel", [True, False])
 def test_a_clipped_gyro_sample_is_followed_by_a_relevel(relevel):
     """At rest, one gyro sample reads the range limit about x (as when the plant's contact snaps a
     tilted vehicle level faster than the gyro's +-2000 deg/s): the estimate turns 5 deg that did not
     happen. The accelerometer over the next 25 ms re-levels it (< 0.5 deg 50 ms later); without the
     re-level (clip detection off) the error stays above 4 deg."""
-    q = (1.0, 0.0, 0.0, 0.0)
-    rng = math.radians(2000.0)
-
-    def clip(t, raw):
-        if abs(t - 3.0) < 1e-9:
-            return raw._replace(gyro_rad_s=(rng, *raw.gyro_rad_s[1:]))
-        return raw
-
-    params = FusionParams() if relevel else FusionParams(gyro_clip_rad_s=math.inf)
-    after = None
-    for t, _, st, est in _fly("gps", 3.06, lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q), tamper=clip,  # noqa: B007
-                              params=params):
-        if t > 3.05:
-            after = _att_err(q, st)
+    after, est = _one_clipped_gyro_sample("gps", 3.0, 3.06, 3.05, relevel)
     if relevel:
         assert est.gyro_clips == 1 and est.clip_relevels == 1
         assert after < math.radians(0.5), math.degrees(after)
@@ -413,20 +422,7 @@ def test_with_vision_a_clipped_gyro_sample_is_corrected_by_the_next_capture(rese
     """mocap at rest, one gyro sample at the range limit: the first vision capture after it
     corrects the whole 5 deg at once (< 0.3 deg 25 ms later); at the usual tenth per capture
     (clip detection off) more than 2.5 deg remain then."""
-    q = (1.0, 0.0, 0.0, 0.0)
-    rng = math.radians(2000.0)
-
-    def clip(t, raw):
-        if abs(t - 2.0) < 1e-9:
-            return raw._replace(gyro_rad_s=(rng, *raw.gyro_rad_s[1:]))
-        return raw
-
-    params = FusionParams() if reset else FusionParams(gyro_clip_rad_s=math.inf)
-    after = None
-    for t, _, st, est in _fly("mocap", 2.03, lambda t: ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), q), tamper=clip,  # noqa: B007
-                              params=params):
-        if t > 2.024:
-            after = _att_err(q, st)
+    after, est = _one_clipped_gyro_sample("mocap", 2.0, 2.03, 2.024, reset)
     if reset:
         assert est.gyro_clips == 1 and est.clip_relevels == 1
         assert after < math.radians(0.3), math.degrees(after)
