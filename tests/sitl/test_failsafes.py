@@ -84,7 +84,14 @@ def test_gcs_loss_in_flight_returns_to_launch(tmp_path, speedup):
             gcs.pump(0.05)
             text = next((m for m in gcs.msgs[since:] if m.get_type() == "STATUSTEXT"
                          and "GCS heartbeat lost" in m.text), None)
-        assert text is not None, "no GCS-loss failsafe within 12 s"
+        if text is None:  # say what the vehicle was doing instead (a flake seen once in CI)
+            hbs = [m for m in gcs.msgs[since:] if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1]
+            last = hbs[-1] if hbs else None
+            texts = [m.text for m in gcs.msgs if m.get_type() == "STATUSTEXT"][-8:]
+            raise AssertionError(
+                f"no GCS-loss failsafe within 12 s: last heartbeat mode {getattr(last, 'custom_mode', None)} "
+                f"base_mode {getattr(last, 'base_mode', None)} status {getattr(last, 'system_status', None)}; "
+                f"packets lost by sequence {gcs.conn.mav_loss} of {gcs.conn.mav_count}; texts {texts}")
         dt = time.monotonic() - t_quiet
         assert text.severity == D.MAV_SEVERITY_CRITICAL and "RTL" in text.text
         assert 4.5 <= dt < 7.5, dt  # FS_GCS_TIMEOUT 5 s of wall time (the last heartbeat was <= 0.5 s before)
