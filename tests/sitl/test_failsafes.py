@@ -85,7 +85,8 @@ def test_gcs_loss_in_flight_returns_to_launch(tmp_path, speedup):
             text = next((m for m in gcs.msgs[since:] if m.get_type() == "STATUSTEXT"
                          and "GCS heartbeat lost" in m.text), None)
         if text is None:  # say what the vehicle was doing instead (a flake seen once in CI)
-            hbs = [m for m in gcs.msgs[since:] if m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1]
+            hbs = [m for m in gcs.msgs[since:] if m.get_type() == "HEARTBEAT"
+                   and m.get_srcComponent() == 1]
             last = hbs[-1] if hbs else None
             texts = [m.text for m in gcs.msgs if m.get_type() == "STATUSTEXT"][-8:]
             raise AssertionError(
