@@ -90,7 +90,8 @@ def test_gcs_loss_in_flight_returns_to_launch(tmp_path, speedup):
             last = hbs[-1] if hbs else None
             texts = [m.text for m in gcs.msgs if m.get_type() == "STATUSTEXT"][-8:]
             raise AssertionError(
-                f"no GCS-loss failsafe within 12 s: last heartbeat mode {getattr(last, 'custom_mode', None)} "
+                "no GCS-loss failsafe within 12 s: last heartbeat mode "
+                f"{getattr(last, 'custom_mode', None)} "
                 f"base_mode {getattr(last, 'base_mode', None)} status {getattr(last, 'system_status', None)}; "
                 f"packets lost by sequence {gcs.conn.mav_loss} of {gcs.conn.mav_count}; texts {texts}")
         dt = time.monotonic() - t_quiet
