@@ -92,7 +92,8 @@ def test_gcs_loss_in_flight_returns_to_launch(tmp_path, speedup):
             raise AssertionError(
                 "no GCS-loss failsafe within 12 s: last heartbeat mode "
                 f"{getattr(last, 'custom_mode', None)} "
-                f"base_mode {getattr(last, 'base_mode', None)} status {getattr(last, 'system_status', None)}; "
+                f"base_mode {getattr(last, 'base_mode', None)} "
+                f"status {getattr(last, 'system_status', None)}; "
                 f"packets lost by sequence {gcs.conn.mav_loss} of {gcs.conn.mav_count}; texts {texts}")
         dt = time.monotonic() - t_quiet
         assert text.severity == D.MAV_SEVERITY_CRITICAL and "RTL" in text.text
