@@ -59,8 +59,8 @@ roll/pitch were scaled; ``sat_yaw`` yaw was reduced; ``saturated`` any of them. 
 is the forward map of what is actually commanded.
 
 Everything on the flight path (construction included: a changed parameter rebuilds the mixer in
-flight) uses plain floats; numpy only in the vectorised reference :func:`mix_reference` that the
-tests compare against.
+flight) uses plain floats. The tests compare it with an independent vectorised numpy model (bisection),
+``tests/support/oracles.py`` ``mix_reference``, kept out of ``firmware_py/`` (no numpy here).
 """
 
 from __future__ import annotations
@@ -75,7 +75,6 @@ __all__ = [
     "MixerConfig",
     "MixerOutput",
     "geometry_factors",
-    "mix_reference",
     "rotor_gyro_sum_rad_s",
     "saturation_bits",
 ]
@@ -361,89 +360,3 @@ class Mixer:
             sat_yaw=s_yaw,
             saturated=s_up or s_lo or s_rp or s_yaw,
         )
-
-
-# --------------------------------------------------------------------------------------------
-# Vectorised numpy reference model (tests / analysis; independent method: bisection)
-# --------------------------------------------------------------------------------------------
-def mix_reference(config: MixerConfig, u, *, iterations: int = 80) -> dict:
-    """Reference of :meth:`Mixer.mix` for an (N, 4) array of demands ``(U1, U2, U3, U4)``.
-
-    Same priority, computed differently: ``np.linalg.solve`` of eq. 3.44 for the unsaturated
-    case, bisection for the roll/pitch fraction ``r`` and the yaw fraction ``k``.  Returns a
-    dict of arrays: ``omega_sq`` (N, 4), ``u_achieved`` (N, 4), ``r`` (N,), ``k`` (N,),
-    ``u1`` (N,) (the thrust kept), ``ok`` (N,) (demand met without saturation).
-    """
-    import numpy as np
-
-    g = np.array(geometry_factors(config.geometry), dtype=float)
-    b, d, l_arm = config.b_n_s2, config.d_n_m_s2, config.arm_m
-    m = np.vstack([np.full(4, b), b * l_arm * g[:, 0], b * l_arm * g[:, 1], d * g[:, 2]])
-    u = np.atleast_2d(np.asarray(u, dtype=float))
-    lo, hi = config.omega_min_rad_s ** 2, config.omega_max_rad_s ** 2
-    eye = np.eye(4)
-    cols = np.linalg.solve(m, eye)  # columns: response of w^2 to unit U1..U4
-    cT = cols[:, 0]
-    tt = u[:, 1:2] * cols[:, 1] + u[:, 2:3] * cols[:, 2]  # (N, 4) roll/pitch part
-    yy = u[:, 3:4] * cols[:, 3]
-    w_full = np.linalg.solve(m, u.T).T
-    ok = np.all((w_full >= lo) & (w_full <= hi), axis=1)
-
-    r = _bisect_roll_pitch(tt, cT, lo, hi, iterations)
-    a_r, c_r = _thrust_interval(r, tt, cT, lo, hi)
-    u1 = np.clip(u[:, 0], a_r, np.maximum(a_r, c_r))
-    base = u1[:, None] * cT + r[:, None] * tt
-    k = _bisect_yaw(base, yy, lo, hi, iterations)
-    w = np.clip(base + k[:, None] * yy, lo, hi)
-    w = np.where(ok[:, None], w_full, w)
-    r = np.where(ok, 1.0, r)
-    k = np.where(ok, 1.0, k)
-    u1 = np.where(ok, u[:, 0], u1)
-    return {"omega_sq": w, "u_achieved": w @ m.T, "r": r, "k": k, "u1": u1, "ok": ok}
-
-
-def _thrust_interval(r, tt, cT, lo: float, hi: float):
-    """Per demand, the thrust interval [N] in which every rotor fits at roll/pitch fraction r."""
-    a = (lo - r[:, None] * tt) / cT
-    c = (hi - r[:, None] * tt) / cT
-    return a.max(axis=1), c.min(axis=1)
-
-
-def _bisect_roll_pitch(tt, cT, lo: float, hi: float, iterations: int):
-    """Largest roll/pitch fraction r in [0, 1] with a non-empty thrust interval, by bisection."""
-    import numpy as np
-
-    n = tt.shape[0]
-    r_lo = np.zeros(n)
-    r_hi = np.ones(n)
-    a1, c1 = _thrust_interval(r_hi, tt, cT, lo, hi)
-    full = a1 <= c1
-    r_lo[full] = 1.0
-    for _ in range(iterations):
-        mid = 0.5 * (r_lo + r_hi)
-        a_m, c_m = _thrust_interval(mid, tt, cT, lo, hi)
-        feas = a_m <= c_m
-        r_lo = np.where(feas & ~full, mid, r_lo)
-        r_hi = np.where(feas | full, r_hi, mid)
-    return r_lo
-
-
-def _bisect_yaw(base, yy, lo: float, hi: float, iterations: int):
-    """Largest yaw fraction k in [0, 1] for which ``base + k yy`` fits every rotor, by bisection."""
-    import numpy as np
-
-    def yaw_fits(k):
-        ww = base + k[:, None] * yy
-        return np.all((ww >= lo - 1e-12 * hi) & (ww <= hi * (1 + 1e-12)), axis=1)
-
-    n = base.shape[0]
-    k_lo = np.zeros(n)
-    k_hi = np.ones(n)
-    one = yaw_fits(k_hi)
-    k_lo[one] = 1.0
-    for _ in range(iterations):
-        mid = 0.5 * (k_lo + k_hi)
-        f = yaw_fits(mid) & ~one
-        k_lo = np.where(f, mid, k_lo)
-        k_hi = np.where(f | one, k_hi, mid)
-    return k_lo

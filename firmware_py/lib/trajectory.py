@@ -10,8 +10,8 @@ six coefficients are fixed by position, velocity and acceleration at both ends (
   (eq. 4.7/4.8) for *general* boundary conditions, in plain Python floats (no numpy): it runs
   in the firmware mission executor.  It divides only by ``T`` once (``1/T``) and builds the
   higher inverse powers by multiplication.
-* :func:`quintic_coeffs_matrix` solves the same system with ``numpy.linalg.solve`` exactly as
-  printed in eq. 4.7 (unknowns ordered ``c5..c0``); it is the reference for the tests.
+* The tests' reference solves the same system with ``numpy.linalg.solve`` exactly as printed in
+  eq. 4.7 (``tests/support/oracles.py`` ``quintic_coeffs_matrix``; no numpy in ``firmware_py/``).
 * :func:`eval_quintic` evaluates position, velocity, acceleration and jerk by Horner's rule.
 * :class:`MinJerkTrajectory` chains segments through waypoints (rest-to-rest by default, as
   in the thesis) and samples them fast: coefficients of all derivatives are precomputed per
@@ -46,7 +46,6 @@ __all__ = [
     "eval_quintic",
     "min_duration_s",
     "quintic_coeffs",
-    "quintic_coeffs_matrix",
     "square_trajectory",
     "thesis_trajectory",
 ]
@@ -96,33 +95,6 @@ def quintic_coeffs(
     c4 = -15.0 * h * i4 + (7.0 * v1 + 8.0 * v0) * i3 + (1.5 * a0 - a1) * i2
     c5 = 6.0 * h * i5 - 3.0 * (v1 + v0) * i4 + 0.5 * (a1 - a0) * i3
     return (float(p0), float(v0), 0.5 * a0, c3, c4, c5)
-
-
-def quintic_coeffs_matrix(
-    p0: float, v0: float, a0: float, p1: float, v1: float, a1: float, duration_s: float
-) -> Coeffs:
-    """Reference solution of eq. 4.7/4.8, ``C = A^-1 B``, with numpy; returns ``(c0, ..., c5)``.
-
-    The rows of ``A`` follow the thesis: p(0), p(T), v(0), v(T), a(0), a(T); the unknowns are
-    ordered ``c5..c0`` as printed.  General boundary values replace the thesis's zeros in B.
-    """
-    import numpy as np
-
-    T = _check_duration("quintic_coeffs_matrix", duration_s)
-    A = np.array(
-        [
-            [0, 0, 0, 0, 0, 1],
-            [T**5, T**4, T**3, T**2, T, 1],
-            [0, 0, 0, 0, 1, 0],
-            [5 * T**4, 4 * T**3, 3 * T**2, 2 * T, 1, 0],
-            [0, 0, 0, 2, 0, 0],
-            [20 * T**3, 12 * T**2, 6 * T, 2, 0, 0],
-        ],
-        dtype=float,
-    )
-    B = np.array([p0, p1, v0, v1, a0, a1], dtype=float)
-    c5_to_c0 = np.linalg.solve(A, B)
-    return tuple(float(c) for c in c5_to_c0[::-1])  # type: ignore[return-value]
 
 
 def eval_quintic(coeffs: Sequence[float], t_s: float, duration_s: float | None = None):

@@ -402,40 +402,6 @@ class FusionEstimator:
         self.q = q
         return wx, wy, wz
 
-    def _acc_from_gps(self, g: GpsSample) -> None:
-        """Acceleration compensation of the tilt correction (ArduPilot's DCM and PX4's
-        attitude_estimator_q, ATT_ACC_COMP, do the same): the vehicle's acceleration from GPS
-        velocities ``acc_comp_window_s`` apart (the newest fix against the oldest in that window of
-        a 16-fix ring), shrunk towards zero by ``acc_comp_dead_m_s2`` so that the difference's noise
-        does not tilt a vehicle at rest, so that a sustained acceleration is not read as a tilt. Its
-        lag (the fix's latency plus half the window) is a fraction of a second, short beside the
-        tilt correction's 1 / kp_acc = 2 s."""
-        p = self.p
-        self._gps_vel_last_us = g.time_us
-        hist, n = self._gps_vel_hist, len(self._gps_vel_hist)
-        hist[self._gps_vel_k % n] = (g.time_us, g.vel_ned_m_s)
-        self._gps_vel_k += 1
-        if p.acc_comp_window_s <= 0.0 or g.fix_type < 3:
-            self.acc_kin_ned = None
-            return
-        old = None
-        for back in range(1, min(n, self._gps_vel_k)):
-            h = hist[(self._gps_vel_k - 1 - back) % n]
-            if g.time_us - h[0] > p.acc_comp_window_s * 1e6 + 1e3:
-                break
-            old = h
-        if old is None or g.time_us - old[0] < 0.5 * p.acc_comp_window_s * 1e6:
-            self.acc_kin_ned = None  # fixes too sparse for a derivative
-            return
-        dt = (g.time_us - old[0]) * 1e-6
-        v, v0 = g.vel_ned_m_s, old[1]
-        an, ae, ad = (v[0] - v0[0]) / dt, (v[1] - v0[1]) / dt, (v[2] - v0[2]) / dt
-        dh, dv = p.acc_comp_dead_m_s2
-        ah = math.hypot(an, ae)
-        kh = max(0.0, 1.0 - dh / ah) if ah > 0.0 else 0.0
-        ad = math.copysign(max(0.0, abs(ad) - dv), ad)
-        self.acc_kin_ned = (kh * an, kh * ae, ad)
-
     def _vision_attitude(self, mc, j: int) -> None:
         """Vision attitude at the measurement's time (history index j): rotate the estimate now
         by a fraction of the error then, and integrate it into the gyro bias."""
@@ -552,7 +518,7 @@ class FusionEstimator:
         self.last_raw = raw  # for tools comparing with the truth (sitl.estimator_check)
         if raw.gps is not None:
             self.last_gps = raw.gps
-            self._acc_from_gps(raw.gps)
+            fusion.acc_from_gps(self, raw.gps)
         elif self.acc_kin_ned is not None and t - self._gps_vel_last_us > 1_000_000:
             self.acc_kin_ned = None  # no fix for 1 s: gravity alone again
         if not self.att_ok:

@@ -6,13 +6,13 @@ import math
 
 import numpy as np
 import pytest
+from oracles import mix_reference
 
 from firmware_py.lib.mixer import (
     GEOMETRIES,
     Mixer,
     MixerConfig,
     geometry_factors,
-    mix_reference,
     rotor_gyro_sum_rad_s,
 )
 

@@ -6,6 +6,7 @@ import math
 import random
 
 import pytest
+from oracles import quintic_coeffs_matrix
 
 from firmware_py.lib.trajectory import (
     PEAK_ACC_FACTOR,
@@ -15,7 +16,6 @@ from firmware_py.lib.trajectory import (
     eval_quintic,
     min_duration_s,
     quintic_coeffs,
-    quintic_coeffs_matrix,
     square_trajectory,
     thesis_trajectory,
 )
