@@ -46,6 +46,7 @@ from typing import Any
 import mavlink_defs
 from firmware_py.lib.scheduler import Scheduler, TaskSpec
 from firmware_py.modules.estimator import make_estimator
+from firmware_py.modules.imu_monitor import ImuConsistency
 from firmware_py.params import ParamStore
 
 GCS_EVERY_STEPS = 8
@@ -120,6 +121,7 @@ class FlightStack:
         # "passthrough" (sensor profile ideal: the simulator's truth) or "fusion" (raw sensors)
         self.estimator = make_estimator(estimator, float(params.get("ATT_RATE_HZ")),
                                         params.get_int("EKF_HGT_REF"))
+        self.imu_monitor = ImuConsistency()  # the two IMUs compared (raw profiles with a second IMU)
         self.scheduler = Scheduler(self._task_specs())
         self.state = None
         self.omega_cmd: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
@@ -155,6 +157,7 @@ class FlightStack:
                                              controller_name=self.controller_name, security=self.security)
         self.vehicle.set_task_stats_source(self.task_stat)
         self.vehicle.estimator = self.estimator  # pre-arm readiness, ESTIMATOR_STATUS
+        self.vehicle.imu_monitor = self.imu_monitor  # pre-arm IMU consistency
         where = f"home {home[0]:.7f} {home[1]:.7f} {home[2]:.2f} m" if home else "no home yet"
         self.say(f"vehicle up: sysid {self.sysid}, controller {self.controller_name}, {where}")
 
@@ -268,7 +271,10 @@ class FlightStack:
             self.say(f"sensor data again at {time_us * 1e-6:.3f} s")
         self.now_us = time_us
         motors = self.motors
-        self.state = self.estimator.update(self.sensors.sample(), motors.last_omega_rad_s)
+        sample = self.sensors.sample()
+        self.state = self.estimator.update(sample, motors.last_omega_rad_s)
+        if getattr(sample, "imu2", None) is not None:  # a second-IMU sample (50 Hz): compare the two
+            self.imu_monitor.update(sample, self.params.get("ARMING_ACCTHRESH"))
         self.scheduler.tick(time_us)
         if motors.last_time_us != time_us:  # attitude not due this step: hold the command
             motors.write(time_us, self.omega_cmd, bool(v.armed))

@@ -157,7 +157,9 @@ class RawSensors(NamedTuple):
 
     gyro_rad_s / accel_m_s2: body FRD (accel = specific force); mag_gauss: body FRD, None when
     not updated this step; baro_alt_m: pressure altitude AMSL [m] from abs_pressure (ISA), None
-    when not updated; gps / mocap: a measurement that arrived this step, else None."""
+    when not updated; gps / mocap: a measurement that arrived this step, else None. imu2: the
+    second IMU's (accel_m_s2, gyro_rad_s), body FRD, when it published this step (HIL_SENSOR with
+    ``id`` 1, at a lower rate), else None: only the IMU-consistency monitor reads it."""
 
     time_us: int
     gyro_rad_s: tuple[float, float, float]
@@ -166,3 +168,4 @@ class RawSensors(NamedTuple):
     baro_alt_m: float | None
     gps: GpsSample | None
     mocap: MocapSample | None
+    imu2: tuple[tuple[float, float, float], tuple[float, float, float]] | None = None

@@ -141,7 +141,8 @@ class HilPacketBuilder:
 
     def build_raw(self, fr) -> bytes:
         """The non-ideal profiles' datagram (``sitl.sensors.SensorFrames``): [HIL_GPS], [ODOMETRY],
-        then HIL_SENSOR (the step trigger) -- no truth message."""
+        [HIL_SENSOR id 1: the second IMU], then HIL_SENSOR id 0 (the step trigger) -- no truth
+        message."""
         mav = self.mav
         buf = b""
         if fr.gps is not None:
@@ -156,6 +157,8 @@ class HilPacketBuilder:
             cov = [nan] + [0.0] * 20
             buf += self._odom(t, self._frame_local_ned, self._frame_body_frd, x, y, z, list(q), nan, nan, nan,
                               nan, nan, nan, cov, cov, 0, self._est_mocap, 100).pack(mav)
+        if fr.imu2 is not None:  # the second IMU: HIL_SENSOR id 1, accel and gyro only, before the trigger
+            buf += self._sensor(fr.time_us, *fr.imu2, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0x3F, 1).pack(mav)
         buf += self._sensor(fr.time_us, *fr.accel, *fr.gyro, *fr.mag, fr.abs_pressure_hpa, 0.0,
                             fr.pressure_alt_m, fr.temperature_c, fr.fields_updated, 0).pack(mav)
         return buf

@@ -127,12 +127,20 @@ class SensorFaults:
     gyro_bias_step: tuple[float, tuple[float, float, float]] | None = None
     gps_glitch: tuple[float, float, tuple[float, float, float]] | None = None
     gps_outage: tuple[float, float] | None = None
+    #: the second IMU reads this much more from the start (a miscalibrated or damaged IMU; ArduPilot
+    #: SITL's SIM_ACC2_BIAS / SIM_GYR2_BIAS): accel m/s^2, gyro rad/s, body FRD
+    imu2_accel_bias_m_s2: tuple[float, float, float] | None = None
+    imu2_gyro_bias_rad_s: tuple[float, float, float] | None = None
 
 
 @dataclass(frozen=True)
 class SensorProfile:
     name: str
     imu: ImuSpec = field(default_factory=ImuSpec)
+    #: a second IMU of the same type on the board (ArduPilot's SITL models two or three), for the
+    #: firmware's IMU-consistency pre-arm check; sent as HIL_SENSOR ``id`` 1 at this rate [Hz]
+    #: (its own noise, turn-on bias and bias walk; a monitor, the estimator flies on IMU 1); 0: none
+    imu2_rate_hz: float = 50.0
     baro: BaroSpec = field(default_factory=BaroSpec)
     mag: MagSpec = field(default_factory=MagSpec)
     gps: GpsSpec | None = None
@@ -167,6 +175,8 @@ class SensorFrames(NamedTuple):
     fields_updated: int
     gps: tuple | None
     odom: tuple | None
+    #: the second IMU's (xacc, yacc, zacc, xgyro, ygyro, zgyro) when it publishes this step
+    imu2: tuple | None = None
 
 
 def _quant(v: float, lsb: float, rng: float) -> float:
@@ -240,6 +250,7 @@ class SensorModel:
         self.mag_ned = (m.horizontal_gauss * math.cos(dec), m.horizontal_gauss * math.sin(dec), m.down_gauss)
         self._last_mag = (0.0, 0.0, 0.0)
         self._last_baro = (0.0, 0.0, 0.0)
+        self._init_imu2(seed)
         self._gps_err = [0.0, 0.0, 0.0]
         if g is not None:
             sig = (g.gm_sigma_ne_m, g.gm_sigma_ne_m, g.gm_sigma_d_m)
@@ -249,6 +260,39 @@ class SensorModel:
         self._hist_n = lat + 1
         self._hist: list = [None] * self._hist_n  # truth (time_us, pos, vel, quat) ring buffer
         self._prev_vq = None  # last step's (velocity, attitude) for the interval means
+
+    def _init_imu2(self, seed: int) -> None:
+        """The second IMU: the same specification, its own random stream (so IMU 1 and every
+        other sensor draw exactly what they drew without it), turn-on bias and bias walk. It is
+        sampled every ``imu2_every`` steps; its bias walks in one draw per sample with the
+        variance of that many steps (the same random walk at the sampling instants)."""
+        prof, im = self.profile, self.profile.imu
+        self.imu2_every = (max(1, int(round(self.rate_hz / prof.imu2_rate_hz)))
+                           if prof.imu2_rate_hz > 0.0 else 0)
+        self._r_imu2 = random.Random(f"asmc-sensors/{seed}/imu2")
+        r = self._r_imu2
+        self._gyro2_bias = [r.gauss(0.0, im.gyro_turn_on_bias_rad_s) for _ in range(3)]
+        self._accel2_bias = [r.gauss(0.0, im.accel_turn_on_bias_m_s2) for _ in range(3)]
+        n = math.sqrt(max(1, self.imu2_every))
+        self._g2_walk, self._a2_walk = self._g_walk * n, self._a_walk * n
+
+    def _imu2(self, k: int, rates_body_rad_s, specific_force_body_m_s2):
+        """The second IMU's wire values this step (float32), or None when it does not publish."""
+        if not self.imu2_every or k % self.imu2_every:
+            return None
+        im, r, f = self.profile.imu, self._r_imu2, self.faults
+        gb, ab = self._gyro2_bias, self._accel2_bias
+        fa = f.imu2_accel_bias_m_s2 if f is not None and f.imu2_accel_bias_m_s2 is not None else (0.0,) * 3
+        fg = f.imu2_gyro_bias_rad_s if f is not None and f.imu2_gyro_bias_rad_s is not None else (0.0,) * 3
+        acc, gyro = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+        for i in range(3):
+            gb[i] += self._g2_walk * r.gauss(0.0, 1.0)
+            ab[i] += self._a2_walk * r.gauss(0.0, 1.0)
+            gyro[i] = _quant(rates_body_rad_s[i] + gb[i] + fg[i] + self._g_sig * r.gauss(0.0, 1.0),
+                             im.gyro_lsb_rad_s, im.gyro_range_rad_s)
+            acc[i] = _quant(specific_force_body_m_s2[i] + ab[i] + fa[i] + self._a_sig * r.gauss(0.0, 1.0),
+                            im.accel_lsb_m_s2, im.accel_range_m_s2)
+        return f32_round((*acc, *gyro))
 
     # ------------------------------------------------------------------ one step
     def _interval_means(self, vel_ned_m_s, quat_wxyz, rates_body_rad_s, specific_force_body_m_s2, g_m_s2):
@@ -300,6 +344,7 @@ class SensorModel:
         if f is not None and f.gyro_bias_step is not None and time_us >= f.gyro_bias_step[0] * 1e6:
             gyro = [_quant(gyro[i] + f.gyro_bias_step[1][i], im.gyro_lsb_rad_s, im.gyro_range_rad_s)
                     for i in range(3)]
+        imu2 = self._imu2(k, rates_body_rad_s, specific_force_body_m_s2)
         fields = 0x3F
         # barometer: drift (Gauss-Markov) + white noise, every period_steps
         b = prof.baro
@@ -329,7 +374,7 @@ class SensorModel:
         v = f32_round((*acc, *gyro, *self._last_mag, *self._last_baro))
         return SensorFrames(time_us=time_us, accel=v[0:3], gyro=v[3:6], mag=v[6:9], abs_pressure_hpa=v[9],
                             pressure_alt_m=v[10], temperature_c=v[11], fields_updated=fields, gps=gps,
-                            odom=odom)
+                            odom=odom, imu2=imu2)
 
     def _gps(self, k: int):
         g = self.profile.gps

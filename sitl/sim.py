@@ -277,7 +277,7 @@ class InProcessSitl:
             if self.sample_filter is not None:
                 fr = self.sample_filter(fr)
             self.sensors.put_fields(fr.time_us, fr.accel, fr.gyro, fr.mag, fr.abs_pressure_hpa,
-                                    fr.fields_updated, fr.gps, fr.odom)
+                                    fr.fields_updated, fr.gps, fr.odom, fr.imu2)
         stack = self.stack
         stack.note_sensor_data(self.wall_clock())
         stack.step(t_us)

@@ -53,13 +53,15 @@ def decode_odometry(fields: tuple) -> MocapSample:
 
 
 def raw_from_fields(time_us: int, accel, gyro, mag, abs_pressure_hpa: float, fields_updated: int,
-                    gps: GpsSample | None, mocap: MocapSample | None) -> RawSensors:
+                    gps: GpsSample | None, mocap: MocapSample | None, imu2=None) -> RawSensors:
     """One step's :class:`RawSensors` from HIL_SENSOR's fields and the GPS / vision samples that
-    arrived since the previous step."""
+    arrived since the previous step; ``imu2`` = the second IMU's HIL_SENSOR (``id`` 1) fields
+    (xacc, yacc, zacc, xgyro, ygyro, zgyro) when one arrived, else None."""
     fu = int(fields_updated)
     return RawSensors(
         time_us=int(time_us), gyro_rad_s=(gyro[0], gyro[1], gyro[2]),
         accel_m_s2=(accel[0], accel[1], accel[2]),
         mag_gauss=(mag[0], mag[1], mag[2]) if fu & FIELDS_MAG == FIELDS_MAG else None,
         baro_alt_m=baro_alt_from_pressure(abs_pressure_hpa) if fu & FIELDS_BARO else None,
-        gps=gps, mocap=mocap)
+        gps=gps, mocap=mocap,
+        imu2=None if imu2 is None else ((imu2[0], imu2[1], imu2[2]), (imu2[3], imu2[4], imu2[5])))

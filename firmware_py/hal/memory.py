@@ -32,10 +32,12 @@ class MemorySensorInput:
         return sample.time_us
 
     def put_fields(self, time_us: int, accel, gyro, mag, abs_pressure_hpa: float, fields_updated: int,
-                   gps_fields: tuple | None, odom_fields: tuple | None) -> int:
+                   gps_fields: tuple | None, odom_fields: tuple | None,
+                   imu2_fields: tuple | None = None) -> int:
         """Raw mode (the non-ideal sensor profiles): the values the plant side puts in HIL_SENSOR,
-        HIL_GPS and ODOMETRY (floats already float32-rounded, GPS as its integers), decoded by the
-        same function as the SITL HAL's (``hal.hil_decode``) into :class:`RawSensors`."""
+        HIL_GPS, ODOMETRY and the second IMU's HIL_SENSOR (floats already float32-rounded, GPS as
+        its integers), decoded by the same function as the SITL HAL's (``hal.hil_decode``) into
+        :class:`RawSensors`."""
         if gps_fields is not None and self.home is None and gps_fields[1] >= 3:
             self.home = (gps_fields[2] * 1e-7, gps_fields[3] * 1e-7, gps_fields[4] * 1e-3)
         if self.home is not None and (self._frame is None or self._frame_home != self.home):
@@ -45,7 +47,7 @@ class MemorySensorInput:
             gps = decode_gps(gps_fields, self._frame)
         mocap = decode_odometry(odom_fields) if odom_fields is not None else None
         return self.put(raw_from_fields(time_us, accel, gyro, mag, abs_pressure_hpa, fields_updated, gps,
-                                        mocap))
+                                        mocap, imu2_fields))
 
     def sample(self) -> SensorSample | RawSensors | None:
         return self._sample

@@ -146,16 +146,21 @@ class HilSensorInput:
         self._raw: RawSensors | None = None
         self._pending_gps: GpsSample | None = None
         self._pending_mocap: MocapSample | None = None
+        self._pending_imu2: tuple | None = None  # the second IMU's HIL_SENSOR (id 1) fields
         self.truth_ignored = 0
 
     def _update_raw(self, msg: Any, mid: int) -> int | None:
         if mid == _ID_HIL_SENSOR:
+            if msg.id:  # a further IMU (PX4's multi-IMU HIL_SENSOR id): not the step trigger
+                if msg.id == 1:
+                    self._pending_imu2 = (msg.xacc, msg.yacc, msg.zacc, msg.xgyro, msg.ygyro, msg.zgyro)
+                return None
             self.sensor = msg
             self._raw = raw_from_fields(msg.time_usec, (msg.xacc, msg.yacc, msg.zacc),
                                         (msg.xgyro, msg.ygyro, msg.zgyro), (msg.xmag, msg.ymag, msg.zmag),
                                         msg.abs_pressure, msg.fields_updated, self._pending_gps,
-                                        self._pending_mocap)
-            self._pending_gps = self._pending_mocap = None
+                                        self._pending_mocap, self._pending_imu2)
+            self._pending_gps = self._pending_mocap = self._pending_imu2 = None
             self.step_time_us = msg.time_usec
             self.samples += 1
             return msg.time_usec

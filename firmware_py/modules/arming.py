@@ -25,7 +25,16 @@ def prearm_reason(v: Any) -> str | None:
         mode=v.mode, battery_pct=v.battery.remaining_pct(g("BATT_CAPACITY")),
         battery_low_pct=g("BATT_LOW_PCT") if v.params.get_int("FS_BATT_ENABLE") else None,
         estimator_ready=getattr(v.estimator, "ready", True),
-        gps_fix_type=telemetry.gps_fix_type(v.estimator)))
+        gps_fix_type=telemetry.gps_fix_type(v.estimator),
+        imu_inconsistent=_imu_failure(v)))
+
+
+def _imu_failure(v: Any) -> str | None:
+    mon = getattr(v, "imu_monitor", None)
+    state = v.state
+    if mon is None or state is None:
+        return None
+    return mon.failure(int(round(state.time_s * 1e6)))
 
 
 def arm(v: Any, force: bool = False) -> tuple[bool, str]:

@@ -154,6 +154,9 @@ class ArmContext:
     battery_low_pct: float | None = None
     #: fix type of the GPS receiver's last fix (3 = 3D), None without a receiver (ideal, mocap)
     gps_fix_type: int | None = None
+    #: why the two IMUs do not count as consistent (modules/imu_monitor.py), None when they do
+    #: or there is only one
+    imu_inconsistent: str | None = None
 
 
 TILT_MAX_ARM_RAD = math.radians(15.0)
@@ -166,6 +169,8 @@ def prearm_failure(ctx: ArmContext) -> str | None:
         return "no vehicle state yet"
     if not ctx.sensor_ok:
         return "sensor timeout"
+    if ctx.imu_inconsistent is not None:  # ArduPilot: "Accels inconsistent" / "Gyros inconsistent"
+        return ctx.imu_inconsistent
     if ctx.gps_fix_type is not None and ctx.gps_fix_type < 3:  # ArduPilot: "GPS 1: Bad fix"
         return f"GPS fix too low (fix type {ctx.gps_fix_type}, need 3D)"
     if not ctx.estimator_ready:

@@ -128,7 +128,7 @@ class Vehicle:
         self.mode = cm.STABILIZE
         self.armed = False
         self.state: VehicleState | None = None
-        self.estimator: Any = None  # the state-estimate stage (set by the runtime): readiness, status
+        self.estimator = self.imu_monitor = None  # set by the runtime: estimate stage, IMU monitor
         self.ekf_failsafe = False  # the estimator failsafe acted for this loss (failsafe.estimator_action)
         self.now_s = 0.0
         self.sensor_ok = True

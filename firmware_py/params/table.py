@@ -209,6 +209,10 @@ ESTIMATOR_PARAMS: list[ParamDef] = [
              type="INT32"),
     ParamDef(name="FS_EKF_TOUT", default=2.0, min=1.0, max=30.0, unit="s",
              doc="Estimator failsafe: time without a fused position source (simulated time)."),
+    ParamDef(name="ARMING_ACCTHRESH", default=0.75, min=0.25, max=3.0, unit="m/s/s",
+             doc="IMU-consistency pre-arm check (two IMUs, firmware_py/modules/imu_monitor.py): largest "
+                 "difference between the accelerometers, as ArduPilot's ARMING_ACCTHRESH; the gyros may "
+                 "differ by 5 deg/s (both on the low-passed difference)."),
 ]
 
 ALL_PARAMS: list[ParamDef] = [

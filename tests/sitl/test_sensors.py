@@ -11,7 +11,7 @@ import pytest
 import mavlink_defs
 from firmware_py.hal import HilSensorInput, MemorySensorInput
 from sitl.plant_proc import ADAMA_HOME, HilPacketBuilder
-from sitl.sensors import GPS_M8, ImuSpec, SensorModel, profile
+from sitl.sensors import GPS_M8, ImuSpec, SensorFaults, SensorModel, profile
 from sitl.sensors import profile as sensor_profile
 
 D = mavlink_defs.load_dialect()
@@ -116,7 +116,7 @@ def test_same_raw_sensors_over_udp_decode_and_in_memory(name):
     parser.robust_parsing = True
     builder = HilPacketBuilder(mav, ADAMA_HOME)
     hil, mem = HilSensorInput(ADAMA_HOME, raw=True), MemorySensorInput(ADAMA_HOME)
-    n_gps = n_mocap = 0
+    n_gps = n_mocap = n_imu2 = 0
     for fr in _frames(name, 200, seed=4, quat_wxyz=(0.99, 0.1, -0.05, 0.08)):
         trig = None
         for m in parser.parse_buffer(builder.build_raw(fr)):
@@ -124,13 +124,16 @@ def test_same_raw_sensors_over_udp_decode_and_in_memory(name):
             trig = t if t is not None else trig
         assert trig == fr.time_us
         mem.put_fields(fr.time_us, fr.accel, fr.gyro, fr.mag, fr.abs_pressure_hpa, fr.fields_updated, fr.gps,
-                       fr.odom)
+                       fr.odom, fr.imu2)
         a, b = hil.sample(), mem.sample()
         assert a == b
         n_gps += a.gps is not None
         n_mocap += a.mocap is not None
+        n_imu2 += a.imu2 is not None
+        assert (a.imu2 is not None) == (fr.imu2 is not None)
         assert a.mag_gauss is not None and a.baro_alt_m is not None if fr.time_us % 20_000 == 0 else True
     assert (n_gps > 0) == (name == "gps") and (n_mocap > 0) == (name == "mocap")
+    assert n_imu2 == 25  # the second IMU at 50 Hz: every 8th of 200 steps
     # the truth messages are ignored in raw mode
     hq = D.MAVLink_hil_state_quaternion_message(0, (1, 0, 0, 0), 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0)
     assert hil.update(parser.parse_buffer(hq.pack(mav))[0]) is None and hil.truth_ignored == 1
@@ -370,3 +373,48 @@ def test_a_silent_gps_is_no_fix_in_gps_raw_int_and_at_pre_arm() -> None:
     assert a.result == D.MAV_RESULT_FAILED
     texts = [m.text for _, m in sim.received if m.get_type() == "STATUSTEXT"]
     assert "PreArm: GPS fix too low (fix type 1, need 3D)" in texts, texts
+
+
+@pytest.mark.parametrize("fault, text, injected", [
+    ({"imu2_accel_bias_m_s2": (0.0, 1.2, 0.0)}, "PreArm: Accels inconsistent (", 1.2),
+    ({"imu2_gyro_bias_rad_s": (0.0, 0.0, 0.12)}, "PreArm: Gyros inconsistent (", math.degrees(0.12)),
+])
+def test_arming_is_refused_while_the_two_imus_disagree(fault, text, injected) -> None:
+    """Issue 10 item 4, IMU consistency: the plant's second IMU (HIL_SENSOR id 1) reads 1.2 m/s^2
+    or 6.9 deg/s off the first (as ArduPilot SITL's SIM_ACC2_BIAS / SIM_GYR2_BIAS): arming is
+    refused with ArduPilot's reason; once it agrees again (the low-passed difference below the
+    limit), the vehicle arms."""
+    from sitl.plant import Plant, VehicleParams
+    from sitl.sim import InProcessSitl
+
+    sim = InProcessSitl(Plant(VehicleParams.for_mass(0.5), physics_hz=1200), sensors="gps")
+    sim.sensor_model.faults = SensorFaults(**fault)
+    assert sim.run_s(5.0, until=lambda: sim.stack.estimator.ready)
+    a = sim.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    sim.poll_gcs()
+    assert a.result == D.MAV_RESULT_FAILED and not sim.vehicle.armed
+    texts = [m.text for _, m in sim.received if m.get_type() == "STATUSTEXT" and m.text.startswith(text)]
+    assert texts, [m.text for _, m in sim.received if m.get_type() == "STATUSTEXT"]
+    seen = float(texts[-1][len(text):].split()[0])  # the difference it saw: the fault + both IMUs' errors
+    assert abs(seen - injected) < 0.25 * injected, texts
+    assert abs(sim.stack.imu_monitor.samples - sim.t_us * 50e-6) <= 2  # 50 Hz since the start
+    sim.sensor_model.faults = None
+    sim.run_s(0.05)  # the filtered difference decays over ~0.2-0.4 s (imu_monitor.ALPHA)
+    assert sim.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0).result == D.MAV_RESULT_FAILED
+    sim.run_s(1.0)
+    assert sim.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0).result == D.MAV_RESULT_ACCEPTED
+
+
+def test_a_second_imu_that_falls_silent_refuses_arming() -> None:
+    from sitl.plant import Plant, VehicleParams
+    from sitl.sim import InProcessSitl
+
+    sim = InProcessSitl(Plant(VehicleParams.for_mass(0.5), physics_hz=1200), sensors="mocap")
+    assert sim.run_s(5.0, until=lambda: sim.stack.estimator.ready)
+    assert sim.stack.imu_monitor.samples > 0 and sim.stack.imu_monitor.failure(sim.t_us) is None
+    sim.sample_filter = lambda fr: fr._replace(imu2=None)
+    sim.run_s(1.5)
+    a = sim.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
+    sim.poll_gcs()
+    assert a.result == D.MAV_RESULT_FAILED
+    assert "PreArm: IMU 2 silent" in [m.text for _, m in sim.received if m.get_type() == "STATUSTEXT"]
