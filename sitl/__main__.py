@@ -187,6 +187,9 @@ def _option_problem(a: argparse.Namespace) -> str | None:
         return "--mass, --wind and --home must be finite numbers"
     if not a.mass > 0.0:
         return f"--mass must be > 0 kg, got {a.mass:g}"
+    vib = a.vibration
+    if not (math.isfinite(vib) and vib >= 0.0) or (vib > 0.0 and a.sensors == "ideal"):
+        return f"--vibration {a.vibration:g}: needs an amplitude >= 0 m/s^2 and a modelled sensor profile"
     if not (-90.0 <= a.home[0] <= 90.0 and -180.0 <= a.home[1] <= 180.0):
         return (f"--home latitude must be in [-90, 90] and longitude in [-180, 180], "
                 f"got {a.home[0]:g} {a.home[1]:g}")
@@ -232,7 +235,7 @@ def _plant_cmd(a: argparse.Namespace, port: int) -> list[str]:
               "--home", *(repr(float(v)) for v in a.home), "--seed", str(a.seed),
               "--physics-hz", str(a.physics_hz), "--rate-hz", str(a.rate_hz),
               "--speedup", repr(a.speedup), "--motor-omega-max", repr(a.motor_omega_max),
-              "--duration", repr(a.duration), "--sensors", a.sensors]
+              "--duration", repr(a.duration), "--sensors", a.sensors, "--vibration", repr(a.vibration)]
     if a.gust:
         pl_cmd.append("--gust")
     if a.log:

@@ -118,6 +118,7 @@ class PlantProcConfig:
     duration_s: float = 0.0  # 0 = run until stopped
     log_path: str | None = None
     sensors: str = "ideal"  # sensor profile (sitl.sensors)
+    vibration_m_s2: float = 0.0  # rotor vibration at full rotor speed (sitl.sensors.VibrationSpec)
     listen: str | None = None  # "tcp:HOST:PORT": PX4's way, the firmware connects (None: UDP to host:port)
     sim_state: str | None = None  # "udpout:HOST:PORT": SIM_STATE (the truth) to a ground station
 
@@ -225,7 +226,8 @@ def sensor_frames(model, st, time_us: int, g_m_s2: float):
     """This step's wire values from the sensor model (``sitl.sensors.SensorModel``) and the truth."""
     return model.step(time_us, pos_ned_m=st.pos_ned_m, vel_ned_m_s=st.vel_ned_m_s, quat_wxyz=st.quat_wxyz,
                       rates_body_rad_s=st.rates_body_rad_s,
-                      specific_force_body_m_s2=specific_force_body(st, g_m_s2), g_m_s2=g_m_s2)
+                      specific_force_body_m_s2=specific_force_body(st, g_m_s2), g_m_s2=g_m_s2,
+                      rotor_rad_s=st.omega_rad_s)
 
 
 SIM_STATE_PERIOD_US = 100_000  # the truth for ground stations at 10 Hz
@@ -321,7 +323,7 @@ def _sensor_model(cfg: PlantProcConfig):
     """The seeded sensor models of ``cfg.sensors``; None for ``ideal`` (truth messages)."""
     from sitl.sensors import SensorModel, profile
 
-    prof = profile(cfg.sensors)
+    prof = profile(cfg.sensors, cfg.vibration_m_s2)
     return SensorModel(prof, cfg.home, seed=cfg.seed, rate_hz=cfg.rate_hz) if prof is not None else None
 
 
@@ -535,6 +537,9 @@ def add_sensors_option(ap: argparse.ArgumentParser, default: str = "ideal") -> N
     ap.add_argument("--sensors", choices=("ideal", "mocap", "gps", "rtk"), default=default,
                     help="sensor profile: ideal (truth messages) or modelled sensors (docs/sensors.md); "
                          f"default {default}")
+    ap.add_argument("--vibration", type=float, default=0.0, metavar="M_S2",
+                    help="rotor vibration on the IMUs (modelled profiles): amplitude at full rotor speed "
+                         "[m/s^2], scaling with (rotor speed / 1000 rad/s)^2 (docs/sensors.md); default 0")
 
 
 def config_from_args(a: argparse.Namespace) -> PlantProcConfig:
@@ -542,7 +547,8 @@ def config_from_args(a: argparse.Namespace) -> PlantProcConfig:
         host=a.host, port=a.port, mass_kg=a.mass, inertia_rule=a.inertia_rule, model=a.model,
         wind_n=tuple(a.wind), gust=a.gust, home=tuple(a.home), seed=a.seed, physics_hz=a.physics_hz,
         rate_hz=a.rate_hz, speedup=a.speedup, motor_omega_max_rad_s=a.motor_omega_max,
-        duration_s=a.duration, log_path=a.log, sensors=a.sensors, listen=getattr(a, "listen", None),
+        duration_s=a.duration, log_path=a.log, sensors=a.sensors, vibration_m_s2=a.vibration,
+        listen=getattr(a, "listen", None),
         sim_state=getattr(a, "sim_state", None),
     )
 

@@ -58,6 +58,24 @@ class ImuSpec:
 
 
 @dataclass(frozen=True)
+class VibrationSpec:
+    """Rotor-driven vibration of the board (chosen, not from a datasheet; off unless asked for,
+    as ArduPilot SITL's SIM_VIB_MOT_MAX). Each rotor adds, with its speed w and angle phi
+    (phi advances by w dt), an in-plane imbalance acceleration ``accel_m_s2 (w / w_ref)^2
+    (cos phi, sin phi)`` (once per revolution: the imbalance force turns with the rotor), a vertical
+    blade-pass acceleration ``accel_m_s2 (w / w_ref)^2 sin 2 phi`` (two blades) and a rocking rate
+    ``gyro_rad_s (w / w_ref)^2 (sin phi, cos phi, 0)``, w_ref = the airframe's top rotor speed
+    (``firmware_py.lib.airframe``, 1000 rad/s). At the thesis airframe's hover speeds (91 rad/s at
+    0.1 kg, 203 at 0.5 kg, 703 at 6 kg) that is 0.8 %, 4 % and 49 % of the amplitude: heavier
+    vehicles spin faster and shake more. Sampled at the IMU rate, the blade-pass tone of a heavy
+    vehicle (2 w = 1400 rad/s = 224 Hz) aliases, as real vibration does on an unfiltered IMU."""
+
+    accel_m_s2: float = 0.0
+    gyro_rad_s: float = 0.0
+    ref_rad_s: float = 1000.0
+
+
+@dataclass(frozen=True)
 class BaroSpec:
     """TE MS5611 (most Pixhawks): RMS noise 0.012 mbar at OSR 4096; drift Gauss-Markov (chosen)."""
 
@@ -141,14 +159,33 @@ class SensorProfile:
     #: firmware's IMU-consistency pre-arm check; sent as HIL_SENSOR ``id`` 1 at this rate [Hz]
     #: (its own noise, turn-on bias and bias walk; a monitor, the estimator flies on IMU 1); 0: none
     imu2_rate_hz: float = 50.0
+    #: rotor-driven vibration on both IMUs (same board), None: none
+    vibration: VibrationSpec | None = None
     baro: BaroSpec = field(default_factory=BaroSpec)
     mag: MagSpec = field(default_factory=MagSpec)
     gps: GpsSpec | None = None
     mocap: MocapSpec | None = None
 
 
-def profile(name: str) -> SensorProfile | None:
-    """The named profile (None for ``ideal``: no sensor model, the truth messages)."""
+def profile(name: str, vibration_m_s2: float = 0.0) -> SensorProfile | None:
+    """The named profile (None for ``ideal``: no sensor model, the truth messages), with rotor
+    vibration of ``vibration_m_s2`` at full rotor speed (:class:`VibrationSpec`; the rocking
+    rate 0.05 rad/s per m/s^2, chosen) when it is > 0."""
+    if not (math.isfinite(vibration_m_s2) and vibration_m_s2 >= 0.0):
+        raise ValueError(f"vibration must be a finite amplitude >= 0 m/s^2, got {vibration_m_s2!r}")
+    prof = _profile(name)
+    if prof is None:
+        if vibration_m_s2 > 0.0:
+            raise ValueError("vibration needs a sensor profile (mocap|gps|rtk), not ideal")
+        return None
+    if vibration_m_s2 > 0.0:
+        from dataclasses import replace
+
+        prof = replace(prof, vibration=VibrationSpec(vibration_m_s2, 0.05 * vibration_m_s2))
+    return prof
+
+
+def _profile(name: str) -> SensorProfile | None:
     if name == "ideal":
         return None
     if name == "mocap":
@@ -251,6 +288,9 @@ class SensorModel:
         self._last_mag = (0.0, 0.0, 0.0)
         self._last_baro = (0.0, 0.0, 0.0)
         self._init_imu2(seed)
+        # rotor angles [rad] (vibration): random start from their own stream (rotors are not in phase)
+        rv = random.Random(f"asmc-sensors/{seed}/vibration")
+        self._vib_phase = [rv.uniform(0.0, 2.0 * math.pi) for _ in range(4)]
         self._gps_err = [0.0, 0.0, 0.0]
         if g is not None:
             sig = (g.gm_sigma_ne_m, g.gm_sigma_ne_m, g.gm_sigma_d_m)
@@ -276,6 +316,25 @@ class SensorModel:
         n = math.sqrt(max(1, self.imu2_every))
         self._g2_walk, self._a2_walk = self._g_walk * n, self._a_walk * n
 
+    def _vibration(self, rotor_rad_s) -> tuple[float, ...]:
+        """This step's vibration (accel xyz [m/s^2], gyro xyz [rad/s]) from the rotor speeds
+        (:class:`VibrationSpec`); the rotor angles advance by w dt."""
+        vs = self.profile.vibration
+        ax = ay = az = gx = gy = 0.0
+        ph, dt, inv = self._vib_phase, self.dt, 1.0 / (vs.ref_rad_s * vs.ref_rad_s)
+        for i in range(4):
+            w = rotor_rad_s[i]
+            ph[i] = math.fmod(ph[i] + w * dt, 2.0 * math.pi)
+            s = w * w * inv
+            c, sn = math.cos(ph[i]), math.sin(ph[i])
+            ax += s * c
+            ay += s * sn
+            az += s * 2.0 * sn * c  # sin 2 phi
+            gx += s * sn
+            gy += s * c
+        a, g = vs.accel_m_s2, vs.gyro_rad_s
+        return (a * ax, a * ay, a * az, g * gx, g * gy, 0.0)
+
     def _imu2(self, k: int, rates_body_rad_s, specific_force_body_m_s2):
         """The second IMU's wire values this step (float32), or None when it does not publish."""
         if not self.imu2_every or k % self.imu2_every:
@@ -284,7 +343,7 @@ class SensorModel:
         gb, ab = self._gyro2_bias, self._accel2_bias
         fa = f.imu2_accel_bias_m_s2 if f is not None and f.imu2_accel_bias_m_s2 is not None else (0.0,) * 3
         fg = f.imu2_gyro_bias_rad_s if f is not None and f.imu2_gyro_bias_rad_s is not None else (0.0,) * 3
-        acc, gyro = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]
+        acc, gyro = [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]  # the inputs carry the vibration already
         for i in range(3):
             gb[i] += self._g2_walk * r.gauss(0.0, 1.0)
             ab[i] += self._a2_walk * r.gauss(0.0, 1.0)
@@ -319,7 +378,7 @@ class SensorModel:
         return (s * x, s * y, s * z), rotate_ned_to_body(q1, a)
 
     def step(self, time_us: int, *, pos_ned_m, vel_ned_m_s, quat_wxyz, rates_body_rad_s,
-             specific_force_body_m_s2, g_m_s2: float = G_M_S2) -> SensorFrames:
+             specific_force_body_m_s2, g_m_s2: float = G_M_S2, rotor_rad_s=None) -> SensorFrames:
         from firmware_py.lib.rotation import rotate_ned_to_body
 
         k = self.k
@@ -333,6 +392,10 @@ class SensorModel:
         gb, ab = self._gyro_bias, self._accel_bias
         gyro = [0.0, 0.0, 0.0]
         acc = [0.0, 0.0, 0.0]
+        if prof.vibration is not None and rotor_rad_s is not None:
+            vib = self._vibration(rotor_rad_s)
+            rates_body_rad_s = [rates_body_rad_s[i] + vib[3 + i] for i in range(3)]
+            specific_force_body_m_s2 = [specific_force_body_m_s2[i] + vib[i] for i in range(3)]
         for i in range(3):
             gb[i] += self._g_walk * ri.gauss(0.0, 1.0)
             ab[i] += self._a_walk * ri.gauss(0.0, 1.0)

@@ -99,6 +99,7 @@ class SimConfig:
     inertia_kg_m2: tuple[float, float, float] | None = None  # explicit plant inertia (over inertia_rule)
     params: tuple[tuple[str, float], ...] = ()  # firmware parameter overrides, applied last
     latency_ms: float | None = None  # sensor latency over the profile's (GPS / mocap); None: the profile's
+    vibration_m_s2: float = 0.0  # rotor vibration at full rotor speed (sitl.sensors.VibrationSpec); 0: none
     takeoff_m: float | None = None  # vertical climb before the trajectory, which is raised by it; None: the
     # profile's (TAKEOFF_M_BY_SENSORS)
 
@@ -356,6 +357,16 @@ def _study_params(cfg: SimConfig) -> dict[str, float]:
             "FS_BATT_ENABLE": 0}
 
 
+def _apply_vibration(sim: InProcessSitl, cfg: SimConfig) -> None:
+    """Rotor vibration on the sensor model (``cfg.vibration_m_s2`` at full rotor speed)."""
+    if cfg.vibration_m_s2 == 0.0:
+        return
+    from dataclasses import replace
+
+    vib = profile(cfg.sensors, cfg.vibration_m_s2)  # validates (finite, >= 0, not ideal)
+    sim.sensor_model.profile = replace(sim.sensor_model.profile, vibration=vib.vibration)
+
+
 def latency_sensor_model(sensors: str, latency_ms: float, *, seed: int, rate_hz: int,
                          home=ADAMA_HOME) -> SensorModel:
     """The sensor model of profile ``sensors`` with its position-sensor latency (GPS and/or mocap)
@@ -395,6 +406,7 @@ def _study_sitl(cfg: SimConfig, traj: MinJerkTrajectory, extra_links=()) -> InPr
     if cfg.latency_ms is not None:
         sim.sensor_model = latency_sensor_model(cfg.sensors, cfg.latency_ms, seed=cfg.seed,
                                                 rate_hz=cfg.inner_hz)
+    _apply_vibration(sim, cfg)
     if cfg.white_input_noise:
         if cfg.sensors != "ideal":
             raise ValueError("white_input_noise is an experiment on the ideal profile")
@@ -690,6 +702,7 @@ def _mission_sitl(cfg: SimConfig, writer, home) -> InProcessSitl:
     if cfg.latency_ms is not None:
         sim.sensor_model = latency_sensor_model(cfg.sensors, cfg.latency_ms, seed=cfg.seed,
                                                 rate_hz=cfg.inner_hz, home=home)
+    _apply_vibration(sim, cfg)
     sim.on_gcs_send = lambda m: writer.write(m.get_msgbuf(), t_us=sim.now_epoch_us())
     return sim
 
@@ -858,6 +871,9 @@ def build_arg_parser() -> argparse.ArgumentParser:
                     help="sensor profile (docs/sensors.md); default ideal (the truth)")
     ap.add_argument("--latency-ms", type=float, default=None,
                     help="position-sensor (GPS/mocap) latency over the profile's [ms]")
+    ap.add_argument("--vibration", type=float, default=0.0, metavar="M_S2",
+                    help="rotor vibration on the IMUs: amplitude at full rotor speed [m/s^2], scaling "
+                         "with (rotor speed / 1000 rad/s)^2 (docs/sensors.md); default 0")
     ap.add_argument("--takeoff-m", type=float, default=None,
                     help="trajectory: climb this much [m] first and fly it raised by it (default: "
                          "0.5 with --sensors gps, else 0)")
@@ -876,7 +892,7 @@ def _case_from_args(a, params: dict[str, float]) -> dict:
     case = {"controller": a.controller or "asmc", "trajectory": a.trajectory or "thesis",
             "segment_s": a.segment_s, "model": a.model, "rates_hz": list(a.rates), "mass_kg": a.mass,
             "inertia_rule": a.inertia_rule, "inertia_kg_m2": a.inertia, "wind_n": list(a.wind),
-            "sensors": a.sensors,
+            "sensors": a.sensors, "vibration_m_s2": a.vibration,
             "latency_ms": a.latency_ms, "controller_mass_kg": a.controller_mass, "params": params,
             "seed": a.seed, "takeoff_m": a.takeoff_m}
     if a.gust is not None:
@@ -920,6 +936,10 @@ def _check_numbers(a) -> str | None:
         return "--takeoff-m must be a height >= 0 [m]"
     if a.latency_ms is not None and a.sensors == "ideal":
         return "--latency-ms needs a sensor profile (--sensors mocap|gps|rtk)"
+    if not (a.vibration >= 0 and math.isfinite(a.vibration)):
+        return "--vibration must be an amplitude >= 0 [m/s^2]"
+    if a.vibration > 0 and a.sensors == "ideal":
+        return "--vibration needs a sensor profile (--sensors mocap|gps|rtk)"
     return None
 
 

@@ -42,6 +42,7 @@ CASE_DEFAULTS: dict = {
     "rotor_efficiency": [1.0, 1.0, 1.0, 1.0],
     "sensors": "ideal",  # ideal | mocap | gps | rtk
     "latency_ms": None,  # position-sensor latency over the profile's (not with ideal)
+    "vibration_m_s2": None,  # rotor vibration at full rotor speed [m/s^2] (not with ideal); None: none
     "takeoff_m": None,  # trajectory: vertical climb first, trajectory raised by it; None: the profile's
     "controller_mass_kg": None,  # None: the controller's design value
     "params": {},  # firmware parameter overrides NAME -> value
@@ -49,7 +50,7 @@ CASE_DEFAULTS: dict = {
 }
 # case keys added after campaigns were flown: at their default (None) they are not part of the id,
 # so earlier results.jsonl files resume and `--case DIR ID` finds their flights
-ID_NEUTRAL_DEFAULTS = ("takeoff_m",)
+ID_NEUTRAL_DEFAULTS = ("takeoff_m", "vibration_m_s2")
 DIVERGED_M = 1.0  # a flight whose 3-D peak error exceeds this (or is not finite) diverged
 # ... except on a sensor profile whose own error is of that size: the error measured is of the true
 # position, and a gps flight flies its estimate, which wanders with the receiver's correlated error
@@ -72,7 +73,7 @@ def normalise_case(case: dict) -> dict:
     for k in ("mass_kg", "gust_tau_s"):
         out[k] = float(out[k])
     for k in ("segment_s", "payload_step_s", "payload_kg", "payload_ratio", "latency_ms",
-              "controller_mass_kg", "takeoff_m"):
+              "controller_mass_kg", "takeoff_m", "vibration_m_s2"):
         out[k] = None if out[k] is None else float(out[k])
     out["rates_hz"] = [int(x) for x in out["rates_hz"]]
     if len(out["rates_hz"]) != 3:
@@ -131,7 +132,8 @@ def config_from_case(case: dict):
                      inertia_kg_m2=tuple(c["inertia_kg_m2"]) if c["inertia_kg_m2"] else None,
                      wind_n=tuple(c["wind_n"]), gust=gust, payload_step=payload,
                      rotor_efficiency=tuple(c["rotor_efficiency"]), sensors=c["sensors"],
-                     latency_ms=c["latency_ms"], controller_mass_kg=c["controller_mass_kg"],
+                     latency_ms=c["latency_ms"], vibration_m_s2=c["vibration_m_s2"] or 0.0,
+                     controller_mass_kg=c["controller_mass_kg"],
                      params=tuple(c["params"].items()), seed=c["seed"], takeoff_m=c["takeoff_m"])
 
 

@@ -418,3 +418,44 @@ def test_a_second_imu_that_falls_silent_refuses_arming() -> None:
     sim.poll_gcs()
     assert a.result == D.MAV_RESULT_FAILED
     assert "PreArm: IMU 2 silent" in [m.text for _, m in sim.received if m.get_type() == "STATUSTEXT"]
+
+
+def _vib_frames(vib_m_s2: float, w_rad_s: float, n: int = 400):
+    m = SensorModel(profile("gps", vib_m_s2), ADAMA_HOME, seed=5)
+    return [m.step(k * 2500, rotor_rad_s=(w_rad_s,) * 4, **LEVEL) for k in range(n)]
+
+
+def test_rotor_vibration_is_a_tone_at_the_rotor_speed_growing_with_its_square():
+    """sitl.sensors.VibrationSpec: in-plane at the rotor frequency, vertical at the blade pass
+    (twice it), the amplitude with (w / 1000 rad/s)^2; off (0) the IMU draws exactly as before."""
+    import numpy as np
+
+    assert _vib_frames(0.0, 500.0) == _frames("gps", 400, seed=5)  # no vibration: bit-identical
+    quiet = np.array([f.accel for f in _frames("gps", 400, seed=5)])
+    loud = np.array([f.accel for f in _vib_frames(40.0, 500.0)]) - quiet
+    half = np.array([f.accel for f in _vib_frames(40.0, 250.0)]) - quiet
+    freqs = np.fft.rfftfreq(400, 1.0 / 400.0)
+    for axis, harmonic in ((0, 1), (1, 1), (2, 2)):
+        spec = np.abs(np.fft.rfft(loud[:, axis]))
+        assert abs(freqs[int(np.argmax(spec))] - harmonic * 500.0 / (2 * math.pi)) < 1.5, axis
+    rms_loud, rms_half = np.sqrt((loud ** 2).mean()), np.sqrt((half ** 2).mean())
+    # four rotors of 40 * 0.25 = 10 m/s^2 each, in random phase: a few m/s^2, less than all four in phase
+    assert 1.0 < rms_loud < 4 * 10.0
+    assert abs(rms_half / rms_loud - 0.25) < 0.05  # (250 / 500)^2
+    with pytest.raises(ValueError, match="vibration"):
+        profile("ideal", 3.0)
+    with pytest.raises(ValueError, match="vibration"):
+        profile("gps", float("nan"))
+
+
+@pytest.mark.slow
+def test_thesis_mission_on_gps_with_rotor_vibration_completes() -> None:
+    """30 m/s^2 at full rotor speed (1.2 m/s^2 per rotor at the 0.5 kg hover): the gps mission
+    flies and lands as without it (docs/sensors.md "Vibration": at 100 m/s^2 it lands but does not
+    disarm)."""
+    from sitl.sim import SimConfig, run
+
+    r = run(SimConfig(trajectory="ground_station/missions/thesis.waypoints", sensors="gps", seed=1,
+                      vibration_m_s2=30.0))
+    assert r.metrics["completed"], r.metrics
+    assert r.metrics["peak_error_3d_m"] < 3.0, r.metrics["peak_error_3d_m"]

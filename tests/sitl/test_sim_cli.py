@@ -86,7 +86,8 @@ def test_study_flight_flags_json_row(tmp_path):
 
 @pytest.mark.parametrize("bad", [("--gust", "0.1"), ("--rotor-efficiency", "0", "1", "1", "1"),
                                  ("--latency-ms", "20"), ("--payload-step", "3", "-1"), ("--segment-s", "0"),
-                                 ("--inertia", "0.01", "0", "0.02")])
+                                 ("--inertia", "0.01", "0", "0.02"), ("--vibration", "3"),
+                                 ("--sensors", "gps", "--vibration", "-1")])
 def test_study_flight_bad_input_one_line(bad, capsys):
     from sitl.sim import main
 
