@@ -46,7 +46,7 @@ from typing import Any
 import mavlink_defs
 from firmware_py.lib.scheduler import Scheduler, TaskSpec
 from firmware_py.modules.estimator import make_estimator
-from firmware_py.modules.imu_monitor import ImuConsistency
+from firmware_py.modules.imu_monitor import ImuMonitor
 from firmware_py.params import ParamStore
 
 GCS_EVERY_STEPS = 8
@@ -121,7 +121,9 @@ class FlightStack:
         # "passthrough" (sensor profile ideal: the simulator's truth) or "fusion" (raw sensors)
         self.estimator = make_estimator(estimator, float(params.get("ATT_RATE_HZ")),
                                         params.get_int("EKF_HGT_REF"))
-        self.imu_monitor = ImuConsistency()  # the two IMUs compared (raw profiles with a second IMU)
+        # the two IMUs compared, vibration (the modelled sensors' raw samples only)
+        self.imu_monitor = ImuMonitor(float(params.get("ATT_RATE_HZ")))
+        self._raw_sensors = estimator != "passthrough"
         self.scheduler = Scheduler(self._task_specs())
         self.state = None
         self.omega_cmd: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
@@ -273,8 +275,11 @@ class FlightStack:
         motors = self.motors
         sample = self.sensors.sample()
         self.state = self.estimator.update(sample, motors.last_omega_rad_s)
-        if getattr(sample, "imu2", None) is not None:  # a second-IMU sample (50 Hz): compare the two
-            self.imu_monitor.update(sample, self.params.get("ARMING_ACCTHRESH"))
+        if self._raw_sensors and sample is not None:
+            mon = self.imu_monitor
+            mon.vibe_step(sample.accel_m_s2)
+            if sample.imu2 is not None:  # a second-IMU sample (50 Hz): compare the two
+                mon.update(sample, self.params.get("ARMING_ACCTHRESH"))
         self.scheduler.tick(time_us)
         if motors.last_time_us != time_us:  # attitude not due this step: hold the command
             motors.write(time_us, self.omega_cmd, bool(v.armed))

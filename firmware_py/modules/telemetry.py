@@ -45,6 +45,7 @@ DEFAULT_INTERVALS_S: dict[str, float] = {
     "ESTIMATOR_STATUS": 0.2,  # only with the fusion estimator (modelled sensors); PX4: 1-5 Hz
     "EKF_STATUS_REPORT": 0.5,  # ardupilotmega, ditto; ArduCopter's EXTRA3 stream
     "ESTIMATOR_INNOVATIONS": 0.1,  # dialect, ditto: the GPS rate (ground_station report)
+    "VIBRATION": 0.5,  # only with the modelled sensors; ArduCopter's EXTRA3 stream
     "HOME_POSITION": 0.0,
     "AUTOPILOT_VERSION": 0.0,
 }
@@ -59,7 +60,7 @@ DATA_STREAMS: dict[int, tuple[str, ...]] = {
     6: ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"),  # POSITION
     10: ("ATTITUDE",),  # EXTRA1
     11: ("VFR_HUD",),  # EXTRA2
-    12: ("EXTENDED_SYS_STATE", "EKF_STATUS_REPORT"),  # EXTRA3
+    12: ("EXTENDED_SYS_STATE", "EKF_STATUS_REPORT", "VIBRATION"),  # EXTRA3
 }
 
 
@@ -428,6 +429,18 @@ def _ratio(e: Any, sources: tuple[str, ...], axes: tuple[int, ...]) -> float:
     return out
 
 
+def _vibration(v: Any, now_s: float) -> Any | None:
+    """VIBRATION (common; ArduPilot's levels and clipping counts, ``modules/imu_monitor.py``);
+    only with the modelled sensors (none with ``ideal``: no IMU model)."""
+    mon = getattr(v, "imu_monitor", None)
+    if mon is None or not mon.vibe_samples:
+        return None
+    x, y, z = mon.vibration_m_s2
+    c = mon.clipping
+    return v.mav.vibration_encode(int(round(max(now_s, 0.0) * 1e6)), x, y, z, c[0] & 0xFFFFFFFF,
+                                  c[1] & 0xFFFFFFFF, 0)
+
+
 def _estimator_innovations(v: Any, now_s: float) -> Any | None:
     """ESTIMATOR_INNOVATIONS (dialect): the fusion estimator's last innovation and variance per
     source and NED axis (NaN: never fused, or not for the estimator's ``INNOVATION_STALE_S``), its
@@ -451,6 +464,7 @@ _BUILDERS = {
     "ESTIMATOR_STATUS": _estimator_status,
     "EKF_STATUS_REPORT": _ekf_status_report,
     "ESTIMATOR_INNOVATIONS": _estimator_innovations,
+    "VIBRATION": _vibration,
     "ATTITUDE": _attitude,
     "LOCAL_POSITION_NED": _local_position,
     "GLOBAL_POSITION_INT": _global_position,

@@ -459,3 +459,35 @@ def test_thesis_mission_on_gps_with_rotor_vibration_completes() -> None:
                       vibration_m_s2=30.0))
     assert r.metrics["completed"], r.metrics
     assert r.metrics["peak_error_3d_m"] < 3.0, r.metrics["peak_error_3d_m"]
+
+
+def test_vibration_message_shows_the_rotor_vibration() -> None:
+    """VIBRATION (ArduPilot's levels, MAVProxy's and Mission Planner's vibe display) with the
+    modelled sensors: armed at the idle spin (60 rad/s), the board's vibration level rises with
+    the plant's rotor vibration; with ideal no VIBRATION is sent (no IMU model)."""
+    from dataclasses import replace as dc_replace
+
+    from sitl.plant import Plant, VehicleParams
+    from sitl.sensors import VibrationSpec
+    from sitl.sim import InProcessSitl
+
+    levels = {}
+    for amp in (0.0, 1000.0):  # at 60 rad/s: (60 / 1000)^2 = 0.36 % -> 3.6 m/s^2 per rotor
+        sim = InProcessSitl(Plant(VehicleParams.for_mass(0.5), physics_hz=1200), sensors="gps")
+        if amp:
+            sim.sensor_model.profile = dc_replace(sim.sensor_model.profile,
+                                                  vibration=VibrationSpec(amp, 0.05 * amp))
+        assert sim.run_s(5.0, until=lambda: sim.stack.estimator.ready)  # noqa: B023
+        assert sim.command(D.MAV_CMD_COMPONENT_ARM_DISARM, 1.0).result == D.MAV_RESULT_ACCEPTED
+        n0 = len(sim.received)
+        sim.run_s(3.0)
+        sim.poll_gcs()
+        vib = [m for _, m in sim.received[n0:] if m.get_type() == "VIBRATION"]
+        assert len(vib) >= 5  # 2 Hz
+        levels[amp] = max(vib[-1].vibration_x, vib[-1].vibration_y, vib[-1].vibration_z)
+        assert vib[-1].clipping_0 == 0 and vib[-1].time_usec > 0
+    assert levels[0.0] < 0.2 and levels[1000.0] > 1.0, levels
+    sim = InProcessSitl(Plant(VehicleParams.for_mass(0.5), physics_hz=1200), sensors="ideal")
+    sim.run_s(2.0)
+    sim.poll_gcs()
+    assert not [m for _, m in sim.received if m.get_type() == "VIBRATION"]
