@@ -47,6 +47,7 @@ import mavlink_defs
 from firmware_py.lib.scheduler import Scheduler, TaskSpec
 from firmware_py.modules.estimator import make_estimator
 from firmware_py.modules.imu_monitor import ImuMonitor
+from firmware_py.modules.rate_filter import make_rate_filter
 from firmware_py.params import ParamStore
 
 GCS_EVERY_STEPS = 8
@@ -124,6 +125,9 @@ class FlightStack:
         # the two IMUs compared, vibration (the modelled sensors' raw samples only)
         self.imu_monitor = ImuMonitor(float(params.get("ATT_RATE_HZ")))
         self._raw_sensors = estimator != "passthrough"
+        # INS_GYRO_FILTER / INS_ACCEL_FILTER on the estimate's rates and acceleration (None: off)
+        self.rate_filter = make_rate_filter(float(params.get("ATT_RATE_HZ")), params.get("INS_GYRO_FILTER"),
+                                            params.get("INS_ACCEL_FILTER"))
         self.scheduler = Scheduler(self._task_specs())
         self.state = None
         self.omega_cmd: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
@@ -275,6 +279,8 @@ class FlightStack:
         motors = self.motors
         sample = self.sensors.sample()
         self.state = self.estimator.update(sample, motors.last_omega_rad_s)
+        if self.rate_filter is not None:
+            self.state = self.rate_filter.apply(self.state)
         if self._raw_sensors and sample is not None:
             mon = self.imu_monitor
             mon.vibe_step(sample.accel_m_s2)

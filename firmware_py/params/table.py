@@ -209,6 +209,14 @@ ESTIMATOR_PARAMS: list[ParamDef] = [
              type="INT32"),
     ParamDef(name="FS_EKF_TOUT", default=2.0, min=1.0, max=30.0, unit="s",
              doc="Estimator failsafe: time without a fused position source (simulated time)."),
+    ParamDef(name="INS_GYRO_FILTER", default=0.0, min=0.0, max=150.0, unit="Hz",
+             doc="Low-pass cutoff on the body rates the controllers and the landed detector see "
+                 "(2nd-order Butterworth at the IMU rate, firmware_py/modules/rate_filter.py); 0 off. "
+                 "ArduCopter's default is 20; off here: the study's figures were measured without it.",
+             reboot_required=True),
+    ParamDef(name="INS_ACCEL_FILTER", default=0.0, min=0.0, max=150.0, unit="Hz",
+             doc="Low-pass cutoff on the acceleration the controllers and the landed detector see "
+                 "(as INS_GYRO_FILTER); 0 off (ArduCopter: 20).", reboot_required=True),
     ParamDef(name="ARMING_ACCTHRESH", default=0.75, min=0.25, max=3.0, unit="m/s/s",
              doc="IMU-consistency pre-arm check (two IMUs, firmware_py/modules/imu_monitor.py): largest "
                  "difference between the accelerometers, as ArduPilot's ARMING_ACCTHRESH; the gyros may "

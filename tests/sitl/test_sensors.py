@@ -491,3 +491,18 @@ def test_vibration_message_shows_the_rotor_vibration() -> None:
     sim.run_s(2.0)
     sim.poll_gcs()
     assert not [m for _, m in sim.received if m.get_type() == "VIBRATION"]
+
+
+@pytest.mark.slow
+def test_a_vibrating_vehicle_disarms_after_landing_with_the_accel_filter() -> None:
+    """Rotor vibration of 100 m/s^2 at full speed (4 m/s^2 per rotor at the 0.5 kg hover) on the
+    gps mission: unfiltered, the landed detector's rotation and acceleration conditions never hold
+    together for LAND_DET_S after touchdown (docs/sensors.md "Rotor vibration"); with
+    INS_ACCEL_FILTER 20 Hz (ArduCopter's default) the vehicle lands and disarms as without
+    vibration."""
+    from sitl.sim import SimConfig, run
+
+    r = run(SimConfig(trajectory="ground_station/missions/thesis.waypoints", sensors="gps", seed=1,
+                      vibration_m_s2=100.0, params=(("INS_ACCEL_FILTER", 20.0),)))
+    assert r.metrics["completed"], r.metrics
+    assert r.metrics["peak_error_3d_m"] < 3.0, r.metrics["peak_error_3d_m"]
