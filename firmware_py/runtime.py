@@ -285,7 +285,7 @@ class FlightStack:
             mon = self.imu_monitor
             mon.vibe_step(sample.accel_m_s2)
             if sample.imu2 is not None:  # a second-IMU sample (50 Hz): compare the two
-                mon.update(sample, self.params.get("ARMING_ACCTHRESH"))
+                mon.update(sample)
         self.scheduler.tick(time_us)
         if motors.last_time_us != time_us:  # attitude not due this step: hold the command
             motors.write(time_us, self.omega_cmd, bool(v.armed))

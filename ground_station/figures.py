@@ -117,7 +117,50 @@ def write_report(
     if est is not None:
         an.summary["estimator"] = est
         save(innovations_figure(plt, rec, t0), "innovations.png")
+    if rec.vibration:
+        an.summary["vibration"] = vibration_summary(rec)
+        save(_vibration_figure(plt, rec, t0), "vibration.png")
     return _write_summary(an, out, figures, skipped)
+
+
+#: ArduPilot's guidance on its VIBRATION levels [m/s^2]: below 30 fine, above 60 a problem
+VIBE_GOOD_M_S2, VIBE_BAD_M_S2 = 30.0, 60.0
+
+
+def vibration_summary(rec: FlightRecord) -> dict[str, Any]:
+    """Largest and median VIBRATION level per axis and the last clipping counts."""
+    import statistics
+
+    v = rec.vibration
+    axes = {a: [row[k + 1] for row in v] for k, a in enumerate("xyz")}
+    return {"samples": len(v), "max_m_s2": {a: max(xs) for a, xs in axes.items()},
+            "median_m_s2": {a: statistics.median(xs) for a, xs in axes.items()},
+            "clipping": list(v[-1][4:7])}
+
+
+def _vibration_figure(plt: Any, rec: FlightRecord, t0: float) -> Any:
+    """VIBRATION levels per axis with ArduPilot's guide lines, and the clipping counts."""
+    fig, axes = _fig(plt, 2, "Vibration (VIBRATION)")
+    tv = [row[0] - t0 for row in rec.vibration]
+    for k, a in enumerate("xyz"):
+        axes[0].plot(tv, [row[k + 1] for row in rec.vibration], lw=1.1, label=f"vibration {a}")
+    top = max(max(row[1:4]) for row in rec.vibration)
+    for level, name in ((VIBE_GOOD_M_S2, "30 m/s² (ArduPilot: fine below)"),
+                        (VIBE_BAD_M_S2, "60 m/s² (ArduPilot: a problem above)")):
+        if level <= 1.5 * top:
+            axes[0].axhline(level, color="0.5", ls="--", lw=0.9, label=name)
+    axes[0].set_ylabel("vibration level [m/s²]")
+    for k in range(3):
+        axes[1].plot(tv, [row[4 + k] for row in rec.vibration], lw=1.1, label=f"IMU {k + 1} clipping")
+    axes[1].set_ylabel("clipped samples [count]")
+    top_clip = max(1.0, max(max(row[4:7]) for row in rec.vibration))
+    axes[1].set_ylim(-0.05 * top_clip, 1.1 * top_clip)  # a zero count stays visible above the axis
+    axes[1].yaxis.get_major_locator().set_params(integer=True)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(loc="best", fontsize=8)
+    axes[-1].set_xlabel("time since mission start [s]")
+    return fig
 
 
 def _rms_entry(evt: dict[str, Any]) -> dict[str, Any]:

@@ -82,6 +82,9 @@ class FlightRecord:
     truth_source: str = "SIM_STATE"  # or ArduPilot's SIMSTATE (position and attitude only)
     est_status: list[dict[str, Any]] = field(default_factory=list)  # ESTIMATOR_STATUS rows (+ "t")
     innovations: list[dict[str, Any]] = field(default_factory=list)  # ESTIMATOR_INNOVATIONS rows
+    # VIBRATION (common; ArduPilot, PX4 and the project's firmware): t, level x, y, z [m/s^2],
+    # clipping counts of IMU 1-3 (at the vehicle time of the last stamped message)
+    vibration: list[tuple[float, float, float, float, int, int, int]] = field(default_factory=list)
     asmc: list[dict[str, Any]] = field(default_factory=list)
     rotor: list[dict[str, Any]] = field(default_factory=list)
     heartbeats: list[tuple[float, int, bool]] = field(default_factory=list)  # t, custom_mode, armed
@@ -203,6 +206,9 @@ class FlightRecord:
             self.est_status.append({"t": t, **{k: getattr(msg, k) for k in ESTIMATOR_STATUS_FIELDS}})
         elif mtype == "ESTIMATOR_INNOVATIONS":
             self.innovations.append({"t": t, **{k: getattr(msg, k) for k in INNOVATION_FIELDS}})
+        elif mtype == "VIBRATION":
+            self.vibration.append((t, float(msg.vibration_x), float(msg.vibration_y), float(msg.vibration_z),
+                                   int(msg.clipping_0), int(msg.clipping_1), int(msg.clipping_2)))
         elif mtype == "HEARTBEAT":
             armed = bool(msg.base_mode & MAV_MODE_FLAG_SAFETY_ARMED)
             if not self.heartbeats or self.heartbeats[-1][1:] != (msg.custom_mode, armed):

@@ -56,6 +56,11 @@ def summary_lines(s: dict[str, Any]) -> list[str]:
         )
         dist = _mm
     lines = [head, *estimator_lines(s)]
+    vib = s.get("vibration")
+    if vib:
+        mx, clip = vib["max_m_s2"], vib["clipping"]
+        lines.append(f"  vibration max x/y/z {mx['x']:.2f}/{mx['y']:.2f}/{mx['z']:.2f} m/s^2, clipping "
+                     f"{'/'.join(str(c) for c in clip)} (IMU 1/2/3)")
     for w in s["waypoints"]:
         radius = w.get("acceptance_radius_m")
         within = w.get("within_acceptance_radius")

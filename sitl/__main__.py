@@ -187,9 +187,10 @@ def _option_problem(a: argparse.Namespace) -> str | None:
         return "--mass, --wind and --home must be finite numbers"
     if not a.mass > 0.0:
         return f"--mass must be > 0 kg, got {a.mass:g}"
-    vib = a.vibration
-    if not (math.isfinite(vib) and vib >= 0.0) or (vib > 0.0 and a.sensors == "ideal"):
-        return f"--vibration {a.vibration:g}: needs an amplitude >= 0 m/s^2 and a modelled sensor profile"
+    if not (math.isfinite(a.vibration) and a.vibration >= 0.0):
+        return f"--vibration {a.vibration:g}: must be an amplitude >= 0 m/s^2"
+    if a.vibration > 0.0 and a.sensors == "ideal":
+        return "--vibration needs a modelled sensor profile (--sensors mocap|gps|rtk)"
     if not (-90.0 <= a.home[0] <= 90.0 and -180.0 <= a.home[1] <= 180.0):
         return (f"--home latitude must be in [-90, 90] and longitude in [-180, 180], "
                 f"got {a.home[0]:g} {a.home[1]:g}")

@@ -31,6 +31,7 @@ from firmware_py.lib.geo import LocalFrame
 from firmware_py.lib.physics import G_M_S2
 
 D2R = math.pi / 180.0
+_SPIN = (1.0, -1.0, 1.0, -1.0)  # rotor spin directions (thesis eq. 3.22: w1 - w2 + w3 - w4)
 G0 = 9.80665  # standard gravity, for g / mg units of datasheets
 PROFILES = ("ideal", "mocap", "gps", "rtk")
 
@@ -60,11 +61,13 @@ class ImuSpec:
 @dataclass(frozen=True)
 class VibrationSpec:
     """Rotor-driven vibration of the board (chosen, not from a datasheet; off unless asked for,
-    as ArduPilot SITL's SIM_VIB_MOT_MAX). Each rotor adds, with its speed w and angle phi
-    (phi advances by w dt), an in-plane imbalance acceleration ``accel_m_s2 (w / w_ref)^2
-    (cos phi, sin phi)`` (once per revolution: the imbalance force turns with the rotor), a vertical
-    blade-pass acceleration ``accel_m_s2 (w / w_ref)^2 sin 2 phi`` (two blades) and a rocking rate
-    ``gyro_rad_s (w / w_ref)^2 (sin phi, cos phi, 0)``, w_ref = the airframe's top rotor speed
+    in the spirit of ArduPilot SITL's motor-driven vibration, ``SIM_VIB_MOT_*``). Each rotor adds,
+    with its speed w, its spin direction d (+1 rotors 1 and 3, -1 rotors 2 and 4: the thesis's
+    Omega = w1 - w2 + w3 - w4) and angle phi (advancing by w dt), an in-plane imbalance acceleration
+    ``accel_m_s2 (w / w_ref)^2 (cos phi, d sin phi)`` (once per revolution: the imbalance force
+    turns with the rotor), a vertical blade-pass acceleration ``accel_m_s2 (w / w_ref)^2 d sin 2 phi``
+    (two blades) and a rocking rate ``gyro_rad_s (w / w_ref)^2 (d sin phi, cos phi, 0)``, w_ref = the
+    airframe's top rotor speed
     (``firmware_py.lib.airframe``, 1000 rad/s). At the thesis airframe's hover speeds (91 rad/s at
     0.1 kg, 203 at 0.5 kg, 703 at 6 kg) that is 0.8 %, 4 % and 49 % of the amplitude: heavier
     vehicles spin faster and shake more. Sampled at the IMU rate, the blade-pass tone of a heavy
@@ -212,7 +215,8 @@ class SensorFrames(NamedTuple):
     fields_updated: int
     gps: tuple | None
     odom: tuple | None
-    #: the second IMU's (xacc, yacc, zacc, xgyro, ygyro, zgyro) when it publishes this step
+    #: the second IMU's (xacc, yacc, zacc [m/s^2], xgyro, ygyro, zgyro [rad/s]), body FRD, float32,
+    #: when it publishes this step
     imu2: tuple | None = None
 
 
@@ -326,7 +330,7 @@ class SensorModel:
             w = rotor_rad_s[i]
             ph[i] = math.fmod(ph[i] + w * dt, 2.0 * math.pi)
             s = w * w * inv
-            c, sn = math.cos(ph[i]), math.sin(ph[i])
+            c, sn = math.cos(ph[i]), _SPIN[i] * math.sin(ph[i])
             ax += s * c
             ay += s * sn
             az += s * 2.0 * sn * c  # sin 2 phi

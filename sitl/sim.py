@@ -892,7 +892,7 @@ def _case_from_args(a, params: dict[str, float]) -> dict:
     case = {"controller": a.controller or "asmc", "trajectory": a.trajectory or "thesis",
             "segment_s": a.segment_s, "model": a.model, "rates_hz": list(a.rates), "mass_kg": a.mass,
             "inertia_rule": a.inertia_rule, "inertia_kg_m2": a.inertia, "wind_n": list(a.wind),
-            "sensors": a.sensors, "vibration_m_s2": a.vibration,
+            "sensors": a.sensors, "vibration_m_s2": a.vibration or None,  # None: the id of a case without
             "latency_ms": a.latency_ms, "controller_mass_kg": a.controller_mass, "params": params,
             "seed": a.seed, "takeoff_m": a.takeoff_m}
     if a.gust is not None:

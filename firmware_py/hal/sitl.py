@@ -151,8 +151,8 @@ class HilSensorInput:
 
     def _update_raw(self, msg: Any, mid: int) -> int | None:
         if mid == _ID_HIL_SENSOR:
-            if msg.id:  # a further IMU (PX4's multi-IMU HIL_SENSOR id): not the step trigger
-                if msg.id == 1:
+            if msg.id:  # a further sensor (PX4's multi-instance HIL_SENSOR id): not the step trigger
+                if msg.id == 1 and msg.fields_updated & 0x3F == 0x3F:  # a second IMU (accel + gyro)
                     self._pending_imu2 = (msg.xacc, msg.yacc, msg.zacc, msg.xgyro, msg.ygyro, msg.zgyro)
                 return None
             self.sensor = msg
@@ -189,7 +189,8 @@ class HilSensorInput:
             self.samples += 1
             return msg.time_usec
         if mid == _ID_HIL_SENSOR:
-            self.sensor = msg
+            if not msg.id:  # the first instance only (a second IMU's sample is not this step's)
+                self.sensor = msg
         elif mid == _ID_LOCAL_POSITION_NED:
             self.local = msg
         elif mid == _ID_HIL_GPS:

@@ -34,7 +34,7 @@ def _imu_failure(v: Any) -> str | None:
     state = v.state
     if mon is None or state is None:
         return None
-    return mon.failure(int(round(state.time_s * 1e6)))
+    return mon.failure(int(round(state.time_s * 1e6)), v.params.get("ARMING_ACCTHRESH"))
 
 
 def arm(v: Any, force: bool = False) -> tuple[bool, str]:

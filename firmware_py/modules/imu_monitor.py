@@ -9,22 +9,26 @@ and with "Gyros inconsistent" beyond 5 deg/s; PX4's pre-arm IMU check (``COM_ARM
 ``COM_ARM_IMU_GYR``) compares a low-passed difference in the same way.
 
 Here each second-IMU sample is compared with the primary's sample of the same step (both see the
-same body motion, so the difference is the two sensors' errors: noise, turn-on bias, bias walk,
-a fault). As PX4 does, the per-axis difference is low-passed (``d <- (1 - a) d + a x`` with
-a = 0.05 per sample: a time constant of 20 samples, 0.4 s at 50 Hz), so that noise and vibration
-do not trip it; unlike PX4 the filter starts at the first difference, not at zero, so a faulty
-IMU is refused from its first sample. ArduPilot also requires 10 s of agreement before arming;
-that is not done here: issue 10 asks for arming within 5 s of a start, and the filter already
-holds a failure for about 0.2 s after the IMUs agree again. With one IMU (the ideal profile, or a
-simulator that sends only ``id`` 0) there is nothing to compare and the check does not apply, as
-in PX4 with one IMU. The estimator flies on IMU 1 only: no IMU switch in flight.
+same body motion, so the difference is the two sensors' errors: noise, turn-on bias, bias walk, a
+fault; the simulated vibration is the same on both, one board). As PX4 does, the per-axis difference
+is low-passed (``d <- (1 - a) d + a x`` with a = 0.05 per sample: a time constant of 20 samples, 0.4
+s at 50 Hz), so that the sensors' noise does not trip it; unlike PX4 the filter starts at the first
+difference, not at zero, so a faulty IMU is refused from its first sample. ArduPilot also requires
+10 s of agreement before arming; that is not done here: issue 10 asks for arming within 5 s of a
+start, and the filter already holds a failure for about 0.2 s after the IMUs agree again. With one
+IMU (the ideal profile, or a simulator that sends only ``id`` 0) there is nothing to compare and the
+check does not apply, as in PX4 with one IMU. The estimator flies on IMU 1 only: no IMU switch in
+flight.
 
 Vibration (:class:`ImuMonitor` ``vibe_step``, every IMU sample of the modelled profiles), as
 ArduPilot computes the VIBRATION message that MAVProxy and Mission Planner show: per axis, the
 accelerometer's "floor" is low-passed at 5 Hz, the square of the sample's distance from it at
 2 Hz, and the level is the square root [m/s^2] (ArduPilot calls < 30 good, > 60 bad); the
 clipping counts are the samples of each IMU with an axis at the range limit (the modelled
-BMI088's +-24 g, ``ACCEL_RANGE_M_S2``). Not sent with ``ideal`` (no IMU model).
+BMI088's +-24 g, ``ACCEL_RANGE_M_S2``: fixed, so another simulator's IMU with a smaller range
+never shows clipping; ArduPilot takes the driver's range). The filters' time step is
+1 / ATT_RATE_HZ, which must equal the lockstep rate (``--rate-hz``, 400 Hz by default, as for the
+control laws). Not sent with ``ideal`` (no IMU model).
 
 Plain floats; consistency once per second-IMU sample, vibration a few multiply-adds per step.
 """
@@ -46,10 +50,10 @@ VIBE_HZ = 2.0  # ... and vibration filter
 
 
 class ImuMonitor:
-    """``update(raw, accel_limit_m_s2)`` on a step's :class:`~firmware_py.topics.RawSensors` that
-    carries a second-IMU sample; ``failure(now_us)``: a pre-arm reason, or None (consistent, or
-    only one IMU); ``vibe_step(accel_m_s2)`` on every primary IMU sample; ``vibration_m_s2`` and
-    ``clipping`` for the VIBRATION message."""
+    """``update(raw)`` on a step's :class:`~firmware_py.topics.RawSensors` that carries a
+    second-IMU sample; ``failure(now_us, accel_limit_m_s2)``: a pre-arm reason, or None
+    (consistent, or only one IMU); ``vibe_step(accel_m_s2)`` on every primary IMU sample;
+    ``vibration_m_s2`` and ``clipping`` for the VIBRATION message."""
 
     def __init__(self, rate_hz: float = 400.0) -> None:
         dt = 1.0 / rate_hz
@@ -63,7 +67,6 @@ class ImuMonitor:
         self.accel_diff = [0.0, 0.0, 0.0]  # low-passed a2 - a1 [m/s^2], body FRD
         self.gyro_diff = [0.0, 0.0, 0.0]  # low-passed w2 - w1 [rad/s]
         self.last_us: int | None = None  # last comparison
-        self.accel_limit_m_s2 = 0.75
 
     @property
     def accel_diff_m_s2(self) -> float:
@@ -97,7 +100,7 @@ class ImuMonitor:
         if clip:
             self.clipping[0] += 1
 
-    def update(self, raw, accel_limit_m_s2: float = 0.75) -> None:
+    def update(self, raw) -> None:
         imu2 = raw.imu2
         if imu2 is None:
             return
@@ -112,15 +115,15 @@ class ImuMonitor:
             dg[i] += k * (g2[i] - g1[i] - dg[i])
         self.samples += 1
         self.last_us = raw.time_us
-        self.accel_limit_m_s2 = accel_limit_m_s2
 
-    def failure(self, now_us: int) -> str | None:
-        """Why the IMUs do not count as consistent now (None: they do, or there is one IMU)."""
+    def failure(self, now_us: int, accel_limit_m_s2: float = 0.75) -> str | None:
+        """Why the IMUs do not count as consistent now (None: they do, or there is one IMU);
+        ``accel_limit_m_s2`` = ARMING_ACCTHRESH."""
         if self.last_us is None:
             return None  # one IMU: nothing to compare
         if now_us - self.last_us > SILENT_US:
             return "IMU 2 silent"  # it published before: a second IMU that stopped is a fault
-        da, lim = self.accel_diff_m_s2, self.accel_limit_m_s2
+        da, lim = self.accel_diff_m_s2, accel_limit_m_s2
         if da > lim:
             return f"Accels inconsistent ({da:.2f} m/s^2 > {lim:.2f})"
         dg = self.gyro_diff_rad_s

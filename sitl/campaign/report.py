@@ -18,7 +18,7 @@ from sitl.campaign import CASE_DEFAULTS, DIVERGED_M, DIVERGED_M_BY_SENSORS, succ
 from sitl.campaign.executor import RESULTS, read_rows
 
 CATEGORICAL = ("controller", "trajectory", "sensors", "inertia_rule", "rotor_efficiency", "latency_ms",
-               "segment_s")
+               "vibration_m_s2", "segment_s")
 
 
 def _plt():

@@ -17,7 +17,7 @@ def _raw(t_us: int, a2=F1, w2=W1, imu2=True) -> RawSensors:
 
 def _feed(mon: ImuMonitor, t0_us: int, t1_us: int, **kw) -> None:
     for t in range(t0_us, t1_us, 20_000):  # 50 Hz
-        mon.update(_raw(t, **kw), 0.75)
+        mon.update(_raw(t, **kw))
 
 
 def test_one_imu_is_not_checked():
@@ -41,6 +41,7 @@ def test_accels_apart_are_refused_at_once_and_released_by_the_filter():
     mon = ImuMonitor()
     _feed(mon, 0, 20_000, a2=(F1[0] + 1.0, F1[1], F1[2]))  # one sample: refused already
     assert mon.failure(20_000) == "Accels inconsistent (1.00 m/s^2 > 0.75)"
+    assert mon.failure(20_000, 1.5) is None  # ARMING_ACCTHRESH raised above the difference
     _feed(mon, 20_000, 2_000_000, a2=(F1[0] + 1.0, F1[1], F1[2]))
     _feed(mon, 2_000_000, 2_100_000)  # agreeing again: 5 samples, 0.95^5 = 0.77 of 1.0 left
     assert mon.failure(2_100_000).startswith("Accels inconsistent (0.77")
@@ -49,7 +50,7 @@ def test_accels_apart_are_refused_at_once_and_released_by_the_filter():
     # a noisy but unbiased second IMU: the filter keeps the noise well below the limit
     rng = __import__("random").Random(1)
     for t in range(2_200_000, 4_200_000, 20_000):
-        mon.update(_raw(t, a2=tuple(f + rng.gauss(0.0, 0.5) for f in F1)), 0.75)
+        mon.update(_raw(t, a2=tuple(f + rng.gauss(0.0, 0.5) for f in F1)))
     assert mon.failure(4_200_000) is None and mon.accel_diff_m_s2 < 0.5
 
 
@@ -73,5 +74,5 @@ def test_vibration_levels_are_the_rms_of_a_tone_and_clipping_is_counted():
     assert abs(vx - amp / math.sqrt(2.0)) < 0.15 * amp / math.sqrt(2.0), vx  # the tone's RMS
     assert vy < 1e-9 and vz < 1e-9
     mon.vibe_step((F1[0], F1[1], -24.0 * 9.80665))  # at the range limit: one clipped sample
-    mon.update(_raw(0, a2=(0.0, 240.0, 0.0)), 0.75)
+    mon.update(_raw(0, a2=(0.0, 240.0, 0.0)))
     assert mon.clipping == [1, 1]

@@ -1,8 +1,10 @@
 """The firmware's layout rules (issue 8, ``docs/architecture.md``), checked on the source itself.
 
 - plain Python: ``firmware_py/`` imports the standard library, itself, and the MAVLink bindings
-  (``mavlink_defs`` / ``pymavlink``) only; ``firmware_py/lib/`` (pure libraries: control laws,
-  mixer, minimum-jerk, fixed point, rotations, geodesy, scheduler) not even those;
+  (``mavlink_defs`` / ``pymavlink``) only, and those only in the protocol side (``hal/``,
+  ``modules/``, ``runtime``, ``__main__``); ``lib/`` (pure libraries: control laws, mixer,
+  minimum-jerk, fixed point, rotations, geodesy, scheduler), ``topics`` and ``params/`` not even
+  those; no import by name (``importlib`` / ``__import__``) outside ``__main__``;
 - imports run down only (the import rules of ``docs/architecture.md``): ``lib/`` imports only
   ``lib/`` and the typed messages of ``topics.py`` (as PX4's libraries use uORB message
   definitions); ``hal/`` adds nothing above ``lib/``; ``modules/`` may use ``params/``; nothing
@@ -25,6 +27,8 @@ PKG = ROOT / "firmware_py"
 MAX_CLASS_LINES = 300
 MAX_FUNCTION_LINES = 60
 BINDINGS = {"mavlink_defs", "pymavlink"}
+NO_BINDINGS = ("lib", "topics", "params")  # parts that must not touch MAVLink at all
+ENTRY_POINTS = ("", "runtime", "__main__")  # the package, the task table and the process: compose all
 
 
 def _module_name(path: Path) -> str:
@@ -65,6 +69,12 @@ def _internal(name: str) -> set[str]:
     return {m for m in IMPORTS[name] if m in SOURCES and m != name}
 
 
+def _dynamic_imports(tree: ast.Module) -> set[str]:
+    """``__import__(...)`` calls (an import the rules above cannot see)."""
+    return {"__import__" for n in ast.walk(tree)
+            if isinstance(n, ast.Call) and isinstance(n.func, ast.Name) and n.func.id == "__import__"}
+
+
 def test_the_rules_see_the_whole_package():
     assert len(SOURCES) > 40 and "firmware_py.lib.control.asmc" in SOURCES
     assert "firmware_py.lib.control.asmc" in _internal("firmware_py.lib.control.asmc_fixed_obs")
@@ -75,10 +85,10 @@ def test_firmware_is_plain_python():
     bad = {}
     for name, deps in IMPORTS.items():
         roots = {d.split(".")[0] for d in deps} - {"firmware_py", "__future__"} - std
-        if name.startswith("firmware_py.lib"):
-            extra = roots
-        else:
-            extra = roots - BINDINGS
+        extra = roots if _part(name) in NO_BINDINGS else roots - BINDINGS
+        by_name = ({d.split(".")[0] for d in deps} & {"importlib"}) | _dynamic_imports(SOURCES[name])
+        if _part(name) != "__main__" and by_name:
+            extra = extra | {"importlib / __import__"}
         if extra:
             bad[name] = sorted(extra)
     assert not bad, f"third-party imports in firmware_py: {bad}"
@@ -100,11 +110,13 @@ def test_imports_run_down_only():
     nothing in the firmware imports the simulator or the ground station."""
     bad = {}
     for name in SOURCES:
-        allowed = ALLOWED.get(_part(name))
+        part = _part(name)
         deps = IMPORTS[name]
         wrong = sorted(d for d in deps if d.split(".")[0] in ("sitl", "ground_station", "tests"))
-        if allowed is not None:
-            wrong += sorted(d for d in _internal(name) if _part(d) not in allowed)
+        if part not in ALLOWED and part not in ENTRY_POINTS:
+            wrong.append(f"(a new part {part!r}: give it a row in ALLOWED)")
+        elif part in ALLOWED:
+            wrong += sorted(d for d in _internal(name) if _part(d) not in ALLOWED[part])
         if wrong:
             bad[name] = wrong
     assert not bad, f"imports against the layout: {bad}"

@@ -311,7 +311,8 @@ def test_default_profile_gps_flies_the_thesis_mission(tmp_path: Path) -> None:
     while (m := conn.recv_msg()) is not None:
         types.add(m.get_type())
     conn.close()
-    assert {"ESTIMATOR_STATUS", "ESTIMATOR_INNOVATIONS", "EKF_STATUS_REPORT", "SIM_STATE"} <= types
+    assert {"ESTIMATOR_STATUS", "ESTIMATOR_INNOVATIONS", "EKF_STATUS_REPORT", "SIM_STATE",
+            "VIBRATION"} <= types
     assert (fl["report"] / "innovations.png").stat().st_size > 20_000
     # estimate vs truth: within the GPS's metre-level error, and not trivially zero
     assert (fl["report"] / "estimate_vs_truth.png").stat().st_size > 20_000

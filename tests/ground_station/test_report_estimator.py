@@ -120,7 +120,12 @@ def test_gps_flight_report_draws_innovations_and_test_ratios(tmp_path):
     s = write_report(rec, tmp_path / "rep")
     png = tmp_path / "rep" / "innovations.png"
     assert "innovations.png" in s["figures"] and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    est = json.loads((tmp_path / "rep" / "summary.json").read_text())["estimator"]
+    summary = json.loads((tmp_path / "rep" / "summary.json").read_text())
+    # VIBRATION (the firmware's IMU monitor): small levels without rotor vibration, no clipping
+    vib = summary["vibration"]
+    assert "vibration.png" in s["figures"] and vib["samples"] >= 10 and vib["clipping"] == [0, 0, 0]
+    assert 0.0 < max(vib["median_m_s2"].values()) < 0.5 and max(vib["max_m_s2"].values()) < 30.0, vib
+    est = summary["estimator"]
     assert est["gate_sigma"] == 5.0 and set(est["innovations"]) == {"gps_pos", "gps_vel", "baro"}
     assert set(est["innovations"]["gps_vel"]) == {"north", "east", "down"}
     fixes = rec.innovations[-1]["gps_count"]

@@ -420,9 +420,10 @@ def test_a_second_imu_that_falls_silent_refuses_arming() -> None:
     assert "PreArm: IMU 2 silent" in [m.text for _, m in sim.received if m.get_type() == "STATUSTEXT"]
 
 
-def _vib_frames(vib_m_s2: float, w_rad_s: float, n: int = 400):
+def _vib_frames(vib_m_s2: float, w_rad_s: float, n: int = 400, rotors: int = 4):
     m = SensorModel(profile("gps", vib_m_s2), ADAMA_HOME, seed=5)
-    return [m.step(k * 2500, rotor_rad_s=(w_rad_s,) * 4, **LEVEL) for k in range(n)]
+    w = (w_rad_s,) * rotors + (0.0,) * (4 - rotors)
+    return [m.step(k * 2500, rotor_rad_s=w, **LEVEL) for k in range(n)]
 
 
 def test_rotor_vibration_is_a_tone_at_the_rotor_speed_growing_with_its_square():
@@ -442,6 +443,17 @@ def test_rotor_vibration_is_a_tone_at_the_rotor_speed_growing_with_its_square():
     # four rotors of 40 * 0.25 = 10 m/s^2 each, in random phase: a few m/s^2, less than all four in phase
     assert 1.0 < rms_loud < 4 * 10.0
     assert abs(rms_half / rms_loud - 0.25) < 0.05  # (250 / 500)^2
+    # one rotor at the reference speed (1000 rad/s): each component's amplitude is the spec's,
+    # A in the plane and on the blade pass, 0.05 A rad/s rocking (to the sensors' LSB)
+    one = _vib_frames(8.0, 1000.0, rotors=1)
+    da = np.array([f.accel for f in one]) - quiet
+    dg = np.array([f.gyro for f in one]) - np.array([f.gyro for f in _frames("gps", 400, seed=5)])
+    lsb_a, lsb_g = ImuSpec().accel_lsb_m_s2, ImuSpec().gyro_lsb_rad_s
+    for k in range(3):
+        assert 8.0 * 0.97 < np.abs(da[:, k]).max() < 8.0 + 2 * lsb_a, k
+    for k in range(2):
+        assert 0.4 * 0.97 < np.abs(dg[:, k]).max() < 0.4 + 2 * lsb_g, k
+    assert np.abs(dg[:, 2]).max() <= 2 * lsb_g  # no yaw rocking
     with pytest.raises(ValueError, match="vibration"):
         profile("ideal", 3.0)
     with pytest.raises(ValueError, match="vibration"):
@@ -506,3 +518,23 @@ def test_a_vibrating_vehicle_disarms_after_landing_with_the_accel_filter() -> No
                       vibration_m_s2=100.0, params=(("INS_ACCEL_FILTER", 20.0),)))
     assert r.metrics["completed"], r.metrics
     assert r.metrics["peak_error_3d_m"] < 3.0, r.metrics["peak_error_3d_m"]
+
+
+def test_a_second_hil_sensor_that_is_not_an_imu_is_not_compared() -> None:
+    """PX4's HIL_SENSOR ``id`` numbers instances per sensor type: an ``id`` 1 with only the mag
+    bits (a second magnetometer from another simulator) is not a second IMU; its zero accel
+    would read as "Accels inconsistent" forever."""
+    mav = D.MAVLink(None, srcSystem=1, srcComponent=200)
+    parser = D.MAVLink(None)
+    hil = HilSensorInput(ADAMA_HOME, raw=True)
+    mag2 = D.MAVLink_hil_sensor_message(2500, 0, 0, 0, 0, 0, 0, 0.2, 0.0, 0.4, 0, 0, 0, 0, 0x1C0, 1)
+    imu = D.MAVLink_hil_sensor_message(2500, 0.0, 0.0, -9.8, 0, 0, 0, 0.2, 0.0, 0.4, 1013.0, 0, 0, 15.0,
+                                       0x3F, 0)
+    for m in parser.parse_buffer(mag2.pack(mav) + imu.pack(mav)):
+        hil.update(m)
+    assert hil.sample().imu2 is None and abs(hil.sample().accel_m_s2[2] + 9.8) < 1e-6
+    imu2 = D.MAVLink_hil_sensor_message(5000, 0.1, 0.0, -9.8, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0x3F, 1)
+    imu = D.MAVLink_hil_sensor_message(5000, 0.0, 0.0, -9.8, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0x3F, 0)
+    for m in parser.parse_buffer(imu2.pack(mav) + imu.pack(mav)):
+        hil.update(m)
+    assert hil.sample().imu2 is not None and abs(hil.sample().imu2[0][0] - 0.1) < 1e-6
