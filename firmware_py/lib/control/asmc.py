@@ -54,6 +54,9 @@ from firmware_py.topics import (
 )
 
 
+_tuple_new = tuple.__new__
+
+
 def clamp(v: float, lo: float, hi: float) -> float:
     return lo if v < lo else (hi if v > hi else v)
 
@@ -98,11 +101,14 @@ def axis_step(
     e_int = st.e_int
     if integrate:
         e_int = clamp(e_int + e * dt_s, -g.int_limit, g.int_limit)
-    sigma = e_dot + g.k1_1_s * e + g.k0_1_s2 * e_int
-    w = acc_ref - g.k1_1_s * e_dot - g.k0_1_s2 * e - g.ks_1_s * sigma
-    if g.eps > 0.0:
-        w -= g.eps * sat(sigma / g.phi)
-    return AxisState(e_int=e_int, d_hat=st.d_hat, sigma=sigma), w
+    k1, k0 = g.k1_1_s, g.k0_1_s2
+    sigma = e_dot + k1 * e + k0 * e_int
+    w = acc_ref - k1 * e_dot - k0 * e - g.ks_1_s * sigma
+    eps = g.eps
+    if eps > 0.0:
+        w -= eps * sat(sigma / g.phi)
+    # AxisState(e_int, d_hat, sigma) positionally, without the NamedTuple's __new__ (6 per step)
+    return _tuple_new(AxisState, (e_int, st.d_hat, sigma)), w
 
 
 def adapt_dist(st: AxisState, g: AxisGains, dt_s: float) -> AxisState:
@@ -418,29 +424,36 @@ def attitude_observer_step(
     bf = lp_gain(dt_s, o.tau_att_dist_s)
     bs = lp_gain(dt_s, o.tau_excite_s)
     d_new, af, as_, yf, ys, k_new = [], [], [], [], [], []
+    # the loop's invariants as locals (every inner step; the same values, the same arithmetic)
+    r_prev, dh = st.rate_prev, st.d_hat
+    a_fast, a_slow, y_fast, y_slow = st.a_fast, st.a_slow, st.y_fast, st.y_slow
+    dist_max = o.att_dist_max_rad_s2
+    dist_hyp = o.att_dist_max_hyp_rad_s2 * bound_scale
+    emin, gam = o.excite_min_rad_s2, o.gamma_inertia_1_s
+    k_lo, k_hi = p.inertia_min_ratio, p.inertia_max_ratio
+    learning = learn and gam > 0.0
     for i in range(3):
-        alpha = (rate[i] - st.rate_prev[i]) / dt_s
-        ji = jd[i] * k[i]
-        lim = jd[i] * max(o.att_dist_max_rad_s2 * k[i], o.att_dist_max_hyp_rad_s2 * bound_scale)
-        d_new.append(clamp(st.d_hat[i] + bf * (ji * alpha - u[i] - f[i] - st.d_hat[i]), -lim, lim))
-        y = (u[i] + f[i]) / jd[i]
-        a_f = st.a_fast[i] + bf * (alpha - st.a_fast[i])
-        y_f = st.y_fast[i] + bf * (y - st.y_fast[i])
-        a_s = st.a_slow[i] + bs * (a_f - st.a_slow[i])
-        y_s = st.y_slow[i] + bs * (y_f - st.y_slow[i])
+        alpha = (rate[i] - r_prev[i]) / dt_s
         ki = k[i]
+        jdi = jd[i]
+        ji = jdi * ki
+        lim = jdi * max(dist_max * ki, dist_hyp)
+        ui, fi, dhi = u[i], f[i], dh[i]
+        d_new.append(clamp(dhi + bf * (ji * alpha - ui - fi - dhi), -lim, lim))
+        y = (ui + fi) / jdi
+        a_f = a_fast[i] + bf * (alpha - a_fast[i])
+        y_f = y_fast[i] + bf * (y - y_fast[i])
+        a_s = a_slow[i] + bs * (a_f - a_slow[i])
+        y_s = y_slow[i] + bs * (y_f - y_slow[i])
         ah, yh = a_f - a_s, y_f - y_s
         # learn only when the known input excites (|y_h| too): a disturbance step moves alpha with
         # no input and would read as a small inertia; and only from samples that an admissible
         # inertia explains (y_h / a_h inside the projection set): where the input opposes the
         # acceleration (a torque stepping in, a touchdown) the sample is disturbance, not inertia
-        if learn and o.gamma_inertia_1_s > 0.0 and abs(ah) > o.excite_min_rad_s2 \
-                and abs(yh) > o.excite_min_rad_s2 \
-                and p.inertia_min_ratio * ah * ah <= ah * yh <= p.inertia_max_ratio * ah * ah:
+        if learning and abs(ah) > emin and abs(yh) > emin and k_lo * ah * ah <= ah * yh <= k_hi * ah * ah:
             # normalised gradient on yh = k ah (the slowly varying disturbance is high-passed away)
-            nu2 = o.excite_min_rad_s2 * o.excite_min_rad_s2
-            ki = clamp(ki + o.gamma_inertia_1_s * dt_s * ah * (yh - ki * ah) / (ah * ah + nu2),
-                       p.inertia_min_ratio, p.inertia_max_ratio)
+            nu2 = emin * emin
+            ki = clamp(ki + gam * dt_s * ah * (yh - ki * ah) / (ah * ah + nu2), k_lo, k_hi)
         af.append(a_f)
         as_.append(a_s)
         yf.append(y_f)
