@@ -16,10 +16,15 @@
     both processes on one CPU the wall time of a step is about their CPU time, so this is what
     the full/raw ratio would be on an otherwise idle machine. Other sessions' load changes the
     wall-time ratio by 2x from run to run; it changes this one far less.
+    The CPU of each process is printed too (``per process: firmware raw A -> full B us, plant raw
+    C -> full D us``): what the full stack adds on each side of the exchange.
 Prints both RTFs, their ratio, the CPU figures, the firmware's per-task mean/p99/max us and
-overruns (from the ``task_stats.json`` the firmware writes at exit); with ``--json`` the last line
-is one JSON object with ``raw_rtf``, ``full_rtf``, ``ratio``, ``raw_cpu_us_per_step``,
-``full_cpu_us_per_step``, ``cpu_ratio``, ``tasks``. No timed assertions anywhere.
+overruns (from the ``task_stats.json`` the firmware writes at exit). ``--repeat N`` measures N
+rounds of (a) then (b) and prints the medians last (a single round moves by 1.5-2x with the
+other sessions' load). With ``--json`` the last line is one JSON object with ``raw_rtf``,
+``full_rtf``, ``ratio``, ``raw_cpu_us_per_step``, ``full_cpu_us_per_step``, ``cpu_ratio``,
+``raw_cpu_fw_us``, ``raw_cpu_plant_us``, ``full_cpu_fw_us``, ``full_cpu_plant_us`` (the medians
+with ``--repeat``), ``rounds`` (each round's figures) and ``tasks``. No timed assertions anywhere.
 ``ASMC_HIL_SPIN_US=2000 python -m sitl.bench`` measures both with busy-polling HIL sockets (see
 ``firmware_py.hal.UdpHilLink``); the environment reaches every process started here.
 """
@@ -64,6 +69,22 @@ def child_pids(pid: int) -> list[int]:
             return [int(c) for c in f.read().split()]
     except (OSError, ValueError):
         return []
+
+
+def _role(pid: int) -> str:
+    """"fw" (python -m firmware_py) or "plant" (python -m sitl.plant_proc), from /proc."""
+    try:
+        with open(f"/proc/{pid}/cmdline", "rb") as f:
+            return "fw" if b"firmware_py" in f.read() else "plant"
+    except OSError:
+        return "plant"
+
+
+def _split(cpu0: dict, cpu1: dict, steps: float) -> dict:
+    """CPU us per simulated step of each lockstep process ({"fw": .., "plant": ..}; {} if unknown)."""
+    if any(v is None for v in (*cpu0.values(), *cpu1.values())):
+        return {}
+    return {_role(p): (cpu1[p] - cpu0[p]) / steps * 1e6 for p in cpu0}
 
 
 def _cpu_of(pids: list[int]) -> float | None:
@@ -124,8 +145,10 @@ def echo_plant(port: int, sim_s: float, peer_pid: int | None = None) -> int:
     cpu_s = time.process_time() - cpu0[0]
     peer_cpu = proc_cpu_s(peer_pid) if peer_pid else None
     link.close()
-    both = cpu_s + (peer_cpu - cpu0[1]) if peer_cpu is not None and cpu0[1] is not None else None
-    print(json.dumps({"sim_s": n * STEP_US * 1e-6, "wall_s": wall, "steps": n, "cpu_s": both}), flush=True)
+    fw_cpu = peer_cpu - cpu0[1] if peer_cpu is not None and cpu0[1] is not None else None
+    both = cpu_s + fw_cpu if fw_cpu is not None else None
+    print(json.dumps({"sim_s": n * STEP_US * 1e-6, "wall_s": wall, "steps": n, "cpu_s": both,
+                      "fw_cpu_s": fw_cpu, "plant_cpu_s": cpu_s}), flush=True)
     return 0
 
 
@@ -139,8 +162,9 @@ def _pin_cpu(cpu: str) -> int | None:
     return int(cpu)
 
 
-def run_raw(sim_s: float, cpu: str = "auto") -> tuple[float, float | None]:
-    """(RTF of the raw echo, CPU us of both processes per simulated step or None)."""
+def run_raw(sim_s: float, cpu: str = "auto") -> tuple[float, float | None, dict]:
+    """(RTF of the raw echo, CPU us of both processes per simulated step or None, and per process:
+    ``{"fw": us, "plant": us}`` or {})."""
     port = free_udp_port()
     py = sys.executable
     pin = _pin_cpu(cpu)
@@ -154,7 +178,9 @@ def run_raw(sim_s: float, cpu: str = "auto") -> tuple[float, float | None]:
         fw.wait(timeout=10)
     r = json.loads(out.strip().splitlines()[-1])
     cpu_us = r["cpu_s"] / r["steps"] * 1e6 if r.get("cpu_s") is not None else None
-    return r["sim_s"] / r["wall_s"], cpu_us
+    split = ({"fw": r["fw_cpu_s"] / r["steps"] * 1e6, "plant": r["plant_cpu_s"] / r["steps"] * 1e6}
+             if cpu_us is not None else {})
+    return r["sim_s"] / r["wall_s"], cpu_us, split
 
 
 # ------------------------------------------------------------------------------ (b) full stack
@@ -263,15 +289,19 @@ def run_full(controller: str | None, timeout_s: float = 240.0,
             time.sleep(0.2)
         pair = child_pids(proc.pid)  # firmware and plant
         wall0, sim0, cpu0 = time.monotonic(), gcs.sim_ms, _cpu_of(pair)
+        each0 = {p: proc_cpu_s(p) for p in pair}
         gcs.command(176, 1.0, 3.0)  # DO_SET_MODE custom AUTO (ArduCopter 3)
         gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
                  and not m.base_mode & 128, timeout_s, "disarm after landing")
         wall1, cpu1 = time.monotonic(), _cpu_of(pair)
+        each1 = {p: proc_cpu_s(p) for p in pair}
         gcs.wait(lambda m: m.get_type() == "ATTITUDE", 5, "ATTITUDE")
         sim1 = gcs.sim_ms
+        steps = (sim1 - sim0) * 1e-3 * 1e6 / STEP_US
         info = {"sim_s": (sim1 - sim0) * 1e-3, "wall_s": wall1 - wall0, "reached": sorted(set(gcs.reached)),
-                "cpu_us_per_step": ((cpu1 - cpu0) / ((sim1 - sim0) * 1e-3 * 1e6 / STEP_US) * 1e6
-                                    if cpu0 is not None and cpu1 is not None and len(pair) == 2 else None)}
+                "cpu_us_per_step": ((cpu1 - cpu0) / steps * 1e6
+                                    if cpu0 is not None and cpu1 is not None and len(pair) == 2 else None),
+                "cpu_split_us": _split(each0, each1, steps) if len(pair) == 2 else {}}
     finally:
         gcs.close()
         proc.terminate()
@@ -289,10 +319,47 @@ def run_full(controller: str | None, timeout_s: float = 240.0,
     return info["sim_s"] / info["wall_s"], info, recs
 
 
+def _round(a: argparse.Namespace, where: str) -> tuple[dict, list[TaskStatsRecord]]:
+    """One measurement of (a), (b) and (c), printed; returns its figures and the task statistics."""
+    raw, raw_cpu, raw_split = run_raw(a.raw_sim_s, a.cpu)
+    print(f"(a) raw lockstep echo, 2 processes ({where}), 400 Hz: RTF {raw:.2f}x real time", flush=True)
+    full, info, recs = run_full(a.controller, cpu=a.cpu)
+    print(f"(b) full stack, thesis mission (takeoff, 3 waypoints, land), lockstep max speed: "
+          f"{info['sim_s']:.1f} s sim in {info['wall_s']:.2f} s wall, RTF {full:.2f}x; "
+          f"items reached {info['reached']}", flush=True)
+    ratio = full / raw
+    print(f"ratio full/raw = {ratio:.3f} (floor 0.7)")
+    full_cpu = info.get("cpu_us_per_step")
+    full_split = info.get("cpu_split_us", {})
+    cpu_ratio = raw_cpu / full_cpu if raw_cpu and full_cpu else None
+    if cpu_ratio is not None:
+        print(f"(c) CPU per simulated step, both processes: raw {raw_cpu:.0f} us, full {full_cpu:.0f} us; "
+              f"raw/full {cpu_ratio:.3f} (the full/raw ratio of an idle machine with the pair on one CPU)")
+        if raw_split and full_split:
+            print(f"    per process: firmware raw {raw_split['fw']:.0f} -> full {full_split['fw']:.0f} us, "
+                  f"plant raw {raw_split['plant']:.0f} -> full {full_split['plant']:.0f} us", flush=True)
+    return {"raw_rtf": raw, "full_rtf": full, "ratio": ratio, "raw_cpu_us_per_step": raw_cpu,
+            "full_cpu_us_per_step": full_cpu, "cpu_ratio": cpu_ratio,
+            "raw_cpu_fw_us": raw_split.get("fw"), "raw_cpu_plant_us": raw_split.get("plant"),
+            "full_cpu_fw_us": full_split.get("fw"), "full_cpu_plant_us": full_split.get("plant"),
+            "mission_sim_s": info["sim_s"], "mission_wall_s": info["wall_s"],
+            "reached": info["reached"]}, recs
+
+
+def _median(rounds: list[dict], key: str) -> float | None:
+    vals = sorted(r[key] for r in rounds if r.get(key) is not None)
+    if not vals:
+        return None
+    mid = len(vals) // 2
+    return vals[mid] if len(vals) % 2 else 0.5 * (vals[mid - 1] + vals[mid])
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sitl.bench", description=__doc__.split("\n")[0])
     ap.add_argument("--json", action="store_true", help="last line: one JSON object")
     ap.add_argument("--raw-sim-s", type=float, default=20.0, help="simulated seconds of the raw echo")
+    ap.add_argument("--repeat", type=int, default=1, help="rounds of (a) then (b); with more than one, "
+                    "the medians are printed last (and are the --json figures)")
     ap.add_argument("--controller", default=None)
     ap.add_argument("--cpu", default="auto", help="auto (both lockstep processes on one CPU, as python -m "
                     "sitl --speedup max does), none, or a CPU number; applies to (a) and (b) alike")
@@ -304,30 +371,30 @@ def main(argv: list[str] | None = None) -> int:
     if a.echo_plant is not None:
         return echo_plant(int(a.echo_plant[0]), float(a.echo_plant[1]),
                           int(a.echo_plant[2]) if len(a.echo_plant) > 2 else None)
+    if a.repeat < 1:
+        print(f"python -m sitl.bench: --repeat {a.repeat}: must be >= 1", file=sys.stderr)
+        return 2
     pin = _pin_cpu(a.cpu)
     where = f"both on CPU {pin}" if pin is not None else "unpinned"
-    raw, raw_cpu = run_raw(a.raw_sim_s, a.cpu)
-    print(f"(a) raw lockstep echo, 2 processes ({where}), 400 Hz: RTF {raw:.2f}x real time", flush=True)
-    full, info, recs = run_full(a.controller, cpu=a.cpu)
-    print(f"(b) full stack, thesis mission (takeoff, 3 waypoints, land), lockstep max speed: "
-          f"{info['sim_s']:.1f} s sim in {info['wall_s']:.2f} s wall, RTF {full:.2f}x; "
-          f"items reached {info['reached']}", flush=True)
-    ratio = full / raw
-    print(f"ratio full/raw = {ratio:.3f} (floor 0.7)")
-    full_cpu = info.get("cpu_us_per_step")
-    cpu_ratio = raw_cpu / full_cpu if raw_cpu and full_cpu else None
-    if cpu_ratio is not None:
-        print(f"(c) CPU per simulated step, both processes: raw {raw_cpu:.0f} us, full {full_cpu:.0f} us; "
-              f"raw/full {cpu_ratio:.3f} (the full/raw ratio of an idle machine with the pair on one CPU)")
+    rounds: list[dict] = []
+    recs: list[TaskStatsRecord] = []
+    for i in range(a.repeat):
+        if a.repeat > 1:
+            print(f"-- round {i + 1} of {a.repeat}", flush=True)
+        r, recs = _round(a, where)
+        rounds.append(r)
+    out = dict(rounds[0])
+    if a.repeat > 1:
+        out = {k: _median(rounds, k) if isinstance(v, float) else v for k, v in rounds[-1].items()}
+        print(f"medians of {a.repeat} rounds: raw RTF {out['raw_rtf']:.2f}x, full RTF "
+              f"{out['full_rtf']:.2f}x, ratio {out['ratio']:.3f}; CPU per step raw "
+              f"{out['raw_cpu_us_per_step'] or 0:.0f} us, full {out['full_cpu_us_per_step'] or 0:.0f} us, "
+              f"raw/full {out['cpu_ratio'] or 0:.3f}")
     if recs:
         print("firmware tasks (wall-clock CPU time per run):")
         print(format_stats(recs))
     if a.json:
-        print(json.dumps({"cpu": pin, "raw_rtf": raw, "full_rtf": full, "ratio": ratio,
-                          "raw_cpu_us_per_step": raw_cpu, "full_cpu_us_per_step": full_cpu,
-                          "cpu_ratio": cpu_ratio,
-                          "mission_sim_s": info["sim_s"],
-                          "mission_wall_s": info["wall_s"], "reached": info["reached"],
+        print(json.dumps({"cpu": pin, **out, "rounds": rounds,
                           "tasks": {r.name: {"mean_us": r.mean_us, "p99_us": r.p99_us, "max_us": r.max_us,
                                              "runs": r.run_count, "overruns": r.overrun_count}
                                     for r in recs}}))
