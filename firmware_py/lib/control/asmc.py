@@ -53,7 +53,6 @@ from firmware_py.topics import (
     VehicleState,
 )
 
-
 _tuple_new = tuple.__new__
 
 
