@@ -426,15 +426,12 @@ def attitude_observer_step(
     # the loop's invariants as locals (every inner step; the same values, the same arithmetic)
     r_prev, dh = st.rate_prev, st.d_hat
     a_fast, a_slow, y_fast, y_slow = st.a_fast, st.a_slow, st.y_fast, st.y_slow
-    dist_max = o.att_dist_max_rad_s2
-    dist_hyp = o.att_dist_max_hyp_rad_s2 * bound_scale
-    emin, gam = o.excite_min_rad_s2, o.gamma_inertia_1_s
-    k_lo, k_hi = p.inertia_min_ratio, p.inertia_max_ratio
+    dist_max, dist_hyp = o.att_dist_max_rad_s2, o.att_dist_max_hyp_rad_s2 * bound_scale
+    emin, gam, k_lo, k_hi = o.excite_min_rad_s2, o.gamma_inertia_1_s, p.inertia_min_ratio, p.inertia_max_ratio
     learning = learn and gam > 0.0
     for i in range(3):
         alpha = (rate[i] - r_prev[i]) / dt_s
-        ki = k[i]
-        jdi = jd[i]
+        ki, jdi = k[i], jd[i]
         ji = jdi * ki
         lim = jdi * max(dist_max * ki, dist_hyp)
         ui, fi, dhi = u[i], f[i], dh[i]
@@ -453,11 +450,7 @@ def attitude_observer_step(
             # normalised gradient on yh = k ah (the slowly varying disturbance is high-passed away)
             nu2 = emin * emin
             ki = clamp(ki + gam * dt_s * ah * (yh - ki * ah) / (ah * ah + nu2), k_lo, k_hi)
-        af.append(a_f)
-        as_.append(a_s)
-        yf.append(y_f)
-        ys.append(y_s)
-        k_new.append(ki)
+        af.append(a_f), as_.append(a_s), yf.append(y_f), ys.append(y_s), k_new.append(ki)
     new = AttObsState(d_hat=(d_new[0], d_new[1], d_new[2]), rate_prev=rate, u_applied=u,
                       a_fast=(af[0], af[1], af[2]), a_slow=(as_[0], as_[1], as_[2]),
                       y_fast=(yf[0], yf[1], yf[2]), y_slow=(ys[0], ys[1], ys[2]), hp_started=st.hp_started)
