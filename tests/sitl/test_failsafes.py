@@ -24,6 +24,11 @@ from sitl_process import SitlProcess
 from test_sitl_e2e import D, Gcs
 
 
+def _sim_s(msgs) -> float:
+    """The vehicle's latest simulated time [s] among ``msgs`` (ATTITUDE's time_boot_ms)."""
+    return next((m.time_boot_ms * 1e-3 for m in reversed(msgs) if m.get_type() == "ATTITUDE"), 0.0)
+
+
 def _hover(gcs: Gcs, alt_m: float = 3.0) -> None:
     gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1, 20.0, "HEARTBEAT")
     assert gcs.command(D.MAV_CMD_DO_SET_MODE, 1, 4).result == 0  # GUIDED
@@ -78,6 +83,7 @@ def test_gcs_loss_in_flight_returns_to_launch(tmp_path, speedup):
         since = gcs.drain()
         gcs.heartbeats = False  # the ground station stops sending anything
         t_quiet = time.monotonic()
+        sim_quiet_s = _sim_s(gcs.msgs)
         end = t_quiet + 12.0
         text = None
         while time.monotonic() < end and text is None:
@@ -96,8 +102,14 @@ def test_gcs_loss_in_flight_returns_to_launch(tmp_path, speedup):
                 f"status {getattr(last, 'system_status', None)}; "
                 f"packets lost by sequence {gcs.conn.mav_loss} of {gcs.conn.mav_count}; texts {texts}")
         dt = time.monotonic() - t_quiet
+        dt_sim = _sim_s(gcs.msgs) - sim_quiet_s
         assert text.severity == D.MAV_SEVERITY_CRITICAL and "RTL" in text.text
-        assert 4.5 <= dt < 7.5, dt  # FS_GCS_TIMEOUT 5 s of wall time (the last heartbeat was <= 0.5 s before)
+        # FS_GCS_TIMEOUT 5 s on both clocks (the last heartbeat was <= 0.5 s before): it acts when
+        # the later of the two has passed 5 s. At max speed that is the wall clock, unless the
+        # machine is so loaded that the simulation runs slower than real time (seen: 7.6 s of wall
+        # time at load 15 on 2 cores); then the simulated clock is the later one
+        assert dt >= 4.5 and dt_sim >= 4.5, (dt, dt_sim)
+        assert min(dt, dt_sim) < 7.5, (dt, dt_sim)
         hb = gcs.wait(lambda m: m.get_type() == "HEARTBEAT" and m.get_srcComponent() == 1
                       and m.custom_mode == 6, 3.0, "RTL heartbeat", since)
         assert hb.system_status == D.MAV_STATE_CRITICAL and hb.base_mode & D.MAV_MODE_FLAG_SAFETY_ARMED

@@ -259,7 +259,11 @@ def test_speedup_independence_and_determinism(tmp_path):
     dpos = max(abs(x - y) for ra, rb in zip(a, b) for x, y in zip(ra[1:4], rb[1:4]))
     dq = max(abs(x - y) for ra, rb in zip(a, b) for x, y in zip(ra[7:11], rb[7:11]))
     print(f"speedup 1 vs max: max |dpos| {dpos:.3g} m, max |dq| {dq:.3g}")
-    assert dpos < 1e-6 and dq < 1e-6, (dpos, dq)
+    # the same to the bit when both start AUTO at the same simulated instant (b and c above);
+    # the GCS's wall clock decides that instant, and a start moved by some steps rounds the
+    # spool-up's time arithmetic differently: 1.6e-6 m and 1.0e-5 in the quaternion were seen at
+    # load average 15 (below 1e-6 at ordinary load); the bound is a few of those
+    assert dpos < 1e-5 and dq < 1e-4, (dpos, dq)
 
 
 def _fly_short_mission_in_process(flight_s: float = 10.0, gap_s: float = 1.5) -> list[list[float]]:
