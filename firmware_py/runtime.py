@@ -119,7 +119,7 @@ class FlightStack:
         self.vehicle: Any = None
         # "passthrough" (sensor profile ideal: the simulator's truth) or "fusion" (raw sensors)
         self.estimator = make_estimator(estimator, float(params.get("ATT_RATE_HZ")),
-                                        params.get_int("EKF_HGT_REF"))
+                                        params.get_int("EKF_HGT_REF"), params.get_int("EKF_TYPE"))
         self.scheduler = Scheduler(self._task_specs())
         self.state = None
         self.omega_cmd: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)

@@ -175,12 +175,13 @@ def _deviation_m(a: _Recorder, b: _Recorder, t0: float) -> float:
                default=float("nan"))
 
 
-def bench_update_us(sensors: str = "gps", n: int = 4000, repeat: int = 3) -> float:
-    """Best-of-``repeat`` mean cost of one ``FusionEstimator.update`` (400 Hz step, at rest, the
-    sensor model's frames decoded by the in-memory HAL beforehand) [microseconds]."""
+def bench_update_us(sensors: str = "gps", n: int = 4000, repeat: int = 3, ekf: bool = False) -> float:
+    """Best-of-``repeat`` mean cost of one ``FusionEstimator.update`` (``ekf``: ``Ekf.update``) (400 Hz
+    step, at rest, the sensor model's frames decoded by the in-memory HAL beforehand) [microseconds]."""
     import time
 
     from firmware_py.hal import MemorySensorInput
+    from firmware_py.modules.ekf import Ekf
     from firmware_py.modules.estimator import FusionEstimator
     from sitl.plant_proc import ADAMA_HOME
     from sitl.sensors import SensorModel, profile
@@ -198,7 +199,7 @@ def bench_update_us(sensors: str = "gps", n: int = 4000, repeat: int = 3) -> flo
     best = float("inf")
     omega = (0.0, 0.0, 0.0, 0.0)
     for _ in range(repeat):
-        est = FusionEstimator()
+        est = Ekf() if ekf else FusionEstimator()
         t0 = time.perf_counter()
         for r in raws:
             est.update(r, omega)
@@ -216,16 +217,23 @@ def main(argv=None) -> int:
                     help="time of the faults after the reference starts")
     ap.add_argument("--fusion", action="append", default=[], metavar="NAME=VALUE",
                     help="override a FusionParams field (repeatable), e.g. kp_acc=1.0")
+    ap.add_argument("--ekf-type", type=int, default=None, choices=(1, 2),
+                    help="EKF_TYPE: 1 the complementary + Kalman filter, 2 the error-state EKF "
+                         "(default: the parameter table's)")
     ap.add_argument("--no-faults", action="store_true", help="only the consistency figures")
     ap.add_argument("--bench", action="store_true",
-                    help="only the estimator's cost per 400 Hz IMU step (4000 steps at rest, best of 3)")
+                    help="only the estimators' cost per 400 Hz IMU step (4000 steps at rest, best of 3)")
     a = ap.parse_args(argv)
     if not (a.mass_kg > 0.0 and math.isfinite(a.mass_kg)):
         print("--mass-kg must be a positive number", file=sys.stderr)
         return 2
+    from firmware_py.modules.ekf import EkfParams
     from firmware_py.modules.estimator import FusionParams
+    from firmware_py.params.table import TABLE
 
-    names = {f.name for f in fields(FusionParams) if f.type in ("float", float)}
+    ekf_type = a.ekf_type or int(next(d.default for d in TABLE if d.name == "EKF_TYPE"))
+    pcls = EkfParams if ekf_type == 2 else FusionParams
+    names = {f.name for f in fields(pcls) if f.type in ("float", float)}
     fusion = {}
     for item in a.fusion:
         k, _, v = item.partition("=")
@@ -234,7 +242,7 @@ def main(argv=None) -> int:
         except ValueError:
             val = float("nan")
         if k not in names or not math.isfinite(val):
-            print(f"--fusion {item!r}: want NAME=VALUE with a float field of FusionParams "
+            print(f"--fusion {item!r}: want NAME=VALUE with a float field of {pcls.__name__} "
                   f"({', '.join(sorted(names))}) and a finite number", file=sys.stderr)
             return 2
         fusion[k] = val
@@ -242,11 +250,16 @@ def main(argv=None) -> int:
         import os
 
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
-        print(f"estimator: FusionEstimator.update {bench_update_us(a.sensors):.1f} us per 400 Hz IMU step "
-              f"({a.sensors}, 4000 steps at rest, best of 3; load average {load:.2f})")
+        for name, us in (("FusionEstimator", bench_update_us(a.sensors)),
+                         ("Ekf", bench_update_us(a.sensors, ekf=True))):
+            print(f"estimator: {name}.update {us:.1f} us per 400 Hz IMU step "
+                  f"({a.sensors}, 4000 steps at rest, best of 3; load average {load:.2f})")
         return 0
-    cfg = simmod.SimConfig(sensors=a.sensors, mass_kg=a.mass_kg, seed=a.seed, segment_s=a.segment_s)
-    print(f"{a.sensors} profile, {a.mass_kg} kg, seed {a.seed}, thesis trajectory, {a.segment_s} s segments")
+    prm = () if a.ekf_type is None else (("EKF_TYPE", float(a.ekf_type)),)
+    cfg = simmod.SimConfig(sensors=a.sensors, mass_kg=a.mass_kg, seed=a.seed, segment_s=a.segment_s,
+                           params=prm)
+    print(f"EKF_TYPE {a.ekf_type or 'default'}, {a.sensors} profile, {a.mass_kg} kg, seed {a.seed}, "
+          f"thesis trajectory, {a.segment_s} s segments")
     base = fly(cfg, fusion=fusion)
     report(base)
     if a.no_faults:

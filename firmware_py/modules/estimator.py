@@ -606,13 +606,21 @@ def _euler_q(roll: float, pitch: float, yaw: float):
     return quat_from_euler_zyx(roll, pitch, yaw)
 
 
-def make_estimator(kind: str, rate_hz: float = 400.0, hgt_ref: int = 2):
+def make_estimator(kind: str, rate_hz: float = 400.0, hgt_ref: int = 2, ekf_type: int = 1):
     """``passthrough`` (the ideal profile: the simulator's truth) or ``fusion`` (raw sensors; its
-    history covers its latency at the lockstep rate ``rate_hz``; ``hgt_ref``: EKF_HGT_REF)."""
+    history covers its latency at the lockstep rate ``rate_hz``; ``hgt_ref``: EKF_HGT_REF;
+    ``ekf_type``: EKF_TYPE, 1 :class:`FusionEstimator`, 2 the error-state EKF
+    :class:`~firmware_py.modules.ekf.Ekf`)."""
     if kind == "passthrough":
         return PassThroughEstimator()
     if kind == "fusion":
         if not 0 <= hgt_ref < len(HGT_REFS):
             raise ValueError(f"EKF_HGT_REF {hgt_ref}: want 0 (baro), 1 (gps) or 2 (auto)")
+        if ekf_type == 2:
+            from firmware_py.modules.ekf import Ekf, EkfParams
+
+            return Ekf(EkfParams(hgt_ref=HGT_REFS[hgt_ref]), rate_hz=rate_hz)
+        if ekf_type != 1:
+            raise ValueError(f"EKF_TYPE {ekf_type}: want 1 (complementary + Kalman) or 2 (EKF)")
         return FusionEstimator(FusionParams(hgt_ref=HGT_REFS[hgt_ref]), rate_hz=rate_hz)
     raise ValueError(f"unknown estimator {kind!r} (passthrough|fusion)")

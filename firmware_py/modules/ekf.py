@@ -1,0 +1,341 @@
+"""An error-state extended Kalman filter on the raw sensors (EKF_TYPE 2): one filter for
+attitude (unit quaternion), velocity, position, gyro bias and accelerometer bias, with the
+barometer offset and the GPS receiver's time-correlated position error as states too (19 error
+states, :mod:`firmware_py.modules.ekf_math`). Same interface as
+:class:`~firmware_py.modules.estimator.FusionEstimator` (``update(raw, omega_cmd) ->
+VehicleState``, ``ready``, the attributes telemetry, arming and the failsafe read).
+
+Timing: the nominal state is propagated with every IMU sample (400 Hz) for the outputs; the filter
+(nominal state + covariance) steps on the delta angle / delta velocity accumulated over
+``filter_period_s`` (10 ms, PX4 EKF2's EKF2_PREDICT_US). Delayed measurements are fused at their
+time of validity: the filter keeps its last ``buffer_s`` of steps (state, covariance, deltas),
+rewinds to the step at the measurement's time, fuses there and re-propagates to now.
+Measurement models, gating, resets: :mod:`firmware_py.modules.ekf_fusion`. Derivation and tuning:
+``docs/estimation.md``.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from firmware_py.lib.physics import G_M_S2
+from firmware_py.lib.rotation import quat_from_euler_zyx, quat_to_euler_zyx, rotate_body_to_ned
+from firmware_py.modules import ekf_fusion as fusion
+from firmware_py.modules import ekf_math as em
+from firmware_py.topics import GpsSample, RawSensors, VehicleState
+
+
+@dataclass(frozen=True)
+class EkfParams:
+    """Tuning of :class:`Ekf` (``docs/estimation.md`` derives each from ``docs/sensors.md``)."""
+
+    gyro_noise_rad_s_rthz: float = 2.44e-4  # BMI088 0.014 deg/s/sqrt(Hz)
+    accel_noise_m_s2_rthz: float = 1.72e-3  # BMI088 175 ug/sqrt(Hz)
+    gyro_bias_rw_rad_s2_rthz: float = 1e-3  # PX4 EKF2_GYR_B_NOISE (covers drifts beyond the model)
+    accel_bias_rw_m_s3_rthz: float = 3e-3  # PX4 EKF2_ACC_B_NOISE
+    gyro_bias_init_rad_s: float = 1.75e-3  # turn-on residual, 0.1 deg/s
+    accel_bias_init_m_s2: float = 0.05  # turn-on residual, 5 mg
+    tilt_init_rad: float = 0.02
+    yaw_init_rad: float = 0.05
+    baro_drift_m: float = 0.3  # baro Gauss-Markov drift sigma ...
+    baro_drift_tau_s: float = 300.0  # ... and time constant: offset random walk 2 sigma^2 / tau
+    r_baro_m: float = 0.15
+    r_mag_heading_rad: float = 0.02
+    declination_deg: float = 2.6  # EKF2_MAG_DECL (from the WMM for home)
+    mag_offset_gauss: tuple[float, float, float] = (0.04, -0.025, 0.015)  # compass calibration
+    r_mocap_pos_m: float = 0.002
+    r_mocap_att_rad: float = 0.002
+    gps_gm_fraction: float = 0.95  # share of the GPS's reported accuracy that is time-correlated
+    gps_gm_tau_s: float = 60.0
+    r_gps_vel_m_s: float = 0.1
+    gate_sigma: float = 5.0  # innovation gate of GPS, baro, vision [standard deviations]
+    gate_mag_sigma: float = 3.0  # ... of the compass heading
+    vel_reset_s: float = 1.0  # GPS velocity rejected this long on an axis -> reset it
+    pos_reset_s: float = 7.0  # GPS position rejected this long -> reset (a 5 s glitch stays rejected)
+    mocap_reset_s: float = 0.2  # vision position rejected this long -> reset (touchdown)
+    clip_tilt_rad: float = 0.1  # a clipped gyro sample adds this (1 sigma) to the attitude variance
+    gyro_clip_rad_s: float = 0.99 * math.radians(2000.0)
+    accel_lpf_hz: float = 20.0  # first-order low-pass on the acceleration output
+    filter_period_s: float = 0.01  # covariance / filter step (EKF2_PREDICT_US)
+    buffer_s: float = 0.32  # history for delayed measurements (longest latency + margin)
+    hgt_ref: str = "auto"  # "baro", "gps" or "auto" (as FusionParams.hgt_ref)
+
+
+class Ekf:
+    """The error-state EKF (see the module docstring). Plain floats; fixed-size history."""
+
+    def __init__(self, params: EkfParams | None = None, rate_hz: float = 400.0) -> None:
+        self.p = p = params or EkfParams()
+        self.period_steps = max(1, int(round(p.filter_period_s * rate_hz)))
+        self.n_rec = max(4, int(math.ceil(p.buffer_s / p.filter_period_s)) + 1)
+        self.fake_pos_every = max(1, int(round(rate_hz / fusion.FAKE_POS_HZ)))
+        self.state: VehicleState | None = None
+        self.last_raw: RawSensors | None = None
+        self.last_gps: GpsSample | None = None
+        self.q = (1.0, 0.0, 0.0, 0.0)
+        self.v = [0.0, 0.0, 0.0]
+        self.pos = [0.0, 0.0, 0.0]
+        self.bg = [0.0, 0.0, 0.0]
+        self.ba = [0.0, 0.0, 0.0]
+        self.c = 0.0
+        self.e = [0.0, 0.0, 0.0]
+        self.sig_gm = [0.0, 0.0, 0.0]
+        self.P = self._initial_cov()
+        self.att_ok = self.pos_ok = self.baro_ok = False
+        self.t_us: int | None = None
+        self._acc_d = [0.0] * 6  # delta angle, delta velocity (body, period start) since the last step
+        self._acc_t = 0.0
+        self._acc_n = 0
+        self._clip = False
+        self._rec_t = [-(1 << 62)] * self.n_rec  # per filter step: time, state, covariance, deltas in
+        self._rec_x: list = [None] * self.n_rec
+        self._rec_p: list = [None] * self.n_rec
+        self._rec_d: list = [None] * self.n_rec
+        self._k = -1  # index of the newest filter step
+        self._barrier = 0  # a reset at this step: older measurements are not fused
+        self._steps = 0
+        self._w = (0.0, 0.0, 0.0)  # bias-corrected rates [rad/s]
+        self._accel = (0.0, 0.0, 0.0)
+        self._decl = math.radians(p.declination_deg)
+        self.fused = {"mocap": 0, "gps": 0, "baro": 0, "mag": 0}
+        self.rejected = {"mocap": 0, "gps": 0, "baro": 0, "mag": 0}
+        self.test_ratio = {"mocap": 0.0, "gps_pos": 0.0, "gps_vel": 0.0, "baro": 0.0, "fake_pos": 0.0,
+                           "mag": 0.0}
+        self.innovation: dict[tuple[str, int], tuple[float, float]] = {}
+        self._innov_us: dict[str, int] = {}
+        self.fake_pos_ned_m: tuple[float, float] | None = None
+        self.gps_height: bool | None = {"gps": True, "baro": False}.get(p.hgt_ref)
+        self.last_pos_fuse_us: int | None = None
+        self.resets = 0
+        self.too_old = {"mocap": 0, "gps": 0}
+        self.gyro_clips = 0
+        self._ok_us: dict[tuple[str, int], int] = {}  # last accepted sample per (source, axis)
+        self.axes = tuple(_AxisView(self, i) for i in range(3))
+
+    def _initial_cov(self) -> list:
+        p = self.p
+        d = ([p.tilt_init_rad ** 2] * 2 + [p.yaw_init_rad ** 2] + [1.0] * 3 + [100.0] * 3
+             + [p.gyro_bias_init_rad_s ** 2] * 3 + [p.accel_bias_init_m_s2 ** 2] * 3 + [100.0] + [0.0] * 3)
+        P = [[0.0] * em.N_STATES for _ in range(em.N_STATES)]
+        for i, x in enumerate(d):
+            P[i][i] = x
+        return P
+
+    # ------------------------------------------------------------------ flags
+    @property
+    def converged(self) -> bool:
+        """Attitude 1-sigma below 3 deg on every axis and horizontal velocity 1-sigma below 0.5 m/s."""
+        P = self.P
+        return max(P[0][0], P[1][1], P[2][2]) < 0.0027 and max(P[3][3], P[4][4]) < 0.25
+
+    @property
+    def ready(self) -> bool:
+        """Attitude initialised, converged, and a position source fused within the last second."""
+        return (self.att_ok and self.pos_ok and self.last_pos_fuse_us is not None and self.t_us is not None
+                and self.t_us - self.last_pos_fuse_us < 1_000_000 and self.converged)
+
+    # ------------------------------------------------------------------ state and history
+    def snapshot(self) -> tuple:
+        return (self.q, tuple(self.v), tuple(self.pos), tuple(self.bg), tuple(self.ba), self.c, tuple(self.e))
+
+    def restore(self, x: tuple) -> None:
+        self.q = x[0]
+        self.v, self.pos, self.bg, self.ba = list(x[1]), list(x[2]), list(x[3]), list(x[4])
+        self.c = x[5]
+        self.e = list(x[6])
+
+    def _save(self, k: int) -> None:
+        j = k % self.n_rec
+        self._rec_x[j] = self.snapshot()
+        self._rec_p[j] = [r[:] for r in self.P]
+
+    def slot_of(self, t_us: int) -> tuple[int, float] | None:
+        """The newest filter step at or before ``t_us`` and the time from it [s]; None if older
+        than the history (or than the last reset)."""
+        lo = max(0, self._k - self.n_rec + 1, self._barrier)
+        k = self._k
+        while k >= lo:
+            t = self._rec_t[k % self.n_rec]
+            if t <= t_us:
+                return k, (t_us - t) * 1e-6
+            k -= 1
+        return None
+
+    def mark_reset(self) -> None:
+        """A state reset now: measurements older than the current step are no longer fused."""
+        self._barrier = self._k
+        self.resets += 1
+
+    # ------------------------------------------------------------------ prediction
+    def _accumulate(self, g, f, dt: float) -> None:
+        d = self._acc_d
+        hx, hy, hz = d[0] + 0.5 * g[0] * dt, d[1] + 0.5 * g[1] * dt, d[2] + 0.5 * g[2] * dt  # mid-sample
+        d[3] += (f[0] + hy * f[2] - hz * f[1]) * dt  # f rotated into the period's start frame
+        d[4] += (f[1] + hz * f[0] - hx * f[2]) * dt
+        d[5] += (f[2] + hx * f[1] - hy * f[0]) * dt
+        d[0] += g[0] * dt
+        d[1] += g[1] * dt
+        d[2] += g[2] * dt
+        self._acc_t += dt
+        self._acc_n += 1
+
+    def predict(self, d, dt: float, clipped: bool) -> None:
+        """One filter step over ``dt`` with the raw deltas ``d`` (angle, velocity; body)."""
+        p = self.p
+        bg, ba = self.bg, self.ba
+        tx, ty, tz = d[0] - bg[0] * dt, d[1] - bg[1] * dt, d[2] - bg[2] * dt
+        ux, uy, uz = d[3] - ba[0] * dt, d[4] - ba[1] * dt, d[5] - ba[2] * dt
+        R = em.rot_matrix(self.q)
+        dvn = [R[i][0] * ux + R[i][1] * uy + R[i][2] * uz for i in range(3)]
+        dvn[2] += G_M_S2 * dt
+        v, pos = self.v, self.pos
+        for i in range(3):
+            pos[i] += (v[i] + 0.5 * dvn[i]) * dt
+            v[i] += dvn[i]
+        self.q = em.q_boxplus(self.q, tx, ty, tz)
+        a_gm = math.exp(-dt / p.gps_gm_tau_s)
+        for i in range(3):
+            self.e[i] *= a_gm
+        fa = ((1.0, tz, -ty), (-tz, 1.0, tx), (ty, -tx, 1.0))  # I - [dtheta x]
+        fb = tuple((-(r[1] * uz - r[2] * uy), -(r[2] * ux - r[0] * uz), -(r[0] * uy - r[1] * ux)) for r in R)
+        fc = tuple((-r[0] * dt, -r[1] * dt, -r[2] * dt) for r in R)
+        qt = p.gyro_noise_rad_s_rthz ** 2 * dt + (p.clip_tilt_rad ** 2 if clipped else 0.0)
+        qv = p.accel_noise_m_s2_rthz ** 2 * dt
+        qbg = p.gyro_bias_rw_rad_s2_rthz ** 2 * dt
+        qba = p.accel_bias_rw_m_s3_rthz ** 2 * dt
+        qc = 2.0 * p.baro_drift_m ** 2 / p.baro_drift_tau_s * dt
+        qe = [s * s * (1.0 - a_gm * a_gm) for s in self.sig_gm]
+        qd = [qt] * 3 + [qv] * 3 + [0.0] * 3 + [qbg] * 3 + [qba] * 3 + [qc] + qe
+        self.P = em.predict_cov(self.P, fa, fb, fc, dt, a_gm, qd)
+
+    def _filter_step(self) -> None:
+        d, dt = tuple(self._acc_d), self._acc_t
+        self.predict(d, dt, self._clip)
+        self._k += 1
+        j = self._k % self.n_rec
+        self._rec_t[j] = self.t_us
+        self._rec_d[j] = (d, dt, self._clip)
+        self._save(self._k)
+        self._acc_d = [0.0] * 6
+        self._acc_t = 0.0
+        self._acc_n = 0
+        self._clip = False
+
+    def replay(self, k0: int, due: dict) -> None:
+        """Rewind to filter step ``k0``, fuse there and at every later step its measurements in
+        ``due`` (step -> list of callables taking the time since the step [s]), re-propagate to now."""
+        if k0 != self._k:
+            self.restore(self._rec_x[k0 % self.n_rec])
+            self.P = [r[:] for r in self._rec_p[k0 % self.n_rec]]
+        k = k0
+        while True:
+            for dt_m, fn in due.get(k, ()):
+                fn(dt_m)
+            self._save(k)
+            if k >= self._k:
+                break
+            k += 1
+            d, dt, clip = self._rec_d[k % self.n_rec]
+            self.predict(d, dt, clip)
+
+    # ------------------------------------------------------------------ the stage
+    def update(self, raw: RawSensors, omega_cmd_rad_s: Sequence[float]) -> VehicleState:
+        t = raw.time_us
+        dt = 0.0025 if self.t_us is None else (t - self.t_us) * 1e-6
+        if not 0.0 < dt < 0.1:
+            dt = 0.0025 if self.t_us is None or dt <= 0.0 else 0.1
+        self.t_us = t
+        self.last_raw = raw
+        if raw.gps is not None:
+            self.last_gps = raw.gps
+        g, f = raw.gyro_rad_s, raw.accel_m_s2
+        if not self.att_ok:
+            self._init_attitude(f, raw.mag_gauss)
+        gc = self.p.gyro_clip_rad_s
+        if abs(g[0]) >= gc or abs(g[1]) >= gc or abs(g[2]) >= gc:
+            self._clip = True
+            self.gyro_clips += 1
+        self._accumulate(g, f, dt)
+        if self._acc_n >= self.period_steps:
+            self._filter_step()
+        bg = self.bg
+        self._w = (g[0] - bg[0], g[1] - bg[1], g[2] - bg[2])
+        fusion.fuse_measurements(self, raw)
+        self._steps += 1
+        if self._steps % 40 == 0:
+            fusion.expire_innovations(self)
+        return self._output(raw, dt, omega_cmd_rad_s)
+
+    def _init_attitude(self, f, mag) -> None:
+        fx, fy, fz = f
+        roll = math.atan2(-fy, -fz)
+        pitch = math.atan2(fx, math.sqrt(fy * fy + fz * fz))
+        yaw = 0.0
+        if mag is not None:
+            o = self.p.mag_offset_gauss
+            m = (mag[0] - o[0], mag[1] - o[1], mag[2] - o[2])
+            mn, me, _ = rotate_body_to_ned(quat_from_euler_zyx(roll, pitch, 0.0), m)
+            yaw = self._decl - math.atan2(me, mn)
+        self.q = quat_from_euler_zyx(roll, pitch, yaw)
+        self.att_ok = True
+        self._k = 0
+        self._rec_t[0] = self.t_us
+        self._save(0)
+
+    def output_now(self):
+        """The filter's newest step propagated with the IMU samples since (the IMU-rate output):
+        (q, velocity NED, position NED)."""
+        d, t = self._acc_d, self._acc_t
+        bg, ba = self.bg, self.ba
+        q0 = self.q
+        ux, uy, uz = d[3] - ba[0] * t, d[4] - ba[1] * t, d[5] - ba[2] * t
+        dn, de, dd = rotate_body_to_ned(q0, (ux, uy, uz))
+        dd += G_M_S2 * t
+        v, pos = self.v, self.pos
+        q = em.q_boxplus(q0, d[0] - bg[0] * t, d[1] - bg[1] * t, d[2] - bg[2] * t)
+        vel = (v[0] + dn, v[1] + de, v[2] + dd)
+        return q, vel, (pos[0] + (v[0] + 0.5 * dn) * t, pos[1] + (v[1] + 0.5 * de) * t,
+                        pos[2] + (v[2] + 0.5 * dd) * t)
+
+    def _output(self, raw, dt: float, omega) -> VehicleState:
+        q, vel, pos = self.output_now()
+        f, ba = raw.accel_m_s2, self.ba
+        an, ae, ad = rotate_body_to_ned(q, (f[0] - ba[0], f[1] - ba[1], f[2] - ba[2]))
+        am = (an, ae, ad + G_M_S2)
+        if self.p.accel_lpf_hz > 0.0:
+            a = 1.0 - math.exp(-2.0 * math.pi * self.p.accel_lpf_hz * dt)
+            c = self._accel
+            am = (c[0] + a * (am[0] - c[0]), c[1] + a * (am[1] - c[1]), c[2] + a * (am[2] - c[2]))
+        self._accel = am
+        roll, pitch, yaw = quat_to_euler_zyx(q)
+        pr, qr, rr = self._w
+        sr, cr = math.sin(roll), math.cos(roll)
+        cp = math.cos(pitch)
+        if abs(cp) < 1e-6:
+            cp = 1e-6 if cp >= 0.0 else -1e-6
+        tp = math.sin(pitch) / cp
+        qs_rc = qr * sr + rr * cr
+        st = VehicleState(
+            time_s=raw.time_us * 1e-6, pos_ned_m=pos, vel_ned_m_s=vel, euler_rad=(roll, pitch, yaw),
+            euler_rate_rad_s=(pr + qs_rc * tp, qr * cr - rr * sr, qs_rc / cp), rates_body_rad_s=self._w,
+            accel_ned_m_s2=am, rotor_gyro_rad_s=omega[0] - omega[1] + omega[2] - omega[3])
+        self.state = st
+        return st
+
+
+class _AxisView:
+    """Per NED axis, the position/velocity block of the covariance as ``FusionEstimator``'s
+    ``axes[i].cov`` gives it (0: position, 1: velocity), for telemetry and the checks."""
+
+    __slots__ = ("_ekf", "_i")
+
+    def __init__(self, ekf: Ekf, i: int) -> None:
+        self._ekf = ekf
+        self._i = i
+
+    def cov(self, a: int, b: int) -> float:
+        ia = (em.P if a == 0 else em.V) + self._i
+        ib = (em.P if b == 0 else em.V) + self._i
+        return self._ekf.P[ia][ib]
