@@ -5,17 +5,20 @@ states, :mod:`firmware_py.modules.ekf_math`). Same interface as
 :class:`~firmware_py.modules.estimator.FusionEstimator` (``update(raw, omega_cmd) ->
 VehicleState``, ``ready``, the attributes telemetry, arming and the failsafe read).
 
-Timing: the nominal state is propagated with every IMU sample (400 Hz) for the outputs; the filter
-(nominal state + covariance) steps on the delta angle / delta velocity accumulated over
-``filter_period_s`` (10 ms, PX4 EKF2's EKF2_PREDICT_US). Delayed measurements are fused at their
-time of validity: the filter keeps its last ``buffer_s`` of steps (state, covariance, deltas),
-rewinds to the step at the measurement's time, fuses there and re-propagates to now.
+Timing (as PX4's EKF2): the filter (nominal state + covariance) steps on the delta angle / delta
+velocity accumulated over ``filter_period_s`` (10 ms, EKF2_PREDICT_US) on a *delayed horizon*: it
+runs as far behind the newest IMU sample as the longest measurement latency seen so far, so every
+measurement (GPS 150 ms old, vision 10 ms, baro and compass now) is fused in time order at its
+time of validity, without re-propagating the covariance. The outputs come from the horizon's
+nominal state propagated to now through the buffered deltas and the IMU samples since (an output
+predictor without EKF2's complementary correction: the re-propagation is exact).
 Measurement models, gating, resets: :mod:`firmware_py.modules.ekf_fusion`. Derivation and tuning:
 ``docs/estimation.md``.
 """
 
 from __future__ import annotations
 
+import heapq
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -55,7 +58,15 @@ class EkfParams:
     vel_reset_s: float = 1.0  # GPS velocity rejected this long on an axis -> reset it
     pos_reset_s: float = 7.0  # GPS position rejected this long -> reset (a 5 s glitch stays rejected)
     mocap_reset_s: float = 0.2  # vision position rejected this long -> reset (touchdown)
-    clip_tilt_rad: float = 0.1  # a clipped gyro sample adds this (1 sigma) to the attitude variance
+    clip_tilt_rad: float = 0.3  # a clipped gyro sample adds this (1 sigma) to the attitude variance
+    clip_relevel_n: int = 10  # after a clip, the mean specific force over this many samples ...
+    clip_static_rad_s: float = 6.0  # ... with the rates below this ...
+    clip_static_g: float = 0.5  # ... and its norm within this of 1 g is fused as gravity (tilt) ...
+    r_relevel_m_s2: float = 0.2  # ... with this standard deviation per axis ...
+    r_relevel_per_rad_s: float = 0.25  # ... plus this [m/s^2 per rad/s] of the window's largest rate
+    relevel_tilt_rad: float = 0.03  # windows repeat while the tilt sigma is above this ...
+    relevel_windows: int = 1  # ... up to this many after a clip (in ground contact the specific force
+    # is not gravity alone: more windows pulled a hopping vehicle level)
     gyro_clip_rad_s: float = 0.99 * math.radians(2000.0)
     accel_lpf_hz: float = 20.0  # first-order low-pass on the acceleration output
     filter_period_s: float = 0.01  # covariance / filter step (EKF2_PREDICT_US)
@@ -69,7 +80,7 @@ class Ekf:
     def __init__(self, params: EkfParams | None = None, rate_hz: float = 400.0) -> None:
         self.p = p = params or EkfParams()
         self.period_steps = max(1, int(round(p.filter_period_s * rate_hz)))
-        self.n_rec = max(4, int(math.ceil(p.buffer_s / p.filter_period_s)) + 1)
+        self.n_rec = max(4, int(math.ceil(p.buffer_s / p.filter_period_s)) + 2)
         self.fake_pos_every = max(1, int(round(rate_hz / fusion.FAKE_POS_HZ)))
         self.state: VehicleState | None = None
         self.last_raw: RawSensors | None = None
@@ -89,12 +100,19 @@ class Ekf:
         self._acc_t = 0.0
         self._acc_n = 0
         self._clip = False
-        self._rec_t = [-(1 << 62)] * self.n_rec  # per filter step: time, state, covariance, deltas in
-        self._rec_x: list = [None] * self.n_rec
-        self._rec_p: list = [None] * self.n_rec
+        self._rl: list | None = None  # after a clip: [n, f sum x, y, z, largest rate, windows, var]
+        self.clip_relevels = 0
+        self.pending_tilt: list = []  # (time [us], rotation vector): see correct_output_tilt
+        self._q_key: tuple = ()
+        self._q_diag: list = []
+        self._rec_t = [-(1 << 62)] * self.n_rec  # per filter step: time [us], deltas in (angle, velocity)
         self._rec_d: list = [None] * self.n_rec
-        self._k = -1  # index of the newest filter step
-        self._barrier = 0  # a reset at this step: older measurements are not fused
+        self._k = -1  # the newest filter step (now)
+        self._kh = -1  # the filter's step (the delayed horizon)
+        self.delay_steps = 1  # horizon delay [filter steps]: covers the longest latency seen
+        self._queue: list = []  # measurements waiting for the horizon: (time [us], seq, fuse(dt))
+        self._seq = 0
+        self._out = ((1.0, 0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))  # (q, v, p) at step _k
         self._steps = 0
         self._w = (0.0, 0.0, 0.0)  # bias-corrected rates [rad/s]
         self._accel = (0.0, 0.0, 0.0)
@@ -136,36 +154,68 @@ class Ekf:
         return (self.att_ok and self.pos_ok and self.last_pos_fuse_us is not None and self.t_us is not None
                 and self.t_us - self.last_pos_fuse_us < 1_000_000 and self.converged)
 
-    # ------------------------------------------------------------------ state and history
-    def snapshot(self) -> tuple:
-        return (self.q, tuple(self.v), tuple(self.pos), tuple(self.bg), tuple(self.ba), self.c, tuple(self.e))
+    # ------------------------------------------------------------------ the delayed horizon
+    def queue(self, t_meas_us: int, fn, source: str | None = None) -> bool:
+        """Queue the measurement valid at ``t_meas_us``: ``fn(dt)`` fuses it at the horizon step
+        ``dt`` [s] before its time. False (counted in ``too_old``) when older than the horizon;
+        its latency then widens the horizon (up to ``buffer_s``) for the next ones."""
+        lat_steps = int(math.ceil((self.t_us - t_meas_us) * 1e-6 / self.p.filter_period_s - 1e-6)) + 1
+        if lat_steps > self.delay_steps:
+            self.delay_steps = min(lat_steps, self.n_rec - 2)
+        if t_meas_us < self._rec_t[self._kh % self.n_rec]:
+            if source is not None:
+                self.too_old[source] = self.too_old.get(source, 0) + 1
+            return False
+        heapq.heappush(self._queue, (t_meas_us, self._seq, fn))
+        self._seq += 1
+        return True
 
-    def restore(self, x: tuple) -> None:
-        self.q = x[0]
-        self.v, self.pos, self.bg, self.ba = list(x[1]), list(x[2]), list(x[3]), list(x[4])
-        self.c = x[5]
-        self.e = list(x[6])
+    def _advance(self) -> bool:
+        """Move the horizon up to ``delay_steps`` behind now, fusing the queued measurements at
+        their steps; True if any was fused (the outputs must be re-propagated)."""
+        fused = False
+        n, qu = self.n_rec, self._queue
+        while self._k - self._kh > self.delay_steps:
+            t_h = self._rec_t[self._kh % n]
+            t_next = self._rec_t[(self._kh + 1) % n]
+            while qu and qu[0][0] < t_next:
+                t_m, _, fn = heapq.heappop(qu)
+                fn((t_m - t_h) * 1e-6)
+                fused = True
+            self._kh += 1
+            d, dt, clip = self._rec_d[self._kh % n]
+            self.predict(d, dt, clip)
+        return fused
 
-    def _save(self, k: int) -> None:
-        j = k % self.n_rec
-        self._rec_x[j] = self.snapshot()
-        self._rec_p[j] = [r[:] for r in self.P]
+    def _propagate_outputs(self, full: bool) -> None:
+        """The output state at step ``_k``: the horizon's state through every buffered step
+        (``full``), or the last output through the newest step."""
+        bg, ba = self.bg, self.ba
+        if full:
+            q, v, pos = self.q, tuple(self.v), tuple(self.pos)
+            k = self._kh
+        else:
+            (q, v, pos), k = self._out, self._k - 1
+        while k < self._k:
+            k += 1
+            d, dt, _ = self._rec_d[k % self.n_rec]
+            q, v, pos = _nominal(q, v, pos, bg, ba, d, dt)
+        if full and self.pending_tilt:  # output corrections the horizon has not reached yet
+            t_h = self._rec_t[self._kh % self.n_rec]
+            self.pending_tilt = [c for c in self.pending_tilt if c[0] > t_h]
+            for _, c in self.pending_tilt:
+                q = em.q_boxplus(q, *c)
+        self._out = (q, v, pos)
 
-    def slot_of(self, t_us: int) -> tuple[int, float] | None:
-        """The newest filter step at or before ``t_us`` and the time from it [s]; None if older
-        than the history (or than the last reset)."""
-        lo = max(0, self._k - self.n_rec + 1, self._barrier)
-        k = self._k
-        while k >= lo:
-            t = self._rec_t[k % self.n_rec]
-            if t <= t_us:
-                return k, (t_us - t) * 1e-6
-            k -= 1
-        return None
+    def correct_output_tilt(self, t_us: int, c) -> None:
+        """Rotate the output attitude now by ``c`` (body rotation vector [rad]) until the horizon
+        fuses the measurement of ``t_us`` that gives the same correction (the re-level)."""
+        q, v, pos = self._out
+        self._out = (em.q_boxplus(q, *c), v, pos)
+        self.pending_tilt.append((t_us, c))
 
     def mark_reset(self) -> None:
-        """A state reset now: measurements older than the current step are no longer fused."""
-        self._barrier = self._k
+        """A state was reset to a measurement (persistent rejection)."""
         self.resets += 1
 
     # ------------------------------------------------------------------ prediction
@@ -183,62 +233,47 @@ class Ekf:
 
     def predict(self, d, dt: float, clipped: bool) -> None:
         """One filter step over ``dt`` with the raw deltas ``d`` (angle, velocity; body)."""
-        p = self.p
         bg, ba = self.bg, self.ba
         tx, ty, tz = d[0] - bg[0] * dt, d[1] - bg[1] * dt, d[2] - bg[2] * dt
         ux, uy, uz = d[3] - ba[0] * dt, d[4] - ba[1] * dt, d[5] - ba[2] * dt
         R = em.rot_matrix(self.q)
-        dvn = [R[i][0] * ux + R[i][1] * uy + R[i][2] * uz for i in range(3)]
-        dvn[2] += G_M_S2 * dt
-        v, pos = self.v, self.pos
-        for i in range(3):
-            pos[i] += (v[i] + 0.5 * dvn[i]) * dt
-            v[i] += dvn[i]
-        self.q = em.q_boxplus(self.q, tx, ty, tz)
-        a_gm = math.exp(-dt / p.gps_gm_tau_s)
+        q, v, pos = _nominal(self.q, self.v, self.pos, bg, ba, d, dt)
+        self.q, self.v, self.pos = q, list(v), list(pos)
+        key = (dt, clipped, *self.sig_gm)
+        if key != self._q_key:
+            self._q_key = key
+            self._q_diag = self._process_noise(dt, clipped)
+        a_gm = self._q_diag[-1]
         for i in range(3):
             self.e[i] *= a_gm
         fa = ((1.0, tz, -ty), (-tz, 1.0, tx), (ty, -tx, 1.0))  # I - [dtheta x]
         fb = tuple((-(r[1] * uz - r[2] * uy), -(r[2] * ux - r[0] * uz), -(r[0] * uy - r[1] * ux)) for r in R)
         fc = tuple((-r[0] * dt, -r[1] * dt, -r[2] * dt) for r in R)
+        self.P = em.predict_cov(self.P, fa, fb, fc, dt, a_gm, self._q_diag)
+
+    def _process_noise(self, dt: float, clipped: bool) -> list:
+        """The diagonal of Q over ``dt`` (``docs/estimation.md``), then the GPS error's decay."""
+        p = self.p
+        a_gm = math.exp(-dt / p.gps_gm_tau_s)
         qt = p.gyro_noise_rad_s_rthz ** 2 * dt + (p.clip_tilt_rad ** 2 if clipped else 0.0)
         qv = p.accel_noise_m_s2_rthz ** 2 * dt
         qbg = p.gyro_bias_rw_rad_s2_rthz ** 2 * dt
         qba = p.accel_bias_rw_m_s3_rthz ** 2 * dt
         qc = 2.0 * p.baro_drift_m ** 2 / p.baro_drift_tau_s * dt
         qe = [s * s * (1.0 - a_gm * a_gm) for s in self.sig_gm]
-        qd = [qt] * 3 + [qv] * 3 + [0.0] * 3 + [qbg] * 3 + [qba] * 3 + [qc] + qe
-        self.P = em.predict_cov(self.P, fa, fb, fc, dt, a_gm, qd)
+        return [qt] * 3 + [qv] * 3 + [0.0] * 3 + [qbg] * 3 + [qba] * 3 + [qc] + qe + [a_gm]
 
     def _filter_step(self) -> None:
-        d, dt = tuple(self._acc_d), self._acc_t
-        self.predict(d, dt, self._clip)
+        """A filter period of IMU samples is complete: buffer its deltas, move the horizon."""
         self._k += 1
         j = self._k % self.n_rec
         self._rec_t[j] = self.t_us
-        self._rec_d[j] = (d, dt, self._clip)
-        self._save(self._k)
+        self._rec_d[j] = (tuple(self._acc_d), self._acc_t, self._clip)
         self._acc_d = [0.0] * 6
         self._acc_t = 0.0
         self._acc_n = 0
         self._clip = False
-
-    def replay(self, k0: int, due: dict) -> None:
-        """Rewind to filter step ``k0``, fuse there and at every later step its measurements in
-        ``due`` (step -> list of callables taking the time since the step [s]), re-propagate to now."""
-        if k0 != self._k:
-            self.restore(self._rec_x[k0 % self.n_rec])
-            self.P = [r[:] for r in self._rec_p[k0 % self.n_rec]]
-        k = k0
-        while True:
-            for dt_m, fn in due.get(k, ()):
-                fn(dt_m)
-            self._save(k)
-            if k >= self._k:
-                break
-            k += 1
-            d, dt, clip = self._rec_d[k % self.n_rec]
-            self.predict(d, dt, clip)
+        self._propagate_outputs(self._advance())
 
     # ------------------------------------------------------------------ the stage
     def update(self, raw: RawSensors, omega_cmd_rad_s: Sequence[float]) -> VehicleState:
@@ -257,12 +292,18 @@ class Ekf:
         if abs(g[0]) >= gc or abs(g[1]) >= gc or abs(g[2]) >= gc:
             self._clip = True
             self.gyro_clips += 1
+            # samples, specific-force sum, largest rate, windows, the tilt variance once the horizon
+            # has taken in the clip (it is delay_steps behind: the re-level's gain on the outputs)
+            pt = max(self.P[0][0], self.P[1][1]) + self.p.clip_tilt_rad ** 2
+            self._rl = [0, 0.0, 0.0, 0.0, 0.0, 0, pt]
+        elif self._rl is not None:
+            fusion.relevel_sample(self, raw)
+        bg = self.bg
+        self._w = (g[0] - bg[0], g[1] - bg[1], g[2] - bg[2])
+        fusion.queue_measurements(self, raw)
         self._accumulate(g, f, dt)
         if self._acc_n >= self.period_steps:
             self._filter_step()
-        bg = self.bg
-        self._w = (g[0] - bg[0], g[1] - bg[1], g[2] - bg[2])
-        fusion.fuse_measurements(self, raw)
         self._steps += 1
         if self._steps % 40 == 0:
             fusion.expire_innovations(self)
@@ -280,24 +321,15 @@ class Ekf:
             yaw = self._decl - math.atan2(me, mn)
         self.q = quat_from_euler_zyx(roll, pitch, yaw)
         self.att_ok = True
-        self._k = 0
+        self._k = self._kh = 0
         self._rec_t[0] = self.t_us
-        self._save(0)
+        self._out = (self.q, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0))
 
     def output_now(self):
-        """The filter's newest step propagated with the IMU samples since (the IMU-rate output):
-        (q, velocity NED, position NED)."""
-        d, t = self._acc_d, self._acc_t
-        bg, ba = self.bg, self.ba
-        q0 = self.q
-        ux, uy, uz = d[3] - ba[0] * t, d[4] - ba[1] * t, d[5] - ba[2] * t
-        dn, de, dd = rotate_body_to_ned(q0, (ux, uy, uz))
-        dd += G_M_S2 * t
-        v, pos = self.v, self.pos
-        q = em.q_boxplus(q0, d[0] - bg[0] * t, d[1] - bg[1] * t, d[2] - bg[2] * t)
-        vel = (v[0] + dn, v[1] + de, v[2] + dd)
-        return q, vel, (pos[0] + (v[0] + 0.5 * dn) * t, pos[1] + (v[1] + 0.5 * de) * t,
-                        pos[2] + (v[2] + 0.5 * dd) * t)
+        """The output state (step ``_k``) propagated with the IMU samples since: the IMU-rate
+        output (q, velocity NED, position NED)."""
+        q, v, pos = self._out
+        return _nominal(q, v, pos, self.bg, self.ba, self._acc_d, self._acc_t)
 
     def _output(self, raw, dt: float, omega) -> VehicleState:
         q, vel, pos = self.output_now()
@@ -323,6 +355,19 @@ class Ekf:
             accel_ned_m_s2=am, rotor_gyro_rad_s=omega[0] - omega[1] + omega[2] - omega[3])
         self.state = st
         return st
+
+
+def _nominal(q, v, pos, bg, ba, d, dt: float):
+    """The nominal state (q, v, p) over ``dt`` [s] with the raw deltas ``d`` (angle [rad],
+    velocity [m/s] in the body frame at the start) less the biases ``bg``, ``ba``."""
+    if dt <= 0.0:
+        return q, tuple(v), tuple(pos)
+    dn, de, dd = rotate_body_to_ned(q, (d[3] - ba[0] * dt, d[4] - ba[1] * dt, d[5] - ba[2] * dt))
+    dd += G_M_S2 * dt
+    q = em.q_boxplus(q, d[0] - bg[0] * dt, d[1] - bg[1] * dt, d[2] - bg[2] * dt)
+    v0, v1, v2 = v
+    p_new = (pos[0] + (v0 + 0.5 * dn) * dt, pos[1] + (v1 + 0.5 * de) * dt, pos[2] + (v2 + 0.5 * dd) * dt)
+    return q, (v0 + dn, v1 + de, v2 + dd), p_new
 
 
 class _AxisView:

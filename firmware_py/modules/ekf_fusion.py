@@ -10,6 +10,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
+from firmware_py.lib.physics import G_M_S2
+from firmware_py.lib.rotation import rotate_ned_to_body
 from firmware_py.modules import ekf_math as em
 
 NO_AIDING_S = 1.0  # no position source for this long: the held position is fused (as FusionEstimator)
@@ -18,40 +20,25 @@ FAKE_POS_HZ = 10.0
 INNOVATION_STALE_S = 1.0
 
 
-def fuse_measurements(ekf: Any, raw: Any) -> None:
-    """Every measurement of ``raw``, each at its filter step, in one rewind and re-propagation."""
-    due: dict[int, list] = {}
-    now_slot = (ekf._k, ekf._acc_t)
-
-    def add(slot, fn):
-        due.setdefault(slot[0], []).append((slot[1], fn))
-
+def queue_measurements(ekf: Any, raw: Any) -> None:
+    """Every measurement of ``raw`` queued for the horizon (``Ekf.queue``), at its time of validity."""
+    t = raw.time_us
     mc = raw.mocap
     if mc is not None:
-        s = ekf.slot_of(mc.time_us)
-        if s is None:
-            ekf.too_old["mocap"] += 1
-        else:
-            add(s, lambda dt, m=mc: _mocap(ekf, m, dt))
+        if ekf.queue(mc.time_us, lambda dt, m=mc: _mocap(ekf, m, dt), "mocap"):
             ekf.fused["mocap"] += 1
-            ekf.last_pos_fuse_us = ekf.t_us
+        ekf.last_pos_fuse_us = t
     gp = raw.gps
     if gp is not None and gp.fix_type >= 3:
-        s = ekf.slot_of(gp.time_us)
-        if s is None:
-            ekf.too_old["gps"] += 1
-        else:
-            add(s, lambda dt, g=gp: _gps(ekf, g, dt))
+        if ekf.queue(gp.time_us, lambda dt, g=gp: _gps(ekf, g, dt), "gps"):
             ekf.fused["gps"] += 1
-            ekf.last_pos_fuse_us = ekf.t_us
+        ekf.last_pos_fuse_us = t
     if raw.baro_alt_m is not None and math.isfinite(raw.baro_alt_m):
-        add(now_slot, lambda dt, y=-raw.baro_alt_m: _baro(ekf, y, dt))
+        ekf.queue(t, lambda dt, y=-raw.baro_alt_m: _baro(ekf, y, dt))
     if raw.mag_gauss is not None and mc is None and ekf.fused["mocap"] == 0:
-        add(now_slot, lambda dt, m=raw.mag_gauss: _mag(ekf, m, dt))
+        ekf.queue(t, lambda dt, m=raw.mag_gauss: _mag(ekf, m, dt))
     if _no_aiding(ekf):
-        add(now_slot, lambda dt: _fake_pos(ekf))
-    if due:
-        ekf.replay(min(due), due)
+        ekf.queue(t, lambda dt: _fake_pos(ekf))
 
 
 def fuse(ekf: Any, idx: tuple, coef: tuple, nu: float, r: float, which: str, axis: int,
@@ -101,7 +88,7 @@ def _set_pos_from_fix(ekf: Any, i: int, value: float, r: float) -> None:
     ekf.e[i] = 0.0
     em.clear_state(P, em.P + i, r * r)
     em.clear_state(P, em.E + i, sg * sg)
-    P[em.P + i][em.E + i] = P[em.E + i][em.P + i] = -sg * sg
+    em.set_cov(P, em.P + i, em.E + i, -sg * sg)
 
 
 def _gps(ekf: Any, gp: Any, dt: float) -> None:
@@ -154,9 +141,10 @@ def _baro(ekf: Any, y: float, dt: float) -> None:
             P = ekf.P  # c = y - p exactly: cov(c, .) = -cov(p_d, .), var(c) = var(p_d) + R
             row = [-x for x in P[em.P + 2]]
             row[em.C] = P[em.P + 2][em.P + 2] + r2
-            P[em.C] = row
             for i in range(em.N_STATES):
-                P[i][em.C] = row[i]
+                if i != em.C:
+                    em.set_cov(P, i, em.C, row[i])
+            em.set_cov(P, em.C, em.C, row[em.C])
         ekf.c = y - pd
         ekf.baro_ok = True
         ekf.fused["baro"] += 1
@@ -223,6 +211,61 @@ def _mocap(ekf: Any, mc: Any, dt: float) -> None:
         ok = fuse(ekf, (em.TH + i,), (1.0,), nu, ra, "mocap_att", i) and ok
     if not ok:
         ekf.rejected["mocap"] += 1
+
+
+def relevel_sample(ekf: Any, raw: Any) -> None:
+    """After a clipped gyro sample (the plant's ground contact snaps a tilted vehicle level faster
+    than the gyro's range) the attitude variance is opened (``clip_tilt_rad``); if the vehicle is
+    quasi-static over the next ``clip_relevel_n`` samples, their mean specific force is fused as
+    gravity, a measurement of the tilt (as ``FusionEstimator``'s re-level, here through the gain)."""
+    p = ekf.p
+    rl = ekf._rl
+    f, g = raw.accel_m_s2, raw.gyro_rad_s
+    rl[0] += 1
+    rl[1] += f[0]
+    rl[2] += f[1]
+    rl[3] += f[2]
+    rl[4] = max(rl[4], abs(g[0]), abs(g[1]), abs(g[2]))
+    if rl[0] < p.clip_relevel_n:
+        return
+    n = rl[0]
+    fm = (rl[1] / n, rl[2] / n, rl[3] / n)
+    fn = math.sqrt(fm[0] ** 2 + fm[1] ** 2 + fm[2] ** 2)
+    if rl[4] < p.clip_static_rad_s and abs(fn - G_M_S2) < p.clip_static_g * G_M_S2:
+        r = p.r_relevel_m_s2 + p.r_relevel_per_rad_s * rl[4]  # rotation: centripetal, tangential
+        if ekf.queue(raw.time_us, lambda dt: _gravity(ekf, fm, r)):
+            rg2 = (r / G_M_S2) ** 2
+            _output_relevel(ekf, raw.time_us, fm, fn, rl[6] / (rl[6] + rg2))
+            rl[6] = rl[6] * rg2 / (rl[6] + rg2)
+    more = rl[5] + 1 < p.relevel_windows and rl[6] > p.relevel_tilt_rad ** 2
+    ekf._rl = [0, 0.0, 0.0, 0.0, 0.0, rl[5] + 1, rl[6]] if more else None
+
+
+def _output_relevel(ekf: Any, t_us: int, fm, fn: float, gain: float) -> None:
+    """The re-level's correction at once on the outputs (the horizon fuses it ``delay_steps``
+    later): the rotation taking the measured "up" to the output's, times ``gain`` (the filter's
+    ``P_tilt / (P_tilt + (r / g)^2)``)."""
+    q = ekf.output_now()[0]
+    u = rotate_ned_to_body(q, (0.0, 0.0, -1.0))
+    f = (fm[0] / fn, fm[1] / fn, fm[2] / fn)
+    ax = (f[1] * u[2] - f[2] * u[1], f[2] * u[0] - f[0] * u[2], f[0] * u[1] - f[1] * u[0])
+    sn = math.sqrt(ax[0] ** 2 + ax[1] ** 2 + ax[2] ** 2)
+    if sn < 1e-9:
+        return
+    k = gain * math.atan2(sn, f[0] * u[0] + f[1] * u[1] + f[2] * u[2]) / sn
+    ekf.correct_output_tilt(t_us, (k * ax[0], k * ax[1], k * ax[2]))
+
+
+def _gravity(ekf: Any, fm, r: float) -> None:
+    """The mean specific force ``fm`` (body) of a quasi-static vehicle, standard deviation ``r``:
+    h = R^T (0, 0, -g) + b_a, H = [u x] on dtheta (u = R^T (0, 0, -g)) and I on b_a."""
+    r2 = r * r
+    for i in range(3):
+        u = rotate_ned_to_body(ekf.q, (0.0, 0.0, -G_M_S2))
+        ux = ((0.0, -u[2], u[1]), (u[2], 0.0, -u[0]), (-u[1], u[0], 0.0))[i]
+        nu = fm[i] - (u[i] + ekf.ba[i])
+        fuse(ekf, (0, 1, 2, em.BA + i), (*ux, 1.0), nu, r2, "relevel", i)
+    ekf.clip_relevels += 1
 
 
 def _no_aiding(ekf: Any) -> bool:

@@ -40,8 +40,7 @@ def predict_cov(P: list, a: tuple, b: tuple, c: tuple, dt: float, a_gm: float, q
     """``F P F^T + diag(q_diag)`` as ``F (F P)^T`` (``P`` symmetric): two passes of
     :func:`apply_f` and one transpose; a new matrix (``P`` untouched)."""
     fp = apply_f(P, a, b, c, dt, a_gm)
-    out = apply_f([list(r) for r in zip(*fp)], a, b, c, dt, a_gm)
-    out = [list(r) for r in out]  # rows of their own (apply_f shares identity rows)
+    out = apply_f([list(r) for r in zip(*fp)], a, b, c, dt, a_gm)  # every row a new list
     for i in range(N_STATES):
         q = q_diag[i]
         if q:
@@ -52,7 +51,12 @@ def predict_cov(P: list, a: tuple, b: tuple, c: tuple, dt: float, a_gm: float, q
 def scalar_update(P: list, idx: tuple, coef: tuple, r: float):
     """Innovation variance and gain of the scalar measurement ``H dx`` (``H`` nonzero at ``idx``
     with ``coef``), variance ``r``: returns ``(S, K, PH)``."""
-    if len(idx) == 1:
+    if len(idx) > 3:
+        ph = [0.0] * N_STATES
+        for i, cf in zip(idx, coef):
+            if cf:
+                ph = [x + cf * y for x, y in zip(ph, P[i])]
+    elif len(idx) == 1:
         ph = list(P[idx[0]]) if coef[0] == 1.0 else [coef[0] * x for x in P[idx[0]]]
     elif len(idx) == 2:
         c0, c1 = coef
@@ -68,7 +72,7 @@ def scalar_update(P: list, idx: tuple, coef: tuple, r: float):
 
 
 def apply_gain(P: list, k: list, ph: list) -> None:
-    """``P <- P - K (P H^T)^T`` in place (symmetric: K = P H^T / S)."""
+    """``P <- P - K (P H^T)^T`` (symmetric: K = P H^T / S); changed rows replaced."""
     for i in range(N_STATES):
         ki = k[i]
         if ki:
@@ -76,11 +80,22 @@ def apply_gain(P: list, k: list, ph: list) -> None:
 
 
 def clear_state(P: list, i: int, var: float) -> None:
-    """Row and column ``i`` of ``P`` to zero, the diagonal to ``var`` (a state reset)."""
-    for r in P:
+    """Row and column ``i`` of ``P`` to zero, the diagonal to ``var`` (a state reset). Rows are
+    replaced, never changed in place: the history shares row objects with ``P``."""
+    for k in range(N_STATES):
+        r = P[k][:]
         r[i] = 0.0
+        P[k] = r
     P[i] = [0.0] * N_STATES
     P[i][i] = var
+
+
+def set_cov(P: list, i: int, j: int, value: float) -> None:
+    """``P[i][j] = P[j][i] = value`` with new rows (see :func:`clear_state`)."""
+    for a, b in ((i, j), (j, i)):
+        r = P[a][:]
+        r[b] = value
+        P[a] = r
 
 
 def rot_matrix(q) -> tuple:
