@@ -54,7 +54,7 @@ class EkfParams:
     gps_gm_tau_s: float = 60.0
     r_gps_vel_m_s: float = 0.1
     gate_sigma: float = 5.0  # innovation gate of GPS, baro, vision [standard deviations]
-    gate_mag_sigma: float = 3.0  # ... of the compass heading
+    gate_mag_sigma: float = 5.0  # ... of the compass heading
     vel_reset_s: float = 1.0  # GPS velocity rejected this long on an axis -> reset it
     pos_reset_s: float = 7.0  # GPS position rejected this long -> reset (a 5 s glitch stays rejected)
     mocap_reset_s: float = 0.2  # vision position rejected this long -> reset (touchdown)

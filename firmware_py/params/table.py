@@ -195,13 +195,8 @@ CONTROL_PARAMS: list[ParamDef] = [
              doc="ASMC lift-off test: both thresholds must hold this long."),
 ]
 
-# The fusion estimator (firmware_py/modules/estimator.py), built at start.
+# The estimators (firmware_py/modules/estimator.py, ekf.py), built at start.
 ESTIMATOR_PARAMS: list[ParamDef] = [
-    ParamDef(name="EKF_TYPE", default=1, min=1, max=2, unit="",
-             doc="Estimator on the modelled sensors (as ArduPilot's AHRS_EKF_TYPE): 1 the complementary "
-                 "attitude filter with per-axis Kalman filters (FusionEstimator), 2 the error-state EKF "
-                 "(firmware_py/modules/ekf.py, docs/estimation.md).",
-             type="INT32", reboot_required=True),
     ParamDef(name="EKF_HGT_REF", default=2, min=0, max=2, unit="",
              doc="Height reference of the fusion estimator (sensor profiles other than ideal): 0 baro "
                  "(GPS vertical velocity fused, GPS height not; as PX4's EKF2_HGT_REF 0), 1 GPS height "
@@ -214,6 +209,11 @@ ESTIMATOR_PARAMS: list[ParamDef] = [
              type="INT32"),
     ParamDef(name="FS_EKF_TOUT", default=2.0, min=1.0, max=30.0, unit="s",
              doc="Estimator failsafe: time without a fused position source (simulated time)."),
+    ParamDef(name="EKF_TYPE", default=1, min=1, max=2, unit="",
+             doc="Estimator on the modelled sensors (as ArduPilot's AHRS_EKF_TYPE): 1 the complementary "
+                 "attitude filter with per-axis Kalman filters (FusionEstimator), 2 the error-state EKF "
+                 "(firmware_py/modules/ekf.py, docs/estimation.md).",
+             type="INT32", reboot_required=True),
 ]
 
 ALL_PARAMS: list[ParamDef] = [
