@@ -58,7 +58,8 @@ class EkfParams:
     vel_reset_s: float = 1.0  # GPS velocity rejected this long on an axis -> reset it
     pos_reset_s: float = 7.0  # GPS position rejected this long -> reset (a 5 s glitch stays rejected)
     mocap_reset_s: float = 0.2  # vision position rejected this long -> reset (touchdown)
-    clip_tilt_rad: float = 0.3  # a clipped gyro sample adds this (1 sigma) to the attitude variance
+    clip_tilt_rad: float = 0.3  # a clipped gyro sample adds this (1 sigma) to the attitude variance ...
+    clip_vel_m_s: float = 0.5  # ... and this to the velocity's (the contact's snap, see estimation.md)
     clip_relevel_n: int = 10  # after a clip, the mean specific force over this many samples ...
     clip_static_rad_s: float = 6.0  # ... with the rates below this ...
     clip_static_g: float = 0.5  # ... and its norm within this of 1 g is fused as gravity (tilt) ...
@@ -256,7 +257,7 @@ class Ekf:
         p = self.p
         a_gm = math.exp(-dt / p.gps_gm_tau_s)
         qt = p.gyro_noise_rad_s_rthz ** 2 * dt + (p.clip_tilt_rad ** 2 if clipped else 0.0)
-        qv = p.accel_noise_m_s2_rthz ** 2 * dt
+        qv = p.accel_noise_m_s2_rthz ** 2 * dt + (p.clip_vel_m_s ** 2 if clipped else 0.0)
         qbg = p.gyro_bias_rw_rad_s2_rthz ** 2 * dt
         qba = p.accel_bias_rw_m_s3_rthz ** 2 * dt
         qc = 2.0 * p.baro_drift_m ** 2 / p.baro_drift_tau_s * dt
