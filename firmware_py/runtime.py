@@ -121,7 +121,7 @@ class FlightStack:
         self.vehicle: Any = None
         # "passthrough" (sensor profile ideal: the simulator's truth) or "fusion" (raw sensors)
         self.estimator = make_estimator(estimator, float(params.get("ATT_RATE_HZ")),
-                                        params.get_int("EKF_HGT_REF"))
+                                        params.get_int("EKF_HGT_REF"), params.get_int("EKF_TYPE"))
         # the two IMUs compared, vibration (the modelled sensors' raw samples only)
         self.imu_monitor = ImuMonitor(float(params.get("ATT_RATE_HZ")))
         self._raw_sensors = estimator != "passthrough"
