@@ -107,7 +107,13 @@ class VehicleParams:
 
 @dataclass(frozen=True)
 class GustParams:
-    """First-order Gauss-Markov gust force added to the constant wind, per NED axis."""
+    """First-order Gauss-Markov gust force added to the constant wind, per NED axis.
+
+    Stationary: a gust has been blowing before the flight starts, so the force at t = 0 is drawn
+    from the process's stationary distribution, N(0, sigma^2) per axis (from the plant's seeded
+    generator), and keeps that variance at every step. (Started at zero, its spread would grow as
+    ``sigma sqrt(1 - exp(-2 t / tau))`` and a flight that lifts off early would meet a smaller gust.)
+    """
 
     sigma_n: tuple[float, float, float] = (0.05, 0.05, 0.02)
     tau_s: float = 2.0
@@ -185,7 +191,9 @@ class Plant:
         self.wind_n = tuple(float(w) for w in wind_n)
         self.gust = gust
         self._rng = random.Random(seed)
-        self._gust_n = [0.0, 0.0, 0.0]
+        # the gust starts from its stationary distribution (GustParams): no draw without a gust
+        self._gust_n = [0.0, 0.0, 0.0] if gust is None else \
+            [s * self._rng.gauss(0.0, 1.0) for s in gust.sigma_n]
         self.time_s = 0.0
         self.step_count = 0
         # rigid state: n e d, vn ve vd, qw qx qy qz, p q r, w1..w4

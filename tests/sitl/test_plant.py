@@ -109,6 +109,30 @@ def test_wind_force_accelerates_and_mass_rule():
     assert pl.state().vel_ned_m_s[0] == pytest.approx(1.0, rel=1e-6)  # 0.5 N / 0.5 kg for 1 s
 
 
+def test_gust_starts_from_its_stationary_distribution():
+    """The gust has been blowing before the flight: at t = 0 each axis is N(0, sigma^2) over seeds
+    (not zero), the same seed gives the same gust, and the process keeps that spread."""
+    from sitl.plant import GustParams
+
+    gp = GustParams(sigma_n=(0.1, 0.2, 0.05), tau_s=2.0)
+    first = [Plant(gust=gp, seed=s)._gust_n for s in range(2000)]
+    for i, sig in enumerate(gp.sigma_n):
+        sd = math.sqrt(sum(g[i] ** 2 for g in first) / len(first))
+        assert sd == pytest.approx(sig, rel=0.06)  # 3 standard errors of an RMS over 2000 draws
+    pl = Plant(gust=gp, seed=5)
+    assert pl._gust_n == Plant(gust=gp, seed=5)._gust_n and pl._gust_n != Plant(gust=gp, seed=6)._gust_n
+    assert pl._ext_n == tuple(pl._gust_n)  # the force of the first step includes it
+    assert Plant(seed=5)._gust_n == [0.0, 0.0, 0.0]  # no gust: nothing drawn
+    # 400 independent plants after 1 s (0.5 tau) still have the stationary spread on x (started at
+    # zero it would be sqrt(1 - exp(-1)) = 0.80 of it)
+    plants = [Plant(gust=gp, seed=10_000 + s) for s in range(400)]
+    for q in plants:
+        for _ in range(1200):
+            q._update_gust()
+    sd = math.sqrt(sum(q._gust_n[0] ** 2 for q in plants) / len(plants))
+    assert sd == pytest.approx(gp.sigma_n[0], rel=0.15)
+
+
 @pytest.mark.parametrize("model", ["rigid", "thesis"])
 def test_weak_rotor_loses_its_share_of_thrust_and_tilts(model):
     p = VehicleParams()
