@@ -306,6 +306,12 @@ class ObserverParams:
     # converged on the torque that stepped in when the ground let go), then the high-passes of the
     # regression restart from where they are, so that step is DC to it, not excitation
     inertia_learn_delay_s: float = 0.15
+    # innovation gate of the yaw torque observer (docs/control.md, "The yaw gate"): a step of the
+    # yaw estimate larger than yaw_gate_boxes x (its filter gain x its box) is not taken, for at
+    # most yaw_gate_max_steps inner steps in a row (a persistent change is then followed); 0 = off.
+    # Yaw, because the mixer gives it up first and its estimate is then held: a spike is latched
+    yaw_gate_boxes: float = 4.0
+    yaw_gate_max_steps: int = 8
     # lift-off inertia prior k0 = (m_hat / m_design)^p: p = 0 the design airframe whatever the mass,
     # p = 1 the plant's linear mass-inertia rule; 0.5 is the geometric mean of the two hypotheses
     # (payload at the centre vs. the airframe scaled), which halves the worst-case log ratio
@@ -597,6 +603,7 @@ class AsmcController:
         self._lo_ms_a = 0.0  # mean squares of the filtered signals on the ground (noise level)
         self._lo_ms_v = 0.0
         self._lo_t_spool = 0.0
+        self._yaw_gated = 0  # inner steps in a row the yaw torque observer's gate has held
 
     def set_params(self, params: AsmcParams) -> None:
         """New gains/limits; the estimates are kept. With the observers on, the mass is learnt
@@ -773,6 +780,8 @@ class AsmcController:
             aobs, k = attitude_observer_step(self.aobs, state, at.inertia_scale, self.p.att, o, dt_s,
                                              learn=not frozen and t_fly > o.inertia_learn_delay_s,
                                              bound_scale=self.tobs.mass_liftoff_kg / self.p.design_mass_kg)
+            if o.yaw_gate_boxes > 0.0:
+                aobs = self._yaw_gate(aobs, at.inertia_scale[2], dt_s)
             if frozen:  # keep the estimates, follow the signals
                 k = at.inertia_scale
                 if not (self.hold_adaptation or sat.roll_pitch or sat.thrust_upper):
@@ -793,6 +802,23 @@ class AsmcController:
             self.aobs = self.aobs._replace(u_applied=(ua[0] + b * (u2 - ua[0]), ua[1] + b * (u3 - ua[1]),
                                                       ua[2] + b * (u4 - ua[2])))
         return ControlSignals(sp.thrust_n, u2, u3, u4)
+
+    def _yaw_gate(self, aobs: AttObsState, k_yaw: float, dt_s: float) -> AttObsState:
+        """The yaw torque estimate keeps its previous value when this step's change exceeds the
+        gate (a touchdown's rate spike), unless it has for ``yaw_gate_max_steps`` steps in a row."""
+        o = self.p.obs
+        old = self.aobs.d_hat[2]
+        new = aobs.d_hat[2]
+        bound = self.tobs.mass_liftoff_kg / self.p.design_mass_kg
+        box = self.p.att.izz_kg_m2 * max(o.att_dist_max_rad_s2 * k_yaw, o.att_dist_max_hyp_rad_s2 * bound)
+        if abs(new - old) <= lp_gain(dt_s, o.tau_att_dist_s) * o.yaw_gate_boxes * box:
+            self._yaw_gated = 0
+            return aobs
+        if self._yaw_gated >= o.yaw_gate_max_steps:  # persistent: followed until inside again
+            return aobs
+        self._yaw_gated += 1
+        d = aobs.d_hat
+        return aobs._replace(d_hat=(d[0], d[1], old))
 
     def internals(self) -> dict:
         ps, at = self.pos_state, self.att_state

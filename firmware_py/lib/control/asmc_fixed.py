@@ -466,6 +466,7 @@ class AsmcFixedController:
         self.aobs = ob.AttObsStateQ()
         self.lift = ob.LiftoffTestQ()
         self._bound_k = 0  # Q24, m_lift / m_design: the torque observer's projection bound
+        self._yaw_gated = 0  # inner steps in a row the yaw gate has held (AsmcController._yaw_gate)
 
     def start(self) -> None:
         """Arm: begin the spool-up and lift-off phase."""
@@ -635,6 +636,11 @@ class AsmcFixedController:
                                               a.k_min, a.k_max,
                                               not frozen and t_fly > q.obs.learn_delay_us,
                                               self._bound_k)
+        if q.obs.yaw_gate > 0:
+            dz, self._yaw_gated = ob.yaw_gate_q(self.aobs.d_hat[2], aobs.d_hat[2], at.kz, a.izz,
+                                                self._bound_k, q.obs, rc.obs, self._yaw_gated)
+            if dz != aobs.d_hat[2]:
+                aobs = replace(aobs, d_hat=(aobs.d_hat[0], aobs.d_hat[1], dz))
         if frozen:  # keep the estimates (only yaw's if only yaw saturated), follow the signals
             d_old, d_new = self.aobs.d_hat, aobs.d_hat
             yaw_only = not (self.hold_adaptation or s.roll_pitch or s.thrust_upper)

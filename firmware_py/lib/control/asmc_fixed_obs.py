@@ -80,6 +80,8 @@ class ObserverParamsQ:
     lo_warmup_us: int
     lo_accel_cap: int  # Q24 (Q_LO)
     lo_climb_cap: int  # Q24 (Q_LO)
+    yaw_gate: int = 0  # Q16, the yaw torque observer's innovation gate in boxes (0 off)
+    yaw_gate_max: int = 0  # inner steps in a row the gate may hold
 
 
 def quantize_observers(o: ObserverParams, att: AttitudeParams) -> ObserverParamsQ:
@@ -122,6 +124,7 @@ def quantize_observers(o: ObserverParams, att: AttitudeParams) -> ObserverParams
         lo_warmup_us=us("liftoff_warmup_s", o.liftoff_warmup_s),
         lo_accel_cap=c("obs.liftoff_accel_cap_m_s2", o.liftoff_accel_cap_m_s2, Q_LO),
         lo_climb_cap=c("obs.liftoff_climb_cap_m_s", o.liftoff_climb_cap_m_s, Q_LO),
+        yaw_gate=c("obs.yaw_gate_boxes", o.yaw_gate_boxes, Q_KIN), yaw_gate_max=int(o.yaw_gate_max_steps),
     )
 
 
@@ -266,6 +269,22 @@ def _att_obs_axis_q(i: int, st: AttObsStateQ, alpha: int, ji: int, jb: int, f: i
             and _admissible(ah, yh, k_min, k_max):
         k = inertia_learn_q(k, ah, yh, o, k_min, k_max, dt)
     return d, a_f, a_s, y_f, y_s, k
+
+
+def yaw_gate_q(old: int, new: int, kz: int, jz: int, bound_k: int, o: ObserverParamsQ, r: ObsRates,
+               n: int) -> tuple[int, int]:
+    """Integer yaw gate (``AsmcController._yaw_gate``): old/new yaw torque estimates Q24 N m, kz
+    and bound_k Q24, jz (design) Q30; ``n`` the steps held in a row. Returns (estimate, n)."""
+    sh = Q_KIN + Q_INERTIA - Q_EST
+    box = mul(o.att_dist_max, mul(jz, kz, Q_EST), sh)
+    box_h = mul(o.att_dist_max_hyp, mul(jz, bound_k, Q_EST), sh)
+    box = box if box > box_h else box_h
+    step = sub(new, old)
+    if abs(step) <= mul(mul(box, r.b_att, Q_UNIT), o.yaw_gate, Q_KIN):
+        return new, 0
+    if n >= o.yaw_gate_max:  # persistent: followed until inside again
+        return new, n
+    return old, n + 1
 
 
 def coupling_q(j: tuple[int, int, int], rates: tuple[int, int, int], ir_om: int) -> tuple[int, int, int]:
