@@ -90,6 +90,45 @@ def test_torque_observer_box_holds_a_heavy_vehicles_weak_rotor_torque_with_a_sma
     assert abs(rate) < 0.05 and rate0 > 2.0  # ... and the vehicle keeps rolling (8 rad/s^2 left)
 
 
+def test_yaw_gate_skips_a_spike_and_follows_a_persistent_change_float_and_fixed_alike():
+    """The yaw torque observer's innovation gate: a one-step jump of the estimate beyond 4 boxes x
+    the filter gain (a touchdown's yaw-rate spike) is not taken; a change that persists is taken
+    after yaw_gate_max_steps held steps and followed from then on; below the gate nothing is held.
+    The integer gate (asmc_fixed) makes the same decisions on the same numbers."""
+    from firmware_py.lib.control import asmc_fixed_obs as ob
+    from firmware_py.lib.control.asmc import lp_gain
+
+    ctl, o, dt = make_controller("asmc"), ObserverParams(), 1.0 / 400.0
+    ctl.tobs = TransObsState(mass_liftoff_kg=0.5)  # bound scale 1: box = 100 rad/s^2 x J_design,z
+    box = ctl.p.att.izz_kg_m2 * o.att_dist_max_rad_s2
+    gate = lp_gain(dt, o.tau_att_dist_s) * o.yaw_gate_boxes * box
+    oq = ob.quantize_observers(o, ctl.p.att)
+    rq = ob.obs_rate_constants(o, dt)
+    jz_q, one = int(round(ctl.p.att.izz_kg_m2 * 2 ** 30)), 1 << 24
+
+    def both(old, new, n_fixed):
+        ctl.aobs = AttObsState(d_hat=(0.0, 0.0, old))
+        d = ctl._yaw_gate(AttObsState(d_hat=(0.0, 0.0, new)), 1.0, dt).d_hat[2]
+        dq, n_fixed = ob.yaw_gate_q(int(old * 2 ** 24), int(new * 2 ** 24), one, jz_q, one, oq, rq, n_fixed)
+        assert (d == new) == (dq == int(new * 2 ** 24)) and ctl._yaw_gated == n_fixed
+        return d, n_fixed
+
+    n = 0
+    d, n = both(0.01, 0.01 + 0.9 * gate, n)  # inside the gate: taken
+    assert d == 0.01 + 0.9 * gate and n == 0
+    for i in range(o.yaw_gate_max_steps):  # a spike (or the first steps of a step change): held
+        d, n = both(0.01, 0.01 + 1.5 * gate, n)
+        assert d == 0.01 and n == i + 1
+    d, n = both(0.01, 0.01 + 1.5 * gate, n)  # still there after 8 steps: a real change, followed
+    assert d == 0.01 + 1.5 * gate
+    d, n = both(0.01 + 1.5 * gate, 0.01 + 3.0 * gate, n)
+    assert d == 0.01 + 3.0 * gate
+    d, n = both(0.0, 0.5 * gate, n)  # back inside: the gate re-arms
+    assert n == 0
+    d, n = both(0.0, -1.2 * gate, n)  # either sign
+    assert d == 0.0 and n == 1
+
+
 def _spool_on_ground(ctl, noise: bool, seconds: float, seed: int = 1):
     """Spool up on the ground (the vehicle at rest) with issue 10's white noise on the inputs."""
     rnd = random.Random(seed)
