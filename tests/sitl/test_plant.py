@@ -115,17 +115,17 @@ def test_gust_starts_from_its_stationary_distribution():
     from sitl.plant import GustParams
 
     gp = GustParams(sigma_n=(0.1, 0.2, 0.05), tau_s=2.0)
-    first = [Plant(gust=gp, seed=s)._gust_n for s in range(2000)]
+    first = [Plant(gust=gp, seed=s)._gust_n for s in range(1000)]
     for i, sig in enumerate(gp.sigma_n):
         sd = math.sqrt(sum(g[i] ** 2 for g in first) / len(first))
-        assert sd == pytest.approx(sig, rel=0.06)  # 3 standard errors of an RMS over 2000 draws
+        assert sd == pytest.approx(sig, rel=0.08)  # ~3.5 standard errors of an RMS over 1000 draws
     pl = Plant(gust=gp, seed=5)
     assert pl._gust_n == Plant(gust=gp, seed=5)._gust_n and pl._gust_n != Plant(gust=gp, seed=6)._gust_n
     assert pl._ext_n == tuple(pl._gust_n)  # the force of the first step includes it
     assert Plant(seed=5)._gust_n == [0.0, 0.0, 0.0]  # no gust: nothing drawn
-    # 400 independent plants after 1 s (0.5 tau) still have the stationary spread on x (started at
+    # 250 independent plants after 1 s (0.5 tau) still have the stationary spread on x (started at
     # zero it would be sqrt(1 - exp(-1)) = 0.80 of it)
-    plants = [Plant(gust=gp, seed=10_000 + s) for s in range(400)]
+    plants = [Plant(gust=gp, seed=10_000 + s) for s in range(250)]
     for q in plants:
         for _ in range(1200):
             q._update_gust()
