@@ -62,3 +62,16 @@ def quat_normalize(q: Quat) -> Quat:
     """``q`` scaled to unit norm."""
     s = 1.0 / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])
     return (q[0] * s, q[1] * s, q[2] * s, q[3] * s)
+
+
+def euler_rates_zyx(roll_rad: float, pitch_rad: float, p: float, q: float, r: float) -> Vec3:
+    """ZYX Euler-angle rates (roll, pitch, yaw rates [rad/s]) of the body rates (p, q, r) [rad/s]
+    at the attitude (roll, pitch): the kinematics of thesis eq. 3.4's inverse. Near pitch +-90 deg
+    cos(pitch) is held at +-1e-6 (the yaw rate is then meaningless, not infinite)."""
+    sr, cr = math.sin(roll_rad), math.cos(roll_rad)
+    cp = math.cos(pitch_rad)
+    if abs(cp) < 1e-6:
+        cp = 1e-6 if cp >= 0.0 else -1e-6
+    tp = math.sin(pitch_rad) / cp
+    qs_rc = q * sr + r * cr
+    return (p + qs_rc * tp, q * cr - r * sr, qs_rc / cp)

@@ -24,9 +24,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 from firmware_py.lib.physics import G_M_S2
-from firmware_py.lib.rotation import quat_from_euler_zyx, quat_to_euler_zyx, rotate_body_to_ned
+from firmware_py.lib.rotation import euler_rates_zyx, quat_to_euler_zyx, rotate_body_to_ned
 from firmware_py.modules import ekf_fusion as fusion
 from firmware_py.modules import ekf_math as em
+from firmware_py.modules.estimator_fusion import initial_attitude
 from firmware_py.topics import GpsSample, RawSensors, VehicleState
 
 
@@ -311,16 +312,7 @@ class Ekf:
         return self._output(raw, dt, omega_cmd_rad_s)
 
     def _init_attitude(self, f, mag) -> None:
-        fx, fy, fz = f
-        roll = math.atan2(-fy, -fz)
-        pitch = math.atan2(fx, math.sqrt(fy * fy + fz * fz))
-        yaw = 0.0
-        if mag is not None:
-            o = self.p.mag_offset_gauss
-            m = (mag[0] - o[0], mag[1] - o[1], mag[2] - o[2])
-            mn, me, _ = rotate_body_to_ned(quat_from_euler_zyx(roll, pitch, 0.0), m)
-            yaw = self._decl - math.atan2(me, mn)
-        self.q = quat_from_euler_zyx(roll, pitch, yaw)
+        self.q = initial_attitude(f, mag, self.p.mag_offset_gauss, self._decl)
         self.att_ok = True
         self._k = self._kh = 0
         self._rec_t[0] = self.t_us
@@ -343,16 +335,9 @@ class Ekf:
             am = (c[0] + a * (am[0] - c[0]), c[1] + a * (am[1] - c[1]), c[2] + a * (am[2] - c[2]))
         self._accel = am
         roll, pitch, yaw = quat_to_euler_zyx(q)
-        pr, qr, rr = self._w
-        sr, cr = math.sin(roll), math.cos(roll)
-        cp = math.cos(pitch)
-        if abs(cp) < 1e-6:
-            cp = 1e-6 if cp >= 0.0 else -1e-6
-        tp = math.sin(pitch) / cp
-        qs_rc = qr * sr + rr * cr
         st = VehicleState(
             time_s=raw.time_us * 1e-6, pos_ned_m=pos, vel_ned_m_s=vel, euler_rad=(roll, pitch, yaw),
-            euler_rate_rad_s=(pr + qs_rc * tp, qr * cr - rr * sr, qs_rc / cp), rates_body_rad_s=self._w,
+            euler_rate_rad_s=euler_rates_zyx(roll, pitch, *self._w), rates_body_rad_s=self._w,
             accel_ned_m_s2=am, rotor_gyro_rad_s=omega[0] - omega[1] + omega[2] - omega[3])
         self.state = st
         return st

@@ -13,11 +13,11 @@ from typing import Any
 from firmware_py.lib.physics import G_M_S2
 from firmware_py.lib.rotation import rotate_ned_to_body
 from firmware_py.modules import ekf_math as em
+from firmware_py.modules.estimator_fusion import INNOVATION_STALE_S, expire_innovations  # noqa: F401 (one rule for both)
 
 NO_AIDING_S = 1.0  # no position source for this long: the held position is fused (as FusionEstimator)
 FAKE_POS_R_M = 0.5
 FAKE_POS_HZ = 10.0
-INNOVATION_STALE_S = 1.0
 
 
 def queue_measurements(ekf: Any, raw: Any) -> None:
@@ -284,13 +284,3 @@ def _fake_pos(ekf: Any) -> None:
     for i in (0, 1):
         nu = ekf.fake_pos_ned_m[i] - ekf.pos[i]
         fuse(ekf, (em.P + i,), (1.0,), nu, FAKE_POS_R_M ** 2, "fake_pos", i)
-
-
-def expire_innovations(ekf: Any) -> None:
-    """A source silent for INNOVATION_STALE_S no longer reports its last ratio and innovation."""
-    old = ekf.t_us - int(INNOVATION_STALE_S * 1e6)
-    for which, t in ekf._innov_us.items():
-        if t < old:
-            ekf.test_ratio[which] = 0.0
-            for i in range(3):
-                ekf.innovation.pop((which, i), None)

@@ -26,8 +26,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from firmware_py.lib.physics import G_M_S2
+from firmware_py.lib.rotation import (
+    euler_rates_zyx,
+    quat_to_euler_zyx,
+    rotate_body_to_ned,
+    rotate_ned_to_body,
+)
 from firmware_py.lib.rotation import quat_normalize as _qnorm
-from firmware_py.lib.rotation import quat_to_euler_zyx, rotate_body_to_ned, rotate_ned_to_body
 from firmware_py.modules import estimator_fusion as fusion
 from firmware_py.topics import GpsSample, RawSensors, SensorSample, VehicleState
 
@@ -41,13 +46,7 @@ class PassThroughEstimator:
     def update(self, sample: SensorSample, omega_cmd_rad_s: Sequence[float]) -> VehicleState:
         roll, pitch, yaw = quat_to_euler_zyx(sample.quat_wxyz)
         p, q, r = sample.rates_body_rad_s
-        sr, cr = math.sin(roll), math.cos(roll)
-        cp = math.cos(pitch)
-        if abs(cp) < 1e-6:
-            cp = 1e-6 if cp >= 0.0 else -1e-6
-        tp = math.sin(pitch) / cp
-        qs_rc = q * sr + r * cr
-        euler_rate = (p + qs_rc * tp, q * cr - r * sr, qs_rc / cp)
+        euler_rate = euler_rates_zyx(roll, pitch, p, q, r)
         f = sample.specific_force_body_m_s2
         if f is not None:
             ax, ay, az = rotate_body_to_ned(sample.quat_wxyz, f)
@@ -345,16 +344,7 @@ class FusionEstimator:
 
     # ------------------------------------------------------------------ attitude
     def _init_attitude(self, f, mag) -> None:
-        fx, fy, fz = f
-        roll = math.atan2(-fy, -fz)
-        pitch = math.atan2(fx, math.sqrt(fy * fy + fz * fz))
-        yaw = 0.0
-        if mag is not None:
-            o = self.p.mag_offset_gauss
-            m = (mag[0] - o[0], mag[1] - o[1], mag[2] - o[2])
-            mn, me, _ = rotate_body_to_ned(_euler_q(roll, pitch, 0.0), m)
-            yaw = self._decl - math.atan2(me, mn)
-        self.q = _euler_q(roll, pitch, yaw)
+        self.q = fusion.initial_attitude(f, mag, self.p.mag_offset_gauss, self._decl)
         self.att_ok = True
 
     def _attitude(self, raw, dt: float) -> tuple[float, float, float]:
@@ -549,27 +539,14 @@ class FusionEstimator:
         else:
             self._acc = am
         roll, pitch, yaw = quat_to_euler_zyx(self.q)
-        pr, qr, rr = self._rates
-        sr, cr = math.sin(roll), math.cos(roll)
-        cp = math.cos(pitch)
-        if abs(cp) < 1e-6:
-            cp = 1e-6 if cp >= 0.0 else -1e-6
-        tp = math.sin(pitch) / cp
-        qs_rc = qr * sr + rr * cr
         o = omega_cmd_rad_s
         st = VehicleState(
             time_s=t * 1e-6, pos_ned_m=(ax[0].x[0], ax[1].x[0], ax[2].x[0]),
             vel_ned_m_s=(ax[0].x[1], ax[1].x[1], ax[2].x[1]), euler_rad=(roll, pitch, yaw),
-            euler_rate_rad_s=(pr + qs_rc * tp, qr * cr - rr * sr, qs_rc / cp), rates_body_rad_s=self._rates,
+            euler_rate_rad_s=euler_rates_zyx(roll, pitch, *self._rates), rates_body_rad_s=self._rates,
             accel_ned_m_s2=self._acc, rotor_gyro_rad_s=o[0] - o[1] + o[2] - o[3])
         self.state = st
         return st
-
-
-def _euler_q(roll: float, pitch: float, yaw: float):
-    from firmware_py.lib.rotation import quat_from_euler_zyx
-
-    return quat_from_euler_zyx(roll, pitch, yaw)
 
 
 def make_estimator(kind: str, rate_hz: float = 400.0, hgt_ref: int = 2, ekf_type: int = 1):

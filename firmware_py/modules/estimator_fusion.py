@@ -10,7 +10,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from firmware_py.lib.rotation import quat_normalize
+from firmware_py.lib.rotation import quat_from_euler_zyx, quat_normalize, rotate_body_to_ned
 
 H_POS = (1.0, 0.0, 0.0, 0.0, 0.0)  # vision position
 H_GPS = (1.0, 0.0, 0.0, 0.0, 1.0)  # GPS position = p + its correlated error
@@ -286,3 +286,19 @@ def acc_from_gps(est: Any, g: Any) -> None:
     kh = max(0.0, 1.0 - dh / ah) if ah > 0.0 else 0.0
     ad = math.copysign(max(0.0, abs(ad) - dv), ad)
     est.acc_kin_ned = (kh * an, kh * ae, ad)
+
+
+def initial_attitude(f, mag, mag_offset_gauss, declination_rad: float):
+    """The attitude quaternion (w, x, y, z) of a vehicle at rest: roll and pitch from the specific
+    force ``f`` [m/s^2, body FRD], yaw from the magnetometer ``mag`` [gauss] less its hard-iron
+    offset and the declination (0 without a magnetometer)."""
+    fx, fy, fz = f
+    roll = math.atan2(-fy, -fz)
+    pitch = math.atan2(fx, math.sqrt(fy * fy + fz * fz))
+    yaw = 0.0
+    if mag is not None:
+        o = mag_offset_gauss
+        m = (mag[0] - o[0], mag[1] - o[1], mag[2] - o[2])
+        mn, me, _ = rotate_body_to_ned(quat_from_euler_zyx(roll, pitch, 0.0), m)
+        yaw = declination_rad - math.atan2(me, mn)
+    return quat_from_euler_zyx(roll, pitch, yaw)

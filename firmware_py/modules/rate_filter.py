@@ -16,9 +16,8 @@ vibrating vehicles (``--vibration``, docs/sensors.md "Rotor vibration").
 
 from __future__ import annotations
 
-import math
-
 from firmware_py.lib.filters import LowPass2p
+from firmware_py.lib.rotation import euler_rates_zyx
 from firmware_py.topics import VehicleState
 
 
@@ -36,12 +35,7 @@ class RateFilter:
         if g is not None:
             p, q, r = (g[0].apply(rates[0]), g[1].apply(rates[1]), g[2].apply(rates[2]))
             rates = (p, q, r)
-            roll, pitch = s.euler_rad[0], s.euler_rad[1]
-            sr, cr, cp = math.sin(roll), math.cos(roll), math.cos(pitch)
-            if abs(cp) < 1e-6:
-                cp = 1e-6 if cp >= 0.0 else -1e-6
-            qs_rc = q * sr + r * cr
-            euler_rate = (p + qs_rc * math.sin(pitch) / cp, q * cr - r * sr, qs_rc / cp)
+            euler_rate = euler_rates_zyx(s.euler_rad[0], s.euler_rad[1], p, q, r)
         a = self.accel
         if a is not None:
             acc = (a[0].apply(acc[0]), a[1].apply(acc[1]), a[2].apply(acc[2]))
