@@ -55,12 +55,7 @@ def summary_lines(s: dict[str, Any]) -> list[str]:
             f"max tracking error {_mm(te.get('max_m'))}, rms {_mm(te.get('rms_m'))}"
         )
         dist = _mm
-    lines = [head, *estimator_lines(s)]
-    vib = s.get("vibration")
-    if vib:
-        mx, clip = vib["max_m_s2"], vib["clipping"]
-        lines.append(f"  vibration max x/y/z {mx['x']:.2f}/{mx['y']:.2f}/{mx['z']:.2f} m/s^2, clipping "
-                     f"{'/'.join(str(c) for c in clip)} (IMU 1/2/3)")
+    lines = [head, *estimator_lines(s), *vibration_lines(s)]
     for w in s["waypoints"]:
         radius = w.get("acceptance_radius_m")
         within = w.get("within_acceptance_radius")
@@ -108,8 +103,20 @@ def _legs_markdown(s: dict[str, Any]) -> list[str]:
     return md
 
 
+def vibration_lines(s: dict[str, Any]) -> list[str]:
+    """The VIBRATION summary (largest and median level per axis, clipping), if the log had it."""
+    vib = s.get("vibration")
+    if not vib:
+        return []
+    mx, md, clip = vib["max_m_s2"], vib["median_m_s2"], vib["clipping"]
+    return [f"  vibration max x/y/z {mx['x']:.2f}/{mx['y']:.2f}/{mx['z']:.2f} m/s^2 (median "
+            f"{md['x']:.2f}/{md['y']:.2f}/{md['z']:.2f}), clipping {'/'.join(str(c) for c in clip)} "
+            "(IMU 1/2/3)"]
+
+
 def _tail_markdown(s: dict[str, Any]) -> list[str]:
-    md = [""] + [f"- {ln}" for ln in estimator_lines(s)] + ["", "## Figures", ""]
+    md = [""] + [f"- {ln}" for ln in estimator_lines(s)] + [f"- {ln.strip()}" for ln in vibration_lines(s)]
+    md += ["", "## Figures", ""]
     md += [f"![{name}]({name})" for name in s.get("figures", [])]
     if s.get("figures_skipped"):
         md += ["", "Skipped: " + "; ".join(s["figures_skipped"])]
@@ -186,10 +193,4 @@ def summary_markdown(s: dict[str, Any]) -> str:
             f"{_mm(w['miss_distance_m']).removesuffix(' mm')} | {'yes' if w['reached'] else 'no'} | "
             f"{_mm(w['distance_at_reached_m']).removesuffix(' mm')} |"
         )
-    md += [""] + [f"- {ln}" for ln in estimator_lines(s)] + ["", "## Figures", ""]
-    md += [f"![{name}]({name})" for name in s.get("figures", [])]
-    if s.get("figures_skipped"):
-        md += ["", "Skipped: " + "; ".join(s["figures_skipped"])]
-    if s.get("notes"):
-        md += ["", "## Notes", ""] + [f"- {n}" for n in s["notes"]]
-    return "\n".join(md) + "\n"
+    return "\n".join(md + _tail_markdown(s)) + "\n"
