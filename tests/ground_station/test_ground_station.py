@@ -213,6 +213,12 @@ def test_tlog_flushes_within_a_second_and_torn_record_ends_cleanly(tmp_path: Pat
     assert len(list(read_tlog(path))) == 20
 
 
+def _msgid(packet: bytes) -> int:
+    if packet[0] == 0xFD:  # MAVLink 2: 24-bit id in bytes 7..9
+        return packet[7] | packet[8] << 8 | packet[9] << 16
+    return packet[5]
+
+
 def test_log_killed_with_sigkill_leaves_a_log_pymavlink_reads(tmp_path: Path) -> None:
     from pymavlink import mavutil
 
@@ -232,11 +238,20 @@ def test_log_killed_with_sigkill_leaves_a_log_pymavlink_reads(tmp_path: Path) ->
         t_wait = time.monotonic() + 20.0
         while not out.exists() and time.monotonic() < t_wait and proc.poll() is None:
             time.sleep(0.02)
-        t_end = time.monotonic() + 2.5
-        while time.monotonic() < t_end:
+        # send until the open log holds 50 records (it flushes while open), then 1.5 s more;
+        # counting on disk rather than sending for a fixed time keeps a slow start-up on a
+        # loaded machine from leaving too few records (20 s cap)
+        on_disk = 0
+        t_first = time.monotonic() + 20.0
+        t_end = math.inf
+        while time.monotonic() < min(t_end, t_first + 1.5) and proc.poll() is None:
             sender.mav.send(sender.mav.attitude_encode(sent, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0))
             sent += 1
             time.sleep(0.01)
+            if t_end == math.inf and sent % 10 == 0 and out.exists():
+                on_disk = sum(1 for r in read_tlog(out) if _msgid(r.packet) == 30)  # ATTITUDE
+                if on_disk >= 50:
+                    t_end = time.monotonic() + 1.5
         t_kill = time.time()
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=5)
@@ -253,7 +268,8 @@ def test_log_killed_with_sigkill_leaves_a_log_pymavlink_reads(tmp_path: Path) ->
         got.append((m.time_boot_ms, m._timestamp))
     conn.close()
     # what it received up to <= 1 s before the kill is on disk
-    assert len(got) >= 50, f"only {len(got)} of {sent} messages in the log"
+    assert on_disk >= 50, f"only {on_disk} of {sent} messages reached the open log in 20 s"
+    assert len(got) >= on_disk, f"only {len(got)} of {sent} messages in the log"
     assert [g[0] for g in got] == sorted(g[0] for g in got)
     assert t_kill - got[-1][1] <= 1.2
 
