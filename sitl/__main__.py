@@ -127,17 +127,19 @@ def _persisted_omega_max(state_dir: Path) -> float | None:
     return ParamStore(TABLE, path, autosave=False).get("MOT_OMEGA_MAX")
 
 
-def _pin(a: argparse.Namespace, pids: list[int]) -> int | None:
-    """Pin the lockstep pair to one CPU (``--cpu``); returns the CPU or None. The plant and the
-    firmware hand each step to each other; on one core that hand-over is a context switch, across
-    cores a cross-core wake-up, which on these 2-core machines cost about half the raw exchange
-    rate (``python -m sitl.bench``)."""
+def _pin(a: argparse.Namespace, pids: list[int]) -> str | None:
+    """Place the lockstep pair (``--cpu``; ``pids`` = [firmware, plant]); returns where, e.g. "both on
+    CPU 1" or "firmware on CPU 0, plant on CPU 1", or None (unpinned). The plant and the firmware
+    hand each step to each other; on one core that hand-over is a context switch, across cores a
+    cross-core wake-up (``python -m sitl.bench --cpu auto,split,none`` compares the placements)."""
     if a.cpu == "none" or not hasattr(os, "sched_setaffinity"):
         return None
     cpus = sorted(os.sched_getaffinity(0))
-    if a.cpu == "auto":
+    if a.cpu in ("auto", "split"):
         if a.speedup > 0 or len(cpus) < 2:
             return None
+        if a.cpu == "split":
+            return _place(pids, [cpus[0], cpus[-1]])
         cpu = cpus[-1]
     else:
         try:
@@ -146,12 +148,19 @@ def _pin(a: argparse.Namespace, pids: list[int]) -> int | None:
             return None
         if cpu not in cpus:
             return None
-    for pid in pids:
+    return _place(pids, [cpu] * len(pids))
+
+
+def _place(pids: list[int], cpus: list[int]) -> str | None:
+    """Pin ``pids[i]`` to ``cpus[i]``; the placement as text, None if the system refused."""
+    for pid, cpu in zip(pids, cpus, strict=True):
         try:
             os.sched_setaffinity(pid, {cpu})
         except OSError:
             return None
-    return cpu
+    if len(set(cpus)) == 1:
+        return f"both on CPU {cpus[0]}"
+    return f"firmware on CPU {cpus[0]}, plant on CPU {cpus[1]}"
 
 
 def _connect_hint(outs: list[str]) -> str:
@@ -178,10 +187,10 @@ def parse_child_pids(text: str) -> list[int] | None:
 
 def _option_problem(a: argparse.Namespace) -> str | None:
     """Check the options both children would refuse, so the user gets one line, not two crashes."""
-    if a.cpu not in ("auto", "none"):
+    if a.cpu not in ("auto", "split", "none"):
         cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
         if not a.cpu.isdigit() or int(a.cpu) not in cpus:
-            return f"--cpu {a.cpu!r}: expected auto, none or one of the CPUs {cpus}"
+            return f"--cpu {a.cpu!r}: expected auto, split, none or one of the CPUs {cpus}"
     finite = all(math.isfinite(v) for v in (a.mass, *a.wind, *a.home))
     if not finite:
         return "--mass, --wind and --home must be finite numbers"
@@ -315,7 +324,7 @@ def main(argv: list[str] | None = None) -> int:
         gcs += f", serial {a.serial} @ {a.baud}"
     print(f"sitl: firmware pid {fw.pid}, plant pid {pl.pid}, lockstep HIL on {a.hil} 127.0.0.1:{port}, "
           f"speedup {'max' if a.speedup <= 0 else a.speedup}"
-          f"{f', both on CPU {pinned}' if pinned is not None else ''}", flush=True)
+          f"{f', {pinned}' if pinned is not None else ''}", flush=True)
     print(f"sitl: vehicle sends MAVLink to {gcs} -- connect a ground station there "
           f"(e.g. {_connect_hint(outs)})", flush=True)
     rc = _supervise(a, fw, pl, stopping)

@@ -35,6 +35,7 @@ import argparse
 import json
 import math
 import os
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -152,14 +153,29 @@ def echo_plant(port: int, sim_s: float, peer_pid: int | None = None) -> int:
     return 0
 
 
-def _pin_cpu(cpu: str) -> int | None:
-    """The CPU both lockstep processes go on for ``--cpu`` (as ``python -m sitl --speedup max``)."""
+def _placement(cpu: str) -> tuple[int | None, int | None]:
+    """(firmware CPU, plant CPU) for ``--cpu`` as ``python -m sitl --speedup max`` places them:
+    auto = both on the last CPU, split = firmware on the first, plant on the last, N = both on N,
+    none = (None, None)."""
     if cpu == "none" or not hasattr(os, "sched_setaffinity"):
-        return None
+        return None, None
     cpus = sorted(os.sched_getaffinity(0))
-    if cpu == "auto":
-        return cpus[-1] if len(cpus) >= 2 else None
-    return int(cpu)
+    if cpu in ("auto", "split"):
+        if len(cpus) < 2:
+            return None, None
+        return (cpus[0] if cpu == "split" else cpus[-1]), cpus[-1]
+    return int(cpu), int(cpu)
+
+
+def _where(cpu: str) -> str:
+    fw, pl = _placement(cpu)
+    if fw is None:
+        return "unpinned"
+    return f"both on CPU {fw}" if fw == pl else f"firmware on CPU {fw}, plant on CPU {pl}"
+
+
+def _pinner(cpu_n: int | None):
+    return (lambda: os.sched_setaffinity(0, {cpu_n})) if cpu_n is not None else None
 
 
 def run_raw(sim_s: float, cpu: str = "auto") -> tuple[float, float | None, dict]:
@@ -167,12 +183,12 @@ def run_raw(sim_s: float, cpu: str = "auto") -> tuple[float, float | None, dict]
     ``{"fw": us, "plant": us}`` or {})."""
     port = free_udp_port()
     py = sys.executable
-    pin = _pin_cpu(cpu)
-    pre = (lambda: os.sched_setaffinity(0, {pin})) if pin is not None else None
-    fw = subprocess.Popen([py, "-m", "sitl.bench", "--echo-firmware", str(port)], preexec_fn=pre)
+    fw_cpu, pl_cpu = _placement(cpu)
+    fw = subprocess.Popen([py, "-m", "sitl.bench", "--echo-firmware", str(port)], preexec_fn=_pinner(fw_cpu))
     try:
         out = subprocess.run([py, "-m", "sitl.bench", "--echo-plant", str(port), str(sim_s), str(fw.pid)],
-                             capture_output=True, text=True, timeout=120, check=True, preexec_fn=pre).stdout
+                             capture_output=True, text=True, timeout=120, check=True,
+                             preexec_fn=_pinner(pl_cpu)).stdout
     finally:
         fw.terminate()
         fw.wait(timeout=10)
@@ -319,11 +335,18 @@ def run_full(controller: str | None, timeout_s: float = 240.0,
     return info["sim_s"] / info["wall_s"], info, recs
 
 
-def _round(a: argparse.Namespace, where: str) -> tuple[dict, list[TaskStatsRecord]]:
-    """One measurement of (a), (b) and (c), printed; returns its figures and the task statistics."""
-    raw, raw_cpu, raw_split = run_raw(a.raw_sim_s, a.cpu)
+def _round(a: argparse.Namespace, cpu: str, full_first: bool) -> tuple[dict, list[TaskStatsRecord]]:
+    """One measurement of (a), (b) and (c) with placement ``cpu``, printed; returns its figures and
+    the task statistics. ``full_first``: (b) before (a) (rounds alternate the order, so a drift of
+    the machine's speed during a round does not favour one side)."""
+    where = _where(cpu)
+    if full_first:
+        full, info, recs = run_full(a.controller, cpu=cpu)
+        raw, raw_cpu, raw_split = run_raw(a.raw_sim_s, cpu)
+    else:
+        raw, raw_cpu, raw_split = run_raw(a.raw_sim_s, cpu)
+        full, info, recs = run_full(a.controller, cpu=cpu)
     print(f"(a) raw lockstep echo, 2 processes ({where}), 400 Hz: RTF {raw:.2f}x real time", flush=True)
-    full, info, recs = run_full(a.controller, cpu=a.cpu)
     print(f"(b) full stack, thesis mission (takeoff, 3 waypoints, land), lockstep max speed: "
           f"{info['sim_s']:.1f} s sim in {info['wall_s']:.2f} s wall, RTF {full:.2f}x; "
           f"items reached {info['reached']}", flush=True)
@@ -343,26 +366,68 @@ def _round(a: argparse.Namespace, where: str) -> tuple[dict, list[TaskStatsRecor
             "raw_cpu_fw_us": raw_split.get("fw"), "raw_cpu_plant_us": raw_split.get("plant"),
             "full_cpu_fw_us": full_split.get("fw"), "full_cpu_plant_us": full_split.get("plant"),
             "mission_sim_s": info["sim_s"], "mission_wall_s": info["wall_s"],
-            "reached": info["reached"]}, recs
+            "reached": info["reached"], "placement": cpu}, recs
 
 
-def _median(rounds: list[dict], key: str) -> float | None:
+def _quartiles(rounds: list[dict], key: str) -> tuple[float, float, float] | None:
+    """(first quartile, median, third quartile) of ``key`` over ``rounds`` (None where no round has it)."""
     vals = sorted(r[key] for r in rounds if r.get(key) is not None)
     if not vals:
         return None
-    mid = len(vals) // 2
-    return vals[mid] if len(vals) % 2 else 0.5 * (vals[mid - 1] + vals[mid])
+    if len(vals) == 1:
+        return vals[0], vals[0], vals[0]
+    q1, q2, q3 = statistics.quantiles(vals, n=4, method="inclusive")
+    return q1, q2, q3
+
+
+def _median(rounds: list[dict], key: str) -> float | None:
+    q = _quartiles(rounds, key)
+    return None if q is None else q[1]
+
+
+def _summary(rounds: list[dict]) -> dict:
+    """The medians of every figure of ``rounds`` (one placement), and ``iqr``: key -> [q1, q3]."""
+    out = {k: _median(rounds, k) if isinstance(v, float) else v for k, v in rounds[-1].items()}
+    out["iqr"] = {k: [q[0], q[2]] for k, v in rounds[-1].items()
+                  if isinstance(v, float) and (q := _quartiles(rounds, k)) is not None}
+    return out
+
+
+def _print_summary(cpu: str, rounds: list[dict], out: dict) -> None:
+    def f(key: str, fmt: str) -> str:
+        q = out["iqr"].get(key)
+        if q is None:
+            return "n/a"
+        return f"{out[key]:{fmt}} [{q[0]:{fmt}}-{q[1]:{fmt}}]"
+
+    print(f"medians [inter-quartile range] of {len(rounds)} rounds, {_where(cpu)} (--cpu {cpu}): "
+          f"raw RTF {f('raw_rtf', '.2f')}x, full RTF {f('full_rtf', '.2f')}x, ratio {f('ratio', '.3f')}; "
+          f"CPU per step raw {f('raw_cpu_us_per_step', '.0f')} us, "
+          f"full {f('full_cpu_us_per_step', '.0f')} us, "
+          f"raw/full {f('cpu_ratio', '.3f')}; firmware raw {f('raw_cpu_fw_us', '.0f')} -> full "
+          f"{f('full_cpu_fw_us', '.0f')} us, plant raw {f('raw_cpu_plant_us', '.0f')} -> full "
+          f"{f('full_cpu_plant_us', '.0f')} us", flush=True)
+
+
+def _placements(text: str) -> list[str] | None:
+    cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+    out = [c.strip() for c in text.split(",") if c.strip()]
+    ok = all(c in ("auto", "split", "none") or (c.isdigit() and int(c) in cpus) for c in out)
+    return out if out and ok else None
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m sitl.bench", description=__doc__.split("\n")[0])
     ap.add_argument("--json", action="store_true", help="last line: one JSON object")
-    ap.add_argument("--raw-sim-s", type=float, default=20.0, help="simulated seconds of the raw echo")
-    ap.add_argument("--repeat", type=int, default=1, help="rounds of (a) then (b); with more than one, "
-                    "the medians are printed last (and are the --json figures)")
+    ap.add_argument("--raw-sim-s", type=float, default=10.0, help="simulated seconds of the raw echo")
+    ap.add_argument("--repeat", type=int, default=5, help="rounds of (a) and (b) per placement, the order "
+                    "alternating (a, b, then b, a); the medians and inter-quartile ranges are printed last "
+                    "(and are the --json figures)")
     ap.add_argument("--controller", default=None)
-    ap.add_argument("--cpu", default="auto", help="auto (both lockstep processes on one CPU, as python -m "
-                    "sitl --speedup max does), none, or a CPU number; applies to (a) and (b) alike")
+    ap.add_argument("--cpu", default="auto", help="placement of the lockstep pair, as python -m sitl --cpu: "
+                    "auto (both on the last CPU, the --speedup max default), split (firmware on the first "
+                    "CPU, plant on the last), none (unpinned) or a CPU number; a comma list "
+                    "(auto,split,none) measures each, interleaved round by round; (a) and (b) alike")
     ap.add_argument("--echo-firmware", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--echo-plant", nargs="+", default=None, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
@@ -374,27 +439,32 @@ def main(argv: list[str] | None = None) -> int:
     if a.repeat < 1:
         print(f"python -m sitl.bench: --repeat {a.repeat}: must be >= 1", file=sys.stderr)
         return 2
-    pin = _pin_cpu(a.cpu)
-    where = f"both on CPU {pin}" if pin is not None else "unpinned"
-    rounds: list[dict] = []
+    places = _placements(a.cpu)
+    if places is None:
+        cpus = sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else []
+        print(f"python -m sitl.bench: --cpu {a.cpu!r}: expected a comma list of auto, split, none or "
+              f"CPUs {cpus}", file=sys.stderr)
+        return 2
+    by_place: dict[str, list[dict]] = {c: [] for c in places}
     recs: list[TaskStatsRecord] = []
     for i in range(a.repeat):
-        if a.repeat > 1:
-            print(f"-- round {i + 1} of {a.repeat}", flush=True)
-        r, recs = _round(a, where)
-        rounds.append(r)
-    out = dict(rounds[0])
-    if a.repeat > 1:
-        out = {k: _median(rounds, k) if isinstance(v, float) else v for k, v in rounds[-1].items()}
-        print(f"medians of {a.repeat} rounds: raw RTF {out['raw_rtf']:.2f}x, full RTF "
-              f"{out['full_rtf']:.2f}x, ratio {out['ratio']:.3f}; CPU per step raw "
-              f"{out['raw_cpu_us_per_step'] or 0:.0f} us, full {out['full_cpu_us_per_step'] or 0:.0f} us, "
-              f"raw/full {out['cpu_ratio'] or 0:.3f}")
+        order = places[i % len(places):] + places[:i % len(places)]
+        for cpu in order:
+            if a.repeat > 1 or len(places) > 1:
+                print(f"-- round {i + 1} of {a.repeat}, --cpu {cpu}", flush=True)
+            r, recs = _round(a, cpu, full_first=bool(i % 2))
+            by_place[cpu].append(r)
+    sums = {c: _summary(rs) for c, rs in by_place.items()}
+    for c, rs in by_place.items():
+        _print_summary(c, rs, sums[c])
     if recs:
-        print("firmware tasks (wall-clock CPU time per run):")
+        print("firmware tasks (wall-clock CPU time per run, the last round):")
         print(format_stats(recs))
     if a.json:
-        print(json.dumps({"cpu": pin, **out, "rounds": rounds,
+        first = places[0]
+        print(json.dumps({"cpu": _placement(first)[1], **sums[first],
+                          "rounds": [r for rs in by_place.values() for r in rs],
+                          "placements": sums,
                           "tasks": {r.name: {"mean_us": r.mean_us, "p99_us": r.p99_us, "max_us": r.max_us,
                                              "runs": r.run_count, "overruns": r.overrun_count}
                                     for r in recs}}))
