@@ -86,9 +86,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
                     help="the plant also sends the truth as SIM_STATE (10 Hz) there, for tools; use a "
                          "port of its own (a ground station's udpin answers its last sender)")
     ap.add_argument("--cpu", default="auto",
-                    help="pin plant and firmware to one CPU: a CPU number, 'auto' (the last CPU, only "
-                         "with --speedup max and 2+ CPUs: the lockstep hand-over then stays on one core) "
-                         "or 'none'")
+                    help="placement of plant and firmware: 'auto' (both on the last CPU, only with "
+                         "--speedup max and 2+ CPUs: the lockstep hand-over then stays on one core, the "
+                         "fastest here), 'split' (firmware on the first CPU, plant on the last; also only "
+                         "with --speedup max), a CPU number (both on it) or 'none'")
     ap.add_argument("--signing-key", default=None, metavar="FILE",
                     help="MAVLink 2 signing key file (64 hex digits or a passphrase, as MAVProxy's "
                          "`signing key`); default: STATE_DIR/signing.key if present, else no signing")
