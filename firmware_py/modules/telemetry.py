@@ -120,9 +120,14 @@ class StreamTable:
             if iv <= 0.0:
                 continue
             nxt = next_s.get(name)
-            if nxt is None or now_s >= nxt or nxt - now_s > iv:  # also recovers from time reset
+            if nxt is None or now_s >= nxt or nxt - now_s > iv:
                 out.append(name)
-                next_s[name] = (now_s if nxt is None or now_s - nxt > iv else nxt) + iv
+                # from now if it fell behind by more than an interval, or if the next time lies
+                # more than an interval ahead (time went back, or a TEL_*_HZ rate was raised:
+                # kept, that next time moved further ahead on every run and the stream went out
+                # on every telemetry run, 50 Hz, for good); else on the old phase
+                late_or_ahead = nxt is None or now_s - nxt > iv or nxt - now_s > iv
+                next_s[name] = (now_s if late_or_ahead else nxt) + iv
         return out
 
 
