@@ -19,12 +19,20 @@
     The CPU of each process is printed too (``per process: firmware raw A -> full B us, plant raw
     C -> full D us``): what the full stack adds on each side of the exchange.
 Prints both RTFs, their ratio, the CPU figures, the firmware's per-task mean/p99/max us and
-overruns (from the ``task_stats.json`` the firmware writes at exit). ``--repeat N`` measures N
-rounds of (a) then (b) and prints the medians last (a single round moves by 1.5-2x with the
-other sessions' load). With ``--json`` the last line is one JSON object with ``raw_rtf``,
-``full_rtf``, ``ratio``, ``raw_cpu_us_per_step``, ``full_cpu_us_per_step``, ``cpu_ratio``,
-``raw_cpu_fw_us``, ``raw_cpu_plant_us``, ``full_cpu_fw_us``, ``full_cpu_plant_us`` (the medians
-with ``--repeat``), ``rounds`` (each round's figures) and ``tasks``. No timed assertions anywhere.
+overruns (from the ``task_stats.json`` the firmware writes at exit). ``--repeat N`` (default 5)
+measures N rounds of (a) and (b), the order alternating ((a) then (b), then (b) then (a)), and
+prints the medians with their inter-quartile ranges last: a single round moves by 1.5-2x with
+the other sessions' load, the raw echo most (its CPU per step went from 116 to 173 us between
+rounds of one run at load 4-5). ``--cpu`` places the lockstep pair as ``python -m sitl --cpu``
+does (auto: both on the last CPU, the default; split: firmware on the first CPU, plant on the
+last; none: unpinned; N: both on CPU N), for (a) and (b) alike; a comma list (``--cpu
+auto,split,none``) measures each placement, interleaved round by round. With ``--json`` the
+last line is one JSON object with ``raw_rtf``, ``full_rtf``, ``ratio``, ``raw_cpu_us_per_step``,
+``full_cpu_us_per_step``, ``cpu_ratio``, ``raw_cpu_fw_us``, ``raw_cpu_plant_us``,
+``full_cpu_fw_us``, ``full_cpu_plant_us`` (the medians over the rounds of the first placement),
+``iqr`` (key -> [first quartile, third quartile]), ``placements`` (the same per placement),
+``rounds`` (each round's figures, with its ``placement``) and ``tasks``. No timed assertions
+anywhere.
 ``ASMC_HIL_SPIN_US=2000 python -m sitl.bench`` measures both with busy-polling HIL sockets (see
 ``firmware_py.hal.UdpHilLink``); the environment reaches every process started here.
 """
