@@ -458,10 +458,9 @@ def attitude_observer_step(
             nu2 = emin * emin
             ki = clamp(ki + gam * dt_s * ah * (yh - ki * ah) / (ah * ah + nu2), k_lo, k_hi)
         af.append(a_f), as_.append(a_s), yf.append(y_f), ys.append(y_s), k_new.append(ki)
-    # AttObsState(d_hat, rate_prev, u_applied, a_fast, a_slow, y_fast, y_slow, hp_started), positionally
-    new = _tuple_new(AttObsState, ((d_new[0], d_new[1], d_new[2]), rate, u, (af[0], af[1], af[2]),
-                                   (as_[0], as_[1], as_[2]), (yf[0], yf[1], yf[2]), (ys[0], ys[1], ys[2]),
-                                   st.hp_started))
+    new = AttObsState(d_hat=(d_new[0], d_new[1], d_new[2]), rate_prev=rate, u_applied=u,
+                      a_fast=(af[0], af[1], af[2]), a_slow=(as_[0], as_[1], as_[2]),
+                      y_fast=(yf[0], yf[1], yf[2]), y_slow=(ys[0], ys[1], ys[2]), hp_started=st.hp_started)
     return new, (k_new[0], k_new[1], k_new[2])
 
 
