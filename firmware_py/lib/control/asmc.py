@@ -276,8 +276,7 @@ def attitude_step(
         if not yaw_sat:
             kz = clamp(kz - g * sy.sigma * w_y * dt_s, lo, hi)
             sy = adapt_dist(sy, p.yaw, dt_s)
-    # AttitudeState(roll, pitch, yaw, inertia_scale) positionally (every inner step)
-    return _tuple_new(AttitudeState, (sr, sp_, sy, (kx, ky, kz))), (u2, u3, u4)
+    return AttitudeState(roll=sr, pitch=sp_, yaw=sy, inertia_scale=(kx, ky, kz)), (u2, u3, u4)
 
 
 # --------------------------------------------------------------------------- observers
@@ -797,10 +796,9 @@ class AsmcController:
                     aobs = aobs._replace(d_hat=self.aobs.d_hat)
             self.aobs = aobs
             dh = aobs.d_hat
-            r, pi, y = at.roll, at.pitch, at.yaw  # each axis's d_hat replaced, positionally (every step)
-            self.att_state = _tuple_new(AttitudeState, (_tuple_new(AxisState, (r[0], dh[0], r[2])),
-                                                        _tuple_new(AxisState, (pi[0], dh[1], pi[2])),
-                                                        _tuple_new(AxisState, (y[0], dh[2], y[2])), k))
+            self.att_state = at._replace(roll=at.roll._replace(d_hat=dh[0]),
+                                         pitch=at.pitch._replace(d_hat=dh[1]),
+                                         yaw=at.yaw._replace(d_hat=dh[2]), inertia_scale=k)
         self.att_state, (u2, u3, u4) = attitude_step(self.att_state, state, sp_i, self.p.att, dt_s,
                                                      adapt=not self.hold_adaptation, sat_flags=self.sat)
         if o.enabled:
