@@ -28,11 +28,12 @@ does (auto: both on the last CPU, the default; split: firmware on the first CPU,
 last; none: unpinned; N: both on CPU N), for (a) and (b) alike; a comma list (``--cpu
 auto,split,none``) measures each placement, interleaved round by round. With ``--json`` the
 last line is one JSON object with ``raw_rtf``, ``full_rtf``, ``ratio``, ``raw_cpu_us_per_step``,
-``full_cpu_us_per_step``, ``cpu_ratio``, ``raw_cpu_fw_us``, ``raw_cpu_plant_us``,
-``full_cpu_fw_us``, ``full_cpu_plant_us`` (the medians over the rounds of the first placement),
-``iqr`` (key -> [first quartile, third quartile]), ``placements`` (the same per placement),
-``rounds`` (each round's figures, with its ``placement``) and ``tasks``. No timed assertions
-anywhere.
+``full_cpu_us_per_step``, ``cpu_ratio``, ``added_cpu_us_per_step`` (full - raw: what the stack
+adds; unlike the ratio it does not get worse when the exchange gets cheaper),
+``raw_cpu_fw_us``, ``raw_cpu_plant_us``, ``full_cpu_fw_us``, ``full_cpu_plant_us`` (the
+medians over the rounds of the first placement), ``iqr`` (key -> [first quartile, third
+quartile]), ``placements`` (the same per placement), ``rounds`` (each round's figures, with its
+``placement``) and ``tasks``. No timed assertions anywhere.
 ``ASMC_HIL_SPIN_US=2000 python -m sitl.bench`` measures both with busy-polling HIL sockets (see
 ``firmware_py.hal.UdpHilLink``); the environment reaches every process started here.
 """
@@ -363,14 +364,16 @@ def _round(a: argparse.Namespace, cpu: str, full_first: bool) -> tuple[dict, lis
     full_cpu = info.get("cpu_us_per_step")
     full_split = info.get("cpu_split_us", {})
     cpu_ratio = raw_cpu / full_cpu if raw_cpu and full_cpu else None
+    added = full_cpu - raw_cpu if cpu_ratio is not None else None
     if cpu_ratio is not None:
         print(f"(c) CPU per simulated step, both processes: raw {raw_cpu:.0f} us, full {full_cpu:.0f} us; "
-              f"raw/full {cpu_ratio:.3f} (the full/raw ratio of an idle machine with the pair on one CPU)")
+              f"raw/full {cpu_ratio:.3f} (the full/raw ratio of an idle machine with the pair on one CPU); "
+              f"the stack adds {added:.0f} us")
         if raw_split and full_split:
             print(f"    per process: firmware raw {raw_split['fw']:.0f} -> full {full_split['fw']:.0f} us, "
                   f"plant raw {raw_split['plant']:.0f} -> full {full_split['plant']:.0f} us", flush=True)
     return {"raw_rtf": raw, "full_rtf": full, "ratio": ratio, "raw_cpu_us_per_step": raw_cpu,
-            "full_cpu_us_per_step": full_cpu, "cpu_ratio": cpu_ratio,
+            "full_cpu_us_per_step": full_cpu, "cpu_ratio": cpu_ratio, "added_cpu_us_per_step": added,
             "raw_cpu_fw_us": raw_split.get("fw"), "raw_cpu_plant_us": raw_split.get("plant"),
             "full_cpu_fw_us": full_split.get("fw"), "full_cpu_plant_us": full_split.get("plant"),
             "mission_sim_s": info["sim_s"], "mission_wall_s": info["wall_s"],
@@ -412,7 +415,8 @@ def _print_summary(cpu: str, rounds: list[dict], out: dict) -> None:
           f"raw RTF {f('raw_rtf', '.2f')}x, full RTF {f('full_rtf', '.2f')}x, ratio {f('ratio', '.3f')}; "
           f"CPU per step raw {f('raw_cpu_us_per_step', '.0f')} us, "
           f"full {f('full_cpu_us_per_step', '.0f')} us, "
-          f"raw/full {f('cpu_ratio', '.3f')}; firmware raw {f('raw_cpu_fw_us', '.0f')} -> full "
+          f"raw/full {f('cpu_ratio', '.3f')}, added {f('added_cpu_us_per_step', '.0f')} us; "
+          f"firmware raw {f('raw_cpu_fw_us', '.0f')} -> full "
           f"{f('full_cpu_fw_us', '.0f')} us, plant raw {f('raw_cpu_plant_us', '.0f')} -> full "
           f"{f('full_cpu_plant_us', '.0f')} us", flush=True)
 
