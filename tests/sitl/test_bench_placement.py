@@ -68,3 +68,15 @@ def test_bench_refuses_a_bad_placement_and_repeat(capsys):
     assert bench.main(["--cpu", "sideways"]) == 2
     assert "--cpu 'sideways'" in capsys.readouterr().err
     assert bench.main(["--repeat", "0"]) == 2
+
+
+def test_stage_table_per_step_and_per_call_largest_first():
+    from sitl.bench_stages import _HOOK, stage_table
+
+    compile(_HOOK, "sitecustomize.py", "exec")  # the hook the children import is valid Python
+    acc = {"stack.step": [400, 0.04], "tm.due": [50, 0.001], "never": [0, 0.0]}
+    rows = stage_table(acc, "stack.step")
+    assert [r[0] for r in rows] == ["stack.step", "tm.due"]
+    assert rows[0][2] == pytest.approx(100.0) and rows[1][2] == pytest.approx(2.5)  # us per step
+    assert rows[1][3] == pytest.approx(20.0)  # us per call
+    assert stage_table({}, "stack.step") == []
