@@ -86,10 +86,10 @@ def build_arg_parser() -> argparse.ArgumentParser:
                     help="the plant also sends the truth as SIM_STATE (10 Hz) there, for tools; use a "
                          "port of its own (a ground station's udpin answers its last sender)")
     ap.add_argument("--cpu", default="auto",
-                    help="placement of plant and firmware: 'auto' (both on the last CPU, only with "
-                         "--speedup max and 2+ CPUs: the lockstep hand-over then stays on one core, the "
-                         "fastest here), 'split' (firmware on the first CPU, plant on the last; also only "
-                         "with --speedup max), a CPU number (both on it) or 'none'")
+                    help="placement of plant and firmware: 'auto' (both on the CPU idlest at start, only "
+                         "with --speedup max and 2+ CPUs: the lockstep hand-over then stays on one core, "
+                         "the fastest here), 'split' (firmware on the first CPU, plant on the last; also "
+                         "only with --speedup max), a CPU number (both on it) or 'none'")
     ap.add_argument("--signing-key", default=None, metavar="FILE",
                     help="MAVLink 2 signing key file (64 hex digits or a passphrase, as MAVProxy's "
                          "`signing key`); default: STATE_DIR/signing.key if present, else no signing")
@@ -128,11 +128,39 @@ def _persisted_omega_max(state_dir: Path) -> float | None:
     return ParamStore(TABLE, path, autosave=False).get("MOT_OMEGA_MAX")
 
 
-def _pin(a: argparse.Namespace, pids: list[int]) -> str | None:
-    """Place the lockstep pair (``--cpu``; ``pids`` = [firmware, plant]); returns where, e.g. "both on
-    CPU 1" or "firmware on CPU 0, plant on CPU 1", or None (unpinned). The plant and the firmware
-    hand each step to each other; on one core that hand-over is a context switch, across cores a
-    cross-core wake-up (``python -m sitl.bench --cpu auto,split,none`` compares the placements)."""
+def cpu_idle_ticks() -> dict[int, int]:
+    """Idle + iowait clock ticks so far per CPU (Linux /proc/stat; {} where unknown)."""
+    out: dict[int, int] = {}
+    try:
+        with open("/proc/stat") as f:
+            for line in f:
+                if line.startswith("cpu") and line[3:4].isdigit():
+                    v = line.split()
+                    out[int(v[0][3:])] = int(v[4]) + int(v[5])
+    except (OSError, ValueError, IndexError):
+        return {}
+    return out
+
+
+def idlest_cpu(cpus: list[int], window_s: float = 0.15, *, read=cpu_idle_ticks, sleep=time.sleep) -> int:
+    """The CPU of ``cpus`` (sorted) that was idle longest over ``window_s``; the last one on a tie
+    or where the system cannot tell (as before this choice existed)."""
+    t0 = read()
+    sleep(window_s)
+    t1 = read()
+    best, best_idle = cpus[-1], -1
+    for c in reversed(cpus):
+        if c in t0 and c in t1 and t1[c] - t0[c] > best_idle:
+            best, best_idle = c, t1[c] - t0[c]
+    return best
+
+
+def _plan(a: argparse.Namespace) -> list[int] | None:
+    """The CPUs [firmware, plant] of ``--cpu``, or None (unpinned). ``auto`` (only with
+    ``--speedup max`` and 2+ CPUs): both on the idlest CPU, sampled before the processes start
+    (when ``auto`` meant the last CPU, two SITLs at ``--speedup max`` shared it and each ran at
+    3.4x real time, against 8.5-9.2x on a CPU each); ``split``: the firmware on the first CPU,
+    the plant on the last."""
     if a.cpu == "none" or not hasattr(os, "sched_setaffinity"):
         return None
     cpus = sorted(os.sched_getaffinity(0))
@@ -140,16 +168,23 @@ def _pin(a: argparse.Namespace, pids: list[int]) -> str | None:
         if a.speedup > 0 or len(cpus) < 2:
             return None
         if a.cpu == "split":
-            return _place(pids, [cpus[0], cpus[-1]])
-        cpu = cpus[-1]
-    else:
-        try:
-            cpu = int(a.cpu)
-        except ValueError:
-            return None
-        if cpu not in cpus:
-            return None
-    return _place(pids, [cpu] * len(pids))
+            return [cpus[0], cpus[-1]]
+        cpu = idlest_cpu(cpus)
+        return [cpu, cpu]
+    try:
+        cpu = int(a.cpu)
+    except ValueError:
+        return None
+    return [cpu, cpu] if cpu in cpus else None
+
+
+def _pin(a: argparse.Namespace, pids: list[int]) -> str | None:
+    """Place the lockstep pair (``--cpu``; ``pids`` = [firmware, plant]); returns where, e.g. "both on
+    CPU 1" or "firmware on CPU 0, plant on CPU 1", or None (unpinned). The plant and the firmware
+    hand each step to each other; on one core that hand-over is a context switch, across cores a
+    cross-core wake-up (``python -m sitl.bench --cpu auto,split,none`` compares the placements)."""
+    plan = _plan(a)
+    return _place(pids, plan) if plan is not None else None
 
 
 def _place(pids: list[int], cpus: list[int]) -> str | None:
@@ -310,6 +345,7 @@ def main(argv: list[str] | None = None) -> int:
     signal.signal(signal.SIGINT, on_signal)
     env = dict(os.environ)
     procs: list[subprocess.Popen] = []
+    plan = _plan(a)  # before the children start: their start-up would count as load
     try:
         fw = subprocess.Popen(fw_cmd, env=env)
         procs.append(fw)
@@ -319,7 +355,7 @@ def main(argv: list[str] | None = None) -> int:
         _stop(procs)
         print(f"sitl: cannot start a process: {e}", file=sys.stderr)
         return 1
-    pinned = _pin(a, [fw.pid, pl.pid])
+    pinned = _place([fw.pid, pl.pid], plan) if plan is not None else None
     gcs = ", ".join(o.split(":", 1)[1] if o.startswith("udpout:") else o for o in outs)
     if a.serial:
         gcs += f", serial {a.serial} @ {a.baud}"

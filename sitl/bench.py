@@ -24,7 +24,7 @@ measures N rounds of (a) and (b), the order alternating ((a) then (b), then (b) 
 prints the medians with their inter-quartile ranges last: a single round moves by 1.5-2x with
 the other sessions' load, the raw echo most (its CPU per step went from 116 to 173 us between
 rounds of one run at load 4-5). ``--cpu`` places the lockstep pair as ``python -m sitl --cpu``
-does (auto: both on the last CPU, the default; split: firmware on the first CPU, plant on the
+does (auto: both on the CPU idlest at start, the default; split: firmware on the first CPU, plant on the
 last; none: unpinned; N: both on CPU N), for (a) and (b) alike; a comma list (``--cpu
 auto,split,none``) measures each placement, interleaved round by round. With ``--json`` the
 last line is one JSON object with ``raw_rtf``, ``full_rtf``, ``ratio``, ``raw_cpu_us_per_step``,
@@ -55,7 +55,7 @@ import mavlink_defs
 from firmware_py.hal import HilMotorOutput, UdpHilLink
 from firmware_py.lib.geo import LocalFrame
 from firmware_py.lib.scheduler import TaskStatsRecord, format_stats
-from sitl.__main__ import free_udp_port
+from sitl.__main__ import free_udp_port, idlest_cpu
 from sitl.plant_proc import ADAMA_HOME, HilPacketBuilder
 
 STEP_US = 2500
@@ -164,19 +164,24 @@ def echo_plant(port: int, sim_s: float, peer_pid: int | None = None) -> int:
 
 def _placement(cpu: str) -> tuple[int | None, int | None]:
     """(firmware CPU, plant CPU) for ``--cpu`` as ``python -m sitl --speedup max`` places them:
-    auto = both on the last CPU, split = firmware on the first, plant on the last, N = both on N,
-    none = (None, None)."""
+    auto = both on the CPU idlest now (``sitl.__main__.idlest_cpu``), split = firmware on the
+    first, plant on the last, N = both on N, none = (None, None)."""
     if cpu == "none" or not hasattr(os, "sched_setaffinity"):
         return None, None
     cpus = sorted(os.sched_getaffinity(0))
     if cpu in ("auto", "split"):
         if len(cpus) < 2:
             return None, None
-        return (cpus[0] if cpu == "split" else cpus[-1]), cpus[-1]
+        if cpu == "split":
+            return cpus[0], cpus[-1]
+        c = idlest_cpu(cpus)
+        return c, c
     return int(cpu), int(cpu)
 
 
 def _where(cpu: str) -> str:
+    if cpu == "auto":
+        return "both on the CPU idlest at start"
     fw, pl = _placement(cpu)
     if fw is None:
         return "unpinned"
@@ -437,7 +442,7 @@ def main(argv: list[str] | None = None) -> int:
                     "(and are the --json figures)")
     ap.add_argument("--controller", default=None)
     ap.add_argument("--cpu", default="auto", help="placement of the lockstep pair, as python -m sitl --cpu: "
-                    "auto (both on the last CPU, the --speedup max default), split (firmware on the first "
+                    "auto (both on the idlest CPU, the --speedup max default), split (firmware on the first "
                     "CPU, plant on the last), none (unpinned) or a CPU number; a comma list "
                     "(auto,split,none) measures each, interleaved round by round; (a) and (b) alike")
     ap.add_argument("--echo-firmware", type=int, default=None, help=argparse.SUPPRESS)

@@ -11,7 +11,7 @@ import sys
 import pytest
 
 from sitl import bench
-from sitl.__main__ import _option_problem, _pin, build_arg_parser
+from sitl.__main__ import _option_problem, _pin, build_arg_parser, idlest_cpu
 
 
 def _args(*argv: str) -> argparse.Namespace:
@@ -33,8 +33,9 @@ def test_split_puts_firmware_and_plant_on_different_cpus_and_auto_on_one():
         where = _pin(_args("--speedup", "max", "--cpu", "split"), pids)
         assert where == f"firmware on CPU {cpus[0]}, plant on CPU {cpus[-1]}"
         assert [os.sched_getaffinity(p) for p in pids] == [{cpus[0]}, {cpus[-1]}]
-        assert _pin(_args("--speedup", "max", "--cpu", "auto"), pids) == f"both on CPU {cpus[-1]}"
-        assert [os.sched_getaffinity(p) for p in pids] == [{cpus[-1]}, {cpus[-1]}]
+        where = _pin(_args("--speedup", "max", "--cpu", "auto"), pids)
+        got = [os.sched_getaffinity(p) for p in pids]
+        assert got[0] == got[1] and len(got[0]) == 1 and where == f"both on CPU {min(got[0])}"
         assert _pin(_args("--speedup", "1", "--cpu", "split"), pids) is None  # paced: left alone
     finally:
         for k in kids:
@@ -44,7 +45,8 @@ def test_split_puts_firmware_and_plant_on_different_cpus_and_auto_on_one():
 
 def test_bench_placements_match_the_launcher():
     cpus = sorted(os.sched_getaffinity(0))
-    assert bench._placement("auto") == (cpus[-1], cpus[-1])
+    fw, pl = bench._placement("auto")
+    assert fw == pl and fw in cpus
     assert bench._placement("split") == (cpus[0], cpus[-1])
     assert bench._placement("none") == (None, None)
     assert bench._placements("auto, split,none") == ["auto", "split", "none"]
@@ -80,3 +82,16 @@ def test_stage_table_per_step_and_per_call_largest_first():
     assert rows[0][2] == pytest.approx(100.0) and rows[1][2] == pytest.approx(2.5)  # us per step
     assert rows[1][3] == pytest.approx(20.0)  # us per call
     assert stage_table({}, "stack.step") == []
+
+
+def test_idlest_cpu_takes_the_idler_and_the_last_on_a_tie_or_without_data():
+    def reads(*samples):
+        it = iter(samples)
+        return lambda: next(it)
+
+    nap = lambda _s: None  # noqa: E731
+    assert idlest_cpu([0, 1], read=reads({0: 100, 1: 100}, {0: 115, 1: 103}), sleep=nap) == 0
+    assert idlest_cpu([0, 1], read=reads({0: 100, 1: 100}, {0: 103, 1: 115}), sleep=nap) == 1
+    assert idlest_cpu([0, 1], read=reads({0: 0, 1: 0}, {0: 9, 1: 9}), sleep=nap) == 1  # tie: the last
+    assert idlest_cpu([0, 1], read=reads({}, {}), sleep=nap) == 1  # no /proc/stat
+    assert idlest_cpu([0, 1, 2], read=reads({0: 0, 1: 0, 2: 0}, {0: 2, 1: 8, 2: 8}), sleep=nap) == 2
