@@ -23,6 +23,7 @@ from firmware_py.lib.control.asmc import DEFAULT_TUNING, AsmcTuning
 from firmware_py.lib.control.interface import Controller
 from firmware_py.lib.mixer import Mixer, MixerConfig, saturation_bits
 from firmware_py.lib.mixer_fixed import FixedMixer
+from firmware_py.lib.mixer_lag import RotorLagCompensator
 from firmware_py.lib.physics import G_M_S2
 from firmware_py.params import ParamStore
 from firmware_py.params.table import TUNING_FIELDS, TUNING_PARAMS
@@ -30,6 +31,8 @@ from firmware_py.topics import PositionReference, SaturationFlags, VehicleState
 
 MIXER_PARAMS = frozenset({"MOT_THST_COEF", "MOT_DRAG_COEF", "MOT_ARM_M", "MOT_OMEGA_MIN"})
 ZERO4 = (0.0, 0.0, 0.0, 0.0)
+#: controllers whose U1 gets the rotor-lag thrust loss added (the project laws; the thesis laws as written)
+LAG_COMPENSATED = frozenset({"asmc", "asmc_fixed"})
 #: sat_bits -> SaturationFlags (built once: the hot path does not allocate them)
 _FLAGS = tuple(SaturationFlags(thrust_upper=bool(b & 1), thrust_lower=bool(b & 2), roll_pitch=bool(b & 4),
                                yaw=bool(b & 8)) for b in range(16))
@@ -68,6 +71,7 @@ class FlightControl:
         self.mixer = self._make_mixer()
         self._mix_speeds = _speeds_of(self.mixer)
         self.apply_tuning()
+        self._lag = self._make_lag()
         self.reference = PositionReference(pos_ned_m=(0.0, 0.0, 0.0))
         self.omega_cmd: tuple[float, ...] = ZERO4
         self.control_signals: tuple[float, float, float, float] = ZERO4
@@ -84,6 +88,14 @@ class FlightControl:
                                      arm_m=p.get("MOT_ARM_M"), geometry=geo, omega_min_rad_s=min(lo, hi),
                                      omega_max_rad_s=hi))
 
+    def _make_lag(self) -> RotorLagCompensator | None:
+        """The project controllers' rotor-lag thrust compensation (``firmware_py.lib.mixer_lag``),
+        with their rotor time constant; None for the thesis laws (flown as the thesis has them)."""
+        tau = getattr(getattr(self.controller, "p", None), "motor_tau_s", 0.0)
+        if self.controller_name not in LAG_COMPENSATED or not tau > 0.0:
+            return None
+        return RotorLagCompensator(tau, self.params.get("MOT_THST_COEF"))
+
     def apply_tuning(self) -> None:
         """The one parameter -> controller path (re-quantised by the fixed-point law)."""
         self.controller.apply_tuning(tuning_from_params(self.params.get))
@@ -94,6 +106,7 @@ class FlightControl:
         if name in MIXER_PARAMS:
             self.mixer = self._make_mixer()
             self._mix_speeds = _speeds_of(self.mixer)
+            self._lag = self._make_lag()
 
     # ------------------------------------------------------------------ state
     @property
@@ -117,6 +130,8 @@ class FlightControl:
         self.started = False
         self.omega_cmd = ZERO4
         self.control_signals = ZERO4
+        if self._lag is not None:
+            self._lag.reset()
 
     def cut(self) -> None:
         self.omega_cmd = ZERO4
@@ -135,12 +150,16 @@ class FlightControl:
         ctl = self.controller
         u = ctl.update_attitude(state, dt_s)
         u1, u2, u3, u4 = u.u1_n, u.u2_nm, u.u3_nm, u.u4_nm
-        w, bits = self._mix_speeds(u1, u2, u3, u4)  # floats (the integer mixer converts at its boundary)
+        lag = self._lag
+        u1_mix = u1 + lag.loss_n() if lag is not None and ctl.airborne else u1  # what the swing loses
+        w, bits = self._mix_speeds(u1_mix, u2, u3, u4)  # floats (the integer mixer converts at its boundary)
         ctl.notify_saturation(_FLAGS[bits])
         self.sat_bits = bits
         if not ctl.airborne:
             spin = self.params.get("MOT_SPIN_ARM")  # spool-up never below the armed idle speed
             w = tuple(max(x, spin) for x in w)
+        if lag is not None:
+            lag.update(w, dt_s)
         self.omega_cmd = w
         self.control_signals = (u1, u2, u3, u4)
         return w
