@@ -1,0 +1,19 @@
+"""Issue 10's mocap floor at its hardest case: 0.1 kg lifting off into a 0.1 N (1 m/s^2) wind.
+
+Before the rotor-lag thrust compensation (firmware_py/lib/mixer_lag.py) the lean into the wind
+swung the rotors between ~20 and ~130 rad/s around a hover at 88 while the vehicle was 1 mm above
+the ground; the lagged rotors lost up to a quarter of the weight, the vehicle touched down, the
+contact levelled it and the observers read the snap as torque and the wind dropping: 45 / 55 / 28
+mm on this flight, 36-620 mm over sensor seeds 0-5 (docs/control.md, "Rotor-lag thrust loss")."""
+
+import pytest
+
+
+@pytest.mark.slow  # one whole study flight (thesis trajectory, ~8 s)
+def test_mocap_0_1_kg_against_a_0_1_n_wind_meets_issue_10s_floor():
+    from sitl.sim import SimConfig, run
+
+    r = run(SimConfig(controller="asmc", mass_kg=0.1, wind_n=(-0.1, -0.1, -0.1), sensors="mocap"))
+    m = r.metrics
+    assert m["lifted_off"] and m["true_liftoff_s"] <= m["ref_start_s"] < m["true_liftoff_s"] + 0.1
+    assert max(m["peak_error_m"].values()) <= 0.02, m["peak_error_m"]  # of the true position, per axis
