@@ -53,6 +53,7 @@ class EkfParams:
     r_mocap_att_rad: float = 0.002
     gps_gm_fraction: float = 0.95  # share of the GPS's reported accuracy that is time-correlated
     gps_gm_tau_s: float = 60.0
+    gps_fix_anchor: bool = True  # gains leave cov(dp, e) of a fix-set position out (docs/estimation.md)
     r_gps_vel_m_s: float = 0.1
     gate_sigma: float = 5.0  # innovation gate of GPS, baro, vision [standard deviations]
     gate_mag_sigma: float = 5.0  # ... of the compass heading
@@ -96,6 +97,7 @@ class Ekf:
         self.e = [0.0, 0.0, 0.0]
         self.sig_gm = [0.0, 0.0, 0.0]
         self.P = self._initial_cov()
+        self.D: list = [None, None, None]  # per axis: the fix-anchored split's [u, v] (ekf_math)
         self.att_ok = self.pos_ok = self.baro_ok = False
         self.t_us: int | None = None
         self._acc_d = [0.0] * 6  # delta angle, delta velocity (body, period start) since the last step
@@ -216,6 +218,15 @@ class Ekf:
         self._out = (em.q_boxplus(q, *c), v, pos)
         self.pending_tilt.append((t_us, c))
 
+    def cov(self, i: int, j: int) -> float:
+        """Element (i, j) of the estimate's error covariance (``P`` plus the anchored split's term)."""
+        return self.P[i][j] + em.lr_cov(self.D, i, j)
+
+    def clear(self, i: int, var: float) -> None:
+        """Reset state ``i``: its covariance row and column to zero, its variance to ``var``."""
+        em.clear_state(self.P, i, var)
+        em.lr_clear(self.D, i)
+
     def mark_reset(self) -> None:
         """A state was reset to a measurement (persistent rejection)."""
         self.resets += 1
@@ -252,6 +263,7 @@ class Ekf:
         fb = tuple((-(r[1] * uz - r[2] * uy), -(r[2] * ux - r[0] * uz), -(r[0] * uy - r[1] * ux)) for r in R)
         fc = tuple((-r[0] * dt, -r[1] * dt, -r[2] * dt) for r in R)
         self.P = em.predict_cov(self.P, fa, fb, fc, dt, a_gm, self._q_diag)
+        em.lr_predict(self.D, fa, fb, fc, dt, a_gm)
 
     def _process_noise(self, dt: float, clipped: bool) -> list:
         """The diagonal of Q over ``dt`` (``docs/estimation.md``), then the GPS error's decay."""
@@ -369,4 +381,4 @@ class _AxisView:
     def cov(self, a: int, b: int) -> float:
         ia = (em.P if a == 0 else em.V) + self._i
         ib = (em.P if b == 0 else em.V) + self._i
-        return self._ekf.P[ia][ib]
+        return self._ekf.cov(ia, ib)

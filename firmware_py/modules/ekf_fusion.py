@@ -54,6 +54,7 @@ def fuse(ekf: Any, idx: tuple, coef: tuple, nu: float, r: float, which: str, axi
     if ratio > 1.0:
         return False
     em.apply_gain(ekf.P, k, ph)
+    em.lr_update(ekf.D, idx, coef, k)
     d = [x * nu for x in k]
     ekf.q = em.q_boxplus(ekf.q, d[0], d[1], d[2])
     for i in range(3):
@@ -81,14 +82,22 @@ def _held(ekf: Any, which: str, i: int, ok: bool, limit_s: float) -> bool:
 
 def _set_pos_from_fix(ekf: Any, i: int, value: float, r: float) -> None:
     """Position ``i`` from a fix of accuracy ``r``: its error is the fix's, e + w (cov(dp, e) =
-    -sigma_gm^2), the error state restarted."""
-    P = ekf.P
+    -sigma_gm^2), the error state restarted. With ``gps_fix_anchor`` the gains' covariance
+    leaves that term out (the estimate's covariance carries it in ``ekf.D``): the gains then
+    put the fixes' later drift into ``e``, not into the position (``docs/estimation.md``)."""
     sg = ekf.sig_gm[i]
     ekf.pos[i] = value
     ekf.e[i] = 0.0
-    em.clear_state(P, em.P + i, r * r)
-    em.clear_state(P, em.E + i, sg * sg)
-    em.set_cov(P, em.P + i, em.E + i, -sg * sg)
+    ekf.clear(em.P + i, r * r)
+    ekf.clear(em.E + i, sg * sg)
+    if ekf.p.gps_fix_anchor:
+        u = [0.0] * em.N_STATES
+        v = [0.0] * em.N_STATES
+        u[em.P + i] = 1.0
+        v[em.E + i] = -sg * sg
+        ekf.D[i] = [u, v]
+    else:
+        em.set_cov(ekf.P, em.P + i, em.E + i, -sg * sg)
 
 
 def _gps(ekf: Any, gp: Any, dt: float) -> None:
@@ -104,12 +113,12 @@ def _gps(ekf: Any, gp: Any, dt: float) -> None:
         ekf.sig_gm[i] = sg = p.gps_gm_fraction * r
         if first:
             ekf.v[i] = gp.vel_ned_m_s[i]
-            em.clear_state(ekf.P, em.V + i, rv)
+            ekf.clear(em.V + i, rv)
             if i < 2 or gps_hgt:
                 _set_pos_from_fix(ekf, i, gp.pos_ned_m[i] - ekf.v[i] * dt, r)
             else:  # baro height: the height origin is where the estimator started (as PX4's EKF)
-                em.clear_state(ekf.P, em.P + i, p.r_baro_m ** 2)
-                em.clear_state(ekf.P, em.E + i, sg * sg)
+                ekf.clear(em.P + i, p.r_baro_m ** 2)
+                ekf.clear(em.E + i, sg * sg)
             continue
         if i < 2 or gps_hgt:
             nu = gp.pos_ned_m[i] - (ekf.pos[i] + ekf.v[i] * dt + ekf.e[i])
@@ -122,7 +131,7 @@ def _gps(ekf: Any, gp: Any, dt: float) -> None:
         ok = ok and got
         if _held(ekf, "gps_vel", i, got, p.vel_reset_s):
             ekf.v[i] = gp.vel_ned_m_s[i]
-            em.clear_state(ekf.P, em.V + i, rv)
+            ekf.clear(em.V + i, rv)
             ekf.mark_reset()
     ekf.pos_ok = True
     if not ok:
@@ -145,6 +154,9 @@ def _baro(ekf: Any, y: float, dt: float) -> None:
                 if i != em.C:
                     em.set_cov(P, i, em.C, row[i])
             em.set_cov(P, em.C, em.C, row[em.C])
+            for pair in ekf.D:  # and the anchored split's part of cov(p_d, .)
+                if pair is not None:
+                    pair[0][em.C], pair[1][em.C] = -pair[0][em.P + 2], -pair[1][em.P + 2]
         ekf.c = y - pd
         ekf.baro_ok = True
         ekf.fused["baro"] += 1
@@ -179,15 +191,14 @@ def _mag(ekf: Any, m, dt: float) -> None:
 
 def _mocap(ekf: Any, mc: Any, dt: float) -> None:
     p = ekf.p
-    P = ekf.P
     rp, ra = p.r_mocap_pos_m ** 2, p.r_mocap_att_rad ** 2
     if not ekf.pos_ok:  # the first pose: position and attitude to it, velocity about zero
         for i in range(3):
             ekf.pos[i] = mc.pos_ned_m[i]
             ekf.v[i] = 0.0
-            em.clear_state(P, em.P + i, rp)
-            em.clear_state(P, em.V + i, 1.0)
-            em.clear_state(P, em.TH + i, ra)
+            ekf.clear(em.P + i, rp)
+            ekf.clear(em.V + i, 1.0)
+            ekf.clear(em.TH + i, ra)
         ekf.q = mc.quat_wxyz
         ekf.pos_ok = True
         return
@@ -201,8 +212,8 @@ def _mocap(ekf: Any, mc: Any, dt: float) -> None:
             # the vehicle within a physics step): position to it, velocity re-opened about zero
             ekf.pos[i] = mc.pos_ned_m[i] - ekf.v[i] * dt
             ekf.v[i] = 0.0
-            em.clear_state(ekf.P, em.P + i, rp)
-            em.clear_state(ekf.P, em.V + i, 1.0)
+            ekf.clear(em.P + i, rp)
+            ekf.clear(em.V + i, 1.0)
             ekf.mark_reset()
     w = ekf._w
     for i in range(3):

@@ -36,6 +36,22 @@ def apply_f(m: list, a: tuple, b: tuple, c: tuple, dt: float, a_gm: float) -> li
     return out
 
 
+def apply_f_vec(x: list, a: tuple, b: tuple, c: tuple, dt: float, a_gm: float) -> list:
+    """``F x`` for one column vector ``x`` (19 floats), ``F`` as in :func:`apply_f`."""
+    t0, t1, t2 = x[0], x[1], x[2]
+    b0, b1, b2 = x[12], x[13], x[14]
+    out = list(x)
+    for i in range(3):
+        a0, a1, a2 = a[i]
+        out[i] = a0 * t0 + a1 * t1 + a2 * t2 - dt * x[9 + i]
+        p0, p1, p2 = b[i]
+        q0, q1, q2 = c[i]
+        out[3 + i] = x[3 + i] + p0 * t0 + p1 * t1 + p2 * t2 + q0 * b0 + q1 * b1 + q2 * b2
+        out[6 + i] = x[6 + i] + dt * x[3 + i]
+        out[16 + i] = a_gm * x[16 + i]
+    return out
+
+
 def predict_cov(P: list, a: tuple, b: tuple, c: tuple, dt: float, a_gm: float, q_diag: list) -> list:
     """``F P F^T + diag(q_diag)`` as ``F (F P)^T`` (``P`` symmetric): two passes of
     :func:`apply_f` and one transpose; a new matrix (``P`` untouched)."""
@@ -134,3 +150,37 @@ def q_error(q_est, q_meas):
     e = qmul((q_est[0], -q_est[1], -q_est[2], -q_est[3]), q_meas)
     s = 2.0 if e[0] >= 0.0 else -2.0
     return s * e[1], s * e[2], s * e[3]
+
+
+# ---------------------------------------------------------------------- the fix-anchored split
+# ``D``: per NED axis None or [u, v] (19 floats each): the error covariance of the estimate is
+# P + sum(u v^T + v u^T), P the covariance the gains come from (``docs/estimation.md``, "GPS
+# position: the split"). Both see the same gains, so the difference evolves linearly:
+# u <- F u on a prediction, u <- u - K (H u) on an update, and a reset clears its rows.
+
+def lr_predict(D: list, a: tuple, b: tuple, c: tuple, dt: float, a_gm: float) -> None:
+    for pair in D:
+        if pair is not None:
+            pair[0] = apply_f_vec(pair[0], a, b, c, dt, a_gm)
+            pair[1] = apply_f_vec(pair[1], a, b, c, dt, a_gm)
+
+
+def lr_update(D: list, idx: tuple, coef: tuple, k: list) -> None:
+    for pair in D:
+        if pair is not None:
+            for n in (0, 1):
+                x = pair[n]
+                hx = sum(cf * x[i] for i, cf in zip(idx, coef))
+                if hx:
+                    pair[n] = [xi - ki * hx for xi, ki in zip(x, k)]
+
+
+def lr_clear(D: list, i: int) -> None:
+    for pair in D:
+        if pair is not None:
+            pair[0][i] = 0.0
+            pair[1][i] = 0.0
+
+
+def lr_cov(D: list, i: int, j: int) -> float:
+    return sum(u[i] * v[j] + v[i] * u[j] for u, v in (pair for pair in D if pair is not None))
