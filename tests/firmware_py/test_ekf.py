@@ -141,6 +141,27 @@ def test_the_gate_rejects_a_20_m_jump():
     assert ekf.resets == 0
 
 
+def test_a_drift_of_the_fixes_goes_into_the_gps_error_state_as_in_fusion_estimator():
+    """The fixes drift 0.05 m/s (the receiver's correlated error) while the vehicle is at rest and
+    GPS velocity says so. With the exact cov(dp, e) = -sigma_gm^2 of a fix-set position the EKF
+    moved its position by half the drift (0.52 m of 1 m), FusionEstimator by a third (0.33 m):
+    every gps study flight tracked worse on the EKF (the flight is relative to where the vehicle
+    believed it started). Anchored (``gps_fix_anchor``) its gains are FusionEstimator's, and the
+    estimate's covariance still carries the term (``Ekf.cov``), so it covers the error."""
+    def drift(t, g):
+        return g._replace(pos_ned_m=(g.pos_ned_m[0] + 0.05 * max(0.0, t - 2.0), *g.pos_ned_m[1:]))
+
+    moved = {}
+    ekf = Ekf()
+    for name, est in (("ekf", ekf), ("fusion", FusionEstimator())):
+        *_, (_t, _pos, last, _e) = _ideal_fly(22.0, tamper=drift, ekf=est)
+        moved[name] = last.pos_ned_m[0]
+    assert 0.2 < moved["ekf"] < 0.4 and abs(moved["ekf"] - moved["fusion"]) < 0.03, moved
+    i = em.P + 0
+    assert ekf.cov(i, i) > 1.5 * ekf.P[i][i]  # the gains' covariance leaves the fix's error out ...
+    assert moved["ekf"] < 2.0 * math.sqrt(ekf.axes[0].cov(0, 0))  # ... the reported one has it
+
+
 def test_ekf_type_selects_the_estimator():
     assert isinstance(make_estimator("fusion", 400.0, 2, 2), Ekf)
     assert isinstance(make_estimator("fusion", 400.0, 2, 1), FusionEstimator)
