@@ -85,6 +85,7 @@ class Ekf:
         self.period_steps = max(1, int(round(p.filter_period_s * rate_hz)))
         self.n_rec = max(4, int(math.ceil(p.buffer_s / p.filter_period_s)) + 2)
         self.fake_pos_every = max(1, int(round(rate_hz / fusion.FAKE_POS_HZ)))
+        self.expire_every = max(1, int(round(rate_hz / 10.0)))  # stale innovations checked at 10 Hz
         self.state: VehicleState | None = None
         self.last_raw: RawSensors | None = None
         self.last_gps: GpsSample | None = None
@@ -106,6 +107,7 @@ class Ekf:
         self._clip = False
         self._rl: list | None = None  # after a clip: [n, f sum x, y, z, largest rate, windows, var]
         self.clip_relevels = 0
+        self._vis_clip: tuple | None = None  # with vision, after a clip: (filter step, tilt variance)
         self.pending_tilt: list = []  # (time [us], rotation vector): see correct_output_tilt
         self._q_key: tuple = ()
         self._q_diag: list = []
@@ -309,7 +311,10 @@ class Ekf:
             # samples, specific-force sum, largest rate, windows, the tilt variance once the horizon
             # has taken in the clip (it is delay_steps behind: the re-level's gain on the outputs)
             pt = max(self.P[0][0], self.P[1][1]) + self.p.clip_tilt_rad ** 2
-            self._rl = [0, 0.0, 0.0, 0.0, 0.0, 0, pt]
+            if self.fused["mocap"]:  # vision measures the attitude: its next capture, at once
+                self._vis_clip = (self._k + 1, pt)  # the filter step that holds the clip
+            else:
+                self._rl = [0, 0.0, 0.0, 0.0, 0.0, 0, pt]
         elif self._rl is not None:
             fusion.relevel_sample(self, raw)
         bg = self.bg
@@ -319,7 +324,7 @@ class Ekf:
         if self._acc_n >= self.period_steps:
             self._filter_step()
         self._steps += 1
-        if self._steps % 40 == 0:
+        if self._steps % self.expire_every == 0:
             fusion.expire_innovations(self)
         return self._output(raw, dt, omega_cmd_rad_s)
 
