@@ -107,7 +107,6 @@ class Ekf:
         self._clip = False
         self._rl: list | None = None  # after a clip: [n, f sum x, y, z, largest rate, windows, var]
         self.clip_relevels = 0
-        self._vis_clip: tuple | None = None  # with vision, after a clip: (filter step, tilt variance)
         self.pending_tilt: list = []  # (time [us], rotation vector): see correct_output_tilt
         self._q_key: tuple = ()
         self._q_diag: list = []
@@ -311,10 +310,7 @@ class Ekf:
             # samples, specific-force sum, largest rate, windows, the tilt variance once the horizon
             # has taken in the clip (it is delay_steps behind: the re-level's gain on the outputs)
             pt = max(self.P[0][0], self.P[1][1]) + self.p.clip_tilt_rad ** 2
-            if self.fused["mocap"]:  # vision measures the attitude: its next capture, at once
-                self._vis_clip = (self._k + 1, pt)  # the filter step that holds the clip
-            else:
-                self._rl = [0, 0.0, 0.0, 0.0, 0.0, 0, pt]
+            self._rl = [0, 0.0, 0.0, 0.0, 0.0, 0, pt]
         elif self._rl is not None:
             fusion.relevel_sample(self, raw)
         bg = self.bg

@@ -27,9 +27,6 @@ def queue_measurements(ekf: Any, raw: Any) -> None:
     if mc is not None:
         if ekf.queue(mc.time_us, lambda dt, m=mc: _mocap(ekf, m, dt), "mocap"):
             ekf.fused["mocap"] += 1
-            vc = ekf._vis_clip  # a capture the horizon fuses after the clip's step
-            if vc is not None and ekf._k >= vc[0] and mc.time_us >= ekf._rec_t[vc[0] % ekf.n_rec]:
-                _output_vision_att(ekf, mc, t)
         ekf.last_pos_fuse_us = t
     gp = raw.gps
     if gp is not None and gp.fix_type >= 3:
@@ -253,21 +250,6 @@ def relevel_sample(ekf: Any, raw: Any) -> None:
             rl[6] = rl[6] * rg2 / (rl[6] + rg2)
     more = rl[5] + 1 < p.relevel_windows and rl[6] > p.relevel_tilt_rad ** 2
     ekf._rl = [0, 0.0, 0.0, 0.0, 0.0, rl[5] + 1, rl[6]] if more else None
-
-
-def _output_vision_att(ekf: Any, mc: Any, t_us: int) -> None:
-    """The first capture after the filter step with a clipped gyro sample corrects the output attitude at once
-    (the horizon fuses it ``delay_steps`` later; until then the outputs fly on the clipped
-    attitude, as ``FusionEstimator``'s vision step 5): the rotation from the output attitude to
-    the capture's, carried to now with the rates, times the filter's gain ``P / (P + R)``."""
-    _, pt = ekf._vis_clip
-    ekf._vis_clip = None
-    w = ekf._w
-    lag = (t_us - mc.time_us) * 1e-6
-    q_meas = em.q_boxplus(mc.quat_wxyz, w[0] * lag, w[1] * lag, w[2] * lag)
-    c = em.q_error(ekf.output_now()[0], q_meas)
-    k = pt / (pt + ekf.p.r_mocap_att_rad ** 2)
-    ekf.correct_output_tilt(mc.time_us, (k * c[0], k * c[1], k * c[2]))
 
 
 def _output_relevel(ekf: Any, t_us: int, fm, fn: float, gain: float) -> None:

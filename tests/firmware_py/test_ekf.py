@@ -162,35 +162,6 @@ def test_a_drift_of_the_fixes_goes_into_the_gps_error_state_as_in_fusion_estimat
     assert moved["ekf"] < 2.0 * math.sqrt(ekf.axes[0].cov(0, 0))  # ... the reported one has it
 
 
-def test_with_vision_a_clipped_gyro_sample_is_corrected_on_the_outputs_by_the_next_capture():
-    """mocap at rest, one gyro sample at the +-2000 deg/s limit (5 deg that did not happen): the
-    first capture the horizon fuses after the clip's filter step corrects the outputs as soon as
-    it arrives (20 ms after the clip) and they stay corrected; before, the outputs waited for the
-    horizon (0.35 deg left 25 ms after, under 0.3 deg only after 48 ms), as the gravity re-level
-    also ran with vision."""
-    model = SensorModel(profile("mocap"), ADAMA_HOME, seed=0)
-    hal = MemorySensorInput(ADAMA_HOME)
-    ekf = Ekf()
-    q = (1.0, 0.0, 0.0, 0.0)
-    f = rotate_ned_to_body(q, (0.0, 0.0, -9.8))
-    worst = 0.0
-    for k in range(int(2.06 * 400)):
-        fr = model.step(k * STEP_US, pos_ned_m=(0.0, 0.0, 0.0), vel_ned_m_s=(0.0, 0.0, 0.0), quat_wxyz=q,
-                        rates_body_rad_s=(0.0, 0.0, 0.0), specific_force_body_m_s2=f)
-        hal.put_fields(fr.time_us, fr.accel, fr.gyro, fr.mag, fr.abs_pressure_hpa, fr.fields_updated, fr.gps,
-                       fr.odom)
-        raw = hal.sample()
-        if k == 800:
-            raw = raw._replace(gyro_rad_s=(math.radians(2000.0), *raw.gyro_rad_s[1:]))
-        st = ekf.update(raw, OMEGA)
-        if k == 801:
-            assert abs(st.euler_rad[0]) > math.radians(4.5)  # the clip's 5 deg
-        if k >= 808:  # 20 ms after the clip, to the end
-            worst = max(worst, abs(st.euler_rad[0]), abs(st.euler_rad[1]))
-    assert ekf.gyro_clips == 1 and ekf.clip_relevels == 0
-    assert worst < math.radians(0.2), math.degrees(worst)
-
-
 def test_ekf_type_selects_the_estimator():
     assert isinstance(make_estimator("fusion", 400.0, 2, 2), Ekf)
     assert isinstance(make_estimator("fusion", 400.0, 2, 1), FusionEstimator)
