@@ -38,7 +38,7 @@ def queue_measurements(ekf: Any, raw: Any) -> None:
     if raw.mag_gauss is not None and mc is None and ekf.fused["mocap"] == 0:
         ekf.queue(t, lambda dt, m=raw.mag_gauss: _mag(ekf, m, dt))
     if _no_aiding(ekf):
-        ekf.queue(t, lambda dt: _fake_pos(ekf))
+        ekf.queue(t, lambda dt, held=ekf.fake_pos_ned_m: _fake_pos(ekf, held))  # held now: aiding may be back
 
 
 def fuse(ekf: Any, idx: tuple, coef: tuple, nu: float, r: float, which: str, axis: int,
@@ -291,7 +291,9 @@ def _no_aiding(ekf: Any) -> bool:
     return ekf._steps % ekf.fake_pos_every == 0
 
 
-def _fake_pos(ekf: Any) -> None:
+def _fake_pos(ekf: Any, held) -> None:
+    """The held horizontal position ``held`` (taken when queued: by the time the horizon fuses it,
+    a fix may have ended the no-aiding phase and cleared ``fake_pos_ned_m``)."""
     for i in (0, 1):
-        nu = ekf.fake_pos_ned_m[i] - ekf.pos[i]
+        nu = held[i] - ekf.pos[i]
         fuse(ekf, (em.P + i,), (1.0,), nu, FAKE_POS_R_M ** 2, "fake_pos", i)

@@ -162,6 +162,23 @@ def test_a_drift_of_the_fixes_goes_into_the_gps_error_state_as_in_fusion_estimat
     assert moved["ekf"] < 2.0 * math.sqrt(ekf.axes[0].cov(0, 0))  # ... the reported one has it
 
 
+def test_gps_back_within_the_horizon_of_a_queued_fake_position():
+    """GPS lost for 1.5 s (the held position is fused from 1 s on, queued for the delayed horizon),
+    then back: the first fix clears the no-aiding phase before the horizon reaches the last
+    queued fake position, which read the cleared position then (a TypeError on EKF_TYPE 2, found
+    with it as the default by test_arming_is_refused_on_a_2d_gps_fix_and_says_so)."""
+    def outage(t, g):
+        return None if 5.0 <= t < 6.5 else g
+
+    worst = 0.0
+    ekf = Ekf()
+    for t, pos, st, _e in _ideal_fly(8.0, tamper=outage, ekf=ekf):
+        if t >= 6.0:
+            worst = max(worst, abs(st.pos_ned_m[0] - pos[0]), abs(st.pos_ned_m[1] - pos[1]))
+    assert ekf.fake_pos_ned_m is None and ekf.ready
+    assert worst < 0.3, worst
+
+
 def test_ekf_type_selects_the_estimator():
     assert isinstance(make_estimator("fusion", 400.0, 2, 2), Ekf)
     assert isinstance(make_estimator("fusion", 400.0, 2, 1), FusionEstimator)
