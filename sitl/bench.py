@@ -403,9 +403,11 @@ def _median(rounds: list[dict], key: str) -> float | None:
 
 def _summary(rounds: list[dict]) -> dict:
     """The medians of every figure of ``rounds`` (one placement), and ``iqr``: key -> [q1, q3]."""
-    out = {k: _median(rounds, k) if isinstance(v, float) else v for k, v in rounds[-1].items()}
-    out["iqr"] = {k: [q[0], q[2]] for k, v in rounds[-1].items()
-                  if isinstance(v, float) and (q := _quartiles(rounds, k)) is not None}
+    # a figure is numeric if any round has a number for it (the last round may have None)
+    numeric = {k for r in rounds for k, v in r.items() if isinstance(v, float)}
+    out = {k: _median(rounds, k) if k in numeric else v for k, v in rounds[-1].items()}
+    out["iqr"] = {k: [q[0], q[2]] for k in rounds[-1]
+                  if k in numeric and (q := _quartiles(rounds, k)) is not None}
     return out
 
 

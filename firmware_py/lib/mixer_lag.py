@@ -3,7 +3,8 @@
 The mixer inverts ``U1 = b sum(w_i^2)`` with the *commanded* speeds, but a rotor produces
 ``b w_act^2`` with ``w_act`` its lagged speed (first order, time constant tau). The controllers
 already model the lag of the collective (``LP(U1)``, the observers' thrust estimate); what that
-model misses is the loss while the rotors swing against each other: per rotor the lagged speed
+model misses is the loss while the rotors change speed, most while they swing against each
+other: per rotor the lagged speed
 squared is below the lagged square, ``(LP w)^2 <= LP(w^2)`` (an average of squares is at least
 the square of the average), so
 

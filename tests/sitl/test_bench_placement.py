@@ -64,6 +64,9 @@ def test_round_statistics_are_medians_and_quartiles_per_key():
     assert out["reached"] == [1]  # not a number: the last round's
     assert bench._quartiles([{"raw_rtf": None}], "raw_rtf") is None
     assert bench._quartiles([{"raw_rtf": 7.0}], "raw_rtf") == (7.0, 7.0, 7.0)
+    # a last round without /proc figures keeps the median of the rounds that have them
+    gap = [{"cpu_ratio": 0.5}, {"cpu_ratio": 0.7}, {"cpu_ratio": None}]
+    assert bench._summary(gap)["cpu_ratio"] == pytest.approx(0.6)
 
 
 def test_bench_refuses_a_bad_placement_and_repeat(capsys):
