@@ -106,7 +106,11 @@ class FlightControl:
         if name in MIXER_PARAMS:
             self.mixer = self._make_mixer()
             self._mix_speeds = _speeds_of(self.mixer)
-            self._lag = self._make_lag()
+            lag = self._make_lag()
+            if lag is not None and self._lag is not None and lag.tau_s == self._lag.tau_s:
+                self._lag.b_n_s2 = lag.b_n_s2  # keep the rotors' lag state through a change in flight
+            else:
+                self._lag = lag
 
     # ------------------------------------------------------------------ state
     @property

@@ -95,3 +95,21 @@ def test_the_glue_adds_the_loss_to_the_mixers_thrust_while_flying():
         assert added[-1] == pytest.approx(loss, abs=1e-9)
         assert fc.control_signals[0] == 0.9  # the law's U1 is what is reported
     assert max(added) > 0.01 and min(added) >= 0.0
+
+
+def test_a_mixer_parameter_change_keeps_the_lag_state_and_takes_the_new_coefficient():
+    params = ParamStore(TABLE, autosave=False)
+    fc = FlightControl(params, "asmc", 0.5)
+    lag = fc._lag
+    for k in range(40):  # a swing: rotors against each other
+        w = 120.0 if k % 2 else 60.0
+        lag.update((w, 180.0 - w, w, 180.0 - w), 0.0025)
+    before = lag.loss_n()
+    assert before > 0.0
+    b = params.get("MOT_THST_COEF")
+    params.set("MOT_ARM_M", params.get("MOT_ARM_M") * 1.1)  # not the thrust coefficient
+    fc.on_param("MOT_ARM_M")  # as the vehicle routes a changed parameter
+    assert fc._lag is lag and fc._lag.loss_n() == before
+    params.set("MOT_THST_COEF", b * 2.0)
+    fc.on_param("MOT_THST_COEF")
+    assert fc._lag.loss_n() == pytest.approx(2.0 * before)
