@@ -23,7 +23,7 @@ from firmware_py.lib.control.asmc import DEFAULT_TUNING, AsmcTuning
 from firmware_py.lib.control.interface import Controller
 from firmware_py.lib.mixer import Mixer, MixerConfig, saturation_bits
 from firmware_py.lib.mixer_fixed import FixedMixer
-from firmware_py.lib.mixer_lag import RotorLagCompensator
+from firmware_py.lib.mixer_lag import FixedRotorLagCompensator, RotorLagCompensator
 from firmware_py.lib.physics import G_M_S2
 from firmware_py.params import ParamStore
 from firmware_py.params.table import TUNING_FIELDS, TUNING_PARAMS
@@ -88,13 +88,16 @@ class FlightControl:
                                      arm_m=p.get("MOT_ARM_M"), geometry=geo, omega_min_rad_s=min(lo, hi),
                                      omega_max_rad_s=hi))
 
-    def _make_lag(self) -> RotorLagCompensator | None:
+    def _make_lag(self) -> RotorLagCompensator | FixedRotorLagCompensator | None:
         """The project controllers' rotor-lag thrust compensation (``firmware_py.lib.mixer_lag``),
-        with their rotor time constant; None for the thesis laws (flown as the thesis has them)."""
+        with their rotor time constant, integer for the fixed-point controller (its loss is a Q16
+        value added to the law's Q16 ``U1``: exact in floats, so the integer mixer gets their integer
+        sum); None for the thesis laws (flown as the thesis has them)."""
         tau = getattr(getattr(self.controller, "p", None), "motor_tau_s", 0.0)
         if self.controller_name not in LAG_COMPENSATED or not tau > 0.0:
             return None
-        return RotorLagCompensator(tau, self.params.get("MOT_THST_COEF"))
+        cls = FixedRotorLagCompensator if self.controller_name == "asmc_fixed" else RotorLagCompensator
+        return cls(tau, self.params.get("MOT_THST_COEF"))
 
     def apply_tuning(self) -> None:
         """The one parameter -> controller path (re-quantised by the fixed-point law)."""

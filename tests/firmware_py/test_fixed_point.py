@@ -23,6 +23,7 @@ from firmware_py.lib.control import fixed as fx
 from firmware_py.lib.control import make_controller
 from firmware_py.lib.mixer import Mixer, MixerConfig
 from firmware_py.lib.mixer_fixed import FixedMixer
+from firmware_py.lib.mixer_lag import FixedRotorLagCompensator
 from firmware_py.lib.trajectory import square_trajectory, thesis_trajectory
 from firmware_py.lib.trajectory_fixed import FixedQuintic, FixedTrajectory
 from firmware_py.topics import AttitudeSetpoint, PositionReference, SaturationFlags, VehicleState
@@ -325,6 +326,7 @@ HOT_PATH = [
     ob.inertia_prior_q,
     ob.LiftoffTestQ._thresholds, ob.LiftoffTestQ.step,
     FixedMixer.mix_q, FixedMixer._thrust_interval, FixedMixer._output, FixedQuintic.eval_q,
+    FixedRotorLagCompensator.loss_q, FixedRotorLagCompensator.update_q,
 ]
 
 
@@ -432,6 +434,15 @@ def test_integer_core_runs_on_traced_ints():
     for u in demands:
         o = mq.mix_q(*u)
         assert _all_ints((o.omega, o.omega_sq, o.u_achieved)) == 12
+    # the rotor-lag thrust compensation in front of the mixer, fed the mixer's speeds
+    lag = FixedRotorLagCompensator(0.02, mq.config.b_n_s2)
+    lag.set_period(0.0025)
+    lag._aq = T(lag._aq)  # the configuration-time gain, as a traced int
+    for k in range(30):
+        o = mq.mix_q(T(4 << 16) + lag.loss_q(), T((1 << 20) if (k // 5) % 2 else -(1 << 20)), T(0), T(0))
+        lag.update_q(o.omega)
+    loss = lag.loss_q()
+    assert type(loss) is TInt and loss > 0 and _all_ints((lag._m1, lag._m2)) == 8
     seg = FixedTrajectory(thesis_trajectory()).segments[1]
     assert _all_ints(seg.axes[0].eval_q(seg.tau_q(T(45_000_000)))) == 3
     with pytest.raises(TypeError):
