@@ -29,7 +29,7 @@ import math
 
 from firmware_py.lib.control import fixed as fx
 from firmware_py.lib.control.fixed import Q_FORCE, Q_UNIT, rshift, sat32
-from firmware_py.lib.mixer_fixed import Q_OMEGA, Q_W2
+from firmware_py.lib.mixer_fixed import Q_OMEGA, Q_W2, _block
 
 
 class RotorLagCompensator:
@@ -86,16 +86,6 @@ class RotorLagCompensator:
 _SQ_SHIFT = 2 * Q_OMEGA - Q_W2
 
 
-def _coef_q30(x: float) -> tuple[int, int]:
-    """``x > 0`` as ``(c, f)`` with ``c = round(x 2**f)`` in [2**29, 2**30] (30 significant bits)."""
-    f = 0
-    while x * 2.0 ** f >= 2 ** 30:
-        f -= 1
-    while x * 2.0 ** (f + 1) < 2 ** 30:
-        f += 1
-    return int(round(x * 2.0 ** f)), f
-
-
 class FixedRotorLagCompensator:
     """Integer :class:`RotorLagCompensator` (same model, same start and clamp; module docstring).
 
@@ -126,7 +116,7 @@ class FixedRotorLagCompensator:
     @b_n_s2.setter
     def b_n_s2(self, b_n_s2: float) -> None:
         self._b = b_n_s2
-        c, f = _coef_q30(b_n_s2)
+        (c,), f = _block((b_n_s2,))  # 30 significant bits, as the mixer's coefficients
         self._bq, self._bsh = c, f + Q_W2 - Q_FORCE  # loss Q16 = (b Qf * s Q6) >> (f + 6 - 16)
 
     def reset(self) -> None:
