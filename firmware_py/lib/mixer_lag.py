@@ -32,6 +32,13 @@ from firmware_py.lib.control.fixed import Q_FORCE, Q_UNIT, rshift, sat32
 from firmware_py.lib.mixer_fixed import Q_OMEGA, Q_W2, _block
 
 
+def _checked(tau_s: float, b_n_s2: float) -> tuple[float, float]:
+    """The rotor time constant [s] and thrust coefficient [N s^2], refused unless both are > 0."""
+    if not (tau_s > 0.0 and b_n_s2 > 0.0):
+        raise ValueError(f"rotor lag compensator: tau_s and b_n_s2 must be > 0, got {tau_s!r}, {b_n_s2!r}")
+    return tau_s, b_n_s2
+
+
 class RotorLagCompensator:
     """Per-rotor first-order lag model of the commanded speeds and the thrust it loses.
 
@@ -42,11 +49,7 @@ class RotorLagCompensator:
     __slots__ = ("tau_s", "b_n_s2", "_m1", "_m2", "_dt_s", "_a")
 
     def __init__(self, tau_s: float, b_n_s2: float) -> None:
-        if not (tau_s > 0.0 and b_n_s2 > 0.0):
-            raise ValueError(f"rotor lag compensator: tau_s and b_n_s2 must be > 0, got {tau_s!r}, "
-                             f"{b_n_s2!r}")
-        self.tau_s = tau_s
-        self.b_n_s2 = b_n_s2
+        self.tau_s, self.b_n_s2 = _checked(tau_s, b_n_s2)
         self._dt_s = -1.0
         self._a = 0.0
         self.reset()
@@ -99,11 +102,7 @@ class FixedRotorLagCompensator:
     __slots__ = ("tau_s", "_b", "_bq", "_bsh", "_m1", "_m2", "_dt_s", "_aq")
 
     def __init__(self, tau_s: float, b_n_s2: float) -> None:
-        if not (tau_s > 0.0 and b_n_s2 > 0.0):
-            raise ValueError(f"rotor lag compensator: tau_s and b_n_s2 must be > 0, got {tau_s!r}, "
-                             f"{b_n_s2!r}")
-        self.tau_s = tau_s
-        self.b_n_s2 = b_n_s2
+        self.tau_s, self.b_n_s2 = _checked(tau_s, b_n_s2)
         self._dt_s = -1.0
         self._aq = 0
         self.reset()
