@@ -25,6 +25,7 @@ from __future__ import annotations
 import asyncio
 import math
 import os
+import re
 import subprocess
 import sys
 import threading
@@ -130,6 +131,9 @@ class MavProxy:
         self._reader.join(timeout=5)
 
 
+_WP_LINE = re.compile(r"(?<![\d.])(\d+ [03] -?\d+\.\d+ -?\d+\.\d+ -?\d+\.\d+) p1=")
+
+
 def test_mavproxy_wp_load_arm_auto_and_rtl(sitl2, tmp_path):
     _, port, w = sitl2
     alt = 4.0
@@ -157,8 +161,9 @@ def test_mavproxy_wp_load_arm_auto_and_rtl(sitl2, tmp_path):
         mp.expect("ACCEPTED", 10.0, k)
         k = mp.send("wp list")
         k_end = mp.expect("Saved 6 waypoints", 10.0, k)
-        listed = [ln.split() for ln in mp.lines[k:k_end] if ln.strip()[:2] in ("16", "21", "22")]
-        listed = [f for f in listed if len(f) >= 5 and f[1] in ("0", "3")]
+        # One line per item, "CMD FRAME LAT LON ALT p1=..."; searched, not matched at the start,
+        # because a prompt ("MAV> ") or a console message may share the line.
+        listed = [m.group(1).split() for ln in mp.lines[k:k_end] if (m := _WP_LINE.search(ln))]
         assert [int(f[0]) for f in listed] == [r[1] for r in rows]
         assert [float(f[4]) for f in listed] == pytest.approx([r[6] for r in rows], abs=1e-3)
         # flight 1: the square, landed by its last item
