@@ -31,7 +31,7 @@ study: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m ruff check .
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q --durations=25
 
 # The quick subset (under a minute): everything not marked slow (no SITL processes, no whole flights)
 test-fast: $(STAMP)
