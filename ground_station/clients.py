@@ -9,6 +9,7 @@ with the one sent, and only a real difference is a failure.
 from __future__ import annotations
 
 import math
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -123,9 +124,44 @@ def verify(v: Vehicle, items: list[MissionItem], out: Out) -> MissionComparison:
     return cmp
 
 
+BOOT_GRACE_S = 15.0
+
+
 def upload_and_verify(v: Vehicle, items: list[MissionItem], out: Out, *, always_verify: bool) -> UploadResult:
-    """Upload; on a missing final ACK (or with `always_verify`) download and compare."""
-    from ground_station.mission_client import FinalAckMissing, MissionProtocolError, upload_mission
+    """Upload; on a missing final ACK (or with `always_verify`) download and compare.
+
+    A vehicle that refuses the MISSION_COUNT with MAV_MISSION_NO_SPACE within `BOOT_GRACE_S` of
+    its first HEARTBEAT on this link may still be booting: ArduCopter answers heartbeats before its
+    mission storage is initialised and says "Only 0 items are supported" until "ArduPilot Ready"
+    (measured on ArduCopter 4.7-dev SITL, whose boot starts when the ground station connects). The
+    upload is then re-tried every second until the grace has passed, with a note; any other refusal
+    is final at once. Errors carry what the vehicle said (STATUSTEXT) during the attempt and in the
+0.25 s after the refusal."""
+    from ground_station.mission_client import MAV_MISSION_NO_SPACE, MissionRefused
+
+    while True:
+        t_try = time.monotonic()
+        try:
+            return _upload_once(v, items, out, always_verify=always_verify, t_try=t_try)
+        except MissionRefused as exc:
+            v.pump(0.25)  # ArduPilot sends its reason (STATUSTEXT) just after the MISSION_ACK
+            booting = exc.before_items and exc.result == MAV_MISSION_NO_SPACE
+            age_s = time.monotonic() - v.first_hb_s
+            if not (booting and age_s + 1.0 < BOOT_GRACE_S):
+                raise CliError(f"{exc}{v.said_since(t_try)}", EXIT_REFUSED) from None
+            out.info(f"note: {exc}{v.said_since(t_try)}, {age_s:.1f} s after the vehicle's first heartbeat: "
+                     "it may still be booting; retrying in 1 s")
+            v.pump(1.0)
+
+
+def _upload_once(v: Vehicle, items: list[MissionItem], out: Out, *, always_verify: bool,
+                 t_try: float) -> UploadResult:
+    from ground_station.mission_client import (
+        FinalAckMissing,
+        MissionProtocolError,
+        MissionRefused,
+        upload_mission,
+    )
 
     bar = ProgressBar("upload", not out.quiet)
     result = UploadResult(mission_id=0)
@@ -143,10 +179,11 @@ def upload_and_verify(v: Vehicle, items: list[MissionItem], out: Out, *, always_
         out.info(f"note: {exc}; downloading to see what the vehicle stored")
         result.notes.append("final MISSION_ACK lost; the mission was verified by a download")
         always_verify = True
+    except MissionRefused:
+        raise
     except MissionProtocolError as exc:
         bar.done()
-        msg = str(exc)
-        raise CliError(msg, EXIT_REFUSED if " refused " in msg else EXIT_LINK) from None
+        raise CliError(f"{exc}{v.said_since(t_try)}", EXIT_LINK) from None
     except ValueError as exc:
         raise CliError(str(exc), EXIT_USAGE) from None
     finally:

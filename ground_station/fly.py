@@ -56,6 +56,8 @@ REPORT_STREAMS = {"ATTITUDE": 30, "LOCAL_POSITION_NED": 32, "GLOBAL_POSITION_INT
 #: The project's dialect (asmc.xml): only its firmware has them.
 PROJECT_STREAMS = {"ASMC_STATUS": 46000, "ROTOR_STATUS": 46001}
 STATE_RETRIES = 8
+#: Refusals `arm` waits out (the vehicle is not ready yet): TEMPORARILY_REJECTED, DENIED, FAILED.
+RETRIED_RESULTS = frozenset({1, 2, 4})
 
 
 @dataclass
@@ -93,31 +95,35 @@ def _refused(v: Vehicle, what: str, res: int, rec: Any) -> CliError:
     )
 
 
-def _to_armable_mode(v: Vehicle, rec: Any, bar: ProgressBar) -> None:
+def _to_armable_mode(v: Vehicle, bar: ProgressBar) -> tuple[int, str]:
+    """Switch to the profile's arm mode when the current one is not armable; (result, what)."""
     if v.mode_name not in v.profile.not_armable:
-        return
+        return MAV_RESULT_ACCEPTED, ""
     name = v.profile.arm_mode
-    res = v.set_mode(name, retries=STATE_RETRIES, on_retry=bar.retry)
-    if res != MAV_RESULT_ACCEPTED:
-        raise _refused(v, f"mode {name} (to arm from {v.mode_name})", res, rec)
+    what = f"mode {name} (to arm from {v.mode_name})"
+    return v.set_mode(name, retries=STATE_RETRIES, on_retry=bar.retry), what
 
 
 def arm(v: Vehicle, args: argparse.Namespace, rec: Any, state: FlyState, bar: ProgressBar) -> None:
-    """Arm in a mode the profile arms in; keep trying while the vehicle is not ready."""
+    """Arm in a mode the profile arms in; keep trying (the mode change too) while the vehicle is
+    not ready: ArduCopter refuses GUIDED and arming there until its EKF has a position, which
+    keeps a vehicle that is still booting from arming where AUTO would then be refused."""
     deadline = time.monotonic() + args.arm_timeout
     while True:
-        _to_armable_mode(v, rec, bar)
-        res = v.command(
-            MAV_CMD_COMPONENT_ARM_DISARM, [1.0], what="arm", retries=STATE_RETRIES, on_retry=bar.retry
-        )
+        res, what = _to_armable_mode(v, bar)
         if res == MAV_RESULT_ACCEPTED:
-            state.armed_by_us = True
-            return
-        if time.monotonic() >= deadline:
+            what = "arming"
+            res = v.command(
+                MAV_CMD_COMPONENT_ARM_DISARM, [1.0], what="arm", retries=STATE_RETRIES, on_retry=bar.retry
+            )
+            if res == MAV_RESULT_ACCEPTED:
+                state.armed_by_us = True
+                return
+        if time.monotonic() >= deadline or res not in RETRIED_RESULTS:
             last = next((t for _t, t in reversed(rec.statustext)), "")
+            waited = f" for {args.arm_timeout:g} s" if res in RETRIED_RESULTS else ""
             raise CliError(
-                f"{v.conn_str}: arming refused ({result_name(res)}) for {args.arm_timeout:g} s"
-                f"{': ' + last if last else ''}",
+                f"{v.conn_str}: {what} refused ({result_name(res)}){waited}{': ' + last if last else ''}",
                 EXIT_REFUSED,
             )
         v.pump(1.0)

@@ -28,6 +28,7 @@ import socket
 import struct
 import threading
 import time
+from collections import deque
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -188,6 +189,8 @@ class Vehicle:
         self.last_rx_s = 0.0
         self.last_vehicle_hb = 0.0
         self.command_acks: list[tuple[int, int]] = []  # (command, result) of every ACK seen
+        self.first_hb_s = 0.0  # monotonic time of the vehicle's first HEARTBEAT on this link
+        self.texts: deque[tuple[float, str]] = deque(maxlen=16)  # (monotonic s, text) of its STATUSTEXT
         self._hb_stop = threading.Event()
         self._hb_thread: threading.Thread | None = None
         self.master.message_hooks.append(self._track)
@@ -207,6 +210,14 @@ class Vehicle:
             self.autopilot_version = m
         elif mtype == "COMMAND_ACK":
             self.command_acks.append((int(m.command), int(m.result)))
+        elif mtype == "STATUSTEXT":
+            self.texts.append((now, str(m.text)))
+
+    def said_since(self, t_s: float) -> str:
+        """What the vehicle said (STATUSTEXT) since monotonic time `t_s`, for a one-line error:
+        '' or "; the vehicle said: "A" / "B"" (the first three)."""
+        said = [text for t, text in self.texts if t >= t_s][:3]
+        return "; the vehicle said: " + " / ".join(f'"{x}"' for x in said) if said else ""
 
     @property
     def mode_name(self) -> str:
@@ -251,6 +262,7 @@ class Vehicle:
                 self.sysid, self.compid = m.get_srcSystem(), m.get_srcComponent()
                 self.master.target_system, self.master.target_component = self.sysid, self.compid
                 self.heartbeat = m
+                self.first_hb_s = now
                 self._track(None, m)
                 break
         self._hb_thread = threading.Thread(target=self._heartbeats, name="gcs-heartbeat", daemon=True)

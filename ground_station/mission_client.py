@@ -41,6 +41,7 @@ from firmware_py.lib.rtt import RoundTrip
 from ground_station.missionfile import POSITION_COMMANDS, MissionItem, from_wire, scale_for_frame
 
 MAV_MISSION_ACCEPTED = 0
+MAV_MISSION_NO_SPACE = 4
 MAV_MISSION_INVALID_SEQUENCE = 13
 MAV_MISSION_OPERATION_CANCELLED = 15
 MAV_MISSION_TYPE_MISSION = 0
@@ -63,6 +64,16 @@ MISSION_RETRIES = 20
 
 class MissionProtocolError(RuntimeError):
     """The mission transaction failed (time-out or refusal); the message is one line."""
+
+
+class MissionRefused(MissionProtocolError):
+    """A final MISSION_ACK other than ACCEPTED: `result` is its MAV_MISSION_RESULT, `before_items`
+    says the vehicle refused before it asked for any item (the reply to MISSION_COUNT)."""
+
+    def __init__(self, message: str, result: int, before_items: bool) -> None:
+        super().__init__(message)
+        self.result = result
+        self.before_items = before_items
 
 
 class FinalAckMissing(MissionProtocolError):
@@ -154,9 +165,9 @@ class _Link:
             f"(time-out {self.rtt.timeout_s(self.timeout_s, MIN_TIMEOUT_S):.2f} s)")
 
 
-def _final_ack_error(link: _Link, ack: Any, what: str) -> MissionProtocolError:
-    return MissionProtocolError(
-        f"{link.name}: {what} refused by {link.ts}/{link.tc}: {result_name(ack.type)}")
+def _final_ack_error(link: _Link, ack: Any, what: str, before_items: bool = False) -> MissionRefused:
+    return MissionRefused(f"{link.name}: {what} refused by {link.ts}/{link.tc}: {result_name(ack.type)}",
+                          int(ack.type), before_items)
 
 
 def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: int = 1,
@@ -200,7 +211,8 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
         if m.get_type() == "MISSION_ACK":
             if m.type != MAV_MISSION_ACCEPTED:
                 last = "none" if sent_seq is None else str(sent_seq)
-                raise _final_ack_error(link, m, f"mission upload of {total} items (last item sent: {last})")
+                raise _final_ack_error(link, m, f"mission upload of {total} items (last item sent: {last})",
+                                       sent_seq is None)
             if progress is not None:
                 progress(total, total)
             return int(getattr(m, "opaque_id", 0) or 0)

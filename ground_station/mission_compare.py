@@ -90,9 +90,11 @@ def _compare_position(
     else:
         d = math.hypot(_num(a.x) - _num(b.x), _num(a.y) - _num(b.y))
     if d > POSITION_TOLERANCE_M and not {5, 6} <= unused:
+        how_far = f"{d:.3f} m from the file"
+        if math.isinf(d):
+            how_far = "lat/lon 0 ('here', or not known yet) on one side"
         out.differences.append(
-            f"{where}: position {d:.3f} m from the file "
-            f"({b.x!r}, {b.y!r} stored, {a.x!r}, {a.y!r} in the file)"
+            f"{where}: position {how_far} ({b.x!r}, {b.y!r} stored, {a.x!r}, {a.y!r} in the file)"
         )
     elif d > 0.0:
         out.notes.append(f"{where}: position stored {d * 1000:.1f} mm away (storage rounding or unused)")

@@ -120,7 +120,7 @@ class Profile:
     label: str
     modes: tuple[Mode, ...]
     arm_mode: str  # switched to before arming when the current mode does not arm
-    not_armable: frozenset[str]
+    not_armable: frozenset[str]  # modes `fly` does not arm in (refused there, or no position checks)
     mission_start: bool  # send MISSION_START after AUTO
     home_is_item0: bool
     final_land_reports_reached: bool
@@ -182,7 +182,9 @@ ARDUCOPTER = Profile(
     label="ArduCopter",
     modes=_ARDUCOPTER_MODES,
     arm_mode="GUIDED",
-    not_armable=frozenset({"AUTO", "RTL", "LAND", "SMART_RTL", "BRAKE"}),
+    # STABILIZE / ALT_HOLD arm without a position, and AUTO is then refused ("requires position"):
+    # arming in GUIDED lets ArduCopter's own pre-arm position checks hold the arm until it is ready
+    not_armable=frozenset({"AUTO", "RTL", "LAND", "SMART_RTL", "BRAKE", "STABILIZE", "ALT_HOLD"}),
     mission_start=True,
     home_is_item0=True,
     final_land_reports_reached=False,

@@ -131,6 +131,63 @@ def test_arducopter_upload_answers_legacy_request_with_int_and_download_is_exact
     assert "MISSION_REQUEST_INT" in autopilot.received
 
 
+def test_upload_to_a_booting_arducopter_waits_until_it_takes_the_mission(tmp_path: Path, capsys) -> None:
+    """ArduCopter refuses MISSION_COUNT with NO_SPACE ("Only 0 items are supported") until its
+    mission storage is up; the upload is re-tried with a note that quotes the vehicle."""
+    port = free_udp_port()
+    ap = ScriptedAutopilot("arducopter", port, boot_s=2.5)
+    try:
+        f = write_mission(tmp_path / "m.waypoints")
+        code, out, err = run(["upload", str(f), "--connect", f"udpin:127.0.0.1:{port}"], capsys)
+        assert code == 0, err
+        assert ap.count_refusals >= 1 and len(ap.items) == len(read_wpl(f))
+        notes = [ln for ln in (out + err).splitlines() if "may still be booting" in ln]
+        assert notes and "MAV_MISSION_NO_SPACE" in notes[0]
+        assert "Only 0 items are supported" in out + err
+    finally:
+        ap.close()
+
+
+@pytest.mark.slow
+def test_fly_a_booting_arducopter_arms_in_guided_once_it_has_a_position(tmp_path: Path, capsys) -> None:
+    """ArduCopter fresh from boot: STABILIZE, mission storage not up for 1.5 s, no position for
+    4 s. `fly` must not arm in STABILIZE (AUTO would then be refused for want of a position): it
+    waits out the refused GUIDED and flies."""
+    port = free_udp_port()
+    ap = ScriptedAutopilot("arducopter", port, boot_s=1.5, position_s=4.0, start_mode="STABILIZE")
+    try:
+        f = write_mission(tmp_path / "m.waypoints")
+        code, out, err = run(["fly", str(f), "--connect", f"udpin:127.0.0.1:{port}", "--log",
+                              str(tmp_path / "f.tlog"), "--json"], capsys)
+        assert code == 0, err
+        assert json.loads(out)["summary"]["completed"]
+        assert ap.count_refusals >= 1 and ap.flights == 1 and ap.armed_in == ["GUIDED"]
+        assert ap.received.count("COMMAND_LONG") >= 3  # GUIDED re-tried while it had no position
+    finally:
+        ap.close()
+
+
+def test_upload_refused_past_the_boot_grace_is_one_line_with_the_vehicles_reason(
+    tmp_path: Path, capsys, monkeypatch
+) -> None:
+    from ground_station import clients
+
+    monkeypatch.setattr(clients, "BOOT_GRACE_S", 2.0)
+    port = free_udp_port()
+    ap = ScriptedAutopilot("arducopter", port, boot_s=60.0)
+    try:
+        f = write_mission(tmp_path / "m.waypoints")
+        t0 = time.monotonic()
+        code, _out, err = run(["upload", str(f), "--connect", f"udpin:127.0.0.1:{port}"], capsys)
+        assert code == 4  # EXIT_REFUSED
+        assert time.monotonic() - t0 < 10.0
+        last = err.strip().splitlines()[-1]
+        assert "MAV_MISSION_NO_SPACE" in last and '"Only 0 items are supported"' in last
+        assert ap.items == []
+    finally:
+        ap.close()
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("autopilot", ["arducopter"], indirect=True)
 def test_arducopter_fly_twice_land_then_rtl_with_report(

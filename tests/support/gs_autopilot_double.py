@@ -10,6 +10,10 @@ It answers what `../shared/reference/interop-notes.md` documents for ArduCopter 
   INT frames as their non-INT twins, altitude in cm, params it does not use as 0, item 0 replaced
   by its own home; a float MISSION_ITEM keeps only float32 lat/lon (the precision loss of issue 13).
   PX4 and the project ask with MISSION_REQUEST_INT and store what they get.
+* Boot (``boot_s``): ArduCopter answers MISSION_COUNT with MISSION_ACK(NO_SPACE) and the STATUSTEXT
+  "Only 0 items are supported" until its mission storage is up, then says "ArduPilot Ready".
+* Position (``position_s``, ``start_mode``): a booting ArduCopter starts in STABILIZE and refuses
+  the modes that need a position (FAILED, "Mode change to GUIDED failed: requires position").
 * Arming: ArduCopter refuses in AUTO/RTL/LAND ("Arm: AUTO mode not armable"); a landed AUTO
   mission starts with MISSION_START (ArduCopter) or on entering AUTO while armed (PX4, project).
 * Flight: a kinematic point flying to each target at `speed_m_s`; MISSION_CURRENT on change and at
@@ -44,11 +48,17 @@ def _px4_mode(main: int, sub: int = 0) -> int:
 
 
 class ScriptedAutopilot:
-    def __init__(self, kind: str, gcs_port: int, *, home=(-35.363261, 149.165230, 584.09), speed_m_s=12.0):
+    def __init__(self, kind: str, gcs_port: int, *, home=(-35.363261, 149.165230, 584.09), speed_m_s=12.0,
+                 boot_s: float = 0.0, position_s: float = 0.0, start_mode: str | None = None):
         self.kind = kind
+        self.position_s = position_s  # ArduCopter: no EKF position (position modes refused) until then
+        self.boot_s = boot_s  # ArduCopter: MISSION_COUNT refused (NO_SPACE) until then, as while booting
+        self.ready_said = boot_s <= 0.0
+        self.count_refusals = 0
+        self.armed_in: list[str] = []  # the mode of every accepted arm
         self.apm = kind in ("arducopter", "asmc")
         self.modes = (
-            {"AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9, "STABILIZE": 0}
+            {"AUTO": 3, "GUIDED": 4, "LOITER": 5, "RTL": 6, "LAND": 9, "STABILIZE": 0, "ALT_HOLD": 2}
             if self.apm
             else {
                 "AUTO": _px4_mode(4, 4),
@@ -57,7 +67,7 @@ class ScriptedAutopilot:
                 "LAND": _px4_mode(4, 6),
             }
         )
-        self.mode = self.modes["LOITER" if self.apm else "HOLD"]
+        self.mode = self.modes[start_mode or ("LOITER" if self.apm else "HOLD")]
         self.home = home
         self.speed_m_s = speed_m_s
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -120,6 +130,9 @@ class ScriptedAutopilot:
             if now >= next_hb:
                 next_hb = now + 0.2
                 self._heartbeat()
+            if not self.ready_said and now - self._t0 >= self.boot_s:
+                self.ready_said = True
+                self.mav.statustext_send(DIALECT.MAV_SEVERITY_INFO, b"ArduPilot Ready")
             if now >= next_tel:
                 next_tel = now + 0.05
                 self._telemetry()
@@ -201,6 +214,12 @@ class ScriptedAutopilot:
         if want not in self.modes.values():
             self._ack(176, 4)
             return
+        name = next(k for k, v in self.modes.items() if v == want)
+        if (self.kind == "arducopter" and name not in ("STABILIZE", "LAND")
+                and time.monotonic() - self._t0 < self.position_s):
+            self.mav.statustext_send(4, f"Mode change to {name} failed: requires position".encode())
+            self._ack(176, 4)
+            return
         self.mode = want
         self._ack(176, 0)
         if want == self.modes["AUTO"] and self.armed and self.kind != "arducopter":
@@ -223,6 +242,7 @@ class ScriptedAutopilot:
             self._ack(400, 4)
             return
         self.armed = True
+        self.armed_in.append(names[self.mode])
         self._ack(400, 0)
 
     def _start(self) -> None:
@@ -234,6 +254,11 @@ class ScriptedAutopilot:
 
     # mission protocol
     def _on_mission_count(self, m: Any) -> None:
+        if time.monotonic() - self._t0 < self.boot_s:  # ArduCopter 4.7-dev before "ArduPilot Ready"
+            self.count_refusals += 1
+            self.mav.mission_ack_send(255, 190, DIALECT.MAV_MISSION_NO_SPACE)
+            self.mav.statustext_send(DIALECT.MAV_SEVERITY_WARNING, b"Only 0 items are supported")
+            return
         if m.count == 0:
             self.items = []
             self.mav.mission_ack_send(255, 190, 0)
