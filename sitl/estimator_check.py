@@ -233,7 +233,7 @@ def main(argv=None) -> int:
 
     ekf_type = a.ekf_type or int(next(d.default for d in TABLE if d.name == "EKF_TYPE"))
     pcls = EkfParams if ekf_type == 2 else FusionParams
-    names = {f.name for f in fields(pcls) if f.type in ("float", float)}
+    names = {f.name for f in fields(pcls) if f.type in ("float", float, "float | None")}
     fusion = {}
     for item in a.fusion:
         k, _, v = item.partition("=")

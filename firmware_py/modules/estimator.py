@@ -33,6 +33,7 @@ from firmware_py.lib.rotation import (
     rotate_ned_to_body,
 )
 from firmware_py.lib.rotation import quat_normalize as _qnorm
+from firmware_py.modules import estimator_cov as _cov
 from firmware_py.modules import estimator_fusion as fusion
 from firmware_py.topics import GpsSample, RawSensors, SensorSample, VehicleState
 
@@ -100,6 +101,10 @@ class FusionParams:
     q_baro_bias_m2_s: float = 4e-4  # baro offset random walk
     r_mocap_pos_m: float = 0.002
     gps_gm_fraction: float = 0.95  # share of the GPS's reported accuracy (eph/epv) that is time-correlated
+    # ... the share the *gains* treat as correlated (None: gps_gm_fraction). Smaller: the position
+    # follows the fixes' drift; the reported covariance still holds the whole correlated error
+    # (estimator_cov: the estimate's error covariance for these gains under gps_gm_fraction)
+    gps_gain_gm_fraction: float | None = None
     gps_gm_tau_s: float = 60.0  # ... its correlation time (the Gauss-Markov error state)
     r_gps_vel_m_s: float = 0.1
     vel_reset_s: float = 1.0  # GPS velocity rejected this long on an axis -> reset that axis to it
@@ -116,6 +121,9 @@ class FusionParams:
     def __post_init__(self) -> None:
         if not 0.0 <= self.gps_gm_fraction < 1.0:  # the white part r^2 (1 - f^2) must stay positive
             raise ValueError(f"gps_gm_fraction {self.gps_gm_fraction}: want 0 <= f < 1")
+        g = self.gps_gain_gm_fraction
+        if g is not None and not 0.0 <= g < 1.0:
+            raise ValueError(f"gps_gain_gm_fraction {g}: want 0 <= f < 1 (or None)")
         if self.hgt_ref not in HGT_REFS:
             raise ValueError(f"hgt_ref {self.hgt_ref!r}: want one of {', '.join(HGT_REFS)}")
 
@@ -131,9 +139,13 @@ class _Axis:
     difference between the two covariances of one set of gains K evolves as
     ``D <- F D F^T`` and ``D <- (I - K H) D (I - K H)^T`` (the Joseph form's R and Q cancel), which
     keeps it of rank 2: ``u <- F u``, ``u <- u - K (H u)``, and ``v`` alike
-    (``docs/sensors.md``, "Position covariance")."""
+    (``docs/sensors.md``, "Position covariance").
 
-    __slots__ = ("x", "P", "sig_gm", "u", "v", "corr")
+    ``Pt`` (None unless the gains use their own GPS error model, ``gps_gain_gm_fraction``): the
+    estimate's error covariance carried exactly for these gains (``estimator_cov``); ``sig_t``
+    the receiver model's correlated sigma. :meth:`cov` is then ``Pt``."""
+
+    __slots__ = ("x", "P", "sig_gm", "u", "v", "corr", "Pt", "sig_t")
 
     def __init__(self) -> None:
         self.x = [0.0, 0.0, 0.0, 0.0, 0.0]
@@ -143,9 +155,17 @@ class _Axis:
         self.u = [0.0, 0.0, 0.0, 0.0, 0.0]
         self.v = [0.0, 0.0, 0.0, 0.0, 0.0]
         self.corr = False  # u, v ever set (no GPS: never; the hot path skips them)
+        self.Pt: list[list[float]] | None = None
+        self.sig_t = 0.0
+
+    def mats(self):
+        """(matrix, its GPS correlated sigma) of every covariance a reset must change alike."""
+        return ((self.P, self.sig_gm),) if self.Pt is None else ((self.P, self.sig_gm), (self.Pt, self.sig_t))
 
     def cov(self, i: int, j: int) -> float:
         """Element (i, j) of the estimate's error covariance (see the class docstring)."""
+        if self.Pt is not None:
+            return self.Pt[i][j]
         u, v = self.u, self.v
         return self.P[i][j] + u[i] * v[j] + v[i] * u[j]
 
@@ -155,6 +175,9 @@ class _Axis:
         self.u = [1.0, 0.0, 0.0, 0.0, 0.0]
         self.v = [0.0, 0.0, 0.0, 0.0, -self.sig_gm * self.sig_gm]
         self.corr = True
+        Pt = self.Pt
+        if Pt is not None:
+            Pt[0][4] = Pt[4][0] = -self.sig_t * self.sig_t
 
     def clear_cov_rows(self, rows) -> None:
         """The difference term's rows/columns ``rows`` cleared (as a reset clears ``P``'s)."""
@@ -165,25 +188,12 @@ class _Axis:
     def predict_cov(self, dt: float, qa: float, qb: float, qc: float, a_gm: float) -> None:
         """P <- F P F^T + Q, F = [[1, dt, -dt^2/2, 0, 0], [0, 1, -dt, 0, 0], [0, 0, 1, 0, 0],
         [0, 0, 0, 1, 0], [0, 0, 0, 0, a_gm]], a_gm = exp(-dt / tau_gm)."""
-        P = self.P
+        s2 = self.sig_gm * self.sig_gm
+        self.P = _cov.predict(self.P, dt, qa, qb, qc, a_gm, s2 * (1.0 - a_gm * a_gm))
+        if self.Pt is not None:
+            st2 = self.sig_t * self.sig_t
+            self.Pt = _cov.predict(self.Pt, dt, qa, qb, qc, a_gm, st2 * (1.0 - a_gm * a_gm))
         h = 0.5 * dt * dt
-        r0 = [P[0][j] + dt * P[1][j] - h * P[2][j] for j in range(5)]
-        r1 = [P[1][j] - dt * P[2][j] for j in range(5)]
-        r4 = [a_gm * v for v in P[4]]
-        rows = (r0, r1, P[2], P[3], r4)
-        n = [[0.0] * 5 for _ in range(5)]
-        for i in range(5):
-            r = rows[i]
-            n[i][0] = r[0] + dt * r[1] - h * r[2]
-            n[i][1] = r[1] - dt * r[2]
-            n[i][2] = r[2]
-            n[i][3] = r[3]
-            n[i][4] = a_gm * r[4]
-        n[1][1] += qa * dt
-        n[2][2] += qb * dt
-        n[3][3] += qc * dt
-        n[4][4] += self.sig_gm * self.sig_gm * (1.0 - a_gm * a_gm)
-        self.P = n
         for w in (self.u, self.v) if self.corr else ():
             w[0] += dt * w[1] - h * w[2]
             w[1] -= dt * w[2]
@@ -197,7 +207,11 @@ class _Axis:
         S = H[0] * PH[0] + H[1] * PH[1] + H[2] * PH[2] + H[3] * PH[3] + H[4] * PH[4] + R
         return [v / S for v in PH], S, PH
 
-    def update_cov(self, K, PH, H) -> None:
+    def update_cov(self, K, PH, H, r_true: float = 0.0) -> None:
+        """P after the scalar update (K, PH = P H^T, H); ``Pt`` by the Joseph form with the true
+        measurement variance ``r_true``."""
+        if self.Pt is not None:
+            _cov.joseph(self.Pt, K, H, r_true)
         for w in (self.u, self.v) if self.corr else ():
             hw = H[0] * w[0] + H[1] * w[1] + H[2] * w[2] + H[3] * w[3] + H[4] * w[4]
             if hw != 0.0:
@@ -468,7 +482,9 @@ class FusionEstimator:
             if i == j or back >= n - 1:
                 break
             back += 1
-        a.update_cov(K, PH, H)
+        if a.Pt is not None:
+            R = R + a.sig_gm * a.sig_gm - a.sig_t * a.sig_t if which == "gps_pos" else R
+        a.update_cov(K, PH, H, R)
         return True
 
     def _translation(self, raw, acc_ned, dt: float) -> None:

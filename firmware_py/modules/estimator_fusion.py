@@ -160,11 +160,11 @@ def _baro(est: Any, y: float) -> None:
                 return  # the baro is relative: it waits for the position source's first fix
             # c = y - p exactly: cov(c, s) = -cov(p, s), var(c) = var(p) + R (the baro then carries
             # the height's changes, the first fix its absolute level)
-            P = z.P
-            for m in range(5):
-                if m != 3:
-                    P[3][m] = P[m][3] = -P[0][m]
-            P[3][3] = P[0][0] + p.r_baro_m ** 2
+            for P, _ in z.mats():
+                for m in range(5):
+                    if m != 3:
+                        P[3][m] = P[m][3] = -P[0][m]
+                P[3][3] = P[0][0] + p.r_baro_m ** 2
         z.x[3] = y - z.x[0]
         hx = est._hist_x[2]
         for s in range(len(hx)):
@@ -198,12 +198,12 @@ def reset_position(est: Any, pos, vel, var_m2=(1.0, 1.0, 1.0)) -> None:
         a = est.axes[i]
         a.x[0] = pos[i]
         a.x[1] = vel[i] if vel is not None else 0.0
-        P = a.P
-        for k in (0, 1):  # rows and columns cleared: the prior's p-v covariance (2.1 m^2/s from
-            for m in range(5):  # 100 m^2 / 10 m^2/s^2) with unit variances is not positive definite
-                P[k][m] = P[m][k] = 0.0
-        P[0][0] = var_m2[i]
-        P[1][1] = 1.0
+        for P, _ in a.mats():
+            for k in (0, 1):  # rows and columns cleared: the prior's p-v covariance (2.1 m^2/s from
+                for m in range(5):  # 100 m^2 / 10 m^2/s^2) with unit variances is not positive definite
+                    P[k][m] = P[m][k] = 0.0
+            P[0][0] = var_m2[i]
+            P[1][1] = 1.0
         a.clear_cov_rows((0, 1))
         hx = est._hist_x[i]
         for s in range(len(hx)):
@@ -216,10 +216,16 @@ def _gm_sigma(est: Any, axis: int, acc_m: float) -> None:
     """The correlated part of a fix's 1-sigma accuracy ``acc_m`` (``gps_gm_fraction``); the
     first fix opens the error state's variance to it."""
     a = est.axes[axis]
-    s = est.p.gps_gm_fraction * acc_m
+    f = est.p.gps_gm_fraction
+    fg = est.p.gps_gain_gm_fraction
+    s = (f if fg is None else fg) * acc_m
     if a.sig_gm == 0.0:
         a.P[4][4] = s * s
+        if fg is not None:  # the gains' own model: the error covariance from here on (Pt = P so far)
+            a.Pt = [row[:] for row in a.P]
+            a.Pt[4][4] = (f * acc_m) ** 2
     a.sig_gm = s
+    a.sig_t = f * acc_m
 
 
 def reset_axis(est: Any, axis: int, k: int, value: float, var: float) -> None:
@@ -229,20 +235,21 @@ def reset_axis(est: Any, axis: int, k: int, value: float, var: float) -> None:
     a = est.axes[axis]
     d = value - a.x[k]
     a.x[k] = value
-    P = a.P
-    for m in range(5):
-        P[k][m] = P[m][k] = 0.0
-        P[2][m] = P[m][2] = 0.0
-    P[k][k] = var
-    P[2][2] = 0.01
+    for P, sig in a.mats():
+        for m in range(5):
+            P[k][m] = P[m][k] = 0.0
+            P[2][m] = P[m][2] = 0.0
+        P[k][k] = var
+        P[2][2] = 0.01
+        if k == 0:  # a position reset also restarts the GPS error state
+            for m in range(5):
+                P[4][m] = P[m][4] = 0.0
+            P[4][4] = sig * sig
     a.clear_cov_rows((k, 2))
     de = 0.0
-    if k == 0:  # a position reset also restarts the GPS error state
+    if k == 0:
         de = -a.x[4]
         a.x[4] = 0.0
-        for m in range(5):
-            P[4][m] = P[m][4] = 0.0
-        P[4][4] = a.sig_gm * a.sig_gm
         a.clear_cov_rows((4,))
     hx = est._hist_x[axis]
     for s in range(len(hx)):

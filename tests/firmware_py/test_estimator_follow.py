@@ -1,0 +1,75 @@
+"""FusionParams.gps_gain_gm_fraction: gains that follow the fixes' correlated drift, with the
+estimate's error covariance carried for those gains (``estimator_cov``; docs/sensors.md,
+"Following the fixes")."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from firmware_py.modules.estimator import FusionParams
+from tests.firmware_py.test_estimator import _fly
+
+Q0 = (1.0, 0.0, 0.0, 0.0)
+
+
+def _rest(t):
+    return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), Q0
+
+
+def _last(seconds, params, tamper=None, mark_s=None):
+    """The last estimate and the estimator (``mark_s``: also the north estimate then)."""
+    est = st = None
+    mark = None
+    for t, _, st, est in _fly("gps", seconds, _rest, params=params, tamper=tamper):  # noqa: B007
+        if mark_s is not None and mark is None and t >= mark_s:
+            mark = st.pos_ned_m[0]
+    return (st, est) if mark_s is None else (st, est, mark)
+
+
+def test_with_the_gains_own_model_equal_to_the_receivers_the_error_covariance_is_the_rank_two_term():
+    """Same model for the gains and the receiver: the estimate is the default's bit for bit, and
+    the Joseph-form error covariance Pt (any gain) equals P + u v^T + v u^T (exact for these gains
+    when only the first fix's correlation differs): the resets, the baro start and the updates of
+    Pt mirror P's."""
+    st0, e0 = _last(8.0, None)
+    st1, e1 = _last(8.0, FusionParams(gps_gain_gm_fraction=0.95))
+    assert st1.pos_ned_m == st0.pos_ned_m and st1.vel_ned_m_s == st0.vel_ned_m_s
+    for a, a0 in zip(e1.axes[:2], e0.axes[:2]):
+        assert a.Pt is not None
+        for i in range(5):
+            for j in range(5):
+                want = a0.cov(i, j)
+                assert abs(a.cov(i, j) - want) < 1e-9 * (1.0 + abs(want)), (i, j, a.cov(i, j), want)
+    assert e1.axes[2].Pt is None  # baro height: no GPS position on the vertical axis
+
+
+def _drift(t, raw):
+    g = raw.gps
+    if g is None or t < 2.0:
+        return raw
+    d = min(1.0, (t - 2.0) / 20.0)  # the fixes drift 1 m north over 20 s (a receiver's wander)
+    p = g.pos_ned_m
+    return raw._replace(gps=g._replace(pos_ned_m=(p[0] + d, p[1], p[2])))
+
+
+def test_following_gains_take_the_drift_and_report_the_correlated_error():
+    """gps_gain_gm_fraction 0.3: most of a 1 m drift of the fixes goes into the position (the
+    default's gains put about half of it there, 0.51 m, the rest in the GPS error state), and the
+    reported sigma still holds the receiver's correlated error (0.95 eph = 0.67 m), not the gains'
+    smaller one."""
+    st0, _, m0 = _last(24.0, None, _drift, 2.0)
+    st1, e1, m1 = _last(24.0, FusionParams(gps_gain_gm_fraction=0.3), _drift, 2.0)
+    moved0, moved1 = st0.pos_ned_m[0] - m0, st1.pos_ned_m[0] - m1
+    assert moved1 > 0.7 and moved1 > moved0 + 0.3, (moved0, moved1)
+    a = e1.axes[0]
+    assert 0.55 < math.sqrt(a.cov(0, 0)) < 0.8, a.cov(0, 0)
+    assert math.sqrt(a.P[0][0]) < 0.5 * math.sqrt(a.cov(0, 0))
+
+
+def test_gain_fraction_outside_0_1_is_refused():
+    FusionParams(gps_gain_gm_fraction=0.0)
+    for bad in (1.0, -0.2):
+        with pytest.raises(ValueError, match="gps_gain_gm_fraction"):
+            FusionParams(gps_gain_gm_fraction=bad)
