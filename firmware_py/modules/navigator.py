@@ -353,15 +353,6 @@ class Navigator:
     def update(self, now_s: float, pos_ned_m: Vec3, airborne: bool) -> None:
         """Advance the procedure's stages (call at the mission rate)."""
         self.pos_z_m = pos_ned_m[2]
-        if self.stage == "liftoff" and not airborne:
-            # on the ground the reference follows the estimate horizontally: the controller's first
-            # position step at lift-off runs before this sees ``airborne``, and a reference from
-            # arming would kick it by the estimate's wander on the ground (GPS: decimetres)
-            if self.proc == "follow":
-                self.follower.anchor_xy(pos_ned_m)
-            elif self.proc == "takeoff" and self._last is not None:
-                h = self._last[0]
-                self._last = ((pos_ned_m[0], pos_ned_m[1], h[2]), ZERO3, ZERO3)
         if self.proc == "takeoff":
             if self.stage == "liftoff" and airborne:
                 self._last = None
