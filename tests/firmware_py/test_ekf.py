@@ -11,7 +11,7 @@ from firmware_py.hal import MemorySensorInput
 from firmware_py.lib.rotation import quat_from_euler_zyx, rotate_ned_to_body
 from firmware_py.modules import ekf_math as em
 from firmware_py.modules.ekf import Ekf, EkfParams
-from firmware_py.modules.estimator import FusionEstimator, make_estimator
+from firmware_py.modules.estimator import FusionEstimator, FusionParams, make_estimator
 from firmware_py.topics import GpsSample, RawSensors
 from sitl.plant_proc import ADAMA_HOME
 from sitl.sensors import SensorModel, profile
@@ -153,7 +153,10 @@ def test_a_drift_of_the_fixes_goes_into_the_gps_error_state_as_in_fusion_estimat
 
     moved = {}
     ekf = Ekf()
-    for name, est in (("ekf", ekf), ("fusion", FusionEstimator())):
+    # FusionEstimator with its gains on the receiver's model (as the EKF's; its default follows the
+    # fixes more, gps_gain_gm_fraction)
+    one_model = FusionEstimator(FusionParams(gps_gain_gm_fraction=None))
+    for name, est in (("ekf", ekf), ("fusion", one_model)):
         *_, (_t, _pos, last, _e) = _ideal_fly(22.0, tamper=drift, ekf=est)
         moved[name] = last.pos_ned_m[0]
     assert 0.2 < moved["ekf"] < 0.4 and abs(moved["ekf"] - moved["fusion"]) < 0.03, moved

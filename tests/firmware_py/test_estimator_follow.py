@@ -12,6 +12,7 @@ from firmware_py.modules.estimator import FusionParams
 from tests.firmware_py.test_estimator import _fly
 
 Q0 = (1.0, 0.0, 0.0, 0.0)
+ONE_MODEL = FusionParams(gps_gain_gm_fraction=None)  # the gains on the receiver's model
 
 
 def _rest(t):
@@ -29,11 +30,11 @@ def _last(seconds, params, tamper=None, mark_s=None):
 
 
 def test_with_the_gains_own_model_equal_to_the_receivers_the_error_covariance_is_the_rank_two_term():
-    """Same model for the gains and the receiver: the estimate is the default's bit for bit, and
+    """Same model for the gains and the receiver: the estimate is the one-model filter's bit for bit, and
     the Joseph-form error covariance Pt (any gain) equals P + u v^T + v u^T (exact for these gains
     when only the first fix's correlation differs): the resets, the baro start and the updates of
     Pt mirror P's."""
-    st0, e0 = _last(8.0, None)
+    st0, e0 = _last(8.0, ONE_MODEL)
     st1, e1 = _last(8.0, FusionParams(gps_gain_gm_fraction=0.95))
     assert st1.pos_ned_m == st0.pos_ned_m and st1.vel_ned_m_s == st0.vel_ned_m_s
     for a, a0 in zip(e1.axes[:2], e0.axes[:2]):
@@ -56,10 +57,10 @@ def _drift(t, raw):
 
 def test_following_gains_take_the_drift_and_report_the_correlated_error():
     """gps_gain_gm_fraction 0.3: most of a 1 m drift of the fixes goes into the position (the
-    default's gains put about half of it there, 0.51 m, the rest in the GPS error state), and the
+    one-model gains put about half of it there, 0.51 m, the rest in the GPS error state), and the
     reported sigma still holds the receiver's correlated error (0.95 eph = 0.67 m), not the gains'
     smaller one."""
-    st0, _, m0 = _last(24.0, None, _drift, 2.0)
+    st0, _, m0 = _last(24.0, ONE_MODEL, _drift, 2.0)
     st1, e1, m1 = _last(24.0, FusionParams(gps_gain_gm_fraction=0.3), _drift, 2.0)
     moved0, moved1 = st0.pos_ned_m[0] - m0, st1.pos_ned_m[0] - m1
     assert moved1 > 0.7 and moved1 > moved0 + 0.3, (moved0, moved1)
