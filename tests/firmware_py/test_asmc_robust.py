@@ -209,3 +209,54 @@ def test_inertia_learning_ignores_a_torque_step_and_touchdowns():
     # the inertia learning a scale 0.05x the truth
     m = run(SimConfig(mass_kg=2.5, segment_s=5.0, rotor_efficiency=(1.0, 1.0, 1.0, 0.8))).metrics
     assert max(m["peak_error_m"].values()) < 0.02
+
+
+def _lifted_off(ctl):
+    """Spool up on a still ground, then climb at 1 m/s^2 until the lift-off test fires."""
+    ref = PositionReference(pos_ned_m=(0.0, 0.0, 0.0))
+    ctl.start()
+    v = 0.0
+    for k in range(300):
+        up = k >= 60
+        st = VehicleState(time_s=k * 0.01, pos_ned_m=(0.0, 0.0, 0.0), vel_ned_m_s=(0.0, 0.0, -v),
+                          euler_rad=(0.0, 0.0, 0.0), euler_rate_rad_s=(0.0, 0.0, 0.0),
+                          accel_ned_m_s2=(0.0, 0.0, -1.0) if up else (0.0, 0.0, 0.0))
+        ctl.update_position(st, ref, 0.01)
+        v += 0.01 if up else 0.0
+        if ctl.airborne:
+            return k * 0.01
+    raise AssertionError("no lift-off")
+
+
+def _first_torque_step(name: str, t_fly_s: float, fast: bool) -> float:
+    """The roll torque estimate after one inner step that sees a roll acceleration of 4 rad/s^2,
+    ``t_fly_s`` after the declared lift-off (from a level, still vehicle: the residual is J_hat alpha)."""
+    from dataclasses import replace as dc_replace
+
+    ctl = make_controller(name)
+    if not fast:
+        p = ctl.p
+        ctl.set_params(dc_replace(p, obs=dc_replace(p.obs, tau_att_dist_liftoff_s=0.0)))
+    t0 = _lifted_off(ctl)
+    dt = 1.0 / 400.0
+    for t, rate in ((t0 + t_fly_s - dt, 0.0), (t0 + t_fly_s, 4.0 * dt)):
+        ctl.update_attitude(VehicleState(time_s=t, pos_ned_m=(0.0, 0.0, 0.0), vel_ned_m_s=(0.0, 0.0, 0.0),
+                                         euler_rad=(0.0, 0.0, 0.0), euler_rate_rad_s=(rate, 0.0, 0.0),
+                                         accel_ned_m_s2=(0.0, 0.0, 0.0)), dt)
+    return ctl.internals()["d_hat"][3]
+
+
+@pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
+def test_torque_observer_runs_at_its_lift_off_rate_only_inside_the_window(name):
+    """The torque estimate's gain is 1 - exp(-dt/tau_att_dist_liftoff_s) for att_fast_window_s after
+    the declared lift-off and 1 - exp(-dt/tau_att_dist_s) after it; the fixed point (Q30 gains,
+    microsecond window) the same to its resolution."""
+    from firmware_py.lib.control.asmc import lp_gain
+
+    o, dt = ObserverParams(), 1.0 / 400.0
+    assert 0.0 < o.tau_att_dist_liftoff_s < o.tau_att_dist_s
+    ratio = lp_gain(dt, o.tau_att_dist_liftoff_s) / lp_gain(dt, o.tau_att_dist_s)
+    inside_fast, inside_slow = _first_torque_step(name, 0.1, True), _first_torque_step(name, 0.1, False)
+    assert inside_slow > 0.0 and inside_fast / inside_slow == pytest.approx(ratio, rel=1e-4)
+    after = o.att_fast_window_s + 0.1
+    assert _first_torque_step(name, after, True) == _first_torque_step(name, after, False)

@@ -333,6 +333,11 @@ class ObserverParams:
     # lifted by the armed spin) must not teach the test that its climb is noise
     liftoff_accel_cap_m_s2: float = 0.45
     liftoff_climb_cap_m_s: float = 0.05
+    # the torque observer's time constant for the first att_fast_window_s after the declared
+    # lift-off (docs/control.md, "A faster torque observer after lift-off"): the torque that the
+    # ground reacted (a weak rotor's) steps in when it lets go; 0 = tau_att_dist_s throughout
+    tau_att_dist_liftoff_s: float = 0.015
+    att_fast_window_s: float = 0.5
 
 
 def lp_gain(dt_s: float, tau_s: float) -> float:
@@ -405,6 +410,7 @@ class AttObsState(NamedTuple):
 def attitude_observer_step(
     st: AttObsState, state: VehicleState, inertia_scale: tuple[float, float, float],
     p: AttitudeParams, o: ObserverParams, dt_s: float, learn: bool, bound_scale: float = 0.0,
+    tau_dist_s: float = 0.0,
 ) -> tuple[AttObsState, tuple[float, float, float]]:
     """One inner-loop step of the torque observer and the inertia learning (before the law).
 
@@ -427,6 +433,7 @@ def attitude_observer_step(
     if learn and not st.hp_started:
         st = st._replace(a_slow=st.a_fast, y_slow=st.y_fast, hp_started=True)
     bf = lp_gain(dt_s, o.tau_att_dist_s)
+    bd = lp_gain(dt_s, tau_dist_s) if tau_dist_s > 0.0 else bf  # the torque estimate's gain
     bs = lp_gain(dt_s, o.tau_excite_s)
     d_new, af, as_, yf, ys, k_new = [], [], [], [], [], []
     # the loop's invariants as locals (every inner step; the same values, the same arithmetic)
@@ -441,7 +448,7 @@ def attitude_observer_step(
         ji = jdi * ki
         lim = jdi * max(dist_max * ki, dist_hyp)
         ui, fi, dhi = u[i], f[i], dh[i]
-        d_new.append(clamp(dhi + bf * (ji * alpha - ui - fi - dhi), -lim, lim))
+        d_new.append(clamp(dhi + bd * (ji * alpha - ui - fi - dhi), -lim, lim))
         y = (ui + fi) / jdi
         a_f = a_fast[i] + bf * (alpha - a_fast[i])
         y_f = y_fast[i] + bf * (y - y_fast[i])
@@ -782,11 +789,15 @@ class AsmcController:
             frozen = self.hold_adaptation or sat.roll_pitch or sat.thrust_upper or sat.yaw
             at = self.att_state
             t_fly = state.time_s - (self.liftoff_time_s or 0.0)
+            tau_d = o.tau_att_dist_s
+            if o.tau_att_dist_liftoff_s > 0.0 and t_fly < o.att_fast_window_s:
+                tau_d = o.tau_att_dist_liftoff_s
             aobs, k = attitude_observer_step(self.aobs, state, at.inertia_scale, self.p.att, o, dt_s,
                                              learn=not frozen and t_fly > o.inertia_learn_delay_s,
-                                             bound_scale=self.tobs.mass_liftoff_kg / self.p.design_mass_kg)
+                                             bound_scale=self.tobs.mass_liftoff_kg / self.p.design_mass_kg,
+                                             tau_dist_s=tau_d)
             if o.yaw_gate_boxes > 0.0:
-                aobs = self._yaw_gate(aobs, at.inertia_scale[2], dt_s)
+                aobs = self._yaw_gate(aobs, at.inertia_scale[2], dt_s, tau_d)
             if frozen:  # keep the estimates, follow the signals
                 k = at.inertia_scale
                 if not (self.hold_adaptation or sat.roll_pitch or sat.thrust_upper):
@@ -808,15 +819,16 @@ class AsmcController:
                                                       ua[2] + b * (u4 - ua[2])))
         return ControlSignals(sp.thrust_n, u2, u3, u4)
 
-    def _yaw_gate(self, aobs: AttObsState, k_yaw: float, dt_s: float) -> AttObsState:
+    def _yaw_gate(self, aobs: AttObsState, k_yaw: float, dt_s: float, tau_s: float = 0.0) -> AttObsState:
         """The yaw torque estimate keeps its previous value when this step's change exceeds the
-        gate (a touchdown's rate spike), unless it has for ``yaw_gate_max_steps`` steps in a row."""
+        gate (a touchdown's rate spike), unless it has for ``yaw_gate_max_steps`` steps in a row.
+        ``tau_s``: the torque observer's time constant this step (0: ``tau_att_dist_s``)."""
         o = self.p.obs
         old = self.aobs.d_hat[2]
         new = aobs.d_hat[2]
         bound = self.tobs.mass_liftoff_kg / self.p.design_mass_kg
         box = self.p.att.izz_kg_m2 * max(o.att_dist_max_rad_s2 * k_yaw, o.att_dist_max_hyp_rad_s2 * bound)
-        if abs(new - old) <= lp_gain(dt_s, o.tau_att_dist_s) * o.yaw_gate_boxes * box:
+        if abs(new - old) <= lp_gain(dt_s, tau_s or o.tau_att_dist_s) * o.yaw_gate_boxes * box:
             self._yaw_gated = 0
             return aobs
         if self._yaw_gated >= o.yaw_gate_max_steps:  # persistent: followed until inside again

@@ -629,16 +629,17 @@ class AsmcFixedController:
         q, s, at = self.q, self.sat, self.att_state
         frozen = self.hold_adaptation or s.roll_pitch or s.thrust_upper or s.yaw
         t_fly = _us_diff(t_us, self._liftoff_us)
+        b_d = rc.obs.b_att_lift if q.obs.fast_window_us > 0 and t_fly < q.obs.fast_window_us else rc.obs.b_att
         a = q.att
         ir_om = mul(a.rotor_inertia, gyro, Q_INERTIA + Q_KIN - Q_EST)
         aobs, k = ob.attitude_observer_step_q(self.aobs, rates, ir_om, (at.kx, at.ky, at.kz),
                                               (a.ixx, a.iyy, a.izz), q.obs, rc.obs, rc.inv_dt, rc.dt,
                                               a.k_min, a.k_max,
                                               not frozen and t_fly > q.obs.learn_delay_us,
-                                              self._bound_k)
+                                              self._bound_k, b_d)
         if q.obs.yaw_gate > 0:
             dz, self._yaw_gated = ob.yaw_gate_q(self.aobs.d_hat[2], aobs.d_hat[2], at.kz, a.izz,
-                                                self._bound_k, q.obs, rc.obs, self._yaw_gated)
+                                                self._bound_k, q.obs, rc.obs, self._yaw_gated, b_d)
             if dz != aobs.d_hat[2]:
                 aobs = replace(aobs, d_hat=(aobs.d_hat[0], aobs.d_hat[1], dz))
         if frozen:  # keep the estimates (only yaw's if only yaw saturated), follow the signals

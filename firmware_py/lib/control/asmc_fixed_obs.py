@@ -82,6 +82,7 @@ class ObserverParamsQ:
     lo_climb_cap: int  # Q24 (Q_LO)
     yaw_gate: int = 0  # Q16, the yaw torque observer's innovation gate in boxes (0 off)
     yaw_gate_max: int = 0  # inner steps in a row the gate may hold
+    fast_window_us: int = 0  # the torque estimate's lift-off gain b_att_lift applies this long (0 off)
 
 
 def quantize_observers(o: ObserverParams, att: AttitudeParams) -> ObserverParamsQ:
@@ -92,6 +93,7 @@ def quantize_observers(o: ObserverParams, att: AttitudeParams) -> ObserverParams
         raise ValueError(f"asmc_fixed: obs.inertia_prior_exp must be 0, 0.5 or 1, "
                          f"got {o.inertia_prior_exp!r}")
     for name, v in (("tau_dist_s", o.tau_dist_s), ("tau_att_dist_s", o.tau_att_dist_s),
+                    ("tau_att_dist_liftoff_s", o.tau_att_dist_liftoff_s),
                     ("tau_excite_s", o.tau_excite_s), ("liftoff_tau_s", o.liftoff_tau_s),
                     ("tau_mass_s", o.tau_mass_s)):
         if not v >= 0.0:
@@ -125,6 +127,7 @@ def quantize_observers(o: ObserverParams, att: AttitudeParams) -> ObserverParams
         lo_accel_cap=c("obs.liftoff_accel_cap_m_s2", o.liftoff_accel_cap_m_s2, Q_LO),
         lo_climb_cap=c("obs.liftoff_climb_cap_m_s", o.liftoff_climb_cap_m_s, Q_LO),
         yaw_gate=c("obs.yaw_gate_boxes", o.yaw_gate_boxes, Q_KIN), yaw_gate_max=int(o.yaw_gate_max_steps),
+        fast_window_us=us("att_fast_window_s", o.att_fast_window_s) if o.tau_att_dist_liftoff_s > 0.0 else 0,
     )
 
 
@@ -139,6 +142,7 @@ class ObsRates:
     b_excite: int  # slow filters of the inertia learning (tau_excite_s)
     b_liftoff: int  # lift-off test filters (liftoff_tau_s)
     dt_us: int
+    b_att_lift: int = 0  # the torque estimate's gain after lift-off (tau_att_dist_liftoff_s; 0: b_att)
 
 
 def obs_rate_constants(o: ObserverParams, dt_s: float) -> ObsRates:
@@ -146,7 +150,8 @@ def obs_rate_constants(o: ObserverParams, dt_s: float) -> ObsRates:
         return fx.to_q_checked("1 - exp(-dt/tau)", 1.0 - math.exp(-dt_s / tau) if tau > 0.0 else 1.0, Q_UNIT)
 
     return ObsRates(b_dist=b(o.tau_dist_s), b_mass=b(o.tau_mass_s), b_att=b(o.tau_att_dist_s),
-                    b_excite=b(o.tau_excite_s), b_liftoff=b(o.liftoff_tau_s), dt_us=int(round(dt_s * 1e6)))
+                    b_excite=b(o.tau_excite_s), b_liftoff=b(o.liftoff_tau_s), dt_us=int(round(dt_s * 1e6)),
+                    b_att_lift=b(o.tau_att_dist_liftoff_s) if o.tau_att_dist_liftoff_s > 0.0 else 0)
 
 
 def lp_q(y: int, x: int, b: int) -> int:
@@ -249,15 +254,15 @@ def _admissible(ah: int, yh: int, k_min: int, k_max: int) -> bool:
 
 def _att_obs_axis_q(i: int, st: AttObsStateQ, alpha: int, ji: int, jb: int, f: int, k: int,
                     o: ObserverParamsQ, r: ObsRates, learn: bool, k_min: int, k_max: int,
-                    dt: int) -> tuple[int, ...]:
+                    dt: int, b_d: int) -> tuple[int, ...]:
     """One axis: (d_hat, a_fast, a_slow, y_fast, y_slow, k); ``jb`` (Q30) the largest-hypothesis
-    inertia J_design k_bound of the projection box."""
+    inertia J_design k_bound of the projection box; ``b_d`` (Q30) the torque estimate's gain."""
     u = st.u_applied[i]
     lim = mul(o.att_dist_max, ji, Q_KIN + Q_INERTIA - Q_EST)  # Q24 N m
     lim_h = mul(o.att_dist_max_hyp, jb, Q_KIN + Q_INERTIA - Q_EST)
     lim = lim if lim > lim_h else lim_h
     resid = sub(sub(sub(mul(ji, alpha, Q_INERTIA + Q_KIN - Q_EST), u), f), st.d_hat[i])
-    d = fx.clamp(add(st.d_hat[i], mul(r.b_att, resid, Q_UNIT)), -lim, lim)
+    d = fx.clamp(add(st.d_hat[i], mul(b_d, resid, Q_UNIT)), -lim, lim)
     y = mul(add(u, f), o.inv_j[i], Q_EST + Q_INV_J - Q_KIN)  # Q16 rad/s^2
     a_f = lp_q(st.a_fast[i], alpha, r.b_att)
     y_f = lp_q(st.y_fast[i], y, r.b_att)
@@ -272,15 +277,16 @@ def _att_obs_axis_q(i: int, st: AttObsStateQ, alpha: int, ji: int, jb: int, f: i
 
 
 def yaw_gate_q(old: int, new: int, kz: int, jz: int, bound_k: int, o: ObserverParamsQ, r: ObsRates,
-               n: int) -> tuple[int, int]:
+               n: int, b_d: int = 0) -> tuple[int, int]:
     """Integer yaw gate (``AsmcController._yaw_gate``): old/new yaw torque estimates Q24 N m, kz
-    and bound_k Q24, jz (design) Q30; ``n`` the steps held in a row. Returns (estimate, n)."""
+    and bound_k Q24, jz (design) Q30; ``n`` the steps held in a row; ``b_d`` the estimate's gain
+    this step (Q30; 0: ``r.b_att``). Returns (estimate, n)."""
     sh = Q_KIN + Q_INERTIA - Q_EST
     box = mul(o.att_dist_max, mul(jz, kz, Q_EST), sh)
     box_h = mul(o.att_dist_max_hyp, mul(jz, bound_k, Q_EST), sh)
     box = box if box > box_h else box_h
     step = sub(new, old)
-    if abs(step) <= mul(mul(box, r.b_att, Q_UNIT), o.yaw_gate, Q_KIN):
+    if abs(step) <= mul(mul(box, b_d or r.b_att, Q_UNIT), o.yaw_gate, Q_KIN):
         return new, 0
     if n >= o.yaw_gate_max:  # persistent: followed until inside again
         return new, n
@@ -301,10 +307,11 @@ def coupling_q(j: tuple[int, int, int], rates: tuple[int, int, int], ir_om: int)
 def attitude_observer_step_q(st: AttObsStateQ, rates: tuple[int, int, int], ir_om: int,
                              k: tuple[int, int, int], jd: tuple[int, int, int], o: ObserverParamsQ,
                              r: ObsRates, inv_dt: int, dt: int, k_min: int, k_max: int,
-                             learn: bool, bound_k: int = 0) -> tuple[AttObsStateQ, tuple[int, int, int]]:
+                             learn: bool, bound_k: int = 0,
+                             b_d: int = 0) -> tuple[AttObsStateQ, tuple[int, int, int]]:
     """Integer ``attitude_observer_step``: rates Q16 rad/s, ir_om Q24, k Q24, jd (design) Q30,
-    inv_dt Q16, dt Q31, bound_k (Q24) the largest inertia scale of the projection bound.
-    Returns the state and the inertia scales."""
+    inv_dt Q16, dt Q31, bound_k (Q24) the largest inertia scale of the projection bound, b_d (Q30)
+    the torque estimate's gain (0: ``r.b_att``). Returns the state and the inertia scales."""
     if st.rate_prev is None:
         return AttObsStateQ(d_hat=st.d_hat, rate_prev=rates, u_applied=st.u_applied, a_fast=st.a_fast,
                             a_slow=st.a_slow, y_fast=st.y_fast, y_slow=st.y_slow,
@@ -316,7 +323,7 @@ def attitude_observer_step_q(st: AttObsStateQ, rates: tuple[int, int, int], ir_o
     f = coupling_q(j, rates, ir_om)
     jb = [mul(jd[i], bound_k, Q_EST) for i in range(3)]
     out = [_att_obs_axis_q(i, st, mul(sub(rates[i], st.rate_prev[i]), inv_dt, Q_KIN), j[i], jb[i], f[i],
-                           k[i], o, r, learn, k_min, k_max, dt) for i in range(3)]
+                           k[i], o, r, learn, k_min, k_max, dt, b_d or r.b_att) for i in range(3)]
     d, af, as_, yf, ys, kn = zip(*out)
     return AttObsStateQ(d_hat=d, rate_prev=rates, u_applied=st.u_applied, a_fast=af, a_slow=as_,
                         y_fast=yf, y_slow=ys, hp_started=st.hp_started), kn
