@@ -311,10 +311,16 @@ def test_liftoff_test_decides_on_the_float_step_near_its_threshold():
     # signals in Q16 the integer test declared lift-off one outer step (10 ms) later
     seq = [(0.0, 0.0), (0.000373591, 0.0748638), (0.00172314, 0.173848), (0.00406295, 0.272692),
            (0.0074, 0.37), (0.0115, 0.47)]
-    flt = make_controller("asmc", 0.5)
+    # (the flight was flown with a 3 mm/s floor, the default then; the floor is 1 mm/s now)
+    def at_3_mm_s(name):
+        c = make_controller(name, 0.5)
+        c.set_params(replace(c.p, obs=replace(c.p.obs, liftoff_climb_m_s=0.003)))
+        return c
+
+    flt = at_3_mm_s("asmc")
     k_fl = _spool_seq(flt, seq)
     assert k_fl == 3 and 0.0 < flt._lo_v - 0.003 < 2.0 ** -16
-    assert _spool_seq(make_controller("asmc_fixed", 0.5), seq) == k_fl
+    assert _spool_seq(at_3_mm_s("asmc_fixed"), seq) == k_fl
 
 
 def test_observers_freeze_on_saturation_and_ground_contact():

@@ -6,20 +6,20 @@ the ground; the lagged rotors lost up to a quarter of the weight, the vehicle to
 contact levelled it and the observers read the snap as torque and the wind dropping: 45 / 55 / 28
 mm on this flight, 36-620 mm over sensor seeds 0-5 (docs/control.md, "Rotor-lag thrust loss").
 
-Margins are thin and said so: seed 0 (the study's case, the issue's floor) is 19.5 mm, and over
-sensor seeds 0-5 the case is 17.3-22.3 mm, so the floor holds on the study's seed, not on every
-seed. Seed 3 (545 mm before the compensation: a tumble with the gyro clipped) is held to the
-spread's bound, 25 mm.
+Since the faster torque observer after lift-off, the 3 /s spool-up and the 1 mm/s climb floor
+(docs/control.md, "The first 0.3 s after lift-off") the case is 15.1-17.0 mm over sensor seeds 0-5
+(17.3-22.3 before: seeds 1 and 5 above the floor, declared airborne 65 ms after the true lift-off
+against 45 ms). Asserted on the study's seed 0 and on seed 1, the worst before, at the issue's floor.
 
 The fixed-point controller flies the same case with the integer compensator (FixedRotorLagCompensator)
-in front of its integer mixer: seed 0 19.51 / 18.36 / 4.8 mm (float 19.51 / 18.36 / 4.8), the same
-0.5 mm margin, so it is held to the same floor on the study's seed (one flight, ~11 s)."""
+in front of its integer mixer and the integer observer window, within 0.1 mm of the float: held to the
+same floor on the study's seed (one flight, ~11 s)."""
 
 import pytest
 
 
 @pytest.mark.slow  # one whole study flight each (thesis trajectory, ~7 s; asmc_fixed ~11 s)
-@pytest.mark.parametrize("controller, seed, bound_m", [("asmc", 0, 0.02), ("asmc", 3, 0.025),
+@pytest.mark.parametrize("controller, seed, bound_m", [("asmc", 0, 0.02), ("asmc", 1, 0.02),
                                                        ("asmc_fixed", 0, 0.02)])
 def test_mocap_0_1_kg_against_a_0_1_n_wind_meets_issue_10s_floor(controller: str, seed: int, bound_m: float):
     from sitl.sim import SimConfig, run
@@ -29,3 +29,17 @@ def test_mocap_0_1_kg_against_a_0_1_n_wind_meets_issue_10s_floor(controller: str
     m = r.metrics
     assert m["lifted_off"] and m["true_liftoff_s"] <= m["ref_start_s"] < m["true_liftoff_s"] + 0.1
     assert max(m["peak_error_m"].values()) <= bound_m, m["peak_error_m"]  # of the true position, per axis
+
+
+@pytest.mark.slow  # one campaign flight (20 s segments, ~5 s)
+def test_light_weak_rotor_lift_off_meets_issue_12s_floor_in_3d():
+    """The robustness campaign's flight 0e54350bf348 (0.605 kg, rotor 2 at 80 %): 21.7 mm 3-D before
+    the torque observer's lift-off window (15.6 mm per axis; the weak rotor tipped the vehicle
+    +0.12 -> -0.13 rad in the first 0.25 s), 14.8 mm 3-D with it and the faster spool-up."""
+    from sitl.sim import SimConfig, run
+
+    r = run(SimConfig(mass_kg=0.6051128054630835, segment_s=20.0, rotor_efficiency=(1.0, 0.8, 1.0, 1.0),
+                      seed=538476))
+    m = r.metrics
+    assert m["lifted_off"] and max(m["peak_error_m"].values()) <= 0.02
+    assert m["peak_error_3d_m"] <= 0.02, m["peak_error_3d_m"]

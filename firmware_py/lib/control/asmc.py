@@ -325,7 +325,7 @@ class ObserverParams:
     # of a floor and k_sigma times the RMS of that filtered signal seen on the ground), for a window
     liftoff_tau_s: float = 0.01
     liftoff_accel_m_s2: float = 0.1  # floor of the acceleration threshold
-    liftoff_climb_m_s: float = 0.003  # floor of the climb-rate threshold
+    liftoff_climb_m_s: float = 0.001  # floor of the climb-rate threshold (noise-free sensors)
     liftoff_window_s: float = 0.0
     liftoff_k_sigma: float = 6.0
     liftoff_warmup_s: float = 0.5  # the first spool-up time: noise RMS learnt, no lift-off test
@@ -478,7 +478,7 @@ class AsmcParams:
     design_mass_kg: float = 0.5
     # spool-up / lift-off phase (part of the controller; see docs/control.md)
     spool_thrust_start_n: float = 0.05
-    spool_rate_1_s: float = 1.0  # thrust grows as exp(rate * t) until lift-off
+    spool_rate_1_s: float = 3.0  # thrust grows as exp(rate * t) until lift-off (ASMC_SPOOL_RATE)
     liftoff_climb_m_s: float = 0.02  # climb rate that declares lift-off
     liftoff_accel_m_s2: float = 0.1  # or climb acceleration (accelerometer) that declares it
     # the controller never aims closer to the ground than this while the reference is near it,
@@ -516,7 +516,7 @@ class AsmcTuning:
     yaw_k0_1_s2: float = 10.0
     yaw_ks_1_s: float = 6.0
     gamma_mass_kg_s3_m2: float = 0.05
-    spool_rate_1_s: float = 1.0
+    spool_rate_1_s: float = 3.0
     tilt_max_rad: float = math.radians(35.0)
     spool_thrust_start_n: float = 0.05
     obs_enabled: float = 1.0
