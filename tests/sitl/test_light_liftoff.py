@@ -35,7 +35,8 @@ def test_mocap_0_1_kg_against_a_0_1_n_wind_meets_issue_10s_floor(controller: str
 def test_light_weak_rotor_lift_off_meets_issue_12s_floor_in_3d():
     """The robustness campaign's flight 0e54350bf348 (0.605 kg, rotor 2 at 80 %): 21.7 mm 3-D before
     the torque observer's lift-off window (15.6 mm per axis; the weak rotor tipped the vehicle
-    +0.12 -> -0.13 rad in the first 0.25 s), 14.8 mm 3-D with it and the faster spool-up."""
+    +0.12 -> -0.13 rad in the first 0.25 s); 18.1 mm with the window, 7.5 mm with the window and the
+    3 /s spool-up with its 1 mm/s climb floor (docs/control.md, "The first 0.3 s after lift-off")."""
     from sitl.sim import SimConfig, run
 
     r = run(SimConfig(mass_kg=0.6051128054630835, segment_s=20.0, rotor_efficiency=(1.0, 0.8, 1.0, 1.0),

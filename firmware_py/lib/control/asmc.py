@@ -408,9 +408,8 @@ class AttObsState(NamedTuple):
 
 
 def attitude_observer_step(
-    st: AttObsState, state: VehicleState, inertia_scale: tuple[float, float, float],
-    p: AttitudeParams, o: ObserverParams, dt_s: float, learn: bool, bound_scale: float = 0.0,
-    tau_dist_s: float = 0.0,
+    st: AttObsState, state: VehicleState, inertia_scale: tuple[float, float, float], p: AttitudeParams,
+    o: ObserverParams, dt_s: float, learn: bool, bound_scale: float = 0.0, tau_dist_s: float = 0.0,
 ) -> tuple[AttObsState, tuple[float, float, float]]:
     """One inner-loop step of the torque observer and the inertia learning (before the law).
 
@@ -419,7 +418,8 @@ def attitude_observer_step(
     coupling terms of eq. 3.46 with the estimated inertias. ``bound_scale``: the largest inertia
     scale the airframe can have, m_lift / m_design (the projection box of d_hat is ``J_design *
     max(att_dist_max_rad_s2 * k, att_dist_max_hyp_rad_s2 * bound_scale)``: not set by the current
-    estimate alone). Returns the state and the scale."""
+    estimate alone). ``tau_dist_s``: the torque estimate's time constant this step (0: tau_att_dist_s;
+    the inertia learning's filters keep tau_att_dist_s). Returns the state and the scale."""
     rate = state.euler_rate_rad_s
     if st.rate_prev is None:
         return st._replace(rate_prev=rate), inertia_scale
@@ -432,9 +432,8 @@ def attitude_observer_step(
     u = st.u_applied
     if learn and not st.hp_started:
         st = st._replace(a_slow=st.a_fast, y_slow=st.y_fast, hp_started=True)
-    bf = lp_gain(dt_s, o.tau_att_dist_s)
+    bf, bs = lp_gain(dt_s, o.tau_att_dist_s), lp_gain(dt_s, o.tau_excite_s)
     bd = lp_gain(dt_s, tau_dist_s) if tau_dist_s > 0.0 else bf  # the torque estimate's gain
-    bs = lp_gain(dt_s, o.tau_excite_s)
     d_new, af, as_, yf, ys, k_new = [], [], [], [], [], []
     # the loop's invariants as locals (every inner step; the same values, the same arithmetic)
     r_prev, dh = st.rate_prev, st.d_hat
