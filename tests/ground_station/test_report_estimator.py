@@ -99,7 +99,9 @@ def test_ideal_flight_truth_and_estimate_agree_once_paired_by_the_plant_stamp(tm
     assert len(new["pos"]) >= len(rec.truth) - 2
     assert max(max(abs(c) for c in r) for r in new["pos"]) < 1e-3
     assert new["rms"]["vel"][2] < 0.005 and max(new["rms"]["att"]) < 1e-4
-    assert max(max(abs(c) for c in r) for r in old["pos"]) > 0.005 and old["rms"]["vel"][2] > 0.02
+    # the old pairing's vertical-velocity error is the flight's (0.0175 m/s since the controller's 1 mm/s
+    # lift-off floor, > 0.02 before): asserted at 3x the new pairing's bound
+    assert max(max(abs(c) for c in r) for r in old["pos"]) > 0.005 and old["rms"]["vel"][2] > 0.015
 
 
 @pytest.mark.slow
