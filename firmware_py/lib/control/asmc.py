@@ -325,7 +325,7 @@ class ObserverParams:
     # of a floor and k_sigma times the RMS of that filtered signal seen on the ground), for a window
     liftoff_tau_s: float = 0.01
     liftoff_accel_m_s2: float = 0.1  # floor of the acceleration threshold
-    liftoff_climb_m_s: float = 0.003  # floor of the climb-rate threshold
+    liftoff_climb_m_s: float = 0.001  # floor of the climb-rate threshold (noise-free sensors)
     liftoff_window_s: float = 0.0
     liftoff_k_sigma: float = 6.0
     liftoff_warmup_s: float = 0.5  # the first spool-up time: noise RMS learnt, no lift-off test
@@ -333,6 +333,11 @@ class ObserverParams:
     # lifted by the armed spin) must not teach the test that its climb is noise
     liftoff_accel_cap_m_s2: float = 0.45
     liftoff_climb_cap_m_s: float = 0.05
+    # the torque observer's time constant for the first att_fast_window_s after the declared
+    # lift-off (docs/control.md, "A faster torque observer after lift-off"): the torque that the
+    # ground reacted (a weak rotor's) steps in when it lets go; 0 = tau_att_dist_s throughout
+    tau_att_dist_liftoff_s: float = 0.015
+    att_fast_window_s: float = 0.5
 
 
 def lp_gain(dt_s: float, tau_s: float) -> float:
@@ -403,8 +408,8 @@ class AttObsState(NamedTuple):
 
 
 def attitude_observer_step(
-    st: AttObsState, state: VehicleState, inertia_scale: tuple[float, float, float],
-    p: AttitudeParams, o: ObserverParams, dt_s: float, learn: bool, bound_scale: float = 0.0,
+    st: AttObsState, state: VehicleState, inertia_scale: tuple[float, float, float], p: AttitudeParams,
+    o: ObserverParams, dt_s: float, learn: bool, bound_scale: float = 0.0, tau_dist_s: float = 0.0,
 ) -> tuple[AttObsState, tuple[float, float, float]]:
     """One inner-loop step of the torque observer and the inertia learning (before the law).
 
@@ -413,7 +418,8 @@ def attitude_observer_step(
     coupling terms of eq. 3.46 with the estimated inertias. ``bound_scale``: the largest inertia
     scale the airframe can have, m_lift / m_design (the projection box of d_hat is ``J_design *
     max(att_dist_max_rad_s2 * k, att_dist_max_hyp_rad_s2 * bound_scale)``: not set by the current
-    estimate alone). Returns the state and the scale."""
+    estimate alone). ``tau_dist_s``: the torque estimate's time constant this step (0: tau_att_dist_s;
+    the inertia learning's filters keep tau_att_dist_s). Returns the state and the scale."""
     rate = state.euler_rate_rad_s
     if st.rate_prev is None:
         return st._replace(rate_prev=rate), inertia_scale
@@ -426,8 +432,8 @@ def attitude_observer_step(
     u = st.u_applied
     if learn and not st.hp_started:
         st = st._replace(a_slow=st.a_fast, y_slow=st.y_fast, hp_started=True)
-    bf = lp_gain(dt_s, o.tau_att_dist_s)
-    bs = lp_gain(dt_s, o.tau_excite_s)
+    bf, bs = lp_gain(dt_s, o.tau_att_dist_s), lp_gain(dt_s, o.tau_excite_s)
+    bd = lp_gain(dt_s, tau_dist_s) if tau_dist_s > 0.0 else bf  # the torque estimate's gain
     d_new, af, as_, yf, ys, k_new = [], [], [], [], [], []
     # the loop's invariants as locals (every inner step; the same values, the same arithmetic)
     r_prev, dh = st.rate_prev, st.d_hat
@@ -441,7 +447,7 @@ def attitude_observer_step(
         ji = jdi * ki
         lim = jdi * max(dist_max * ki, dist_hyp)
         ui, fi, dhi = u[i], f[i], dh[i]
-        d_new.append(clamp(dhi + bf * (ji * alpha - ui - fi - dhi), -lim, lim))
+        d_new.append(clamp(dhi + bd * (ji * alpha - ui - fi - dhi), -lim, lim))
         y = (ui + fi) / jdi
         a_f = a_fast[i] + bf * (alpha - a_fast[i])
         y_f = y_fast[i] + bf * (y - y_fast[i])
@@ -471,7 +477,7 @@ class AsmcParams:
     design_mass_kg: float = 0.5
     # spool-up / lift-off phase (part of the controller; see docs/control.md)
     spool_thrust_start_n: float = 0.05
-    spool_rate_1_s: float = 1.0  # thrust grows as exp(rate * t) until lift-off
+    spool_rate_1_s: float = 3.0  # thrust grows as exp(rate * t) until lift-off (ASMC_SPOOL_RATE)
     liftoff_climb_m_s: float = 0.02  # climb rate that declares lift-off
     liftoff_accel_m_s2: float = 0.1  # or climb acceleration (accelerometer) that declares it
     # the controller never aims closer to the ground than this while the reference is near it,
@@ -509,7 +515,7 @@ class AsmcTuning:
     yaw_k0_1_s2: float = 10.0
     yaw_ks_1_s: float = 6.0
     gamma_mass_kg_s3_m2: float = 0.05
-    spool_rate_1_s: float = 1.0
+    spool_rate_1_s: float = 3.0
     tilt_max_rad: float = math.radians(35.0)
     spool_thrust_start_n: float = 0.05
     obs_enabled: float = 1.0
@@ -782,11 +788,15 @@ class AsmcController:
             frozen = self.hold_adaptation or sat.roll_pitch or sat.thrust_upper or sat.yaw
             at = self.att_state
             t_fly = state.time_s - (self.liftoff_time_s or 0.0)
+            tau_d = o.tau_att_dist_s
+            if o.tau_att_dist_liftoff_s > 0.0 and t_fly < o.att_fast_window_s:
+                tau_d = o.tau_att_dist_liftoff_s
             aobs, k = attitude_observer_step(self.aobs, state, at.inertia_scale, self.p.att, o, dt_s,
                                              learn=not frozen and t_fly > o.inertia_learn_delay_s,
-                                             bound_scale=self.tobs.mass_liftoff_kg / self.p.design_mass_kg)
+                                             bound_scale=self.tobs.mass_liftoff_kg / self.p.design_mass_kg,
+                                             tau_dist_s=tau_d)
             if o.yaw_gate_boxes > 0.0:
-                aobs = self._yaw_gate(aobs, at.inertia_scale[2], dt_s)
+                aobs = self._yaw_gate(aobs, at.inertia_scale[2], dt_s, tau_d)
             if frozen:  # keep the estimates, follow the signals
                 k = at.inertia_scale
                 if not (self.hold_adaptation or sat.roll_pitch or sat.thrust_upper):
@@ -808,15 +818,16 @@ class AsmcController:
                                                       ua[2] + b * (u4 - ua[2])))
         return ControlSignals(sp.thrust_n, u2, u3, u4)
 
-    def _yaw_gate(self, aobs: AttObsState, k_yaw: float, dt_s: float) -> AttObsState:
+    def _yaw_gate(self, aobs: AttObsState, k_yaw: float, dt_s: float, tau_s: float = 0.0) -> AttObsState:
         """The yaw torque estimate keeps its previous value when this step's change exceeds the
-        gate (a touchdown's rate spike), unless it has for ``yaw_gate_max_steps`` steps in a row."""
+        gate (a touchdown's rate spike), unless it has for ``yaw_gate_max_steps`` steps in a row.
+        ``tau_s``: the torque observer's time constant this step (0: ``tau_att_dist_s``)."""
         o = self.p.obs
         old = self.aobs.d_hat[2]
         new = aobs.d_hat[2]
         bound = self.tobs.mass_liftoff_kg / self.p.design_mass_kg
         box = self.p.att.izz_kg_m2 * max(o.att_dist_max_rad_s2 * k_yaw, o.att_dist_max_hyp_rad_s2 * bound)
-        if abs(new - old) <= lp_gain(dt_s, o.tau_att_dist_s) * o.yaw_gate_boxes * box:
+        if abs(new - old) <= lp_gain(dt_s, tau_s or o.tau_att_dist_s) * o.yaw_gate_boxes * box:
             self._yaw_gated = 0
             return aobs
         if self._yaw_gated >= o.yaw_gate_max_steps:  # persistent: followed until inside again
