@@ -19,7 +19,7 @@ from ground_station.link import EXIT_LINK, EXIT_REFUSED, EXIT_USAGE, CliError, V
 from ground_station.mission_compare import MissionComparison, compare_missions
 from ground_station.missionfile import MissionItem
 from ground_station.output import Out, ProgressBar
-from ground_station.profiles import Profile
+from ground_station.profiles import ARDUCOPTER, Profile
 
 
 def load_mission(path: str) -> list[MissionItem]:
@@ -130,12 +130,13 @@ BOOT_GRACE_S = 15.0
 def upload_and_verify(v: Vehicle, items: list[MissionItem], out: Out, *, always_verify: bool) -> UploadResult:
     """Upload; on a missing final ACK (or with `always_verify`) download and compare.
 
-    A vehicle that refuses the MISSION_COUNT with MAV_MISSION_NO_SPACE within `BOOT_GRACE_S` of
-    its first HEARTBEAT on this link may still be booting: ArduCopter answers heartbeats before its
+    An ArduCopter that refuses the MISSION_COUNT with MAV_MISSION_NO_SPACE within `BOOT_GRACE_S`
+    of its first HEARTBEAT on this link may still be booting: it answers heartbeats before its
     mission storage is initialised and says "Only 0 items are supported" until "ArduPilot Ready"
     (measured on ArduCopter 4.7-dev SITL, whose boot starts when the ground station connects). The
-    upload is then re-tried every second until the grace has passed, with a note; any other refusal
-    is final at once. Errors carry what the vehicle said (STATUSTEXT) during the attempt and in the
+    upload is then re-tried every second until the grace has passed, with a note; any other refusal,
+    and NO_SPACE from any other autopilot (the project's firmware: a mission too long), is final at
+    once. Errors carry what the vehicle said (STATUSTEXT) during the attempt and in the
 0.25 s after the refusal."""
     from ground_station.mission_client import MAV_MISSION_NO_SPACE, MissionRefused
 
@@ -145,7 +146,7 @@ def upload_and_verify(v: Vehicle, items: list[MissionItem], out: Out, *, always_
             return _upload_once(v, items, out, always_verify=always_verify, t_try=t_try)
         except MissionRefused as exc:
             v.pump(0.25)  # ArduPilot sends its reason (STATUSTEXT) just after the MISSION_ACK
-            booting = exc.before_items and exc.result == MAV_MISSION_NO_SPACE
+            booting = (v.profile is ARDUCOPTER and exc.before_items and exc.result == MAV_MISSION_NO_SPACE)
             age_s = time.monotonic() - v.first_hb_s
             if not (booting and age_s + 1.0 < BOOT_GRACE_S):
                 raise CliError(f"{exc}{v.said_since(t_try)}", EXIT_REFUSED) from None

@@ -148,6 +148,22 @@ def test_upload_to_a_booting_arducopter_waits_until_it_takes_the_mission(tmp_pat
         ap.close()
 
 
+def test_no_space_from_the_project_firmware_is_final_at_once(tmp_path: Path, capsys) -> None:
+    """Only ArduCopter's boot is waited out: the project firmware's NO_SPACE (a mission too long)
+    is an error at once, without the boot grace's re-tries."""
+    port = free_udp_port()
+    ap = ScriptedAutopilot("asmc", port, boot_s=60.0)
+    try:
+        f = write_mission(tmp_path / "m.waypoints")
+        t0 = time.monotonic()
+        code, out, err = run(["upload", str(f), "--connect", f"udpin:127.0.0.1:{port}"], capsys)
+        assert code == 4 and ap.count_refusals == 1
+        assert time.monotonic() - t0 < 5.0  # identify (<= 2 s) + one refusal, no 15 s of re-tries
+        assert "MAV_MISSION_NO_SPACE" in err.strip().splitlines()[-1] and "booting" not in out + err
+    finally:
+        ap.close()
+
+
 @pytest.mark.slow
 def test_fly_a_booting_arducopter_arms_in_guided_once_it_has_a_position(tmp_path: Path, capsys) -> None:
     """ArduCopter fresh from boot: STABILIZE, mission storage not up for 1.5 s, no position for

@@ -255,9 +255,10 @@ class ScriptedAutopilot:
     # mission protocol
     def _on_mission_count(self, m: Any) -> None:
         if time.monotonic() - self._t0 < self.boot_s:  # ArduCopter 4.7-dev before "ArduPilot Ready"
-            self.count_refusals += 1
+            self.count_refusals += 1  # (other kinds: NO_SPACE as for a mission too long)
             self.mav.mission_ack_send(255, 190, DIALECT.MAV_MISSION_NO_SPACE)
-            self.mav.statustext_send(DIALECT.MAV_SEVERITY_WARNING, b"Only 0 items are supported")
+            if self.kind == "arducopter":
+                self.mav.statustext_send(DIALECT.MAV_SEVERITY_WARNING, b"Only 0 items are supported")
             return
         if m.count == 0:
             self.items = []
