@@ -246,6 +246,11 @@ def main(argv=None) -> int:
                   f"({', '.join(sorted(names))}) and a finite number", file=sys.stderr)
             return 2
         fusion[k] = val
+    try:  # the parameters' own checks (e.g. a fraction outside [0, 1)), before any flight
+        replace(pcls(), **fusion)
+    except ValueError as exc:
+        print(f"--fusion: {exc}", file=sys.stderr)
+        return 2
     if a.bench:
         import os
 

@@ -62,12 +62,3 @@ def joseph(P, K, H, R: float) -> None:
         for j in range(i + 1, 5):
             s = 0.5 * (P[i][j] + P[j][i])
             P[i][j] = P[j][i] = s
-
-
-def clear(P, rows, var) -> None:
-    """Rows/columns ``rows`` of P cleared and their diagonal set to ``var[k]`` (a reset)."""
-    for k in rows:
-        for m in range(5):
-            P[k][m] = P[m][k] = 0.0
-    for k in rows:
-        P[k][k] = var[k]

@@ -219,7 +219,8 @@ def _gm_sigma(est: Any, axis: int, acc_m: float) -> None:
     f = est.p.gps_gm_fraction
     fg = est.p.gps_gain_gm_fraction
     s = (f if fg is None else fg) * acc_m
-    if a.sig_gm == 0.0:
+    # the first fix (with its own gain model: Pt not yet opened, so a gain fraction of 0 works too)
+    if (a.sig_gm == 0.0) if fg is None else (a.Pt is None):
         a.P[4][4] = s * s
         if fg is not None:  # the gains' own model: the error covariance from here on (Pt = P so far)
             a.Pt = [row[:] for row in a.P]

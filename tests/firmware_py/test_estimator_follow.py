@@ -55,13 +55,15 @@ def _drift(t, raw):
     return raw._replace(gps=g._replace(pos_ned_m=(p[0] + d, p[1], p[2])))
 
 
-def test_following_gains_take_the_drift_and_report_the_correlated_error():
-    """gps_gain_gm_fraction 0.3: most of a 1 m drift of the fixes goes into the position (the
-    one-model gains put about half of it there, 0.51 m, the rest in the GPS error state), and the
-    reported sigma still holds the receiver's correlated error (0.95 eph = 0.67 m), not the gains'
-    smaller one."""
+@pytest.mark.parametrize("fg", [0.3, 0.0])
+def test_following_gains_take_the_drift_and_report_the_correlated_error(fg):
+    """gps_gain_gm_fraction 0.3 (and 0, all white: the error covariance must still be opened at
+    the first fix, which an error-state sigma of 0 cannot mark): most of a 1 m drift of the
+    fixes goes into the position (the one-model gains put about half of it there, 0.51 m, the
+    rest in the GPS error state), and the reported sigma still holds the receiver's correlated
+    error (0.95 eph = 0.67 m), not the gains' smaller one."""
     st0, _, m0 = _last(24.0, ONE_MODEL, _drift, 2.0)
-    st1, e1, m1 = _last(24.0, FusionParams(gps_gain_gm_fraction=0.3), _drift, 2.0)
+    st1, e1, m1 = _last(24.0, FusionParams(gps_gain_gm_fraction=fg), _drift, 2.0)
     moved0, moved1 = st0.pos_ned_m[0] - m0, st1.pos_ned_m[0] - m1
     assert moved1 > 0.7 and moved1 > moved0 + 0.3, (moved0, moved1)
     a = e1.axes[0]
@@ -74,3 +76,12 @@ def test_gain_fraction_outside_0_1_is_refused():
     for bad in (1.0, -0.2):
         with pytest.raises(ValueError, match="gps_gain_gm_fraction"):
             FusionParams(gps_gain_gm_fraction=bad)
+
+
+def test_estimator_check_refuses_a_bad_fusion_value_in_one_line(capsys):
+    from sitl import estimator_check
+
+    assert estimator_check.main(["--fusion", "gps_gain_gm_fraction=1.5"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "gps_gain_gm_fraction" in err[0] and "Traceback" not in err[0]
+    assert estimator_check.main(["--fusion", "no_such_field=1"]) == 2
