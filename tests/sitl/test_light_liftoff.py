@@ -9,7 +9,8 @@ mm on this flight, 36-620 mm over sensor seeds 0-5 (docs/control.md, "Rotor-lag 
 Since the faster torque observer after lift-off, the 3 /s spool-up and the 1 mm/s climb floor
 (docs/control.md, "The first 0.3 s after lift-off") the case is 15.1-17.0 mm over sensor seeds 0-5
 (17.3-22.3 before: seeds 1 and 5 above the floor, declared airborne 65 ms after the true lift-off
-against 45 ms). Asserted on the study's seed 0 and on seed 1, the worst before, at the issue's floor.
+against 45 ms). Asserted on the study's seed 0, on seed 1, the worst before, and on seed 3 (a
+clipped-gyro tumble, 545 mm, before the compensation), at the issue's floor.
 
 The fixed-point controller flies the same case with the integer compensator (FixedRotorLagCompensator)
 in front of its integer mixer and the integer observer window, within 0.1 mm of the float: held to the
@@ -20,7 +21,7 @@ import pytest
 
 @pytest.mark.slow  # one whole study flight each (thesis trajectory, ~7 s; asmc_fixed ~11 s)
 @pytest.mark.parametrize("controller, seed, bound_m", [("asmc", 0, 0.02), ("asmc", 1, 0.02),
-                                                       ("asmc_fixed", 0, 0.02)])
+                                                       ("asmc", 3, 0.02), ("asmc_fixed", 0, 0.02)])
 def test_mocap_0_1_kg_against_a_0_1_n_wind_meets_issue_10s_floor(controller: str, seed: int, bound_m: float):
     from sitl.sim import SimConfig, run
 
