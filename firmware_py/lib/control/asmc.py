@@ -156,12 +156,8 @@ def position_step(
     *,
     adapt: bool = True,
     sat_flags: SaturationFlags | None = None,
-    climb_only: bool = False,
 ) -> tuple[PositionState, PositionOutput]:
-    """One outer-loop step: desired thrust force (NED), thrust U1 and roll/pitch setpoints.
-
-    ``climb_only`` (the take-off clearance): the vertical force is at least the estimated weight
-    ``m_hat g``, so the law can hold or climb but never command the vehicle back onto the ground."""
+    """One outer-loop step: desired thrust force (NED), thrust U1 and roll/pitch setpoints."""
     up = sat_flags is not None and sat_flags.thrust_upper
     lo = sat_flags is not None and sat_flags.thrust_lower
     integ = adapt and not (up or lo)
@@ -182,8 +178,6 @@ def position_step(
         m = clamp(m - p.gamma_mass * reg * dt_s, p.mass_min_kg, p.mass_max_kg)
         sx, sy, sz = adapt_dist(sx, p.xy, dt_s), adapt_dist(sy, p.xy, dt_s), adapt_dist(sz, p.z, dt_s)
     # attitude from the force direction, tilt limited; U1 gives the vertical force exactly
-    if climb_only:
-        fz = min(fz, -m * g)
     fz = min(fz, -p.thrust_min_n)
     fh2 = fx * fx + fy * fy
     fh_max = -fz * math.tan(p.tilt_max_rad)
@@ -701,8 +695,7 @@ class AsmcController:
                 self.pos_state = ps._replace(x=ps.x._replace(d_hat=dh[0]), y=ps.y._replace(d_hat=dh[1]),
                                              z=ps.z._replace(d_hat=dh[2]), mass_hat_kg=m)
         self.pos_state, out = position_step(self.pos_state, state, ref, self.p.pos, dt_s,
-                                            adapt=not self.hold_adaptation, sat_flags=self.sat,
-                                            climb_only=self.takeoff_clearance)
+                                            adapt=not self.hold_adaptation, sat_flags=self.sat)
         # the rotors' thrust over the next step (rotor-lag model of U1), for the observer
         self.thrust_est_n += lp_gain(dt_s, self.p.motor_tau_s) * (out.thrust_n - self.thrust_est_n)
         # rate feed-forward from the setpoint sequence, used to interpolate in the inner loop

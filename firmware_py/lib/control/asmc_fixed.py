@@ -280,10 +280,8 @@ def position_step_q(st: PositionStateQ, pos: tuple[int, int, int], vel: tuple[in
                     rpos: tuple[int, int, int], rvel: tuple[int, int, int], racc: tuple[int, int, int],
                     yaw_ref: int, roll: int, pitch: int, p: PositionParamsQ, dt: int, *,
                     adapt: bool = True, sat_up: bool = False, sat_lo: bool = False,
-                    tilt_cos: int | None = None, climb_only: bool = False
-                    ) -> tuple[PositionStateQ, PositionOutputQ]:
+                    tilt_cos: int | None = None) -> tuple[PositionStateQ, PositionOutputQ]:
     """Integer ``position_step``: all vectors Q16 (m, m/s, m/s^2 NED), angles Q16, dt Q31.
-    ``climb_only``: the vertical force at least m_hat g (the float law's take-off clearance).
 
     ``tilt_cos``: cos(roll) cos(pitch) in Q30 if the caller has it (the observer's b3_z), else
     computed from ``roll``, ``pitch``."""
@@ -303,10 +301,6 @@ def position_step_q(st: PositionStateQ, pos: tuple[int, int, int], vel: tuple[in
         m = sub(m, mul(rate, dt, Q_RATE + Q_DT - Q_MASS))
         m = p.mass_min if m < p.mass_min else (p.mass_max if m > p.mass_max else m)
         sx, sy, sz = adapt_dist_q(sx, p.xy, dt), adapt_dist_q(sy, p.xy, dt), adapt_dist_q(sz, p.z, dt)
-    if climb_only:
-        w = mul(m, p.g, Q_MASS)  # Q27 kg * Q16 m/s^2 >> 27 -> Q16 N
-        if f_z > -w:
-            f_z = -w
     if f_z > -p.thrust_min:
         f_z = -p.thrust_min
     fh2 = f_x * f_x + f_y * f_y  # Q32 (int64)
@@ -573,7 +567,7 @@ class AsmcFixedController:
         self.pos_state, out = position_step_q(self.pos_state, pos, vel, rpos, rvel, racc, yaw_ref, euler[0],
                                               euler[1], q.pos, rc.dt, adapt=not self.hold_adaptation,
                                               sat_up=sat.thrust_upper, sat_lo=sat.thrust_lower,
-                                              tilt_cos=tilt_cos, climb_only=self.takeoff_clearance)
+                                              tilt_cos=tilt_cos)
         # the rotors' thrust over the next step (rotor-lag model of U1, Q24), for the observer
         t24 = sat32(out.thrust << (Q_EST - Q_KIN))
         self.thrust_est = ob.lp_q(self.thrust_est, t24, rc.lag_gain)
