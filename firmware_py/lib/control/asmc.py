@@ -668,7 +668,12 @@ class AsmcController:
             else:
                 a = lp_gain(dt_s, self.p.motor_tau_s)
                 self.thrust_est_n += a * (self.spool_thrust_n - self.thrust_est_n)
-                self.spool_thrust_n *= math.exp(self.p.spool_rate_1_s * dt_s)
+                # the lift-off test's warm-up holds the armed-idle thrust: the ground noise is
+                # learnt while the vehicle is certainly on the ground (MOT_SPIN_ARM's idle thrust
+                # is 0.43 N, and a 0.1 kg vehicle at 3 /s would leave within the warm-up)
+                o = self.p.obs
+                if not o.enabled or self._lo_t_spool >= o.liftoff_warmup_s - 0.5 * dt_s:
+                    self.spool_thrust_n *= math.exp(self.p.spool_rate_1_s * dt_s)
                 self.setpoint = AttitudeSetpoint(0.0, 0.0, ref.yaw_rad, thrust_n=self.spool_thrust_n)
                 return
         if self.takeoff_clearance and -ref.pos_ned_m[2] < self.ground_alt_m + self.p.ground_clearance_m:

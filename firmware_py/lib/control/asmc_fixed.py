@@ -524,7 +524,9 @@ class AsmcFixedController:
         if lifted:
             return True
         self.thrust_est = ob.lp_q(self.thrust_est, self.spool_thrust, rc.lag_gain)
-        self.spool_thrust = mul(self.spool_thrust, rc.spool_gain, Q_UNIT)
+        # the lift-off test's warm-up holds the armed-idle thrust (as the float law)
+        if not q.obs.enabled or self.lift.spool_us >= q.obs.lo_warmup_us - (rc.obs.dt_us >> 1):
+            self.spool_thrust = mul(self.spool_thrust, rc.spool_gain, Q_UNIT)
         self._set_sp(0, 0, yaw_ref, 0, 0, 0, rshift(self.spool_thrust, Q_EST - Q_KIN))
         return False
 
