@@ -45,3 +45,20 @@ def test_light_weak_rotor_lift_off_meets_issue_12s_floor_in_3d():
     m = r.metrics
     assert m["lifted_off"] and max(m["peak_error_m"].values()) <= 0.02
     assert m["peak_error_3d_m"] <= 0.02, m["peak_error_3d_m"]
+
+
+@pytest.mark.slow  # one mission flight (~3 s)
+def test_light_vehicle_on_the_default_parameters_lifts_off_after_the_warm_up():
+    """``python -m sitl``'s defaults (MOT_SPIN_ARM 60 rad/s: 0.43 N of idle thrust) at 0.1 kg
+    (0.98 N): with the 3 /s spool-up growing from arming the vehicle left the ground inside the
+    lift-off test's 0.5 s warm-up and was declared airborne ~210 ms late, 0.095 m 3-D on the square
+    mission (review, 2026-12-16); the warm-up now holds the idle thrust."""
+    from pathlib import Path
+
+    from sitl.sim import SimConfig, run_mission
+
+    square = Path(__file__).resolve().parents[2] / "ground_station" / "missions" / "square.waypoints"
+    r = run_mission(SimConfig(mass_kg=0.1, trajectory=str(square)))
+    m = r.metrics
+    assert m["completed"] and m["true_liftoff_s"] <= m["ref_start_s"] < m["true_liftoff_s"] + 0.05, m
+    assert m["peak_error_3d_m"] <= 0.02, m["peak_error_3d_m"]
