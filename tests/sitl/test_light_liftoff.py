@@ -7,10 +7,12 @@ contact levelled it and the observers read the snap as torque and the wind dropp
 mm on this flight, 36-620 mm over sensor seeds 0-5 (docs/control.md, "Rotor-lag thrust loss").
 
 Since the faster torque observer after lift-off, the 3 /s spool-up and the 1 mm/s climb floor
-(docs/control.md, "The first 0.3 s after lift-off") the case is 15.1-17.0 mm over sensor seeds 0-5
+(docs/control.md, "The first 0.3 s after lift-off") the case was 15.1-17.0 mm over sensor seeds 0-5
 (17.3-22.3 before: seeds 1 and 5 above the floor, declared airborne 65 ms after the true lift-off
-against 45 ms). Asserted on the study's seed 0, on seed 1, the worst before, and on seed 3 (a
-clipped-gyro tumble, 545 mm, before the compensation), at the issue's floor.
+against 45 ms); since the warm-up holds the idle thrust (the lift-off 0.5 s later) 12.9-17.4 mm,
+except seed 4 at 21.7 mm (not asserted: above the floor). Asserted on the study's seed 0, on
+seed 1, the worst before, and on seed 3 (a clipped-gyro tumble, 545 mm, before the compensation),
+at the issue's floor.
 
 The fixed-point controller flies the same case with the integer compensator (FixedRotorLagCompensator)
 in front of its integer mixer and the integer observer window, within 0.1 mm of the float: held to the
