@@ -131,6 +131,20 @@ def test_arducopter_upload_answers_legacy_request_with_int_and_download_is_exact
     assert "MISSION_REQUEST_INT" in autopilot.received
 
 
+def _upload_to_booting(kind: str, tmp_path: Path, capsys, boot_s: float = 60.0):
+    """`upload` to a scripted `kind` that refuses MISSION_COUNT for `boot_s`; the double (closed),
+    exit code, stdout, stderr and the command's wall time."""
+    port = free_udp_port()
+    ap = ScriptedAutopilot(kind, port, boot_s=boot_s)
+    try:
+        f = write_mission(tmp_path / "m.waypoints")
+        t0 = time.monotonic()
+        code, out, err = run(["upload", str(f), "--connect", f"udpin:127.0.0.1:{port}"], capsys)
+        return ap, code, out, err, time.monotonic() - t0
+    finally:
+        ap.close()
+
+
 def test_upload_to_a_booting_arducopter_waits_until_it_takes_the_mission(tmp_path: Path, capsys) -> None:
     """ArduCopter refuses MISSION_COUNT with NO_SPACE ("Only 0 items are supported") until its
     mission storage is up; the upload is re-tried with a note that quotes the vehicle."""
@@ -151,17 +165,10 @@ def test_upload_to_a_booting_arducopter_waits_until_it_takes_the_mission(tmp_pat
 def test_no_space_from_the_project_firmware_is_final_at_once(tmp_path: Path, capsys) -> None:
     """Only ArduCopter's boot is waited out: the project firmware's NO_SPACE (a mission too long)
     is an error at once, without the boot grace's re-tries."""
-    port = free_udp_port()
-    ap = ScriptedAutopilot("asmc", port, boot_s=60.0)
-    try:
-        f = write_mission(tmp_path / "m.waypoints")
-        t0 = time.monotonic()
-        code, out, err = run(["upload", str(f), "--connect", f"udpin:127.0.0.1:{port}"], capsys)
-        assert code == 4 and ap.count_refusals == 1
-        assert time.monotonic() - t0 < 5.0  # identify (<= 2 s) + one refusal, no 15 s of re-tries
-        assert "MAV_MISSION_NO_SPACE" in err.strip().splitlines()[-1] and "booting" not in out + err
-    finally:
-        ap.close()
+    ap, code, out, err, took_s = _upload_to_booting("asmc", tmp_path, capsys)
+    assert code == 4 and ap.count_refusals == 1
+    assert took_s < 5.0  # identify (<= 2 s) + one refusal, no 15 s of re-tries
+    assert "MAV_MISSION_NO_SPACE" in err.strip().splitlines()[-1] and "booting" not in out + err
 
 
 @pytest.mark.slow
@@ -189,19 +196,12 @@ def test_upload_refused_past_the_boot_grace_is_one_line_with_the_vehicles_reason
     from ground_station import clients
 
     monkeypatch.setattr(clients, "BOOT_GRACE_S", 2.0)
-    port = free_udp_port()
-    ap = ScriptedAutopilot("arducopter", port, boot_s=60.0)
-    try:
-        f = write_mission(tmp_path / "m.waypoints")
-        t0 = time.monotonic()
-        code, _out, err = run(["upload", str(f), "--connect", f"udpin:127.0.0.1:{port}"], capsys)
-        assert code == 4  # EXIT_REFUSED
-        assert time.monotonic() - t0 < 10.0
-        last = err.strip().splitlines()[-1]
-        assert "MAV_MISSION_NO_SPACE" in last and '"Only 0 items are supported"' in last
-        assert ap.items == []
-    finally:
-        ap.close()
+    ap, code, _out, err, took_s = _upload_to_booting("arducopter", tmp_path, capsys)
+    assert code == 4  # EXIT_REFUSED
+    assert took_s < 10.0
+    last = err.strip().splitlines()[-1]
+    assert "MAV_MISSION_NO_SPACE" in last and '"Only 0 items are supported"' in last
+    assert ap.items == []
 
 
 @pytest.mark.slow
