@@ -240,6 +240,15 @@ async def _mavsdk_flight(port: int, w: Watcher) -> dict:
         except TimeoutError as exc:
             raise AssertionError(f"MAVSDK: no {what} within {timeout_s} s") from exc
 
+    async def poll(call, timeout_s: float) -> bool:
+        """True once ``await call()`` is True within ``timeout_s``, else the last answer (False)."""
+        end = time.monotonic() + timeout_s
+        while True:
+            v = await asyncio.wait_for(call(), timeout_s)
+            if v or time.monotonic() >= end:
+                return v
+            await asyncio.sleep(0.1)
+
     out: dict = {}
     cfg = Configuration.create_with_component_type(ComponentType.GROUND_STATION)
     async with Mavsdk(cfg) as mavsdk:
@@ -268,10 +277,13 @@ async def _mavsdk_flight(port: int, w: Watcher) -> dict:
             prog = await until(mission.subscribe_mission_progress(),
                                lambda p: p.total > 0 and p.current == p.total, 60.0, "progress to the end")
             out["progress"] = (prog.current, prog.total)
-            out["finished"] = await asyncio.wait_for(mission.is_mission_finished(), 5.0)
+            # polled / subscribed with a time-out, not read once: MAVSDK updates both from the
+            # vehicle's MISSION_CURRENT / EXTENDED_SYS_STATE, which a loaded machine may deliver later
+            # than the progress message (a CI flake: one of the two read False once)
+            out["finished"] = await poll(mission.is_mission_finished, 5.0)
             out["mode_after"] = await until(tel.subscribe_flight_mode(), lambda m: m == FlightMode.HOLD, 5.0,
                                             "HOLD after the mission")
-            out["in_air"] = await asyncio.wait_for(tel.in_air(), 5.0)
+            out["in_air"] = await until(tel.subscribe_in_air(), lambda a: a, 5.0, "in_air after the mission")
             await asyncio.wait_for(action.return_to_launch(), 10.0)
             await until(tel.subscribe_flight_mode(), lambda m: m == FlightMode.RETURN_TO_LAUNCH, 5.0,
                         "RTL mode")
