@@ -136,8 +136,8 @@ def upload_and_verify(v: Vehicle, items: list[MissionItem], out: Out, *, always_
     (measured on ArduCopter 4.7-dev SITL, whose boot starts when the ground station connects). The
     upload is then re-tried every second until the grace has passed, with a note; any other refusal,
     and NO_SPACE from any other autopilot (the project's firmware: a mission too long), is final at
-    once. Errors carry what the vehicle said (STATUSTEXT) during the attempt and in the
-0.25 s after the refusal."""
+    once. Errors carry what the vehicle said (STATUSTEXT) during the attempt and in the 0.25 s
+    after the refusal."""
     from ground_station.mission_client import MAV_MISSION_NO_SPACE, MissionRefused
 
     while True:
@@ -146,11 +146,12 @@ def upload_and_verify(v: Vehicle, items: list[MissionItem], out: Out, *, always_
             return _upload_once(v, items, out, always_verify=always_verify, t_try=t_try)
         except MissionRefused as exc:
             v.pump(0.25)  # ArduPilot sends its reason (STATUSTEXT) just after the MISSION_ACK
-            booting = (v.profile is ARDUCOPTER and exc.before_items and exc.result == MAV_MISSION_NO_SPACE)
+            booting = v.profile is ARDUCOPTER and exc.before_items and exc.result == MAV_MISSION_NO_SPACE
             age_s = time.monotonic() - v.first_hb_s
+            why = f"{exc}{v.said_since(t_try)}"
             if not (booting and age_s + 1.0 < BOOT_GRACE_S):
-                raise CliError(f"{exc}{v.said_since(t_try)}", EXIT_REFUSED) from None
-            out.info(f"note: {exc}{v.said_since(t_try)}, {age_s:.1f} s after the vehicle's first heartbeat: "
+                raise CliError(why, EXIT_REFUSED) from None
+            out.info(f"note: {why}, {age_s:.1f} s after the vehicle's first heartbeat: "
                      "it may still be booting; retrying in 1 s")
             v.pump(1.0)
 
