@@ -246,6 +246,7 @@ class Navigator:
         self._last: tuple[Vec3, Vec3, Vec3] | None = None
         self.follower: TrajectoryFollower | None = None
         self.follow_t0_s: float | None = None  # when the followed trajectory's clock started
+        self._ground_anchored = False  # the ground reference follows the estimate (anchor_on_ground)
         self._follow_yaw = (0.0, 0.0)
 
     # ------------------------------------------------------------------ helpers
@@ -289,6 +290,7 @@ class Navigator:
     def takeoff(self, now_s: float, pos_ned_m: Vec3, alt_m: float, airborne: bool) -> None:
         """Climb to ``alt_m`` above home (after lift-off if still on the ground)."""
         self._takeoff_alt_m = alt_m
+        self._ground_anchored = False
         if airborne:
             p = self._start_state(now_s, pos_ned_m)[0]
             self._plan(now_s, pos_ned_m, (p[0], p[1], -alt_m))
@@ -319,6 +321,7 @@ class Navigator:
     def follow(self, now_s: float, follower: TrajectoryFollower, airborne: bool) -> None:
         """Fly ``follower``'s trajectory (see the module docstring, procedure ``follow``)."""
         self.follower = follower
+        self._ground_anchored = False
         self.segment = None
         self.target_ned_m = follower.sample(follower.duration_s)[0]
         if airborne:
@@ -357,7 +360,8 @@ class Navigator:
             if self.stage == "liftoff" and airborne:
                 self._last = None
                 self.proc = "idle"  # plan from the actual position at lift-off
-                self._plan(now_s, pos_ned_m, (pos_ned_m[0], pos_ned_m[1], -self._takeoff_alt_m))
+                start = self._liftoff_xy(pos_ned_m)
+                self._plan(now_s, start, (start[0], start[1], -self._takeoff_alt_m))
                 self.proc, self.stage = "takeoff", "climb"
             elif self.stage == "climb" and self.segment_done(now_s):
                 self.arrived = True
@@ -367,7 +371,8 @@ class Navigator:
         elif self.proc == "follow":
             if self.stage == "liftoff" and airborne:
                 # as a takeoff climbs from where it lifted off: no step in the horizontal reference
-                self.follower.anchor_xy(pos_ned_m)
+                if not self._ground_anchored:  # else it is already where the lift-off step saw it
+                    self.follower.anchor_xy(pos_ned_m)
                 self.target_ned_m = self.follower.sample(self.follower.duration_s)[0]
                 self.follow_t0_s, self.stage = now_s, "track"
             elif self.stage == "track" and now_s - self.follow_t0_s >= self.follower.duration_s:
@@ -382,6 +387,13 @@ class Navigator:
                 self._land_stages(now_s, pos_ned_m)
         elif self.proc == "land":
             self._land_stages(now_s, pos_ned_m)
+
+    def _liftoff_xy(self, pos_ned_m: Vec3) -> Vec3:
+        """Where the climb starts: the estimate, horizontally the point the controller's lift-off
+        step flew to when the reference was anchored on the ground (no second step)."""
+        if self._ground_anchored:
+            return (self._hold[0], self._hold[1], pos_ned_m[2])
+        return tuple(pos_ned_m)  # type: ignore[return-value]
 
     def _land_stages(self, now_s: float, pos_ned_m: Vec3) -> None:
         if self.stage == "reposition" and self.segment_done(now_s):
@@ -418,7 +430,27 @@ class Navigator:
         self._last = out
         return out
 
-    def reference(self, now_s: float) -> PositionReference:
+    def anchor_on_ground(self, pos_ned_m: Vec3) -> None:
+        """While a procedure waits for lift-off, its horizontal reference is the estimated position
+        (the height stays the procedure's). The controller declares lift-off inside a position step
+        and runs its law in that step, before :meth:`update` sees ``airborne``: a reference held
+        from arming would make the estimate's wander on the ground (GPS: decimetres over a heavy
+        vehicle's seconds of spool-up) that step's position error, a kick at lift-off. As PX4's and
+        ArduCopter's take-off setpoints, it starts where the vehicle is."""
+        if not self.wants_liftoff:
+            return
+        if self.proc == "follow":
+            self.follower.anchor_xy(pos_ned_m)
+        else:
+            self._hold = (pos_ned_m[0], pos_ned_m[1], self._hold[2])
+            self._last = (self._hold, ZERO3, ZERO3)
+        self._ground_anchored = True
+
+    def reference(self, now_s: float, pos_ned_m: Vec3 | None = None) -> PositionReference:
+        """The reference at ``now_s``; ``pos_ned_m`` (the estimate the controller flies on, at the
+        position rate) anchors it on the ground (:meth:`anchor_on_ground`)."""
+        if pos_ned_m is not None:
+            self.anchor_on_ground(pos_ned_m)
         p, v, a = self.sample(now_s)
         if self.proc == "follow":
             yaw, yaw_rate = self._follow_yaw

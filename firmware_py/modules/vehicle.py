@@ -317,7 +317,7 @@ class Vehicle:
             ref = PositionReference(pos_ned_m=(p[0], p[1], self.alt_hold_z), vel_ned_m_s=(0.0, 0.0, 0.0),
                                     yaw_rad=self.nav.yaw_rad)
         else:
-            ref = self.nav.reference(now_s)
+            ref = self.nav.reference(now_s, state.pos_ned_m)  # anchored on the ground (lift-off)
         self.fc.position(state, ref, dt_s)
         if self.nav.descending_final:  # ground contact: no horizontal thrust (commander.LandDetector)
             t = self.controller.setpoint.thrust_n
