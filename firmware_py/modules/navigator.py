@@ -15,8 +15,10 @@ Procedures (``proc``), advanced by :meth:`Navigator.update` in simulated time:
 
 - ``hold``: stay at a point (after braking to it).
 - ``goto``: one segment to a target; ``arrived`` when the segment has ended.
-- ``takeoff``: wait for the controller's lift-off (``airborne``) holding the ground point, then a
-  climb segment to the target altitude; ``arrived`` at its end.
+- ``takeoff``: wait for the controller's lift-off (``airborne``) holding the ground point (its
+  horizontal position the estimate's at every position step, :meth:`Navigator.anchor_on_ground`),
+  then a climb segment to the target altitude from where the lift-off step was; ``arrived`` at its
+  end.
 - ``land``: (optional horizontal segment at the current altitude), a descent segment to
   ``LAND_ALT_SLOW`` above the ground, then a constant-speed descent at ``LAND_SPEED`` whose
   reference is never more than ``LAND_UNDERSHOOT`` m below the *estimated* position (so the
@@ -31,9 +33,19 @@ Procedures (``proc``), advanced by :meth:`Navigator.update` in simulated time:
   multi-segment minimum-jerk reference): stage ``liftoff`` holds its first point until the
   controller reports lift-off (at once for controllers without a lift-off phase), stage
   ``track`` plays it with its clock started at that instant (``follow_t0_s``) and its start moved
-  horizontally to the estimated position at that instant (as ``takeoff`` climbs from where it
-  lifted off: no step in the reference from the estimate's wander on the ground), and after its
-  end the last point is held (``arrived``). This is how the thesis study enters the firmware.
+  horizontally to the estimated position at the controller's lift-off step (as ``takeoff`` climbs
+  from where it lifted off: no step in the reference from the estimate's wander on the ground), and
+  after its end the last point is held (``arrived``). This is how the thesis study enters the
+  firmware.
+
+Lift-off anchoring: the controller declares lift-off inside a position step and runs its law in
+that step, before the mission-rate :meth:`Navigator.update` sees ``airborne``. So while a
+procedure waits for lift-off, :meth:`Navigator.reference` given the estimate (the vehicle's
+position task passes it) puts the reference's horizontal position there (the height stays the
+procedure's): the lift-off step has no horizontal position error, whatever the estimate wandered
+on the ground (with GPS decimetres over a heavy vehicle's seconds of spool-up; the one-step kick
+lost gps flights, docs/estimation.md). PX4's and ArduCopter's take-off setpoints likewise start at
+the current position.
 
 Frames: NED about home, z down; "altitude" in this module is height above home (``-z``). The
 ground is at home altitude (the SITL ground plane); ``ground_alt_m`` is taken from the

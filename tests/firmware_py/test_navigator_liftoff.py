@@ -10,7 +10,7 @@ from __future__ import annotations
 import pytest
 
 from firmware_py.lib.trajectory import thesis_trajectory
-from firmware_py.modules.navigator import NavLimits, Navigator, TrajectoryFollower
+from firmware_py.modules.navigator import Navigator, NavLimits, TrajectoryFollower
 
 LIMITS = NavLimits(speed_m_s=2.0, acc_m_s2=2.0, vz_m_s=1.0, land_speed_m_s=0.5, land_alt_slow_m=1.0,
                    land_undershoot_m=0.3, rtl_alt_m=10.0)
@@ -28,7 +28,8 @@ def test_follow_reference_on_the_ground_is_the_estimate_and_the_track_starts_the
     for k in range(60):  # 6 s of spool-up while the estimate drifts 0.3 m north, 0.18 m east
         est = (-0.9 + 0.005 * k, -0.6 - 0.003 * k, -0.01)
         ref = nav.reference(1.0 + 0.1 * k, est).pos_ned_m
-        assert (ref[0], ref[1]) == pytest.approx(est[:2], abs=1e-12) and ref[2] == z0  # height: the trajectory's
+        assert (ref[0], ref[1]) == pytest.approx(est[:2], abs=1e-12)
+        assert ref[2] == z0  # the height: the trajectory's
     lift = est
     nav.update(7.01, (lift[0] + 0.004, lift[1] - 0.003, -0.02), True)  # the mission step after lift-off
     assert nav.stage == "track"
@@ -69,8 +70,8 @@ def test_the_lift_off_step_flies_the_estimate_on_gps():
     sim.run_s(1.0)
     v = sim.vehicle
     assert v.arm()[0]
-    e = sim.stack.state.pos_ned_m
-    v.fly_trajectory(traj, (e[0] - sim.plant.state().pos_ned_m[0], e[1] - sim.plant.state().pos_ned_m[1], 0.0))
+    e, t = sim.stack.state.pos_ned_m, sim.plant.state().pos_ned_m
+    v.fly_trajectory(traj, (e[0] - t[0], e[1] - t[1], 0.0))
     fc, seen = v.fc, []
     fly = fc.position
 
