@@ -56,10 +56,10 @@ def test_an_airborne_reference_ignores_the_estimate():
     assert nav.reference(1.5, (3.0, 4.0, -1.0)).pos_ned_m == p
 
 
-@pytest.mark.slow  # the spool-up of one gps flight (~2 s)
 def test_the_lift_off_step_flies_the_estimate_on_gps():
     """In the firmware: at the position step that declares lift-off, the reference's horizontal
-    position is the estimate the law sees (before: the one from arming, 61 mm away on this flight)."""
+    position is the estimate the law sees (before: the one from arming, 61 mm away on this flight).
+    Cheap (~0.6 s: the estimator's start and the spool-up of one flight, not the flight)."""
     from sitl.sim import SimConfig, _study_sitl, flight_trajectory
 
     cfg = SimConfig(mass_kg=2.0, seed=3, sensors="gps", segment_s=20.0)
