@@ -483,6 +483,11 @@ class AsmcParams:
     # the controller never aims closer to the ground than this while the reference is near it,
     # so that a vehicle tracking a reference that starts on the ground does not touch down again
     ground_clearance_m: float = 0.005
+    # ... plus this much per unit of the lean the lift-off disturbance needs (tan of it: the
+    # horizontal specific force the accelerometer shows over g, at most tan(tilt_max)): a vehicle
+    # that must lean hard the moment the ground lets go does it higher up, where the lean's
+    # thrust swings do not put it back down (docs/control.md, "The lean-scaled take-off clearance")
+    clearance_per_lean_m: float = 0.05
     motor_tau_s: float = 0.02  # rotor lag model used to estimate the thrust actually produced
     inertia_from_mass: bool = True  # prior J_hat = J_design * m_hat / m_design at lift-off
     obs: ObserverParams = ObserverParams(enabled=False)  # the float controller turns it on
@@ -574,6 +579,14 @@ def default_asmc_params(design_mass_kg: float = 0.5, tuning: AsmcTuning = DEFAUL
     )
 
 
+def takeoff_clearance_m(ax_m_s2: float, ay_m_s2: float, p: AsmcParams) -> float:
+    """The take-off clearance [m] for a lift-off whose accelerometer shows the horizontal
+    specific force (ax, ay) [m/s^2] (NED): ``h0 + c_lean tan(lean)``, the lean that balances it
+    ``tan = |a_h| / g`` capped at the tilt limit."""
+    tan_lean = min(math.hypot(ax_m_s2, ay_m_s2) / p.pos.g_m_s2, math.tan(p.pos.tilt_max_rad))
+    return p.ground_clearance_m + p.clearance_per_lean_m * tan_lean
+
+
 class AsmcController:
     """Project ASMC with its lift-off phase. Outer loop ``update_position`` (e.g. 100 Hz), inner
     loop ``update_attitude`` (e.g. 400 Hz). Phases: ``idle`` (motors at rest), ``spool`` (thrust
@@ -596,6 +609,7 @@ class AsmcController:
         self.liftoff_time_s: float | None = None
         self.ground_alt_m = 0.0
         self.takeoff_clearance = False
+        self.clearance_m = self.p.ground_clearance_m  # this take-off's clearance (set at lift-off)
         self.setpoint = AttitudeSetpoint(0.0, 0.0, 0.0)
         self.sat = SaturationFlags()
         # set by the firmware while its land detector suspects ground contact: the ground's
@@ -676,10 +690,9 @@ class AsmcController:
                     self.spool_thrust_n *= math.exp(self.p.spool_rate_1_s * dt_s)
                 self.setpoint = AttitudeSetpoint(0.0, 0.0, ref.yaw_rad, thrust_n=self.spool_thrust_n)
                 return
-        if self.takeoff_clearance and -ref.pos_ned_m[2] < self.ground_alt_m + self.p.ground_clearance_m:
+        if self.takeoff_clearance and -ref.pos_ned_m[2] < self.ground_alt_m + self.clearance_m:
             ref = PositionReference(
-                pos_ned_m=(ref.pos_ned_m[0], ref.pos_ned_m[1],
-                           -(self.ground_alt_m + self.p.ground_clearance_m)),
+                pos_ned_m=(ref.pos_ned_m[0], ref.pos_ned_m[1], -(self.ground_alt_m + self.clearance_m)),
                 vel_ned_m_s=(ref.vel_ned_m_s[0], ref.vel_ned_m_s[1], 0.0),
                 acc_ned_m_s2=(ref.acc_ned_m_s2[0], ref.acc_ned_m_s2[1], 0.0),
                 yaw_rad=ref.yaw_rad, yaw_rate_rad_s=ref.yaw_rate_rad_s)
@@ -773,6 +786,7 @@ class AsmcController:
         self.liftoff_time_s = state.time_s
         self.ground_alt_m = -state.pos_ned_m[2]
         self.takeoff_clearance = True
+        self.clearance_m = takeoff_clearance_m(ax, ay, self.p)
 
     def update_attitude(self, state: VehicleState, dt_s: float) -> ControlSignals:
         sp = self.setpoint

@@ -122,6 +122,8 @@ class AsmcParamsQ:
     liftoff_climb: int  # Q16 m/s
     liftoff_accel: int  # Q16 m/s^2
     ground_clearance: int  # Q16 m
+    clearance_per_lean: int  # Q16 m per unit tan(lean)
+    inv_g: int  # Q24 s^2/m
     inertia_from_mass: bool
     obs: ob.ObserverParamsQ  # observers, in-flight learning, robust lift-off (asmc_fixed_obs)
 
@@ -177,8 +179,18 @@ def quantize_params(p: AsmcParams) -> AsmcParamsQ:
         liftoff_climb=c("liftoff_climb_m_s", p.liftoff_climb_m_s, Q_KIN),
         liftoff_accel=c("liftoff_accel_m_s2", p.liftoff_accel_m_s2, Q_KIN),
         ground_clearance=c("ground_clearance_m", p.ground_clearance_m, Q_KIN),
+        clearance_per_lean=c("clearance_per_lean_m", p.clearance_per_lean_m, Q_KIN),
+        inv_g=c("1/pos.g_m_s2", 1.0 / pp.g_m_s2, Q_GAIN),
         inertia_from_mass=p.inertia_from_mass, obs=ob.quantize_observers(p.obs, p.att),
     )
+
+
+def takeoff_clearance_q(ax: int, ay: int, q: AsmcParamsQ) -> int:
+    """:func:`~firmware_py.lib.control.asmc.takeoff_clearance_m` in integers: accelerations Q16
+    m/s^2 -> clearance Q16 m, ``h0 + c_lean min(|a_h| / g, tan(tilt_max))``."""
+    a_h = fx.sqrt_q(ax * ax + ay * ay, 2 * Q_KIN, Q_KIN)  # Q16 m/s^2
+    tan_lean = min(mul(a_h, q.inv_g, Q_GAIN), rshift(q.pos.tan_tilt, Q_TAN - Q_KIN))  # Q16
+    return q.ground_clearance + mul(q.clearance_per_lean, tan_lean, Q_KIN)
 
 
 @dataclass(frozen=True, slots=True)
@@ -455,6 +467,7 @@ class AsmcFixedController:
         self._liftoff_us = 0
         self.ground_alt = 0  # Q16 m
         self.takeoff_clearance = False
+        self.clearance = self.q.ground_clearance  # Q16 m, this take-off's (set at lift-off)
         self.sp_q = (0, 0, 0, 0, 0, 0, 0)  # roll, pitch, yaw, rates (Q16), thrust Q16
         self.setpoint = AttitudeSetpoint(0.0, 0.0, 0.0)
         self.sat = SaturationFlags()
@@ -555,7 +568,7 @@ class AsmcFixedController:
             if not self._spool_int(vel, acc, yaw_ref, rc, lo_in):
                 return
             self._liftoff(pos, acc, t_us)
-        floor = -(self.ground_alt + q.ground_clearance)
+        floor = -(self.ground_alt + self.clearance)
         if self.takeoff_clearance and rpos[2] > floor:
             rpos = (rpos[0], rpos[1], floor)
             rvel = (rvel[0], rvel[1], 0)
@@ -609,6 +622,7 @@ class AsmcFixedController:
         self._liftoff_us = t_us
         self.ground_alt = -pos[2]
         self.takeoff_clearance = True
+        self.clearance = takeoff_clearance_q(acc[0], acc[1], q)
 
     def update_attitude(self, state: VehicleState, dt_s: float) -> ControlSignals:
         rc = self._rc(dt_s)
