@@ -260,3 +260,36 @@ def test_torque_observer_runs_at_its_lift_off_rate_only_inside_the_window(name):
     assert inside_slow > 0.0 and inside_fast / inside_slow == pytest.approx(ratio, rel=1e-4)
     after = o.att_fast_window_s + 0.1
     assert _first_torque_step(name, after, True) == _first_torque_step(name, after, False)
+
+
+def _clearance_after_liftoff(name: str, ax_m_s2: float) -> float:
+    """Lift a controller off (as test_liftoff_declared_on_a_real_climb) with the accelerometer showing
+    ``ax_m_s2`` north at lift-off; its take-off clearance [m]."""
+    ctl = make_controller(name, 0.5)
+    ref = PositionReference(pos_ned_m=(0.0, 0.0, 0.0))
+    ctl.start()
+    v = 0.0
+    for k in range(100):
+        up = k >= 50
+        st = VehicleState(time_s=k * 0.01, pos_ned_m=(0.0, 0.0, 0.0), vel_ned_m_s=(0.0, 0.0, -v),
+                          euler_rad=(0.0, 0.0, 0.0), euler_rate_rad_s=(0.0, 0.0, 0.0),
+                          accel_ned_m_s2=(ax_m_s2 if up else 0.0, 0.0, -1.0 if up else 0.0))
+        ctl.update_position(st, ref, 0.01)
+        v += 0.01 if up else 0.0
+        if ctl.airborne:
+            break
+    assert ctl.airborne and ctl.takeoff_clearance
+    return ctl.clearance_m if name == "asmc" else ctl.clearance / 65536.0
+
+
+@pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
+def test_take_off_clearance_grows_with_the_lean_the_lift_off_disturbance_needs(name):
+    """h = ground_clearance_m + clearance_per_lean_m * tan(lean), tan = |a_h| / g at lift-off, capped
+    at tan(tilt_max); the fixed point the same to its Q16 resolution."""
+    p = default_asmc_params(0.5)
+    h0, c, g = p.ground_clearance_m, p.clearance_per_lean_m, p.pos.g_m_s2
+    assert c > 0.0
+    assert _clearance_after_liftoff(name, 0.0) == pytest.approx(h0, abs=2e-5)
+    assert _clearance_after_liftoff(name, 0.3 * g) == pytest.approx(h0 + 0.3 * c, abs=2e-5)
+    tan_max = math.tan(make_controller("asmc", 0.5).p.pos.tilt_max_rad)
+    assert _clearance_after_liftoff(name, 3.0 * g) == pytest.approx(h0 + tan_max * c, abs=2e-5)
