@@ -94,21 +94,25 @@ def test_yaw_gate_skips_a_spike_and_follows_a_persistent_change_float_and_fixed_
     """The yaw torque observer's innovation gate: a one-step jump of the estimate beyond 4 boxes x
     the filter gain (a touchdown's yaw-rate spike) is not taken; a change that persists is taken
     after yaw_gate_max_steps held steps and followed from then on; below the gate nothing is held.
-    The integer gate (asmc_fixed) makes the same decisions on the same numbers."""
+    With the order-2 Q filter the gate tests the first stage (d_mid, gain of tau / 2) and holds
+    both stages. The integer gate (asmc_fixed) makes the same decisions on the same numbers."""
     from firmware_py.lib.control import asmc_fixed_obs as ob
-    from firmware_py.lib.control.asmc import lp_gain
+    from firmware_py.lib.control.asmc import att_dist_gain
 
     ctl, o, dt = make_controller("asmc"), ObserverParams(), 1.0 / 400.0
+    assert o.att_dist_order == 2
     ctl.tobs = TransObsState(mass_liftoff_kg=0.5)  # bound scale 1: box = 100 rad/s^2 x J_design,z
     box = ctl.p.att.izz_kg_m2 * o.att_dist_max_rad_s2
-    gate = lp_gain(dt, o.tau_att_dist_s) * o.yaw_gate_boxes * box
+    gate = att_dist_gain(dt, o.tau_att_dist_s, 2) * o.yaw_gate_boxes * box
     oq = ob.quantize_observers(o, ctl.p.att)
     rq = ob.obs_rate_constants(o, dt)
     jz_q, one = int(round(ctl.p.att.izz_kg_m2 * 2 ** 30)), 1 << 24
 
     def both(old, new, n_fixed):
-        ctl.aobs = AttObsState(d_hat=(0.0, 0.0, old))
-        d = ctl._yaw_gate(AttObsState(d_hat=(0.0, 0.0, new)), 1.0, dt).d_hat[2]
+        ctl.aobs = AttObsState(d_hat=(0.0, 0.0, -old), d_mid=(0.0, 0.0, old))
+        out = ctl._yaw_gate(AttObsState(d_hat=(0.0, 0.0, 2.0 * new), d_mid=(0.0, 0.0, new)), 1.0, dt)
+        d = out.d_mid[2]
+        assert out.d_hat[2] == (2.0 * new if d == new else -old)  # both stages held, or neither
         dq, n_fixed = ob.yaw_gate_q(int(old * 2 ** 24), int(new * 2 ** 24), one, jz_q, one, oq, rq, n_fixed)
         assert (d == new) == (dq == int(new * 2 ** 24)) and ctl._yaw_gated == n_fixed
         return d, n_fixed
@@ -248,15 +252,18 @@ def _first_torque_step(name: str, t_fly_s: float, fast: bool) -> float:
 
 @pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
 def test_torque_observer_runs_at_its_lift_off_rate_only_inside_the_window(name):
-    """The torque estimate's gain is 1 - exp(-dt/tau_att_dist_liftoff_s) for att_fast_window_s after
-    the declared lift-off and 1 - exp(-dt/tau_att_dist_s) after it; the fixed point (Q30 gains,
-    microsecond window) the same to its resolution."""
-    from firmware_py.lib.control.asmc import lp_gain
+    """Each stage of the torque estimate's Q filter has the gain 1 - exp(-dt/(tau_att_dist_liftoff_s
+    / 2)) for att_fast_window_s after the declared lift-off and 1 - exp(-dt/(tau_att_dist_s / 2))
+    after it (order 2: the first step from rest moves the estimate by the square of that gain);
+    the fixed point (Q30 gains, microsecond window) the same to its resolution."""
+    from firmware_py.lib.control.asmc import att_dist_gain
 
     o, dt = ObserverParams(), 1.0 / 400.0
-    assert 0.0 < o.tau_att_dist_liftoff_s < o.tau_att_dist_s
-    ratio = lp_gain(dt, o.tau_att_dist_liftoff_s) / lp_gain(dt, o.tau_att_dist_s)
+    assert 0.0 < o.tau_att_dist_liftoff_s < o.tau_att_dist_s and o.att_dist_order == 2
+    ratio = (att_dist_gain(dt, o.tau_att_dist_liftoff_s, 2) / att_dist_gain(dt, o.tau_att_dist_s, 2)) ** 2
     inside_fast, inside_slow = _first_torque_step(name, 0.1, True), _first_torque_step(name, 0.1, False)
-    assert inside_slow > 0.0 and inside_fast / inside_slow == pytest.approx(ratio, rel=1e-4)
+    # the fixed point's resolution: a few Q24 LSBs on a first step of ~1e-4 N m
+    rel = 1e-4 if name == "asmc" else 4 * 2.0 ** -24 / inside_slow
+    assert inside_slow > 0.0 and inside_fast / inside_slow == pytest.approx(ratio, rel=rel)
     after = o.att_fast_window_s + 0.1
     assert _first_torque_step(name, after, True) == _first_torque_step(name, after, False)

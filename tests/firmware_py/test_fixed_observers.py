@@ -109,13 +109,16 @@ def _att_case(rnd, p, pq):
     jd = (p.att.ixx_kg_m2, p.att.iyy_kg_m2, p.att.izz_kg_m2)
     u = tuple(q(jd[i] * k[i] * rnd.uniform(-30.0, 30.0), 24) for i in range(3))
     d = tuple(q(jd[i] * k[i] * rnd.uniform(-20.0, 20.0), 24) for i in range(3))
+    dm = tuple(q(jd[i] * k[i] * rnd.uniform(-20.0, 20.0), 24) for i in range(3))  # order-2 first stage
     fast = tuple(tuple(q(rnd.uniform(-15.0, 15.0), 16) for _ in range(3)) for _ in range(4))
-    return rates, prev, gyro, k, u, d, fast
+    return rates, prev, gyro, k, u, (d, dm), fast
 
 
-def _att_bounds(i, st, s1, rates, prev, gyro, k, p, b, bs, dt, kb=0.0):
+def _att_bounds(i, st, s1, rates, prev, gyro, k, p, b, bs, dt, kb=0.0, b2=None):
     """(O4)-(O6): bounds on d_hat, and on the high-passed a_h, y_h of axis i (``kb``: the
-    projection bound's inertia scale, J_design max(k, kb))."""
+    projection bound's inertia scale, J_design max(k, kb)). ``b2``: the gain of one stage of the
+    order-2 Q filter (None: order 1, gain ``b``); (O4) applies to each stage in turn, the second
+    stage's input error being the first's bound."""
     jd = (p.att.ixx_kg_m2, p.att.iyy_kg_m2, p.att.izz_kg_m2)
     js = [jd[j] * k[j] for j in range(3)]
     dj = [(k[j] + 1) * L30 / 2 for j in range(3)]
@@ -125,13 +128,20 @@ def _att_bounds(i, st, s1, rates, prev, gyro, k, p, b, bs, dt, kb=0.0):
     b_f = 2 * max(dj) * r1 * r2 + L24 / 2 * (r1 + 1) + (abs(gyro) * L30 / 2 + L24 / 2) * r2 + L24 / 2
     ir_om = p.att.rotor_inertia_kg_m2 * gyro
     f = fl_coupling(js, rates, ir_om)
-    resid = js[i] * alpha - st.u_applied[i] - f[i] - st.d_hat[i]
+    meas = js[i] * alpha - st.u_applied[i] - f[i]
     b_res = js[i] * b_al + abs(alpha) * dj[i] + L24 / 2 + b_f
-    b_d = b * b_res + L30 / 2 * abs(resid) + L24 / 2
     am, ah = p.obs.att_dist_max_rad_s2, p.obs.att_dist_max_hyp_rad_s2
     lim = jd[i] * max(am * k[i], ah * kb)
+    b_lim = max(am * (k[i] + 1), ah * (kb + 1)) * L30 / 2 + L24 / 2
+    if b2 is not None:  # first stage d_mid, then d_hat from it
+        b_m = b2 * b_res + L30 / 2 * abs(meas - st.d_mid[i]) + L24 / 2
+        if abs(s1.d_mid[i]) >= lim * (1 - 1e-9):
+            b_m += b_lim
+        b_d = b2 * b_m + L30 / 2 * abs(s1.d_mid[i] - st.d_hat[i]) + L24 / 2
+    else:
+        b_d = b * b_res + L30 / 2 * abs(meas - st.d_hat[i]) + L24 / 2
     if abs(s1.d_hat[i]) >= lim * (1 - 1e-9):
-        b_d += max(am * (k[i] + 1), ah * (kb + 1)) * L30 / 2 + L24 / 2
+        b_d += b_lim
     y = (st.u_applied[i] + f[i]) / jd[i]
     b_y = b_f / jd[i] + abs(st.u_applied[i] + f[i]) * L16 / 2 + L16 / 2
     b_af = b * b_al + L30 / 2 * abs(alpha - st.a_fast[i]) + L16 / 2
@@ -165,20 +175,22 @@ def test_attitude_observer_step_golden():
     o, dt = p.obs, 0.0025
     rc = c._rc(dt)
     b, bs = 1.0 - math.exp(-dt / o.tau_att_dist_s), 1.0 - math.exp(-dt / o.tau_excite_s)
+    assert o.att_dist_order == 2
+    b2 = 1.0 - math.exp(-dt / (o.tau_att_dist_s / 2))  # one stage of the order-2 Q filter
     rnd = random.Random(13)
     learnt = clipped = 0
     for _ in range(600):
-        rates, prev, gyro, k, u, d, fast = _att_case(rnd, p, pq)
+        rates, prev, gyro, k, u, (d, dm), fast = _att_case(rnd, p, pq)
         learn, started = rnd.random() < 0.8, rnd.random() < 0.7
         kb = 0.0 if rnd.random() < 0.5 else fx.to_q(rnd.uniform(0.1, 12.0), 24) * L24  # bound's scale
         st = fl.AttObsState(d_hat=d, rate_prev=prev, u_applied=u, a_fast=fast[0], a_slow=fast[1],
-                            y_fast=fast[2], y_slow=fast[3], hp_started=started)
+                            y_fast=fast[2], y_slow=fast[3], hp_started=started, d_mid=dm)
         s1, k1 = fl.attitude_observer_step(st, _vs(rates=rates, gyro=gyro), k, p.att, o, dt, learn,
                                            bound_scale=kb)
         i3 = lambda v, n: tuple(fx.to_q(x, n) for x in v)  # noqa: E731
         sq = ob.AttObsStateQ(d_hat=i3(d, 24), rate_prev=i3(prev, 16), u_applied=i3(u, 24),
                              a_fast=i3(fast[0], 16), a_slow=i3(fast[1], 16), y_fast=i3(fast[2], 16),
-                             y_slow=i3(fast[3], 16), hp_started=started)
+                             y_slow=i3(fast[3], 16), hp_started=started, d_mid=i3(dm, 24))
         a = pq.att
         ir_om = fx.mul(a.rotor_inertia, fx.to_q(gyro, 16), 22)
         s1q, k1q = ob.attitude_observer_step_q(sq, i3(rates, 16), ir_om, i3(k, 24), (a.ixx, a.iyy, a.izz),
@@ -188,9 +200,9 @@ def test_attitude_observer_step_golden():
         st_b = st._replace(a_slow=st.a_fast, y_slow=st.y_fast) if learn and not started else st
         assert s1q.hp_started == s1.hp_started == (started or learn)
         for i in range(3):
-            b_d, b_ah, b_yh = _att_bounds(i, st_b, s1, rates, prev, gyro, k, p, b, bs, dt, kb)
+            b_d, b_ah, b_yh = _att_bounds(i, st_b, s1, rates, prev, gyro, k, p, b, bs, dt, kb, b2)
             box = p.att.ixx_kg_m2 * max(o.att_dist_max_rad_s2 * k[i], o.att_dist_max_hyp_rad_s2 * kb)
-            clipped += abs(s1.d_hat[i]) >= box * (1 - 1e-9) and i < 2
+            clipped += max(abs(s1.d_hat[i]), abs(s1.d_mid[i])) >= box * (1 - 1e-9) and i < 2
             assert abs(s1q.d_hat[i] * L24 - s1.d_hat[i]) <= b_d, (i, s1q.d_hat[i] * L24, s1.d_hat[i], b_d)
             ah, yh = s1.a_fast[i] - s1.a_slow[i], s1.y_fast[i] - s1.y_slow[i]
             ahq = (s1q.a_fast[i] - s1q.a_slow[i]) * L16
@@ -244,9 +256,7 @@ def test_attitude_observer_scenario_as_the_float():
         rate += (u + 0.01) / j_true * dt
         st = st._replace(u_applied=(u, 0.0, 0.0))
         st, k = fl.attitude_observer_step(st, _vs(rates=(rate, 0.0, 0.0)), k, p.att, p.obs, dt, learn=True)
-        sq = ob.AttObsStateQ(d_hat=sq.d_hat, rate_prev=sq.rate_prev, u_applied=(fx.to_q(u, 24), 0, 0),
-                             a_fast=sq.a_fast, a_slow=sq.a_slow, y_fast=sq.y_fast, y_slow=sq.y_slow,
-                             hp_started=sq.hp_started)
+        sq = replace(sq, u_applied=(fx.to_q(u, 24), 0, 0))
         sq, kq = ob.attitude_observer_step_q(sq, (fx.to_q(rate, 16), 0, 0), 0, kq, (a.ixx, a.iyy, a.izz),
                                              pq.obs, rc.obs, rc.inv_dt, rc.dt, a.k_min, a.k_max, True)
     assert k[0] == pytest.approx(3.0, rel=0.1)

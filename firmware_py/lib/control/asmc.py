@@ -299,7 +299,11 @@ class ObserverParams:
     tau_mass_s: float = 1.0  # in-flight hover-thrust (mass) learning time constant (0 = off)
     mass_ratio_min: float = 0.4  # in flight m_hat in [min, max] * m_liftoff (projection)
     mass_ratio_max: float = 2.5
-    tau_att_dist_s: float = 0.03  # attitude observer time constant
+    tau_att_dist_s: float = 0.03  # attitude observer time constant (the mean delay of its Q filter)
+    # order of the torque observer's Q filter (docs/control.md, "The torque observer's noise"):
+    # 2 = two first-order stages of tau / 2 each (same mean delay, the gyro noise rolled off at
+    # high frequency); 1 = one stage of tau (a rate feedback of J / tau on the gyro noise)
+    att_dist_order: int = 2
     # projection of the torque estimate (docs/control.md, "The torque observer's box"):
     # |d_hat| <= J_design * max(att_dist_max * k, att_dist_max_hyp * m_lift / m_design) per axis
     att_dist_max_rad_s2: float = 100.0  # of the estimated inertia J_design k
@@ -405,6 +409,12 @@ class AttObsState(NamedTuple):
     y_fast: tuple[float, float, float] = (0.0, 0.0, 0.0)  # LP(u + f), per unit design inertia
     y_slow: tuple[float, float, float] = (0.0, 0.0, 0.0)
     hp_started: bool = False  # the high-passes have restarted (the first learning step)
+    d_mid: tuple[float, float, float] = (0.0, 0.0, 0.0)  # first stage of the order-2 Q filter
+
+
+def att_dist_gain(dt_s: float, tau_s: float, order: int) -> float:
+    """Gain of one stage of the torque observer's Q filter: ``order`` stages of ``tau_s / order``."""
+    return lp_gain(dt_s, tau_s / order) if order > 1 else lp_gain(dt_s, tau_s)
 
 
 def attitude_observer_step(
@@ -419,7 +429,9 @@ def attitude_observer_step(
     scale the airframe can have, m_lift / m_design (the projection box of d_hat is ``J_design *
     max(att_dist_max_rad_s2 * k, att_dist_max_hyp_rad_s2 * bound_scale)``: not set by the current
     estimate alone). ``tau_dist_s``: the torque estimate's time constant this step (0: tau_att_dist_s;
-    the inertia learning's filters keep tau_att_dist_s). Returns the state and the scale."""
+    the inertia learning's filters keep tau_att_dist_s). With ``att_dist_order`` 2 the estimate is
+    the second of two first-order stages of tau / 2 (both projected onto the box), ``d_mid`` the
+    first. Returns the state and the scale."""
     rate = state.euler_rate_rad_s
     if st.rate_prev is None:
         return st._replace(rate_prev=rate), inertia_scale
@@ -433,10 +445,11 @@ def attitude_observer_step(
     if learn and not st.hp_started:
         st = st._replace(a_slow=st.a_fast, y_slow=st.y_fast, hp_started=True)
     bf, bs = lp_gain(dt_s, o.tau_att_dist_s), lp_gain(dt_s, o.tau_excite_s)
-    bd = lp_gain(dt_s, tau_dist_s) if tau_dist_s > 0.0 else bf  # the torque estimate's gain
-    d_new, af, as_, yf, ys, k_new = [], [], [], [], [], []
+    two = o.att_dist_order > 1
+    bd = att_dist_gain(dt_s, tau_dist_s or o.tau_att_dist_s, o.att_dist_order)  # one stage's gain
+    d_new, m_new, af, as_, yf, ys, k_new = [], [], [], [], [], [], []
     # the loop's invariants as locals (every inner step; the same values, the same arithmetic)
-    r_prev, dh = st.rate_prev, st.d_hat
+    r_prev, dh, dm = st.rate_prev, st.d_hat, st.d_mid
     a_fast, a_slow, y_fast, y_slow = st.a_fast, st.a_slow, st.y_fast, st.y_slow
     dist_max, dist_hyp = o.att_dist_max_rad_s2, o.att_dist_max_hyp_rad_s2 * bound_scale
     emin, gam, k_lo, k_hi = o.excite_min_rad_s2, o.gamma_inertia_1_s, p.inertia_min_ratio, p.inertia_max_ratio
@@ -447,7 +460,14 @@ def attitude_observer_step(
         ji = jdi * ki
         lim = jdi * max(dist_max * ki, dist_hyp)
         ui, fi, dhi = u[i], f[i], dh[i]
-        d_new.append(clamp(dhi + bd * (ji * alpha - ui - fi - dhi), -lim, lim))
+        resid = ji * alpha - ui - fi
+        if two:
+            mi = clamp(dm[i] + bd * (resid - dm[i]), -lim, lim)
+            m_new.append(mi)
+            d_new.append(clamp(dhi + bd * (mi - dhi), -lim, lim))
+        else:
+            m_new.append(dm[i])
+            d_new.append(clamp(dhi + bd * (resid - dhi), -lim, lim))
         y = (ui + fi) / jdi
         a_f = a_fast[i] + bf * (alpha - a_fast[i])
         y_f = y_fast[i] + bf * (y - y_fast[i])
@@ -465,7 +485,8 @@ def attitude_observer_step(
         af.append(a_f), as_.append(a_s), yf.append(y_f), ys.append(y_s), k_new.append(ki)
     new = AttObsState(d_hat=(d_new[0], d_new[1], d_new[2]), rate_prev=rate, u_applied=u,
                       a_fast=(af[0], af[1], af[2]), a_slow=(as_[0], as_[1], as_[2]),
-                      y_fast=(yf[0], yf[1], yf[2]), y_slow=(ys[0], ys[1], ys[2]), hp_started=st.hp_started)
+                      y_fast=(yf[0], yf[1], yf[2]), y_slow=(ys[0], ys[1], ys[2]), hp_started=st.hp_started,
+                      d_mid=(m_new[0], m_new[1], m_new[2]))
     return new, (k_new[0], k_new[1], k_new[2])
 
 
@@ -698,19 +719,28 @@ class AsmcController:
                                             adapt=not self.hold_adaptation, sat_flags=self.sat)
         # the rotors' thrust over the next step (rotor-lag model of U1), for the observer
         self.thrust_est_n += lp_gain(dt_s, self.p.motor_tau_s) * (out.thrust_n - self.thrust_est_n)
-        # rate feed-forward from the setpoint sequence, used to interpolate in the inner loop
+        # rate feed-forward, used to interpolate in the inner loop: the rate of the attitude that
+        # the reference alone asks for (m_hat (a_ref - g e_z)), not of the setpoint, whose
+        # feedback part carries the position/velocity noise (docs/control.md, "The rate feed-forward")
+        sp_ff = self._ff_attitude(ref)
         if self._prev_sp is not None:
-            rr = (out.roll_rad - self._prev_sp[0]) / dt_s
-            pr = (out.pitch_rad - self._prev_sp[1]) / dt_s
+            rr = (sp_ff[0] - self._prev_sp[0]) / dt_s
+            pr = (sp_ff[1] - self._prev_sp[1]) / dt_s
             a = 0.5
             self._rate_ff = (a * self._rate_ff[0] + (1 - a) * rr, a * self._rate_ff[1] + (1 - a) * pr)
-        self._prev_sp = (out.roll_rad, out.pitch_rad)
+        self._prev_sp = sp_ff
         self._sp_time_s = state.time_s
         self.setpoint = AttitudeSetpoint(
             roll_rad=out.roll_rad, pitch_rad=out.pitch_rad, yaw_rad=ref.yaw_rad,
             roll_rate_rad_s=self._rate_ff[0], pitch_rate_rad_s=self._rate_ff[1],
             yaw_rate_rad_s=ref.yaw_rate_rad_s, thrust_n=out.thrust_n,
         )
+
+    def _ff_attitude(self, ref: PositionReference) -> tuple[float, float]:
+        """Roll and pitch [rad] of the reference's thrust direction m_hat (a_ref - g e_z)."""
+        m, ra, pp = self.pos_state.mass_hat_kg, ref.acc_ned_m_s2, self.p.pos
+        return attitude_from_force(m * ra[0], m * ra[1], min(m * (ra[2] - pp.g_m_s2), -pp.thrust_min_n),
+                                   ref.yaw_rad)
 
     def _lifted(self, climb_m_s: float, a_up_m_s2: float, dt_s: float) -> bool:
         """Lift-off test. Without the observers: climb rate OR climb acceleration above its
@@ -806,9 +836,11 @@ class AsmcController:
                 k = at.inertia_scale
                 if not (self.hold_adaptation or sat.roll_pitch or sat.thrust_upper):
                     # only the yaw torque was reduced: roll and pitch got what was asked
-                    aobs = aobs._replace(d_hat=(aobs.d_hat[0], aobs.d_hat[1], self.aobs.d_hat[2]))
+                    old_d, old_m = self.aobs.d_hat, self.aobs.d_mid
+                    aobs = aobs._replace(d_hat=(aobs.d_hat[0], aobs.d_hat[1], old_d[2]),
+                                         d_mid=(aobs.d_mid[0], aobs.d_mid[1], old_m[2]))
                 else:
-                    aobs = aobs._replace(d_hat=self.aobs.d_hat)
+                    aobs = aobs._replace(d_hat=self.aobs.d_hat, d_mid=self.aobs.d_mid)
             self.aobs = aobs
             dh = aobs.d_hat
             self.att_state = at._replace(roll=at.roll._replace(d_hat=dh[0]),
@@ -828,18 +860,21 @@ class AsmcController:
         gate (a touchdown's rate spike), unless it has for ``yaw_gate_max_steps`` steps in a row.
         ``tau_s``: the torque observer's time constant this step (0: ``tau_att_dist_s``)."""
         o = self.p.obs
-        old = self.aobs.d_hat[2]
-        new = aobs.d_hat[2]
+        # the first stage of the Q filter is the one that sees a spike of the residual (order 2)
+        two = o.att_dist_order > 1
+        old = (self.aobs.d_mid if two else self.aobs.d_hat)[2]
+        new = (aobs.d_mid if two else aobs.d_hat)[2]
         bound = self.tobs.mass_liftoff_kg / self.p.design_mass_kg
         box = self.p.att.izz_kg_m2 * max(o.att_dist_max_rad_s2 * k_yaw, o.att_dist_max_hyp_rad_s2 * bound)
-        if abs(new - old) <= lp_gain(dt_s, tau_s or o.tau_att_dist_s) * o.yaw_gate_boxes * box:
+        gain = att_dist_gain(dt_s, tau_s or o.tau_att_dist_s, o.att_dist_order)
+        if abs(new - old) <= gain * o.yaw_gate_boxes * box:
             self._yaw_gated = 0
             return aobs
         if self._yaw_gated >= o.yaw_gate_max_steps:  # persistent: followed until inside again
             return aobs
         self._yaw_gated += 1
-        d = aobs.d_hat
-        return aobs._replace(d_hat=(d[0], d[1], old))
+        d, m, od, om = aobs.d_hat, aobs.d_mid, self.aobs.d_hat, self.aobs.d_mid
+        return aobs._replace(d_hat=(d[0], d[1], od[2]), d_mid=(m[0], m[1], om[2]))
 
     def internals(self) -> dict:
         ps, at = self.pos_state, self.att_state

@@ -571,11 +571,15 @@ class AsmcFixedController:
         # the rotors' thrust over the next step (rotor-lag model of U1, Q24), for the observer
         t24 = sat32(out.thrust << (Q_EST - Q_KIN))
         self.thrust_est = ob.lp_q(self.thrust_est, t24, rc.lag_gain)
+        # rate feed-forward: of the reference's thrust direction, not of the noisy setpoint (the float's)
+        m, pq = self.pos_state.mass_hat, q.pos
+        sp_ff = attitude_from_force_q(mul(m, racc[0], Q_MASS), mul(m, racc[1], Q_MASS),
+                                      min(mul(m, sub(racc[2], pq.g), Q_MASS), -pq.thrust_min), yaw_ref)
         if self._prev_sp is not None:
-            rr = mul(sub(out.roll, self._prev_sp[0]), rc.inv_dt, Q_KIN)
-            pr = mul(sub(out.pitch, self._prev_sp[1]), rc.inv_dt, Q_KIN)
+            rr = mul(sub(sp_ff[0], self._prev_sp[0]), rc.inv_dt, Q_KIN)
+            pr = mul(sub(sp_ff[1], self._prev_sp[1]), rc.inv_dt, Q_KIN)
             self._rate_ff = (rshift(self._rate_ff[0] + rr, 1), rshift(self._rate_ff[1] + pr, 1))
-        self._prev_sp = (out.roll, out.pitch)
+        self._prev_sp = sp_ff
         self._sp_time_us = t_us
         self._set_sp(out.roll, out.pitch, yaw_ref, self._rate_ff[0], self._rate_ff[1], yaw_rate, out.thrust)
 
@@ -631,7 +635,8 @@ class AsmcFixedController:
         q, s, at = self.q, self.sat, self.att_state
         frozen = self.hold_adaptation or s.roll_pitch or s.thrust_upper or s.yaw
         t_fly = _us_diff(t_us, self._liftoff_us)
-        b_d = rc.obs.b_att_lift if q.obs.fast_window_us > 0 and t_fly < q.obs.fast_window_us else rc.obs.b_att
+        fast = q.obs.fast_window_us > 0 and t_fly < q.obs.fast_window_us
+        b_d = rc.obs.b_att_lift if fast else rc.obs.b_att_d
         a = q.att
         ir_om = mul(a.rotor_inertia, gyro, Q_INERTIA + Q_KIN - Q_EST)
         aobs, k = ob.attitude_observer_step_q(self.aobs, rates, ir_om, (at.kx, at.ky, at.kz),
@@ -640,17 +645,18 @@ class AsmcFixedController:
                                               not frozen and t_fly > q.obs.learn_delay_us,
                                               self._bound_k, b_d)
         if q.obs.yaw_gate > 0:
-            dz, self._yaw_gated = ob.yaw_gate_q(self.aobs.d_hat[2], aobs.d_hat[2], at.kz, a.izz,
+            two = q.obs.att_dist_order > 1  # the gate tests the stage that sees the residual first
+            old, new = (self.aobs.d_mid[2], aobs.d_mid[2]) if two else (self.aobs.d_hat[2], aobs.d_hat[2])
+            dz, self._yaw_gated = ob.yaw_gate_q(old, new, at.kz, a.izz,
                                                 self._bound_k, q.obs, rc.obs, self._yaw_gated, b_d)
-            if dz != aobs.d_hat[2]:
-                aobs = replace(aobs, d_hat=(aobs.d_hat[0], aobs.d_hat[1], dz))
+            if dz != new:
+                aobs = replace(aobs, d_hat=(aobs.d_hat[0], aobs.d_hat[1], self.aobs.d_hat[2]),
+                               d_mid=(aobs.d_mid[0], aobs.d_mid[1], self.aobs.d_mid[2]))
         if frozen:  # keep the estimates (only yaw's if only yaw saturated), follow the signals
-            d_old, d_new = self.aobs.d_hat, aobs.d_hat
+            d_old, d_new, m_old, m_new = self.aobs.d_hat, aobs.d_hat, self.aobs.d_mid, aobs.d_mid
             yaw_only = not (self.hold_adaptation or s.roll_pitch or s.thrust_upper)
-            aobs = ob.AttObsStateQ(d_hat=(d_new[0], d_new[1], d_old[2]) if yaw_only else d_old,
-                                   rate_prev=aobs.rate_prev, u_applied=aobs.u_applied, a_fast=aobs.a_fast,
-                                   a_slow=aobs.a_slow, y_fast=aobs.y_fast, y_slow=aobs.y_slow,
-                                   hp_started=aobs.hp_started)
+            aobs = replace(aobs, d_hat=(d_new[0], d_new[1], d_old[2]) if yaw_only else d_old,
+                           d_mid=(m_new[0], m_new[1], m_old[2]) if yaw_only else m_old)
             k = (at.kx, at.ky, at.kz)
         self.aobs = aobs
         d = aobs.d_hat

@@ -24,7 +24,7 @@ No float in any ``*_q`` function or in :meth:`LiftoffTestQ.step`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 from firmware_py.lib.control import fixed as fx
 from firmware_py.lib.control.asmc import AttitudeParams, ObserverParams
@@ -83,6 +83,7 @@ class ObserverParamsQ:
     yaw_gate: int = 0  # Q16, the yaw torque observer's innovation gate in boxes (0 off)
     yaw_gate_max: int = 0  # inner steps in a row the gate may hold
     fast_window_us: int = 0  # the torque estimate's lift-off gain b_att_lift applies this long (0 off)
+    att_dist_order: int = 1  # stages of the torque observer's Q filter (1 or 2), each of tau / order
 
 
 def quantize_observers(o: ObserverParams, att: AttitudeParams) -> ObserverParamsQ:
@@ -98,6 +99,8 @@ def quantize_observers(o: ObserverParams, att: AttitudeParams) -> ObserverParams
                     ("tau_mass_s", o.tau_mass_s)):
         if not v >= 0.0:
             raise ValueError(f"asmc_fixed: obs.{name} must be >= 0, got {v!r}")
+    if o.att_dist_order not in (1, 2):
+        raise ValueError(f"asmc_fixed: obs.att_dist_order must be 1 or 2, got {o.att_dist_order!r}")
     em = c("obs.excite_min_rad_s2", o.excite_min_rad_s2, Q_KIN)
     if em <= 0:
         raise ValueError(f"asmc_fixed: obs.excite_min_rad_s2 must be > 0, got {o.excite_min_rad_s2!r}")
@@ -128,6 +131,7 @@ def quantize_observers(o: ObserverParams, att: AttitudeParams) -> ObserverParams
         lo_climb_cap=c("obs.liftoff_climb_cap_m_s", o.liftoff_climb_cap_m_s, Q_LO),
         yaw_gate=c("obs.yaw_gate_boxes", o.yaw_gate_boxes, Q_KIN), yaw_gate_max=int(o.yaw_gate_max_steps),
         fast_window_us=us("att_fast_window_s", o.att_fast_window_s) if o.tau_att_dist_liftoff_s > 0.0 else 0,
+        att_dist_order=int(o.att_dist_order),
     )
 
 
@@ -142,16 +146,19 @@ class ObsRates:
     b_excite: int  # slow filters of the inertia learning (tau_excite_s)
     b_liftoff: int  # lift-off test filters (liftoff_tau_s)
     dt_us: int
-    b_att_lift: int = 0  # the torque estimate's gain after lift-off (tau_att_dist_liftoff_s; 0: b_att)
+    b_att_lift: int = 0  # a torque-estimate stage's gain after lift-off (tau_att_dist_liftoff_s / order)
+    b_att_d: int = 0  # a torque-estimate stage's gain (tau_att_dist_s / att_dist_order; 0: b_att)
 
 
 def obs_rate_constants(o: ObserverParams, dt_s: float) -> ObsRates:
     def b(tau: float) -> int:
         return fx.to_q_checked("1 - exp(-dt/tau)", 1.0 - math.exp(-dt_s / tau) if tau > 0.0 else 1.0, Q_UNIT)
 
+    n = o.att_dist_order if o.att_dist_order > 1 else 1  # the stages of the torque estimate's Q filter
     return ObsRates(b_dist=b(o.tau_dist_s), b_mass=b(o.tau_mass_s), b_att=b(o.tau_att_dist_s),
                     b_excite=b(o.tau_excite_s), b_liftoff=b(o.liftoff_tau_s), dt_us=int(round(dt_s * 1e6)),
-                    b_att_lift=b(o.tau_att_dist_liftoff_s) if o.tau_att_dist_liftoff_s > 0.0 else 0)
+                    b_att_lift=b(o.tau_att_dist_liftoff_s / n) if o.tau_att_dist_liftoff_s > 0.0 else 0,
+                    b_att_d=b(o.tau_att_dist_s / n))
 
 
 def lp_q(y: int, x: int, b: int) -> int:
@@ -228,6 +235,7 @@ class AttObsStateQ:
     y_fast: tuple[int, int, int] = (0, 0, 0)  # Q16 rad/s^2, LP((u + f) / J_design)
     y_slow: tuple[int, int, int] = (0, 0, 0)
     hp_started: bool = False  # the excitation high-passes have restarted (first learning step)
+    d_mid: tuple[int, int, int] = (0, 0, 0)  # Q24 N m, first stage of the order-2 Q filter
 
 
 def inertia_learn_q(k: int, ah: int, yh: int, o: ObserverParamsQ, k_min: int, k_max: int, dt: int) -> int:
@@ -255,14 +263,19 @@ def _admissible(ah: int, yh: int, k_min: int, k_max: int) -> bool:
 def _att_obs_axis_q(i: int, st: AttObsStateQ, alpha: int, ji: int, jb: int, f: int, k: int,
                     o: ObserverParamsQ, r: ObsRates, learn: bool, k_min: int, k_max: int,
                     dt: int, b_d: int) -> tuple[int, ...]:
-    """One axis: (d_hat, a_fast, a_slow, y_fast, y_slow, k); ``jb`` (Q30) the largest-hypothesis
-    inertia J_design k_bound of the projection box; ``b_d`` (Q30) the torque estimate's gain."""
+    """One axis: (d_hat, a_fast, a_slow, y_fast, y_slow, k, d_mid); ``jb`` (Q30) the largest-hypothesis
+    inertia J_design k_bound of the projection box; ``b_d`` (Q30) a torque-estimate stage's gain
+    (order 2: the first stage d_mid, then d_hat, each projected)."""
     u = st.u_applied[i]
     lim = mul(o.att_dist_max, ji, Q_KIN + Q_INERTIA - Q_EST)  # Q24 N m
     lim_h = mul(o.att_dist_max_hyp, jb, Q_KIN + Q_INERTIA - Q_EST)
     lim = lim if lim > lim_h else lim_h
-    resid = sub(sub(sub(mul(ji, alpha, Q_INERTIA + Q_KIN - Q_EST), u), f), st.d_hat[i])
-    d = fx.clamp(add(st.d_hat[i], mul(b_d, resid, Q_UNIT)), -lim, lim)
+    meas = sub(sub(mul(ji, alpha, Q_INERTIA + Q_KIN - Q_EST), u), f)
+    m = st.d_mid[i]
+    if o.att_dist_order > 1:
+        m = fx.clamp(add(m, mul(b_d, sub(meas, m), Q_UNIT)), -lim, lim)
+        meas = m
+    d = fx.clamp(add(st.d_hat[i], mul(b_d, sub(meas, st.d_hat[i]), Q_UNIT)), -lim, lim)
     y = mul(add(u, f), o.inv_j[i], Q_EST + Q_INV_J - Q_KIN)  # Q16 rad/s^2
     a_f = lp_q(st.a_fast[i], alpha, r.b_att)
     y_f = lp_q(st.y_fast[i], y, r.b_att)
@@ -273,20 +286,21 @@ def _att_obs_axis_q(i: int, st: AttObsStateQ, alpha: int, ji: int, jb: int, f: i
     if learn and o.gamma_inertia > 0 and (ah > em or ah < -em) and (yh > em or yh < -em) \
             and _admissible(ah, yh, k_min, k_max):
         k = inertia_learn_q(k, ah, yh, o, k_min, k_max, dt)
-    return d, a_f, a_s, y_f, y_s, k
+    return d, a_f, a_s, y_f, y_s, k, m
 
 
 def yaw_gate_q(old: int, new: int, kz: int, jz: int, bound_k: int, o: ObserverParamsQ, r: ObsRates,
                n: int, b_d: int = 0) -> tuple[int, int]:
     """Integer yaw gate (``AsmcController._yaw_gate``): old/new yaw torque estimates Q24 N m, kz
     and bound_k Q24, jz (design) Q30; ``n`` the steps held in a row; ``b_d`` the estimate's gain
-    this step (Q30; 0: ``r.b_att``). Returns (estimate, n)."""
+    this step (Q30; 0: ``r.b_att_d`` or ``r.b_att``). Order 2: old/new are the first stage's (d_mid),
+    the one that sees a spike of the residual. Returns (estimate, n)."""
     sh = Q_KIN + Q_INERTIA - Q_EST
     box = mul(o.att_dist_max, mul(jz, kz, Q_EST), sh)
     box_h = mul(o.att_dist_max_hyp, mul(jz, bound_k, Q_EST), sh)
     box = box if box > box_h else box_h
     step = sub(new, old)
-    if abs(step) <= mul(mul(box, b_d or r.b_att, Q_UNIT), o.yaw_gate, Q_KIN):
+    if abs(step) <= mul(mul(box, b_d or r.b_att_d or r.b_att, Q_UNIT), o.yaw_gate, Q_KIN):
         return new, 0
     if n >= o.yaw_gate_max:  # persistent: followed until inside again
         return new, n
@@ -311,29 +325,28 @@ def attitude_observer_step_q(st: AttObsStateQ, rates: tuple[int, int, int], ir_o
                              b_d: int = 0) -> tuple[AttObsStateQ, tuple[int, int, int]]:
     """Integer ``attitude_observer_step``: rates Q16 rad/s, ir_om Q24, k Q24, jd (design) Q30,
     inv_dt Q16, dt Q31, bound_k (Q24) the largest inertia scale of the projection bound, b_d (Q30)
-    the torque estimate's gain (0: ``r.b_att``). Returns the state and the inertia scales."""
+    a torque-estimate stage's gain (0: ``r.b_att_d`` or ``r.b_att``). Returns the state and the
+    inertia scales."""
     if st.rate_prev is None:
-        return AttObsStateQ(d_hat=st.d_hat, rate_prev=rates, u_applied=st.u_applied, a_fast=st.a_fast,
-                            a_slow=st.a_slow, y_fast=st.y_fast, y_slow=st.y_slow,
-                            hp_started=st.hp_started), k
+        return replace(st, rate_prev=rates), k
     if learn and not st.hp_started:  # restart the high-passes at the operating point
-        st = AttObsStateQ(d_hat=st.d_hat, rate_prev=st.rate_prev, u_applied=st.u_applied, a_fast=st.a_fast,
-                          a_slow=st.a_fast, y_fast=st.y_fast, y_slow=st.y_fast, hp_started=True)
+        st = replace(st, a_slow=st.a_fast, y_slow=st.y_fast, hp_started=True)
     j = (mul(jd[0], k[0], Q_EST), mul(jd[1], k[1], Q_EST), mul(jd[2], k[2], Q_EST))
     f = coupling_q(j, rates, ir_om)
     jb = [mul(jd[i], bound_k, Q_EST) for i in range(3)]
     out = [_att_obs_axis_q(i, st, mul(sub(rates[i], st.rate_prev[i]), inv_dt, Q_KIN), j[i], jb[i], f[i],
-                           k[i], o, r, learn, k_min, k_max, dt, b_d or r.b_att) for i in range(3)]
-    d, af, as_, yf, ys, kn = zip(*out)
+                           k[i], o, r, learn, k_min, k_max, dt, b_d or r.b_att_d or r.b_att)
+           for i in range(3)]
+    d, af, as_, yf, ys, kn, dm = zip(*out)
     return AttObsStateQ(d_hat=d, rate_prev=rates, u_applied=st.u_applied, a_fast=af, a_slow=as_,
-                        y_fast=yf, y_slow=ys, hp_started=st.hp_started), kn
+                        y_fast=yf, y_slow=ys, hp_started=st.hp_started, d_mid=dm), kn
 
 
 def applied_torque_q(st: AttObsStateQ, u: tuple[int, int, int], lag_gain: int) -> AttObsStateQ:
     """The rotor-lag model of the commanded torques (Q24), after the law."""
     ua = st.u_applied
     return AttObsStateQ(d_hat=st.d_hat, rate_prev=st.rate_prev, a_fast=st.a_fast, a_slow=st.a_slow,
-                        y_fast=st.y_fast, y_slow=st.y_slow, hp_started=st.hp_started,
+                        y_fast=st.y_fast, y_slow=st.y_slow, hp_started=st.hp_started, d_mid=st.d_mid,
                         u_applied=(lp_q(ua[0], u[0], lag_gain), lp_q(ua[1], u[1], lag_gain),
                                    lp_q(ua[2], u[2], lag_gain)))
 
