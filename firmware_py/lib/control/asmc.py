@@ -506,6 +506,10 @@ class AsmcParams:
     ground_clearance_m: float = 0.005
     motor_tau_s: float = 0.02  # rotor lag model used to estimate the thrust actually produced
     inertia_from_mass: bool = True  # prior J_hat = J_design * m_hat / m_design at lift-off
+    # rate feed-forward of the setpoint's feedback part (setpoint minus the reference's attitude):
+    # its difference through two first-order stages of this time constant (docs/control.md,
+    # "Noise in the torque demands"); the reference's own part keeps the one-step filter a = 0.5
+    ff_feedback_tau_s: float = 0.04
     obs: ObserverParams = ObserverParams(enabled=False)  # the float controller turns it on
 
 
@@ -625,6 +629,8 @@ class AsmcController:
         self._prev_sp: tuple[float, float] | None = None
         self._sp_time_s = 0.0
         self._rate_ff = (0.0, 0.0)
+        self._ff_fb: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # feedback part's stages
+        self._prev_fb = (0.0, 0.0)
         self._prev_vel_d: float | None = None
         self.tobs = TransObsState()
         self.aobs = AttObsState()
@@ -663,6 +669,7 @@ class AsmcController:
         self.setpoint = AttitudeSetpoint(0.0, 0.0, yaw_rad, thrust_n=thrust_n)
         self._sp_time_s = now_s
         self._rate_ff = (0.0, 0.0)
+        self._ff_fb = (0.0, 0.0, 0.0, 0.0)
 
     def start(self) -> None:
         """Arm: begin the spool-up and lift-off phase."""
@@ -719,22 +726,34 @@ class AsmcController:
                                             adapt=not self.hold_adaptation, sat_flags=self.sat)
         # the rotors' thrust over the next step (rotor-lag model of U1), for the observer
         self.thrust_est_n += lp_gain(dt_s, self.p.motor_tau_s) * (out.thrust_n - self.thrust_est_n)
-        # rate feed-forward, used to interpolate in the inner loop: the rate of the attitude that
-        # the reference alone asks for (m_hat (a_ref - g e_z)), not of the setpoint, whose
-        # feedback part carries the position/velocity noise (docs/control.md, "The rate feed-forward")
+        self._rate_feed_forward(out, ref, dt_s)
+        self._sp_time_s = state.time_s
+        ff = self._ff_fb
+        self.setpoint = AttitudeSetpoint(
+            roll_rad=out.roll_rad, pitch_rad=out.pitch_rad, yaw_rad=ref.yaw_rad,
+            roll_rate_rad_s=self._rate_ff[0] + ff[2], pitch_rate_rad_s=self._rate_ff[1] + ff[3],
+            yaw_rate_rad_s=ref.yaw_rate_rad_s, thrust_n=out.thrust_n,
+        )
+
+    def _rate_feed_forward(self, out: PositionOutput, ref: PositionReference, dt_s: float) -> None:
+        """The roll/pitch rate feed-forward [rad/s] the inner loop interpolates with, in two parts
+        (docs/control.md, "Noise in the torque demands"): the rate of the reference's attitude
+        (noise-free; ``_rate_ff``, one-step filter a = 0.5) and the rate of the setpoint's feedback
+        part (position/velocity noise in it: two first-order stages of ``ff_feedback_tau_s``)."""
         sp_ff = self._ff_attitude(ref)
+        fb = (out.roll_rad - sp_ff[0], out.pitch_rad - sp_ff[1])
         if self._prev_sp is not None:
             rr = (sp_ff[0] - self._prev_sp[0]) / dt_s
             pr = (sp_ff[1] - self._prev_sp[1]) / dt_s
             a = 0.5
             self._rate_ff = (a * self._rate_ff[0] + (1 - a) * rr, a * self._rate_ff[1] + (1 - a) * pr)
+            b = lp_gain(dt_s, self.p.ff_feedback_tau_s)
+            r1, p1, r2, p2 = self._ff_fb
+            r1 += b * ((fb[0] - self._prev_fb[0]) / dt_s - r1)
+            p1 += b * ((fb[1] - self._prev_fb[1]) / dt_s - p1)
+            self._ff_fb = (r1, p1, r2 + b * (r1 - r2), p2 + b * (p1 - p2))
         self._prev_sp = sp_ff
-        self._sp_time_s = state.time_s
-        self.setpoint = AttitudeSetpoint(
-            roll_rad=out.roll_rad, pitch_rad=out.pitch_rad, yaw_rad=ref.yaw_rad,
-            roll_rate_rad_s=self._rate_ff[0], pitch_rate_rad_s=self._rate_ff[1],
-            yaw_rate_rad_s=ref.yaw_rate_rad_s, thrust_n=out.thrust_n,
-        )
+        self._prev_fb = fb
 
     def _ff_attitude(self, ref: PositionReference) -> tuple[float, float]:
         """Roll and pitch [rad] of the reference's thrust direction m_hat (a_ref - g e_z)."""

@@ -191,6 +191,7 @@ class RateConstants:
     spool_gain: int
     lag_gain: int
     obs: ob.ObsRates
+    ff_fb_gain: int = 0  # Q30, 1 - exp(-dt/ff_feedback_tau_s): the feedback part's feed-forward stages
 
 
 def rate_constants(p: AsmcParams, dt_s: float) -> RateConstants:
@@ -199,11 +200,13 @@ def rate_constants(p: AsmcParams, dt_s: float) -> RateConstants:
         raise ValueError(f"asmc_fixed: loop period dt_s must be in (0, 0.5) s, got {dt_s!r}")
     g = math.exp(p.spool_rate_1_s * dt_s)
     lag = 1.0 - math.exp(-dt_s / p.motor_tau_s) if p.motor_tau_s > 0 else 1.0
+    ff = 1.0 - math.exp(-dt_s / p.ff_feedback_tau_s) if p.ff_feedback_tau_s > 0 else 1.0
     c = fx.to_q_checked
     return RateConstants(dt=c("dt_s", dt_s, Q_DT), inv_dt=c("1/dt_s", 1.0 / dt_s, Q_KIN),
                          spool_gain=c("exp(spool_rate_1_s * dt_s)", g, Q_UNIT),
                          lag_gain=c("1 - exp(-dt/motor_tau_s)", lag, Q_UNIT),
-                         obs=ob.obs_rate_constants(p.obs, dt_s))
+                         obs=ob.obs_rate_constants(p.obs, dt_s),
+                         ff_fb_gain=c("1 - exp(-dt/ff_feedback_tau_s)", ff, Q_UNIT))
 
 
 # --------------------------------------------------------------------------- integer laws
@@ -434,6 +437,7 @@ class AsmcFixedController:
         self._set_sp(0, 0, fx.to_q(yaw_rad, Q_KIN), 0, 0, 0, fx.to_q(thrust_n, Q_KIN))
         self._sp_time_us = int(round(now_s * 1e6)) & 0xFFFFFFFF
         self._rate_ff = (0, 0)
+        self._ff_fb = (0, 0, 0, 0)
         self._publish_sp()
 
     def _rc(self, dt_s: float) -> RateConstants:
@@ -462,6 +466,8 @@ class AsmcFixedController:
         self._prev_sp: tuple[int, int] | None = None
         self._sp_time_us = 0
         self._rate_ff = (0, 0)
+        self._ff_fb = (0, 0, 0, 0)  # Q16 rad/s, the feedback part's two stages (roll, pitch, roll, pitch)
+        self._prev_fb = (0, 0)
         self.tobs = ob.TransObsStateQ()
         self.aobs = ob.AttObsStateQ()
         self.lift = ob.LiftoffTestQ()
@@ -571,17 +577,30 @@ class AsmcFixedController:
         # the rotors' thrust over the next step (rotor-lag model of U1, Q24), for the observer
         t24 = sat32(out.thrust << (Q_EST - Q_KIN))
         self.thrust_est = ob.lp_q(self.thrust_est, t24, rc.lag_gain)
-        # rate feed-forward: of the reference's thrust direction, not of the noisy setpoint (the float's)
-        m, pq = self.pos_state.mass_hat, q.pos
+        self._rate_feed_forward(out, racc, yaw_ref, rc)
+        self._sp_time_us = t_us
+        ff = self._ff_fb
+        self._set_sp(out.roll, out.pitch, yaw_ref, add(self._rate_ff[0], ff[2]), add(self._rate_ff[1], ff[3]),
+                     yaw_rate, out.thrust)
+
+    def _rate_feed_forward(self, out: PositionOutputQ, racc, yaw_ref: int, rc: RateConstants) -> None:
+        """``AsmcController._rate_feed_forward`` in integers (Q16 rad, rad/s; force Q16 N): the
+        reference attitude's rate (a = 0.5) and the feedback part's through two stages."""
+        m, pq = self.pos_state.mass_hat, self.q.pos
         sp_ff = attitude_from_force_q(mul(m, racc[0], Q_MASS), mul(m, racc[1], Q_MASS),
                                       min(mul(m, sub(racc[2], pq.g), Q_MASS), -pq.thrust_min), yaw_ref)
+        fb = (sub(out.roll, sp_ff[0]), sub(out.pitch, sp_ff[1]))
         if self._prev_sp is not None:
             rr = mul(sub(sp_ff[0], self._prev_sp[0]), rc.inv_dt, Q_KIN)
             pr = mul(sub(sp_ff[1], self._prev_sp[1]), rc.inv_dt, Q_KIN)
             self._rate_ff = (rshift(self._rate_ff[0] + rr, 1), rshift(self._rate_ff[1] + pr, 1))
+            b = rc.ff_fb_gain
+            r1, p1, r2, p2 = self._ff_fb
+            r1 = ob.lp_q(r1, mul(sub(fb[0], self._prev_fb[0]), rc.inv_dt, Q_KIN), b)
+            p1 = ob.lp_q(p1, mul(sub(fb[1], self._prev_fb[1]), rc.inv_dt, Q_KIN), b)
+            self._ff_fb = (r1, p1, ob.lp_q(r2, r1, b), ob.lp_q(p2, p1, b))
         self._prev_sp = sp_ff
-        self._sp_time_us = t_us
-        self._set_sp(out.roll, out.pitch, yaw_ref, self._rate_ff[0], self._rate_ff[1], yaw_rate, out.thrust)
+        self._prev_fb = fb
 
     def _liftoff(self, pos, acc, t_us: int) -> None:
         """m_hat = T / (g + climb acceleration), d_hat_xy = m_hat a_xy (integer); with the
