@@ -267,3 +267,85 @@ def test_torque_observer_runs_at_its_lift_off_rate_only_inside_the_window(name):
     assert inside_slow > 0.0 and inside_fast / inside_slow == pytest.approx(ratio, rel=rel)
     after = o.att_fast_window_s + 0.1
     assert _first_torque_step(name, after, True) == _first_torque_step(name, after, False)
+
+
+def _ff_rates(name: str, noise: bool, jerk_y_m_s3: float, seconds: float = 2.0):
+    """Outer steps after lift-off with white position/velocity noise (1 cm, 2 cm/s) or none, the
+    reference's y acceleration ramping at ``jerk_y_m_s3``: (setpoint roll rates, setpoint rolls,
+    the controller)."""
+    ctl = make_controller(name)
+    t0 = _lifted_off(ctl) + 0.01
+    rnd = random.Random(5)
+    rates, rolls = [], []
+    for k in range(int(seconds * 100)):
+        t = k * 0.01
+
+        def w(s):
+            return tuple(rnd.gauss(0.0, s) for _ in range(3)) if noise else (0.0, 0.0, 0.0)
+        j = jerk_y_m_s3
+        ref = PositionReference(pos_ned_m=(0.0, j * t ** 3 / 6.0, -1.0),
+                                vel_ned_m_s=(0.0, 0.5 * j * t * t, 0.0), acc_ned_m_s2=(0.0, j * t, 0.0))
+        p, v = w(0.01), w(0.02)
+        st = VehicleState(time_s=t0 + t, pos_ned_m=(p[0], ref.pos_ned_m[1] + p[1], -1.0 + p[2]),
+                          vel_ned_m_s=(v[0], ref.vel_ned_m_s[1] + v[1], v[2]), euler_rad=(0.0, 0.0, 0.0),
+                          euler_rate_rad_s=(0.0, 0.0, 0.0), accel_ned_m_s2=(0.0, 0.0, 0.0))
+        ctl.update_position(st, ref, 0.01)
+        rates.append(ctl.setpoint.roll_rate_rad_s)
+        rolls.append(ctl.setpoint.roll_rad)
+    return rates, rolls, ctl
+
+
+@pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
+def test_rate_feed_forward_follows_the_reference_and_filters_the_feedback_noise(name):
+    """docs/control.md, "Noise in the torque demands": the roll-rate feed-forward is the rate of
+    the reference's attitude (a reference whose acceleration ramps gives the ramp's roll rate)
+    plus the setpoint feedback part's rate through two 40 ms stages; on white position/velocity
+    noise its step-to-step change is a small fraction of what the one-step difference of the
+    setpoint (the former feed-forward) gives on the same noise."""
+    rates, rolls, _ = _ff_rates(name, True, 0.0)
+    old_ff, old = [], 0.0
+    for i in range(1, len(rolls)):  # the former feed-forward: (delta setpoint)/dt, a = 0.5
+        old = 0.5 * old + 0.5 * (rolls[i] - rolls[i - 1]) / 0.01
+        old_ff.append(old)
+    tv_new = sum(abs(b - a) for a, b in zip(rates[50:], rates[51:]))
+    tv_old = sum(abs(b - a) for a, b in zip(old_ff[50:], old_ff[51:]))
+    assert tv_old > 0.0 and tv_new < 0.15 * tv_old, (tv_new, tv_old)
+    # noise-free, the reference's acceleration ramping at 0.5 m/s^3 along y: the reference part of
+    # the feed-forward is the rate of atan(a_y / g), 0.5/g /(1 + (a_y/g)^2) rad/s, one step late
+    _, _, ctl = _ff_rates(name, False, 0.5)
+    a_y = 0.5 * 1.99
+    ff = ctl._rate_ff[0] * (2.0 ** -16 if name == "asmc_fixed" else 1.0)
+    assert ff == pytest.approx((0.5 / 9.81) / (1.0 + (a_y / 9.81) ** 2), rel=0.02)
+
+
+def _torque_estimate_on_noise(order: int) -> tuple[float, float]:
+    """A constant 0.01 N m about x, no input, white rate noise 0.01 rad/s for 5 s then none:
+    (TV of the roll torque estimate during the noise, the estimate at the end)."""
+    from dataclasses import replace as dc_replace
+
+    o, dt = dc_replace(ObserverParams(), att_dist_order=order), 1.0 / 400.0
+    p = make_controller("asmc").p.att
+    rnd = random.Random(3)
+    st, k, rate, tv, prev = AttObsState(), (1.0, 1.0, 1.0), 0.0, 0.0, 0.0
+    for n in range(4000):
+        rate += 0.01 / p.ixx_kg_m2 * dt
+        meas = rate + rnd.gauss(0.0, 0.01) if n < 2000 else rate
+        vs = VehicleState(time_s=n * dt, pos_ned_m=(0.0, 0.0, 0.0), vel_ned_m_s=(0.0, 0.0, 0.0),
+                          euler_rad=(0.0, 0.0, 0.0), euler_rate_rad_s=(meas, 0.0, 0.0),
+                          accel_ned_m_s2=(0.0, 0.0, 0.0))
+        st, k = attitude_observer_step(st, vs, k, p, o, dt, learn=False)
+        if 100 <= n < 2000:
+            tv += abs(st.d_hat[0] - prev)
+        prev = st.d_hat[0]
+    return tv, st.d_hat[0]
+
+
+def test_torque_observer_order_two_rolls_off_the_gyro_noise_and_keeps_a_constant_torque():
+    """docs/control.md, "Noise in the torque demands": the order-2 Q filter (two stages of tau/2,
+    the default) moves its estimate on white rate noise by a fraction of order 1's (whose gain on
+    the noise is J/tau up to the Nyquist frequency), and both estimate a constant torque exactly."""
+    assert ObserverParams().att_dist_order == 2
+    tv1, d1 = _torque_estimate_on_noise(1)
+    tv2, d2 = _torque_estimate_on_noise(2)
+    assert d1 == pytest.approx(0.01, rel=1e-3) and d2 == pytest.approx(0.01, rel=1e-3)
+    assert tv2 < 0.35 * tv1, (tv2, tv1)
