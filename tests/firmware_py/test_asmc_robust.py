@@ -90,29 +90,35 @@ def test_torque_observer_box_holds_a_heavy_vehicles_weak_rotor_torque_with_a_sma
     assert abs(rate) < 0.05 and rate0 > 2.0  # ... and the vehicle keeps rolling (8 rad/s^2 left)
 
 
-def test_yaw_gate_skips_a_spike_and_follows_a_persistent_change_float_and_fixed_alike():
+@pytest.mark.parametrize("order", [1, 2])
+def test_yaw_gate_skips_a_spike_and_follows_a_persistent_change_float_and_fixed_alike(order):
     """The yaw torque observer's innovation gate: a one-step jump of the estimate beyond 4 boxes x
     the filter gain (a touchdown's yaw-rate spike) is not taken; a change that persists is taken
     after yaw_gate_max_steps held steps and followed from then on; below the gate nothing is held.
     With the order-2 Q filter the gate tests the first stage (d_mid, gain of tau / 2) and holds
-    both stages. The integer gate (asmc_fixed) makes the same decisions on the same numbers."""
+    both stages (both orders here, the stages set alike). The integer gate (asmc_fixed) makes the
+    same decisions on the same numbers."""
+    from dataclasses import replace as dc_replace
+
     from firmware_py.lib.control import asmc_fixed_obs as ob
     from firmware_py.lib.control.asmc import att_dist_gain
 
-    ctl, o, dt = make_controller("asmc"), ObserverParams(), 1.0 / 400.0
-    assert o.att_dist_order == 2
+    ctl, dt = make_controller("asmc"), 1.0 / 400.0
+    ctl.set_params(dc_replace(ctl.p, obs=dc_replace(ctl.p.obs, att_dist_order=order)))
+    o = ctl.p.obs
     ctl.tobs = TransObsState(mass_liftoff_kg=0.5)  # bound scale 1: box = 100 rad/s^2 x J_design,z
     box = ctl.p.att.izz_kg_m2 * o.att_dist_max_rad_s2
-    gate = att_dist_gain(dt, o.tau_att_dist_s, 2) * o.yaw_gate_boxes * box
+    gate = att_dist_gain(dt, o.tau_att_dist_s, order) * o.yaw_gate_boxes * box
     oq = ob.quantize_observers(o, ctl.p.att)
+    assert oq.att_dist_order == order
     rq = ob.obs_rate_constants(o, dt)
     jz_q, one = int(round(ctl.p.att.izz_kg_m2 * 2 ** 30)), 1 << 24
 
     def both(old, new, n_fixed):
-        ctl.aobs = AttObsState(d_hat=(0.0, 0.0, -old), d_mid=(0.0, 0.0, old))
-        out = ctl._yaw_gate(AttObsState(d_hat=(0.0, 0.0, 2.0 * new), d_mid=(0.0, 0.0, new)), 1.0, dt)
-        d = out.d_mid[2]
-        assert out.d_hat[2] == (2.0 * new if d == new else -old)  # both stages held, or neither
+        ctl.aobs = AttObsState(d_hat=(0.0, 0.0, old), d_mid=(0.0, 0.0, old))
+        out = ctl._yaw_gate(AttObsState(d_hat=(0.0, 0.0, new), d_mid=(0.0, 0.0, new)), 1.0, dt)
+        d = out.d_hat[2]
+        assert out.d_mid[2] == d  # both stages held, or neither
         dq, n_fixed = ob.yaw_gate_q(int(old * 2 ** 24), int(new * 2 ** 24), one, jz_q, one, oq, rq, n_fixed)
         assert (d == new) == (dq == int(new * 2 ** 24)) and ctl._yaw_gated == n_fixed
         return d, n_fixed
@@ -252,15 +258,16 @@ def _first_torque_step(name: str, t_fly_s: float, fast: bool) -> float:
 
 @pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
 def test_torque_observer_runs_at_its_lift_off_rate_only_inside_the_window(name):
-    """Each stage of the torque estimate's Q filter has the gain 1 - exp(-dt/(tau_att_dist_liftoff_s
-    / 2)) for att_fast_window_s after the declared lift-off and 1 - exp(-dt/(tau_att_dist_s / 2))
-    after it (order 2: the first step from rest moves the estimate by the square of that gain);
+    """Each of the n stages of the torque estimate's Q filter has the gain
+    1 - exp(-dt/(tau_att_dist_liftoff_s / n)) for att_fast_window_s after the declared lift-off and 1 - exp(-dt/(tau_att_dist_s / n))
+    after it (the first step from rest moves the estimate by the n-th power of that gain);
     the fixed point (Q30 gains, microsecond window) the same to its resolution."""
     from firmware_py.lib.control.asmc import att_dist_gain
 
     o, dt = ObserverParams(), 1.0 / 400.0
-    assert 0.0 < o.tau_att_dist_liftoff_s < o.tau_att_dist_s and o.att_dist_order == 2
-    ratio = (att_dist_gain(dt, o.tau_att_dist_liftoff_s, 2) / att_dist_gain(dt, o.tau_att_dist_s, 2)) ** 2
+    assert 0.0 < o.tau_att_dist_liftoff_s < o.tau_att_dist_s
+    n = o.att_dist_order  # the default's: the first step moves by the n-th power of a stage's gain
+    ratio = (att_dist_gain(dt, o.tau_att_dist_liftoff_s, n) / att_dist_gain(dt, o.tau_att_dist_s, n)) ** n
     inside_fast, inside_slow = _first_torque_step(name, 0.1, True), _first_torque_step(name, 0.1, False)
     # the fixed point's resolution: a few Q24 LSBs on a first step of ~1e-4 N m
     rel = 1e-4 if name == "asmc" else 4 * 2.0 ** -24 / inside_slow
@@ -342,9 +349,9 @@ def _torque_estimate_on_noise(order: int) -> tuple[float, float]:
 
 def test_torque_observer_order_two_rolls_off_the_gyro_noise_and_keeps_a_constant_torque():
     """docs/control.md, "Noise in the torque demands": the order-2 Q filter (two stages of tau/2,
-    the default) moves its estimate on white rate noise by a fraction of order 1's (whose gain on
-    the noise is J/tau up to the Nyquist frequency), and both estimate a constant torque exactly."""
-    assert ObserverParams().att_dist_order == 2
+    an option, not the default) moves its estimate on white rate noise by a fraction of order
+    1's (whose gain on the noise is J/tau up to the Nyquist frequency); both estimate a constant
+    torque exactly."""
     tv1, d1 = _torque_estimate_on_noise(1)
     tv2, d2 = _torque_estimate_on_noise(2)
     assert d1 == pytest.approx(0.01, rel=1e-3) and d2 == pytest.approx(0.01, rel=1e-3)

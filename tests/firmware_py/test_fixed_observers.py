@@ -29,8 +29,11 @@ def q(x: float, n: int) -> float:
     return fx.from_q(fx.to_q(x, n), n)
 
 
-def _ctl():
+def _ctl(order: int = 0):
+    """The fixed-point controller (0: its default torque-observer order, else that order)."""
     c = af.AsmcFixedController(design_mass_kg=0.5)
+    if order:
+        c.set_params(replace(c.p, obs=replace(c.p.obs, att_dist_order=order)))
     return c, c.p, c.q
 
 
@@ -170,13 +173,14 @@ def _learn_bound(k, ah, yh, b_ah, b_yh, o, dt):
     return dt * b_rate + abs(rate) * DTQ + L24 / 2
 
 
-def test_attitude_observer_step_golden():
-    c, p, pq = _ctl()
+@pytest.mark.parametrize("order", [1, 2])
+def test_attitude_observer_step_golden(order):
+    c, p, pq = _ctl(order)
     o, dt = p.obs, 0.0025
     rc = c._rc(dt)
     b, bs = 1.0 - math.exp(-dt / o.tau_att_dist_s), 1.0 - math.exp(-dt / o.tau_excite_s)
-    assert o.att_dist_order == 2
-    b2 = 1.0 - math.exp(-dt / (o.tau_att_dist_s / 2))  # one stage of the order-2 Q filter
+    assert o.att_dist_order == order and pq.obs.att_dist_order == order
+    b2 = 1.0 - math.exp(-dt / (o.tau_att_dist_s / 2)) if order == 2 else None  # one stage of order 2
     rnd = random.Random(13)
     learnt = clipped = 0
     for _ in range(600):

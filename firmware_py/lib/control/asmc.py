@@ -300,10 +300,12 @@ class ObserverParams:
     mass_ratio_min: float = 0.4  # in flight m_hat in [min, max] * m_liftoff (projection)
     mass_ratio_max: float = 2.5
     tau_att_dist_s: float = 0.03  # attitude observer time constant (the mean delay of its Q filter)
-    # order of the torque observer's Q filter (docs/control.md, "The torque observer's noise"):
-    # 2 = two first-order stages of tau / 2 each (same mean delay, the gyro noise rolled off at
-    # high frequency); 1 = one stage of tau (a rate feedback of J / tau on the gyro noise)
-    att_dist_order: int = 2
+    # order of the torque observer's Q filter (docs/control.md, "Noise in the torque demands"):
+    # 1 = one stage of tau (a rate feedback of J / tau on the gyro noise); 2 = two first-order
+    # stages of tau / 2 (same mean delay, the noise rolled off; NOT the default: with an inertia
+    # over-estimate r its closed loop has complex poles of damping 1/sqrt(r), and a 0.1 kg mocap
+    # flight with the 2.2x prior went to 0.54 m)
+    att_dist_order: int = 1
     # projection of the torque estimate (docs/control.md, "The torque observer's box"):
     # |d_hat| <= J_design * max(att_dist_max * k, att_dist_max_hyp * m_lift / m_design) per axis
     att_dist_max_rad_s2: float = 100.0  # of the estimated inertia J_design k
