@@ -260,7 +260,8 @@ def _first_torque_step(name: str, t_fly_s: float, fast: bool) -> float:
 def test_torque_observer_runs_at_its_lift_off_rate_only_inside_the_window(name):
     """Each of the n stages of the torque estimate's Q filter has the gain
     1 - exp(-dt/(tau_att_dist_liftoff_s / n)) for att_fast_window_s after the declared lift-off
-    and 1 - exp(-dt/(tau_att_dist_s / n)) after it (the first step from rest moves the estimate by the n-th power of that gain);
+    and 1 - exp(-dt/(tau_att_dist_s / n)) after it (the first step from rest moves the estimate
+    by the n-th power of that gain);
     the fixed point (Q30 gains, microsecond window) the same to its resolution."""
     from firmware_py.lib.control.asmc import att_dist_gain
 
