@@ -419,6 +419,14 @@ def att_dist_gain(dt_s: float, tau_s: float, order: int) -> float:
     return lp_gain(dt_s, tau_s / order) if order > 1 else lp_gain(dt_s, tau_s)
 
 
+def _q_stages(m: float, d: float, resid: float, b: float, lim: float, two: bool) -> tuple[float, float]:
+    """The torque estimate's Q filter, one step: (first stage, estimate), each projected on +-lim."""
+    if two:
+        m = clamp(m + b * (resid - m), -lim, lim)
+        resid = m
+    return m, clamp(d + b * (resid - d), -lim, lim)
+
+
 def attitude_observer_step(
     st: AttObsState, state: VehicleState, inertia_scale: tuple[float, float, float], p: AttitudeParams,
     o: ObserverParams, dt_s: float, learn: bool, bound_scale: float = 0.0, tau_dist_s: float = 0.0,
@@ -427,13 +435,10 @@ def attitude_observer_step(
 
     Model per axis ``J alpha = u + f(x) + d`` with ``alpha`` the finite difference of the Euler
     rates, ``u`` the applied torque (rotor-lag model of the previous commands) and ``f`` the
-    coupling terms of eq. 3.46 with the estimated inertias. ``bound_scale``: the largest inertia
-    scale the airframe can have, m_lift / m_design (the projection box of d_hat is ``J_design *
-    max(att_dist_max_rad_s2 * k, att_dist_max_hyp_rad_s2 * bound_scale)``: not set by the current
-    estimate alone). ``tau_dist_s``: the torque estimate's time constant this step (0: tau_att_dist_s;
-    the inertia learning's filters keep tau_att_dist_s). With ``att_dist_order`` 2 the estimate is
-    the second of two first-order stages of tau / 2 (both projected onto the box), ``d_mid`` the
-    first. Returns the state and the scale."""
+    coupling terms of eq. 3.46 with the estimated inertias. ``bound_scale``: m_lift / m_design, the
+    largest inertia scale (box of d_hat ``J_design max(att_dist_max k, att_dist_max_hyp bound_scale)``).
+    ``tau_dist_s``: the estimate's time constant this step (0: tau_att_dist_s, which the learning
+    keeps; order 2: two stages of tau / 2, ``d_mid`` the first). Returns the state and the scale."""
     rate = state.euler_rate_rad_s
     if st.rate_prev is None:
         return st._replace(rate_prev=rate), inertia_scale
@@ -447,9 +452,8 @@ def attitude_observer_step(
     if learn and not st.hp_started:
         st = st._replace(a_slow=st.a_fast, y_slow=st.y_fast, hp_started=True)
     bf, bs = lp_gain(dt_s, o.tau_att_dist_s), lp_gain(dt_s, o.tau_excite_s)
-    two = o.att_dist_order > 1
     bd = att_dist_gain(dt_s, tau_dist_s or o.tau_att_dist_s, o.att_dist_order)  # one stage's gain
-    d_new, m_new, af, as_, yf, ys, k_new = [], [], [], [], [], [], []
+    m_new, af, as_, yf, ys, k_new = [], [], [], [], [], []  # m_new: (first stage, estimate) per axis
     # the loop's invariants as locals (every inner step; the same values, the same arithmetic)
     r_prev, dh, dm = st.rate_prev, st.d_hat, st.d_mid
     a_fast, a_slow, y_fast, y_slow = st.a_fast, st.a_slow, st.y_fast, st.y_slow
@@ -462,14 +466,7 @@ def attitude_observer_step(
         ji = jdi * ki
         lim = jdi * max(dist_max * ki, dist_hyp)
         ui, fi, dhi = u[i], f[i], dh[i]
-        resid = ji * alpha - ui - fi
-        if two:
-            mi = clamp(dm[i] + bd * (resid - dm[i]), -lim, lim)
-            m_new.append(mi)
-            d_new.append(clamp(dhi + bd * (mi - dhi), -lim, lim))
-        else:
-            m_new.append(dm[i])
-            d_new.append(clamp(dhi + bd * (resid - dhi), -lim, lim))
+        m_new.append(_q_stages(dm[i], dhi, ji * alpha - ui - fi, bd, lim, o.att_dist_order > 1))
         y = (ui + fi) / jdi
         a_f = a_fast[i] + bf * (alpha - a_fast[i])
         y_f = y_fast[i] + bf * (y - y_fast[i])
@@ -485,11 +482,27 @@ def attitude_observer_step(
             nu2 = emin * emin
             ki = clamp(ki + gam * dt_s * ah * (yh - ki * ah) / (ah * ah + nu2), k_lo, k_hi)
         af.append(a_f), as_.append(a_s), yf.append(y_f), ys.append(y_s), k_new.append(ki)
-    new = AttObsState(d_hat=(d_new[0], d_new[1], d_new[2]), rate_prev=rate, u_applied=u,
+    new = AttObsState(d_hat=(m_new[0][1], m_new[1][1], m_new[2][1]), rate_prev=rate, u_applied=u,
                       a_fast=(af[0], af[1], af[2]), a_slow=(as_[0], as_[1], as_[2]),
                       y_fast=(yf[0], yf[1], yf[2]), y_slow=(ys[0], ys[1], ys[2]), hp_started=st.hp_started,
-                      d_mid=(m_new[0], m_new[1], m_new[2]))
+                      d_mid=(m_new[0][0], m_new[1][0], m_new[2][0]))
     return new, (k_new[0], k_new[1], k_new[2])
+
+
+def feed_forward_step(rate_ff: tuple[float, float], ff_fb: tuple[float, float, float, float],
+                      sp: tuple[float, float], sp_prev: tuple[float, float], fb: tuple[float, float],
+                      fb_prev: tuple[float, float], dt_s: float, tau_s: float):
+    """One outer step of the roll/pitch rate feed-forward [rad/s]: the reference attitude's rate
+    (``sp``, one-step filter a = 0.5) and the setpoint feedback part's rate (``fb``, two
+    first-order stages of ``tau_s``). Returns (rate_ff, ff_fb = (roll1, pitch1, roll2, pitch2))."""
+    a = 0.5
+    rate_ff = (a * rate_ff[0] + (1 - a) * (sp[0] - sp_prev[0]) / dt_s,
+               a * rate_ff[1] + (1 - a) * (sp[1] - sp_prev[1]) / dt_s)
+    b = lp_gain(dt_s, tau_s)
+    r1, p1, r2, p2 = ff_fb
+    r1 += b * ((fb[0] - fb_prev[0]) / dt_s - r1)
+    p1 += b * ((fb[1] - fb_prev[1]) / dt_s - p1)
+    return rate_ff, (r1, p1, r2 + b * (r1 - r2), p2 + b * (p1 - p2))
 
 
 # --------------------------------------------------------------------------- controller glue
@@ -742,26 +755,15 @@ class AsmcController:
         (docs/control.md, "Noise in the torque demands"): the rate of the reference's attitude
         (noise-free; ``_rate_ff``, one-step filter a = 0.5) and the rate of the setpoint's feedback
         part (position/velocity noise in it: two first-order stages of ``ff_feedback_tau_s``)."""
-        sp_ff = self._ff_attitude(ref)
+        pp, m, ra = self.p.pos, self.pos_state.mass_hat_kg, ref.acc_ned_m_s2
+        sp_ff = attitude_from_force(m * ra[0], m * ra[1], min(m * (ra[2] - pp.g_m_s2), -pp.thrust_min_n),
+                                    ref.yaw_rad)  # the reference's thrust direction m_hat (a_ref - g e_z)
         fb = (out.roll_rad - sp_ff[0], out.pitch_rad - sp_ff[1])
         if self._prev_sp is not None:
-            rr = (sp_ff[0] - self._prev_sp[0]) / dt_s
-            pr = (sp_ff[1] - self._prev_sp[1]) / dt_s
-            a = 0.5
-            self._rate_ff = (a * self._rate_ff[0] + (1 - a) * rr, a * self._rate_ff[1] + (1 - a) * pr)
-            b = lp_gain(dt_s, self.p.ff_feedback_tau_s)
-            r1, p1, r2, p2 = self._ff_fb
-            r1 += b * ((fb[0] - self._prev_fb[0]) / dt_s - r1)
-            p1 += b * ((fb[1] - self._prev_fb[1]) / dt_s - p1)
-            self._ff_fb = (r1, p1, r2 + b * (r1 - r2), p2 + b * (p1 - p2))
+            self._rate_ff, self._ff_fb = feed_forward_step(self._rate_ff, self._ff_fb, sp_ff, self._prev_sp,
+                                                           fb, self._prev_fb, dt_s, self.p.ff_feedback_tau_s)
         self._prev_sp = sp_ff
         self._prev_fb = fb
-
-    def _ff_attitude(self, ref: PositionReference) -> tuple[float, float]:
-        """Roll and pitch [rad] of the reference's thrust direction m_hat (a_ref - g e_z)."""
-        m, ra, pp = self.pos_state.mass_hat_kg, ref.acc_ned_m_s2, self.p.pos
-        return attitude_from_force(m * ra[0], m * ra[1], min(m * (ra[2] - pp.g_m_s2), -pp.thrust_min_n),
-                                   ref.yaw_rad)
 
     def _lifted(self, climb_m_s: float, a_up_m_s2: float, dt_s: float) -> bool:
         """Lift-off test. Without the observers: climb rate OR climb acceleration above its

@@ -466,8 +466,7 @@ class AsmcFixedController:
         self._prev_sp: tuple[int, int] | None = None
         self._sp_time_us = 0
         self._rate_ff = (0, 0)
-        self._ff_fb = (0, 0, 0, 0)  # Q16 rad/s, the feedback part's two stages (roll, pitch, roll, pitch)
-        self._prev_fb = (0, 0)
+        self._ff_fb, self._prev_fb = (0, 0, 0, 0), (0, 0)  # Q16: the feedback part's stages, its last
         self.tobs = ob.TransObsStateQ()
         self.aobs = ob.AttObsStateQ()
         self.lift = ob.LiftoffTestQ()
@@ -577,30 +576,15 @@ class AsmcFixedController:
         # the rotors' thrust over the next step (rotor-lag model of U1, Q24), for the observer
         t24 = sat32(out.thrust << (Q_EST - Q_KIN))
         self.thrust_est = ob.lp_q(self.thrust_est, t24, rc.lag_gain)
-        self._rate_feed_forward(out, racc, yaw_ref, rc)
+        sp_ff, fb = ff_attitudes_q(self.pos_state.mass_hat, q.pos, out, racc, yaw_ref)
+        if self._prev_sp is not None:  # the rate feed-forward (AsmcController._rate_feed_forward)
+            self._rate_ff, self._ff_fb = feed_forward_step_q(self._rate_ff, self._ff_fb, sp_ff, self._prev_sp,
+                                                             fb, self._prev_fb, rc)
+        self._prev_sp, self._prev_fb = sp_ff, fb
         self._sp_time_us = t_us
         ff = self._ff_fb
         self._set_sp(out.roll, out.pitch, yaw_ref, add(self._rate_ff[0], ff[2]), add(self._rate_ff[1], ff[3]),
                      yaw_rate, out.thrust)
-
-    def _rate_feed_forward(self, out: PositionOutputQ, racc, yaw_ref: int, rc: RateConstants) -> None:
-        """``AsmcController._rate_feed_forward`` in integers (Q16 rad, rad/s; force Q16 N): the
-        reference attitude's rate (a = 0.5) and the feedback part's through two stages."""
-        m, pq = self.pos_state.mass_hat, self.q.pos
-        sp_ff = attitude_from_force_q(mul(m, racc[0], Q_MASS), mul(m, racc[1], Q_MASS),
-                                      min(mul(m, sub(racc[2], pq.g), Q_MASS), -pq.thrust_min), yaw_ref)
-        fb = (sub(out.roll, sp_ff[0]), sub(out.pitch, sp_ff[1]))
-        if self._prev_sp is not None:
-            rr = mul(sub(sp_ff[0], self._prev_sp[0]), rc.inv_dt, Q_KIN)
-            pr = mul(sub(sp_ff[1], self._prev_sp[1]), rc.inv_dt, Q_KIN)
-            self._rate_ff = (rshift(self._rate_ff[0] + rr, 1), rshift(self._rate_ff[1] + pr, 1))
-            b = rc.ff_fb_gain
-            r1, p1, r2, p2 = self._ff_fb
-            r1 = ob.lp_q(r1, mul(sub(fb[0], self._prev_fb[0]), rc.inv_dt, Q_KIN), b)
-            p1 = ob.lp_q(p1, mul(sub(fb[1], self._prev_fb[1]), rc.inv_dt, Q_KIN), b)
-            self._ff_fb = (r1, p1, ob.lp_q(r2, r1, b), ob.lp_q(p2, p1, b))
-        self._prev_sp = sp_ff
-        self._prev_fb = fb
 
     def _liftoff(self, pos, acc, t_us: int) -> None:
         """m_hat = T / (g + climb acceleration), d_hat_xy = m_hat a_xy (integer); with the
@@ -710,6 +694,26 @@ class AsmcFixedController:
             "mass_hat_kg": _f(ps.mass_hat, Q_MASS),
             "inertia_scale": (_f(at.kx, e), _f(at.ky, e), _f(at.kz, e)),
         }
+
+
+def ff_attitudes_q(m: int, pq: PositionParamsQ, out: PositionOutputQ, racc, yaw_ref: int):
+    """(reference attitude, setpoint minus it), Q16 rad: the reference's thrust direction m_hat
+    (a_ref - g e_z) (m Q27, racc Q16) by ``attitude_from_force_q``, as the float."""
+    sp_ff = attitude_from_force_q(mul(m, racc[0], Q_MASS), mul(m, racc[1], Q_MASS),
+                                  min(mul(m, sub(racc[2], pq.g), Q_MASS), -pq.thrust_min), yaw_ref)
+    return sp_ff, (sub(out.roll, sp_ff[0]), sub(out.pitch, sp_ff[1]))
+
+
+def feed_forward_step_q(rate_ff, ff_fb, sp, sp_prev, fb, fb_prev, rc: RateConstants):
+    """Integer ``asmc.feed_forward_step`` (angles Q16 rad, rates Q16 rad/s)."""
+    rr = mul(sub(sp[0], sp_prev[0]), rc.inv_dt, Q_KIN)
+    pr = mul(sub(sp[1], sp_prev[1]), rc.inv_dt, Q_KIN)
+    b = rc.ff_fb_gain
+    r1, p1, r2, p2 = ff_fb
+    r1 = ob.lp_q(r1, mul(sub(fb[0], fb_prev[0]), rc.inv_dt, Q_KIN), b)
+    p1 = ob.lp_q(p1, mul(sub(fb[1], fb_prev[1]), rc.inv_dt, Q_KIN), b)
+    return ((rshift(rate_ff[0] + rr, 1), rshift(rate_ff[1] + pr, 1)),
+            (r1, p1, ob.lp_q(r2, r1, b), ob.lp_q(p2, p1, b)))
 
 
 def _with_d(a: AxisStateQ, d: int) -> AxisStateQ:
