@@ -281,7 +281,10 @@ def _ff_rates(name: str, noise: bool, jerk_y_m_s3: float, seconds: float = 2.0):
     """Outer steps after lift-off with white position/velocity noise (1 cm, 2 cm/s) or none, the
     reference's y acceleration ramping at ``jerk_y_m_s3``: (setpoint roll rates, setpoint rolls,
     the controller)."""
+    from dataclasses import replace as dc_replace
+
     ctl = make_controller(name)
+    ctl.set_params(dc_replace(ctl.p, ff_feedback_tau_s=0.04))  # the option (off by default)
     t0 = _lifted_off(ctl) + 0.01
     rnd = random.Random(5)
     rates, rolls = [], []

@@ -524,7 +524,9 @@ class AsmcParams:
     # rate feed-forward of the setpoint's feedback part (setpoint minus the reference's attitude):
     # its difference through two first-order stages of this time constant (docs/control.md,
     # "Noise in the torque demands"); the reference's own part keeps the one-step filter a = 0.5
-    ff_feedback_tau_s: float = 0.04
+    # 0 (the default): the former feed-forward, the whole setpoint's difference (a = 0.5) -- 0.04
+    # breaks the gps + vibration mission test (docs/control.md)
+    ff_feedback_tau_s: float = 0.0
     obs: ObserverParams = ObserverParams(enabled=False)  # the float controller turns it on
 
 
@@ -758,6 +760,8 @@ class AsmcController:
         pp, m, ra = self.p.pos, self.pos_state.mass_hat_kg, ref.acc_ned_m_s2
         sp_ff = attitude_from_force(m * ra[0], m * ra[1], min(m * (ra[2] - pp.g_m_s2), -pp.thrust_min_n),
                                     ref.yaw_rad)  # the reference's thrust direction m_hat (a_ref - g e_z)
+        if self.p.ff_feedback_tau_s <= 0.0:  # the former feed-forward: of the whole setpoint
+            sp_ff = (out.roll_rad, out.pitch_rad)
         fb = (out.roll_rad - sp_ff[0], out.pitch_rad - sp_ff[1])
         if self._prev_sp is not None:
             self._rate_ff, self._ff_fb = feed_forward_step(self._rate_ff, self._ff_fb, sp_ff, self._prev_sp,

@@ -436,8 +436,7 @@ class AsmcFixedController:
         """Level attitude at ``thrust_n`` with the heading held (STABILIZE without a pilot)."""
         self._set_sp(0, 0, fx.to_q(yaw_rad, Q_KIN), 0, 0, 0, fx.to_q(thrust_n, Q_KIN))
         self._sp_time_us = int(round(now_s * 1e6)) & 0xFFFFFFFF
-        self._rate_ff = (0, 0)
-        self._ff_fb = (0, 0, 0, 0)
+        self._rate_ff, self._ff_fb = (0, 0), (0, 0, 0, 0)
         self._publish_sp()
 
     def _rc(self, dt_s: float) -> RateConstants:
@@ -576,7 +575,8 @@ class AsmcFixedController:
         # the rotors' thrust over the next step (rotor-lag model of U1, Q24), for the observer
         t24 = sat32(out.thrust << (Q_EST - Q_KIN))
         self.thrust_est = ob.lp_q(self.thrust_est, t24, rc.lag_gain)
-        sp_ff, fb = ff_attitudes_q(self.pos_state.mass_hat, q.pos, out, racc, yaw_ref)
+        sp_ff, fb = ff_attitudes_q(self.pos_state.mass_hat, q.pos, out, racc, yaw_ref,
+                                   self.p.ff_feedback_tau_s)
         if self._prev_sp is not None:  # the rate feed-forward (AsmcController._rate_feed_forward)
             self._rate_ff, self._ff_fb = feed_forward_step_q(self._rate_ff, self._ff_fb, sp_ff, self._prev_sp,
                                                              fb, self._prev_fb, rc)
@@ -696,9 +696,11 @@ class AsmcFixedController:
         }
 
 
-def ff_attitudes_q(m: int, pq: PositionParamsQ, out: PositionOutputQ, racc, yaw_ref: int):
+def ff_attitudes_q(m: int, pq: PositionParamsQ, out: PositionOutputQ, racc, yaw_ref: int, tau_s: float):
     """(reference attitude, setpoint minus it), Q16 rad: the reference's thrust direction m_hat
     (a_ref - g e_z) (m Q27, racc Q16) by ``attitude_from_force_q``, as the float."""
+    if tau_s <= 0.0:  # the former feed-forward: of the whole setpoint
+        return (out.roll, out.pitch), (0, 0)
     sp_ff = attitude_from_force_q(mul(m, racc[0], Q_MASS), mul(m, racc[1], Q_MASS),
                                   min(mul(m, sub(racc[2], pq.g), Q_MASS), -pq.thrust_min), yaw_ref)
     return sp_ff, (sub(out.roll, sp_ff[0]), sub(out.pitch, sp_ff[1]))
