@@ -90,25 +90,35 @@ def test_torque_observer_box_holds_a_heavy_vehicles_weak_rotor_torque_with_a_sma
     assert abs(rate) < 0.05 and rate0 > 2.0  # ... and the vehicle keeps rolling (8 rad/s^2 left)
 
 
-def test_yaw_gate_skips_a_spike_and_follows_a_persistent_change_float_and_fixed_alike():
+@pytest.mark.parametrize("order", [1, 2])
+def test_yaw_gate_skips_a_spike_and_follows_a_persistent_change_float_and_fixed_alike(order):
     """The yaw torque observer's innovation gate: a one-step jump of the estimate beyond 4 boxes x
     the filter gain (a touchdown's yaw-rate spike) is not taken; a change that persists is taken
     after yaw_gate_max_steps held steps and followed from then on; below the gate nothing is held.
-    The integer gate (asmc_fixed) makes the same decisions on the same numbers."""
-    from firmware_py.lib.control import asmc_fixed_obs as ob
-    from firmware_py.lib.control.asmc import lp_gain
+    With the order-2 Q filter the gate tests the first stage (d_mid, gain of tau / 2) and holds
+    both stages (both orders here, the stages set alike). The integer gate (asmc_fixed) makes the
+    same decisions on the same numbers."""
+    from dataclasses import replace as dc_replace
 
-    ctl, o, dt = make_controller("asmc"), ObserverParams(), 1.0 / 400.0
+    from firmware_py.lib.control import asmc_fixed_obs as ob
+    from firmware_py.lib.control.asmc import att_dist_gain
+
+    ctl, dt = make_controller("asmc"), 1.0 / 400.0
+    ctl.set_params(dc_replace(ctl.p, obs=dc_replace(ctl.p.obs, att_dist_order=order)))
+    o = ctl.p.obs
     ctl.tobs = TransObsState(mass_liftoff_kg=0.5)  # bound scale 1: box = 100 rad/s^2 x J_design,z
     box = ctl.p.att.izz_kg_m2 * o.att_dist_max_rad_s2
-    gate = lp_gain(dt, o.tau_att_dist_s) * o.yaw_gate_boxes * box
+    gate = att_dist_gain(dt, o.tau_att_dist_s, order) * o.yaw_gate_boxes * box
     oq = ob.quantize_observers(o, ctl.p.att)
+    assert oq.att_dist_order == order
     rq = ob.obs_rate_constants(o, dt)
     jz_q, one = int(round(ctl.p.att.izz_kg_m2 * 2 ** 30)), 1 << 24
 
     def both(old, new, n_fixed):
-        ctl.aobs = AttObsState(d_hat=(0.0, 0.0, old))
-        d = ctl._yaw_gate(AttObsState(d_hat=(0.0, 0.0, new)), 1.0, dt).d_hat[2]
+        ctl.aobs = AttObsState(d_hat=(0.0, 0.0, old), d_mid=(0.0, 0.0, old))
+        out = ctl._yaw_gate(AttObsState(d_hat=(0.0, 0.0, new), d_mid=(0.0, 0.0, new)), 1.0, dt)
+        d = out.d_hat[2]
+        assert out.d_mid[2] == d  # both stages held, or neither
         dq, n_fixed = ob.yaw_gate_q(int(old * 2 ** 24), int(new * 2 ** 24), one, jz_q, one, oq, rq, n_fixed)
         assert (d == new) == (dq == int(new * 2 ** 24)) and ctl._yaw_gated == n_fixed
         return d, n_fixed
@@ -248,16 +258,21 @@ def _first_torque_step(name: str, t_fly_s: float, fast: bool) -> float:
 
 @pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
 def test_torque_observer_runs_at_its_lift_off_rate_only_inside_the_window(name):
-    """The torque estimate's gain is 1 - exp(-dt/tau_att_dist_liftoff_s) for att_fast_window_s after
-    the declared lift-off and 1 - exp(-dt/tau_att_dist_s) after it; the fixed point (Q30 gains,
-    microsecond window) the same to its resolution."""
-    from firmware_py.lib.control.asmc import lp_gain
+    """Each of the n stages of the torque estimate's Q filter has the gain
+    1 - exp(-dt/(tau_att_dist_liftoff_s / n)) for att_fast_window_s after the declared lift-off
+    and 1 - exp(-dt/(tau_att_dist_s / n)) after it (the first step from rest moves the estimate
+    by the n-th power of that gain);
+    the fixed point (Q30 gains, microsecond window) the same to its resolution."""
+    from firmware_py.lib.control.asmc import att_dist_gain
 
     o, dt = ObserverParams(), 1.0 / 400.0
     assert 0.0 < o.tau_att_dist_liftoff_s < o.tau_att_dist_s
-    ratio = lp_gain(dt, o.tau_att_dist_liftoff_s) / lp_gain(dt, o.tau_att_dist_s)
+    n = o.att_dist_order  # the default's: the first step moves by the n-th power of a stage's gain
+    ratio = (att_dist_gain(dt, o.tau_att_dist_liftoff_s, n) / att_dist_gain(dt, o.tau_att_dist_s, n)) ** n
     inside_fast, inside_slow = _first_torque_step(name, 0.1, True), _first_torque_step(name, 0.1, False)
-    assert inside_slow > 0.0 and inside_fast / inside_slow == pytest.approx(ratio, rel=1e-4)
+    # the fixed point's resolution: a few Q24 LSBs on a first step of ~1e-4 N m
+    rel = 1e-4 if name == "asmc" else 4 * 2.0 ** -24 / inside_slow
+    assert inside_slow > 0.0 and inside_fast / inside_slow == pytest.approx(ratio, rel=rel)
     after = o.att_fast_window_s + 0.1
     assert _first_torque_step(name, after, True) == _first_torque_step(name, after, False)
 
@@ -293,3 +308,88 @@ def test_take_off_clearance_grows_with_the_lean_the_lift_off_disturbance_needs(n
     assert _clearance_after_liftoff(name, 0.3 * g) == pytest.approx(h0 + 0.3 * c, abs=2e-5)
     tan_max = math.tan(make_controller("asmc", 0.5).p.pos.tilt_max_rad)
     assert _clearance_after_liftoff(name, 3.0 * g) == pytest.approx(h0 + tan_max * c, abs=2e-5)
+
+
+def _ff_rates(name: str, noise: bool, jerk_y_m_s3: float, seconds: float = 2.0):
+    """Outer steps after lift-off with white position/velocity noise (1 cm, 2 cm/s) or none, the
+    reference's y acceleration ramping at ``jerk_y_m_s3``: (setpoint roll rates, setpoint rolls,
+    the controller)."""
+    from dataclasses import replace as dc_replace
+
+    ctl = make_controller(name)
+    ctl.set_params(dc_replace(ctl.p, ff_feedback_tau_s=0.04))  # the option (off by default)
+    t0 = _lifted_off(ctl) + 0.01
+    rnd = random.Random(5)
+    rates, rolls = [], []
+    for k in range(int(seconds * 100)):
+        t = k * 0.01
+
+        def w(s):
+            return tuple(rnd.gauss(0.0, s) for _ in range(3)) if noise else (0.0, 0.0, 0.0)
+        j = jerk_y_m_s3
+        ref = PositionReference(pos_ned_m=(0.0, j * t ** 3 / 6.0, -1.0),
+                                vel_ned_m_s=(0.0, 0.5 * j * t * t, 0.0), acc_ned_m_s2=(0.0, j * t, 0.0))
+        p, v = w(0.01), w(0.02)
+        st = VehicleState(time_s=t0 + t, pos_ned_m=(p[0], ref.pos_ned_m[1] + p[1], -1.0 + p[2]),
+                          vel_ned_m_s=(v[0], ref.vel_ned_m_s[1] + v[1], v[2]), euler_rad=(0.0, 0.0, 0.0),
+                          euler_rate_rad_s=(0.0, 0.0, 0.0), accel_ned_m_s2=(0.0, 0.0, 0.0))
+        ctl.update_position(st, ref, 0.01)
+        rates.append(ctl.setpoint.roll_rate_rad_s)
+        rolls.append(ctl.setpoint.roll_rad)
+    return rates, rolls, ctl
+
+
+@pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
+def test_rate_feed_forward_follows_the_reference_and_filters_the_feedback_noise(name):
+    """docs/control.md, "Noise in the torque demands": the roll-rate feed-forward is the rate of
+    the reference's attitude (a reference whose acceleration ramps gives the ramp's roll rate)
+    plus the setpoint feedback part's rate through two 40 ms stages; on white position/velocity
+    noise its step-to-step change is a small fraction of what the one-step difference of the
+    setpoint (the former feed-forward) gives on the same noise."""
+    rates, rolls, _ = _ff_rates(name, True, 0.0)
+    old_ff, old = [], 0.0
+    for i in range(1, len(rolls)):  # the former feed-forward: (delta setpoint)/dt, a = 0.5
+        old = 0.5 * old + 0.5 * (rolls[i] - rolls[i - 1]) / 0.01
+        old_ff.append(old)
+    tv_new = sum(abs(b - a) for a, b in zip(rates[50:], rates[51:]))
+    tv_old = sum(abs(b - a) for a, b in zip(old_ff[50:], old_ff[51:]))
+    assert tv_old > 0.0 and tv_new < 0.15 * tv_old, (tv_new, tv_old)
+    # noise-free, the reference's acceleration ramping at 0.5 m/s^3 along y: the reference part of
+    # the feed-forward is the rate of atan(a_y / g), 0.5/g /(1 + (a_y/g)^2) rad/s, one step late
+    _, _, ctl = _ff_rates(name, False, 0.5)
+    a_y = 0.5 * 1.99
+    ff = ctl._rate_ff[0] * (2.0 ** -16 if name == "asmc_fixed" else 1.0)
+    assert ff == pytest.approx((0.5 / 9.81) / (1.0 + (a_y / 9.81) ** 2), rel=0.02)
+
+
+def _torque_estimate_on_noise(order: int) -> tuple[float, float]:
+    """A constant 0.01 N m about x, no input, white rate noise 0.01 rad/s for 5 s then none:
+    (TV of the roll torque estimate during the noise, the estimate at the end)."""
+    from dataclasses import replace as dc_replace
+
+    o, dt = dc_replace(ObserverParams(), att_dist_order=order), 1.0 / 400.0
+    p = make_controller("asmc").p.att
+    rnd = random.Random(3)
+    st, k, rate, tv, prev = AttObsState(), (1.0, 1.0, 1.0), 0.0, 0.0, 0.0
+    for n in range(4000):
+        rate += 0.01 / p.ixx_kg_m2 * dt
+        meas = rate + rnd.gauss(0.0, 0.01) if n < 2000 else rate
+        vs = VehicleState(time_s=n * dt, pos_ned_m=(0.0, 0.0, 0.0), vel_ned_m_s=(0.0, 0.0, 0.0),
+                          euler_rad=(0.0, 0.0, 0.0), euler_rate_rad_s=(meas, 0.0, 0.0),
+                          accel_ned_m_s2=(0.0, 0.0, 0.0))
+        st, k = attitude_observer_step(st, vs, k, p, o, dt, learn=False)
+        if 100 <= n < 2000:
+            tv += abs(st.d_hat[0] - prev)
+        prev = st.d_hat[0]
+    return tv, st.d_hat[0]
+
+
+def test_torque_observer_order_two_rolls_off_the_gyro_noise_and_keeps_a_constant_torque():
+    """docs/control.md, "Noise in the torque demands": the order-2 Q filter (two stages of tau/2,
+    an option, not the default) moves its estimate on white rate noise by a fraction of order
+    1's (whose gain on the noise is J/tau up to the Nyquist frequency); both estimate a constant
+    torque exactly."""
+    tv1, d1 = _torque_estimate_on_noise(1)
+    tv2, d2 = _torque_estimate_on_noise(2)
+    assert d1 == pytest.approx(0.01, rel=1e-3) and d2 == pytest.approx(0.01, rel=1e-3)
+    assert tv2 < 0.35 * tv1, (tv2, tv1)

@@ -299,7 +299,13 @@ class ObserverParams:
     tau_mass_s: float = 1.0  # in-flight hover-thrust (mass) learning time constant (0 = off)
     mass_ratio_min: float = 0.4  # in flight m_hat in [min, max] * m_liftoff (projection)
     mass_ratio_max: float = 2.5
-    tau_att_dist_s: float = 0.03  # attitude observer time constant
+    tau_att_dist_s: float = 0.03  # attitude observer time constant (the mean delay of its Q filter)
+    # order of the torque observer's Q filter (docs/control.md, "Noise in the torque demands"):
+    # 1 = one stage of tau (a rate feedback of J / tau on the gyro noise); 2 = two first-order
+    # stages of tau / 2 (same mean delay, the noise rolled off; NOT the default: with an inertia
+    # over-estimate r its closed loop has complex poles of damping 1/sqrt(r), and a 0.1 kg mocap
+    # flight with the 2.2x prior went to 0.54 m)
+    att_dist_order: int = 1
     # projection of the torque estimate (docs/control.md, "The torque observer's box"):
     # |d_hat| <= J_design * max(att_dist_max * k, att_dist_max_hyp * m_lift / m_design) per axis
     att_dist_max_rad_s2: float = 100.0  # of the estimated inertia J_design k
@@ -405,6 +411,20 @@ class AttObsState(NamedTuple):
     y_fast: tuple[float, float, float] = (0.0, 0.0, 0.0)  # LP(u + f), per unit design inertia
     y_slow: tuple[float, float, float] = (0.0, 0.0, 0.0)
     hp_started: bool = False  # the high-passes have restarted (the first learning step)
+    d_mid: tuple[float, float, float] = (0.0, 0.0, 0.0)  # first stage of the order-2 Q filter
+
+
+def att_dist_gain(dt_s: float, tau_s: float, order: int) -> float:
+    """Gain of one stage of the torque observer's Q filter: ``order`` stages of ``tau_s / order``."""
+    return lp_gain(dt_s, tau_s / order) if order > 1 else lp_gain(dt_s, tau_s)
+
+
+def _q_stages(m: float, d: float, resid: float, b: float, lim: float, two: bool) -> tuple[float, float]:
+    """The torque estimate's Q filter, one step: (first stage, estimate), each projected on +-lim."""
+    if two:
+        m = clamp(m + b * (resid - m), -lim, lim)
+        resid = m
+    return m, clamp(d + b * (resid - d), -lim, lim)
 
 
 def attitude_observer_step(
@@ -415,11 +435,10 @@ def attitude_observer_step(
 
     Model per axis ``J alpha = u + f(x) + d`` with ``alpha`` the finite difference of the Euler
     rates, ``u`` the applied torque (rotor-lag model of the previous commands) and ``f`` the
-    coupling terms of eq. 3.46 with the estimated inertias. ``bound_scale``: the largest inertia
-    scale the airframe can have, m_lift / m_design (the projection box of d_hat is ``J_design *
-    max(att_dist_max_rad_s2 * k, att_dist_max_hyp_rad_s2 * bound_scale)``: not set by the current
-    estimate alone). ``tau_dist_s``: the torque estimate's time constant this step (0: tau_att_dist_s;
-    the inertia learning's filters keep tau_att_dist_s). Returns the state and the scale."""
+    coupling terms of eq. 3.46 with the estimated inertias. ``bound_scale``: m_lift / m_design, the
+    largest inertia scale (box of d_hat ``J_design max(att_dist_max k, att_dist_max_hyp bound_scale)``).
+    ``tau_dist_s``: the estimate's time constant this step (0: tau_att_dist_s, which the learning
+    keeps; order 2: two stages of tau / 2, ``d_mid`` the first). Returns the state and the scale."""
     rate = state.euler_rate_rad_s
     if st.rate_prev is None:
         return st._replace(rate_prev=rate), inertia_scale
@@ -433,10 +452,10 @@ def attitude_observer_step(
     if learn and not st.hp_started:
         st = st._replace(a_slow=st.a_fast, y_slow=st.y_fast, hp_started=True)
     bf, bs = lp_gain(dt_s, o.tau_att_dist_s), lp_gain(dt_s, o.tau_excite_s)
-    bd = lp_gain(dt_s, tau_dist_s) if tau_dist_s > 0.0 else bf  # the torque estimate's gain
-    d_new, af, as_, yf, ys, k_new = [], [], [], [], [], []
+    bd = att_dist_gain(dt_s, tau_dist_s or o.tau_att_dist_s, o.att_dist_order)  # one stage's gain
+    m_new, af, as_, yf, ys, k_new = [], [], [], [], [], []  # m_new: (first stage, estimate) per axis
     # the loop's invariants as locals (every inner step; the same values, the same arithmetic)
-    r_prev, dh = st.rate_prev, st.d_hat
+    r_prev, dh, dm = st.rate_prev, st.d_hat, st.d_mid
     a_fast, a_slow, y_fast, y_slow = st.a_fast, st.a_slow, st.y_fast, st.y_slow
     dist_max, dist_hyp = o.att_dist_max_rad_s2, o.att_dist_max_hyp_rad_s2 * bound_scale
     emin, gam, k_lo, k_hi = o.excite_min_rad_s2, o.gamma_inertia_1_s, p.inertia_min_ratio, p.inertia_max_ratio
@@ -447,7 +466,7 @@ def attitude_observer_step(
         ji = jdi * ki
         lim = jdi * max(dist_max * ki, dist_hyp)
         ui, fi, dhi = u[i], f[i], dh[i]
-        d_new.append(clamp(dhi + bd * (ji * alpha - ui - fi - dhi), -lim, lim))
+        m_new.append(_q_stages(dm[i], dhi, ji * alpha - ui - fi, bd, lim, o.att_dist_order > 1))
         y = (ui + fi) / jdi
         a_f = a_fast[i] + bf * (alpha - a_fast[i])
         y_f = y_fast[i] + bf * (y - y_fast[i])
@@ -463,10 +482,27 @@ def attitude_observer_step(
             nu2 = emin * emin
             ki = clamp(ki + gam * dt_s * ah * (yh - ki * ah) / (ah * ah + nu2), k_lo, k_hi)
         af.append(a_f), as_.append(a_s), yf.append(y_f), ys.append(y_s), k_new.append(ki)
-    new = AttObsState(d_hat=(d_new[0], d_new[1], d_new[2]), rate_prev=rate, u_applied=u,
+    new = AttObsState(d_hat=(m_new[0][1], m_new[1][1], m_new[2][1]), rate_prev=rate, u_applied=u,
                       a_fast=(af[0], af[1], af[2]), a_slow=(as_[0], as_[1], as_[2]),
-                      y_fast=(yf[0], yf[1], yf[2]), y_slow=(ys[0], ys[1], ys[2]), hp_started=st.hp_started)
+                      y_fast=(yf[0], yf[1], yf[2]), y_slow=(ys[0], ys[1], ys[2]), hp_started=st.hp_started,
+                      d_mid=(m_new[0][0], m_new[1][0], m_new[2][0]))
     return new, (k_new[0], k_new[1], k_new[2])
+
+
+def feed_forward_step(rate_ff: tuple[float, float], ff_fb: tuple[float, float, float, float],
+                      sp: tuple[float, float], sp_prev: tuple[float, float], fb: tuple[float, float],
+                      fb_prev: tuple[float, float], dt_s: float, tau_s: float):
+    """One outer step of the roll/pitch rate feed-forward [rad/s]: the reference attitude's rate
+    (``sp``, one-step filter a = 0.5) and the setpoint feedback part's rate (``fb``, two
+    first-order stages of ``tau_s``). Returns (rate_ff, ff_fb = (roll1, pitch1, roll2, pitch2))."""
+    a = 0.5
+    rate_ff = (a * rate_ff[0] + (1 - a) * (sp[0] - sp_prev[0]) / dt_s,
+               a * rate_ff[1] + (1 - a) * (sp[1] - sp_prev[1]) / dt_s)
+    b = lp_gain(dt_s, tau_s)
+    r1, p1, r2, p2 = ff_fb
+    r1 += b * ((fb[0] - fb_prev[0]) / dt_s - r1)
+    p1 += b * ((fb[1] - fb_prev[1]) / dt_s - p1)
+    return rate_ff, (r1, p1, r2 + b * (r1 - r2), p2 + b * (p1 - p2))
 
 
 # --------------------------------------------------------------------------- controller glue
@@ -490,6 +526,12 @@ class AsmcParams:
     clearance_per_lean_m: float = 0.05
     motor_tau_s: float = 0.02  # rotor lag model used to estimate the thrust actually produced
     inertia_from_mass: bool = True  # prior J_hat = J_design * m_hat / m_design at lift-off
+    # rate feed-forward of the setpoint's feedback part (setpoint minus the reference's attitude):
+    # its difference through two first-order stages of this time constant (docs/control.md,
+    # "Noise in the torque demands"); the reference's own part keeps the one-step filter a = 0.5
+    # 0 (the default): the former feed-forward, the whole setpoint's difference (a = 0.5) -- 0.04
+    # breaks the gps + vibration mission test (docs/control.md)
+    ff_feedback_tau_s: float = 0.0
     obs: ObserverParams = ObserverParams(enabled=False)  # the float controller turns it on
 
 
@@ -618,6 +660,8 @@ class AsmcController:
         self._prev_sp: tuple[float, float] | None = None
         self._sp_time_s = 0.0
         self._rate_ff = (0.0, 0.0)
+        self._ff_fb: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # feedback part's stages
+        self._prev_fb = (0.0, 0.0)
         self._prev_vel_d: float | None = None
         self.tobs = TransObsState()
         self.aobs = AttObsState()
@@ -656,6 +700,7 @@ class AsmcController:
         self.setpoint = AttitudeSetpoint(0.0, 0.0, yaw_rad, thrust_n=thrust_n)
         self._sp_time_s = now_s
         self._rate_ff = (0.0, 0.0)
+        self._ff_fb = (0.0, 0.0, 0.0, 0.0)
 
     def start(self) -> None:
         """Arm: begin the spool-up and lift-off phase."""
@@ -711,19 +756,31 @@ class AsmcController:
                                             adapt=not self.hold_adaptation, sat_flags=self.sat)
         # the rotors' thrust over the next step (rotor-lag model of U1), for the observer
         self.thrust_est_n += lp_gain(dt_s, self.p.motor_tau_s) * (out.thrust_n - self.thrust_est_n)
-        # rate feed-forward from the setpoint sequence, used to interpolate in the inner loop
-        if self._prev_sp is not None:
-            rr = (out.roll_rad - self._prev_sp[0]) / dt_s
-            pr = (out.pitch_rad - self._prev_sp[1]) / dt_s
-            a = 0.5
-            self._rate_ff = (a * self._rate_ff[0] + (1 - a) * rr, a * self._rate_ff[1] + (1 - a) * pr)
-        self._prev_sp = (out.roll_rad, out.pitch_rad)
+        self._rate_feed_forward(out, ref, dt_s)
         self._sp_time_s = state.time_s
+        ff = self._ff_fb
         self.setpoint = AttitudeSetpoint(
             roll_rad=out.roll_rad, pitch_rad=out.pitch_rad, yaw_rad=ref.yaw_rad,
-            roll_rate_rad_s=self._rate_ff[0], pitch_rate_rad_s=self._rate_ff[1],
+            roll_rate_rad_s=self._rate_ff[0] + ff[2], pitch_rate_rad_s=self._rate_ff[1] + ff[3],
             yaw_rate_rad_s=ref.yaw_rate_rad_s, thrust_n=out.thrust_n,
         )
+
+    def _rate_feed_forward(self, out: PositionOutput, ref: PositionReference, dt_s: float) -> None:
+        """The roll/pitch rate feed-forward [rad/s] the inner loop interpolates with, in two parts
+        (docs/control.md, "Noise in the torque demands"): the rate of the reference's attitude
+        (noise-free; ``_rate_ff``, one-step filter a = 0.5) and the rate of the setpoint's feedback
+        part (position/velocity noise in it: two first-order stages of ``ff_feedback_tau_s``)."""
+        pp, m, ra = self.p.pos, self.pos_state.mass_hat_kg, ref.acc_ned_m_s2
+        sp_ff = attitude_from_force(m * ra[0], m * ra[1], min(m * (ra[2] - pp.g_m_s2), -pp.thrust_min_n),
+                                    ref.yaw_rad)  # the reference's thrust direction m_hat (a_ref - g e_z)
+        if self.p.ff_feedback_tau_s <= 0.0:  # the former feed-forward: of the whole setpoint
+            sp_ff = (out.roll_rad, out.pitch_rad)
+        fb = (out.roll_rad - sp_ff[0], out.pitch_rad - sp_ff[1])
+        if self._prev_sp is not None:
+            self._rate_ff, self._ff_fb = feed_forward_step(self._rate_ff, self._ff_fb, sp_ff, self._prev_sp,
+                                                           fb, self._prev_fb, dt_s, self.p.ff_feedback_tau_s)
+        self._prev_sp = sp_ff
+        self._prev_fb = fb
 
     def _lifted(self, climb_m_s: float, a_up_m_s2: float, dt_s: float) -> bool:
         """Lift-off test. Without the observers: climb rate OR climb acceleration above its
@@ -820,9 +877,11 @@ class AsmcController:
                 k = at.inertia_scale
                 if not (self.hold_adaptation or sat.roll_pitch or sat.thrust_upper):
                     # only the yaw torque was reduced: roll and pitch got what was asked
-                    aobs = aobs._replace(d_hat=(aobs.d_hat[0], aobs.d_hat[1], self.aobs.d_hat[2]))
+                    old_d, old_m = self.aobs.d_hat, self.aobs.d_mid
+                    aobs = aobs._replace(d_hat=(aobs.d_hat[0], aobs.d_hat[1], old_d[2]),
+                                         d_mid=(aobs.d_mid[0], aobs.d_mid[1], old_m[2]))
                 else:
-                    aobs = aobs._replace(d_hat=self.aobs.d_hat)
+                    aobs = aobs._replace(d_hat=self.aobs.d_hat, d_mid=self.aobs.d_mid)
             self.aobs = aobs
             dh = aobs.d_hat
             self.att_state = at._replace(roll=at.roll._replace(d_hat=dh[0]),
@@ -842,18 +901,21 @@ class AsmcController:
         gate (a touchdown's rate spike), unless it has for ``yaw_gate_max_steps`` steps in a row.
         ``tau_s``: the torque observer's time constant this step (0: ``tau_att_dist_s``)."""
         o = self.p.obs
-        old = self.aobs.d_hat[2]
-        new = aobs.d_hat[2]
+        # the first stage of the Q filter is the one that sees a spike of the residual (order 2)
+        two = o.att_dist_order > 1
+        old = (self.aobs.d_mid if two else self.aobs.d_hat)[2]
+        new = (aobs.d_mid if two else aobs.d_hat)[2]
         bound = self.tobs.mass_liftoff_kg / self.p.design_mass_kg
         box = self.p.att.izz_kg_m2 * max(o.att_dist_max_rad_s2 * k_yaw, o.att_dist_max_hyp_rad_s2 * bound)
-        if abs(new - old) <= lp_gain(dt_s, tau_s or o.tau_att_dist_s) * o.yaw_gate_boxes * box:
+        gain = att_dist_gain(dt_s, tau_s or o.tau_att_dist_s, o.att_dist_order)
+        if abs(new - old) <= gain * o.yaw_gate_boxes * box:
             self._yaw_gated = 0
             return aobs
         if self._yaw_gated >= o.yaw_gate_max_steps:  # persistent: followed until inside again
             return aobs
         self._yaw_gated += 1
-        d = aobs.d_hat
-        return aobs._replace(d_hat=(d[0], d[1], old))
+        d, m, od, om = aobs.d_hat, aobs.d_mid, self.aobs.d_hat, self.aobs.d_mid
+        return aobs._replace(d_hat=(d[0], d[1], od[2]), d_mid=(m[0], m[1], om[2]))
 
     def internals(self) -> dict:
         ps, at = self.pos_state, self.att_state

@@ -203,6 +203,7 @@ class RateConstants:
     spool_gain: int
     lag_gain: int
     obs: ob.ObsRates
+    ff_fb_gain: int = 0  # Q30, 1 - exp(-dt/ff_feedback_tau_s): the feedback part's feed-forward stages
 
 
 def rate_constants(p: AsmcParams, dt_s: float) -> RateConstants:
@@ -211,11 +212,13 @@ def rate_constants(p: AsmcParams, dt_s: float) -> RateConstants:
         raise ValueError(f"asmc_fixed: loop period dt_s must be in (0, 0.5) s, got {dt_s!r}")
     g = math.exp(p.spool_rate_1_s * dt_s)
     lag = 1.0 - math.exp(-dt_s / p.motor_tau_s) if p.motor_tau_s > 0 else 1.0
+    ff = 1.0 - math.exp(-dt_s / p.ff_feedback_tau_s) if p.ff_feedback_tau_s > 0 else 1.0
     c = fx.to_q_checked
     return RateConstants(dt=c("dt_s", dt_s, Q_DT), inv_dt=c("1/dt_s", 1.0 / dt_s, Q_KIN),
                          spool_gain=c("exp(spool_rate_1_s * dt_s)", g, Q_UNIT),
                          lag_gain=c("1 - exp(-dt/motor_tau_s)", lag, Q_UNIT),
-                         obs=ob.obs_rate_constants(p.obs, dt_s))
+                         obs=ob.obs_rate_constants(p.obs, dt_s),
+                         ff_fb_gain=c("1 - exp(-dt/ff_feedback_tau_s)", ff, Q_UNIT))
 
 
 # --------------------------------------------------------------------------- integer laws
@@ -445,7 +448,7 @@ class AsmcFixedController:
         """Level attitude at ``thrust_n`` with the heading held (STABILIZE without a pilot)."""
         self._set_sp(0, 0, fx.to_q(yaw_rad, Q_KIN), 0, 0, 0, fx.to_q(thrust_n, Q_KIN))
         self._sp_time_us = int(round(now_s * 1e6)) & 0xFFFFFFFF
-        self._rate_ff = (0, 0)
+        self._rate_ff, self._ff_fb = (0, 0), (0, 0, 0, 0)
         self._publish_sp()
 
     def _rc(self, dt_s: float) -> RateConstants:
@@ -475,6 +478,7 @@ class AsmcFixedController:
         self._prev_sp: tuple[int, int] | None = None
         self._sp_time_us = 0
         self._rate_ff = (0, 0)
+        self._ff_fb, self._prev_fb = (0, 0, 0, 0), (0, 0)  # Q16: the feedback part's stages, its last
         self.tobs = ob.TransObsStateQ()
         self.aobs = ob.AttObsStateQ()
         self.lift = ob.LiftoffTestQ()
@@ -584,13 +588,16 @@ class AsmcFixedController:
         # the rotors' thrust over the next step (rotor-lag model of U1, Q24), for the observer
         t24 = sat32(out.thrust << (Q_EST - Q_KIN))
         self.thrust_est = ob.lp_q(self.thrust_est, t24, rc.lag_gain)
-        if self._prev_sp is not None:
-            rr = mul(sub(out.roll, self._prev_sp[0]), rc.inv_dt, Q_KIN)
-            pr = mul(sub(out.pitch, self._prev_sp[1]), rc.inv_dt, Q_KIN)
-            self._rate_ff = (rshift(self._rate_ff[0] + rr, 1), rshift(self._rate_ff[1] + pr, 1))
-        self._prev_sp = (out.roll, out.pitch)
+        sp_ff, fb = ff_attitudes_q(self.pos_state.mass_hat, q.pos, out, racc, yaw_ref,
+                                   self.p.ff_feedback_tau_s)
+        if self._prev_sp is not None:  # the rate feed-forward (AsmcController._rate_feed_forward)
+            self._rate_ff, self._ff_fb = feed_forward_step_q(self._rate_ff, self._ff_fb, sp_ff, self._prev_sp,
+                                                             fb, self._prev_fb, rc)
+        self._prev_sp, self._prev_fb = sp_ff, fb
         self._sp_time_us = t_us
-        self._set_sp(out.roll, out.pitch, yaw_ref, self._rate_ff[0], self._rate_ff[1], yaw_rate, out.thrust)
+        ff = self._ff_fb
+        self._set_sp(out.roll, out.pitch, yaw_ref, add(self._rate_ff[0], ff[2]), add(self._rate_ff[1], ff[3]),
+                     yaw_rate, out.thrust)
 
     def _liftoff(self, pos, acc, t_us: int) -> None:
         """m_hat = T / (g + climb acceleration), d_hat_xy = m_hat a_xy (integer); with the
@@ -645,7 +652,8 @@ class AsmcFixedController:
         q, s, at = self.q, self.sat, self.att_state
         frozen = self.hold_adaptation or s.roll_pitch or s.thrust_upper or s.yaw
         t_fly = _us_diff(t_us, self._liftoff_us)
-        b_d = rc.obs.b_att_lift if q.obs.fast_window_us > 0 and t_fly < q.obs.fast_window_us else rc.obs.b_att
+        fast = q.obs.fast_window_us > 0 and t_fly < q.obs.fast_window_us
+        b_d = rc.obs.b_att_lift if fast else rc.obs.b_att_d
         a = q.att
         ir_om = mul(a.rotor_inertia, gyro, Q_INERTIA + Q_KIN - Q_EST)
         aobs, k = ob.attitude_observer_step_q(self.aobs, rates, ir_om, (at.kx, at.ky, at.kz),
@@ -654,17 +662,18 @@ class AsmcFixedController:
                                               not frozen and t_fly > q.obs.learn_delay_us,
                                               self._bound_k, b_d)
         if q.obs.yaw_gate > 0:
-            dz, self._yaw_gated = ob.yaw_gate_q(self.aobs.d_hat[2], aobs.d_hat[2], at.kz, a.izz,
+            two = q.obs.att_dist_order > 1  # the gate tests the stage that sees the residual first
+            old, new = (self.aobs.d_mid[2], aobs.d_mid[2]) if two else (self.aobs.d_hat[2], aobs.d_hat[2])
+            dz, self._yaw_gated = ob.yaw_gate_q(old, new, at.kz, a.izz,
                                                 self._bound_k, q.obs, rc.obs, self._yaw_gated, b_d)
-            if dz != aobs.d_hat[2]:
-                aobs = replace(aobs, d_hat=(aobs.d_hat[0], aobs.d_hat[1], dz))
+            if dz != new:
+                aobs = replace(aobs, d_hat=(aobs.d_hat[0], aobs.d_hat[1], self.aobs.d_hat[2]),
+                               d_mid=(aobs.d_mid[0], aobs.d_mid[1], self.aobs.d_mid[2]))
         if frozen:  # keep the estimates (only yaw's if only yaw saturated), follow the signals
-            d_old, d_new = self.aobs.d_hat, aobs.d_hat
+            d_old, d_new, m_old, m_new = self.aobs.d_hat, aobs.d_hat, self.aobs.d_mid, aobs.d_mid
             yaw_only = not (self.hold_adaptation or s.roll_pitch or s.thrust_upper)
-            aobs = ob.AttObsStateQ(d_hat=(d_new[0], d_new[1], d_old[2]) if yaw_only else d_old,
-                                   rate_prev=aobs.rate_prev, u_applied=aobs.u_applied, a_fast=aobs.a_fast,
-                                   a_slow=aobs.a_slow, y_fast=aobs.y_fast, y_slow=aobs.y_slow,
-                                   hp_started=aobs.hp_started)
+            aobs = replace(aobs, d_hat=(d_new[0], d_new[1], d_old[2]) if yaw_only else d_old,
+                           d_mid=(m_new[0], m_new[1], m_old[2]) if yaw_only else m_old)
             k = (at.kx, at.ky, at.kz)
         self.aobs = aobs
         d = aobs.d_hat
@@ -699,6 +708,28 @@ class AsmcFixedController:
             "mass_hat_kg": _f(ps.mass_hat, Q_MASS),
             "inertia_scale": (_f(at.kx, e), _f(at.ky, e), _f(at.kz, e)),
         }
+
+
+def ff_attitudes_q(m: int, pq: PositionParamsQ, out: PositionOutputQ, racc, yaw_ref: int, tau_s: float):
+    """(reference attitude, setpoint minus it), Q16 rad: the reference's thrust direction m_hat
+    (a_ref - g e_z) (m Q27, racc Q16) by ``attitude_from_force_q``, as the float."""
+    if tau_s <= 0.0:  # the former feed-forward: of the whole setpoint
+        return (out.roll, out.pitch), (0, 0)
+    sp_ff = attitude_from_force_q(mul(m, racc[0], Q_MASS), mul(m, racc[1], Q_MASS),
+                                  min(mul(m, sub(racc[2], pq.g), Q_MASS), -pq.thrust_min), yaw_ref)
+    return sp_ff, (sub(out.roll, sp_ff[0]), sub(out.pitch, sp_ff[1]))
+
+
+def feed_forward_step_q(rate_ff, ff_fb, sp, sp_prev, fb, fb_prev, rc: RateConstants):
+    """Integer ``asmc.feed_forward_step`` (angles Q16 rad, rates Q16 rad/s)."""
+    rr = mul(sub(sp[0], sp_prev[0]), rc.inv_dt, Q_KIN)
+    pr = mul(sub(sp[1], sp_prev[1]), rc.inv_dt, Q_KIN)
+    b = rc.ff_fb_gain
+    r1, p1, r2, p2 = ff_fb
+    r1 = ob.lp_q(r1, mul(sub(fb[0], fb_prev[0]), rc.inv_dt, Q_KIN), b)
+    p1 = ob.lp_q(p1, mul(sub(fb[1], fb_prev[1]), rc.inv_dt, Q_KIN), b)
+    return ((rshift(rate_ff[0] + rr, 1), rshift(rate_ff[1] + pr, 1)),
+            (r1, p1, ob.lp_q(r2, r1, b), ob.lp_q(p2, p1, b)))
 
 
 def _with_d(a: AxisStateQ, d: int) -> AxisStateQ:
