@@ -238,15 +238,20 @@ def _lifted_off(ctl):
     raise AssertionError("no lift-off")
 
 
-def _first_torque_step(name: str, t_fly_s: float, fast: bool) -> float:
+def _first_torque_step(name: str, t_fly_s: float, fast: bool, tau_s: float | None = None) -> float:
     """The roll torque estimate after one inner step that sees a roll acceleration of 4 rad/s^2,
-    ``t_fly_s`` after the declared lift-off (from a level, still vehicle: the residual is J_hat alpha)."""
+    ``t_fly_s`` after the declared lift-off (from a level, still vehicle: the residual is J_hat alpha).
+    ``tau_s``: the torque observer's own time constant (ASMC_ADOB_TAU; None: the default)."""
     from dataclasses import replace as dc_replace
 
     ctl = make_controller(name)
+    p = ctl.p
+    if tau_s is not None:
+        p = dc_replace(p, obs=dc_replace(p.obs, tau_att_dist_s=tau_s))
     if not fast:
-        p = ctl.p
-        ctl.set_params(dc_replace(p, obs=dc_replace(p.obs, tau_att_dist_liftoff_s=0.0)))
+        p = dc_replace(p, obs=dc_replace(p.obs, tau_att_dist_liftoff_s=0.0))
+    if p is not ctl.p:
+        ctl.set_params(p)
     t0 = _lifted_off(ctl)
     dt = 1.0 / 400.0
     for t, rate in ((t0 + t_fly_s - dt, 0.0), (t0 + t_fly_s, 4.0 * dt)):
@@ -254,6 +259,19 @@ def _first_torque_step(name: str, t_fly_s: float, fast: bool) -> float:
                                          euler_rad=(0.0, 0.0, 0.0), euler_rate_rad_s=(rate, 0.0, 0.0),
                                          accel_ned_m_s2=(0.0, 0.0, 0.0)), dt)
     return ctl.internals()["d_hat"][3]
+
+
+@pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
+def test_a_torque_observer_faster_than_the_lift_off_window_is_not_slowed_in_it(name):
+    """ASMC_ADOB_TAU below the lift-off window's 15 ms: inside the window the observer keeps the
+    user's time constant (the window only ever speeds it up), float and fixed point alike."""
+    o = ObserverParams()
+    tau = 0.5 * o.tau_att_dist_liftoff_s
+    inside = _first_torque_step(name, 0.1, True, tau_s=tau)
+    plain = _first_torque_step(name, 0.1, False, tau_s=tau)
+    assert plain > 0.0 and inside == plain
+    # and the default (30 ms) is sped up inside the window
+    assert _first_torque_step(name, 0.1, True) > _first_torque_step(name, 0.1, False)
 
 
 @pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])

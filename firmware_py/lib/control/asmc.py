@@ -866,7 +866,8 @@ class AsmcController:
             t_fly = state.time_s - (self.liftoff_time_s or 0.0)
             tau_d = o.tau_att_dist_s
             if o.tau_att_dist_liftoff_s > 0.0 and t_fly < o.att_fast_window_s:
-                tau_d = o.tau_att_dist_liftoff_s
+                # never slower than the user's own torque observer (ASMC_ADOB_TAU below 15 ms)
+                tau_d = min(o.tau_att_dist_liftoff_s, o.tau_att_dist_s)
             aobs, k = attitude_observer_step(self.aobs, state, at.inertia_scale, self.p.att, o, dt_s,
                                              learn=not frozen and t_fly > o.inertia_learn_delay_s,
                                              bound_scale=self.tobs.mass_liftoff_kg / self.p.design_mass_kg,
