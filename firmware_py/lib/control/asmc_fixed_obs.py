@@ -155,9 +155,10 @@ def obs_rate_constants(o: ObserverParams, dt_s: float) -> ObsRates:
         return fx.to_q_checked("1 - exp(-dt/tau)", 1.0 - math.exp(-dt_s / tau) if tau > 0.0 else 1.0, Q_UNIT)
 
     n = o.att_dist_order if o.att_dist_order > 1 else 1  # the stages of the torque estimate's Q filter
+    tau_lift = min(o.tau_att_dist_liftoff_s, o.tau_att_dist_s)  # never slower than ASMC_ADOB_TAU
     return ObsRates(b_dist=b(o.tau_dist_s), b_mass=b(o.tau_mass_s), b_att=b(o.tau_att_dist_s),
                     b_excite=b(o.tau_excite_s), b_liftoff=b(o.liftoff_tau_s), dt_us=int(round(dt_s * 1e6)),
-                    b_att_lift=b(min(o.tau_att_dist_liftoff_s, o.tau_att_dist_s) / n) if o.tau_att_dist_liftoff_s > 0.0 else 0,
+                    b_att_lift=b(tau_lift / n) if o.tau_att_dist_liftoff_s > 0.0 else 0,
                     b_att_d=b(o.tau_att_dist_s / n))
 
 
