@@ -411,3 +411,11 @@ def test_torque_observer_order_two_rolls_off_the_gyro_noise_and_keeps_a_constant
     tv2, d2 = _torque_estimate_on_noise(2)
     assert d1 == pytest.approx(0.01, rel=1e-3) and d2 == pytest.approx(0.01, rel=1e-3)
     assert tv2 < 0.35 * tv1, (tv2, tv1)
+
+
+def test_an_observer_order_other_than_one_or_two_is_refused_in_float_as_in_fixed_point():
+    """The float used to run order 3 silently as two stages of tau/3 (review); it refuses it now,
+    as asmc_fixed_obs.quantize_observers does."""
+    with pytest.raises(ValueError, match="att_dist_order"):
+        ObserverParams(att_dist_order=3)
+    assert ObserverParams(att_dist_order=2).att_dist_order == 2

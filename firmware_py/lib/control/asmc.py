@@ -345,6 +345,10 @@ class ObserverParams:
     tau_att_dist_liftoff_s: float = 0.015
     att_fast_window_s: float = 0.5
 
+    def __post_init__(self) -> None:
+        if self.att_dist_order not in (1, 2):  # as the fixed point (asmc_fixed_obs.quantize_observers)
+            raise ValueError(f"asmc: obs.att_dist_order must be 1 or 2, got {self.att_dist_order!r}")
+
 
 def lp_gain(dt_s: float, tau_s: float) -> float:
     """Discrete first-order low-pass gain (exact for a constant input over the step)."""
