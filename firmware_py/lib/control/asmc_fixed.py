@@ -503,10 +503,7 @@ class AsmcFixedController:
 
     def _publish_sp(self) -> None:
         """Boundary: the integer setpoint as the float AttitudeSetpoint (telemetry, interface)."""
-        roll, pitch, yaw, rr, pr, yr, thrust = self.sp_q
-        self.setpoint = AttitudeSetpoint(roll_rad=_f(roll), pitch_rad=_f(pitch), yaw_rad=_f(yaw),
-                                         roll_rate_rad_s=_f(rr), pitch_rate_rad_s=_f(pr),
-                                         yaw_rate_rad_s=_f(yr), thrust_n=_f(thrust))
+        self.setpoint = setpoint_from_q(self.sp_q)
 
     def update_position(self, state: VehicleState, ref, dt_s: float) -> None:
         rc = self._rc(dt_s)
@@ -708,6 +705,13 @@ class AsmcFixedController:
             "mass_hat_kg": _f(ps.mass_hat, Q_MASS),
             "inertia_scale": (_f(at.kx, e), _f(at.ky, e), _f(at.kz, e)),
         }
+
+
+def setpoint_from_q(sp_q: tuple[int, int, int, int, int, int, int]) -> AttitudeSetpoint:
+    """The integer setpoint (roll, pitch, yaw, their rates: Q16 rad, rad/s; thrust Q16 N) as floats."""
+    roll, pitch, yaw, rr, pr, yr, thrust = sp_q
+    return AttitudeSetpoint(roll_rad=_f(roll), pitch_rad=_f(pitch), yaw_rad=_f(yaw), roll_rate_rad_s=_f(rr),
+                            pitch_rate_rad_s=_f(pr), yaw_rate_rad_s=_f(yr), thrust_n=_f(thrust))
 
 
 def ff_attitudes_q(m: int, pq: PositionParamsQ, out: PositionOutputQ, racc, yaw_ref: int, tau_s: float):
