@@ -221,16 +221,17 @@ def test_inertia_learning_ignores_a_torque_step_and_touchdowns():
     assert max(m["peak_error_m"].values()) < 0.02
 
 
-def _lifted_off(ctl):
-    """Spool up on a still ground, then climb at 1 m/s^2 until the lift-off test fires."""
+def _lifted_off(ctl, up_step: int = 60, steps: int = 300, ax_m_s2: float = 0.0):
+    """Spool up on a still ground, then (from outer step ``up_step``) climb at 1 m/s^2 with the
+    accelerometer showing ``ax_m_s2`` north, until the lift-off test fires; its time [s]."""
     ref = PositionReference(pos_ned_m=(0.0, 0.0, 0.0))
     ctl.start()
     v = 0.0
-    for k in range(300):
-        up = k >= 60
+    for k in range(steps):
+        up = k >= up_step
         st = VehicleState(time_s=k * 0.01, pos_ned_m=(0.0, 0.0, 0.0), vel_ned_m_s=(0.0, 0.0, -v),
                           euler_rad=(0.0, 0.0, 0.0), euler_rate_rad_s=(0.0, 0.0, 0.0),
-                          accel_ned_m_s2=(0.0, 0.0, -1.0) if up else (0.0, 0.0, 0.0))
+                          accel_ned_m_s2=(ax_m_s2 if up else 0.0, 0.0, -1.0 if up else 0.0))
         ctl.update_position(st, ref, 0.01)
         v += 0.01 if up else 0.0
         if ctl.airborne:
@@ -299,18 +300,7 @@ def _clearance_after_liftoff(name: str, ax_m_s2: float) -> float:
     """Lift a controller off (as test_liftoff_declared_on_a_real_climb) with the accelerometer showing
     ``ax_m_s2`` north at lift-off; its take-off clearance [m]."""
     ctl = make_controller(name, 0.5)
-    ref = PositionReference(pos_ned_m=(0.0, 0.0, 0.0))
-    ctl.start()
-    v = 0.0
-    for k in range(100):
-        up = k >= 50
-        st = VehicleState(time_s=k * 0.01, pos_ned_m=(0.0, 0.0, 0.0), vel_ned_m_s=(0.0, 0.0, -v),
-                          euler_rad=(0.0, 0.0, 0.0), euler_rate_rad_s=(0.0, 0.0, 0.0),
-                          accel_ned_m_s2=(ax_m_s2 if up else 0.0, 0.0, -1.0 if up else 0.0))
-        ctl.update_position(st, ref, 0.01)
-        v += 0.01 if up else 0.0
-        if ctl.airborne:
-            break
+    _lifted_off(ctl, up_step=50, steps=100, ax_m_s2=ax_m_s2)
     assert ctl.airborne and ctl.takeoff_clearance
     return ctl.clearance_m if name == "asmc" else ctl.clearance / 65536.0
 
