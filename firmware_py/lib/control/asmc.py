@@ -774,11 +774,12 @@ class AsmcController:
         (docs/control.md, "Noise in the torque demands"): the rate of the reference's attitude
         (noise-free; ``_rate_ff``, one-step filter a = 0.5) and the rate of the setpoint's feedback
         part (position/velocity noise in it: two first-order stages of ``ff_feedback_tau_s``)."""
-        pp, m, ra = self.p.pos, self.pos_state.mass_hat_kg, ref.acc_ned_m_s2
-        sp_ff = attitude_from_force(m * ra[0], m * ra[1], min(m * (ra[2] - pp.g_m_s2), -pp.thrust_min_n),
-                                    ref.yaw_rad)  # the reference's thrust direction m_hat (a_ref - g e_z)
         if self.p.ff_feedback_tau_s <= 0.0:  # the former feed-forward: of the whole setpoint
             sp_ff = (out.roll_rad, out.pitch_rad)
+        else:  # the reference's thrust direction m_hat (a_ref - g e_z), as ff_attitudes_q
+            pp, m, ra = self.p.pos, self.pos_state.mass_hat_kg, ref.acc_ned_m_s2
+            sp_ff = attitude_from_force(m * ra[0], m * ra[1], min(m * (ra[2] - pp.g_m_s2), -pp.thrust_min_n),
+                                        ref.yaw_rad)
         fb = (out.roll_rad - sp_ff[0], out.pitch_rad - sp_ff[1])
         if self._prev_sp is not None:
             self._rate_ff, self._ff_fb = feed_forward_step(self._rate_ff, self._ff_fb, sp_ff, self._prev_sp,
