@@ -318,6 +318,65 @@ def test_take_off_clearance_grows_with_the_lean_the_lift_off_disturbance_needs(n
     assert _clearance_after_liftoff(name, 3.0 * g) == pytest.approx(h0 + tan_max * c, abs=2e-5)
 
 
+def _fly_after_liftoff(ctl, t0: float, steps: int, alt_m: float = 0.0, ax_m_s2: float = 0.0) -> None:
+    """``steps`` outer steps (10 ms) after the lift-off at ``t0``: level and still at ``alt_m`` (the
+    estimate), the accelerometer showing ``ax_m_s2`` north; the reference on the ground."""
+    ref = PositionReference(pos_ned_m=(0.0, 0.0, 0.0))
+    for k in range(1, steps + 1):
+        ctl.update_position(VehicleState(time_s=t0 + 0.01 * k, pos_ned_m=(0.0, 0.0, -alt_m),
+                                         vel_ned_m_s=(0.0, 0.0, 0.0), euler_rad=(0.0, 0.0, 0.0),
+                                         euler_rate_rad_s=(0.0, 0.0, 0.0),
+                                         accel_ned_m_s2=(ax_m_s2, 0.0, 0.0)), ref, 0.01)
+
+
+def _clearance_of(ctl) -> float:
+    return ctl.clearance_m if ctl.name == "asmc" else ctl.clearance / 65536.0
+
+
+@pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
+def test_take_off_clearance_is_lowered_to_the_mean_lean_over_its_window(name):
+    """One accelerometer sample carries the rotor vibration: over ``clearance_window_s`` after the
+    lift-off the disturbance (m_hat a_xy + T b_z,xy) is averaged and the clearance lowered to the
+    mean's if smaller. A spike of 0.3 g at the lift-off sample alone: the window (lift-off sample and
+    the five outer steps to 50 ms) gives the clearance of 0.3 g / 6; the same force held throughout
+    keeps the lift-off sample's clearance (a real wind is not averaged away)."""
+    p = default_asmc_params(0.5)
+    h0, c, g = p.ground_clearance_m, p.clearance_per_lean_m, p.pos.g_m_s2
+    assert p.clearance_window_s == pytest.approx(0.05)
+    for ax_after, want in ((0.0, h0 + 0.05 * c), (0.3 * g, h0 + 0.3 * c)):
+        ctl = make_controller(name, 0.5)
+        t0 = _lifted_off(ctl, up_step=50, steps=100, ax_m_s2=0.3 * g)
+        assert _clearance_of(ctl) == pytest.approx(h0 + 0.3 * c, abs=2e-5)
+        _fly_after_liftoff(ctl, t0, 4, ax_m_s2=ax_after)
+        assert _clearance_of(ctl) == pytest.approx(h0 + 0.3 * c, abs=2e-5)  # the window still open at 40 ms
+        _fly_after_liftoff(ctl, t0 + 0.04, 3, ax_m_s2=ax_after)  # closes at 50 ms, then nothing moves it
+        assert _clearance_of(ctl) == pytest.approx(want, abs=2e-5), ax_after
+
+
+@pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
+def test_no_descent_command_while_the_take_off_clearance_holds(name):
+    """A height estimate that reads 5 cm above the held clearance (baro noise on a light gps vehicle)
+    with the vehicle still: the z law's position and integral terms would cut the thrust and put it
+    back down on the ground; while the clearance holds they may not command a descent, so the thrust
+    stays at the hover relation m_hat g + d_hat_z (level: U1 = -F_z) and the z integral is held.
+    Without the floor (takeoff_no_descent off) the thrust falls below it."""
+    from dataclasses import replace as dc_replace
+
+    thrust = {}
+    for floor in (True, False):
+        ctl = make_controller(name, 0.5)
+        ctl.set_params(dc_replace(ctl.p, takeoff_no_descent=floor))
+        t0 = _lifted_off(ctl)
+        e_int = ctl.pos_state.z.e_int  # of the lift-off step (the vehicle on the ground, below the clearance)
+        _fly_after_liftoff(ctl, t0, 5, alt_m=0.05)
+        assert ctl.takeoff_clearance
+        i = ctl.internals()
+        hover = i["mass_hat_kg"] * ctl.p.pos.g_m_s2 + i["d_hat"][2]
+        thrust[floor] = ctl.setpoint.thrust_n - hover
+        assert (ctl.pos_state.z.e_int == e_int) == floor
+    assert abs(thrust[True]) < 1e-4 and thrust[False] < -0.02, thrust  # measured -0.037 N without
+
+
 def _ff_rates(name: str, noise: bool, jerk_y_m_s3: float, seconds: float = 2.0):
     """Outer steps after lift-off with white position/velocity noise (1 cm, 2 cm/s) or none, the
     reference's y acceleration ramping at ``jerk_y_m_s3``: (setpoint roll rates, setpoint rolls,

@@ -156,8 +156,14 @@ def position_step(
     *,
     adapt: bool = True,
     sat_flags: SaturationFlags | None = None,
+    no_descent: bool = False,
 ) -> tuple[PositionState, PositionOutput]:
-    """One outer-loop step: desired thrust force (NED), thrust U1 and roll/pitch setpoints."""
+    """One outer-loop step: desired thrust force (NED), thrust U1 and roll/pitch setpoints.
+
+    ``no_descent`` (the take-off clearance holds the reference): the vertical demand is floored at
+    the law's damping term, ``w_z <= a_ref_z - (k1 + ks) e_dot_z`` (no descent command from the
+    position and integral terms), with the z surface integral held while the floor binds
+    (docs/control.md, "Light gps lift-offs that sit back down")."""
     up = sat_flags is not None and sat_flags.thrust_upper
     lo = sat_flags is not None and sat_flags.thrust_lower
     integ = adapt and not (up or lo)
@@ -166,6 +172,11 @@ def position_step(
     sx, wx = axis_step(st.x, pos[0] - rp[0], vel[0] - rv[0], ra[0], p.xy, dt_s, integ)
     sy, wy = axis_step(st.y, pos[1] - rp[1], vel[1] - rv[1], ra[1], p.xy, dt_s, integ)
     sz, wz = axis_step(st.z, pos[2] - rp[2], vel[2] - rv[2], ra[2], p.z, dt_s, integ)
+    if no_descent:  # the z law's position and integral terms may lift the vehicle, not lower it
+        w_floor = ra[2] - (p.z.k1_1_s + p.z.ks_1_s) * (vel[2] - rv[2])
+        if wz > w_floor:
+            sz = axis_step(st.z, pos[2] - rp[2], vel[2] - rv[2], ra[2], p.z, dt_s, False)[0]
+            wz = w_floor
     m = st.mass_hat_kg
     g = p.g_m_s2
     # thrust force the vehicle must produce: F = m_hat (w - g e_z) - d_hat
@@ -528,6 +539,14 @@ class AsmcParams:
     # that must lean hard the moment the ground lets go does it higher up, where the lean's
     # thrust swings do not put it back down (docs/control.md, "The lean-scaled take-off clearance")
     clearance_per_lean_m: float = 0.05
+    # while the clearance holds the reference, no descent command (w_z <= a_ref_z, the z integral
+    # held while that binds): a height estimate that reads high must not put the vehicle back down
+    # (docs/control.md, "Light gps lift-offs that sit back down")
+    takeoff_no_descent: bool = True
+    # the lean is re-measured over this window after lift-off (the mean of the disturbance
+    # acceleration a_xy + T b_z,xy / m_hat) and the clearance lowered to it if smaller: one
+    # accelerometer sample carries the rotor vibration (docs/control.md, the same section)
+    clearance_window_s: float = 0.05
     motor_tau_s: float = 0.02  # rotor lag model used to estimate the thrust actually produced
     inertia_from_mass: bool = True  # prior J_hat = J_design * m_hat / m_design at lift-off
     # rate feed-forward of the setpoint's feedback part (setpoint minus the reference's attitude):
@@ -633,6 +652,29 @@ def takeoff_clearance_m(ax_m_s2: float, ay_m_s2: float, p: AsmcParams) -> float:
     return p.ground_clearance_m + p.clearance_per_lean_m * tan_lean
 
 
+def reference_held_at(ref: PositionReference, alt_m: float) -> PositionReference:
+    """``ref`` with its altitude held at ``alt_m`` (vertical velocity and acceleration 0)."""
+    return PositionReference(pos_ned_m=(ref.pos_ned_m[0], ref.pos_ned_m[1], -alt_m),
+                             vel_ned_m_s=(ref.vel_ned_m_s[0], ref.vel_ned_m_s[1], 0.0),
+                             acc_ned_m_s2=(ref.acc_ned_m_s2[0], ref.acc_ned_m_s2[1], 0.0),
+                             yaw_rad=ref.yaw_rad, yaw_rate_rad_s=ref.yaw_rate_rad_s)
+
+
+def clearance_window_step(ctl: AsmcController, state: VehicleState,
+                          dt_s: float) -> tuple[tuple[float, float, int], float]:
+    """One outer step of the take-off clearance's window (open while ``ctl._clr``'s count is > 0):
+    add the translation observer's measurement of the disturbance ``m_hat a_xy + T b_z,xy`` [N];
+    at the window's end (``clearance_window_s`` after lift-off) the clearance becomes the smaller of
+    the lift-off sample's and the mean's (over ``m_hat``, [m/s^2]). Returns (window, clearance [m])."""
+    bz, a = body_z_ned(state.euler_rad), state.accel_ned_m_s2
+    m, t = ctl.pos_state.mass_hat_kg, ctl.thrust_est_n
+    sx, sy, n = ctl._clr
+    sx, sy, n = sx + m * a[0] + t * bz[0], sy + m * a[1] + t * bz[1], n + 1
+    if state.time_s - (ctl.liftoff_time_s or 0.0) < ctl.p.clearance_window_s - 0.5 * dt_s:
+        return (sx, sy, n), ctl.clearance_m
+    return (sx, sy, 0), min(ctl.clearance_m, takeoff_clearance_m(sx / (n * m), sy / (n * m), ctl.p))
+
+
 class AsmcController:
     """Project ASMC with its lift-off phase. Outer loop ``update_position`` (e.g. 100 Hz), inner
     loop ``update_attitude`` (e.g. 400 Hz). Phases: ``idle`` (motors at rest), ``spool`` (thrust
@@ -656,6 +698,7 @@ class AsmcController:
         self.ground_alt_m = 0.0
         self.takeoff_clearance = False
         self.clearance_m = self.p.ground_clearance_m  # this take-off's clearance (set at lift-off)
+        self._clr = (0.0, 0.0, 0)  # the clearance window: sums of the disturbance [N], samples (0 closed)
         self.setpoint = AttitudeSetpoint(0.0, 0.0, 0.0)
         self.sat = SaturationFlags()
         # set by the firmware while its land detector suspects ground contact: the ground's
@@ -739,14 +782,12 @@ class AsmcController:
                     self.spool_thrust_n *= math.exp(self.p.spool_rate_1_s * dt_s)
                 self.setpoint = AttitudeSetpoint(0.0, 0.0, ref.yaw_rad, thrust_n=self.spool_thrust_n)
                 return
-        if self.takeoff_clearance and -ref.pos_ned_m[2] < self.ground_alt_m + self.clearance_m:
-            ref = PositionReference(
-                pos_ned_m=(ref.pos_ned_m[0], ref.pos_ned_m[1], -(self.ground_alt_m + self.clearance_m)),
-                vel_ned_m_s=(ref.vel_ned_m_s[0], ref.vel_ned_m_s[1], 0.0),
-                acc_ned_m_s2=(ref.acc_ned_m_s2[0], ref.acc_ned_m_s2[1], 0.0),
-                yaw_rad=ref.yaw_rad, yaw_rate_rad_s=ref.yaw_rate_rad_s)
-        elif self.takeoff_clearance:
-            self.takeoff_clearance = False
+        elif self._clr[2]:
+            self._clr, self.clearance_m = clearance_window_step(self, state, dt_s)
+        held = self.takeoff_clearance = (self.takeoff_clearance
+                                         and -ref.pos_ned_m[2] < self.ground_alt_m + self.clearance_m)
+        if held:
+            ref = reference_held_at(ref, self.ground_alt_m + self.clearance_m)
         o = self.p.obs
         if o.enabled:
             frozen = self.hold_adaptation or self.sat.thrust_upper or self.sat.thrust_lower
@@ -756,8 +797,9 @@ class AsmcController:
                 ps, dh = self.pos_state, self.tobs.d_hat
                 self.pos_state = ps._replace(x=ps.x._replace(d_hat=dh[0]), y=ps.y._replace(d_hat=dh[1]),
                                              z=ps.z._replace(d_hat=dh[2]), mass_hat_kg=m)
-        self.pos_state, out = position_step(self.pos_state, state, ref, self.p.pos, dt_s,
-                                            adapt=not self.hold_adaptation, sat_flags=self.sat)
+        self.pos_state, out = position_step(self.pos_state, state, ref, self.p.pos, dt_s, sat_flags=self.sat,
+                                            adapt=not self.hold_adaptation,
+                                            no_descent=held and self.p.takeoff_no_descent)
         # the rotors' thrust over the next step (rotor-lag model of U1), for the observer
         self.thrust_est_n += lp_gain(dt_s, self.p.motor_tau_s) * (out.thrust_n - self.thrust_est_n)
         self._rate_feed_forward(out, ref, dt_s)
@@ -849,6 +891,7 @@ class AsmcController:
         self.ground_alt_m = -state.pos_ned_m[2]
         self.takeoff_clearance = True
         self.clearance_m = takeoff_clearance_m(ax, ay, self.p)
+        self._clr = (ps.x.d_hat, ps.y.d_hat, 1 if self.p.clearance_window_s > 0.0 else 0)  # d_hat's start
 
     def update_attitude(self, state: VehicleState, dt_s: float) -> ControlSignals:
         sp = self.setpoint

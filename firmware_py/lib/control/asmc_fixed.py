@@ -123,6 +123,8 @@ class AsmcParamsQ:
     liftoff_accel: int  # Q16 m/s^2
     ground_clearance: int  # Q16 m
     clearance_per_lean: int  # Q16 m per unit tan(lean)
+    clearance_window_us: int  # the clearance's window after lift-off (0: none)
+    takeoff_no_descent: bool
     inv_g: int  # Q24 s^2/m
     inertia_from_mass: bool
     obs: ob.ObserverParamsQ  # observers, in-flight learning, robust lift-off (asmc_fixed_obs)
@@ -180,9 +182,33 @@ def quantize_params(p: AsmcParams) -> AsmcParamsQ:
         liftoff_accel=c("liftoff_accel_m_s2", p.liftoff_accel_m_s2, Q_KIN),
         ground_clearance=c("ground_clearance_m", p.ground_clearance_m, Q_KIN),
         clearance_per_lean=c("clearance_per_lean_m", p.clearance_per_lean_m, Q_KIN),
+        clearance_window_us=_window_us(p.clearance_window_s), takeoff_no_descent=p.takeoff_no_descent,
         inv_g=c("1/pos.g_m_s2", 1.0 / pp.g_m_s2, Q_GAIN),
         inertia_from_mass=p.inertia_from_mass, obs=ob.quantize_observers(p.obs, p.att),
     )
+
+
+def _window_us(s: float) -> int:
+    if not 0.0 <= s <= 1.0:
+        raise ValueError(f"asmc_fixed: clearance_window_s must be in [0, 1] s, got {s!r}")
+    return int(round(s * 1e6))
+
+
+def clearance_window_step_q(ctl: AsmcFixedController, acc: tuple[int, int, int], euler: tuple[int, int, int],
+                            t_us: int, dt_us: int) -> tuple[tuple[int, int, int], int]:
+    """Integer :func:`~firmware_py.lib.control.asmc.clearance_window_step`: acc Q16 m/s^2, euler
+    Q16 rad; sums Q24 N (``m a + T b3``, as the translation observer's measurement); clearance Q16 m."""
+    bz = ob.body_z_q((fx.sincos(euler[0]), fx.sincos(euler[1]), fx.sincos(euler[2])))
+    m, t, ma = ctl.pos_state.mass_hat, ctl.thrust_est, Q_MASS + Q_KIN - Q_EST
+    sx, sy, n = ctl._clr
+    sx = sat32(sx + rshift(m * acc[0], ma) + rshift(t * bz[0], Q_UNIT))
+    sy = sat32(sy + rshift(m * acc[1], ma) + rshift(t * bz[1], Q_UNIT))
+    n += 1
+    if _us_diff(t_us, ctl._liftoff_us) < ctl.q.clearance_window_us - (dt_us >> 1):
+        return (sx, sy, n), ctl.clearance
+    y, s = recip(n * m)  # 1/(n m) = y 2**-s; a = F / (n m): Q24 * 2**27 / Q27 -> Q16 is >> (s - 19)
+    h = takeoff_clearance_q(sat32(rshift(sx * y, s - 19)), sat32(rshift(sy * y, s - 19)), ctl.q)
+    return (sx, sy, 0), min(ctl.clearance, h)
 
 
 def takeoff_clearance_q(ax: int, ay: int, q: AsmcParamsQ) -> int:
@@ -295,15 +321,22 @@ def position_step_q(st: PositionStateQ, pos: tuple[int, int, int], vel: tuple[in
                     rpos: tuple[int, int, int], rvel: tuple[int, int, int], racc: tuple[int, int, int],
                     yaw_ref: int, roll: int, pitch: int, p: PositionParamsQ, dt: int, *,
                     adapt: bool = True, sat_up: bool = False, sat_lo: bool = False,
-                    tilt_cos: int | None = None) -> tuple[PositionStateQ, PositionOutputQ]:
+                    tilt_cos: int | None = None, no_descent: bool = False
+                    ) -> tuple[PositionStateQ, PositionOutputQ]:
     """Integer ``position_step``: all vectors Q16 (m, m/s, m/s^2 NED), angles Q16, dt Q31.
 
     ``tilt_cos``: cos(roll) cos(pitch) in Q30 if the caller has it (the observer's b3_z), else
-    computed from ``roll``, ``pitch``."""
+    computed from ``roll``, ``pitch``. ``no_descent``: ``w_z <= a_ref_z - (k1 + ks) e_dot_z``, the z
+    integral held while that binds (as the float ``position_step``)."""
     integ = adapt and not (sat_up or sat_lo)
     sx, wx = axis_step_q(st.x, sub(pos[0], rpos[0]), sub(vel[0], rvel[0]), racc[0], p.xy, dt, integ)
     sy, wy = axis_step_q(st.y, sub(pos[1], rpos[1]), sub(vel[1], rvel[1]), racc[1], p.xy, dt, integ)
     sz, wz = axis_step_q(st.z, sub(pos[2], rpos[2]), sub(vel[2], rvel[2]), racc[2], p.z, dt, integ)
+    if no_descent:  # the z law's position and integral terms may lift the vehicle, not lower it
+        w_floor = sub(racc[2], mul(add(p.z.k1, p.z.ks), sub(vel[2], rvel[2]), Q_GAIN))
+        if wz > w_floor:
+            sz = axis_step_q(st.z, sub(pos[2], rpos[2]), sub(vel[2], rvel[2]), racc[2], p.z, dt, False)[0]
+            wz = w_floor
     m = st.mass_hat
     wzg = sub(wz, p.g)
     dsh = Q_EST - Q_KIN
@@ -471,6 +504,7 @@ class AsmcFixedController:
         self.ground_alt = 0  # Q16 m
         self.takeoff_clearance = False
         self.clearance = self.q.ground_clearance  # Q16 m, this take-off's (set at lift-off)
+        self._clr = (0, 0, 0)  # the clearance window: sums of the disturbance (Q24 N), samples (0 closed)
         self.sp_q = (0, 0, 0, 0, 0, 0, 0)  # roll, pitch, yaw, rates (Q16), thrust Q16
         self.setpoint = AttitudeSetpoint(0.0, 0.0, 0.0)
         self.sat = SaturationFlags()
@@ -569,19 +603,18 @@ class AsmcFixedController:
             if not self._spool_int(vel, acc, yaw_ref, rc, lo_in):
                 return
             self._liftoff(pos, acc, t_us)
+        elif self._clr[2]:
+            self._clr, self.clearance = clearance_window_step_q(self, acc, euler, t_us, rc.obs.dt_us)
         floor = -(self.ground_alt + self.clearance)
-        if self.takeoff_clearance and rpos[2] > floor:
-            rpos = (rpos[0], rpos[1], floor)
-            rvel = (rvel[0], rvel[1], 0)
-            racc = (racc[0], racc[1], 0)
-        elif self.takeoff_clearance:
-            self.takeoff_clearance = False
+        held = self.takeoff_clearance = self.takeoff_clearance and rpos[2] > floor
+        if held:
+            rpos, rvel, racc = (rpos[0], rpos[1], floor), (rvel[0], rvel[1], 0), (racc[0], racc[1], 0)
         tilt_cos = self._observe_int(acc, euler, rc)
         sat = self.sat
         self.pos_state, out = position_step_q(self.pos_state, pos, vel, rpos, rvel, racc, yaw_ref, euler[0],
                                               euler[1], q.pos, rc.dt, adapt=not self.hold_adaptation,
                                               sat_up=sat.thrust_upper, sat_lo=sat.thrust_lower,
-                                              tilt_cos=tilt_cos)
+                                              tilt_cos=tilt_cos, no_descent=held and q.takeoff_no_descent)
         # the rotors' thrust over the next step (rotor-lag model of U1, Q24), for the observer
         t24 = sat32(out.thrust << (Q_EST - Q_KIN))
         self.thrust_est = ob.lp_q(self.thrust_est, t24, rc.lag_gain)
@@ -627,6 +660,7 @@ class AsmcFixedController:
         self.ground_alt = -pos[2]
         self.takeoff_clearance = True
         self.clearance = takeoff_clearance_q(acc[0], acc[1], q)
+        self._clr = (dx, dy, 1 if q.clearance_window_us > 0 else 0)  # the lift-off sample: d_hat's start
 
     def update_attitude(self, state: VehicleState, dt_s: float) -> ControlSignals:
         rc = self._rc(dt_s)
