@@ -353,30 +353,6 @@ def test_take_off_clearance_is_lowered_to_the_mean_lean_over_its_window(name):
         assert _clearance_of(ctl) == pytest.approx(want, abs=2e-5), ax_after
 
 
-@pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
-def test_no_descent_command_while_the_take_off_clearance_holds(name):
-    """A height estimate that reads 5 cm above the held clearance (baro noise on a light gps vehicle)
-    with the vehicle still: the z law's position and integral terms would cut the thrust and put it
-    back down on the ground; while the clearance holds they may not command a descent, so the thrust
-    stays at the hover relation m_hat g + d_hat_z (level: U1 = -F_z) and the z integral is held.
-    Without the floor (takeoff_no_descent off) the thrust falls below it."""
-    from dataclasses import replace as dc_replace
-
-    thrust = {}
-    for floor in (True, False):
-        ctl = make_controller(name, 0.5)
-        ctl.set_params(dc_replace(ctl.p, takeoff_no_descent=floor))
-        t0 = _lifted_off(ctl)
-        e_int = ctl.pos_state.z.e_int  # of the lift-off step (the vehicle on the ground, below the clearance)
-        _fly_after_liftoff(ctl, t0, 5, alt_m=0.05)
-        assert ctl.takeoff_clearance
-        i = ctl.internals()
-        hover = i["mass_hat_kg"] * ctl.p.pos.g_m_s2 + i["d_hat"][2]
-        thrust[floor] = ctl.setpoint.thrust_n - hover
-        assert (ctl.pos_state.z.e_int == e_int) == floor
-    assert abs(thrust[True]) < 1e-4 and thrust[False] < -0.02, thrust  # measured -0.037 N without
-
-
 def _ff_rates(name: str, noise: bool, jerk_y_m_s3: float, seconds: float = 2.0):
     """Outer steps after lift-off with white position/velocity noise (1 cm, 2 cm/s) or none, the
     reference's y acceleration ramping at ``jerk_y_m_s3``: (setpoint roll rates, setpoint rolls,

@@ -156,14 +156,8 @@ def position_step(
     *,
     adapt: bool = True,
     sat_flags: SaturationFlags | None = None,
-    no_descent: bool = False,
 ) -> tuple[PositionState, PositionOutput]:
-    """One outer-loop step: desired thrust force (NED), thrust U1 and roll/pitch setpoints.
-
-    ``no_descent`` (the take-off clearance holds the reference): the vertical demand is floored at
-    the law's damping term, ``w_z <= a_ref_z - (k1 + ks) e_dot_z`` (no descent command from the
-    position and integral terms), with the z surface integral held while the floor binds
-    (docs/control.md, "Light gps lift-offs that sit back down")."""
+    """One outer-loop step: desired thrust force (NED), thrust U1 and roll/pitch setpoints."""
     up = sat_flags is not None and sat_flags.thrust_upper
     lo = sat_flags is not None and sat_flags.thrust_lower
     integ = adapt and not (up or lo)
@@ -172,11 +166,6 @@ def position_step(
     sx, wx = axis_step(st.x, pos[0] - rp[0], vel[0] - rv[0], ra[0], p.xy, dt_s, integ)
     sy, wy = axis_step(st.y, pos[1] - rp[1], vel[1] - rv[1], ra[1], p.xy, dt_s, integ)
     sz, wz = axis_step(st.z, pos[2] - rp[2], vel[2] - rv[2], ra[2], p.z, dt_s, integ)
-    if no_descent:  # the z law's position and integral terms may lift the vehicle, not lower it
-        w_floor = ra[2] - (p.z.k1_1_s + p.z.ks_1_s) * (vel[2] - rv[2])
-        if wz > w_floor:
-            sz = axis_step(st.z, pos[2] - rp[2], vel[2] - rv[2], ra[2], p.z, dt_s, False)[0]
-            wz = w_floor
     m = st.mass_hat_kg
     g = p.g_m_s2
     # thrust force the vehicle must produce: F = m_hat (w - g e_z) - d_hat
@@ -539,10 +528,6 @@ class AsmcParams:
     # that must lean hard the moment the ground lets go does it higher up, where the lean's
     # thrust swings do not put it back down (docs/control.md, "The lean-scaled take-off clearance")
     clearance_per_lean_m: float = 0.05
-    # while the clearance holds the reference, no descent command (w_z <= a_ref_z, the z integral
-    # held while that binds): a height estimate that reads high must not put the vehicle back down
-    # (docs/control.md, "Light gps lift-offs that sit back down")
-    takeoff_no_descent: bool = True
     # the lean is re-measured over this window after lift-off (the mean of the disturbance
     # acceleration a_xy + T b_z,xy / m_hat) and the clearance lowered to it if smaller: one
     # accelerometer sample carries the rotor vibration (docs/control.md, the same section)
@@ -784,9 +769,9 @@ class AsmcController:
                 return
         elif self._clr[2]:
             self._clr, self.clearance_m = clearance_window_step(self, state, dt_s)
-        held = self.takeoff_clearance = (self.takeoff_clearance
-                                         and -ref.pos_ned_m[2] < self.ground_alt_m + self.clearance_m)
-        if held:
+        self.takeoff_clearance = (self.takeoff_clearance
+                                  and -ref.pos_ned_m[2] < self.ground_alt_m + self.clearance_m)
+        if self.takeoff_clearance:
             ref = reference_held_at(ref, self.ground_alt_m + self.clearance_m)
         o = self.p.obs
         if o.enabled:
@@ -797,9 +782,8 @@ class AsmcController:
                 ps, dh = self.pos_state, self.tobs.d_hat
                 self.pos_state = ps._replace(x=ps.x._replace(d_hat=dh[0]), y=ps.y._replace(d_hat=dh[1]),
                                              z=ps.z._replace(d_hat=dh[2]), mass_hat_kg=m)
-        self.pos_state, out = position_step(self.pos_state, state, ref, self.p.pos, dt_s, sat_flags=self.sat,
-                                            adapt=not self.hold_adaptation,
-                                            no_descent=held and self.p.takeoff_no_descent)
+        self.pos_state, out = position_step(self.pos_state, state, ref, self.p.pos, dt_s,
+                                            adapt=not self.hold_adaptation, sat_flags=self.sat)
         # the rotors' thrust over the next step (rotor-lag model of U1), for the observer
         self.thrust_est_n += lp_gain(dt_s, self.p.motor_tau_s) * (out.thrust_n - self.thrust_est_n)
         self._rate_feed_forward(out, ref, dt_s)

@@ -124,7 +124,6 @@ class AsmcParamsQ:
     ground_clearance: int  # Q16 m
     clearance_per_lean: int  # Q16 m per unit tan(lean)
     clearance_window_us: int  # the clearance's window after lift-off (0: none)
-    takeoff_no_descent: bool
     inv_g: int  # Q24 s^2/m
     inertia_from_mass: bool
     obs: ob.ObserverParamsQ  # observers, in-flight learning, robust lift-off (asmc_fixed_obs)
@@ -182,7 +181,7 @@ def quantize_params(p: AsmcParams) -> AsmcParamsQ:
         liftoff_accel=c("liftoff_accel_m_s2", p.liftoff_accel_m_s2, Q_KIN),
         ground_clearance=c("ground_clearance_m", p.ground_clearance_m, Q_KIN),
         clearance_per_lean=c("clearance_per_lean_m", p.clearance_per_lean_m, Q_KIN),
-        clearance_window_us=_window_us(p.clearance_window_s), takeoff_no_descent=p.takeoff_no_descent,
+        clearance_window_us=_window_us(p.clearance_window_s),
         inv_g=c("1/pos.g_m_s2", 1.0 / pp.g_m_s2, Q_GAIN),
         inertia_from_mass=p.inertia_from_mass, obs=ob.quantize_observers(p.obs, p.att),
     )
@@ -321,22 +320,15 @@ def position_step_q(st: PositionStateQ, pos: tuple[int, int, int], vel: tuple[in
                     rpos: tuple[int, int, int], rvel: tuple[int, int, int], racc: tuple[int, int, int],
                     yaw_ref: int, roll: int, pitch: int, p: PositionParamsQ, dt: int, *,
                     adapt: bool = True, sat_up: bool = False, sat_lo: bool = False,
-                    tilt_cos: int | None = None, no_descent: bool = False
-                    ) -> tuple[PositionStateQ, PositionOutputQ]:
+                    tilt_cos: int | None = None) -> tuple[PositionStateQ, PositionOutputQ]:
     """Integer ``position_step``: all vectors Q16 (m, m/s, m/s^2 NED), angles Q16, dt Q31.
 
     ``tilt_cos``: cos(roll) cos(pitch) in Q30 if the caller has it (the observer's b3_z), else
-    computed from ``roll``, ``pitch``. ``no_descent``: ``w_z <= a_ref_z - (k1 + ks) e_dot_z``, the z
-    integral held while that binds (as the float ``position_step``)."""
+    computed from ``roll``, ``pitch``."""
     integ = adapt and not (sat_up or sat_lo)
     sx, wx = axis_step_q(st.x, sub(pos[0], rpos[0]), sub(vel[0], rvel[0]), racc[0], p.xy, dt, integ)
     sy, wy = axis_step_q(st.y, sub(pos[1], rpos[1]), sub(vel[1], rvel[1]), racc[1], p.xy, dt, integ)
     sz, wz = axis_step_q(st.z, sub(pos[2], rpos[2]), sub(vel[2], rvel[2]), racc[2], p.z, dt, integ)
-    if no_descent:  # the z law's position and integral terms may lift the vehicle, not lower it
-        w_floor = sub(racc[2], mul(add(p.z.k1, p.z.ks), sub(vel[2], rvel[2]), Q_GAIN))
-        if wz > w_floor:
-            sz = axis_step_q(st.z, sub(pos[2], rpos[2]), sub(vel[2], rvel[2]), racc[2], p.z, dt, False)[0]
-            wz = w_floor
     m = st.mass_hat
     wzg = sub(wz, p.g)
     dsh = Q_EST - Q_KIN
@@ -606,15 +598,15 @@ class AsmcFixedController:
         elif self._clr[2]:
             self._clr, self.clearance = clearance_window_step_q(self, acc, euler, t_us, rc.obs.dt_us)
         floor = -(self.ground_alt + self.clearance)
-        held = self.takeoff_clearance = self.takeoff_clearance and rpos[2] > floor
-        if held:
+        self.takeoff_clearance = self.takeoff_clearance and rpos[2] > floor
+        if self.takeoff_clearance:
             rpos, rvel, racc = (rpos[0], rpos[1], floor), (rvel[0], rvel[1], 0), (racc[0], racc[1], 0)
         tilt_cos = self._observe_int(acc, euler, rc)
         sat = self.sat
         self.pos_state, out = position_step_q(self.pos_state, pos, vel, rpos, rvel, racc, yaw_ref, euler[0],
                                               euler[1], q.pos, rc.dt, adapt=not self.hold_adaptation,
                                               sat_up=sat.thrust_upper, sat_lo=sat.thrust_lower,
-                                              tilt_cos=tilt_cos, no_descent=held and q.takeoff_no_descent)
+                                              tilt_cos=tilt_cos)
         # the rotors' thrust over the next step (rotor-lag model of U1, Q24), for the observer
         t24 = sat32(out.thrust << (Q_EST - Q_KIN))
         self.thrust_est = ob.lp_q(self.thrust_est, t24, rc.lag_gain)
