@@ -239,16 +239,20 @@ def _lifted_off(ctl, up_step: int = 60, steps: int = 300, ax_m_s2: float = 0.0):
     raise AssertionError("no lift-off")
 
 
-def _first_torque_step(name: str, t_fly_s: float, fast: bool, tau_s: float | None = None) -> float:
+def _first_torque_step(name: str, t_fly_s: float, fast: bool, tau_s: float | None = None,
+                       order: int | None = None) -> float:
     """The roll torque estimate after one inner step that sees a roll acceleration of 4 rad/s^2,
     ``t_fly_s`` after the declared lift-off (from a level, still vehicle: the residual is J_hat alpha).
-    ``tau_s``: the torque observer's own time constant (ASMC_ADOB_TAU; None: the default)."""
+    ``tau_s``: the torque observer's own time constant (ASMC_ADOB_TAU; None: the default);
+    ``order``: its Q filter's (None: the default)."""
     from dataclasses import replace as dc_replace
 
     ctl = make_controller(name)
     p = ctl.p
     if tau_s is not None:
         p = dc_replace(p, obs=dc_replace(p.obs, tau_att_dist_s=tau_s))
+    if order is not None:
+        p = dc_replace(p, obs=dc_replace(p.obs, att_dist_order=order))
     if not fast:
         p = dc_replace(p, obs=dc_replace(p.obs, tau_att_dist_liftoff_s=0.0))
     if p is not ctl.p:
@@ -275,8 +279,9 @@ def test_a_torque_observer_faster_than_the_lift_off_window_is_not_slowed_in_it(n
     assert _first_torque_step(name, 0.1, True) > _first_torque_step(name, 0.1, False)
 
 
+@pytest.mark.parametrize("order", [1, 2])
 @pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
-def test_torque_observer_runs_at_its_lift_off_rate_only_inside_the_window(name):
+def test_torque_observer_runs_at_its_lift_off_rate_only_inside_the_window(name, order):
     """Each of the n stages of the torque estimate's Q filter has the gain
     1 - exp(-dt/(tau_att_dist_liftoff_s / n)) for att_fast_window_s after the declared lift-off
     and 1 - exp(-dt/(tau_att_dist_s / n)) after it (the first step from rest moves the estimate
@@ -286,14 +291,38 @@ def test_torque_observer_runs_at_its_lift_off_rate_only_inside_the_window(name):
 
     o, dt = ObserverParams(), 1.0 / 400.0
     assert 0.0 < o.tau_att_dist_liftoff_s < o.tau_att_dist_s
-    n = o.att_dist_order  # the default's: the first step moves by the n-th power of a stage's gain
+    n = order  # the first step moves by the n-th power of a stage's gain
     ratio = (att_dist_gain(dt, o.tau_att_dist_liftoff_s, n) / att_dist_gain(dt, o.tau_att_dist_s, n)) ** n
-    inside_fast, inside_slow = _first_torque_step(name, 0.1, True), _first_torque_step(name, 0.1, False)
-    # the fixed point's resolution: a few Q24 LSBs on a first step of ~1e-4 N m
+    inside_fast = _first_torque_step(name, 0.1, True, order=order)
+    inside_slow = _first_torque_step(name, 0.1, False, order=order)
+    # the fixed point's resolution: a few Q24 LSBs on a first step of ~1e-4 N m (order 2: ~1e-5)
     rel = 1e-4 if name == "asmc" else 4 * 2.0 ** -24 / inside_slow
     assert inside_slow > 0.0 and inside_fast / inside_slow == pytest.approx(ratio, rel=rel)
+    if name == "asmc_fixed":  # the same first steps as the float's, to the integer resolution
+        for fast in (True, False):
+            fl_step = _first_torque_step("asmc", 0.1, fast, order=order)
+            fx_step = _first_torque_step(name, 0.1, fast, order=order)
+            assert fx_step == pytest.approx(fl_step, abs=4 * 2.0 ** -24)
     after = o.att_fast_window_s + 0.1
-    assert _first_torque_step(name, after, True) == _first_torque_step(name, after, False)
+    fast_after = _first_torque_step(name, after, True, order=order)
+    assert fast_after == _first_torque_step(name, after, False, order=order)
+
+
+@pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
+def test_the_lift_off_inertia_prior_is_linear_below_the_design_mass_and_a_square_root_above(name):
+    """k0 = (m_hat / m_design)^p with p = inertia_prior_exp_light (1) below the design mass and
+    inertia_prior_exp (0.5) above (docs/control.md, "Noise in the torque demands"); the fixed point
+    the same to its Q24 resolution. The lift-off of ``_lifted_off`` learns m_hat = 0.05 kg."""
+    o = ObserverParams()
+    assert (o.inertia_prior_exp, o.inertia_prior_exp_light) == (0.5, 1.0)
+    for design_kg in (0.5, 0.02):
+        ctl = make_controller(name, design_kg)
+        _lifted_off(ctl, up_step=50, steps=300)
+        i = ctl.internals()
+        ratio = i["mass_hat_kg"] / design_kg
+        want = ratio if ratio < 1.0 else ratio ** 0.5
+        assert (ratio < 1.0) == (design_kg == 0.5)
+        assert i["inertia_scale"] == pytest.approx((want,) * 3, rel=2e-6)
 
 
 def _clearance_after_liftoff(name: str, ax_m_s2: float) -> float:

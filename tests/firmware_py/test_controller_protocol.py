@@ -66,3 +66,26 @@ def test_thesis_laws_ignore_tuning(name):
     p0 = c.p
     c.apply_tuning(replace(DEFAULT_TUNING, xy_k1_1_s=7.5))
     assert c.p is p0
+
+
+@pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
+def test_the_rate_feed_forward_starts_afresh_after_hold_level(name):
+    """hold_level (STABILIZE) forgets the previous setpoint: the first setpoint after it has no
+    feed-forward step from the one before the hold (a rate spike of (change) / dt otherwise)."""
+    c = make_controller(name)
+    c.start()
+    for k in range(300):
+        c.update_position(CLIMBING if k > 5 else GROUND, REF, 0.01)
+        if c.airborne:
+            break
+    assert c.airborne
+    away = PositionReference(pos_ned_m=(0.5, -0.5, -1.0), yaw_rad=0.2)  # a tilted setpoint
+    for k in range(3):
+        c.update_position(replace(CLIMBING, time_s=0.6 + 0.01 * k), REF, 0.01)
+    c.hold_level(0.2, 3.0, 0.7)
+    c.update_position(replace(CLIMBING, time_s=0.71), away, 0.01)
+    sp = c.setpoint
+    assert abs(sp.roll_rad) + abs(sp.pitch_rad) > 0.01  # the setpoint did move
+    assert (sp.roll_rate_rad_s, sp.pitch_rate_rad_s) == (0.0, 0.0)
+    c.update_position(replace(CLIMBING, time_s=0.72), REF, 0.01)  # and the next step has one again
+    assert abs(c.setpoint.roll_rate_rad_s) + abs(c.setpoint.pitch_rate_rad_s) > 0.0

@@ -301,11 +301,12 @@ class ObserverParams:
     mass_ratio_max: float = 2.5
     tau_att_dist_s: float = 0.03  # attitude observer time constant (the mean delay of its Q filter)
     # order of the torque observer's Q filter (docs/control.md, "Noise in the torque demands"):
-    # 1 = one stage of tau (a rate feedback of J / tau on the gyro noise); 2 = two first-order
-    # stages of tau / 2 (same mean delay, the noise rolled off; NOT the default: with an inertia
-    # over-estimate r its closed loop has complex poles of damping 1/sqrt(r), and a 0.1 kg mocap
-    # flight with the 2.2x prior went to 0.54 m)
-    att_dist_order: int = 1
+    # 1 = one stage of tau (a rate feedback of J / tau on the gyro noise); 2 (the default) = two
+    # first-order stages of tau / 2 (same mean delay, the noise rolled off). With an inertia
+    # over-estimate r its closed loop has complex poles of damping 1/sqrt(r): the default only
+    # with the light prior below (r <= 1 below the design mass; with the former 2.2x prior a
+    # 0.1 kg mocap flight went to 0.54 m)
+    att_dist_order: int = 2
     # projection of the torque estimate (docs/control.md, "The torque observer's box"):
     # |d_hat| <= J_design * max(att_dist_max * k, att_dist_max_hyp * m_lift / m_design) per axis
     att_dist_max_rad_s2: float = 100.0  # of the estimated inertia J_design k
@@ -325,8 +326,12 @@ class ObserverParams:
     yaw_gate_max_steps: int = 8
     # lift-off inertia prior k0 = (m_hat / m_design)^p: p = 0 the design airframe whatever the mass,
     # p = 1 the plant's linear mass-inertia rule; 0.5 is the geometric mean of the two hypotheses
-    # (payload at the centre vs. the airframe scaled), which halves the worst-case log ratio
+    # (payload at the centre vs. the airframe scaled), which halves the worst-case log ratio.
+    # Below the design mass, inertia_prior_exp_light (docs/control.md, "Noise in the torque
+    # demands"): an under-estimate costs bandwidth only (pole r / tau_a), an over-estimate scales
+    # every noise path of the torque by r, so a light vehicle starts from the linear rule
     inertia_prior_exp: float = 0.5
+    inertia_prior_exp_light: float = 1.0
     # robust lift-off: filtered climb acceleration AND climb rate above thresholds (each the larger
     # of a floor and k_sigma times the RMS of that filtered signal seen on the ground), for a window
     liftoff_tau_s: float = 0.01
@@ -532,10 +537,10 @@ class AsmcParams:
     inertia_from_mass: bool = True  # prior J_hat = J_design * m_hat / m_design at lift-off
     # rate feed-forward of the setpoint's feedback part (setpoint minus the reference's attitude):
     # its difference through two first-order stages of this time constant (docs/control.md,
-    # "Noise in the torque demands"); the reference's own part keeps the one-step filter a = 0.5
-    # 0 (the default): the former feed-forward, the whole setpoint's difference (a = 0.5) -- 0.04
-    # breaks the gps + vibration mission test (docs/control.md)
-    ff_feedback_tau_s: float = 0.0
+    # "Noise in the torque demands"); the reference's own part keeps the one-step filter a = 0.5.
+    # 0: the former feed-forward, the whole setpoint's difference (a = 0.5). 15 ms: 20 ms and more
+    # put the gps + vibration mission test's attitude loop off (docs/control.md)
+    ff_feedback_tau_s: float = 0.015
     obs: ObserverParams = ObserverParams(enabled=False)  # the float controller turns it on
 
 
@@ -705,6 +710,7 @@ class AsmcController:
         self._sp_time_s = now_s
         self._rate_ff = (0.0, 0.0)
         self._ff_fb = (0.0, 0.0, 0.0, 0.0)
+        self._prev_sp = None  # the next setpoint starts the feed-forward afresh (no step to level)
 
     def start(self) -> None:
         """Arm: begin the spool-up and lift-off phase."""
@@ -835,7 +841,8 @@ class AsmcController:
             mass_hat_kg=m_hat,
         )
         if self.p.obs.enabled:  # a prior the observers then correct
-            k = (m_hat / self.p.design_mass_kg) ** self.p.obs.inertia_prior_exp
+            ratio, o = m_hat / self.p.design_mass_kg, self.p.obs
+            k = ratio ** (o.inertia_prior_exp if ratio >= 1.0 else o.inertia_prior_exp_light)
             self.att_state = AttitudeState(inertia_scale=(k, k, k))
         elif self.p.inertia_from_mass:
             k = m_hat / self.p.design_mass_kg

@@ -126,6 +126,7 @@ class AsmcParamsQ:
     inv_g: int  # Q24 s^2/m
     inertia_from_mass: bool
     obs: ob.ObserverParamsQ  # observers, in-flight learning, robust lift-off (asmc_fixed_obs)
+    ff_split: bool = False  # ff_feedback_tau_s > 0: the feed-forward in two parts (ff_attitudes_q)
 
 
 def _gains_q(where: str, g: AxisGains) -> AxisGainsQ:
@@ -182,6 +183,7 @@ def quantize_params(p: AsmcParams) -> AsmcParamsQ:
         clearance_per_lean=c("clearance_per_lean_m", p.clearance_per_lean_m, Q_KIN),
         inv_g=c("1/pos.g_m_s2", 1.0 / pp.g_m_s2, Q_GAIN),
         inertia_from_mass=p.inertia_from_mass, obs=ob.quantize_observers(p.obs, p.att),
+        ff_split=p.ff_feedback_tau_s > 0.0,
     )
 
 
@@ -449,6 +451,7 @@ class AsmcFixedController:
         self._set_sp(0, 0, fx.to_q(yaw_rad, Q_KIN), 0, 0, 0, fx.to_q(thrust_n, Q_KIN))
         self._sp_time_us = int(round(now_s * 1e6)) & 0xFFFFFFFF
         self._rate_ff, self._ff_fb = (0, 0), (0, 0, 0, 0)
+        self._prev_sp = None  # the next setpoint starts the feed-forward afresh (no step to level)
         self._publish_sp()
 
     def _rc(self, dt_s: float) -> RateConstants:
@@ -585,8 +588,7 @@ class AsmcFixedController:
         # the rotors' thrust over the next step (rotor-lag model of U1, Q24), for the observer
         t24 = sat32(out.thrust << (Q_EST - Q_KIN))
         self.thrust_est = ob.lp_q(self.thrust_est, t24, rc.lag_gain)
-        sp_ff, fb = ff_attitudes_q(self.pos_state.mass_hat, q.pos, out, racc, yaw_ref,
-                                   self.p.ff_feedback_tau_s)
+        sp_ff, fb = ff_attitudes_q(self.pos_state.mass_hat, q.pos, out, racc, yaw_ref, q.ff_split)
         if self._prev_sp is not None:  # the rate feed-forward (AsmcController._rate_feed_forward)
             self._rate_ff, self._ff_fb = feed_forward_step_q(self._rate_ff, self._ff_fb, sp_ff, self._prev_sp,
                                                              fb, self._prev_fb, rc)
@@ -616,7 +618,8 @@ class AsmcFixedController:
         ratio = mul(m, q.inv_design_mass, Q_MASS)  # m_hat / m_design: Q27 * Q24 >> 27 -> Q24
         self._bound_k = ratio
         if q.obs.enabled or q.inertia_from_mass:
-            k = ob.inertia_prior_q(ratio, q.obs.prior_half_powers) if q.obs.enabled else ratio
+            hp = q.obs.prior_half_powers if ratio >= 1 << Q_EST else q.obs.prior_half_powers_light
+            k = ob.inertia_prior_q(ratio, hp) if q.obs.enabled else ratio
             self.att_state = AttitudeStateQ(roll=AxisStateQ(), pitch=AxisStateQ(), yaw=AxisStateQ(),
                                             kx=k, ky=k, kz=k)
         self.tobs = ob.trans_obs_liftoff_q((dx, dy), m, thrust, a_up, g, q.pos.mass_min, q.pos.mass_max,
@@ -714,10 +717,11 @@ def setpoint_from_q(sp_q: tuple[int, int, int, int, int, int, int]) -> AttitudeS
                             pitch_rate_rad_s=_f(pr), yaw_rate_rad_s=_f(yr), thrust_n=_f(thrust))
 
 
-def ff_attitudes_q(m: int, pq: PositionParamsQ, out: PositionOutputQ, racc, yaw_ref: int, tau_s: float):
+def ff_attitudes_q(m: int, pq: PositionParamsQ, out: PositionOutputQ, racc, yaw_ref: int, split: bool):
     """(reference attitude, setpoint minus it), Q16 rad: the reference's thrust direction m_hat
-    (a_ref - g e_z) (m Q27, racc Q16) by ``attitude_from_force_q``, as the float."""
-    if tau_s <= 0.0:  # the former feed-forward: of the whole setpoint
+    (a_ref - g e_z) (m Q27, racc Q16) by ``attitude_from_force_q``, as the float. ``split``:
+    ``AsmcParamsQ.ff_split`` (ff_feedback_tau_s > 0)."""
+    if not split:  # the former feed-forward: of the whole setpoint
         return (out.roll, out.pitch), (0, 0)
     sp_ff = attitude_from_force_q(mul(m, racc[0], Q_MASS), mul(m, racc[1], Q_MASS),
                                   min(mul(m, sub(racc[2], pq.g), Q_MASS), -pq.thrust_min), yaw_ref)

@@ -73,6 +73,7 @@ class ObserverParamsQ:
     nu2: int  # Q32 (rad/s^2)^2, excite_min^2 (int64 constant)
     learn_delay_us: int
     prior_half_powers: int  # inertia prior exponent in halves: 0, 1 or 2
+    prior_half_powers_light: int  # the same below the design mass (m_hat < m_design)
     lo_accel: int  # Q24 (Q_LO) m/s^2 floor
     lo_climb: int  # Q24 (Q_LO) m/s floor
     lo_window_us: int
@@ -89,10 +90,10 @@ class ObserverParamsQ:
 def quantize_observers(o: ObserverParams, att: AttitudeParams) -> ObserverParamsQ:
     """Float observer parameters -> integers (ValueError naming the parameter if out of range)."""
     c = fx.to_q_checked
-    halves = o.inertia_prior_exp * 2.0
-    if halves not in (0.0, 1.0, 2.0):
-        raise ValueError(f"asmc_fixed: obs.inertia_prior_exp must be 0, 0.5 or 1, "
-                         f"got {o.inertia_prior_exp!r}")
+    halves, halves_light = o.inertia_prior_exp * 2.0, o.inertia_prior_exp_light * 2.0
+    for name, h in (("inertia_prior_exp", halves), ("inertia_prior_exp_light", halves_light)):
+        if h not in (0.0, 1.0, 2.0):
+            raise ValueError(f"asmc_fixed: obs.{name} must be 0, 0.5 or 1, got {h / 2.0!r}")
     for name, v in (("tau_dist_s", o.tau_dist_s), ("tau_att_dist_s", o.tau_att_dist_s),
                     ("tau_att_dist_liftoff_s", o.tau_att_dist_liftoff_s),
                     ("tau_excite_s", o.tau_excite_s), ("liftoff_tau_s", o.liftoff_tau_s),
@@ -122,6 +123,7 @@ def quantize_observers(o: ObserverParams, att: AttitudeParams) -> ObserverParams
         inv_j=(inv_j[0], inv_j[1], inv_j[2]),
         gamma_inertia=c("obs.gamma_inertia_1_s", o.gamma_inertia_1_s, Q_GAIN), excite_min=em, nu2=em * em,
         learn_delay_us=us("inertia_learn_delay_s", o.inertia_learn_delay_s), prior_half_powers=int(halves),
+        prior_half_powers_light=int(halves_light),
         lo_accel=c("obs.liftoff_accel_m_s2", o.liftoff_accel_m_s2, Q_LO),
         lo_climb=c("obs.liftoff_climb_m_s", o.liftoff_climb_m_s, Q_LO),
         lo_window_us=us("liftoff_window_s", o.liftoff_window_s),
