@@ -325,6 +325,7 @@ class Vehicle:
                                                  hover_n=self.hover_thrust_n,
                                                  thr_frac=self.params.get("LAND_THR_FRAC")):
                 self.controller.hold_level(self.nav.yaw_rad, t, now_s)
+                self.controller.reset_attitude_integrators()
 
     def task_mission(self, state: VehicleState, now_s: float, dt_s: float) -> None:
         self.state = state

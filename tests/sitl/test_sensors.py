@@ -160,10 +160,11 @@ MISSION_WAYPOINTS_M = ((6.0, 0.0), (6.0, 6.0))
 
 
 def _mission_touchdown_to_disarm_s(sensors: str, seed: int = 1,
-                                   waypoints=MISSION_WAYPOINTS_M) -> tuple[float, float]:
+                                   waypoints=MISSION_WAYPOINTS_M) -> tuple[float, float, float]:
     """In-process AUTO mission (takeoff 2.5 m, ``waypoints``, land at LAND_SPEED 1 m/s) on
     ``sensors``; returns (the simulated seconds from the plant's touchdown to the disarm, the
-    highest true altitude after touchdown: a bounce)."""
+    highest true altitude after touchdown: a bounce, the largest spread of the four rotor speeds
+    from 0.2 s after touchdown [rad/s])."""
     from firmware_py.lib.geo import LocalFrame
     from ground_station.missionfile import MissionItem
     from sitl.plant import Plant, VehicleParams
@@ -192,7 +193,7 @@ def _mission_touchdown_to_disarm_s(sensors: str, seed: int = 1,
     assert sim.command(D.MAV_CMD_DO_SET_MODE, 1.0, 3.0).result == D.MAV_RESULT_ACCEPTED
     v = sim.vehicle
     t_touchdown_s = None
-    bounce_m = 0.0
+    bounce_m = spread_rad_s = 0.0
     while v.armed and sim.now_s() < 120.0:
         sim.step()
         st = plant.state()
@@ -200,9 +201,11 @@ def _mission_touchdown_to_disarm_s(sensors: str, seed: int = 1,
             t_touchdown_s = sim.now_s()
         if t_touchdown_s is not None:
             bounce_m = max(bounce_m, -st.pos_ned_m[2])
+            if sim.now_s() > t_touchdown_s + 0.2:  # the rotors' lag after the ground contact stage
+                spread_rad_s = max(spread_rad_s, max(st.omega_rad_s) - min(st.omega_rad_s))
     assert t_touchdown_s is not None, "no touchdown in the final descent"
     assert not v.armed, f"still armed {sim.now_s() - t_touchdown_s:.1f} s after touchdown"
-    return sim.now_s() - t_touchdown_s, bounce_m
+    return sim.now_s() - t_touchdown_s, bounce_m, spread_rad_s
 
 
 @pytest.mark.slow  # six short mission flights (~1-2 s each)
@@ -215,9 +218,10 @@ def test_missions_disarm_a_second_after_a_1_m_s_touchdown_without_a_bounce():
     setpoint): LAND_DET_S (1 s) plus the estimate's settling after the clipped stop, every seed,
     and the vehicle stays on the ground."""
     for sensors, seed in (("ideal", 1), ("mocap", 1), ("mocap", 2), ("mocap", 3), ("mocap", 4), ("mocap", 5)):
-        delay_s, bounce_m = _mission_touchdown_to_disarm_s(sensors, seed, waypoints=())
+        delay_s, bounce_m, spread_rad_s = _mission_touchdown_to_disarm_s(sensors, seed, waypoints=())
         assert 1.0 <= delay_s < 1.5, (sensors, seed, delay_s)
         assert bounce_m < 0.002, (sensors, seed, bounce_m)
+        assert spread_rad_s < 40.0, (sensors, seed, spread_rad_s)  # on the ground: no torque to hold
 
 
 @pytest.mark.slow  # a whole mission flight
@@ -228,9 +232,12 @@ def test_gps_mission_disarms_within_seconds_of_touchdown():
     below the estimate (navigator), and the detector's limits clear the gps estimate's noise
     (2.9 s here: the velocity error the clipped touchdown stop leaves decays over ~2 s,
     docs/sensors.md "Touchdown and the landed detector")."""
-    delay_s, bounce_m = _mission_touchdown_to_disarm_s("gps", seed=0)
+    delay_s, bounce_m, spread_rad_s = _mission_touchdown_to_disarm_s("gps", seed=0)
     assert delay_s < 5.0, delay_s
     assert bounce_m < 0.01, bounce_m
+    # the attitude integrals and torque estimates reset at ground contact: before, the torque
+    # observer's touchdown estimate (the ground's torque) was held, rotors 165/109/35/108 rad/s
+    assert spread_rad_s < 40.0, spread_rad_s
 
 
 def test_arming_waits_for_the_estimator_and_estimator_status_says_why():

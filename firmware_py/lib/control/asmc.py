@@ -706,6 +706,16 @@ class AsmcController:
         self._rate_ff = (0.0, 0.0)
         self._ff_fb = (0.0, 0.0, 0.0, 0.0)
 
+    def reset_attitude_integrators(self) -> None:
+        """Ground contact in a final descent (the firmware's land detector, first stage): the
+        torque observer's estimates and the attitude integrals go to zero, as ArduCopter resets
+        its rate I-terms at land_complete_maybe and PX4 at maybe_landed. The ground holds the
+        vehicle: what the observer learnt at touchdown is the ground's torque, and held (the
+        adaptation is held there) it kept the rotors at 165/109/35/108 rad/s until the disarm."""
+        at = self.att_state
+        self.aobs = self.aobs._replace(d_hat=(0.0, 0.0, 0.0), d_mid=(0.0, 0.0, 0.0))
+        self.att_state = AttitudeState(inertia_scale=at.inertia_scale)
+
     def start(self) -> None:
         """Arm: begin the spool-up and lift-off phase."""
         if self.phase == "idle":

@@ -451,6 +451,13 @@ class AsmcFixedController:
         self._rate_ff, self._ff_fb = (0, 0), (0, 0, 0, 0)
         self._publish_sp()
 
+    def reset_attitude_integrators(self) -> None:
+        """Ground contact: as ``AsmcController.reset_attitude_integrators``."""
+        at = self.att_state
+        self.aobs = replace(self.aobs, d_hat=(0, 0, 0), d_mid=(0, 0, 0))
+        self.att_state = AttitudeStateQ(roll=AxisStateQ(), pitch=AxisStateQ(), yaw=AxisStateQ(),
+                                        kx=at.kx, ky=at.ky, kz=at.kz)
+
     def _rc(self, dt_s: float) -> RateConstants:
         rc = self._rates.get(dt_s)
         if rc is None:

@@ -77,6 +77,12 @@ class AsmcThesisController(FixedGainLaw):
     def notify_saturation(self, flags: SaturationFlags) -> None:
         self.sat = flags
 
+    def reset_attitude_integrators(self) -> None:
+        """Ground contact (the firmware's land detector): the attitude integrals and adaptive
+        terms go to zero (the altitude's are kept)."""
+        self.e_int[1:] = [0.0, 0.0, 0.0]
+        self.d_hat[1:] = [0.0, 0.0, 0.0]
+
     def _surface(self, i: int, e: float, e_dot: float, dt_s: float) -> float:
         p = self.p
         self.e_int[i] = clamp(self.e_int[i] + e * dt_s, -p.int_limit, p.int_limit)

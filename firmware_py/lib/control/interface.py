@@ -28,6 +28,9 @@ class Controller(Protocol):
     - ``notify_saturation(flags)``: the mixer's limits of the last step (adaptation freezes).
     - ``apply_tuning(tuning)``: the one typed update of the tunable gains (``AsmcTuning``).
     - ``hold_level(yaw_rad, thrust_n, now_s)``: level attitude, heading held (STABILIZE).
+    - ``reset_attitude_integrators()``: ground contact in a final descent (the land detector's
+      first stage): the attitude integrals and torque estimates go to zero (ArduCopter resets its
+      rate I-terms at land_complete_maybe, PX4 at maybe_landed).
     - ``setpoint``, ``mass_estimate_kg``, ``design_inertia_kg_m2``, ``internals()``: read-outs.
     """
 
@@ -53,6 +56,8 @@ class Controller(Protocol):
     def apply_tuning(self, tuning: Any) -> None: ...
 
     def hold_level(self, yaw_rad: float, thrust_n: float, now_s: float) -> None: ...
+
+    def reset_attitude_integrators(self) -> None: ...
 
     def update_position(self, state: VehicleState, ref: PositionReference, dt_s: float) -> None: ...
 

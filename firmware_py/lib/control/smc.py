@@ -128,6 +128,10 @@ class SmcController(FixedGainLaw):
     def notify_saturation(self, flags: SaturationFlags) -> None:
         self.sat = flags
 
+    def reset_attitude_integrators(self) -> None:
+        """Ground contact (the firmware's land detector): the attitude integrals go to zero."""
+        self.att_int = [0.0, 0.0, 0.0]
+
     def update_position(self, state: VehicleState, ref: PositionReference, dt_s: float) -> None:
         p = self.p
         pos, vel = state.pos_ned_m, state.vel_ned_m_s
