@@ -101,7 +101,7 @@ def test_yaw_gate_skips_a_spike_and_follows_a_persistent_change_float_and_fixed_
     from dataclasses import replace as dc_replace
 
     from firmware_py.lib.control import asmc_fixed_obs as ob
-    from firmware_py.lib.control.asmc import att_dist_gain
+    from firmware_py.lib.control.asmc import att_dist_gain, yaw_gate_step
 
     ctl, dt = make_controller("asmc"), 1.0 / 400.0
     ctl.set_params(dc_replace(ctl.p, obs=dc_replace(ctl.p.obs, att_dist_order=order)))
@@ -116,7 +116,9 @@ def test_yaw_gate_skips_a_spike_and_follows_a_persistent_change_float_and_fixed_
 
     def both(old, new, n_fixed):
         ctl.aobs = AttObsState(d_hat=(0.0, 0.0, old), d_mid=(0.0, 0.0, old))
-        out = ctl._yaw_gate(AttObsState(d_hat=(0.0, 0.0, new), d_mid=(0.0, 0.0, new)), 1.0, dt)
+        gain = att_dist_gain(dt, o.tau_att_dist_s, order)
+        step = AttObsState(d_hat=(0.0, 0.0, new), d_mid=(0.0, 0.0, new))
+        out, ctl._yaw_gated = yaw_gate_step(ctl.aobs, step, ctl._yaw_gated, ctl._yaw_box_nm(), gain, o)
         d = out.d_hat[2]
         assert out.d_mid[2] == d  # both stages held, or neither
         dq, n_fixed = ob.yaw_gate_q(int(old * 2 ** 24), int(new * 2 ** 24), one, jz_q, one, oq, rq, n_fixed)

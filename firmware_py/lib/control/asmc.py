@@ -665,6 +665,30 @@ def clearance_window_step(ctl: AsmcController, state: VehicleState,
     return (sx, sy, 0), min(ctl.clearance_m, takeoff_clearance_m(sx / (n * m), sy / (n * m), ctl.p))
 
 
+def held_estimates(prev: AttObsState, new: AttObsState, *, yaw_only: bool) -> AttObsState:
+    """``new`` (the signals followed) with ``prev``'s torque estimates, only yaw's with
+    ``yaw_only`` (only the yaw torque was reduced: roll and pitch got what was asked)."""
+    if not yaw_only:
+        return new._replace(d_hat=prev.d_hat, d_mid=prev.d_mid)
+    d, m = new.d_hat, new.d_mid
+    return new._replace(d_hat=(d[0], d[1], prev.d_hat[2]), d_mid=(m[0], m[1], prev.d_mid[2]))
+
+
+def yaw_gate_step(prev: AttObsState, new: AttObsState, gated: int, box_nm: float, gain: float,
+                  o: ObserverParams) -> tuple[AttObsState, int]:
+    """The yaw torque estimate keeps its previous value when this step's change exceeds the gate
+    ``gain yaw_gate_boxes box_nm`` (a touchdown's rate spike; ``gain``: the Q filter's step gain
+    this step), unless it has for ``yaw_gate_max_steps`` steps in a row (then it is followed until
+    inside again). Returns (the estimates, the steps in a row the gate has held)."""
+    two = o.att_dist_order > 1  # the first stage of Q is the one a spike of the residual reaches
+    old, nw = (prev.d_mid if two else prev.d_hat)[2], (new.d_mid if two else new.d_hat)[2]
+    if abs(nw - old) <= gain * o.yaw_gate_boxes * box_nm:
+        return new, 0
+    if gated >= o.yaw_gate_max_steps:  # persistent: followed until inside again
+        return new, gated
+    return held_estimates(prev, new, yaw_only=True), gated + 1
+
+
 class AsmcController:
     """Project ASMC with its lift-off phase. Outer loop ``update_position`` (e.g. 100 Hz), inner
     loop ``update_attitude`` (e.g. 400 Hz). Phases: ``idle`` (motors at rest), ``spool`` (thrust
@@ -741,14 +765,15 @@ class AsmcController:
         self._prev_sp = None  # the next setpoint starts the feed-forward afresh (no step to level)
 
     def reset_attitude_integrators(self) -> None:
-        """Ground contact in a final descent (the firmware's land detector, first stage): the
-        torque observer's estimates and the attitude integrals go to zero, as ArduCopter resets
-        its rate I-terms at land_complete_maybe and PX4 at maybe_landed. The ground holds the
-        vehicle: what the observer learnt at touchdown is the ground's torque, and held (the
-        adaptation is held there) it kept the rotors at 165/109/35/108 rad/s until the disarm."""
-        at = self.att_state
+        """Ground contact (interface.Controller): the torque estimates and attitude integrals to 0."""
         self.aobs = self.aobs._replace(d_hat=(0.0, 0.0, 0.0), d_mid=(0.0, 0.0, 0.0))
-        self.att_state = AttitudeState(inertia_scale=at.inertia_scale)
+        self.att_state = AttitudeState(inertia_scale=self.att_state.inertia_scale)
+
+    def _yaw_box_nm(self) -> float:
+        """The yaw torque observer's box [N m] (its projection, ``ObserverParams``)."""
+        o, bound = self.p.obs, self.tobs.mass_liftoff_kg / self.p.design_mass_kg
+        return self.p.att.izz_kg_m2 * max(o.att_dist_max_rad_s2 * self.att_state.inertia_scale[2],
+                                          o.att_dist_max_hyp_rad_s2 * bound)
 
     def start(self) -> None:
         """Arm: begin the spool-up and lift-off phase."""
@@ -922,16 +947,12 @@ class AsmcController:
                                              bound_scale=self.tobs.mass_liftoff_kg / self.p.design_mass_kg,
                                              tau_dist_s=tau_d)
             if o.yaw_gate_boxes > 0.0:
-                aobs = self._yaw_gate(aobs, at.inertia_scale[2], dt_s, tau_d)
-            if frozen:  # keep the estimates, follow the signals
+                aobs, self._yaw_gated = yaw_gate_step(self.aobs, aobs, self._yaw_gated, self._yaw_box_nm(),
+                                                      att_dist_gain(dt_s, tau_d, o.att_dist_order), o)
+            if frozen:  # keep the estimates (only yaw's if only yaw saturated), follow the signals
                 k = at.inertia_scale
-                if not (self.hold_adaptation or sat.roll_pitch or sat.thrust_upper):
-                    # only the yaw torque was reduced: roll and pitch got what was asked
-                    old_d, old_m = self.aobs.d_hat, self.aobs.d_mid
-                    aobs = aobs._replace(d_hat=(aobs.d_hat[0], aobs.d_hat[1], old_d[2]),
-                                         d_mid=(aobs.d_mid[0], aobs.d_mid[1], old_m[2]))
-                else:
-                    aobs = aobs._replace(d_hat=self.aobs.d_hat, d_mid=self.aobs.d_mid)
+                yaw_only = not (self.hold_adaptation or sat.roll_pitch or sat.thrust_upper)
+                aobs = held_estimates(self.aobs, aobs, yaw_only=yaw_only)
             self.aobs = aobs
             dh = aobs.d_hat
             self.att_state = at._replace(roll=at.roll._replace(d_hat=dh[0]),
@@ -945,27 +966,6 @@ class AsmcController:
             self.aobs = self.aobs._replace(u_applied=(ua[0] + b * (u2 - ua[0]), ua[1] + b * (u3 - ua[1]),
                                                       ua[2] + b * (u4 - ua[2])))
         return ControlSignals(sp.thrust_n, u2, u3, u4)
-
-    def _yaw_gate(self, aobs: AttObsState, k_yaw: float, dt_s: float, tau_s: float = 0.0) -> AttObsState:
-        """The yaw torque estimate keeps its previous value when this step's change exceeds the
-        gate (a touchdown's rate spike), unless it has for ``yaw_gate_max_steps`` steps in a row.
-        ``tau_s``: the torque observer's time constant this step (0: ``tau_att_dist_s``)."""
-        o = self.p.obs
-        # the first stage of the Q filter is the one that sees a spike of the residual (order 2)
-        two = o.att_dist_order > 1
-        old = (self.aobs.d_mid if two else self.aobs.d_hat)[2]
-        new = (aobs.d_mid if two else aobs.d_hat)[2]
-        bound = self.tobs.mass_liftoff_kg / self.p.design_mass_kg
-        box = self.p.att.izz_kg_m2 * max(o.att_dist_max_rad_s2 * k_yaw, o.att_dist_max_hyp_rad_s2 * bound)
-        gain = att_dist_gain(dt_s, tau_s or o.tau_att_dist_s, o.att_dist_order)
-        if abs(new - old) <= gain * o.yaw_gate_boxes * box:
-            self._yaw_gated = 0
-            return aobs
-        if self._yaw_gated >= o.yaw_gate_max_steps:  # persistent: followed until inside again
-            return aobs
-        self._yaw_gated += 1
-        d, m, od, om = aobs.d_hat, aobs.d_mid, self.aobs.d_hat, self.aobs.d_mid
-        return aobs._replace(d_hat=(d[0], d[1], od[2]), d_mid=(m[0], m[1], om[2]))
 
     def internals(self) -> dict:
         ps, at = self.pos_state, self.att_state

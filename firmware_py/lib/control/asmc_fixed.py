@@ -433,6 +433,30 @@ def _f(v: int, q: int = Q_KIN) -> float:
     return v / (1 << q)
 
 
+def _held_q(prev: ob.AttObsStateQ, new: ob.AttObsStateQ, *, yaw_only: bool) -> ob.AttObsStateQ:
+    """Integer ``asmc.held_estimates``: ``new`` with ``prev``'s torque estimates (yaw's only)."""
+    if not yaw_only:
+        return replace(new, d_hat=prev.d_hat, d_mid=prev.d_mid)
+    d, m = new.d_hat, new.d_mid
+    return replace(new, d_hat=(d[0], d[1], prev.d_hat[2]), d_mid=(m[0], m[1], prev.d_mid[2]))
+
+
+def _yaw_gate_step_q(prev: ob.AttObsStateQ, new: ob.AttObsStateQ, gated: int, kz: int, izz: int, bound_k: int,
+                     o, ro, b_d: int) -> tuple[ob.AttObsStateQ, int]:
+    """Integer ``asmc.yaw_gate_step``: the gate tests the stage that sees the residual first."""
+    two = o.att_dist_order > 1
+    old, nw = (prev.d_mid[2], new.d_mid[2]) if two else (prev.d_hat[2], new.d_hat[2])
+    dz, gated = ob.yaw_gate_q(old, nw, kz, izz, bound_k, o, ro, gated, b_d)
+    return (new if dz == nw else _held_q(prev, new, yaw_only=True)), gated
+
+
+def _integrators_reset_q(aobs: ob.AttObsStateQ, at: AttitudeStateQ) -> tuple[ob.AttObsStateQ, AttitudeStateQ]:
+    """The torque estimates and the attitude integrals zeroed, the inertia scales kept."""
+    return (replace(aobs, d_hat=(0, 0, 0), d_mid=(0, 0, 0)),
+            AttitudeStateQ(roll=AxisStateQ(), pitch=AxisStateQ(), yaw=AxisStateQ(),
+                           kx=at.kx, ky=at.ky, kz=at.kz))
+
+
 class AsmcFixedController:
     """Fixed-point project ASMC with the lift-off phase; same interface as ``AsmcController``.
 
@@ -481,10 +505,7 @@ class AsmcFixedController:
 
     def reset_attitude_integrators(self) -> None:
         """Ground contact: as ``AsmcController.reset_attitude_integrators``."""
-        at = self.att_state
-        self.aobs = replace(self.aobs, d_hat=(0, 0, 0), d_mid=(0, 0, 0))
-        self.att_state = AttitudeStateQ(roll=AxisStateQ(), pitch=AxisStateQ(), yaw=AxisStateQ(),
-                                        kx=at.kx, ky=at.ky, kz=at.kz)
+        self.aobs, self.att_state = _integrators_reset_q(self.aobs, self.att_state)
 
     def _rc(self, dt_s: float) -> RateConstants:
         rc = self._rates.get(dt_s)
@@ -519,7 +540,7 @@ class AsmcFixedController:
         self.aobs = ob.AttObsStateQ()
         self.lift = ob.LiftoffTestQ()
         self._bound_k = 0  # Q24, m_lift / m_design: the torque observer's projection bound
-        self._yaw_gated = 0  # inner steps in a row the yaw gate has held (AsmcController._yaw_gate)
+        self._yaw_gated = 0  # inner steps in a row the yaw gate has held (asmc.yaw_gate_step)
 
     def start(self) -> None:
         """Arm: begin the spool-up and lift-off phase."""
@@ -695,18 +716,11 @@ class AsmcFixedController:
                                               not frozen and t_fly > q.obs.learn_delay_us,
                                               self._bound_k, b_d)
         if q.obs.yaw_gate > 0:
-            two = q.obs.att_dist_order > 1  # the gate tests the stage that sees the residual first
-            old, new = (self.aobs.d_mid[2], aobs.d_mid[2]) if two else (self.aobs.d_hat[2], aobs.d_hat[2])
-            dz, self._yaw_gated = ob.yaw_gate_q(old, new, at.kz, a.izz,
-                                                self._bound_k, q.obs, rc.obs, self._yaw_gated, b_d)
-            if dz != new:
-                aobs = replace(aobs, d_hat=(aobs.d_hat[0], aobs.d_hat[1], self.aobs.d_hat[2]),
-                               d_mid=(aobs.d_mid[0], aobs.d_mid[1], self.aobs.d_mid[2]))
+            aobs, self._yaw_gated = _yaw_gate_step_q(self.aobs, aobs, self._yaw_gated, at.kz, a.izz,
+                                                     self._bound_k, q.obs, rc.obs, b_d)
         if frozen:  # keep the estimates (only yaw's if only yaw saturated), follow the signals
-            d_old, d_new, m_old, m_new = self.aobs.d_hat, aobs.d_hat, self.aobs.d_mid, aobs.d_mid
             yaw_only = not (self.hold_adaptation or s.roll_pitch or s.thrust_upper)
-            aobs = replace(aobs, d_hat=(d_new[0], d_new[1], d_old[2]) if yaw_only else d_old,
-                           d_mid=(m_new[0], m_new[1], m_old[2]) if yaw_only else m_old)
+            aobs = _held_q(self.aobs, aobs, yaw_only=yaw_only)
             k = (at.kx, at.ky, at.kz)
         self.aobs = aobs
         d = aobs.d_hat

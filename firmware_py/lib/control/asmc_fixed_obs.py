@@ -294,7 +294,7 @@ def _att_obs_axis_q(i: int, st: AttObsStateQ, alpha: int, ji: int, jb: int, f: i
 
 def yaw_gate_q(old: int, new: int, kz: int, jz: int, bound_k: int, o: ObserverParamsQ, r: ObsRates,
                n: int, b_d: int = 0) -> tuple[int, int]:
-    """Integer yaw gate (``AsmcController._yaw_gate``): old/new yaw torque estimates Q24 N m, kz
+    """Integer yaw gate (``asmc.yaw_gate_step``): old/new yaw torque estimates Q24 N m, kz
     and bound_k Q24, jz (design) Q30; ``n`` the steps held in a row; ``b_d`` the estimate's gain
     this step (Q30; 0: ``r.b_att_d`` or ``r.b_att``). Order 2: old/new are the first stage's (d_mid),
     the one that sees a spike of the residual. Returns (estimate, n)."""
