@@ -129,6 +129,7 @@ class Ekf:
         self.innovation: dict[tuple[str, int], tuple[float, float]] = {}
         self._innov_us: dict[str, int] = {}
         self.fake_pos_ned_m: tuple[float, float] | None = None
+        self.landed = False  # the vehicle's land state (set by the vehicle; no ground constraint here yet)
         self.gps_height: bool | None = {"gps": True, "baro": False}.get(p.hgt_ref)
         self.last_pos_fuse_us: int | None = None
         self.resets = 0

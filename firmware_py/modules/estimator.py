@@ -43,6 +43,7 @@ class PassThroughEstimator:
 
     def __init__(self) -> None:
         self.state: VehicleState | None = None
+        self.landed = False  # the vehicle's land state (unused: the truth needs no constraint)
 
     def update(self, sample: SensorSample, omega_cmd_rad_s: Sequence[float]) -> VehicleState:
         roll, pitch, yaw = quat_to_euler_zyx(sample.quat_wxyz)
@@ -117,6 +118,12 @@ class FusionParams:
     buffer_s: float = 0.32  # history for delayed measurements (longest sensor latency + margin)
     hgt_ref: str = "auto"  # height reference (EKF_HGT_REF): "baro" (GPS height not fused), "gps" or
     # "auto" (decided at the first GPS fix: GPS height with RTK fixed, fix_type 6, else baro)
+    # on the ground (the vehicle's land state, ``landed``, and the IMU at rest): zero vertical
+    # velocity and the height held at touchdown fused (estimator_fusion.ground_constraint)
+    ground_rest_m_s2: float = 0.1  # at rest: |vertical acceleration, bias-corrected, low-passed| < this (0: off)
+    ground_rest_tau_s: float = 0.01  # ... that low-pass's time constant [s]
+    r_ground_vel_m_s: float = 0.01  # the zero vertical velocity's standard deviation
+    r_ground_hgt_m: float = 0.005  # the held height's standard deviation
 
     def __post_init__(self) -> None:
         if not 0.0 <= self.gps_gm_fraction < 1.0:  # the white part r^2 (1 - f^2) must stay positive
@@ -348,6 +355,13 @@ class FusionEstimator:
         self._clip_v = [0.0, 0.0, 0.0]  # ... and estimated-up sum (body)
         self._clip_w = 0.0  # their largest rate [rad/s]
         self._clip_vision_us: int | None = None  # with vision: the last clip not yet corrected
+        # the vehicle's land state (PX4's vehicle_land_detected.landed): set by the vehicle every
+        # step, True while it is not airborne; False until told (no ground constraint unasked)
+        self.landed = False
+        self.at_rest = False  # landed and the IMU at rest: the ground constraint fused
+        self._rest_a = 0.0  # the vertical acceleration's low-pass [m/s^2, down]
+        self._ground_z: float | None = None  # the height held on the ground [m, down]
+        self.ground_fused = 0  # ground-constraint updates fused
 
     # ------------------------------------------------------------------ readiness
     @property
@@ -537,6 +551,7 @@ class FusionEstimator:
         self._translation(raw, acc_ned, dt)
         self._record()
         fusion.fuse_measurements(self, raw)
+        fusion.ground_constraint(self, acc_ned[2], dt)
         if self._k % 40 == 0:  # 10 Hz
             fusion.expire_innovations(self)
         # outputs

@@ -39,6 +39,44 @@ def fuse_measurements(est: Any, raw: Any) -> None:
     _no_aiding(est)
 
 
+GROUND_EVERY = 4  # the ground constraint every 4 IMU steps (100 Hz at 400 Hz)
+
+
+def ground_constraint(est: Any, acc_d_m_s2: float, dt: float) -> None:
+    """On the ground, as PX4's EKF2 and ArduPilot's EKF3 do with their land detectors: while the
+    vehicle says it is landed (``est.landed``, not airborne per the controller) and the IMU
+    shows it at rest (the bias-corrected vertical acceleration ``acc_d_m_s2 - b``, low-passed
+    with ``ground_rest_tau_s``, within ``ground_rest_m_s2`` of zero), fuse on the vertical axis
+    v_d = 0 (``r_ground_vel_m_s``) and p_d = the height held since the constraint began
+    (``r_ground_hgt_m``), at GROUND_EVERY steps, gated like any measurement. The baro's noise
+    and drift on the ground then go into its offset state, not into the height and climb rate
+    the lift-off is flown from. A lift-off accelerates the vehicle before the controller declares
+    it, which ends the constraint at once (the acceleration test; ``docs/estimation.md``, "On the
+    ground"); a rejected height (the vehicle hopped) is held anew where the estimate is."""
+    p = est.p
+    thr = p.ground_rest_m_s2
+    if thr <= 0.0:
+        return
+    z = est.axes[2]
+    est._rest_a += min(1.0, dt / p.ground_rest_tau_s) * (acc_d_m_s2 - z.x[2] - est._rest_a)
+    if not est.landed or not est.pos_ok:
+        est._ground_z = None
+        est.at_rest = False
+        return
+    est.at_rest = abs(est._rest_a) < thr
+    if not est.at_rest:
+        return
+    if est._ground_z is None:
+        est._ground_z = z.x[0]
+    if est._k % GROUND_EVERY:
+        return
+    j = (est._k - 1) % est.buffer_steps
+    est._fuse(2, H_VEL, 0.0, p.r_ground_vel_m_s ** 2, j, 0.0, "ground_vel")
+    if not est._fuse(2, H_POS, est._ground_z, p.r_ground_hgt_m ** 2, j, 0.0, "ground_hgt"):
+        est._ground_z = z.x[0]
+    est.ground_fused += 1
+
+
 def _no_aiding(est: Any) -> None:
     """Without GPS or vision for NO_AIDING_S, the horizontal velocity integrates the accelerometer
     (and its tilt error) unbounded: 3-4 m/s within 20 s after a GPS outage, so a landed vehicle

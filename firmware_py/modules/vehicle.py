@@ -302,6 +302,9 @@ class Vehicle:
         if not self.sensor_ok:
             self.sensor_ok = True
             self.text("Sensor data resumed", SEV_NOTICE)
+        e = self.estimator
+        if e is not None:  # the land state the estimator's next step uses (vehicle_land_detected)
+            e.landed = not self.airborne
         return self.fc.attitude(state, dt_s, self.armed)
 
     def task_position(self, state: VehicleState, now_s: float, dt_s: float) -> None:
@@ -317,7 +320,9 @@ class Vehicle:
             ref = PositionReference(pos_ned_m=(p[0], p[1], self.alt_hold_z), vel_ned_m_s=(0.0, 0.0, 0.0),
                                     yaw_rad=self.nav.yaw_rad)
         else:
-            ref = self.nav.reference(now_s, state.pos_ned_m)  # anchored on the ground (lift-off)
+            # anchored on the ground until the lift-off: not once the controller is airborne (the
+            # navigator sees that at its next mission-rate update only)
+            ref = self.nav.reference(now_s, None if self.airborne else state.pos_ned_m)
         self.fc.position(state, ref, dt_s)
         if self.nav.descending_final:  # ground contact: no horizontal thrust (commander.LandDetector)
             t = self.controller.setpoint.thrust_n
