@@ -86,3 +86,41 @@ def test_the_lift_off_step_flies_the_estimate_on_gps():
     est, ref, at_arming = seen[0]
     assert abs(ref[0] - est[0]) < 1e-9 and abs(ref[1] - est[1]) < 1e-9
     assert max(abs(est[0] - at_arming[0]), abs(est[1] - at_arming[1])) > 1e-3  # the wander the fix absorbs
+
+
+def test_once_the_controller_is_airborne_the_estimate_no_longer_anchors_the_reference():
+    """The review's LOW: the navigator leaves its lift-off stage at its next mission-rate update,
+    so up to one more position step ran after the declaration with the reference re-anchored at
+    the estimate. The vehicle's position task stops passing the estimate once the controller is
+    airborne: a position step between the declaration and the navigator's update flies the
+    reference of the lift-off step, whatever the estimate then reads (here 0.1 m off)."""
+    from dataclasses import replace
+
+    from sitl.sim import SimConfig, _study_sitl, flight_trajectory
+
+    cfg = SimConfig(mass_kg=2.0, seed=3, sensors="gps", segment_s=20.0)
+    traj = flight_trajectory(cfg)
+    sim = _study_sitl(cfg, traj)
+    sim.step()
+    assert sim.run_s(cfg.ready_timeout_s, until=lambda: sim.stack.estimator.ready)
+    v = sim.vehicle
+    assert v.arm()[0]
+    v.fly_trajectory(traj, (0.0, 0.0, 0.0))
+    fc, refs, after = v.fc, [], []
+    fly = fc.position
+
+    def position(state, ref, dt_s):
+        was = fc.airborne
+        fly(state, ref, dt_s)
+        refs.append(ref.pos_ned_m)
+        if not was and fc.airborne and not after:  # the declaring step: the next one, before the update
+            assert v.nav.wants_liftoff
+            p = state.pos_ned_m
+            after.append(refs[-1])
+            v.task_position(replace(state, pos_ned_m=(p[0] + 0.1, p[1] - 0.1, p[2])), state.time_s + 0.01, dt_s)
+            after.append(refs[-1])
+
+    fc.position = position
+    assert sim.run_s(10.0, until=lambda: bool(after))
+    at_liftoff, next_step = after
+    assert next_step[:2] == at_liftoff[:2]
