@@ -175,9 +175,11 @@ def _deviation_m(a: _Recorder, b: _Recorder, t0: float) -> float:
                default=float("nan"))
 
 
-def bench_update_us(sensors: str = "gps", n: int = 4000, repeat: int = 3, ekf: bool = False) -> float:
+def bench_update_us(sensors: str = "gps", n: int = 4000, repeat: int = 3, ekf: bool = False,
+                    landed: bool = False) -> float:
     """Best-of-``repeat`` mean cost of one ``FusionEstimator.update`` (``ekf``: ``Ekf.update``) (400 Hz
-    step, at rest, the sensor model's frames decoded by the in-memory HAL beforehand) [microseconds]."""
+    step, at rest, the sensor model's frames decoded by the in-memory HAL beforehand) [microseconds];
+    ``landed``: the vehicle says it is landed (the ground constraint fused), else airborne."""
     import time
 
     from firmware_py.hal import MemorySensorInput
@@ -200,6 +202,7 @@ def bench_update_us(sensors: str = "gps", n: int = 4000, repeat: int = 3, ekf: b
     omega = (0.0, 0.0, 0.0, 0.0)
     for _ in range(repeat):
         est = Ekf() if ekf else FusionEstimator()
+        est.landed = landed
         t0 = time.perf_counter()
         for r in raws:
             est.update(r, omega)
@@ -256,6 +259,7 @@ def main(argv=None) -> int:
 
         load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")
         for name, us in (("FusionEstimator", bench_update_us(a.sensors)),
+                         ("FusionEstimator (landed)", bench_update_us(a.sensors, landed=True)),
                          ("Ekf", bench_update_us(a.sensors, ekf=True))):
             print(f"estimator: {name}.update {us:.1f} us per 400 Hz IMU step "
                   f"({a.sensors}, 4000 steps at rest, best of 3; load average {load:.2f})")

@@ -120,7 +120,8 @@ class FusionParams:
     # "auto" (decided at the first GPS fix: GPS height with RTK fixed, fix_type 6, else baro)
     # on the ground (the vehicle's land state, ``landed``, and the IMU at rest): zero vertical
     # velocity and the height held at touchdown fused (estimator_fusion.ground_constraint)
-    ground_rest_m_s2: float = 0.1  # at rest: |vertical acceleration, bias-corrected, low-passed| < this (0: off)
+    ground_rest_m_s2: float = 0.1  # at rest: |vertical acceleration, bias-corrected, low-passed| < this
+    # (0: the constraint off)
     ground_rest_tau_s: float = 0.01  # ... that low-pass's time constant [s]
     r_ground_vel_m_s: float = 0.01  # the zero vertical velocity's standard deviation
     r_ground_hgt_m: float = 0.005  # the held height's standard deviation

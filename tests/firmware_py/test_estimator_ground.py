@@ -67,13 +67,15 @@ def test_a_lift_off_ends_the_constraint_before_the_controller_declares_it():
         s = max(0.0, t - 4.0)
         return (0.0, 0.0, -j * s ** 3 / 6.0), (0.0, 0.0, -0.5 * j * s * s), (0.0, 0.0, -j * s)
 
-    released = None
-    for t, (pos, vel), st, est in _run(4.2, lift, lambda t: True):
+    released, last = None, None
+    for t, truth, st, est in _run(4.2, lift, lambda t: True):
         if t < 4.0:
             assert est.at_rest or t < 1.0 or not est.pos_ok
         elif released is None and not est.at_rest:
             released = t
+        last = truth, st
     assert released is not None and released - 4.0 < 0.03, released
+    (pos, vel), st = last
     assert abs(st.vel_ned_m_s[2] - vel[2]) < 0.01, (st.vel_ned_m_s[2], vel[2])  # truth -0.2 m/s
     assert abs(st.pos_ned_m[2] - pos[2]) < 0.005, (st.pos_ned_m[2], pos[2])
 

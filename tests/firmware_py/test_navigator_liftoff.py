@@ -117,7 +117,8 @@ def test_once_the_controller_is_airborne_the_estimate_no_longer_anchors_the_refe
             assert v.nav.wants_liftoff
             p = state.pos_ned_m
             after.append(refs[-1])
-            v.task_position(replace(state, pos_ned_m=(p[0] + 0.1, p[1] - 0.1, p[2])), state.time_s + 0.01, dt_s)
+            moved = replace(state, pos_ned_m=(p[0] + 0.1, p[1] - 0.1, p[2]))
+            v.task_position(moved, state.time_s + 0.01, dt_s)
             after.append(refs[-1])
 
     fc.position = position
