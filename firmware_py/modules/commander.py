@@ -247,7 +247,9 @@ class LandDetector:
         thrust; PX4's MPC_THR_MIN is 12 % of full thrust) that direction is set by mN of
         horizontal demand -- the touchdown impulse learnt by the disturbance observer tilted the
         setpoint to 35 deg within 5 ms, and the mixer raised the collective to hold it (module
-        docstring). A false alarm in the air levels the vehicle while it sinks, no more.
+        docstring). A false alarm in the air levels the vehicle while it sinks and zeroes the attitude
+        law's integrals and torque estimates (``reset_attitude_integrators``; they are learnt again
+        by the torque observer, τ ~30 ms, once the adaptation is no longer held).
         PX4 also requires no vertical movement (``|vz|`` under LNDMC_Z_VEL_MAX, 0.25 m/s). Tried
         here: at a 1 m/s touchdown the velocity estimate stays above that for the first tens of
         ms, the stage came too late and the bounces came back (mocap seeds 1-10: up to 12.6 mm;

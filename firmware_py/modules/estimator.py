@@ -134,6 +134,11 @@ class FusionParams:
             raise ValueError(f"gps_gain_gm_fraction {g}: want 0 <= f < 1 (or None)")
         if self.hgt_ref not in HGT_REFS:
             raise ValueError(f"hgt_ref {self.hgt_ref!r}: want one of {', '.join(HGT_REFS)}")
+        if not self.ground_rest_m_s2 >= 0.0:
+            raise ValueError(f"ground_rest_m_s2 {self.ground_rest_m_s2}: want >= 0 (0: no ground constraint)")
+        for name in ("ground_rest_tau_s", "r_ground_vel_m_s", "r_ground_hgt_m"):
+            if not getattr(self, name) > 0.0:
+                raise ValueError(f"{name} {getattr(self, name)}: want > 0")
 
 
 class _Axis:
@@ -362,7 +367,7 @@ class FusionEstimator:
         self.at_rest = False  # landed and the IMU at rest: the ground constraint fused
         self._rest_a = 0.0  # the vertical acceleration's low-pass [m/s^2, down]
         self._ground_z: float | None = None  # the height held on the ground [m, down]
-        self.ground_fused = 0  # ground-constraint updates fused
+        self.ground_fused = 0  # ground-constraint updates fused and accepted by the gate
 
     # ------------------------------------------------------------------ readiness
     @property

@@ -71,10 +71,11 @@ def ground_constraint(est: Any, acc_d_m_s2: float, dt: float) -> None:
     if est._k % GROUND_EVERY:
         return
     j = (est._k - 1) % est.buffer_steps
-    est._fuse(2, H_VEL, 0.0, p.r_ground_vel_m_s ** 2, j, 0.0, "ground_vel")
-    if not est._fuse(2, H_POS, est._ground_z, p.r_ground_hgt_m ** 2, j, 0.0, "ground_hgt"):
+    vel_ok = est._fuse(2, H_VEL, 0.0, p.r_ground_vel_m_s ** 2, j, 0.0, "ground_vel")
+    hgt_ok = est._fuse(2, H_POS, est._ground_z, p.r_ground_hgt_m ** 2, j, 0.0, "ground_hgt")
+    if not hgt_ok:
         est._ground_z = z.x[0]
-    est.ground_fused += 1
+    est.ground_fused += int(vel_ok) + int(hgt_ok)  # accepted updates (a rejected one is not counted)
 
 
 def _no_aiding(est: Any) -> None:

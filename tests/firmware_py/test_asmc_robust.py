@@ -475,3 +475,34 @@ def test_an_observer_order_other_than_one_or_two_is_refused_in_float_as_in_fixed
     with pytest.raises(ValueError, match="att_dist_order"):
         ObserverParams(att_dist_order=3)
     assert ObserverParams(att_dist_order=2).att_dist_order == 2
+
+
+def test_clearance_window_of_a_heavy_leaning_vehicle_is_the_same_in_fixed_point():
+    """The window's sums of ``m_hat a + T b_z`` [N]: in Q24 they saturated at 128 N, a 5-8 kg vehicle
+    leaning 0.5 rad got 26.8 / 18.6 mm where the float has 32.3 (review); in Q16 (+-32768 N) the
+    fixed point's clearance is the float's."""
+    import math
+    from dataclasses import replace as dc_replace
+
+    from firmware_py.lib.control import asmc
+    from firmware_py.lib.control import asmc_fixed as af
+
+    for mass, lean in ((0.5, 0.3), (5.0, 0.5), (8.0, 0.5)):
+        f, q = make_controller("asmc", 2.0), make_controller("asmc_fixed", 2.0)
+        thrust = mass * 9.80665 / math.cos(lean)
+        st = VehicleState(time_s=0.0, pos_ned_m=(0.0, 0.0, -0.1), vel_ned_m_s=(0.0, 0.0, 0.0),
+                          euler_rad=(lean, 0.0, 0.0), euler_rate_rad_s=(0.0, 0.0, 0.0),
+                          accel_ned_m_s2=(0.0, 0.0, 0.0))
+        by = asmc.body_z_ned(st.euler_rad)[1]
+        f.pos_state = f.pos_state._replace(mass_hat_kg=mass)
+        f.thrust_est_n, f.liftoff_time_s, f.clearance_m, f._clr = thrust, 0.0, 1.0, (0.0, thrust * by, 1)
+        q.pos_state = dc_replace(q.pos_state, mass_hat=int(mass * 2 ** 27))
+        q.thrust_est, q._liftoff_us, q.clearance = int(thrust * 2 ** 24), 0, 1 << 16
+        q._clr = (0, int(thrust * by * 2 ** 16), 1)
+        for k in range(1, 6):
+            s = dc_replace(st, time_s=0.01 * k)
+            f._clr, f.clearance_m = asmc.clearance_window_step(f, s, 0.01)
+            q._clr, q.clearance = af.clearance_window_step_q(q, (0, 0, 0), (int(lean * 65536), 0, 0),
+                                                            int(round(s.time_s * 1e6)), 10000)
+        assert f._clr[2] == q._clr[2] == 0  # both windows closed
+        assert q.clearance / 65536.0 == pytest.approx(f.clearance_m, abs=2e-5), mass

@@ -89,3 +89,38 @@ def test_the_rate_feed_forward_starts_afresh_after_hold_level(name):
     assert (sp.roll_rate_rad_s, sp.pitch_rate_rad_s) == (0.0, 0.0)
     c.update_position(replace(CLIMBING, time_s=0.72), REF, 0.01)  # and the next step has one again
     assert abs(c.setpoint.roll_rate_rad_s) + abs(c.setpoint.pitch_rate_rad_s) > 0.0
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_ground_contact_resets_the_attitude_integrals_and_torque_estimates(name):
+    """The land detector's ground-contact stage (vehicle.task_position): level setpoint, then
+    ``reset_attitude_integrators``. After a flight with a held attitude error the law's integrals
+    and (asmc) torque estimates are not zero; with them reset and the adaptation held (as on the
+    ground), a level vehicle at rest gets no roll/pitch torque. Without the reset it does."""
+    import copy
+
+    c = make_controller(name)
+    c.reset()
+    c.start()
+    tilted = replace(CLIMBING, euler_rad=(0.05, -0.05, 0.2), euler_rate_rad_s=(0.3, -0.3, 0.0))
+    for k in range(600):
+        st = tilted if c.airborne else (CLIMBING if k > 5 else GROUND)
+        c.update_position(st, REF, 0.01)
+        for _ in range(4):
+            c.update_attitude(st, 0.0025)
+        c.notify_saturation(SaturationFlags())
+    assert c.airborne
+    level = replace(GROUND, time_s=7.0, euler_rad=(0.0, 0.0, 0.2))
+
+    def torque_on_the_ground(ctl, reset: bool) -> float:
+        ctl.hold_adaptation = True
+        ctl.hold_level(0.2, 0.05, level.time_s)
+        if reset:
+            ctl.reset_attitude_integrators()
+        u = ctl.update_attitude(level, 0.0025)
+        return max(abs(u.u2_nm), abs(u.u3_nm))
+
+    assert torque_on_the_ground(copy.deepcopy(c), reset=False) > 1e-4
+    assert torque_on_the_ground(c, reset=True) < 1e-9
+    d = c.internals()["d_hat"]
+    assert d[3] == d[4] == d[5] == 0.0

@@ -104,3 +104,14 @@ def test_the_vehicle_tells_the_estimator_it_is_landed_and_lifts_off_from_the_tru
     sim.step()
     sim.step()
     assert not est.landed and not est.at_rest
+
+
+def test_ground_constraint_settings_out_of_range_are_refused():
+    """A zero time constant divided by zero in the at-rest filter (review): refused with the name."""
+    import pytest
+
+    for name, bad in (("ground_rest_tau_s", 0.0), ("r_ground_vel_m_s", 0.0), ("r_ground_hgt_m", -1.0),
+                      ("ground_rest_m_s2", -0.1)):
+        with pytest.raises(ValueError, match=name):
+            FusionParams(**{name: bad})
+    FusionParams(ground_rest_m_s2=0.0)  # 0: the constraint off

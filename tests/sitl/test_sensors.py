@@ -480,6 +480,22 @@ def test_thesis_mission_on_gps_with_rotor_vibration_completes() -> None:
     assert r.metrics["peak_error_3d_m"] < 3.0, r.metrics["peak_error_3d_m"]
 
 
+@pytest.mark.slow  # two study flights
+@pytest.mark.parametrize("controller", ["asmc", "asmc_fixed"])
+def test_a_vibrating_vehicle_is_not_declared_airborne_on_the_ground(controller: str) -> None:
+    """30 m/s^2 of rotor vibration, no accelerometer filter: since the estimator's ground
+    constraint the climb-rate estimate is quiet at idle, so the lift-off test learnt thresholds
+    at their floors, and the vibration, growing with the rotor speed squared, passed them during
+    the spool-up: lift-off declared 1.3 s before the true one, the mass learnt 0.19 kg on a 0.5
+    kg vehicle (review). The test's noise level now follows the spool-up while both signals stay
+    inside their thresholds (``liftoff_noise_tau_s``), float and fixed point alike."""
+    from sitl.sim import SimConfig, run
+
+    m = run(SimConfig(sensors="gps", seed=1, vibration_m_s2=30.0, controller=controller)).metrics
+    assert m["lifted_off"]
+    assert abs(m["mass_hat_at_liftoff_kg"] - 0.5) < 0.1 * 0.5, m["mass_hat_at_liftoff_kg"]
+
+
 def test_vibration_message_shows_the_rotor_vibration() -> None:
     """VIBRATION (ArduPilot's levels, MAVProxy's and Mission Planner's vibe display) with the
     modelled sensors: armed at the idle spin (60 rad/s), the board's vibration level rises with

@@ -340,6 +340,7 @@ class ObserverParams:
     liftoff_window_s: float = 0.0
     liftoff_k_sigma: float = 6.0
     liftoff_warmup_s: float = 0.5  # the first spool-up time: noise RMS learnt, no lift-off test
+    liftoff_noise_tau_s: float = 0.25  # then the noise RMS followed while quiet (0: held from the warm-up)
     # caps of the learnt thresholds: a vehicle already climbing during the warm-up (a light one
     # lifted by the armed spin) must not teach the test that its climb is noise
     liftoff_accel_cap_m_s2: float = 0.45
@@ -881,6 +882,13 @@ class AsmcController:
             n = self._lo_t_spool / dt_s + 1.0
             self._lo_ms_a += (a_f * a_f - self._lo_ms_a) / n
             self._lo_ms_v += (v_f * v_f - self._lo_ms_v) / n
+        elif o.liftoff_noise_tau_s > 0.0 and a_f <= thr_a and v_f <= thr_v:
+            # ... and through the spool-up while both signals stay inside their thresholds (rotor
+            # vibration grows with the rotor speed squared), each sample clipped at 2 RMS so that
+            # a rising lift-off signal cannot carry its threshold away (docs/control.md, "Lift-off test")
+            c = lp_gain(dt_s, o.liftoff_noise_tau_s)
+            self._lo_ms_a += c * (min(a_f * a_f, 4.0 * self._lo_ms_a) - self._lo_ms_a)
+            self._lo_ms_v += c * (min(v_f * v_f, 4.0 * self._lo_ms_v) - self._lo_ms_v)
         self._lo_t_spool += dt_s
         return up and self._lo_s >= o.liftoff_window_s
 
@@ -904,6 +912,7 @@ class AsmcController:
         if self.p.obs.enabled:  # a prior the observers then correct
             ratio, o = m_hat / self.p.design_mass_kg, self.p.obs
             k = ratio ** (o.inertia_prior_exp if ratio >= 1.0 else o.inertia_prior_exp_light)
+            k = clamp(k, self.p.att.inertia_min_ratio, self.p.att.inertia_max_ratio)  # the projection's box
             self.att_state = AttitudeState(inertia_scale=(k, k, k))
         elif self.p.inertia_from_mass:
             k = m_hat / self.p.design_mass_kg
@@ -917,7 +926,8 @@ class AsmcController:
         self.ground_alt_m = -state.pos_ned_m[2]
         self.takeoff_clearance = True
         self.clearance_m = takeoff_clearance_m(ax, ay, self.p)
-        self._clr = (ps.x.d_hat, ps.y.d_hat, 1 if self.p.clearance_window_s > 0.0 else 0)  # d_hat's start
+        # the window's first sample: the lift-off sample itself, m_hat a (not d_hat's clamped start)
+        self._clr = (m_hat * ax, m_hat * ay, 1 if self.p.clearance_window_s > 0.0 else 0)
 
     def update_attitude(self, state: VehicleState, dt_s: float) -> ControlSignals:
         sp = self.setpoint

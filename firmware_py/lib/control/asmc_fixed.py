@@ -198,17 +198,18 @@ def _window_us(s: float) -> int:
 def clearance_window_step_q(ctl: AsmcFixedController, acc: tuple[int, int, int], euler: tuple[int, int, int],
                             t_us: int, dt_us: int) -> tuple[tuple[int, int, int], int]:
     """Integer :func:`~firmware_py.lib.control.asmc.clearance_window_step`: acc Q16 m/s^2, euler
-    Q16 rad; sums Q24 N (``m a + T b3``, as the translation observer's measurement); clearance Q16 m."""
+    Q16 rad; sums Q16 N (``m a + T b3``, as the translation observer's measurement; +-32768 N, a
+    heavy vehicle's lean or vibration does not saturate them); clearance Q16 m."""
     bz = ob.body_z_q((fx.sincos(euler[0]), fx.sincos(euler[1]), fx.sincos(euler[2])))
-    m, t, ma = ctl.pos_state.mass_hat, ctl.thrust_est, Q_MASS + Q_KIN - Q_EST
+    m, t, ma = ctl.pos_state.mass_hat, ctl.thrust_est, Q_MASS + Q_KIN - Q_KIN
     sx, sy, n = ctl._clr
-    sx = sat32(sx + rshift(m * acc[0], ma) + rshift(t * bz[0], Q_UNIT))
-    sy = sat32(sy + rshift(m * acc[1], ma) + rshift(t * bz[1], Q_UNIT))
+    sx = sat32(sx + rshift(m * acc[0], ma) + rshift(t * bz[0], Q_UNIT + Q_EST - Q_KIN))
+    sy = sat32(sy + rshift(m * acc[1], ma) + rshift(t * bz[1], Q_UNIT + Q_EST - Q_KIN))
     n += 1
     if _us_diff(t_us, ctl._liftoff_us) < ctl.q.clearance_window_us - (dt_us >> 1):
         return (sx, sy, n), ctl.clearance
-    y, s = recip(n * m)  # 1/(n m) = y 2**-s; a = F / (n m): Q24 * 2**27 / Q27 -> Q16 is >> (s - 19)
-    h = takeoff_clearance_q(sat32(rshift(sx * y, s - 19)), sat32(rshift(sy * y, s - 19)), ctl.q)
+    y, s = recip(n * m)  # 1/(n m) = y 2**-s; a = F / (n m): Q16 * 2**27 / Q27 -> Q16 is >> (s - 27)
+    h = takeoff_clearance_q(sat32(rshift(sx * y, s - 27)), sat32(rshift(sy * y, s - 27)), ctl.q)
     return (sx, sy, 0), min(ctl.clearance, h)
 
 
@@ -442,7 +443,7 @@ def _held_q(prev: ob.AttObsStateQ, new: ob.AttObsStateQ, *, yaw_only: bool) -> o
 
 
 def _yaw_gate_step_q(prev: ob.AttObsStateQ, new: ob.AttObsStateQ, gated: int, kz: int, izz: int, bound_k: int,
-                     o, ro, b_d: int) -> tuple[ob.AttObsStateQ, int]:
+                     o: ob.ObserverParamsQ, ro: ob.ObsRates, b_d: int) -> tuple[ob.AttObsStateQ, int]:
     """Integer ``asmc.yaw_gate_step``: the gate tests the stage that sees the residual first."""
     two = o.att_dist_order > 1
     old, nw = (prev.d_mid[2], new.d_mid[2]) if two else (prev.d_hat[2], new.d_hat[2])
@@ -527,7 +528,7 @@ class AsmcFixedController:
         self.ground_alt = 0  # Q16 m
         self.takeoff_clearance = False
         self.clearance = self.q.ground_clearance  # Q16 m, this take-off's (set at lift-off)
-        self._clr = (0, 0, 0)  # the clearance window: sums of the disturbance (Q24 N), samples (0 closed)
+        self._clr = (0, 0, 0)  # the clearance window: sums of the disturbance (Q16 N), samples (0 closed)
         self.sp_q = (0, 0, 0, 0, 0, 0, 0)  # roll, pitch, yaw, rates (Q16), thrust Q16
         self.setpoint = AttitudeSetpoint(0.0, 0.0, 0.0)
         self.sat = SaturationFlags()
@@ -673,6 +674,7 @@ class AsmcFixedController:
         if q.obs.enabled or q.inertia_from_mass:
             hp = q.obs.prior_half_powers if ratio >= 1 << Q_EST else q.obs.prior_half_powers_light
             k = ob.inertia_prior_q(ratio, hp) if q.obs.enabled else ratio
+            k = fx.clamp(k, q.att.k_min, q.att.k_max) if q.obs.enabled else k  # the projection's box
             self.att_state = AttitudeStateQ(roll=AxisStateQ(), pitch=AxisStateQ(), yaw=AxisStateQ(),
                                             kx=k, ky=k, kz=k)
         self.tobs = ob.trans_obs_liftoff_q((dx, dy), m, thrust, a_up, g, q.pos.mass_min, q.pos.mass_max,
@@ -683,7 +685,8 @@ class AsmcFixedController:
         self.ground_alt = -pos[2]
         self.takeoff_clearance = True
         self.clearance = takeoff_clearance_q(acc[0], acc[1], q)
-        self._clr = (dx, dy, 1 if q.clearance_window_us > 0 else 0)  # the lift-off sample: d_hat's start
+        # the window's first sample: the lift-off sample m_hat a, Q16 N (not d_hat's clamped start)
+        self._clr = (mul(m, acc[0], Q_MASS), mul(m, acc[1], Q_MASS), 1 if q.clearance_window_us > 0 else 0)
 
     def update_attitude(self, state: VehicleState, dt_s: float) -> ControlSignals:
         rc = self._rc(dt_s)

@@ -97,7 +97,7 @@ def quantize_observers(o: ObserverParams, att: AttitudeParams) -> ObserverParams
     for name, v in (("tau_dist_s", o.tau_dist_s), ("tau_att_dist_s", o.tau_att_dist_s),
                     ("tau_att_dist_liftoff_s", o.tau_att_dist_liftoff_s),
                     ("tau_excite_s", o.tau_excite_s), ("liftoff_tau_s", o.liftoff_tau_s),
-                    ("tau_mass_s", o.tau_mass_s)):
+                    ("tau_mass_s", o.tau_mass_s), ("liftoff_noise_tau_s", o.liftoff_noise_tau_s)):
         if not v >= 0.0:
             raise ValueError(f"asmc_fixed: obs.{name} must be >= 0, got {v!r}")
     if o.att_dist_order not in (1, 2):
@@ -150,6 +150,7 @@ class ObsRates:
     dt_us: int
     b_att_lift: int = 0  # a torque-estimate stage's gain after lift-off (tau_att_dist_liftoff_s / order)
     b_att_d: int = 0  # a torque-estimate stage's gain (tau_att_dist_s / att_dist_order; 0: b_att)
+    b_lo_noise: int = 0  # the lift-off test's noise after the warm-up (liftoff_noise_tau_s; 0: held)
 
 
 def obs_rate_constants(o: ObserverParams, dt_s: float) -> ObsRates:
@@ -161,7 +162,8 @@ def obs_rate_constants(o: ObserverParams, dt_s: float) -> ObsRates:
     return ObsRates(b_dist=b(o.tau_dist_s), b_mass=b(o.tau_mass_s), b_att=b(o.tau_att_dist_s),
                     b_excite=b(o.tau_excite_s), b_liftoff=b(o.liftoff_tau_s), dt_us=int(round(dt_s * 1e6)),
                     b_att_lift=b(tau_lift / n) if o.tau_att_dist_liftoff_s > 0.0 else 0,
-                    b_att_d=b(o.tau_att_dist_s / n))
+                    b_att_d=b(o.tau_att_dist_s / n),
+                    b_lo_noise=b(o.liftoff_noise_tau_s) if o.liftoff_noise_tau_s > 0.0 else 0)
 
 
 def lp_q(y: int, x: int, b: int) -> int:
@@ -367,7 +369,8 @@ def inertia_prior_q(ratio: int, half_powers: int) -> int:
 class LiftoffTestQ:
     """Noise-robust lift-off test (``AsmcController._lifted`` with the observers), integer state:
     filtered climb acceleration and climb rate (Q24, ``Q_LO``) and thrust (Q24); mean squares Q30
-    over the warm-up; thresholds Q24 fixed when the warm-up ends."""
+    over the warm-up, then followed while both signals are inside their thresholds (``b_lo_noise``);
+    thresholds Q24 from the warm-up's end, updated with the mean squares."""
 
     __slots__ = ("a", "v", "t", "held_us", "ms_a", "ms_v", "n", "spool_us", "thr_a", "thr_v")
 
@@ -403,5 +406,11 @@ class LiftoffTestQ:
             xv = sat32(rshift(self.v * self.v, 2 * Q_LO - Q_MS))
             self.ms_a = add(self.ms_a, rshift(sub(xa, self.ms_a) * y, s))
             self.ms_v = add(self.ms_v, rshift(sub(xv, self.ms_v) * y, s))
+        elif r.b_lo_noise and self.a <= self.thr_a and self.v <= self.thr_v:  # followed while quiet,
+            xa = sat32(rshift(self.a * self.a, 2 * Q_LO - Q_MS))  # each sample clipped at 2 RMS
+            xv = sat32(rshift(self.v * self.v, 2 * Q_LO - Q_MS))
+            self.ms_a = lp_q(self.ms_a, min(xa, sat32(self.ms_a << 2)), r.b_lo_noise)
+            self.ms_v = lp_q(self.ms_v, min(xv, sat32(self.ms_v << 2)), r.b_lo_noise)
+            self._thresholds(o)
         self.spool_us += r.dt_us
         return up and self.held_us >= o.lo_window_us
