@@ -84,19 +84,14 @@ def test_the_vehicle_tells_the_estimator_it_is_landed_and_lifts_off_from_the_tru
     """A 2 kg gps flight's spool-up: on the ground the vehicle sets ``landed`` and the constraint is
     fused; at the lift-off it is off, and the height and climb rate the controller declared the
     lift-off with are the truth's within millimetres (before: 41 mm / 11 mm/s off on 2 kg seed 5)."""
-    from sitl.sim import SimConfig, _study_sitl, flight_trajectory
+    from spool_flight import armed_on_the_ground
 
-    cfg = SimConfig(mass_kg=2.0, seed=5, sensors="gps", segment_s=20.0)
-    traj = flight_trajectory(cfg)
-    sim = _study_sitl(cfg, traj)
-    sim.step()
-    assert sim.run_s(cfg.ready_timeout_s, until=lambda: sim.stack.estimator.ready)
-    sim.run_s(1.0)
+    def on_ground(sim):
+        est = sim.stack.estimator
+        assert est.landed and est.at_rest and est.ground_fused > 0
+
+    sim, _ = armed_on_the_ground(2.0, 5, on_ground=on_ground)
     v, est = sim.vehicle, sim.stack.estimator
-    assert est.landed and est.at_rest and est.ground_fused > 0
-    assert v.arm()[0]
-    e, t = sim.stack.state.pos_ned_m, sim.plant.state().pos_ned_m
-    v.fly_trajectory(traj, (e[0] - t[0], e[1] - t[1], 0.0))
     assert sim.run_s(10.0, until=lambda: v.airborne)
     st, tr = sim.stack.state, sim.plant.state()
     assert abs(st.pos_ned_m[2] - tr.pos_ned_m[2]) < 0.005

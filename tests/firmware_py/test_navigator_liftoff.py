@@ -60,18 +60,10 @@ def test_the_lift_off_step_flies_the_estimate_on_gps():
     """In the firmware: at the position step that declares lift-off, the reference's horizontal
     position is the estimate the law sees (before: the one from arming, 61 mm away on this flight).
     Cheap (~0.6 s: the estimator's start and the spool-up of one flight, not the flight)."""
-    from sitl.sim import SimConfig, _study_sitl, flight_trajectory
+    from spool_flight import armed_on_the_ground
 
-    cfg = SimConfig(mass_kg=2.0, seed=3, sensors="gps", segment_s=20.0)
-    traj = flight_trajectory(cfg)
-    sim = _study_sitl(cfg, traj)
-    sim.step()
-    assert sim.run_s(cfg.ready_timeout_s, until=lambda: sim.stack.estimator.ready)
-    sim.run_s(1.0)
+    sim, e = armed_on_the_ground(2.0, 3)
     v = sim.vehicle
-    assert v.arm()[0]
-    e, t = sim.stack.state.pos_ned_m, sim.plant.state().pos_ned_m
-    v.fly_trajectory(traj, (e[0] - t[0], e[1] - t[1], 0.0))
     fc, seen = v.fc, []
     fly = fc.position
 
