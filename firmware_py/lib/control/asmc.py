@@ -354,6 +354,10 @@ class ObserverParams:
     def __post_init__(self) -> None:
         if self.att_dist_order not in (1, 2):  # as the fixed point (asmc_fixed_obs.quantize_observers)
             raise ValueError(f"asmc: obs.att_dist_order must be 1 or 2, got {self.att_dist_order!r}")
+        if not self.liftoff_noise_tau_s >= 0.0:
+            raise ValueError(f"asmc: obs.liftoff_noise_tau_s must be >= 0, got {self.liftoff_noise_tau_s!r}")
+        if not self.liftoff_k_sigma > 0.0:
+            raise ValueError(f"asmc: obs.liftoff_k_sigma must be > 0, got {self.liftoff_k_sigma!r}")
 
 
 def lp_gain(dt_s: float, tau_s: float) -> float:
@@ -882,13 +886,16 @@ class AsmcController:
             n = self._lo_t_spool / dt_s + 1.0
             self._lo_ms_a += (a_f * a_f - self._lo_ms_a) / n
             self._lo_ms_v += (v_f * v_f - self._lo_ms_v) / n
-        elif o.liftoff_noise_tau_s > 0.0 and a_f <= thr_a and v_f <= thr_v:
+        elif o.liftoff_noise_tau_s > 0.0 and abs(a_f) <= thr_a and abs(v_f) <= thr_v:
             # ... and through the spool-up while both signals stay inside their thresholds (rotor
-            # vibration grows with the rotor speed squared), each sample clipped at 2 RMS so that
-            # a rising lift-off signal cannot carry its threshold away (docs/control.md, "Lift-off test")
-            c = lp_gain(dt_s, o.liftoff_noise_tau_s)
-            self._lo_ms_a += c * (min(a_f * a_f, 4.0 * self._lo_ms_a) - self._lo_ms_a)
-            self._lo_ms_v += c * (min(v_f * v_f, 4.0 * self._lo_ms_v) - self._lo_ms_v)
+            # vibration grows with the rotor speed squared), each sample clipped at 2 RMS (at least
+            # 2 floor / k_sigma) so that a rising lift-off signal cannot carry its threshold away
+            # (docs/control.md, "Lift-off test")
+            c, k2 = lp_gain(dt_s, o.liftoff_noise_tau_s), o.liftoff_k_sigma * o.liftoff_k_sigma
+            cap_a = 4.0 * max(self._lo_ms_a, o.liftoff_accel_m_s2 * o.liftoff_accel_m_s2 / k2)
+            cap_v = 4.0 * max(self._lo_ms_v, o.liftoff_climb_m_s * o.liftoff_climb_m_s / k2)
+            self._lo_ms_a += c * (min(a_f * a_f, cap_a) - self._lo_ms_a)
+            self._lo_ms_v += c * (min(v_f * v_f, cap_v) - self._lo_ms_v)
         self._lo_t_spool += dt_s
         return up and self._lo_s >= o.liftoff_window_s
 

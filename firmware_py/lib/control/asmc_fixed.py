@@ -201,7 +201,7 @@ def clearance_window_step_q(ctl: AsmcFixedController, acc: tuple[int, int, int],
     Q16 rad; sums Q16 N (``m a + T b3``, as the translation observer's measurement; +-32768 N, a
     heavy vehicle's lean or vibration does not saturate them); clearance Q16 m."""
     bz = ob.body_z_q((fx.sincos(euler[0]), fx.sincos(euler[1]), fx.sincos(euler[2])))
-    m, t, ma = ctl.pos_state.mass_hat, ctl.thrust_est, Q_MASS + Q_KIN - Q_KIN
+    m, t, ma = ctl.pos_state.mass_hat, ctl.thrust_est, Q_MASS  # Q27 kg * Q16 m/s^2 >> 27: Q16 N
     sx, sy, n = ctl._clr
     sx = sat32(sx + rshift(m * acc[0], ma) + rshift(t * bz[0], Q_UNIT + Q_EST - Q_KIN))
     sy = sat32(sy + rshift(m * acc[1], ma) + rshift(t * bz[1], Q_UNIT + Q_EST - Q_KIN))

@@ -85,6 +85,8 @@ class ObserverParamsQ:
     yaw_gate_max: int = 0  # inner steps in a row the gate may hold
     fast_window_us: int = 0  # the torque estimate's lift-off gain b_att_lift applies this long (0 off)
     att_dist_order: int = 1  # stages of the torque observer's Q filter (1 or 2), each of tau / order
+    lo_ms_floor_a: int = 0  # Q30, (liftoff_accel_m_s2 / k_sigma)^2: the lift-off noise clip's least
+    lo_ms_floor_v: int = 0  # Q30, (liftoff_climb_m_s / k_sigma)^2
 
 
 def quantize_observers(o: ObserverParams, att: AttitudeParams) -> ObserverParamsQ:
@@ -134,6 +136,8 @@ def quantize_observers(o: ObserverParams, att: AttitudeParams) -> ObserverParams
         yaw_gate=c("obs.yaw_gate_boxes", o.yaw_gate_boxes, Q_KIN), yaw_gate_max=int(o.yaw_gate_max_steps),
         fast_window_us=us("att_fast_window_s", o.att_fast_window_s) if o.tau_att_dist_liftoff_s > 0.0 else 0,
         att_dist_order=int(o.att_dist_order),
+        lo_ms_floor_a=c("(liftoff_accel / k_sigma)^2", (o.liftoff_accel_m_s2 / o.liftoff_k_sigma) ** 2, Q_MS),
+        lo_ms_floor_v=c("(liftoff_climb / k_sigma)^2", (o.liftoff_climb_m_s / o.liftoff_k_sigma) ** 2, Q_MS),
     )
 
 
@@ -406,11 +410,11 @@ class LiftoffTestQ:
             xv = sat32(rshift(self.v * self.v, 2 * Q_LO - Q_MS))
             self.ms_a = add(self.ms_a, rshift(sub(xa, self.ms_a) * y, s))
             self.ms_v = add(self.ms_v, rshift(sub(xv, self.ms_v) * y, s))
-        elif r.b_lo_noise and self.a <= self.thr_a and self.v <= self.thr_v:  # followed while quiet,
-            xa = sat32(rshift(self.a * self.a, 2 * Q_LO - Q_MS))  # each sample clipped at 2 RMS
-            xv = sat32(rshift(self.v * self.v, 2 * Q_LO - Q_MS))
-            self.ms_a = lp_q(self.ms_a, min(xa, sat32(self.ms_a << 2)), r.b_lo_noise)
-            self.ms_v = lp_q(self.ms_v, min(xv, sat32(self.ms_v << 2)), r.b_lo_noise)
+        elif r.b_lo_noise and abs(self.a) <= self.thr_a and abs(self.v) <= self.thr_v:  # while quiet,
+            xa = rshift(self.a * self.a, 2 * Q_LO - Q_MS)  # each sample clipped at 2 RMS (>= 2 floor / k)
+            xv = rshift(self.v * self.v, 2 * Q_LO - Q_MS)
+            self.ms_a = lp_q(self.ms_a, sat32(min(xa, 4 * max(self.ms_a, o.lo_ms_floor_a))), r.b_lo_noise)
+            self.ms_v = lp_q(self.ms_v, sat32(min(xv, 4 * max(self.ms_v, o.lo_ms_floor_v))), r.b_lo_noise)
             self._thresholds(o)
         self.spool_us += r.dt_us
         return up and self.held_us >= o.lo_window_us
