@@ -2,6 +2,7 @@
 
     python -m sitl.estimator_check [--sensors gps] [--mass-kg 0.5] [--seed 0] [--segment-s 20]
         [--fusion NAME=VALUE]... [--no-faults] [--bench]
+    python -m sitl.estimator_check --seeds 0-19 [--jobs 2] ...   # table, floor counts, exit 1 if missed
 
 Flies the thesis trajectory through the firmware with the sensor profile and prints:
 
@@ -224,6 +225,10 @@ def main(argv=None) -> int:
                     help="EKF_TYPE: 1 the complementary + Kalman filter, 2 the error-state EKF "
                          "(default: the parameter table's)")
     ap.add_argument("--no-faults", action="store_true", help="only the consistency figures")
+    ap.add_argument("--seeds", type=_seed_range, default=None, metavar="A-B|A,B,...",
+                    help="fly these sensor seeds (instead of --seed) and print one row each and the floor "
+                         "counts; exit 1 when a seed misses a floor")
+    ap.add_argument("--jobs", type=int, default=2, help="with --seeds: processes (default 2)")
     ap.add_argument("--bench", action="store_true",
                     help="only the estimators' cost per 400 Hz IMU step (4000 steps at rest, best of 3)")
     a = ap.parse_args(argv)
@@ -267,23 +272,94 @@ def main(argv=None) -> int:
     prm = () if a.ekf_type is None else (("EKF_TYPE", float(a.ekf_type)),)
     cfg = simmod.SimConfig(sensors=a.sensors, mass_kg=a.mass_kg, seed=a.seed, segment_s=a.segment_s,
                            params=prm)
+    if a.seeds is not None:
+        return _many_seeds(cfg, fusion, a.fault_at_s, not a.no_faults, a.seeds, a.jobs)
     print(f"EKF_TYPE {a.ekf_type or 'default'}, {a.sensors} profile, {a.mass_kg} kg, seed {a.seed}, "
           f"thesis trajectory, {a.segment_s} s segments")
-    base = fly(cfg, fusion=fusion)
-    report(base)
-    if a.no_faults:
-        return 0
-    # faults: sensor time of the fault = reference start + fault_at (the reference starts at lift-off)
-    t_fault = (base.t_ref0 or 0.0) + a.fault_at_s
-    glitch = fly(cfg, SensorFaults(gps_glitch=(t_fault, 5.0, (20.0, 0.0, 0.0))), fusion)
-    dev = _deviation_m(glitch, base, a.fault_at_s)
-    print(f"GPS glitch +20 m N for 5 s at {a.fault_at_s:g} s: true position at most {dev:.3f} m from the "
-          f"unglitched flight's path (floor 1 m)")
-    bias = fly(cfg, SensorFaults(gyro_bias_step=(t_fault, (0.05, 0.0, 0.0))), fusion)
-    late = [_att_err_rad(ps.quat_wxyz, s.euler_rad) for t, ps, s, _ in bias.rows if t >= a.fault_at_s + 10.0]
-    print(f"gyro bias step 0.05 rad/s (x) at {a.fault_at_s:g} s: attitude error from 10 s after it "
-          f"peak {math.degrees(max(late, default=float('nan'))):.3f} deg (floor 2 deg)")
+    check(cfg, fusion, a.fault_at_s, not a.no_faults)
     return 0
+
+
+def check(cfg, fusion: dict, fault_at_s: float, faults: bool, out=sys.stdout) -> dict:
+    """One seed: the consistency figures (:func:`report`) and, with ``faults``, the GPS glitch's
+    deviation [m] and the gyro-bias step's late attitude error [deg], printed to ``out``."""
+    base = fly(cfg, fusion=fusion)
+    res = report(base, out)
+    if not faults:
+        return res
+    # faults: sensor time of the fault = reference start + fault_at (the reference starts at lift-off)
+    t_fault = (base.t_ref0 or 0.0) + fault_at_s
+    glitch = fly(cfg, SensorFaults(gps_glitch=(t_fault, 5.0, (20.0, 0.0, 0.0))), fusion)
+    res["glitch_m"] = _deviation_m(glitch, base, fault_at_s)
+    print(f"GPS glitch +20 m N for 5 s at {fault_at_s:g} s: true position at most {res['glitch_m']:.3f} m "
+          f"from the unglitched flight's path (floor 1 m)", file=out)
+    bias = fly(cfg, SensorFaults(gyro_bias_step=(t_fault, (0.05, 0.0, 0.0))), fusion)
+    late = [_att_err_rad(ps.quat_wxyz, s.euler_rad) for t, ps, s, _ in bias.rows if t >= fault_at_s + 10.0]
+    res["gyro_step_deg"] = math.degrees(max(late, default=float("nan")))
+    print(f"gyro bias step 0.05 rad/s (x) at {fault_at_s:g} s: attitude error from 10 s after it "
+          f"peak {res['gyro_step_deg']:.3f} deg (floor 2 deg)", file=out)
+    return res
+
+
+def _one_seed(args) -> dict:
+    import io
+
+    cfg, fusion, fault_at_s, faults = args
+    return check(cfg, fusion, fault_at_s, faults, out=io.StringIO())
+
+
+def _seed_range(text: str) -> list[int]:
+    """``"0-19"`` or ``"1,13,17"`` -> the seeds."""
+    out = []
+    try:
+        for part in text.split(","):
+            lo, _, hi = part.strip().partition("-")
+            out += list(range(int(lo), int(hi) + 1)) if hi else [int(lo)]
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seeds {text!r}: want A-B or A,B,C (integers)") from None
+    if not out:
+        raise argparse.ArgumentTypeError("no seeds")
+    return out
+
+
+def _verdicts(r: dict) -> dict[str, bool]:
+    lo, hi = CHI2_3_95
+    v = {"position NEES": lo <= r["position"][0] <= hi, "velocity NEES": lo <= r["velocity"][0] <= hi,
+         "estimate <= GPS": r["est_rms_m"] <= r["gps_rms_m"], "attitude <= 1 deg": r["att_rms_deg"] <= 1.0}
+    if "glitch_m" in r:
+        v["glitch <= 1 m"] = r["glitch_m"] <= 1.0
+        v["gyro step < 2 deg"] = r["gyro_step_deg"] < 2.0
+    return v
+
+
+def _many_seeds(cfg, fusion: dict, fault_at_s: float, faults: bool, seeds: list[int], jobs: int) -> int:
+    """Every seed's figures as one table row, then the count of seeds meeting each floor; exit 1 if any
+    seed misses one."""
+    import multiprocessing as mp
+
+    work = [(replace(cfg, seed=s), fusion, fault_at_s, faults) for s in seeds]
+    if jobs > 1:
+        with mp.get_context("spawn").Pool(min(jobs, len(work))) as pool:
+            rows = pool.map(_one_seed, work)
+    else:
+        rows = [_one_seed(w) for w in work]
+    print(f"{cfg.sensors} profile, {cfg.mass_kg} kg, {cfg.segment_s} s segments, "
+          f"fusion {fusion or 'default'}")
+    print("| seed | NEES pos | NEES vel | estimate RMS m | GPS RMS m | ratio | attitude RMS deg | glitch m "
+          "| gyro step deg |\n|---|---|---|---|---|---|---|---|---|")
+    for s, r in zip(seeds, rows):
+        print(f"| {s} | {r['position'][0]:.2f} | {r['velocity'][0]:.2f} | {r['est_rms_m']:.3f} | "
+              f"{r['gps_rms_m']:.3f} | {r['est_rms_m'] / r['gps_rms_m']:.3f} | {r['att_rms_deg']:.3f} | "
+              f"{r.get('glitch_m', float('nan')):.3f} | {r.get('gyro_step_deg', float('nan')):.2f} |")
+    verdicts = [_verdicts(r) for r in rows]
+    missed = False
+    for name in verdicts[0]:
+        bad = [s for s, v in zip(seeds, verdicts) if not v[name]]
+        missed |= bool(bad)
+        print(f"{name}: {len(seeds) - len(bad)}/{len(seeds)}" + (f" (misses seeds {bad})" if bad else ""))
+    worst = max(r["est_rms_m"] / r["gps_rms_m"] for r in rows)
+    print(f"worst estimate/GPS RMS ratio {worst:.3f}")
+    return 1 if missed else 0
 
 
 if __name__ == "__main__":

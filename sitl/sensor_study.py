@@ -1,7 +1,8 @@
 """The controllers on noisy inputs (issue 10): white noise on the controller inputs vs modelled
 sensors through the fusion estimator, on the thesis trajectory.
 
-    python -m sitl.sensor_study [--segment S] [--jobs N] [--json FILE]
+    python -m sitl.sensor_study [--segment S] [--jobs N] [--json FILE] [--profiles P ...]
+    python -m sitl.sensor_study --tv        # the 0.1 kg pairs only: the TV floor, exit 1 if missed
 
 Cases: for each of ``white`` (ideal profile + :class:`sitl.sensors.WhiteInputNoise`, the issue's
 experiment: position 1 cm, velocity 2 cm/s, attitude 2 mrad, rates 0.01 rad/s, acceleration
@@ -59,8 +60,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--segment", type=float, default=None, help="segment duration s (default: thesis 40 s)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--json", default=None, help="also write the rows to this JSON file")
+    ap.add_argument("--tv", action="store_true",
+                    help="only the 0.1 kg smc/asmc pairs (the TV floor); exit 1 when a ratio is below 1")
+    ap.add_argument("--profiles", nargs="+", choices=PROFILES, default=list(PROFILES), metavar="P",
+                    help=f"profiles to fly (default: {' '.join(PROFILES)})")
     a = ap.parse_args(argv)
-    jobs = [(p, c, m, a.segment) for p in PROFILES for c, m in CASES]
+    cases = [(c, m) for c, m in CASES if m == 0.1] if a.tv else CASES
+    jobs = [(p, c, m, a.segment) for p in a.profiles for c, m in cases]
     ctx = mp.get_context("fork") if sys.platform != "win32" else mp.get_context()
     with ctx.Pool(a.jobs) as pool:
         rows = pool.map(_one, jobs)
@@ -78,18 +84,32 @@ def main(argv: list[str] | None = None) -> int:
               f"{r['peak_error_3d_m']:.3g} | " + " / ".join(f"{tv[k]:.3g}" for k in ("U1", "U2", "U3", "U4"))
               + " |")
     print()
-    for p in PROFILES:
-        sel = {r["controller"]: r["control_tv_per_s"] for r in rows
-               if r["profile"] == p and r["mass_kg"] == 0.1}
-        if "asmc" in sel and "smc" in sel:
-            ratios = {k: sel["smc"][k] / sel["asmc"][k] if sel["asmc"][k] > 0 else float("inf")
-                      for k in ("U1", "U2", "U3", "U4")}
-            print(f"{p}: control TV smc/asmc at 0.1 kg: "
-                  + ", ".join(f"{k} {v:.3g}x" for k, v in ratios.items()))
+    below = []
+    for p, ratios in tv_ratios(rows).items():
+        below += [f"{p} {k}" for k, v in ratios.items() if v < 1.0]
+        print(f"{p}: control TV smc/asmc at 0.1 kg: "
+              + ", ".join(f"{k} {v:.3g}x" for k, v in ratios.items()))
     if a.json:
         with open(a.json, "w") as f:
             json.dump(rows, f, indent=1)
+    if a.tv:
+        print("TV floor (asmc no rougher than smc on every channel): "
+              + ("met" if not below else "MISSED on " + ", ".join(below)))
+        return 1 if below else 0
     return 0
+
+
+def tv_ratios(rows: list[dict]) -> dict[str, dict[str, float]]:
+    """Per profile with both controllers flown at 0.1 kg: smc's control TV over asmc's, per channel
+    (>= 1: asmc the smoother)."""
+    out = {}
+    for p in dict.fromkeys(r["profile"] for r in rows):
+        sel = {r["controller"]: r["control_tv_per_s"] for r in rows
+               if r["profile"] == p and r["mass_kg"] == 0.1}
+        if "asmc" in sel and "smc" in sel:
+            out[p] = {k: sel["smc"][k] / sel["asmc"][k] if sel["asmc"][k] > 0 else float("inf")
+                      for k in ("U1", "U2", "U3", "U4")}
+    return out
 
 
 if __name__ == "__main__":

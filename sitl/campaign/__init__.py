@@ -48,6 +48,10 @@ CASE_DEFAULTS: dict = {
     "params": {},  # firmware parameter overrides NAME -> value
     "seed": 0,  # plant gusts and sensor noise
 }
+# keys a case may carry that describe it without changing the flight (not part of its id): the group
+# it was drawn in, and the group's floor -- the peak error [m] each of its flights must stay inside
+# (counted per axis and in 3-D by ``sitl.campaign floors``)
+CASE_META = ("group", "floor_m")
 # case keys added after campaigns were flown: at their default (None) they are not part of the id,
 # so earlier results.jsonl files resume and `--case DIR ID` finds their flights
 ID_NEUTRAL_DEFAULTS = ("takeoff_m", "vibration_m_s2")
@@ -65,7 +69,7 @@ def diverged_m(sensors: str) -> float:
 
 def normalise_case(case: dict) -> dict:
     """The case with every key of :data:`CASE_DEFAULTS` (unknown keys refused), in canonical form."""
-    unknown = set(case) - set(CASE_DEFAULTS) - {"group"}
+    unknown = set(case) - set(CASE_DEFAULTS) - set(CASE_META)
     if unknown:
         raise ValueError(f"unknown case key(s) {sorted(unknown)}; known: {sorted(CASE_DEFAULTS)}")
     out = {k: case.get(k, v) for k, v in CASE_DEFAULTS.items()}
@@ -100,12 +104,17 @@ def normalise_case(case: dict) -> dict:
         raise ValueError(f"segment_s applies to a trajectory, not to the mission file {out['trajectory']!r}")
     if "group" in case:
         out["group"] = str(case["group"])
+    if case.get("floor_m") is not None:
+        f = case["floor_m"]
+        if isinstance(f, bool) or not isinstance(f, int | float) or not (math.isfinite(f) and f > 0.0):
+            raise ValueError(f"floor_m must be a positive number of metres, got {case['floor_m']!r}")
+        out["floor_m"] = float(f)
     return out
 
 
 def case_id(case: dict) -> str:
-    """Stable id of a case: a hash of its normalised parameters (the group name is not part of it)."""
-    c = {k: v for k, v in normalise_case(case).items() if k != "group"}
+    """Stable id of a case: a hash of its normalised parameters (not of :data:`CASE_META`: group, floor)."""
+    c = {k: v for k, v in normalise_case(case).items() if k not in CASE_META}
     for k in ID_NEUTRAL_DEFAULTS:  # keys added later leave the ids of cases that do not set them
         if c.get(k) is None:
             c.pop(k, None)
@@ -267,7 +276,7 @@ def expand_spec(spec: dict) -> list[dict]:
     cases, seen = [], set()
     for gi, g in enumerate(groups):
         name = str(g.get("name", f"group{gi}"))
-        gbad = set(g) - {"name", "grid", "random", "set", "samples", "description"}
+        gbad = set(g) - {"name", "grid", "random", "set", "samples", "description", "floor_m"}
         if gbad:
             raise ValueError(f"group {name}: unknown key(s) {sorted(gbad)}")
         grid = dict(g.get("grid", {}))
@@ -288,6 +297,8 @@ def expand_spec(spec: dict) -> list[dict]:
                 for k in sorted(rnd):
                     _put(case, k, _draw(rng, k, rnd[k]))
                 case["group"] = name
+                if g.get("floor_m") is not None:
+                    case["floor_m"] = g["floor_m"]
                 c = normalise_case(case)
                 cid = case_id(c)
                 if cid not in seen:

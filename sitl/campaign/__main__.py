@@ -2,6 +2,7 @@
 
     python -m sitl.campaign SPEC --out DIR [--workers N] [--scheduler tcp://HOST:PORT] [--resume]
     python -m sitl.campaign report DIR
+    python -m sitl.campaign floors DIR         # per group: inside floor_m per axis / in 3-D; exit 1 if missed
     python -m sitl.campaign compare SPEC --out DIR (--a NAME=V,... | --a-controller C)
                                                (--b NAME=V,... | --b-controller C) [--workers N] ...
     python -m sitl.campaign bench [--flights N] [--workers-max 2]
@@ -52,8 +53,8 @@ def _side(case: dict, params: dict[str, float], controller: str | None, tag: str
 def cmd_run(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m sitl.campaign", description="fly a campaign spec on Dask",
-        epilog="other commands: python -m sitl.campaign report DIR | compare SPEC --a ... --b ... | "
-               "list SPEC | bench (each with --help); docs/campaigns.md")
+        epilog="other commands: python -m sitl.campaign report DIR | floors DIR | "
+               "compare SPEC --a ... --b ... | list SPEC | bench (each with --help); docs/campaigns.md")
     ap.add_argument("spec", type=Path, help="TOML spec (docs/campaigns.md)")
     ap.add_argument("--out", type=Path, required=True, help="output directory (results.jsonl)")
     _cluster_args(ap)
@@ -83,6 +84,31 @@ def cmd_report(argv: list[str]) -> int:
     path = write_report(a.dir)
     print(f"campaign: report {path}")
     return 0
+
+
+def cmd_floors(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m sitl.campaign floors",
+        description="per group: flights that succeeded, and inside the group's floor_m per axis and in 3-D; "
+                    "exit 1 when a flight failed or a floor is missed on either count")
+    ap.add_argument("dir", type=Path)
+    a = ap.parse_args(argv)
+    from sitl.campaign import succeeded
+    from sitl.campaign.executor import RESULTS, read_rows
+    from sitl.campaign.report import floor_lines, floors, summarise
+
+    rows = read_rows(a.dir / RESULTS)
+    if not rows:
+        raise ValueError(f"{a.dir / RESULTS}: no rows")
+    print("\n".join(floor_lines(rows) or ["(no group of this campaign has a floor_m)"]))
+    missed = [f"{g}: {p['succeeded']}/{p['flights']} succeeded"
+              for g, p in summarise(rows)["groups"].items() if p["succeeded"] < p["flights"]]
+    missed += [f"{f['group']}: {f['inside_axis']}/{f['flights']} inside {f['floor_m']:g} m per axis, "
+               f"{f['inside_3d']}/{f['flights']} in 3-D" for f in floors(rows)
+               if min(f["inside_axis"], f["inside_3d"]) < f["flights"]]
+    print(f"campaign: {sum(succeeded(r) for r in rows)}/{len(rows)} flights succeeded; "
+          + ("every floor met per axis and in 3-D" if not missed else "MISSED: " + "; ".join(missed)))
+    return 1 if missed else 0
 
 
 def cmd_compare(argv: list[str]) -> int:
@@ -132,7 +158,7 @@ def cmd_list(argv: list[str]) -> int:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    cmds = {"report": cmd_report, "compare": cmd_compare, "list": cmd_list}
+    cmds = {"report": cmd_report, "floors": cmd_floors, "compare": cmd_compare, "list": cmd_list}
     try:
         if argv and argv[0] == "bench":
             from sitl.campaign.bench import main as bench_main

@@ -186,6 +186,51 @@ def summarise(rows: list[dict]) -> dict:
             "wall_s": sum(r.get("wall_s") or 0.0 for r in rows)}
 
 
+def axis_peak(row: dict) -> float:
+    """A row's largest per-axis peak error [m] (the max of x, y, z; NaN for an error row)."""
+    return max((metric(row, f"peak_error_m.{k}") for k in "xyz"), default=float("nan"))
+
+
+def floors(rows: list[dict]) -> list[dict]:
+    """Per group that has a ``floor_m``: how many flights succeeded *and* stayed inside the floor,
+    counted on the largest per-axis peak and on the 3-D peak, and the worst of each (a flight that
+    failed or whose error is not finite counts as outside)."""
+    groups: dict[str, list[dict]] = {}
+    for r in rows:
+        if (r.get("case") or {}).get("floor_m") is not None:
+            groups.setdefault(str(r.get("group")), []).append(r)
+    out = []
+    for g, rs in groups.items():
+        floor = min(float(r["case"]["floor_m"]) for r in rs)
+
+        def inside(r, value, floor=floor):
+            return succeeded(r) and math.isfinite(value) and value <= floor
+
+        ax = [axis_peak(r) for r in rs]
+        d3 = [metric(r) for r in rs]
+        out.append({"group": g, "floor_m": floor, "flights": len(rs),
+                    "succeeded": sum(succeeded(r) for r in rs),
+                    "inside_axis": sum(inside(r, v) for r, v in zip(rs, ax)),
+                    "inside_3d": sum(inside(r, v) for r, v in zip(rs, d3)),
+                    "worst_axis_m": max((v if math.isfinite(v) else math.inf for v in ax), default=math.nan),
+                    "worst_3d_m": max((v if math.isfinite(v) else math.inf for v in d3), default=math.nan)})
+    return out
+
+
+def floor_lines(rows: list[dict]) -> list[str]:
+    """The floors as a markdown table (empty when no group has a floor)."""
+    fl = floors(rows)
+    if not fl:
+        return []
+    md = ["| group | floor m | succeeded | inside per axis | worst per axis m | inside 3-D | worst 3-D m |",
+          "|---|---|---|---|---|---|---|"]
+    for f in fl:
+        n = f["flights"]
+        md.append(f"| {f['group']} | {f['floor_m']:g} | {f['succeeded']}/{n} | {f['inside_axis']}/{n} | "
+                  f"{f['worst_axis_m']:.4f} | {f['inside_3d']}/{n} | {f['worst_3d_m']:.4f} |")
+    return md
+
+
 def _median(xs: list[float]) -> float:
     xs = sorted(x for x in xs if math.isfinite(x))
     if not xs:
@@ -226,6 +271,10 @@ def write_report(out_dir: Path) -> Path:
         md.append(f"| {g} | {p['flights']} | {p['succeeded']} | {p['diverged']} | {p['errors']} | "
                   f"{p['saturated']} | {p['median_peak_3d_m']:.4g} | {p['worst_peak_3d_m']:.4g} | "
                   f"`{p['worst_id']}` |")
+    fl = floor_lines(rows)
+    if fl:
+        md += ["", "## Floors", "", "Flights that succeeded with the peak error inside the group's "
+               "`floor_m`, on the largest per-axis peak and on the 3-D peak.", ""] + fl
     md += ["", "## The ten worst flights", "",
            "| # | id | group | status | 3-D peak m | peak x / y / z m | saturated | parameters | re-fly |",
            "|---|---|---|---|---|---|---|---|---|"]

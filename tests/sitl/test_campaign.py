@@ -115,6 +115,45 @@ def test_spec_errors_are_reported():
         expand_spec({"group": [{"name": "g", "grid": {"mass_kg": 1.0}}]})
 
 
+def _row(group: str, floor_m: float | None, xyz: tuple[float, float, float], d3: float,
+         ok: bool = True) -> dict:
+    case = normalise_case({"group": group, **({"floor_m": floor_m} if floor_m is not None else {})})
+    return {"id": case_id(case), "group": group, "case": case, "status": "ok", "completed": ok,
+            "diverged": False, "peak_error_m": {"x": xyz[0], "y": xyz[1], "z": xyz[2], "3d": d3}}
+
+
+def test_group_floor_is_carried_not_hashed_validated_and_counted_per_axis_and_in_3d(tmp_path):
+    from sitl.campaign.report import floors
+
+    spec = {"group": [{"name": "g", "floor_m": 0.05, "samples": 2, "random": {"seed": {"randint": [0, 9]}}},
+                      {"name": "h", "samples": 1}]}
+    cases = expand_spec(spec)
+    assert [c.get("floor_m") for c in cases if c["group"] == "g"] == [0.05, 0.05]
+    assert "floor_m" not in [c for c in cases if c["group"] == "h"][0]
+    # the floor describes a group, it does not change the flight: same id, resumable campaigns
+    assert case_id({"floor_m": 0.02}) == case_id({}) == "e9a04f5492e8"
+    for bad in (0.0, -1.0, float("nan"), "5 cm", True):
+        with pytest.raises(ValueError, match="floor_m"):
+            normalise_case({"floor_m": bad})
+    rows = [_row("g", 0.05, (0.01, 0.04, 0.01), 0.045),  # inside on both counts
+            _row("g", 0.05, (0.04, 0.035, 0.01), 0.053),  # inside per axis, outside in 3-D
+            _row("g", 0.05, (0.01, 0.01, 0.01), 0.02, ok=False),  # small error but not completed
+            _row("h", None, (0.3, 0.3, 0.3), 0.5)]  # no floor: not counted
+    (f,) = floors(rows)
+    assert (f["group"], f["flights"], f["succeeded"], f["inside_axis"], f["inside_3d"]) == ("g", 3, 2, 2, 1)
+    assert f["worst_axis_m"] == 0.04 and f["worst_3d_m"] == 0.053
+    # the command: exit 1 and name the miss; with the 3-D miss and the failure gone, exit 0
+    out = tmp_path / "c"
+    out.mkdir()
+    (out / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    p = _run("sitl.campaign", "floors", str(out))
+    assert p.returncode == 1 and "MISSED" in p.stdout and "1/3 in 3-D" in p.stdout, p.stdout + p.stderr
+    (out / "results.jsonl").write_text(json.dumps(rows[0]) + "\n" + json.dumps(rows[3]) + "\n")
+    p = _run("sitl.campaign", "floors", str(out))
+    assert p.returncode == 0 and "every floor met" in p.stdout, p.stdout + p.stderr
+    assert _run("sitl.campaign", "floors", str(tmp_path / "none")).returncode == 2
+
+
 def test_case_to_config_and_thesis_spec_is_the_study():
     from sitl.study import case_list
 
@@ -128,6 +167,11 @@ def test_case_to_config_and_thesis_spec_is_the_study():
     assert spec_cfgs == sorted(repr(c) for c in case_list(False))
     rob = expand_spec(load_spec(ROOT / "campaigns" / "robustness.toml"))
     assert len(rob) >= 200 and len({case_id(c) for c in rob}) == len(rob)
+    assert {c["group"]: c.get("floor_m") for c in rob}["gust_0.1kg"] == 0.05
+    i10 = expand_spec(load_spec(ROOT / "campaigns" / "issue10.toml"))
+    mocap = [c for c in i10 if c["group"].startswith("mocap")]
+    assert len(mocap) == 25 and all(c["floor_m"] == 0.02 and c["sensors"] == "mocap" for c in mocap)
+    assert sum(c["sensors"] == "gps" for c in i10) == 70
 
 
 def test_compare_stats():
