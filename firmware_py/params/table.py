@@ -193,6 +193,10 @@ CONTROL_PARAMS: list[ParamDef] = [
              doc="ASMC lift-off test: filtered climb rate threshold (with ASMC_LIFT_ACC)."),
     ParamDef(name="ASMC_LIFT_WIN", default=_TUNE.liftoff_window_s, min=0.0, max=1.0, unit="s",
              doc="ASMC lift-off test: both thresholds must hold this long."),
+    ParamDef(name="ASMC_LIFT_NTAU", default=_TUNE.liftoff_noise_tau_s, min=0.0, max=5.0, unit="s",
+             doc="ASMC lift-off test: time constant with which the thresholds follow the signals' noise "
+                 "after the warm-up, while both are inside them (vibration growing through the spool-up; "
+                 "0 = noise held from the warm-up)."),
 ]
 
 # The estimators (firmware_py/modules/estimator.py, ekf.py), built at start.
@@ -268,5 +272,6 @@ TUNING_FIELDS: dict[str, str] = {
     "ASMC_LIFT_ACC": "liftoff_accel_m_s2",
     "ASMC_LIFT_VZ": "liftoff_climb_m_s",
     "ASMC_LIFT_WIN": "liftoff_window_s",
+    "ASMC_LIFT_NTAU": "liftoff_noise_tau_s",
 }
 TUNING_PARAMS: frozenset[str] = frozenset({*TUNING_FIELDS, "ATT_TILT_MAX", "MOT_SPIN_ARM", "MOT_THST_COEF"})

@@ -195,3 +195,22 @@ def test_a_mixer_parameter_change_keeps_the_lag_state_and_takes_the_new_coeffici
     params.set("MOT_THST_COEF", b * 2.0)
     fc.on_param("MOT_THST_COEF")
     assert fc._lag.loss_n() == pytest.approx(2.0 * before, abs=2.0 ** -16)
+
+
+@pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
+def test_asmc_lift_ntau_reaches_the_lift_off_test_float_and_fixed(name):
+    """ASMC_LIFT_NTAU is the lift-off test's noise-following time constant (liftoff_noise_tau_s):
+    set in flight through the parameter store it is the controller's (and, in fixed point, its
+    per-period filter shift); 0 holds the noise from the warm-up (no shift)."""
+    from firmware_py.lib.control.asmc_fixed import rate_constants
+
+    store = ParamStore(TABLE, autosave=False)
+    fc = FlightControl(store, name, 0.5)
+    assert fc.controller.p.obs.liftoff_noise_tau_s == 0.25
+    shifts = []
+    for v in (1.0, 0.0):
+        assert store.set("ASMC_LIFT_NTAU", v)[0]
+        fc.on_param("ASMC_LIFT_NTAU")
+        assert fc.controller.p.obs.liftoff_noise_tau_s == v
+        shifts.append(rate_constants(fc.controller.p, 0.01).obs.b_lo_noise)
+    assert shifts[0] > 0 and shifts[1] == 0

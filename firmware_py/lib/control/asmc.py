@@ -591,6 +591,7 @@ class AsmcTuning:
     liftoff_accel_m_s2: float = ObserverParams.liftoff_accel_m_s2
     liftoff_climb_m_s: float = ObserverParams.liftoff_climb_m_s
     liftoff_window_s: float = ObserverParams.liftoff_window_s
+    liftoff_noise_tau_s: float = ObserverParams.liftoff_noise_tau_s
 
 
 DEFAULT_TUNING = AsmcTuning()
@@ -610,7 +611,8 @@ def with_tuning(base: AsmcParams, t: AsmcTuning) -> AsmcParams:
     obs = replace(base.obs, enabled=base.obs.enabled and t.obs_enabled >= 0.5, tau_dist_s=t.dob_tau_s,
                   tau_att_dist_s=t.att_dob_tau_s, tau_mass_s=t.mass_tau_s,
                   gamma_inertia_1_s=t.gamma_inertia_1_s, liftoff_accel_m_s2=t.liftoff_accel_m_s2,
-                  liftoff_climb_m_s=t.liftoff_climb_m_s, liftoff_window_s=t.liftoff_window_s)
+                  liftoff_climb_m_s=t.liftoff_climb_m_s, liftoff_window_s=t.liftoff_window_s,
+                  liftoff_noise_tau_s=t.liftoff_noise_tau_s)
     return replace(base, pos=pos, att=att, spool_rate_1_s=t.spool_rate_1_s,
                    spool_thrust_start_n=t.spool_thrust_start_n, obs=obs)
 
