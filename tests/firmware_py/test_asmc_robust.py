@@ -506,3 +506,40 @@ def test_clearance_window_of_a_heavy_leaning_vehicle_is_the_same_in_fixed_point(
                                                             int(round(s.time_s * 1e6)), 10000)
         assert f._clr[2] == q._clr[2] == 0  # both windows closed
         assert q.clearance / 65536.0 == pytest.approx(f.clearance_m, abs=2e-5), mass
+
+
+@pytest.mark.parametrize("noise_tau_s", [0.25, 0.0])
+def test_liftoff_test_float_and_fixed_decide_alike_through_a_vibrating_spool_up(noise_tau_s):
+    """The lift-off test (float ``AsmcController._lifted``, integer ``LiftoffTestQ``) on the same
+    inputs: quiet ground noise, then a vibration tone growing 40x through the spool-up with no climb,
+    then a real climb at 2 m/s^2. Following the noise (ASMC_LIFT_NTAU 0.25 s) neither declares on the ground
+    and both declare within 100 ms of the climb's start, within 2 steps of each other; with the noise held
+    from the warm-up (0) the growing vibration is declared a lift-off on the ground -- by both."""
+    from dataclasses import replace as dc_replace
+
+    from firmware_py.lib.control import asmc_fixed_obs as ob
+
+    ctl, dt = make_controller("asmc"), 0.01
+    ctl.set_params(dc_replace(ctl.p, obs=dc_replace(ctl.p.obs, liftoff_noise_tau_s=noise_tau_s)))
+    o = ctl.p.obs
+    oq, rq = ob.quantize_observers(o, ctl.p.att), ob.obs_rate_constants(o, dt)
+    lift, rng, q = ob.LiftoffTestQ(), random.Random(3), 1 << 24
+    ctl.thrust_est_n = 4.0
+    t_climb, w, declared = 3.0, 2.0 * math.pi * 7.0, {}  # a rotor tone aliased to 7 Hz
+    for k in range(400):
+        t = k * dt
+        amp = 0.005 * (1.0 if t < 1.0 else min(40.0, 1.0 + 39.0 * (t - 1.0) / 2.0))  # ~ rotor speed^2
+        a = amp * math.sin(w * t) + rng.gauss(0.0, 0.002)  # the tone's acceleration and its climb rate
+        climb = -amp / w * math.cos(w * t) + rng.gauss(0.0, 0.0002)
+        if t >= t_climb:  # the real lift-off: 2 m/s^2 up
+            a, climb = a + 2.0, climb + 2.0 * (t - t_climb + dt)
+        if "float" not in declared and ctl._lifted(climb, a, dt):
+            declared["float"] = t
+        if "fixed" not in declared and lift.step(int(climb * q), int(a * q), int(4.0 * q), oq, rq):
+            declared["fixed"] = t
+    assert set(declared) == {"float", "fixed"}, declared
+    assert abs(declared["float"] - declared["fixed"]) <= 2 * dt + 1e-9, declared
+    if noise_tau_s > 0.0:
+        assert t_climb <= declared["float"] <= t_climb + 0.1, declared
+    else:
+        assert declared["float"] < t_climb, declared
