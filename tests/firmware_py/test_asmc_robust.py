@@ -543,3 +543,34 @@ def test_liftoff_test_float_and_fixed_decide_alike_through_a_vibrating_spool_up(
         assert t_climb <= declared["float"] <= t_climb + 0.1, declared
     else:
         assert declared["float"] < t_climb, declared
+
+
+def test_liftoff_prior_clamped_to_the_inertia_box_and_window_starts_unclamped_float_and_fixed():
+    """At the lift-off (m_hat = 0.1 kg, design 0.5 kg) the light inertia prior 0.2 is clamped to the
+    projection's box (here inertia_min_ratio 0.3), and the take-off clearance window's first sample
+    is the lift-off measurement m_hat a_x = 2.5 N itself, not the disturbance estimate clamped at
+    its 2 N limit. The fixed-point controller does the same in its Q formats."""
+    from dataclasses import replace as dc_replace
+
+    ax = 25.0
+    for name in ("asmc", "asmc_fixed"):
+        ctl = make_controller(name)
+        p = ctl.p
+        ctl.set_params(dc_replace(p, att=dc_replace(p.att, inertia_min_ratio=0.3)))
+        lim = ctl.p.pos.xy.dist_limit
+        assert lim < 0.1 * ax and 0.1 / ctl.p.design_mass_kg < 0.3
+        g = ctl.p.pos.g_m_s2
+        if name == "asmc":
+            ctl._lo_a, ctl._lo_t = 0.0, 0.1 * g
+            ctl._liftoff(VehicleState(1.0, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0),
+                                      accel_ned_m_s2=(ax, 0.0, 0.0)))
+            m, k, d, clr = ctl.pos_state.mass_hat_kg, ctl.att_state.inertia_scale[0], \
+                ctl.pos_state.x.d_hat, ctl._clr[0]
+        else:
+            ctl.lift.t, ctl.lift.a = int(0.1 * g * 2 ** 24), 0
+            ctl._liftoff((0, 0, 0), (int(ax * 2 ** 16), 0, 0), 1_000_000)
+            m, k = ctl.pos_state.mass_hat / 2 ** 27, ctl.att_state.kx / 2 ** 24
+            d, clr = ctl.pos_state.x.d_hat / 2 ** 24, ctl._clr[0] / 2 ** 16
+        assert m == pytest.approx(0.1, rel=1e-4), name
+        assert k == pytest.approx(0.3, abs=1e-6), name  # unclamped: 0.2
+        assert d == pytest.approx(lim, rel=1e-4) and clr == pytest.approx(0.1 * ax, rel=1e-3), name
