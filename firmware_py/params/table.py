@@ -193,6 +193,10 @@ CONTROL_PARAMS: list[ParamDef] = [
              doc="ASMC lift-off test: filtered climb rate threshold (with ASMC_LIFT_ACC)."),
     ParamDef(name="ASMC_LIFT_WIN", default=_TUNE.liftoff_window_s, min=0.0, max=1.0, unit="s",
              doc="ASMC lift-off test: both thresholds must hold this long."),
+    ParamDef(name="ASMC_XY_BW", default=_TUNE.xy_state_bw_1_s, min=0.0, max=100.0, unit="1/s",
+             doc="ASMC position loop: bandwidth at which its horizontal position and velocity, predicted "
+                 "from the observer's acceleration, follow the measured ones (0 = the measured ones; "
+                 "needs ASMC_OBS_EN = 1)."),
 ]
 
 # The estimators (firmware_py/modules/estimator.py, ekf.py), built at start.
@@ -268,5 +272,6 @@ TUNING_FIELDS: dict[str, str] = {
     "ASMC_LIFT_ACC": "liftoff_accel_m_s2",
     "ASMC_LIFT_VZ": "liftoff_climb_m_s",
     "ASMC_LIFT_WIN": "liftoff_window_s",
+    "ASMC_XY_BW": "xy_state_bw_1_s",
 }
 TUNING_PARAMS: frozenset[str] = frozenset({*TUNING_FIELDS, "ATT_TILT_MAX", "MOT_SPIN_ARM", "MOT_THST_COEF"})

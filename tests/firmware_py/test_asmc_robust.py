@@ -7,12 +7,15 @@ import pytest
 
 from firmware_py.lib.control import make_controller
 from firmware_py.lib.control.asmc import (
+    DEFAULT_TUNING,
+    AsmcParams,
     AttObsState,
     ObserverParams,
     TransObsState,
     attitude_observer_step,
     default_asmc_params,
     translation_observer_step,
+    xy_state_step,
 )
 from firmware_py.topics import PositionReference, VehicleState
 from sitl.sim import SimConfig, run
@@ -434,6 +437,54 @@ def test_rate_feed_forward_follows_the_reference_and_filters_the_feedback_noise(
     a_y = 0.5 * 1.99
     ff = ctl._rate_ff[0] * (2.0 ** -16 if name == "asmc_fixed" else 1.0)
     assert ff == pytest.approx((0.5 / 9.81) / (1.0 + (a_y / 9.81) ** 2), rel=0.02)
+
+
+def _roll_setpoint_tv_on_noise(name: str, bw_1_s: float | None) -> float:
+    """A hovering vehicle (level, at the reference, the accelerometer at 0) whose controller sees
+    white position / velocity noise (1 cm, 2 cm/s, issue 10's "white"): the total variation of the
+    roll setpoint over 2 s. ``bw_1_s``: ASMC_XY_BW (None: the default)."""
+    from dataclasses import replace as dc_replace
+
+    ctl = make_controller(name)
+    if bw_1_s is not None:
+        ctl.set_params(dc_replace(ctl.p, xy_state_bw_1_s=bw_1_s))
+    t0 = _lifted_off(ctl) + 0.01
+    rnd = random.Random(7)
+    ref = PositionReference(pos_ned_m=(0.0, 0.0, -1.0))
+    rolls = []
+    for k in range(200):
+        p, v = [rnd.gauss(0.0, 0.01) for _ in range(3)], [rnd.gauss(0.0, 0.02) for _ in range(3)]
+        st = VehicleState(time_s=t0 + 0.01 * k, pos_ned_m=(p[0], p[1], -1.0 + p[2]), vel_ned_m_s=tuple(v),
+                          euler_rad=(0.0, 0.0, 0.0), euler_rate_rad_s=(0.0, 0.0, 0.0),
+                          accel_ned_m_s2=(0.0, 0.0, 0.0))
+        ctl.update_position(st, ref, 0.01)
+        rolls.append(ctl.setpoint.roll_rad)
+    return sum(abs(b - a) for a, b in zip(rolls[20:], rolls[21:]))
+
+
+@pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
+def test_position_loop_state_filters_white_input_noise(name):
+    """docs/control.md, "The position loop's model-based state": with the default ASMC_XY_BW the
+    roll setpoint moves on white position/velocity noise by a fraction of what the measured state
+    fed back (ASMC_XY_BW = 0) gives; the parameter's default is the law's."""
+    assert DEFAULT_TUNING.xy_state_bw_1_s == AsmcParams.xy_state_bw_1_s > 0.0
+    tv_default, tv_raw = _roll_setpoint_tv_on_noise(name, None), _roll_setpoint_tv_on_noise(name, 0.0)
+    assert tv_raw > 0.0 and tv_default < 0.4 * tv_raw, (tv_default, tv_raw)
+
+
+def test_position_loop_state_has_no_lag_on_measured_motion():
+    """The prediction of ``xy_state_step`` is exact for a constant acceleration: a vehicle that
+    accelerates as its accelerometer says (measured exactly) is followed with no lag; a
+    measurement offset is followed at the gain per step."""
+    a, dt, pv = (1.5, -0.5), 0.01, (0.2, -0.1, 0.3, 0.0)
+    for k in range(1, 200):
+        t = k * dt
+        pos = (0.2 + 0.3 * t + 0.5 * a[0] * t * t, -0.1 + 0.5 * a[1] * t * t, 0.0)
+        vel = (0.3 + a[0] * t, a[1] * t, 0.0)
+        pv = xy_state_step(pv, pos, vel, a, dt, 0.095)
+        assert pv == pytest.approx((pos[0], pos[1], vel[0], vel[1]), abs=1e-9)
+    pv = xy_state_step((0.0, 0.0, 0.0, 0.0), (1.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0), dt, 0.25)
+    assert pv[0] == pytest.approx(0.25)
 
 
 def _torque_estimate_on_noise(order: int) -> tuple[float, float]:

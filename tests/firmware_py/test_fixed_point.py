@@ -312,6 +312,28 @@ def test_quintic_eval_golden():
     assert abs(vq * L16 - (0.5 - 0.5 + 0.375 - 0.25 + 0.15625)) < 3 * L16
 
 
+def test_xy_state_step_golden():
+    """``xy_state_step_q`` against the float law (asmc.xy_state_step) on random inputs: within a
+    few Q16 LSB."""
+    rnd = random.Random(11)
+    L16 = 2.0 ** -16
+    rc = af.rate_constants(fl.default_asmc_params(0.5, observers=fl.ObserverParams()), 0.01)
+    gain = 1.0 - math.exp(-0.01 * fl.AsmcParams.xy_state_bw_1_s)
+    assert rc.xy_state_gain == fx.to_q(gain, fx.Q_UNIT)
+    for _ in range(300):
+        acc = (rnd.uniform(-30.0, 30.0), rnd.uniform(-30.0, 30.0))
+        pv = tuple(rnd.uniform(-50, 50) for _ in range(2)) + tuple(rnd.uniform(-5, 5) for _ in range(2))
+        pos = tuple(v + rnd.gauss(0, 0.05) for v in pv[:2]) + (0.0,)
+        vel = tuple(v + rnd.gauss(0, 0.05) for v in pv[2:]) + (0.0,)
+        want = fl.xy_state_step(pv, pos, vel, acc, 0.01, gain)
+        q16 = [fx.to_q(v, fx.Q_KIN) for v in pv]
+        got = af.xy_state_step_q(tuple(q16), tuple(fx.to_q(v, fx.Q_KIN) for v in pos),
+                                 tuple(fx.to_q(v, fx.Q_KIN) for v in vel),
+                                 tuple(fx.to_q(v, fx.Q_KIN) for v in acc), rc.dt, rc.xy_state_gain)
+        for g_, w_ in zip(got, want):
+            assert abs(g_ * L16 - w_) <= 4 * L16, (got, want)
+
+
 # --------------------------------------------------------------------------- no float in the hot path
 HOT_PATH = [
     fx.sat32, fx.rshift, fx.add, fx.sub, fx.mul, fx.clamp, fx.recip, fx._rsqrt_parts, fx.rsqrt, fx.sqrt_q,
@@ -320,7 +342,8 @@ HOT_PATH = [
     af.AsmcFixedController._position_int, af.AsmcFixedController._liftoff,
     af.AsmcFixedController._attitude_int, af.AsmcFixedController._set_sp,
     af.AsmcFixedController._spool_int, af.AsmcFixedController._observe_int,
-    af.AsmcFixedController._att_observe_int, af._with_d, af._us_diff,
+    af.AsmcFixedController._att_observe_int, af._with_d, af._us_diff, af.xy_state_step_q,
+    af.xy_state_int,
     ob.lp_q, ob.body_z_q, ob.trans_obs_liftoff_q, ob.translation_observer_step_q, ob.inertia_learn_q,
     ob._att_obs_axis_q, ob._admissible, ob.coupling_q, ob.attitude_observer_step_q, ob.applied_torque_q,
     ob.inertia_prior_q,

@@ -519,6 +519,22 @@ def feed_forward_step(rate_ff: tuple[float, float], ff_fb: tuple[float, float, f
     return rate_ff, (r1, p1, r2 + b * (r1 - r2), p2 + b * (p1 - p2))
 
 
+def xy_state_step(pv: tuple[float, float, float, float], pos: tuple[float, float, float],
+                  vel: tuple[float, float, float], acc: tuple[float, float], dt_s: float,
+                  gain: float) -> tuple[float, float, float, float]:
+    """One outer step of the position loop's horizontal state (x, y, vx, vy): predicted over the
+    step with the acceleration ``acc`` [m/s^2] (NED, the accelerometer's, gravity removed), then
+    moved by ``gain`` (1 - exp(-bw dt)) towards the measured position and velocity: a
+    complementary filter, the measurements below bw, the integrated acceleration above."""
+    x, y, vx, vy = pv
+    x += dt_s * vx + 0.5 * dt_s * dt_s * acc[0]
+    y += dt_s * vy + 0.5 * dt_s * dt_s * acc[1]
+    vx += dt_s * acc[0]
+    vy += dt_s * acc[1]
+    return (x + gain * (pos[0] - x), y + gain * (pos[1] - y),
+            vx + gain * (vel[0] - vx), vy + gain * (vel[1] - vy))
+
+
 # --------------------------------------------------------------------------- controller glue
 @dataclass(frozen=True)
 class AsmcParams:
@@ -550,6 +566,12 @@ class AsmcParams:
     # 0: the former feed-forward, the whole setpoint's difference (a = 0.5). 15 ms: 20 ms and more
     # put the gps + vibration mission test's attitude loop off (docs/control.md)
     ff_feedback_tau_s: float = 0.015
+    # the horizontal position and velocity the position loop feeds back (docs/control.md, "The
+    # position loop's horizontal state"): predicted with the measured acceleration and corrected by
+    # the measured position and velocity, each at this bandwidth [1/s] (a complementary filter:
+    # the noise of the measured velocity above it is not fed back); 0: the measured ones.
+    # With the observers only (the robust ASMC)
+    xy_state_bw_1_s: float = 10.0
     obs: ObserverParams = ObserverParams(enabled=False)  # the float controller turns it on
 
 
@@ -591,6 +613,7 @@ class AsmcTuning:
     liftoff_accel_m_s2: float = ObserverParams.liftoff_accel_m_s2
     liftoff_climb_m_s: float = ObserverParams.liftoff_climb_m_s
     liftoff_window_s: float = ObserverParams.liftoff_window_s
+    xy_state_bw_1_s: float = AsmcParams.xy_state_bw_1_s
 
 
 DEFAULT_TUNING = AsmcTuning()
@@ -612,7 +635,7 @@ def with_tuning(base: AsmcParams, t: AsmcTuning) -> AsmcParams:
                   gamma_inertia_1_s=t.gamma_inertia_1_s, liftoff_accel_m_s2=t.liftoff_accel_m_s2,
                   liftoff_climb_m_s=t.liftoff_climb_m_s, liftoff_window_s=t.liftoff_window_s)
     return replace(base, pos=pos, att=att, spool_rate_1_s=t.spool_rate_1_s,
-                   spool_thrust_start_n=t.spool_thrust_start_n, obs=obs)
+                   spool_thrust_start_n=t.spool_thrust_start_n, obs=obs, xy_state_bw_1_s=t.xy_state_bw_1_s)
 
 
 def default_asmc_params(design_mass_kg: float = 0.5, tuning: AsmcTuning = DEFAULT_TUNING, *,
@@ -636,6 +659,7 @@ def default_asmc_params(design_mass_kg: float = 0.5, tuning: AsmcTuning = DEFAUL
                            izz_kg_m2=7.6566e-3 * k, gamma_inertia=0.0),
         design_mass_kg=design_mass_kg,
         obs=observers if observers is not None else ObserverParams(enabled=False),
+        xy_state_bw_1_s=t.xy_state_bw_1_s,
     )
 
 
@@ -668,6 +692,23 @@ def clearance_window_step(ctl: AsmcController, state: VehicleState,
     if state.time_s - (ctl.liftoff_time_s or 0.0) < ctl.p.clearance_window_s - 0.5 * dt_s:
         return (sx, sy, n), ctl.clearance_m
     return (sx, sy, 0), min(ctl.clearance_m, takeoff_clearance_m(sx / (n * m), sy / (n * m), ctl.p))
+
+
+def xy_state_of(ctl: AsmcController, state: VehicleState,
+                dt_s: float) -> tuple[tuple[float, float, float, float] | None, VehicleState]:
+    """The controller's next ``xy_state_step`` state (from this step's measurement when it has none)
+    and ``state`` with that horizontal position and velocity, predicted with the measured
+    acceleration. Off (``xy_state_bw_1_s = 0`` or no observers): ``state`` as measured, no state kept."""
+    if ctl.p.xy_state_bw_1_s <= 0.0 or not ctl.p.obs.enabled:
+        return None, state
+    p, v, a = state.pos_ned_m, state.vel_ned_m_s, state.accel_ned_m_s2
+    if ctl._xy_pv is None:
+        pv = (p[0], p[1], v[0], v[1])
+    else:
+        pv = xy_state_step(ctl._xy_pv, p, v, (a[0], a[1]), dt_s, lp_gain(dt_s, 1.0 / ctl.p.xy_state_bw_1_s))
+    return pv, VehicleState(state.time_s, (pv[0], pv[1], p[2]), (pv[2], pv[3], v[2]), state.euler_rad,
+                            state.euler_rate_rad_s, state.rates_body_rad_s, state.accel_ned_m_s2,
+                            state.rotor_gyro_rad_s)
 
 
 def held_estimates(prev: AttObsState, new: AttObsState, *, yaw_only: bool) -> AttObsState:
@@ -727,7 +768,7 @@ class AsmcController:
         self._sp_time_s = 0.0
         self._rate_ff = (0.0, 0.0)
         self._ff_fb: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)  # feedback part's stages
-        self._prev_fb = (0.0, 0.0)
+        self._prev_fb, self._xy_pv = (0.0, 0.0), None  # _xy_pv: xy_state_of's (x, y, vx, vy)
         self._prev_vel_d: float | None = None
         self.tobs = TransObsState()
         self.aobs = AttObsState()
@@ -767,7 +808,7 @@ class AsmcController:
         self._sp_time_s = now_s
         self._rate_ff = (0.0, 0.0)
         self._ff_fb = (0.0, 0.0, 0.0, 0.0)
-        self._prev_sp = None  # the next setpoint starts the feed-forward afresh (no step to level)
+        self._prev_sp, self._xy_pv = None, None  # the next setpoint starts afresh (feed-forward, xy_state)
 
     def reset_attitude_integrators(self) -> None:
         """Ground contact (interface.Controller): the torque estimates and attitude integrals to 0."""
@@ -828,6 +869,7 @@ class AsmcController:
                 ps, dh = self.pos_state, self.tobs.d_hat
                 self.pos_state = ps._replace(x=ps.x._replace(d_hat=dh[0]), y=ps.y._replace(d_hat=dh[1]),
                                              z=ps.z._replace(d_hat=dh[2]), mass_hat_kg=m)
+        self._xy_pv, state = xy_state_of(self, state, dt_s)
         self.pos_state, out = position_step(self.pos_state, state, ref, self.p.pos, dt_s,
                                             adapt=not self.hold_adaptation, sat_flags=self.sat)
         # the rotors' thrust over the next step (rotor-lag model of U1), for the observer
@@ -927,7 +969,7 @@ class AsmcController:
         ps = self.pos_state
         self.tobs = TransObsState(d_hat=(ps.x.d_hat, ps.y.d_hat, 0.0), mass_liftoff_kg=m_hat,
                                   t_up_lp_n=thrust, a_up_lp_m_s2=a_up)
-        self.aobs = AttObsState()
+        self.aobs, self._xy_pv = AttObsState(), None  # xy_state_of starts from the next measurement
         self.phase = "flying"
         self.liftoff_time_s = state.time_s
         self.ground_alt_m = -state.pos_ned_m[2]

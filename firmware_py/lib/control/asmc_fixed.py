@@ -232,6 +232,7 @@ class RateConstants:
     lag_gain: int
     obs: ob.ObsRates
     ff_fb_gain: int = 0  # Q30, 1 - exp(-dt/ff_feedback_tau_s): the feedback part's feed-forward stages
+    xy_state_gain: int = 0  # Q30, 1 - exp(-dt xy_state_bw_1_s): the position loop's state (0: off)
 
 
 def rate_constants(p: AsmcParams, dt_s: float) -> RateConstants:
@@ -241,12 +242,14 @@ def rate_constants(p: AsmcParams, dt_s: float) -> RateConstants:
     g = math.exp(p.spool_rate_1_s * dt_s)
     lag = 1.0 - math.exp(-dt_s / p.motor_tau_s) if p.motor_tau_s > 0 else 1.0
     ff = 1.0 - math.exp(-dt_s / p.ff_feedback_tau_s) if p.ff_feedback_tau_s > 0 else 1.0
+    xy = 1.0 - math.exp(-dt_s * p.xy_state_bw_1_s) if p.xy_state_bw_1_s > 0 and p.obs.enabled else 0.0
     c = fx.to_q_checked
     return RateConstants(dt=c("dt_s", dt_s, Q_DT), inv_dt=c("1/dt_s", 1.0 / dt_s, Q_KIN),
                          spool_gain=c("exp(spool_rate_1_s * dt_s)", g, Q_UNIT),
                          lag_gain=c("1 - exp(-dt/motor_tau_s)", lag, Q_UNIT),
                          obs=ob.obs_rate_constants(p.obs, dt_s),
-                         ff_fb_gain=c("1 - exp(-dt/ff_feedback_tau_s)", ff, Q_UNIT))
+                         ff_fb_gain=c("1 - exp(-dt/ff_feedback_tau_s)", ff, Q_UNIT),
+                         xy_state_gain=c("1 - exp(-dt xy_state_bw_1_s)", xy, Q_UNIT))
 
 
 # --------------------------------------------------------------------------- integer laws
@@ -367,6 +370,17 @@ def position_step_q(st: PositionStateQ, pos: tuple[int, int, int], vel: tuple[in
     thrust = sat32(rshift(-f_z * y, s - Q_UNIT))
     return (PositionStateQ(x=sx, y=sy, z=sz, mass_hat=m),
             PositionOutputQ(fx=f_x, fy=f_y, fz=f_z, thrust=thrust, roll=roll_d, pitch=pitch_d))
+
+
+def xy_state_step_q(pv: tuple[int, int, int, int], pos: tuple[int, int, int], vel: tuple[int, int, int],
+                    acc: tuple[int, int], dt: int, gain: int) -> tuple[int, int, int, int]:
+    """Integer ``asmc.xy_state_step``: (x, y, vx, vy) Q16, acc Q16 m/s^2 (NED), dt Q31, gain Q30. The
+    position's prediction ``dt (v + v_new) / 2`` is the float's ``dt v + dt^2 a / 2``."""
+    x, y, vx, vy = pv
+    vx1, vy1 = add(vx, mul(acc[0], dt, Q_DT)), add(vy, mul(acc[1], dt, Q_DT))
+    x, y = add(x, mul(vx + vx1, dt, Q_DT + 1)), add(y, mul(vy + vy1, dt, Q_DT + 1))
+    return (ob.lp_q(x, pos[0], gain), ob.lp_q(y, pos[1], gain), ob.lp_q(vx1, vel[0], gain),
+            ob.lp_q(vy1, vel[1], gain))
 
 
 @dataclass(frozen=True, slots=True)
@@ -501,7 +515,7 @@ class AsmcFixedController:
         self._set_sp(0, 0, fx.to_q(yaw_rad, Q_KIN), 0, 0, 0, fx.to_q(thrust_n, Q_KIN))
         self._sp_time_us = int(round(now_s * 1e6)) & 0xFFFFFFFF
         self._rate_ff, self._ff_fb = (0, 0), (0, 0, 0, 0)
-        self._prev_sp = None  # the next setpoint starts the feed-forward afresh (no step to level)
+        self._prev_sp, self._xy_pv = None, None  # the next setpoint starts afresh (feed-forward, xy_state)
         self._publish_sp()
 
     def reset_attitude_integrators(self) -> None:
@@ -537,6 +551,7 @@ class AsmcFixedController:
         self._sp_time_us = 0
         self._rate_ff = (0, 0)
         self._ff_fb, self._prev_fb = (0, 0, 0, 0), (0, 0)  # Q16: the feedback part's stages, its last
+        self._xy_pv: tuple[int, int, int, int] | None = None  # Q16 (x, y, vx, vy): xy_state_step_q
         self.tobs = ob.TransObsStateQ()
         self.aobs = ob.AttObsStateQ()
         self.lift = ob.LiftoffTestQ()
@@ -634,6 +649,7 @@ class AsmcFixedController:
         if self.takeoff_clearance:
             rpos, rvel, racc = (rpos[0], rpos[1], floor), (rvel[0], rvel[1], 0), (racc[0], racc[1], 0)
         tilt_cos = self._observe_int(acc, euler, rc)
+        self._xy_pv, pos, vel = xy_state_int(self, pos, vel, acc, rc)
         sat = self.sat
         self.pos_state, out = position_step_q(self.pos_state, pos, vel, rpos, rvel, racc, yaw_ref, euler[0],
                                               euler[1], q.pos, rc.dt, adapt=not self.hold_adaptation,
@@ -681,6 +697,7 @@ class AsmcFixedController:
                                            q.obs)
         self.aobs = ob.AttObsStateQ()
         self.phase = "flying"
+        self._xy_pv = None  # the position loop's state starts from this step's measurement
         self._liftoff_us = t_us
         self.ground_alt = -pos[2]
         self.takeoff_clearance = True
@@ -758,6 +775,18 @@ class AsmcFixedController:
             "mass_hat_kg": _f(ps.mass_hat, Q_MASS),
             "inertia_scale": (_f(at.kx, e), _f(at.ky, e), _f(at.kz, e)),
         }
+
+
+def xy_state_int(ctl: AsmcFixedController, pos, vel, acc, rc: RateConstants):
+    """The controller's next ``xy_state_step_q`` state and ``pos``, ``vel`` (Q16) with its horizontal
+    components (``asmc.xy_state_of``; off, ``xy_state_gain = 0``: as measured, no state kept)."""
+    if not rc.xy_state_gain:
+        return None, pos, vel
+    if ctl._xy_pv is None:
+        pv = (pos[0], pos[1], vel[0], vel[1])
+    else:
+        pv = xy_state_step_q(ctl._xy_pv, pos, vel, (acc[0], acc[1]), rc.dt, rc.xy_state_gain)
+    return pv, (pv[0], pv[1], pos[2]), (pv[2], pv[3], vel[2])
 
 
 def setpoint_from_q(sp_q: tuple[int, int, int, int, int, int, int]) -> AttitudeSetpoint:
