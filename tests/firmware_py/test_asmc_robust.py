@@ -472,9 +472,9 @@ def test_position_loop_state_filters_white_input_noise(name):
     assert tv_raw > 0.0 and tv_default < 0.4 * tv_raw, (tv_default, tv_raw)
 
 
-def test_position_loop_state_has_no_lag_on_measured_motion():
+def test_position_loop_state_has_no_lag_on_modelled_motion():
     """The prediction of ``xy_state_step`` is exact for a constant acceleration: a vehicle that
-    accelerates as its accelerometer says (measured exactly) is followed with no lag; a
+    accelerates as the model says (measured exactly) is followed with no lag, from any gain; a
     measurement offset is followed at the gain per step."""
     a, dt, pv = (1.5, -0.5), 0.01, (0.2, -0.1, 0.3, 0.0)
     for k in range(1, 200):

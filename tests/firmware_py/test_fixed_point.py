@@ -313,15 +313,24 @@ def test_quintic_eval_golden():
 
 
 def test_xy_state_step_golden():
-    """``xy_state_step_q`` against the float law (asmc.xy_state_step) on random inputs: within a
-    few Q16 LSB."""
+    """``xy_state_step_q`` and ``xy_model_acc_q`` against the float law (asmc.xy_state_step and
+    ``(d_hat - T b_z) / m_hat``) on random inputs: within a few Q16 LSB."""
     rnd = random.Random(11)
     L16 = 2.0 ** -16
     rc = af.rate_constants(fl.default_asmc_params(0.5, observers=fl.ObserverParams()), 0.01)
     gain = 1.0 - math.exp(-0.01 * fl.AsmcParams.xy_state_bw_1_s)
     assert rc.xy_state_gain == fx.to_q(gain, fx.Q_UNIT)
     for _ in range(300):
-        acc = (rnd.uniform(-30.0, 30.0), rnd.uniform(-30.0, 30.0))
+        m = rnd.uniform(0.05, 8.0)
+        d = (rnd.uniform(-3, 3), rnd.uniform(-3, 3), rnd.uniform(-3, 3))
+        t = rnd.uniform(0.1, 80.0)
+        bz = (rnd.uniform(-0.5, 0.5), rnd.uniform(-0.5, 0.5), 0.8)
+        acc = ((d[0] - t * bz[0]) / m, (d[1] - t * bz[1]) / m)
+        aq = af.xy_model_acc_q(tuple(fx.to_q(v, fx.Q_EST) for v in d), fx.to_q(t, fx.Q_EST),
+                               tuple(fx.to_q(v, fx.Q_UNIT) for v in bz), fx.to_q(m, fx.Q_MASS))
+        for k in range(2):
+            assert abs(aq[k] * L16 - acc[k]) <= 1e-6 * abs(acc[k]) + 4e-7 * (1 + t) / m + 2 * L16, (aq, acc)
+        acc = (max(-30.0, min(30.0, acc[0])), max(-30.0, min(30.0, acc[1])))
         pv = tuple(rnd.uniform(-50, 50) for _ in range(2)) + tuple(rnd.uniform(-5, 5) for _ in range(2))
         pos = tuple(v + rnd.gauss(0, 0.05) for v in pv[:2]) + (0.0,)
         vel = tuple(v + rnd.gauss(0, 0.05) for v in pv[2:]) + (0.0,)
@@ -342,7 +351,7 @@ HOT_PATH = [
     af.AsmcFixedController._position_int, af.AsmcFixedController._liftoff,
     af.AsmcFixedController._attitude_int, af.AsmcFixedController._set_sp,
     af.AsmcFixedController._spool_int, af.AsmcFixedController._observe_int,
-    af.AsmcFixedController._att_observe_int, af._with_d, af._us_diff, af.xy_state_step_q,
+    af.AsmcFixedController._att_observe_int, af._with_d, af._us_diff, af.xy_model_acc_q, af.xy_state_step_q,
     af.xy_state_int,
     ob.lp_q, ob.body_z_q, ob.trans_obs_liftoff_q, ob.translation_observer_step_q, ob.inertia_learn_q,
     ob._att_obs_axis_q, ob._admissible, ob.coupling_q, ob.attitude_observer_step_q, ob.applied_torque_q,

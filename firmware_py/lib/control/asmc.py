@@ -523,9 +523,9 @@ def xy_state_step(pv: tuple[float, float, float, float], pos: tuple[float, float
                   vel: tuple[float, float, float], acc: tuple[float, float], dt_s: float,
                   gain: float) -> tuple[float, float, float, float]:
     """One outer step of the position loop's horizontal state (x, y, vx, vy): predicted over the
-    step with the acceleration ``acc`` [m/s^2] (NED, the accelerometer's, gravity removed), then
-    moved by ``gain`` (1 - exp(-bw dt)) towards the measured position and velocity: a
-    complementary filter, the measurements below bw, the integrated acceleration above."""
+    step with the model's acceleration ``acc`` [m/s^2] (NED), then moved by ``gain``
+    (1 - exp(-bw dt)) towards the measured position and velocity: the measurements below bw, the
+    integrated model above it."""
     x, y, vx, vy = pv
     x += dt_s * vx + 0.5 * dt_s * dt_s * acc[0]
     y += dt_s * vy + 0.5 * dt_s * dt_s * acc[1]
@@ -567,10 +567,10 @@ class AsmcParams:
     # put the gps + vibration mission test's attitude loop off (docs/control.md)
     ff_feedback_tau_s: float = 0.015
     # the horizontal position and velocity the position loop feeds back (docs/control.md, "The
-    # position loop's horizontal state"): predicted with the measured acceleration and corrected by
-    # the measured position and velocity, each at this bandwidth [1/s] (a complementary filter:
-    # the noise of the measured velocity above it is not fed back); 0: the measured ones.
-    # With the observers only (the robust ASMC)
+    # position loop's horizontal state"): predicted with the model's acceleration (the translation
+    # observer's d_hat, the rotors' thrust T, the attitude: m_hat a = d_hat - T b_z) and corrected
+    # by the measured position and velocity, each at this bandwidth [1/s]: their noise above it is
+    # not fed back. 0: the measured ones. With the observers only (the robust ASMC)
     xy_state_bw_1_s: float = 10.0
     obs: ObserverParams = ObserverParams(enabled=False)  # the float controller turns it on
 
@@ -697,15 +697,18 @@ def clearance_window_step(ctl: AsmcController, state: VehicleState,
 def xy_state_of(ctl: AsmcController, state: VehicleState,
                 dt_s: float) -> tuple[tuple[float, float, float, float] | None, VehicleState]:
     """The controller's next ``xy_state_step`` state (from this step's measurement when it has none)
-    and ``state`` with that horizontal position and velocity, predicted with the measured
-    acceleration. Off (``xy_state_bw_1_s = 0`` or no observers): ``state`` as measured, no state kept."""
+    and ``state`` with that horizontal position and velocity. The model's acceleration is
+    ``(d_hat - T b_z) / m_hat``: the translation observer's estimate and the rotors' thrust now.
+    Off (``xy_state_bw_1_s = 0`` or no observers): ``state`` as measured, no state kept."""
     if ctl.p.xy_state_bw_1_s <= 0.0 or not ctl.p.obs.enabled:
         return None, state
-    p, v, a = state.pos_ned_m, state.vel_ned_m_s, state.accel_ned_m_s2
+    p, v = state.pos_ned_m, state.vel_ned_m_s
     if ctl._xy_pv is None:
         pv = (p[0], p[1], v[0], v[1])
     else:
-        pv = xy_state_step(ctl._xy_pv, p, v, (a[0], a[1]), dt_s, lp_gain(dt_s, 1.0 / ctl.p.xy_state_bw_1_s))
+        bz, d, m, t = body_z_ned(state.euler_rad), ctl.tobs.d_hat, ctl.pos_state.mass_hat_kg, ctl.thrust_est_n
+        acc = ((d[0] - t * bz[0]) / m, (d[1] - t * bz[1]) / m)
+        pv = xy_state_step(ctl._xy_pv, p, v, acc, dt_s, lp_gain(dt_s, 1.0 / ctl.p.xy_state_bw_1_s))
     return pv, VehicleState(state.time_s, (pv[0], pv[1], p[2]), (pv[2], pv[3], v[2]), state.euler_rad,
                             state.euler_rate_rad_s, state.rates_body_rad_s, state.accel_ned_m_s2,
                             state.rotor_gyro_rad_s)

@@ -372,6 +372,16 @@ def position_step_q(st: PositionStateQ, pos: tuple[int, int, int], vel: tuple[in
             PositionOutputQ(fx=f_x, fy=f_y, fz=f_z, thrust=thrust, roll=roll_d, pitch=pitch_d))
 
 
+def xy_model_acc_q(d_hat: tuple[int, int, int], thrust: int, bz: tuple[int, int, int],
+                   mass_hat: int) -> tuple[int, int]:
+    """The model's horizontal acceleration ``(d_hat - T b_z) / m_hat`` (``asmc.xy_state_of``):
+    d_hat and T Q24 N, b_z Q30, m_hat Q27 kg -> Q16 m/s^2."""
+    y, s = recip(mass_hat)  # 1/m = y 2**-s 2**27
+    fxy = (sub(d_hat[0], mul(thrust, bz[0], Q_UNIT)), sub(d_hat[1], mul(thrust, bz[1], Q_UNIT)))  # Q24 N
+    sh = s - (Q_MASS - Q_EST + Q_KIN)  # Q24 N * 2**27 / 2**s -> Q16 m/s^2
+    return sat32(rshift(fxy[0] * y, sh)), sat32(rshift(fxy[1] * y, sh))
+
+
 def xy_state_step_q(pv: tuple[int, int, int, int], pos: tuple[int, int, int], vel: tuple[int, int, int],
                     acc: tuple[int, int], dt: int, gain: int) -> tuple[int, int, int, int]:
     """Integer ``asmc.xy_state_step``: (x, y, vx, vy) Q16, acc Q16 m/s^2 (NED), dt Q31, gain Q30. The
@@ -649,7 +659,7 @@ class AsmcFixedController:
         if self.takeoff_clearance:
             rpos, rvel, racc = (rpos[0], rpos[1], floor), (rvel[0], rvel[1], 0), (racc[0], racc[1], 0)
         tilt_cos = self._observe_int(acc, euler, rc)
-        self._xy_pv, pos, vel = xy_state_int(self, pos, vel, acc, rc)
+        self._xy_pv, pos, vel = xy_state_int(self, pos, vel, euler, rc)
         sat = self.sat
         self.pos_state, out = position_step_q(self.pos_state, pos, vel, rpos, rvel, racc, yaw_ref, euler[0],
                                               euler[1], q.pos, rc.dt, adapt=not self.hold_adaptation,
@@ -777,7 +787,7 @@ class AsmcFixedController:
         }
 
 
-def xy_state_int(ctl: AsmcFixedController, pos, vel, acc, rc: RateConstants):
+def xy_state_int(ctl: AsmcFixedController, pos, vel, euler, rc: RateConstants):
     """The controller's next ``xy_state_step_q`` state and ``pos``, ``vel`` (Q16) with its horizontal
     components (``asmc.xy_state_of``; off, ``xy_state_gain = 0``: as measured, no state kept)."""
     if not rc.xy_state_gain:
@@ -785,7 +795,9 @@ def xy_state_int(ctl: AsmcFixedController, pos, vel, acc, rc: RateConstants):
     if ctl._xy_pv is None:
         pv = (pos[0], pos[1], vel[0], vel[1])
     else:
-        pv = xy_state_step_q(ctl._xy_pv, pos, vel, (acc[0], acc[1]), rc.dt, rc.xy_state_gain)
+        bz = ob.body_z_q((fx.sincos(euler[0]), fx.sincos(euler[1]), fx.sincos(euler[2])))
+        acc = xy_model_acc_q(ctl.tobs.d_hat, ctl.thrust_est, bz, ctl.pos_state.mass_hat)
+        pv = xy_state_step_q(ctl._xy_pv, pos, vel, acc, rc.dt, rc.xy_state_gain)
     return pv, (pv[0], pv[1], pos[2]), (pv[2], pv[3], vel[2])
 
 
