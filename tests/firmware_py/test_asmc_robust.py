@@ -464,7 +464,7 @@ def _roll_setpoint_tv_on_noise(name: str, bw_1_s: float | None) -> float:
 
 @pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
 def test_position_loop_state_filters_white_input_noise(name):
-    """docs/control.md, "The position loop's model-based state": with the default ASMC_XY_BW the
+    """docs/control.md, "The position loop's horizontal state": with the default ASMC_XY_BW the
     roll setpoint moves on white position/velocity noise by a fraction of what the measured state
     fed back (ASMC_XY_BW = 0) gives; the parameter's default is the law's."""
     assert DEFAULT_TUNING.xy_state_bw_1_s == AsmcParams.xy_state_bw_1_s > 0.0
