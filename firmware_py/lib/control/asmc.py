@@ -572,6 +572,9 @@ class AsmcParams:
     # by the measured position and velocity, each at this bandwidth [1/s]: their noise above it is
     # not fed back. 0: the measured ones. With the observers only (the robust ASMC)
     xy_state_bw_1_s: float = 10.0
+    # ... from this long after the declared lift-off (the measured ones before): the ground's
+    # release and a weak rotor's torque are where the model's d_hat lags most (docs/control.md)
+    xy_state_start_s: float = 0.5
     obs: ObserverParams = ObserverParams(enabled=False)  # the float controller turns it on
 
 
@@ -699,8 +702,10 @@ def xy_state_of(ctl: AsmcController, state: VehicleState,
     """The controller's next ``xy_state_step`` state (from this step's measurement when it has none)
     and ``state`` with that horizontal position and velocity. The model's acceleration is
     ``(d_hat - T b_z) / m_hat``: the translation observer's estimate and the rotors' thrust now.
-    Off (``xy_state_bw_1_s = 0`` or no observers): ``state`` as measured, no state kept."""
-    if ctl.p.xy_state_bw_1_s <= 0.0 or not ctl.p.obs.enabled:
+    Off (``xy_state_bw_1_s = 0``, no observers, or less than ``xy_state_start_s`` after the
+    lift-off): ``state`` as measured, no state kept."""
+    pp, t_fly = ctl.p, state.time_s - (ctl.liftoff_time_s or 0.0)
+    if pp.xy_state_bw_1_s <= 0.0 or not pp.obs.enabled or t_fly < pp.xy_state_start_s - 0.5 * dt_s:
         return None, state
     p, v = state.pos_ned_m, state.vel_ned_m_s
     if ctl._xy_pv is None:

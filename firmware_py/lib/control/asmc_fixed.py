@@ -128,6 +128,7 @@ class AsmcParamsQ:
     inertia_from_mass: bool
     obs: ob.ObserverParamsQ  # observers, in-flight learning, robust lift-off (asmc_fixed_obs)
     ff_split: bool = False  # ff_feedback_tau_s > 0: the feed-forward in two parts (ff_attitudes_q)
+    xy_state_start_us: int = 0  # the position loop's state from this long after lift-off (xy_state_int)
 
 
 def _gains_q(where: str, g: AxisGains) -> AxisGainsQ:
@@ -186,7 +187,14 @@ def quantize_params(p: AsmcParams) -> AsmcParamsQ:
         inv_g=c("1/pos.g_m_s2", 1.0 / pp.g_m_s2, Q_GAIN),
         inertia_from_mass=p.inertia_from_mass, obs=ob.quantize_observers(p.obs, p.att),
         ff_split=p.ff_feedback_tau_s > 0.0,
+        xy_state_start_us=_start_us(p.xy_state_start_s),
     )
+
+
+def _start_us(s: float) -> int:
+    if not 0.0 <= s <= 60.0:
+        raise ValueError(f"asmc_fixed: xy_state_start_s must be in [0, 60] s, got {s!r}")
+    return int(round(s * 1e6))
 
 
 def _window_us(s: float) -> int:
@@ -659,7 +667,7 @@ class AsmcFixedController:
         if self.takeoff_clearance:
             rpos, rvel, racc = (rpos[0], rpos[1], floor), (rvel[0], rvel[1], 0), (racc[0], racc[1], 0)
         tilt_cos = self._observe_int(acc, euler, rc)
-        self._xy_pv, pos, vel = xy_state_int(self, pos, vel, euler, rc)
+        self._xy_pv, pos, vel = xy_state_int(self, pos, vel, euler, rc, t_us)
         sat = self.sat
         self.pos_state, out = position_step_q(self.pos_state, pos, vel, rpos, rvel, racc, yaw_ref, euler[0],
                                               euler[1], q.pos, rc.dt, adapt=not self.hold_adaptation,
@@ -787,10 +795,12 @@ class AsmcFixedController:
         }
 
 
-def xy_state_int(ctl: AsmcFixedController, pos, vel, euler, rc: RateConstants):
+def xy_state_int(ctl: AsmcFixedController, pos, vel, euler, rc: RateConstants, t_us: int):
     """The controller's next ``xy_state_step_q`` state and ``pos``, ``vel`` (Q16) with its horizontal
-    components (``asmc.xy_state_of``; off, ``xy_state_gain = 0``: as measured, no state kept)."""
-    if not rc.xy_state_gain:
+    components (``asmc.xy_state_of``; off, ``xy_state_gain = 0`` or less than ``xy_state_start_us``
+    after the lift-off: as measured, no state kept)."""
+    start_us = ctl.q.xy_state_start_us - (rc.obs.dt_us >> 1)
+    if not rc.xy_state_gain or _us_diff(t_us, ctl._liftoff_us) < start_us:
         return None, pos, vel
     if ctl._xy_pv is None:
         pv = (pos[0], pos[1], vel[0], vel[1])
