@@ -472,6 +472,25 @@ def test_position_loop_state_filters_white_input_noise(name):
     assert tv_raw > 0.0 and tv_default < 0.4 * tv_raw, (tv_default, tv_raw)
 
 
+@pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
+def test_position_loop_state_starts_half_a_second_after_liftoff(name):
+    """docs/control.md, "The position loop's horizontal state": for ``xy_state_start_s`` after the
+    declared lift-off the position loop feeds back the measured state (the ground's release and a
+    weak rotor's torque are where the model lags most: weak_rotor's 3-D peaks), then its own."""
+    ctl = make_controller(name)
+    t_lift = _lifted_off(ctl)
+    assert AsmcParams.xy_state_start_s == 0.5
+    ref = PositionReference(pos_ned_m=(0.0, 0.0, -1.0))
+    kept = []
+    for k in range(1, 80):
+        st = VehicleState(time_s=t_lift + 0.01 * k, pos_ned_m=(0.0, 0.0, -1.0), vel_ned_m_s=(0.0, 0.0, 0.0),
+                          euler_rad=(0.0, 0.0, 0.0), euler_rate_rad_s=(0.0, 0.0, 0.0),
+                          accel_ned_m_s2=(0.0, 0.0, 0.0))
+        ctl.update_position(st, ref, 0.01)
+        kept.append(ctl._xy_pv is not None)
+    assert not any(kept[:49]) and all(kept[49:]), kept.index(True)
+
+
 def test_position_loop_state_has_no_lag_on_modelled_motion():
     """The prediction of ``xy_state_step`` is exact for a constant acceleration: a vehicle that
     accelerates as the model says (measured exactly) is followed with no lag, from any gain; a
