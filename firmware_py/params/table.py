@@ -197,6 +197,10 @@ CONTROL_PARAMS: list[ParamDef] = [
              doc="ASMC lift-off test: time constant with which the thresholds follow the signals' noise "
                  "after the warm-up, while both are inside them (vibration growing through the spool-up; "
                  "0 = noise held from the warm-up)."),
+    ParamDef(name="ASMC_XY_BW", default=_TUNE.xy_state_bw_1_s, min=0.0, max=100.0, unit="1/s",
+             doc="ASMC position loop: bandwidth at which its horizontal position and velocity, predicted "
+                 "from the observer's acceleration, follow the measured ones (0 = the measured ones; "
+                 "needs ASMC_OBS_EN = 1)."),
 ]
 
 # The estimators (firmware_py/modules/estimator.py, ekf.py), built at start.
@@ -273,5 +277,6 @@ TUNING_FIELDS: dict[str, str] = {
     "ASMC_LIFT_VZ": "liftoff_climb_m_s",
     "ASMC_LIFT_WIN": "liftoff_window_s",
     "ASMC_LIFT_NTAU": "liftoff_noise_tau_s",
+    "ASMC_XY_BW": "xy_state_bw_1_s",
 }
 TUNING_PARAMS: frozenset[str] = frozenset({*TUNING_FIELDS, "ATT_TILT_MAX", "MOT_SPIN_ARM", "MOT_THST_COEF"})

@@ -128,6 +128,7 @@ class AsmcParamsQ:
     inertia_from_mass: bool
     obs: ob.ObserverParamsQ  # observers, in-flight learning, robust lift-off (asmc_fixed_obs)
     ff_split: bool = False  # ff_feedback_tau_s > 0: the feed-forward in two parts (ff_attitudes_q)
+    xy_state_start_us: int = 0  # the position loop's state from this long after lift-off (xy_state_int)
 
 
 def _gains_q(where: str, g: AxisGains) -> AxisGainsQ:
@@ -186,7 +187,14 @@ def quantize_params(p: AsmcParams) -> AsmcParamsQ:
         inv_g=c("1/pos.g_m_s2", 1.0 / pp.g_m_s2, Q_GAIN),
         inertia_from_mass=p.inertia_from_mass, obs=ob.quantize_observers(p.obs, p.att),
         ff_split=p.ff_feedback_tau_s > 0.0,
+        xy_state_start_us=_start_us(p.xy_state_start_s),
     )
+
+
+def _start_us(s: float) -> int:
+    if not 0.0 <= s <= 60.0:
+        raise ValueError(f"asmc_fixed: xy_state_start_s must be in [0, 60] s, got {s!r}")
+    return int(round(s * 1e6))
 
 
 def _window_us(s: float) -> int:
@@ -232,6 +240,7 @@ class RateConstants:
     lag_gain: int
     obs: ob.ObsRates
     ff_fb_gain: int = 0  # Q30, 1 - exp(-dt/ff_feedback_tau_s): the feedback part's feed-forward stages
+    xy_state_gain: int = 0  # Q30, 1 - exp(-dt xy_state_bw_1_s): the position loop's state (0: off)
 
 
 def rate_constants(p: AsmcParams, dt_s: float) -> RateConstants:
@@ -241,12 +250,14 @@ def rate_constants(p: AsmcParams, dt_s: float) -> RateConstants:
     g = math.exp(p.spool_rate_1_s * dt_s)
     lag = 1.0 - math.exp(-dt_s / p.motor_tau_s) if p.motor_tau_s > 0 else 1.0
     ff = 1.0 - math.exp(-dt_s / p.ff_feedback_tau_s) if p.ff_feedback_tau_s > 0 else 1.0
+    xy = 1.0 - math.exp(-dt_s * p.xy_state_bw_1_s) if p.xy_state_bw_1_s > 0 and p.obs.enabled else 0.0
     c = fx.to_q_checked
     return RateConstants(dt=c("dt_s", dt_s, Q_DT), inv_dt=c("1/dt_s", 1.0 / dt_s, Q_KIN),
                          spool_gain=c("exp(spool_rate_1_s * dt_s)", g, Q_UNIT),
                          lag_gain=c("1 - exp(-dt/motor_tau_s)", lag, Q_UNIT),
                          obs=ob.obs_rate_constants(p.obs, dt_s),
-                         ff_fb_gain=c("1 - exp(-dt/ff_feedback_tau_s)", ff, Q_UNIT))
+                         ff_fb_gain=c("1 - exp(-dt/ff_feedback_tau_s)", ff, Q_UNIT),
+                         xy_state_gain=c("1 - exp(-dt xy_state_bw_1_s)", xy, Q_UNIT))
 
 
 # --------------------------------------------------------------------------- integer laws
@@ -367,6 +378,27 @@ def position_step_q(st: PositionStateQ, pos: tuple[int, int, int], vel: tuple[in
     thrust = sat32(rshift(-f_z * y, s - Q_UNIT))
     return (PositionStateQ(x=sx, y=sy, z=sz, mass_hat=m),
             PositionOutputQ(fx=f_x, fy=f_y, fz=f_z, thrust=thrust, roll=roll_d, pitch=pitch_d))
+
+
+def xy_model_acc_q(d_hat: tuple[int, int, int], thrust: int, bz: tuple[int, int, int],
+                   mass_hat: int) -> tuple[int, int]:
+    """The model's horizontal acceleration ``(d_hat - T b_z) / m_hat`` (``asmc.xy_state_of``):
+    d_hat and T Q24 N, b_z Q30, m_hat Q27 kg -> Q16 m/s^2."""
+    y, s = recip(mass_hat)  # 1/m = y 2**-s 2**27
+    fxy = (sub(d_hat[0], mul(thrust, bz[0], Q_UNIT)), sub(d_hat[1], mul(thrust, bz[1], Q_UNIT)))  # Q24 N
+    sh = s - (Q_MASS - Q_EST + Q_KIN)  # Q24 N * 2**27 / 2**s -> Q16 m/s^2
+    return sat32(rshift(fxy[0] * y, sh)), sat32(rshift(fxy[1] * y, sh))
+
+
+def xy_state_step_q(pv: tuple[int, int, int, int], pos: tuple[int, int, int], vel: tuple[int, int, int],
+                    acc: tuple[int, int], dt: int, gain: int) -> tuple[int, int, int, int]:
+    """Integer ``asmc.xy_state_step``: (x, y, vx, vy) Q16, acc Q16 m/s^2 (NED), dt Q31, gain Q30. The
+    position's prediction ``dt (v + v_new) / 2`` is the float's ``dt v + dt^2 a / 2``."""
+    x, y, vx, vy = pv
+    vx1, vy1 = add(vx, mul(acc[0], dt, Q_DT)), add(vy, mul(acc[1], dt, Q_DT))
+    x, y = add(x, mul(vx + vx1, dt, Q_DT + 1)), add(y, mul(vy + vy1, dt, Q_DT + 1))
+    return (ob.lp_q(x, pos[0], gain), ob.lp_q(y, pos[1], gain), ob.lp_q(vx1, vel[0], gain),
+            ob.lp_q(vy1, vel[1], gain))
 
 
 @dataclass(frozen=True, slots=True)
@@ -501,7 +533,7 @@ class AsmcFixedController:
         self._set_sp(0, 0, fx.to_q(yaw_rad, Q_KIN), 0, 0, 0, fx.to_q(thrust_n, Q_KIN))
         self._sp_time_us = int(round(now_s * 1e6)) & 0xFFFFFFFF
         self._rate_ff, self._ff_fb = (0, 0), (0, 0, 0, 0)
-        self._prev_sp = None  # the next setpoint starts the feed-forward afresh (no step to level)
+        self._prev_sp, self._xy_pv = None, None  # the next setpoint starts afresh (feed-forward, xy_state)
         self._publish_sp()
 
     def reset_attitude_integrators(self) -> None:
@@ -537,6 +569,7 @@ class AsmcFixedController:
         self._sp_time_us = 0
         self._rate_ff = (0, 0)
         self._ff_fb, self._prev_fb = (0, 0, 0, 0), (0, 0)  # Q16: the feedback part's stages, its last
+        self._xy_pv: tuple[int, int, int, int] | None = None  # Q16 (x, y, vx, vy): xy_state_step_q
         self.tobs = ob.TransObsStateQ()
         self.aobs = ob.AttObsStateQ()
         self.lift = ob.LiftoffTestQ()
@@ -634,6 +667,7 @@ class AsmcFixedController:
         if self.takeoff_clearance:
             rpos, rvel, racc = (rpos[0], rpos[1], floor), (rvel[0], rvel[1], 0), (racc[0], racc[1], 0)
         tilt_cos = self._observe_int(acc, euler, rc)
+        self._xy_pv, pos, vel = xy_state_int(self, pos, vel, euler, rc, t_us)
         sat = self.sat
         self.pos_state, out = position_step_q(self.pos_state, pos, vel, rpos, rvel, racc, yaw_ref, euler[0],
                                               euler[1], q.pos, rc.dt, adapt=not self.hold_adaptation,
@@ -681,6 +715,7 @@ class AsmcFixedController:
                                            q.obs)
         self.aobs = ob.AttObsStateQ()
         self.phase = "flying"
+        self._xy_pv = None  # the position loop's state starts from this step's measurement
         self._liftoff_us = t_us
         self.ground_alt = -pos[2]
         self.takeoff_clearance = True
@@ -758,6 +793,22 @@ class AsmcFixedController:
             "mass_hat_kg": _f(ps.mass_hat, Q_MASS),
             "inertia_scale": (_f(at.kx, e), _f(at.ky, e), _f(at.kz, e)),
         }
+
+
+def xy_state_int(ctl: AsmcFixedController, pos, vel, euler, rc: RateConstants, t_us: int):
+    """The controller's next ``xy_state_step_q`` state and ``pos``, ``vel`` (Q16) with its horizontal
+    components (``asmc.xy_state_of``; off, ``xy_state_gain = 0`` or less than ``xy_state_start_us``
+    after the lift-off: as measured, no state kept)."""
+    start_us = ctl.q.xy_state_start_us - (rc.obs.dt_us >> 1)
+    if not rc.xy_state_gain or _us_diff(t_us, ctl._liftoff_us) < start_us:
+        return None, pos, vel
+    if ctl._xy_pv is None:
+        pv = (pos[0], pos[1], vel[0], vel[1])
+    else:
+        bz = ob.body_z_q((fx.sincos(euler[0]), fx.sincos(euler[1]), fx.sincos(euler[2])))
+        acc = xy_model_acc_q(ctl.tobs.d_hat, ctl.thrust_est, bz, ctl.pos_state.mass_hat)
+        pv = xy_state_step_q(ctl._xy_pv, pos, vel, acc, rc.dt, rc.xy_state_gain)
+    return pv, (pv[0], pv[1], pos[2]), (pv[2], pv[3], vel[2])
 
 
 def setpoint_from_q(sp_q: tuple[int, int, int, int, int, int, int]) -> AttitudeSetpoint:
