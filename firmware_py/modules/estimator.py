@@ -104,8 +104,10 @@ class FusionParams:
     gps_gm_fraction: float = 0.95  # share of the GPS's reported accuracy (eph/epv) that is time-correlated
     # ... the share the *gains* treat as correlated (None: gps_gm_fraction). Smaller: the position
     # follows the fixes' drift; the reported covariance still holds the whole correlated error
-    # (estimator_cov: the estimate's error covariance for these gains under gps_gm_fraction)
-    gps_gain_gm_fraction: float | None = None
+    # (estimator_cov: the estimate's error covariance for these gains under gps_gm_fraction).
+    # 0.5: "estimate RMS <= GPS RMS" on every seed (issue 10), as EKF2 follows its GPS; the true
+    # position then wanders with the fixes (docs/estimation.md, "Following the fixes by default")
+    gps_gain_gm_fraction: float | None = 0.5
     gps_gm_tau_s: float = 60.0  # ... its correlation time (the Gauss-Markov error state)
     r_gps_vel_m_s: float = 0.1
     vel_reset_s: float = 1.0  # GPS velocity rejected this long on an axis -> reset that axis to it

@@ -153,8 +153,8 @@ def test_a_drift_of_the_fixes_goes_into_the_gps_error_state_as_in_fusion_estimat
 
     moved = {}
     ekf = Ekf()
-    # FusionEstimator with its gains on the receiver's model, as the EKF's (its default; stated
-    # because gps_gain_gm_fraction can make it follow the fixes more)
+    # FusionEstimator with its gains on the receiver's model, as the EKF's (not its default since
+    # gps_gain_gm_fraction 0.5 made it follow the fixes more)
     one_model = FusionEstimator(FusionParams(gps_gain_gm_fraction=None))
     for name, est in (("ekf", ekf), ("fusion", one_model)):
         *_, (_t, _pos, last, _e) = _ideal_fly(22.0, tamper=drift, ekf=est)

@@ -100,3 +100,19 @@ def test_estimator_check_seed_lists_and_floor_verdicts():
     worse = ec._verdicts({**ok, "est_rms_m": 0.61, "position": (9.4, 0.5), "gyro_step_deg": 2.0})
     assert [k for k, v in worse.items() if not v] == ["position NEES", "estimate <= GPS", "gyro step < 2 deg"]
     assert len(ec._verdicts({k: v for k, v in ok.items() if k not in ("glitch_m", "gyro_step_deg")})) == 4
+
+
+def test_the_default_gains_follow_the_fixes_drift():
+    """The default (gps_gain_gm_fraction 0.5, issue 10's "estimate RMS <= GPS RMS" on every seed):
+    more of a 1 m drift of the fixes goes into the position than with the gains on the receiver's
+    model, and the reported sigma is the error covariance's (the receiver's correlated error), not
+    the gains' smaller one. Measured: 0.80 m of the drift against 0.51 m; sigma 0.63 m reported,
+    0.31 m in the gains' P."""
+    assert FusionParams().gps_gain_gm_fraction == 0.5
+    st0, _, m0 = _last(24.0, ONE_MODEL, _drift, 2.0)
+    st1, e1, m1 = _last(24.0, FusionParams(), _drift, 2.0)
+    moved0, moved1 = st0.pos_ned_m[0] - m0, st1.pos_ned_m[0] - m1
+    assert moved1 > moved0 + 0.2, (moved0, moved1)
+    a = e1.axes[0]
+    assert a.Pt is not None and 0.55 < math.sqrt(a.cov(0, 0)) < 0.8, a.cov(0, 0)
+    assert math.sqrt(a.P[0][0]) < 0.7 * math.sqrt(a.cov(0, 0))
