@@ -298,7 +298,8 @@ def test_light_gps_flight_takes_off_clear_of_the_ground() -> None:
     """The thesis trajectory on gps, 0.155 kg, seed 266252 (a robustness case): flown from the
     ground it hopped in and out of ground contact at 1-3 mm height and flipped (12.6 m). With the
     baro height, the lift-off anchoring and the 0.5 m takeoff climb it tracks within the GPS's
-    own error (0.51 m measured)."""
+    own error (0.55 m measured with the default gains that follow the fixes, gps_gain_gm_fraction
+    0.5; 0.44 m with the gains on the receiver's model)."""
     from sitl.sim import SimConfig, run
 
     r = run(SimConfig(mass_kg=0.155, seed=266252, sensors="gps", segment_s=20.0))
