@@ -47,18 +47,22 @@ class VehicleState:
 
 @dataclass(frozen=True, init=False)
 class PositionReference:
-    """Trajectory sample in NED."""
+    """Trajectory sample in NED. ``xy_free``: the horizontal position is not held (ALT_HOLD: the
+    vehicle's measured position is passed); a controller that feeds back its own horizontal
+    position estimate takes that estimate as the reference, so the horizontal position error is
+    zero there too."""
 
     pos_ned_m: Vec3
     vel_ned_m_s: Vec3 = _Z3
     acc_ned_m_s2: Vec3 = _Z3
     yaw_rad: float = 0.0
     yaw_rate_rad_s: float = 0.0
+    xy_free: bool = False
 
     def __init__(self, pos_ned_m: Vec3, vel_ned_m_s: Vec3 = _Z3, acc_ned_m_s2: Vec3 = _Z3,
-                 yaw_rad: float = 0.0, yaw_rate_rad_s: float = 0.0) -> None:
+                 yaw_rad: float = 0.0, yaw_rate_rad_s: float = 0.0, xy_free: bool = False) -> None:
         self.__dict__.update(pos_ned_m=pos_ned_m, vel_ned_m_s=vel_ned_m_s, acc_ned_m_s2=acc_ned_m_s2,
-                             yaw_rad=yaw_rad, yaw_rate_rad_s=yaw_rate_rad_s)
+                             yaw_rad=yaw_rad, yaw_rate_rad_s=yaw_rate_rad_s, xy_free=xy_free)
 
 
 @dataclass(frozen=True, init=False)

@@ -318,7 +318,7 @@ class Vehicle:
         if self.mode == cm.ALT_HOLD and self.airborne:
             p = state.pos_ned_m
             ref = PositionReference(pos_ned_m=(p[0], p[1], self.alt_hold_z), vel_ned_m_s=(0.0, 0.0, 0.0),
-                                    yaw_rad=self.nav.yaw_rad)
+                                    yaw_rad=self.nav.yaw_rad, xy_free=True)
         else:
             # anchored on the ground until the lift-off: not once the controller is airborne (the
             # navigator sees that at its next mission-rate update only)

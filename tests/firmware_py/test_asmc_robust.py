@@ -644,3 +644,29 @@ def test_liftoff_prior_clamped_to_the_inertia_box_and_window_starts_unclamped_fl
         assert m == pytest.approx(0.1, rel=1e-4), name
         assert k == pytest.approx(0.3, abs=1e-6), name  # unclamped: 0.2
         assert d == pytest.approx(lim, rel=1e-4) and clr == pytest.approx(0.1 * ax, rel=1e-3), name
+
+
+@pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
+def test_alt_hold_feeds_back_no_horizontal_position_noise_with_the_xy_state(name):
+    """ALT_HOLD passes the measured horizontal position as the reference (``xy_free``): the
+    horizontal position error must stay zero when the position loop feeds back its own filtered
+    state (ASMC_XY_BW), else it is the measurement noise with its sign flipped. On white position
+    (1 cm) and velocity (2 cm/s) noise the roll setpoint's total variation with the state is a
+    fraction of the measured state's (was 6.01 against 5.66 rad before the reference followed it)."""
+    from dataclasses import replace as dc_replace
+
+    def roll_tv(bw: float | None) -> float:
+        ctl = make_controller(name)
+        if bw is not None:
+            ctl.set_params(dc_replace(ctl.p, xy_state_bw_1_s=bw))
+        t0, rnd, rolls = _lifted_off(ctl) + 0.6, random.Random(7), []
+        for k in range(300):
+            p, v = [rnd.gauss(0.0, 0.01) for _ in range(3)], [rnd.gauss(0.0, 0.02) for _ in range(3)]
+            pos = (p[0], p[1], -1.0 + p[2])
+            ctl.update_position(VehicleState(t0 + 0.01 * k, pos, tuple(v), (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)),
+                                PositionReference(pos_ned_m=(pos[0], pos[1], -1.0), xy_free=True), 0.01)
+            rolls.append(ctl.setpoint.roll_rad)
+        r = rolls[50:]
+        return sum(abs(b - a) for a, b in zip(r, r[1:]))
+
+    assert roll_tv(None) < 0.3 * roll_tv(0.0)

@@ -681,7 +681,7 @@ def reference_held_at(ref: PositionReference, alt_m: float) -> PositionReference
     return PositionReference(pos_ned_m=(ref.pos_ned_m[0], ref.pos_ned_m[1], -alt_m),
                              vel_ned_m_s=(ref.vel_ned_m_s[0], ref.vel_ned_m_s[1], 0.0),
                              acc_ned_m_s2=(ref.acc_ned_m_s2[0], ref.acc_ned_m_s2[1], 0.0),
-                             yaw_rad=ref.yaw_rad, yaw_rate_rad_s=ref.yaw_rate_rad_s)
+                             yaw_rad=ref.yaw_rad, yaw_rate_rad_s=ref.yaw_rate_rad_s, xy_free=ref.xy_free)
 
 
 def clearance_window_step(ctl: AsmcController, state: VehicleState,
@@ -880,6 +880,10 @@ class AsmcController:
                 self.pos_state = ps._replace(x=ps.x._replace(d_hat=dh[0]), y=ps.y._replace(d_hat=dh[1]),
                                              z=ps.z._replace(d_hat=dh[2]), mass_hat_kg=m)
         self._xy_pv, state = xy_state_of(self, state, dt_s)
+        if ref.xy_free:  # ALT_HOLD: the horizontal position fed back is the reference (no error)
+            ref = PositionReference(pos_ned_m=(state.pos_ned_m[0], state.pos_ned_m[1], ref.pos_ned_m[2]),
+                                    vel_ned_m_s=ref.vel_ned_m_s, acc_ned_m_s2=ref.acc_ned_m_s2,
+                                    yaw_rad=ref.yaw_rad, yaw_rate_rad_s=ref.yaw_rate_rad_s)
         self.pos_state, out = position_step(self.pos_state, state, ref, self.p.pos, dt_s,
                                             adapt=not self.hold_adaptation, sat_flags=self.sat)
         # the rotors' thrust over the next step (rotor-lag model of U1), for the observer

@@ -619,7 +619,8 @@ class AsmcFixedController:
         if self.phase == "spool":
             lo_in = (fx.to_q(-state.vel_ned_m_s[2], ob.Q_LO), fx.to_q(-state.accel_ned_m_s2[2], ob.Q_LO))
         # ---- integer step
-        self._position_int(pos, vel, acc, euler, rpos, rvel, racc, yaw_ref, yaw_rate, t_us, rc, lo_in)
+        self._position_int(pos, vel, acc, euler, rpos, rvel, racc, yaw_ref, yaw_rate, t_us, rc, lo_in,
+                           ref.xy_free)
         # ---- boundary: integers -> floats
         self._publish_sp()
         if self.phase == "flying" and self.liftoff_time_s is None:
@@ -661,7 +662,7 @@ class AsmcFixedController:
         return bz[2]
 
     def _position_int(self, pos, vel, acc, euler, rpos, rvel, racc, yaw_ref, yaw_rate, t_us,
-                      rc: RateConstants, lo_in=None) -> None:
+                      rc: RateConstants, lo_in=None, xy_free: bool = False) -> None:
         q = self.q
         if self.phase == "idle":
             self._set_sp(0, 0, yaw_ref, 0, 0, 0, 0)
@@ -678,6 +679,7 @@ class AsmcFixedController:
             rpos, rvel, racc = (rpos[0], rpos[1], floor), (rvel[0], rvel[1], 0), (racc[0], racc[1], 0)
         tilt_cos = self._observe_int(acc, euler, rc)
         self._xy_pv, pos, vel = xy_state_int(self, pos, vel, euler, rc, t_us)
+        rpos = (pos[0], pos[1], rpos[2]) if xy_free else rpos  # ALT_HOLD (PositionReference.xy_free)
         sat = self.sat
         self.pos_state, out = position_step_q(self.pos_state, pos, vel, rpos, rvel, racc, yaw_ref, euler[0],
                                               euler[1], q.pos, rc.dt, adapt=not self.hold_adaptation,
