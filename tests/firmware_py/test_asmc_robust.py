@@ -670,3 +670,22 @@ def test_alt_hold_feeds_back_no_horizontal_position_noise_with_the_xy_state(name
         return sum(abs(b - a) for a, b in zip(r, r[1:]))
 
     assert roll_tv(None) < 0.3 * roll_tv(0.0)
+
+
+def test_fixed_point_time_since_lift_off_does_not_wrap_in_a_long_flight():
+    """The fixed-point controller's time since lift-off from 32-bit microsecond stamps: exact at
+    first, held at 2^30 us (17.9 min) later, never negative -- 40 min into a flight (past 2^31 us,
+    where a signed difference turned negative and re-opened the lift-off windows) and after the
+    stamps wrap at 71.6 min; a new lift-off starts it again."""
+    from firmware_py.lib.control.asmc_fixed import flown_us
+
+    ctl = make_controller("asmc_fixed")
+    t0 = 0xFFFFFFFF - 5_000_000  # the stamps wrap 5 s into the flight
+    ctl._liftoff_us, ctl._flown_long = t0, False
+    seen = []
+    for t_s in (0.0, 0.3, 5.0, 6.0, 600.0, 1100.0, 2400.0, 4400.0):
+        seen.append(flown_us(ctl, (t0 + int(t_s * 1e6)) & 0xFFFFFFFF))
+    assert seen[:5] == [0, 300_000, 5_000_000, 6_000_000, 600_000_000]
+    assert seen[5:] == [1 << 30] * 3
+    ctl._liftoff_us, ctl._flown_long = 123, False
+    assert flown_us(ctl, 123 + 50_000) == 50_000

@@ -214,7 +214,7 @@ def clearance_window_step_q(ctl: AsmcFixedController, acc: tuple[int, int, int],
     sx = sat32(sx + rshift(m * acc[0], ma) + rshift(t * bz[0], Q_UNIT + Q_EST - Q_KIN))
     sy = sat32(sy + rshift(m * acc[1], ma) + rshift(t * bz[1], Q_UNIT + Q_EST - Q_KIN))
     n += 1
-    if _us_diff(t_us, ctl._liftoff_us) < ctl.q.clearance_window_us - (dt_us >> 1):
+    if flown_us(ctl, t_us) < ctl.q.clearance_window_us - (dt_us >> 1):
         return (sx, sy, n), ctl.clearance
     y, s = recip(n * m)  # 1/(n m) = y 2**-s; a = F / (n m): Q16 * 2**27 / Q27 -> Q16 is >> (s - 27)
     h = takeoff_clearance_q(sat32(rshift(sx * y, s - 27)), sat32(rshift(sy * y, s - 27)), ctl.q)
@@ -566,7 +566,7 @@ class AsmcFixedController:
         self.spool_thrust = 0  # Q24 N
         self.thrust_est = 0  # Q24 N, rotor-lag model of U1 (the whole flight)
         self.liftoff_time_s: float | None = None
-        self._liftoff_us = 0
+        self._liftoff_us, self._flown_long = 0, False  # flown_us
         self.ground_alt = 0  # Q16 m
         self.takeoff_clearance = False
         self.clearance = self.q.ground_clearance  # Q16 m, this take-off's (set at lift-off)
@@ -726,7 +726,7 @@ class AsmcFixedController:
         self.aobs = ob.AttObsStateQ()
         self.phase = "flying"
         self._xy_pv = None  # the position loop's state starts from this step's measurement
-        self._liftoff_us = t_us
+        self._liftoff_us, self._flown_long = t_us, False
         self.ground_alt = -pos[2]
         self.takeoff_clearance = True
         self.clearance = takeoff_clearance_q(acc[0], acc[1], q)
@@ -753,7 +753,7 @@ class AsmcFixedController:
         followed) on any mixer saturation or ground contact."""
         q, s, at = self.q, self.sat, self.att_state
         frozen = self.hold_adaptation or s.roll_pitch or s.thrust_upper or s.yaw
-        t_fly = _us_diff(t_us, self._liftoff_us)
+        t_fly = flown_us(self, t_us)
         fast = q.obs.fast_window_us > 0 and t_fly < q.obs.fast_window_us
         b_d = rc.obs.b_att_lift if fast else rc.obs.b_att_d
         a = q.att
@@ -810,7 +810,7 @@ def xy_state_int(ctl: AsmcFixedController, pos, vel, euler, rc: RateConstants, t
     components (``asmc.xy_state_of``; off, ``xy_state_gain = 0`` or less than ``xy_state_start_us``
     after the lift-off: as measured, no state kept)."""
     start_us = ctl.q.xy_state_start_us - (rc.obs.dt_us >> 1)
-    if not rc.xy_state_gain or _us_diff(t_us, ctl._liftoff_us) < start_us:
+    if not rc.xy_state_gain or flown_us(ctl, t_us) < start_us:
         return None, pos, vel
     if ctl._xy_pv is None:
         pv = (pos[0], pos[1], vel[0], vel[1])
@@ -853,6 +853,19 @@ def feed_forward_step_q(rate_ff, ff_fb, sp, sp_prev, fb, fb_prev, rc: RateConsta
 
 def _with_d(a: AxisStateQ, d: int) -> AxisStateQ:
     return AxisStateQ(e_int=a.e_int, d_hat=d, sigma=a.sigma)
+
+
+def flown_us(ctl: AsmcFixedController, t_us: int) -> int:
+    """Microseconds since the lift-off from the 32-bit wrap-around stamps (exact for 71.6 min),
+    held at 2^30 (17.9 min) from then on: a signed difference turned negative 35.8 min into a flight
+    and re-opened every window timed from the lift-off (the float controller's times do not wrap)."""
+    if ctl._flown_long:
+        return 1 << 30
+    d = (t_us - ctl._liftoff_us) & 0xFFFFFFFF
+    if d >= 1 << 30:
+        ctl._flown_long = True
+        return 1 << 30
+    return d
 
 
 def _us_diff(a_us: int, b_us: int) -> int:
