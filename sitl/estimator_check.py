@@ -225,13 +225,19 @@ def main(argv=None) -> int:
                     help="EKF_TYPE: 1 the complementary + Kalman filter, 2 the error-state EKF "
                          "(default: the parameter table's)")
     ap.add_argument("--no-faults", action="store_true", help="only the consistency figures")
-    ap.add_argument("--seeds", type=_seed_range, default=None, metavar="A-B|A,B,...",
+    ap.add_argument("--seeds", default=None, metavar="A-B|A,B,...",
                     help="fly these sensor seeds (instead of --seed) and print one row each and the floor "
                          "counts; exit 1 when a seed misses a floor")
     ap.add_argument("--jobs", type=int, default=2, help="with --seeds: processes (default 2)")
     ap.add_argument("--bench", action="store_true",
                     help="only the estimators' cost per 400 Hz IMU step (4000 steps at rest, best of 3)")
     a = ap.parse_args(argv)
+    if a.seeds is not None:
+        try:
+            a.seeds = _seed_range(a.seeds)
+        except ValueError as exc:
+            print(f"--seeds: {exc}", file=sys.stderr)
+            return 2
     if not (a.mass_kg > 0.0 and math.isfinite(a.mass_kg)):
         print("--mass-kg must be a positive number", file=sys.stderr)
         return 2
@@ -311,21 +317,29 @@ def _one_seed(args) -> dict:
 def _seed_range(text: str) -> list[int]:
     """``"0-19"`` or ``"1,13,17"`` -> the seeds."""
     out = []
-    try:
-        for part in text.split(","):
-            lo, _, hi = part.strip().partition("-")
-            out += list(range(int(lo), int(hi) + 1)) if hi else [int(lo)]
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"seeds {text!r}: want A-B or A,B,C (integers)") from None
-    if not out:
-        raise argparse.ArgumentTypeError("no seeds")
+    for part in text.split(","):
+        lo, _, hi = part.strip().partition("-")
+        try:
+            a, b = int(lo), int(hi) if hi else int(lo)
+        except ValueError:
+            raise ValueError(f"{text!r}: want A-B or A,B,C (non-negative integers)") from None
+        if b < a:
+            raise ValueError(f"{text!r}: the range {part.strip()!r} is empty")
+        out += list(range(a, b + 1))
     return out
+
+
+def _ratio(r: dict) -> float:
+    """Estimate RMS over the GPS's (NaN without fixes)."""
+    return r["est_rms_m"] / r["gps_rms_m"] if r["gps_rms_m"] > 0.0 else float("nan")
 
 
 def _verdicts(r: dict) -> dict[str, bool]:
     lo, hi = CHI2_3_95
-    v = {"position NEES": lo <= r["position"][0] <= hi, "velocity NEES": lo <= r["velocity"][0] <= hi,
-         "estimate <= GPS": r["est_rms_m"] <= r["gps_rms_m"], "attitude <= 1 deg": r["att_rms_deg"] <= 1.0}
+    v = {"position NEES": lo <= r["position"][0] <= hi, "velocity NEES": lo <= r["velocity"][0] <= hi}
+    if r["gps_rms_m"] > 0.0:  # a profile without GPS (mocap) has no fixes to compare with
+        v["estimate <= GPS"] = r["est_rms_m"] <= r["gps_rms_m"]
+    v["attitude <= 1 deg"] = r["att_rms_deg"] <= 1.0
     if "glitch_m" in r:
         v["glitch <= 1 m"] = r["glitch_m"] <= 1.0
         v["gyro step < 2 deg"] = r["gyro_step_deg"] < 2.0
@@ -349,16 +363,16 @@ def _many_seeds(cfg, fusion: dict, fault_at_s: float, faults: bool, seeds: list[
           "| gyro step deg |\n|---|---|---|---|---|---|---|---|---|")
     for s, r in zip(seeds, rows):
         print(f"| {s} | {r['position'][0]:.2f} | {r['velocity'][0]:.2f} | {r['est_rms_m']:.3f} | "
-              f"{r['gps_rms_m']:.3f} | {r['est_rms_m'] / r['gps_rms_m']:.3f} | {r['att_rms_deg']:.3f} | "
+              f"{r['gps_rms_m']:.3f} | {_ratio(r):.3f} | {r['att_rms_deg']:.3f} | "
               f"{r.get('glitch_m', float('nan')):.3f} | {r.get('gyro_step_deg', float('nan')):.2f} |")
     verdicts = [_verdicts(r) for r in rows]
     missed = False
-    for name in verdicts[0]:
-        bad = [s for s, v in zip(seeds, verdicts) if not v[name]]
+    for name in dict.fromkeys(k for v in verdicts for k in v):
+        bad = [s for s, v in zip(seeds, verdicts) if not v.get(name, True)]
         missed |= bool(bad)
         print(f"{name}: {len(seeds) - len(bad)}/{len(seeds)}" + (f" (misses seeds {bad})" if bad else ""))
-    worst = max(r["est_rms_m"] / r["gps_rms_m"] for r in rows)
-    print(f"worst estimate/GPS RMS ratio {worst:.3f}")
+    if any(r["gps_rms_m"] > 0.0 for r in rows):
+        print(f"worst estimate/GPS RMS ratio {max(_ratio(r) for r in rows if r['gps_rms_m'] > 0.0):.3f}")
     return 1 if missed else 0
 
 

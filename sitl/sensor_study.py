@@ -86,7 +86,9 @@ def main(argv: list[str] | None = None) -> int:
     print()
     below = []
     for p, ratios in tv_ratios(rows).items():
-        below += [f"{p} {k}" for k, v in ratios.items() if v < 1.0]
+        below += [f"{p} {k}" for k, v in ratios.items() if not v >= 1.0]  # NaN: not met
+        below += [f"{p} {r['controller']} flight (peak error not finite)" for r in rows
+                  if r["profile"] == p and r["mass_kg"] == 0.1 and not math.isfinite(r["peak_error_3d_m"])]
         print(f"{p}: control TV smc/asmc at 0.1 kg: "
               + ", ".join(f"{k} {v:.3g}x" for k, v in ratios.items()))
     if a.json:

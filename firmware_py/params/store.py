@@ -6,8 +6,10 @@ Design (after PX4's ``*_params.yaml`` and ArduPilot's ``@Param`` tables):
   ``firmware_py/params/table.py``: name, default, range, unit, doc, MAVLink type. Nothing else
   declares a default. The :class:`ParamTable` checks the declarations once at import time and
   fixes each parameter's index = its position in the declaration order. Indices are what the
-  MAVLink parameter protocol uses to fill gaps in a download, so parameters are only ever
-  appended (``docs/parameters.md`` lists the indices; its ``--check`` catches a reorder).
+  MAVLink parameter protocol uses to fill gaps in a download; a new parameter is appended to
+  its group, so the indices after it move between firmware versions, as in ArduPilot and PX4, and
+  a ground station re-reads the list (``docs/parameters.md`` lists the indices; ``--check``
+  catches a table and a document that disagree).
 - :class:`ParamStore` holds the values. Values are float32, as on the wire: a ground station
   can only send a float32, so the stored value, the range check and the echo all use float32
   rounding (otherwise ``0.1`` sent by a GCS could fail a ``max=0.1`` check). ``set`` rejects

@@ -50,8 +50,9 @@ CASE_DEFAULTS: dict = {
 }
 # keys a case may carry that describe it without changing the flight (not part of its id): the group
 # it was drawn in, and the group's floor -- the peak error [m] each of its flights must stay inside
-# (counted per axis and in 3-D by ``sitl.campaign floors``)
-CASE_META = ("group", "floor_m")
+# (counted per axis and in 3-D by ``sitl.campaign floors``) and which of the two counts judges it
+# (``floor_on``: "3d", the default, or "axis": the largest per-axis peak)
+CASE_META = ("group", "floor_m", "floor_on")
 # case keys added after campaigns were flown: at their default (None) they are not part of the id,
 # so earlier results.jsonl files resume and `--case DIR ID` finds their flights
 ID_NEUTRAL_DEFAULTS = ("takeoff_m", "vibration_m_s2")
@@ -109,6 +110,10 @@ def normalise_case(case: dict) -> dict:
         if isinstance(f, bool) or not isinstance(f, int | float) or not (math.isfinite(f) and f > 0.0):
             raise ValueError(f"floor_m must be a positive number of metres, got {case['floor_m']!r}")
         out["floor_m"] = float(f)
+    if case.get("floor_on") is not None:
+        if case["floor_on"] not in ("axis", "3d"):
+            raise ValueError(f"floor_on must be \"axis\" or \"3d\", got {case['floor_on']!r}")
+        out["floor_on"] = case["floor_on"]
     return out
 
 
@@ -276,7 +281,7 @@ def expand_spec(spec: dict) -> list[dict]:
     cases, seen = [], set()
     for gi, g in enumerate(groups):
         name = str(g.get("name", f"group{gi}"))
-        gbad = set(g) - {"name", "grid", "random", "set", "samples", "description", "floor_m"}
+        gbad = set(g) - {"name", "grid", "random", "set", "samples", "description", "floor_m", "floor_on"}
         if gbad:
             raise ValueError(f"group {name}: unknown key(s) {sorted(gbad)}")
         grid = dict(g.get("grid", {}))
@@ -297,9 +302,13 @@ def expand_spec(spec: dict) -> list[dict]:
                 for k in sorted(rnd):
                     _put(case, k, _draw(rng, k, rnd[k]))
                 case["group"] = name
-                if g.get("floor_m") is not None:
-                    case["floor_m"] = g["floor_m"]
-                c = normalise_case(case)
+                for k in ("floor_m", "floor_on"):
+                    if g.get(k) is not None:
+                        case[k] = g[k]
+                try:
+                    c = normalise_case(case)
+                except ValueError as e:
+                    raise ValueError(f"group {name}: {e}") from None
                 cid = case_id(c)
                 if cid not in seen:
                     seen.add(cid)

@@ -89,25 +89,39 @@ def cmd_report(argv: list[str]) -> int:
 def cmd_floors(argv: list[str]) -> int:
     ap = argparse.ArgumentParser(
         prog="python -m sitl.campaign floors",
-        description="per group: flights that succeeded, and inside the group's floor_m per axis and in 3-D; "
-                    "exit 1 when a flight failed or a floor is missed on either count")
+        description="per group: flights that succeeded, and inside the group's floor_m per axis and in 3-D "
+                    "(judged on its floor_on); the spec's cases from DIR/spec.toml, a case without a row "
+                    "counted as missing; exit 1 when a flight is missing or failed or a floor is missed")
     ap.add_argument("dir", type=Path)
     a = ap.parse_args(argv)
     from sitl.campaign import succeeded
     from sitl.campaign.executor import RESULTS, read_rows
-    from sitl.campaign.report import floor_lines, floors, summarise
+    from sitl.campaign.report import floor_lines, floors
 
-    rows = read_rows(a.dir / RESULTS)
-    if not rows:
-        raise ValueError(f"{a.dir / RESULTS}: no rows")
-    print("\n".join(floor_lines(rows) or ["(no group of this campaign has a floor_m)"]))
-    missed = [f"{g}: {p['succeeded']}/{p['flights']} succeeded"
-              for g, p in summarise(rows)["groups"].items() if p["succeeded"] < p["flights"]]
-    missed += [f"{f['group']}: {f['inside_axis']}/{f['flights']} inside {f['floor_m']:g} m per axis, "
-               f"{f['inside_3d']}/{f['flights']} in 3-D" for f in floors(rows)
-               if min(f["inside_axis"], f["inside_3d"]) < f["flights"]]
-    print(f"campaign: {sum(succeeded(r) for r in rows)}/{len(rows)} flights succeeded; "
-          + ("every floor met per axis and in 3-D" if not missed else "MISSED: " + "; ".join(missed)))
+    rows = read_rows(a.dir / RESULTS) if (a.dir / RESULTS).is_file() else []
+    spec = a.dir / "spec.toml"
+    expected = expand_spec(load_spec(spec)) if spec.is_file() else None
+    if not rows and expected is None:
+        raise ValueError(f"{a.dir / RESULTS}: no rows (and no spec.toml)")
+    if expected is None:
+        print(f"(no {spec}: the flights and floors are the rows' own; a flight never flown is not counted)")
+    by_id = {r["id"]: r for r in rows}
+    cases = expected if expected is not None else [r.get("case") or {} for r in rows]
+    groups: dict[str, list[dict | None]] = {}
+    for c, r in zip(cases, [by_id.get(case_id(c)) for c in expected] if expected is not None else rows):
+        groups.setdefault(str(c.get("group") if r is None else r.get("group")), []).append(r)
+    print("\n".join(floor_lines(rows, expected) or ["(no group of this campaign has a floor_m)"]))
+    missed = [f"{g}: {sum(r is not None and succeeded(r) for r in rs)}/{len(rs)} succeeded"
+              + (f" ({sum(r is None for r in rs)} not flown)" if any(r is None for r in rs) else "")
+              for g, rs in groups.items() if not all(r is not None and succeeded(r) for r in rs)]
+    for f in floors(rows, expected):
+        n_in = f["inside_axis"] if f["on"] == "axis" else f["inside_3d"]
+        if n_in < f["flights"]:
+            missed.append(f"{f['group']}: {n_in}/{f['flights']} inside {f['floor_m']:g} m "
+                          f"{'per axis' if f['on'] == 'axis' else 'in 3-D'}")
+    n = sum(len(rs) for rs in groups.values())
+    print(f"campaign: {sum(r is not None and succeeded(r) for rs in groups.values() for r in rs)}/{n} "
+          "flights succeeded; " + ("every floor met" if not missed else "MISSED: " + "; ".join(missed)))
     return 1 if missed else 0
 
 

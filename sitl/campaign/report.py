@@ -14,7 +14,7 @@ import json
 import math
 from pathlib import Path
 
-from sitl.campaign import CASE_DEFAULTS, DIVERGED_M, DIVERGED_M_BY_SENSORS, succeeded
+from sitl.campaign import CASE_DEFAULTS, DIVERGED_M, DIVERGED_M_BY_SENSORS, case_id, succeeded
 from sitl.campaign.executor import RESULTS, read_rows
 
 CATEGORICAL = ("controller", "trajectory", "sensors", "inertia_rule", "rotor_efficiency", "latency_ms",
@@ -187,28 +187,36 @@ def summarise(rows: list[dict]) -> dict:
 
 
 def axis_peak(row: dict) -> float:
-    """A row's largest per-axis peak error [m] (the max of x, y, z; NaN for an error row)."""
-    return max((metric(row, f"peak_error_m.{k}") for k in "xyz"), default=float("nan"))
+    """A row's largest per-axis peak error [m] (the max of x, y, z; NaN for an error row or when any
+    axis is missing or not a number)."""
+    v = [metric(row, f"peak_error_m.{k}") for k in "xyz"]
+    return float("nan") if any(math.isnan(x) for x in v) else max(v)
 
 
-def floors(rows: list[dict]) -> list[dict]:
-    """Per group that has a ``floor_m``: how many flights succeeded *and* stayed inside the floor,
-    counted on the largest per-axis peak and on the 3-D peak, and the worst of each (a flight that
-    failed or whose error is not finite counts as outside)."""
-    groups: dict[str, list[dict]] = {}
-    for r in rows:
-        if (r.get("case") or {}).get("floor_m") is not None:
-            groups.setdefault(str(r.get("group")), []).append(r)
+def floors(rows: list[dict], expected: list[dict] | None = None) -> list[dict]:
+    """Per group with a ``floor_m``: its flights, those that succeeded, those that succeeded *and*
+    stayed inside the floor on the largest per-axis peak and on the 3-D peak, the worst of each, and
+    ``on``: the count the group's floor is judged on (its ``floor_on``, "axis" or "3d"). With
+    ``expected`` (the spec's cases) the floors and the flights are the spec's, and a case without a
+    row counts as ``missing`` (and outside); without it they are the rows' own."""
+    by_id = {r["id"]: r for r in rows}
+    items: dict[str, list[tuple[dict, dict | None]]] = {}
+    for c, r in ([(c, by_id.get(case_id(c))) for c in expected] if expected is not None
+                 else [(r.get("case") or {}, r) for r in rows]):
+        if c.get("floor_m") is not None:
+            items.setdefault(str(c.get("group") if r is None else r.get("group")), []).append((c, r))
     out = []
-    for g, rs in groups.items():
-        floor = min(float(r["case"]["floor_m"]) for r in rs)
+    for g, cr in items.items():
+        floor = min(float(c["floor_m"]) for c, _ in cr)
+        on = "axis" if all(c.get("floor_on") == "axis" for c, _ in cr) else "3d"
+        rs = [r for _, r in cr if r is not None]
 
         def inside(r, value, floor=floor):
             return succeeded(r) and math.isfinite(value) and value <= floor
 
         ax = [axis_peak(r) for r in rs]
         d3 = [metric(r) for r in rs]
-        out.append({"group": g, "floor_m": floor, "flights": len(rs),
+        out.append({"group": g, "floor_m": floor, "on": on, "flights": len(cr), "missing": len(cr) - len(rs),
                     "succeeded": sum(succeeded(r) for r in rs),
                     "inside_axis": sum(inside(r, v) for r, v in zip(rs, ax)),
                     "inside_3d": sum(inside(r, v) for r, v in zip(rs, d3)),
@@ -217,16 +225,17 @@ def floors(rows: list[dict]) -> list[dict]:
     return out
 
 
-def floor_lines(rows: list[dict]) -> list[str]:
+def floor_lines(rows: list[dict], expected: list[dict] | None = None) -> list[str]:
     """The floors as a markdown table (empty when no group has a floor)."""
-    fl = floors(rows)
+    fl = floors(rows, expected)
     if not fl:
         return []
-    md = ["| group | floor m | succeeded | inside per axis | worst per axis m | inside 3-D | worst 3-D m |",
-          "|---|---|---|---|---|---|---|"]
+    md = ["| group | floor m | judged on | flights (missing) | succeeded | inside per axis "
+          "| worst per axis m | inside 3-D | worst 3-D m |", "|---|---|---|---|---|---|---|---|---|"]
     for f in fl:
         n = f["flights"]
-        md.append(f"| {f['group']} | {f['floor_m']:g} | {f['succeeded']}/{n} | {f['inside_axis']}/{n} | "
+        md.append(f"| {f['group']} | {f['floor_m']:g} | {'per axis' if f['on'] == 'axis' else '3-D'} | "
+                  f"{n} ({f['missing']}) | {f['succeeded']}/{n} | {f['inside_axis']}/{n} | "
                   f"{f['worst_axis_m']:.4f} | {f['inside_3d']}/{n} | {f['worst_3d_m']:.4f} |")
     return md
 
@@ -274,7 +283,9 @@ def write_report(out_dir: Path) -> Path:
     fl = floor_lines(rows)
     if fl:
         md += ["", "## Floors", "", "Flights that succeeded with the peak error inside the group's "
-               "`floor_m`, on the largest per-axis peak and on the 3-D peak.", ""] + fl
+               "`floor_m`, on the largest per-axis peak and on the 3-D peak (the group's `floor_on` says "
+               "which one its floor is judged on; `python -m sitl.campaign floors DIR` also counts the "
+               "spec's cases without a row).", ""] + fl
     md += ["", "## The ten worst flights", "",
            "| # | id | group | status | 3-D peak m | peak x / y / z m | saturated | parameters | re-fly |",
            "|---|---|---|---|---|---|---|---|---|"]

@@ -87,19 +87,24 @@ def test_estimator_check_refuses_a_bad_fusion_value_in_one_line(capsys):
     assert estimator_check.main(["--fusion", "no_such_field=1"]) == 2
 
 
-def test_estimator_check_seed_lists_and_floor_verdicts():
+def test_estimator_check_seed_lists_and_floor_verdicts(capsys):
     from sitl import estimator_check as ec
 
     assert ec._seed_range("0-3,7") == [0, 1, 2, 3, 7] and ec._seed_range("13") == [13]
-    with pytest.raises(SystemExit) as e:  # argparse's one-line error, exit 2
-        ec.main(["--seeds", "one-five"])
-    assert e.value.code == 2
+    for bad in ("one-five", "5-3", ""):  # one line, exit 2, no flight
+        assert ec.main(["--seeds", bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("--seeds:"), err
     ok = {"position": (3.0, 0.9), "velocity": (1.2, 0.95), "est_rms_m": 0.5, "gps_rms_m": 0.6,
           "att_rms_deg": 0.5, "glitch_m": 0.2, "gyro_step_deg": 1.5}
     assert all(ec._verdicts(ok).values()) and len(ec._verdicts(ok)) == 6
     worse = ec._verdicts({**ok, "est_rms_m": 0.61, "position": (9.4, 0.5), "gyro_step_deg": 2.0})
     assert [k for k, v in worse.items() if not v] == ["position NEES", "estimate <= GPS", "gyro step < 2 deg"]
     assert len(ec._verdicts({k: v for k, v in ok.items() if k not in ("glitch_m", "gyro_step_deg")})) == 4
+    # no GPS (mocap): nothing to compare the estimate with, no division by zero
+    no_gps = ec._verdicts({**ok, "gps_rms_m": 0.0})
+    assert "estimate <= GPS" not in no_gps and all(no_gps.values())
+    assert math.isnan(ec._ratio({**ok, "gps_rms_m": 0.0}))
 
 
 def test_the_default_gains_follow_the_fixes_drift():

@@ -7,12 +7,14 @@ from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import signal
 import socket
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
 import pytest
@@ -115,42 +117,78 @@ def test_spec_errors_are_reported():
         expand_spec({"group": [{"name": "g", "grid": {"mass_kg": 1.0}}]})
 
 
-def _row(group: str, floor_m: float | None, xyz: tuple[float, float, float], d3: float,
-         ok: bool = True) -> dict:
-    case = normalise_case({"group": group, **({"floor_m": floor_m} if floor_m is not None else {})})
-    return {"id": case_id(case), "group": group, "case": case, "status": "ok", "completed": ok,
+def _row(case: dict, xyz: tuple[float, float, float], d3: float, ok: bool = True) -> dict:
+    case = normalise_case(case)
+    return {"id": case_id(case), "group": case["group"], "case": case, "status": "ok", "completed": ok,
             "diverged": False, "peak_error_m": {"x": xyz[0], "y": xyz[1], "z": xyz[2], "3d": d3}}
 
 
 def test_group_floor_is_carried_not_hashed_validated_and_counted_per_axis_and_in_3d(tmp_path):
-    from sitl.campaign.report import floors
+    from sitl.campaign.report import axis_peak, floors
 
-    spec = {"group": [{"name": "g", "floor_m": 0.05, "samples": 2, "random": {"seed": {"randint": [0, 9]}}},
-                      {"name": "h", "samples": 1}]}
-    cases = expand_spec(spec)
-    assert [c.get("floor_m") for c in cases if c["group"] == "g"] == [0.05, 0.05]
+    spec_text = """
+seed = 1
+[[group]]
+name = "g"
+floor_m = 0.05
+samples = 4
+[group.random]
+seed = { randint = [0, 999999] }
+[[group]]
+name = "a"
+floor_m = 0.05
+floor_on = "axis"
+samples = 1
+[group.set]
+mass_kg = 1.0
+[[group]]
+name = "h"
+samples = 1
+[group.set]
+mass_kg = 2.0
+"""
+    cases = expand_spec(tomllib.loads(spec_text))
+    g = [c for c in cases if c["group"] == "g"]
+    assert [c.get("floor_m") for c in g] == [0.05] * 4 and "floor_on" not in g[0]
+    assert [c.get("floor_on") for c in cases if c["group"] == "a"] == ["axis"]
     assert "floor_m" not in [c for c in cases if c["group"] == "h"][0]
     # the floor describes a group, it does not change the flight: same id, resumable campaigns
-    assert case_id({"floor_m": 0.02}) == case_id({}) == "e9a04f5492e8"
+    assert case_id({"floor_m": 0.02, "floor_on": "axis"}) == case_id({}) == "e9a04f5492e8"
     for bad in (0.0, -1.0, float("nan"), "5 cm", True):
         with pytest.raises(ValueError, match="floor_m"):
             normalise_case({"floor_m": bad})
-    rows = [_row("g", 0.05, (0.01, 0.04, 0.01), 0.045),  # inside on both counts
-            _row("g", 0.05, (0.04, 0.035, 0.01), 0.053),  # inside per axis, outside in 3-D
-            _row("g", 0.05, (0.01, 0.01, 0.01), 0.02, ok=False),  # small error but not completed
-            _row("h", None, (0.3, 0.3, 0.3), 0.5)]  # no floor: not counted
-    (f,) = floors(rows)
-    assert (f["group"], f["flights"], f["succeeded"], f["inside_axis"], f["inside_3d"]) == ("g", 3, 2, 2, 1)
-    assert f["worst_axis_m"] == 0.04 and f["worst_3d_m"] == 0.053
-    # the command: exit 1 and name the miss; with the 3-D miss and the failure gone, exit 0
+    with pytest.raises(ValueError, match="group g: floor_on"):
+        expand_spec({"group": [{"name": "g", "floor_m": 0.1, "floor_on": "xyz"}]})
+    a, h = [c for c in cases if c["group"] == "a"][0], [c for c in cases if c["group"] == "h"][0]
+    rows = [_row(g[0], (0.01, 0.04, 0.01), 0.045),  # inside on both counts
+            _row(g[1], (0.04, 0.035, 0.01), 0.053),  # inside per axis, outside in 3-D
+            _row(g[2], (0.01, 0.01, 0.01), 0.02, ok=False),  # small error but not completed
+            _row(a, (0.04, 0.035, 0.01), 0.053),  # judged per axis: inside
+            _row(h, (0.3, 0.3, 0.3), 0.5)]  # no floor: only its success counts
+    # g[3] was never flown: the rows alone do not know it, the spec does
+    assert math.isnan(axis_peak({**rows[0], "peak_error_m": {"x": 0.01, "y": float("nan"), "z": 0.0}}))
+    fr = {f["group"]: f for f in floors(rows)}
+    fg = fr["g"]
+    assert (fg["flights"], fg["succeeded"], fg["inside_axis"], fg["inside_3d"]) == (3, 2, 2, 1)
+    assert fr["g"]["worst_axis_m"] == 0.04 and fr["g"]["worst_3d_m"] == 0.053 and fr["a"]["on"] == "axis"
+    fe = {f["group"]: f for f in floors(rows, cases)}
+    assert (fe["g"]["flights"], fe["g"]["missing"], fe["g"]["inside_3d"]) == (4, 1, 1)
+    # the command: the spec's cases (spec.toml) judged on each group's count; exit 1 naming the misses
     out = tmp_path / "c"
     out.mkdir()
+    (out / "spec.toml").write_text(spec_text)
     (out / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
     p = _run("sitl.campaign", "floors", str(out))
-    assert p.returncode == 1 and "MISSED" in p.stdout and "1/3 in 3-D" in p.stdout, p.stdout + p.stderr
-    (out / "results.jsonl").write_text(json.dumps(rows[0]) + "\n" + json.dumps(rows[3]) + "\n")
+    assert p.returncode == 1, p.stdout + p.stderr
+    assert "g: 2/4 succeeded (1 not flown)" in p.stdout and "g: 1/4 inside 0.05 m in 3-D" in p.stdout
+    assert "a:" not in p.stdout.split("MISSED")[1], p.stdout
+    ok = [rows[0], rows[3], rows[4]] + [_row(c, (0.01, 0.01, 0.01), 0.02) for c in g[1:]]
+    (out / "results.jsonl").write_text("".join(json.dumps(r) + "\n" for r in ok))
     p = _run("sitl.campaign", "floors", str(out))
     assert p.returncode == 0 and "every floor met" in p.stdout, p.stdout + p.stderr
+    (out / "spec.toml").unlink()  # rows only: said so, and what they hold is counted
+    p = _run("sitl.campaign", "floors", str(out))
+    assert p.returncode == 0 and "no " in p.stdout.splitlines()[0], p.stdout
     assert _run("sitl.campaign", "floors", str(tmp_path / "none")).returncode == 2
 
 
