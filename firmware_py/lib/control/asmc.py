@@ -684,6 +684,14 @@ def reference_held_at(ref: PositionReference, alt_m: float) -> PositionReference
                              yaw_rad=ref.yaw_rad, yaw_rate_rad_s=ref.yaw_rate_rad_s, xy_free=ref.xy_free)
 
 
+def xy_free_reference(ref: PositionReference, state: VehicleState) -> PositionReference:
+    """ALT_HOLD (``ref.xy_free``): the horizontal position the position loop feeds back (``state``,
+    its own filtered state) is the reference, so the horizontal position error is zero."""
+    return PositionReference(pos_ned_m=(state.pos_ned_m[0], state.pos_ned_m[1], ref.pos_ned_m[2]),
+                             vel_ned_m_s=ref.vel_ned_m_s, acc_ned_m_s2=ref.acc_ned_m_s2, yaw_rad=ref.yaw_rad,
+                             yaw_rate_rad_s=ref.yaw_rate_rad_s)
+
+
 def clearance_window_step(ctl: AsmcController, state: VehicleState,
                           dt_s: float) -> tuple[tuple[float, float, int], float]:
     """One outer step of the take-off clearance's window (open while ``ctl._clr``'s count is > 0):
@@ -880,10 +888,7 @@ class AsmcController:
                 self.pos_state = ps._replace(x=ps.x._replace(d_hat=dh[0]), y=ps.y._replace(d_hat=dh[1]),
                                              z=ps.z._replace(d_hat=dh[2]), mass_hat_kg=m)
         self._xy_pv, state = xy_state_of(self, state, dt_s)
-        if ref.xy_free:  # ALT_HOLD: the horizontal position fed back is the reference (no error)
-            ref = PositionReference(pos_ned_m=(state.pos_ned_m[0], state.pos_ned_m[1], ref.pos_ned_m[2]),
-                                    vel_ned_m_s=ref.vel_ned_m_s, acc_ned_m_s2=ref.acc_ned_m_s2,
-                                    yaw_rad=ref.yaw_rad, yaw_rate_rad_s=ref.yaw_rate_rad_s)
+        ref = xy_free_reference(ref, state) if ref.xy_free else ref
         self.pos_state, out = position_step(self.pos_state, state, ref, self.p.pos, dt_s,
                                             adapt=not self.hold_adaptation, sat_flags=self.sat)
         # the rotors' thrust over the next step (rotor-lag model of U1), for the observer

@@ -490,14 +490,18 @@ def _integrators_reset_q(aobs: ob.AttObsStateQ, at: AttitudeStateQ) -> tuple[ob.
                            kx=at.kx, ky=at.ky, kz=at.kz))
 
 
-def liftoff_inertia_scale_q(q: AsmcParamsQ, ratio: int) -> int:
-    """The inertia scale (Q24) set at the lift-off from ``ratio`` = m_hat / m_design (Q24): with the
-    observers the prior ``ratio^p`` (``p`` the half powers above or below the design mass) clamped
-    to the projection's box, without them the mass ratio itself (``inertia_from_mass``)."""
-    if not q.obs.enabled:
-        return ratio
-    hp = q.obs.prior_half_powers if ratio >= 1 << Q_EST else q.obs.prior_half_powers_light
-    return fx.clamp(ob.inertia_prior_q(ratio, hp), q.att.k_min, q.att.k_max)  # the projection's box
+def liftoff_attitude_state_q(q: AsmcParamsQ, ratio: int, att: AttitudeStateQ) -> AttitudeStateQ:
+    """The attitude state at the lift-off, its inertia scale (Q24) from ``ratio`` = m_hat / m_design
+    (Q24): with the observers the prior ``ratio^p`` (``p`` the half powers above or below the
+    design mass) clamped to the projection's box, without them the mass ratio itself
+    (``inertia_from_mass``); ``att`` unchanged when neither applies."""
+    if not (q.obs.enabled or q.inertia_from_mass):
+        return att
+    k = ratio
+    if q.obs.enabled:
+        hp = q.obs.prior_half_powers if ratio >= 1 << Q_EST else q.obs.prior_half_powers_light
+        k = fx.clamp(ob.inertia_prior_q(ratio, hp), q.att.k_min, q.att.k_max)  # the projection's box
+    return AttitudeStateQ(roll=AxisStateQ(), pitch=AxisStateQ(), yaw=AxisStateQ(), kx=k, ky=k, kz=k)
 
 
 class AsmcFixedController:
@@ -717,10 +721,7 @@ class AsmcFixedController:
                                         mass_hat=m)
         ratio = mul(m, q.inv_design_mass, Q_MASS)  # m_hat / m_design: Q27 * Q24 >> 27 -> Q24
         self._bound_k = ratio
-        if q.obs.enabled or q.inertia_from_mass:
-            k = liftoff_inertia_scale_q(q, ratio)
-            self.att_state = AttitudeStateQ(roll=AxisStateQ(), pitch=AxisStateQ(), yaw=AxisStateQ(),
-                                            kx=k, ky=k, kz=k)
+        self.att_state = liftoff_attitude_state_q(q, ratio, self.att_state)
         self.tobs = ob.trans_obs_liftoff_q((dx, dy), m, thrust, a_up, g, q.pos.mass_min, q.pos.mass_max,
                                            q.obs)
         self.aobs = ob.AttObsStateQ()
