@@ -133,15 +133,24 @@ def test_download_through_the_lossy_link_matches_the_clean_one(drop30_bench: Ben
 def test_faulty_links_never_corrupt(profile: str) -> None:
     up, down = PROFILES[profile]
     bench = Bench.start(up, down, seed=5)
+    st = bench.link.stats
     try:
         s = run_trials(bench, profile, 12, seed=21)
+        # the outages are timed (0.9 s every 2.5 s, the directions 0.3 s apart): 12 fast uploads
+        # (median 0.12 s) can fall between them in one direction, so upload on until both have met
+        # one -- every extra trial judged as the others
+        extra = 0
+        while profile == "outage" and min(st["up"].dropped_outage, st["down"].dropped_outage) == 0 \
+                and extra < 40:
+            more = run_trials(bench, profile, 1, seed=100 + extra)
+            assert more.corrupt == 0, [t.detail for t in more.trials if t.kind == "corrupt"]
+            extra += 1
     finally:
         rc = bench.close()
     print(s.line())
     assert rc == 0
     assert s.corrupt == 0, [t.detail for t in s.trials if t.kind == "corrupt"]
     assert s.exact >= 10, s.line()  # 200-trial figures: chaos 100 %, outage 99 % exact
-    st = bench.link.stats
     if profile == "outage":
         assert st["up"].dropped_outage > 0 and st["down"].dropped_outage > 0
     else:
