@@ -155,18 +155,33 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def _cost(cfg: SimConfig) -> float:
+    """A rough relative cost of a case (for the pool's order only): simulated time x step rate,
+    fixed point ~3x float. Measured on the quick study: asmc_fixed 7-21 s, 1 kHz cases 7-20 s,
+    400 Hz float cases 1-8 s of wall each."""
+    seg = cfg.segment_s if cfg.segment_s else 40.0
+    return seg * (cfg.inner_hz + cfg.physics_hz / 4.0) * (3.0 if cfg.controller == "asmc_fixed" else 1.0)
+
+
+def _indexed_case(item):
+    i, cfg = item
+    return i, _run_case(cfg)
+
+
 def _run_cases(cases: list, jobs: int) -> list:
-    """Fly ``cases`` on ``jobs`` worker processes, printing one line per finished case."""
-    results = []
+    """Fly ``cases`` on ``jobs`` worker processes, printing one line per finished case; the dearest
+    cases are started first (the pool's tail is then short), the results come back in case order."""
+    results: list = [None] * len(cases)
+    order = sorted(enumerate(cases), key=lambda ic: -_cost(ic[1]))
     ctx = mp.get_context("fork") if sys.platform != "win32" else mp.get_context()
     with ctx.Pool(jobs) as pool:
-        for i, (res, dt) in enumerate(pool.imap(_run_case, cases), 1):
+        for n, (i, (res, dt)) in enumerate(pool.imap_unordered(_indexed_case, order), 1):
             c = res.config
             pk = res.metrics["peak_error_m"]
-            print(f"[{i:2d}/{len(cases)}] {c.controller:11s} {c.sensors:5s} {c.trajectory:10s} "
-                  f"m={c.mass_kg:<4} wind={c.wind_n} model={c.model}: peak x/y/z "
+            print(f"[{n:2d}/{len(cases)}] case {i + 1:2d}: {c.controller:11s} {c.sensors:5s} "
+                  f"{c.trajectory:10s} m={c.mass_kg:<4} wind={c.wind_n} model={c.model}: peak x/y/z "
                   f"{pk['x']:.4f}/{pk['y']:.4f}/{pk['z']:.4f} m ({dt:.1f} s)", flush=True)
-            results.append(res)
+            results[i] = res
     return results
 
 

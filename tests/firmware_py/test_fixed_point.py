@@ -505,6 +505,10 @@ def test_gains_follow_float_params():
 @pytest.mark.slow
 @pytest.mark.parametrize("mass_kg", [0.1, 6.0])
 def test_thesis_flight_fixed_vs_float(mass_kg):
+    """The whole thesis flight, wind 0.1 N, the fixed-point controller against the float one.
+
+    sitl.sim builds the whole integer chain when the controller is asmc_fixed: integer reference
+    (FixedTrajectory) -> integer ASMC -> integer mixer; at 6 kg it must fly without saturating."""
     from sitl.sim import SimConfig, run
 
     wind = (0.1, 0.1, 0.1)
@@ -512,21 +516,10 @@ def test_thesis_flight_fixed_vs_float(mass_kg):
     rf = run(SimConfig(controller="asmc", mass_kg=mass_kg, wind_n=wind)).metrics
     rq = run(SimConfig(controller="asmc_fixed", mass_kg=mass_kg, wind_n=wind)).metrics
     assert rq["lifted_off"] and rf["lifted_off"]
+    assert not rq["saturated"]
     pf = max(rf["peak_error_m"].values())
     pq = max(rq["peak_error_m"].values())
     assert pq <= 0.03
     assert pq <= 1.5 * pf, (pq, pf)
     for ax in ("x", "y", "z"):
         assert rq["peak_error_m"][ax] <= 1.5 * rf["peak_error_m"][ax] + 1e-4
-
-
-@pytest.mark.slow
-def test_all_integer_chain_flight():
-    """Integer reference (FixedTrajectory) -> integer ASMC -> integer mixer, 6 kg, wind 0.1 N.
-
-    sitl.sim builds the whole integer chain when the controller is asmc_fixed."""
-    import sitl.sim as sim
-
-    rq = sim.run(sim.SimConfig(controller="asmc_fixed", mass_kg=6.0, wind_n=(0.1, 0.1, 0.1))).metrics
-    assert rq["lifted_off"] and not rq["saturated"]
-    assert max(rq["peak_error_m"].values()) <= 0.03
