@@ -29,9 +29,12 @@ run: $(STAMP)
 study: $(STAMP)
 	$(PY) -m sitl.study --out $(OUT)/study
 
+# The suite on two pytest-xdist workers (the machines have 2 cores; one worker alone leaves about
+# one core idle, since many tests wait on real time or on a lockstep partner). worksteal: a worker
+# that runs out takes queued tests from the other, so the long flights do not form a tail.
 test: $(STAMP)
 	$(PY) -m ruff check .
-	$(PY) -m pytest -q --durations=25
+	$(PY) -m pytest -q -n 2 --dist worksteal --durations=25
 
 # The quick subset (under a minute): everything not marked slow (no SITL processes, no whole flights)
 test-fast: $(STAMP)
