@@ -203,7 +203,7 @@ def _analyse_legs(rec: FlightRecord, source: str) -> Analysis:
             "mission_start_t_s": t_start,
             "mission_end_t_s": t_end,
             "duration_s": (t_end - t_start) if window else None,
-            "completed": lg.completed(rec, targets, t_end),
+            "completed": lg.completed(rec, targets, t_end, t_start),
             "waypoints": wps,
             "cross_track_error": lg.stats(xt),
             "tracking_error": {},

@@ -11,7 +11,11 @@ RTL_ALT, so RTL legs are left out of the cross-track statistics and a note says 
   acceptance radius (ArduCopter WPNAV_RADIUS in cm, PX4 NAV_ACC_RAD in m, converted by the
   profile), so "within radius" means what the autopilot means by reaching a waypoint;
 * completed: the final item was reached (MISSION_ITEM_REACHED), or it is a NAV_LAND / RTL that
-  became current and the vehicle disarmed afterwards (ArduCopter reports no reached event for it).
+  became current during the mission and the vehicle disarmed afterwards (ArduCopter reports no
+  reached event for it). "Became current": a MISSION_CURRENT named it, or the vehicle reported the
+  item just before it reached (ArduCopter then moves on to the next item). A short final descent
+  can carry a single MISSION_CURRENT naming the LAND, the one sent on the change: on a lossy link
+  that one message may be all there was, so it alone must not decide.
 """
 
 from __future__ import annotations
@@ -126,7 +130,10 @@ def waypoint_entries(
     return wps
 
 
-def completed(rec: FlightRecord, targets: list[Target], t_end: float | None) -> bool:
+def completed(rec: FlightRecord, targets: list[Target], t_end: float | None,
+              t_start: float | None = None) -> bool:
+    """Whether the mission completed (module docstring); `t_start`..`t_end` is the mission window
+    (armed in AUTO .. the disarm): a final LAND/RTL must have become current inside it."""
     if not targets:
         return False
     last = targets[-1]
@@ -134,8 +141,12 @@ def completed(rec: FlightRecord, targets: list[Target], t_end: float | None) -> 
         return True
     if last.command not in (MAV_CMD_NAV_LAND, MAV_CMD_NAV_RETURN_TO_LAUNCH) or t_end is None:
         return False
-    t_cur = next((t for t, s in rec.current if s == last.seq), None)
-    return t_cur is not None and t_cur <= t_end
+    lo = -math.inf if t_start is None else t_start
+    if any(lo <= t <= t_end for t, s in rec.current if s == last.seq):
+        return True
+    before = last.seq - 1  # the item ArduCopter leaves for the LAND / RTL when it reaches it
+    return (len(targets) > 1 and targets[-2].seq == before
+            and any(lo <= t <= t_end for t, s in rec.reached if s == before))
 
 
 def stats(xt: list[tuple[float, float, float]]) -> dict[str, Any]:
