@@ -21,7 +21,11 @@ from (target_system, target_component) addressed to us (or broadcast).
   re-requests); only the final ACK is the result. A final ACK other than ACCEPTED raises, naming
   the MAV_MISSION_RESULT. No final ACK after the last item raises `FinalAckMissing`: the vehicle
   may well have stored the mission (the ACK was lost), so callers download before they report a
-  failure (ground_station.clients.upload_and_verify).
+  failure (ground_station.clients.upload_and_verify). So does a refusal of the RE-SENT last item:
+  ArduPilot answers any item outside an upload with MISSION_ACK(MAV_MISSION_ERROR) (GCS_Common.cpp,
+  handle_mission_item: `!prot->receiving`), which is what the copy of the last item meets when
+  the vehicle took the plan and only its ACCEPTED was lost. It comes one round trip after the
+  re-send, instead of `retries` time-outs of silence.
 * Items are sent with seq = their position in the list given (their own `seq` is not used).
   For an ArduPilot-identity vehicle, home must be item 0 (see missionfile.with_home).
 * `on_retry(what, attempt)` is called before every re-send, so a progress display can say so.
@@ -189,7 +193,10 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
         _send(master, "mission_count", target_system=target_system, target_component=target_component,
               count=total, mission_type=mission_type)
 
+    last_resent = [False]  # the last item has been sent more than once
+
     def resend() -> None:
+        last_resent[0] = total > 0 and sent_seq == total - 1
         (last_sent[-1] if last_sent else send_count)()
 
     _drain(master)
@@ -209,6 +216,10 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
                   type=MAV_MISSION_OPERATION_CANCELLED, mission_type=mission_type)
             raise
         if m.get_type() == "MISSION_ACK":
+            if m.type != MAV_MISSION_ACCEPTED and last_resent[0]:
+                raise FinalAckMissing(
+                    f"{link.name}: {result_name(m.type)} to the re-sent last item {sent_seq} of {total} "
+                    "(a vehicle that has taken the plan refuses items outside an upload)")
             if m.type != MAV_MISSION_ACCEPTED:
                 last = "none" if sent_seq is None else str(sent_seq)
                 raise _final_ack_error(link, m, f"mission upload of {total} items (last item sent: {last})",

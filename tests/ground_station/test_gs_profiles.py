@@ -145,6 +145,28 @@ def _upload_to_booting(kind: str, tmp_path: Path, capsys, boot_s: float = 60.0):
         ap.close()
 
 
+def test_a_lost_final_ack_is_settled_by_a_download_not_reported_as_arducopters_refusal(
+    tmp_path: Path, capsys
+) -> None:
+    """The vehicle took the plan but its MISSION_ACK(ACCEPTED) was lost: the re-sent last item meets
+    ArduCopter's MISSION_ACK(MAV_MISSION_ERROR) for an item outside an upload. That is no refusal:
+    the upload downloads at once (one re-send, no 20 silent time-outs) and succeeds."""
+    port = free_udp_port()
+    ap = ScriptedAutopilot("arducopter", port)
+    ap.final_acks_to_drop = 1
+    try:
+        f = write_mission(tmp_path / "m.waypoints")
+        code, out, err = run(["upload", str(f), "--connect", f"udpin:127.0.0.1:{port}"], capsys)
+        assert code == 0, err
+        assert "final MISSION_ACK lost" in out + err and "MAV_MISSION_ERROR" in out + err
+        n = len(read_wpl(f))
+        assert len(ap.items) == n and ap.final_acks_to_drop == 0
+        assert ap.received.count("MISSION_ITEM_INT") == n + 1  # the last item re-sent once
+        assert ap.received.count("MISSION_REQUEST_INT") == n  # the verifying download
+    finally:
+        ap.close()
+
+
 def test_upload_to_a_booting_arducopter_waits_until_it_takes_the_mission(tmp_path: Path, capsys) -> None:
     """ArduCopter refuses MISSION_COUNT with NO_SPACE ("Only 0 items are supported") until its
     mission storage is up; the upload is re-tried with a note that quotes the vehicle."""

@@ -6,7 +6,9 @@ It answers what `../shared/reference/interop-notes.md` documents for ArduCopter 
 * HEARTBEAT from component 1 (ArduPilot: autopilot 3, ArduCopter mode numbers; PX4: autopilot 12,
   main/sub modes in custom_mode); AUTOPILOT_VERSION on REQUEST_MESSAGE 148 (project:
   flight_custom_version b"asmcpy\\0\\0"); HOME_POSITION on REQUEST_MESSAGE 242.
-* Mission upload: ArduCopter asks with the legacy MISSION_REQUEST and stores like ArduCopter:
+* Mission upload: an item outside an upload: ArduCopter MISSION_ACK(MAV_MISSION_ERROR), the
+  project's firmware its final ACK again for a copy of the last item (``_item_outside_upload``).
+  ArduCopter asks with the legacy MISSION_REQUEST and stores like ArduCopter:
   INT frames as their non-INT twins, altitude in cm, params it does not use as 0, item 0 replaced
   by its own home; a float MISSION_ITEM keeps only float32 lat/lon (the precision loss of issue 13).
   PX4 and the project ask with MISSION_REQUEST_INT and store what they get.
@@ -55,6 +57,7 @@ class ScriptedAutopilot:
         self.boot_s = boot_s  # ArduCopter: MISSION_COUNT refused (NO_SPACE) until then, as while booting
         self.ready_said = boot_s <= 0.0
         self.count_refusals = 0
+        self.final_acks_to_drop = 0  # tests: the next N final MISSION_ACK(ACCEPTED) are not sent
         self.armed_in: list[str] = []  # the mode of every accepted arm
         self.apm = kind in ("arducopter", "asmc")
         self.modes = (
@@ -309,6 +312,7 @@ class ScriptedAutopilot:
     def _item(self, m: Any, legacy: bool) -> None:
         up = self.upload
         if up is None:
+            self._item_outside_upload(m)
             return
         expected = len(up["items"])
         if m.seq != expected:
@@ -328,7 +332,20 @@ class ScriptedAutopilot:
                 z=round(self.home[2] * 100) / 100,
             )
         self.upload = None
+        if self.final_acks_to_drop > 0:  # as if lost on the way
+            self.final_acks_to_drop -= 1
+            return
         self.mav.mission_ack_send(255, 190, 0)
+
+    def _item_outside_upload(self, m: Any) -> None:
+        """ArduCopter answers an item outside an upload with MISSION_ACK(MAV_MISSION_ERROR)
+        (GCS_Common.cpp, handle_mission_item: `!prot->receiving`), also the copy of the last item
+        a ground station re-sends when the final ACK was lost; the project's firmware repeats its
+        final ACK for such a copy (firmware_py.modules.mission_upload). PX4: no answer here."""
+        if self.kind == "arducopter":
+            self.mav.mission_ack_send(255, 190, DIALECT.MAV_MISSION_ERROR)
+        elif self.kind == "asmc" and self.items and m.seq == len(self.items) - 1:
+            self.mav.mission_ack_send(255, 190, 0)
 
     def _on_mission_item_int(self, m: Any) -> None:
         self._item(m, legacy=False)
