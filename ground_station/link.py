@@ -4,7 +4,9 @@
   from a thread, so the vehicle's GCS failsafe stays quiet and udpout/tcp peers learn our address.
 * `Vehicle.identify()` asks for AUTOPILOT_VERSION (REQUEST_MESSAGE 148, re-sent every 0.25 s for
   at most 2 s) and picks the autopilot profile (ground_station.profiles) from it and the
-  HEARTBEAT; a vehicle that never answers is profiled from its HEARTBEAT alone.
+  HEARTBEAT; a vehicle that never answers is profiled from its HEARTBEAT alone. An answer to the
+  first request is the connection's first round-trip sample, so the mission transaction that
+  follows starts with a measured time-out instead of the unmeasured 250 ms.
 * `Vehicle.command()` sends COMMAND_LONG with `confirmation` incremented on each re-send, until a
   final COMMAND_ACK. The time-out adapts to the measured round trip (the connection's
   firmware_py.lib.rtt.RoundTrip: replies to first transmissions only), between 0.2 s and the spec's
@@ -274,9 +276,14 @@ class Vehicle:
             self.profile = self.forced_profile
             return self.profile
         t_end = time.monotonic() + IDENTIFY_BUDGET_S
+        first = True
         while self.autopilot_version is None and time.monotonic() < t_end:
+            t_sent = time.monotonic()
             self.request(MAV_CMD_REQUEST_MESSAGE, [MSG_ID_AUTOPILOT_VERSION])
-            self.wait(["AUTOPILOT_VERSION"], lambda m: True, min(0.25, t_end - time.monotonic()))
+            m = self.wait(["AUTOPILOT_VERSION"], lambda m: True, min(0.25, t_end - time.monotonic()))
+            if m is not None and first:  # Karn: only the answer to a first request times the link
+                round_trip(self.master).sample(time.monotonic() - t_sent)
+            first = False
         hb = self.heartbeat
         try:
             self.profile = pf.detect(hb.autopilot, hb.type, self.autopilot_version)

@@ -62,7 +62,7 @@ _RESULT_NAMES = {
 Progress = Callable[[int, int], None]
 OnRetry = Callable[[str, int], None]
 ITEM_TIMEOUT_S = 0.25
-MIN_TIMEOUT_S = 0.06
+MIN_TIMEOUT_S = 0.02
 MISSION_RETRIES = 20
 
 

@@ -167,6 +167,26 @@ def test_a_lost_final_ack_is_settled_by_a_download_not_reported_as_arducopters_r
         ap.close()
 
 
+def test_identify_times_the_link_so_the_upload_starts_with_a_measured_time_out() -> None:
+    from ground_station.link import Vehicle
+    from ground_station.mission_client import ITEM_TIMEOUT_S, MIN_TIMEOUT_S, round_trip
+    from ground_station.output import Out
+
+    port = free_udp_port()
+    ap = ScriptedAutopilot("arducopter", port)
+    v = Vehicle(f"udpin:127.0.0.1:{port}", baud=115200, timeout_s=5.0, out=Out(json=False, quiet=True))
+    try:
+        v.wait_vehicle()
+        assert round_trip(v.master).samples == 0
+        v.identify()
+        rt = round_trip(v.master)
+        assert v.autopilot_version is not None and rt.samples == 1
+        assert rt.timeout_s(ITEM_TIMEOUT_S, MIN_TIMEOUT_S) < ITEM_TIMEOUT_S  # not the unmeasured 250 ms
+    finally:
+        v.close()
+        ap.close()
+
+
 def test_upload_to_a_booting_arducopter_waits_until_it_takes_the_mission(tmp_path: Path, capsys) -> None:
     """ArduCopter refuses MISSION_COUNT with NO_SPACE ("Only 0 items are supported") until its
     mission storage is up; the upload is re-tried with a note that quotes the vehicle."""
