@@ -4,11 +4,15 @@ through a 30 %-each-way lossy link (tests/gs_lossy_link.py)."""
 
 from __future__ import annotations
 
+import io
 import json
 import math
 import socket
 import statistics
+import sys
+import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -318,43 +322,69 @@ def test_unknown_autopilot_profile_is_one_line(capsys) -> None:
 
 
 # --------------------------------------------------------------------------- lossy link
-@pytest.mark.slow
-def test_fly_through_30_percent_loss_each_way(tmp_path: Path, capsys) -> None:
-    """Floor (issue 9): fly completes >= 9 of 10 at 30 % drop both ways; 20-item upload median <= 5 s."""
+class _PerThreadStderr:
+    """sys.stderr that keeps each thread's writes apart (the lossy trials run two at a time)."""
+
+    def __init__(self) -> None:
+        self._local = threading.local()
+
+    def begin(self) -> None:
+        self._local.buf = io.StringIO()
+
+    def text(self) -> str:
+        return self._local.buf.getvalue()
+
+    def write(self, text: str) -> int:
+        buf = getattr(self._local, "buf", None)
+        return buf.write(text) if buf is not None else len(text)
+
+    def flush(self) -> None:
+        pass
+
+
+def _lossy_trial(trial: int, tmp_path: Path, err: _PerThreadStderr) -> tuple[float, bool, str]:
+    """One trial of the lossy floor: the 20-item upload's wall time (inf if it failed), whether
+    `fly` completed, and the ground station's last error line of the trial."""
     gcs_port = free_udp_port()
-    done = 0
-    upload_s = []
-    for trial in range(10):
-        link = LossyLink(gcs_port, 0.3, seed=trial)
-        ap = ScriptedAutopilot("arducopter", link.vehicle_port)
-        try:
-            conn = f"udpin:127.0.0.1:{gcs_port}"
-            f20 = write_mission(tmp_path / f"u{trial}.waypoints", waypoints=17)
-            t0 = time.monotonic()
-            code, _o, err = run(["upload", str(f20), "--connect", conn, "-q"], capsys)
-            upload_s.append(time.monotonic() - t0 if code == 0 else math.inf)
-            f = write_mission(tmp_path / f"m{trial}.waypoints")
-            code, _o, err = run(
-                [
-                    "fly",
-                    str(f),
-                    "--connect",
-                    conn,
-                    "--log",
-                    str(tmp_path / f"f{trial}.tlog"),
-                    "-q",
-                    "--link-lost-s",
-                    "8",
-                ],
-                capsys,
-            )
-            done += code == 0
-        finally:
-            ap.close()
-            link.close()
+    link = LossyLink(gcs_port, 0.3, seed=trial)
+    ap = ScriptedAutopilot("arducopter", link.vehicle_port, speed_m_s=LOSSY_SPEED_M_S)
+    err.begin()
+    try:
+        conn = f"udpin:127.0.0.1:{gcs_port}"
+        f20 = write_mission(tmp_path / f"u{trial}.waypoints", waypoints=17)
+        t0 = time.monotonic()
+        code = cli.main(["upload", str(f20), "--connect", conn, "-q"])
+        upload_s = time.monotonic() - t0 if code == 0 else math.inf
+        f = write_mission(tmp_path / f"m{trial}.waypoints")
+        code = cli.main(["fly", str(f), "--connect", conn, "--log", str(tmp_path / f"f{trial}.tlog"), "-q",
+                         "--link-lost-s", "8"])
+        return upload_s, code == 0, (err.text().strip().splitlines() or [""])[-1]
+    finally:
+        ap.close()
+        link.close()
+
+
+#: The scripted vehicle's speed in the lossy trials: a takeoff, two waypoints and a landing in
+#: about 2 s of flight. (It was 12 m/s; at 40 m/s the final descent is 0.25 s long, and a flight
+#: was lost when its one MISSION_CURRENT naming the LAND was: legs.completed no longer relies on it.)
+LOSSY_SPEED_M_S = 40.0
+
+
+@pytest.mark.slow
+def test_fly_through_30_percent_loss_each_way(tmp_path: Path, monkeypatch) -> None:
+    """Floor (issue 9): fly completes >= 9 of 10 at 30 % drop both ways; 20-item upload median <= 5 s.
+    Each trial has its own port, lossy link (seed = trial) and scripted ArduCopter; two trials run
+    at a time (threads), so every upload is timed while another trial loads the same process."""
+    err = _PerThreadStderr()
+    monkeypatch.setattr(sys, "stderr", err)
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        results = list(pool.map(lambda k: _lossy_trial(k, tmp_path, err), range(10)))
+    upload_s = [r[0] for r in results]
+    done = sum(r[1] for r in results)
+    failed = [(k, r[2]) for k, r in enumerate(results) if not r[1]]
     print(
         f"lossy 30 %: fly {done}/10, 20-item upload median {statistics.median(upload_s):.2f} s, "
-        f"max {max(upload_s):.2f} s"
+        f"max {max(upload_s):.2f} s; failed flights (trial, last line): {failed}", file=sys.__stdout__
     )
-    assert done >= 9
-    assert statistics.median(upload_s) <= 5.0
+    assert done >= 9, failed
+    assert statistics.median(upload_s) <= 5.0, upload_s
