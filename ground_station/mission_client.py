@@ -132,6 +132,7 @@ class _Link:
         self.rtt = round_trip(master)
         self.name = _endpoint(master)
         self.resends = 0
+        self.attempt = 0
 
     def _ours(self, m: Any) -> bool:
         if m.get_srcSystem() != self.ts or (self.tc != 0 and m.get_srcComponent() != self.tc):
@@ -145,10 +146,19 @@ class _Link:
     def wait(self, types: Sequence[str], accept: Callable[[Any], bool], resend: Callable[[], None],
              expected: str) -> Any:
         """Return the first message of `types` from the target that `accept`s; re-send on time-out.
-        The first transmission has just been made by the caller."""
-        t_sent = time.monotonic()
-        for attempt in range(self.retries + 1):
-            deadline = t_sent + self.rtt.timeout_s(self.timeout_s, MIN_TIMEOUT_S)
+        The first transmission has just been made by the caller. `self.attempt` is the number of
+        re-sends made so far in this wait (for `accept`). Gives up after `retries` re-sends AND
+        `retries` * `timeout_s` of silence: adaptive time-outs of a fast link would otherwise
+        spend the re-sends in well under a second (20 x 20 ms), less than a vehicle's own
+        re-request interval (ArduPilot: 1 s); once they are spent, re-sends go at `timeout_s`."""
+        t_first = t_sent = time.monotonic()
+        silence_s = self.retries * self.timeout_s
+        attempt = 0
+        while True:
+            self.attempt = attempt
+            patient = attempt >= self.retries
+            timeout = self.timeout_s if patient else self.rtt.timeout_s(self.timeout_s, MIN_TIMEOUT_S)
+            deadline = t_sent + timeout
             while True:
                 left = deadline - time.monotonic()
                 if left <= 0:
@@ -158,14 +168,17 @@ class _Link:
                     if attempt == 0:
                         self.rtt.sample(time.monotonic() - t_sent)
                     return m
-            if attempt < self.retries:
-                self.resends += 1
-                if self.on_retry is not None:
-                    self.on_retry(expected, attempt + 1)
-                resend()
-                t_sent = time.monotonic()
+            if patient and time.monotonic() - t_first >= silence_s:
+                break
+            self.resends += 1
+            if self.on_retry is not None:
+                self.on_retry(expected, attempt + 1)
+            resend()
+            t_sent = time.monotonic()
+            attempt += 1
         raise MissionProtocolError(
-            f"{self.name}: no {expected} from {self.ts}/{self.tc} after {self.retries + 1} attempts "
+            f"{self.name}: no {expected} from {self.ts}/{self.tc} after {attempt + 1} attempts in "
+            f"{time.monotonic() - t_first:.1f} s "
             f"(time-out {self.rtt.timeout_s(self.timeout_s, MIN_TIMEOUT_S):.2f} s)")
 
 
@@ -202,12 +215,14 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
     _drain(master)
     send_count()
     sent_seq: int | None = None  # last item sent
+    asked = 0  # the highest item the vehicle has asked for: it holds every item before it
     done = 0
     while True:
         try:
             m = link.wait(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
-                          lambda m, sent=sent_seq: _upload_reply(m, total, sent), resend,
-                          _upload_expected(total, sent_seq))
+                          lambda m, sent=sent_seq, lo=asked: _upload_reply(m, total, sent, lo,
+                                                                           link.attempt > 0),
+                          resend, _upload_expected(total, sent_seq))
         except MissionProtocolError as exc:
             if total > 0 and sent_seq == total - 1:
                 raise FinalAckMissing(str(exc)) from None
@@ -220,14 +235,19 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
                 raise FinalAckMissing(
                     f"{link.name}: {result_name(m.type)} to the re-sent last item {sent_seq} of {total} "
                     "(a vehicle that has taken the plan refuses items outside an upload)")
-            if m.type != MAV_MISSION_ACCEPTED:
+            if m.type not in (MAV_MISSION_ACCEPTED, MAV_MISSION_INVALID_SEQUENCE):
                 last = "none" if sent_seq is None else str(sent_seq)
                 raise _final_ack_error(link, m, f"mission upload of {total} items (last item sent: {last})",
                                        sent_seq is None)
-            if progress is not None:
-                progress(total, total)
-            return int(getattr(m, "opaque_id", 0) or 0)
-        seq = int(m.seq)
+            if m.type == MAV_MISSION_ACCEPTED:
+                if progress is not None:
+                    progress(total, total)
+                return int(getattr(m, "opaque_id", 0) or 0)
+        if m.get_type() == "MISSION_ACK":  # INVALID_SEQUENCE to a re-sent item: it has it (_upload_reply)
+            seq = int(sent_seq) + 1
+        else:
+            seq = int(m.seq)
+            asked = max(asked, seq)
         if not 0 <= seq < total:
             raise MissionProtocolError(f"{link.name}: vehicle requested item {seq} of a {total}-item plan")
         if seq > done:
@@ -255,17 +275,26 @@ def _upload_expected(total: int, sent_seq: int | None) -> str:
     return f"MISSION_REQUEST_INT for item {sent_seq + 1} of {total}"
 
 
-def _upload_reply(m: Any, total: int, sent_seq: int | None) -> bool:
+def _upload_reply(m: Any, total: int, sent_seq: int | None, asked: int = 0, resent: bool = False) -> bool:
     """Whether `m` answers the upload: INVALID_SEQUENCE is not final, and ACCEPTED can only follow
     the last item (or a count of 0); an earlier ACCEPTED is a stale ACK of a previous upload. A
-    request is ours only for item 0 (before any item was sent) or for the item sent or the next
-    one: anything else is a stale request of an abandoned upload (MISSION_ITEM_INT carries no
-    upload id, so answering it could mix two plans)."""
+    request is ours only for item 0 (before any item was sent) or for an item from `asked` (the
+    highest the vehicle asked for) to the one after the item sent: anything else is a stale
+    request of an abandoned upload (MISSION_ITEM_INT carries no upload id, so answering it could
+    mix two plans).
+
+    INVALID_SEQUENCE answering a RE-SENT item (`resent`, not the last) is taken as the vehicle's
+    request for the next one: ArduPilot answers a copy of an item it already holds with that
+    ACK and nothing else, and re-requests the next item only 1 s after its lost request
+    (MissionItemProtocol.cpp, `handle_mission_item`, `update`: wp_recv_timeout_ms 1000). The
+    vehicle asked for the item sent, so it holds every item before it; refusing that item as out
+    of sequence means it holds it too. If a late ACK misleads this, the vehicle's own re-request
+    (inside the accepted window from `asked`) brings the upload back."""
     if m.get_type() != "MISSION_ACK":
         seq = int(m.seq)
-        return seq == 0 if sent_seq is None else sent_seq <= seq <= sent_seq + 1
+        return seq == 0 if sent_seq is None else asked <= seq <= sent_seq + 1
     if m.type == MAV_MISSION_INVALID_SEQUENCE:
-        return False
+        return resent and sent_seq is not None and sent_seq < total - 1
     return m.type != MAV_MISSION_ACCEPTED or total == 0 or sent_seq == total - 1
 
 

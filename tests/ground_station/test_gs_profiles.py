@@ -171,6 +171,26 @@ def test_a_lost_final_ack_is_settled_by_a_download_not_reported_as_arducopters_r
         ap.close()
 
 
+def test_a_lost_request_costs_one_round_trip_not_arducopters_one_second_re_request(
+    tmp_path: Path, capsys
+) -> None:
+    """ArduCopter's request for item 3 is lost: the re-sent item 2 meets INVALID_SEQUENCE and
+    nothing else (ArduCopter re-requests only 1 s later). The upload takes that ACK as the request
+    for item 3 and goes on at once: the double's 1-s timer never fires."""
+    port = free_udp_port()
+    ap = ScriptedAutopilot("arducopter", port)
+    ap.requests_to_drop = {3}
+    try:
+        f = write_mission(tmp_path / "m.waypoints", waypoints=4)
+        code, _out, err = run(["upload", str(f), "--connect", f"udpin:127.0.0.1:{port}", "-q"], capsys)
+        assert code == 0, err
+        assert not ap.requests_to_drop and ap.timer_rerequests == 0
+        assert len(ap.items) == len(read_wpl(f))
+        assert [it["x"] for it in ap.items[2:]] == [round(it.x * 1e7) for it in read_wpl(f)[2:]]
+    finally:
+        ap.close()
+
+
 def test_identify_times_the_link_so_the_upload_starts_with_a_measured_time_out() -> None:
     from ground_station.link import Vehicle
     from ground_station.mission_client import ITEM_TIMEOUT_S, MIN_TIMEOUT_S, round_trip

@@ -6,7 +6,11 @@ It answers what `../shared/reference/interop-notes.md` documents for ArduCopter 
 * HEARTBEAT from component 1 (ArduPilot: autopilot 3, ArduCopter mode numbers; PX4: autopilot 12,
   main/sub modes in custom_mode); AUTOPILOT_VERSION on REQUEST_MESSAGE 148 (project:
   flight_custom_version b"asmcpy\\0\\0"); HOME_POSITION on REQUEST_MESSAGE 242.
-* Mission upload: an item outside an upload: ArduCopter MISSION_ACK(MAV_MISSION_ERROR), the
+* Mission upload, lost messages as ArduCopter (MissionItemProtocol.cpp): an out-of-sequence or
+  duplicate item gets MISSION_ACK(INVALID_SEQUENCE) and nothing else; the expected item is
+  re-requested 1 s after the last request; 8 s without an item cancel the upload
+  (OPERATION_CANCELLED). PX4 and the project re-request at once.
+  An item outside an upload: ArduCopter MISSION_ACK(MAV_MISSION_ERROR), the
   project's firmware its final ACK again for a copy of the last item (``_item_outside_upload``).
   ArduCopter asks with the legacy MISSION_REQUEST and stores like ArduCopter:
   INT frames as their non-INT twins, altitude in cm, params it does not use as 0, item 0 replaced
@@ -38,6 +42,8 @@ import mavlink_defs
 
 DIALECT = mavlink_defs.load_dialect()
 R_EARTH_M = 6_371_000.0
+AP_REREQUEST_S = 1.0  # MissionItemProtocol::update(): wp_recv_timeout_ms = 1000
+AP_UPLOAD_TIMEOUT_S = 8.0  # MissionItemProtocol: upload_timeout_ms = 8000
 PARAMS = {
     "arducopter": {"WPNAV_RADIUS": 200.0, "WPNAV_SPEED": 1000.0, "LAND_SPEED": 50.0, "RTL_ALT": 1500.0},
     "px4": {"NAV_ACC_RAD": 2.0, "MPC_XY_CRUISE": 5.0, "MPC_LAND_SPEED": 0.7, "RTL_RETURN_ALT": 30.0},
@@ -58,6 +64,8 @@ class ScriptedAutopilot:
         self.ready_said = boot_s <= 0.0
         self.count_refusals = 0
         self.final_acks_to_drop = 0  # tests: the next N final MISSION_ACK(ACCEPTED) are not sent
+        self.requests_to_drop: set[int] = set()  # tests: the first request for these items is not sent
+        self.timer_rerequests = 0  # requests sent by the 1-s timer (ArduCopter)
         self.armed_in: list[str] = []  # the mode of every accepted arm
         self.apm = kind in ("arducopter", "asmc")
         self.modes = (
@@ -129,6 +137,7 @@ class ScriptedAutopilot:
             # a starved thread (the ground station under test shares the GIL) slows the flight
             # down instead of jumping it past a waypoint between two telemetry samples
             self._fly(min(now - last, 0.05))
+            self._upload_timers(now)
             last = now
             if now >= next_hb:
                 next_hb = now + 0.2
@@ -267,10 +276,28 @@ class ScriptedAutopilot:
             self.items = []
             self.mav.mission_ack_send(255, 190, 0)
             return
-        self.upload = {"count": m.count, "items": {}}
+        self.upload = {"count": m.count, "items": {}, "item_s": time.monotonic()}
         self._request(0)
 
+    def _upload_timers(self, now: float) -> None:
+        """ArduCopter's MissionItemProtocol::update(): the expected item is re-requested 1 s after
+        the last request, and the upload is cancelled 8 s after the last item taken."""
+        up = self.upload
+        if up is None or self.kind != "arducopter":
+            return
+        if now - up["item_s"] > AP_UPLOAD_TIMEOUT_S:
+            self.upload = None
+            self.mav.mission_ack_send(255, 190, DIALECT.MAV_MISSION_OPERATION_CANCELLED)
+        elif now - up["request_s"] > AP_REREQUEST_S:
+            self.timer_rerequests += 1
+            self._request(len(up["items"]))
+
     def _request(self, seq: int) -> None:
+        if self.upload is not None:
+            self.upload["request_s"] = time.monotonic()
+        if seq in self.requests_to_drop:  # as if lost on the way (once)
+            self.requests_to_drop.discard(seq)
+            return
         if self.kind == "arducopter":
             self.mav.mission_request_send(255, 190, seq)
         else:
@@ -315,11 +342,13 @@ class ScriptedAutopilot:
             self._item_outside_upload(m)
             return
         expected = len(up["items"])
-        if m.seq != expected:
+        if m.seq != expected:  # ArduCopter: INVALID_SEQUENCE only (its timer re-requests)
             self.mav.mission_ack_send(255, 190, 13)
-            self._request(expected)
+            if self.kind != "arducopter":
+                self._request(expected)
             return
         up["items"][m.seq] = self._store(m, legacy)
+        up["item_s"] = time.monotonic()
         if len(up["items"]) < up["count"]:
             self._request(m.seq + 1)
             return
