@@ -14,11 +14,13 @@ from (target_system, target_component) addressed to us (or broadcast).
 * Time-outs adapt to the measured round trip (`RoundTrip`: Jacobson/Karels, Karn's rule: only
   replies to a first transmission are timed): time-out = srtt + 4 rttvar, at least
   `MIN_TIMEOUT_S`, at most `timeout_s` (the spec's 250 ms for mission items). One estimate per
-  connection, shared by every transaction on it. On a time-out the last message is re-sent, at
-  most `retries` times (20 by default: about 5 s of silence on a dead link, and a 30 % lossy link
-  in both directions still finishes), then `MissionProtocolError` is raised.
-* MISSION_ACK(INVALID_SEQUENCE) is not final (ArduPilot sends it for a duplicate and then
-  re-requests); only the final ACK is the result. A final ACK other than ACCEPTED raises, naming
+  connection, shared by every transaction on it. On a time-out the last message is re-sent;
+  after `retries` re-sends (20 by default) AND `retries` x `timeout_s` (5 s) of silence,
+  `MissionProtocolError` is raised (past the re-sends, at `timeout_s`): 20 adaptive 20-ms
+  time-outs alone would be 0.4 s, shorter than ArduPilot's 1-s re-request of a lost request.
+* MISSION_ACK(INVALID_SEQUENCE) is not final (ArduPilot sends it for a duplicate and re-requests
+  only 1 s after its lost request; answering a re-sent item it is taken as the request for the
+  next one, `_upload_reply`); only the final ACK is the result. A final ACK other than ACCEPTED raises, naming
   the MAV_MISSION_RESULT. No final ACK after the last item raises `FinalAckMissing`: the vehicle
   may well have stored the mission (the ACK was lost), so callers download before they report a
   failure (ground_station.clients.upload_and_verify). So does a refusal of the RE-SENT last item:
