@@ -689,3 +689,74 @@ def test_fixed_point_time_since_lift_off_does_not_wrap_in_a_long_flight():
     assert seen[5:] == [1 << 30] * 3
     ctl._liftoff_us, ctl._flown_long = 123, False
     assert flown_us(ctl, 123 + 50_000) == 50_000
+
+
+def _lean_up_after_liftoff(name: str, ax_m_s2: float):
+    """A 0.5 kg lift-off whose accelerometer shows ``ax_m_s2`` north; the controller and its
+    lift-off time [s]."""
+    ctl = make_controller(name, 0.5)
+    _lifted_off(ctl, up_step=50, steps=100, ax_m_s2=ax_m_s2)
+    assert ctl.airborne and ctl.takeoff_clearance
+    t0 = ctl.liftoff_time_s if name == "asmc" else ctl._liftoff_us * 1e-6
+    return ctl, t0
+
+
+def _takeoff_ref(ctl, t_s: float) -> tuple[float, float, float]:
+    """(altitude, climb rate, climb acceleration) of the take-off reference at ``t_s`` (reference on
+    the ground), float or fixed point."""
+    from firmware_py.lib.control.asmc import takeoff_reference
+    from firmware_py.lib.control.asmc_fixed import takeoff_reference_q
+
+    if ctl.name == "asmc":
+        r = takeoff_reference(PositionReference(pos_ned_m=(0.0, 0.0, 0.0)), ctl, t_s)
+        return -r.pos_ned_m[2], -r.vel_ned_m_s[2], -r.acc_ned_m_s2[2]
+    p, v, a = takeoff_reference_q(ctl, (0, 0, 0), (0, 0, 0), (0, 0, 0), int(round(t_s * 1e6)))
+    return -p[2] / 65536.0, -v[2] / 65536.0, -a[2] / 65536.0
+
+
+@pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
+def test_lean_scaled_clearance_is_climbed_along_a_minimum_jerk_with_its_feed_forward(name):
+    """The take-off reference: ground + h0 at once, the lean-scaled rest of the clearance along a
+    minimum-jerk climb of clearance_climb_s, its climb rate and acceleration fed forward; a lift-off
+    that needs no lean keeps the reference held at h0 (no feed-forward)."""
+    p = default_asmc_params(0.5)
+    h0, c, t_c, g = p.ground_clearance_m, p.clearance_per_lean_m, p.clearance_climb_s, p.pos.g_m_s2
+    assert t_c > 0.0
+    ctl, t0 = _lean_up_after_liftoff(name, 0.3 * g)
+    extra = 0.3 * c
+    alt, vz, az = _takeoff_ref(ctl, t0)  # the lift-off step itself: at h0, at rest
+    assert (alt, vz, az) == pytest.approx((h0, 0.0, 0.0), abs=2e-5)
+    alt, vz, az = _takeoff_ref(ctl, t0 + 0.25 * t_c)  # s = 0.1035, ds = 1.0547, d2s = 5.625
+    assert alt == pytest.approx(h0 + 0.103515625 * extra, abs=3e-5)
+    assert vz == pytest.approx(1.0546875 * extra / t_c, rel=2e-3)
+    assert az == pytest.approx(5.625 * extra / t_c ** 2, rel=2e-3)
+    alt, vz, az = _takeoff_ref(ctl, t0 + 0.5 * t_c)  # half-way, fastest, no acceleration
+    assert (alt, vz, az) == pytest.approx((h0 + 0.5 * extra, 1.875 * extra / t_c, 0.0), abs=3e-4)
+    assert _takeoff_ref(ctl, t0 + 2.0 * t_c) == pytest.approx((h0 + extra, 0.0, 0.0), abs=3e-5)
+    still, t1 = _lean_up_after_liftoff(name, 0.0)
+    assert _takeoff_ref(still, t1 + 0.5 * t_c) == pytest.approx((h0, 0.0, 0.0), abs=2e-5)
+
+
+def _rp_reaching_gain(ctl, t_s: float) -> float:
+    from firmware_py.lib.control.asmc import lean_boosted_att
+    from firmware_py.lib.control.asmc_fixed import lean_boosted_att_q
+
+    if ctl.name == "asmc":
+        return lean_boosted_att(ctl, t_s).rp.ks_1_s
+    return lean_boosted_att_q(ctl, int(round(t_s * 1e6))).rp.ks / 2.0 ** 24
+
+
+@pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
+def test_roll_pitch_reaching_gain_grows_with_the_lift_off_lean_inside_its_window(name):
+    """ks_rp x (1 + min(1, tan(lean) / lean_boost_tan)) for lean_boost_window_s after lift-off, the
+    lean that of the take-off clearance; the tuned ks before and after the window and without a lean."""
+    p = default_asmc_params(0.5)
+    ks, tan_ref, win, g = p.att.rp.ks_1_s, p.lean_boost_tan, p.lean_boost_window_s, p.pos.g_m_s2
+    assert tan_ref > 0.0 and win > 0.0
+    hard, t0 = _lean_up_after_liftoff(name, 0.3 * g)  # tan 0.3: doubled
+    assert _rp_reaching_gain(hard, t0 + 0.5 * win) == pytest.approx(2.0 * ks, rel=1e-3)
+    assert _rp_reaching_gain(hard, t0 + 1.01 * win) == pytest.approx(ks, rel=1e-6)
+    half, t1 = _lean_up_after_liftoff(name, 0.5 * tan_ref * g)
+    assert _rp_reaching_gain(half, t1 + 0.5 * win) == pytest.approx(1.5 * ks, rel=2e-3)
+    still, t2 = _lean_up_after_liftoff(name, 0.0)
+    assert _rp_reaching_gain(still, t2 + 0.5 * win) == pytest.approx(ks, rel=1e-6)

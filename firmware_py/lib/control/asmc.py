@@ -558,6 +558,16 @@ class AsmcParams:
     # acceleration a_xy + T b_z,xy / m_hat) and the clearance lowered to it if smaller: one
     # accelerometer sample carries the rotor vibration (docs/control.md, the same section)
     clearance_window_s: float = 0.05
+    # the lean-up at lift-off (docs/control.md, "The lean-up at lift-off"): the lean-scaled part
+    # of the clearance (above ground_clearance_m) is climbed along a minimum-jerk profile of this
+    # duration, its vertical velocity and acceleration fed forward (0: held there at once, as before)
+    clearance_climb_s: float = 0.3
+    # ... and for lean_boost_window_s after lift-off the roll/pitch reaching gain ks is multiplied
+    # by 1 + min(1, tan(lean) / lean_boost_tan), tan(lean) that of the clearance (its lean-scaled
+    # part / clearance_per_lean_m): the setpoint step of a hard lean-up is followed faster, a
+    # lift-off that needs no lean (a weak rotor's) keeps the gain. 0: off
+    lean_boost_tan: float = 0.1
+    lean_boost_window_s: float = 0.3
     motor_tau_s: float = 0.02  # rotor lag model used to estimate the thrust actually produced
     inertia_from_mass: bool = True  # prior J_hat = J_design * m_hat / m_design at lift-off
     # rate feed-forward of the setpoint's feedback part (setpoint minus the reference's attitude):
@@ -684,6 +694,45 @@ def reference_held_at(ref: PositionReference, alt_m: float) -> PositionReference
                              yaw_rad=ref.yaw_rad, yaw_rate_rad_s=ref.yaw_rate_rad_s, xy_free=ref.xy_free)
 
 
+def min_jerk_unit(tau: float) -> tuple[float, float, float]:
+    """The minimum-jerk step 0 -> 1 at ``tau`` in [0, 1] (clipped): s, ds/dtau, d2s/dtau2."""
+    tau = clamp(tau, 0.0, 1.0)
+    u = 1.0 - tau
+    return (tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau), 30.0 * tau * tau * u * u,
+            60.0 * tau * u * (1.0 - 2.0 * tau))
+
+
+def takeoff_reference(ref: PositionReference, ctl: AsmcController, t_s: float) -> PositionReference:
+    """``ref`` held at the take-off clearance: ``ground + h0`` at once, the lean-scaled rest
+    ``clearance - h0`` along :func:`min_jerk_unit` over ``clearance_climb_s`` from the lift-off,
+    its vertical velocity and acceleration fed forward (NED: up is negative)."""
+    p = ctl.p
+    h0 = ctl.ground_alt_m + p.ground_clearance_m
+    extra = ctl.clearance_m - p.ground_clearance_m
+    t_c = p.clearance_climb_s
+    if t_c <= 0.0 or extra <= 0.0:
+        return reference_held_at(ref, ctl.ground_alt_m + ctl.clearance_m)
+    s, sd, sdd = min_jerk_unit((t_s - (ctl.liftoff_time_s or 0.0)) / t_c)
+    vz, az = -extra * sd / t_c, -extra * sdd / (t_c * t_c)
+    return PositionReference(pos_ned_m=(ref.pos_ned_m[0], ref.pos_ned_m[1], -(h0 + extra * s)),
+                             vel_ned_m_s=(ref.vel_ned_m_s[0], ref.vel_ned_m_s[1], vz),
+                             acc_ned_m_s2=(ref.acc_ned_m_s2[0], ref.acc_ned_m_s2[1], az),
+                             yaw_rad=ref.yaw_rad, yaw_rate_rad_s=ref.yaw_rate_rad_s, xy_free=ref.xy_free)
+
+
+def lean_boosted_att(ctl: AsmcController, t_s: float) -> AttitudeParams:
+    """The attitude law's parameters this inner step: within ``lean_boost_window_s`` of the
+    lift-off the roll/pitch ks times ``1 + min(1, tan(lean) / lean_boost_tan)``, the lean that of
+    the take-off clearance; otherwise (and with the boost off) ``ctl.p.att`` itself."""
+    p = ctl.p
+    if (p.lean_boost_tan <= 0.0 or p.clearance_per_lean_m <= 0.0 or ctl.liftoff_time_s is None
+            or t_s - ctl.liftoff_time_s >= p.lean_boost_window_s):
+        return p.att
+    tan_lean = (ctl.clearance_m - p.ground_clearance_m) / p.clearance_per_lean_m
+    f = 1.0 + clamp(tan_lean / p.lean_boost_tan, 0.0, 1.0)
+    return replace(p.att, rp=replace(p.att.rp, ks_1_s=p.att.rp.ks_1_s * f))
+
+
 def xy_free_reference(ref: PositionReference, state: VehicleState) -> PositionReference:
     """ALT_HOLD (``ref.xy_free``): the horizontal position the position loop feeds back (``state``,
     its own filtered state) is the reference, so the horizontal position error is zero."""
@@ -791,8 +840,7 @@ class AsmcController:
         self.tobs = TransObsState()
         self.aobs = AttObsState()
         self._lo_a = 0.0  # robust lift-off: filtered climb acceleration, climb rate, thrust
-        self._lo_v = 0.0
-        self._lo_t = 0.0
+        self._lo_v, self._lo_t = 0.0, 0.0
         self._lo_s = 0.0  # time both conditions have held
         self._lo_ms_a = 0.0  # mean squares of the filtered signals on the ground (noise level)
         self._lo_ms_v = 0.0
@@ -877,7 +925,7 @@ class AsmcController:
         self.takeoff_clearance = (self.takeoff_clearance
                                   and -ref.pos_ned_m[2] < self.ground_alt_m + self.clearance_m)
         if self.takeoff_clearance:
-            ref = reference_held_at(ref, self.ground_alt_m + self.clearance_m)
+            ref = takeoff_reference(ref, self, state.time_s)
         o = self.p.obs
         if o.enabled:
             frozen = self.hold_adaptation or self.sat.thrust_upper or self.sat.thrust_lower
@@ -1036,7 +1084,8 @@ class AsmcController:
             self.att_state = at._replace(roll=at.roll._replace(d_hat=dh[0]),
                                          pitch=at.pitch._replace(d_hat=dh[1]),
                                          yaw=at.yaw._replace(d_hat=dh[2]), inertia_scale=k)
-        self.att_state, (u2, u3, u4) = attitude_step(self.att_state, state, sp_i, self.p.att, dt_s,
+        pa = lean_boosted_att(self, state.time_s)
+        self.att_state, (u2, u3, u4) = attitude_step(self.att_state, state, sp_i, pa, dt_s,
                                                      adapt=not self.hold_adaptation, sat_flags=self.sat)
         if o.enabled:
             b = lp_gain(dt_s, self.p.motor_tau_s)

@@ -129,6 +129,16 @@ class AsmcParamsQ:
     obs: ob.ObserverParamsQ  # observers, in-flight learning, robust lift-off (asmc_fixed_obs)
     ff_split: bool = False  # ff_feedback_tau_s > 0: the feed-forward in two parts (ff_attitudes_q)
     xy_state_start_us: int = 0  # the position loop's state from this long after lift-off (xy_state_int)
+    # the lean-up at lift-off (AsmcParams.clearance_climb_s, lean_boost_*; takeoff_reference_q,
+    # lean_boosted_att_q): the climb's duration [us] (0: held at once), 2**32 / duration [1/us],
+    # 1 / duration Q16 1/s and its square Q16 1/s^2; the boost's window [us] (0: off) and
+    # 1 / (clearance_per_lean lean_boost_tan) Q16 1/m
+    climb_us: int = 0
+    climb_inv_us: int = 0
+    climb_inv: int = 0
+    climb_inv2: int = 0
+    boost_us: int = 0
+    boost_per_m: int = 0
 
 
 def _gains_q(where: str, g: AxisGains) -> AxisGainsQ:
@@ -188,7 +198,27 @@ def quantize_params(p: AsmcParams) -> AsmcParamsQ:
         inertia_from_mass=p.inertia_from_mass, obs=ob.quantize_observers(p.obs, p.att),
         ff_split=p.ff_feedback_tau_s > 0.0,
         xy_state_start_us=_start_us(p.xy_state_start_s),
+        **_lean_up_q(p),
     )
+
+
+def _lean_up_q(p: AsmcParams) -> dict:
+    """The integer constants of the lean-up at lift-off (``AsmcParamsQ.climb_*``, ``boost_*``)."""
+    c = fx.to_q_checked
+    out = {}
+    t_c = p.clearance_climb_s
+    if t_c > 0.0:
+        if t_c > 2.0:
+            raise ValueError(f"asmc_fixed: clearance_climb_s must be in [0, 2] s, got {t_c!r}")
+        us = int(round(t_c * 1e6))
+        out.update(climb_us=us, climb_inv_us=int(round(2 ** 32 / us)),
+                   climb_inv=c("1/clearance_climb_s", 1.0 / t_c, Q_KIN),
+                   climb_inv2=c("1/clearance_climb_s^2", 1.0 / (t_c * t_c), Q_KIN))
+    if p.lean_boost_tan > 0.0 and p.clearance_per_lean_m > 0.0 and p.lean_boost_window_s > 0.0:
+        out.update(boost_us=_window_us(p.lean_boost_window_s),
+                   boost_per_m=c("1/(clearance_per_lean lean_boost_tan)",
+                                 1.0 / (p.clearance_per_lean_m * p.lean_boost_tan), Q_KIN))
+    return out
 
 
 def _start_us(s: float) -> int:
@@ -219,6 +249,45 @@ def clearance_window_step_q(ctl: AsmcFixedController, acc: tuple[int, int, int],
     y, s = recip(n * m)  # 1/(n m) = y 2**-s; a = F / (n m): Q16 * 2**27 / Q27 -> Q16 is >> (s - 27)
     h = takeoff_clearance_q(sat32(rshift(sx * y, s - 27)), sat32(rshift(sy * y, s - 27)), ctl.q)
     return (sx, sy, 0), min(ctl.clearance, h)
+
+
+def min_jerk_unit_q(tau: int) -> tuple[int, int, int]:
+    """:func:`~firmware_py.lib.control.asmc.min_jerk_unit` in Q16 (tau clipped to [0, 1])."""
+    one = _ONE_KIN
+    tau = 0 if tau < 0 else (one if tau > one else tau)
+    u = one - tau
+    t2 = rshift(tau * tau, Q_KIN)
+    s = rshift(rshift(t2 * tau, Q_KIN) * (10 * one - 15 * tau + 6 * t2), Q_KIN)
+    sd = rshift(30 * t2 * rshift(u * u, Q_KIN), Q_KIN)
+    sdd = rshift(rshift(60 * tau * u, Q_KIN) * (one - 2 * tau), Q_KIN)
+    return s, sd, sdd
+
+
+def takeoff_reference_q(ctl: AsmcFixedController, rpos, rvel, racc, t_us: int):
+    """Integer :func:`~firmware_py.lib.control.asmc.takeoff_reference` (Q16 m, m/s, m/s^2):
+    ``ground + h0`` at once, the rest of the clearance along the minimum-jerk climb."""
+    q = ctl.q
+    extra = ctl.clearance - q.ground_clearance
+    if q.climb_us <= 0 or extra <= 0:
+        floor = -(ctl.ground_alt + ctl.clearance)
+        return (rpos[0], rpos[1], floor), (rvel[0], rvel[1], 0), (racc[0], racc[1], 0)
+    tau = rshift(min(flown_us(ctl, t_us), q.climb_us) * q.climb_inv_us, 16)  # Q16
+    s, sd, sdd = min_jerk_unit_q(tau)
+    z = -(ctl.ground_alt + q.ground_clearance + mul(extra, s, Q_KIN))
+    vz = -mul(mul(extra, sd, Q_KIN), q.climb_inv, Q_KIN)
+    az = -mul(mul(extra, sdd, Q_KIN), q.climb_inv2, Q_KIN)
+    return (rpos[0], rpos[1], sat32(z)), (rvel[0], rvel[1], vz), (racc[0], racc[1], az)
+
+
+def lean_boosted_att_q(ctl: AsmcFixedController, t_us: int) -> AttitudeParamsQ:
+    """Integer :func:`~firmware_py.lib.control.asmc.lean_boosted_att`: roll/pitch ks (Q24) times
+    ``1 + min(1, (clearance - h0) / (c_lean lean_boost_tan))`` within the window after lift-off."""
+    q = ctl.q
+    if q.boost_us <= 0 or ctl.phase != "flying" or flown_us(ctl, t_us) >= q.boost_us:
+        return q.att
+    f = mul(ctl.clearance - q.ground_clearance, q.boost_per_m, Q_KIN)  # Q16 tan / lean_boost_tan
+    f = _ONE_KIN + (0 if f < 0 else (_ONE_KIN if f > _ONE_KIN else f))
+    return replace(q.att, rp=replace(q.att.rp, ks=mul(q.att.rp.ks, f, Q_KIN)))
 
 
 def takeoff_clearance_q(ax: int, ay: int, q: AsmcParamsQ) -> int:
@@ -680,7 +749,7 @@ class AsmcFixedController:
         floor = -(self.ground_alt + self.clearance)
         self.takeoff_clearance = self.takeoff_clearance and rpos[2] > floor
         if self.takeoff_clearance:
-            rpos, rvel, racc = (rpos[0], rpos[1], floor), (rvel[0], rvel[1], 0), (racc[0], racc[1], 0)
+            rpos, rvel, racc = takeoff_reference_q(self, rpos, rvel, racc, t_us)
         tilt_cos = self._observe_int(acc, euler, rc)
         self._xy_pv, pos, vel = xy_state_int(self, pos, vel, euler, rc, t_us)
         rpos = (pos[0], pos[1], rpos[2]) if xy_free else rpos  # ALT_HOLD (PositionReference.xy_free)
@@ -784,10 +853,10 @@ class AsmcFixedController:
         obs = self.q.obs.enabled
         if obs:
             self._att_observe_int(rates, gyro, t_us, rc)
-        s = self.sat
+        s, pa = self.sat, lean_boosted_att_q(self, t_us)  # the lean-up's boost, else q.att
         rp_sat = s.roll_pitch or s.thrust_upper
         self.att_state, u = attitude_step_q(self.att_state, euler, rates, gyro, sp_ang, (rr, pr, yr),
-                                            self.q.att, rc.dt, adapt=not self.hold_adaptation, rp_sat=rp_sat,
+                                            pa, rc.dt, adapt=not self.hold_adaptation, rp_sat=rp_sat,
                                             yaw_sat=s.yaw or rp_sat)
         if obs:
             self.aobs = ob.applied_torque_q(self.aobs, u, rc.lag_gain)
