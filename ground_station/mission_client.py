@@ -223,7 +223,7 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
         try:
             m = link.wait(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
                           lambda m, sent=sent_seq, lo=asked: _upload_reply(m, total, sent, lo,
-                                                                           link.attempt > 0),
+                                                                           link.attempt > 0 and sent == lo),
                           resend, _upload_expected(total, sent_seq))
         except MissionProtocolError as exc:
             if total > 0 and sent_seq == total - 1:
@@ -263,6 +263,7 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
 
         last_sent[:] = [send_item]
         sent_seq = seq
+        last_resent[0] = False  # a first transmission (resend() marks the copies)
         send_item()
 
 
@@ -285,12 +286,15 @@ def _upload_reply(m: Any, total: int, sent_seq: int | None, asked: int = 0, rese
     request of an abandoned upload (MISSION_ITEM_INT carries no upload id, so answering it could
     mix two plans).
 
-    INVALID_SEQUENCE answering a RE-SENT item (`resent`, not the last) is taken as the vehicle's
+    INVALID_SEQUENCE answering a RE-SENT item (`resent`: re-sent, and the item the vehicle last
+    asked for, never one the upload only guessed; not the last) is taken as the vehicle's
     request for the next one: ArduPilot answers a copy of an item it already holds with that
     ACK and nothing else, and re-requests the next item only 1 s after its lost request
     (MissionItemProtocol.cpp, `handle_mission_item`, `update`: wp_recv_timeout_ms 1000). The
     vehicle asked for the item sent, so it holds every item before it; refusing that item as out
-    of sequence means it holds it too. If a late ACK misleads this, the vehicle's own re-request
+    of sequence means it holds it too. A stale ACK can mislead this by one item at most (the
+    guessed item is not `asked`, so its copies never step further; ArduPilot refuses ANY item
+    but the one it waits for with the same ACK, review12 M3), and the vehicle's own re-request
     (inside the accepted window from `asked`) brings the upload back."""
     if m.get_type() != "MISSION_ACK":
         seq = int(m.seq)

@@ -701,17 +701,67 @@ def _lean_up_after_liftoff(name: str, ax_m_s2: float):
     return ctl, t0
 
 
-def _takeoff_ref(ctl, t_s: float) -> tuple[float, float, float]:
-    """(altitude, climb rate, climb acceleration) of the take-off reference at ``t_s`` (reference on
-    the ground), float or fixed point."""
+def _takeoff_ref(ctl, t_s: float, alt_m: float = 0.0, climb_m_s: float = 0.0) -> tuple[float, float, float]:
+    """(altitude, climb rate, climb acceleration) of the take-off reference at ``t_s``, the mission's
+    reference at ``alt_m`` climbing at ``climb_m_s`` (default: on the ground), float or fixed point."""
     from firmware_py.lib.control.asmc import takeoff_reference
     from firmware_py.lib.control.asmc_fixed import takeoff_reference_q
 
     if ctl.name == "asmc":
-        r = takeoff_reference(PositionReference(pos_ned_m=(0.0, 0.0, 0.0)), ctl, t_s)
+        ref = PositionReference(pos_ned_m=(0.0, 0.0, -alt_m), vel_ned_m_s=(0.0, 0.0, -climb_m_s))
+        r = takeoff_reference(ref, ctl, t_s)
         return -r.pos_ned_m[2], -r.vel_ned_m_s[2], -r.acc_ned_m_s2[2]
-    p, v, a = takeoff_reference_q(ctl, (0, 0, 0), (0, 0, 0), (0, 0, 0), int(round(t_s * 1e6)))
+    q16 = lambda x: int(round(x * 65536.0))  # noqa: E731
+    p, v, a = takeoff_reference_q(ctl, (0, 0, -q16(alt_m)), (0, 0, -q16(climb_m_s)), (0, 0, 0),
+                                  int(round(t_s * 1e6)))
     return -p[2] / 65536.0, -v[2] / 65536.0, -a[2] / 65536.0
+
+
+@pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
+def test_a_mission_reference_above_the_take_off_climb_is_followed_as_it_is(name):
+    """A fast climb (GUIDED, a stick) is not held below its own reference while the lean-scaled
+    clearance is climbed: above the minimum-jerk climb the mission's reference (its climb rate too)
+    is the reference, below it the climb is (review12 M2: it was held back, then jumped)."""
+    p = default_asmc_params(0.5)
+    h0, c, t_c, g = p.ground_clearance_m, p.clearance_per_lean_m, p.clearance_climb_s, p.pos.g_m_s2
+    ctl, t0 = _lean_up_after_liftoff(name, 0.3 * g)
+    extra = 0.3 * c
+    t = t0 + 0.25 * t_c  # the climb at h0 + 0.1035 extra
+    curve = h0 + 0.103515625 * extra
+    above = curve + 0.004
+    assert _takeoff_ref(ctl, t, above, 0.2) == pytest.approx((above, 0.2, 0.0), abs=3e-5)
+    alt, vz, _az = _takeoff_ref(ctl, t, curve - 0.002, 0.2)
+    assert alt == pytest.approx(curve, abs=3e-5) and vz == pytest.approx(1.0546875 * extra / t_c, rel=2e-3)
+
+
+@pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
+def test_the_controllers_fly_the_lean_up_through_its_two_functions(name, monkeypatch):
+    """Wiring (review12 M1): after a leaning lift-off the position step takes its reference from the
+    take-off reference function and the attitude step its parameters from the lean boost."""
+    import firmware_py.lib.control.asmc as asmc_mod
+    import firmware_py.lib.control.asmc_fixed as fixed_mod
+
+    mod, ref_fn, att_fn = ((asmc_mod, "takeoff_reference", "lean_boosted_att") if name == "asmc"
+                           else (fixed_mod, "takeoff_reference_q", "lean_boosted_att_q"))
+    calls = {ref_fn: 0, att_fn: 0}
+
+    def spy(fn_name):
+        real = getattr(mod, fn_name)
+
+        def wrapped(*a, **kw):
+            calls[fn_name] += 1
+            return real(*a, **kw)
+        return wrapped
+
+    ctl, t0 = _lean_up_after_liftoff(name, 0.3 * default_asmc_params(0.5).pos.g_m_s2)
+    for fn_name in calls:
+        monkeypatch.setattr(mod, fn_name, spy(fn_name))
+    st = VehicleState(time_s=t0 + 0.01, pos_ned_m=(0.0, 0.0, -0.005), vel_ned_m_s=(0.0, 0.0, -0.1),
+                      euler_rad=(0.0, 0.0, 0.0), euler_rate_rad_s=(0.0, 0.0, 0.0),
+                      accel_ned_m_s2=(0.0, 0.0, 0.0))
+    ctl.update_position(st, PositionReference(pos_ned_m=(0.0, 0.0, 0.0)), 0.01)
+    ctl.update_attitude(st, 1.0 / 400.0)
+    assert calls == {ref_fn: 1, att_fn: 1}
 
 
 @pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])

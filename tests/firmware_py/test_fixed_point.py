@@ -352,7 +352,7 @@ HOT_PATH = [
     af.AsmcFixedController._attitude_int, af.AsmcFixedController._set_sp,
     af.AsmcFixedController._spool_int, af.AsmcFixedController._observe_int,
     af.AsmcFixedController._att_observe_int, af._with_d, af._us_diff, af.xy_model_acc_q, af.xy_state_step_q,
-    af.xy_state_int,
+    af.xy_state_int, af.min_jerk_unit_q, af.takeoff_reference_q, af.lean_boosted_att_q,
     ob.lp_q, ob.body_z_q, ob.trans_obs_liftoff_q, ob.translation_observer_step_q, ob.inertia_learn_q,
     ob._att_obs_axis_q, ob._admissible, ob.coupling_q, ob.attitude_observer_step_q, ob.applied_torque_q,
     ob.inertia_prior_q,

@@ -191,6 +191,27 @@ def test_a_lost_request_costs_one_round_trip_not_arducopters_one_second_re_reque
         ap.close()
 
 
+def test_a_stale_invalid_sequence_moves_the_upload_one_item_ahead_at_most(tmp_path: Path, capsys) -> None:
+    """Both copies of item 3 are lost and a stale INVALID_SEQUENCE (the answer to an earlier
+    duplicate) arrives while the upload waits on the re-send: it may guess item 4 once, but the
+    copies of a guessed item never step further (ArduCopter refuses every item but the one it
+    waits for with the same ACK); its 1-s re-request brings the upload back (review12 M3: the
+    upload ran on to the last item, 28 items ahead, and sat at "last item re-sent")."""
+    port = free_udp_port()
+    ap = ScriptedAutopilot("arducopter", port)
+    ap.item_copies_to_drop = {3: 2}
+    ap.stale_ack_on_copy = (3, 2)
+    try:
+        f = write_mission(tmp_path / "m.waypoints", waypoints=7)
+        code, _out, err = run(["upload", str(f), "--connect", f"udpin:127.0.0.1:{port}", "-q"], capsys)
+        assert code == 0, err
+        assert ap.item_copies[3] >= 3 and ap.max_items_ahead == 1
+        assert ap.timer_rerequests >= 1  # the vehicle's own re-request of item 3 brought it back
+        assert [it["x"] for it in ap.items[1:]] == [round(it.x * 1e7) for it in read_wpl(f)[1:]]
+    finally:
+        ap.close()
+
+
 def test_identify_times_the_link_so_the_upload_starts_with_a_measured_time_out() -> None:
     from ground_station.link import Vehicle
     from ground_station.mission_client import ITEM_TIMEOUT_S, MIN_TIMEOUT_S, round_trip

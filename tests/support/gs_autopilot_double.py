@@ -66,6 +66,10 @@ class ScriptedAutopilot:
         self.final_acks_to_drop = 0  # tests: the next N final MISSION_ACK(ACCEPTED) are not sent
         self.requests_to_drop: set[int] = set()  # tests: the first request for these items is not sent
         self.timer_rerequests = 0  # requests sent by the 1-s timer (ArduCopter)
+        self.item_copies_to_drop: dict[int, int] = {}  # tests: the first N copies of these items are lost
+        self.stale_ack_on_copy: tuple[int, int] | None = None  # tests: (seq, n): a stale INVALID_SEQUENCE
+        self.item_copies: dict[int, int] = {}  # copies of each item that reached the vehicle (or were lost)
+        self.max_items_ahead = 0  # the furthest an item arrived ahead of the one the upload expected
         self.armed_in: list[str] = []  # the mode of every accepted arm
         self.apm = kind in ("arducopter", "asmc")
         self.modes = (
@@ -338,6 +342,13 @@ class ScriptedAutopilot:
 
     def _item(self, m: Any, legacy: bool) -> None:
         up = self.upload
+        n = self.item_copies[m.seq] = self.item_copies.get(m.seq, 0) + 1
+        if self.stale_ack_on_copy == (m.seq, n):  # a late answer to an earlier duplicate arrives now
+            self.mav.mission_ack_send(255, 190, 13)
+        if n <= self.item_copies_to_drop.get(m.seq, 0):  # as if lost on the way
+            return
+        if up is not None:
+            self.max_items_ahead = max(self.max_items_ahead, m.seq - len(up["items"]))
         if up is None:
             self._item_outside_upload(m)
             return
@@ -370,7 +381,9 @@ class ScriptedAutopilot:
         """ArduCopter answers an item outside an upload with MISSION_ACK(MAV_MISSION_ERROR)
         (GCS_Common.cpp, handle_mission_item: `!prot->receiving`), also the copy of the last item
         a ground station re-sends when the final ACK was lost; the project's firmware repeats its
-        final ACK for such a copy (firmware_py.modules.mission_upload). PX4: no answer here."""
+        final ACK for such a copy (firmware_py.modules.mission_upload). The px4 identity gives no
+        answer here (current PX4 answers a copy of the last item with ACCEPTED when no transfer
+        runs, any other item with MAV_MISSION_ERROR: not modelled)."""
         if self.kind == "arducopter":
             self.mav.mission_ack_send(255, 190, DIALECT.MAV_MISSION_ERROR)
         elif self.kind == "asmc" and self.items and m.seq == len(self.items) - 1:

@@ -705,7 +705,9 @@ def min_jerk_unit(tau: float) -> tuple[float, float, float]:
 def takeoff_reference(ref: PositionReference, ctl: AsmcController, t_s: float) -> PositionReference:
     """``ref`` held at the take-off clearance: ``ground + h0`` at once, the lean-scaled rest
     ``clearance - h0`` along :func:`min_jerk_unit` over ``clearance_climb_s`` from the lift-off,
-    its vertical velocity and acceleration fed forward (NED: up is negative)."""
+    its vertical velocity and acceleration fed forward (NED: up is negative). A reference that is
+    already above that climb is followed as it is (a fast climb is not held back, and the hand-over
+    when the clearance ends is continuous)."""
     p = ctl.p
     h0 = ctl.ground_alt_m + p.ground_clearance_m
     extra = ctl.clearance_m - p.ground_clearance_m
@@ -713,6 +715,8 @@ def takeoff_reference(ref: PositionReference, ctl: AsmcController, t_s: float) -
     if t_c <= 0.0 or extra <= 0.0:
         return reference_held_at(ref, ctl.ground_alt_m + ctl.clearance_m)
     s, sd, sdd = min_jerk_unit((t_s - (ctl.liftoff_time_s or 0.0)) / t_c)
+    if -ref.pos_ned_m[2] >= h0 + extra * s:
+        return ref
     vz, az = -extra * sd / t_c, -extra * sdd / (t_c * t_c)
     return PositionReference(pos_ned_m=(ref.pos_ned_m[0], ref.pos_ned_m[1], -(h0 + extra * s)),
                              vel_ned_m_s=(ref.vel_ned_m_s[0], ref.vel_ned_m_s[1], vz),

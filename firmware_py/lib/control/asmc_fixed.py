@@ -208,14 +208,14 @@ def _lean_up_q(p: AsmcParams) -> dict:
     out = {}
     t_c = p.clearance_climb_s
     if t_c > 0.0:
-        if t_c > 2.0:
-            raise ValueError(f"asmc_fixed: clearance_climb_s must be in [0, 2] s, got {t_c!r}")
+        if not 0.01 <= t_c <= 2.0:  # 1/t_c^2 in Q16, 2^32/us in int32
+            raise ValueError(f"asmc_fixed: clearance_climb_s must be 0 or in [0.01, 2] s, got {t_c!r}")
         us = int(round(t_c * 1e6))
         out.update(climb_us=us, climb_inv_us=int(round(2 ** 32 / us)),
                    climb_inv=c("1/clearance_climb_s", 1.0 / t_c, Q_KIN),
                    climb_inv2=c("1/clearance_climb_s^2", 1.0 / (t_c * t_c), Q_KIN))
     if p.lean_boost_tan > 0.0 and p.clearance_per_lean_m > 0.0 and p.lean_boost_window_s > 0.0:
-        out.update(boost_us=_window_us(p.lean_boost_window_s),
+        out.update(boost_us=_window_us(p.lean_boost_window_s, "lean_boost_window_s"),
                    boost_per_m=c("1/(clearance_per_lean lean_boost_tan)",
                                  1.0 / (p.clearance_per_lean_m * p.lean_boost_tan), Q_KIN))
     return out
@@ -227,9 +227,9 @@ def _start_us(s: float) -> int:
     return int(round(s * 1e6))
 
 
-def _window_us(s: float) -> int:
+def _window_us(s: float, name: str = "clearance_window_s") -> int:
     if not 0.0 <= s <= 1.0:
-        raise ValueError(f"asmc_fixed: clearance_window_s must be in [0, 1] s, got {s!r}")
+        raise ValueError(f"asmc_fixed: {name} must be in [0, 1] s, got {s!r}")
     return int(round(s * 1e6))
 
 
@@ -265,7 +265,8 @@ def min_jerk_unit_q(tau: int) -> tuple[int, int, int]:
 
 def takeoff_reference_q(ctl: AsmcFixedController, rpos, rvel, racc, t_us: int):
     """Integer :func:`~firmware_py.lib.control.asmc.takeoff_reference` (Q16 m, m/s, m/s^2):
-    ``ground + h0`` at once, the rest of the clearance along the minimum-jerk climb."""
+    ``ground + h0`` at once, the rest of the clearance along the minimum-jerk climb; a reference
+    already above that climb is followed as it is."""
     q = ctl.q
     extra = ctl.clearance - q.ground_clearance
     if q.climb_us <= 0 or extra <= 0:
@@ -274,6 +275,8 @@ def takeoff_reference_q(ctl: AsmcFixedController, rpos, rvel, racc, t_us: int):
     tau = rshift(min(flown_us(ctl, t_us), q.climb_us) * q.climb_inv_us, 16)  # Q16
     s, sd, sdd = min_jerk_unit_q(tau)
     z = -(ctl.ground_alt + q.ground_clearance + mul(extra, s, Q_KIN))
+    if rpos[2] <= z:
+        return rpos, rvel, racc
     vz = -mul(mul(extra, sd, Q_KIN), q.climb_inv, Q_KIN)
     az = -mul(mul(extra, sdd, Q_KIN), q.climb_inv2, Q_KIN)
     return (rpos[0], rpos[1], sat32(z)), (rvel[0], rvel[1], vz), (racc[0], racc[1], az)
