@@ -8,6 +8,17 @@ import pytest
 from sitl_process import SitlProcess
 
 
+def pytest_collection_modifyitems(config, items):
+    """The tests marked ``heavy`` (a minute or more of CPU each) first, by their marker's CPU
+    estimate in seconds (``heavy(s)``, default 60), the rest in their order: `make test` runs on two
+    xdist workers, and a heavy test left to the end is a tail that one worker runs while the other
+    idles (longest-first scheduling)."""
+    def key(it):
+        m = it.get_closest_marker("heavy")
+        return -(m.args[0] if m is not None and m.args else 60.0) if m is not None else 0.0
+    items.sort(key=key)
+
+
 @pytest.fixture
 def sitl_process(tmp_path):
     """``start(*extra, **kw) -> SitlProcess``; every SITL started is stopped after the test."""

@@ -502,6 +502,7 @@ def test_gains_follow_float_params():
 
 
 # --------------------------------------------------------------------------- flights
+@pytest.mark.heavy  # started first under xdist (tests/conftest.py)
 @pytest.mark.slow
 @pytest.mark.parametrize("mass_kg", [0.1, 6.0])
 def test_thesis_flight_fixed_vs_float(mass_kg):

@@ -106,6 +106,7 @@ def drop30_bench():
     assert bench.close() == 0
 
 
+@pytest.mark.heavy  # started first under xdist (tests/conftest.py)
 @pytest.mark.slow
 def test_drop30_uploads_exact_never_corrupt(drop30_bench: Bench) -> None:
     s = run_trials(drop30_bench, "drop30", 24, seed=11)

@@ -226,6 +226,7 @@ def test_compare_stats():
 
 
 # ---------------------------------------------------------------------------- flights (slow)
+@pytest.mark.heavy(90)  # CPU s; started first under xdist (tests/conftest.py)
 @pytest.mark.slow
 def test_smoke_same_rows_on_embedded_and_tcp_cluster_report_and_refly(tmp_path):
     emb, tcp = tmp_path / "embedded", tmp_path / "tcp"
@@ -302,6 +303,7 @@ def test_resume_after_kill_no_duplicate_no_missing_and_error_rows(tmp_path):
     assert all(r_["status"] == "ok" and r_["completed"] for r_ in rows.values() if r_["group"] == "m")
 
 
+@pytest.mark.heavy  # started first under xdist (tests/conftest.py)
 @pytest.mark.slow
 def test_compare_two_controllers_paired(tmp_path):
     out = tmp_path / "ab"
@@ -322,6 +324,7 @@ def test_compare_two_controllers_paired(tmp_path):
     assert (out / "compare.png").stat().st_size > 5_000 and "Wilcoxon" in (out / "compare.md").read_text()
 
 
+@pytest.mark.heavy  # started first under xdist (tests/conftest.py)
 @pytest.mark.slow
 def test_worker_killed_mid_campaign_flight_retried_every_row_once_mission_case_report(tmp_path):
     """SIGKILL of a worker process (no nanny to restart it) while it flies: the scheduler re-runs

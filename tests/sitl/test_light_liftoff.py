@@ -22,6 +22,7 @@ same floor on the study's seed (one flight, ~11 s)."""
 import pytest
 
 
+@pytest.mark.heavy  # started first under xdist (tests/conftest.py)
 @pytest.mark.slow  # one whole study flight each (thesis trajectory, ~7 s; asmc_fixed ~11 s)
 @pytest.mark.parametrize("controller, seed, bound_m", [("asmc", 0, 0.02), ("asmc", 1, 0.02),
                                                        ("asmc", 3, 0.02), ("asmc", 4, 0.02),

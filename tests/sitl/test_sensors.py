@@ -481,6 +481,7 @@ def test_thesis_mission_on_gps_with_rotor_vibration_completes() -> None:
     assert r.metrics["peak_error_3d_m"] < 3.0, r.metrics["peak_error_3d_m"]
 
 
+@pytest.mark.heavy  # started first under xdist (tests/conftest.py)
 @pytest.mark.slow  # two study flights
 @pytest.mark.parametrize("controller", ["asmc", "asmc_fixed"])
 def test_a_vibrating_vehicle_is_not_declared_airborne_on_the_ground(controller: str) -> None:

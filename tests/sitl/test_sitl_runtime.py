@@ -243,6 +243,7 @@ def _flight_rows(rows: list[list[float]], n: int) -> list[list[float]]:
     raise AssertionError("the controller never started")
 
 
+@pytest.mark.heavy  # started first under xdist (tests/conftest.py)
 @pytest.mark.slow
 def test_speedup_independence_and_determinism(tmp_path):
     n = 4000  # 10 s at 400 Hz

@@ -9,6 +9,7 @@ from sitl import study
 pytestmark = pytest.mark.slow  # starts processes / flies whole missions (make test-fast skips it)
 
 
+@pytest.mark.heavy(150)  # CPU s, on two processes; started first under xdist (tests/conftest.py)
 def test_quick_study_writes_results(tmp_path):
     assert study.main(["--out", str(tmp_path), "--quick"]) == 0
     doc = json.loads((tmp_path / "results.json").read_text())
