@@ -66,6 +66,13 @@ OnRetry = Callable[[str, int], None]
 ITEM_TIMEOUT_S = 0.25
 MIN_TIMEOUT_S = 0.02
 MISSION_RETRIES = 20
+# the INVALID_SEQUENCE shortcut (_upload_reply) is taken for a re-sent item at most this many
+# items past the highest the vehicle asked for: a stale ACK then leads the upload at most
+# GUESS_AHEAD + 1 items ahead of the vehicle (review12 M3: unbounded, it ran 28 items ahead); 0
+# would wait for ArduPilot's 1-s re-request whenever two requests in a row are lost (20-item
+# upload at 30 % loss, 30 seeds, machine loaded: median 3.12 s, max 6.34 s with 0; 1.76 / 5.62 s
+# with 1; docs/ground-station.md)
+GUESS_AHEAD = 1
 
 
 class MissionProtocolError(RuntimeError):
@@ -222,8 +229,8 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
     while True:
         try:
             m = link.wait(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
-                          lambda m, sent=sent_seq, lo=asked: _upload_reply(m, total, sent, lo,
-                                                                           link.attempt > 0 and sent == lo),
+                          lambda m, sent=sent_seq, lo=asked: _upload_reply(
+                              m, total, sent, lo, link.attempt > 0 and _may_guess(sent, lo)),
                           resend, _upload_expected(total, sent_seq))
         except MissionProtocolError as exc:
             if total > 0 and sent_seq == total - 1:
@@ -267,6 +274,12 @@ def upload_mission(master: Any, items: Sequence[MissionItem], *, target_system: 
         send_item()
 
 
+def _may_guess(sent_seq: int | None, asked: int) -> bool:
+    """Whether INVALID_SEQUENCE to a copy of `sent_seq` may be taken as the next item's request:
+    an item was sent, at most `GUESS_AHEAD` past the highest the vehicle asked for."""
+    return sent_seq is not None and sent_seq <= asked + GUESS_AHEAD
+
+
 def _upload_expected(total: int, sent_seq: int | None) -> str:
     """What the upload waits for after item `sent_seq` (None: after the count), for time-out messages."""
     if total == 0:
@@ -286,16 +299,17 @@ def _upload_reply(m: Any, total: int, sent_seq: int | None, asked: int = 0, rese
     request of an abandoned upload (MISSION_ITEM_INT carries no upload id, so answering it could
     mix two plans).
 
-    INVALID_SEQUENCE answering a RE-SENT item (`resent`: re-sent, and the item the vehicle last
-    asked for, never one the upload only guessed; not the last) is taken as the vehicle's
+    INVALID_SEQUENCE answering a RE-SENT item (`resent`: re-sent, and at most `GUESS_AHEAD`
+    items past the one the vehicle last asked for; not the last) is taken as the vehicle's
     request for the next one: ArduPilot answers a copy of an item it already holds with that
     ACK and nothing else, and re-requests the next item only 1 s after its lost request
     (MissionItemProtocol.cpp, `handle_mission_item`, `update`: wp_recv_timeout_ms 1000). The
     vehicle asked for the item sent, so it holds every item before it; refusing that item as out
-    of sequence means it holds it too. A stale ACK can mislead this by one item at most (the
-    guessed item is not `asked`, so its copies never step further; ArduPilot refuses ANY item
-    but the one it waits for with the same ACK, review12 M3), and the vehicle's own re-request
-    (inside the accepted window from `asked`) brings the upload back."""
+    of sequence means it holds it too. A stale ACK can mislead this, and since ArduPilot refuses
+    ANY item but the one it waits for with the same ACK, the copies of a wrongly guessed item
+    would mislead it again: the bound from `asked` stops that GUESS_AHEAD + 1 items ahead
+    (review12 M3), and the vehicle's own re-request (inside the accepted window from `asked`)
+    brings the upload back."""
     if m.get_type() != "MISSION_ACK":
         seq = int(m.seq)
         return seq == 0 if sent_seq is None else asked <= seq <= sent_seq + 1

@@ -191,12 +191,17 @@ def test_a_lost_request_costs_one_round_trip_not_arducopters_one_second_re_reque
         ap.close()
 
 
-def test_a_stale_invalid_sequence_moves_the_upload_one_item_ahead_at_most(tmp_path: Path, capsys) -> None:
+def test_a_stale_invalid_sequence_leads_the_upload_ahead_by_a_bounded_number_of_items(
+    tmp_path: Path, capsys
+) -> None:
     """Both copies of item 3 are lost and a stale INVALID_SEQUENCE (the answer to an earlier
-    duplicate) arrives while the upload waits on the re-send: it may guess item 4 once, but the
-    copies of a guessed item never step further (ArduCopter refuses every item but the one it
-    waits for with the same ACK); its 1-s re-request brings the upload back (review12 M3: the
-    upload ran on to the last item, 28 items ahead, and sat at "last item re-sent")."""
+    duplicate) arrives while the upload waits on the re-send: it may guess ahead, but never more
+    than GUESS_AHEAD + 1 items past the vehicle's request (ArduCopter refuses every item but the
+    one it waits for with the same ACK, so the copies of a guessed item mislead it again); the
+    vehicle's 1-s re-request brings the upload back (review12 M3: the upload ran on to the last
+    item, 28 items ahead, and sat at "last item re-sent")."""
+    from ground_station.mission_client import GUESS_AHEAD
+
     port = free_udp_port()
     ap = ScriptedAutopilot("arducopter", port)
     ap.item_copies_to_drop = {3: 2}
@@ -205,9 +210,26 @@ def test_a_stale_invalid_sequence_moves_the_upload_one_item_ahead_at_most(tmp_pa
         f = write_mission(tmp_path / "m.waypoints", waypoints=7)
         code, _out, err = run(["upload", str(f), "--connect", f"udpin:127.0.0.1:{port}", "-q"], capsys)
         assert code == 0, err
-        assert ap.item_copies[3] >= 3 and ap.max_items_ahead == 1
+        assert ap.item_copies[3] >= 3 and 1 <= ap.max_items_ahead <= GUESS_AHEAD + 1 < 6
         assert ap.timer_rerequests >= 1  # the vehicle's own re-request of item 3 brought it back
         assert [it["x"] for it in ap.items[1:]] == [round(it.x * 1e7) for it in read_wpl(f)[1:]]
+    finally:
+        ap.close()
+
+
+def test_a_lost_first_request_re_sends_the_count_and_the_upload_goes_on(tmp_path: Path, capsys) -> None:
+    """The request for item 0 is lost: the count is re-sent (no item sent yet, nothing to guess
+    from) and the vehicle's answer to it carries the upload on (a review fix crashed here once:
+    the guess bound compared the item not yet sent)."""
+    port = free_udp_port()
+    ap = ScriptedAutopilot("arducopter", port)
+    ap.requests_to_drop = {0}
+    try:
+        f = write_mission(tmp_path / "m.waypoints", waypoints=3)
+        code, _out, err = run(["upload", str(f), "--connect", f"udpin:127.0.0.1:{port}", "-q"], capsys)
+        assert code == 0, err
+        assert not ap.requests_to_drop and ap.received.count("MISSION_COUNT") >= 2
+        assert len(ap.items) == len(read_wpl(f))
     finally:
         ap.close()
 
