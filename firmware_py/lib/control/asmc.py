@@ -1061,7 +1061,9 @@ class AsmcController:
         o = self.p.obs
         if o.enabled:
             sat = self.sat
-            frozen = self.hold_adaptation or sat.roll_pitch or sat.thrust_upper or sat.yaw
+            # yaw saturated alone: roll and pitch got what was asked, so their estimates learn on
+            frozen_rp = self.hold_adaptation or sat.roll_pitch or sat.thrust_upper
+            frozen = frozen_rp or sat.yaw
             at = self.att_state
             t_fly = state.time_s - (self.liftoff_time_s or 0.0)
             tau_d = o.tau_att_dist_s
@@ -1069,16 +1071,15 @@ class AsmcController:
                 # never slower than the user's own torque observer (ASMC_ADOB_TAU below 15 ms)
                 tau_d = min(o.tau_att_dist_liftoff_s, o.tau_att_dist_s)
             aobs, k = attitude_observer_step(self.aobs, state, at.inertia_scale, self.p.att, o, dt_s,
-                                             learn=not frozen and t_fly > o.inertia_learn_delay_s,
+                                             learn=not frozen_rp and t_fly > o.inertia_learn_delay_s,
                                              bound_scale=self.tobs.mass_liftoff_kg / self.p.design_mass_kg,
                                              tau_dist_s=tau_d)
             if o.yaw_gate_boxes > 0.0:
                 aobs, self._yaw_gated = yaw_gate_step(self.aobs, aobs, self._yaw_gated, self._yaw_box_nm(),
                                                       att_dist_gain(dt_s, tau_d, o.att_dist_order), o)
             if frozen:  # keep the estimates (only yaw's if only yaw saturated), follow the signals
-                k = at.inertia_scale
-                yaw_only = not (self.hold_adaptation or sat.roll_pitch or sat.thrust_upper)
-                aobs = held_estimates(self.aobs, aobs, yaw_only=yaw_only)
+                k = at.inertia_scale if frozen_rp else (k[0], k[1], at.inertia_scale[2])
+                aobs = held_estimates(self.aobs, aobs, yaw_only=not frozen_rp)
             self.aobs = aobs
             dh = aobs.d_hat
             self.att_state = at._replace(roll=at.roll._replace(d_hat=dh[0]),

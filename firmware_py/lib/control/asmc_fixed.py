@@ -822,7 +822,8 @@ class AsmcFixedController:
         """Torque observer and inertia learning before the law; estimates frozen (signals
         followed) on any mixer saturation or ground contact."""
         q, s, at = self.q, self.sat, self.att_state
-        frozen = self.hold_adaptation or s.roll_pitch or s.thrust_upper or s.yaw
+        frozen_rp = self.hold_adaptation or s.roll_pitch or s.thrust_upper  # yaw alone: roll/pitch learn on
+        frozen = frozen_rp or s.yaw
         t_fly = flown_us(self, t_us)
         fast = q.obs.fast_window_us > 0 and t_fly < q.obs.fast_window_us
         b_d = rc.obs.b_att_lift if fast else rc.obs.b_att_d
@@ -831,15 +832,14 @@ class AsmcFixedController:
         aobs, k = ob.attitude_observer_step_q(self.aobs, rates, ir_om, (at.kx, at.ky, at.kz),
                                               (a.ixx, a.iyy, a.izz), q.obs, rc.obs, rc.inv_dt, rc.dt,
                                               a.k_min, a.k_max,
-                                              not frozen and t_fly > q.obs.learn_delay_us,
+                                              not frozen_rp and t_fly > q.obs.learn_delay_us,
                                               self._bound_k, b_d)
         if q.obs.yaw_gate > 0:
             aobs, self._yaw_gated = _yaw_gate_step_q(self.aobs, aobs, self._yaw_gated, at.kz, a.izz,
                                                      self._bound_k, q.obs, rc.obs, b_d)
         if frozen:  # keep the estimates (only yaw's if only yaw saturated), follow the signals
-            yaw_only = not (self.hold_adaptation or s.roll_pitch or s.thrust_upper)
-            aobs = _held_q(self.aobs, aobs, yaw_only=yaw_only)
-            k = (at.kx, at.ky, at.kz)
+            aobs = _held_q(self.aobs, aobs, yaw_only=not frozen_rp)
+            k = (at.kx, at.ky, at.kz) if frozen_rp else (k[0], k[1], at.kz)
         self.aobs = aobs
         d = aobs.d_hat
         self.att_state = AttitudeStateQ(roll=_with_d(at.roll, d[0]), pitch=_with_d(at.pitch, d[1]),
