@@ -406,3 +406,37 @@ def test_observer_param_validation():
     for half in (0, 1, 2):
         r = fx.to_q(3.7, 24)
         assert ob.inertia_prior_q(r, half) * L24 == pytest.approx(3.7 ** (half / 2), abs=2 * L24)
+
+
+def _wobble(ctl, flags: SaturationFlags, t0_s: float, steps: int) -> None:
+    """Inner steps of a 4 Hz roll/pitch wobble (alpha ~25 rad/s^2, above the learning's dead zone)
+    under the mixer flags ``flags``; the outer loop every fourth step."""
+    ref = PositionReference(pos_ned_m=(0.0, 0.0, -1.0))
+    ctl.notify_saturation(flags)
+    for j in range(steps):
+        t = t0_s + 0.0025 * j
+        r, e = math.sin(8.0 * math.pi * t), 0.1 * math.cos(8.0 * math.pi * t)
+        st = _vs(t=t, eul=(e, -e, 0.0), rates=(r, -r, 0.5 * r))
+        if j % 4 == 0:
+            ctl.update_position(st, ref, 0.01)
+        ctl.update_attitude(st, 0.0025)
+
+
+@pytest.mark.parametrize("name", ["asmc", "asmc_fixed"])
+def test_yaw_saturation_alone_keeps_roll_pitch_inertia_learning(name):
+    # only yaw reduced by the mixer: roll and pitch got their torques, so their inertia scales learn
+    # as without saturation; yaw's is held (before sat12 all three were held: the 2 s / 6 kg
+    # aggressive flight kept a 3.4x inertia under-estimate through its yaw saturation and ran away)
+    import copy
+    c = make_controller(name, 0.5)
+    t_up = _spool(c, 1.0, False, climb_from=50)
+    assert t_up is not None
+    _wobble(c, SaturationFlags(), t_up + 0.01, 80)  # past the learning delay
+    k0 = c.internals()["inertia_scale"]
+    free, yaw_sat = copy.deepcopy(c), copy.deepcopy(c)
+    _wobble(free, SaturationFlags(), t_up + 0.21, 200)
+    _wobble(yaw_sat, SaturationFlags(yaw=True), t_up + 0.21, 200)
+    kf, ks = free.internals()["inertia_scale"], yaw_sat.internals()["inertia_scale"]
+    for i in (0, 1):
+        assert ks[i] > 1.2 * k0[i] and ks[i] == pytest.approx(kf[i], rel=1e-3)
+    assert ks[2] == k0[2]
