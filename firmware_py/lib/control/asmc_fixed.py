@@ -820,7 +820,7 @@ class AsmcFixedController:
 
     def _att_observe_int(self, rates, gyro, t_us: int, rc: RateConstants) -> None:
         """Torque observer and inertia learning before the law; estimates frozen (signals
-        followed) on any mixer saturation or ground contact."""
+        followed) on any mixer saturation or ground contact (yaw reduced alone: only yaw's)."""
         q, s, at = self.q, self.sat, self.att_state
         frozen_rp = self.hold_adaptation or s.roll_pitch or s.thrust_upper  # yaw alone: roll/pitch learn on
         frozen = frozen_rp or s.yaw
