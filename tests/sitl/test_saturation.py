@@ -10,6 +10,8 @@ import pytest
 
 from sitl.sim import SimConfig, run
 
+pytestmark = pytest.mark.slow  # whole flights (make test-fast skips them)
+
 
 @pytest.mark.parametrize("controller", ["asmc", "asmc_fixed"])
 def test_6kg_2s_aggressive_bounded(controller):
