@@ -171,24 +171,34 @@ def test_a_lost_final_ack_is_settled_by_a_download_not_reported_as_arducopters_r
         ap.close()
 
 
+def _upload_to_a_faulty_arducopter(tmp_path: Path, capsys, waypoints: int, **faults):
+    """Upload a mission of ``waypoints`` to a scripted ArduCopter with ``faults`` (its test knobs,
+    e.g. requests_to_drop); the upload must succeed and the vehicle hold the plan exactly (home,
+    item 0, is its own). Returns the (closed) double and the plan."""
+    port = free_udp_port()
+    ap = ScriptedAutopilot("arducopter", port)
+    for k, v in faults.items():
+        setattr(ap, k, v)
+    try:
+        f = write_mission(tmp_path / "m.waypoints", waypoints=waypoints)
+        code, _out, err = run(["upload", str(f), "--connect", f"udpin:127.0.0.1:{port}", "-q"], capsys)
+        assert code == 0, err
+        plan = read_wpl(f)
+        assert len(ap.items) == len(plan)
+        assert [it["x"] for it in ap.items[1:]] == [round(it.x * 1e7) for it in plan[1:]]
+    finally:
+        ap.close()
+    return ap, plan
+
+
 def test_a_lost_request_costs_one_round_trip_not_arducopters_one_second_re_request(
     tmp_path: Path, capsys
 ) -> None:
     """ArduCopter's request for item 3 is lost: the re-sent item 2 meets INVALID_SEQUENCE and
     nothing else (ArduCopter re-requests only 1 s later). The upload takes that ACK as the request
     for item 3 and goes on at once: the double's 1-s timer never fires."""
-    port = free_udp_port()
-    ap = ScriptedAutopilot("arducopter", port)
-    ap.requests_to_drop = {3}
-    try:
-        f = write_mission(tmp_path / "m.waypoints", waypoints=4)
-        code, _out, err = run(["upload", str(f), "--connect", f"udpin:127.0.0.1:{port}", "-q"], capsys)
-        assert code == 0, err
-        assert not ap.requests_to_drop and ap.timer_rerequests == 0
-        assert len(ap.items) == len(read_wpl(f))
-        assert [it["x"] for it in ap.items[2:]] == [round(it.x * 1e7) for it in read_wpl(f)[2:]]
-    finally:
-        ap.close()
+    ap, _plan = _upload_to_a_faulty_arducopter(tmp_path, capsys, 4, requests_to_drop={3})
+    assert not ap.requests_to_drop and ap.timer_rerequests == 0
 
 
 def test_a_stale_invalid_sequence_leads_the_upload_ahead_by_a_bounded_number_of_items(
@@ -202,36 +212,18 @@ def test_a_stale_invalid_sequence_leads_the_upload_ahead_by_a_bounded_number_of_
     item, 28 items ahead, and sat at "last item re-sent")."""
     from ground_station.mission_client import GUESS_AHEAD
 
-    port = free_udp_port()
-    ap = ScriptedAutopilot("arducopter", port)
-    ap.item_copies_to_drop = {3: 2}
-    ap.stale_ack_on_copy = (3, 2)
-    try:
-        f = write_mission(tmp_path / "m.waypoints", waypoints=7)
-        code, _out, err = run(["upload", str(f), "--connect", f"udpin:127.0.0.1:{port}", "-q"], capsys)
-        assert code == 0, err
-        assert ap.item_copies[3] >= 3 and 1 <= ap.max_items_ahead <= GUESS_AHEAD + 1 < 6
-        assert ap.timer_rerequests >= 1  # the vehicle's own re-request of item 3 brought it back
-        assert [it["x"] for it in ap.items[1:]] == [round(it.x * 1e7) for it in read_wpl(f)[1:]]
-    finally:
-        ap.close()
+    ap, _plan = _upload_to_a_faulty_arducopter(tmp_path, capsys, 7, item_copies_to_drop={3: 2},
+                                               stale_ack_on_copy=(3, 2))
+    assert ap.item_copies[3] >= 3 and 1 <= ap.max_items_ahead <= GUESS_AHEAD + 1 < 6
+    assert ap.timer_rerequests >= 1  # the vehicle's own re-request of item 3 brought it back
 
 
 def test_a_lost_first_request_re_sends_the_count_and_the_upload_goes_on(tmp_path: Path, capsys) -> None:
     """The request for item 0 is lost: the count is re-sent (no item sent yet, nothing to guess
     from) and the vehicle's answer to it carries the upload on (a review fix crashed here once:
     the guess bound compared the item not yet sent)."""
-    port = free_udp_port()
-    ap = ScriptedAutopilot("arducopter", port)
-    ap.requests_to_drop = {0}
-    try:
-        f = write_mission(tmp_path / "m.waypoints", waypoints=3)
-        code, _out, err = run(["upload", str(f), "--connect", f"udpin:127.0.0.1:{port}", "-q"], capsys)
-        assert code == 0, err
-        assert not ap.requests_to_drop and ap.received.count("MISSION_COUNT") >= 2
-        assert len(ap.items) == len(read_wpl(f))
-    finally:
-        ap.close()
+    ap, _plan = _upload_to_a_faulty_arducopter(tmp_path, capsys, 3, requests_to_drop={0})
+    assert not ap.requests_to_drop and ap.received.count("MISSION_COUNT") >= 2
 
 
 def test_identify_times_the_link_so_the_upload_starts_with_a_measured_time_out() -> None:
