@@ -846,8 +846,7 @@ class AsmcController:
         self._lo_a = 0.0  # robust lift-off: filtered climb acceleration, climb rate, thrust
         self._lo_v, self._lo_t = 0.0, 0.0
         self._lo_s = 0.0  # time both conditions have held
-        self._lo_ms_a = 0.0  # mean squares of the filtered signals on the ground (noise level)
-        self._lo_ms_v = 0.0
+        self._lo_ms_a, self._lo_ms_v = 0.0, 0.0  # mean squares of the filtered signals on the ground
         self._lo_t_spool = 0.0
         self._yaw_gated = 0  # inner steps in a row the yaw torque observer's gate has held
 
