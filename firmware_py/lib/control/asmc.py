@@ -45,6 +45,7 @@ from typing import NamedTuple
 
 from firmware_py.lib.control.fast_replace import positional_replace
 from firmware_py.lib.physics import G_M_S2
+from firmware_py.lib.trajectory import eval_quintic, quintic_coeffs
 from firmware_py.topics import (
     AttitudeSetpoint,
     ControlSignals,
@@ -694,12 +695,14 @@ def reference_held_at(ref: PositionReference, alt_m: float) -> PositionReference
                              yaw_rad=ref.yaw_rad, yaw_rate_rad_s=ref.yaw_rate_rad_s, xy_free=ref.xy_free)
 
 
+_UNIT_STEP = quintic_coeffs(0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 1.0)  # the trajectory's rest-to-rest quintic
+
+
 def min_jerk_unit(tau: float) -> tuple[float, float, float]:
-    """The minimum-jerk step 0 -> 1 at ``tau`` in [0, 1] (clipped): s, ds/dtau, d2s/dtau2."""
-    tau = clamp(tau, 0.0, 1.0)
-    u = 1.0 - tau
-    return (tau * tau * tau * (10.0 - 15.0 * tau + 6.0 * tau * tau), 30.0 * tau * tau * u * u,
-            60.0 * tau * u * (1.0 - 2.0 * tau))
+    """The minimum-jerk step 0 -> 1 at ``tau`` in [0, 1] (clipped): s, ds/dtau, d2s/dtau2 (the
+    mission's quintic, ``firmware_py.lib.trajectory``, over a unit duration)."""
+    s, sd, sdd, _jerk = eval_quintic(_UNIT_STEP, clamp(tau, 0.0, 1.0), 1.0)
+    return s, sd, sdd
 
 
 def takeoff_reference(ref: PositionReference, ctl: AsmcController, t_s: float) -> PositionReference:
